@@ -1,0 +1,32 @@
+# Two commands for a new user:  `make demo`  and  `make test`.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: setup demo test lint bench clean
+
+setup: $(STAMP)
+
+# Re-install only when the dependency list changes (idempotent).
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+demo: setup
+	$(PY) scripts/simulate.py --mode output_feedback
+
+test: setup
+	$(PY) -m ruff check src scripts tests
+	$(PY) -m pytest
+
+lint: setup
+	$(PY) -m ruff check src scripts tests
+
+bench: setup
+	$(PY) scripts/benchmark_offline.py
+
+clean:
+	rm -rf $(VENV) build src/*.egg-info

@@ -1,0 +1,93 @@
+# Parameters of the whole rehab stack, in ROS 2 parameter-file format.
+#
+# The same file is read by the offline simulator (scripts/simulate.py) and by every
+# node (`--ros-args --params-file config/rehab.yaml`).  `/**` applies to every node.
+# Each key is validated on load (rehab_msgs_py/config.py); an unknown key, a value of
+# the wrong length or sign is a ConfigError that names the key.
+/**:
+  ros__parameters:
+    robot:
+      # Table 1 of the paper.  This is the true plant AND the nominal model used by
+      # the model-based law (21); a scenario's mass change only touches the plant.
+      link_mass_kg: [2.0, 0.85]
+      link_length_m: [0.35, 0.31]
+      # ASSUMPTION: Table 1 omits l_ci; we use l_ci = l_i / 2 (uniform links).
+      com_fraction: [0.5, 0.5]
+      # Table 1: I_i = 1/4 m_i l_i^2 (recomputed from m_i when the mass changes).
+      inertia_coefficient: [0.25, 0.25]
+      # ASSUMPTION: the paper gives no value of g.
+      gravity_mps2: 9.81
+    loop:
+      rate_hz: 1000.0          # control and sampling rate [Hz]; dt = 1 / rate_hz
+    run:
+      mode: output_feedback    # model_based | state_feedback | output_feedback
+      scenario: circle         # a key of `scenarios` (config/scenarios.yaml)
+      gains: paper             # a key of controller `gains`: paper | deployment
+      duration_s: 40.0
+      settle_s: 5.0            # error metrics are taken over t >= settle_s
+      latency_ms: 0.0          # emulated sensor-to-torque delay (offline and lockstep)
+      # A run is called stable when every signal stays finite and
+      # max |q - q_d| over t >= settle_s stays below this bound [rad].
+      stability_error_bound_rad: 0.05
+
+plant:
+  ros__parameters:
+    initial_position_rad: [0.0, 0.0]     # (72)
+    initial_velocity_radps: [0.0, 0.0]   # (72)
+    user_force:
+      # f(t) = bias + sin_amplitude * sin(w t) + cos_amplitude * cos(w t) + d(t) [N]
+      # Paper: f = [sin t + 1 + d, 2 cos t + 0.5 + d].  ASSUMPTION: one draw of d per
+      # tick, shared by both components, held over the tick (zero-order hold).
+      bias_n: [1.0, 0.5]
+      sin_amplitude_n: [1.0, 0.0]
+      cos_amplitude_n: [0.0, 2.0]
+      frequency_radps: 1.0
+      noise_std_n: 1.0                   # std of d(t); 0 disables it
+    position_noise_std_rad: 0.0          # Gaussian noise on the published position
+    seed: 0                              # seeds both noise streams (independently)
+    integrator_substeps: 1               # RK4 steps per 1 ms tick
+
+observer:
+  ros__parameters:
+    epsilon: 0.001                       # (40)-(41)
+    lambda1: [4.0, 2.0]                  # lambda_bar_1 of joint 1 and joint 2
+    # Exact (matrix-exponential) discretizations; see rehab_observer/high_gain.py:
+    #   zoh_newest   x1 held at the newest sample over the interval ending at it
+    #   zoh_previous x1 held at the previous sample (classic causal hold)
+    #   foh          x1 linear between samples
+    #   euler        forward Euler; diverges at 1 kHz (kept only to demonstrate that)
+    discretization: zoh_newest
+
+controller:
+  ros__parameters:
+    torque_limit_nm: [50.0, 50.0]        # |tau_i| is clipped here; every clip is counted
+    # The paper's law (21) "requires the fully-known system dynamics": with true it
+    # also knows the scenario's mass change (ideal benchmark); false keeps Table 1.
+    model_based_knows_mass_change: true
+    nn:
+      # ASSUMPTION: "256 nodes with centers in [-1,1]^8" is read as the 2^8 = 256
+      # corners of the hypercube {-c, c}^8 with c = center_magnitude.
+      center_magnitude: 1.0
+      eta_squared: 1.0
+      sigma: [0.02, 0.02]
+      gamma: [10.0, 10.0]                # Gamma_i = gamma_i * I_256
+    robust:
+      # Robust term of law (23):
+      #   paper:   - sgn(z2) (.) J^T f_bar       (as printed; the default)
+      #   bounded: - sgn(z2) (.) |J^T| f_bar     (actually bounds z2^T J^T f)
+      #   none:    no robust term
+      term: paper
+      sign: sign                         # sign | boundary_layer (sat(z2 / width))
+      boundary_layer_width: 0.01         # [rad/s]
+      force_bound_n: [3.0, 3.4]          # f_bar of the paper
+    gains:
+      paper:
+        model_based:     {k1: [10.0, 10.0],  k2: [8.0, 8.0]}
+        state_feedback:  {k1: [50.0, 50.0],  k2: [30.0, 30.0]}
+        output_feedback: {k1: [200.0, 80.0], k2: [60.0, 20.0]}
+      deployment:
+        # Tuned for a 1 kHz loop with up to 1 ms sensor-to-torque latency; see the
+        # latency margins in README.md (scripts/latency_sweep.py).
+        model_based:     {k1: [10.0, 10.0],  k2: [8.0, 8.0]}
+        state_feedback:  {k1: [50.0, 50.0],  k2: [30.0, 30.0]}
+        output_feedback: {k1: [200.0, 80.0], k2: [60.0, 20.0]}

@@ -1,0 +1,1 @@
+"""Reference trajectories, the RBF network, the three control laws and their nodes."""

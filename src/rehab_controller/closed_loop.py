@@ -1,0 +1,146 @@
+"""One definition of a control tick, used by the offline simulator and the graph.
+
+Tick k covers [t_k, t_k+1) with t_k = k dt:
+
+1. **sample**   the plant reads its sensors at t_k            (plant node)
+2. **observe**  the observer takes x1_k, gives x2_hat_k         (observer node)
+3. **control**  the controller turns (x1_k, v_k, q_d(t_k)) into tau_k (controller node)
+4. **apply**    tau_k acts on the plant over [t_k + latency, ...) (plant node)
+
+The graph runs the same four functions in four processes, with the values passed
+as float64 message fields, so a lockstep run reproduces this loop bit for bit.
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from rehab_msgs_py.config import StackConfig
+from rehab_msgs_py.summary import Trajectory, compute_summary
+from rehab_controller.controller import ControlResult, Controller
+from rehab_controller.laws import make_law
+from rehab_controller.reference import Reference, ReferenceSample
+from rehab_observer.high_gain import HighGainObserver
+from rehab_plant.actuation import ActuationDelay
+from rehab_plant.plant import Measurement, SimulatedPlant
+
+__all__ = ['tick_time_s', 'build_plant', 'build_observer', 'build_controller',
+           'build_delay', 'observe', 'control', 'apply', 'ClosedLoop', 'record_tick']
+
+
+def tick_time_s(tick: int, dt_s: float) -> float:
+    """t_k; every component computes time from the tick index this one way."""
+    return tick * dt_s
+
+
+def build_plant(cfg: StackConfig) -> SimulatedPlant:
+    return SimulatedPlant(cfg.robot, cfg.plant, cfg.scenario, cfg.dt_s)
+
+
+def build_observer(cfg: StackConfig) -> HighGainObserver:
+    return HighGainObserver(cfg.observer, cfg.dt_s)
+
+
+def build_controller(cfg: StackConfig) -> Controller:
+    law = make_law(cfg.run.mode, cfg.gain_set, cfg.controller, cfg.robot, cfg.scenario)
+    return Controller(law, cfg.controller.torque_limit_nm)
+
+
+def build_delay(cfg: StackConfig) -> ActuationDelay:
+    return ActuationDelay(cfg.run.latency_ms * 1e-3, cfg.dt_s)
+
+
+def observe(observer: HighGainObserver | None, measurement: Measurement) -> np.ndarray:
+    """Velocity the controller uses: the estimate, or the sensor without observer."""
+    if observer is None:
+        return measurement.velocity_radps
+    return observer.update(measurement.position_rad)
+
+
+def control(controller: Controller, t_s: float, ref: ReferenceSample, position_rad: np.ndarray,
+            velocity_radps: np.ndarray, force_n: np.ndarray | None,
+            dt_s: float) -> ControlResult:
+    return controller.step(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
+
+
+def apply(plant: SimulatedPlant, delay: ActuationDelay, torque_nm: np.ndarray) -> None:
+    plant.step(delay.segments(torque_nm))
+
+
+class TickRecord(NamedTuple):
+    measurement: Measurement
+    true_position_rad: np.ndarray
+    true_velocity_radps: np.ndarray
+    reference: ReferenceSample
+    velocity_estimate_radps: np.ndarray | None
+    result: ControlResult
+
+
+def record_tick(traj: Trajectory, k: int, rec: TickRecord) -> None:
+    """Write one tick into the trajectory log (the graph's logs use the same rows)."""
+    traj.t_s[k] = rec.measurement.t_s
+    traj.position_rad[k] = rec.true_position_rad
+    traj.velocity_radps[k] = rec.true_velocity_radps
+    traj.reference_rad[k] = rec.reference.position_rad
+    traj.reference_velocity_radps[k] = rec.reference.velocity_radps
+    if rec.velocity_estimate_radps is not None:
+        traj.velocity_estimate_radps[k] = rec.velocity_estimate_radps
+    traj.torque_nm[k] = rec.result.torque_nm
+    traj.saturated[k] = rec.result.saturated
+    traj.force_n[k] = rec.measurement.force_n
+    law = rec.result.law
+    if law is not None:
+        traj.weight_norm[k] = law.weight_norm
+        traj.nn_torque_nm[k] = law.nn_torque_nm
+        traj.z2_radps[k] = law.errors.z2
+
+
+class ClosedLoop:
+    """The offline loop: plant, observer, controller and reference in one process."""
+
+    def __init__(self, cfg: StackConfig):
+        self.cfg = cfg
+        self.plant = build_plant(cfg)
+        self.uses_observer = cfg.run.mode == 'output_feedback'
+        self.observer = build_observer(cfg) if self.uses_observer else None
+        self.controller = build_controller(cfg)
+        self.uses_force = cfg.run.mode == 'model_based'
+        self.reference = Reference(cfg.scenario)
+        self.delay = build_delay(cfg)
+
+    def tick(self) -> TickRecord:
+        cfg = self.cfg
+        true_q, true_dq = self.plant.position_rad, self.plant.velocity_radps
+        m = self.plant.sample()                                           # 1. sample
+        t_s = tick_time_s(m.tick, cfg.dt_s)
+        ref = self.reference.sample(t_s)
+        velocity = observe(self.observer, m)                              # 2. observe
+        result = control(self.controller, t_s, ref, m.position_rad,       # 3. control
+                         velocity, m.force_n if self.uses_force else None, cfg.dt_s)
+        apply(self.plant, self.delay, result.torque_nm)                   # 4. apply
+        estimate = velocity if self.uses_observer else None
+        return TickRecord(m, true_q, true_dq, ref, estimate, result)
+
+    def run(self, progress: Callable[[int, int, TickRecord], None] | None = None,
+            progress_every: int = 1000) -> tuple[Trajectory, dict]:
+        """Run cfg.ticks ticks; return the trajectory and the summary dict."""
+        ticks = self.cfg.ticks
+        traj = Trajectory.empty(ticks)
+        start = time.perf_counter()
+        for k in range(ticks):
+            rec = self.tick()
+            record_tick(traj, k, rec)
+            if progress is not None and (k + 1) % progress_every == 0:
+                progress(k + 1, ticks, rec)
+        wall = time.perf_counter() - start
+        return traj, self.summary(traj, wall, clock='offline')
+
+    def summary(self, traj: Trajectory, wall_time_s: float, clock: str) -> dict:
+        run = self.cfg.run
+        return compute_summary(
+            traj, mode=run.mode, scenario=run.scenario, clock=clock, gains=run.gains,
+            duration_s=run.duration_s, settle_s=run.settle_s,
+            stability_error_bound_rad=run.stability_error_bound_rad,
+            wall_time_s=wall_time_s, uses_observer=self.uses_observer)

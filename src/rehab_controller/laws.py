@@ -1,0 +1,175 @@
+"""The paper's three control laws, on numpy arrays, with dt passed as a float.
+
+Shared backstepping errors (14)-(15), for measured or estimated velocity v:
+
+    z1 = q - q_d,   alpha1 = -K1 z1 + q_d',   z2 = v - alpha1,
+    alpha1' = -K1 (v - q_d') + q_d''
+
+* ModelBasedLaw  (21): tau = -z1 - K2 z2 + J^T f + C(q, v) alpha1 + G(q) + M(q) alpha1'
+* StateFeedbackLaw (23)+(25): tau = -z1 - K2 z2 - robust + W^T S(Z),
+  W_i' = -Gamma_i (S(Z) z2_i + sigma_i W_i),  Z = [q, v, alpha1, alpha1']
+* OutputFeedbackLaw (42)+(43): the same with v = x2_hat and no robust term.
+
+Each law returns the unsaturated torque; torque limits and fault handling live in
+:mod:`rehab_controller.controller`.  The weight update is explicit Euler at the loop
+period: its fastest rate is Gamma*sigma = 0.2 1/s, far below 1/dt.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from rehab_msgs_py.config import ControllerParams, GainSet, RobotParams, RobustParams, Scenario
+from rehab_controller.rbf import RBFNetwork
+from rehab_controller.reference import ReferenceSample
+from rehab_plant.dynamics import TwoLinkArm
+
+__all__ = ['LawOutput', 'BacksteppingErrors', 'backstepping_errors', 'robust_term',
+           'ModelBasedLaw', 'StateFeedbackLaw', 'OutputFeedbackLaw', 'make_law']
+
+
+class BacksteppingErrors(NamedTuple):
+    z1: np.ndarray            # (2,) [rad]
+    alpha1: np.ndarray        # (2,) [rad/s]
+    z2: np.ndarray            # (2,) [rad/s]
+    alpha1_dot: np.ndarray    # (2,) [rad/s^2]
+
+
+class LawOutput(NamedTuple):
+    torque_nm: np.ndarray        # (2,) unsaturated
+    errors: BacksteppingErrors
+    nn_torque_nm: np.ndarray     # (2,) W^T S(Z); zeros for the model-based law
+    robust_torque_nm: np.ndarray  # (2,) the robust term as added to tau
+    weight_norm: np.ndarray      # (2,) ||W_i|| after this tick's update
+
+
+def backstepping_errors(k1: np.ndarray, position_rad: np.ndarray, velocity_radps: np.ndarray,
+                        ref: ReferenceSample) -> BacksteppingErrors:
+    """z1, alpha1, z2 and alpha1' of (14)-(16) for diagonal K1 = diag(k1)."""
+    z1 = position_rad - ref.position_rad
+    alpha1 = -k1 * z1 + ref.velocity_radps
+    z2 = velocity_radps - alpha1
+    alpha1_dot = -k1 * (velocity_radps - ref.velocity_radps) + ref.acceleration_radps2
+    return BacksteppingErrors(z1, alpha1, z2, alpha1_dot)
+
+
+def robust_term(params: RobustParams, jacobian: np.ndarray, z2: np.ndarray) -> np.ndarray:
+    """The term *subtracted* in (23): sgn(z2) (.) J^T f_bar, or a variant (2,) [N m].
+
+    ``term='paper'`` uses J^T f_bar as printed; ``'bounded'`` uses |J^T| f_bar, which
+    does bound z2^T J^T f when J^T has negative entries.  ``sign='boundary_layer'``
+    replaces sgn(z2) by sat(z2 / width) to reduce chattering.
+    """
+    if params.term == 'none':
+        return np.zeros(2)
+    jt = jacobian.T
+    gain = (np.abs(jt) if params.term == 'bounded' else jt) @ params.force_bound_n
+    if params.sign == 'boundary_layer':
+        switch = np.clip(z2 / params.boundary_layer_width, -1.0, 1.0)
+    else:
+        switch = np.sign(z2)
+    return switch * gain
+
+
+class ModelBasedLaw:
+    """Law (21) with the measured handle force and a model of the arm.
+
+    The paper calls (21) the law that "requires the fully-known system dynamics".
+    With ``mass_change`` given (time [s], link masses [kg]) the law switches to the
+    changed model at that time, i.e. it knows the plant exactly; without it, it keeps
+    the nominal Table 1 model (``controller.model_based_knows_mass_change``).
+    """
+
+    uses_force = True
+    uses_velocity_estimate = False
+
+    def __init__(self, gains: GainSet, nominal_robot: RobotParams,
+                 mass_change: tuple[float, np.ndarray] | None = None):
+        self.gains = gains
+        self.arm = TwoLinkArm(nominal_robot)
+        self._change = (None if mass_change is None else
+                        (mass_change[0], TwoLinkArm(nominal_robot.with_masses(mass_change[1]))))
+
+    def update(self, t_s: float, position_rad: np.ndarray, velocity_radps: np.ndarray,
+               ref: ReferenceSample, force_n: np.ndarray, dt_s: float) -> LawOutput:
+        e = backstepping_errors(self.gains.k1, position_rad, velocity_radps, ref)
+        arm = self.arm
+        if self._change is not None and t_s >= self._change[0] - 1e-12:
+            arm = self._change[1]
+        model = (arm.jacobian(position_rad).T @ force_n
+                 + arm.coriolis_matrix(position_rad, velocity_radps) @ e.alpha1
+                 + arm.gravity(position_rad)
+                 + arm.mass_matrix(position_rad) @ e.alpha1_dot)
+        torque = -e.z1 - self.gains.k2 * e.z2 + model
+        zero = np.zeros(2)
+        return LawOutput(torque, e, zero, zero.copy(), zero.copy())
+
+
+class _AdaptiveNNLaw:
+    """Shared body of (23)+(25) and (42)+(43)."""
+
+    uses_force = False
+    use_robust_term = True
+
+    def __init__(self, gains: GainSet, params: ControllerParams, link_length_m: np.ndarray):
+        self.gains = gains
+        self.params = params
+        nn = params.nn
+        self.network = RBFNetwork.corners(8, nn.center_magnitude, nn.eta_squared)
+        self.weights = np.zeros((self.network.size, 2))   # W_hat, column i for joint i
+        self.gamma = np.asarray(nn.gamma, dtype=float)
+        self.sigma = np.asarray(nn.sigma, dtype=float)
+        self.l1, self.l2 = float(link_length_m[0]), float(link_length_m[1])
+
+    def _jacobian(self, q: np.ndarray) -> np.ndarray:
+        # Kinematics only (link lengths), which the robust term (23) needs anyway.
+        s1, c1 = np.sin(q[0]), np.cos(q[0])
+        s12, c12 = np.sin(q[0] + q[1]), np.cos(q[0] + q[1])
+        return np.array([[-(self.l1 * s1 + self.l2 * s12), -self.l2 * s12],
+                         [self.l1 * c1 + self.l2 * c12, self.l2 * c12]])
+
+    def update(self, t_s: float, position_rad: np.ndarray, velocity_radps: np.ndarray,
+               ref: ReferenceSample, force_n: np.ndarray | None, dt_s: float) -> LawOutput:
+        e = backstepping_errors(self.gains.k1, position_rad, velocity_radps, ref)
+        z = np.concatenate((position_rad, velocity_radps, e.alpha1, e.alpha1_dot))
+        s = self.network.basis(z)
+        nn_torque = self.weights.T @ s
+        if self.use_robust_term:
+            robust = -robust_term(self.params.robust, self._jacobian(position_rad), e.z2)
+        else:
+            robust = np.zeros(2)
+        torque = -e.z1 - self.gains.k2 * e.z2 + robust + nn_torque
+        # (25)/(43): W_i' = -Gamma_i (S z2_i + sigma_i W_i), explicit Euler.
+        self.weights -= dt_s * self.gamma * (np.outer(s, e.z2) + self.sigma * self.weights)
+        return LawOutput(torque, e, nn_torque, robust, np.linalg.norm(self.weights, axis=0))
+
+
+class StateFeedbackLaw(_AdaptiveNNLaw):
+    """(23) + (25): measured velocity, robust term against the user force."""
+
+    uses_velocity_estimate = False
+
+
+class OutputFeedbackLaw(_AdaptiveNNLaw):
+    """(42) + (43): velocity from the high-gain observer, no robust term."""
+
+    uses_velocity_estimate = True
+    use_robust_term = False
+
+
+def make_law(mode: str, gains: GainSet, params: ControllerParams, robot: RobotParams,
+             scenario: Scenario | None = None):
+    """The law for ``mode``; ``robot`` is the nominal model (used by model_based only)."""
+    if mode == 'model_based':
+        change = None
+        if scenario is not None and scenario.has_mass_change and \
+                params.model_based_knows_mass_change:
+            change = (scenario.mass_change_time_s, scenario.mass_change_link_mass_kg)
+        return ModelBasedLaw(gains, robot, change)
+    if mode == 'state_feedback':
+        return StateFeedbackLaw(gains, params, robot.link_length_m)
+    if mode == 'output_feedback':
+        return OutputFeedbackLaw(gains, params, robot.link_length_m)
+    raise ValueError(f'mode: expected model_based, state_feedback or output_feedback, '
+                     f'got {mode!r}')

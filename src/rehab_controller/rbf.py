@@ -1,0 +1,42 @@
+"""Gaussian RBF network (1), (4): f_i(Z) ~ W_i^T S(Z)."""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+__all__ = ['RBFNetwork', 'hypercube_corners']
+
+
+def hypercube_corners(dimension: int, magnitude: float) -> np.ndarray:
+    """The 2^dimension corners of {-magnitude, magnitude}^dimension, (2^d, d).
+
+    This is our reading of the paper's "256 nodes with centers in [-1, 1]^8":
+    2^8 = 256, one centre per corner.  Row order is itertools.product order.
+    """
+    return np.array(list(itertools.product((-magnitude, magnitude), repeat=dimension)))
+
+
+class RBFNetwork:
+    """S(Z)_k = exp(-||Z - mu_k||^2 / eta^2), shared by every output i.
+
+    Z = [x1, x2, alpha1, alpha1'] is (8,) for the 2-joint arm; S is (256,).
+    """
+
+    def __init__(self, centers: np.ndarray, eta_squared: float):
+        self.centers = np.asarray(centers, dtype=float)
+        self.eta_squared = float(eta_squared)
+
+    @classmethod
+    def corners(cls, dimension: int = 8, magnitude: float = 1.0,
+                eta_squared: float = 1.0) -> RBFNetwork:
+        return cls(hypercube_corners(dimension, magnitude), eta_squared)
+
+    @property
+    def size(self) -> int:
+        return self.centers.shape[0]
+
+    def basis(self, z: np.ndarray) -> np.ndarray:
+        """S(Z), (l,), every entry in (0, 1]."""
+        diff = self.centers - z
+        return np.exp(-np.einsum('ij,ij->i', diff, diff) / self.eta_squared)

@@ -1,0 +1,128 @@
+"""The run summary: one definition shared by simulate.py, bringup.py and analyze.py.
+
+Keys (kept stable on purpose; the graph and the bag analysis emit the same ones):
+mode, scenario, clock, gains, duration_s, ticks, settle_s, rms_error_rad[2],
+max_abs_error_rad[2] (t >= settle_s), torque_min_nm[2], torque_max_nm[2] (t >= 1 s),
+saturated_ticks, weight_norm_final[2], velocity_estimate_rms_error[2] (t >= 1 s, None
+without the observer), stable, wall_time_s, real_time_factor.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+__all__ = ['Trajectory', 'compute_summary', 'TORQUE_WINDOW_START_S', 'format_summary_table']
+
+TORQUE_WINDOW_START_S = 1.0   # torque range and estimate error skip the first transient
+
+
+@dataclass
+class Trajectory:
+    """Per-tick log of a run; row k belongs to t_k = k dt.  Shapes (N,) or (N, 2)."""
+
+    t_s: np.ndarray
+    position_rad: np.ndarray           # true joint position
+    velocity_radps: np.ndarray         # true joint velocity
+    reference_rad: np.ndarray
+    reference_velocity_radps: np.ndarray
+    velocity_estimate_radps: np.ndarray  # observer output; NaN rows without observer
+    torque_nm: np.ndarray              # command computed at t_k (after the limit)
+    saturated: np.ndarray              # (N,) bool
+    weight_norm: np.ndarray            # ||W_i|| after tick k; zeros for model-based
+    nn_torque_nm: np.ndarray           # W^T S(Z) at t_k; zeros for model-based
+    z2_radps: np.ndarray               # z2 as the controller saw it (z2_hat in OF)
+    force_n: np.ndarray                # user force acting over [t_k, t_k+1)
+
+    @classmethod
+    def empty(cls, ticks: int) -> Trajectory:
+        values = {}
+        for f in fields(cls):
+            if f.name == 't_s':
+                values[f.name] = np.full(ticks, np.nan)
+            elif f.name == 'saturated':
+                values[f.name] = np.zeros(ticks, dtype=bool)
+            else:
+                values[f.name] = np.full((ticks, 2), np.nan)
+        return cls(**values)
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, data) -> Trajectory:
+        return cls(**{f.name: np.asarray(data[f.name]) for f in fields(cls)})
+
+    def save(self, path) -> None:
+        np.savez_compressed(path, **self.as_dict())
+
+    @classmethod
+    def load(cls, path) -> Trajectory:
+        with np.load(path) as data:
+            return cls.from_dict(data)
+
+
+def _list(values: np.ndarray) -> list[float]:
+    return [float(v) for v in values]
+
+
+def compute_summary(traj: Trajectory, *, mode: str, scenario: str, clock: str, gains: str,
+                    duration_s: float, settle_s: float, stability_error_bound_rad: float,
+                    wall_time_s: float, uses_observer: bool) -> dict[str, Any]:
+    """Metrics of one run, as plain JSON-ready values."""
+    t = traj.t_s
+    error = traj.position_rad - traj.reference_rad
+    settled = t >= settle_s - 1e-9
+    after_transient = t >= TORQUE_WINDOW_START_S - 1e-9
+    all_finite = bool(np.all(np.isfinite(traj.position_rad)) and np.all(np.isfinite(traj.torque_nm)))
+    e = error[settled]
+    rms = np.sqrt(np.mean(e ** 2, axis=0)) if len(e) else np.full(2, np.nan)
+    max_abs = np.max(np.abs(e), axis=0) if len(e) else np.full(2, np.nan)
+    tau = traj.torque_nm[after_transient]
+    if uses_observer:
+        est = traj.velocity_estimate_radps[after_transient] - traj.velocity_radps[after_transient]
+        vel_rms: list[float] | None = _list(np.sqrt(np.mean(est ** 2, axis=0)))
+    else:
+        vel_rms = None
+    # Stable: finite, error within the bound after settling, and the torque limit not
+    # hit after the initial transient (a loop that only stays small because the motor
+    # saturates, bang-bang, is an unstable loop held by the limit).
+    saturated_late = int(np.sum(traj.saturated[after_transient]))
+    stable = bool(all_finite and np.all(np.isfinite(max_abs))
+                  and np.all(max_abs < stability_error_bound_rad) and saturated_late == 0)
+    simulated_s = len(t) * (t[1] - t[0]) if len(t) > 1 else 0.0
+    return {
+        'mode': mode, 'scenario': scenario, 'clock': clock, 'gains': gains,
+        'duration_s': float(duration_s), 'ticks': int(len(t)), 'settle_s': float(settle_s),
+        'rms_error_rad': _list(rms), 'max_abs_error_rad': _list(max_abs),
+        'torque_min_nm': _list(np.min(tau, axis=0)), 'torque_max_nm': _list(np.max(tau, axis=0)),
+        'saturated_ticks': int(np.sum(traj.saturated)),
+        'weight_norm_final': _list(traj.weight_norm[-1]),
+        'velocity_estimate_rms_error': vel_rms,
+        'stable': stable,
+        'wall_time_s': float(wall_time_s),
+        'real_time_factor': float(simulated_s / wall_time_s) if wall_time_s > 0 else math.inf,
+    }
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, list):
+        return '[' + ', '.join(_fmt(v) for v in value) + ']'
+    if isinstance(value, float):
+        return f'{value:.4g}'
+    return str(value)
+
+
+def format_summary_table(summary: dict[str, Any]) -> str:
+    """A readable two-column table of a summary (nested dicts are flattened)."""
+    rows = []
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            for sub, v in value.items():
+                rows.append((f'{key}.{sub}', _fmt(v)))
+        else:
+            rows.append((key, _fmt(value)))
+    width = max(len(k) for k, _ in rows)
+    return '\n'.join(f'  {k:<{width}}  {v}' for k, v in rows)

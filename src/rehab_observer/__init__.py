@@ -1,0 +1,1 @@
+"""High-gain velocity observer (40)-(41) and its node."""

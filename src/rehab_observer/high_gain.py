@@ -1,0 +1,109 @@
+"""High-gain observer (40)-(41), one per joint, discretized so it is stable at 1 kHz.
+
+Per joint i, with state pi = [pi_1, pi_2] and the measured position x1:
+
+    eps pi_1' = pi_2
+    eps pi_2' = -lambda1_i pi_2 - pi_1 + x1        x2_hat = pi_2 / eps      (51)
+
+i.e. pi' = A pi + B x1 with A = [[0, 1/eps], [-1/eps, -lambda1/eps]], B = [0, 1/eps].
+With eps = 1e-3 and lambda1 = 4 the poles are -268 and -3732 rad/s, so forward Euler
+at h = 1 ms has |1 + h lambda| = 2.73 and diverges.  The observer is linear in x1,
+so we discretize it exactly with a matrix exponential.  What remains a choice is
+how the samples are assumed to move between sampling instants:
+
+* ``zoh_newest`` (default): x1 is taken to equal the newest sample over the interval
+  that ends at it, pi_k = Phi pi_{k-1} + Gamma1 x1_k.  The estimate at t_k then uses
+  x1_k itself, which is what a controller does when it updates its observer on
+  arrival of each sample.  This is the only variant under which the paper's
+  output-feedback gains are stable in a 1 kHz loop (README, "Observer").
+* ``zoh_previous``: the classic causal hold, x1 = x1_{k-1} on [t_{k-1}, t_k):
+  pi_k = Phi pi_{k-1} + Gamma1 x1_{k-1} (one sample older).
+* ``foh``: x1 linear between samples:
+  pi_k = Phi pi_{k-1} + Gamma1 x1_{k-1} + Gamma2 (x1_k - x1_{k-1}).
+* ``euler``: pi_k = (I + h A) pi_{k-1} + h B x1_{k-1}; unstable, kept to show it.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm
+
+from rehab_msgs_py.config import ObserverParams
+
+__all__ = ['DISCRETIZATIONS', 'HighGainObserver', 'observer_matrices', 'discretize']
+
+DISCRETIZATIONS = ('zoh_newest', 'zoh_previous', 'foh', 'euler')
+
+
+def observer_matrices(epsilon: float, lambda1: float) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous A (2, 2) [1/s] and B (2,) [1/s] of one joint's observer."""
+    a = np.array([[0.0, 1.0 / epsilon], [-1.0 / epsilon, -lambda1 / epsilon]])
+    b = np.array([0.0, 1.0 / epsilon])
+    return a, b
+
+
+def discretize(a: np.ndarray, b: np.ndarray, dt_s: float, method: str
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return (Phi (2, 2), Gamma1 (2,), Gamma2 (2,)) for the chosen method."""
+    if method == 'euler':
+        return np.eye(2) + dt_s * a, dt_s * b, np.zeros(2)
+    # Van Loan: expm of [[A, B, 0], [0, 0, 1/h], [0, 0, 0]] * h gives Phi, the
+    # integral of e^{A s} B (Gamma1) and the ramp response (Gamma2) in one go.
+    block = np.zeros((4, 4))
+    block[:2, :2] = a * dt_s
+    block[:2, 2] = b * dt_s
+    block[2, 3] = 1.0
+    e = expm(block)
+    phi, gamma1, gamma2 = e[:2, :2], e[:2, 2], e[:2, 3]
+    if method in ('zoh_newest', 'zoh_previous'):
+        return phi, gamma1, np.zeros(2)
+    if method == 'foh':
+        return phi, gamma1, gamma2
+    raise ValueError(f'discretization: expected one of {DISCRETIZATIONS}, got {method!r}')
+
+
+class HighGainObserver:
+    """Both joints' observers.  Call :meth:`update` once per sample, in order."""
+
+    def __init__(self, params: ObserverParams, dt_s: float):
+        self.params = params
+        self.epsilon = params.epsilon
+        self.dt_s = dt_s
+        self._hold_newest = params.discretization == 'zoh_newest'
+        self._phi, self._gamma1, self._gamma2 = [], [], []
+        for lam in params.lambda1:
+            a, b = observer_matrices(params.epsilon, float(lam))
+            phi, g1, g2 = discretize(a, b, dt_s, params.discretization)
+            self._phi.append(phi)
+            self._gamma1.append(g1)
+            self._gamma2.append(g2)
+        self.reset()
+
+    def reset(self) -> None:
+        """pi_1 = pi_2 = 0 (the paper's initial condition)."""
+        self.pi = np.zeros((2, 2))      # pi[joint] = [pi_1, pi_2]
+        self._previous_position: np.ndarray | None = None
+
+    @property
+    def velocity_radps(self) -> np.ndarray:
+        """x2_hat = pi_2 / eps, (2,) [rad/s]."""
+        return self.pi[:, 1] / self.epsilon
+
+    @property
+    def position_rad(self) -> np.ndarray:
+        """pi_1, the observer's filtered position, (2,) [rad]."""
+        return self.pi[:, 0].copy()
+
+    def update(self, position_rad: np.ndarray) -> np.ndarray:
+        """Take the sample x1_k (2,) [rad] and return x2_hat at t_k (2,) [rad/s].
+
+        The first sample only initialises the input history: at t_0 the state is
+        still the initial condition.
+        """
+        previous = self._previous_position
+        if previous is not None:
+            held = position_rad if self._hold_newest else previous
+            for j in range(2):
+                self.pi[j] = (self._phi[j] @ self.pi[j] + self._gamma1[j] * held[j]
+                              + self._gamma2[j] * (position_rad[j] - previous[j]))
+        self._previous_position = np.array(position_rad, dtype=float)
+        return self.velocity_radps

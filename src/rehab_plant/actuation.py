@@ -1,0 +1,38 @@
+"""Sensor-to-torque latency: which torque acts during which part of a tick."""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+__all__ = ['ActuationDelay']
+
+
+class ActuationDelay:
+    """Delays each commanded torque by ``latency_s`` (0 = applied at once).
+
+    The torque computed from the sample at t_k takes effect at t_k + latency; the
+    previous torque acts until then, and zero acts before the first command.  With
+    latency = m dt + r (0 <= r < dt) the tick [t_k, t_k+1) therefore sees
+    tau_{k-m-1} for r seconds and then tau_{k-m} for dt - r seconds.
+    """
+
+    def __init__(self, latency_s: float, dt_s: float):
+        if latency_s < 0.0 or not math.isfinite(latency_s):
+            raise ValueError(f'latency_s: expected a finite number >= 0, got {latency_s}')
+        self.dt_s = dt_s
+        self.whole_ticks = int(math.floor(latency_s / dt_s + 1e-9))
+        remainder = latency_s - self.whole_ticks * dt_s
+        self.remainder_s = remainder if remainder > 1e-12 else 0.0
+        self._history: deque[np.ndarray] = deque(
+            [np.zeros(2)] * (self.whole_ticks + 1), maxlen=self.whole_ticks + 2)
+
+    def segments(self, torque_nm: np.ndarray) -> list[tuple[float, np.ndarray]]:
+        """Push tau_k and return the (duration_s, torque (2,)) pieces of tick k."""
+        self._history.append(np.asarray(torque_nm, dtype=float))
+        newest_applied = self._history[-1 - self.whole_ticks]
+        if self.remainder_s == 0.0:
+            return [(self.dt_s, newest_applied)]
+        previous = self._history[-2 - self.whole_ticks]
+        return [(self.remainder_s, previous), (self.dt_s - self.remainder_s, newest_applied)]

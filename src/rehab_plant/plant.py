@@ -1,0 +1,95 @@
+"""The simulated robot: integrates (10) tick by tick and produces measurements."""
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from rehab_msgs_py.config import PlantParams, RobotParams, Scenario
+from rehab_plant.dynamics import TwoLinkArm
+from rehab_plant.user_force import UserForce
+
+__all__ = ['Measurement', 'SimulatedPlant']
+
+
+class Measurement(NamedTuple):
+    """What the robot's sensors report at the start of tick k."""
+
+    tick: int
+    t_s: float
+    position_rad: np.ndarray      # (2,), with measurement noise if configured
+    velocity_radps: np.ndarray    # (2,), exact; only published with a velocity sensor
+    force_n: np.ndarray           # (2,), the handle force acting over [t_k, t_k+1)
+
+
+class SimulatedPlant:
+    """True state of the arm plus its sensors.
+
+    Integration: the torque pieces of a tick (see ActuationDelay) and the user force
+    are held constant (zero-order hold), and each piece is integrated with classic
+    RK4.  The open-loop arm is not stiff (its fastest mode is about 10 rad/s, so
+    h*lambda ~ 0.01 at 1 ms) and RK4's local error is O(h^5) ~ 1e-15 there;
+    tests/test_plant.py checks the step against a 10x finer integration.
+    """
+
+    def __init__(self, robot: RobotParams, params: PlantParams, scenario: Scenario,
+                 dt_s: float):
+        self.params = params
+        self.scenario = scenario
+        self.dt_s = dt_s
+        self.substeps = params.integrator_substeps
+        self._arm_nominal = TwoLinkArm(robot)
+        self._arm_changed = (TwoLinkArm(robot.with_masses(scenario.mass_change_link_mass_kg))
+                             if scenario.has_mass_change else self._arm_nominal)
+        force_rng, position_rng = (np.random.default_rng(s)
+                                   for s in np.random.SeedSequence(params.seed).spawn(2))
+        self._force = UserForce(params.user_force, force_rng)
+        self._position_rng = position_rng
+        q0, dq0 = params.initial_position_rad, params.initial_velocity_radps
+        self._state = (float(q0[0]), float(q0[1]), float(dq0[0]), float(dq0[1]))
+        self.tick = 0
+        self._force_now: np.ndarray | None = None
+
+    @property
+    def t_s(self) -> float:
+        return self.tick * self.dt_s
+
+    @property
+    def position_rad(self) -> np.ndarray:
+        return np.array(self._state[:2])
+
+    @property
+    def velocity_radps(self) -> np.ndarray:
+        return np.array(self._state[2:])
+
+    def arm(self, t_s: float) -> TwoLinkArm:
+        """The dynamics in force at time ``t_s`` (changes at mass_change_time_s)."""
+        if self.scenario.has_mass_change and t_s >= self.scenario.mass_change_time_s - 1e-12:
+            return self._arm_changed
+        return self._arm_nominal
+
+    def sample(self) -> Measurement:
+        """Read the sensors at t_k.  Call once per tick, before :meth:`step`."""
+        self._force_now = self._force.sample(self.t_s)
+        position = self.position_rad
+        if self.params.position_noise_std_rad > 0.0:
+            position = position + self._position_rng.normal(
+                0.0, self.params.position_noise_std_rad, size=2)
+        return Measurement(self.tick, self.t_s, position, self.velocity_radps,
+                           self._force_now.copy())
+
+    def step(self, torque_pieces: Sequence[tuple[float, np.ndarray]]) -> None:
+        """Advance from t_k to t_k+1 under the given (duration_s, torque (2,)) pieces."""
+        if self._force_now is None:
+            raise RuntimeError('SimulatedPlant.step() called without sample() first')
+        arm = self.arm(self.t_s)
+        f1, f2 = float(self._force_now[0]), float(self._force_now[1])
+        state = self._state
+        for duration_s, torque in torque_pieces:
+            h = duration_s / self.substeps
+            tau1, tau2 = float(torque[0]), float(torque[1])
+            for _ in range(self.substeps):
+                state = arm.rk4_step(state, h, tau1, tau2, f1, f2)
+        self._state = state
+        self.tick += 1
+        self._force_now = None
