@@ -86,8 +86,10 @@ controller:
         state_feedback:  {k1: [50.0, 50.0],  k2: [30.0, 30.0]}
         output_feedback: {k1: [200.0, 80.0], k2: [60.0, 20.0]}
       deployment:
-        # Tuned for a 1 kHz loop with up to 1 ms sensor-to-torque latency; see the
-        # latency margins in README.md (scripts/latency_sweep.py).
+        # Tuned for a 1 kHz loop with up to 1 ms sensor-to-torque latency (and the
+        # 1-tick actuation delay of a real ros2_control loop).  Largest stable latency
+        # (scripts/latency_sweep.py, circle, 10 s): model_based 3.0 ms, state_feedback
+        # 2.6 ms, output_feedback 3.1 ms; the paper's gains: 3.0, 0.56 and < 0.06 ms.
         model_based:     {k1: [10.0, 10.0],  k2: [8.0, 8.0]}
-        state_feedback:  {k1: [50.0, 50.0],  k2: [30.0, 30.0]}
-        output_feedback: {k1: [200.0, 80.0], k2: [60.0, 20.0]}
+        state_feedback:  {k1: [50.0, 50.0],  k2: [15.0, 8.0]}
+        output_feedback: {k1: [100.0, 50.0], k2: [15.0, 4.0]}

@@ -112,8 +112,8 @@ class ClosedLoop:
 
     def tick(self) -> TickRecord:
         cfg = self.cfg
-        true_q, true_dq = self.plant.position_rad, self.plant.velocity_radps
         m = self.plant.sample()                                           # 1. sample
+        true_q, true_dq = self.plant.position_rad, m.velocity_radps
         t_s = tick_time_s(m.tick, cfg.dt_s)
         ref = self.reference.sample(t_s)
         velocity = observe(self.observer, m)                              # 2. observe

@@ -1,6 +1,7 @@
 """A control law plus what a real controller adds: torque limits and fault handling."""
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -9,6 +10,11 @@ from rehab_controller.laws import LawOutput
 from rehab_controller.reference import ReferenceSample
 
 __all__ = ['ControlResult', 'Controller']
+
+
+def _finite(values: np.ndarray) -> bool:
+    # Cheaper than np.all(np.isfinite()) for the (2,) vectors of every tick.
+    return math.isfinite(values[0]) and math.isfinite(values[1])
 
 
 class ControlResult(NamedTuple):
@@ -29,24 +35,22 @@ class Controller:
     def __init__(self, law, torque_limit_nm: np.ndarray):
         self.law = law
         self.torque_limit_nm = np.asarray(torque_limit_nm, dtype=float)
+        self._limit1, self._limit2 = (float(v) for v in self.torque_limit_nm)
         self.saturated_ticks = 0
         self.faulted_ticks = 0
 
     def step(self, t_s: float, position_rad: np.ndarray, velocity_radps: np.ndarray,
              ref: ReferenceSample, force_n: np.ndarray | None, dt_s: float) -> ControlResult:
-        inputs_finite = (np.all(np.isfinite(position_rad)) and np.all(np.isfinite(velocity_radps))
-                         and (force_n is None or np.all(np.isfinite(force_n))))
-        if not inputs_finite:
+        if not (_finite(position_rad) and _finite(velocity_radps)
+                and (force_n is None or _finite(force_n))):
             return self._fault('non-finite input')
-        weights = getattr(self.law, 'weights', None)
-        saved = None if weights is None else weights.copy()
         out = self.law.update(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
-        if not np.all(np.isfinite(out.torque_nm)):
-            if saved is not None:
-                self.law.weights[...] = saved
-            return self._fault('non-finite torque')
-        torque = np.clip(out.torque_nm, -self.torque_limit_nm, self.torque_limit_nm)
-        saturated = bool(np.any(torque != out.torque_nm))
+        if not _finite(out.torque_nm):
+            return self._fault('non-finite torque')   # the law skipped its adaptation
+        raw1, raw2 = float(out.torque_nm[0]), float(out.torque_nm[1])
+        torque = np.array((min(max(raw1, -self._limit1), self._limit1),
+                           min(max(raw2, -self._limit2), self._limit2)))
+        saturated = torque[0] != raw1 or torque[1] != raw2
         self.saturated_ticks += saturated
         return ControlResult(torque, saturated, out, None)
 

@@ -16,6 +16,7 @@ period: its fastest rate is Gamma*sigma = 0.2 1/s, far below 1/dt.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -47,11 +48,18 @@ class LawOutput(NamedTuple):
 def backstepping_errors(k1: np.ndarray, position_rad: np.ndarray, velocity_radps: np.ndarray,
                         ref: ReferenceSample) -> BacksteppingErrors:
     """z1, alpha1, z2 and alpha1' of (14)-(16) for diagonal K1 = diag(k1)."""
-    z1 = position_rad - ref.position_rad
-    alpha1 = -k1 * z1 + ref.velocity_radps
-    z2 = velocity_radps - alpha1
-    alpha1_dot = -k1 * (velocity_radps - ref.velocity_radps) + ref.acceleration_radps2
-    return BacksteppingErrors(z1, alpha1, z2, alpha1_dot)
+    # Written per joint on floats: it runs every tick and numpy's per-call cost on
+    # (2,) arrays is larger than the arithmetic.
+    out = []
+    for j in range(2):
+        k, q, v = float(k1[j]), float(position_rad[j]), float(velocity_radps[j])
+        qd, vd = float(ref.position_rad[j]), float(ref.velocity_radps[j])
+        z1 = q - qd
+        alpha1 = -k * z1 + vd
+        out.append((z1, alpha1, v - alpha1, -k * (v - vd) + float(ref.acceleration_radps2[j])))
+    (a, b, c, d), (e, f, g, h) = out
+    return BacksteppingErrors(np.array((a, e)), np.array((b, f)), np.array((c, g)),
+                              np.array((d, h)))
 
 
 def robust_term(params: RobustParams, jacobian: np.ndarray, z2: np.ndarray) -> np.ndarray:
@@ -117,10 +125,18 @@ class _AdaptiveNNLaw:
         self.params = params
         nn = params.nn
         self.network = RBFNetwork.corners(8, nn.center_magnitude, nn.eta_squared)
-        self.weights = np.zeros((self.network.size, 2))   # W_hat, column i for joint i
+        # W_hat stored as (2, l): row i is W_i, contiguous for the per-joint products.
+        self.weight_rows = np.zeros((2, self.network.size))
+        self._scratch = np.empty(self.network.size)
         self.gamma = np.asarray(nn.gamma, dtype=float)
         self.sigma = np.asarray(nn.sigma, dtype=float)
         self.l1, self.l2 = float(link_length_m[0]), float(link_length_m[1])
+        self._dt_s = None
+
+    @property
+    def weights(self) -> np.ndarray:
+        """W_hat as in the paper, (l, 2): column i is W_i (a view)."""
+        return self.weight_rows.T
 
     def _jacobian(self, q: np.ndarray) -> np.ndarray:
         # Kinematics only (link lengths), which the robust term (23) needs anyway.
@@ -131,18 +147,30 @@ class _AdaptiveNNLaw:
 
     def update(self, t_s: float, position_rad: np.ndarray, velocity_radps: np.ndarray,
                ref: ReferenceSample, force_n: np.ndarray | None, dt_s: float) -> LawOutput:
+        if dt_s != self._dt_s:
+            self._dt_s = dt_s
+            self._rate = dt_s * self.gamma                     # (2,) dt Gamma_i
+            self._decay = 1.0 - dt_s * self.gamma * self.sigma  # (2,) 1 - dt Gamma_i sigma_i
         e = backstepping_errors(self.gains.k1, position_rad, velocity_radps, ref)
         z = np.concatenate((position_rad, velocity_radps, e.alpha1, e.alpha1_dot))
         s = self.network.basis(z)
-        nn_torque = self.weights.T @ s
+        w = self.weight_rows
+        nn_torque = w @ s
         if self.use_robust_term:
             robust = -robust_term(self.params.robust, self._jacobian(position_rad), e.z2)
         else:
             robust = np.zeros(2)
         torque = -e.z1 - self.gains.k2 * e.z2 + robust + nn_torque
-        # (25)/(43): W_i' = -Gamma_i (S z2_i + sigma_i W_i), explicit Euler.
-        self.weights -= dt_s * self.gamma * (np.outer(s, e.z2) + self.sigma * self.weights)
-        return LawOutput(torque, e, nn_torque, robust, np.linalg.norm(self.weights, axis=0))
+        if np.isfinite(torque[0]) and np.isfinite(torque[1]):
+            # (25)/(43): W_i' = -Gamma_i (S z2_i + sigma_i W_i), explicit Euler; skipped
+            # on a non-finite tick so one bad sample cannot poison the weights.
+            for i in range(2):
+                row = w[i]
+                row *= self._decay[i]
+                np.multiply(s, self._rate[i] * e.z2[i], out=self._scratch)
+                row -= self._scratch
+        norms = np.array((math.sqrt(w[0] @ w[0]), math.sqrt(w[1] @ w[1])))
+        return LawOutput(torque, e, nn_torque, robust, norms)
 
 
 class StateFeedbackLaw(_AdaptiveNNLaw):

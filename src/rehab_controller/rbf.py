@@ -26,6 +26,10 @@ class RBFNetwork:
     def __init__(self, centers: np.ndarray, eta_squared: float):
         self.centers = np.asarray(centers, dtype=float)
         self.eta_squared = float(eta_squared)
+        # ||Z - mu||^2 = ||Z||^2 - 2 mu.Z + ||mu||^2: one mat-vec instead of a
+        # (l, q) difference array; the exponent's rounding error is ~1e-15.
+        self._center_sq = np.einsum('ij,ij->i', self.centers, self.centers)
+        self._twice_centers = 2.0 * self.centers
 
     @classmethod
     def corners(cls, dimension: int = 8, magnitude: float = 1.0,
@@ -38,5 +42,7 @@ class RBFNetwork:
 
     def basis(self, z: np.ndarray) -> np.ndarray:
         """S(Z), (l,), every entry in (0, 1]."""
-        diff = self.centers - z
-        return np.exp(-np.einsum('ij,ij->i', diff, diff) / self.eta_squared)
+        exponent = self._twice_centers @ z
+        exponent -= self._center_sq + float(z @ z)
+        exponent /= self.eta_squared
+        return np.exp(exponent, out=exponent)

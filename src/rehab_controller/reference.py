@@ -22,6 +22,10 @@ class Reference:
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
+        # Plain floats: this runs every tick and numpy's per-call cost dominates.
+        self._amplitude = tuple(float(v) for v in scenario.amplitude_rad)
+        self._phase = tuple(float(v) for v in scenario.phase_rad)
+        self._offset = tuple(float(v) for v in scenario.offset_rad)
 
     def sample(self, t_s: float) -> ReferenceSample:
         s = self.scenario
@@ -29,11 +33,12 @@ class Reference:
             zero = np.zeros(2)
             return ReferenceSample(np.array(s.offset_rad, dtype=float), zero, zero.copy())
         w = s.frequency_radps
-        angle = w * t_s + s.phase_rad
-        sin, cos = np.sin(angle), np.cos(angle)
-        return ReferenceSample(s.offset_rad + s.amplitude_rad * sin,
-                               s.amplitude_rad * w * cos,
-                               -s.amplitude_rad * w * w * sin)
+        (a1, a2), (p1, p2), (o1, o2) = self._amplitude, self._phase, self._offset
+        s1, c1 = math.sin(w * t_s + p1), math.cos(w * t_s + p1)
+        s2, c2 = math.sin(w * t_s + p2), math.cos(w * t_s + p2)
+        return ReferenceSample(np.array((o1 + a1 * s1, o2 + a2 * s2)),
+                               np.array((a1 * w * c1, a2 * w * c2)),
+                               np.array((-a1 * w * w * s1, -a2 * w * w * s2)))
 
     def period_s(self) -> float:
         w = self.scenario.frequency_radps

@@ -76,6 +76,9 @@ class HighGainObserver:
             self._phi.append(phi)
             self._gamma1.append(g1)
             self._gamma2.append(g2)
+        self._phi_f = [tuple(map(tuple, p.tolist())) for p in self._phi]
+        self._gamma1_f = [tuple(g.tolist()) for g in self._gamma1]
+        self._gamma2_f = [tuple(g.tolist()) for g in self._gamma2]
         self.reset()
 
     def reset(self) -> None:
@@ -102,8 +105,15 @@ class HighGainObserver:
         previous = self._previous_position
         if previous is not None:
             held = position_rad if self._hold_newest else previous
+            pi = self.pi
             for j in range(2):
-                self.pi[j] = (self._phi[j] @ self.pi[j] + self._gamma1[j] * held[j]
-                              + self._gamma2[j] * (position_rad[j] - previous[j]))
+                # Written out on floats: two 2x2 products per tick, numpy is slower here.
+                (p11, p12), (p21, p22) = self._phi_f[j]
+                g11, g12 = self._gamma1_f[j]
+                g21, g22 = self._gamma2_f[j]
+                a, b = float(pi[j, 0]), float(pi[j, 1])
+                u, du = float(held[j]), float(position_rad[j] - previous[j])
+                pi[j, 0] = p11 * a + p12 * b + g11 * u + g21 * du
+                pi[j, 1] = p21 * a + p22 * b + g12 * u + g22 * du
         self._previous_position = np.array(position_rad, dtype=float)
         return self.velocity_radps

@@ -71,11 +71,11 @@ class SimulatedPlant:
     def sample(self) -> Measurement:
         """Read the sensors at t_k.  Call once per tick, before :meth:`step`."""
         self._force_now = self._force.sample(self.t_s)
-        position = self.position_rad
+        position = np.array(self._state[:2])
         if self.params.position_noise_std_rad > 0.0:
             position = position + self._position_rng.normal(
                 0.0, self.params.position_noise_std_rad, size=2)
-        return Measurement(self.tick, self.t_s, position, self.velocity_radps,
+        return Measurement(self.tick, self.t_s, position, np.array(self._state[2:]),
                            self._force_now.copy())
 
     def step(self, torque_pieces: Sequence[tuple[float, np.ndarray]]) -> None:
