@@ -13,15 +13,16 @@ as float64 message fields, so a lockstep run reproduces this loop bit for bit.
 from __future__ import annotations
 
 import time
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
-from rehab_msgs_py.config import StackConfig
-from rehab_msgs_py.summary import Trajectory, compute_summary
-from rehab_controller.controller import ControlResult, Controller
+from rehab_controller.controller import Controller, ControlResult
 from rehab_controller.laws import make_law
 from rehab_controller.reference import Reference, ReferenceSample
+from rehab_msgs_py.config import StackConfig
+from rehab_msgs_py.summary import Trajectory, compute_summary
 from rehab_observer.high_gain import HighGainObserver
 from rehab_plant.actuation import ActuationDelay
 from rehab_plant.plant import Measurement, SimulatedPlant

@@ -50,7 +50,7 @@ class Controller:
         raw1, raw2 = float(out.torque_nm[0]), float(out.torque_nm[1])
         torque = np.array((min(max(raw1, -self._limit1), self._limit1),
                            min(max(raw2, -self._limit2), self._limit2)))
-        saturated = torque[0] != raw1 or torque[1] != raw2
+        saturated = bool(torque[0] != raw1 or torque[1] != raw2)   # not np.bool_
         self.saturated_ticks += saturated
         return ControlResult(torque, saturated, out, None)
 

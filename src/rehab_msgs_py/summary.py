@@ -76,7 +76,8 @@ def compute_summary(traj: Trajectory, *, mode: str, scenario: str, clock: str, g
     error = traj.position_rad - traj.reference_rad
     settled = t >= settle_s - 1e-9
     after_transient = t >= TORQUE_WINDOW_START_S - 1e-9
-    all_finite = bool(np.all(np.isfinite(traj.position_rad)) and np.all(np.isfinite(traj.torque_nm)))
+    all_finite = bool(np.all(np.isfinite(traj.position_rad))
+                      and np.all(np.isfinite(traj.torque_nm)))
     e = error[settled]
     rms = np.sqrt(np.mean(e ** 2, axis=0)) if len(e) else np.full(2, np.nan)
     max_abs = np.max(np.abs(e), axis=0) if len(e) else np.full(2, np.nan)

@@ -1,7 +1,8 @@
 """The simulated robot: integrates (10) tick by tick and produces measurements."""
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 

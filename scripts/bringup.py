@@ -1,0 +1,260 @@
+#!/usr/bin/env python3
+"""Start the rehab node graph (plant, reference, observer, controller) as processes.
+
+    .venv/bin/python scripts/bringup.py --mode output_feedback            # sim lockstep
+    .venv/bin/python scripts/bringup.py --mode output_feedback --clock wall --duration 60
+
+The ROS 2 `launch` tool is not available from PyPI, so this script does its job:
+validate the parameters, start each node with `--ros-args --params-file`, keep
+discovery on localhost in its own domain, show progress, stop everything cleanly
+(end of run, Ctrl-C, SIGTERM or a dead node) and print the same summary as
+scripts/simulate.py, plus timing.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from rehab_msgs_py.cli import add_run_arguments, fail, run_overrides, write_summary_json
+from rehab_msgs_py.config import (
+    DEFAULT_CONFIG_FILES,
+    build_config,
+    dump_tree,
+    load_tree,
+    merge_trees,
+)
+from rehab_msgs_py.errors import ConfigError
+from rehab_msgs_py.graph_log import assemble_trajectory, load_node_log
+from rehab_msgs_py.summary import compute_summary, format_summary_table
+from rehab_msgs_py.supervisor import NodeDied, NodeSpec, Supervisor, graph_environment
+
+NODE_MODULES = {
+    'plant': 'rehab_plant.node',
+    'reference': 'rehab_controller.reference_node',
+    'observer': 'rehab_observer.node',
+    'controller': 'rehab_controller.node',
+}
+STARTUP_TIMEOUT_S = 60.0
+
+
+class Interrupted(Exception):
+    def __init__(self, signum: int):
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    add_run_arguments(parser, default_gains=None)
+    parser.add_argument('--clock', choices=('sim', 'wall'), default='sim',
+                        help='sim: deterministic lockstep on /clock (default); '
+                             'wall: real-time 1 kHz')
+    parser.add_argument('--domain-id', type=int, default=None, metavar='N',
+                        help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or 42)')
+    parser.add_argument('--open-discovery', action='store_true',
+                        help='let DDS discovery leave this host (multi-machine setups)')
+    parser.add_argument('--run-dir', type=Path, metavar='DIR',
+                        help='keep node logs and the merged parameter file here')
+    parser.add_argument('--composed', action='store_true',
+                        help='run all nodes in one process on one executor (faster)')
+    parser.add_argument('--quiet', action='store_true', help='no progress line')
+    args = parser.parse_args(argv)
+    if args.gains is None:
+        # The paper's output-feedback gains are unstable under any real latency.
+        args.gains = 'deployment' if args.clock == 'wall' else 'paper'
+    if args.domain_id is None:
+        args.domain_id = int(os.environ.get('ROS_DOMAIN_ID', '42'))
+    if not 0 <= args.domain_id <= 101:
+        parser.error(f'--domain-id: expected 0..101, got {args.domain_id}')
+    return args
+
+
+def build_params(args: argparse.Namespace, run_dir: Path):
+    """Validate everything before any node starts; write one merged parameter file."""
+    tree = load_tree([*DEFAULT_CONFIG_FILES, *args.config])
+    tree = merge_trees(tree, run_overrides(args))
+    cfg = build_config(tree)
+    return cfg, dump_tree(tree, run_dir / 'params.yaml')
+
+
+class Progress:
+    """Follows /diagnostics (1 Hz per node) to show sim time, RTF and error."""
+
+    def __init__(self, env: dict[str, str]):
+        os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')})
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.rclpy = rclpy
+        rclpy.init(args=['bringup_monitor'], signal_handler_options=rclpy.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('bringup_monitor')
+        self.values: dict[str, dict[str, str]] = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+
+    def _on_diag(self, msg) -> None:
+        for status in msg.status:
+            self.values[status.name] = {kv.key: kv.value for kv in status.values}
+
+    def spin(self, seconds: float) -> None:
+        self.rclpy.spin_once(self.node, timeout_sec=seconds)
+
+    def line(self, dt_s: float, total_ticks: int, start: float) -> str | None:
+        plant = self.values.get('rehab/plant')
+        if not plant or 'tick' not in plant:
+            return None
+        tick = int(plant['tick'])
+        sim_s = tick * dt_s
+        wall = time.monotonic() - start
+        ctrl = self.values.get('rehab/controller', {})
+        err = ctrl.get('z1_norm')
+        err_txt = f'  |z1| {float(err):.2e} rad' if err not in (None, 'None') else ''
+        return (f't = {sim_s:6.2f} / {total_ticks * dt_s:.1f} s '
+                f'({100.0 * tick / total_ticks:5.1f} %)  RTF {sim_s / wall:5.2f}x{err_txt}')
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.shutdown()
+
+
+def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
+    uses_observer = cfg.run.mode == 'output_feedback'
+    names = ['reference', 'controller'] + (['observer'] if uses_observer else [])
+    common = {'runtime.clock': args.clock, 'runtime.log_dir': str(run_dir),
+              'use_sim_time': 'true' if args.clock == 'sim'
+              else 'false'}
+    plant = {**common, 'runtime.expect_ready': ','.join(names)}
+    if args.composed:
+        modules = ','.join(NODE_MODULES[n] for n in ['plant', *names])
+        return [NodeSpec('composed', 'rehab_msgs_py.composed', [params_file],
+                         {**plant, 'runtime.modules': modules}, may_exit=True)]
+    specs = [NodeSpec(name, NODE_MODULES[name], [params_file], dict(common)) for name in names]
+    specs.append(NodeSpec('plant', NODE_MODULES['plant'], [params_file], plant, may_exit=True))
+    return specs
+
+
+def summarize(args, cfg, run_dir: Path, node_names: list[str]) -> dict:
+    plant_log = load_node_log(run_dir, 'plant')
+    ctrl_log = load_node_log(run_dir, 'controller')
+    if plant_log is None or ctrl_log is None:
+        missing = [n for n, log in (('plant', plant_log), ('controller', ctrl_log)) if log is None]
+        raise RuntimeError(f'no log from {", ".join(missing)}; cannot summarize')
+    (plant, plant_stats), (ctrl, _) = plant_log, ctrl_log
+    ticks = int(plant_stats['ticks_completed'])
+    uses_observer = cfg.run.mode == 'output_feedback'
+    traj, missing = assemble_trajectory(plant, ctrl, ticks, uses_observer,
+                                        hold_missing=args.clock == 'wall')
+    run = cfg.run
+    summary = compute_summary(
+        traj, mode=run.mode, scenario=run.scenario, clock=args.clock, gains=run.gains,
+        duration_s=run.duration_s, settle_s=run.settle_s,
+        stability_error_bound_rad=run.stability_error_bound_rad,
+        wall_time_s=float(plant_stats['run_wall_s']), uses_observer=uses_observer)
+    rejected = 0
+    for name in node_names:
+        log = load_node_log(run_dir, name)
+        if log is not None:
+            rejected += sum(log[1].get('rejected', {}).values())
+    summary['timing'] = {
+        'period_ms': _pct(plant_stats['period_ms']),
+        'latency_ms': _pct(plant_stats['latency_ms']),
+        'deadline_misses': int(plant_stats['deadline_misses']),
+        'messages_rejected': int(rejected),
+        'ticks_without_command': int(missing),
+        'stale_commands': int(plant_stats['stale_commands']),
+    }
+    if ticks < cfg.ticks:
+        summary['stable'] = False
+        summary['incomplete'] = f'{ticks} of {cfg.ticks} ticks'
+    return summary
+
+
+def _pct(stats: dict) -> dict:
+    return {k: stats.get(k) for k in ('p50', 'p99', 'max')}
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix='rehab_run_'))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        cfg, params_file = build_params(args, run_dir)
+    except ConfigError as err:
+        fail(f'invalid configuration: {err}')
+    env = graph_environment(args.domain_id, localhost_only=not args.open_discovery)
+    specs = node_specs(args, cfg, params_file, run_dir)
+
+    def on_signal(signum, _frame):
+        raise Interrupted(signum)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    supervisor = Supervisor(env, run_dir)
+    progress = None
+    code = 0
+    print(f'bringup: {cfg.run.mode} / {cfg.run.scenario} / gains {cfg.run.gains} / '
+          f'clock {args.clock} / domain {args.domain_id} / logs in {run_dir}', flush=True)
+    try:
+        for spec in specs:
+            supervisor.start(spec)
+        progress = Progress(env)
+        plant = supervisor.by_name('composed' if args.composed else 'plant')
+        start = time.monotonic()
+        last_print = 0.0
+        tty = sys.stderr.isatty()
+        while plant.poll() is None:
+            supervisor.check()
+            progress.spin(0.05)
+            now = time.monotonic()
+            if not args.quiet and now - last_print >= (0.5 if tty else 5.0):
+                line = progress.line(cfg.dt_s, cfg.ticks, start)
+                if line:
+                    sys.stderr.write(('\r' + line + '\x1b[K') if tty else line + '\n')
+                    sys.stderr.flush()
+                    last_print = now
+                elif now - start > STARTUP_TIMEOUT_S:
+                    raise RuntimeError(f'graph did not start within {STARTUP_TIMEOUT_S:.0f} s '
+                                       f'(see {run_dir}/*.log)')
+        if tty and not args.quiet:
+            sys.stderr.write('\n')
+        supervisor.check()
+    except NodeDied as err:
+        print(f'\nbringup: error: {err}; stopping the other nodes', file=sys.stderr)
+        code = 1
+    except Interrupted as err:
+        print(f'\nbringup: {err}; stopping the graph', file=sys.stderr)
+        code = 130 if err.signum == signal.SIGINT else 143
+    except RuntimeError as err:
+        print(f'\nbringup: error: {err}', file=sys.stderr)
+        code = 1
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        codes = supervisor.stop(order=['plant', 'composed', 'controller', 'observer',
+                                       'reference'])
+        if progress is not None:
+            progress.close()
+    bad = {n: c for n, c in codes.items() if c not in (0, -2)}
+    if code == 0 and bad:
+        print(f'bringup: error: nodes exited abnormally: {bad}', file=sys.stderr)
+        code = 1
+    try:
+        summary = summarize(args, cfg, run_dir, [s.name for s in specs])
+    except (RuntimeError, KeyError, OSError) as err:
+        print(f'bringup: no summary: {err}', file=sys.stderr)
+        return code or 1
+    print(f'graph run ({args.clock} clock): {cfg.run.mode} / {cfg.run.scenario} / '
+          f'gains {cfg.run.gains}')
+    print(format_summary_table(summary))
+    write_summary_json(summary, args.summary_json)
+    if args.clock == 'wall' and args.gains == 'paper' and not summary['stable']:
+        print('bringup: note: the paper gains are unstable under real latency; the torque '
+              'limit kept the robot bounded', file=sys.stderr)
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

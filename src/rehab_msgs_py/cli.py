@@ -1,0 +1,84 @@
+"""Command-line flags shared by scripts/simulate.py and scripts/bringup.py."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from rehab_msgs_py.config import (
+    DEFAULT_CONFIG_FILES,
+    MODES,
+    StackConfig,
+    build_config,
+    load_tree,
+    merge_trees,
+)
+from rehab_msgs_py.errors import ConfigError
+
+__all__ = ['add_run_arguments', 'config_from_args', 'write_summary_json', 'fail']
+
+
+def add_run_arguments(parser: argparse.ArgumentParser, *, default_gains: str | None = 'paper'
+                      ) -> None:
+    parser.add_argument('--mode', choices=MODES, default='output_feedback')
+    parser.add_argument('--scenario', default='circle',
+                        help='circle, mass_change or step (keys of config/scenarios.yaml)')
+    parser.add_argument('--duration', type=float, default=40.0, metavar='S',
+                        help='simulated seconds (default 40)')
+    parser.add_argument('--gains', default=default_gains,
+                        help='gain profile: paper or deployment (default %(default)s)')
+    parser.add_argument('--seed', type=int, default=0, metavar='N')
+    parser.add_argument('--force-noise-std', type=float, default=1.0, metavar='X',
+                        help='std of the user-force noise d(t) [N]; 0 disables it')
+    parser.add_argument('--position-noise-std', type=float, default=0.0, metavar='X',
+                        help='std of the position-measurement noise [rad]')
+    parser.add_argument('--latency-ms', type=float, default=0.0, metavar='X',
+                        help='sensor-to-torque delay: tau(t_k) acts from t_k + X ms')
+    parser.add_argument('--settle', type=float, default=5.0, metavar='S',
+                        help='error metrics over t >= S (default 5)')
+    parser.add_argument('--config', type=Path, action='append', default=[], metavar='FILE',
+                        help='extra ROS 2 parameter file layered over config/ (repeatable)')
+    parser.add_argument('--summary-json', type=Path, metavar='PATH')
+
+
+def run_overrides(args: argparse.Namespace) -> dict:
+    """The parameter-tree overrides that the command-line flags stand for."""
+    run = {'mode': args.mode, 'scenario': args.scenario, 'duration_s': float(args.duration),
+           'settle_s': float(args.settle), 'latency_ms': float(args.latency_ms)}
+    if args.gains is not None:
+        run['gains'] = args.gains
+    return {
+        '/**': {'run': run},
+        'plant': {'seed': int(args.seed),
+                  'user_force': {'noise_std_n': float(args.force_noise_std)},
+                  'position_noise_std_rad': float(args.position_noise_std)},
+    }
+
+
+def config_from_args(args: argparse.Namespace) -> StackConfig:
+    """Default files, then each --config file, then the flags; validated."""
+    tree = load_tree([*DEFAULT_CONFIG_FILES, *args.config])
+    tree = merge_trees(tree, run_overrides(args))
+    return build_config(tree)
+
+
+def write_summary_json(summary: dict, path: Path | None) -> None:
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(summary, indent=2) + '\n')
+
+
+def fail(message: str, code: int = 2) -> None:
+    """Print a one-line error for the user and exit non-zero."""
+    print(f'error: {message}', file=sys.stderr)
+    raise SystemExit(code)
+
+
+def load_config_or_exit(args: argparse.Namespace) -> StackConfig:
+    try:
+        return config_from_args(args)
+    except ConfigError as err:
+        fail(f'invalid configuration: {err}')
+        raise  # unreachable; keeps type checkers happy

@@ -1,0 +1,66 @@
+"""Turn the per-node logs of a graph run into the same Trajectory and summary as offline.
+
+The plant logs what only the simulator knows (true state, user force); the
+controller logs what it computed.  Rows are joined on the tick index.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from rehab_msgs_py.summary import Trajectory
+
+__all__ = ['load_node_log', 'assemble_trajectory']
+
+
+def load_node_log(run_dir: Path, node: str) -> tuple[dict[str, np.ndarray], dict] | None:
+    """(arrays, stats) a node wrote at shutdown, or None if it wrote nothing."""
+    npz, meta = run_dir / f'{node}.npz', run_dir / f'{node}.json'
+    if not npz.exists() or not meta.exists():
+        return None
+    with np.load(npz) as data:
+        arrays = {k: data[k] for k in data.files}
+    return arrays, json.loads(meta.read_text())
+
+
+def _forward_fill(rows: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Hold the last valid row over invalid ones (zero-order hold of a missed tick)."""
+    out = rows.copy()
+    last = None
+    for k in range(len(out)):
+        if valid[k]:
+            last = out[k]
+        elif last is not None:
+            out[k] = last
+    return out
+
+
+def assemble_trajectory(plant: dict[str, np.ndarray], controller: dict[str, np.ndarray],
+                        ticks: int, uses_observer: bool, hold_missing: bool
+                        ) -> tuple[Trajectory, int]:
+    """Join both logs over the first ``ticks`` ticks.
+
+    Returns the trajectory and the number of ticks for which the controller logged
+    no command.  With ``hold_missing`` (wall clock) such ticks repeat the previous
+    row, which is what the plant's zero-order hold actually applied.
+    """
+    n = ticks
+    computed = controller['computed'][:n]
+    missing = int(n - np.count_nonzero(computed))
+
+    def c(name: str) -> np.ndarray:
+        rows = controller[name][:n]
+        return _forward_fill(rows, computed) if hold_missing else rows
+
+    estimate = c('velocity_used_radps') if uses_observer else np.full((n, 2), np.nan)
+    traj = Trajectory(
+        t_s=plant['t_s'][:n], position_rad=plant['position_rad'][:n],
+        velocity_radps=plant['velocity_radps'][:n], reference_rad=c('reference_rad'),
+        reference_velocity_radps=c('reference_velocity_radps'),
+        velocity_estimate_radps=estimate, torque_nm=c('torque_nm'),
+        saturated=c('saturated').astype(bool), weight_norm=c('weight_norm'),
+        nn_torque_nm=c('nn_torque_nm'), z2_radps=c('z2_radps'),
+        force_n=plant['force_n'][:n])
+    return traj, missing

@@ -1,0 +1,212 @@
+"""What every rehab node shares: parameters, readiness, rejection counters,
+diagnostics, the per-tick log and a main() with clean shutdown.
+
+A node is a thin adapter: it converts messages to arrays (rehab_msgs_py.topics),
+calls the core code and publishes the result.  Everything here is plumbing.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from rehab_msgs_py import topics
+from rehab_msgs_py.config import StackConfig, config_from_node_parameters
+from rehab_msgs_py.errors import ConfigError, RehabError
+
+__all__ = ['RehabNode', 'RunningStats', 'run_node', 'run_nodes']
+
+RUNTIME_PREFIX = 'runtime.'
+# Exit codes bringup understands.
+EXIT_OK, EXIT_CONFIG, EXIT_CRASH = 0, 2, 3
+
+
+class RunningStats:
+    """Keeps every sample (float64) so p50/p99/max can be reported exactly."""
+
+    def __init__(self):
+        self._values: list[float] = []
+
+    def add(self, value: float) -> None:
+        self._values.append(value)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def summary(self) -> dict:
+        if not self._values:
+            return {'p50': None, 'p99': None, 'max': None, 'count': 0}
+        v = np.asarray(self._values)
+        return {'p50': float(np.percentile(v, 50)), 'p99': float(np.percentile(v, 99)),
+                'max': float(np.max(v)), 'count': int(v.size)}
+
+    def values(self) -> np.ndarray:
+        return np.asarray(self._values)
+
+
+class RehabNode(Node):
+    """Base class: validated config, runtime options, readiness and diagnostics."""
+
+    def __init__(self, name: str):
+        super().__init__(name, automatically_declare_parameters_from_overrides=True)
+        flat = {name: p.value for name, p in self.get_parameters_by_prefix('').items()}
+        runtime = {k[len(RUNTIME_PREFIX):]: v for k, v in flat.items()
+                   if k.startswith(RUNTIME_PREFIX)}
+        stack = {k: v for k, v in flat.items() if not k.startswith(RUNTIME_PREFIX)}
+        self.cfg: StackConfig = config_from_node_parameters(name, stack)
+        self.runtime = runtime
+        self.clock_mode = str(runtime.get('clock', 'sim'))
+        if self.clock_mode not in ('sim', 'wall'):
+            raise ConfigError(f'runtime.clock: expected sim or wall, got {self.clock_mode!r}')
+        log_dir = str(runtime.get('log_dir', ''))
+        self.log_path = Path(log_dir) / f'{name}.npz' if log_dir else None
+        self.dt_ns = int(round(self.cfg.dt_s * 1e9))
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.rejected: dict[str, int] = {}
+        self.counters: dict[str, int] = {}
+        self._ready_sent = False
+        self._expected_pubs: dict[str, int] = {}
+        self._expected_subs: dict[str, int] = {}
+        self._ready_pub = self.create_publisher(String, topics.READY, topics.QOS_LATCHED)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
+        self._ready_timer = None
+
+    # ---------------------------------------------------------------- readiness
+    def announce_ready_when_connected(self, publishers: dict[str, int],
+                                      subscriptions: dict[str, int]) -> None:
+        """Publish our name on /rehab/ready once these topics have enough peers.
+
+        ``publishers``: topic of one of our publishers -> subscribers it needs;
+        ``subscriptions``: topic of one of our subscriptions -> publishers it needs.
+        """
+        self._expected_pubs = publishers
+        self._expected_subs = subscriptions
+        self._ready_timer = self.create_timer(0.02, self._check_ready, clock=self.steady)
+
+    def _check_ready(self) -> None:
+        ok = all(self.count_subscribers(t) >= n for t, n in self._expected_pubs.items()) and \
+            all(self.count_publishers(t) >= n for t, n in self._expected_subs.items())
+        if ok and not self._ready_sent:
+            self._ready_sent = True
+            self._ready_pub.publish(String(data=self.get_name()))
+            self.get_logger().info('connected; ready')
+            self._ready_timer.cancel()
+
+    # ---------------------------------------------------------------- bad input
+    def reject(self, topic: str, err: Exception) -> None:
+        """Count a dropped message and warn (throttled to one line per second)."""
+        self.rejected[topic] = self.rejected.get(topic, 0) + 1
+        self.get_logger().warning(
+            f'dropped message on {topic} ({self.rejected[topic]} so far): {err}',
+            throttle_duration_sec=1.0)
+
+    def count(self, name: str, n: int = 1) -> None:
+        self.counters[name] = self.counters.get(name, 0) + n
+
+    # -------------------------------------------------------------- diagnostics
+    def diagnostic_values(self) -> dict:
+        """Override to add node-specific key/values."""
+        return {}
+
+    def _publish_diagnostics(self) -> None:
+        values = {'rejected_total': sum(self.rejected.values())}
+        values.update({f'rejected{t}': n for t, n in self.rejected.items()})
+        values.update(self.counters)
+        values.update(self.diagnostic_values())
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK if not self.rejected else DiagnosticStatus.WARN,
+            name=f'rehab/{self.get_name()}', hardware_id='rehab',
+            message='ok' if not self.rejected else 'dropping bad messages',
+            values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
+
+    # -------------------------------------------------------------- the tick log
+    def write_log(self, arrays: dict[str, np.ndarray], stats: dict) -> None:
+        """Save this node's per-tick log and final statistics for bringup."""
+        if self.log_path is None:
+            return
+        path = Path(self.log_path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix('.tmp.npz')
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+        stats = {'node': self.get_name(), 'rejected': self.rejected,
+                 'counters': self.counters, **stats}
+        path.with_suffix('.json').write_text(json.dumps(stats, indent=2, default=float))
+
+    def on_shutdown(self) -> None:
+        """Override: called once when the node stops (normal end or signal)."""
+
+
+def run_node(name: str, factory: Callable[[], RehabNode], args: list[str] | None = None) -> int:
+    """Run one node in this process (see :func:`run_nodes`)."""
+    return run_nodes([(name, factory)], args)
+
+
+def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
+              args: list[str] | None = None) -> int:
+    """Create the nodes, spin them on one executor, shut down cleanly on SIGINT/SIGTERM.
+
+    The process ends when a node sets ``finished`` (the plant, at the end of a run)
+    or on a signal.  Exit codes: 0 normal, 2 invalid parameters (the message names
+    the node and the key), 3 crash.  Every node's on_shutdown() runs in any case,
+    so its log is written.
+    """
+    args = sys.argv if args is None else args
+    rclpy.init(args=args)
+    nodes: list[RehabNode] = []
+    code = EXIT_OK
+    current = factories[0][0]
+    try:
+        executor = EventsExecutor()
+        for name, factory in factories:
+            current = name   # named in the error message if its construction fails
+            node = factory()
+            nodes.append(node)
+            executor.add_node(node)
+        while rclpy.ok() and not any(getattr(n, 'finished', False) for n in nodes):
+            executor.spin_once(timeout_sec=0.1)
+    except (ConfigError, RehabError) as err:
+        print(f'error: [{current}] invalid parameter: {err}', file=sys.stderr)
+        code = EXIT_CONFIG
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as err:  # a bug: say which node, and still write what we have
+        print(f'error: [{current}] crashed: {type(err).__name__}: {err}', file=sys.stderr)
+        import traceback
+        traceback.print_exc()
+        code = EXIT_CRASH
+    finally:
+        # No second signal may interrupt writing the logs.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        for node in nodes:
+            try:
+                node.on_shutdown()
+            except Exception as err:
+                print(f'error: [{node.get_name()}] during shutdown: {err}', file=sys.stderr)
+                code = code or EXIT_CRASH
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+def monotonic_ns() -> int:
+    return time.monotonic_ns()

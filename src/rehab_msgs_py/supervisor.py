@@ -1,0 +1,139 @@
+"""Start, watch and stop the node processes of one graph (what `ros2 launch` would do).
+
+Each node is its own OS process in its own session, so a Ctrl-C at the terminal
+reaches only bringup, which then stops the nodes in order.  Nothing is left behind:
+every child gets SIGINT, then SIGTERM, then SIGKILL, with deadlines.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ['NodeSpec', 'NodeProcess', 'Supervisor', 'graph_environment', 'NodeDied']
+
+
+class NodeDied(RuntimeError):
+    """A node exited when it should not have; the message names it."""
+
+    def __init__(self, name: str, code: int | None, detail: str = ''):
+        self.name, self.code = name, code
+        how = 'was killed by signal ' + str(-code) if code is not None and code < 0 \
+            else f'exited with code {code}'
+        super().__init__(f'node "{name}" {how}{": " + detail if detail else ""}')
+
+
+@dataclass
+class NodeSpec:
+    name: str
+    module: str                                    # python -m <module>
+    params_files: list[Path]
+    parameters: dict[str, str] = field(default_factory=dict)   # -p key:=value
+    may_exit: bool = False                          # exiting 0 means "done", not "died"
+
+
+def graph_environment(domain_id: int, localhost_only: bool = True) -> dict[str, str]:
+    """Environment for every node: own domain, discovery kept on this host."""
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST' if localhost_only else 'SUBNET'
+    env.pop('ROS_LOCALHOST_ONLY', None)             # deprecated in Jazzy
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+class NodeProcess:
+    def __init__(self, spec: NodeSpec, env: dict[str, str], log_dir: Path):
+        self.spec = spec
+        cmd = [sys.executable, '-m', spec.module, '--ros-args']
+        for f in spec.params_files:
+            cmd += ['--params-file', str(f)]
+        for key, value in spec.parameters.items():
+            cmd += ['-p', f'{key}:={value}']
+        self.cmd = cmd
+        self.stderr_path = log_dir / f'{spec.name}.log'
+        self._log = self.stderr_path.open('w')
+        self.popen = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT,
+                                      stdin=subprocess.DEVNULL, start_new_session=True)
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def poll(self) -> int | None:
+        return self.popen.poll()
+
+    def signal(self, sig: int) -> None:
+        if self.popen.poll() is None:
+            try:
+                os.killpg(self.popen.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def tail(self, lines: int = 8) -> str:
+        self._log.flush()
+        try:
+            text = self.stderr_path.read_text(errors='replace').strip().splitlines()
+        except OSError:
+            return ''
+        return '\n'.join(text[-lines:])
+
+    def close(self) -> None:
+        self._log.close()
+
+
+class Supervisor:
+    """Owns the node processes; guarantees they are all gone when it is done."""
+
+    def __init__(self, env: dict[str, str], log_dir: Path):
+        self.env = env
+        self.log_dir = log_dir
+        self.nodes: list[NodeProcess] = []
+
+    def start(self, spec: NodeSpec) -> NodeProcess:
+        proc = NodeProcess(spec, self.env, self.log_dir)
+        self.nodes.append(proc)
+        return proc
+
+    def by_name(self, name: str) -> NodeProcess:
+        return next(p for p in self.nodes if p.name == name)
+
+    def check(self) -> None:
+        """Raise NodeDied for the first node that exited when it must not have."""
+        for proc in self.nodes:
+            code = proc.poll()
+            if code is None:
+                continue
+            if code == 0 and proc.spec.may_exit:
+                continue
+            raise NodeDied(proc.name, code, proc.tail(3))
+
+    def stop(self, order: list[str] | None = None, timeout_s: float = 10.0) -> dict[str, int]:
+        """SIGINT each node (in ``order`` first), then escalate; return exit codes."""
+        names = order or []
+        ordered = [p for n in names for p in self.nodes if p.name == n]
+        ordered += [p for p in self.nodes if p not in ordered]
+        for proc in ordered:
+            proc.signal(signal.SIGINT)
+        deadline = time.monotonic() + timeout_s
+        for sig, wait_until in ((signal.SIGTERM, deadline), (signal.SIGKILL, deadline + 3.0)):
+            while time.monotonic() < wait_until and any(p.poll() is None for p in ordered):
+                time.sleep(0.02)
+            for proc in ordered:
+                if proc.poll() is None:
+                    print(f'bringup: node "{proc.name}" did not stop; sending '
+                          f'{signal.Signals(sig).name}', file=sys.stderr)
+                    proc.signal(sig)
+        codes = {}
+        for proc in ordered:
+            try:
+                codes[proc.name] = proc.popen.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                codes[proc.name] = -9
+            proc.close()
+        return codes

@@ -1,0 +1,243 @@
+"""The topic contract of the graph, and numpy <-> message conversions that validate.
+
+| topic | type | from -> to |
+|---|---|---|
+| /joint_states | sensor_msgs/JointState | plant/driver -> observer, ... |
+| /reference | trajectory_msgs/JointTrajectory | reference -> controller |
+| /observer/joint_states | sensor_msgs/JointState | observer -> controller |
+| /effort_controller/commands | std_msgs/Float64MultiArray | controller -> plant/driver |
+| /interaction_wrench | geometry_msgs/WrenchStamped | plant (handle sensor) |
+| /plant/ground_truth | sensor_msgs/JointState | simulated plant only |
+| /controller/status | std_msgs/Float64MultiArray | controller -> analysis |
+| /clock | rosgraph_msgs/Clock | plant (sim clock only) |
+| /diagnostics | diagnostic_msgs/DiagnosticArray | every node, ~1 Hz |
+| /rehab/ready | std_msgs/String (latched) | every node -> plant, bringup |
+| /rehab/estop | std_msgs/Bool (latched) | anyone -> controller, plant |
+
+Every decoder raises :class:`ShapeError` or :class:`NonFiniteError` (from
+``rehab_msgs_py.errors``) with the topic and field in the message; the nodes count
+and drop such messages instead of crashing.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import WrenchStamped
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from rehab_msgs_py.errors import ShapeError
+from rehab_msgs_py.validation import as_finite_vector
+
+__all__ = [
+    'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
+    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP',
+    'STATUS_FIELDS', 'QOS_DATA', 'QOS_LATCHED', 'QOS_CLOCK',
+    'stamp_to_ns', 'ns_to_stamp', 'tick_from_ns',
+    'joint_state_msg', 'decode_joint_state', 'reference_msg', 'decode_reference',
+    'command_msg', 'decode_command', 'wrench_msg', 'decode_wrench', 'status_msg',
+    'decode_status', 'JointSample', 'ReferenceMsg',
+]
+
+JOINT_NAMES = ('joint1', 'joint2')
+
+JOINT_STATES = '/joint_states'
+REFERENCE = '/reference'
+OBSERVER_STATES = '/observer/joint_states'
+COMMANDS = '/effort_controller/commands'
+WRENCH = '/interaction_wrench'
+GROUND_TRUTH = '/plant/ground_truth'
+CONTROLLER_STATUS = '/controller/status'
+CLOCK = '/clock'
+DIAGNOSTICS = '/diagnostics'
+READY = '/rehab/ready'
+ESTOP = '/rehab/estop'
+
+# Reliable, keep-last 100: matches ros2_control's reliable endpoints, and in lockstep
+# (one message per topic in flight) nothing can be dropped.
+QOS_DATA = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+# Late joiners still get the last value (readiness, emergency stop).
+QOS_LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# rclpy's own /clock subscription is best-effort, depth 1; a reliable publisher
+# matches it and lets a recorder get every tick.
+QOS_CLOCK = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+
+# /controller/status data layout (also written into the message's layout labels).
+STATUS_FIELDS = ('t_s', 'z1_1', 'z1_2', 'z2_1', 'z2_2', 'weight_norm_1', 'weight_norm_2',
+                 'nn_torque_1', 'nn_torque_2', 'torque_raw_1', 'torque_raw_2', 'saturated',
+                 'faulted', 'velocity_used_1', 'velocity_used_2')
+
+
+# ------------------------------------------------------------------------------ time
+def stamp_to_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> Time:
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def tick_from_ns(ns: int, origin_ns: int, dt_ns: int) -> int:
+    """Tick index of a stamp; stamps are t_k = origin + k dt (rounded to 1 ns)."""
+    return int(round((ns - origin_ns) / dt_ns))
+
+
+def _duration(seconds: float) -> Duration:
+    ns = int(round(seconds * 1e9))
+    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+# ----------------------------------------------------------------------- joint state
+class JointSample(NamedTuple):
+    stamp_ns: int
+    position_rad: np.ndarray         # (2,)
+    velocity_radps: np.ndarray | None  # (2,) or None when the message has none
+
+
+def joint_state_msg(stamp_ns: int, position_rad, velocity_radps=None) -> JointState:
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.name = list(JOINT_NAMES)
+    msg.position = [float(v) for v in position_rad]
+    if velocity_radps is not None:
+        msg.velocity = [float(v) for v in velocity_radps]
+    return msg
+
+
+def decode_joint_state(msg: JointState, topic: str, *, need_velocity: bool = False
+                       ) -> JointSample:
+    """Position (2,) and, if present and finite, velocity.
+
+    Empty or all-NaN velocity means "no velocity sensor" (joint_state_broadcaster
+    fills NaN for position-only joints); it is an error only with ``need_velocity``.
+    Joint order follows ``name`` when it is given, as ros2_control defines it.
+    """
+    order = _joint_order(list(msg.name), topic)
+    position = as_finite_vector(np.asarray(msg.position, dtype=float), 2, f'{topic}.position')
+    velocity = None
+    raw_velocity = np.asarray(msg.velocity, dtype=float)
+    if raw_velocity.size and not np.all(np.isnan(raw_velocity)):
+        velocity = as_finite_vector(raw_velocity, 2, f'{topic}.velocity')[order]
+    if need_velocity and velocity is None:
+        raise ShapeError(f'{topic}.velocity: expected 2 finite values (velocity sensor), '
+                         f'got {list(msg.velocity)}')
+    return JointSample(stamp_to_ns(msg.header.stamp), position[order], velocity)
+
+
+def _joint_order(names: list[str], topic: str) -> list[int]:
+    if not names:
+        return [0, 1]
+    if sorted(names) != sorted(JOINT_NAMES) or len(names) != 2:
+        raise ShapeError(f'{topic}.name: expected {list(JOINT_NAMES)}, got {names}')
+    return [names.index(n) for n in JOINT_NAMES]
+
+
+# ------------------------------------------------------------------------- reference
+class ReferenceMsg(NamedTuple):
+    stamp_ns: int
+    t_s: float                 # trajectory time (time_from_start of the point)
+    position_rad: np.ndarray
+    velocity_radps: np.ndarray
+    acceleration_radps2: np.ndarray
+
+
+def reference_msg(stamp_ns: int, t_s: float, position_rad, velocity_radps,
+                  acceleration_radps2) -> JointTrajectory:
+    msg = JointTrajectory()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.joint_names = list(JOINT_NAMES)
+    point = JointTrajectoryPoint()
+    point.positions = [float(v) for v in position_rad]
+    point.velocities = [float(v) for v in velocity_radps]
+    point.accelerations = [float(v) for v in acceleration_radps2]
+    point.time_from_start = _duration(t_s)
+    msg.points = [point]
+    return msg
+
+
+def decode_reference(msg: JointTrajectory, topic: str = REFERENCE) -> ReferenceMsg:
+    if len(msg.points) != 1:
+        raise ShapeError(f'{topic}.points: expected 1 point, got {len(msg.points)}')
+    order = _joint_order(list(msg.joint_names), topic)
+    p = msg.points[0]
+    pos = as_finite_vector(np.asarray(p.positions, dtype=float), 2, f'{topic}.positions')
+    vel = as_finite_vector(np.asarray(p.velocities, dtype=float), 2, f'{topic}.velocities')
+    acc = as_finite_vector(np.asarray(p.accelerations, dtype=float), 2,
+                           f'{topic}.accelerations')
+    t_s = p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
+    return ReferenceMsg(stamp_to_ns(msg.header.stamp), t_s, pos[order], vel[order], acc[order])
+
+
+# --------------------------------------------------------------------------- command
+STAMP_LABEL = 'stamp_ns='
+
+
+def command_msg(torque_nm, sample_stamp_ns: int | None = None) -> Float64MultiArray:
+    """ros2_control JointGroupEffortController format: data[i] -> joints[i], N m.
+
+    Float64MultiArray has no header, so the stamp of the sample the command was
+    computed from rides in ``layout.dim[0].label`` as ``'stamp_ns=<int>'``.
+    ros2_control ignores the layout; our plant uses it to match commands to samples
+    and to measure sensor-to-command latency.  Commands without it are accepted.
+    """
+    msg = Float64MultiArray()
+    msg.data = [float(v) for v in torque_nm]
+    if sample_stamp_ns is not None:
+        msg.layout.dim = [MultiArrayDimension(label=f'{STAMP_LABEL}{int(sample_stamp_ns)}',
+                                              size=2, stride=2)]
+    return msg
+
+
+def decode_command(msg: Float64MultiArray, topic: str = COMMANDS
+                   ) -> tuple[np.ndarray, int | None]:
+    """Torque (2,) [N m] and the sample stamp it answers (None if not given)."""
+    torque = as_finite_vector(np.asarray(msg.data, dtype=float), 2, f'{topic}.data')
+    stamp = None
+    if msg.layout.dim and msg.layout.dim[0].label.startswith(STAMP_LABEL):
+        try:
+            stamp = int(msg.layout.dim[0].label[len(STAMP_LABEL):])
+        except ValueError:
+            raise ShapeError(f'{topic}.layout.dim[0].label: expected stamp_ns=<int>, '
+                             f'got {msg.layout.dim[0].label!r}') from None
+    return torque, stamp
+
+
+# ---------------------------------------------------------------------------- wrench
+def wrench_msg(stamp_ns: int, force_n) -> WrenchStamped:
+    msg = WrenchStamped()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = 'handle'
+    msg.wrench.force.x = float(force_n[0])
+    msg.wrench.force.y = float(force_n[1])
+    return msg
+
+
+def decode_wrench(msg: WrenchStamped, topic: str = WRENCH) -> tuple[int, np.ndarray]:
+    force = as_finite_vector(np.array([msg.wrench.force.x, msg.wrench.force.y]), 2,
+                             f'{topic}.wrench.force')
+    return stamp_to_ns(msg.header.stamp), force
+
+
+# ---------------------------------------------------------------------------- status
+def status_msg(values: dict) -> Float64MultiArray:
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=','.join(STATUS_FIELDS),
+                                          size=len(STATUS_FIELDS), stride=len(STATUS_FIELDS))]
+    msg.data = [float(values[name]) for name in STATUS_FIELDS]
+    return msg
+
+
+def decode_status(msg: Float64MultiArray, topic: str = CONTROLLER_STATUS) -> dict:
+    data = np.asarray(msg.data, dtype=float)
+    if data.shape != (len(STATUS_FIELDS),):
+        raise ShapeError(f'{topic}.data: expected {len(STATUS_FIELDS)} values, '
+                         f'got {data.shape}')
+    return dict(zip(STATUS_FIELDS, data.tolist(), strict=True))

@@ -1,0 +1,81 @@
+"""Observer node: /joint_states (positions) -> /observer/joint_states (+ velocity estimate).
+
+The output keeps the stamp of the measurement it came from, its position is that
+measurement, and its velocity is x2_hat = pi_2 / eps of the high-gain observer.  A
+missing sample (a gap of n > 1 ticks in the stamps) advances the observer n times
+with the newest position held, so its discretization stays exact.
+
+Run alone:  python -m rehab_observer.node --ros-args --params-file config/rehab.yaml
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from rehab_controller.closed_loop import build_observer
+from rehab_msgs_py import topics
+from rehab_msgs_py.errors import RehabError
+from rehab_msgs_py.node_common import RehabNode, RunningStats, run_node
+
+NODE_NAME = 'observer'
+MAX_GAP_TICKS = 100   # a longer silence restarts the observer instead of extrapolating
+
+
+class ObserverNode(RehabNode):
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        self.observer = build_observer(self.cfg)
+        self.last_stamp_ns: int | None = None
+        self.updates = 0
+        self.processing_us = RunningStats()
+        self.pub = self.create_publisher(JointState, topics.OBSERVER_STATES, topics.QOS_DATA)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state,
+                                 topics.QOS_DATA)
+        self.announce_ready_when_connected({topics.OBSERVER_STATES: 1}, {topics.JOINT_STATES: 1})
+
+    def on_joint_state(self, msg: JointState) -> None:
+        start = time.perf_counter()
+        try:
+            sample = topics.decode_joint_state(msg, topics.JOINT_STATES)
+        except RehabError as err:
+            self.reject(topics.JOINT_STATES, err)
+            return
+        steps = 1
+        if self.last_stamp_ns is not None:
+            steps = topics.tick_from_ns(sample.stamp_ns, self.last_stamp_ns, self.dt_ns)
+            if steps <= 0:
+                self.reject(topics.JOINT_STATES, ValueError(
+                    f'stamp {sample.stamp_ns} ns is not newer than {self.last_stamp_ns} ns'))
+                return
+            if steps > MAX_GAP_TICKS:
+                self.get_logger().warning(f'{steps} ticks without a sample; observer restarted')
+                self.count('observer_restarts')
+                self.observer.reset()
+                steps = 1
+            elif steps > 1:
+                self.count('missed_samples', steps - 1)
+        self.last_stamp_ns = sample.stamp_ns
+        for _ in range(steps):
+            velocity = self.observer.update(sample.position_rad)
+        self.updates += 1
+        self.pub.publish(topics.joint_state_msg(sample.stamp_ns, sample.position_rad, velocity))
+        self.processing_us.add((time.perf_counter() - start) * 1e6)
+
+    def diagnostic_values(self) -> dict:
+        s = self.processing_us.summary()
+        return {'updates': self.updates,
+                'processing_us.p99': None if s['p99'] is None else f"{s['p99']:.1f}"}
+
+    def on_shutdown(self) -> None:
+        self.write_log({'velocity_estimate_radps': np.asarray(self.observer.velocity_radps)},
+                       {'updates': self.updates, 'processing_us': self.processing_us.summary()})
+
+
+def main(args=None) -> int:
+    return run_node(NODE_NAME, ObserverNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,223 @@
+"""Tier 1: parameter files load, and every bad value is a ConfigError naming its key."""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from rehab_msgs_py.config import (
+    DEFAULT_CONFIG_FILES,
+    build_config,
+    flatten,
+    load_config,
+    load_tree,
+    merge_trees,
+    node_view,
+    unflatten,
+)
+from rehab_msgs_py.errors import ConfigError, NonFiniteError, RehabError, ShapeError
+from rehab_msgs_py.validation import as_finite_vector, as_vector, check_finite
+
+
+# --------------------------------------------------------------------- defaults
+def test_default_config_loads_with_table1_and_paper_values():
+    cfg = load_config()
+    assert_allclose(cfg.robot.link_mass_kg, [2.0, 0.85])
+    assert_allclose(cfg.robot.link_length_m, [0.35, 0.31])
+    assert cfg.robot.gravity_mps2 == 9.81
+    assert cfg.dt_s == pytest.approx(1e-3)
+    assert cfg.ticks == 40000                              # 40 s at 1 kHz
+    assert (cfg.run.mode, cfg.run.scenario, cfg.run.gains) == (
+        'output_feedback', 'circle', 'paper')
+    assert set(cfg.scenarios) == {'circle', 'mass_change', 'step'}
+    assert cfg.observer.epsilon == 1e-3
+    assert_allclose(cfg.observer.lambda1, [4.0, 2.0])
+    assert_allclose(cfg.controller.robust.force_bound_n, [3.0, 3.4])
+    assert_allclose(cfg.gain_set.k1, [200.0, 80.0])         # paper, output feedback
+    assert_allclose(cfg.gain_set.k2, [60.0, 20.0])
+    assert cfg.scenarios['mass_change'].has_mass_change
+    assert not cfg.scenarios['circle'].has_mass_change
+
+
+def test_overrides_merge_over_the_files():
+    cfg = load_config(overrides={'/**': {'run': {'mode': 'state_feedback'}},
+                                 'observer': {'discretization': 'foh'}})
+    assert cfg.run.mode == 'state_feedback'
+    assert cfg.observer.discretization == 'foh'
+    assert_allclose(cfg.gain_set.k1, [50.0, 50.0])
+    assert cfg.run.scenario == 'circle'                     # untouched keys kept
+
+
+def test_config_arrays_are_read_only():
+    cfg = load_config()
+    with pytest.raises(ValueError):
+        cfg.robot.link_mass_kg[0] = 5.0
+
+
+# ------------------------------------------------------------------ bad values
+@pytest.mark.parametrize('overrides, key', [
+    ({'/**': {'robot': {'link_mass_kg': [-2.0, 0.85]}}}, 'robot.link_mass_kg'),
+    ({'/**': {'robot': {'link_length_m': [0.35]}}}, 'robot.link_length_m'),
+    ({'/**': {'robot': {'gravity_mps2': 'strong'}}}, 'robot.gravity_mps2'),
+    ({'/**': {'loop': {'rate_hz': 0.0}}}, 'loop.rate_hz'),
+    ({'/**': {'run': {'mode': 'pid'}}}, 'run.mode'),
+    ({'/**': {'run': {'scenario': 'figure_eight'}}}, 'run.scenario'),
+    ({'/**': {'run': {'gains': 'aggressive'}}}, 'run.gains'),
+    ({'/**': {'run': {'settle_s': 50.0}}}, 'run.settle_s'),
+    ({'/**': {'scenarios': {'step': {'reference': 'square'}}}}, 'scenarios.step.reference'),
+    ({'controller': {'gains': {'paper': {'output_feedback': {'k1': [200.0]}}}}},
+     'controller.gains.paper.output_feedback.k1'),
+    ({'controller': {'gains': {'deployment': {'model_based': {'k2': [8.0, 0.0]}}}}},
+     'controller.gains.deployment.model_based.k2'),
+    ({'controller': {'torque_limit_nm': [50.0, float('nan')]}}, 'controller.torque_limit_nm'),
+    ({'controller': {'robust': {'term': 'huge'}}}, 'controller.robust.term'),
+    ({'controller': {'model_based_knows_mass_change': 1}},
+     'controller.model_based_knows_mass_change'),
+    ({'observer': {'discretization': 'tustin'}}, 'observer.discretization'),
+    ({'observer': {'epsilon': -1e-3}}, 'observer.epsilon'),
+    ({'plant': {'seed': 1.5}}, 'plant.seed'),
+    ({'plant': {'integrator_substeps': 0}}, 'plant.integrator_substeps'),
+    ({'plant': {'user_force': {'noise_std_n': -1.0}}}, 'plant.user_force.noise_std_n'),
+])
+def test_bad_value_raises_config_error_naming_the_key(overrides, key):
+    with pytest.raises(ConfigError, match=rf'^{re.escape(key)}: expected'):
+        load_config(overrides=overrides)
+
+
+def test_negative_mass_message_says_what_was_expected_and_got():
+    with pytest.raises(ConfigError) as info:
+        load_config(overrides={'/**': {'robot': {'link_mass_kg': [-2.0, 0.85]}}})
+    assert str(info.value) == 'robot.link_mass_kg: expected positive numbers, got [-2.0, 0.85]'
+
+
+def test_wrong_length_gain_message():
+    with pytest.raises(ConfigError, match=re.escape(
+            'controller.gains.paper.output_feedback.k1: expected a list of 2 numbers, '
+            'got [200.0]')):
+        load_config(overrides={'controller': {'gains': {'paper': {
+            'output_feedback': {'k1': [200.0]}}}}})
+
+
+@pytest.mark.parametrize('overrides, key', [
+    ({'observer': {'bogus': 1}}, 'observer.bogus'),
+    ({'/**': {'robot': {'link_mas_kg': [2.0, 0.85]}}}, 'robot.link_mas_kg'),
+    ({'/**': {'extra_section': {}}}, 'extra_section'),
+    ({'controller': {'nn': {'centres': 256}}}, 'controller.nn.centres'),
+    ({'plant': {'user_force': {'phase': 0.0}}}, 'plant.user_force.phase'),
+])
+def test_unknown_key_raises_config_error_naming_it(overrides, key):
+    with pytest.raises(ConfigError, match=rf'^{re.escape(key)}: unknown key'):
+        load_config(overrides=overrides)
+
+
+def test_unknown_node_name_raises():
+    with pytest.raises(ConfigError, match=r'^planner: unknown node name'):
+        load_config(overrides={'planner': {'rate': 1}})
+
+
+def test_missing_key_raises():
+    tree = load_tree(DEFAULT_CONFIG_FILES)
+    del tree['observer']['epsilon']
+    with pytest.raises(ConfigError, match=r'^observer.epsilon: missing$'):
+        build_config(tree)
+
+
+# ----------------------------------------------------------------------- files
+def test_missing_file_raises_config_error(tmp_path):
+    missing = tmp_path / 'nope.yaml'
+    with pytest.raises(ConfigError, match=r'could not read parameter file .*nope\.yaml'):
+        load_config([missing])
+
+
+def test_invalid_yaml_raises_config_error(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('a: [1, 2\n')
+    with pytest.raises(ConfigError, match='not valid YAML'):
+        load_tree([bad])
+
+
+def test_file_without_ros_parameters_raises(tmp_path):
+    bad = tmp_path / 'flat.yaml'
+    bad.write_text('observer:\n  epsilon: 0.001\n')
+    with pytest.raises(ConfigError, match='observer: expected exactly one key `ros__parameters`'):
+        load_tree([bad])
+
+
+def test_later_files_win(tmp_path):
+    extra = tmp_path / 'extra.yaml'
+    extra.write_text('observer:\n  ros__parameters:\n    discretization: foh\n')
+    cfg = load_config([*DEFAULT_CONFIG_FILES, extra])
+    assert cfg.observer.discretization == 'foh'
+    assert cfg.observer.epsilon == 1e-3
+
+
+# ------------------------------------------------------------- tree utilities
+def test_unflatten_hand_example():
+    flat = {'a.b': 1, 'a.c.d': (2.0, 3.0), 'e': 'x'}
+    assert unflatten(flat) == {'a': {'b': 1, 'c': {'d': [2.0, 3.0]}}, 'e': 'x'}
+
+
+def test_flatten_unflatten_round_trip_on_the_real_tree():
+    tree = load_tree(DEFAULT_CONFIG_FILES)
+    for node in tree:
+        flat = flatten(tree[node])
+        assert all(not isinstance(v, dict) for v in flat.values())
+        assert unflatten(flat) == tree[node]
+    assert flatten({'robot': {'link_mass_kg': [2.0, 0.85]}}) == {
+        'robot.link_mass_kg': [2.0, 0.85]}
+
+
+def test_rebuilt_from_flat_parameters_equals_the_file_config():
+    tree = load_tree(DEFAULT_CONFIG_FILES)
+    rebuilt = {node: unflatten(flatten(body)) for node, body in tree.items()}
+    assert build_config(rebuilt).run == build_config(tree).run
+
+
+def test_merge_trees_is_deep_and_does_not_mutate():
+    base = {'a': {'b': 1, 'c': 2}}
+    merged = merge_trees(base, {'a': {'c': 3}})
+    assert merged == {'a': {'b': 1, 'c': 3}}
+    assert base == {'a': {'b': 1, 'c': 2}}
+
+
+def test_node_view_merges_shared_and_own_parameters():
+    tree = {'/**': {'x': 1, 'y': 2}, 'plant': {'y': 3}}
+    assert node_view(tree, 'plant') == {'x': 1, 'y': 3}
+    assert node_view(tree, 'observer') == {'x': 1, 'y': 2}
+
+
+# ----------------------------------------------------------------- validation
+def test_as_finite_vector_returns_float64():
+    v = as_finite_vector([1, 2], 2, 'x')
+    assert v.dtype == np.float64 and v.shape == (2,)
+
+
+def test_wrong_length_is_a_shape_error_naming_the_field():
+    with pytest.raises(ShapeError, match=re.escape(
+            'joint_states.position: expected 2 values, got shape (3,)')):
+        as_finite_vector([0.0, 1.0, 2.0], 2, 'joint_states.position')
+
+
+def test_two_dimensional_input_is_a_shape_error():
+    with pytest.raises(ShapeError, match=re.escape('cmd: expected 2 values, got shape (1, 2)')):
+        as_vector([[1.0, 2.0]], 2, 'cmd')
+
+
+def test_non_numeric_input_is_a_shape_error():
+    with pytest.raises(ShapeError, match=r"^cmd: expected 2 numbers, got \['a', 'b'\]"):
+        as_vector(['a', 'b'], 2, 'cmd')
+
+
+@pytest.mark.parametrize('bad', [np.nan, np.inf, -np.inf])
+def test_non_finite_is_a_non_finite_error_showing_the_values(bad):
+    with pytest.raises(NonFiniteError, match=r'^effort: expected finite values, got \[1\.0, '):
+        as_finite_vector([1.0, bad], 2, 'effort')
+
+
+def test_validation_errors_are_rehab_and_value_errors():
+    for cls in (ShapeError, NonFiniteError, ConfigError):
+        assert issubclass(cls, RehabError) and issubclass(cls, ValueError)
+    arr = np.array([1.0, 2.0])
+    assert check_finite(arr, 'a') is arr
