@@ -13,6 +13,7 @@
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node, ~1 Hz |
 | /rehab/ready | std_msgs/String (latched) | every node -> plant, bringup |
 | /rehab/estop | std_msgs/Bool (latched) | anyone -> controller, plant |
+| /rehab/run_info | std_msgs/String (latched JSON) | plant, at the end of a run |
 
 Every decoder raises :class:`ShapeError` or :class:`NonFiniteError` (from
 ``rehab_msgs_py.errors``) with the topic and field in the message; the nodes count
@@ -35,7 +36,7 @@ from rehab_msgs_py.validation import as_finite_vector
 
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
-    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP',
+    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
     'STATUS_FIELDS', 'QOS_DATA', 'QOS_LATCHED', 'QOS_CLOCK',
     'stamp_to_ns', 'ns_to_stamp', 'tick_from_ns',
     'joint_state_msg', 'decode_joint_state', 'reference_msg', 'decode_reference',
@@ -56,6 +57,7 @@ CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 READY = '/rehab/ready'
 ESTOP = '/rehab/estop'
+RUN_INFO = '/rehab/run_info'
 
 # Reliable, keep-last 100: matches ros2_control's reliable endpoints, and in lockstep
 # (one message per topic in flight) nothing can be dropped.

@@ -21,14 +21,16 @@ Run alone:  python -m rehab_plant.node --ros-args --params-file config/rehab.yam
 """
 from __future__ import annotations
 
+import json
 import threading
 import time
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
+from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 from rehab_controller.closed_loop import apply, build_delay, build_plant
 from rehab_msgs_py import topics
@@ -60,8 +62,8 @@ class PlantNode(RehabNode):
         self.pub_clock = (self.create_publisher(Clock, topics.CLOCK, topics.QOS_CLOCK)
                           if self.clock_mode == 'sim' else None)
         self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, qos)
-        from std_msgs.msg import String
         self.create_subscription(String, topics.READY, self.on_ready, topics.QOS_LATCHED)
+        self.pub_run_info = self.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
 
         # per-tick log, filled in order
         n = self.ticks
@@ -215,19 +217,27 @@ class PlantNode(RehabNode):
                                f'{name}.max': f"{s['max']:.3f}"})
         return values
 
-    def on_shutdown(self) -> None:
-        if self._loop_thread is not None:
-            self._loop_thread.join(timeout=2.0)
+    def run_stats(self) -> dict:
         completed = self.plant.tick
         end = self.end_perf or time.perf_counter()
         run_wall_s = 0.0 if self.start_perf is None else end - self.start_perf
-        self.write_log(self.log, {
+        return {
             'ticks_completed': int(completed), 'ticks_planned': int(self.ticks),
             'commands_received': self.commands_received, 'stale_commands': self.stale_commands,
             'deadline_misses': self.deadline_misses, 'period_ms': self.period.summary(),
             'latency_ms': self.latency.summary(), 'clock': self.clock_mode,
             'completed': bool(completed >= self.ticks), 'run_wall_s': run_wall_s,
-        })
+        }
+
+    def on_shutdown(self) -> None:
+        if self._loop_thread is not None:
+            self._loop_thread.join(timeout=2.0)
+        stats = self.run_stats()
+        # Latched, and we wait for the acks, so a recorder has it in the bag.
+        self.pub_run_info.publish(String(data=json.dumps(
+            {**stats, 'rejected': self.rejected, 'counters': self.counters}, default=float)))
+        self.pub_run_info.wait_for_all_acked(Duration(seconds=1.0))
+        self.write_log(self.log, stats)
 
 
 def main(args=None) -> int:
