@@ -29,6 +29,15 @@
       # A run is called stable when every signal stays finite and
       # max |q - q_d| over t >= settle_s stays below this bound [rad].
       stability_error_bound_rad: 0.05
+    safety:
+      # Enforced by the controller AND by the plant/driver side; fixed at start-up
+      # (a runtime parameter change is refused), so nothing arriving over the graph
+      # can raise them.
+      torque_limit_nm: [50.0, 50.0]      # |tau_i| clipped; every clip is counted
+      position_limit_rad: [1.0, 1.0]     # |q_i| beyond: safe stop (0 Nm, latched)
+      velocity_limit_radps: [20.0, 20.0] # |v_i| beyond: safe stop (0 Nm, latched)
+      measurement_timeout_ticks: 20      # controller: no fresh sample for 20 ms -> 0 Nm
+      command_timeout_ticks: 20          # plant/driver: no fresh command for 20 ms -> 0 Nm
 
 plant:
   ros__parameters:
@@ -60,7 +69,6 @@ observer:
 
 controller:
   ros__parameters:
-    torque_limit_nm: [50.0, 50.0]        # |tau_i| is clipped here; every clip is counted
     # The paper's law (21) "requires the fully-known system dynamics": with true it
     # also knows the scenario's mass change (ideal benchmark); false keeps Table 1.
     model_based_knows_mass_change: true
@@ -86,10 +94,9 @@ controller:
         state_feedback:  {k1: [50.0, 50.0],  k2: [30.0, 30.0]}
         output_feedback: {k1: [200.0, 80.0], k2: [60.0, 20.0]}
       deployment:
-        # Tuned for a 1 kHz loop with up to 1 ms sensor-to-torque latency (and the
-        # 1-tick actuation delay of a real ros2_control loop).  Largest stable latency
-        # (scripts/latency_sweep.py, circle, 10 s): model_based 3.0 ms, state_feedback
-        # 2.6 ms, output_feedback 3.1 ms; the paper's gains: 3.0, 0.56 and < 0.06 ms.
-        model_based:     {k1: [10.0, 10.0],  k2: [8.0, 8.0]}
-        state_feedback:  {k1: [50.0, 50.0],  k2: [15.0, 8.0]}
-        output_feedback: {k1: [100.0, 50.0], k2: [15.0, 4.0]}
+        # For a real 1 kHz loop: tuned so the largest stable sensor-to-torque latency
+        # (scripts/latency_sweep.py) exceeds the p99 latency measured in wall-clock
+        # mode on our 2-core test machine (README, "Latency margins").
+        model_based:     {k1: [10.0, 10.0],  k2: [5.0, 4.0]}
+        state_feedback:  {k1: [40.0, 40.0],  k2: [10.0, 4.0]}
+        output_feedback: {k1: [60.0, 40.0],  k2: [8.0, 2.0]}

@@ -30,6 +30,7 @@ from rehab_msgs_py.config import (
 )
 from rehab_msgs_py.errors import ConfigError
 from rehab_msgs_py.graph_log import assemble_trajectory, load_node_log
+from rehab_msgs_py.recorder_node import BringupRecording  # --record
 from rehab_msgs_py.summary import compute_summary, format_summary_table
 from rehab_msgs_py.supervisor import NodeDied, NodeSpec, Supervisor, graph_environment
 
@@ -63,6 +64,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--composed', action='store_true',
                         help='run all nodes in one process on one executor (faster)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
+    BringupRecording.add_argument(parser)  # --record
     args = parser.parse_args(argv)
     if args.gains is None:
         # The paper's output-feedback gains are unstable under any real latency.
@@ -186,6 +188,14 @@ def main(argv=None) -> int:
         fail(f'invalid configuration: {err}')
     env = graph_environment(args.domain_id, localhost_only=not args.open_discovery)
     specs = node_specs(args, cfg, params_file, run_dir)
+    # --- --record: the recorder is one more process, the plant waits for it, it stops last
+    try:
+        recording = BringupRecording.from_args(args, params_file, run_dir)
+    except FileExistsError as err:
+        fail(str(err))
+    if recording is not None:
+        recording.expect_in(specs)
+    # --- end --record
 
     def on_signal(signum, _frame):
         raise Interrupted(signum)
@@ -198,6 +208,8 @@ def main(argv=None) -> int:
     print(f'bringup: {cfg.run.mode} / {cfg.run.scenario} / gains {cfg.run.gains} / '
           f'clock {args.clock} / domain {args.domain_id} / logs in {run_dir}', flush=True)
     try:
+        if recording is not None:  # --record
+            recording.start(env)
         for spec in specs:
             supervisor.start(spec)
         progress = Progress(env)
@@ -207,6 +219,8 @@ def main(argv=None) -> int:
         tty = sys.stderr.isatty()
         while plant.poll() is None:
             supervisor.check()
+            if recording is not None:  # --record
+                recording.check()
             progress.spin(0.05)
             now = time.monotonic()
             if not args.quiet and now - last_print >= (0.5 if tty else 5.0):
@@ -235,6 +249,8 @@ def main(argv=None) -> int:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         codes = supervisor.stop(order=['plant', 'composed', 'controller', 'observer',
                                        'reference'])
+        if recording is not None:  # --record: only now, so it has /rehab/run_info
+            codes.update(recording.stop())
         if progress is not None:
             progress.close()
     bad = {n: c for n, c in codes.items() if c not in (0, -2)}
@@ -245,7 +261,11 @@ def main(argv=None) -> int:
         summary = summarize(args, cfg, run_dir, [s.name for s in specs])
     except (RuntimeError, KeyError, OSError) as err:
         print(f'bringup: no summary: {err}', file=sys.stderr)
+        if recording is not None:  # --record
+            recording.report()
         return code or 1
+    if recording is not None:  # --record
+        recording.add_to_summary(summary)
     print(f'graph run ({args.clock} clock): {cfg.run.mode} / {cfg.run.scenario} / '
           f'gains {cfg.run.gains}')
     print(format_summary_table(summary))
@@ -253,6 +273,8 @@ def main(argv=None) -> int:
     if args.clock == 'wall' and args.gains == 'paper' and not summary['stable']:
         print('bringup: note: the paper gains are unstable under real latency; the torque '
               'limit kept the robot bounded', file=sys.stderr)
+    if recording is not None:  # --record
+        recording.report()
     return code
 
 

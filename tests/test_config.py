@@ -71,7 +71,7 @@ def test_config_arrays_are_read_only():
      'controller.gains.paper.output_feedback.k1'),
     ({'controller': {'gains': {'deployment': {'model_based': {'k2': [8.0, 0.0]}}}}},
      'controller.gains.deployment.model_based.k2'),
-    ({'controller': {'torque_limit_nm': [50.0, float('nan')]}}, 'controller.torque_limit_nm'),
+    ({'/**': {'safety': {'torque_limit_nm': [50.0, float('nan')]}}}, 'safety.torque_limit_nm'),
     ({'controller': {'robust': {'term': 'huge'}}}, 'controller.robust.term'),
     ({'controller': {'model_based_knows_mass_change': 1}},
      'controller.model_based_knows_mass_change'),

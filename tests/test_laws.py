@@ -313,7 +313,7 @@ def test_controller_per_joint_limits():
 @pytest.mark.parametrize('bad', ['position', 'velocity', 'force'])
 def test_controller_non_finite_input_gives_zero_torque_and_keeps_the_weights(bad):
     law = StateFeedbackLaw(GAINS_NN, CFG.controller, CFG.robot.link_length_m)
-    ctl = Controller(law, CFG.controller.torque_limit_nm)
+    ctl = Controller(law, CFG.safety.torque_limit_nm)
     ctl.step(0.0, Q_NN, V_NN, REF_NN, None, DT)                  # non-zero weights
     weights = law.weights.copy()
     q, v, f = Q_NN.copy(), V_NN.copy(), np.array([1.0, 2.0])
@@ -328,7 +328,7 @@ def test_controller_non_finite_input_gives_zero_torque_and_keeps_the_weights(bad
 
 def test_controller_non_finite_law_output_skips_the_adaptation():
     law = StateFeedbackLaw(GAINS_NN, CFG.controller, CFG.robot.link_length_m)
-    ctl = Controller(law, CFG.controller.torque_limit_nm)
+    ctl = Controller(law, CFG.safety.torque_limit_nm)
     ctl.step(0.0, Q_NN, V_NN, REF_NN, None, DT)
     weights = law.weights.copy()
     bad_ref = ReferenceSample(np.array([np.inf, 0.0]), REF_NN.velocity_radps,

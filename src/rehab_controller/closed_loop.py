@@ -21,13 +21,14 @@ import numpy as np
 from rehab_controller.controller import Controller, ControlResult
 from rehab_controller.laws import make_law
 from rehab_controller.reference import Reference, ReferenceSample
+from rehab_controller.safety import SafetyMonitor
 from rehab_msgs_py.config import StackConfig
 from rehab_msgs_py.summary import Trajectory, compute_summary
 from rehab_observer.high_gain import HighGainObserver
 from rehab_plant.actuation import ActuationDelay
 from rehab_plant.plant import Measurement, SimulatedPlant
 
-__all__ = ['tick_time_s', 'build_plant', 'build_observer', 'build_controller',
+__all__ = ['tick_time_s', 'build_plant', 'build_observer', 'build_controller', 'build_safety',
            'build_delay', 'observe', 'control', 'apply', 'ClosedLoop', 'record_tick']
 
 
@@ -46,7 +47,7 @@ def build_observer(cfg: StackConfig) -> HighGainObserver:
 
 def build_controller(cfg: StackConfig) -> Controller:
     law = make_law(cfg.run.mode, cfg.gain_set, cfg.controller, cfg.robot, cfg.scenario)
-    return Controller(law, cfg.controller.torque_limit_nm)
+    return Controller(law, cfg.safety.torque_limit_nm)
 
 
 def build_delay(cfg: StackConfig) -> ActuationDelay:
@@ -60,9 +61,17 @@ def observe(observer: HighGainObserver | None, measurement: Measurement) -> np.n
     return observer.update(measurement.position_rad)
 
 
-def control(controller: Controller, t_s: float, ref: ReferenceSample, position_rad: np.ndarray,
-            velocity_radps: np.ndarray, force_n: np.ndarray | None,
+def build_safety(cfg: StackConfig) -> SafetyMonitor:
+    return SafetyMonitor(cfg.safety)
+
+
+def control(controller: Controller, safety: SafetyMonitor, t_s: float, ref: ReferenceSample,
+            position_rad: np.ndarray, velocity_radps: np.ndarray, force_n: np.ndarray | None,
             dt_s: float) -> ControlResult:
+    """Joint limits and e-stop first (zero torque, law frozen), then the law."""
+    stop = safety.check_state(position_rad, velocity_radps)
+    if stop is not None:
+        return ControlResult(np.zeros(2), False, None, stop)
     return controller.step(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
 
 
@@ -107,6 +116,7 @@ class ClosedLoop:
         self.uses_observer = cfg.run.mode == 'output_feedback'
         self.observer = build_observer(cfg) if self.uses_observer else None
         self.controller = build_controller(cfg)
+        self.safety = build_safety(cfg)
         self.uses_force = cfg.run.mode == 'model_based'
         self.reference = Reference(cfg.scenario)
         self.delay = build_delay(cfg)
@@ -118,8 +128,9 @@ class ClosedLoop:
         t_s = tick_time_s(m.tick, cfg.dt_s)
         ref = self.reference.sample(t_s)
         velocity = observe(self.observer, m)                              # 2. observe
-        result = control(self.controller, t_s, ref, m.position_rad,       # 3. control
-                         velocity, m.force_n if self.uses_force else None, cfg.dt_s)
+        result = control(self.controller, self.safety, t_s, ref,          # 3. control
+                         m.position_rad, velocity, m.force_n if self.uses_force else None,
+                         cfg.dt_s)
         apply(self.plant, self.delay, result.torque_nm)                   # 4. apply
         estimate = velocity if self.uses_observer else None
         return TickRecord(m, true_q, true_dq, ref, estimate, result)

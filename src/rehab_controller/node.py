@@ -20,10 +20,10 @@ import time
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Bool, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from rehab_controller.closed_loop import build_controller, control, tick_time_s
+from rehab_controller.closed_loop import build_controller, build_safety, control, tick_time_s
 from rehab_controller.reference import ReferenceSample
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
@@ -39,14 +39,20 @@ class ControllerNode(RehabNode):
         cfg = self.cfg
         self.mode = cfg.run.mode
         self.controller = build_controller(cfg)
+        self.safety = build_safety(cfg)
+        self.last_measurement_ns: int | None = None
+        self.watchdog_tripped = False
+        self.watchdog_trips = 0
+        self.watchdog_commands = 0
         self.needs = {'reference', 'state'} | ({'wrench'} if self.mode == 'model_based' else set())
         self.pending: dict[int, dict] = {}
+        self.latest_inputs: dict[str, tuple[int, object]] = {}
         self.steps = 0
         self.last_z1_norm = float('nan')
         self.latency_ms = RunningStats()   # sample stamp -> command publish (wall clock)
         self.compute_us = RunningStats()
 
-        qos = topics.QOS_DATA
+        qos = topics.data_qos(self.clock_mode)
         self.pub_cmd = self.create_publisher(Float64MultiArray, topics.COMMANDS, qos)
         self.pub_status = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATUS, qos)
         self.state_topic = (topics.OBSERVER_STATES if self.mode == 'output_feedback'
@@ -58,6 +64,11 @@ class ControllerNode(RehabNode):
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
         self.announce_ready_when_connected({topics.COMMANDS: 1}, subs)
+        self.create_subscription(Bool, topics.ESTOP, self.on_estop, topics.QOS_LATCHED)
+        if self.clock_mode == 'wall':
+            # In sim time the simulator owns time: a stalled plant cannot move a robot.
+            period_s = max(cfg.safety.measurement_timeout_ticks * cfg.dt_s / 4.0, 0.001)
+            self.create_timer(period_s, self.check_watchdog, clock=self.steady)
 
         n = cfg.ticks
         self.log = {
@@ -97,6 +108,10 @@ class ControllerNode(RehabNode):
         self._add(stamp_ns, 'wrench', force)
 
     def _add(self, stamp_ns: int, kind: str, value) -> None:
+        if self.clock_mode == 'wall':
+            self._add_realtime(stamp_ns, kind, value)
+            return
+        # Lockstep: wait until every input of this stamp is there (deterministic).
         entry = self.pending.setdefault(stamp_ns, {})
         entry[kind] = value
         if self.needs <= entry.keys():
@@ -111,19 +126,49 @@ class ControllerNode(RehabNode):
             del self.pending[oldest]
             self.count('incomplete_ticks_dropped')
 
+    def _add_realtime(self, stamp_ns: int, kind: str, value) -> None:
+        """Wall clock: each new measurement triggers a step at once, with the newest
+        reference (and wrench) not newer than it; waiting for an exact match would
+        add latency, and a reference one tick old differs by ~1e-4 rad."""
+        if kind != 'state':
+            held = self.latest_inputs.get(kind)
+            if held is None or stamp_ns >= held[0]:
+                self.latest_inputs[kind] = (stamp_ns, value)
+            return
+        inputs = {'state': value}
+        for other in self.needs - {'state'}:
+            held = self.latest_inputs.get(other)
+            if held is None:
+                self.count('ticks_without_reference')
+                return
+            if held[0] != stamp_ns:
+                self.count('ticks_with_older_reference')
+            inputs[other] = held[1]
+        self.step(stamp_ns, inputs)
+
     # ------------------------------------------------------------------ step
     def step(self, stamp_ns: int, inputs: dict) -> None:
         start = time.perf_counter()
         dt_s = self.cfg.dt_s
         ref_msg = inputs['reference']
+        # The tick of this step: the reference's in lockstep, else the sample's.
         k = int(round(ref_msg.t_s / dt_s))
+        if self.clock_mode == 'wall' and ref_msg.stamp_ns != stamp_ns:
+            k += topics.tick_from_ns(stamp_ns, ref_msg.stamp_ns, self.dt_ns)
         t_s = tick_time_s(k, dt_s)
         ref = ReferenceSample(ref_msg.position_rad, ref_msg.velocity_radps,
                               ref_msg.acceleration_radps2)
         state = inputs['state']
         force = inputs.get('wrench')
-        result = control(self.controller, t_s, ref, state.position_rad, state.velocity_radps,
-                         force, dt_s)
+        self.last_measurement_ns = time.monotonic_ns()
+        if self.watchdog_tripped:
+            self.watchdog_tripped = False
+            self.get_logger().info('fresh measurements again; control resumes')
+        result = control(self.controller, self.safety, t_s, ref, state.position_rad,
+                         state.velocity_radps, force, dt_s)
+        if result.fault is not None and result.law is None and self.safety.active_stop:
+            self.get_logger().error(f'safe stop, commanding 0 N m: {result.fault}',
+                                    throttle_duration_sec=1.0)
         self.pub_cmd.publish(topics.command_msg(result.torque_nm, stamp_ns))
         if self.clock_mode == 'wall':
             self.latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)
@@ -157,11 +202,37 @@ class ControllerNode(RehabNode):
         self.steps += 1
         self.compute_us.add((time.perf_counter() - start) * 1e6)
 
+    # ------------------------------------------------------------ safety
+    def on_estop(self, msg: Bool) -> None:
+        if msg.data:
+            if self.safety.engage_estop():
+                self.get_logger().error('EMERGENCY STOP engaged: commanding 0 N m until reset')
+            self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
+        elif self.safety.reset_estop():
+            self.get_logger().warning('emergency stop reset: control resumes')
+
+    def check_watchdog(self) -> None:
+        """No fresh measurement for measurement_timeout_ticks: command zero torque."""
+        if self.last_measurement_ns is None:
+            return          # not armed before the first measurement
+        age_ticks = (time.monotonic_ns() - self.last_measurement_ns) // self.dt_ns
+        if not self.safety.measurement_stale(age_ticks):
+            return
+        if not self.watchdog_tripped:
+            self.watchdog_tripped = True
+            self.watchdog_trips += 1
+            self.get_logger().error(f'no fresh measurement for {age_ticks} ticks: '
+                                    f'commanding 0 N m')
+        self.watchdog_commands += 1
+        self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
+
     # ------------------------------------------------------------ reporting
     def diagnostic_values(self) -> dict:
         values = {'steps': self.steps, 'saturated_ticks': self.controller.saturated_ticks,
                   'faulted_ticks': self.controller.faulted_ticks,
-                  'z1_norm': f'{self.last_z1_norm:.3e}'}
+                  'z1_norm': f'{self.last_z1_norm:.3e}',
+                  'watchdog_trips': self.watchdog_trips, 'estop': self.safety.estop,
+                  'safe_stop': self.safety.safe_stop_reason or ''}
         s = self.latency_ms.summary()
         if s['count']:
             values['latency_ms.p99'] = f"{s['p99']:.3f}"
@@ -172,6 +243,9 @@ class ControllerNode(RehabNode):
             'steps': self.steps, 'saturated_ticks': self.controller.saturated_ticks,
             'faulted_ticks': self.controller.faulted_ticks,
             'latency_ms': self.latency_ms.summary(), 'compute_us': self.compute_us.summary(),
+            'watchdog_trips': self.watchdog_trips, 'watchdog_commands': self.watchdog_commands,
+            'estop_count': self.safety.estop_count, 'stopped_ticks': self.safety.stopped_ticks,
+            'safe_stop': self.safety.safe_stop_reason,
         })
 
 

@@ -26,9 +26,9 @@ class ReferenceNode(RehabNode):
         self.reference = Reference(self.cfg.scenario)
         self.origin_ns: int | None = 0 if self.clock_mode == 'sim' else None
         self.published = 0
-        self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, topics.QOS_DATA)
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state,
-                                 topics.QOS_DATA)
+        qos = topics.data_qos(self.clock_mode)
+        self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, qos)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos)
         self.announce_ready_when_connected({topics.REFERENCE: 1}, {topics.JOINT_STATES: 1})
 
     def on_joint_state(self, msg: JointState) -> None:

@@ -117,22 +117,24 @@ class RobustParams:
 
 @dataclass(frozen=True)
 class SafetyParams:
-    """Limits enforced by the nodes (not by the pure control laws)."""
+    """Limits enforced around the laws, by the controller and by the plant/driver side.
 
-    position_limit_rad: np.ndarray
-    velocity_limit_radps: np.ndarray
-    measurement_timeout_ticks: int
-    command_timeout_ticks: int
+    None of them can be changed at runtime (the nodes refuse such parameter changes).
+    """
+
+    torque_limit_nm: np.ndarray          # (2,) |tau_i| is clipped here, on both sides
+    position_limit_rad: np.ndarray       # (2,) |q_i| beyond it: safe stop (latched)
+    velocity_limit_radps: np.ndarray     # (2,) |v_i| beyond it: safe stop (latched)
+    measurement_timeout_ticks: int       # controller: no fresh sample for N ticks -> 0 Nm
+    command_timeout_ticks: int           # plant/driver: no fresh command for N ticks -> 0 Nm
 
 
 @dataclass(frozen=True)
 class ControllerParams:
-    torque_limit_nm: np.ndarray
     nn: NNParams
     robust: RobustParams
     gains: dict[str, dict[str, GainSet]]
     model_based_knows_mass_change: bool
-    safety: SafetyParams | None = None
 
     def gain_set(self, profile: str, mode: str) -> GainSet:
         return self.gains[profile][mode]
@@ -176,6 +178,7 @@ class StackConfig:
     plant: PlantParams
     observer: ObserverParams
     controller: ControllerParams
+    safety: SafetyParams
     tree: dict = field(repr=False, compare=False, default_factory=dict)
 
     @property
@@ -371,6 +374,7 @@ def _parse_gain_set(s: _Section) -> GainSet:
 
 def _parse_safety(s: _Section) -> SafetyParams:
     safety = SafetyParams(
+        torque_limit_nm=s.vector('torque_limit_nm', positive=True),
         position_limit_rad=s.vector('position_limit_rad', positive=True),
         velocity_limit_radps=s.vector('velocity_limit_radps', positive=True),
         measurement_timeout_ticks=s.integer('measurement_timeout_ticks', minimum=1),
@@ -404,12 +408,9 @@ def _parse_controller(s: _Section) -> ControllerParams:
         gains[profile] = {mode: _parse_gain_set(p.sub(mode)) for mode in MODES}
         p.finish()
     g.finish()
-    safety = _parse_safety(s.sub('safety')) if s.has('safety') else None
     controller = ControllerParams(
-        torque_limit_nm=s.vector('torque_limit_nm', positive=True),
         nn=nn, robust=robust, gains=gains,
         model_based_knows_mass_change=s.boolean('model_based_knows_mass_change'),
-        safety=safety,
     )
     s.finish()
     return controller
@@ -497,6 +498,7 @@ def _parse_shared(s: _Section):
     rate_hz = loop.number('rate_hz', positive=True)
     loop.finish()
     run = _parse_run(s.sub('run'))
+    safety = _parse_safety(s.sub('safety'))
     scenarios = _parse_scenarios(s.sub('scenarios'))
     if run.scenario not in scenarios:
         raise ConfigError(f'run.scenario: expected one of {sorted(scenarios)}, '
@@ -504,10 +506,10 @@ def _parse_shared(s: _Section):
     if run.settle_s >= run.duration_s:
         raise ConfigError(f'run.settle_s: expected less than run.duration_s '
                           f'({run.duration_s}), got {run.settle_s}')
-    return robot, rate_hz, run, scenarios
+    return robot, rate_hz, run, scenarios, safety
 
 
-_SHARED_KEYS = ('robot', 'loop', 'run', 'scenarios')
+_SHARED_KEYS = ('robot', 'loop', 'run', 'safety', 'scenarios')
 
 
 def build_config(tree: Mapping) -> StackConfig:
@@ -516,7 +518,7 @@ def build_config(tree: Mapping) -> StackConfig:
     if unknown:
         raise ConfigError(f'{unknown[0]}: unknown node name (known: {[SHARED, *NODE_NAMES]})')
     shared = _Section(tree.get(SHARED, {}), '')
-    robot, rate_hz, run, scenarios = _parse_shared(shared)
+    robot, rate_hz, run, scenarios, safety = _parse_shared(shared)
     shared.finish()
 
     def section(node: str) -> _Section:
@@ -529,7 +531,7 @@ def build_config(tree: Mapping) -> StackConfig:
         raise ConfigError(f'run.gains: expected one of {sorted(controller.gains)}, '
                           f'got {run.gains!r}')
     return StackConfig(robot=robot, rate_hz=rate_hz, run=run, scenarios=scenarios,
-                       plant=plant, observer=observer, controller=controller,
+                       plant=plant, observer=observer, controller=controller, safety=safety,
                        tree=copy.deepcopy(dict(tree)))
 
 

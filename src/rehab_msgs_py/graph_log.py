@@ -55,11 +55,14 @@ def assemble_trajectory(plant: dict[str, np.ndarray], controller: dict[str, np.n
         return _forward_fill(rows, computed) if hold_missing else rows
 
     estimate = c('velocity_used_radps') if uses_observer else np.full((n, 2), np.nan)
+    # Wall clock: the torque that acted is what the plant applied (held commands,
+    # zeros from its watchdog or e-stop); in lockstep both logs hold the same values.
+    torque = plant['applied_torque_nm'][:n] if hold_missing else c('torque_nm')
     traj = Trajectory(
         t_s=plant['t_s'][:n], position_rad=plant['position_rad'][:n],
         velocity_radps=plant['velocity_radps'][:n], reference_rad=c('reference_rad'),
         reference_velocity_radps=c('reference_velocity_radps'),
-        velocity_estimate_radps=estimate, torque_nm=c('torque_nm'),
+        velocity_estimate_radps=estimate, torque_nm=torque,
         saturated=c('saturated').astype(bool), weight_norm=c('weight_norm'),
         nn_torque_nm=c('nn_torque_nm'), z2_radps=c('z2_radps'),
         force_n=plant['force_n'][:n])

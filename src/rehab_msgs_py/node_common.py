@@ -6,6 +6,7 @@ calls the core code and publishes the result.  Everything here is plumbing.
 """
 from __future__ import annotations
 
+import gc
 import json
 import os
 import signal
@@ -84,6 +85,24 @@ class RehabNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
         self._ready_timer = None
+        self.add_on_set_parameters_callback(self._refuse_parameter_changes)
+
+    def _refuse_parameter_changes(self, parameters):
+        """Parameters are validated once, at start-up; safety limits never change live."""
+        from rcl_interfaces.msg import SetParametersResult
+        names = [p.name for p in parameters if p.name != 'use_sim_time']
+        if not names:
+            return SetParametersResult(successful=True)
+        safety = [n for n in names if n.startswith('safety.')]
+        if safety:
+            reason = (f'refused: {safety[0]} is a safety limit and cannot be changed at '
+                      f'runtime; restart the node with a new parameter file')
+        else:
+            reason = (f'refused: {names[0]} is read at start-up only; restart the node '
+                      f'with a new parameter file')
+        self.get_logger().warning(reason)
+        self.count('parameter_changes_refused')
+        return SetParametersResult(successful=False, reason=reason)
 
     # ---------------------------------------------------------------- readiness
     def announce_ready_when_connected(self, publishers: dict[str, int],
@@ -180,6 +199,11 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
             node = factory()
             nodes.append(node)
             executor.add_node(node)
+        # Real-time habit: no long cyclic-GC pauses in the loop.  Everything built so
+        # far is frozen out of collection; the per-tick code allocates no cycles.
+        gc.collect()
+        gc.freeze()
+        gc.set_threshold(100_000, 50, 1000)
         while rclpy.ok() and not any(getattr(n, 'finished', False) for n in nodes):
             executor.spin_once(timeout_sec=0.1)
     except (ConfigError, RehabError) as err:

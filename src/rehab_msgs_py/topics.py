@@ -37,7 +37,7 @@ from rehab_msgs_py.validation import as_finite_vector
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
     'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
-    'STATUS_FIELDS', 'QOS_DATA', 'QOS_LATCHED', 'QOS_CLOCK',
+    'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_LATCHED', 'QOS_CLOCK', 'data_qos',
     'stamp_to_ns', 'ns_to_stamp', 'tick_from_ns',
     'joint_state_msg', 'decode_joint_state', 'reference_msg', 'decode_reference',
     'command_msg', 'decode_command', 'wrench_msg', 'decode_wrench', 'status_msg',
@@ -59,10 +59,20 @@ READY = '/rehab/ready'
 ESTOP = '/rehab/estop'
 RUN_INFO = '/rehab/run_info'
 
-# Reliable, keep-last 100: matches ros2_control's reliable endpoints, and in lockstep
-# (one message per topic in flight) nothing can be dropped.
+# Per-tick data topics are RELIABLE (so they match ros2_control's reliable
+# endpoints) and VOLATILE.  Sim clock: keep-last 100; in lockstep only one message
+# per topic is in flight, so nothing can be dropped.  Wall clock: keep-last 1, so a
+# late message is replaced by the newest instead of queueing up latency.
 QOS_DATA = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+QOS_DATA_REALTIME = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                               history=HistoryPolicy.KEEP_LAST,
+                               durability=DurabilityPolicy.VOLATILE)
+
+
+def data_qos(clock_mode: str) -> QoSProfile:
+    """QoS of the per-tick data topics for the ``sim`` or ``wall`` clock."""
+    return QOS_DATA if clock_mode == 'sim' else QOS_DATA_REALTIME
 # Late joiners still get the last value (readiness, emergency stop).
 QOS_LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST,

@@ -30,9 +30,9 @@ class ObserverNode(RehabNode):
         self.last_stamp_ns: int | None = None
         self.updates = 0
         self.processing_us = RunningStats()
-        self.pub = self.create_publisher(JointState, topics.OBSERVER_STATES, topics.QOS_DATA)
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state,
-                                 topics.QOS_DATA)
+        qos = topics.data_qos(self.clock_mode)
+        self.pub = self.create_publisher(JointState, topics.OBSERVER_STATES, qos)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos)
         self.announce_ready_when_connected({topics.OBSERVER_STATES: 1}, {topics.JOINT_STATES: 1})
 
     def on_joint_state(self, msg: JointState) -> None:

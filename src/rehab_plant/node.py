@@ -30,12 +30,13 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Bool, Float64MultiArray, String
 
 from rehab_controller.closed_loop import apply, build_delay, build_plant
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
 from rehab_msgs_py.node_common import RehabNode, RunningStats, run_node
+from rehab_plant.command_guard import CommandGuard
 
 NODE_NAME = 'plant'
 
@@ -45,6 +46,8 @@ class PlantNode(RehabNode):
         super().__init__(NODE_NAME)
         cfg = self.cfg
         self.plant = build_plant(cfg)
+        self.guard = CommandGuard(cfg.safety)
+        self.last_command_tick = -1     # tick at which the newest command arrived
         self.delay = build_delay(cfg)
         self.velocity_sensor = cfg.run.mode != 'output_feedback'
         self.uses_wrench_first = cfg.run.mode == 'model_based'   # the law needs it
@@ -55,7 +58,7 @@ class PlantNode(RehabNode):
         self.started = False
         self.start_perf = self.end_perf = None
 
-        qos = topics.QOS_DATA
+        qos = topics.data_qos(self.clock_mode)
         self.pub_state = self.create_publisher(JointState, topics.JOINT_STATES, qos)
         self.pub_truth = self.create_publisher(JointState, topics.GROUND_TRUTH, qos)
         self.pub_wrench = self.create_publisher(WrenchStamped, topics.WRENCH, qos)
@@ -64,6 +67,7 @@ class PlantNode(RehabNode):
         self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, qos)
         self.create_subscription(String, topics.READY, self.on_ready, topics.QOS_LATCHED)
         self.pub_run_info = self.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
+        self.create_subscription(Bool, topics.ESTOP, self.on_estop, topics.QOS_LATCHED)
 
         # per-tick log, filled in order
         n = self.ticks
@@ -78,12 +82,15 @@ class PlantNode(RehabNode):
         self.deadline_misses = 0
         self.commands_received = 0
         self.stale_commands = 0
+        self.samples_published = 0
+        self.samples_skipped = 0
         self.tick_stamp_ns: list[int] = []
         # the newest valid command: (torque, sample stamp or None, arrival ns)
         self._command_lock = threading.Lock()
         self._latest_command = (np.zeros(2), None, 0)
         self._awaiting_stamp: int | None = None
         self._loop_thread: threading.Thread | None = None
+        self.wall_origin_ns = 0
         self.get_logger().info(
             f'{cfg.run.mode} / {cfg.run.scenario}, {self.ticks} ticks, clock {self.clock_mode}, '
             f'velocity sensor {"on" if self.velocity_sensor else "off"}; waiting for '
@@ -112,11 +119,17 @@ class PlantNode(RehabNode):
 
     # ------------------------------------------------------------- sensors out
     def stamp_for_tick(self, k: int) -> int:
+        """t_k on the schedule grid: sim time k dt, or wall start + k dt.
+
+        A real-time driver stamps a sample with its nominal sampling instant; the
+        actual wake-up jitter is measured separately (period_ms).
+        """
         if self.clock_mode == 'sim':
             return k * self.dt_ns
-        return time.time_ns()
+        return self.wall_origin_ns + k * self.dt_ns
 
-    def publish_sample(self) -> None:
+    def publish_sample(self, publish: bool = True) -> None:
+        """Sample tick k (logging the true state) and, normally, publish it."""
         k = self.plant.tick
         stamp = self.stamp_for_tick(k)
         true_q, true_dq = self.plant.position_rad, self.plant.velocity_radps
@@ -125,7 +138,9 @@ class PlantNode(RehabNode):
         self.log['position_rad'][k] = true_q
         self.log['velocity_radps'][k] = true_dq
         self.log['force_n'][k] = m.force_n
-        self.tick_stamp_ns.append(stamp)
+        if not publish:
+            return
+        self.samples_published += 1
         self._awaiting_stamp = stamp
         # The sample first: it starts the critical path (observer -> controller).
         if self.uses_wrench_first:
@@ -147,11 +162,17 @@ class PlantNode(RehabNode):
             self.reject(topics.COMMANDS, err)
             return
         self.commands_received += 1
+        torque = self.guard.clamp(torque)      # our own limit, whatever was sent
         if self.clock_mode == 'wall':
             with self._command_lock:
                 self._latest_command = (torque, stamp, arrival)
+                self.last_command_tick = self.plant.tick
             if stamp is not None:
-                self.latency.add((arrival - stamp) * 1e-6)
+                latency_ms = (arrival - stamp) * 1e-6
+                self.latency.add(latency_ms)
+                k = topics.tick_from_ns(stamp, self.wall_origin_ns, self.dt_ns)
+                if 0 <= k < self.ticks:
+                    self.log['command_latency_ms'][k] = latency_ms
             return
         # lockstep: only the answer to the sample we are waiting for moves time on
         if self._awaiting_stamp is None or (stamp is not None and stamp != self._awaiting_stamp):
@@ -159,6 +180,7 @@ class PlantNode(RehabNode):
             return
         self._awaiting_stamp = None
         k = self.plant.tick
+        torque = self.guard.torque_to_apply(torque, 0)   # e-stop still wins in lockstep
         self.log['applied_torque_nm'][k] = torque
         apply(self.plant, self.delay, torque)
         if self.plant.tick >= self.ticks:
@@ -166,39 +188,62 @@ class PlantNode(RehabNode):
         else:
             self.publish_sample()
 
+    def on_estop(self, msg: Bool) -> None:
+        if msg.data and not self.guard.estop:
+            self.get_logger().error('EMERGENCY STOP: applying 0 N m until reset')
+        elif not msg.data and self.guard.estop:
+            self.get_logger().warning('emergency stop reset')
+        self.guard.estop = bool(msg.data)
+
     # ------------------------------------------------------------ wall clock
     def wall_loop(self) -> None:
-        """Absolute schedule: next += dt; never accumulates delay."""
+        """Absolute schedule: tick k is due at origin + k dt, whatever happened before.
+
+        The simulated physics never falls behind the wall clock: if the loop wakes
+        late, the ticks it missed are still integrated (with the held command) but
+        their samples are not published, like a sensor frame lost on a bus.
+        """
         dt_ns = self.dt_ns
-        next_ns = time.monotonic_ns()
+        late_ns = dt_ns // 2          # a sample more than half a period late is a miss
+        origin = time.monotonic_ns()
+        self.wall_origin_ns = time.time_ns()
         last_wake = None
         try:
-            for k in range(self.ticks):
-                if k > 0:
-                    with self._command_lock:
-                        torque = self._latest_command[0]
-                    self.log['applied_torque_nm'][k - 1] = torque
-                    apply(self.plant, self.delay, torque)
-                self.publish_sample()
-                next_ns += dt_ns
+            self.publish_sample()
+            while self.plant.tick < self.ticks - 1 and not self.finished:
+                due = origin + (self.plant.tick + 1) * dt_ns
                 now = time.monotonic_ns()
-                if now > next_ns:               # overran the whole period
-                    self.deadline_misses += 1
-                    missed = (now - next_ns) // dt_ns
-                    next_ns += missed * dt_ns   # skip, do not try to catch up in a burst
-                else:
-                    time.sleep((next_ns - now) * 1e-9)
+                if due > now:
+                    time.sleep((due - now) * 1e-9)
                 wake = time.monotonic_ns()
                 if last_wake is not None:
-                    period_ms = (wake - last_wake) * 1e-6
-                    self.period.add(period_ms)
-                    self.log['period_ms'][k] = period_ms
+                    self.period.add((wake - last_wake) * 1e-6)
                 last_wake = wake
-            with self._command_lock:
-                torque = self._latest_command[0]
-            self.log['applied_torque_nm'][self.ticks - 1] = torque
+                slot = min((wake - origin) // dt_ns, self.ticks - 1)
+                if wake - due > late_ns:
+                    self.deadline_misses += 1
+                while self.plant.tick < slot:            # integrate up to the current slot
+                    self._apply_latest()
+                    if self.plant.tick < slot:
+                        self.samples_skipped += 1
+                        self.publish_sample(publish=False)
+                self.publish_sample()
+                self.log['period_ms'][self.plant.tick] = (
+                    self.period.values()[-1] if len(self.period) else np.nan)
+            self._apply_latest()
         finally:
             self.finish()
+
+    def _apply_latest(self) -> None:
+        """Zero-order hold of the newest command, unless stale or e-stopped."""
+        with self._command_lock:
+            latest, last_tick = self._latest_command[0], self.last_command_tick
+        age = self.plant.tick - last_tick if last_tick >= 0 else 0
+        torque = self.guard.torque_to_apply(latest, age)
+        if self.guard.watchdog_ticks == 1 and age > self.guard.timeout_ticks:
+            self.get_logger().error(f'no fresh command for {age} ticks: applying 0 N m')
+        self.log['applied_torque_nm'][self.plant.tick] = torque
+        apply(self.plant, self.delay, torque)
 
     # ------------------------------------------------------------------- end
     def finish(self) -> None:
@@ -209,6 +254,9 @@ class PlantNode(RehabNode):
 
     def diagnostic_values(self) -> dict:
         values = {'tick': self.plant.tick, 'commands_received': self.commands_received,
+                  'samples_skipped': self.samples_skipped, 'estop': self.guard.estop,
+                  'command_watchdog_ticks': self.guard.watchdog_ticks,
+                  'clamped_commands': self.guard.clamped_commands,
                   'stale_commands': self.stale_commands, 'deadline_misses': self.deadline_misses}
         for name, stats in (('period_ms', self.period), ('latency_ms', self.latency)):
             s = stats.summary()
@@ -225,6 +273,10 @@ class PlantNode(RehabNode):
             'ticks_completed': int(completed), 'ticks_planned': int(self.ticks),
             'commands_received': self.commands_received, 'stale_commands': self.stale_commands,
             'deadline_misses': self.deadline_misses, 'period_ms': self.period.summary(),
+            'samples_published': self.samples_published, 'samples_skipped': self.samples_skipped,
+            'command_watchdog_ticks': self.guard.watchdog_ticks,
+            'command_watchdog_trips': self.guard.watchdog_trips,
+            'estop_ticks': self.guard.estop_ticks, 'clamped_commands': self.guard.clamped_commands,
             'latency_ms': self.latency.summary(), 'clock': self.clock_mode,
             'completed': bool(completed >= self.ticks), 'run_wall_s': run_wall_s,
         }

@@ -1,0 +1,73 @@
+"""Controller-side safety: joint limits, the measurement watchdog and the e-stop.
+
+Pure logic on tick counts and arrays, so it is tested without ROS.  Every reaction
+is "command zero torque" (what ros2_control's JointGroupEffortController writes
+when deactivated), and every one is counted and has a reason string.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from rehab_msgs_py.config import SafetyParams
+
+__all__ = ['SafetyMonitor']
+
+
+class SafetyMonitor:
+    """Decides, per control step, whether the law's torque may be sent.
+
+    * A joint beyond its position or velocity limit latches a **safe stop**.
+    * An **emergency stop** latches until :meth:`reset_estop` is called.
+    * :meth:`measurement_stale` tells the node's watchdog timer whether the last
+      fresh measurement is older than ``measurement_timeout_ticks``.
+    """
+
+    def __init__(self, params: SafetyParams):
+        self.params = params
+        self.safe_stop_reason: str | None = None
+        self.estop = False
+        self.stopped_ticks = 0
+        self.estop_count = 0
+        self.limit_trips = 0
+
+    @property
+    def active_stop(self) -> str | None:
+        if self.estop:
+            return 'emergency stop'
+        return self.safe_stop_reason
+
+    def check_state(self, position_rad: np.ndarray, velocity_radps: np.ndarray) -> str | None:
+        """Latch a safe stop if a limit is exceeded; return the active stop reason."""
+        if self.safe_stop_reason is None:
+            over_q = np.abs(position_rad) > self.params.position_limit_rad
+            over_v = np.abs(velocity_radps) > self.params.velocity_limit_radps
+            if np.any(over_q):
+                j = int(np.argmax(over_q))
+                self.safe_stop_reason = (f'joint{j + 1} position {position_rad[j]:.3f} rad beyond '
+                                         f'+-{self.params.position_limit_rad[j]} rad')
+            elif np.any(over_v):
+                j = int(np.argmax(over_v))
+                self.safe_stop_reason = (f'joint{j + 1} velocity {velocity_radps[j]:.3f} rad/s '
+                                         f'beyond +-{self.params.velocity_limit_radps[j]} rad/s')
+            if self.safe_stop_reason is not None:
+                self.limit_trips += 1
+        reason = self.active_stop
+        if reason is not None:
+            self.stopped_ticks += 1
+        return reason
+
+    def engage_estop(self) -> bool:
+        """Engage the e-stop; True if it was not engaged before."""
+        newly = not self.estop
+        self.estop = True
+        self.estop_count += newly
+        return newly
+
+    def reset_estop(self) -> bool:
+        """Release the e-stop (an explicit reset); True if it was engaged."""
+        was = self.estop
+        self.estop = False
+        return was
+
+    def measurement_stale(self, ticks_since_measurement: int) -> bool:
+        return ticks_since_measurement > self.params.measurement_timeout_ticks

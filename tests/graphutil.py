@@ -1,0 +1,104 @@
+"""Helpers for tests that start the real graph: processes talking over Fast DDS.
+
+Every test passes its own ROS_DOMAIN_ID and keeps discovery on localhost, and
+checks that it leaves no process behind.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PYTHON = sys.executable
+
+
+def graph_env(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def run_script(script: str, args: list[str], domain_id: int, timeout: float = 120.0
+               ) -> subprocess.CompletedProcess:
+    return subprocess.run([PYTHON, str(ROOT / 'scripts' / script), *args],
+                          env=graph_env(domain_id), capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def start_script(script: str, args: list[str], domain_id: int) -> subprocess.Popen:
+    return subprocess.Popen([PYTHON, str(ROOT / 'scripts' / script), *args],
+                            env=graph_env(domain_id), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def start_node(module: str, domain_id: int, params: dict[str, str] | None = None,
+               params_files: list[Path] | None = None) -> subprocess.Popen:
+    cmd = [PYTHON, '-m', module, '--ros-args']
+    for f in params_files or [ROOT / 'config' / 'rehab.yaml', ROOT / 'config' / 'scenarios.yaml']:
+        cmd += ['--params-file', str(f)]
+    for k, v in (params or {}).items():
+        cmd += ['-p', f'{k}:={v}']
+    return subprocess.Popen(cmd, env=graph_env(domain_id), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+
+
+def processes_mentioning(text: str) -> list[str]:
+    """Command lines of live processes that contain ``text`` (e.g. a run directory)."""
+    out = []
+    for pid in os.listdir('/proc'):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            cmdline = Path(f'/proc/{pid}/cmdline').read_bytes().replace(b'\0', b' ').decode()
+        except OSError:
+            continue
+        if text in cmdline:
+            out.append(f'{pid}: {cmdline}')
+    return out
+
+
+def wait_no_processes(text: str, timeout: float = 10.0) -> list[str]:
+    deadline = time.monotonic() + timeout
+    left = processes_mentioning(text)
+    while left and time.monotonic() < deadline:
+        time.sleep(0.1)
+        left = processes_mentioning(text)
+    return left
+
+
+def stop(proc: subprocess.Popen, timeout: float = 15.0) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def load_json(path: Path) -> dict:
+    return json.loads(Path(path).read_text())
+
+
+def assert_summaries_equal(offline: dict, graph: dict, rel: float = 1e-9) -> None:
+    """Every metric of the offline summary, except clock and wall time, equal in graph."""
+    skip = {'clock', 'wall_time_s', 'real_time_factor'}
+    for key, expected in offline.items():
+        if key in skip:
+            continue
+        actual = graph[key]
+        exp_list = expected if isinstance(expected, list) else [expected]
+        act_list = actual if isinstance(actual, list) else [actual]
+        assert len(exp_list) == len(act_list), key
+        for e, a in zip(exp_list, act_list, strict=True):
+            if isinstance(e, float):
+                assert abs(e - a) <= rel * max(abs(e), 1e-300), (key, e, a)
+            else:
+                assert e == a, (key, e, a)

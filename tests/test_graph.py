@@ -1,0 +1,117 @@
+"""Tier 3: the real graph, as OS processes talking over DDS (no mocks of rclpy)."""
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+from graphutil import (
+    ROOT,
+    assert_summaries_equal,
+    load_json,
+    processes_mentioning,
+    run_script,
+    start_script,
+    wait_no_processes,
+)
+
+pytestmark = pytest.mark.graph
+SHORT = ['--duration', '1.5', '--settle', '0.5']
+
+
+@pytest.mark.parametrize('mode, domain_id', [
+    ('output_feedback', 21), ('state_feedback', 22), ('model_based', 23)])
+def test_lockstep_graph_reproduces_offline_simulation(tmp_path, mode, domain_id):
+    args = ['--mode', mode, *SHORT, '--seed', '3']
+    offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
+                                         str(tmp_path / 'offline.json')], domain_id)
+    assert offline.returncode == 0, offline.stderr
+    run_dir = tmp_path / 'run'
+    graph = run_script('bringup.py', [*args, '--quiet', '--domain-id', str(domain_id),
+                                      '--run-dir', str(run_dir),
+                                      '--summary-json', str(tmp_path / 'graph.json')],
+                       domain_id)
+    assert graph.returncode == 0, graph.stdout + graph.stderr
+    summary = load_json(tmp_path / 'graph.json')
+    assert summary['clock'] == 'sim'
+    assert summary['ticks'] == 1500
+    assert_summaries_equal(load_json(tmp_path / 'offline.json'), summary)
+    assert summary['timing']['stale_commands'] == 0
+    assert summary['timing']['messages_rejected'] == 0
+    assert wait_no_processes(str(run_dir)) == []
+
+
+def test_wall_clock_graph_with_deployment_gains_stays_stable(tmp_path):
+    run_dir = tmp_path / 'run'
+    result = run_script('bringup.py', ['--clock', 'wall', '--duration', '4', '--settle', '2',
+                                       '--quiet', '--domain-id', '24', '--run-dir', str(run_dir),
+                                       '--summary-json', str(tmp_path / 's.json')], 24)
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = load_json(tmp_path / 's.json')
+    assert summary['clock'] == 'wall'
+    assert summary['gains'] == 'deployment'     # the wall clock's default
+    assert summary['stable'], summary
+    assert summary['timing']['period_ms']['p50'] == pytest.approx(1.0, abs=0.2)
+    assert summary['timing']['latency_ms']['p50'] is not None
+    assert wait_no_processes(str(run_dir)) == []
+
+
+@pytest.mark.parametrize('victim, domain_id', [('controller', 25), ('observer', 26)])
+def test_killing_a_node_stops_bringup_naming_the_node(tmp_path, victim, domain_id):
+    run_dir = tmp_path / 'run'
+    proc = start_script('bringup.py', ['--duration', '60', '--settle', '1', '--quiet',
+                                       '--domain-id', str(domain_id), '--run-dir', str(run_dir)],
+                        domain_id)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and 'time starts' not in _read(run_dir / 'plant.log'):
+            time.sleep(0.1)
+        assert 'time starts' in _read(run_dir / 'plant.log'), 'graph did not start'
+        victims = [p for p in processes_mentioning(str(run_dir))
+                   if f'{_module(victim)} ' in p]
+        assert len(victims) == 1, victims
+        pid = int(victims[0].split(':')[0])
+        import os
+        os.kill(pid, signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    assert f'node "{victim}"' in stderr, stderr
+    assert wait_no_processes(str(run_dir)) == []
+
+
+def test_bad_parameter_file_is_a_named_error_before_any_node_starts(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    safety:\n      torque_limit_nm: [50.0, -1.0]\n')
+    run_dir = tmp_path / 'run'
+    result = run_script('bringup.py', ['--config', str(bad), '--duration', '1', '--settle',
+                                       '0.5', '--domain-id', '27', '--run-dir', str(run_dir)], 27)
+    assert result.returncode == 2
+    assert 'safety.torque_limit_nm' in result.stderr
+    assert 'positive' in result.stderr
+    assert not list(run_dir.glob('*.log'))      # nothing was started
+
+
+def test_node_started_alone_with_a_bad_parameter_exits_naming_it(tmp_path):
+    from graphutil import start_node
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('observer:\n  ros__parameters:\n    lambda1: [4.0]\n')
+    proc = start_node('rehab_observer.node', 28, params_files=[
+        ROOT / 'config' / 'rehab.yaml', ROOT / 'config' / 'scenarios.yaml', bad])
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2, out
+    assert '[observer]' in out and 'observer.lambda1' in out, out
+
+
+def _read(path) -> str:
+    try:
+        return path.read_text()
+    except OSError:
+        return ''
+
+
+def _module(node: str) -> str:
+    return {'controller': 'rehab_controller.node', 'observer': 'rehab_observer.node',
+            'reference': 'rehab_controller.reference_node', 'plant': 'rehab_plant.node'}[node]
