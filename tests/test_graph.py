@@ -5,6 +5,7 @@ import signal
 import time
 
 import pytest
+
 from graphutil import (
     ROOT,
     assert_summaries_equal,
