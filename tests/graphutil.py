@@ -102,3 +102,73 @@ def assert_summaries_equal(offline: dict, graph: dict, rel: float = 1e-9) -> Non
                 assert abs(e - a) <= rel * max(abs(e), 1e-300), (key, e, a)
             else:
                 assert e == a, (key, e, a)
+
+
+class RosTester:
+    """A real rclpy node inside the test process, on its own domain and context."""
+
+    def __init__(self, domain_id: int, name: str = 'tester'):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: dict[str, list] = {}
+
+    def collect(self, msg_type, topic: str, qos=None):
+        from rehab_msgs_py import topics
+        self.received.setdefault(topic, [])
+        self.node.create_subscription(msg_type, topic, self.received[topic].append,
+                                      qos or topics.QOS_DATA)
+        return self.received[topic]
+
+    def publisher(self, msg_type, topic: str, qos=None):
+        from rehab_msgs_py import topics
+        return self.node.create_publisher(msg_type, topic, qos or topics.QOS_DATA)
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=min(0.01, max(deadline - time.monotonic(), 0)))
+
+    def spin_until(self, predicate, timeout: float = 20.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return predicate()
+
+    def wait_for_subscribers(self, pub, n: int = 1, timeout: float = 20.0) -> bool:
+        return self.spin_until(lambda: pub.get_subscription_count() >= n, timeout)
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.executor.shutdown()
+        self.rclpy.shutdown(context=self.context)
+
+
+def diagnostics_of(msgs: list, node: str) -> dict[str, str]:
+    """The newest /diagnostics key/values of ``rehab/<node>``."""
+    for msg in reversed(msgs):
+        for status in msg.status:
+            if status.name == f'rehab/{node}':
+                return {kv.key: kv.value for kv in status.values}
+    return {}
+
+
+def interrupt(proc: subprocess.Popen, timeout: float = 15.0) -> str:
+    """SIGINT (clean shutdown, logs written) and return the output."""
+    import signal
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return out or ''

@@ -282,8 +282,9 @@ class RecorderNode(RehabNode):
         self.written = dict.fromkeys(TABLE, 0)
         self.queue_overflow = 0
         self.queue_peak = 0
-        self.gaps = dict.fromkeys(self.per_tick, 0)       # sim time: ticks skipped
-        self.duplicates = dict.fromkeys(self.per_tick, 0)
+        stamped = [t for t in self.per_tick if TABLE[t].stamp]
+        self.gaps = dict.fromkeys(stamped, 0)       # sim time: ticks missing in sequence
+        self.duplicates = dict.fromkeys(stamped, 0)
         self._last_tick: dict[str, int] = {}
         self.run_info: dict | None = None
         self.missing: dict[str, int] | None = None        # ticks_completed - count
@@ -687,8 +688,8 @@ class BringupRecording:
         return self.supervisor.stop(timeout_s=15.0)
 
     def add_to_summary(self, summary: dict) -> None:
-        from rehab_msgs_py.bag import recording_report
         try:
+            from rehab_msgs_py.bag import recording_report
             summary['recording'] = recording_report(self.bag_dir)
         except Exception as err:   # a broken bag must not hide the run's summary
             summary['recording'] = {'error': f'{type(err).__name__}: {err}'}

@@ -96,13 +96,18 @@ class PlantNode(RehabNode):
             f'velocity sensor {"on" if self.velocity_sensor else "off"}; waiting for '
             f'{sorted(self.expected_ready) or "nobody"}')
         if not self.expected_ready:
-            self.create_timer(0.5, self._start_once, clock=self.steady)
+            # Started alone (or as the reference driver): begin once someone listens.
+            self.create_timer(0.1, self._start_when_subscribed, clock=self.steady)
 
     # ------------------------------------------------------------------ start
     def on_ready(self, msg) -> None:
         self.ready_nodes.add(msg.data)
         if not self.started and self.expected_ready <= self.ready_nodes and \
                 self.count_subscribers(topics.JOINT_STATES) >= 1:
+            self._start_once()
+
+    def _start_when_subscribed(self) -> None:
+        if self.count_subscribers(topics.JOINT_STATES) >= 1:
             self._start_once()
 
     def _start_once(self) -> None:
@@ -285,11 +290,16 @@ class PlantNode(RehabNode):
         if self._loop_thread is not None:
             self._loop_thread.join(timeout=2.0)
         stats = self.run_stats()
-        # Latched, and we wait for the acks, so a recorder has it in the bag.
-        self.pub_run_info.publish(String(data=json.dumps(
-            {**stats, 'rejected': self.rejected, 'counters': self.counters}, default=float)))
-        self.pub_run_info.wait_for_all_acked(Duration(seconds=1.0))
         self.write_log(self.log, stats)
+        # Latched, and we wait for the acks, so a recorder has it in the bag.  After a
+        # signal rclpy has already shut the context down and nothing can be sent.
+        try:
+            self.pub_run_info.publish(String(data=json.dumps(
+                {**stats, 'rejected': self.rejected, 'counters': self.counters},
+                default=float)))
+            self.pub_run_info.wait_for_all_acked(Duration(seconds=1.0))
+        except Exception as err:  # rclpy raises RCLError subclasses here
+            self.get_logger().warning(f'/rehab/run_info not sent: {err}')
 
 
 def main(args=None) -> int:

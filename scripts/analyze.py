@@ -1,0 +1,91 @@
+#!/usr/bin/env python3
+"""Analyze a recorded run: the bag alone gives the trajectory, summary, figures and report.
+
+    .venv/bin/python scripts/analyze.py recordings/rosbag2_2026_01_01-12_00_00 --out results/a
+
+Reads a rosbag2 bag written by ``bringup.py --record`` (or the recorder node run by
+hand), rebuilds the run's trajectory from /plant/ground_truth, /reference,
+/effort_controller/commands, /controller/status and /interaction_wrench
+(rehab_msgs_py.bag), and computes the same summary as the live run.  Writes into
+``--out`` (default ``<BAG>_analysis`` beside the bag): summary.json,
+trajectory.npz, the figures (PNG) and report.html (self-contained).
+"""
+from __future__ import annotations
+
+import argparse
+import html
+import sys
+import time
+from pathlib import Path
+
+from rehab_msgs_py.bag import BagError, read_bag, summary_from_bag, trajectory_from_bag
+from rehab_msgs_py.cli import write_summary_json
+from rehab_msgs_py.summary import format_summary_table
+
+FIGURE_CAPTIONS = {
+    'tracking': 'Tracking q and q_d, and the error q - q_d (paper Figs. 3-4).',
+    'velocity': 'Joint velocities, with the observer estimate in output feedback (Fig. 5).',
+    'torque': 'Control inputs tau (Fig. 6).',
+    'norms': 'Norms of the NN weights and of the tracking error (Fig. 7).',
+}
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('bag', type=Path, help='rosbag2 directory (metadata.yaml + .mcap)')
+    parser.add_argument('--out', type=Path, metavar='DIR',
+                        help='output directory (default: <BAG>_analysis)')
+    parser.add_argument('--summary-json', type=Path, metavar='PATH',
+                        help='also write the summary here')
+    parser.add_argument('--no-figures', action='store_true', help='summary only')
+    return parser.parse_args(argv)
+
+
+def bag_section(run) -> str:
+    from rehab_msgs_py.report import table_html
+    rows = [(topic, run.topic_types.get(topic, ''), count)
+            for topic, count in sorted(run.topic_counts.items())]
+    meta = run.metadata
+    info = (f'<p class="small">rosbag2 version {meta.get("version")}, storage '
+            f'{html.escape(str(meta.get("storage_identifier")))}, '
+            f'{meta.get("message_count")} messages, files '
+            f'{html.escape(", ".join(meta.get("relative_file_paths", [])))}.</p>')
+    return info + table_html(('topic', 'type', 'messages'), rows)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    bag = args.bag
+    out = args.out or bag.parent / f'{bag.name}_analysis'
+    start = time.perf_counter()
+    try:
+        run = read_bag(bag)
+        traj, info = trajectory_from_bag(run)
+        summary = summary_from_bag(run, traj, info)
+    except (BagError, FileNotFoundError) as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 2
+    s = run.settings
+    print(f'bag {bag}: {s["mode"]} / {s["scenario"]} / gains {s["gains"]} / clock '
+          f'{s["clock"]}, {info["ticks"]} ticks (read in {time.perf_counter() - start:.1f} s)')
+    print(format_summary_table(summary))
+    out.mkdir(parents=True, exist_ok=True)
+    write_summary_json(summary, out / 'summary.json')
+    write_summary_json(summary, args.summary_json)
+    traj.save(out / 'trajectory.npz')
+    if args.no_figures:
+        print(f'wrote {out / "summary.json"}')
+        return 0
+    from rehab_msgs_py.figures import write_figures
+    from rehab_msgs_py.report import write_run_report
+    title = f'{s["mode"]}, {s["scenario"]}, {s["gains"]} gains ({s["clock"]} clock)'
+    paths = write_figures({s['mode']: traj}, out, title)
+    figures = [(p, FIGURE_CAPTIONS.get(p.stem, p.stem)) for p in paths]
+    report = write_run_report(out / 'report.html', f'Recorded run: {title}', summary, figures,
+                              [('Bag contents', bag_section(run))])
+    print(f'wrote {out / "summary.json"}, {len(paths)} figures and {report}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

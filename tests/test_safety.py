@@ -1,0 +1,278 @@
+"""Tier 3: bad input, watchdogs, e-stop and refused parameter changes on real nodes.
+
+Each test starts one node as its own process and talks to it from an rclpy node in
+the test process, over DDS, in its own domain.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64MultiArray
+
+from graphutil import RosTester, diagnostics_of, interrupt, start_node
+from rehab_msgs_py import topics
+
+pytestmark = pytest.mark.graph
+NAN = float('nan')
+
+
+@pytest.fixture
+def tester(request):
+    testers = []
+
+    def make(domain_id: int) -> RosTester:
+        t = RosTester(domain_id)
+        testers.append(t)
+        return t
+    yield make
+    for t in testers:
+        t.close()
+
+
+def _stamp_ns(msg) -> int:
+    return topics.stamp_to_ns(msg.header.stamp)
+
+
+def _command_stamp(msg: Float64MultiArray) -> int | None:
+    return topics.decode_command(msg)[1]
+
+
+def _wrong_length_state(stamp_ns: int) -> JointState:
+    msg = JointState()
+    msg.header.stamp = topics.ns_to_stamp(stamp_ns)
+    msg.name = list(topics.JOINT_NAMES)
+    msg.position = [0.1, 0.2, 0.3]
+    return msg
+
+
+# ------------------------------------------------------------------ bad input
+def test_observer_drops_and_counts_nonfinite_and_wrong_length_states(tester):
+    proc = start_node('rehab_observer.node', 31)
+    t = tester(31)
+    try:
+        out = t.collect(JointState, topics.OBSERVER_STATES)
+        diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        pub = t.publisher(JointState, topics.JOINT_STATES)
+        assert t.wait_for_subscribers(pub)
+        assert t.spin_until(lambda: t.node.count_publishers(topics.OBSERVER_STATES) >= 1)
+        t.spin_for(0.3)
+        pub.publish(topics.joint_state_msg(0, [NAN, 0.0]))
+        pub.publish(_wrong_length_state(1_000_000))
+        pub.publish(topics.joint_state_msg(2_000_000, [0.01, 0.02]))
+        assert t.spin_until(lambda: len(out) >= 1)
+        assert t.spin_until(
+            lambda: diagnostics_of(diag, 'observer').get('rejected_total') == '2', 5.0)
+        assert [_stamp_ns(m) for m in out] == [2_000_000]
+        assert proc.poll() is None, 'the observer must survive bad input'
+    finally:
+        interrupt(proc)
+
+
+def test_controller_drops_nonfinite_states_and_sends_no_command_for_them(tester):
+    proc = start_node('rehab_controller.node', 32, {'run.mode': 'state_feedback'})
+    t = tester(32)
+    try:
+        commands = t.collect(Float64MultiArray, topics.COMMANDS)
+        diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        state = t.publisher(JointState, topics.JOINT_STATES)
+        ref = t.publisher(topics.JointTrajectory, topics.REFERENCE)
+        assert t.wait_for_subscribers(state) and t.wait_for_subscribers(ref)
+        assert t.spin_until(lambda: t.node.count_publishers(topics.COMMANDS) >= 1)
+        t.spin_for(0.3)
+        zero = np.zeros(2)
+        for k in range(3):
+            ref.publish(topics.reference_msg(k * 1_000_000, k * 1e-3, zero, zero, zero))
+        state.publish(topics.joint_state_msg(0, [0.0, NAN], [0.0, 0.0]))   # NaN position
+        state.publish(topics.joint_state_msg(1_000_000, [0.0, 0.0]))       # no velocity
+        state.publish(topics.joint_state_msg(2_000_000, [0.0, 0.0], [0.0, 0.0]))
+        assert t.spin_until(lambda: len(commands) >= 1)
+        assert t.spin_until(
+            lambda: diagnostics_of(diag, 'controller').get('rejected_total') == '2', 5.0)
+        t.spin_for(0.2)
+        assert [_command_stamp(m) for m in commands] == [2_000_000]
+        assert all(math.isfinite(v) for v in commands[0].data)
+        assert proc.poll() is None
+    finally:
+        interrupt(proc)
+
+
+def test_plant_drops_nonfinite_wrong_length_and_stale_commands_in_lockstep(tester, tmp_path):
+    proc = start_node('rehab_plant.node', 33, {'runtime.log_dir': str(tmp_path)})
+    t = tester(33)
+    try:
+        samples = t.collect(JointState, topics.JOINT_STATES)
+        diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        cmd = t.publisher(Float64MultiArray, topics.COMMANDS)
+        assert t.spin_until(lambda: len(samples) >= 1)          # sample 0, then it waits
+        assert t.wait_for_subscribers(cmd)
+        cmd.publish(Float64MultiArray(data=[NAN, 0.0]))
+        cmd.publish(Float64MultiArray(data=[1.0, 2.0, 3.0]))
+        cmd.publish(topics.command_msg([1.0, 1.0], 5_000_000))   # answers no sample of ours
+        t.spin_for(0.5)
+        assert len(samples) == 1, 'no bad or stale command may move time on'
+        cmd.publish(topics.command_msg([1.0, 1.0], 0))
+        assert t.spin_until(lambda: len(samples) >= 2)
+        assert _stamp_ns(samples[1]) == 1_000_000
+        assert t.spin_until(
+            lambda: diagnostics_of(diag, 'plant').get('rejected_total') == '2', 5.0)
+        assert proc.poll() is None
+    finally:
+        interrupt(proc)
+    stats = json.loads((tmp_path / 'plant.json').read_text())
+    assert stats['rejected'] == {topics.COMMANDS: 2}
+    assert stats['stale_commands'] == 1
+
+
+# ------------------------------------------------------------------ watchdogs
+def test_controller_commands_zero_torque_when_measurements_stop(tester):
+    proc = start_node('rehab_controller.node', 34, {'run.mode': 'state_feedback',
+                                                    'runtime.clock': 'wall'})
+    t = tester(34)
+    try:
+        commands = t.collect(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
+        state = t.publisher(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)
+        ref = t.publisher(topics.JointTrajectory, topics.REFERENCE, topics.QOS_DATA_REALTIME)
+        assert t.wait_for_subscribers(state) and t.wait_for_subscribers(ref)
+        assert t.spin_until(lambda: t.node.count_publishers(topics.COMMANDS) >= 1)
+        t.spin_for(0.3)
+        origin = time.time_ns()
+        q = np.array([0.0, 0.14])
+        for k in range(50):                                   # 50 fresh samples
+            stamp = origin + k * 1_000_000
+            ref.publish(topics.reference_msg(stamp, k * 1e-3, q, np.zeros(2), np.zeros(2)))
+            state.publish(topics.joint_state_msg(stamp, [0.0, 0.0], [0.0, 0.0]))  # z1 != 0
+            t.spin_for(0.002)
+        last_sent = time.monotonic()
+        assert t.spin_until(lambda: any(_command_stamp(m) is None for m in commands), 5.0)
+        reaction_ms = (time.monotonic() - last_sent) * 1e3
+        computed = [m for m in commands if _command_stamp(m) is not None]
+        watchdog = [m for m in commands if _command_stamp(m) is None]
+        assert computed and any(abs(v) > 0 for v in computed[-1].data)
+        assert list(watchdog[0].data) == [0.0, 0.0]
+        print(f'controller measurement watchdog: zero torque {reaction_ms:.1f} ms after the '
+              f'last sample (timeout 20 ticks)')
+    finally:
+        interrupt(proc)
+
+
+def _plant_wall(tmp_path, domain_id: int):
+    return start_node('rehab_plant.node', domain_id, {
+        'runtime.clock': 'wall', 'runtime.log_dir': str(tmp_path), 'run.duration_s': 3.0,
+        'run.settle_s': 1.0, 'run.mode': 'state_feedback'})
+
+
+def test_plant_applies_zero_torque_when_commands_stop(tester, tmp_path):
+    proc = _plant_wall(tmp_path, 35)
+    t = tester(35)
+    try:
+        samples = t.collect(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)
+        cmd = t.publisher(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
+        assert t.spin_until(lambda: len(samples) >= 10)
+        assert t.wait_for_subscribers(cmd)
+        cmd.publish(topics.command_msg([5.0, 5.0]))         # one command, then silence
+        t.spin_for(0.3)
+    finally:
+        interrupt(proc)
+    log = np.load(tmp_path / 'plant.npz')
+    stats = json.loads((tmp_path / 'plant.json').read_text())
+    applied = log['applied_torque_nm']
+    held = np.flatnonzero(np.all(applied == 5.0, axis=1))
+    assert held.size > 0, 'the command was never applied'
+    after = applied[held[-1] + 1:]
+    after = after[np.all(np.isfinite(after), axis=1)]
+    assert after.size and np.all(after == 0.0)
+    assert held.size == pytest.approx(21, abs=3)             # timeout 20 ticks (+ jitter)
+    assert stats['command_watchdog_trips'] >= 1
+
+
+def test_emergency_stop_latches_zero_torque_until_reset(tester, tmp_path):
+    proc = _plant_wall(tmp_path, 36)
+    t = tester(36)
+    try:
+        samples = t.collect(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)
+        cmd = t.publisher(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
+        estop = t.publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
+        assert t.spin_until(lambda: len(samples) >= 10)
+        assert t.wait_for_subscribers(cmd) and t.wait_for_subscribers(estop)
+
+        def drive(seconds: float) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                cmd.publish(topics.command_msg([3.0, 3.0]))
+                t.spin_for(0.002)
+        drive(0.2)
+        estop.publish(Bool(data=True))
+        drive(0.3)                     # commands keep coming: they must be ignored
+        estop.publish(Bool(data=False))
+        drive(0.2)
+    finally:
+        interrupt(proc)
+    applied = np.load(tmp_path / 'plant.npz')['applied_torque_nm']
+    applied = applied[np.all(np.isfinite(applied), axis=1)]
+    stats = json.loads((tmp_path / 'plant.json').read_text())
+    driven = np.all(applied == 3.0, axis=1)
+    first, last = np.flatnonzero(driven)[[0, -1]]
+    zeros_between = np.all(applied[first:last] == 0.0, axis=1)
+    assert stats['estop_ticks'] >= 200          # ~300 ms latched while commands arrived
+    assert np.count_nonzero(zeros_between) >= 200
+    assert driven[last]                         # and torque came back after the reset
+
+
+def test_controller_estop_sends_zero_and_resets(tester):
+    proc = start_node('rehab_controller.node', 37, {'run.mode': 'state_feedback'})
+    t = tester(37)
+    try:
+        commands = t.collect(Float64MultiArray, topics.COMMANDS)
+        state = t.publisher(JointState, topics.JOINT_STATES)
+        ref = t.publisher(topics.JointTrajectory, topics.REFERENCE)
+        estop = t.publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
+        assert t.wait_for_subscribers(state) and t.wait_for_subscribers(estop)
+        assert t.spin_until(lambda: t.node.count_publishers(topics.COMMANDS) >= 1)
+        t.spin_for(0.3)
+        q = np.array([0.0, 0.14])
+
+        def tick(k: int) -> Float64MultiArray:
+            n = len(commands)
+            ref.publish(topics.reference_msg(k * 1_000_000, k * 1e-3, q, np.zeros(2),
+                                             np.zeros(2)))
+            state.publish(topics.joint_state_msg(k * 1_000_000, [0.0, 0.0], [0.0, 0.0]))
+            assert t.spin_until(lambda: any(_command_stamp(m) == k * 1_000_000
+                                            for m in commands[n:]), 5.0)
+            return [m for m in commands[n:] if _command_stamp(m) == k * 1_000_000][0]
+        assert any(v != 0.0 for v in tick(0).data)
+        estop.publish(Bool(data=True))
+        t.spin_for(0.3)
+        assert list(tick(1).data) == [0.0, 0.0]
+        assert list(tick(2).data) == [0.0, 0.0]      # latched
+        estop.publish(Bool(data=False))
+        t.spin_for(0.3)
+        assert any(v != 0.0 for v in tick(3).data)
+    finally:
+        interrupt(proc)
+
+
+# ------------------------------------------------------------ runtime changes
+def test_runtime_change_of_a_safety_limit_is_refused_with_a_reason(tester):
+    proc = start_node('rehab_controller.node', 38)
+    t = tester(38)
+    try:
+        client = t.node.create_client(SetParameters, '/controller/set_parameters')
+        assert t.spin_until(lambda: client.service_is_ready(), 20.0)
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                               double_array_value=[500.0, 500.0])
+        future = client.call_async(SetParameters.Request(
+            parameters=[Parameter(name='safety.torque_limit_nm', value=value)]))
+        assert t.spin_until(future.done, 10.0)
+        result = future.result().results[0]
+        assert not result.successful
+        assert 'safety.torque_limit_nm is a safety limit' in result.reason
+    finally:
+        interrupt(proc)
