@@ -42,6 +42,22 @@ def test_lockstep_graph_reproduces_offline_simulation(tmp_path, mode, domain_id)
     assert wait_no_processes(str(run_dir)) == []
 
 
+@pytest.mark.parametrize('latency_ms, mode, domain_id', [
+    (0.3, 'state_feedback', 29), (1.5, 'output_feedback', 30)])
+def test_lockstep_latency_emulation_matches_offline(tmp_path, latency_ms, mode, domain_id):
+    args = ['--mode', mode, '--gains', 'deployment', *SHORT, '--latency-ms', str(latency_ms)]
+    offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
+                                         str(tmp_path / 'offline.json')], domain_id)
+    assert offline.returncode == 0, offline.stderr
+    graph = run_script('bringup.py', [*args, '--quiet', '--domain-id', str(domain_id),
+                                      '--run-dir', str(tmp_path / 'run'),
+                                      '--summary-json', str(tmp_path / 'graph.json')],
+                       domain_id)
+    assert graph.returncode == 0, graph.stdout + graph.stderr
+    assert_summaries_equal(load_json(tmp_path / 'offline.json'),
+                           load_json(tmp_path / 'graph.json'))
+
+
 def test_wall_clock_graph_with_deployment_gains_stays_stable(tmp_path):
     run_dir = tmp_path / 'run'
     result = run_script('bringup.py', ['--clock', 'wall', '--duration', '4', '--settle', '2',

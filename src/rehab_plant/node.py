@@ -287,6 +287,7 @@ class PlantNode(RehabNode):
         }
 
     def on_shutdown(self) -> None:
+        self.finished = True             # stops the wall-clock loop at its next tick
         if self._loop_thread is not None:
             self._loop_thread.join(timeout=2.0)
         stats = self.run_stats()

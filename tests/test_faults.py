@@ -1,0 +1,83 @@
+"""Tier 3: kill -9 of a node mid-run; the rest of the graph reacts with zero torque.
+
+The nodes are started one by one (not through bringup, which would stop them all
+as soon as one dies) so the reaction of the survivors can be observed.  Reaction
+times are printed; their bounds here are loose on purpose (correctness, not speed):
+the figures for the README come from scripts/benchmark_graph.py.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from graphutil import interrupt, processes_mentioning, start_node
+
+pytestmark = pytest.mark.graph
+NODES = {'reference': 'rehab_controller.reference_node', 'observer': 'rehab_observer.node',
+         'controller': 'rehab_controller.node', 'plant': 'rehab_plant.node'}
+
+
+def _start_graph(tmp_path, domain_id: int):
+    common = {'runtime.clock': 'wall', 'runtime.log_dir': str(tmp_path),
+              'run.duration_s': 20.0, 'run.gains': 'deployment'}
+    procs = {name: start_node(NODES[name], domain_id, dict(common))
+             for name in ('reference', 'observer', 'controller')}
+    procs['plant'] = start_node(NODES['plant'], domain_id, {
+        **common, 'runtime.expect_ready': 'reference,observer,controller'})
+    return procs
+
+
+def _wait_started(tmp_path, procs, timeout=60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for name, proc in procs.items():
+            assert proc.poll() is None, f'{name} died at start-up'
+        if list(tmp_path.glob('*.npz')):
+            break
+        time.sleep(0.1)
+
+
+@pytest.mark.parametrize('victim, domain_id', [('controller', 41), ('observer', 42)])
+def test_kill_9_of_a_node_leads_to_zero_torque_at_the_plant(tmp_path, victim, domain_id):
+    procs = _start_graph(tmp_path, domain_id)
+    try:
+        time.sleep(6.0)                      # start-up (~3 s) plus a few seconds of control
+        for name, proc in procs.items():
+            assert proc.poll() is None, f'{name} exited early'
+        procs[victim].send_signal(signal.SIGKILL)
+        procs[victim].wait(timeout=5)
+        time.sleep(1.0)
+        survivors = {n: p for n, p in procs.items() if n != victim}
+        for name, proc in survivors.items():
+            assert proc.poll() is None, f'{name} must survive the death of {victim}'
+    finally:
+        for name in ('plant', 'controller', 'observer', 'reference'):
+            if name != victim:
+                interrupt(procs[name])
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+    assert not processes_mentioning(str(tmp_path))
+    log = np.load(tmp_path / 'plant.npz')
+    stats = json.loads((tmp_path / 'plant.json').read_text())
+    applied = log['applied_torque_nm'][:stats['ticks_completed']]
+    latency = log['command_latency_ms'][:stats['ticks_completed']]
+    last_fresh = int(np.flatnonzero(np.isfinite(latency))[-1])   # last answered sample
+    after = applied[last_fresh + 1:]
+    zero = np.flatnonzero(np.all(after == 0.0, axis=1))
+    assert zero.size, 'the plant never went to zero torque'
+    reaction_ms = float(zero[0] + 1)         # ticks of 1 ms
+    assert np.all(after[zero[0]:] == 0.0), 'zero torque must hold until the end'
+    print(f'kill -9 {victim}: plant at 0 N m {reaction_ms:.0f} ms after the last '
+          f'answered sample')
+    assert reaction_ms <= 500.0
+    if victim == 'controller':
+        assert stats['command_watchdog_trips'] >= 1
+    else:
+        ctrl = json.loads((tmp_path / 'controller.json').read_text())
+        assert ctrl['watchdog_trips'] >= 1
+
