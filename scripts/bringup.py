@@ -20,6 +20,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from rehab_msgs_py.cli import add_run_arguments, fail, run_overrides, write_summary_json
 from rehab_msgs_py.config import (
     DEFAULT_CONFIG_FILES,
@@ -29,7 +31,7 @@ from rehab_msgs_py.config import (
     merge_trees,
 )
 from rehab_msgs_py.errors import ConfigError
-from rehab_msgs_py.graph_log import assemble_trajectory, load_node_log
+from rehab_msgs_py.graph_log import assemble_trajectory, load_node_log, trajectory_from_controller
 from rehab_msgs_py.recorder_node import BringupRecording  # --record
 from rehab_msgs_py.summary import compute_summary, format_summary_table
 from rehab_msgs_py.supervisor import NodeDied, NodeSpec, Supervisor, graph_environment
@@ -61,6 +63,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help='let DDS discovery leave this host (multi-machine setups)')
     parser.add_argument('--run-dir', type=Path, metavar='DIR',
                         help='keep node logs and the merged parameter file here')
+    parser.add_argument('--plant', choices=('sim', 'external'), default='sim',
+                        help='sim: our simulated robot (default); external: start everything '
+                             'but the plant and drive a hardware driver (README, "Driver '
+                             'contract")')
     parser.add_argument('--composed', action='store_true',
                         help='run all nodes in one process on one executor (faster)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
@@ -129,13 +135,53 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
               'use_sim_time': 'true' if args.clock == 'sim'
               else 'false'}
     plant = {**common, 'runtime.expect_ready': ','.join(names)}
+    ours = ['plant', *names] if args.plant == 'sim' else names
     if args.composed:
-        modules = ','.join(NODE_MODULES[n] for n in ['plant', *names])
+        modules = ','.join(NODE_MODULES[n] for n in ours)
         return [NodeSpec('composed', 'rehab_msgs_py.composed', [params_file],
                          {**plant, 'runtime.modules': modules}, may_exit=True)]
     specs = [NodeSpec(name, NODE_MODULES[name], [params_file], dict(common)) for name in names]
-    specs.append(NodeSpec('plant', NODE_MODULES['plant'], [params_file], plant, may_exit=True))
+    if args.plant == 'sim':
+        specs.append(NodeSpec('plant', NODE_MODULES['plant'], [params_file], plant,
+                              may_exit=True))
     return specs
+
+
+def summarize_external(args, cfg, run_dir: Path, node_names: list[str],
+                       wall_time_s: float) -> dict:
+    """Summary of a run against an external driver: from the controller's log."""
+    ctrl_log = load_node_log(run_dir, 'controller')
+    if ctrl_log is None:
+        raise RuntimeError('no log from controller; cannot summarize')
+    ctrl, ctrl_stats = ctrl_log
+    traj = trajectory_from_controller(ctrl, cfg.dt_s)
+    if len(traj.t_s) < 2:
+        raise RuntimeError('the controller received no measurements from the driver')
+    run = cfg.run
+    summary = compute_summary(
+        traj, mode=run.mode, scenario=run.scenario, clock=args.clock, gains=run.gains,
+        duration_s=run.duration_s, settle_s=run.settle_s,
+        stability_error_bound_rad=run.stability_error_bound_rad,
+        wall_time_s=wall_time_s, uses_observer=False)
+    summary['plant'] = 'external'
+    summary['timing'] = {
+        'period_ms': {'p50': None, 'p99': None, 'max': None},   # the driver's to measure
+        'latency_ms': _pct(ctrl_stats['latency_ms']),           # sample stamp -> command sent
+        'deadline_misses': None,
+        'messages_rejected': _rejected(run_dir, node_names),
+        'ticks_without_command': int(len(ctrl['computed']) - np.count_nonzero(ctrl['computed'])),
+        'stale_commands': None,
+    }
+    return summary
+
+
+def _rejected(run_dir: Path, node_names: list[str]) -> int:
+    total = 0
+    for name in node_names:
+        log = load_node_log(run_dir, name)
+        if log is not None:
+            total += sum(log[1].get('rejected', {}).values())
+    return int(total)
 
 
 def summarize(args, cfg, run_dir: Path, node_names: list[str]) -> dict:
@@ -155,11 +201,7 @@ def summarize(args, cfg, run_dir: Path, node_names: list[str]) -> dict:
         duration_s=run.duration_s, settle_s=run.settle_s,
         stability_error_bound_rad=run.stability_error_bound_rad,
         wall_time_s=float(plant_stats['run_wall_s']), uses_observer=uses_observer)
-    rejected = 0
-    for name in node_names:
-        log = load_node_log(run_dir, name)
-        if log is not None:
-            rejected += sum(log[1].get('rejected', {}).values())
+    rejected = _rejected(run_dir, node_names)
     summary['timing'] = {
         'period_ms': _pct(plant_stats['period_ms']),
         'latency_ms': _pct(plant_stats['latency_ms']),
@@ -176,6 +218,26 @@ def summarize(args, cfg, run_dir: Path, node_names: list[str]) -> dict:
 
 def _pct(stats: dict) -> dict:
     return {k: stats.get(k) for k in ('p50', 'p99', 'max')}
+
+
+def run_against_driver(args, cfg, supervisor: Supervisor, progress: Progress,
+                       start: float) -> tuple[float, float]:
+    """Wait for the driver's first measurement, then run --duration seconds."""
+    print(f'bringup: waiting for a driver on /joint_states (clock {args.clock})', flush=True)
+    first = None
+    while True:
+        supervisor.check()
+        progress.spin(0.05)
+        now = time.monotonic()
+        steps = int(progress.values.get('rehab/controller', {}).get('steps', '0'))
+        if first is None and steps > 0:
+            first = now
+            print('bringup: driver connected; control running', flush=True)
+        if first is None and now - start > STARTUP_TIMEOUT_S:
+            raise RuntimeError(f'no driver published /joint_states within '
+                               f'{STARTUP_TIMEOUT_S:.0f} s')
+        if first is not None and now - first >= cfg.run.duration_s:
+            return first, now - first
 
 
 def main(argv=None) -> int:
@@ -213,11 +275,15 @@ def main(argv=None) -> int:
         for spec in specs:
             supervisor.start(spec)
         progress = Progress(env)
-        plant = supervisor.by_name('composed' if args.composed else 'plant')
         start = time.monotonic()
         last_print = 0.0
         tty = sys.stderr.isatty()
-        while plant.poll() is None:
+        if args.plant == 'external':
+            _, external_wall_s = run_against_driver(args, cfg, supervisor,
+                                                    progress, start)
+        plant = supervisor.by_name('composed' if args.composed else 'plant') \
+            if args.plant == 'sim' else None
+        while plant is not None and plant.poll() is None:
             supervisor.check()
             if recording is not None:  # --record
                 recording.check()
@@ -258,7 +324,11 @@ def main(argv=None) -> int:
         print(f'bringup: error: nodes exited abnormally: {bad}', file=sys.stderr)
         code = 1
     try:
-        summary = summarize(args, cfg, run_dir, [s.name for s in specs])
+        if args.plant == 'external':
+            summary = summarize_external(args, cfg, run_dir, [s.name for s in specs],
+                                         external_wall_s)
+        else:
+            summary = summarize(args, cfg, run_dir, [s.name for s in specs])
     except (RuntimeError, KeyError, OSError) as err:
         print(f'bringup: no summary: {err}', file=sys.stderr)
         if recording is not None:  # --record

@@ -132,3 +132,32 @@ def _read(path) -> str:
 def _module(node: str) -> str:
     return {'controller': 'rehab_controller.node', 'observer': 'rehab_observer.node',
             'reference': 'rehab_controller.reference_node', 'plant': 'rehab_plant.node'}[node]
+
+
+def test_external_driver_is_tracked_stably(tmp_path):
+    """bringup --plant external against a separately written 1 kHz driver process."""
+    import subprocess
+
+    from graphutil import PYTHON, graph_env
+    driver = subprocess.Popen([PYTHON, str(ROOT / 'tests' / 'minimal_driver.py'),
+                               '--duration', '30', '--stats', str(tmp_path / 'driver.json')],
+                              env=graph_env(43), stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True)
+    try:
+        result = run_script('bringup.py', [
+            '--plant', 'external', '--clock', 'wall', '--duration', '5', '--settle', '3',
+            '--quiet', '--domain-id', '43', '--run-dir', str(tmp_path / 'run'),
+            '--summary-json', str(tmp_path / 's.json')], 43)
+        out, _ = driver.communicate(timeout=60)
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert driver.returncode == 0, out
+    summary = load_json(tmp_path / 's.json')
+    assert summary['plant'] == 'external'
+    assert summary['stable'], summary
+    assert max(summary['max_abs_error_rad']) < 0.05
+    stats = load_json(tmp_path / 'driver.json')
+    assert stats['commands_received'] > 0.5 * 5000     # most of the 5 s at 1 kHz answered
+    assert wait_no_processes(str(tmp_path / 'run')) == []

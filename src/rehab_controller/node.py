@@ -75,6 +75,7 @@ class ControllerNode(RehabNode):
             'reference_rad': np.full((n, 2), np.nan),
             'reference_velocity_radps': np.full((n, 2), np.nan),
             'velocity_used_radps': np.full((n, 2), np.nan),
+            'position_used_rad': np.full((n, 2), np.nan),
             'torque_nm': np.full((n, 2), np.nan), 'saturated': np.zeros(n, dtype=bool),
             'weight_norm': np.full((n, 2), np.nan), 'nn_torque_nm': np.full((n, 2), np.nan),
             'z2_radps': np.full((n, 2), np.nan), 'computed': np.zeros(n, dtype=bool),
@@ -191,6 +192,7 @@ class ControllerNode(RehabNode):
             log['reference_rad'][k] = ref.position_rad
             log['reference_velocity_radps'][k] = ref.velocity_radps
             log['velocity_used_radps'][k] = state.velocity_radps
+            log['position_used_rad'][k] = state.position_rad
             log['torque_nm'][k] = result.torque_nm
             log['saturated'][k] = result.saturated
             log['weight_norm'][k] = wn

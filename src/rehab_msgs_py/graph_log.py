@@ -12,7 +12,7 @@ import numpy as np
 
 from rehab_msgs_py.summary import Trajectory
 
-__all__ = ['load_node_log', 'assemble_trajectory']
+__all__ = ['load_node_log', 'assemble_trajectory', 'trajectory_from_controller']
 
 
 def load_node_log(run_dir: Path, node: str) -> tuple[dict[str, np.ndarray], dict] | None:
@@ -67,3 +67,19 @@ def assemble_trajectory(plant: dict[str, np.ndarray], controller: dict[str, np.n
         nn_torque_nm=c('nn_torque_nm'), z2_radps=c('z2_radps'),
         force_n=plant['force_n'][:n])
     return traj, missing
+
+
+def trajectory_from_controller(controller: dict[str, np.ndarray], dt_s: float) -> Trajectory:
+    """With an external driver only the controller's view exists: the measured
+    position stands in for the true one, and the true velocity is unknown (NaN)."""
+    rows = np.flatnonzero(controller['computed'])
+    nan2 = np.full((len(rows), 2), np.nan)
+    return Trajectory(
+        t_s=rows * dt_s, position_rad=controller['position_used_rad'][rows],
+        velocity_radps=controller['velocity_used_radps'][rows],
+        reference_rad=controller['reference_rad'][rows],
+        reference_velocity_radps=controller['reference_velocity_radps'][rows],
+        velocity_estimate_radps=nan2, torque_nm=controller['torque_nm'][rows],
+        saturated=controller['saturated'][rows].astype(bool),
+        weight_norm=controller['weight_norm'][rows], nn_torque_nm=controller['nn_torque_nm'][rows],
+        z2_radps=controller['z2_radps'][rows], force_n=nan2.copy())

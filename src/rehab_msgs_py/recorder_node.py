@@ -50,6 +50,7 @@ parameter file).  The same texts are in metadata.yaml's ``custom_data``.
 from __future__ import annotations
 
 import json
+import resource
 import shutil
 import signal
 import struct
@@ -245,6 +246,12 @@ def string_data(data: bytes) -> str:
     return data[8:8 + max(length - 1, 0)].decode('utf-8', 'replace')
 
 
+def _cpu_s() -> float:
+    """CPU time (user + system) of this process so far [s]."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return float(usage.ru_utime + usage.ru_stime)
+
+
 # ------------------------------------------------------------------------- node
 class RecorderNode(RehabNode):
     def __init__(self):
@@ -293,6 +300,7 @@ class RecorderNode(RehabNode):
         self.bytes_written = 0
         self.last_message_perf = time.perf_counter()
         self.write_error: str | None = None
+        self.writer_cpu_s = 0.0
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._drain_since: float | None = None
@@ -412,6 +420,12 @@ class RecorderNode(RehabNode):
         return conn
 
     def _writer_loop(self) -> None:
+        try:
+            self._writer_loop_inner()
+        finally:
+            self.writer_cpu_s = time.thread_time()
+
+    def _writer_loop_inner(self) -> None:
         last_flush = time.monotonic()
         warned_at = 0.0
         try:
@@ -540,6 +554,7 @@ class RecorderNode(RehabNode):
             'duplicates': self.duplicates if self.sim else None,
             'queue_peak': self.queue_peak, 'queue_overflow': self.queue_overflow,
             'dropped': self.dropped(), 'bytes_payload': self.bytes_written,
+            'cpu_s': _cpu_s(), 'writer_cpu_s': self.writer_cpu_s,
             'write_error': self.write_error,
         }
 

@@ -44,11 +44,13 @@ class ObserverNode(RehabNode):
             return
         steps = 1
         if self.last_stamp_ns is not None:
-            steps = topics.tick_from_ns(sample.stamp_ns, self.last_stamp_ns, self.dt_ns)
-            if steps <= 0:
+            if sample.stamp_ns <= self.last_stamp_ns:
                 self.reject(topics.JOINT_STATES, ValueError(
                     f'stamp {sample.stamp_ns} ns is not newer than {self.last_stamp_ns} ns'))
                 return
+            # A driver stamping with its actual (jittery) sampling time: at least one
+            # step per new sample, more when samples were missed.
+            steps = max(1, topics.tick_from_ns(sample.stamp_ns, self.last_stamp_ns, self.dt_ns))
             if steps > MAX_GAP_TICKS:
                 self.get_logger().warning(f'{steps} ticks without a sample; observer restarted')
                 self.count('observer_restarts')

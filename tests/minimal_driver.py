@@ -1,0 +1,97 @@
+"""A minimal hardware driver, written independently of rehab_plant, for the tests.
+
+It behaves like a position-sensing robot under ros2_control: it publishes
+/joint_states (positions only; velocity NaN, as joint_state_broadcaster does for a
+position-only joint) at 1 kHz on an absolute schedule, and applies the newest
+/effort_controller/commands (zero-order hold, zero before the first one).  Its
+"robot" is two decoupled joints with inertia, viscous friction and gravity:
+I_j q_j'' = tau_j - b_j q_j' - c_j cos(q_j), integrated with 10 Euler sub-steps.
+
+    python tests/minimal_driver.py --duration 6 --stats out.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+INERTIA = (0.36, 0.04)      # kg m^2
+FRICTION = (0.05, 0.01)     # N m s
+GRAVITY = (7.0, 1.3)        # N m
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument('--duration', type=float, default=5.0, help='at most this long')
+    parser.add_argument('--stats', required=True)
+    args = parser.parse_args()
+    rclpy.init()
+    node = rclpy.create_node('minimal_driver')
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(JointState, '/joint_states', qos)
+    command = [0.0, 0.0]
+    received = [0]
+    last_command_tick = [None]
+    tick = [0]
+
+    def on_command(msg: Float64MultiArray) -> None:
+        if len(msg.data) == 2 and all(math.isfinite(v) for v in msg.data):
+            command[:] = list(msg.data)
+            received[0] += 1
+            last_command_tick[0] = tick[0]
+    node.create_subscription(Float64MultiArray, '/effort_controller/commands', on_command, qos)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    while pub.get_subscription_count() < 1:          # wait for the controller side
+        executor.spin_once(timeout_sec=0.05)
+    q, v = [0.0, 0.0], [0.0, 0.0]
+    dt, ticks = 1e-3, int(args.duration * 1000)
+    start = time.monotonic()
+    positions = []
+    watchdog_ticks = 0
+    for k in range(ticks):
+        tick[0] = k
+        # The driver contract: no fresh command for 20 ticks -> zero torque; the
+        # controller side gone for 0.5 s -> the session is over.
+        age = None if last_command_tick[0] is None else k - last_command_tick[0]
+        if age is not None and age > 500:
+            break
+        torque = command if age is not None and age <= 20 else [0.0, 0.0]
+        watchdog_ticks += age is not None and age > 20
+        for _ in range(10):
+            for j in range(2):
+                acc = (torque[j] - FRICTION[j] * v[j] - GRAVITY[j] * math.cos(q[j])) / INERTIA[j]
+                q[j] += v[j] * dt / 10
+                v[j] += acc * dt / 10
+        msg = JointState()
+        msg.header.stamp = node.get_clock().now().to_msg()
+        msg.name = ['joint1', 'joint2']
+        msg.position = list(q)
+        msg.velocity = [float('nan'), float('nan')]
+        pub.publish(msg)
+        positions.append(list(q))
+        while True:                                   # absolute schedule, no drift
+            remaining = start + (k + 1) * dt - time.monotonic()
+            if remaining <= 0:
+                break
+            executor.spin_once(timeout_sec=remaining)
+    with open(args.stats, 'w') as f:
+        json.dump({'ticks': tick[0], 'commands_received': received[0],
+                   'watchdog_ticks': watchdog_ticks,
+                   'wall_s': time.monotonic() - start, 'final_position_rad': q,
+                   'max_abs_position_rad': [max(abs(p[j]) for p in positions) for j in (0, 1)]},
+                  f)
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
