@@ -50,7 +50,7 @@ class ControllerNode(RehabNode):
         self.steps = 0
         self.last_z1_norm = float('nan')
         self.latency_ms = RunningStats()   # sample stamp -> command publish (wall clock)
-        self.compute_us = RunningStats()
+        self.compute_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
 
         qos = topics.data_qos(self.clock_mode)
         self.pub_cmd = self.create_publisher(Float64MultiArray, topics.COMMANDS, qos)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gc
 import json
+import math
 import os
 import signal
 import sys
@@ -36,26 +37,61 @@ EXIT_OK, EXIT_CONFIG, EXIT_CRASH = 0, 2, 3
 
 
 class RunningStats:
-    """Keeps every sample (float64) so p50/p99/max can be reported exactly."""
+    """Percentiles of a timing signal in constant memory (for long soaks).
 
-    def __init__(self):
-        self._values: list[float] = []
+    Values go into bins of ``resolution`` up to ``limit`` (defaults: 0.01 ms bins up
+    to 1 s); the maximum is kept exactly.  p50/p99 are exact to one bin, far below
+    the jitter they describe.
+    """
+
+    def __init__(self, limit: float = 1000.0, resolution: float = 0.01):
+        self.RESOLUTION = resolution
+        self._bins = np.zeros(int(limit / resolution) + 2, dtype=np.int64)
+        self._count = 0
+        self._max = -math.inf
+        self._last = math.nan
 
     def add(self, value: float) -> None:
-        self._values.append(value)
+        index = int(value / self.RESOLUTION)
+        self._bins[min(max(index, 0), len(self._bins) - 1)] += 1
+        self._count += 1
+        self._last = value
+        if value > self._max:
+            self._max = value
 
     def __len__(self) -> int:
-        return len(self._values)
+        return self._count
+
+    @property
+    def last(self) -> float:
+        return self._last
+
+    def percentile(self, q: float) -> float:
+        rank = q / 100.0 * (self._count - 1)
+        index = int(np.searchsorted(np.cumsum(self._bins), rank + 1, side='left'))
+        return min((index + 0.5) * self.RESOLUTION, self._max)
 
     def summary(self) -> dict:
-        if not self._values:
+        if not self._count:
             return {'p50': None, 'p99': None, 'max': None, 'count': 0}
-        v = np.asarray(self._values)
-        return {'p50': float(np.percentile(v, 50)), 'p99': float(np.percentile(v, 99)),
-                'max': float(np.max(v)), 'count': int(v.size)}
+        return {'p50': self.percentile(50), 'p99': self.percentile(99),
+                'max': float(self._max), 'count': int(self._count)}
 
-    def values(self) -> np.ndarray:
-        return np.asarray(self._values)
+    def fraction_within(self, low: float, high: float) -> float:
+        """Share of the values in [low, high]."""
+        if not self._count:
+            return math.nan
+        lo, hi = int(low / self.RESOLUTION), int(high / self.RESOLUTION)
+        return float(self._bins[max(lo, 0):hi + 1].sum() / self._count)
+
+
+def rss_kb() -> int:
+    """Resident set size of this process [KiB] (Linux)."""
+    try:
+        with open('/proc/self/statm') as f:
+            return int(f.read().split()[1]) * os.sysconf('SC_PAGE_SIZE') // 1024
+    except OSError:
+        return -1
 
 
 class RehabNode(Node):
@@ -79,6 +115,7 @@ class RehabNode(Node):
         self.rejected: dict[str, int] = {}
         self.counters: dict[str, int] = {}
         self._ready_sent = False
+        self.rss_kb_start = rss_kb()
         self._expected_pubs: dict[str, int] = {}
         self._expected_subs: dict[str, int] = {}
         self._ready_pub = self.create_publisher(String, topics.READY, topics.QOS_LATCHED)
@@ -166,7 +203,8 @@ class RehabNode(Node):
         np.savez(tmp, **arrays)
         os.replace(tmp, path)
         stats = {'node': self.get_name(), 'rejected': self.rejected,
-                 'counters': self.counters, **stats}
+                 'counters': self.counters, 'rss_kb_start': self.rss_kb_start,
+                 'rss_kb_end': rss_kb(), **stats}
         path.with_suffix('.json').write_text(json.dumps(stats, indent=2, default=float))
 
     def on_shutdown(self) -> None:
@@ -204,6 +242,8 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
         gc.collect()
         gc.freeze()
         gc.set_threshold(100_000, 50, 1000)
+        for node in nodes:
+            node.rss_kb_start = rss_kb()
         while rclpy.ok() and not any(getattr(n, 'finished', False) for n in nodes):
             executor.spin_once(timeout_sec=0.1)
     except (ConfigError, RehabError) as err:

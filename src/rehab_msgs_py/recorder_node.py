@@ -50,6 +50,7 @@ parameter file).  The same texts are in metadata.yaml's ``custom_data``.
 from __future__ import annotations
 
 import json
+import os
 import resource
 import shutil
 import signal
@@ -265,6 +266,9 @@ class RecorderNode(RehabNode):
         self.drain_idle_s = float(rt.get('drain_idle_s', 0.3))
         self.drain_max_s = float(rt.get('drain_max_s', 5.0))
         self.ready_grace_s = float(rt.get('ready_grace_s', 0.25))
+        self.nice = int(rt.get('nice', 0))
+        if self.nice:
+            os.nice(self.nice)
         self.settings = run_settings(self.cfg, self.clock_mode)
         self.per_tick = per_tick_topics(self.cfg.run.mode, self.clock_mode)
         self.sim = self.clock_mode == 'sim'

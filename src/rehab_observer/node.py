@@ -29,7 +29,7 @@ class ObserverNode(RehabNode):
         self.observer = build_observer(self.cfg)
         self.last_stamp_ns: int | None = None
         self.updates = 0
-        self.processing_us = RunningStats()
+        self.processing_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
         qos = topics.data_qos(self.clock_mode)
         self.pub = self.create_publisher(JointState, topics.OBSERVER_STATES, qos)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos)

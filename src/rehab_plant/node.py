@@ -223,6 +223,8 @@ class PlantNode(RehabNode):
                 wake = time.monotonic_ns()
                 if last_wake is not None:
                     self.period.add((wake - last_wake) * 1e-6)
+                    self.log['period_ms'][min(self.plant.tick + 1, self.ticks - 1)] = \
+                        self.period.last
                 last_wake = wake
                 slot = min((wake - origin) // dt_ns, self.ticks - 1)
                 if wake - due > late_ns:
@@ -233,8 +235,6 @@ class PlantNode(RehabNode):
                         self.samples_skipped += 1
                         self.publish_sample(publish=False)
                 self.publish_sample()
-                self.log['period_ms'][self.plant.tick] = (
-                    self.period.values()[-1] if len(self.period) else np.nan)
             self._apply_latest()
         finally:
             self.finish()
@@ -278,6 +278,7 @@ class PlantNode(RehabNode):
             'ticks_completed': int(completed), 'ticks_planned': int(self.ticks),
             'commands_received': self.commands_received, 'stale_commands': self.stale_commands,
             'deadline_misses': self.deadline_misses, 'period_ms': self.period.summary(),
+            'period_within_1_5ms': self.period.fraction_within(0.5, 1.5),
             'samples_published': self.samples_published, 'samples_skipped': self.samples_skipped,
             'command_watchdog_ticks': self.guard.watchdog_ticks,
             'command_watchdog_trips': self.guard.watchdog_trips,

@@ -1,0 +1,232 @@
+#!/usr/bin/env python3
+"""Speed of the offline closed loop: whole runs per law, and the cost of each tick's parts.
+
+For each law the 40 s offline loop (ClosedLoop.run, as scripts/simulate.py runs it) is
+timed best of 3, giving steps/s and the real-time factor.  Then, on a representative
+state (the loop warmed up for 5 s of the circle), timeit measures one tick's pieces:
+the plant (sample + step), the observer update, the control law (Controller.step) and
+the reference.  Nothing is asserted; the target (the 40 s output-feedback run in <= 2 s
+of wall time, i.e. >= 20x real time) is reported as met or not met.
+
+    .venv/bin/python scripts/benchmark_offline.py [--json results/benchmark.json]
+
+Timings depend on what else runs on the machine; the load average is printed with them.
+OPENBLAS_CORETYPE is only reported, never changed.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import os
+import platform
+import sys
+import timeit
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from rehab_controller.closed_loop import ClosedLoop, control, observe, record_tick
+from rehab_msgs_py.config import MODES, StackConfig, load_config
+from rehab_msgs_py.summary import Trajectory
+
+TARGET_MODE = 'output_feedback'
+TARGET_WALL_S = 2.0          # for TARGET_DURATION_S of simulated time
+TARGET_DURATION_S = 40.0
+WARMUP_S = 5.0
+TICK = f'whole tick ({TARGET_MODE}, ClosedLoop.tick)'
+LOGGING = 'logging (record_tick)'
+W = 46                       # name column width
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--duration', type=float, default=40.0, metavar='S',
+                        help='simulated seconds of each whole run (default 40)')
+    parser.add_argument('--scenario', default='circle')
+    parser.add_argument('--gains', default='paper', help='gain profile (default paper)')
+    parser.add_argument('--repeat', type=int, default=3, metavar='N',
+                        help='whole runs per law, best one counts (default 3)')
+    parser.add_argument('--number', type=int, default=2000, metavar='N',
+                        help='calls per timeit measurement of a component (default 2000)')
+    parser.add_argument('--laws', nargs='+', choices=MODES, default=list(MODES))
+    parser.add_argument('--json', type=Path, metavar='PATH', help='write the results here')
+    return parser.parse_args(argv)
+
+
+def make_config(mode: str, scenario: str, duration_s: float, gains: str) -> StackConfig:
+    settle_s = min(5.0, duration_s / 2.0)
+    return load_config(overrides={'/**': {'run': {
+        'mode': mode, 'scenario': scenario, 'duration_s': duration_s, 'settle_s': settle_s,
+        'gains': gains, 'latency_ms': 0.0}}})
+
+
+def time_whole_runs(cfg: StackConfig, repeat: int) -> dict:
+    walls = []
+    for _ in range(repeat):
+        loop = ClosedLoop(cfg)
+        _, summary = loop.run()
+        walls.append(summary['wall_time_s'])
+    best = min(walls)
+    return {'ticks': cfg.ticks, 'simulated_s': cfg.ticks * cfg.dt_s, 'wall_s_best': best,
+            'wall_s_all': walls, 'steps_per_s': cfg.ticks / best,
+            'real_time_factor': cfg.ticks * cfg.dt_s / best,
+            'us_per_tick': 1e6 * best / cfg.ticks}
+
+
+def warmed_loop(cfg: StackConfig) -> ClosedLoop:
+    """A loop run for WARMUP_S, so the state, observer and weights are representative."""
+    loop = ClosedLoop(cfg)
+    for _ in range(int(round(WARMUP_S / cfg.dt_s))):
+        loop.tick()
+    return loop
+
+
+def best_us_per_call(make_call: Callable[[], Callable[[], object]], number: int,
+                     repeat: int = 5) -> float:
+    """Best of ``repeat`` timeit runs; each starts from a fresh copy of the warm state."""
+    best = math.inf
+    for _ in range(repeat):
+        call = make_call()
+        best = min(best, timeit.timeit(call, number=number) / number)
+    return best * 1e6
+
+
+def component_costs(scenario: str, gains: str, laws: list[str], number: int
+                    ) -> dict[str, float]:
+    costs: dict[str, float] = {}
+    # The output-feedback loop has every component, the observer included.
+    of_cfg = make_config(TARGET_MODE, scenario, 2 * WARMUP_S, gains)
+    base = warmed_loop(of_cfg)
+    m = base.plant.sample()
+    velocity = observe(base.observer, m)
+    t_s = m.t_s
+    ref = base.reference.sample(t_s)
+    result = control(base.controller, base.safety, t_s, ref, m.position_rad, velocity, None,
+                     of_cfg.dt_s)
+    base.plant.step(base.delay.segments(result.torque_nm))   # leave the plant between ticks
+    pieces = [(of_cfg.dt_s, result.torque_nm)]
+
+    def plant_call():
+        plant = copy.deepcopy(base.plant)
+
+        def call():
+            plant.sample()
+            plant.step(pieces)
+        return call
+
+    def observer_call():
+        observer = copy.deepcopy(base.observer)
+        position = m.position_rad
+        return lambda: observer.update(position)
+
+    def tick_call():
+        loop = copy.deepcopy(base)
+        return loop.tick
+
+    traj = Trajectory.empty(1)
+    record = base.tick()
+
+    reference = base.reference
+    costs['plant (sample + step)'] = best_us_per_call(plant_call, number)
+    costs['observer update'] = best_us_per_call(observer_call, number)
+    costs['reference sample'] = best_us_per_call(lambda: (lambda: reference.sample(t_s)),
+                                                 number)
+    def safety_call():
+        safety = copy.deepcopy(base.safety)
+        return lambda: safety.check_state(m.position_rad, velocity)
+
+    def delay_call():
+        delay = copy.deepcopy(base.delay)
+        return lambda: delay.segments(result.torque_nm)
+
+    costs['safety check'] = best_us_per_call(safety_call, number)
+    costs['actuation delay (segments)'] = best_us_per_call(delay_call, number)
+    for mode in laws:
+        cfg = make_config(mode, scenario, 2 * WARMUP_S, gains)
+        loop = warmed_loop(cfg)
+        mm = loop.plant.sample()
+        vel = observe(loop.observer, mm)
+        force = mm.force_n if loop.uses_force else None
+        r = loop.reference.sample(mm.t_s)
+
+        def controller_call(loop=loop, mm=mm, vel=vel, force=force, r=r, dt=cfg.dt_s):
+            controller = copy.deepcopy(loop.controller)
+            return lambda: controller.step(mm.t_s, mm.position_rad, vel, r, force, dt)
+        costs[f'control law ({mode})'] = best_us_per_call(controller_call, number)
+    costs[TICK] = best_us_per_call(tick_call, number)
+    costs[LOGGING] = best_us_per_call(lambda: (lambda: record_tick(traj, 0, record)), number)
+    return costs
+
+
+def environment() -> dict:
+    try:
+        load = os.getloadavg()
+    except OSError:
+        load = (math.nan,) * 3
+    return {'python': platform.python_version(), 'numpy': np.__version__,
+            'machine': platform.machine(), 'cpu_count': os.cpu_count(),
+            'load_average_1_5_15': [round(v, 2) for v in load],
+            'OPENBLAS_CORETYPE': os.environ.get('OPENBLAS_CORETYPE')}
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    env = environment()
+    print(f'offline benchmark: {args.scenario}, {args.duration:g} s simulated, gains '
+          f'{args.gains}, best of {args.repeat}')
+    print(f'  python {env["python"]}, numpy {env["numpy"]}, {env["machine"]}, '
+          f'{env["cpu_count"]} cpus, load average {env["load_average_1_5_15"]}, '
+          f'OPENBLAS_CORETYPE={env["OPENBLAS_CORETYPE"]}')
+    cfgs = {mode: make_config(mode, args.scenario, args.duration, args.gains)
+            for mode in args.laws}
+    runs = {}
+    print()
+    print(f'  {"law":<16} {"best wall s":>11} {"steps/s":>9} {"x real time":>11} '
+          f'{"us/tick":>8}')
+    for mode, cfg in cfgs.items():
+        r = runs[mode] = time_whole_runs(cfg, args.repeat)
+        print(f'  {mode:<16} {r["wall_s_best"]:>11.3f} {r["steps_per_s"]:>9.0f} '
+              f'{r["real_time_factor"]:>11.1f} {r["us_per_tick"]:>8.1f}', flush=True)
+
+    costs = component_costs(args.scenario, args.gains, args.laws, args.number)
+    print()
+    print(f'  {"component (one call, timeit best of 5)":<{W}} {"us":>7}')
+    for name, us in costs.items():
+        print(f'  {name:<{W}} {us:>7.1f}')
+    parts = sum(costs[k] for k in ('plant (sample + step)', 'observer update',
+                                   'reference sample', 'safety check',
+                                   'actuation delay (segments)', f'control law ({TARGET_MODE})'))
+    glue = costs[TICK] - parts
+    print(f'  {"  tick minus its parts above":<{W}} {glue:>7.1f}   (tuples, arrays, calls)')
+    if TARGET_MODE in runs:
+        rest = runs[TARGET_MODE]['us_per_tick'] - costs[TICK] - costs[LOGGING]
+        print(f'  {"whole run per tick - tick - logging":<{W}} {rest:>7.1f}'
+              '   (run loop, caches, other processes)')
+
+    target = None
+    if TARGET_MODE in runs:
+        r = runs[TARGET_MODE]
+        wall_40 = r['wall_s_best'] * TARGET_DURATION_S / r['simulated_s']
+        met = wall_40 <= TARGET_WALL_S
+        target = {'mode': TARGET_MODE, 'scenario': args.scenario,
+                  'wall_s_for_40_s': wall_40, 'limit_s': TARGET_WALL_S, 'met': met}
+        scaled = '' if r['simulated_s'] == TARGET_DURATION_S else ' (scaled to 40 s)'
+        print()
+        print(f'target: {TARGET_MODE} 40 s in <= {TARGET_WALL_S:g} s wall (>= 20x real '
+              f'time): {wall_40:.2f} s{scaled}, {r["real_time_factor"]:.1f}x -> '
+              f'target {"met" if met else "not met"}')
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({
+            'scenario': args.scenario, 'duration_s': args.duration, 'gains': args.gains,
+            'repeat': args.repeat, 'environment': env, 'runs': runs,
+            'component_us_per_tick': costs, 'target': target}, indent=2) + '\n')
+        print(f'wrote {args.json}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
