@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: setup
-	$(PY) scripts/simulate.py --mode output_feedback
+	$(PY) scripts/bringup.py --mode output_feedback
 
 test: setup
 	$(PY) -m ruff check src scripts tests
@@ -27,6 +27,8 @@ lint: setup
 
 bench: setup
 	$(PY) scripts/benchmark_offline.py
+	$(PY) scripts/benchmark_graph.py
+	$(PY) scripts/latency_sweep.py --out results/latency
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info

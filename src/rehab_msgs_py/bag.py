@@ -399,7 +399,8 @@ def recording_report(bag: BagRun | Path | str) -> dict:
         if topics.COMMANDS in per_tick:
             dropped += max(0, int(run_info.get('commands_received', 0))
                            - counts.get(topics.COMMANDS, 0))
-        dropped += int((recorder or {}).get('queue_overflow', 0))
+        # what the recorder saw as it happened (DDS sequence gaps, tick gaps)
+        dropped = max(dropped, int((recorder or {}).get('dropped') or 0))
     files = storage_files(path)
     return {
         'storage': meta.get('storage_identifier'), 'version': meta.get('version'),
@@ -409,7 +410,8 @@ def recording_report(bag: BagRun | Path | str) -> dict:
         'per_tick_expected': expected,
         'missing': missing,
         'dropped': dropped,
-        'queue_peak': None if recorder is None else recorder.get('queue_peak'),
+        'backlog_peak': None if recorder is None else recorder.get('backlog_peak'),
+        'lag_peak_ms': None if recorder is None else recorder.get('lag_peak_ms'),
         'closed_cleanly': recorder is not None,
         'repaired': repaired is not None,
     }

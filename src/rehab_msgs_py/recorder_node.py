@@ -58,11 +58,11 @@ import struct
 import sys
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -254,21 +254,29 @@ def _cpu_s() -> float:
 
 
 # ------------------------------------------------------------------------- node
+def _noop(_msg) -> None:
+    """Never called: the taker thread takes the messages itself."""
+
+
 class RecorderNode(RehabNode):
+    """See the module docstring.  Threads: the executor (main) runs readiness,
+    diagnostics and the drain check; the taker thread owns the subscriptions and the
+    bag writer."""
+
     def __init__(self):
         super().__init__(NODE_NAME)
         rt = self.runtime
         self.bag_dir = Path(str(rt.get('bag_dir', '')) or default_bag_dir())
         self.params_file = str(rt.get('params_file', ''))
-        self.queue_warn = int(rt.get('queue_warn', 5000))
-        self.queue_max = int(rt.get('queue_max', 2_000_000))
+        self.batch_period_s = float(rt.get('batch_period_s', 0.01))
+        self.lag_warn_s = float(rt.get('lag_warn_s', 0.5))
         self.flush_period_s = float(rt.get('flush_period_s', 0.5))
         self.drain_idle_s = float(rt.get('drain_idle_s', 0.3))
         self.drain_max_s = float(rt.get('drain_max_s', 5.0))
         self.ready_grace_s = float(rt.get('ready_grace_s', 0.25))
-        self.nice = int(rt.get('nice', 0))
-        if self.nice:
-            os.nice(self.nice)
+        nice = int(rt.get('nice', 0))
+        if nice:
+            os.nice(nice)
         self.settings = run_settings(self.cfg, self.clock_mode)
         self.per_tick = per_tick_topics(self.cfg.run.mode, self.clock_mode)
         self.sim = self.clock_mode == 'sim'
@@ -286,49 +294,55 @@ class RecorderNode(RehabNode):
         self.connections: dict[str, Any] = {}
         self.offered: dict[str, list[Qos]] = {}    # topic -> publishers' QoS (graph)
         self.type_hash: dict[str, str] = {}
+        self.single_publisher: set[str] = set()    # per-tick topics with one writer
 
-        # --- state shared by the callbacks (executor thread) and the writer thread
-        self.queue: deque = deque()
-        self.received = dict.fromkeys(TABLE, 0)
+        # --- counters (written by the taker thread, read for diagnostics)
         self.written = dict.fromkeys(TABLE, 0)
-        self.queue_overflow = 0
-        self.queue_peak = 0
         stamped = [t for t in self.per_tick if TABLE[t].stamp]
-        self.gaps = dict.fromkeys(stamped, 0)       # sim time: ticks missing in sequence
+        self.tick_gaps = dict.fromkeys(stamped, 0)     # sim time: ticks missing in order
         self.duplicates = dict.fromkeys(stamped, 0)
+        self.seq_gaps = dict.fromkeys(self.per_tick, 0)  # DDS sequence numbers skipped
         self._last_tick: dict[str, int] = {}
+        self._last_seq: dict[str, int] = {}
         self.run_info: dict | None = None
-        self.missing: dict[str, int] | None = None        # ticks_completed - count
+        self.missing: dict[str, int] | None = None
         self.sim_now_ns = 0
         self.last_stamp_ns = 0
         self.bytes_written = 0
+        self.backlog = 0                 # messages found waiting at the last take
+        self.backlog_peak = 0
+        self.lag_ms = 0.0                # reception -> take, oldest of the last batch
+        self.lag_peak_ms = 0.0
+        self.batches = 0
         self.last_message_perf = time.perf_counter()
         self.write_error: str | None = None
-        self.writer_cpu_s = 0.0
-        self._wake = threading.Event()
+        self.taker_cpu_s = 0.0
+        self._held: list = []
         self._stop = threading.Event()
         self._drain_since: float | None = None
         self._signals = 0
         self.closed = False
 
-        # --- subscriptions
+        # --- subscriptions, on a helper node the executor never sees: the taker
+        # thread waits on them with its own wait set and takes in batches, which
+        # costs about half the CPU of one executor callback per message
+        self.sub_node = rclpy.create_node(f'{NODE_NAME}_subscriptions', context=self.context,
+                                          start_parameter_services=False)
         self.subs = {}
-        for index, spec in enumerate(TOPIC_TABLE):
+        for spec in TOPIC_TABLE:
             qos = QoSProfile(
                 depth=1000, history=HistoryPolicy.KEEP_ALL,
                 reliability=ReliabilityPolicy.RELIABLE,
                 durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.latched
                             else DurabilityPolicy.VOLATILE))
-            cb = self._clock_callback() if spec.name == topics.CLOCK else self._callback(index)
-            self.subs[spec.name] = self.create_subscription(spec.cls, spec.name, cb, qos,
-                                                            raw=True)
-        self._names = [spec.name for spec in TOPIC_TABLE]
+            self.subs[spec.name] = self.sub_node.create_subscription(
+                spec.cls, spec.name, _noop, qos, raw=True)
         self._matched_since: float | None = None
         self._match_timer = self.create_timer(0.05, self._check_matched, clock=self.steady)
         self._bag_diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self.publish_bag_diagnostics, clock=self.steady)
         self.create_timer(0.05, self._check_drained, clock=self.steady)
-        self._thread = threading.Thread(target=self._writer_loop, name='bag-writer', daemon=True)
+        self._thread = threading.Thread(target=self._take_loop, name='bag-taker', daemon=True)
         self._thread.start()
         if str(rt.get('drain_on_signal', 'true')).lower() not in ('false', '0', 'no'):
             signal.signal(signal.SIGINT, self._on_signal)
@@ -336,48 +350,6 @@ class RecorderNode(RehabNode):
         self.get_logger().info(
             f'recording to {self.bag_dir} ({self.clock_mode} time); per-tick topics '
             f'{self.per_tick}')
-
-    # ------------------------------------------------------------- callbacks
-    def _callback(self, index: int):
-        """One closure per topic: append and return (the only work on the hot path)."""
-        queue, received, name = self.queue, self.received, self._names_of(index)
-        perf = time.perf_counter
-        wall = time.time_ns
-        sim = self.clock_mode == 'sim'
-
-        def callback(data: bytes) -> None:
-            received[name] += 1
-            stamp = self.sim_now_ns if sim else wall()
-            queue.append((index, stamp, data))
-            self.last_message_perf = perf()
-        return callback
-
-    def _clock_callback(self):
-        index = next(i for i, s in enumerate(TOPIC_TABLE) if s.name == topics.CLOCK)
-        queue, received = self.queue, self.received
-        perf = time.perf_counter
-        wall = time.time_ns
-        sim = self.clock_mode == 'sim'
-
-        def callback(data: bytes) -> None:
-            received[topics.CLOCK] += 1
-            if sim:
-                try:
-                    now = header_stamp_ns(data)
-                except struct.error:
-                    now = self.sim_now_ns
-                if now > self.sim_now_ns:
-                    self.sim_now_ns = now
-                stamp = self.sim_now_ns
-            else:
-                stamp = wall()
-            queue.append((index, stamp, data))
-            self.last_message_perf = perf()
-        return callback
-
-    @staticmethod
-    def _names_of(index: int) -> str:
-        return TOPIC_TABLE[index].name
 
     # ------------------------------------------------------------- readiness
     def _check_matched(self) -> None:
@@ -408,8 +380,117 @@ class RecorderNode(RehabNode):
                 text = str(infos[0].topic_type_hash)
                 if text.startswith('RIHS01_'):
                     self.type_hash[name] = text
+                if len(infos) == 1 and name in self.per_tick:
+                    self.single_publisher.add(name)
 
-    # ---------------------------------------------------------- writer thread
+    # ------------------------------------------------------------ taker thread
+    def _take_loop(self) -> None:
+        try:
+            self._take_loop_inner()
+        except Exception as err:   # kept for on_shutdown; never die silently
+            self.write_error = f'{type(err).__name__}: {err}'
+            self.get_logger().error(f'bag writer failed: {self.write_error}')
+        finally:
+            self.taker_cpu_s = time.thread_time()
+
+    def _take_loop_inner(self) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        entries = [(i, spec, self.subs[spec.name]) for i, spec in enumerate(TOPIC_TABLE)]
+        with self.context.handle:
+            wait_set = _rclpy.WaitSet(len(entries), 0, 0, 0, 0, 0, self.context.handle)
+        last_flush = time.monotonic()
+        warned_at = 0.0
+        while True:
+            stopping = self._stop.is_set()
+            try:
+                if not stopping:
+                    wait_set.clear_entities()
+                    for _i, _spec, sub in entries:
+                        wait_set.add_subscription(sub.handle)
+                    wait_set.wait(50_000_000)                      # GIL released
+                    if wait_set.get_ready_entities('subscription') and self.batch_period_s > 0:
+                        time.sleep(self.batch_period_s)            # let a batch accumulate
+                cutoff = time.time_ns()
+                batch = self._take_all(entries)
+            except Exception:
+                if self.context.ok():
+                    raise
+                stopping, cutoff, batch = True, None, []   # the context is gone: finish
+            self._write_batch(batch, None if stopping else cutoff)
+            now = time.monotonic()
+            if now - last_flush >= self.flush_period_s:
+                self._flush()
+                last_flush = now
+            if self.lag_ms > self.lag_warn_s * 1e3 and now - warned_at > 1.0:
+                warned_at = now
+                self.get_logger().warning(
+                    f'falling behind: messages wait {self.lag_ms:.0f} ms to be taken '
+                    f'({self.backlog} at once)')
+            if stopping:
+                break
+
+    def _take_all(self, entries) -> list:
+        """Every message waiting in every subscription: (received ns, index, seq, bytes)."""
+        batch = []
+        for index, spec, sub in entries:
+            handle = sub.handle
+            with handle:
+                while True:
+                    taken = handle.take_message(spec.cls, True)
+                    if taken is None:
+                        break
+                    data, info = taken
+                    batch.append((info.get('received_timestamp') or time.time_ns(), index,
+                                  info.get('publication_sequence_number'), data))
+        return batch
+
+    def _write_batch(self, batch: list, cutoff: int | None) -> None:
+        """Write in reception order; messages received after ``cutoff`` wait for the
+        next batch, which may still hold older ones from a subscription taken later."""
+        if self._held:
+            batch = self._held + batch
+            self._held = []
+        if not batch:
+            self.backlog = 0
+            return
+        batch.sort(key=lambda m: m[0])
+        if cutoff is not None:
+            keep = len(batch)
+            while keep and batch[keep - 1][0] > cutoff:
+                keep -= 1
+            self._held = batch[keep:]
+            batch = batch[:keep]
+        self.batches += 1
+        self.backlog = len(batch)
+        self.backlog_peak = max(self.backlog_peak, self.backlog)
+        if batch:
+            self.lag_ms = (time.time_ns() - batch[0][0]) * 1e-6
+            self.lag_peak_ms = max(self.lag_peak_ms, self.lag_ms)
+            self.last_message_perf = time.perf_counter()
+        write = self.writer.write
+        for received, index, seq, data in batch:
+            spec = TOPIC_TABLE[index]
+            name = spec.name
+            if self.sim:
+                if name == topics.CLOCK:
+                    try:
+                        self.sim_now_ns = max(self.sim_now_ns, header_stamp_ns(data))
+                    except struct.error:
+                        pass
+                stamp = self.sim_now_ns
+            else:
+                stamp = received
+            if stamp < self.last_stamp_ns:
+                stamp = self.last_stamp_ns           # keep file order monotonic
+            self.last_stamp_ns = stamp
+            write(self.connections.get(name) or self._connection(name), stamp, data)
+            self.written[name] += 1
+            self.bytes_written += len(data)
+            if spec.per_tick:
+                self._track(name, spec, seq, data)
+            elif name == topics.RUN_INFO:
+                self._on_run_info(data)
+
     def _connection(self, name: str):
         conn = self.connections.get(name)
         if conn is None:
@@ -423,85 +504,32 @@ class RecorderNode(RehabNode):
             self.connections[name] = conn
         return conn
 
-    def _writer_loop(self) -> None:
+    def _track(self, name: str, spec: TopicSpec, seq: int | None, data: bytes) -> None:
+        """Count losses as they happen: DDS sequence gaps (one publisher), tick gaps."""
+        if seq is not None and name in self.single_publisher:
+            last = self._last_seq.get(name)
+            if last is not None and seq > last + 1:
+                self.seq_gaps[name] += seq - last - 1
+                self.get_logger().warning(f'{name}: {seq - last - 1} messages lost before '
+                                          f'the recorder', throttle_duration_sec=1.0)
+            self._last_seq[name] = seq
+        if not self.sim or name not in self.tick_gaps:
+            return
         try:
-            self._writer_loop_inner()
-        finally:
-            self.writer_cpu_s = time.thread_time()
-
-    def _writer_loop_inner(self) -> None:
-        last_flush = time.monotonic()
-        warned_at = 0.0
-        try:
-            while True:
-                self._wake.wait(0.02)
-                self._wake.clear()
-                stopping = self._stop.is_set()
-                self._write_pending()
-                now = time.monotonic()
-                if now - last_flush >= self.flush_period_s:
-                    self._flush()
-                    last_flush = now
-                backlog = len(self.queue)
-                if backlog > self.queue_warn and now - warned_at > 1.0:
-                    warned_at = now
-                    self.get_logger().warning(
-                        f'falling behind: {backlog} messages queued (peak {self.queue_peak})')
-                if stopping and not self.queue:
-                    break
-        except Exception as err:   # keep the error for on_shutdown; never die silently
-            self.write_error = f'{type(err).__name__}: {err}'
-            self.get_logger().error(f'bag writer failed: {self.write_error}')
-
-    def _write_pending(self) -> None:
-        queue = self.queue
-        backlog = len(queue)
-        if backlog > self.queue_peak:
-            self.queue_peak = backlog
-        while backlog > self.queue_max:   # the only place the recorder itself drops
-            queue.popleft()
-            self.queue_overflow += 1
-            backlog -= 1
-        write = self.writer.write
-        names = self._names
-        conns = self.connections
-        while queue:
-            index, stamp, data = queue.popleft()
-            name = names[index]
-            if stamp < self.last_stamp_ns:
-                stamp = self.last_stamp_ns           # keep file order monotonic
-            self.last_stamp_ns = stamp
-            conn = conns.get(name) or self._connection(name)
-            write(conn, stamp, data)
-            self.written[name] += 1
-            self.bytes_written += len(data)
-            if name in self.gaps and self.sim:
-                self._track_tick(name, data)
-            elif name == topics.RUN_INFO:
-                self._on_run_info(data)
-
-    def _track_tick(self, name: str, data: bytes) -> None:
-        spec = TABLE[name]
-        try:
-            stamp = header_stamp_ns(data) if spec.stamp == 'header' else (
-                command_stamp_ns(data) if spec.stamp == 'command' else None)
+            stamp = header_stamp_ns(data) if spec.stamp == 'header' else command_stamp_ns(data)
         except struct.error:
             return
         if stamp is None:
             return
         tick = topics.tick_from_ns(stamp, 0, self.dt_ns)
-        last = self._last_tick.get(name)
-        if last is not None:
-            if tick > last + 1:
-                self.gaps[name] += tick - last - 1
-                self.get_logger().warning(
-                    f'{name}: ticks {last + 1}..{tick - 1} missing from the recording',
-                    throttle_duration_sec=1.0)
-            elif tick <= last:
-                self.duplicates[name] += 1
-                return
-        elif tick > 0:
-            self.gaps[name] += tick
+        last = self._last_tick.get(name, -1)
+        if tick > last + 1:
+            self.tick_gaps[name] += tick - last - 1
+            self.get_logger().warning(f'{name}: ticks {last + 1}..{tick - 1} missing from '
+                                      f'the recording', throttle_duration_sec=1.0)
+        elif tick <= last:
+            self.duplicates[name] += 1
+            return
         self._last_tick[name] = tick
 
     def _on_run_info(self, data: bytes) -> None:
@@ -523,15 +551,18 @@ class RecorderNode(RehabNode):
         return {t: expected_samples(self.run_info) - self.written[t] for t in self.per_tick}
 
     def dropped(self) -> int:
-        """Messages the plant published every tick that the bag does not hold."""
+        """Messages lost between the publishers and the bag (best estimate so far)."""
+        online = sum(self.seq_gaps.values())
+        if self.sim:
+            online = max(online, sum(self.tick_gaps.values()))
         if self.missing is None:
-            return sum(self.gaps.values()) + self.queue_overflow
+            return online
         plant = sum(max(n, 0) for t, n in self.missing.items() if TABLE[t].per_tick == 'plant')
         commands = 0
-        if self.run_info and topics.COMMANDS in self.written:
+        if topics.COMMANDS in self.per_tick:
             commands = max(0, int(self.run_info.get('commands_received', 0))
                            - self.written[topics.COMMANDS])
-        return plant + commands + self.queue_overflow
+        return max(online, plant + commands)
 
     def _flush(self) -> None:
         """Close the MCAP chunk and flush: a SIGKILL loses at most one flush period."""
@@ -545,40 +576,41 @@ class RecorderNode(RehabNode):
 
     # ------------------------------------------------------------ diagnostics
     def diagnostic_values(self) -> dict:
-        return {'messages': sum(self.written.values()), 'queue': len(self.queue),
-                'queue_peak': self.queue_peak, 'dropped': self.dropped()}
+        return {'messages': sum(self.written.values()), 'backlog': self.backlog,
+                'lag_ms': f'{self.lag_ms:.1f}', 'dropped': self.dropped()}
 
     def stats(self) -> dict:
-        missing = self.count_missing()
         return {
             'bag': str(self.bag_dir), 'clock': self.clock_mode,
             'messages': {t: n for t, n in self.written.items() if n or t in self.connections},
-            'per_tick_topics': self.per_tick,
-            'missing': missing, 'gaps': self.gaps if self.sim else None,
+            'per_tick_topics': self.per_tick, 'missing': self.count_missing(),
+            'sequence_gaps': self.seq_gaps,
+            'tick_gaps': self.tick_gaps if self.sim else None,
             'duplicates': self.duplicates if self.sim else None,
-            'queue_peak': self.queue_peak, 'queue_overflow': self.queue_overflow,
-            'dropped': self.dropped(), 'bytes_payload': self.bytes_written,
-            'cpu_s': _cpu_s(), 'writer_cpu_s': self.writer_cpu_s,
-            'write_error': self.write_error,
+            'dropped': self.dropped(), 'backlog_peak': self.backlog_peak,
+            'lag_peak_ms': round(self.lag_peak_ms, 3), 'batches': self.batches,
+            'bytes_payload': self.bytes_written, 'cpu_s': round(_cpu_s(), 3),
+            'taker_cpu_s': round(self.taker_cpu_s, 3), 'write_error': self.write_error,
         }
 
     def publish_bag_diagnostics(self) -> None:
         dropped = self.dropped()
-        backlog = len(self.queue)
         level, message = DiagnosticStatus.OK, 'recording'
-        if backlog > self.queue_warn:
-            level, message = DiagnosticStatus.WARN, f'falling behind: {backlog} queued'
+        if self.lag_ms > self.lag_warn_s * 1e3:
+            level, message = DiagnosticStatus.WARN, f'falling behind: {self.lag_ms:.0f} ms'
         if dropped:
             level, message = DiagnosticStatus.WARN, f'{dropped} messages missing'
         if self.write_error:
             level, message = DiagnosticStatus.ERROR, f'writer failed: {self.write_error}'
-        values = {'bag': str(self.bag_dir), 'queue': backlog, 'queue_peak': self.queue_peak,
-                  'queue_overflow': self.queue_overflow, 'dropped': dropped,
+        values = {'bag': str(self.bag_dir), 'backlog': self.backlog,
+                  'backlog_peak': self.backlog_peak, 'lag_ms': f'{self.lag_ms:.1f}',
+                  'lag_peak_ms': f'{self.lag_peak_ms:.1f}', 'dropped': dropped,
                   'messages_total': sum(self.written.values()),
                   'bytes_payload': self.bytes_written}
         values.update({f'count{t}': n for t, n in self.written.items() if n})
+        values.update({f'sequence_gaps{t}': n for t, n in self.seq_gaps.items() if n})
         if self.sim:
-            values.update({f'gaps{t}': n for t, n in self.gaps.items() if n})
+            values.update({f'tick_gaps{t}': n for t, n in self.tick_gaps.items() if n})
         if self.missing is not None:
             values.update({f'missing{t}': n for t, n in self.missing.items()})
         status = DiagnosticStatus(level=level, name=f'rehab/{NODE_NAME}/bag', hardware_id='rehab',
@@ -614,13 +646,7 @@ class RecorderNode(RehabNode):
             return
         self.closed = True
         self._stop.set()
-        self._wake.set()
-        self._thread.join()
-        if self.write_error is None:
-            try:   # the writer thread ended on an error; write what is left here
-                self._write_pending()
-            except Exception as err:
-                self.write_error = f'{type(err).__name__}: {err}'
+        self._thread.join()      # it takes and writes what is left, then ends
         # topics whose publishers were seen but which carried no message still get
         # an entry in metadata.yaml, as rosbag2 does
         for name in self.offered:
@@ -636,8 +662,10 @@ class RecorderNode(RehabNode):
         self.writer.close()
         total = sum(self.written.values())
         self.get_logger().info(f'bag closed: {self.bag_dir} ({total} messages, '
-                               f'{stats["dropped"]} dropped, queue peak {self.queue_peak})')
+                               f'{stats["dropped"]} dropped, backlog peak {self.backlog_peak}, '
+                               f'lag peak {self.lag_peak_ms:.1f} ms, cpu {stats["cpu_s"]:.2f} s)')
         self.write_log({}, stats)
+        self.sub_node.destroy_node()
         if self.write_error:
             raise RuntimeError(f'bag writer failed: {self.write_error}')
 

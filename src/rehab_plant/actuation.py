@@ -30,7 +30,7 @@ class ActuationDelay:
 
     def segments(self, torque_nm: np.ndarray) -> list[tuple[float, np.ndarray]]:
         """Push tau_k and return the (duration_s, torque (2,)) pieces of tick k."""
-        self._history.append(np.asarray(torque_nm, dtype=float))
+        self._history.append(np.array(torque_nm, dtype=float))   # a copy: no aliasing
         newest_applied = self._history[-1 - self.whole_ticks]
         if self.remainder_s == 0.0:
             return [(self.dt_s, newest_applied)]

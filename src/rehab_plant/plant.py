@@ -29,8 +29,9 @@ class SimulatedPlant:
     Integration: the torque pieces of a tick (see ActuationDelay) and the user force
     are held constant (zero-order hold), and each piece is integrated with classic
     RK4.  The open-loop arm is not stiff (its fastest mode is about 10 rad/s, so
-    h*lambda ~ 0.01 at 1 ms) and RK4's local error is O(h^5) ~ 1e-15 there;
-    tests/test_plant.py checks the step against a 10x finer integration.
+    h*lambda ~ 0.01 at 1 ms); one 1 ms RK4 step differs from 100 finer steps by
+    about 2e-10 rad in the paper's operating range and 2e-7 at the 50 N m torque
+    limit (tests/test_dynamics.py), far below every effect we measure.
     """
 
     def __init__(self, robot: RobotParams, params: PlantParams, scenario: Scenario,

@@ -1,0 +1,219 @@
+#!/usr/bin/env python3
+"""Latency margin of each gain profile and law: the largest stable sensor-to-torque delay.
+
+For every (profile, law) the offline closed loop (circle, 10 s by default) is run with
+an emulated latency run.latency_ms, and the run's `stable` flag (summary.py: finite,
+max |error| after settling below run.stability_error_bound_rad, no torque saturation
+after 1 s) decides.  Stability need not be monotonic in the latency, so the search
+first scans a coarse grid upwards (0, 0.25, 0.5, 1, 2, 3, ... up to the bracket) and
+stops at the first unstable point, then bisects between the last stable and that
+first unstable point down to the resolution.  The margin is the largest latency found
+stable; the first unstable latency is reported beside it.
+
+    .venv/bin/python scripts/latency_sweep.py --out results/latency \
+        --json results/latency/margins.json --measured-p99-ms 1.2
+
+Two worker processes (one per core); each runs one (profile, law) search.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import sys
+import time
+from pathlib import Path
+
+from rehab_controller.closed_loop import ClosedLoop
+from rehab_msgs_py.config import MODES, load_config
+
+PROFILES = ('paper', 'deployment')
+WORKERS = 2
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--duration', type=float, default=10.0, metavar='S',
+                        help='simulated seconds per run (default 10)')
+    parser.add_argument('--scenario', default='circle')
+    parser.add_argument('--laws', nargs='+', choices=MODES, default=list(MODES))
+    parser.add_argument('--profiles', nargs='+', default=list(PROFILES),
+                        help='gain profiles (default: paper deployment)')
+    parser.add_argument('--max-ms', type=float, default=12.0, metavar='X',
+                        help='upper end of the latency bracket [ms] (default 12)')
+    parser.add_argument('--resolution-ms', type=float, default=0.05, metavar='X',
+                        help='bisect until the bracket is this narrow [ms] (default 0.05)')
+    parser.add_argument('--measured-p99-ms', type=float, metavar='X',
+                        help='measured wall-clock p99 latency, drawn as a line on the plot')
+    parser.add_argument('--out', type=Path, metavar='DIR', help='write latency_margins.png here')
+    parser.add_argument('--json', type=Path, metavar='PATH', help='write the results here')
+    parser.add_argument('--workers', type=int, default=WORKERS, choices=(1, 2),
+                        help='worker processes (default 2)')
+    return parser.parse_args(argv)
+
+
+def coarse_grid(max_ms: float) -> list[float]:
+    grid = [0.0, 0.25, 0.5]
+    grid += [float(x) for x in range(1, int(max_ms) + 1)]
+    if grid[-1] < max_ms:
+        grid.append(max_ms)
+    return [x for x in grid if x <= max_ms]
+
+
+def is_stable(profile: str, law: str, latency_ms: float, scenario: str,
+              duration_s: float) -> bool:
+    cfg = load_config(overrides={'/**': {'run': {
+        'mode': law, 'scenario': scenario, 'gains': profile, 'duration_s': duration_s,
+        'settle_s': min(5.0, duration_s / 2.0), 'latency_ms': latency_ms}}})
+    _, summary = ClosedLoop(cfg).run()
+    return bool(summary['stable'])
+
+
+def search(job: tuple) -> dict:
+    """Coarse scan, then bisection, for one (profile, law)."""
+    profile, law, scenario, duration_s, max_ms, resolution_ms = job
+    start = time.perf_counter()
+    runs: list[tuple[float, bool]] = []
+
+    def probe(latency_ms: float) -> bool:
+        stable = is_stable(profile, law, latency_ms, scenario, duration_s)
+        runs.append((round(latency_ms, 6), stable))
+        return stable
+
+    last_stable: float | None = None
+    first_unstable: float | None = None
+    for latency in coarse_grid(max_ms):
+        if probe(latency):
+            last_stable = latency
+        else:
+            first_unstable = latency
+            break
+    if last_stable is not None and first_unstable is not None:
+        lo, hi = last_stable, first_unstable
+        while hi - lo > resolution_ms:
+            mid = 0.5 * (lo + hi)
+            if probe(mid):
+                lo = mid
+            else:
+                hi = mid
+        last_stable, first_unstable = lo, hi
+    return {'profile': profile, 'law': law,
+            'margin_ms': last_stable,              # None: unstable even at 0 ms
+            'first_unstable_ms': first_unstable,   # None: stable over the whole bracket
+            'stable_at_bracket_end': first_unstable is None,
+            'runs': runs, 'wall_s': time.perf_counter() - start}
+
+
+def format_margin(result: dict, max_ms: float) -> str:
+    if result['margin_ms'] is None:
+        return 'unstable at 0'
+    if result['first_unstable_ms'] is None:
+        return f'>= {max_ms:g}'
+    return f'{result["margin_ms"]:.3f}'
+
+
+def print_table(results: list[dict], max_ms: float) -> None:
+    print(f'  {"profile":<11} {"law":<16} {"margin ms":>13} {"first unstable ms":>18} '
+          f'{"runs":>5}')
+    for r in results:
+        unstable = ('-' if r['first_unstable_ms'] is None
+                    else f'{r["first_unstable_ms"]:.3f}')
+        print(f'  {r["profile"]:<11} {r["law"]:<16} {format_margin(r, max_ms):>13} '
+              f'{unstable:>18} {len(r["runs"]):>5}')
+
+
+def plot(results: list[dict], laws: list[str], profiles: list[str], max_ms: float,
+         measured_p99_ms: float | None, path: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    by_key = {(r['profile'], r['law']): r for r in results}
+    width = 0.8 / len(profiles)
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for p_index, profile in enumerate(profiles):
+        xs, heights, labels = [], [], []
+        for l_index, law in enumerate(laws):
+            r = by_key.get((profile, law))
+            if r is None:
+                continue
+            xs.append(l_index + (p_index - (len(profiles) - 1) / 2) * width)
+            heights.append(r['margin_ms'] or 0.0)
+            label = format_margin(r, max_ms)
+            if r['margin_ms'] == 0.0 and r['first_unstable_ms'] is not None:
+                label = f'< {r["first_unstable_ms"]:.3f}'
+            labels.append(label)
+        bars = ax.bar(xs, heights, width=width * 0.95, label=f'{profile} gains')
+        for bar, text in zip(bars, labels, strict=True):
+            ax.annotate(text, (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+                        xytext=(0, 3), textcoords='offset points', ha='center', fontsize=8)
+    if measured_p99_ms is not None:
+        ax.axhline(measured_p99_ms, color='tab:red', linestyle='--',
+                   label=f'measured wall-clock p99 latency ({measured_p99_ms:g} ms)')
+    tallest = max([r['margin_ms'] or 0.0 for r in results] + [measured_p99_ms or 0.0, 0.1])
+    ax.set_ylim(0.0, 1.35 * tallest)     # room for the labels and the legend
+    ax.set_xticks(range(len(laws)))
+    ax.set_xticklabels([law.replace('_', ' ') for law in laws])
+    ax.set_ylabel('largest stable sensor-to-torque latency [ms]')
+    ax.set_title(title)
+    ax.legend(loc='upper left', fontsize=8)
+    ax.grid(axis='y', alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    unknown = [p for p in args.profiles if p not in load_config().controller.gains]
+    if unknown:
+        print(f'error: unknown gain profile {unknown[0]!r}', file=sys.stderr)
+        return 2
+    jobs = [(profile, law, args.scenario, args.duration, args.max_ms, args.resolution_ms)
+            for profile in args.profiles for law in args.laws]
+    print(f'latency sweep: {args.scenario}, {args.duration:g} s per run, bracket 0..'
+          f'{args.max_ms:g} ms, resolution {args.resolution_ms:g} ms, '
+          f'{args.workers} workers, {len(jobs)} searches')
+    start = time.perf_counter()
+    results: list[dict] = []
+    if args.workers == 1:
+        results = [search(job) for job in jobs]
+    else:
+        # fork: the workers inherit the interpreter as started (no second bootstrap).
+        with multiprocessing.get_context('fork').Pool(args.workers) as pool:
+            for r in pool.imap_unordered(search, jobs):
+                results.append(r)
+                print(f'  done: {r["profile"]}/{r["law"]} ({len(r["runs"])} runs, '
+                      f'{r["wall_s"]:.1f} s)', flush=True)
+    order = {(p, law): i for i, (p, law, *_) in enumerate(jobs)}
+    results.sort(key=lambda r: order[(r['profile'], r['law'])])
+    print()
+    print_table(results, args.max_ms)
+    print(f'total {time.perf_counter() - start:.1f} s wall')
+    if args.measured_p99_ms is not None:
+        for r in results:
+            margin = r['margin_ms'] or 0.0
+            verdict = 'covers' if margin > args.measured_p99_ms else 'does NOT cover'
+            print(f'  {r["profile"]}/{r["law"]}: margin {verdict} the measured p99 '
+                  f'{args.measured_p99_ms:g} ms')
+    if args.out is not None:
+        png = args.out / 'latency_margins.png'
+        plot(results, args.laws, args.profiles, args.max_ms, args.measured_p99_ms, png,
+             f'Latency margin ({args.scenario}, {args.duration:g} s offline runs)')
+        print(f'wrote {png}')
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({
+            'scenario': args.scenario, 'duration_s': args.duration,
+            'bracket_ms': [0.0, args.max_ms], 'resolution_ms': args.resolution_ms,
+            'coarse_grid_ms': coarse_grid(args.max_ms),
+            'measured_p99_ms': args.measured_p99_ms, 'cpu_count': os.cpu_count(),
+            'results': results}, indent=2) + '\n')
+        print(f'wrote {args.json}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

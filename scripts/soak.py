@@ -1,0 +1,65 @@
+#!/usr/bin/env python3
+"""Bounded soak: a long wall-clock run, then drift, memory and losses per node.
+
+    .venv/bin/python scripts/soak.py --minutes 10
+
+Reports RSS at start and end of every node, the plant's drift against the wall
+clock, every counted loss (samples skipped, ticks without a fresh command, rejected
+messages) and the run summary.  It is a benchmark, not a test: it is not in CI.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--minutes', type=float, default=10.0)
+    parser.add_argument('--mode', default='output_feedback')
+    parser.add_argument('--composed', action='store_true')
+    parser.add_argument('--domain-id', type=int, default=95)
+    parser.add_argument('--json', type=Path)
+    args = parser.parse_args(argv)
+    seconds = args.minutes * 60.0
+    with tempfile.TemporaryDirectory(prefix='rehab_soak_') as tmp:
+        run_dir = Path(tmp)
+        cmd = [sys.executable, str(ROOT / 'scripts' / 'bringup.py'), '--clock', 'wall',
+               '--mode', args.mode, '--duration', str(seconds), '--domain-id',
+               str(args.domain_id), '--run-dir', str(run_dir), '--summary-json',
+               str(run_dir / 'summary.json'), *(['--composed'] if args.composed else [])]
+        print(f'soak: {args.minutes:.1f} min wall clock, {args.mode} '
+              f'({"composed" if args.composed else "separate processes"})', flush=True)
+        code = subprocess.call(cmd)
+        summary = json.loads((run_dir / 'summary.json').read_text())
+        nodes = {p.stem: json.loads(p.read_text()) for p in run_dir.glob('*.json')
+                 if p.stem != 'summary'}
+    plant = nodes['plant']
+    report = {
+        'exit_code': code, 'minutes': args.minutes,
+        'drift_ms': plant['run_wall_s'] * 1e3 - plant['ticks_completed'],
+        'rss_kb': {n: {'start': s.get('rss_kb_start'), 'end': s.get('rss_kb_end')}
+                   for n, s in sorted(nodes.items())},
+        'losses': {'samples_skipped': plant['samples_skipped'],
+                   'ticks_without_command': summary['timing']['ticks_without_command'],
+                   'messages_rejected': summary['timing']['messages_rejected'],
+                   'deadline_misses': summary['timing']['deadline_misses'],
+                   'command_watchdog_ticks': plant.get('command_watchdog_ticks')},
+        'period_within_1ms_0.5': plant['period_within_1_5ms'],
+        'timing': summary['timing'], 'stable': summary['stable'],
+        'rms_error_rad': summary['rms_error_rad'],
+    }
+    print(json.dumps(report, indent=2))
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2) + '\n')
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
