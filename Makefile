@@ -11,7 +11,6 @@ setup: $(STAMP)
 # Re-install only when the dependency list changes (idempotent).
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
