@@ -24,6 +24,8 @@ class SafetyMonitor:
 
     def __init__(self, params: SafetyParams):
         self.params = params
+        self._q_limit = tuple(float(v) for v in params.position_limit_rad)
+        self._v_limit = tuple(float(v) for v in params.velocity_limit_radps)
         self.safe_stop_reason: str | None = None
         self.estop = False
         self.stopped_ticks = 0
@@ -38,19 +40,19 @@ class SafetyMonitor:
 
     def check_state(self, position_rad: np.ndarray, velocity_radps: np.ndarray) -> str | None:
         """Latch a safe stop if a limit is exceeded; return the active stop reason."""
-        if self.safe_stop_reason is None:
-            over_q = np.abs(position_rad) > self.params.position_limit_rad
-            over_v = np.abs(velocity_radps) > self.params.velocity_limit_radps
-            if np.any(over_q):
-                j = int(np.argmax(over_q))
-                self.safe_stop_reason = (f'joint{j + 1} position {position_rad[j]:.3f} rad beyond '
-                                         f'+-{self.params.position_limit_rad[j]} rad')
-            elif np.any(over_v):
-                j = int(np.argmax(over_v))
-                self.safe_stop_reason = (f'joint{j + 1} velocity {velocity_radps[j]:.3f} rad/s '
-                                         f'beyond +-{self.params.velocity_limit_radps[j]} rad/s')
-            if self.safe_stop_reason is not None:
-                self.limit_trips += 1
+        if self.safe_stop_reason is None and not self.estop:
+            # Plain floats: this runs every tick, and numpy on (2,) arrays is slower.
+            for j in range(2):
+                q, v = float(position_rad[j]), float(velocity_radps[j])
+                if abs(q) > self._q_limit[j]:
+                    self.safe_stop_reason = (f'joint{j + 1} position {q:.3f} rad beyond '
+                                             f'+-{self._q_limit[j]} rad')
+                elif abs(v) > self._v_limit[j]:
+                    self.safe_stop_reason = (f'joint{j + 1} velocity {v:.3f} rad/s beyond '
+                                             f'+-{self._v_limit[j]} rad/s')
+                if self.safe_stop_reason is not None:
+                    self.limit_trips += 1
+                    break
         reason = self.active_stop
         if reason is not None:
             self.stopped_ticks += 1

@@ -143,7 +143,7 @@ class BagRun:
 
 def read_bag(bag: Path | str) -> BagRun:
     """Open a bag with rosbags and decode what the analysis needs."""
-    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Reader
 
     bag = Path(bag)
     meta = bag_metadata(bag)
@@ -155,7 +155,9 @@ def read_bag(bag: Path | str) -> BagRun:
                  repaired=custom['repaired'], params_yaml=custom['params_yaml'],
                  topic_counts={}, topic_types={}, run_info=None)
     times: dict[str, list[int]] = {}
-    with AnyReader([bag], default_typestore=_typestore()) as reader:
+    deserialize = _typestore().deserialize_cdr
+    # rosbag2 Reader, not AnyReader: AnyReader takes a directory named *.bag for ROS 1
+    with Reader(bag) as reader:
         for conn in reader.connections:
             run.topic_counts[conn.topic] = run.topic_counts.get(conn.topic, 0) + conn.msgcount
             run.topic_types[conn.topic] = conn.msgtype
@@ -163,8 +165,7 @@ def read_bag(bag: Path | str) -> BagRun:
             times.setdefault(conn.topic, []).append(stamp)
             if conn.topic not in DECODED:
                 continue
-            msg = reader.deserialize(raw, conn.msgtype)
-            _decode_into(run, conn.topic, msg)
+            _decode_into(run, conn.topic, deserialize(raw, conn.msgtype))
     run.log_times = {t: np.asarray(v, dtype=np.int64) for t, v in times.items()}
     return run
 
@@ -418,13 +419,16 @@ def recording_report(bag: BagRun | Path | str) -> dict:
 
 
 def _read_run_info(bag: Path) -> dict | None:
-    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Reader
     info = None
-    with AnyReader([bag], default_typestore=_typestore()) as reader:
+    deserialize = _typestore().deserialize_cdr
+    with Reader(bag) as reader:
         conns = [c for c in reader.connections if c.topic == topics.RUN_INFO]
+        if not conns:
+            return None
         for conn, _t, raw in reader.messages(connections=conns):
             try:
-                info = json.loads(reader.deserialize(raw, conn.msgtype).data)
+                info = json.loads(deserialize(raw, conn.msgtype).data)
             except ValueError:
                 pass
     return info

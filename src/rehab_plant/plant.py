@@ -78,7 +78,7 @@ class SimulatedPlant:
             position = position + self._position_rng.normal(
                 0.0, self.params.position_noise_std_rad, size=2)
         return Measurement(self.tick, self.t_s, position, np.array(self._state[2:]),
-                           self._force_now.copy())
+                           self._force_now)   # a fresh array every tick: no aliasing
 
     def step(self, torque_pieces: Sequence[tuple[float, np.ndarray]]) -> None:
         """Advance from t_k to t_k+1 under the given (duration_s, torque (2,)) pieces."""

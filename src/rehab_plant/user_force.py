@@ -21,10 +21,16 @@ class UserForce:
     def __init__(self, params: UserForceParams, rng: np.random.Generator):
         self.params = params
         self._rng = rng
+        # Plain floats: evaluated every tick, where numpy's per-call cost dominates.
+        self._bias = tuple(float(v) for v in params.bias_n)
+        self._sin = tuple(float(v) for v in params.sin_amplitude_n)
+        self._cos = tuple(float(v) for v in params.cos_amplitude_n)
 
     def sample(self, t_s: float) -> np.ndarray:
         """Force (2,) [N] acting over the tick that starts at ``t_s``; draws d once."""
         p = self.params
         d = self._rng.normal(0.0, p.noise_std_n) if p.noise_std_n > 0.0 else 0.0
         wt = p.frequency_radps * t_s
-        return p.bias_n + p.sin_amplitude_n * math.sin(wt) + p.cos_amplitude_n * math.cos(wt) + d
+        s, c = math.sin(wt), math.cos(wt)
+        (b1, b2), (s1, s2), (c1, c2) = self._bias, self._sin, self._cos
+        return np.array((b1 + s1 * s + c1 * c + d, b2 + s2 * s + c2 * c + d))
