@@ -84,7 +84,6 @@ class PlantNode(RehabNode):
         self.stale_commands = 0
         self.samples_published = 0
         self.samples_skipped = 0
-        self.tick_stamp_ns: list[int] = []
         # the newest valid command: (torque, sample stamp or None, arrival ns)
         self._command_lock = threading.Lock()
         self._latest_command = (np.zeros(2), None, 0)
@@ -95,19 +94,19 @@ class PlantNode(RehabNode):
             f'{cfg.run.mode} / {cfg.run.scenario}, {self.ticks} ticks, clock {self.clock_mode}, '
             f'velocity sensor {"on" if self.velocity_sensor else "off"}; waiting for '
             f'{sorted(self.expected_ready) or "nobody"}')
-        if not self.expected_ready:
-            # Started alone (or as the reference driver): begin once someone listens.
-            self.create_timer(0.1, self._start_when_subscribed, clock=self.steady)
+        # Time starts once every expected node said it is connected (bringup) or, run
+        # alone as a reference driver, once someone listens to /joint_states.
+        self._start_timer = self.create_timer(0.02, self._try_start, clock=self.steady)
 
     # ------------------------------------------------------------------ start
     def on_ready(self, msg) -> None:
         self.ready_nodes.add(msg.data)
+        self._try_start()
+
+    def _try_start(self) -> None:
         if not self.started and self.expected_ready <= self.ready_nodes and \
                 self.count_subscribers(topics.JOINT_STATES) >= 1:
-            self._start_once()
-
-    def _start_when_subscribed(self) -> None:
-        if self.count_subscribers(topics.JOINT_STATES) >= 1:
+            self._start_timer.cancel()
             self._start_once()
 
     def _start_once(self) -> None:
