@@ -135,7 +135,12 @@ def _module(node: str) -> str:
 
 
 def test_external_driver_is_tracked_stably(tmp_path):
-    """bringup --plant external against a separately written 1 kHz driver process."""
+    """bringup --plant external against a separately written 1 kHz driver process.
+
+    Our nodes run --composed here: a 1 kHz Python driver plus three node processes
+    saturate this 2-core machine (measured: a third of the commands then come late and
+    the loop degrades), and this test is about the driver contract, not our layout.
+    """
     import subprocess
 
     from graphutil import PYTHON, graph_env
@@ -145,7 +150,8 @@ def test_external_driver_is_tracked_stably(tmp_path):
                               stderr=subprocess.STDOUT, text=True)
     try:
         result = run_script('bringup.py', [
-            '--plant', 'external', '--clock', 'wall', '--duration', '5', '--settle', '3',
+            '--plant', 'external', '--composed', '--clock', 'wall', '--duration', '5',
+            '--settle', '3',
             '--quiet', '--domain-id', '43', '--run-dir', str(tmp_path / 'run'),
             '--summary-json', str(tmp_path / 's.json')], 43)
         out, _ = driver.communicate(timeout=60)
