@@ -17,6 +17,53 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+MODULE_NAMES = {'rehab_plant.node': 'plant', 'rehab_observer.node': 'observer',
+                'rehab_controller.node': 'controller',
+                'rehab_controller.reference_node': 'reference',
+                'rehab_msgs_py.composed': 'composed',
+                'rehab_msgs_py.recorder_node': 'recorder'}
+
+
+def rss_of(pid: int) -> int | None:
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def node_pids(marker: str) -> dict[str, int]:
+    """PIDs of the node processes whose command line mentions the run directory."""
+    pids = {}
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / 'cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        args = [a.decode(errors='replace') for a in cmdline]
+        if '-m' in args and any(marker in a for a in args):
+            module = args[args.index('-m') + 1]
+            pids[MODULE_NAMES.get(module, module)] = int(entry.name)
+    return pids
+
+
+def sample_rss_until_exit(proc: subprocess.Popen, marker: str, every_s: float
+                          ) -> dict[str, list[int]]:
+    samples: dict[str, list[int]] = {}
+    while proc.poll() is None:
+        for name, pid in node_pids(marker).items():
+            rss = rss_of(pid)
+            if rss is not None:
+                samples.setdefault(name, []).append(rss)
+        try:
+            proc.wait(timeout=every_s)
+        except subprocess.TimeoutExpired:
+            pass
+    return samples
 
 
 def main(argv=None) -> int:
@@ -25,6 +72,7 @@ def main(argv=None) -> int:
     parser.add_argument('--mode', default='output_feedback')
     parser.add_argument('--composed', action='store_true')
     parser.add_argument('--domain-id', type=int, default=95)
+    parser.add_argument('--rss-every-s', type=float, default=30.0)
     parser.add_argument('--json', type=Path)
     args = parser.parse_args(argv)
     seconds = args.minutes * 60.0
@@ -36,7 +84,9 @@ def main(argv=None) -> int:
                str(run_dir / 'summary.json'), *(['--composed'] if args.composed else [])]
         print(f'soak: {args.minutes:.1f} min wall clock, {args.mode} '
               f'({"composed" if args.composed else "separate processes"})', flush=True)
-        code = subprocess.call(cmd)
+        proc = subprocess.Popen(cmd)
+        rss_samples = sample_rss_until_exit(proc, str(run_dir), args.rss_every_s)
+        code = proc.returncode
         summary = json.loads((run_dir / 'summary.json').read_text())
         nodes = {p.stem: json.loads(p.read_text()) for p in run_dir.glob('*.json')
                  if p.stem != 'summary'}
@@ -46,6 +96,11 @@ def main(argv=None) -> int:
         'drift_ms': plant['run_wall_s'] * 1e3 - plant['ticks_completed'],
         'rss_kb': {n: {'start': s.get('rss_kb_start'), 'end': s.get('rss_kb_end')}
                    for n, s in sorted(nodes.items())},
+        # RSS sampled every --rss-every-s: growth over the second half of the run tells
+        # a leak (keeps growing) from warm-up (DDS caches, first-touch pages).
+        'rss_kb_growth_second_half': {n: v[-1] - v[len(v) // 2] for n, v in
+                                      sorted(rss_samples.items()) if len(v) >= 2},
+        'rss_kb_samples': rss_samples,
         'losses': {'samples_skipped': plant['samples_skipped'],
                    'ticks_without_command': summary['timing']['ticks_without_command'],
                    'messages_rejected': summary['timing']['messages_rejected'],
@@ -55,7 +110,8 @@ def main(argv=None) -> int:
         'timing': summary['timing'], 'stable': summary['stable'],
         'rms_error_rad': summary['rms_error_rad'],
     }
-    print(json.dumps(report, indent=2))
+    printable = {k: v for k, v in report.items() if k != 'rss_kb_samples'}
+    print(json.dumps(printable, indent=2))
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + '\n')
     return code

@@ -49,6 +49,9 @@ class ReferenceNode(RehabNode):
     def diagnostic_values(self) -> dict:
         return {'published': self.published}
 
+    def on_shutdown(self) -> None:
+        self.write_log({}, {'published': self.published})
+
 
 def main(args=None) -> int:
     return run_node(NODE_NAME, ReferenceNode, args)
