@@ -46,8 +46,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--settle', type=float, default=None, metavar='S',
                         help='error metrics over t >= S (default 5, or duration/4 if shorter)')
     parser.add_argument('--seed', type=int, default=0, metavar='N')
-    parser.add_argument('--domain-id', type=int, default=30, metavar='N',
-                        help='graph engine: run i uses ROS_DOMAIN_ID N + i (default 30)')
+    parser.add_argument('--domain-id', type=int, default=80, metavar='N',
+                        help='graph engine: run i (from 0) uses ROS_DOMAIN_ID N + i '
+                             '(default 80)')
     parser.add_argument('--composed', action='store_true',
                         help='graph engine: run the nodes in one process (faster)')
     parser.add_argument('--scenarios', default=','.join(SCENARIOS),
@@ -62,6 +63,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     bad = [m for m in args.modes if m not in MODES]
     if bad:
         parser.error(f'--modes: unknown {bad}; expected some of {list(MODES)}')
+    if not 0 <= args.domain_id <= 101 - 9:
+        parser.error('--domain-id: expected 0..92 (nine consecutive ids are used)')
     if args.duration <= 1.0:
         parser.error('--duration: expected more than 1 s (the torque range starts at 1 s)')
     return args
@@ -174,8 +177,13 @@ def main(argv=None) -> int:
     if not results:
         print('reproduce_paper: no run succeeded; no report', file=sys.stderr)
         return 1
-    from rehab_msgs_py.paper_report import write_paper_report
+    from rehab_msgs_py.report import write_paper_report
     report = write_paper_report(out, results, cfg, args)
+    (out / 'results.json').write_text(json.dumps([
+        {'scenario': scenario, 'mode': mode, 'summary': r['summary'],
+         **{k: (str(v) if isinstance(v, Path) else v) for k, v in r.items()
+            if k not in ('traj', 'summary')}}
+        for (scenario, mode), r in results.items()], indent=2) + '\n')
     print(f'reproduce_paper: {len(results)} runs in {time.perf_counter() - started:.0f} s; '
           f'report {report}')
     return 1 if failures else 0

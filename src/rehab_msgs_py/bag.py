@@ -74,6 +74,8 @@ def _typestore():
 def bag_metadata(bag: Path) -> dict:
     """``rosbag2_bagfile_information`` of metadata.yaml."""
     path = Path(bag) / 'metadata.yaml'
+    if not Path(bag).is_dir():
+        raise BagError(f'{bag}: not a bag directory')
     if not path.exists():
         raise BagError(f'{bag}: no metadata.yaml (was the recorder killed?); '
                        f'run scripts/repair_bag.py {bag}')
@@ -328,6 +330,9 @@ def summary_from_bag(run: BagRun, traj: Trajectory | None = None,
         traj, info = trajectory_from_bag(run)
     s = run.settings
     run_info = run.run_info or {}
+    if not np.any(traj.t_s >= 1.0 - 1e-9):
+        raise BagError(f'{run.path}: {info["ticks"]} ticks recorded; a summary needs more '
+                       f'than 1 s of run (its torque range starts at 1 s)')
     summary = compute_summary(
         traj, mode=s['mode'], scenario=s['scenario'], clock=s['clock'], gains=s['gains'],
         duration_s=s['duration_s'], settle_s=s['settle_s'],

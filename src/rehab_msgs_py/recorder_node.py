@@ -2,55 +2,65 @@
 
 What ``ros2 bag record`` would do, which has no PyPI wheel: rclpy raw
 subscriptions deliver the serialized CDR bytes, and the pure-Python ``rosbags``
-writer stores them unchanged, so the bag plays and reads like one from rosbag2.
+writer stores them unchanged, so the bag reads like one from rosbag2.
 
     python -m rehab_msgs_py.recorder_node --ros-args --params-file config/rehab.yaml \
-        -p runtime.bag_dir:=recordings/my_run [-p runtime.clock:=wall]
+        --params-file config/scenarios.yaml -p runtime.bag_dir:=recordings/my_run \
+        [-p runtime.clock:=wall] [-p runtime.params_file:=<merged params.yaml>]
+
+``bringup.py --record [DIR]`` starts it for a run (see :class:`BringupRecording`).
 
 What it records: every topic of the contract in :mod:`rehab_msgs_py.topics`
-(:data:`TOPIC_TABLE`), with the types and QoS of that contract.  A topic gets a
-connection in the bag when a publisher of it is seen or its first message arrives.
+(:data:`TOPIC_TABLE`, a static table of names and types).  A topic gets a
+connection in the bag when its publishers are seen (their offered QoS and type
+hash go into metadata.yaml, as rosbag2 does) or when its first message arrives.
 
 * **No loss in lockstep.**  Subscriptions are RELIABLE + KEEP_ALL (latched topics
-  TRANSIENT_LOCAL), so every tick's message on every per-tick topic is kept.  The
-  callback only appends ``(topic, time, bytes)`` to a queue; a writer thread writes
-  the queue in batches.  The recorder announces itself on /rehab/ready only when
-  each of its per-tick subscriptions is matched to its publisher (plus a short grace
-  so the publishers match it too), and bringup makes the plant wait for it.
-* **Receive time.**  Each message is stored with the time it arrived, as rosbag2
-  does.  With ``runtime.clock: sim`` that is *sim* time: the newest /clock value this
-  recorder had received when the message arrived (what ``ros2 bag record
-  --use-sim-time`` does, but from the recorder's own reliable /clock subscription
-  instead of rclpy's best-effort, depth-1 one).  ``ros2 bag play`` then replays the
-  run at its simulated pace (1 kHz), consistent with the recorded /clock topic;
-  messages before the first tick get time 0.  With ``runtime.clock: wall`` it is
-  the system time (ns since the epoch).  Times never decrease in file order.
-* **Falling behind** is reported, never silent: the queue length is on
-  /diagnostics (``rehab/recorder/bag``), a warning is logged while it exceeds
-  ``runtime.queue_warn`` messages, and messages beyond ``runtime.queue_max`` are
-  counted as ``queue_overflow`` (the only way the recorder itself drops anything).
-* **Drops** between the publishers and the recorder (possible in wall-clock runs)
-  are counted: each per-tick topic must hold ``ticks_completed`` messages (from the
-  plant's /rehab/run_info); in sim time, gaps in the tick sequence are also counted
-  as they happen.  Both go to /diagnostics and into the bag's custom data.
+  TRANSIENT_LOCAL).  They belong to a helper node that no executor spins: a taker
+  thread waits on them with its own wait set, lets ``runtime.batch_period_s`` of
+  messages collect, takes them all, orders them by reception time and writes them
+  (in a composed process the executor does the same from a timer instead, so no
+  second Python thread competes for the GIL).  Taking in batches costs about half
+  the CPU of one executor callback per message.  The recorder announces itself on
+  /rehab/ready only once each per-tick subscription is matched to its publisher
+  (plus ``runtime.ready_grace_s`` so the publishers match it too), and bringup adds
+  it to the plant's ``runtime.expect_ready``, so time starts only then.
+* **Receive time.**  Each message is stored with the time it was received, as
+  rosbag2 does.  With ``runtime.clock: sim`` that is *sim* time: the newest /clock
+  value received before it (what ``ros2 bag record --use-sim-time`` does, but from
+  the recorder's own reliable /clock subscription rather than rclpy's best-effort,
+  depth-1 one).  ``ros2 bag play`` then replays a run at its simulated pace,
+  consistent with the recorded /clock topic.  A tick's sample, published just
+  before its /clock, carries the previous tick's time; messages before the first
+  tick carry 0.  With ``runtime.clock: wall`` it is the DDS reception time (system
+  clock, ns since the epoch).  Times never decrease in file order.
+* **Losses are counted, never silent.**  Each per-tick topic has one publisher, so
+  a gap in the DDS publication sequence numbers is a message lost before the
+  recorder (counted as it happens, with a warning); at the end each per-tick topic
+  must hold as many messages as the plant published (/rehab/run_info).  Both are on
+  /diagnostics (status ``rehab/recorder/bag``), in the bag's custom data and in the
+  ``recording`` object of the summary.  Falling behind is reported too: the time
+  the oldest message of a batch waited (``lag_ms``) is on /diagnostics, with a
+  warning above ``runtime.lag_warn_s``.
 * **Clean close** on SIGINT/SIGTERM: the recorder keeps taking messages until its
   subscriptions have been idle for ``runtime.drain_idle_s`` (at most
-  ``runtime.drain_max_s``), then writes the queue, the summary and metadata.yaml.
-  A second signal skips the wait.
+  ``runtime.drain_max_s``), then writes the rest, its statistics and metadata.yaml
+  (a second signal skips the wait).  bringup stops it after the other nodes.
 * **SIGKILL**: the writer closes an MCAP chunk and flushes the file every
   ``runtime.flush_period_s`` (0.5 s), so a killed recorder loses at most the last
   half second.  ``scripts/repair_bag.py BAG`` rebuilds the MCAP summary and
   metadata.yaml from what is on disk.
 
-Besides ``<bag>/metadata.yaml`` and ``<bag>/<bag>.mcap`` the bag directory holds
+Besides ``metadata.yaml`` and ``<bag>.mcap`` the bag directory holds
 ``rehab_run.json`` (the run settings, written at start so a killed recording still
 has them) and ``params.yaml`` (a copy of ``runtime.params_file``, bringup's merged
-parameter file).  The same texts are in metadata.yaml's ``custom_data``.
+parameter file).  The same texts are in metadata.yaml's ``custom_data``
+(``rehab.run``, ``rehab.params_yaml``), with the recorder's statistics
+(``rehab.recorder``).
 """
 from __future__ import annotations
 
 import json
-import os
 import resource
 import shutil
 import signal
@@ -247,6 +257,58 @@ def string_data(data: bytes) -> str:
     return data[8:8 + max(length - 1, 0)].decode('utf-8', 'replace')
 
 
+_MCAP_MESSAGE = struct.Struct('<BQHIQQ')   # opcode, record length, channel, seq, 2 times
+_CHUNK_LIMIT = 2 ** 20                       # rosbags' McapWriter closes chunks at 1 MiB
+
+
+def _fast_mcap_writer(writer: Writer):
+    """``writer.write`` in a third of the time, for rosbags' MCAP storage.
+
+    Does exactly what rosbags 0.11.9 ``Writer.write`` + ``McapWriter.write`` do for an
+    uncompressed bag (append a Message record to the pending chunk, index it, count
+    it, close the chunk at 1 MiB), in one struct.pack instead of a BytesIO per
+    message.  Returns None (use ``writer.write``) for any other storage or version.
+    """
+    from importlib.metadata import version
+    storage = writer.storage
+    if (version('rosbags') != '0.11.9' or type(storage).__name__ != 'McapWriter'
+            or getattr(storage, 'compression', None) != ''
+            or not all(hasattr(storage, a) for a in ('chunk', 'channel_stats', 'close_chunk'))):
+        return None
+    pack = _MCAP_MESSAGE.pack
+    counts = writer.counts
+    stats = storage.channel_stats
+
+    def write(connection, timestamp: int, data: bytes) -> None:
+        cid = connection.id
+        chunk = storage.chunk
+        bio = chunk.bio
+        chunk.msgs[cid].append((timestamp, bio.tell()))
+        bio.write(pack(0x05, 22 + len(data), cid, 0, timestamp, timestamp))
+        bio.write(data)
+        if timestamp < chunk.message_start_time:
+            chunk.message_start_time = timestamp
+        if timestamp > chunk.message_end_time:
+            chunk.message_end_time = timestamp
+        if timestamp < storage.message_start_time:
+            storage.message_start_time = timestamp
+        if timestamp > storage.message_end_time:
+            storage.message_end_time = timestamp
+        if timestamp < writer.min_timestamp:
+            writer.min_timestamp = timestamp
+        if timestamp > writer.max_timestamp:
+            writer.max_timestamp = timestamp
+        stats[cid] += 1
+        counts[cid] += 1
+        if bio.tell() > _CHUNK_LIMIT:
+            storage.close_chunk()
+    return write
+
+
+def _flag(value) -> bool:
+    return str(value).lower() not in ('false', '0', 'no', '')
+
+
 def _cpu_s() -> float:
     """CPU time (user + system) of this process so far [s]."""
     usage = resource.getrusage(resource.RUSAGE_SELF)
@@ -268,15 +330,17 @@ class RecorderNode(RehabNode):
         rt = self.runtime
         self.bag_dir = Path(str(rt.get('bag_dir', '')) or default_bag_dir())
         self.params_file = str(rt.get('params_file', ''))
-        self.batch_period_s = float(rt.get('batch_period_s', 0.01))
+        self.in_executor = _flag(rt.get('take_in_executor', False))
+        # how long messages collect before one take: fewer, larger batches cost less
+        self.batch_period_s = float(rt.get('batch_period_s', 0.02 if self.in_executor
+                                           else 0.01))
         self.lag_warn_s = float(rt.get('lag_warn_s', 0.5))
         self.flush_period_s = float(rt.get('flush_period_s', 0.5))
         self.drain_idle_s = float(rt.get('drain_idle_s', 0.3))
         self.drain_max_s = float(rt.get('drain_max_s', 5.0))
         self.ready_grace_s = float(rt.get('ready_grace_s', 0.25))
-        nice = int(rt.get('nice', 0))
-        if nice:
-            os.nice(nice)
+        self.ready_timeout_s = float(rt.get('ready_timeout_s', 30.0))
+        self._created = time.monotonic()
         self.settings = run_settings(self.cfg, self.clock_mode)
         self.per_tick = per_tick_topics(self.cfg.run.mode, self.clock_mode)
         self.sim = self.clock_mode == 'sim'
@@ -291,19 +355,27 @@ class RecorderNode(RehabNode):
         if self.params_file:
             shutil.copyfile(self.params_file, self.bag_dir / PARAMS_FILE)
             self.params_text = Path(self.params_file).read_text()
+        self._fast_write = _fast_mcap_writer(self.writer)
         self.connections: dict[str, Any] = {}
         self.offered: dict[str, list[Qos]] = {}    # topic -> publishers' QoS (graph)
         self.type_hash: dict[str, str] = {}
         self.single_publisher: set[str] = set()    # per-tick topics with one writer
 
         # --- counters (written by the taker thread, read for diagnostics)
-        self.written = dict.fromkeys(TABLE, 0)
+        # per TOPIC_TABLE index, for the hot loop
+        self._count_by_index = [0] * len(TOPIC_TABLE)
+        self._conn_by_index: list = [None] * len(TOPIC_TABLE)
+        self._last_seq: list = [None] * len(TOPIC_TABLE)
+        self._track_seq = [False] * len(TOPIC_TABLE)    # set once publishers are known
+        self._tick_check = [False] * len(TOPIC_TABLE)   # fallback without sequence numbers
+        self._clock_index = next(i for i, t in enumerate(TOPIC_TABLE) if t.name == topics.CLOCK)
+        self._run_info_index = next(i for i, t in enumerate(TOPIC_TABLE)
+                                    if t.name == topics.RUN_INFO)
         stamped = [t for t in self.per_tick if TABLE[t].stamp]
         self.tick_gaps = dict.fromkeys(stamped, 0)     # sim time: ticks missing in order
         self.duplicates = dict.fromkeys(stamped, 0)
         self.seq_gaps = dict.fromkeys(self.per_tick, 0)  # DDS sequence numbers skipped
         self._last_tick: dict[str, int] = {}
-        self._last_seq: dict[str, int] = {}
         self.run_info: dict | None = None
         self.missing: dict[str, int] | None = None
         self.sim_now_ns = 0
@@ -317,6 +389,7 @@ class RecorderNode(RehabNode):
         self.last_message_perf = time.perf_counter()
         self.write_error: str | None = None
         self.taker_cpu_s = 0.0
+        self.take_cpu_s = 0.0
         self._held: list = []
         self._stop = threading.Event()
         self._drain_since: float | None = None
@@ -342,9 +415,20 @@ class RecorderNode(RehabNode):
         self._bag_diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self.publish_bag_diagnostics, clock=self.steady)
         self.create_timer(0.05, self._check_drained, clock=self.steady)
-        self._thread = threading.Thread(target=self._take_loop, name='bag-taker', daemon=True)
-        self._thread.start()
-        if str(rt.get('drain_on_signal', 'true')).lower() not in ('false', '0', 'no'):
+        self._entries = [(i, spec, self.subs[spec.name]) for i, spec in enumerate(TOPIC_TABLE)]
+        self._last_flush = time.monotonic()
+        self._warned_at = 0.0
+        self._thread = None
+        if self.in_executor:
+            # in a composed process: no second Python thread fighting for the GIL; the
+            # executor takes the batch itself, every batch_period_s
+            self.create_timer(max(self.batch_period_s, 0.001), self._take_once,
+                              clock=self.steady)
+        else:
+            self._thread = threading.Thread(target=self._take_loop, name='bag-taker',
+                                            daemon=True)
+            self._thread.start()
+        if _flag(rt.get('drain_on_signal', True)):
             signal.signal(signal.SIGINT, self._on_signal)
             signal.signal(signal.SIGTERM, self._on_signal)
         self.get_logger().info(
@@ -354,9 +438,18 @@ class RecorderNode(RehabNode):
     # ------------------------------------------------------------- readiness
     def _check_matched(self) -> None:
         """Ready once every per-tick subscription is matched to its publisher."""
-        matched = all(self.subs[t].get_publisher_count() >= 1 for t in self.per_tick)
+        unmatched = [t for t in self.per_tick if self.subs[t].get_publisher_count() < 1]
         now = time.monotonic()
-        if not matched:
+        if unmatched and now - self._created > self.ready_timeout_s:
+            # e.g. a hardware driver has no /plant/ground_truth: record what there is
+            self.get_logger().warning(f'no publisher of {unmatched} after '
+                                      f'{self.ready_timeout_s:g} s; recording the rest')
+            self._match_timer.cancel()
+            self.snapshot_publishers()
+            self.announce_ready_when_connected(
+                {}, {t: 1 for t in self.per_tick if t not in unmatched})
+            return
+        if unmatched:
             self._matched_since = None
             return
         if self._matched_since is None:
@@ -382,6 +475,11 @@ class RecorderNode(RehabNode):
                     self.type_hash[name] = text
                 if len(infos) == 1 and name in self.per_tick:
                     self.single_publisher.add(name)
+        for index, spec in enumerate(TOPIC_TABLE):
+            self._track_seq[index] = spec.name in self.single_publisher
+            # several publishers share one sequence-number space per writer only
+            self._tick_check[index] = (self.sim and spec.name in self.tick_gaps
+                                       and spec.name not in self.single_publisher)
 
     # ------------------------------------------------------------ taker thread
     def _take_loop(self) -> None:
@@ -395,11 +493,9 @@ class RecorderNode(RehabNode):
 
     def _take_loop_inner(self) -> None:
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        entries = [(i, spec, self.subs[spec.name]) for i, spec in enumerate(TOPIC_TABLE)]
+        entries = self._entries
         with self.context.handle:
             wait_set = _rclpy.WaitSet(len(entries), 0, 0, 0, 0, 0, self.context.handle)
-        last_flush = time.monotonic()
-        warned_at = 0.0
         while True:
             stopping = self._stop.is_set()
             try:
@@ -417,17 +513,39 @@ class RecorderNode(RehabNode):
                     raise
                 stopping, cutoff, batch = True, None, []   # the context is gone: finish
             self._write_batch(batch, None if stopping else cutoff)
-            now = time.monotonic()
-            if now - last_flush >= self.flush_period_s:
-                self._flush()
-                last_flush = now
-            if self.lag_ms > self.lag_warn_s * 1e3 and now - warned_at > 1.0:
-                warned_at = now
-                self.get_logger().warning(
-                    f'falling behind: messages wait {self.lag_ms:.0f} ms to be taken '
-                    f'({self.backlog} at once)')
+            self._housekeeping()
             if stopping:
                 break
+
+    def _take_once(self, final: bool = False) -> None:
+        """In-executor mode: one batch (timer callback, and once more at shutdown)."""
+        if self.closed and not final:
+            return
+        start = time.thread_time()
+        try:
+            cutoff = time.time_ns()
+            batch = self._take_all(self._entries)
+        except Exception:
+            if self.context.ok():
+                raise
+            batch, final = [], True
+        taken = time.thread_time()
+        self._write_batch(batch, None if final else cutoff)
+        self._housekeeping()
+        end = time.thread_time()
+        self.take_cpu_s += taken - start
+        self.taker_cpu_s += end - start
+
+    def _housekeeping(self) -> None:
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_period_s:
+            self._flush()
+            self._last_flush = now
+        if self.lag_ms > self.lag_warn_s * 1e3 and now - self._warned_at > 1.0:
+            self._warned_at = now
+            self.get_logger().warning(
+                f'falling behind: messages wait {self.lag_ms:.0f} ms to be taken '
+                f'({self.backlog} at once)')
 
     def _take_all(self, entries) -> list:
         """Every message waiting in every subscription: (received ns, index, seq, bytes)."""
@@ -467,54 +585,67 @@ class RecorderNode(RehabNode):
             self.lag_ms = (time.time_ns() - batch[0][0]) * 1e-6
             self.lag_peak_ms = max(self.lag_peak_ms, self.lag_ms)
             self.last_message_perf = time.perf_counter()
-        write = self.writer.write
-        for received, index, seq, data in batch:
-            spec = TOPIC_TABLE[index]
-            name = spec.name
-            if self.sim:
-                if name == topics.CLOCK:
+        write = self._fast_write or self.writer.write
+        conns, counts, last_seq = self._conn_by_index, self._count_by_index, self._last_seq
+        track_seq, clock_index, sim = self._track_seq, self._clock_index, self.sim
+        run_info_index = self._run_info_index
+        sim_now, last_stamp, nbytes = self.sim_now_ns, self.last_stamp_ns, 0
+        for n, (received, index, seq, data) in enumerate(batch):
+            if sim:
+                if index == clock_index:
                     try:
-                        self.sim_now_ns = max(self.sim_now_ns, header_stamp_ns(data))
+                        sim_now = max(sim_now, header_stamp_ns(data))
                     except struct.error:
                         pass
-                stamp = self.sim_now_ns
+                stamp = sim_now
             else:
                 stamp = received
-            if stamp < self.last_stamp_ns:
-                stamp = self.last_stamp_ns           # keep file order monotonic
-            self.last_stamp_ns = stamp
-            write(self.connections.get(name) or self._connection(name), stamp, data)
-            self.written[name] += 1
-            self.bytes_written += len(data)
-            if spec.per_tick:
-                self._track(name, spec, seq, data)
-            elif name == topics.RUN_INFO:
+            if stamp < last_stamp:
+                stamp = last_stamp                   # keep file order monotonic
+            last_stamp = stamp
+            conn = conns[index]
+            if conn is None:
+                conn = conns[index] = self._connection(TOPIC_TABLE[index].name)
+            write(conn, stamp, data)
+            counts[index] += 1
+            nbytes += len(data)
+            if track_seq[index]:
+                if seq is None:                      # no sequence numbers from this rmw
+                    self._no_sequence_numbers(index)
+                else:
+                    last = last_seq[index]
+                    if last is not None and seq != last + 1:
+                        self._sequence_gap(index, last, seq)
+                    last_seq[index] = seq
+            if self._tick_check[index]:
+                self._track_tick(index, data)
+            elif index == run_info_index:
+                self.sim_now_ns, self.last_stamp_ns = sim_now, last_stamp
                 self._on_run_info(data)
+            if n & 63 == 63 and self._thread is not None:
+                time.sleep(0)                        # let the executor thread in
+        self.sim_now_ns, self.last_stamp_ns = sim_now, last_stamp
+        self.bytes_written += nbytes
 
-    def _connection(self, name: str):
-        conn = self.connections.get(name)
-        if conn is None:
-            spec = TABLE[name]
-            offered = self.offered.get(name) or [bag_qos(offered_qos(spec, self.clock_mode))]
-            msgdef, _ = self.typestore.generate_msgdef(spec.msgtype, ros_version=2)
-            # the publisher's own type hash when the graph told us, as rosbag2 records it
-            rihs01 = self.type_hash.get(name) or self.typestore.hash_rihs01(spec.msgtype)
-            conn = self.writer.add_connection(name, spec.msgtype, msgdef=msgdef, rihs01=rihs01,
-                                              offered_qos_profiles=offered)
-            self.connections[name] = conn
-        return conn
+    @property
+    def written(self) -> dict[str, int]:
+        return {spec.name: n for spec, n in zip(TOPIC_TABLE, self._count_by_index, strict=True)}
 
-    def _track(self, name: str, spec: TopicSpec, seq: int | None, data: bytes) -> None:
-        """Count losses as they happen: DDS sequence gaps (one publisher), tick gaps."""
-        if seq is not None and name in self.single_publisher:
-            last = self._last_seq.get(name)
-            if last is not None and seq > last + 1:
-                self.seq_gaps[name] += seq - last - 1
-                self.get_logger().warning(f'{name}: {seq - last - 1} messages lost before '
-                                          f'the recorder', throttle_duration_sec=1.0)
-            self._last_seq[name] = seq
-        if not self.sim or name not in self.tick_gaps:
-            return
+    def _no_sequence_numbers(self, index: int) -> None:
+        self._track_seq[index] = False
+        self._tick_check[index] = self.sim and TOPIC_TABLE[index].name in self.tick_gaps
+
+    def _sequence_gap(self, index: int, last: int, seq: int) -> None:
+        name = TOPIC_TABLE[index].name
+        if seq > last + 1:
+            self.seq_gaps[name] += seq - last - 1
+            self.get_logger().warning(f'{name}: {seq - last - 1} messages lost before the '
+                                      f'recorder', throttle_duration_sec=1.0)
+
+    def _track_tick(self, index: int, data: bytes) -> None:
+        """Sim time without DDS sequence numbers: count gaps in the tick sequence."""
+        spec = TOPIC_TABLE[index]
+        name = spec.name
         try:
             stamp = header_stamp_ns(data) if spec.stamp == 'header' else command_stamp_ns(data)
         except struct.error:
@@ -531,6 +662,19 @@ class RecorderNode(RehabNode):
             self.duplicates[name] += 1
             return
         self._last_tick[name] = tick
+
+    def _connection(self, name: str):
+        conn = self.connections.get(name)
+        if conn is None:
+            spec = TABLE[name]
+            offered = self.offered.get(name) or [bag_qos(offered_qos(spec, self.clock_mode))]
+            msgdef, _ = self.typestore.generate_msgdef(spec.msgtype, ros_version=2)
+            # the publisher's own type hash when the graph told us, as rosbag2 records it
+            rihs01 = self.type_hash.get(name) or self.typestore.hash_rihs01(spec.msgtype)
+            conn = self.writer.add_connection(name, spec.msgtype, msgdef=msgdef, rihs01=rihs01,
+                                              offered_qos_profiles=offered)
+            self.connections[name] = conn
+        return conn
 
     def _on_run_info(self, data: bytes) -> None:
         try:
@@ -590,7 +734,8 @@ class RecorderNode(RehabNode):
             'dropped': self.dropped(), 'backlog_peak': self.backlog_peak,
             'lag_peak_ms': round(self.lag_peak_ms, 3), 'batches': self.batches,
             'bytes_payload': self.bytes_written, 'cpu_s': round(_cpu_s(), 3),
-            'taker_cpu_s': round(self.taker_cpu_s, 3), 'write_error': self.write_error,
+            'taker_cpu_s': round(self.taker_cpu_s, 3), 'take_cpu_s': round(self.take_cpu_s, 3),
+            'write_error': self.write_error,
         }
 
     def publish_bag_diagnostics(self) -> None:
@@ -644,9 +789,15 @@ class RecorderNode(RehabNode):
     def on_shutdown(self) -> None:
         if self.closed:
             return
-        self.closed = True
         self._stop.set()
-        self._thread.join()      # it takes and writes what is left, then ends
+        if self._thread is not None:
+            self._thread.join()      # it takes and writes what is left, then ends
+        else:
+            try:
+                self._take_once(final=True)
+            except Exception as err:
+                self.write_error = f'{type(err).__name__}: {err}'
+        self.closed = True
         # topics whose publishers were seen but which carried no message still get
         # an entry in metadata.yaml, as rosbag2 does
         for name in self.offered:
@@ -671,23 +822,58 @@ class RecorderNode(RehabNode):
 
 
 def main(args=None) -> int:
+    args = sys.argv if args is None else args
+    if any(a.startswith('runtime.modules:=') for a in args):
+        return composed_main(args)
     return run_node(NODE_NAME, RecorderNode, args)
+
+
+def composed_main(args: list[str]) -> int:
+    """The composed graph (rehab_msgs_py.composed) with the recorder as its last node.
+
+    In one process the recorder's subscriptions are served by intra-process delivery,
+    which costs the publishers far less than a subscriber in another process.  The
+    recorder is the last node, so its on_shutdown (which takes what is left and closes
+    the bag) runs after the plant's, which publishes /rehab/run_info.
+    """
+    import importlib
+
+    from rehab_msgs_py import composed
+    from rehab_msgs_py.node_common import run_nodes
+    factories = []
+    for module_name in composed._modules_from_args(args):
+        if module_name == __name__ or module_name == 'rehab_msgs_py.recorder_node':
+            continue
+        if module_name not in composed.FACTORIES:
+            raise SystemExit(f'error: [composed] unknown node module {module_name!r}; '
+                             f'known: {sorted(composed.FACTORIES)}')
+        module = importlib.import_module(module_name)
+        factories.append((module.NODE_NAME, getattr(module, composed.FACTORIES[module_name])))
+    factories.append((NODE_NAME, RecorderNode))
+    return run_nodes(factories, args)
 
 
 # --------------------------------------------------------------------- bringup
 class BringupRecording:
     """What ``bringup.py --record`` adds: one more supervised process, stopped last.
 
-    The recorder runs in its own Supervisor so bringup can stop it only after the
-    plant and the others have exited (it must get /rehab/run_info), also with
-    ``--composed``.
+    The recorder runs under its own Supervisor, so bringup stops it only after the
+    plant and the others have exited (it must get /rehab/run_info).  With
+    ``--composed`` it joins the composed process as its last node instead (unless
+    ``--record-separate``): a subscriber in another process costs the publishers of
+    a one-process graph about 25 us of system time per message, which would more
+    than halve that graph's speed, while intra-process delivery costs a fraction of
+    it.  There its on_shutdown runs after the plant's, so it still gets
+    /rehab/run_info.
     """
 
-    def __init__(self, bag_dir: Path, params_file: Path, run_dir: Path, clock: str):
+    def __init__(self, bag_dir: Path, params_file: Path, run_dir: Path, clock: str,
+                 in_process: bool = False):
         self.bag_dir = Path(bag_dir)
         self.params_file = params_file
         self.run_dir = run_dir
         self.clock = clock
+        self.in_process = in_process
         self.supervisor = None
         if self.bag_dir.exists():
             raise FileExistsError(f'{self.bag_dir} exists already; rosbag2 will not overwrite')
@@ -698,32 +884,46 @@ class BringupRecording:
                             metavar='DIR',
                             help='record every topic into a rosbag2 (MCAP) bag in DIR '
                                  '(default recordings/rosbag2_<date-time>)')
+        parser.add_argument('--record-separate', action='store_true',
+                            help='with --composed: record from a separate process instead '
+                                 'of inside the composed one (slower)')
 
     @classmethod
     def from_args(cls, args, params_file: Path, run_dir: Path) -> BringupRecording | None:
         if args.record is None:
             return None
         bag = Path(args.record) if args.record else default_bag_dir()
-        return cls(bag, params_file, run_dir, args.clock)
+        in_process = bool(getattr(args, 'composed', False)) and not args.record_separate
+        return cls(bag, params_file, run_dir, args.clock, in_process)
 
     def expect_in(self, specs) -> None:
-        """Make the plant (or the composed process) wait for the recorder."""
+        """Make the plant (or the composed process) wait for the recorder; with
+        --composed the recorder joins the composed process unless --record-separate."""
         for spec in specs:
             if 'runtime.expect_ready' in spec.parameters:
                 names = [n for n in spec.parameters['runtime.expect_ready'].split(',') if n]
                 spec.parameters['runtime.expect_ready'] = ','.join([*names, NODE_NAME])
+            if self.in_process and 'runtime.modules' in spec.parameters:
+                spec.module = __name__ if __name__ != '__main__' else \
+                    'rehab_msgs_py.recorder_node'
+                spec.parameters.update(self._recorder_parameters())
+                spec.parameters['runtime.drain_on_signal'] = 'false'
+                spec.parameters['runtime.take_in_executor'] = 'true'
+
+    def _recorder_parameters(self) -> dict[str, str]:
+        return {'runtime.clock': self.clock, 'runtime.log_dir': str(self.run_dir),
+                'runtime.bag_dir': str(self.bag_dir.resolve()),
+                'runtime.params_file': str(self.params_file)}
 
     def start(self, env: dict[str, str]) -> None:
         from rehab_msgs_py.supervisor import NodeSpec, Supervisor
         self.bag_dir.parent.mkdir(parents=True, exist_ok=True)
+        if self.in_process:
+            return
         self.supervisor = Supervisor(env, self.run_dir)
         self.supervisor.start(NodeSpec(NODE_NAME, 'rehab_msgs_py.recorder_node',
-                                       [self.params_file], {
-                                           'runtime.clock': self.clock,
-                                           'runtime.log_dir': str(self.run_dir),
-                                           'runtime.bag_dir': str(self.bag_dir.resolve()),
-                                           'runtime.params_file': str(self.params_file),
-                                           'use_sim_time': 'false'}))
+                                       [self.params_file],
+                                       {**self._recorder_parameters(), 'use_sim_time': 'false'}))
 
     def check(self) -> None:
         if self.supervisor is not None:

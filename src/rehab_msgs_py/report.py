@@ -7,6 +7,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -109,3 +110,375 @@ def write_run_report(path: Path, title: str, summary: Mapping[str, Any],
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(page(title, '\n'.join(body)))
     return path
+
+
+# =============================================================== paper report
+SMALL_ERROR_RAD = 0.01          # "a small neighbourhood of zero", our reading
+PAPER_TORQUE_NM = (-5.0, 14.0)  # Sec. 4: "the control inputs are varying from -5Nm to 14Nm"
+MASS_CHANGE_S = 20.0
+WEIGHT_GROWTH = 0.5             # "not diverging": < 50 % growth from one window to the next
+FIGURE_NUMBERS = {
+    'circle': {'tracking': 'Figs. 3-4', 'velocity': 'Fig. 5', 'torque': 'Fig. 6',
+               'norms': 'Fig. 7'},
+    'mass_change': {'tracking': 'Figs. 8-9', 'velocity': 'Fig. 10', 'torque': 'Fig. 11',
+                    'norms': 'Fig. 12'},
+    'step': {'tracking': 'Figs. 13-14', 'torque': 'Fig. 15'},
+}
+FIGURE_WHAT = {'tracking': 'tracking q, q_d and the error q - q_d of both joints',
+               'velocity': 'joint velocities (dotted: the observer estimate)',
+               'torque': 'control inputs tau_1, tau_2',
+               'norms': 'norms of the NN weights ||W_i|| and of the error ||z1||'}
+LAW_NAMES = {'model_based': 'model-based (21)', 'state_feedback': 'NN state feedback (23)',
+             'output_feedback': 'NN output feedback (42)'}
+
+
+def _final_window(traj, settle_s: float):
+    import numpy as np
+    t = traj.t_s
+    end = float(t[-1]) if len(t) else 0.0
+    start = end - 5.0 if end >= 10.0 else end * 0.75
+    return t >= max(start, settle_s) - 1e-9 if len(t) else np.zeros(0, dtype=bool)
+
+
+def _max_err(traj, mask) -> list[float]:
+    import numpy as np
+    e = np.abs(traj.position_rad - traj.reference_rad)[mask]
+    return [float(v) for v in np.max(e, axis=0)] if len(e) else [float('nan')] * 2
+
+
+def _window(traj, lo: float, hi: float):
+    return (traj.t_s >= lo - 1e-9) & (traj.t_s < hi - 1e-9)
+
+
+def _verdict(flags: list) -> bool | None:
+    flags = [f for f in flags if f is not None]
+    return None if not flags else all(flags)
+
+
+def evaluate_claims(results: Mapping, settle_s: float, bound_rad: float,
+                    periods: Mapping[str, float] | None = None) -> list[dict]:
+    """Each of the paper's claims against our numbers: rows of (run, measured, met).
+
+    ``periods``: scenario -> period of its reference [s] (None or absent: not periodic).
+    """
+    import numpy as np
+    periods = dict(periods or {})
+
+    def runs(scenarios=None, modes=None):
+        for (scenario, mode), r in results.items():
+            if (scenarios is None or scenario in scenarios) and (modes is None or mode in modes):
+                yield scenario, mode, r
+
+    def label(scenario, mode):
+        return f'{LAW_NAMES.get(mode, mode)}, {scenario}'
+
+    claims = []
+    # 1 ------------------------------------------------------------ boundedness
+    rows = []
+    for scenario, mode, r in runs():
+        s, traj = r['summary'], r['traj']
+        finite = bool(np.all(np.isfinite(traj.position_rad)) and
+                      np.all(np.isfinite(traj.torque_nm)) and
+                      np.all(np.isfinite(traj.weight_norm[traj.t_s >= 0])))
+        late_sat = int(np.sum(traj.saturated[traj.t_s >= 1.0 - 1e-9]))
+        met = bool(s.get('stable')) and finite
+        rows.append((label(scenario, mode),
+                     f'max |q - q_d| for t >= {settle_s:g} s: {fmt(s["max_abs_error_rad"])} rad '
+                     f'(bound {bound_rad:g}); all signals finite: {fmt(finite)}; torque-limit '
+                     f'hits after 1 s: {late_sat}', met))
+    claims.append({'claim': 'The closed loop is bounded (uniform ultimate boundedness)',
+                   'source': 'Theorems 1-2; Sec. 4',
+                   'criterion': f'every signal finite, |q_i - q_di| < {bound_rad:g} rad for '
+                                f't >= {settle_s:g} s, torque limit not hit after 1 s',
+                   'rows': rows})
+    # 2 --------------------------------------------------------- convergence
+    rows = []
+    for scenario, mode, r in runs(('circle', 'mass_change')):
+        traj = r['traj']
+        final = _max_err(traj, _final_window(traj, settle_s))
+        met = bool(np.all(np.array(final) < SMALL_ERROR_RAD))
+        rows.append((label(scenario, mode),
+                     f'max |q - q_d| in the final window: {fmt(final)} rad', met))
+    claims.append({'claim': 'The tracking error converges to a small neighbourhood of zero',
+                   'source': 'Remark 5; Figs. 3-4, 7(b), 8-9, 12(b)',
+                   'criterion': f'max |q_i - q_di| over the last 5 s (last quarter for runs '
+                                f'under 10 s) below {SMALL_ERROR_RAD:g} rad',
+                   'rows': rows})
+    # 3 ------------------------------------------------------- torque range
+    rows = []
+    lo, hi = PAPER_TORQUE_NM
+    for scenario, mode, r in runs(('circle',)):
+        s = r['summary']
+        tmin, tmax = min(s['torque_min_nm']), max(s['torque_max_nm'])
+        met = bool(tmin >= lo and tmax <= hi)
+        rows.append((label(scenario, mode),
+                     f'tau for t >= 1 s: joint 1 [{s["torque_min_nm"][0]:.2f}, '
+                     f'{s["torque_max_nm"][0]:.2f}], joint 2 [{s["torque_min_nm"][1]:.2f}, '
+                     f'{s["torque_max_nm"][1]:.2f}] N m; {s["saturated_ticks"]} ticks clipped '
+                     f'at the limit in the first transient', met))
+    claims.append({'claim': f'After the initial transient the control inputs stay within '
+                            f'{lo:g}..{hi:g} N m',
+                   'source': 'Sec. 4, Fig. 6',
+                   'criterion': f'min and max of tau_i over t >= 1 s inside [{lo:g}, {hi:g}] N m '
+                                f'(circle scenario, as Fig. 6)',
+                   'rows': rows})
+    # 4 ------------------------------------------------ observer and inputs
+    rows = []
+    for scenario in ('circle', 'mass_change', 'step'):
+        of, sf = results.get((scenario, 'output_feedback')), \
+            results.get((scenario, 'state_feedback'))
+        if of is None or sf is None:
+            continue
+        def spread(r):
+            s = r['summary']
+            return max(b - a for a, b in zip(s['torque_min_nm'], s['torque_max_nm'],
+                                             strict=True))
+        a, b = spread(of), spread(sf)
+        rows.append((f'output vs state feedback, {scenario}',
+                     f'largest torque spread for t >= 1 s: output feedback {a:.2f} N m, state '
+                     f'feedback {b:.2f} N m', bool(a <= 1.1 * b)))
+    claims.append({'claim': 'The high-gain observer does not increase the control inputs',
+                   'source': 'Sec. 4 (discussion of Fig. 6)',
+                   'criterion': 'torque spread (max - min over t >= 1 s, worst joint) of output '
+                                'feedback at most 10 % above that of state feedback',
+                   'rows': rows})
+    # 5 --------------------------------------------------------- mass change
+    rows = []
+    for scenario, mode, r in runs(('mass_change',)):
+        traj = r['traj']
+        end = float(traj.t_s[-1])
+        if end < MASS_CHANGE_S + 5.0:
+            rows.append((label(scenario, mode), f'not evaluated: the run ends at {end:.1f} s, '
+                         f'the mass changes at {MASS_CHANGE_S:g} s', None))
+            continue
+        before = _max_err(traj, _window(traj, MASS_CHANGE_S - 1.0, MASS_CHANGE_S))
+        after = _max_err(traj, _window(traj, MASS_CHANGE_S, MASS_CHANGE_S + 1.0))
+        rest = _max_err(traj, traj.t_s >= MASS_CHANGE_S)
+        final = _max_err(traj, _final_window(traj, settle_s))
+        jump = max(a / b if b > 0 else float('inf') for a, b in zip(after, before, strict=True))
+        met = bool(max(rest) < bound_rad and max(final) < SMALL_ERROR_RAD)
+        rows.append((label(scenario, mode),
+                     f'max error [19, 20) s {fmt(before)}, [20, 21) s {fmt(after)} rad '
+                     f'(x{jump:.2f}); after 20 s {fmt(rest)}; final window {fmt(final)} rad', met))
+    claims.append({'claim': 'After the mass change at 20 s all three laws keep tracking and '
+                            'the error converges again',
+                   'source': 'Sec. 4, Figs. 8-12',
+                   'criterion': f'max |q_i - q_di| after 20 s below {bound_rad:g} rad and below '
+                                f'{SMALL_ERROR_RAD:g} rad in the final window (the size of '
+                                f'the jump at 20 s is reported)',
+                   'rows': rows})
+    # 6 ------------------------------------------------------------------ step
+    rows = []
+    for scenario, mode, r in runs(('step',)):
+        traj, s = r['traj'], r['summary']
+        final = _max_err(traj, _final_window(traj, settle_s))
+        met = bool(s.get('stable') and max(final) < SMALL_ERROR_RAD)
+        rows.append((label(scenario, mode),
+                     f'max |q - q_d| in the final window {fmt(final)} rad; torque for t >= 1 s '
+                     f'{fmt(s["torque_min_nm"])}..{fmt(s["torque_max_nm"])} N m', met))
+    claims.append({'claim': 'The step reference q_d = [0.14, 0.14] is tracked',
+                   'source': 'Sec. 4, Figs. 13-15',
+                   'criterion': f'stable, and max |q_i - q_di| below {SMALL_ERROR_RAD:g} rad in '
+                                f'the final window',
+                   'rows': rows})
+    # 7 --------------------------------------------------------- NN weights
+    rows = []
+    for scenario, mode, r in runs(None, ('state_feedback', 'output_feedback')):
+        traj = r['traj']
+        w, t = traj.weight_norm, traj.t_s
+        end = float(t[-1])
+        # one period of a periodic reference (the weights follow it), else 5 s
+        span = periods.get(scenario) or 5.0
+        if 2 * span > end:
+            span = end / 4.0
+        last = np.max(w[t >= end - span], axis=0)
+        before = np.max(w[(t >= end - 2 * span) & (t < end - span)], axis=0)
+        growth = float(np.max((last - before) / np.maximum(before, 1e-12)))
+        finite = bool(np.all(np.isfinite(w)))
+        rows.append((label(scenario, mode),
+                     f'max ||W_i|| over the whole run {fmt(np.max(w, axis=0).tolist())}; last '
+                     f'{span:.3g} s {fmt(last.tolist())} vs the {span:.3g} s before '
+                     f'{fmt(before.tolist())} ({100 * growth:+.0f} %)',
+                     bool(finite and growth < WEIGHT_GROWTH)))
+    claims.append({'claim': 'The NN weight estimates stay bounded',
+                   'source': 'Figs. 7(a), 12(a); Remark 2 (sigma modification)',
+                   'criterion': f'finite, and not diverging: the largest ||W_i|| over the last '
+                                f'reference period (5 s for the step; the last quarter of short '
+                                f'runs) at most {100 * WEIGHT_GROWTH:.0f} % above that over the '
+                                f'period before',
+                   'rows': rows})
+    for c in claims:
+        c['met'] = _verdict([row[2] for row in c['rows']])
+    return claims
+
+
+def assumptions(cfg, config_file: Path | None = None) -> list[tuple[str, str, str]]:
+    """(what, our choice, where) for every place the paper is silent or inconsistent."""
+    robot, plant, ctrl = cfg.robot, cfg.plant, cfg.controller
+    safety = getattr(cfg, 'safety', None)
+    limit = getattr(safety, 'torque_limit_nm', None)
+    if limit is None:
+        limit = getattr(ctrl, 'torque_limit_nm', None)
+    limit_txt = fmt([float(v) for v in limit]) if limit is not None else 'see config'
+    rows = [
+        ('Distance l_ci to the centre of mass (missing from Table 1)',
+         f'l_ci = {fmt([float(v) for v in robot.com_fraction])} x l_i, i.e. l_i / 2 '
+         f'(uniform links, as the textbook two-link model with these constants)',
+         'config/rehab.yaml robot.com_fraction; FIELD-NOTES'),
+        ('Gravity g (not given)', f'{robot.gravity_mps2:g} m/s^2',
+         'config/rehab.yaml robot.gravity_mps2'),
+        ('Link-1 gravity term: (65)/(66) print l_c2',
+         'l_c1, as the potential energy of link 1 and (64) imply', 'rehab_plant/dynamics.py'),
+        ('Inertias after the mass change', 'I_i = 1/4 m_i l_i^2 recomputed from the new m_i',
+         'config/rehab.yaml robot.inertia_coefficient'),
+        ('User-force noise d(t): "N(0, 1)" but quoted as -0.783..0.818',
+         f'one draw per 1 ms tick, the same draw in both components, held over the tick; '
+         f'std {plant.user_force.noise_std_n:g} N (configurable), seed {plant.seed}',
+         'rehab_plant/user_force.py; config/rehab.yaml plant.user_force'),
+        ('The 256 RBF centres "in [-1, 1]^8"',
+         f'the 2^8 = 256 corners of {{-c, c}}^8 with c = {ctrl.nn.center_magnitude:g}, '
+         f'eta^2 = {ctrl.nn.eta_squared:g}; every basis value near the operating point is '
+         f'about e^-8, so the NN term is small (reported as nn_torque)',
+         'config/rehab.yaml controller.nn; FIELD-NOTES'),
+        ('Discretization of the high-gain observer (eps = 1e-3, poles -268 and -3732 rad/s)',
+         f'{cfg.observer.discretization}: exact matrix-exponential discretization, position '
+         f'held at the newest sample over the interval ending at it; forward Euler and RK4 '
+         f'diverge at 1 kHz, and this is the only variant under which the paper\'s '
+         f'output-feedback gains are stable in a 1 kHz loop',
+         'rehab_observer/high_gain.py; config/rehab.yaml observer.discretization'),
+        ('Sampling and control rate (not given)',
+         f'{cfg.rate_hz:g} Hz; torque and user force held over each tick (zero-order hold); '
+         f'RK4 with {plant.integrator_substeps} step(s) per tick; zero sensor-to-torque '
+         f'latency (lockstep)', 'config/rehab.yaml loop, plant, run.latency_ms'),
+        ('Torque limit and the initial transient',
+         f'|tau_i| clipped at {limit_txt} N m: with q(0) = 0 and q_d(0) = [0, 0.14] the first '
+         f'command under the paper\'s gains exceeds 200 N m; the paper\'s -5..14 N m range '
+         f'describes the time after that transient, so torque ranges are taken over t >= 1 s '
+         f'and the clipped ticks are counted', 'config/rehab.yaml safety; FIELD-NOTES'),
+        ('What the model-based law (21) knows',
+         f'model_based_knows_mass_change = {ctrl.model_based_knows_mass_change}: it uses the '
+         f'true parameters, also after the mass change (ideal benchmark); the NN laws are '
+         f'not told', 'config/rehab.yaml controller.model_based_knows_mass_change'),
+        ('Integration of the weight update (25)/(43)',
+         'explicit Euler at the loop period (fastest rate Gamma sigma = 0.2 1/s, far below '
+         '1/dt)', 'rehab_controller/laws.py'),
+        ('Robust term of (23)',
+         f'"{ctrl.robust.term}" (as printed: -sgn(z2) (.) J^T f_bar, f_bar = '
+         f'{fmt([float(v) for v in ctrl.robust.force_bound_n])} N), sign "{ctrl.robust.sign}";'
+         f' the bounded form |J^T| f_bar is an option', 'config/rehab.yaml controller.robust'),
+        ('Equation (71) (J^-1) has a typo', 'not used: only J^T enters the laws',
+         'FIELD-NOTES'),
+        ('Stability criterion of a run (the paper proves boundedness only)',
+         f'every signal finite, max |q_i - q_di| < {cfg.run.stability_error_bound_rad:g} rad '
+         f'for t >= settle_s, and no torque-limit hit after 1 s (a loop held only by the '
+         f'limit is unstable)', 'rehab_msgs_py/summary.py; config/rehab.yaml run'),
+        ('"Small neighbourhood of zero" and the claim checks',
+         f'{SMALL_ERROR_RAD:g} rad over the last 5 s; torque range over t >= 1 s; weight '
+         f'boundedness as less than {100 * WEIGHT_GROWTH:.0f} % growth of max ||W_i|| from '
+         f'one reference period to the last (the paper shows 40 s only)',
+         'rehab_msgs_py/report.py'),
+    ]
+    if config_file is not None and config_file.exists():
+        for text in _config_assumptions(config_file):
+            rows.append(('Config file note', text, config_file.name))
+    return rows
+
+
+def _config_assumptions(path: Path) -> list[str]:
+    """The ``# ASSUMPTION:`` comments of a parameter file, with their continuation lines."""
+    notes, current = [], None
+    for line in path.read_text().splitlines():
+        stripped = line.strip()
+        if stripped.startswith('#') and 'ASSUMPTION' in stripped:
+            current = stripped.lstrip('#').strip()
+            current = current[current.index('ASSUMPTION'):]
+            notes.append(current)
+        elif current is not None and stripped.startswith('#'):
+            notes[-1] += ' ' + stripped.lstrip('#').strip()
+        else:
+            current = None
+    return notes
+
+
+def write_paper_report(out: Path, results: Mapping, cfg, args) -> Path:
+    """Figures per scenario (three laws overlaid), numbers, claims and assumptions."""
+    from rehab_msgs_py.config import CONFIG_DIR
+    from rehab_msgs_py.figures import write_figures
+
+    out = Path(out)
+    fig_dir = out / 'figures'
+    settle = float(args.settle)
+    bound = float(cfg.run.stability_error_bound_rad)
+    body = [f'<p>Three control laws with the paper\'s gains on three scenarios, '
+            f'{args.duration:g} s each, engine <b>{html.escape(args.engine)}</b>'
+            + (' (the ROS 2 node graph in lockstep, every run recorded to a rosbag2 bag and '
+               'the figures drawn from the bags)' if args.engine == 'graph' else
+               ' (the closed loop in one process; the lockstep graph reproduces it bit for '
+               'bit)') + f', seed {args.seed}, error metrics over t &ge; {settle:g} s.</p>']
+    # --- claims first: the point of the report
+    periods = {name: 2 * math.pi / sc.frequency_radps
+               for name, sc in cfg.scenarios.items()
+               if sc.reference == 'circle' and sc.frequency_radps > 0}
+    claims = evaluate_claims(results, settle, bound, periods)
+    body.append('<h2>The paper\'s claims against our numbers</h2>')
+    summary_rows_ = []
+    classes = []
+    for c in claims:
+        verdict = {True: 'met', False: 'not met', None: 'not evaluated'}[c['met']]
+        summary_rows_.append((c['claim'], c['source'], verdict))
+        classes.append({True: 'met', False: 'notmet', None: 'na'}[c['met']])
+    body.append(table_html(('claim', 'paper', 'verdict'), summary_rows_, classes))
+    for c in claims:
+        body.append(f'<h3>{html.escape(c["claim"])} <span class="small">'
+                    f'({html.escape(c["source"])})</span></h3>')
+        body.append(f'<p class="small">Criterion: {html.escape(c["criterion"])}</p>')
+        rows = [(r[0], r[1], {True: 'met', False: 'not met', None: 'not evaluated'}[r[2]])
+                for r in c['rows']]
+        cls = [{True: 'met', False: 'notmet', None: 'na'}[r[2]] for r in c['rows']]
+        body.append(table_html(('run', 'measured', 'verdict'), rows, cls))
+    # --- numbers
+    body.append('<h2>Our numbers</h2>')
+    header = ['scenario', 'law', 'stable', 'rms |q - q_d| [rad]', 'max |q - q_d| [rad]',
+              'final-window max [rad]', 'tau min (t >= 1 s) [N m]', 'tau max [N m]',
+              'clipped ticks', '||W|| final', 'observer rms error [rad/s]', 'RTF']
+    if args.engine == 'graph':
+        header += ['bag = live summary', 'bag messages lost']
+    rows = []
+    for (scenario, mode), r in results.items():
+        s, traj = r['summary'], r['traj']
+        row = [scenario, LAW_NAMES.get(mode, mode), s['stable'], s['rms_error_rad'],
+               s['max_abs_error_rad'], _max_err(traj, _final_window(traj, settle)),
+               s['torque_min_nm'], s['torque_max_nm'], s['saturated_ticks'],
+               s['weight_norm_final'], s['velocity_estimate_rms_error'],
+               s['real_time_factor']]
+        if args.engine == 'graph':
+            row += [r.get('bag_equals_live'), r.get('dropped')]
+        rows.append(row)
+    body.append(table_html(header, rows))
+    # --- figures, three laws overlaid per scenario
+    body.append('<h2>Figures</h2>')
+    scenarios = []
+    for scenario, _mode in results:
+        if scenario not in scenarios:
+            scenarios.append(scenario)
+    for scenario in scenarios:
+        runs = {mode: r['traj'] for (s, mode), r in results.items() if s == scenario}
+        paths = write_figures(runs, fig_dir, f'{scenario} ({args.duration:g} s, paper gains)',
+                              prefix=f'{scenario}_')
+        body.append(f'<h3>Scenario {html.escape(scenario)}</h3>')
+        for path in paths:
+            kind = path.stem[len(scenario) + 1:]
+            paper = FIGURE_NUMBERS.get(scenario, {}).get(kind, 'not in the paper')
+            body.append(figure_html(path, f'{scenario}: {FIGURE_WHAT.get(kind, kind)} '
+                                          f'(paper: {paper}).'))
+    # --- assumptions
+    body.append('<h2>Assumptions where the paper is silent</h2>')
+    body.append(table_html(('what', 'our choice', 'where'),
+                           assumptions(cfg, CONFIG_DIR / 'rehab.yaml')))
+    body.append('<p class="small">Not checked: the paper\'s remark that larger adaptation '
+                'gains Gamma_i reduce the error (one Gamma only, as in its tables).</p>')
+    report = out / 'report.html'
+    report.write_text(page('Reproduction of the paper\'s simulation study', '\n'.join(body)))
+    (out / 'claims.json').write_text(json.dumps(
+        [{k: v for k, v in c.items()} for c in claims], indent=2, default=str) + '\n')
+    return report

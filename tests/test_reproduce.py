@@ -1,0 +1,140 @@
+"""scripts/reproduce_paper.py: nine runs, one report with figures, claims and assumptions."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(args: list, domain_id: int, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    return subprocess.run([sys.executable, str(ROOT / 'scripts' / 'reproduce_paper.py'),
+                           *map(str, args)], env=env, capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def processes_mentioning(text: str) -> list[str]:
+    out = []
+    for pid in os.listdir('/proc'):
+        if pid.isdigit() and int(pid) != os.getpid():
+            try:
+                cmd = Path(f'/proc/{pid}/cmdline').read_bytes().replace(b'\0', b' ').decode()
+            except OSError:
+                continue
+            if text in cmd:
+                out.append(cmd)
+    return out
+
+
+def test_offline_engine_writes_the_full_report(tmp_path):
+    out = tmp_path / 'paper'
+    result = run(['--engine', 'offline', '--duration', '2', '--out', out], 70)
+    assert result.returncode == 0, result.stdout + result.stderr
+    lines = result.stdout.splitlines()
+    assert any(line.startswith('[1/9] model_based / circle ... done in') for line in lines)
+    assert any(line.startswith('[5/9] state_feedback / mass_change ... done in')
+               for line in lines)
+    assert any(line.startswith('[9/9] output_feedback / step ... done in') for line in lines)
+
+    figures = sorted((out / 'figures').glob('*.png'))
+    assert len(figures) == 12                       # 4 kinds x 3 scenarios, laws overlaid
+    assert all(f.stat().st_size > 10_000 for f in figures)
+    html = (out / 'report.html').read_text()
+    assert html.count('src="data:image/png;base64,') == len(figures)
+    for text in ('Figs. 3-4', 'Fig. 6', 'Figs. 8-9', 'Fig. 12', 'Figs. 13-14', 'Fig. 15'):
+        assert text in html, text
+    # the claims, each with a verdict
+    claims = json.loads((out / 'claims.json').read_text())
+    assert len(claims) == 7
+    for c in claims:
+        assert c['met'] in (True, False, None)
+        assert c['claim'] in html
+    mass = next(c for c in claims if 'mass change' in c['claim'])
+    assert mass['met'] is None                      # a 2 s run never reaches t = 20 s
+    torque = next(c for c in claims if 'N m' in c['claim'])
+    assert len(torque['rows']) == 3 and '-5..14' in torque['claim']
+    assert 'not met' in html or 'met' in html
+    # the assumptions the paper leaves open
+    for text in ('l_ci', '9.81', 'l_c1', 'one draw per 1 ms tick', 'corners', 'zoh_newest',
+                 'clipped at [50, 50] N m', 'model_based_knows_mass_change', 'recomputed',
+                 'explicit Euler', 'Stability criterion'):
+        assert text in html, text
+    results = json.loads((out / 'results.json').read_text())
+    assert len(results) == 9
+    assert {(r['scenario'], r['mode']) for r in results} == {
+        (s, m) for s in ('circle', 'mass_change', 'step')
+        for m in ('model_based', 'state_feedback', 'output_feedback')}
+    assert all(r['summary']['ticks'] == 2000 for r in results)
+
+
+@pytest.mark.graph
+def test_graph_engine_records_each_run_and_matches_the_bag(tmp_path):
+    out = tmp_path / 'paper'
+    result = run(['--engine', 'graph', '--duration', '1.5', '--scenarios', 'circle',
+                  '--modes', 'state_feedback', '--domain-id', 71, '--out', out], 71)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert '[1/1] state_feedback / circle ... done in' in result.stdout
+    (entry,) = json.loads((out / 'results.json').read_text())
+    assert entry['bag_equals_live'] is True
+    assert entry['dropped'] == 0
+    bag = out / 'bags' / 'circle_state_feedback'
+    assert (bag / 'metadata.yaml').exists()
+    assert entry['summary']['clock'] == 'sim' and entry['summary']['ticks'] == 1500
+    assert (out / 'report.html').exists()
+    deadline = time.monotonic() + 10
+    while processes_mentioning(str(out)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert processes_mentioning(str(out)) == []
+
+
+def _traj(torque: float, error: float, n: int = 3000):
+    from rehab_msgs_py.summary import Trajectory
+    t = np.arange(n) * 1e-3
+    traj = Trajectory.empty(n)
+    traj.t_s[:] = t
+    traj.reference_rad[:] = 0.1
+    traj.position_rad[:] = 0.1 + error
+    traj.velocity_radps[:] = 0.0
+    traj.reference_velocity_radps[:] = 0.0
+    traj.torque_nm[:] = torque
+    traj.saturated[:] = False
+    traj.weight_norm[:] = 0.01
+    traj.nn_torque_nm[:] = 0.0
+    traj.z2_radps[:] = 0.0
+    traj.force_n[:] = 0.0
+    return traj
+
+
+def test_claims_follow_the_numbers():
+    from rehab_msgs_py.report import evaluate_claims
+    from rehab_msgs_py.summary import compute_summary
+
+    def result(torque, error, mode='state_feedback'):
+        traj = _traj(torque, error)
+        summary = compute_summary(traj, mode=mode, scenario='circle', clock='offline',
+                                  gains='paper', duration_s=3.0, settle_s=1.0,
+                                  stability_error_bound_rad=0.05, wall_time_s=1.0,
+                                  uses_observer=False)
+        return {'traj': traj, 'summary': summary}
+
+    good = evaluate_claims({('circle', 'state_feedback'): result(5.0, 1e-3),
+                            ('step', 'state_feedback'): result(5.0, 1e-3)}, 1.0, 0.05)
+    by_claim = {c['claim']: c['met'] for c in good}
+    assert all(v in (True, None) for v in by_claim.values()), by_claim
+    bad = evaluate_claims({('circle', 'state_feedback'): result(20.0, 0.02),
+                           ('step', 'state_feedback'): result(5.0, 0.2)}, 1.0, 0.05)
+    by_claim = {c['claim']: c['met'] for c in bad}
+    assert by_claim['The tracking error converges to a small neighbourhood of zero'] is False
+    assert next(v for k, v in by_claim.items() if 'N m' in k) is False
+    assert next(v for k, v in by_claim.items() if 'step' in k) is False
+    assert next(v for k, v in by_claim.items() if 'bounded' in k and 'closed' in k) is False
