@@ -172,3 +172,17 @@ def interrupt(proc: subprocess.Popen, timeout: float = 15.0) -> str:
         proc.kill()
         out, _ = proc.communicate()
     return out or ''
+
+
+def run_dir_ready(run_dir: Path, timeout: float = 60.0) -> bool:
+    """True once the plant of a bringup run has logged that time started."""
+    deadline = time.monotonic() + timeout
+    log = Path(run_dir) / 'plant.log'
+    while time.monotonic() < deadline:
+        try:
+            if 'time starts' in log.read_text():
+                return True
+        except OSError:
+            pass
+        time.sleep(0.1)
+    return False

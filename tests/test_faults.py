@@ -81,3 +81,35 @@ def test_kill_9_of_a_node_leads_to_zero_torque_at_the_plant(tmp_path, victim, do
         ctrl = json.loads((tmp_path / 'controller.json').read_text())
         assert ctrl['watchdog_trips'] >= 1
 
+
+
+def test_recording_stays_readable_up_to_a_kill_9_of_a_node(tmp_path):
+    """bringup --record; kill -9 the controller mid-run: bringup exits 1 naming it, and
+    the bag, closed by the recorder on the way down, holds the run up to the fault."""
+    from graphutil import run_dir_ready, start_script
+    from rehab_msgs_py.bag import read_bag
+    run_dir, bag = tmp_path / 'run', tmp_path / 'bag'
+    proc = start_script('bringup.py', ['--duration', '60', '--settle', '1', '--quiet',
+                                       '--domain-id', '44', '--run-dir', str(run_dir),
+                                       '--record', str(bag)], 44)
+    try:
+        assert run_dir_ready(run_dir, timeout=60.0)
+        time.sleep(2.0)
+        victims = [p for p in processes_mentioning(str(run_dir))
+                   if 'rehab_controller.node ' in p]
+        assert len(victims) == 1, victims
+        import os
+        os.kill(int(victims[0].split(':')[0]), signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1 and 'node "controller"' in stderr, stderr
+    assert not processes_mentioning(str(run_dir))
+    run = read_bag(bag)
+    ticks = run.topic_counts['/plant/ground_truth']
+    assert ticks > 500                                  # > 0.5 s of lockstep recorded
+    assert run.topic_counts['/effort_controller/commands'] >= ticks - 1
+    stamps = [s for s, *_ in run.ground_truth]
+    assert stamps == sorted(stamps)
