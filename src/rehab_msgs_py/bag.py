@@ -44,7 +44,7 @@ import numpy as np
 import yaml
 
 from rehab_msgs_py import topics
-from rehab_msgs_py.graph_log import assemble_trajectory
+from rehab_msgs_py.graph_log import assemble_trajectory, forward_fill
 from rehab_msgs_py.summary import Trajectory, compute_summary
 
 __all__ = ['BagError', 'BagRun', 'read_bag', 'bag_metadata', 'trajectory_from_bag',
@@ -264,8 +264,8 @@ def trajectory_from_bag(run: BagRun) -> tuple[Trajectory, dict]:
     held = int(n - np.count_nonzero(have))
     if held:   # wall time: skipped samples; hold the last one (zero-order hold)
         for key in ('position_rad', 'velocity_radps'):
-            plant[key] = _hold(plant[key], have)
-        plant['force_n'] = _hold(plant['force_n'], have_force)
+            plant[key] = forward_fill(plant[key], have)
+        plant['force_n'] = forward_fill(plant['force_n'], have_force)
 
     ctrl = {'reference_rad': nan2(), 'reference_velocity_radps': nan2(),
             'velocity_used_radps': nan2(), 'torque_nm': nan2(),
@@ -304,17 +304,6 @@ def trajectory_from_bag(run: BagRun) -> tuple[Trajectory, dict]:
                                         hold_missing=s.get('clock') == 'wall')
     return traj, {'ticks': n, 'ticks_without_command': missing, 'plant_rows_held': held,
                   'uses_observer': uses_observer}
-
-
-def _hold(rows: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    out = rows.copy()
-    last = None
-    for k in range(len(out)):
-        if valid[k]:
-            last = out[k]
-        elif last is not None:
-            out[k] = last
-    return out
 
 
 # ------------------------------------------------------------------ summary

@@ -12,7 +12,8 @@ import numpy as np
 
 from rehab_msgs_py.summary import Trajectory
 
-__all__ = ['load_node_log', 'assemble_trajectory', 'trajectory_from_controller']
+__all__ = ['load_node_log', 'forward_fill', 'assemble_trajectory',
+           'trajectory_from_controller']
 
 
 def load_node_log(run_dir: Path, node: str) -> tuple[dict[str, np.ndarray], dict] | None:
@@ -25,7 +26,7 @@ def load_node_log(run_dir: Path, node: str) -> tuple[dict[str, np.ndarray], dict
     return arrays, json.loads(meta.read_text())
 
 
-def _forward_fill(rows: np.ndarray, valid: np.ndarray) -> np.ndarray:
+def forward_fill(rows: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Hold the last valid row over invalid ones (zero-order hold of a missed tick)."""
     out = rows.copy()
     last = None
@@ -52,7 +53,7 @@ def assemble_trajectory(plant: dict[str, np.ndarray], controller: dict[str, np.n
 
     def c(name: str) -> np.ndarray:
         rows = controller[name][:n]
-        return _forward_fill(rows, computed) if hold_missing else rows
+        return forward_fill(rows, computed) if hold_missing else rows
 
     estimate = c('velocity_used_radps') if uses_observer else np.full((n, 2), np.nan)
     # Wall clock: the torque that acted is what the plant applied (held commands,
