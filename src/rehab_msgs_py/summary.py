@@ -82,9 +82,11 @@ def compute_summary(traj: Trajectory, *, mode: str, scenario: str, clock: str, g
     rms = np.sqrt(np.mean(e ** 2, axis=0)) if len(e) else np.full(2, np.nan)
     max_abs = np.max(np.abs(e), axis=0) if len(e) else np.full(2, np.nan)
     tau = traj.torque_nm[after_transient]
-    if uses_observer:
+    if uses_observer and np.any(after_transient):
         est = traj.velocity_estimate_radps[after_transient] - traj.velocity_radps[after_transient]
         vel_rms: list[float] | None = _list(np.sqrt(np.mean(est ** 2, axis=0)))
+    elif uses_observer:
+        vel_rms = [math.nan, math.nan]
     else:
         vel_rms = None
     # Stable: finite, error within the bound after settling, and the torque limit not
@@ -98,7 +100,8 @@ def compute_summary(traj: Trajectory, *, mode: str, scenario: str, clock: str, g
         'mode': mode, 'scenario': scenario, 'clock': clock, 'gains': gains,
         'duration_s': float(duration_s), 'ticks': int(len(t)), 'settle_s': float(settle_s),
         'rms_error_rad': _list(rms), 'max_abs_error_rad': _list(max_abs),
-        'torque_min_nm': _list(np.min(tau, axis=0)), 'torque_max_nm': _list(np.max(tau, axis=0)),
+        'torque_min_nm': _list(np.min(tau, axis=0)) if len(tau) else [math.nan, math.nan],
+        'torque_max_nm': _list(np.max(tau, axis=0)) if len(tau) else [math.nan, math.nan],
         'saturated_ticks': int(np.sum(traj.saturated)),
         'weight_norm_final': _list(traj.weight_norm[-1]),
         'velocity_estimate_rms_error': vel_rms,

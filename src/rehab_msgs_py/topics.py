@@ -60,10 +60,11 @@ ESTOP = '/rehab/estop'
 RUN_INFO = '/rehab/run_info'
 
 # Per-tick data topics are RELIABLE (so they match ros2_control's reliable
-# endpoints) and VOLATILE.  Sim clock: keep-last 100; in lockstep only one message
-# per topic is in flight, so nothing can be dropped.  Wall clock: keep-last 1, so a
-# late message is replaced by the newest instead of queueing up latency.
-QOS_DATA = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+# endpoints) and VOLATILE.  Sim clock: keep-last 3000; in lockstep only one message
+# per topic is in flight to the nodes, and the deep history lets a recorder that
+# falls up to 3 s behind still get every message resent.  Wall clock: keep-last 1,
+# so a late message is replaced by the newest instead of queueing up latency.
+QOS_DATA = QoSProfile(depth=3000, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 QOS_DATA_REALTIME = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                history=HistoryPolicy.KEEP_LAST,
@@ -77,9 +78,9 @@ def data_qos(clock_mode: str) -> QoSProfile:
 QOS_LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# rclpy's own /clock subscription is best-effort, depth 1; a reliable publisher
-# matches it and lets a recorder get every tick.
-QOS_CLOCK = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+# rclpy's own /clock subscription is best-effort, depth 1; a reliable publisher with
+# a deep history matches it and lets a (possibly lagging) recorder get every tick.
+QOS_CLOCK = QoSProfile(depth=3000, reliability=ReliabilityPolicy.RELIABLE,
                        history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 
 # /controller/status data layout (also written into the message's layout labels).
