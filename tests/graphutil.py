@@ -25,17 +25,20 @@ def graph_env(domain_id: int) -> dict[str, str]:
     return env
 
 
-def run_script(script: str, args: list[str], domain_id: int, timeout: float = 120.0
-               ) -> subprocess.CompletedProcess:
-    return subprocess.run([PYTHON, str(ROOT / 'scripts' / script), *args],
+def run_script(script: str, args: list, domain_id: int = 0, timeout: float = 120.0,
+               cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    """Run scripts/<script>; ``domain_id`` only matters for scripts that use DDS."""
+    return subprocess.run([PYTHON, str(ROOT / 'scripts' / script), *map(str, args)],
                           env=graph_env(domain_id), capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT)
+                          timeout=timeout, cwd=cwd)
 
 
-def start_script(script: str, args: list[str], domain_id: int) -> subprocess.Popen:
-    return subprocess.Popen([PYTHON, str(ROOT / 'scripts' / script), *args],
+def start_script(script: str, args: list, domain_id: int, cwd: Path = ROOT,
+                 merge_stderr: bool = False) -> subprocess.Popen:
+    return subprocess.Popen([PYTHON, str(ROOT / 'scripts' / script), *map(str, args)],
                             env=graph_env(domain_id), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+                            stderr=subprocess.STDOUT if merge_stderr else subprocess.PIPE,
+                            text=True, cwd=cwd)
 
 
 def start_node(module: str, domain_id: int, params: dict[str, str] | None = None,
@@ -49,8 +52,8 @@ def start_node(module: str, domain_id: int, params: dict[str, str] | None = None
                             stderr=subprocess.STDOUT, text=True, cwd=ROOT)
 
 
-def processes_mentioning(text: str) -> list[str]:
-    """Command lines of live processes that contain ``text`` (e.g. a run directory)."""
+def processes_mentioning(text: str) -> list[tuple[int, str]]:
+    """(pid, command line) of live processes that mention ``text`` (e.g. a run dir)."""
     out = []
     for pid in os.listdir('/proc'):
         if not pid.isdigit() or int(pid) == os.getpid():
@@ -60,11 +63,11 @@ def processes_mentioning(text: str) -> list[str]:
         except OSError:
             continue
         if text in cmdline:
-            out.append(f'{pid}: {cmdline}')
+            out.append((int(pid), cmdline))
     return out
 
 
-def wait_no_processes(text: str, timeout: float = 10.0) -> list[str]:
+def wait_no_processes(text: str, timeout: float = 10.0) -> list[tuple[int, str]]:
     deadline = time.monotonic() + timeout
     left = processes_mentioning(text)
     while left and time.monotonic() < deadline:
@@ -174,15 +177,11 @@ def interrupt(proc: subprocess.Popen, timeout: float = 15.0) -> str:
     return out or ''
 
 
-def run_dir_ready(run_dir: Path, timeout: float = 60.0) -> bool:
-    """True once the plant of a bringup run has logged that time started."""
+def wait_for_text(path: Path, text: str, timeout: float = 60.0) -> None:
+    """Until ``text`` appears in the file at ``path`` (e.g. 'time starts' in plant.log)."""
     deadline = time.monotonic() + timeout
-    log = Path(run_dir) / 'plant.log'
     while time.monotonic() < deadline:
-        try:
-            if 'time starts' in log.read_text():
-                return True
-        except OSError:
-            pass
-        time.sleep(0.1)
-    return False
+        if path.exists() and text in path.read_text(errors='replace'):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f'{text!r} not in {path} after {timeout} s')

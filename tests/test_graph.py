@@ -1,8 +1,8 @@
 """Tier 3: the real graph, as OS processes talking over DDS (no mocks of rclpy)."""
 from __future__ import annotations
 
+import os
 import signal
-import time
 
 import pytest
 
@@ -13,6 +13,7 @@ from graphutil import (
     processes_mentioning,
     run_script,
     start_script,
+    wait_for_text,
     wait_no_processes,
 )
 
@@ -91,16 +92,11 @@ def test_killing_a_node_stops_bringup_naming_the_node(tmp_path, victim, domain_i
                                        '--domain-id', str(domain_id), '--run-dir', str(run_dir)],
                         domain_id)
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and 'time starts' not in _read(run_dir / 'plant.log'):
-            time.sleep(0.1)
-        assert 'time starts' in _read(run_dir / 'plant.log'), 'graph did not start'
-        victims = [p for p in processes_mentioning(str(run_dir))
-                   if f'{_module(victim)} ' in p]
+        wait_for_text(run_dir / 'plant.log', 'time starts')
+        victims = [pid for pid, cmd in processes_mentioning(str(run_dir))
+                   if f'{_module(victim)} ' in cmd]
         assert len(victims) == 1, victims
-        pid = int(victims[0].split(':')[0])
-        import os
-        os.kill(pid, signal.SIGKILL)
+        os.kill(victims[0], signal.SIGKILL)
         _, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -131,13 +127,6 @@ def test_node_started_alone_with_a_bad_parameter_exits_naming_it(tmp_path):
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 2, out
     assert '[observer]' in out and 'observer.lambda1' in out, out
-
-
-def _read(path) -> str:
-    try:
-        return path.read_text()
-    except OSError:
-        return ''
 
 
 def _module(node: str) -> str:

@@ -10,15 +10,21 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-PYTHON = sys.executable
+import graphutil
+from graphutil import (
+    ROOT,
+    processes_mentioning,
+    run_script,
+    wait_for_text,
+    wait_no_processes,
+)
+
 TICKS = 1500
 SHORT = ['--duration', '1.5', '--settle', '0.5', '--seed', '3']
 PER_TICK = {
@@ -36,63 +42,23 @@ OTHER = {'/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
 
 
 # ------------------------------------------------------------------- helpers
-def env_for(domain_id: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.pop('ROS_LOCALHOST_ONLY', None)
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
-
-
 def script(name: str, args: list, domain_id: int = 60, timeout: float = 120.0,
            cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    return subprocess.run([PYTHON, str(ROOT / 'scripts' / name), *map(str, args)],
-                          env=env_for(domain_id), capture_output=True, text=True,
-                          timeout=timeout, cwd=cwd)
+    return run_script(name, args, domain_id, timeout, cwd)
 
 
 def start_script(name: str, args: list, domain_id: int, cwd: Path = ROOT) -> subprocess.Popen:
-    return subprocess.Popen([PYTHON, str(ROOT / 'scripts' / name), *map(str, args)],
-                            env=env_for(domain_id), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, cwd=cwd)
-
-
-def processes_mentioning(text: str) -> list[tuple[int, str]]:
-    out = []
-    for pid in os.listdir('/proc'):
-        if not pid.isdigit() or int(pid) == os.getpid():
-            continue
-        try:
-            cmdline = Path(f'/proc/{pid}/cmdline').read_bytes().replace(b'\0', b' ').decode()
-        except OSError:
-            continue
-        if text in cmdline:
-            out.append((int(pid), cmdline))
-    return out
+    return graphutil.start_script(name, args, domain_id, cwd, merge_stderr=True)
 
 
 def assert_none_left(text: str, timeout: float = 15.0) -> None:
-    deadline = time.monotonic() + timeout
-    left = processes_mentioning(text)
-    while left and time.monotonic() < deadline:
-        time.sleep(0.1)
-        left = processes_mentioning(text)
+    left = wait_no_processes(text, timeout)
     for pid, _ in left:        # do not leave them to the next test either
         try:
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
     assert left == [], left
-
-
-def wait_for_text(path: Path, text: str, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and text in path.read_text(errors='replace'):
-            return
-        time.sleep(0.05)
-    raise AssertionError(f'{text!r} not in {path} after {timeout} s')
 
 
 def wait_for_bytes(where: Path, size: int, timeout: float = 60.0) -> None:

@@ -2,38 +2,17 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from graphutil import processes_mentioning, run_script
 
 
 def run(args: list, domain_id: int, timeout: float = 240.0) -> subprocess.CompletedProcess:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1')
-    env.pop('ROS_LOCALHOST_ONLY', None)
-    return subprocess.run([sys.executable, str(ROOT / 'scripts' / 'reproduce_paper.py'),
-                           *map(str, args)], env=env, capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT)
-
-
-def processes_mentioning(text: str) -> list[str]:
-    out = []
-    for pid in os.listdir('/proc'):
-        if pid.isdigit() and int(pid) != os.getpid():
-            try:
-                cmd = Path(f'/proc/{pid}/cmdline').read_bytes().replace(b'\0', b' ').decode()
-            except OSError:
-                continue
-            if text in cmd:
-                out.append(cmd)
-    return out
+    return run_script('reproduce_paper.py', args, domain_id, timeout)
 
 
 def test_offline_engine_writes_the_full_report(tmp_path):

@@ -12,7 +12,6 @@ import math
 import os
 import signal
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -271,6 +270,3 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
             rclpy.shutdown()
     return code
 
-
-def monotonic_ns() -> int:
-    return time.monotonic_ns()
