@@ -67,6 +67,16 @@ def processes_mentioning(text: str) -> list[tuple[int, str]]:
     return out
 
 
+def kill_9(marker: str, module: str) -> int:
+    """SIGKILL the one process running ``python -m <module>`` whose command line
+    mentions ``marker`` (a run or bag directory); return its pid."""
+    import signal
+    victims = [pid for pid, cmd in processes_mentioning(marker) if f'-m {module} ' in cmd]
+    assert len(victims) == 1, victims
+    os.kill(victims[0], signal.SIGKILL)
+    return victims[0]
+
+
 def wait_no_processes(text: str, timeout: float = 10.0) -> list[tuple[int, str]]:
     deadline = time.monotonic() + timeout
     left = processes_mentioning(text)

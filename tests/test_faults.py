@@ -8,7 +8,6 @@ the figures for the README come from scripts/benchmark_graph.py.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import time
 
@@ -87,7 +86,7 @@ def test_kill_9_of_a_node_leads_to_zero_torque_at_the_plant(tmp_path, victim, do
 def test_recording_stays_readable_up_to_a_kill_9_of_a_node(tmp_path):
     """bringup --record; kill -9 the controller mid-run: bringup exits 1 naming it, and
     the bag, closed by the recorder on the way down, holds the run up to the fault."""
-    from graphutil import start_script, wait_for_text
+    from graphutil import kill_9, start_script, wait_for_text
     from rehab_msgs_py.bag import read_bag
     run_dir, bag = tmp_path / 'run', tmp_path / 'bag'
     proc = start_script('bringup.py', ['--duration', '60', '--settle', '1', '--quiet',
@@ -96,10 +95,7 @@ def test_recording_stays_readable_up_to_a_kill_9_of_a_node(tmp_path):
     try:
         wait_for_text(run_dir / 'plant.log', 'time starts')
         time.sleep(2.0)
-        victims = [pid for pid, cmd in processes_mentioning(str(run_dir))
-                   if 'rehab_controller.node ' in cmd]
-        assert len(victims) == 1, victims
-        os.kill(victims[0], signal.SIGKILL)
+        kill_9(str(run_dir), 'rehab_controller.node')
         _, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:

@@ -1,16 +1,13 @@
 """Tier 3: the real graph, as OS processes talking over DDS (no mocks of rclpy)."""
 from __future__ import annotations
 
-import os
-import signal
-
 import pytest
 
 from graphutil import (
     ROOT,
     assert_summaries_equal,
+    kill_9,
     load_json,
-    processes_mentioning,
     run_script,
     start_script,
     wait_for_text,
@@ -93,10 +90,7 @@ def test_killing_a_node_stops_bringup_naming_the_node(tmp_path, victim, domain_i
                         domain_id)
     try:
         wait_for_text(run_dir / 'plant.log', 'time starts')
-        victims = [pid for pid, cmd in processes_mentioning(str(run_dir))
-                   if f'{_module(victim)} ' in cmd]
-        assert len(victims) == 1, victims
-        os.kill(victims[0], signal.SIGKILL)
+        kill_9(str(run_dir), _module(victim))
         _, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:

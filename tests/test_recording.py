@@ -19,7 +19,6 @@ import yaml
 import graphutil
 from graphutil import (
     ROOT,
-    processes_mentioning,
     run_script,
     wait_for_text,
     wait_no_processes,
@@ -285,10 +284,7 @@ def test_killed_recorder_is_recovered_by_repair_bag(tmp_path):
     try:
         wait_for_text(run_dir / 'plant.log', 'time starts')
         wait_for_bytes(bag, 2_000_000)
-        recorders = [pid for pid, cmd in processes_mentioning(str(bag))
-                     if 'rehab_msgs_py.recorder_node' in cmd]
-        assert len(recorders) == 1
-        os.kill(recorders[0], signal.SIGKILL)
+        graphutil.kill_9(str(bag), 'rehab_msgs_py.recorder_node')
         out, _ = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
