@@ -28,9 +28,22 @@ def graph_env(domain_id: int) -> dict[str, str]:
 def run_script(script: str, args: list, domain_id: int = 0, timeout: float = 120.0,
                cwd: Path = ROOT) -> subprocess.CompletedProcess:
     """Run scripts/<script>; ``domain_id`` only matters for scripts that use DDS."""
-    return subprocess.run([PYTHON, str(ROOT / 'scripts' / script), *map(str, args)],
-                          env=graph_env(domain_id), capture_output=True, text=True,
-                          timeout=timeout, cwd=cwd)
+    cmd = [PYTHON, str(ROOT / 'scripts' / script), *map(str, args)]
+    proc = subprocess.Popen(cmd, env=graph_env(domain_id), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=cwd)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        # SIGTERM first: bringup then stops its nodes; a SIGKILL would orphan them
+        # (they run in their own sessions) and they would disturb the next test.
+        proc.terminate()
+        try:
+            proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+        raise
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
 
 
 def start_script(script: str, args: list, domain_id: int, cwd: Path = ROOT,

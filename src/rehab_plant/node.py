@@ -103,9 +103,24 @@ class PlantNode(RehabNode):
         self.ready_nodes.add(msg.data)
         self._try_start()
 
+    def _required_subscribers(self) -> dict[str, int]:
+        """Readers our own writers must see before sample 0 goes out.
+
+        Discovery is asymmetric: a node can see our publisher (and say it is ready)
+        before our writer has matched its reader, and a volatile sample sent then
+        would never reach it, stalling the lockstep.  So count every expected reader.
+        """
+        readers = {'reference', 'observer', 'recorder'} & self.expected_ready
+        if self.velocity_sensor and 'controller' in self.expected_ready:
+            readers.add('controller')       # model-based, state feedback read /joint_states
+        required = {topics.JOINT_STATES: max(1, len(readers))}
+        if self.uses_wrench_first and 'controller' in self.expected_ready:
+            required[topics.WRENCH] = 1 + ('recorder' in self.expected_ready)
+        return required
+
     def _try_start(self) -> None:
-        if not self.started and self.expected_ready <= self.ready_nodes and \
-                self.count_subscribers(topics.JOINT_STATES) >= 1:
+        if not self.started and self.expected_ready <= self.ready_nodes and all(
+                self.count_subscribers(t) >= n for t, n in self._required_subscribers().items()):
             self._start_timer.cancel()
             self._start_once()
 
