@@ -251,22 +251,32 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as err:  # a bug: say which node, and still write what we have
-        print(f'error: [{current}] crashed: {type(err).__name__}: {err}', file=sys.stderr)
+        if nodes and not rclpy.ok():
+            # rclpy's experimental EventsExecutor can raise while a signal shuts the
+            # context down; that is the end of a run, not a crash.
+            print(f'warning: executor error during shutdown ignored: {err}', file=sys.stderr)
+            return _shutdown(nodes, code)
+        where = current if len(nodes) < len(factories) else '+'.join(n for n, _ in factories)
+        print(f'error: [{where}] crashed: {type(err).__name__}: {err}', file=sys.stderr)
         import traceback
         traceback.print_exc()
         code = EXIT_CRASH
-    finally:
-        # No second signal may interrupt writing the logs.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        for node in nodes:
-            try:
-                node.on_shutdown()
-            except Exception as err:
-                print(f'error: [{node.get_name()}] during shutdown: {err}', file=sys.stderr)
-                code = code or EXIT_CRASH
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    return _shutdown(nodes, code)
+
+
+def _shutdown(nodes: list[RehabNode], code: int) -> int:
+    """Run every node's on_shutdown (its log is written), then shut rclpy down."""
+    # No second signal may interrupt writing the logs.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    for node in nodes:
+        try:
+            node.on_shutdown()
+        except Exception as err:
+            print(f'error: [{node.get_name()}] during shutdown: {err}', file=sys.stderr)
+            code = code or EXIT_CRASH
+        node.destroy_node()
+    if rclpy.ok():
+        rclpy.shutdown()
     return code
 
