@@ -6,7 +6,7 @@
 Reads a rosbag2 bag written by ``bringup.py --record`` (or the recorder node run by
 hand), rebuilds the run's trajectory from /plant/ground_truth, /reference,
 /effort_controller/commands, /controller/status and /interaction_wrench
-(rehab_msgs_py.bag), and computes the same summary as the live run.  Writes into
+(rehab_recording.bag), and computes the same summary as the live run.  Writes into
 ``--out`` (default ``<BAG>_analysis`` beside the bag): summary.json,
 trajectory.npz, the figures (PNG) and report.html (self-contained).
 """
@@ -18,9 +18,9 @@ import sys
 import time
 from pathlib import Path
 
-from rehab_msgs_py.bag import BagError, read_bag, summary_from_bag, trajectory_from_bag
-from rehab_msgs_py.cli import write_summary_json
-from rehab_msgs_py.summary import format_summary_table
+from rehab_analysis.summary import format_summary_table
+from rehab_bringup.cli import write_summary_json
+from rehab_recording.bag import BagError, read_bag, summary_from_bag, trajectory_from_bag
 
 FIGURE_CAPTIONS = {
     'tracking': 'Tracking q and q_d, and the error q - q_d (paper Figs. 3-4).',
@@ -42,7 +42,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def bag_section(run) -> str:
-    from rehab_msgs_py.report import table_html
+    from rehab_analysis.report import table_html
     rows = [(topic, run.topic_types.get(topic, ''), count)
             for topic, count in sorted(run.topic_counts.items())]
     meta = run.metadata
@@ -76,8 +76,8 @@ def main(argv=None) -> int:
     if args.no_figures:
         print(f'wrote {out / "summary.json"}')
         return 0
-    from rehab_msgs_py.figures import write_figures
-    from rehab_msgs_py.report import write_run_report
+    from rehab_analysis.figures import write_figures
+    from rehab_analysis.report import write_run_report
     title = f'{s["mode"]}, {s["scenario"]}, {s["gains"]} gains ({s["clock"]} clock)'
     paths = write_figures({s['mode']: traj}, out, title)
     figures = [(p, FIGURE_CAPTIONS.get(p.stem, p.stem)) for p in paths]

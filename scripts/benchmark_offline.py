@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rehab_controller.closed_loop import ClosedLoop, control, observe, record_tick
-from rehab_msgs_py.config import MODES, StackConfig, load_config
-from rehab_msgs_py.summary import Trajectory
+from rehab_analysis.summary import Trajectory
+from rehab_closed_loop.loop import ClosedLoop, control, observe, record_tick
+from rehab_config.schema import MODES, StackConfig, load_config
 
 TARGET_MODE = 'output_feedback'
 TARGET_WALL_S = 2.0          # for TARGET_DURATION_S of simulated time

@@ -22,8 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from rehab_msgs_py.cli import add_run_arguments, fail, run_overrides, write_summary_json
-from rehab_msgs_py.config import (
+from rehab_analysis.graph_log import assemble_trajectory, load_node_log, trajectory_from_controller
+from rehab_analysis.summary import compute_summary, format_summary_table
+from rehab_bringup.cli import add_run_arguments, fail, run_overrides, write_summary_json
+from rehab_bringup.nodes import COMPOSED_MODULE, module_of
+from rehab_bringup.recording import BringupRecording  # --record
+from rehab_bringup.supervisor import NodeDied, NodeSpec, Supervisor, graph_environment
+from rehab_config.schema import (
     DEFAULT_CONFIG_FILES,
     build_config,
     dump_tree,
@@ -31,17 +36,7 @@ from rehab_msgs_py.config import (
     merge_trees,
 )
 from rehab_msgs_py.errors import ConfigError
-from rehab_msgs_py.graph_log import assemble_trajectory, load_node_log, trajectory_from_controller
-from rehab_msgs_py.recorder_node import BringupRecording  # --record
-from rehab_msgs_py.summary import compute_summary, format_summary_table
-from rehab_msgs_py.supervisor import NodeDied, NodeSpec, Supervisor, graph_environment
 
-NODE_MODULES = {
-    'plant': 'rehab_plant.node',
-    'reference': 'rehab_controller.reference_node',
-    'observer': 'rehab_observer.node',
-    'controller': 'rehab_controller.node',
-}
 STARTUP_TIMEOUT_S = 60.0
 
 
@@ -137,12 +132,12 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     plant = {**common, 'runtime.expect_ready': ','.join(names)}
     ours = ['plant', *names] if args.plant == 'sim' else names
     if args.composed:
-        modules = ','.join(NODE_MODULES[n] for n in ours)
-        return [NodeSpec('composed', 'rehab_msgs_py.composed', [params_file],
+        modules = ','.join(module_of(n) for n in ours)
+        return [NodeSpec('composed', COMPOSED_MODULE, [params_file],
                          {**plant, 'runtime.modules': modules}, may_exit=True)]
-    specs = [NodeSpec(name, NODE_MODULES[name], [params_file], dict(common)) for name in names]
+    specs = [NodeSpec(name, module_of(name), [params_file], dict(common)) for name in names]
     if args.plant == 'sim':
-        specs.append(NodeSpec('plant', NODE_MODULES['plant'], [params_file], plant,
+        specs.append(NodeSpec('plant', module_of('plant'), [params_file], plant,
                               may_exit=True))
     return specs
 

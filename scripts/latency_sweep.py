@@ -25,8 +25,8 @@ import sys
 import time
 from pathlib import Path
 
-from rehab_controller.closed_loop import ClosedLoop
-from rehab_msgs_py.config import MODES, load_config
+from rehab_closed_loop.loop import ClosedLoop
+from rehab_config.schema import MODES, load_config
 
 PROFILES = ('paper', 'deployment')
 WORKERS = 2

@@ -24,7 +24,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from rehab_msgs_py.bag import BagError, repair_bag
+from rehab_recording.bag import BagError, repair_bag
 
 
 def parse_args(argv=None) -> argparse.Namespace:

@@ -10,7 +10,7 @@ with the paper's gains on the circle, mass-change and step scenarios.  With
 ``--engine graph`` (default) each run goes through ``scripts/bringup.py`` in
 lockstep as separate processes, in its own ROS domain, recorded with ``--record``
 (bags under ``OUT/bags``), and the figures are drawn from the bags; with
-``--engine offline`` the runs use rehab_controller.closed_loop.ClosedLoop directly
+``--engine offline`` the runs use rehab_closed_loop.loop.ClosedLoop directly
 (the lockstep graph reproduces it bit for bit).  The report (``OUT/report.html``)
 overlays the three laws in each figure as the paper does (Figs. 3-15), tabulates our
 numbers, checks each of the paper's claims against them (met / not met), and lists
@@ -27,7 +27,7 @@ import sys
 import time
 from pathlib import Path
 
-from rehab_msgs_py.summary import Trajectory
+from rehab_analysis.summary import Trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 MODES = ('model_based', 'state_feedback', 'output_feedback')
@@ -77,8 +77,8 @@ def run_args(args, mode: str, scenario: str) -> list[str]:
 
 # ------------------------------------------------------------------- engines
 def run_offline(args, mode: str, scenario: str, run_dir: Path) -> tuple[Trajectory, dict, dict]:
-    from rehab_controller.closed_loop import ClosedLoop
-    from rehab_msgs_py.cli import add_run_arguments, config_from_args
+    from rehab_bringup.cli import add_run_arguments, config_from_args
+    from rehab_closed_loop.loop import ClosedLoop
     parser = argparse.ArgumentParser()
     add_run_arguments(parser)
     cfg = config_from_args(parser.parse_args(run_args(args, mode, scenario)))
@@ -91,7 +91,7 @@ def run_offline(args, mode: str, scenario: str, run_dir: Path) -> tuple[Trajecto
 
 def run_graph(args, mode: str, scenario: str, run_dir: Path, bag: Path, domain_id: int
               ) -> tuple[Trajectory, dict, dict]:
-    from rehab_msgs_py.bag import read_bag, summary_from_bag, trajectory_from_bag
+    from rehab_recording.bag import read_bag, summary_from_bag, trajectory_from_bag
     if run_dir.exists():
         shutil.rmtree(run_dir)
     if bag.exists():                 # our own output of an earlier run: replace it
@@ -135,7 +135,7 @@ def _same_summary(a: dict, b: dict, rel: float = 1e-9) -> bool:
 # ---------------------------------------------------------------------- main
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from rehab_msgs_py.config import load_config
+    from rehab_config.schema import load_config
     try:
         cfg = load_config()
     except Exception as err:
@@ -177,7 +177,7 @@ def main(argv=None) -> int:
     if not results:
         print('reproduce_paper: no run succeeded; no report', file=sys.stderr)
         return 1
-    from rehab_msgs_py.report import write_paper_report
+    from rehab_analysis.report import write_paper_report
     report = write_paper_report(out, results, cfg, args)
     (out / 'results.json').write_text(json.dumps([
         {'scenario': scenario, 'mode': mode, 'summary': r['summary'],

@@ -8,8 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from rehab_controller.closed_loop import ClosedLoop
-from rehab_msgs_py.config import MODES, load_config
+from rehab_closed_loop.loop import ClosedLoop
+from rehab_config.schema import MODES, load_config
 
 SCENARIOS = ('circle', 'mass_change', 'step')
 

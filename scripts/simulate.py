@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Offline closed loop: the paper's controllers on the simulated robot, no ROS.
 
-Built from exactly the core code the nodes wrap (rehab_controller.closed_loop), so it
+Built from exactly the core code the nodes wrap (rehab_closed_loop.loop), so it
 is the reference the lockstep graph must reproduce.  Example:
 
     .venv/bin/python scripts/simulate.py --mode output_feedback --scenario circle \
@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rehab_controller.closed_loop import ClosedLoop
-from rehab_msgs_py.cli import add_run_arguments, load_config_or_exit, write_summary_json
-from rehab_msgs_py.progress import Progress
-from rehab_msgs_py.summary import format_summary_table
+from rehab_analysis.summary import format_summary_table
+from rehab_bringup.cli import add_run_arguments, load_config_or_exit, write_summary_json
+from rehab_bringup.progress import Progress
+from rehab_closed_loop.loop import ClosedLoop
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     print(format_summary_table(summary))
     write_summary_json(summary, args.summary_json)
     if args.out is not None:
-        from rehab_msgs_py.figures import write_figures
+        from rehab_analysis.figures import write_figures
         args.out.mkdir(parents=True, exist_ok=True)
         traj.save(args.out / 'trajectory.npz')
         write_summary_json(summary, args.out / 'summary.json')

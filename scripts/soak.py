@@ -16,12 +16,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+from rehab_bringup.nodes import name_of_module
+
 ROOT = Path(__file__).resolve().parents[1]
-MODULE_NAMES = {'rehab_plant.node': 'plant', 'rehab_observer.node': 'observer',
-                'rehab_controller.node': 'controller',
-                'rehab_controller.reference_node': 'reference',
-                'rehab_msgs_py.composed': 'composed',
-                'rehab_msgs_py.recorder_node': 'recorder'}
 
 
 def rss_of(pid: int) -> int | None:
@@ -47,7 +44,7 @@ def node_pids(marker: str) -> dict[str, int]:
         args = [a.decode(errors='replace') for a in cmdline]
         if '-m' in args and any(marker in a for a in args):
             module = args[args.index('-m') + 1]
-            pids[MODULE_NAMES.get(module, module)] = int(entry.name)
+            pids[name_of_module(module) or module] = int(entry.name)
     return pids
 
 

@@ -73,9 +73,9 @@ import pytest
 from numpy.testing import assert_array_equal
 from scipy.signal import lfilter
 
-from rehab_controller.closed_loop import ClosedLoop
-from rehab_msgs_py.config import MODES, load_config
-from rehab_msgs_py.summary import TORQUE_WINDOW_START_S
+from rehab_analysis.summary import TORQUE_WINDOW_START_S
+from rehab_closed_loop.loop import ClosedLoop
+from rehab_config.schema import MODES, load_config
 from rehab_plant.dynamics import TwoLinkArm
 
 NN_MODES = ('state_feedback', 'output_feedback')

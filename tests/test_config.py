@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from rehab_msgs_py.config import (
+from rehab_config.schema import (
     DEFAULT_CONFIG_FILES,
     build_config,
     flatten,

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from rehab_msgs_py.config import load_config
+from rehab_config.schema import load_config
 from rehab_plant.dynamics import TwoLinkArm
 
 A1, A2, A3 = 0.2674675, 0.0461125, 0.0408425

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from graphutil import interrupt, processes_mentioning, start_node
+from rehab_bringup.nodes import module_of
 
 pytestmark = pytest.mark.graph
-NODES = {'reference': 'rehab_controller.reference_node', 'observer': 'rehab_observer.node',
-         'controller': 'rehab_controller.node', 'plant': 'rehab_plant.node'}
+NODES = {name: module_of(name) for name in ('reference', 'observer', 'controller', 'plant')}
 
 
 def _start_graph(tmp_path, domain_id: int):
@@ -87,7 +87,7 @@ def test_recording_stays_readable_up_to_a_kill_9_of_a_node(tmp_path):
     """bringup --record; kill -9 the controller mid-run: bringup exits 1 naming it, and
     the bag, closed by the recorder on the way down, holds the run up to the fault."""
     from graphutil import kill_9, start_script, wait_for_text
-    from rehab_msgs_py.bag import read_bag
+    from rehab_recording.bag import read_bag
     run_dir, bag = tmp_path / 'run', tmp_path / 'bag'
     proc = start_script('bringup.py', ['--duration', '60', '--settle', '1', '--quiet',
                                        '--domain-id', '44', '--run-dir', str(run_dir),

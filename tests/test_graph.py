@@ -13,6 +13,7 @@ from graphutil import (
     wait_for_text,
     wait_no_processes,
 )
+from rehab_bringup.nodes import module_of
 
 pytestmark = pytest.mark.graph
 SHORT = ['--duration', '1.5', '--settle', '0.5']
@@ -124,8 +125,7 @@ def test_node_started_alone_with_a_bad_parameter_exits_naming_it(tmp_path):
 
 
 def _module(node: str) -> str:
-    return {'controller': 'rehab_controller.node', 'observer': 'rehab_observer.node',
-            'reference': 'rehab_controller.reference_node', 'plant': 'rehab_plant.node'}[node]
+    return module_of(node)
 
 
 def test_external_driver_is_tracked_stably(tmp_path):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
+from rehab_config.schema import GainSet, RobustParams, load_config
 from rehab_controller.controller import Controller
 from rehab_controller.laws import (
     LawOutput,
@@ -20,7 +21,6 @@ from rehab_controller.laws import (
     robust_term,
 )
 from rehab_controller.reference import ReferenceSample
-from rehab_msgs_py.config import GainSet, RobustParams, load_config
 from rehab_plant.dynamics import TwoLinkArm
 
 DT = 1e-3

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from rehab_msgs_py.config import load_config
+from rehab_config.schema import load_config
 from rehab_observer.high_gain import HighGainObserver, discretize, observer_matrices
 
 EPS = 1e-3

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from rehab_msgs_py.config import load_config
+from rehab_config.schema import load_config
 from rehab_plant.actuation import ActuationDelay
 from rehab_plant.dynamics import TwoLinkArm
 from rehab_plant.plant import SimulatedPlant

@@ -284,7 +284,7 @@ def test_killed_recorder_is_recovered_by_repair_bag(tmp_path):
     try:
         wait_for_text(run_dir / 'plant.log', 'time starts')
         wait_for_bytes(bag, 2_000_000)
-        graphutil.kill_9(str(bag), 'rehab_msgs_py.recorder_node')
+        graphutil.kill_9(str(bag), 'rehab_recording.recorder_node')
         out, _ = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -329,7 +329,7 @@ def test_composed_graph_records_in_process_with_the_same_summary(tmp_path):
     counts = live['recording']['topics']
     assert all(counts[t] == TICKS for t in PER_TICK if t != '/observer/joint_states')
     assert '/observer/joint_states' not in counts          # no observer in model_based
-    from rehab_msgs_py.bag import read_bag, summary_from_bag
+    from rehab_recording.bag import read_bag, summary_from_bag
     assert_equal_summaries(live, summary_from_bag(read_bag(bag)))
     assert_none_left(str(run_dir))
 
@@ -362,7 +362,7 @@ def test_cdr_peeking_matches_rclpy_serialization():
     from std_msgs.msg import String
 
     from rehab_msgs_py import topics
-    from rehab_msgs_py.recorder_node import command_stamp_ns, header_stamp_ns, string_data
+    from rehab_recording.recorder_node import command_stamp_ns, header_stamp_ns, string_data
     data = serialize_message(topics.joint_state_msg(12_345_678_901, [0.1, 0.2]))
     assert header_stamp_ns(data) == 12_345_678_901
     data = serialize_message(topics.command_msg([1.0, 2.0], 987_654_321))
@@ -375,7 +375,7 @@ def test_fast_mcap_write_is_byte_identical_to_rosbags(tmp_path):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from rehab_msgs_py.recorder_node import _fast_mcap_writer
+    from rehab_recording.recorder_node import _fast_mcap_writer
     store = get_typestore(Stores.ROS2_JAZZY)
     files = []
     for name, fast in (('a', False), ('b', True)):
@@ -399,7 +399,7 @@ def test_repair_recovers_a_truncated_mcap_file(tmp_path):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from rehab_msgs_py.bag import repair_bag, scan_mcap
+    from rehab_recording.bag import repair_bag, scan_mcap
     store = get_typestore(Stores.ROS2_JAZZY)
     bag = tmp_path / 'cut'
     writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -427,7 +427,7 @@ def test_repair_recovers_a_truncated_mcap_file(tmp_path):
 
 def test_bag_qos_conversion():
     from rehab_msgs_py import topics
-    from rehab_msgs_py.recorder_node import bag_qos
+    from rehab_recording.recorder_node import bag_qos
     qos = bag_qos(topics.QOS_LATCHED)
     assert qos.reliability.name == 'RELIABLE' and qos.durability.name == 'TRANSIENT_LOCAL'
     assert qos.history.name == 'KEEP_LAST' and qos.depth == topics.QOS_LATCHED.depth

@@ -77,7 +77,7 @@ def test_graph_engine_records_each_run_and_matches_the_bag(tmp_path):
 
 
 def _traj(torque: float, error: float, n: int = 3000):
-    from rehab_msgs_py.summary import Trajectory
+    from rehab_analysis.summary import Trajectory
     t = np.arange(n) * 1e-3
     traj = Trajectory.empty(n)
     traj.t_s[:] = t
@@ -95,8 +95,8 @@ def _traj(torque: float, error: float, n: int = 3000):
 
 
 def test_claims_follow_the_numbers():
-    from rehab_msgs_py.report import evaluate_claims
-    from rehab_msgs_py.summary import compute_summary
+    from rehab_analysis.report import evaluate_claims
+    from rehab_analysis.summary import compute_summary
 
     def result(torque, error, mode='state_feedback'):
         traj = _traj(torque, error)

@@ -6,10 +6,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rehab_controller.laws import LawOutput
+from rehab_config.schema import StackConfig
+from rehab_controller.laws import LawOutput, make_law
 from rehab_controller.reference import ReferenceSample
+from rehab_controller.safety import SafetyMonitor
 
-__all__ = ['ControlResult', 'Controller']
+__all__ = ['ControlResult', 'Controller', 'build_controller', 'control']
 
 
 def _finite(values: np.ndarray) -> bool:
@@ -57,3 +59,19 @@ class Controller:
     def _fault(self, reason: str) -> ControlResult:
         self.faulted_ticks += 1
         return ControlResult(np.zeros(2), False, None, reason)
+
+
+def build_controller(cfg: StackConfig) -> Controller:
+    """The configured law (``run.mode``) inside a Controller with the torque limit."""
+    law = make_law(cfg.run.mode, cfg.gain_set, cfg.controller, cfg.robot, cfg.scenario)
+    return Controller(law, cfg.safety.torque_limit_nm)
+
+
+def control(controller: Controller, safety: SafetyMonitor, t_s: float, ref: ReferenceSample,
+            position_rad: np.ndarray, velocity_radps: np.ndarray, force_n: np.ndarray | None,
+            dt_s: float) -> ControlResult:
+    """Step 3 of a tick: joint limits and e-stop first (zero torque, law frozen), then the law."""
+    stop = safety.check_state(position_rad, velocity_radps)
+    if stop is not None:
+        return ControlResult(np.zeros(2), False, None, stop)
+    return controller.step(t_s, position_rad, velocity_radps, ref, force_n, dt_s)

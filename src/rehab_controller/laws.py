@@ -21,9 +21,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rehab_config.schema import ControllerParams, GainSet, RobotParams, RobustParams, Scenario
 from rehab_controller.rbf import RBFNetwork
 from rehab_controller.reference import ReferenceSample
-from rehab_msgs_py.config import ControllerParams, GainSet, RobotParams, RobustParams, Scenario
 from rehab_plant.dynamics import TwoLinkArm
 
 __all__ = ['LawOutput', 'BacksteppingErrors', 'backstepping_errors', 'robust_term',

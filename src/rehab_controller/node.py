@@ -23,11 +23,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from rehab_controller.closed_loop import build_controller, build_safety, control, tick_time_s
+from rehab_controller.controller import build_controller, control
 from rehab_controller.reference import ReferenceSample
+from rehab_controller.safety import SafetyMonitor
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
-from rehab_msgs_py.node_common import RehabNode, RunningStats, run_node
+from rehab_node_base.node import RehabNode, RunningStats, run_node
 
 NODE_NAME = 'controller'
 MAX_PENDING = 200   # stamps waiting for their other inputs; older ones are dropped
@@ -39,7 +40,7 @@ class ControllerNode(RehabNode):
         cfg = self.cfg
         self.mode = cfg.run.mode
         self.controller = build_controller(cfg)
-        self.safety = build_safety(cfg)
+        self.safety = SafetyMonitor(cfg.safety)
         self.last_measurement_ns: int | None = None
         self.watchdog_tripped = False
         self.watchdog_trips = 0
@@ -156,7 +157,7 @@ class ControllerNode(RehabNode):
         k = int(round(ref_msg.t_s / dt_s))
         if self.clock_mode == 'wall' and ref_msg.stamp_ns != stamp_ns:
             k += topics.tick_from_ns(stamp_ns, ref_msg.stamp_ns, self.dt_ns)
-        t_s = tick_time_s(k, dt_s)
+        t_s = topics.tick_time_s(k, dt_s)
         ref = ReferenceSample(ref_msg.position_rad, ref_msg.velocity_radps,
                               ref_msg.acceleration_radps2)
         state = inputs['state']

@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rehab_msgs_py.config import Scenario
+from rehab_config.schema import Scenario
 
 __all__ = ['ReferenceSample', 'Reference']
 

@@ -11,11 +11,10 @@ from __future__ import annotations
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from rehab_controller.closed_loop import tick_time_s
 from rehab_controller.reference import Reference
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
-from rehab_msgs_py.node_common import RehabNode, run_node
+from rehab_node_base.node import RehabNode, run_node
 
 NODE_NAME = 'reference'
 
@@ -40,7 +39,7 @@ class ReferenceNode(RehabNode):
         if self.origin_ns is None:
             self.origin_ns = stamp_ns
         k = topics.tick_from_ns(stamp_ns, self.origin_ns, self.dt_ns)
-        t_s = tick_time_s(k, self.cfg.dt_s)
+        t_s = topics.tick_time_s(k, self.cfg.dt_s)
         ref = self.reference.sample(t_s)
         self.pub.publish(topics.reference_msg(stamp_ns, t_s, ref.position_rad,
                                               ref.velocity_radps, ref.acceleration_radps2))

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rehab_msgs_py.config import SafetyParams
+from rehab_config.schema import SafetyParams
 
 __all__ = ['SafetyMonitor']
 

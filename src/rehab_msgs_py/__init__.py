@@ -1,5 +1,7 @@
-"""Shared contract of the rehab stack: errors, validation, configuration, topics.
+"""The contract between the nodes: topic names, QoS, message encode/decode helpers,
+validation and errors.
 
-Nothing in this package imports rclpy except :mod:`rehab_msgs_py.topics`, which
-holds the message conversions and therefore needs the generated message types.
+:mod:`rehab_msgs_py.contract` (names, stamps, labels) imports no rclpy, so bag
+analysis can use it offline; :mod:`rehab_msgs_py.topics` adds QoS profiles and the
+message conversions, which need the generated message types.
 """

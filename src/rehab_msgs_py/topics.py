@@ -31,6 +31,27 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from rehab_msgs_py.contract import (  # noqa: F401  (re-exported: the whole contract)
+    CLOCK,
+    COMMANDS,
+    CONTROLLER_STATUS,
+    DIAGNOSTICS,
+    ESTOP,
+    GROUND_TRUTH,
+    JOINT_NAMES,
+    JOINT_STATES,
+    MESSAGE_TYPES,
+    OBSERVER_STATES,
+    READY,
+    REFERENCE,
+    RUN_INFO,
+    STAMP_LABEL,
+    STATUS_FIELDS,
+    WRENCH,
+    parse_stamp_label,
+    tick_from_ns,
+    tick_time_s,
+)
 from rehab_msgs_py.errors import ShapeError
 from rehab_msgs_py.validation import as_finite_vector
 
@@ -38,26 +59,12 @@ __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
     'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
     'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_LATCHED', 'QOS_CLOCK', 'data_qos',
+    'STAMP_LABEL', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_time_s',
     'stamp_to_ns', 'ns_to_stamp', 'tick_from_ns',
     'joint_state_msg', 'decode_joint_state', 'reference_msg', 'decode_reference',
     'command_msg', 'decode_command', 'wrench_msg', 'decode_wrench', 'status_msg',
     'decode_status', 'JointSample', 'ReferenceMsg',
 ]
-
-JOINT_NAMES = ('joint1', 'joint2')
-
-JOINT_STATES = '/joint_states'
-REFERENCE = '/reference'
-OBSERVER_STATES = '/observer/joint_states'
-COMMANDS = '/effort_controller/commands'
-WRENCH = '/interaction_wrench'
-GROUND_TRUTH = '/plant/ground_truth'
-CONTROLLER_STATUS = '/controller/status'
-CLOCK = '/clock'
-DIAGNOSTICS = '/diagnostics'
-READY = '/rehab/ready'
-ESTOP = '/rehab/estop'
-RUN_INFO = '/rehab/run_info'
 
 # Per-tick data topics are RELIABLE (so they match ros2_control's reliable
 # endpoints) and VOLATILE.  Sim clock: keep-last 3000; in lockstep only one message
@@ -83,12 +90,6 @@ QOS_LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 QOS_CLOCK = QoSProfile(depth=3000, reliability=ReliabilityPolicy.RELIABLE,
                        history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 
-# /controller/status data layout (also written into the message's layout labels).
-STATUS_FIELDS = ('t_s', 'z1_1', 'z1_2', 'z2_1', 'z2_2', 'weight_norm_1', 'weight_norm_2',
-                 'nn_torque_1', 'nn_torque_2', 'torque_raw_1', 'torque_raw_2', 'saturated',
-                 'faulted', 'velocity_used_1', 'velocity_used_2')
-
-
 # ------------------------------------------------------------------------------ time
 def stamp_to_ns(stamp: Time) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
@@ -96,11 +97,6 @@ def stamp_to_ns(stamp: Time) -> int:
 
 def ns_to_stamp(ns: int) -> Time:
     return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
-
-
-def tick_from_ns(ns: int, origin_ns: int, dt_ns: int) -> int:
-    """Tick index of a stamp; stamps are t_k = origin + k dt (rounded to 1 ns)."""
-    return int(round((ns - origin_ns) / dt_ns))
 
 
 def _duration(seconds: float) -> Duration:
@@ -190,9 +186,6 @@ def decode_reference(msg: JointTrajectory, topic: str = REFERENCE) -> ReferenceM
 
 
 # --------------------------------------------------------------------------- command
-STAMP_LABEL = 'stamp_ns='
-
-
 def command_msg(torque_nm, sample_stamp_ns: int | None = None) -> Float64MultiArray:
     """ros2_control JointGroupEffortController format: data[i] -> joints[i], N m.
 
@@ -214,9 +207,9 @@ def decode_command(msg: Float64MultiArray, topic: str = COMMANDS
     """Torque (2,) [N m] and the sample stamp it answers (None if not given)."""
     torque = as_finite_vector(np.asarray(msg.data, dtype=float), 2, f'{topic}.data')
     stamp = None
-    if msg.layout.dim and msg.layout.dim[0].label.startswith(STAMP_LABEL):
+    if msg.layout.dim:
         try:
-            stamp = int(msg.layout.dim[0].label[len(STAMP_LABEL):])
+            stamp = parse_stamp_label(msg.layout.dim[0].label)
         except ValueError:
             raise ShapeError(f'{topic}.layout.dim[0].label: expected stamp_ns=<int>, '
                              f'got {msg.layout.dim[0].label!r}') from None

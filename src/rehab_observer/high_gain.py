@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from rehab_msgs_py.config import ObserverParams
+from rehab_config.schema import ObserverParams
 
 __all__ = ['DISCRETIZATIONS', 'HighGainObserver', 'observer_matrices', 'discretize']
 
@@ -63,6 +63,11 @@ def discretize(a: np.ndarray, b: np.ndarray, dt_s: float, method: str
 
 class HighGainObserver:
     """Both joints' observers.  Call :meth:`update` once per sample, in order."""
+
+    @classmethod
+    def from_config(cls, cfg) -> HighGainObserver:
+        """The observer of a StackConfig (``observer`` section, 1/``rate_hz``)."""
+        return cls(cfg.observer, cfg.dt_s)
 
     def __init__(self, params: ObserverParams, dt_s: float):
         self.params = params

@@ -14,10 +14,10 @@ import time
 import numpy as np
 from sensor_msgs.msg import JointState
 
-from rehab_controller.closed_loop import build_observer
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
-from rehab_msgs_py.node_common import RehabNode, RunningStats, run_node
+from rehab_node_base.node import RehabNode, RunningStats, run_node
+from rehab_observer.high_gain import HighGainObserver
 
 NODE_NAME = 'observer'
 MAX_GAP_TICKS = 100   # a longer silence restarts the observer instead of extrapolating
@@ -26,7 +26,7 @@ MAX_GAP_TICKS = 100   # a longer silence restarts the observer instead of extrap
 class ObserverNode(RehabNode):
     def __init__(self):
         super().__init__(NODE_NAME)
-        self.observer = build_observer(self.cfg)
+        self.observer = HighGainObserver.from_config(self.cfg)
         self.last_stamp_ns: int | None = None
         self.updates = 0
         self.processing_us = RunningStats(limit=100_000.0, resolution=1.0)   # us

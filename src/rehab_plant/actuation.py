@@ -18,6 +18,11 @@ class ActuationDelay:
     tau_{k-m-1} for r seconds and then tau_{k-m} for dt - r seconds.
     """
 
+    @classmethod
+    def from_config(cls, cfg) -> ActuationDelay:
+        """The emulated latency ``run.latency_ms`` of a StackConfig."""
+        return cls(cfg.run.latency_ms * 1e-3, cfg.dt_s)
+
     def __init__(self, latency_s: float, dt_s: float):
         if latency_s < 0.0 or not math.isfinite(latency_s):
             raise ValueError(f'latency_s: expected a finite number >= 0, got {latency_s}')

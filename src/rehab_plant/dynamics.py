@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from rehab_msgs_py.config import RobotParams
+from rehab_config.schema import RobotParams
 
 __all__ = ['TwoLinkArm']
 

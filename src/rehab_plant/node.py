@@ -32,11 +32,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, String
 
-from rehab_controller.closed_loop import apply, build_delay, build_plant
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
-from rehab_msgs_py.node_common import RehabNode, RunningStats, run_node
+from rehab_node_base.node import RehabNode, RunningStats, run_node
+from rehab_plant.actuation import ActuationDelay
 from rehab_plant.command_guard import CommandGuard
+from rehab_plant.plant import SimulatedPlant, apply
 
 NODE_NAME = 'plant'
 
@@ -45,10 +46,10 @@ class PlantNode(RehabNode):
     def __init__(self):
         super().__init__(NODE_NAME)
         cfg = self.cfg
-        self.plant = build_plant(cfg)
+        self.plant = SimulatedPlant.from_config(cfg)
         self.guard = CommandGuard(cfg.safety)
         self.last_command_tick = -1     # tick at which the newest command arrived
-        self.delay = build_delay(cfg)
+        self.delay = ActuationDelay.from_config(cfg)
         self.velocity_sensor = cfg.run.mode != 'output_feedback'
         self.uses_wrench_first = cfg.run.mode == 'model_based'   # the law needs it
         self.ticks = cfg.ticks

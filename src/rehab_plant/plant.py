@@ -6,11 +6,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rehab_msgs_py.config import PlantParams, RobotParams, Scenario
+from rehab_config.schema import PlantParams, RobotParams, Scenario, StackConfig
+from rehab_plant.actuation import ActuationDelay
 from rehab_plant.dynamics import TwoLinkArm
 from rehab_plant.user_force import UserForce
 
-__all__ = ['Measurement', 'SimulatedPlant']
+__all__ = ['Measurement', 'SimulatedPlant', 'apply']
 
 
 class Measurement(NamedTuple):
@@ -33,6 +34,10 @@ class SimulatedPlant:
     about 2e-10 rad in the paper's operating range and 2e-7 at the 50 N m torque
     limit (tests/test_dynamics.py), far below every effect we measure.
     """
+
+    @classmethod
+    def from_config(cls, cfg: StackConfig) -> SimulatedPlant:
+        return cls(cfg.robot, cfg.plant, cfg.scenario, cfg.dt_s)
 
     def __init__(self, robot: RobotParams, params: PlantParams, scenario: Scenario,
                  dt_s: float):
@@ -95,3 +100,8 @@ class SimulatedPlant:
         self._state = state
         self.tick += 1
         self._force_now = None
+
+
+def apply(plant: SimulatedPlant, delay: ActuationDelay, torque_nm: np.ndarray) -> None:
+    """Step 4 of a tick: torque (2,) [N m] acts on the arm over [t_k, t_k+1), delayed."""
+    plant.step(delay.segments(torque_nm))

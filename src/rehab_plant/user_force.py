@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from rehab_msgs_py.config import UserForceParams
+from rehab_config.schema import UserForceParams
 
 __all__ = ['UserForce']
 

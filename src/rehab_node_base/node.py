@@ -24,8 +24,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from rehab_config.schema import StackConfig, config_from_node_parameters
 from rehab_msgs_py import topics
-from rehab_msgs_py.config import StackConfig, config_from_node_parameters
 from rehab_msgs_py.errors import ConfigError, RehabError
 
 __all__ = ['RehabNode', 'RunningStats', 'run_node', 'run_nodes']

@@ -4,7 +4,7 @@ What ``ros2 bag record`` would do, which has no PyPI wheel: rclpy raw
 subscriptions deliver the serialized CDR bytes, and the pure-Python ``rosbags``
 writer stores them unchanged, so the bag reads like one from rosbag2.
 
-    python -m rehab_msgs_py.recorder_node --ros-args --params-file config/rehab.yaml \
+    python -m rehab_recording.recorder_node --ros-args --params-file config/rehab.yaml \
         --params-file config/scenarios.yaml -p runtime.bag_dir:=recordings/my_run \
         [-p runtime.clock:=wall] [-p runtime.params_file:=<merged params.yaml>]
 
@@ -92,17 +92,22 @@ from std_msgs.msg import Bool, Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from rehab_msgs_py import topics
-from rehab_msgs_py.node_common import RehabNode, run_node
+from rehab_node_base.node import RehabNode, run_node
+from rehab_recording.bag_format import (
+    CUSTOM_PARAMS,
+    CUSTOM_RECORDER,
+    CUSTOM_RUN,
+    PARAMS_FILE,
+    RUN_FILE,
+    default_bag_dir,
+    expected_samples,
+    per_tick_topics,
+    run_settings,
+)
 
-__all__ = ['NODE_NAME', 'TopicSpec', 'TOPIC_TABLE', 'per_tick_topics', 'RecorderNode',
-           'default_bag_dir', 'run_settings', 'BringupRecording', 'main']
+__all__ = ['NODE_NAME', 'TopicSpec', 'TOPIC_TABLE', 'RecorderNode', 'main']
 
 NODE_NAME = 'recorder'
-RUN_FILE = 'rehab_run.json'          # side files in the bag directory
-PARAMS_FILE = 'params.yaml'
-CUSTOM_RUN = 'rehab.run'             # keys of metadata.yaml custom_data
-CUSTOM_RECORDER = 'rehab.recorder'
-CUSTOM_PARAMS = 'rehab.params_yaml'
 INFINITE_NS = 2 ** 63 - 1
 
 
@@ -158,43 +163,6 @@ def offered_qos(spec: TopicSpec, clock: str) -> QoSProfile:
         return _DIAG_QOS
     data_qos = getattr(topics, 'data_qos', None)
     return data_qos(clock) if data_qos is not None else topics.QOS_DATA
-
-
-def per_tick_topics(mode: str, clock: str) -> list[str]:
-    """Topics that carry exactly one message per tick in a run of this mode and clock."""
-    out = []
-    for spec in TOPIC_TABLE:
-        if not spec.per_tick:
-            continue
-        if spec.name == topics.CLOCK and clock != 'sim':
-            continue
-        if spec.name == topics.OBSERVER_STATES and mode != 'output_feedback':
-            continue
-        out.append(spec.name)
-    return out
-
-
-def default_bag_dir(root: Path | str = 'recordings') -> Path:
-    """``recordings/rosbag2_<YYYY_MM_DD-HH_MM_SS>``, rosbag2's naming."""
-    return Path(root) / time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
-
-
-def run_settings(cfg, clock: str) -> dict[str, Any]:
-    """What the bag analysis needs to compute the same summary as the live run."""
-    run = cfg.run
-    return {'mode': run.mode, 'scenario': run.scenario, 'gains': run.gains,
-            'duration_s': run.duration_s, 'settle_s': run.settle_s,
-            'latency_ms': run.latency_ms,
-            'stability_error_bound_rad': run.stability_error_bound_rad,
-            'clock': clock, 'rate_hz': cfg.rate_hz, 'dt_ns': int(round(cfg.dt_s * 1e9)),
-            'ticks': cfg.ticks, 'uses_observer': run.mode == 'output_feedback'}
-
-
-def expected_samples(run_info: dict) -> int:
-    """Samples the plant published: every tick in lockstep; in wall time the ticks it
-    had to skip (late wake-ups) are integrated but not published."""
-    ticks = int(run_info.get('ticks_completed', 0))
-    return int(run_info.get('samples_published', ticks))
 
 
 # ---------------------------------------------------------------------- QoS to bag
@@ -822,129 +790,7 @@ class RecorderNode(RehabNode):
 
 
 def main(args=None) -> int:
-    args = sys.argv if args is None else args
-    if any(a.startswith('runtime.modules:=') for a in args):
-        return composed_main(args)
     return run_node(NODE_NAME, RecorderNode, args)
-
-
-def composed_main(args: list[str]) -> int:
-    """The composed graph (rehab_msgs_py.composed) with the recorder as its last node.
-
-    In one process the recorder's subscriptions are served by intra-process delivery,
-    which costs the publishers far less than a subscriber in another process.  The
-    recorder is the last node, so its on_shutdown (which takes what is left and closes
-    the bag) runs after the plant's, which publishes /rehab/run_info.
-    """
-    import importlib
-
-    from rehab_msgs_py import composed
-    from rehab_msgs_py.node_common import run_nodes
-    factories = []
-    for module_name in composed._modules_from_args(args):
-        if module_name == __name__ or module_name == 'rehab_msgs_py.recorder_node':
-            continue
-        if module_name not in composed.FACTORIES:
-            raise SystemExit(f'error: [composed] unknown node module {module_name!r}; '
-                             f'known: {sorted(composed.FACTORIES)}')
-        module = importlib.import_module(module_name)
-        factories.append((module.NODE_NAME, getattr(module, composed.FACTORIES[module_name])))
-    factories.append((NODE_NAME, RecorderNode))
-    return run_nodes(factories, args)
-
-
-# --------------------------------------------------------------------- bringup
-class BringupRecording:
-    """What ``bringup.py --record`` adds: one more supervised process, stopped last.
-
-    The recorder runs under its own Supervisor, so bringup stops it only after the
-    plant and the others have exited (it must get /rehab/run_info).  With
-    ``--composed`` it joins the composed process as its last node instead (unless
-    ``--record-separate``): a subscriber in another process costs the publishers of
-    a one-process graph about 25 us of system time per message, which would more
-    than halve that graph's speed, while intra-process delivery costs a fraction of
-    it.  There its on_shutdown runs after the plant's, so it still gets
-    /rehab/run_info.
-    """
-
-    def __init__(self, bag_dir: Path, params_file: Path, run_dir: Path, clock: str,
-                 in_process: bool = False):
-        self.bag_dir = Path(bag_dir)
-        self.params_file = params_file
-        self.run_dir = run_dir
-        self.clock = clock
-        self.in_process = in_process
-        self.supervisor = None
-        if self.bag_dir.exists():
-            raise FileExistsError(f'{self.bag_dir} exists already; rosbag2 will not overwrite')
-
-    @staticmethod
-    def add_argument(parser) -> None:
-        parser.add_argument('--record', nargs='?', const='', default=None, type=str,
-                            metavar='DIR',
-                            help='record every topic into a rosbag2 (MCAP) bag in DIR '
-                                 '(default recordings/rosbag2_<date-time>)')
-        parser.add_argument('--record-separate', action='store_true',
-                            help='with --composed: record from a separate process instead '
-                                 'of inside the composed one (slower)')
-
-    @classmethod
-    def from_args(cls, args, params_file: Path, run_dir: Path) -> BringupRecording | None:
-        if args.record is None:
-            return None
-        bag = Path(args.record) if args.record else default_bag_dir()
-        in_process = bool(getattr(args, 'composed', False)) and not args.record_separate
-        return cls(bag, params_file, run_dir, args.clock, in_process)
-
-    def expect_in(self, specs) -> None:
-        """Make the plant (or the composed process) wait for the recorder; with
-        --composed the recorder joins the composed process unless --record-separate."""
-        for spec in specs:
-            if 'runtime.expect_ready' in spec.parameters:
-                names = [n for n in spec.parameters['runtime.expect_ready'].split(',') if n]
-                spec.parameters['runtime.expect_ready'] = ','.join([*names, NODE_NAME])
-            if self.in_process and 'runtime.modules' in spec.parameters:
-                spec.module = __name__ if __name__ != '__main__' else \
-                    'rehab_msgs_py.recorder_node'
-                spec.parameters.update(self._recorder_parameters())
-                spec.parameters['runtime.drain_on_signal'] = 'false'
-                spec.parameters['runtime.take_in_executor'] = 'true'
-
-    def _recorder_parameters(self) -> dict[str, str]:
-        return {'runtime.clock': self.clock, 'runtime.log_dir': str(self.run_dir),
-                'runtime.bag_dir': str(self.bag_dir.resolve()),
-                'runtime.params_file': str(self.params_file)}
-
-    def start(self, env: dict[str, str]) -> None:
-        from rehab_msgs_py.supervisor import NodeSpec, Supervisor
-        self.bag_dir.parent.mkdir(parents=True, exist_ok=True)
-        if self.in_process:
-            return
-        self.supervisor = Supervisor(env, self.run_dir)
-        self.supervisor.start(NodeSpec(NODE_NAME, 'rehab_msgs_py.recorder_node',
-                                       [self.params_file],
-                                       {**self._recorder_parameters(), 'use_sim_time': 'false'}))
-
-    def check(self) -> None:
-        if self.supervisor is not None:
-            self.supervisor.check()
-
-    def stop(self) -> dict[str, int]:
-        if self.supervisor is None:
-            return {}
-        return self.supervisor.stop(timeout_s=15.0)
-
-    def add_to_summary(self, summary: dict) -> None:
-        try:
-            from rehab_msgs_py.bag import recording_report
-            summary['recording'] = recording_report(self.bag_dir)
-        except Exception as err:   # a broken bag must not hide the run's summary
-            summary['recording'] = {'error': f'{type(err).__name__}: {err}'}
-
-    def report(self) -> None:
-        state = 'bag' if (self.bag_dir / 'metadata.yaml').exists() else \
-            'bag (not closed; repair with scripts/repair_bag.py)'
-        print(f'bringup: {state}: {self.bag_dir}', flush=True)
 
 
 if __name__ == '__main__':

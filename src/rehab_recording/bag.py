@@ -43,20 +43,24 @@ from typing import Any
 import numpy as np
 import yaml
 
-from rehab_msgs_py import topics
-from rehab_msgs_py.graph_log import assemble_trajectory, forward_fill
-from rehab_msgs_py.summary import Trajectory, compute_summary
+from rehab_analysis.graph_log import assemble_trajectory, forward_fill
+from rehab_analysis.summary import Trajectory, compute_summary
+from rehab_msgs_py import contract as topics
+from rehab_recording.bag_format import (
+    CUSTOM_PARAMS,
+    CUSTOM_RECORDER,
+    CUSTOM_REPAIRED,
+    CUSTOM_RUN,
+    PLANT_TOPICS,
+    RUN_FILE,
+    expected_samples,
+    per_tick_topics,
+)
 
 __all__ = ['BagError', 'BagRun', 'read_bag', 'bag_metadata', 'trajectory_from_bag',
            'summary_from_bag', 'recording_report', 'scan_mcap', 'repair_bag',
            'RepairResult', 'storage_files']
 
-CUSTOM_RUN = 'rehab.run'
-CUSTOM_RECORDER = 'rehab.recorder'
-CUSTOM_PARAMS = 'rehab.params_yaml'
-CUSTOM_REPAIRED = 'rehab.repaired'
-RUN_FILE = 'rehab_run.json'
-PLANT_TOPICS = (topics.GROUND_TRUTH, topics.JOINT_STATES, topics.WRENCH, topics.CLOCK)
 DECODED = (topics.GROUND_TRUTH, topics.JOINT_STATES, topics.WRENCH, topics.REFERENCE,
            topics.COMMANDS, topics.CONTROLLER_STATUS, topics.RUN_INFO, topics.DIAGNOSTICS)
 
@@ -152,7 +156,7 @@ def read_bag(bag: Path | str) -> BagRun:
     custom = _custom(meta, bag)
     if custom['run'] is None:
         raise BagError(f'{bag}: no run settings (custom_data {CUSTOM_RUN} or {RUN_FILE}); '
-                       f'was it recorded by rehab_msgs_py.recorder_node?')
+                       f'was it recorded by rehab_recording.recorder_node?')
     run = BagRun(path=bag, metadata=meta, settings=custom['run'], recorder=custom['recorder'],
                  repaired=custom['repaired'], params_yaml=custom['params_yaml'],
                  topic_counts={}, topic_types={}, run_info=None)
@@ -192,9 +196,9 @@ def _decode_into(run: BagRun, topic: str, msg) -> None:
                                   np.asarray(p.velocities, dtype=float)))
     elif topic == topics.COMMANDS:
         stamp = None
-        if msg.layout.dim and msg.layout.dim[0].label.startswith(topics.STAMP_LABEL):
+        if msg.layout.dim:
             try:
-                stamp = int(msg.layout.dim[0].label[len(topics.STAMP_LABEL):])
+                stamp = topics.parse_stamp_label(msg.layout.dim[0].label)
             except ValueError:
                 stamp = None
         run.commands.append((stamp, np.asarray(msg.data, dtype=float)))
@@ -356,7 +360,6 @@ def summary_from_bag(run: BagRun, traj: Trajectory | None = None,
 
 # ---------------------------------------------------------------- recording
 def _per_tick_topics(settings: dict) -> list[str]:
-    from rehab_msgs_py.recorder_node import per_tick_topics
     return per_tick_topics(settings['mode'], settings['clock'])
 
 
@@ -369,8 +372,6 @@ def recording_report(bag: BagRun | Path | str) -> dict:
     recorder's queue overflow.  Identical whether computed by bringup right after the
     run or later by scripts/analyze.py, since both read only the bag.
     """
-    from rehab_msgs_py.recorder_node import expected_samples
-
     if isinstance(bag, BagRun):
         path, meta, settings = bag.path, bag.metadata, bag.settings
         counts, run_info, recorder = bag.topic_counts, bag.run_info, bag.recorder

@@ -371,12 +371,12 @@ def assumptions(cfg, config_file: Path | None = None) -> list[tuple[str, str, st
         ('Stability criterion of a run (the paper proves boundedness only)',
          f'every signal finite, max |q_i - q_di| < {cfg.run.stability_error_bound_rad:g} rad '
          f'for t >= settle_s, and no torque-limit hit after 1 s (a loop held only by the '
-         f'limit is unstable)', 'rehab_msgs_py/summary.py; config/rehab.yaml run'),
+         f'limit is unstable)', 'rehab_analysis/summary.py; config/rehab.yaml run'),
         ('"Small neighbourhood of zero" and the claim checks',
          f'{SMALL_ERROR_RAD:g} rad over the last 5 s; torque range over t >= 1 s; weight '
          f'boundedness as less than {100 * WEIGHT_GROWTH:.0f} % growth of max ||W_i|| from '
          f'one reference period to the last (the paper shows 40 s only)',
-         'rehab_msgs_py/report.py'),
+         'rehab_analysis/report.py'),
     ]
     if config_file is not None and config_file.exists():
         for text in _config_assumptions(config_file):
@@ -402,8 +402,8 @@ def _config_assumptions(path: Path) -> list[str]:
 
 def write_paper_report(out: Path, results: Mapping, cfg, args) -> Path:
     """Figures per scenario (three laws overlaid), numbers, claims and assumptions."""
-    from rehab_msgs_py.config import CONFIG_DIR
-    from rehab_msgs_py.figures import write_figures
+    from rehab_analysis.figures import write_figures
+    from rehab_config.schema import CONFIG_DIR
 
     out = Path(out)
     fig_dir = out / 'figures'

@@ -18,65 +18,25 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rehab_controller.controller import Controller, ControlResult
-from rehab_controller.laws import make_law
+from rehab_analysis.summary import Trajectory, compute_summary
+from rehab_config.schema import StackConfig
+from rehab_controller.controller import ControlResult, build_controller, control
 from rehab_controller.reference import Reference, ReferenceSample
 from rehab_controller.safety import SafetyMonitor
-from rehab_msgs_py.config import StackConfig
-from rehab_msgs_py.summary import Trajectory, compute_summary
+from rehab_msgs_py.contract import tick_time_s
 from rehab_observer.high_gain import HighGainObserver
 from rehab_plant.actuation import ActuationDelay
-from rehab_plant.plant import Measurement, SimulatedPlant
+from rehab_plant.plant import Measurement, SimulatedPlant, apply
 
-__all__ = ['tick_time_s', 'build_plant', 'build_observer', 'build_controller', 'build_safety',
-           'build_delay', 'observe', 'control', 'apply', 'ClosedLoop', 'record_tick']
-
-
-def tick_time_s(tick: int, dt_s: float) -> float:
-    """t_k; every component computes time from the tick index this one way."""
-    return tick * dt_s
-
-
-def build_plant(cfg: StackConfig) -> SimulatedPlant:
-    return SimulatedPlant(cfg.robot, cfg.plant, cfg.scenario, cfg.dt_s)
-
-
-def build_observer(cfg: StackConfig) -> HighGainObserver:
-    return HighGainObserver(cfg.observer, cfg.dt_s)
-
-
-def build_controller(cfg: StackConfig) -> Controller:
-    law = make_law(cfg.run.mode, cfg.gain_set, cfg.controller, cfg.robot, cfg.scenario)
-    return Controller(law, cfg.safety.torque_limit_nm)
-
-
-def build_delay(cfg: StackConfig) -> ActuationDelay:
-    return ActuationDelay(cfg.run.latency_ms * 1e-3, cfg.dt_s)
+__all__ = ['observe', 'control', 'apply', 'ClosedLoop', 'TickRecord', 'record_tick']
 
 
 def observe(observer: HighGainObserver | None, measurement: Measurement) -> np.ndarray:
-    """Velocity the controller uses: the estimate, or the sensor without observer."""
+    """Step 2 of a tick: the velocity (2,) [rad/s] the controller uses, estimated by
+    the observer or, without one, read from the velocity sensor."""
     if observer is None:
         return measurement.velocity_radps
     return observer.update(measurement.position_rad)
-
-
-def build_safety(cfg: StackConfig) -> SafetyMonitor:
-    return SafetyMonitor(cfg.safety)
-
-
-def control(controller: Controller, safety: SafetyMonitor, t_s: float, ref: ReferenceSample,
-            position_rad: np.ndarray, velocity_radps: np.ndarray, force_n: np.ndarray | None,
-            dt_s: float) -> ControlResult:
-    """Joint limits and e-stop first (zero torque, law frozen), then the law."""
-    stop = safety.check_state(position_rad, velocity_radps)
-    if stop is not None:
-        return ControlResult(np.zeros(2), False, None, stop)
-    return controller.step(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
-
-
-def apply(plant: SimulatedPlant, delay: ActuationDelay, torque_nm: np.ndarray) -> None:
-    plant.step(delay.segments(torque_nm))
 
 
 class TickRecord(NamedTuple):
@@ -112,14 +72,14 @@ class ClosedLoop:
 
     def __init__(self, cfg: StackConfig):
         self.cfg = cfg
-        self.plant = build_plant(cfg)
+        self.plant = SimulatedPlant.from_config(cfg)
         self.uses_observer = cfg.run.mode == 'output_feedback'
-        self.observer = build_observer(cfg) if self.uses_observer else None
+        self.observer = HighGainObserver.from_config(cfg) if self.uses_observer else None
         self.controller = build_controller(cfg)
-        self.safety = build_safety(cfg)
+        self.safety = SafetyMonitor(cfg.safety)
         self.uses_force = cfg.run.mode == 'model_based'
         self.reference = Reference(cfg.scenario)
-        self.delay = build_delay(cfg)
+        self.delay = ActuationDelay.from_config(cfg)
 
     def tick(self) -> TickRecord:
         cfg = self.cfg

@@ -14,7 +14,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rehab_msgs_py.summary import Trajectory  # noqa: E402
+from rehab_analysis.summary import Trajectory  # noqa: E402
 
 __all__ = ['FIGURES', 'write_figures']
 

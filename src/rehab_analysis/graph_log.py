@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rehab_msgs_py.summary import Trajectory
+from rehab_analysis.summary import Trajectory
 
 __all__ = ['load_node_log', 'forward_fill', 'assemble_trajectory',
            'trajectory_from_controller']

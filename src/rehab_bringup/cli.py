@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from rehab_msgs_py.config import (
+from rehab_config.schema import (
     DEFAULT_CONFIG_FILES,
     MODES,
     StackConfig,

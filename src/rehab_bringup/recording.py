@@ -1,0 +1,103 @@
+"""``bringup.py --record``: the recorder as one more supervised node, stopped last."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from rehab_bringup.nodes import module_of
+from rehab_bringup.supervisor import NodeSpec, Supervisor
+from rehab_recording.bag import recording_report
+from rehab_recording.bag_format import default_bag_dir
+
+__all__ = ['BringupRecording']
+
+NODE_NAME = 'recorder'
+
+
+class BringupRecording:
+    """What ``bringup.py --record`` adds: one more supervised process, stopped last.
+
+    The recorder runs under its own Supervisor, so bringup stops it only after the
+    plant and the others have exited (it must get /rehab/run_info).  With
+    ``--composed`` it joins the composed process as its last node instead (unless
+    ``--record-separate``): a subscriber in another process costs the publishers of
+    a one-process graph about 25 us of system time per message, which would more
+    than halve that graph's speed, while intra-process delivery costs a fraction of
+    it.  There its on_shutdown runs after the plant's, so it still gets
+    /rehab/run_info.
+    """
+
+    def __init__(self, bag_dir: Path, params_file: Path, run_dir: Path, clock: str,
+                 in_process: bool = False):
+        self.bag_dir = Path(bag_dir)
+        self.params_file = params_file
+        self.run_dir = run_dir
+        self.clock = clock
+        self.in_process = in_process
+        self.supervisor = None
+        if self.bag_dir.exists():
+            raise FileExistsError(f'{self.bag_dir} exists already; rosbag2 will not overwrite')
+
+    @staticmethod
+    def add_argument(parser) -> None:
+        parser.add_argument('--record', nargs='?', const='', default=None, type=str,
+                            metavar='DIR',
+                            help='record every topic into a rosbag2 (MCAP) bag in DIR '
+                                 '(default recordings/rosbag2_<date-time>)')
+        parser.add_argument('--record-separate', action='store_true',
+                            help='with --composed: record from a separate process instead '
+                                 'of inside the composed one (slower)')
+
+    @classmethod
+    def from_args(cls, args, params_file: Path, run_dir: Path) -> BringupRecording | None:
+        if args.record is None:
+            return None
+        bag = Path(args.record) if args.record else default_bag_dir()
+        in_process = bool(getattr(args, 'composed', False)) and not args.record_separate
+        return cls(bag, params_file, run_dir, args.clock, in_process)
+
+    def expect_in(self, specs) -> None:
+        """Make the plant (or the composed process) wait for the recorder; with
+        --composed the recorder joins the composed process unless --record-separate."""
+        for spec in specs:
+            if 'runtime.expect_ready' in spec.parameters:
+                names = [n for n in spec.parameters['runtime.expect_ready'].split(',') if n]
+                spec.parameters['runtime.expect_ready'] = ','.join([*names, NODE_NAME])
+            if self.in_process and 'runtime.modules' in spec.parameters:
+                spec.parameters['runtime.modules'] += ',' + module_of(NODE_NAME)
+                spec.parameters.update(self._recorder_parameters())
+                spec.parameters['runtime.drain_on_signal'] = 'false'
+                spec.parameters['runtime.take_in_executor'] = 'true'
+
+    def _recorder_parameters(self) -> dict[str, str]:
+        return {'runtime.clock': self.clock, 'runtime.log_dir': str(self.run_dir),
+                'runtime.bag_dir': str(self.bag_dir.resolve()),
+                'runtime.params_file': str(self.params_file)}
+
+    def start(self, env: dict[str, str]) -> None:
+        self.bag_dir.parent.mkdir(parents=True, exist_ok=True)
+        if self.in_process:
+            return
+        self.supervisor = Supervisor(env, self.run_dir)
+        self.supervisor.start(NodeSpec(NODE_NAME, module_of(NODE_NAME),
+                                       [self.params_file],
+                                       {**self._recorder_parameters(), 'use_sim_time': 'false'}))
+
+    def check(self) -> None:
+        if self.supervisor is not None:
+            self.supervisor.check()
+
+    def stop(self) -> dict[str, int]:
+        if self.supervisor is None:
+            return {}
+        return self.supervisor.stop(timeout_s=15.0)
+
+    def add_to_summary(self, summary: dict) -> None:
+        try:
+            summary['recording'] = recording_report(self.bag_dir)
+        except Exception as err:   # a broken bag must not hide the run's summary
+            summary['recording'] = {'error': f'{type(err).__name__}: {err}'}
+
+    def report(self) -> None:
+        state = 'bag' if (self.bag_dir / 'metadata.yaml').exists() else \
+            'bag (not closed; repair with scripts/repair_bag.py)'
+        print(f'bringup: {state}: {self.bag_dir}', flush=True)

@@ -1,0 +1,76 @@
+"""The ROS-free half of the topic contract: names, message types, time and labels.
+
+Bag analysis and offline tools read this without importing rclpy; the nodes get it
+through :mod:`rehab_msgs_py.topics`, which adds QoS and the message conversions.
+"""
+from __future__ import annotations
+
+__all__ = [
+    'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
+    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
+    'STATUS_FIELDS', 'STAMP_LABEL', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_from_ns',
+    'tick_time_s',
+]
+
+JOINT_NAMES = ('joint1', 'joint2')
+
+JOINT_STATES = '/joint_states'
+REFERENCE = '/reference'
+OBSERVER_STATES = '/observer/joint_states'
+COMMANDS = '/effort_controller/commands'
+WRENCH = '/interaction_wrench'
+GROUND_TRUTH = '/plant/ground_truth'
+CONTROLLER_STATUS = '/controller/status'
+CLOCK = '/clock'
+DIAGNOSTICS = '/diagnostics'
+READY = '/rehab/ready'
+ESTOP = '/rehab/estop'
+RUN_INFO = '/rehab/run_info'
+
+# ROS 2 type of every topic, as rosbag2 writes it into a bag.
+MESSAGE_TYPES = {
+    CLOCK: 'rosgraph_msgs/msg/Clock',
+    JOINT_STATES: 'sensor_msgs/msg/JointState',
+    GROUND_TRUTH: 'sensor_msgs/msg/JointState',
+    WRENCH: 'geometry_msgs/msg/WrenchStamped',
+    REFERENCE: 'trajectory_msgs/msg/JointTrajectory',
+    OBSERVER_STATES: 'sensor_msgs/msg/JointState',
+    COMMANDS: 'std_msgs/msg/Float64MultiArray',
+    CONTROLLER_STATUS: 'std_msgs/msg/Float64MultiArray',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    READY: 'std_msgs/msg/String',
+    ESTOP: 'std_msgs/msg/Bool',
+    RUN_INFO: 'std_msgs/msg/String',
+}
+
+# /controller/status data layout (also written into the message's layout labels).
+STATUS_FIELDS = ('t_s', 'z1_1', 'z1_2', 'z2_1', 'z2_2', 'weight_norm_1', 'weight_norm_2',
+                 'nn_torque_1', 'nn_torque_2', 'torque_raw_1', 'torque_raw_2', 'saturated',
+                 'faulted', 'velocity_used_1', 'velocity_used_2')
+
+# Float64MultiArray has no header: a command carries the stamp of the sample it
+# answers in layout.dim[0].label as 'stamp_ns=<int>'.
+STAMP_LABEL = 'stamp_ns='
+
+
+def parse_stamp_label(label: str) -> int | None:
+    """The sample stamp [ns] in a command's label; None if the label carries none.
+
+    Raises
+    ------
+    ValueError
+        If the label starts with ``stamp_ns=`` but what follows is not an integer.
+    """
+    if not label.startswith(STAMP_LABEL):
+        return None
+    return int(label[len(STAMP_LABEL):])
+
+
+def tick_from_ns(ns: int, origin_ns: int, dt_ns: int) -> int:
+    """Tick index of a stamp; stamps are t_k = origin + k dt (rounded to 1 ns)."""
+    return int(round((ns - origin_ns) / dt_ns))
+
+
+def tick_time_s(tick: int, dt_s: float) -> float:
+    """t_k [s]; every component computes time from the tick index this one way."""
+    return tick * dt_s

@@ -1,0 +1,65 @@
+"""What a rehab bag holds besides the messages, and what it should hold (no rclpy).
+
+Shared by the recorder node, which writes it, and the bag reader, which checks it.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from rehab_msgs_py import contract
+
+__all__ = ['RUN_FILE', 'PARAMS_FILE', 'CUSTOM_RUN', 'CUSTOM_RECORDER', 'CUSTOM_PARAMS',
+           'CUSTOM_REPAIRED', 'PLANT_TOPICS', 'PER_TICK_TOPICS', 'per_tick_topics',
+           'default_bag_dir', 'run_settings', 'expected_samples']
+
+RUN_FILE = 'rehab_run.json'          # side files in the bag directory
+PARAMS_FILE = 'params.yaml'
+CUSTOM_RUN = 'rehab.run'             # keys of metadata.yaml custom_data
+CUSTOM_RECORDER = 'rehab.recorder'
+CUSTOM_PARAMS = 'rehab.params_yaml'
+CUSTOM_REPAIRED = 'rehab.repaired'
+
+# Published by the plant once per tick ...
+PLANT_TOPICS = (contract.CLOCK, contract.JOINT_STATES, contract.GROUND_TRUTH, contract.WRENCH)
+# ... and all topics that carry one message per tick in a complete run.
+PER_TICK_TOPICS = (*PLANT_TOPICS, contract.REFERENCE, contract.OBSERVER_STATES,
+                   contract.COMMANDS, contract.CONTROLLER_STATUS)
+
+
+def per_tick_topics(mode: str, clock: str) -> list[str]:
+    """Topics that carry exactly one message per tick in a run of this mode and clock."""
+    out = []
+    for name in PER_TICK_TOPICS:
+        if name == contract.CLOCK and clock != 'sim':
+            continue
+        if name == contract.OBSERVER_STATES and mode != 'output_feedback':
+            continue
+        out.append(name)
+    return out
+
+
+def default_bag_dir(root: Path | str = 'recordings') -> Path:
+    """``recordings/rosbag2_<YYYY_MM_DD-HH_MM_SS>``, rosbag2's naming."""
+    return Path(root) / time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+
+
+def run_settings(cfg, clock: str) -> dict[str, Any]:
+    """What the bag analysis needs to compute the same summary as the live run."""
+    run = cfg.run
+    return {'mode': run.mode, 'scenario': run.scenario, 'gains': run.gains,
+            'duration_s': run.duration_s, 'settle_s': run.settle_s,
+            'latency_ms': run.latency_ms,
+            'stability_error_bound_rad': run.stability_error_bound_rad,
+            'clock': clock, 'rate_hz': cfg.rate_hz, 'dt_ns': int(round(cfg.dt_s * 1e9)),
+            'ticks': cfg.ticks, 'uses_observer': run.mode == 'output_feedback'}
+
+
+def expected_samples(run_info: dict) -> int:
+    """Samples the plant published: every tick in lockstep; in wall time the ticks it
+    had to skip (late wake-ups) are integrated but not published."""
+    ticks = int(run_info.get('ticks_completed', 0))
+    return int(run_info.get('samples_published', ticks))
+
+

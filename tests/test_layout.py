@@ -1,0 +1,124 @@
+"""The layout is the architecture: each package imports only packages above it.
+
+Tier 1, no ROS graph.  Order, top to bottom (README "Layout"):
+
+    rehab_msgs_py        the contract: topic names, QoS, codecs, validation, errors
+    rehab_config         the parameter schema and loader
+    rehab_analysis       summary, figures, reports, the paper's claims
+    rehab_node_base      what every node shares (rclpy)
+    rehab_plant, rehab_observer, rehab_controller   the components, each with its node
+    rehab_closed_loop, rehab_recording              the tick/offline engine; bags
+    rehab_bringup        node table, CLI, supervisor, composed mode
+
+The one allowed sideways import: the model-based law is given the plant model
+(``rehab_controller`` -> ``rehab_plant.dynamics``).
+"""
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / 'src'
+RANK = {
+    'rehab_msgs_py': 0, 'rehab_config': 1, 'rehab_analysis': 2, 'rehab_node_base': 3,
+    'rehab_plant': 4, 'rehab_observer': 4, 'rehab_controller': 4,
+    'rehab_closed_loop': 5, 'rehab_recording': 5, 'rehab_bringup': 6,
+}
+ALLOWED_SIDEWAYS = {('rehab_controller', 'rehab_plant.dynamics')}
+
+
+def imports_of(path: Path) -> set[str]:
+    """Every rehab_* module a file imports, at module level or inside functions."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+            found.update(f'{node.module}.{a.name}' for a in node.names)
+    return {m for m in found if m.split('.')[0] in RANK}
+
+
+def module_graph() -> dict[str, set[str]]:
+    graph = {}
+    for path in SRC.glob('rehab_*/*.py'):
+        name = '.'.join(path.relative_to(SRC).with_suffix('').parts)
+        graph[name.removesuffix('.__init__')] = imports_of(path)
+    # keep only edges to real modules (``from pkg.mod import name`` adds pkg.mod.name)
+    return {m: {d for d in deps if d in graph and d != m} for m, deps in graph.items()}
+
+
+def layering_violations(graph: dict[str, set[str]]) -> list[str]:
+    out = []
+    for module, deps in graph.items():
+        pkg = module.split('.')[0]
+        for dep in deps:
+            dep_pkg = dep.split('.')[0]
+            if dep_pkg == pkg or RANK[dep_pkg] < RANK[pkg] or (pkg, dep) in ALLOWED_SIDEWAYS:
+                continue
+            out.append(f'{module} imports {dep} ({dep_pkg} is not above {pkg})')
+    return sorted(out)
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    found, state = [], {}
+
+    def visit(node: str, path: list[str]) -> None:
+        state[node] = 'open'
+        for dep in sorted(graph[node]):
+            if state.get(dep) == 'open':
+                found.append(path[path.index(dep):] + [dep] if dep in path else [node, dep])
+            elif dep not in state:
+                visit(dep, [*path, dep])
+        state[node] = 'done'
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [node])
+    return found
+
+
+def test_every_package_is_ranked():
+    packages = {p.name for p in SRC.iterdir() if (p / '__init__.py').exists()}
+    assert packages == set(RANK), packages ^ set(RANK)
+
+
+def test_no_package_imports_one_below_it():
+    assert layering_violations(module_graph()) == []
+
+
+def test_no_import_cycle():
+    assert cycles(module_graph()) == []
+
+
+def test_the_checks_catch_a_backwards_import_and_a_cycle():
+    bad = {'rehab_plant.node': {'rehab_closed_loop.loop'}, 'rehab_closed_loop.loop': set(),
+           'rehab_recording.bag': {'rehab_recording.recorder_node'},
+           'rehab_recording.recorder_node': {'rehab_recording.bag'}}
+    assert layering_violations(bad) == [
+        'rehab_plant.node imports rehab_closed_loop.loop '
+        '(rehab_closed_loop is not above rehab_plant)']
+    assert cycles(bad) == [['rehab_recording.bag', 'rehab_recording.recorder_node',
+                            'rehab_recording.bag']]
+
+
+# Offline analysis and the numerical cores must run without ROS.
+ROS_FREE = ['rehab_msgs_py.contract', 'rehab_msgs_py.validation', 'rehab_config.schema',
+            'rehab_analysis.summary', 'rehab_analysis.graph_log', 'rehab_analysis.report',
+            'rehab_plant.plant', 'rehab_observer.high_gain', 'rehab_controller.controller',
+            'rehab_closed_loop.loop', 'rehab_recording.bag', 'rehab_recording.bag_format']
+
+
+@pytest.mark.parametrize('module', ROS_FREE)
+def test_module_does_not_import_rclpy(module):
+    code = (f'import sys, {module}\n'
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('rclpy', 'sensor_msgs', 'std_msgs', 'rosidl_runtime_py'))\n"
+            'print(bad); sys.exit(1 if bad else 0)')
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
