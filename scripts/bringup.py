@@ -25,7 +25,7 @@ import numpy as np
 from rehab_analysis.graph_log import assemble_trajectory, load_node_log, trajectory_from_controller
 from rehab_analysis.summary import compute_summary, format_summary_table
 from rehab_bringup.cli import add_run_arguments, fail, run_overrides, write_summary_json
-from rehab_bringup.nodes import COMPOSED_MODULE, module_of
+from rehab_bringup.nodes import COMPOSED_MODULE, module_of, plant_start_parameters
 from rehab_bringup.recording import BringupRecording  # --record
 from rehab_bringup.supervisor import NodeDied, NodeSpec, Supervisor, graph_environment
 from rehab_config.schema import (
@@ -129,7 +129,7 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     common = {'runtime.clock': args.clock, 'runtime.log_dir': str(run_dir),
               'use_sim_time': 'true' if args.clock == 'sim'
               else 'false'}
-    plant = {**common, 'runtime.expect_ready': ','.join(names)}
+    plant = {**common, **plant_start_parameters(cfg.run.mode, names)}
     ours = ['plant', *names] if args.plant == 'sim' else names
     if args.composed:
         modules = ','.join(module_of(n) for n in ours)
@@ -251,7 +251,7 @@ def main(argv=None) -> int:
     except FileExistsError as err:
         fail(str(err))
     if recording is not None:
-        recording.expect_in(specs)
+        recording.expect_in(specs, cfg.run.mode)
     # --- end --record
 
     def on_signal(signum, _frame):

@@ -6,9 +6,13 @@ soak and the tests all read it.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Iterable
 from typing import NamedTuple
 
-__all__ = ['NodeEntry', 'NODES', 'module_of', 'name_of_module', 'node_class']
+from rehab_msgs_py import contract
+
+__all__ = ['NodeEntry', 'NODES', 'module_of', 'name_of_module', 'node_class',
+           'plant_readers', 'plant_start_parameters']
 
 
 class NodeEntry(NamedTuple):
@@ -40,3 +44,30 @@ def name_of_module(module: str) -> str | None:
 def node_class(name: str) -> type:
     entry = NODES[name]
     return getattr(importlib.import_module(entry.module), entry.cls)
+
+
+def plant_readers(mode: str, names: Iterable[str]) -> dict[str, int]:
+    """Readers of the plant's topics among ``names`` whose first sample must not be lost
+    (a lost sample stalls the lockstep), per topic: what the plant waits for."""
+    model_based = mode == 'model_based'
+    wrench = {contract.WRENCH} if model_based else set()
+    reads = {
+        'reference': {contract.JOINT_STATES},
+        'observer': {contract.JOINT_STATES},
+        'controller': ({contract.JOINT_STATES} if mode != 'output_feedback' else set()) | wrench,
+        'recorder': {contract.JOINT_STATES} | wrench,
+    }
+    counts: dict[str, int] = {}
+    for name in names:
+        for topic in sorted(reads.get(name, ())):
+            counts[topic] = counts.get(topic, 0) + 1
+    return counts
+
+
+def plant_start_parameters(mode: str, names: Iterable[str]) -> dict[str, str]:
+    """The plant's ``runtime.expect_ready`` and ``runtime.expect_readers`` for a graph
+    of these other nodes."""
+    names = list(names)
+    readers = plant_readers(mode, names)
+    return {'runtime.expect_ready': ','.join(names),
+            'runtime.expect_readers': ','.join(f'{t}={n}' for t, n in readers.items())}

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rehab_bringup.nodes import module_of
+from rehab_bringup.nodes import module_of, plant_start_parameters
 from rehab_bringup.supervisor import NodeSpec, Supervisor
 from rehab_recording.bag import recording_report
 from rehab_recording.bag_format import default_bag_dir
@@ -55,13 +55,13 @@ class BringupRecording:
         in_process = bool(getattr(args, 'composed', False)) and not args.record_separate
         return cls(bag, params_file, run_dir, args.clock, in_process)
 
-    def expect_in(self, specs) -> None:
+    def expect_in(self, specs, mode: str) -> None:
         """Make the plant (or the composed process) wait for the recorder; with
         --composed the recorder joins the composed process unless --record-separate."""
         for spec in specs:
             if 'runtime.expect_ready' in spec.parameters:
                 names = [n for n in spec.parameters['runtime.expect_ready'].split(',') if n]
-                spec.parameters['runtime.expect_ready'] = ','.join([*names, NODE_NAME])
+                spec.parameters.update(plant_start_parameters(mode, [*names, NODE_NAME]))
             if self.in_process and 'runtime.modules' in spec.parameters:
                 spec.parameters['runtime.modules'] += ',' + module_of(NODE_NAME)
                 spec.parameters.update(self._recorder_parameters())

@@ -18,8 +18,10 @@ class SafetyMonitor:
 
     * A joint beyond its position or velocity limit latches a **safe stop**.
     * An **emergency stop** latches until :meth:`reset_estop` is called.
-    * :meth:`measurement_stale` tells the node's watchdog timer whether the last
-      fresh measurement is older than ``measurement_timeout_ticks``.
+    * The **measurement watchdog**: :meth:`measurement_received` arms it with the
+      time of each fresh measurement; :meth:`check_measurement` (the node's timer)
+      says when the newest is older than ``measurement_timeout_ticks``, and counts
+      the trips and the zero commands.
     """
 
     def __init__(self, params: SafetyParams):
@@ -31,6 +33,10 @@ class SafetyMonitor:
         self.stopped_ticks = 0
         self.estop_count = 0
         self.limit_trips = 0
+        self.last_measurement_ns: int | None = None   # monotonic [ns]; None: not armed
+        self.watchdog_tripped = False
+        self.watchdog_trips = 0
+        self.watchdog_commands = 0
 
     @property
     def active_stop(self) -> str | None:
@@ -73,3 +79,25 @@ class SafetyMonitor:
 
     def measurement_stale(self, ticks_since_measurement: int) -> bool:
         return ticks_since_measurement > self.params.measurement_timeout_ticks
+
+    def measurement_received(self, now_ns: int) -> bool:
+        """Arm/feed the watchdog; True if it was tripped (control resumes now)."""
+        self.last_measurement_ns = now_ns
+        was = self.watchdog_tripped
+        self.watchdog_tripped = False
+        return was
+
+    def check_measurement(self, now_ns: int, dt_ns: int) -> tuple[int, bool] | None:
+        """None while fresh (or before the first measurement); otherwise the age in
+        ticks and whether this check tripped the watchdog.  A stale result means
+        "command 0 N m" and is counted in ``watchdog_commands``."""
+        if self.last_measurement_ns is None:
+            return None
+        age_ticks = (now_ns - self.last_measurement_ns) // dt_ns
+        if not self.measurement_stale(age_ticks):
+            return None
+        newly = not self.watchdog_tripped
+        self.watchdog_tripped = True
+        self.watchdog_trips += newly
+        self.watchdog_commands += 1
+        return int(age_ticks), newly

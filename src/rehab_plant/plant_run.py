@@ -1,0 +1,140 @@
+"""One run of the simulated plant as a driver sees it (no rclpy).
+
+Holds the robot, its command guard and actuation delay, the per-tick log and the
+counters; the plant node only moves messages in and out.
+
+* **Lockstep**: only the command answering the sample we wait for moves time on
+  (:meth:`take_lockstep_command`).
+* **Wall clock**: the newest command is held (:meth:`hold_command`) and applied,
+  zero-order hold, at every tick (:meth:`apply_held`); the guard zeroes it when
+  it is older than ``command_timeout_ticks`` or the e-stop is latched.
+"""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from rehab_analysis.running_stats import RunningStats
+from rehab_plant.actuation import ActuationDelay
+from rehab_plant.command_guard import CommandGuard
+from rehab_plant.plant import Measurement, SimulatedPlant, apply
+from rehab_plant.wall_schedule import WallSchedule
+
+__all__ = ['PlantRun']
+
+
+class PlantRun:
+    def __init__(self, cfg):
+        self.plant = SimulatedPlant.from_config(cfg)
+        self.guard = CommandGuard(cfg.safety)
+        self.delay = ActuationDelay.from_config(cfg)
+        self.ticks = cfg.ticks
+        self.schedule = WallSchedule(int(round(cfg.dt_s * 1e9)), cfg.ticks - 1)
+        n = self.ticks
+        self.log = {
+            't_s': np.full(n, np.nan), 'position_rad': np.full((n, 2), np.nan),
+            'velocity_radps': np.full((n, 2), np.nan), 'force_n': np.full((n, 2), np.nan),
+            'applied_torque_nm': np.full((n, 2), np.nan),
+            'command_latency_ms': np.full(n, np.nan), 'period_ms': np.full(n, np.nan),
+        }
+        self.latency = RunningStats()          # sample stamp -> command arrival [ms]
+        self.commands_received = 0
+        self.stale_commands = 0
+        self.samples_published = 0
+        self.samples_skipped = 0
+        self.awaiting_stamp: int | None = None     # lockstep: the sample we wait for
+        self._lock = threading.Lock()              # wall: the loop thread vs the executor
+        self._held = np.zeros(2)
+        self._held_tick = -1                       # tick at which the newest command came
+
+    @property
+    def tick(self) -> int:
+        return self.plant.tick
+
+    @property
+    def done(self) -> bool:
+        return self.plant.tick >= self.ticks
+
+    def sample(self) -> tuple[Measurement, np.ndarray, np.ndarray]:
+        """Sample tick k and log the true state; (measurement, true q, true dq)."""
+        k = self.plant.tick
+        true_q, true_dq = self.plant.position_rad, self.plant.velocity_radps
+        m = self.plant.sample()
+        self.log['t_s'][k] = m.t_s
+        self.log['position_rad'][k] = true_q
+        self.log['velocity_radps'][k] = true_dq
+        self.log['force_n'][k] = m.force_n
+        return m, true_q, true_dq
+
+    # ---------------------------------------------------------------- lockstep
+    def take_lockstep_command(self, torque_nm: np.ndarray, stamp_ns: int | None) -> bool:
+        """Apply the answer to the awaited sample; False (counted) for any other."""
+        self.commands_received += 1
+        torque = self.guard.clamp(torque_nm)
+        if self.awaiting_stamp is None or (stamp_ns is not None
+                                           and stamp_ns != self.awaiting_stamp):
+            self.stale_commands += 1
+            return False
+        self.awaiting_stamp = None
+        torque = self.guard.torque_to_apply(torque, 0)     # e-stop still wins
+        self.log['applied_torque_nm'][self.plant.tick] = torque
+        apply(self.plant, self.delay, torque)
+        return True
+
+    # -------------------------------------------------------------- wall clock
+    def hold_command(self, torque_nm: np.ndarray, latency_ms: float | None,
+                     stamp_tick: int | None) -> None:
+        self.commands_received += 1
+        torque = self.guard.clamp(torque_nm)
+        with self._lock:
+            self._held, self._held_tick = torque, self.plant.tick
+        if latency_ms is not None:
+            self.latency.add(latency_ms)
+            if stamp_tick is not None and 0 <= stamp_tick < self.ticks:
+                self.log['command_latency_ms'][stamp_tick] = latency_ms
+
+    def apply_held(self) -> int:
+        """Zero-order hold of the newest command over tick k; return its age [ticks]."""
+        with self._lock:
+            held, held_tick = self._held, self._held_tick
+        age = self.plant.tick - held_tick if held_tick >= 0 else 0
+        torque = self.guard.torque_to_apply(held, age)
+        self.log['applied_torque_nm'][self.plant.tick] = torque
+        apply(self.plant, self.delay, torque)
+        return age
+
+    def catch_up(self, slot: int) -> None:
+        """Wall clock: integrate up to tick ``slot`` with the held command; samples of
+        the ticks passed over are logged, not published (a frame lost on a bus)."""
+        while self.plant.tick < slot:
+            self.apply_held()
+            if self.plant.tick < slot:
+                self.samples_skipped += 1
+                self.sample()
+
+    def stats(self) -> dict:
+        g, s = self.guard, self.schedule
+        return {
+            'ticks_completed': int(self.plant.tick), 'ticks_planned': int(self.ticks),
+            'commands_received': self.commands_received, 'stale_commands': self.stale_commands,
+            'samples_published': self.samples_published, 'samples_skipped': self.samples_skipped,
+            'command_watchdog_ticks': g.watchdog_ticks, 'command_watchdog_trips': g.watchdog_trips,
+            'estop_ticks': g.estop_ticks, 'clamped_commands': g.clamped_commands,
+            'latency_ms': self.latency.summary(), 'completed': bool(self.done),
+            'deadline_misses': s.deadline_misses, 'period_ms': s.period.summary(),
+            'period_within_1_5ms': s.period.fraction_within(0.5, 1.5),
+        }
+
+    def diagnostics(self) -> dict:
+        """The 1 Hz /diagnostics key/values."""
+        stats = self.stats()
+        values = {k: stats[k] for k in ('commands_received', 'samples_skipped',
+                                        'command_watchdog_ticks', 'clamped_commands',
+                                        'stale_commands', 'deadline_misses')}
+        values.update(tick=self.plant.tick, estop=self.guard.estop)
+        for name in ('period_ms', 'latency_ms'):
+            if stats[name]['count']:
+                values.update({f'{name}.{q}': f'{stats[name][q]:.3f}'
+                               for q in ('p50', 'p99', 'max')})
+        return values
