@@ -6,6 +6,10 @@ is the reference the lockstep graph must reproduce.  Example:
 
     .venv/bin/python scripts/simulate.py --mode output_feedback --scenario circle \
         --summary-json results/of.json --out results/of
+
+With ``--seeds N`` the seeds --seed .. --seed+N-1 run as one batch
+(rehab_closed_loop.batch; run b equals the single run of its seed bit for bit), and
+--summary-json holds {"runs": [one summary per seed], "mean": {...}, "ci95": {...}}.
 """
 from __future__ import annotations
 
@@ -13,29 +17,33 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from rehab_analysis.summary import format_summary_table
 from rehab_bringup.cli import add_run_arguments, load_config_or_exit, write_summary_json
-from rehab_bringup.progress import Progress
-from rehab_closed_loop.loop import ClosedLoop
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     add_run_arguments(parser)
+    parser.add_argument('--seeds', type=int, metavar='N',
+                        help='run the seeds --seed .. --seed+N-1 as one batch')
     parser.add_argument('--out', type=Path, metavar='DIR',
-                        help='write trajectory.npz, summary.json and the figures here')
+                        help='write trajectory.npz, summary.json and the figures here '
+                             '(with --seeds: one seed_<n>/ directory per seed, no figures)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.seeds is not None and args.seeds < 1:
+        parser.error('--seeds: expected at least 1')
+    return args
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    cfg = load_config_or_exit(args)
+def run_single(args, cfg) -> int:
+    import numpy as np
+
+    from rehab_analysis.summary import format_summary_table
+    from rehab_closed_loop.loop import ClosedLoop
     loop = ClosedLoop(cfg)
     progress = None
     if not args.quiet:
+        from rehab_bringup.progress import Progress
         bar = Progress(cfg.run.duration_s, label=f'[{cfg.run.mode}/{cfg.run.scenario}] ')
 
         def progress(k, total, rec):
@@ -57,6 +65,59 @@ def main(argv=None) -> int:
                               f'{cfg.run.mode}, {cfg.run.scenario}, {cfg.run.gains} gains')
         print(f'wrote {args.out / "trajectory.npz"} and {len(paths)} figures in {args.out}')
     return 0
+
+
+def run_seeds(args, cfg) -> int:
+    import numpy as np
+
+    from rehab_analysis.stats import seed_statistics
+    from rehab_closed_loop.batch import BatchLoop, seed_configs
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    batch = BatchLoop(seed_configs(cfg, seeds))
+    progress = None
+    if not args.quiet:
+        from rehab_bringup.progress import Progress
+        bar = Progress(cfg.run.duration_s,
+                       label=f'[{cfg.run.mode}/{cfg.run.scenario} x{len(seeds)} seeds] ')
+
+        def progress(k, total, log, row):
+            error = log['position_rad'][row] - batch.reference[0][row]
+            bar.update(k * cfg.dt_s, float(np.max(np.linalg.norm(error, axis=1))))
+    trajs, summaries = batch.run(progress=progress)
+    if not args.quiet:
+        bar.done()
+    stats = seed_statistics(summaries)
+    print(f'offline batch: {cfg.run.mode} / {cfg.run.scenario} / gains {cfg.run.gains}, '
+          f'latency {cfg.run.latency_ms} ms, seeds {seeds[0]}..{seeds[-1]}, '
+          f'{batch.wall_time_s:.2f} s wall for the batch')
+    stable = sum(bool(s['stable']) for s in summaries)
+    print(f'  stable: {stable} of {len(summaries)}')
+    for key in ('rms_error_rad', 'max_abs_error_rad', 'torque_min_nm', 'torque_max_nm',
+                'weight_norm_final'):
+        mean, half = stats['mean'].get(key), stats['ci95'].get(key)
+        if mean is None:
+            continue
+        cells = ', '.join('n/a' if m is None else f'{m:.4g}' if h is None
+                          else f'{m:.4g} +- {h:.2g}' for m, h in zip(mean, half, strict=True))
+        print(f'  {key:<20} [{cells}]  (mean +- 95 % interval)')
+    write_summary_json(stats, args.summary_json)
+    if args.out is not None:
+        for seed, traj, summary in zip(seeds, trajs, summaries, strict=True):
+            d = args.out / f'seed_{seed}'
+            d.mkdir(parents=True, exist_ok=True)
+            traj.save(d / 'trajectory.npz')
+            write_summary_json(summary, d / 'summary.json')
+        write_summary_json(stats, args.out / 'summary.json')
+        print(f'wrote {len(seeds)} seed directories and summary.json in {args.out}')
+    return 0
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    cfg = load_config_or_exit(args)
+    if args.seeds is None:
+        return run_single(args, cfg)
+    return run_seeds(args, cfg)
 
 
 if __name__ == '__main__':

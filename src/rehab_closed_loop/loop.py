@@ -28,7 +28,8 @@ from rehab_observer.high_gain import HighGainObserver
 from rehab_plant.actuation import ActuationDelay
 from rehab_plant.plant import Measurement, SimulatedPlant, apply
 
-__all__ = ['observe', 'control', 'apply', 'ClosedLoop', 'TickRecord', 'record_tick']
+__all__ = ['observe', 'control', 'apply', 'ClosedLoop', 'TickRecord', 'record_tick',
+           'trajectory_from_records']
 
 
 def observe(observer: HighGainObserver | None, measurement: Measurement) -> np.ndarray:
@@ -67,6 +68,35 @@ def record_tick(traj: Trajectory, k: int, rec: TickRecord) -> None:
         traj.z2_radps[k] = law.errors.z2
 
 
+def trajectory_from_records(records: list[TickRecord]) -> Trajectory:
+    """The trajectory of a run's TickRecords, filled column by column at the end of the run:
+    the same values record_tick() writes row by row, at a fraction of its per-tick cost
+    (one numpy row assignment per field and tick was 11-15 us of the 60 us tick)."""
+    traj = Trajectory.empty(len(records))
+    if not records:
+        return traj
+    m = [r.measurement for r in records]
+    traj.t_s[:] = [x.t_s for x in m]
+    traj.force_n[:] = [x.force_n for x in m]
+    traj.position_rad[:] = [r.true_position_rad for r in records]
+    traj.velocity_radps[:] = [r.true_velocity_radps for r in records]
+    traj.reference_rad[:] = [r.reference.position_rad for r in records]
+    traj.reference_velocity_radps[:] = [r.reference.velocity_radps for r in records]
+    results = [r.result for r in records]
+    traj.torque_nm[:] = [x.torque_nm for x in results]
+    traj.saturated[:] = [x.saturated for x in results]
+    rows = [k for k, r in enumerate(records) if r.velocity_estimate_radps is not None]
+    if rows:
+        traj.velocity_estimate_radps[rows] = [records[k].velocity_estimate_radps for k in rows]
+    rows = [k for k, x in enumerate(results) if x.law is not None]
+    if rows:
+        laws = [results[k].law for k in rows]
+        traj.weight_norm[rows] = [x.weight_norm for x in laws]
+        traj.nn_torque_nm[rows] = [x.nn_torque_nm for x in laws]
+        traj.z2_radps[rows] = [x.errors.z2 for x in laws]
+    return traj
+
+
 class ClosedLoop:
     """The offline loop: plant, observer, controller and reference in one process."""
 
@@ -99,13 +129,15 @@ class ClosedLoop:
             progress_every: int = 1000) -> tuple[Trajectory, dict]:
         """Run cfg.ticks ticks; return the trajectory and the summary dict."""
         ticks = self.cfg.ticks
-        traj = Trajectory.empty(ticks)
+        records = []
+        keep = records.append
         start = time.perf_counter()
         for k in range(ticks):
             rec = self.tick()
-            record_tick(traj, k, rec)
+            keep(rec)
             if progress is not None and (k + 1) % progress_every == 0:
                 progress(k + 1, ticks, rec)
+        traj = trajectory_from_records(records)
         wall = time.perf_counter() - start
         return traj, self.summary(traj, wall, clock='offline')
 

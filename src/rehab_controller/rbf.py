@@ -46,3 +46,11 @@ class RBFNetwork:
         exponent -= self._center_sq + float(z @ z)
         exponent /= self.eta_squared
         return np.exp(exponent, out=exponent)
+
+    def basis_batch(self, z: np.ndarray) -> np.ndarray:
+        """S(Z) of B inputs at once, (B, l) from (B, d); row b equals basis(z[b]) bit for
+        bit (stacked matmul calls the same BLAS kernels per row as basis())."""
+        exponent = np.matmul(self._twice_centers, z[:, :, None])[:, :, 0]
+        exponent -= self._center_sq + np.matmul(z[:, None, :], z[:, :, None])[:, 0]
+        exponent /= self.eta_squared
+        return np.exp(exponent, out=exponent)

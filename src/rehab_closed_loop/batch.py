@@ -1,0 +1,516 @@
+"""The offline closed loop for B independent runs at once, numpy over a leading batch axis.
+
+Run b of a batch is exactly the run ``ClosedLoop(cfgs[b])`` would make, to the last bit:
+every step below performs, per run, the same IEEE operations in the same order as
+the scalar tick in :mod:`rehab_closed_loop.loop` (which the graph nodes run).  Where
+the scalar code calls BLAS (the RBF basis, W^T S, the norms, the 2x2 products of the
+model-based law) the batch uses stacked ``np.matmul``, which calls the same BLAS
+kernel once per run; a single ``(B, 8) @ (8, 256)`` GEMM would sum in another order
+and differ in the last bit.  ``tests/test_batch.py`` checks the equality.
+
+What may differ between the runs of one batch: the noise seeds and noise levels, the
+gain set, the latency, the scenario (reference and mass change), the NN's Gamma and
+sigma, and the joint limits.  What must be the same (BatchConfigError otherwise): the law
+(mode), the network's centres and scaling, the observer, the robot, the torque limit,
+the rate, the duration and the integrator.
+
+The state-independent inputs (user force, position noise, reference) are computed for
+all ticks before the loop: the noise generators are drawn in one call per run, which
+gives the same numbers as the scalar code's one draw per tick.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from rehab_analysis.summary import Trajectory, compute_summary
+from rehab_config.schema import StackConfig
+from rehab_controller.laws import make_law
+from rehab_plant.dynamics import TwoLinkArm
+
+__all__ = ['BatchLoop', 'run_batch', 'BatchConfigError', 'seed_configs']
+
+
+class BatchConfigError(ValueError):
+    """The configs of one batch differ in something the batch cannot vary per run."""
+
+
+def _same(cfgs: Sequence[StackConfig], what: str, get) -> None:
+    first = get(cfgs[0])
+    for i, cfg in enumerate(cfgs[1:], 1):
+        other = get(cfg)
+        equal = (np.array_equal(first, other) if isinstance(first, np.ndarray)
+                 else first == other)
+        if not equal:
+            raise BatchConfigError(f'batch: {what} must be the same for every run; run 0 has '
+                                   f'{first!r}, run {i} has {other!r}')
+
+
+def _arm_arrays(arms: Sequence[TwoLinkArm]) -> dict[str, np.ndarray]:
+    """The dynamics constants of one TwoLinkArm per run, as (B,) arrays."""
+    return {name: np.array([getattr(a, name) for a in arms])
+            for name in ('_a1', '_a2', '_a3', '_g1', '_g2', 'l1', 'l2')}
+
+
+def _acceleration(p: dict, q1, q2, dq1, dq2, tau1, tau2, f1, f2):
+    """TwoLinkArm.acceleration on (B,) arrays, the same expression trees."""
+    a1, a2, a3, g1c, g2c, l1, l2 = (p['_a1'], p['_a2'], p['_a3'], p['_g1'], p['_g2'],
+                                    p['l1'], p['l2'])
+    s1, c1 = np.sin(q1), np.cos(q1)
+    s2, c2 = np.sin(q2), np.cos(q2)
+    q12 = q1 + q2
+    s12, c12 = np.sin(q12), np.cos(q12)
+    m11 = a1 + 2.0 * a2 * c2
+    m12 = a3 + a2 * c2
+    m22 = a3
+    h = a2 * s2
+    cq1 = -h * dq2 * dq1 - h * (dq1 + dq2) * dq2
+    cq2 = h * dq1 * dq1
+    g1 = g1c * c1 + g2c * c12
+    g2 = g2c * c12
+    j11 = -(l1 * s1 + l2 * s12)
+    j12 = -l2 * s12
+    j21 = l1 * c1 + l2 * c12
+    j22 = l2 * c12
+    jtf1 = j11 * f1 + j21 * f2
+    jtf2 = j12 * f1 + j22 * f2
+    r1 = tau1 - jtf1 - cq1 - g1
+    r2 = tau2 - jtf2 - cq2 - g2
+    det = m11 * m22 - m12 * m12
+    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+
+def _rk4(p: dict, state, dt_s, tau1, tau2, f1, f2):
+    """TwoLinkArm.rk4_step on (B,) arrays (dt_s may be a (B,) array)."""
+    q1, q2, v1, v2 = state
+    a1, a2 = _acceleration(p, q1, q2, v1, v2, tau1, tau2, f1, f2)
+    h2 = 0.5 * dt_s
+    k2q1, k2q2 = v1 + h2 * a1, v2 + h2 * a2
+    b1, b2 = _acceleration(p, q1 + h2 * v1, q2 + h2 * v2, k2q1, k2q2, tau1, tau2, f1, f2)
+    k3q1, k3q2 = v1 + h2 * b1, v2 + h2 * b2
+    c1, c2 = _acceleration(p, q1 + h2 * k2q1, q2 + h2 * k2q2, k3q1, k3q2, tau1, tau2, f1, f2)
+    k4q1, k4q2 = v1 + dt_s * c1, v2 + dt_s * c2
+    d1, d2 = _acceleration(p, q1 + dt_s * k3q1, q2 + dt_s * k3q2, k4q1, k4q2, tau1, tau2,
+                           f1, f2)
+    s = dt_s / 6.0
+    return (q1 + s * (v1 + 2.0 * k2q1 + 2.0 * k3q1 + k4q1),
+            q2 + s * (v2 + 2.0 * k2q2 + 2.0 * k3q2 + k4q2),
+            v1 + s * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
+            v2 + s * (a2 + 2.0 * b2 + 2.0 * c2 + d2))
+
+
+def _select(mask, a, b):
+    return tuple(np.where(mask, x, y) for x, y in zip(a, b, strict=True))
+
+
+class BatchLoop:
+    """B closed loops advanced together; ``run()`` gives one (Trajectory, summary) each."""
+
+    def __init__(self, cfgs: Sequence[StackConfig]):
+        cfgs = list(cfgs)
+        if not cfgs:
+            raise BatchConfigError('batch: expected at least one config')
+        for what, get in (('run.mode', lambda c: c.run.mode),
+                          ('loop.rate_hz', lambda c: c.rate_hz),
+                          ('the number of ticks', lambda c: c.ticks),
+                          ('the network', lambda c: (c.controller.nn.center_magnitude,
+                                                     c.controller.nn.eta_squared)),
+                          ('observer', lambda c: repr(c.observer)),
+                          ('robot', lambda c: repr(c.robot)),
+                          ('safety.torque_limit_nm', lambda c: repr(c.safety.torque_limit_nm)),
+                          ('controller.robust', lambda c: repr(c.controller.robust)),
+                          ('plant initial state / substeps',
+                           lambda c: (repr(c.plant.initial_position_rad),
+                                      repr(c.plant.initial_velocity_radps),
+                                      c.plant.integrator_substeps)),
+                          ('model_based_knows_mass_change',
+                           lambda c: c.controller.model_based_knows_mass_change)):
+            _same(cfgs, what, get)
+        self.cfgs = cfgs
+        cfg = cfgs[0]
+        self.size = len(cfgs)
+        self.mode = cfg.run.mode
+        self.dt_s = cfg.dt_s
+        self.ticks = cfg.ticks
+        self.uses_observer = self.mode == 'output_feedback'
+        self.uses_force = self.mode == 'model_based'
+        self.substeps = cfg.plant.integrator_substeps
+        self._prepare_inputs()
+        self._prepare_plant()
+        self._prepare_observer()
+        self._prepare_law()
+
+    # ------------------------------------------------------------------ set-up
+    def _prepare_inputs(self) -> None:
+        """Force, position noise and reference of every tick, (N, B) per component."""
+        n, dt = self.ticks, self.dt_s
+        t = np.arange(n) * dt                                # t_k = k dt (tick_time_s)
+        force = np.empty((n, self.size, 2))
+        noise = np.zeros((n, self.size, 2))
+        self.has_position_noise = np.zeros(self.size, dtype=bool)
+        ref_q = np.empty((n, self.size, 2))
+        ref_v = np.empty((n, self.size, 2))
+        ref_a = np.empty((n, self.size, 2))
+        for b, cfg in enumerate(self.cfgs):
+            p = cfg.plant
+            force_rng, position_rng = (np.random.default_rng(s)
+                                       for s in np.random.SeedSequence(p.seed).spawn(2))
+            uf = p.user_force
+            d = (force_rng.normal(0.0, uf.noise_std_n, size=n) if uf.noise_std_n > 0.0
+                 else np.zeros(n))
+            wt = uf.frequency_radps * t
+            s, c = np.sin(wt), np.cos(wt)
+            for j in range(2):
+                force[:, b, j] = (float(uf.bias_n[j]) + float(uf.sin_amplitude_n[j]) * s
+                                  + float(uf.cos_amplitude_n[j]) * c + d)
+            if p.position_noise_std_rad > 0.0:
+                self.has_position_noise[b] = True
+                noise[:, b, :] = position_rng.normal(0.0, p.position_noise_std_rad,
+                                                     size=(n, 2))
+            sc = cfg.scenario
+            if sc.reference == 'step':
+                ref_q[:, b, :] = np.asarray(sc.offset_rad, dtype=float)
+                ref_v[:, b, :] = 0.0
+                ref_a[:, b, :] = 0.0
+            else:
+                w = sc.frequency_radps
+                for j in range(2):
+                    a, ph, o = float(sc.amplitude_rad[j]), float(sc.phase_rad[j]), \
+                        float(sc.offset_rad[j])
+                    arg = w * t + ph
+                    sj, cj = np.sin(arg), np.cos(arg)
+                    ref_q[:, b, j] = o + a * sj
+                    ref_v[:, b, j] = a * w * cj
+                    ref_a[:, b, j] = -a * w * w * sj
+        self.t_s = t
+        self.force_n = force
+        self.position_noise_rad = noise
+        self.reference = (ref_q, ref_v, ref_a)
+
+    def _prepare_plant(self) -> None:
+        nominal = [TwoLinkArm(c.robot) for c in self.cfgs]
+        changed = [TwoLinkArm(c.robot.with_masses(c.scenario.mass_change_link_mass_kg))
+                   if c.scenario.has_mass_change else arm
+                   for c, arm in zip(self.cfgs, nominal, strict=True)]
+        self._arm_nominal = _arm_arrays(nominal)
+        self._arm_changed = _arm_arrays(changed)
+        self.change_time_s = np.array([c.scenario.mass_change_time_s
+                                       if c.scenario.has_mass_change else math.inf
+                                       for c in self.cfgs])
+        # Latency, as ActuationDelay: tick k sees tau_{k-m-1} for r s, then tau_{k-m}.
+        whole, rest = [], []
+        for c in self.cfgs:
+            latency_s = c.run.latency_ms * 1e-3
+            m = int(math.floor(latency_s / self.dt_s + 1e-9))
+            r = latency_s - m * self.dt_s
+            whole.append(m)
+            rest.append(r if r > 1e-12 else 0.0)
+        self.whole_ticks = np.array(whole)
+        self.remainder_s = np.array(rest)
+        self.has_remainder = self.remainder_s > 0.0
+        self._first_h = self.remainder_s / self.substeps
+        self._second_h = (self.dt_s - self.remainder_s) / self.substeps
+
+    def _prepare_observer(self) -> None:
+        if not self.uses_observer:
+            return
+        from rehab_observer.high_gain import HighGainObserver
+        ob = HighGainObserver.from_config(self.cfgs[0])
+        self._obs_phi = ob._phi_f
+        self._obs_g1 = ob._gamma1_f
+        self._obs_g2 = ob._gamma2_f
+        self._obs_newest = ob._hold_newest
+        self.epsilon = ob.epsilon
+
+    def _prepare_law(self) -> None:
+        cfg = self.cfgs[0]
+        self.k1 = np.array([c.gain_set.k1 for c in self.cfgs])       # (B, 2)
+        self.k2 = np.array([c.gain_set.k2 for c in self.cfgs])
+        self.limit = np.asarray(cfg.safety.torque_limit_nm, dtype=float)
+        self.q_limit = np.array([c.safety.position_limit_rad for c in self.cfgs])   # (B, 2)
+        self.v_limit = np.array([c.safety.velocity_limit_radps for c in self.cfgs])
+        if self.mode == 'model_based':
+            self._mb_knows = cfg.controller.model_based_knows_mass_change
+            return
+        law = make_law(self.mode, cfg.gain_set, cfg.controller, cfg.robot, cfg.scenario)
+        self.network = law.network
+        self.use_robust_term = law.use_robust_term
+        self.robust = cfg.controller.robust
+        gamma = np.array([c.controller.nn.gamma for c in self.cfgs])  # (B, 2)
+        sigma = np.array([c.controller.nn.sigma for c in self.cfgs])
+        dt = self.dt_s
+        self._rate = dt * gamma
+        self._decay = 1.0 - dt * gamma * sigma
+        self.l1, self.l2 = law.l1, law.l2
+        self._step_buffer = None
+
+    # ------------------------------------------------------------------ run
+    def run(self, progress=None, progress_every: int = 1000
+            ) -> tuple[list[Trajectory], list[dict]]:
+        """Advance every run cfg.ticks ticks; return their trajectories and summaries.
+
+        ``progress(k, ticks, log, row)`` is called every ``progress_every`` ticks.
+
+        ``wall_time_s`` of each summary is the batch's wall time (the runs share it).
+        """
+        n, bsz, dt = self.ticks, self.size, self.dt_s
+        rows = np.arange(bsz)
+        log = {name: np.full((n, bsz, 2), np.nan) for name in (
+            'position_rad', 'velocity_radps', 'velocity_estimate_radps', 'torque_nm',
+            'weight_norm', 'nn_torque_nm', 'z2_radps')}
+        saturated_log = np.zeros((n, bsz), dtype=bool)
+        pad = int(self.whole_ticks.max()) + 2
+        history = np.zeros((n + pad, bsz, 2))        # tau_k at row k + pad; zeros before
+        cfg0 = self.cfgs[0]
+        q0, dq0 = cfg0.plant.initial_position_rad, cfg0.plant.initial_velocity_radps
+        state = tuple(np.full(bsz, float(v)) for v in (q0[0], q0[1], dq0[0], dq0[1]))
+        stopped = np.zeros(bsz, dtype=bool)
+        self.stop_reason: list[str | None] = [None] * bsz
+        self.saturated_ticks = np.zeros(bsz, dtype=int)
+        self.faulted_ticks = np.zeros(bsz, dtype=int)
+        self.stopped_ticks = np.zeros(bsz, dtype=int)
+        if self.uses_observer:
+            pi = np.zeros((bsz, 2, 2))
+            previous = None
+        weights = None if self.mode == 'model_based' else np.zeros((bsz, 2, self.network.size))
+        ref_q, ref_v, ref_a = self.reference
+        any_noise = bool(self.has_position_noise.any())
+        start = time.perf_counter()
+        for k in range(n):
+            t_s = k * dt
+            # 1. sample
+            true_q = np.stack(state[:2], axis=1)
+            true_v = np.stack(state[2:], axis=1)
+            if any_noise:
+                position = np.where(self.has_position_noise[:, None],
+                                    true_q + self.position_noise_rad[k], true_q)
+            else:
+                position = true_q.copy()
+            force = self.force_n[k]
+            # 2. observe
+            if self.uses_observer:
+                if previous is not None:
+                    held = position if self._obs_newest else previous
+                    for j in range(2):
+                        (p11, p12), (p21, p22) = self._obs_phi[j]
+                        g11, g12 = self._obs_g1[j]
+                        g21, g22 = self._obs_g2[j]
+                        a, b = pi[:, j, 0].copy(), pi[:, j, 1].copy()
+                        u, du = held[:, j], position[:, j] - previous[:, j]
+                        pi[:, j, 0] = p11 * a + p12 * b + g11 * u + g21 * du
+                        pi[:, j, 1] = p21 * a + p22 * b + g12 * u + g22 * du
+                previous = position.copy()
+                velocity = pi[:, :, 1] / self.epsilon
+                log['velocity_estimate_radps'][k] = velocity
+            else:
+                velocity = true_v
+            # 3. control: safety first (latched), then the law
+            newly = ~stopped & (np.any(np.abs(position) > self.q_limit, axis=1)
+                                | np.any(np.abs(velocity) > self.v_limit, axis=1))
+            if newly.any():
+                self._latch_stops(np.flatnonzero(newly), position, velocity)
+                stopped |= newly
+            finite_in = np.all(np.isfinite(position), axis=1) & np.all(np.isfinite(velocity),
+                                                                        axis=1)
+            if self.uses_force:
+                finite_in &= np.all(np.isfinite(force), axis=1)
+            active = ~stopped & finite_in
+            self.stopped_ticks += stopped
+            self.faulted_ticks += ~stopped & ~finite_in
+            qd, vd, ad = ref_q[k], ref_v[k], ref_a[k]
+            raw, z2, nn_torque, norms = self._law(t_s, position, velocity, qd, vd, ad, force,
+                                                  weights, active)
+            finite_out = np.all(np.isfinite(raw), axis=1)
+            ok = active & finite_out
+            self.faulted_ticks += active & ~finite_out
+            clipped = np.minimum(np.maximum(raw, -self.limit), self.limit)
+            sat = ok & np.any(clipped != raw, axis=1)
+            self.saturated_ticks += sat
+            torque = clipped if ok.all() else np.where(ok[:, None], clipped, 0.0)
+            # 4. apply (delayed), RK4 per piece
+            history[k + pad] = torque
+            newest = history[k + pad - self.whole_ticks, rows]
+            arm = (self._arm_nominal if not np.any(t_s >= self.change_time_s - 1e-12)
+                   else self._arm_mixed(t_s))
+            f1, f2 = force[:, 0], force[:, 1]
+            if self.has_remainder.any():
+                prev = history[k + pad - 1 - self.whole_ticks, rows]
+                moved = state
+                for _ in range(self.substeps):
+                    moved = _rk4(arm, moved, self._first_h, prev[:, 0], prev[:, 1], f1, f2)
+                state = _select(self.has_remainder, moved, state)
+            for _ in range(self.substeps):
+                state = _rk4(arm, state, self._second_h, newest[:, 0], newest[:, 1], f1, f2)
+            # record
+            log['position_rad'][k] = true_q
+            log['velocity_radps'][k] = true_v
+            log['torque_nm'][k] = torque
+            saturated_log[k] = sat
+            all_ok = bool(ok.all())
+            if norms is None:
+                norms = nn_torque = np.zeros((bsz, 2))
+            if all_ok:
+                log['weight_norm'][k] = norms
+                log['nn_torque_nm'][k] = nn_torque
+                log['z2_radps'][k] = z2
+            else:
+                log['weight_norm'][k] = np.where(ok[:, None], norms, np.nan)
+                log['nn_torque_nm'][k] = np.where(ok[:, None], nn_torque, np.nan)
+                log['z2_radps'][k] = np.where(ok[:, None], z2, np.nan)
+            if progress is not None and (k + 1) % progress_every == 0:
+                progress(k + 1, n, log, k)
+        self.wall_time_s = time.perf_counter() - start
+        return self._results(log, saturated_log)
+
+    def _arm_mixed(self, t_s: float) -> dict:
+        changed = t_s >= self.change_time_s - 1e-12
+        return {k: np.where(changed, self._arm_changed[k], v)
+                for k, v in self._arm_nominal.items()}
+
+    def _latch_stops(self, runs, position, velocity) -> None:
+        for b in runs:
+            for j in range(2):
+                q, v = float(position[b, j]), float(velocity[b, j])
+                q_limit, v_limit = float(self.q_limit[b, j]), float(self.v_limit[b, j])
+                if abs(q) > q_limit:
+                    self.stop_reason[b] = (f'joint{j + 1} position {q:.3f} rad beyond '
+                                           f'+-{q_limit} rad')
+                    break
+                if abs(v) > v_limit:
+                    self.stop_reason[b] = (f'joint{j + 1} velocity {v:.3f} rad/s beyond '
+                                           f'+-{v_limit} rad/s')
+                    break
+
+    # ------------------------------------------------------------------ laws
+    def _law(self, t_s, q, v, qd, vd, ad, force, weights, adapt):
+        """One law step for every run: (raw torque, z2, W^T S, ||W_i||), each (B, 2)."""
+        z1 = q - qd
+        alpha1 = -self.k1 * z1 + vd
+        z2 = v - alpha1
+        alpha1_dot = -self.k1 * (v - vd) + ad
+        if self.mode == 'model_based':
+            return self._model_based(t_s, q, v, z1, z2, alpha1, alpha1_dot, force), z2, \
+                None, None
+        z = np.concatenate((q, v, alpha1, alpha1_dot), axis=1)       # (B, 8)
+        s = self.network.basis_batch(z)                              # (B, l)
+        nn_torque = np.matmul(weights, s[:, :, None])[:, :, 0]      # (B, 2) per-run gemv
+        if self.use_robust_term:
+            robust = -self._robust(q, z2)
+        else:
+            robust = np.zeros_like(z1)
+        torque = -z1 - self.k2 * z2 + robust + nn_torque
+        update = adapt & np.all(np.isfinite(torque), axis=1)
+        if update.all():
+            weights *= self._decay[:, :, None]
+            step = self._step_buffer
+            if step is None or step.shape != weights.shape:
+                step = self._step_buffer = np.empty_like(weights)
+            np.multiply(s[:, None, :], (self._rate * z2)[:, :, None], out=step)
+            weights -= step
+        elif update.any():
+            new = weights * self._decay[:, :, None]
+            new -= s[:, None, :] * (self._rate * z2)[:, :, None]
+            weights[update] = new[update]
+        norms = np.sqrt(np.matmul(weights[:, :, None, :], weights[:, :, :, None])[:, :, 0, 0])
+        return torque, z2, nn_torque, norms
+
+    def _robust(self, q, z2):
+        """robust_term() per run: J built as _AdaptiveNNLaw._jacobian, (B, 2)."""
+        p = self.robust
+        if p.term == 'none':
+            return np.zeros_like(z2)
+        s1, c1 = np.sin(q[:, 0]), np.cos(q[:, 0])
+        q12 = q[:, 0] + q[:, 1]
+        s12, c12 = np.sin(q12), np.cos(q12)
+        jac = np.empty((len(q), 2, 2))
+        jac[:, 0, 0] = -(self.l1 * s1 + self.l2 * s12)
+        jac[:, 0, 1] = -self.l2 * s12
+        jac[:, 1, 0] = self.l1 * c1 + self.l2 * c12
+        jac[:, 1, 1] = self.l2 * c12
+        jt = jac.transpose(0, 2, 1)
+        if p.term == 'bounded':
+            jt = np.abs(jt)
+        gain = np.matmul(jt, np.asarray(p.force_bound_n, dtype=float))
+        if p.sign == 'boundary_layer':
+            switch = np.clip(z2 / p.boundary_layer_width, -1.0, 1.0)
+        else:
+            switch = np.sign(z2)
+        return switch * gain
+
+    def _model_based(self, t_s, q, v, z1, z2, alpha1, alpha1_dot, force):
+        """ModelBasedLaw.update per run, the model's 2x2 products as per-run BLAS calls."""
+        p = self._arm_nominal
+        if self._mb_knows and np.any(t_s >= self.change_time_s - 1e-12):
+            p = self._arm_mixed(t_s)
+        a1, a2, a3, g1c, g2c, l1, l2 = (p['_a1'], p['_a2'], p['_a3'], p['_g1'], p['_g2'],
+                                        p['l1'], p['l2'])
+        bsz = len(q)
+        q0, q1 = q[:, 0], q[:, 1]
+        s1, c1 = np.sin(q0), np.cos(q0)
+        s12, c12 = np.sin(q0 + q1), np.cos(q0 + q1)
+        jac = np.empty((bsz, 2, 2))
+        jac[:, 0, 0] = -(l1 * s1 + l2 * s12)
+        jac[:, 0, 1] = -l2 * s12
+        jac[:, 1, 0] = l1 * c1 + l2 * c12
+        jac[:, 1, 1] = l2 * c12
+        h = a2 * np.sin(q1)
+        cor = np.empty((bsz, 2, 2))
+        cor[:, 0, 0] = -h * v[:, 1]
+        cor[:, 0, 1] = -h * (v[:, 0] + v[:, 1])
+        cor[:, 1, 0] = h * v[:, 0]
+        cor[:, 1, 1] = 0.0
+        grav = np.stack((g1c * np.cos(q0) + g2c * c12, g2c * c12), axis=1)
+        c2 = np.cos(q1)
+        m12 = a3 + a2 * c2
+        mass = np.empty((bsz, 2, 2))
+        mass[:, 0, 0] = a1 + 2.0 * a2 * c2
+        mass[:, 0, 1] = m12
+        mass[:, 1, 0] = m12
+        mass[:, 1, 1] = a3
+        mv = lambda m, x: np.matmul(m, x[:, :, None])[:, :, 0]   # noqa: E731
+        model = (mv(jac.transpose(0, 2, 1), force) + mv(cor, alpha1) + grav
+                 + mv(mass, alpha1_dot))
+        return -z1 - self.k2 * z2 + model
+
+    # ------------------------------------------------------------------ results
+    def _results(self, log: dict, saturated_log: np.ndarray):
+        n = self.ticks
+        ref_q, ref_v, _ = self.reference
+        trajs, summaries = [], []
+        for b, cfg in enumerate(self.cfgs):
+            traj = Trajectory(
+                t_s=self.t_s.copy(),
+                position_rad=log['position_rad'][:, b],
+                velocity_radps=log['velocity_radps'][:, b],
+                reference_rad=ref_q[:, b],
+                reference_velocity_radps=ref_v[:, b],
+                velocity_estimate_radps=log['velocity_estimate_radps'][:, b],
+                torque_nm=log['torque_nm'][:, b],
+                saturated=saturated_log[:, b],
+                weight_norm=log['weight_norm'][:, b],
+                nn_torque_nm=log['nn_torque_nm'][:, b],
+                z2_radps=log['z2_radps'][:, b],
+                force_n=self.force_n[:, b])
+            assert len(traj.t_s) == n
+            run = cfg.run
+            summaries.append(compute_summary(
+                traj, mode=run.mode, scenario=run.scenario, clock='offline', gains=run.gains,
+                duration_s=run.duration_s, settle_s=run.settle_s,
+                stability_error_bound_rad=run.stability_error_bound_rad,
+                wall_time_s=self.wall_time_s, uses_observer=self.uses_observer))
+            trajs.append(traj)
+        return trajs, summaries
+
+
+def seed_configs(cfg: StackConfig, seeds: Sequence[int]) -> list[StackConfig]:
+    """``cfg`` once per noise seed (plant.seed), without re-reading the parameter files."""
+    return [replace(cfg, plant=replace(cfg.plant, seed=int(seed))) for seed in seeds]
+
+
+def run_batch(cfgs: Sequence[StackConfig]) -> tuple[list[Trajectory], list[dict]]:
+    """Run the configs as one batch (see :class:`BatchLoop`)."""
+    return BatchLoop(cfgs).run()

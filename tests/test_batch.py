@@ -1,0 +1,139 @@
+"""Tier 2: the batched offline engine (BatchLoop) against the single-run loop (ClosedLoop).
+
+ClosedLoop is the tick the graph nodes run (tests/test_graph.py holds the graph to it),
+so "run b of a batch equals ClosedLoop(cfgs[b]) to the last bit" is the property that
+makes seed studies, latency sweeps and the report trustworthy.  Runs are 0.5 s (500
+ticks): every per-tick code path (observer start, delay pieces, mass change, safety
+latch) is reached well within that.
+"""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from graphutil import ROOT
+from rehab_analysis.stats import mean_ci95, seed_statistics, t_quantile_975
+from rehab_closed_loop.batch import BatchConfigError, BatchLoop, seed_configs
+from rehab_closed_loop.loop import ClosedLoop
+from rehab_config.schema import MODES, load_config
+
+DURATION_S = 0.5
+NONDETERMINISTIC = {'wall_time_s', 'real_time_factor'}
+
+
+def config(mode='output_feedback', scenario='circle', seed=0, gains='paper', latency_ms=0.0,
+           position_noise=0.0, change_s=0.25, q_limit=1.0):
+    return load_config(overrides={
+        '/**': {'run': {'mode': mode, 'scenario': scenario, 'duration_s': DURATION_S,
+                        'settle_s': 0.1, 'gains': gains, 'latency_ms': latency_ms},
+                'scenarios': {'mass_change': {'mass_change_time_s': change_s}},
+                'safety': {'position_limit_rad': [q_limit, q_limit]}},
+        'plant': {'seed': seed, 'position_noise_std_rad': position_noise}})
+
+
+def assert_same_as_single_runs(cfgs):
+    trajs, summaries = BatchLoop(cfgs).run()
+    assert len(trajs) == len(summaries) == len(cfgs)
+    for b, cfg in enumerate(cfgs):
+        ref_traj, ref_summary = ClosedLoop(cfg).run()
+        for name, values in ref_traj.as_dict().items():
+            # bit for bit: array_equal, NaN rows (faulted ticks) where the single run has them
+            assert np.array_equal(values, getattr(trajs[b], name), equal_nan=True), (b, name)
+        assert strip(summaries[b]) == strip(ref_summary), b
+    return trajs, summaries
+
+
+def strip(summary: dict) -> str:
+    """The summary without its timing, as JSON text (so NaN equals NaN)."""
+    return json.dumps({k: v for k, v in summary.items() if k not in NONDETERMINISTIC})
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_batch_of_one_is_the_single_run_to_the_last_bit(mode):
+    assert_same_as_single_runs([config(mode)])
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_each_run_of_a_mixed_batch_is_its_single_run_to_the_last_bit(mode):
+    # seeds, gains, a latency with a sub-tick remainder, a mass change, a step, and
+    # position noise in one batch
+    assert_same_as_single_runs([
+        config(mode, seed=0), config(mode, seed=7),
+        config(mode, 'mass_change', seed=1, gains='deployment', latency_ms=1.3),
+        config(mode, 'step', seed=2, latency_ms=0.5, position_noise=1e-4)])
+
+
+def test_a_safety_stop_in_one_run_leaves_the_others_alone():
+    # q_limit 0.1 rad: the step to 0.14 rad trips it, the circle does not
+    cfgs = [config('state_feedback', 'circle', q_limit=0.15),
+            config('state_feedback', 'step', q_limit=0.1)]
+    batch = BatchLoop(cfgs)
+    trajs, summaries = batch.run()
+    assert batch.stop_reason[0] is None
+    assert batch.stop_reason[1].startswith('joint')
+    assert batch.stopped_ticks[1] > 0 and batch.stopped_ticks[0] == 0
+    assert np.all(trajs[1].torque_nm[-1] == 0.0)
+    assert_same_as_single_runs(cfgs)
+
+
+def test_seed_configs_change_only_the_seed():
+    cfg = config()
+    cfgs = seed_configs(cfg, [3, 4])
+    assert [c.plant.seed for c in cfgs] == [3, 4]
+    assert cfgs[0].run == cfg.run and cfgs[0].controller is cfg.controller
+    trajs, _ = BatchLoop(cfgs).run()
+    assert not np.array_equal(trajs[0].force_n, trajs[1].force_n)
+
+
+def test_batch_refuses_runs_that_differ_in_the_law():
+    with pytest.raises(BatchConfigError, match='run.mode must be the same'):
+        BatchLoop([config('output_feedback'), config('state_feedback')])
+
+
+# ------------------------------------------------------------------------ statistics
+def test_mean_ci95_matches_a_hand_computed_interval():
+    # x = 1, 2, 3, 4: mean 2.5, sd = sqrt(5/3) = 1.2910, t(0.975, 3) = 3.182
+    mean, half = mean_ci95([1.0, 2.0, 3.0, 4.0])
+    assert mean == pytest.approx(2.5)
+    assert half == pytest.approx(3.182 * math.sqrt(5.0 / 3.0) / 2.0)
+    assert t_quantile_975(1) == 12.706
+    assert t_quantile_975(99) == pytest.approx(1.984, abs=2e-3)   # scipy: 1.9842
+    assert math.isnan(mean_ci95([1.0])[1])
+
+
+def test_seed_statistics_cover_numbers_and_lists_but_not_flags():
+    runs = [{'mode': 'x', 'stable': True, 'ticks': 10, 'rms': [1.0, 3.0], 'v': None},
+            {'mode': 'x', 'stable': False, 'ticks': 10, 'rms': [3.0, 5.0], 'v': None}]
+    stats = seed_statistics(runs)
+    assert stats['runs'] == runs
+    assert stats['mean'] == {'ticks': 10.0, 'rms': [2.0, 4.0]}
+    assert stats['ci95']['rms'] == pytest.approx([12.706 * math.sqrt(2.0) / math.sqrt(2.0)] * 2)
+    assert stats['ci95']['ticks'] == 0.0
+
+
+# ------------------------------------------------------------------------ simulate.py
+def _simulate(tmp_path, *args):
+    out = tmp_path / 'summary.json'
+    result = subprocess.run(
+        [sys.executable, str(ROOT / 'scripts' / 'simulate.py'), '--duration', '0.3',
+         '--settle', '0.1', '--quiet', '--summary-json', str(out), *args],
+        capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert result.returncode == 0, result.stderr
+    return json.loads(out.read_text())
+
+
+def test_simulate_seeds_writes_runs_mean_and_interval(tmp_path):
+    stats = _simulate(tmp_path, '--seed', '5', '--seeds', '3')
+    assert set(stats) == {'runs', 'mean', 'ci95'}
+    assert len(stats['runs']) == 3
+    single = _simulate(tmp_path, '--seed', '6')
+    assert set(single) == set(stats['runs'][1])          # same keys as a single run
+    assert strip(stats['runs'][1]) == strip(single)       # seed 6 is run 1 of the batch
+    rms = np.array([r['rms_error_rad'] for r in stats['runs']])
+    assert stats['mean']['rms_error_rad'] == pytest.approx(list(rms.mean(axis=0)))
+    assert 'stable' not in stats['mean']
