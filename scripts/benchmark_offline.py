@@ -1,5 +1,11 @@
 #!/usr/bin/env python3
-"""Speed of the offline closed loop: whole runs per law, and the cost of each tick's parts.
+"""Speed of the offline closed loop: whole processes, the batch, whole runs per law, tick parts.
+
+First the issue-12 table, measured as whole processes (start-up, imports, summary and
+exit included): one 40 s output-feedback run (`simulate.py`, best of --repeat) and 100
+seeds x 40 s as one batch (`simulate.py --seeds 100`), against their targets; then the
+batched engine's cost per tick at B = 1, 10 and 100 (rehab_closed_loop.batch, a
+--batch-duration run each, so the scaling shows).
 
 For each law the 40 s offline loop (ClosedLoop.run, as scripts/simulate.py runs it) is
 timed best of 3, giving steps/s and the real-time factor.  Then, on a representative
@@ -21,7 +27,9 @@ import json
 import math
 import os
 import platform
+import subprocess
 import sys
+import time
 import timeit
 from collections.abc import Callable
 from pathlib import Path
@@ -29,8 +37,16 @@ from pathlib import Path
 import numpy as np
 
 from rehab_analysis.summary import Trajectory
+from rehab_closed_loop.batch import BatchLoop, seed_configs
 from rehab_closed_loop.loop import ClosedLoop, control, observe, record_tick
 from rehab_config.schema import MODES, StackConfig, load_config
+
+SIMULATE = Path(__file__).resolve().parent / 'simulate.py'
+PROCESS_TARGETS = (   # (figure, simulate.py arguments, target s, aim s)
+    ('one 40 s output-feedback run', ['--duration', '40'], 1.0, 0.4),
+    ('100 seeds x 40 s, batched', ['--duration', '40', '--seeds', '100'], 20.0, 5.0),
+)
+BATCH_SIZES = (1, 10, 100)
 
 TARGET_MODE = 'output_feedback'
 TARGET_WALL_S = 2.0          # for TARGET_DURATION_S of simulated time
@@ -52,8 +68,52 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--number', type=int, default=2000, metavar='N',
                         help='calls per timeit measurement of a component (default 2000)')
     parser.add_argument('--laws', nargs='+', choices=MODES, default=list(MODES))
+    parser.add_argument('--batch-duration', type=float, default=2.0, metavar='S',
+                        help='simulated seconds of each per-tick batch measurement (default 2)')
+    parser.add_argument('--only-table', action='store_true',
+                        help='only the whole-process table and the batch scaling')
     parser.add_argument('--json', type=Path, metavar='PATH', help='write the results here')
     return parser.parse_args(argv)
+
+
+def time_process(args: list[str], repeat: int) -> list[float]:
+    """Wall seconds of whole `simulate.py` processes (start-up and exit included)."""
+    walls = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        subprocess.run([sys.executable, str(SIMULATE), '--quiet', *args], check=True,
+                       stdout=subprocess.DEVNULL)
+        walls.append(time.perf_counter() - start)
+    return walls
+
+
+def process_table(repeat: int) -> list[dict]:
+    rows = []
+    print(f'  {"figure (whole process)":<34} {"best wall s":>11} {"target s":>9} {"aim s":>6}  '
+          f'verdict')
+    for name, args, target, aim in PROCESS_TARGETS:
+        walls = time_process(args, repeat if '--seeds' not in args else 1)
+        best = min(walls)
+        verdict = ('aim met' if best <= aim else 'target met' if best <= target
+                   else 'NOT met')
+        rows.append({'figure': name, 'args': args, 'wall_s_best': best, 'wall_s_all': walls,
+                     'target_s': target, 'aim_s': aim, 'verdict': verdict})
+        print(f'  {name:<34} {best:>11.2f} {target:>9.1f} {aim:>6.1f}  {verdict}', flush=True)
+    return rows
+
+
+def batch_scaling(duration_s: float) -> list[dict]:
+    """us per tick of the batched engine at each B (output feedback, circle)."""
+    cfg = make_config(TARGET_MODE, 'circle', duration_s, 'paper')
+    rows = []
+    print(f'  {"B":>5} {"us/tick (batch)":>16} {"us per run-tick":>16}')
+    for size in BATCH_SIZES:
+        batch = BatchLoop(seed_configs(cfg, range(size)))
+        batch.run()
+        us = 1e6 * batch.wall_time_s / cfg.ticks
+        rows.append({'batch': size, 'us_per_tick': us, 'us_per_run_tick': us / size})
+        print(f'  {size:>5} {us:>16.1f} {us / size:>16.1f}', flush=True)
+    return rows
 
 
 def make_config(mode: str, scenario: str, duration_s: float, gains: str) -> StackConfig:
@@ -180,6 +240,16 @@ def main(argv=None) -> int:
     print(f'  python {env["python"]}, numpy {env["numpy"]}, {env["machine"]}, '
           f'{env["cpu_count"]} cpus, load average {env["load_average_1_5_15"]}, '
           f'OPENBLAS_CORETYPE={env["OPENBLAS_CORETYPE"]}')
+    print()
+    table = process_table(args.repeat)
+    print()
+    scaling = batch_scaling(args.batch_duration)
+    if args.only_table:
+        if args.json is not None:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps({'environment': env, 'processes': table,
+                                             'batch_scaling': scaling}, indent=2) + '\n')
+        return 0
     cfgs = {mode: make_config(mode, args.scenario, args.duration, args.gains)
             for mode in args.laws}
     runs = {}
@@ -222,7 +292,8 @@ def main(argv=None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({
             'scenario': args.scenario, 'duration_s': args.duration, 'gains': args.gains,
-            'repeat': args.repeat, 'environment': env, 'runs': runs,
+            'repeat': args.repeat, 'environment': env, 'processes': table,
+            'batch_scaling': scaling, 'runs': runs,
             'component_us_per_tick': costs, 'target': target}, indent=2) + '\n')
         print(f'wrote {args.json}')
     return 0

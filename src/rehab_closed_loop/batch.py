@@ -201,6 +201,8 @@ class BatchLoop:
         self.change_time_s = np.array([c.scenario.mass_change_time_s
                                        if c.scenario.has_mass_change else math.inf
                                        for c in self.cfgs])
+        self._first_change_s = float(np.min(self.change_time_s)) - 1e-12
+        self._arm_cache: dict[bytes, dict] = {}
         # Latency, as ActuationDelay: tick k sees tau_{k-m-1} for r s, then tau_{k-m}.
         whole, rest = [], []
         for c in self.cfgs:
@@ -279,6 +281,11 @@ class BatchLoop:
         weights = None if self.mode == 'model_based' else np.zeros((bsz, 2, self.network.size))
         ref_q, ref_v, ref_a = self.reference
         any_noise = bool(self.has_position_noise.any())
+        ones = np.ones(bsz, dtype=bool)
+        uniform_delay = bool(np.all(self.whole_ticks == self.whole_ticks[0]))
+        whole0 = int(self.whole_ticks[0])
+        any_remainder = bool(self.has_remainder.any())
+        all_remainder = bool(self.has_remainder.all())
         start = time.perf_counter()
         for k in range(n):
             t_s = k * dt
@@ -309,40 +316,54 @@ class BatchLoop:
             else:
                 velocity = true_v
             # 3. control: safety first (latched), then the law
-            newly = ~stopped & (np.any(np.abs(position) > self.q_limit, axis=1)
-                                | np.any(np.abs(velocity) > self.v_limit, axis=1))
-            if newly.any():
-                self._latch_stops(np.flatnonzero(newly), position, velocity)
-                stopped |= newly
-            finite_in = np.all(np.isfinite(position), axis=1) & np.all(np.isfinite(velocity),
-                                                                        axis=1)
-            if self.uses_force:
-                finite_in &= np.all(np.isfinite(force), axis=1)
-            active = ~stopped & finite_in
-            self.stopped_ticks += stopped
-            self.faulted_ticks += ~stopped & ~finite_in
+            over = (np.abs(position) > self.q_limit) | (np.abs(velocity) > self.v_limit)
+            if over.any():
+                newly = ~stopped & over.any(axis=1)
+                if newly.any():
+                    self._latch_stops(np.flatnonzero(newly), position, velocity)
+                    stopped |= newly
+            finite_in = ones
+            if not (np.isfinite(position).all() and np.isfinite(velocity).all()
+                    and (not self.uses_force or np.isfinite(force).all())):
+                finite_in = np.isfinite(position).all(axis=1) & np.isfinite(velocity).all(axis=1)
+                if self.uses_force:
+                    finite_in &= np.isfinite(force).all(axis=1)
+            if stopped.any() or finite_in is not ones:
+                active = ~stopped & finite_in
+                self.stopped_ticks += stopped
+                self.faulted_ticks += ~stopped & ~finite_in
+            else:
+                active = ones
             qd, vd, ad = ref_q[k], ref_v[k], ref_a[k]
             raw, z2, nn_torque, norms = self._law(t_s, position, velocity, qd, vd, ad, force,
                                                   weights, active)
-            finite_out = np.all(np.isfinite(raw), axis=1)
-            ok = active & finite_out
-            self.faulted_ticks += active & ~finite_out
             clipped = np.minimum(np.maximum(raw, -self.limit), self.limit)
-            sat = ok & np.any(clipped != raw, axis=1)
+            if active is ones and np.isfinite(raw).all():
+                ok = ones
+                sat = (clipped != raw).any(axis=1)
+                torque = clipped
+            else:
+                finite_out = np.isfinite(raw).all(axis=1)
+                ok = active & finite_out
+                self.faulted_ticks += active & ~finite_out
+                sat = ok & (clipped != raw).any(axis=1)
+                torque = np.where(ok[:, None], clipped, 0.0)
             self.saturated_ticks += sat
-            torque = clipped if ok.all() else np.where(ok[:, None], clipped, 0.0)
             # 4. apply (delayed), RK4 per piece
             history[k + pad] = torque
-            newest = history[k + pad - self.whole_ticks, rows]
-            arm = (self._arm_nominal if not np.any(t_s >= self.change_time_s - 1e-12)
-                   else self._arm_mixed(t_s))
+            if uniform_delay:
+                newest = history[k + pad - whole0]
+            else:
+                newest = history[k + pad - self.whole_ticks, rows]
+            arm = self._arm_at(t_s)
             f1, f2 = force[:, 0], force[:, 1]
-            if self.has_remainder.any():
-                prev = history[k + pad - 1 - self.whole_ticks, rows]
+            if any_remainder:
+                prev = (history[k + pad - 1 - whole0] if uniform_delay
+                        else history[k + pad - 1 - self.whole_ticks, rows])
                 moved = state
                 for _ in range(self.substeps):
                     moved = _rk4(arm, moved, self._first_h, prev[:, 0], prev[:, 1], f1, f2)
-                state = _select(self.has_remainder, moved, state)
+                state = moved if all_remainder else _select(self.has_remainder, moved, state)
             for _ in range(self.substeps):
                 state = _rk4(arm, state, self._second_h, newest[:, 0], newest[:, 1], f1, f2)
             # record
@@ -367,9 +388,20 @@ class BatchLoop:
         return self._results(log, saturated_log)
 
     def _arm_mixed(self, t_s: float) -> dict:
+        """The plant constants in force at t_s: per run nominal or changed (cached)."""
         changed = t_s >= self.change_time_s - 1e-12
-        return {k: np.where(changed, self._arm_changed[k], v)
+        key = changed.tobytes()
+        cached = self._arm_cache.get(key)
+        if cached is None:
+            cached = self._arm_cache[key] = {
+                k: np.where(changed, self._arm_changed[k], v)
                 for k, v in self._arm_nominal.items()}
+        return cached
+
+    def _arm_at(self, t_s: float) -> dict:
+        if t_s < self._first_change_s:
+            return self._arm_nominal
+        return self._arm_mixed(t_s)
 
     def _latch_stops(self, runs, position, velocity) -> None:
         for b in runs:
@@ -403,15 +435,14 @@ class BatchLoop:
         else:
             robust = np.zeros_like(z1)
         torque = -z1 - self.k2 * z2 + robust + nn_torque
-        update = adapt & np.all(np.isfinite(torque), axis=1)
-        if update.all():
+        if adapt.all() and np.isfinite(torque).all():
             weights *= self._decay[:, :, None]
             step = self._step_buffer
             if step is None or step.shape != weights.shape:
                 step = self._step_buffer = np.empty_like(weights)
             np.multiply(s[:, None, :], (self._rate * z2)[:, :, None], out=step)
             weights -= step
-        elif update.any():
+        elif (update := adapt & np.isfinite(torque).all(axis=1)).any():
             new = weights * self._decay[:, :, None]
             new -= s[:, None, :] * (self._rate * z2)[:, :, None]
             weights[update] = new[update]
@@ -444,8 +475,8 @@ class BatchLoop:
     def _model_based(self, t_s, q, v, z1, z2, alpha1, alpha1_dot, force):
         """ModelBasedLaw.update per run, the model's 2x2 products as per-run BLAS calls."""
         p = self._arm_nominal
-        if self._mb_knows and np.any(t_s >= self.change_time_s - 1e-12):
-            p = self._arm_mixed(t_s)
+        if self._mb_knows:
+            p = self._arm_at(t_s)
         a1, a2, a3, g1c, g2c, l1, l2 = (p['_a1'], p['_a2'], p['_a3'], p['_g1'], p['_g2'],
                                         p['l1'], p['l2'])
         bsz = len(q)

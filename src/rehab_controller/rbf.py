@@ -52,5 +52,6 @@ class RBFNetwork:
         bit (stacked matmul calls the same BLAS kernels per row as basis())."""
         exponent = np.matmul(self._twice_centers, z[:, :, None])[:, :, 0]
         exponent -= self._center_sq + np.matmul(z[:, None, :], z[:, :, None])[:, 0]
-        exponent /= self.eta_squared
+        if self.eta_squared != 1.0:          # x / 1.0 == x exactly: skipping it is exact
+            exponent /= self.eta_squared
         return np.exp(exponent, out=exponent)
