@@ -23,6 +23,7 @@
       mode: output_feedback    # model_based | state_feedback | output_feedback
       scenario: circle         # a key of `scenarios` (config/scenarios.yaml)
       gains: paper             # a key of controller `gains`: paper | deployment
+      network: paper           # a key of controller `nn`: paper | learning
       duration_s: 40.0
       settle_s: 5.0            # error metrics are taken over t >= settle_s
       latency_ms: 0.0          # emulated sensor-to-torque delay (offline and lockstep)
@@ -73,12 +74,42 @@ controller:
     # also knows the scenario's mass change (ideal benchmark); false keeps Table 1.
     model_based_knows_mass_change: true
     nn:
-      # ASSUMPTION: "256 nodes with centers in [-1,1]^8" is read as the 2^8 = 256
-      # corners of the hypercube {-c, c}^8 with c = center_magnitude.
-      center_magnitude: 1.0
-      eta_squared: 1.0
-      sigma: [0.02, 0.02]
-      gamma: [10.0, 10.0]                # Gamma_i = gamma_i * I_256
+      # Network profiles; run.network picks one (simulate.py / bringup.py --network).
+      # S_k(Z) = exp(-||Z / input_scale - mu_k||^2 / eta_squared), Z = [x1, x2, alpha1,
+      # alpha1'] (8,), W_i' = -Gamma_i (S z2_i + sigma_i W_i), ||W_i|| <= weight_bound.
+      paper:
+        # The paper's network.  ASSUMPTION: "256 nodes with centers in [-1,1]^8" is read
+        # as the 2^8 = 256 corners of {-c, c}^8 with c = center_magnitude.
+        centers: corners
+        center_magnitude: 1.0
+        input_scale: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # Z unscaled
+        eta_squared: 1.0
+        sigma: [0.02, 0.02]
+        gamma: [10.0, 10.0]              # Gamma_i = gamma_i * I_256
+        weight_bound: .inf               # no projection (the paper has none)
+      learning:
+        # OURS, not the paper's (README, "A network that learns"): centres on a 7 x 7
+        # grid over the positions' operating region, a few active at every point.
+        centers: grid
+        # x1 scaled by the reference amplitude 0.14 rad, so the grid's +-1.5 covers
+        # |q| <= 0.21 rad (the circle and the step with margin) with spacing 0.035 rad.
+        # The other six inputs get one centre at 0 and scales of about 4x their largest
+        # steady-tracking value, so their Gaussian factor is ~1 while tracking and
+        # fades out in fast transients (no learning from the initial transient).
+        grid_levels: [7, 7, 1, 1, 1, 1, 1, 1]
+        grid_half_width: [1.5, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        input_scale: [0.14, 0.14, 1.0, 1.0, 2.0, 2.0, 50.0, 50.0]
+        eta_squared: 0.25                # width = grid spacing: ~9 centres active
+        # Gamma: the learnt torque c = W^T S follows c' ~ -Gamma ||S||^2 z2 (||S||^2 ~ 1.6
+        # on the grid), i.e. an integral action with time constant ~K2 / (Gamma ||S||^2)
+        # = 0.2-0.4 s at the paper's K2; sigma: the leakage leaves z2 = sigma c / ||S||^2,
+        # ~1e-6 rad of z1 at c = 12.6 N m (the changed gravity load), far below the
+        # noise floor.  Tuned offline (README): Gamma 50..200 x sigma 1e-4..1e-3.
+        sigma: [0.0001, 0.0001]
+        gamma: [100.0, 100.0]
+        # Largest ||W_i|| seen in the three scenarios is ~26 (joint 1, mass change):
+        # the bound only acts if something goes wrong.
+        weight_bound: 100.0              # projection onto ||W_i|| <= 100
     robust:
       # Robust term of law (23):
       #   paper:   - sgn(z2) (.) J^T f_bar       (as printed; the default)

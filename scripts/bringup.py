@@ -155,6 +155,7 @@ def summarize_external(args, cfg, run_dir: Path, node_names: list[str],
     run = cfg.run
     summary = compute_summary(
         traj, mode=run.mode, scenario=run.scenario, clock=args.clock, gains=run.gains,
+        network=run.network,
         duration_s=run.duration_s, settle_s=run.settle_s,
         stability_error_bound_rad=run.stability_error_bound_rad,
         wall_time_s=wall_time_s, uses_observer=False)
@@ -193,6 +194,7 @@ def summarize(args, cfg, run_dir: Path, node_names: list[str]) -> dict:
     run = cfg.run
     summary = compute_summary(
         traj, mode=run.mode, scenario=run.scenario, clock=args.clock, gains=run.gains,
+        network=run.network,
         duration_s=run.duration_s, settle_s=run.settle_s,
         stability_error_bound_rad=run.stability_error_bound_rad,
         wall_time_s=float(plant_stats['run_wall_s']), uses_observer=uses_observer)

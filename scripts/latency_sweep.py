@@ -5,10 +5,11 @@ For every (profile, law) the offline closed loop (circle, 10 s by default) is ru
 an emulated latency run.latency_ms, and the run's `stable` flag (summary.py: finite,
 max |error| after settling below run.stability_error_bound_rad, no torque saturation
 after 1 s) decides.  Stability need not be monotonic in the latency, so the search
-first scans a coarse grid upwards (0, 0.25, 0.5, 1, 2, 3, ... up to the bracket) and
-stops at the first unstable point, then bisects between the last stable and that
-first unstable point down to the resolution.  The margin is the largest latency found
-stable; the first unstable latency is reported beside it.
+first runs a coarse grid (0, 0.25, 0.5, 1, 2, 3, ... up to the bracket) as one batch
+and takes the first unstable point upwards, then refines between the last stable and
+that first unstable point with 7 points per round (one batch each, rehab_closed_loop.batch)
+down to the resolution.  The margin is the largest latency found stable; the first
+unstable latency is reported beside it.
 
     .venv/bin/python scripts/latency_sweep.py --out results/latency \
         --json results/latency/margins.json --measured-p99-ms 1.2
@@ -23,13 +24,17 @@ import multiprocessing
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
-from rehab_closed_loop.loop import ClosedLoop
+import numpy as np
+
+from rehab_closed_loop.batch import BatchLoop
 from rehab_config.schema import MODES, load_config
 
 PROFILES = ('paper', 'deployment')
 WORKERS = 2
+SECTIONS = 7          # latencies per refinement round (one batch)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -61,42 +66,54 @@ def coarse_grid(max_ms: float) -> list[float]:
     return [x for x in grid if x <= max_ms]
 
 
-def is_stable(profile: str, law: str, latency_ms: float, scenario: str,
-              duration_s: float) -> bool:
-    cfg = load_config(overrides={'/**': {'run': {
+def stable_at(profile: str, law: str, latencies_ms: list[float], scenario: str,
+              duration_s: float) -> list[bool]:
+    """The `stable` flag of one offline run per latency, all run as one batch."""
+    base = load_config(overrides={'/**': {'run': {
         'mode': law, 'scenario': scenario, 'gains': profile, 'duration_s': duration_s,
-        'settle_s': min(5.0, duration_s / 2.0), 'latency_ms': latency_ms}}})
-    _, summary = ClosedLoop(cfg).run()
-    return bool(summary['stable'])
+        'settle_s': min(5.0, duration_s / 2.0), 'latency_ms': 0.0}}})
+    cfgs = [replace(base, run=replace(base.run, latency_ms=float(x))) for x in latencies_ms]
+    with np.errstate(over='ignore', invalid='ignore'):    # unstable runs may overflow
+        _, summaries = BatchLoop(cfgs).run()
+    return [bool(s['stable']) for s in summaries]
 
 
 def search(job: tuple) -> dict:
-    """Coarse scan, then bisection, for one (profile, law)."""
+    """Coarse scan, then k-section, for one (profile, law); each round is one batch.
+
+    The coarse grid runs at once and the bracket is [last stable before the first
+    unstable, first unstable], as a scan upwards would find it; each refinement round
+    runs SECTIONS points inside the bracket at once and keeps the same rule.
+    """
     profile, law, scenario, duration_s, max_ms, resolution_ms = job
     start = time.perf_counter()
     runs: list[tuple[float, bool]] = []
 
-    def probe(latency_ms: float) -> bool:
-        stable = is_stable(profile, law, latency_ms, scenario, duration_s)
-        runs.append((round(latency_ms, 6), stable))
-        return stable
+    def probe(latencies: list[float]) -> list[bool]:
+        flags = stable_at(profile, law, latencies, scenario, duration_s)
+        runs.extend((round(x, 6), f) for x, f in zip(latencies, flags, strict=True))
+        return flags
 
+    grid = coarse_grid(max_ms)
+    flags = probe(grid)
     last_stable: float | None = None
     first_unstable: float | None = None
-    for latency in coarse_grid(max_ms):
-        if probe(latency):
-            last_stable = latency
-        else:
+    for latency, stable in zip(grid, flags, strict=True):
+        if not stable:
             first_unstable = latency
             break
+        last_stable = latency
     if last_stable is not None and first_unstable is not None:
         lo, hi = last_stable, first_unstable
         while hi - lo > resolution_ms:
-            mid = 0.5 * (lo + hi)
-            if probe(mid):
-                lo = mid
-            else:
-                hi = mid
+            points = [lo + (hi - lo) * (i + 1) / (SECTIONS + 1) for i in range(SECTIONS)]
+            new_hi = hi
+            for latency, stable in zip(points, probe(points), strict=True):
+                if not stable:
+                    new_hi = latency
+                    break
+                lo = latency
+            hi = new_hi
         last_stable, first_unstable = lo, hi
     return {'profile': profile, 'law': law,
             'margin_ms': last_stable,              # None: unstable even at 0 ms

@@ -94,18 +94,20 @@ PERIOD_S = 4.0 * math.pi                  # circle: w = 0.5 rad/s
 CHANGE_S = 20.0
 
 
-def _overrides(mode, scenario, duration_s, gains, latency_ms, seed, discretization, settle_s):
+def _overrides(mode, scenario, duration_s, gains, latency_ms, seed, discretization, settle_s,
+               network='paper'):
     return {'/**': {'run': {'mode': mode, 'scenario': scenario, 'duration_s': duration_s,
-                            'settle_s': settle_s, 'gains': gains, 'latency_ms': latency_ms}},
+                            'settle_s': settle_s, 'gains': gains, 'latency_ms': latency_ms,
+                            'network': network}},
             'plant': {'seed': seed},
             'observer': {'discretization': discretization}}
 
 
 def simulate(mode, scenario, duration_s, gains='paper', latency_ms=0.0, seed=0,
-             discretization='zoh_newest', settle_s=SETTLE_S):
+             discretization='zoh_newest', settle_s=SETTLE_S, network='paper'):
     """One offline run: (config, trajectory, summary).  Not cached."""
     cfg = load_config(overrides=_overrides(mode, scenario, duration_s, gains, latency_ms,
-                                           seed, discretization, settle_s))
+                                           seed, discretization, settle_s, network))
     with np.errstate(over='ignore', invalid='ignore'):   # the Euler run overflows on purpose
         traj, summary = ClosedLoop(cfg).run()
     return cfg, traj, summary
@@ -253,6 +255,14 @@ def test_mass_change_error_converges_again(mode):
     assert np.sqrt(np.mean(last_err ** 2, axis=0)).max() < error_bounds(cfg)[0]
 
 
+def mass_change_levels(cfg, traj) -> tuple[float, float, float]:
+    """Mean ||e|| over the period before the change, over the last period, over [30, 40)."""
+    e = error_norm(traj)
+    n = _period_shift_ticks(cfg)
+    before = window(traj, e, CHANGE_S - PERIOD_S, CHANGE_S).mean()
+    return before, e[-n:].mean(), window(traj, e, CHANGE_S + 10.0, CHANGE_S + 20.0).mean()
+
+
 @pytest.mark.xfail(strict=True, reason=(
     'paper C4 not met: after the change the error settles at 1.82x (state feedback) / 1.66x '
     '(output feedback) its pre-change level and stays there; the NN term (~2e-3 Nm) cannot '
@@ -260,10 +270,53 @@ def test_mass_change_error_converges_again(mode):
 @pytest.mark.parametrize('mode', NN_MODES)
 def test_mass_change_error_returns_to_its_pre_change_level(mode):
     cfg, traj, _ = paper_run(mode, 'mass_change')
-    e = error_norm(traj)
-    n = _period_shift_ticks(cfg)
-    before = window(traj, e, CHANGE_S - PERIOD_S, CHANGE_S).mean()
-    assert e[-n:].mean() <= 1.2 * before, (e[-n:].mean(), before)
+    before, last_period, _ = mass_change_levels(cfg, traj)
+    assert last_period <= 1.2 * before, (last_period, before)
+
+
+# ----------------------------------------------- the learning network (ours, not the paper's)
+def learning_run(mode, scenario, **kw):
+    return run(mode, scenario, DURATION_S[scenario], network='learning', **kw)
+
+
+@pytest.mark.parametrize('mode', NN_MODES)
+def test_learning_network_brings_the_error_back_after_the_mass_change(mode):
+    # What C4 claims and the paper's own network cannot show (xfail above): with our
+    # `learning` profile the error over the last period, and over [30, 40) s (10-20 s
+    # after the change), is within 1.2x the mean error of the period before the change.
+    # Measured (seed 0), mean ||e|| before / last period / [30, 40): output feedback
+    # 0.161 / 0.117 / 0.098 mrad, the largest error in [20, 21) 2.3x that of the same
+    # phase one period earlier (the change is felt, then learnt); state feedback 0.565 /
+    # 0.167 / 0.143 mrad: at K2 = 30 its network is still converging before 20 s, so
+    # there the comparison is with a level that is itself still falling.
+    cfg, traj, summary = learning_run(mode, 'mass_change')
+    assert summary['stable'], summary
+    before, last_period, ten_to_twenty = mass_change_levels(cfg, traj)
+    assert last_period <= 1.2 * before, (last_period, before)
+    assert ten_to_twenty <= 1.2 * before, (ten_to_twenty, before)
+
+
+@pytest.mark.parametrize('scenario', SCENARIOS)
+@pytest.mark.parametrize('mode', NN_MODES)
+def test_learning_network_carries_the_load_and_stays_bounded(mode, scenario):
+    cfg, traj, summary = learning_run(mode, scenario)
+    _, paper_traj, paper_summary = paper_run(mode, scenario)
+    after = traj.t_s >= SETTLE_S
+    share = (np.abs(traj.nn_torque_nm[after, 0]).mean()
+             / np.abs(traj.torque_nm[after, 0]).mean())
+    assert share > 0.5, share            # joint 1: the network, not the PD terms, holds it
+    norms = traj.weight_norm
+    assert np.all(np.isfinite(norms)) and norms.max() <= cfg.controller.nn.weight_bound
+    assert summary['stable'], summary
+    assert max(summary['rms_error_rad']) < max(paper_summary['rms_error_rad'])
+
+
+@pytest.mark.parametrize('mode', NN_MODES)
+def test_learning_network_with_deployment_gains_holds_1_ms_latency(mode):
+    _, _, summary = run(mode, 'circle', 10.0, gains='deployment', latency_ms=1.0,
+                        network='learning')
+    assert summary['stable'], summary
+    assert summary['saturated_ticks'] == 0
 
 
 def test_model_based_law_that_knows_the_new_masses_shows_no_jump():

@@ -104,7 +104,7 @@ def test_wrong_length_gain_message():
     ({'observer': {'bogus': 1}}, 'observer.bogus'),
     ({'/**': {'robot': {'link_mas_kg': [2.0, 0.85]}}}, 'robot.link_mas_kg'),
     ({'/**': {'extra_section': {}}}, 'extra_section'),
-    ({'controller': {'nn': {'centres': 256}}}, 'controller.nn.centres'),
+    ({'controller': {'nn': {'paper': {'centres': 256}}}}, 'controller.nn.paper.centres'),
     ({'plant': {'user_force': {'phase': 0.0}}}, 'plant.user_force.phase'),
 ])
 def test_unknown_key_raises_config_error_naming_it(overrides, key):
@@ -221,3 +221,27 @@ def test_validation_errors_are_rehab_and_value_errors():
         assert issubclass(cls, RehabError) and issubclass(cls, ValueError)
     arr = np.array([1.0, 2.0])
     assert check_finite(arr, 'a') is arr
+
+
+def test_network_profile_is_chosen_by_run_network():
+    paper = load_config()
+    assert paper.run.network == 'paper'
+    assert paper.controller.nn is paper.controller.networks['paper']
+    assert paper.controller.nn.centers == 'corners'
+    assert paper.controller.nn.weight_bound == float('inf')
+    learning = load_config(overrides={'/**': {'run': {'network': 'learning'}}})
+    nn = learning.controller.nn
+    assert nn.centers == 'grid' and nn.grid_levels == (7, 7, 1, 1, 1, 1, 1, 1)
+    assert nn.structure != paper.controller.nn.structure
+
+
+def test_unknown_network_profile_is_named():
+    with pytest.raises(ConfigError, match=re.escape(
+            "run.network: expected one of ['learning', 'paper'], got 'big'")):
+        load_config(overrides={'/**': {'run': {'network': 'big'}}})
+
+
+def test_grid_levels_must_be_eight_positive_integers():
+    with pytest.raises(ConfigError, match=r'^controller.nn.learning.grid_levels: expected a '
+                                          r'list of 8 integers >= 1'):
+        load_config(overrides={'controller': {'nn': {'learning': {'grid_levels': [7, 7]}}}})

@@ -341,3 +341,27 @@ def test_controller_non_finite_law_output_skips_the_adaptation():
     assert_array_equal(law.weights, weights)
     # and the next good tick proceeds normally
     assert ctl.step(2 * DT, Q_NN, V_NN, REF_NN, None, DT).fault is None
+
+
+# ------------------------------------------------------- weight bound (projection)
+def test_projection_scales_the_weights_back_onto_the_bound():
+    # every weight 1 with sigma-decay 1 - dt gamma sigma and z2 = 0 (on the reference):
+    # ||W_i|| = sqrt(l) * 0.9998 > bound = 2, so the row is scaled to norm 2 exactly
+    nn = replace(CFG.controller.nn, weight_bound=2.0)
+    law = StateFeedbackLaw(GAINS_NN, replace(CFG.controller, nn=nn), CFG.robot.link_length_m)
+    law.weight_rows[:] = 1.0
+    ref = ReferenceSample(Q_NN, V_NN, np.zeros(2))
+    out = law.update(0.0, Q_NN, V_NN, ref, None, DT)
+    assert_allclose(out.weight_norm, [2.0, 2.0], rtol=1e-14)
+    assert_allclose(law.weight_rows, 2.0 / 16.0, rtol=1e-14)   # sqrt(256) = 16
+    # below the bound nothing is projected
+    law.weight_rows[:] = 0.1
+    out = law.update(0.0, Q_NN, V_NN, ref, None, DT)
+    assert_allclose(law.weight_rows, 0.1 * 0.9998, rtol=1e-14)
+
+
+def test_learning_profile_builds_its_grid_network():
+    cfg = load_config(overrides={'/**': {'run': {'network': 'learning'}}})
+    law = OutputFeedbackLaw(GAINS_NN, cfg.controller, cfg.robot.link_length_m)
+    assert law.network.size == 49 and law.weight_rows.shape == (2, 49)
+    assert law.weight_bound == cfg.controller.nn.weight_bound

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from rehab_controller.rbf import RBFNetwork, hypercube_corners
+from rehab_config.schema import load_config
+from rehab_controller.rbf import RBFNetwork, grid_centers, hypercube_corners
 
 
 def test_corners_are_the_256_unique_vertices_of_the_cube():
@@ -102,3 +103,41 @@ def test_basis_leaves_its_input_alone_and_is_repeatable():
     assert_allclose(a, b, atol=0)
     assert a is not b
     assert np.all((a > 0.0) & (a <= 1.0))
+
+
+def test_grid_centres_spread_evenly_and_a_single_level_sits_at_zero():
+    centres = grid_centers((3, 1, 2), (1.5, 0.0, 0.5))
+    # product order: coordinate 0 slowest; levels -1.5, 0, 1.5 x 0 x -0.5, 0.5
+    assert_allclose(centres, [[-1.5, 0, -0.5], [-1.5, 0, 0.5], [0, 0, -0.5], [0, 0, 0.5],
+                              [1.5, 0, -0.5], [1.5, 0, 0.5]], atol=0)
+
+
+def test_input_scale_divides_z_before_the_gaussians():
+    # one centre at (1, 1), eta^2 = 0.5; Z = (0.28, 0.14) scaled by (0.14, 0.14) is (2, 1):
+    # ||(2, 1) - (1, 1)||^2 / 0.5 = 2, so S = e^-2
+    net = RBFNetwork(np.array([[1.0, 1.0]]), 0.5, np.array([0.14, 0.14]))
+    assert net.basis(np.array([0.28, 0.14]))[0] == pytest.approx(math.exp(-2.0), rel=1e-12)
+    assert RBFNetwork(np.array([[1.0, 1.0]]), 0.5, np.ones(2)).input_scale is None
+
+
+def test_learning_profile_has_a_few_basis_functions_active_along_the_circle():
+    nn = load_config(overrides={'/**': {'run': {'network': 'learning'}}}).controller.nn
+    net = RBFNetwork.from_params(nn)
+    assert net.size == 49
+    for phase in np.linspace(0.0, 2.0 * math.pi, 13):
+        q = 0.14 * np.array([math.sin(phase), math.cos(phase)])
+        v = 0.07 * np.array([math.cos(phase), -math.sin(phase)])
+        s = net.basis(np.concatenate((q, v, v, -0.5 * q)))
+        active = int(np.sum(s > 0.05))
+        assert 4 <= active <= 16, (phase, active)
+        assert 1.0 < float(s @ s) < 2.5
+
+
+@pytest.mark.parametrize('profile', ['paper', 'learning'])
+def test_basis_batch_rows_equal_basis_to_the_last_bit(profile):
+    nn = load_config(overrides={'/**': {'run': {'network': profile}}}).controller.nn
+    net = RBFNetwork.from_params(nn)
+    z = np.random.default_rng(3).normal(0.0, 0.2, (5, 8))
+    batch = net.basis_batch(z)
+    for b in range(5):
+        assert np.array_equal(batch[b], net.basis(z[b]))

@@ -1,7 +1,7 @@
 """The run summary: one definition shared by simulate.py, bringup.py and analyze.py.
 
 Keys (kept stable on purpose; the graph and the bag analysis emit the same ones):
-mode, scenario, clock, gains, duration_s, ticks, settle_s, rms_error_rad[2],
+mode, scenario, clock, gains, network, duration_s, ticks, settle_s, rms_error_rad[2],
 max_abs_error_rad[2] (t >= settle_s), torque_min_nm[2], torque_max_nm[2] (t >= 1 s),
 saturated_ticks, weight_norm_final[2], velocity_estimate_rms_error[2] (t >= 1 s, None
 without the observer), stable, wall_time_s, real_time_factor.
@@ -69,7 +69,8 @@ def _list(values: np.ndarray) -> list[float]:
 
 
 def compute_summary(traj: Trajectory, *, mode: str, scenario: str, clock: str, gains: str,
-                    duration_s: float, settle_s: float, stability_error_bound_rad: float,
+                    network: str = 'paper', duration_s: float, settle_s: float,
+                    stability_error_bound_rad: float,
                     wall_time_s: float, uses_observer: bool) -> dict[str, Any]:
     """Metrics of one run, as plain JSON-ready values."""
     t = traj.t_s
@@ -97,7 +98,7 @@ def compute_summary(traj: Trajectory, *, mode: str, scenario: str, clock: str, g
                   and np.all(max_abs < stability_error_bound_rad) and saturated_late == 0)
     simulated_s = len(t) * (t[1] - t[0]) if len(t) > 1 else 0.0
     return {
-        'mode': mode, 'scenario': scenario, 'clock': clock, 'gains': gains,
+        'mode': mode, 'scenario': scenario, 'clock': clock, 'gains': gains, 'network': network,
         'duration_s': float(duration_s), 'ticks': int(len(t)), 'settle_s': float(settle_s),
         'rms_error_rad': _list(rms), 'max_abs_error_rad': _list(max_abs),
         'torque_min_nm': _list(np.min(tau, axis=0)) if len(tau) else [math.nan, math.nan],

@@ -28,6 +28,9 @@ def add_run_arguments(parser: argparse.ArgumentParser, *, default_gains: str | N
                         help='simulated seconds (default 40)')
     parser.add_argument('--gains', default=default_gains,
                         help='gain profile: paper or deployment (default %(default)s)')
+    parser.add_argument('--network', default='paper',
+                        help='RBF network profile: paper or learning (keys of controller.nn '
+                             'in config/rehab.yaml; default %(default)s)')
     parser.add_argument('--seed', type=int, default=0, metavar='N')
     parser.add_argument('--force-noise-std', type=float, default=1.0, metavar='X',
                         help='std of the user-force noise d(t) [N]; 0 disables it')
@@ -44,7 +47,8 @@ def add_run_arguments(parser: argparse.ArgumentParser, *, default_gains: str | N
 
 def run_overrides(args: argparse.Namespace) -> dict:
     """The parameter-tree overrides that the command-line flags stand for."""
-    run = {'mode': args.mode, 'scenario': args.scenario, 'duration_s': float(args.duration),
+    run = {'mode': args.mode, 'scenario': args.scenario, 'network': args.network,
+           'duration_s': float(args.duration),
            'settle_s': float(args.settle), 'latency_ms': float(args.latency_ms)}
     if args.gains is not None:
         run['gains'] = args.gains

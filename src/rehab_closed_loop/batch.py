@@ -117,8 +117,7 @@ class BatchLoop:
         for what, get in (('run.mode', lambda c: c.run.mode),
                           ('loop.rate_hz', lambda c: c.rate_hz),
                           ('the number of ticks', lambda c: c.ticks),
-                          ('the network', lambda c: (c.controller.nn.center_magnitude,
-                                                     c.controller.nn.eta_squared)),
+                          ('the network', lambda c: c.controller.nn.structure),
                           ('observer', lambda c: repr(c.observer)),
                           ('robot', lambda c: repr(c.robot)),
                           ('safety.torque_limit_nm', lambda c: repr(c.safety.torque_limit_nm)),
@@ -248,6 +247,8 @@ class BatchLoop:
         self._rate = dt * gamma
         self._decay = 1.0 - dt * gamma * sigma
         self.l1, self.l2 = law.l1, law.l2
+        self.weight_bound = np.array([float(c.controller.nn.weight_bound) for c in self.cfgs])
+        self.weight_bound = self.weight_bound[:, None]                  # (B, 1)
         self._step_buffer = None
 
     # ------------------------------------------------------------------ run
@@ -446,8 +447,18 @@ class BatchLoop:
             new = weights * self._decay[:, :, None]
             new -= s[:, None, :] * (self._rate * z2)[:, :, None]
             weights[update] = new[update]
-        norms = np.sqrt(np.matmul(weights[:, :, None, :], weights[:, :, :, None])[:, :, 0, 0])
+        norms = self._norms(weights)
+        over = norms > self.weight_bound
+        if over.any():                      # projection, as _AdaptiveNNLaw._project
+            factor = np.where(over, self.weight_bound / np.where(over, norms, 1.0), 1.0)
+            weights[over] *= factor[over][:, None]
+            norms = self._norms(weights)
         return torque, z2, nn_torque, norms
+
+    @staticmethod
+    def _norms(weights: np.ndarray) -> np.ndarray:
+        """||W_i|| per run, (B, 2): per-row ddot as math.sqrt(w @ w) in the single law."""
+        return np.sqrt(np.matmul(weights[:, :, None, :], weights[:, :, :, None])[:, :, 0, 0])
 
     def _robust(self, q, z2):
         """robust_term() per run: J built as _AdaptiveNNLaw._jacobian, (B, 2)."""
@@ -530,7 +541,7 @@ class BatchLoop:
             run = cfg.run
             summaries.append(compute_summary(
                 traj, mode=run.mode, scenario=run.scenario, clock='offline', gains=run.gains,
-                duration_s=run.duration_s, settle_s=run.settle_s,
+                network=run.network, duration_s=run.duration_s, settle_s=run.settle_s,
                 stability_error_bound_rad=run.stability_error_bound_rad,
                 wall_time_s=self.wall_time_s, uses_observer=self.uses_observer))
             trajs.append(traj)

@@ -145,6 +145,7 @@ class ClosedLoop:
         run = self.cfg.run
         return compute_summary(
             traj, mode=run.mode, scenario=run.scenario, clock=clock, gains=run.gains,
+            network=run.network,
             duration_s=run.duration_s, settle_s=run.settle_s,
             stability_error_bound_rad=run.stability_error_bound_rad,
             wall_time_s=wall_time_s, uses_observer=self.uses_observer)

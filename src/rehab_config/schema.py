@@ -23,7 +23,7 @@ from rehab_msgs_py.errors import ConfigError
 __all__ = [
     'CONFIG_DIR', 'DEFAULT_CONFIG_FILES', 'MODES', 'NODE_NAMES',
     'RobotParams', 'UserForceParams', 'PlantParams', 'ObserverParams', 'GainSet',
-    'NNParams', 'RobustParams', 'SafetyParams', 'ControllerParams', 'Scenario',
+    'NNParams', 'NETWORK_CENTERS', 'RobustParams', 'SafetyParams', 'ControllerParams', 'Scenario',
     'RunParams', 'StackConfig',
     'load_tree', 'merge_trees', 'unflatten', 'flatten', 'node_view', 'build_config',
     'load_config', 'set_in_tree', 'dump_tree',
@@ -99,12 +99,36 @@ class GainSet:
     k2: np.ndarray
 
 
+NETWORK_CENTERS = ('corners', 'grid')
+
+
 @dataclass(frozen=True)
 class NNParams:
-    center_magnitude: float
+    """One RBF network profile (controller.nn.<name>).
+
+    S_k(Z) = exp(-||Z / input_scale - mu_k||^2 / eta_squared), mu_k either the 2^8
+    corners of {-c, c}^8 (``centers: corners``, c = center_magnitude) or a grid with
+    ``grid_levels[j]`` points spread evenly over [-grid_half_width[j], grid_half_width[j]]
+    in coordinate j (``centers: grid``).  The weights are bounded by sigma-modification
+    and, when ``weight_bound`` is finite, by projection onto ||W_i|| <= weight_bound.
+    """
+
+    centers: str
+    center_magnitude: float          # corners only
+    grid_levels: tuple[int, ...]     # grid only, (8,)
+    grid_half_width: np.ndarray      # grid only, (8,)
+    input_scale: np.ndarray          # (8,) Z_j is divided by input_scale[j]
     eta_squared: float
     sigma: np.ndarray
     gamma: np.ndarray
+    weight_bound: float              # inf: no projection
+
+    @property
+    def structure(self) -> tuple:
+        """What fixes the basis functions (not the adaptation): equal means same S(Z)."""
+        return (self.centers, self.center_magnitude, self.grid_levels,
+                tuple(self.grid_half_width.tolist()), tuple(self.input_scale.tolist()),
+                self.eta_squared)
 
 
 @dataclass(frozen=True)
@@ -131,7 +155,8 @@ class SafetyParams:
 
 @dataclass(frozen=True)
 class ControllerParams:
-    nn: NNParams
+    nn: NNParams                     # the profile run.network selects
+    networks: dict[str, NNParams]    # every profile of controller.nn
     robust: RobustParams
     gains: dict[str, dict[str, GainSet]]
     model_based_knows_mass_change: bool
@@ -161,6 +186,7 @@ class RunParams:
     mode: str
     scenario: str
     gains: str
+    network: str
     duration_s: float
     settle_s: float
     latency_ms: float
@@ -302,6 +328,7 @@ def _parse_run(s: _Section) -> RunParams:
         mode=s.choice('mode', MODES),
         scenario=str(s._get('scenario')),
         gains=str(s._get('gains')),
+        network=str(s._get('network')),
         duration_s=s.number('duration_s', positive=True),
         settle_s=s.number('settle_s', minimum=0.0),
         latency_ms=s.number('latency_ms', minimum=0.0),
@@ -384,15 +411,38 @@ def _parse_safety(s: _Section) -> SafetyParams:
     return safety
 
 
-def _parse_controller(s: _Section) -> ControllerParams:
-    nn_s = s.sub('nn')
+def _parse_network(s: _Section) -> NNParams:
+    centers = s.choice('centers', NETWORK_CENTERS)
+    magnitude, levels, half_width = math.nan, (), np.zeros(8)
+    if centers == 'corners':
+        magnitude = s.number('center_magnitude', positive=True)
+    else:
+        raw = s._get('grid_levels')
+        if (not isinstance(raw, (list, tuple)) or len(raw) != 8
+                or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in raw)):
+            raise ConfigError(f'{s._key("grid_levels")}: expected a list of 8 integers >= 1, '
+                              f'got {raw!r}')
+        levels = tuple(int(v) for v in raw)
+        half_width = s.vector('grid_half_width', 8, minimum=0.0)
     nn = NNParams(
-        center_magnitude=nn_s.number('center_magnitude', positive=True),
-        eta_squared=nn_s.number('eta_squared', positive=True),
-        sigma=nn_s.vector('sigma', positive=True),
-        gamma=nn_s.vector('gamma', positive=True),
+        centers=centers, center_magnitude=magnitude, grid_levels=levels,
+        grid_half_width=half_width,
+        input_scale=s.vector('input_scale', 8, positive=True),
+        eta_squared=s.number('eta_squared', positive=True),
+        sigma=s.vector('sigma', positive=True),
+        gamma=s.vector('gamma', positive=True),
+        weight_bound=s.number('weight_bound', positive=True, allow_inf=True),
     )
+    s.finish()
+    return nn
+
+
+def _parse_controller(s: _Section, network: str) -> ControllerParams:
+    nn_s = s.sub('nn')
+    networks = {name: _parse_network(nn_s.sub(name)) for name in list(nn_s.data)}
     nn_s.finish()
+    if network not in networks:
+        raise ConfigError(f'run.network: expected one of {sorted(networks)}, got {network!r}')
     r = s.sub('robust')
     robust = RobustParams(
         term=r.choice('term', ('paper', 'bounded', 'none')),
@@ -409,7 +459,7 @@ def _parse_controller(s: _Section) -> ControllerParams:
         p.finish()
     g.finish()
     controller = ControllerParams(
-        nn=nn, robust=robust, gains=gains,
+        nn=networks[network], networks=networks, robust=robust, gains=gains,
         model_based_knows_mass_change=s.boolean('model_based_knows_mass_change'),
     )
     s.finish()
@@ -526,7 +576,7 @@ def build_config(tree: Mapping) -> StackConfig:
 
     plant = _parse_plant(section('plant'))
     observer = _parse_observer(section('observer'))
-    controller = _parse_controller(section('controller'))
+    controller = _parse_controller(section('controller'), run.network)
     if run.gains not in controller.gains:
         raise ConfigError(f'run.gains: expected one of {sorted(controller.gains)}, '
                           f'got {run.gains!r}')

@@ -8,6 +8,7 @@ Shared backstepping errors (14)-(15), for measured or estimated velocity v:
 * ModelBasedLaw  (21): tau = -z1 - K2 z2 + J^T f + C(q, v) alpha1 + G(q) + M(q) alpha1'
 * StateFeedbackLaw (23)+(25): tau = -z1 - K2 z2 - robust + W^T S(Z),
   W_i' = -Gamma_i (S(Z) z2_i + sigma_i W_i),  Z = [q, v, alpha1, alpha1']
+  (and, for a profile with a finite ``weight_bound``, projection onto ||W_i|| <= bound)
 * OutputFeedbackLaw (42)+(43): the same with v = x2_hat and no robust term.
 
 Each law returns the unsaturated torque; torque limits and fault handling live in
@@ -124,7 +125,8 @@ class _AdaptiveNNLaw:
         self.gains = gains
         self.params = params
         nn = params.nn
-        self.network = RBFNetwork.corners(8, nn.center_magnitude, nn.eta_squared)
+        self.network = RBFNetwork.from_params(nn)
+        self.weight_bound = float(nn.weight_bound)      # inf: no projection
         # W_hat stored as (2, l): row i is W_i, contiguous for the per-joint products.
         self.weight_rows = np.zeros((2, self.network.size))
         self._scratch = np.empty(self.network.size)
@@ -170,7 +172,17 @@ class _AdaptiveNNLaw:
                 np.multiply(s, self._rate[i] * e.z2[i], out=self._scratch)
                 row -= self._scratch
         norms = np.array((math.sqrt(w[0] @ w[0]), math.sqrt(w[1] @ w[1])))
+        if norms[0] > self.weight_bound or norms[1] > self.weight_bound:
+            norms = self._project(norms)
         return LawOutput(torque, e, nn_torque, robust, norms)
+
+    def _project(self, norms: np.ndarray) -> np.ndarray:
+        """Projection onto ||W_i|| <= weight_bound (radial), after the Euler step."""
+        w = self.weight_rows
+        for i in range(2):
+            if norms[i] > self.weight_bound:
+                w[i] *= self.weight_bound / norms[i]
+        return np.array((math.sqrt(w[0] @ w[0]), math.sqrt(w[1] @ w[1])))
 
 
 class StateFeedbackLaw(_AdaptiveNNLaw):

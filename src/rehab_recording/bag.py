@@ -328,6 +328,7 @@ def summary_from_bag(run: BagRun, traj: Trajectory | None = None,
                        f'than 1 s of run (its torque range starts at 1 s)')
     summary = compute_summary(
         traj, mode=s['mode'], scenario=s['scenario'], clock=s['clock'], gains=s['gains'],
+        network=s.get('network', 'paper'),
         duration_s=s['duration_s'], settle_s=s['settle_s'],
         stability_error_bound_rad=s['stability_error_bound_rad'],
         wall_time_s=float(run_info.get('run_wall_s', 0.0)),

@@ -49,6 +49,7 @@ def run_settings(cfg, clock: str) -> dict[str, Any]:
     """What the bag analysis needs to compute the same summary as the live run."""
     run = cfg.run
     return {'mode': run.mode, 'scenario': run.scenario, 'gains': run.gains,
+            'network': run.network,
             'duration_s': run.duration_s, 'settle_s': run.settle_s,
             'latency_ms': run.latency_ms,
             'stability_error_bound_rad': run.stability_error_bound_rad,
