@@ -15,17 +15,32 @@ lockstep as separate processes, in its own ROS domain, recorded with ``--record`
 overlays the three laws in each figure as the paper does (Figs. 3-15), tabulates our
 numbers, checks each of the paper's claims against them (met / not met), and lists
 every assumption made where the paper is silent.
+
+With ``--seeds N`` (offline engine) every (network profile, scenario, law) runs as one
+batch over the seeds --seed .. --seed+N-1 and the report adds the seed study: rms
+error and torque range as mean +- 95 % interval, the claims judged on every seed, the
+network's torque share, the recovery after the mass change, and one error-envelope
+figure per scenario with the profiles side by side (rehab_analysis.seed_study):
+
+    .venv/bin/python scripts/reproduce_paper.py --engine offline --seeds 20 \
+        --networks paper,learning --out results/reproduce_paper
+
+The figures and claims of the main part are those of the first profile's first seed
+(`paper` by default: the paper's network).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 from rehab_analysis.summary import Trajectory
 
@@ -46,6 +61,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--settle', type=float, default=None, metavar='S',
                         help='error metrics over t >= S (default 5, or duration/4 if shorter)')
     parser.add_argument('--seed', type=int, default=0, metavar='N')
+    parser.add_argument('--seeds', type=int, default=None, metavar='N',
+                        help='offline engine: run the seeds --seed .. --seed+N-1 as one batch '
+                             'per run and add the seed study to the report')
+    parser.add_argument('--network', default=None, metavar='NAME',
+                        help='RBF network profile of the runs (paper or learning); same as '
+                             '--networks NAME')
+    parser.add_argument('--networks', default='paper', metavar='LIST',
+                        help='comma-separated network profiles; the main report uses the '
+                             'first, the seed study all (default paper)')
     parser.add_argument('--domain-id', type=int, default=80, metavar='N',
                         help='graph engine: run i (from 0) uses ROS_DOMAIN_ID N + i '
                              '(default 80)')
@@ -60,6 +84,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         args.settle = 5.0 if args.duration > 10.0 else args.duration / 4.0
     args.scenarios = [s for s in args.scenarios.split(',') if s]
     args.modes = [m for m in args.modes.split(',') if m]
+    args.networks = ([args.network] if args.network is not None
+                     else [n for n in args.networks.split(',') if n])
+    if not args.networks:
+        parser.error('--networks: expected at least one profile')
+    if args.seeds is not None and (args.seeds < 1 or args.engine != 'offline'):
+        parser.error('--seeds: expected N >= 1, with --engine offline')
     bad = [m for m in args.modes if m not in MODES]
     if bad:
         parser.error(f'--modes: unknown {bad}; expected some of {list(MODES)}')
@@ -70,23 +100,99 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def run_args(args, mode: str, scenario: str) -> list[str]:
+def run_args(args, mode: str, scenario: str, network: str | None = None) -> list[str]:
     return ['--mode', mode, '--scenario', scenario, '--duration', str(args.duration),
-            '--settle', str(args.settle), '--gains', 'paper', '--seed', str(args.seed)]
+            '--settle', str(args.settle), '--gains', 'paper', '--seed', str(args.seed),
+            '--network', network or args.networks[0]]
+
+
+def run_config(args, mode: str, scenario: str, network: str):
+    from rehab_bringup.cli import add_run_arguments, config_from_args
+    parser = argparse.ArgumentParser()
+    add_run_arguments(parser)
+    return config_from_args(parser.parse_args(run_args(args, mode, scenario, network)))
 
 
 # ------------------------------------------------------------------- engines
 def run_offline(args, mode: str, scenario: str, run_dir: Path) -> tuple[Trajectory, dict, dict]:
-    from rehab_bringup.cli import add_run_arguments, config_from_args
     from rehab_closed_loop.loop import ClosedLoop
-    parser = argparse.ArgumentParser()
-    add_run_arguments(parser)
-    cfg = config_from_args(parser.parse_args(run_args(args, mode, scenario)))
+    cfg = run_config(args, mode, scenario, args.networks[0])
     traj, summary = ClosedLoop(cfg).run()
+    save_run(run_dir, traj, summary)
+    return traj, summary, {}
+
+
+def save_run(run_dir: Path, traj: Trajectory, summary: dict) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     traj.save(run_dir / 'trajectory.npz')
     (run_dir / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
-    return traj, summary, {}
+
+
+def run_seed_study(args, cfg, plan, out: Path) -> tuple[dict, list]:
+    """Every (profile, scenario, law) as one batch over the seeds; returns the main
+    results (first profile, first seed) and the report section."""
+    from rehab_analysis.report import evaluate_claims, figure_html
+    from rehab_analysis.seed_study import SeedStudy, seed_study_html
+    from rehab_closed_loop.batch import BatchLoop, seed_configs
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    periods = {name: 2 * math.pi / sc.frequency_radps for name, sc in cfg.scenarios.items()
+               if sc.reference == 'circle' and sc.frequency_radps > 0}
+    mass_change = {name: (sc.mass_change_time_s, periods[name])
+                   for name, sc in cfg.scenarios.items()
+                   if sc.has_mass_change and name in periods}
+    studies: dict = {}
+    claims: dict = {}
+    results: dict = {}
+    total = len(plan) * len(args.networks)
+    i = 0
+    for network in args.networks:
+        batches = {}
+        for scenario, mode in plan:
+            i += 1
+            print(f'[{i}/{total}] {mode} / {scenario} / {network} network x {len(seeds)} '
+                  f'seeds ...', end='', flush=True)
+            t0 = time.perf_counter()
+            cfgs = seed_configs(run_config(args, mode, scenario, network), seeds)
+            with np.errstate(over='ignore', invalid='ignore'):
+                trajs, summaries = BatchLoop(cfgs).run()
+            batches[(scenario, mode)] = (trajs, summaries)
+            studies[(network, scenario, mode)] = SeedStudy(
+                network, scenario, mode, seeds, trajs, summaries, args.settle,
+                mass_change.get(scenario))
+            if network == args.networks[0]:
+                results[(scenario, mode)] = {'traj': trajs[0], 'summary': summaries[0],
+                                             'seeds': studies[(network, scenario, mode)]}
+                save_run(out / 'runs' / f'{scenario}_{mode}', trajs[0], summaries[0])
+            stable = sum(bool(s['stable']) for s in summaries)
+            print(f' done in {time.perf_counter() - t0:.1f} s ({stable}/{len(seeds)} stable)',
+                  flush=True)
+        # the claims, judged on every seed
+        counts = None
+        for b in range(len(seeds)):
+            per_seed = {key: {'traj': trajs[b], 'summary': summaries[b]}
+                        for key, (trajs, summaries) in batches.items()}
+            verdicts = evaluate_claims(per_seed, args.settle,
+                                       float(cfg.run.stability_error_bound_rad), periods)
+            if counts is None:
+                counts = [{'claim': c['claim'], 'met': 0, 'evaluated': 0} for c in verdicts]
+            for c, v in zip(counts, verdicts, strict=True):
+                c['met'] += v['met'] is True
+                c['evaluated'] += v['met'] is not None
+        claims[network] = counts
+        del batches
+    section = seed_study_html(studies, claims, args.networks, out / 'figures', mass_change,
+                              figure_html)
+    (out / 'seed_study.json').write_text(json.dumps({
+        'seeds': seeds, 'networks': args.networks, 'claims': claims,
+        'runs': [{'network': net, 'scenario': sc, 'mode': mode,
+                  'summaries': st.summaries,
+                  'nn_share': st.share.tolist(),
+                  'mass_change_recovery': None if st.recovery is None
+                  else st.recovery.tolist()}
+                 for (net, sc, mode), st in studies.items()]}, indent=1) + '\n')
+    title = (f'Seed study: {len(seeds)} seeds, profiles '
+             + ', '.join(args.networks))
+    return results, [(title, section)]
 
 
 def run_graph(args, mode: str, scenario: str, run_dir: Path, bag: Path, domain_id: int
@@ -151,9 +257,14 @@ def main(argv=None) -> int:
     plan = [(s, m) for s in args.scenarios for m in args.modes]
     results: dict[tuple[str, str], dict] = {}
     started = time.perf_counter()
-    print(f'reproduce_paper: {len(plan)} runs of {args.duration:g} s, engine {args.engine}, '
-          f'output in {out}', flush=True)
+    runs = len(plan) * (len(args.networks) * args.seeds if args.seeds else 1)
+    print(f'reproduce_paper: {runs} runs of {args.duration:g} s, engine {args.engine}, '
+          f'networks {",".join(args.networks)}, output in {out}', flush=True)
     failures = 0
+    sections: list = []
+    if args.seeds is not None:
+        results, sections = run_seed_study(args, cfg, plan, out)
+        plan = []
     for i, (scenario, mode) in enumerate(plan, 1):
         label = f'[{i}/{len(plan)}] {mode} / {scenario}'
         print(f'{label} ...', end='', flush=True)
@@ -178,12 +289,12 @@ def main(argv=None) -> int:
         print('reproduce_paper: no run succeeded; no report', file=sys.stderr)
         return 1
     from rehab_analysis.report import write_paper_report
-    report = write_paper_report(out, results, cfg, args)
+    report = write_paper_report(out, results, cfg, args, sections)
     (out / 'results.json').write_text(json.dumps([
         {'scenario': scenario, 'mode': mode, 'summary': r['summary'],
          **{k: (str(v) if isinstance(v, Path) else v) for k, v in r.items()
-            if k not in ('traj', 'summary')}}
-        for (scenario, mode), r in results.items()], indent=2) + '\n')
+            if k not in ('traj', 'summary', 'seeds')}}
+        for (scenario, mode), r in results.items()], indent=2, default=str) + '\n')
     print(f'reproduce_paper: {len(results)} runs in {time.perf_counter() - started:.0f} s; '
           f'report {report}')
     return 1 if failures else 0

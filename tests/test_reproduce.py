@@ -117,3 +117,29 @@ def test_claims_follow_the_numbers():
     assert next(v for k, v in by_claim.items() if 'N m' in k) is False
     assert next(v for k, v in by_claim.items() if 'step' in k) is False
     assert next(v for k, v in by_claim.items() if 'bounded' in k and 'closed' in k) is False
+
+
+def test_offline_seed_study_puts_both_profiles_side_by_side(tmp_path):
+    out = tmp_path / 'seeds'
+    result = run(['--engine', 'offline', '--duration', '2', '--seeds', '2', '--scenarios',
+                  'circle', '--networks', 'paper,learning', '--out', out], 71)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert '[6/6] output_feedback / circle / learning network x 2 seeds ... done' \
+        in result.stdout
+    html = (out / 'report.html').read_text()
+    assert 'Seed study: 2 seeds, profiles paper, learning' in html
+    assert 'paper (the paper&#x27;s network' in html
+    assert 'learning (ours, not in the paper)' in html
+    assert 'met in 2 of 2 seeds' in html or 'met in 1 of 2 seeds' in html
+    assert '&plusmn;' in html
+    for kind in ('envelope', 'weights'):
+        assert (out / 'figures' / f'seeds_circle_{kind}.png').stat().st_size > 10_000
+    study = json.loads((out / 'seed_study.json').read_text())
+    assert study['seeds'] == [0, 1] and study['networks'] == ['paper', 'learning']
+    assert len(study['runs']) == 6
+    learning_of = next(r for r in study['runs']
+                       if r['network'] == 'learning' and r['mode'] == 'output_feedback')
+    assert [s['network'] for s in learning_of['summaries']] == ['learning', 'learning']
+    # the main part of the report is the paper profile's first seed, as without --seeds
+    results = json.loads((out / 'results.json').read_text())
+    assert {r['summary']['network'] for r in results} == {'paper'}

@@ -400,8 +400,10 @@ def _config_assumptions(path: Path) -> list[str]:
     return notes
 
 
-def write_paper_report(out: Path, results: Mapping, cfg, args) -> Path:
-    """Figures per scenario (three laws overlaid), numbers, claims and assumptions."""
+def write_paper_report(out: Path, results: Mapping, cfg, args,
+                       extra_sections: Sequence[tuple[str, str]] = ()) -> Path:
+    """Figures per scenario (three laws overlaid), numbers, claims and assumptions;
+    ``extra_sections`` ((heading, html), e.g. the seed study) follow the claims."""
     from rehab_analysis.figures import write_figures
     from rehab_config.schema import CONFIG_DIR
 
@@ -409,12 +411,16 @@ def write_paper_report(out: Path, results: Mapping, cfg, args) -> Path:
     fig_dir = out / 'figures'
     settle = float(args.settle)
     bound = float(cfg.run.stability_error_bound_rad)
+    network = (getattr(args, 'networks', None) or ['paper'])[0]
     body = [f'<p>Three control laws with the paper\'s gains on three scenarios, '
             f'{args.duration:g} s each, engine <b>{html.escape(args.engine)}</b>'
             + (' (the ROS 2 node graph in lockstep, every run recorded to a rosbag2 bag and '
                'the figures drawn from the bags)' if args.engine == 'graph' else
                ' (the closed loop in one process; the lockstep graph reproduces it bit for '
-               'bit)') + f', seed {args.seed}, error metrics over t &ge; {settle:g} s.</p>']
+               'bit)') + f', seed {args.seed}, error metrics over t &ge; {settle:g} s, '
+            f'network profile <b>{html.escape(network)}</b>'
+            + (' (the paper\'s network)' if network == 'paper' else ' (ours, not the paper\'s)')
+            + '.</p>']
     # --- claims first: the point of the report
     periods = {name: 2 * math.pi / sc.frequency_radps
                for name, sc in cfg.scenarios.items()
@@ -436,6 +442,8 @@ def write_paper_report(out: Path, results: Mapping, cfg, args) -> Path:
                 for r in c['rows']]
         cls = [{True: 'met', False: 'notmet', None: 'na'}[r[2]] for r in c['rows']]
         body.append(table_html(('run', 'measured', 'verdict'), rows, cls))
+    for heading, content in extra_sections:
+        body.append(f'<h2>{html.escape(heading)}</h2>{content}')
     # --- numbers
     body.append('<h2>Our numbers</h2>')
     header = ['scenario', 'law', 'stable', 'rms |q - q_d| [rad]', 'max |q - q_d| [rad]',
