@@ -45,6 +45,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--laws', nargs='+', choices=MODES, default=list(MODES))
     parser.add_argument('--profiles', nargs='+', default=list(PROFILES),
                         help='gain profiles (default: paper deployment)')
+    parser.add_argument('--network', default='paper',
+                        help='RBF network profile of the NN laws: paper or learning '
+                             '(default paper)')
     parser.add_argument('--max-ms', type=float, default=12.0, metavar='X',
                         help='upper end of the latency bracket [ms] (default 12)')
     parser.add_argument('--resolution-ms', type=float, default=0.05, metavar='X',
@@ -67,10 +70,11 @@ def coarse_grid(max_ms: float) -> list[float]:
 
 
 def stable_at(profile: str, law: str, latencies_ms: list[float], scenario: str,
-              duration_s: float) -> list[bool]:
+              duration_s: float, network: str = 'paper') -> list[bool]:
     """The `stable` flag of one offline run per latency, all run as one batch."""
     base = load_config(overrides={'/**': {'run': {
         'mode': law, 'scenario': scenario, 'gains': profile, 'duration_s': duration_s,
+        'network': network,
         'settle_s': min(5.0, duration_s / 2.0), 'latency_ms': 0.0}}})
     cfgs = [replace(base, run=replace(base.run, latency_ms=float(x))) for x in latencies_ms]
     with np.errstate(over='ignore', invalid='ignore'):    # unstable runs may overflow
@@ -85,12 +89,12 @@ def search(job: tuple) -> dict:
     unstable, first unstable], as a scan upwards would find it; each refinement round
     runs SECTIONS points inside the bracket at once and keeps the same rule.
     """
-    profile, law, scenario, duration_s, max_ms, resolution_ms = job
+    profile, law, scenario, duration_s, max_ms, resolution_ms, network = job
     start = time.perf_counter()
     runs: list[tuple[float, bool]] = []
 
     def probe(latencies: list[float]) -> list[bool]:
-        flags = stable_at(profile, law, latencies, scenario, duration_s)
+        flags = stable_at(profile, law, latencies, scenario, duration_s, network)
         runs.extend((round(x, 6), f) for x, f in zip(latencies, flags, strict=True))
         return flags
 
@@ -115,7 +119,7 @@ def search(job: tuple) -> dict:
                 lo = latency
             hi = new_hi
         last_stable, first_unstable = lo, hi
-    return {'profile': profile, 'law': law,
+    return {'profile': profile, 'law': law, 'network': network,
             'margin_ms': last_stable,              # None: unstable even at 0 ms
             'first_unstable_ms': first_unstable,   # None: stable over the whole bracket
             'stable_at_bracket_end': first_unstable is None,
@@ -188,10 +192,10 @@ def main(argv=None) -> int:
     if unknown:
         print(f'error: unknown gain profile {unknown[0]!r}', file=sys.stderr)
         return 2
-    jobs = [(profile, law, args.scenario, args.duration, args.max_ms, args.resolution_ms)
-            for profile in args.profiles for law in args.laws]
-    print(f'latency sweep: {args.scenario}, {args.duration:g} s per run, bracket 0..'
-          f'{args.max_ms:g} ms, resolution {args.resolution_ms:g} ms, '
+    jobs = [(profile, law, args.scenario, args.duration, args.max_ms, args.resolution_ms,
+             args.network) for profile in args.profiles for law in args.laws]
+    print(f'latency sweep: {args.scenario}, {args.duration:g} s per run, network '
+          f'{args.network}, bracket 0..{args.max_ms:g} ms, resolution {args.resolution_ms:g} ms, '
           f'{args.workers} workers, {len(jobs)} searches')
     start = time.perf_counter()
     results: list[dict] = []
@@ -223,7 +227,7 @@ def main(argv=None) -> int:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({
-            'scenario': args.scenario, 'duration_s': args.duration,
+            'scenario': args.scenario, 'duration_s': args.duration, 'network': args.network,
             'bracket_ms': [0.0, args.max_ms], 'resolution_ms': args.resolution_ms,
             'coarse_grid_ms': coarse_grid(args.max_ms),
             'measured_p99_ms': args.measured_p99_ms, 'cpu_count': os.cpu_count(),

@@ -28,6 +28,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--out', type=Path, metavar='DIR',
                         help='write trajectory.npz, summary.json and the figures here '
                              '(with --seeds: one seed_<n>/ directory per seed, no figures)')
+    parser.add_argument('--workers', type=int, default=1, metavar='N',
+                        help='with --seeds: split the batch over N forked processes '
+                             '(the machine has 2 cores; default 1)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     args = parser.parse_args(argv)
     if args.seeds is not None and args.seeds < 1:
@@ -70,9 +73,15 @@ def run_single(args, cfg) -> int:
 def run_seeds(args, cfg) -> int:
     import numpy as np
 
-    from rehab_analysis.stats import seed_statistics
-    from rehab_closed_loop.batch import BatchLoop, seed_configs
+    from rehab_closed_loop.batch import BatchLoop, run_batch, seed_configs
     seeds = list(range(args.seed, args.seed + args.seeds))
+    if args.workers > 1:
+        import time
+        start = time.perf_counter()
+        trajs, summaries = run_batch(seed_configs(cfg, seeds), workers=args.workers,
+                                     keep_trajectories=args.out is not None)
+        return report_seeds(args, cfg, seeds, trajs, summaries,
+                            time.perf_counter() - start)
     batch = BatchLoop(seed_configs(cfg, seeds))
     progress = None
     if not args.quiet:
@@ -86,10 +95,16 @@ def run_seeds(args, cfg) -> int:
     trajs, summaries = batch.run(progress=progress)
     if not args.quiet:
         bar.done()
+    return report_seeds(args, cfg, seeds, trajs, summaries, batch.wall_time_s)
+
+
+def report_seeds(args, cfg, seeds, trajs, summaries, wall_s: float) -> int:
+    from rehab_analysis.stats import seed_statistics
     stats = seed_statistics(summaries)
-    print(f'offline batch: {cfg.run.mode} / {cfg.run.scenario} / gains {cfg.run.gains}, '
-          f'latency {cfg.run.latency_ms} ms, seeds {seeds[0]}..{seeds[-1]}, '
-          f'{batch.wall_time_s:.2f} s wall for the batch')
+    print(f'offline batch: {cfg.run.mode} / {cfg.run.scenario} / gains {cfg.run.gains} / '
+          f'network {cfg.run.network}, latency {cfg.run.latency_ms} ms, seeds '
+          f'{seeds[0]}..{seeds[-1]}, {wall_s:.2f} s wall for the batch '
+          f'({args.workers} process{"es" if args.workers > 1 else ""})')
     stable = sum(bool(s['stable']) for s in summaries)
     print(f'  stable: {stable} of {len(summaries)}')
     for key in ('rms_error_rad', 'max_abs_error_rad', 'torque_min_nm', 'torque_max_nm',

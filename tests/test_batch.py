@@ -18,7 +18,7 @@ import pytest
 
 from graphutil import ROOT
 from rehab_analysis.stats import mean_ci95, seed_statistics, t_quantile_975
-from rehab_closed_loop.batch import BatchConfigError, BatchLoop, seed_configs
+from rehab_closed_loop.batch import BatchConfigError, BatchLoop, run_batch, seed_configs
 from rehab_closed_loop.loop import ClosedLoop
 from rehab_config.schema import MODES, load_config
 
@@ -137,3 +137,12 @@ def test_simulate_seeds_writes_runs_mean_and_interval(tmp_path):
     rms = np.array([r['rms_error_rad'] for r in stats['runs']])
     assert stats['mean']['rms_error_rad'] == pytest.approx(list(rms.mean(axis=0)))
     assert 'stable' not in stats['mean']
+
+
+def test_a_batch_split_over_two_processes_gives_the_same_runs():
+    cfgs = seed_configs(config('state_feedback'), [0, 1, 2])
+    _, one = run_batch(cfgs)
+    trajs, two = run_batch(cfgs, workers=2)
+    assert [strip(s) for s in one] == [strip(s) for s in two]
+    assert len(trajs) == 3
+    assert run_batch(cfgs, workers=2, keep_trajectories=False)[0] is None

@@ -553,6 +553,30 @@ def seed_configs(cfg: StackConfig, seeds: Sequence[int]) -> list[StackConfig]:
     return [replace(cfg, plant=replace(cfg.plant, seed=int(seed))) for seed in seeds]
 
 
-def run_batch(cfgs: Sequence[StackConfig]) -> tuple[list[Trajectory], list[dict]]:
-    """Run the configs as one batch (see :class:`BatchLoop`)."""
-    return BatchLoop(cfgs).run()
+def _run_chunk(job: tuple[list[StackConfig], bool]):
+    cfgs, keep_trajectories = job
+    batch = BatchLoop(cfgs)
+    trajs, summaries = batch.run()
+    return (trajs if keep_trajectories else None), summaries, batch.wall_time_s
+
+
+def run_batch(cfgs: Sequence[StackConfig], workers: int = 1, keep_trajectories: bool = True
+              ) -> tuple[list[Trajectory] | None, list[dict]]:
+    """Run the configs as one batch (see :class:`BatchLoop`), or split into ``workers``
+    batches run in forked processes (one per core); the runs are independent, so the
+    results are the same either way.  Without ``keep_trajectories`` only the summaries
+    come back (nothing large crosses the process boundary)."""
+    cfgs = list(cfgs)
+    workers = max(1, min(int(workers), len(cfgs)))
+    if workers == 1:
+        trajs, summaries = BatchLoop(cfgs).run()
+        return (trajs if keep_trajectories else None), summaries
+    import multiprocessing
+    bounds = np.linspace(0, len(cfgs), workers + 1).round().astype(int)
+    jobs = [(cfgs[a:b], keep_trajectories) for a, b in zip(bounds[:-1], bounds[1:],
+                                                          strict=True)]
+    with multiprocessing.get_context('fork').Pool(workers) as pool:
+        parts = pool.map(_run_chunk, jobs)
+    trajs = [t for part in parts for t in part[0]] if keep_trajectories else None
+    summaries = [s for part in parts for s in part[1]]
+    return trajs, summaries
