@@ -161,3 +161,18 @@ def test_external_driver_is_tracked_stably(tmp_path):
     stats = load_json(tmp_path / 'driver.json')
     assert stats['commands_received'] > 0.5 * 5000     # most of the 5 s at 1 kHz answered
     assert wait_no_processes(str(tmp_path / 'run')) == []
+
+
+def test_lockstep_graph_with_the_learning_network_reproduces_offline(tmp_path):
+    args = ['--mode', 'output_feedback', '--network', 'learning', *SHORT, '--seed', '3']
+    offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
+                                         str(tmp_path / 'offline.json')], 28)
+    assert offline.returncode == 0, offline.stderr
+    graph = run_script('bringup.py', [*args, '--quiet', '--domain-id', '28',
+                                      '--run-dir', str(tmp_path / 'run'),
+                                      '--summary-json', str(tmp_path / 'graph.json')], 28)
+    assert graph.returncode == 0, graph.stdout + graph.stderr
+    summary = load_json(tmp_path / 'graph.json')
+    assert summary['network'] == 'learning'
+    assert min(summary['weight_norm_final']) > 1.0      # the network learns in 1.5 s
+    assert_summaries_equal(load_json(tmp_path / 'offline.json'), summary)
