@@ -45,6 +45,8 @@ SIMULATE = Path(__file__).resolve().parent / 'simulate.py'
 PROCESS_TARGETS = (   # (figure, simulate.py arguments, target s, aim s)
     ('one 40 s output-feedback run', ['--duration', '40'], 1.0, 0.4),
     ('100 seeds x 40 s, batched', ['--duration', '40', '--seeds', '100'], 20.0, 5.0),
+    ('  the same, --workers 2', ['--duration', '40', '--seeds', '100', '--workers', '2'],
+     20.0, 5.0),
 )
 BATCH_SIZES = (1, 10, 100)
 
