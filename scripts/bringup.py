@@ -72,8 +72,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         args.gains = 'deployment' if args.clock == 'wall' else 'paper'
     if args.domain_id is None:
         args.domain_id = int(os.environ.get('ROS_DOMAIN_ID', '42'))
-    if not 0 <= args.domain_id <= 101:
-        parser.error(f'--domain-id: expected 0..101, got {args.domain_id}')
+    # Fast DDS takes 0..232 on Linux; 0..101 keeps clear of the ephemeral ports.
+    if not 0 <= args.domain_id <= 232:
+        parser.error(f'--domain-id: expected 0..232 (0..101 is safest), got {args.domain_id}')
     return args
 
 
@@ -126,10 +127,11 @@ class Progress:
 def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     uses_observer = cfg.run.mode == 'output_feedback'
     names = ['reference', 'controller'] + (['observer'] if uses_observer else [])
+    # No node takes rclpy's /clock subscription (use_sim_time): they pair by stamp,
+    # and /clock at 1 kHz to every node would cost a delivery per node and tick.
     common = {'runtime.clock': args.clock, 'runtime.log_dir': str(run_dir),
-              'use_sim_time': 'true' if args.clock == 'sim'
-              else 'false'}
-    plant = {**common, **plant_start_parameters(cfg.run.mode, names)}
+              'use_sim_time': 'false'}
+    plant = {**common, **plant_start_parameters(cfg.run.mode, args.clock, names)}
     ours = ['plant', *names] if args.plant == 'sim' else names
     if args.composed:
         modules = ','.join(module_of(n) for n in ours)
@@ -253,7 +255,7 @@ def main(argv=None) -> int:
     except FileExistsError as err:
         fail(str(err))
     if recording is not None:
-        recording.expect_in(specs, cfg.run.mode)
+        recording.expect_in(specs, cfg.run.mode, args.clock)
     # --- end --record
 
     def on_signal(signum, _frame):

@@ -31,11 +31,12 @@ PER_TICK = {
     '/joint_states': 'sensor_msgs/msg/JointState',
     '/plant/ground_truth': 'sensor_msgs/msg/JointState',
     '/interaction_wrench': 'geometry_msgs/msg/WrenchStamped',
-    '/reference': 'trajectory_msgs/msg/JointTrajectory',
     '/observer/joint_states': 'sensor_msgs/msg/JointState',
     '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
     '/controller/status': 'std_msgs/msg/Float64MultiArray',
 }
+# The reference horizon: sent ahead of time; every tick's point is in some message.
+STREAMED = {'/reference': 'trajectory_msgs/msg/JointTrajectory'}
 OTHER = {'/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
          '/rehab/ready': 'std_msgs/msg/String', '/rehab/run_info': 'std_msgs/msg/String'}
 
@@ -147,7 +148,7 @@ def test_metadata_is_rosbag2_version_9_with_mcap_storage(recorded):
     assert (recorded['bag'] / files[0]).stat().st_size > 0
     topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
     assert sum(t['message_count'] for t in topics.values()) == info['message_count']
-    for name in PER_TICK:
+    for name in {**PER_TICK, **STREAMED}:
         qos = topics[name]['topic_metadata']['offered_qos_profiles']
         assert qos and qos[0]['reliability'] == 'reliable', name
         assert topics[name]['topic_metadata']['type_description_hash'].startswith('RIHS01_')
@@ -164,12 +165,16 @@ def test_every_topic_with_its_type_and_one_message_per_tick(recorded):
     with AnyReader([recorded['bag']],
                    default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
-    assert {**PER_TICK, **OTHER}.items() <= types.items()
+    assert {**PER_TICK, **STREAMED, **OTHER}.items() <= types.items()
     messages = read_messages(recorded['bag'])
     for topic in PER_TICK:
         ticks = [tick_of(topic, m) for _, m in messages[topic]]
         assert len(ticks) == TICKS, (topic, len(ticks))
         assert sorted(ticks) == list(range(TICKS)), topic       # each tick exactly once
+    covered = {(p.time_from_start.sec * 10**9 + p.time_from_start.nanosec) // 10**6
+               for _, m in messages['/reference'] for p in m.points}
+    assert set(range(TICKS)) <= covered                         # every tick's reference
+    assert len(messages['/reference']) < TICKS / 10             # off the per-tick path
     assert len(messages['/rehab/run_info']) == 1
     info = json.loads(messages['/rehab/run_info'][0][1].data)
     assert info['ticks_completed'] == TICKS

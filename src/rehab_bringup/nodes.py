@@ -46,16 +46,18 @@ def node_class(name: str) -> type:
     return getattr(importlib.import_module(entry.module), entry.cls)
 
 
-def plant_readers(mode: str, names: Iterable[str]) -> dict[str, int]:
-    """Readers of the plant's topics among ``names`` whose first sample must not be lost
-    (a lost sample stalls the lockstep), per topic: what the plant waits for."""
-    model_based = mode == 'model_based'
-    wrench = {contract.WRENCH} if model_based else set()
+def plant_readers(mode: str, clock: str, names: Iterable[str]) -> dict[str, int]:
+    """Readers of the plant's topics among ``names`` whose first message must not be
+    lost (a lost one stalls the lockstep or leaves a gap in the bag), per topic: what
+    the plant waits for before tick 0."""
+    wrench = {contract.WRENCH} if mode == 'model_based' else set()
+    sim_clock = {contract.CLOCK} if clock == 'sim' else set()
     reads = {
-        'reference': {contract.JOINT_STATES},
-        'observer': {contract.JOINT_STATES},
+        # sim: the reference follows /clock; wall: it takes one sample for tick 0
+        'reference': sim_clock or {contract.JOINT_STATES},
+        'observer': {contract.JOINT_STATES} if mode == 'output_feedback' else set(),
         'controller': ({contract.JOINT_STATES} if mode != 'output_feedback' else set()) | wrench,
-        'recorder': {contract.JOINT_STATES} | wrench,
+        'recorder': {contract.JOINT_STATES, contract.GROUND_TRUTH, contract.WRENCH} | sim_clock,
     }
     counts: dict[str, int] = {}
     for name in names:
@@ -64,10 +66,10 @@ def plant_readers(mode: str, names: Iterable[str]) -> dict[str, int]:
     return counts
 
 
-def plant_start_parameters(mode: str, names: Iterable[str]) -> dict[str, str]:
+def plant_start_parameters(mode: str, clock: str, names: Iterable[str]) -> dict[str, str]:
     """The plant's ``runtime.expect_ready`` and ``runtime.expect_readers`` for a graph
     of these other nodes."""
     names = list(names)
-    readers = plant_readers(mode, names)
+    readers = plant_readers(mode, clock, names)
     return {'runtime.expect_ready': ','.join(names),
             'runtime.expect_readers': ','.join(f'{t}={n}' for t, n in readers.items())}

@@ -55,13 +55,13 @@ class BringupRecording:
         in_process = bool(getattr(args, 'composed', False)) and not args.record_separate
         return cls(bag, params_file, run_dir, args.clock, in_process)
 
-    def expect_in(self, specs, mode: str) -> None:
+    def expect_in(self, specs, mode: str, clock: str) -> None:
         """Make the plant (or the composed process) wait for the recorder; with
         --composed the recorder joins the composed process unless --record-separate."""
         for spec in specs:
             if 'runtime.expect_ready' in spec.parameters:
                 names = [n for n in spec.parameters['runtime.expect_ready'].split(',') if n]
-                spec.parameters.update(plant_start_parameters(mode, [*names, NODE_NAME]))
+                spec.parameters.update(plant_start_parameters(mode, clock, [*names, NODE_NAME]))
             if self.in_process and 'runtime.modules' in spec.parameters:
                 spec.parameters['runtime.modules'] += ',' + module_of(NODE_NAME)
                 spec.parameters.update(self._recorder_parameters())

@@ -1,8 +1,9 @@
 """Controller node: the adaptive NN (or model-based) law as a ROS 2 node.
 
 Inputs, paired by header stamp (the sample time t_k) in rehab_controller.input_sync:
-/reference always; /observer/joint_states in output feedback, /joint_states (with
-velocity) otherwise; /interaction_wrench for the model-based law.  A complete set
+/observer/joint_states in output feedback, /joint_states (with velocity) otherwise;
+/interaction_wrench for the model-based law; the reference point of tick k from the
+/reference horizon (re-sent ahead of time, off the per-tick path).  A complete set
 runs one control step (the same ``control()`` as the offline loop) and publishes
 /effort_controller/commands (the stamp rides in the layout label, see
 rehab_msgs_py.topics.command_msg) and /controller/status.
@@ -21,7 +22,6 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rehab_controller.controller import build_controller, control
 from rehab_controller.input_sync import InputSync
-from rehab_controller.reference import ReferenceSample
 from rehab_controller.safety import SafetyMonitor
 from rehab_controller.step_log import ControllerLog, status_values
 from rehab_msgs_py import topics
@@ -38,8 +38,9 @@ class ControllerNode(RehabNode):
         self.mode = cfg.run.mode
         self.controller = build_controller(cfg)
         self.safety = SafetyMonitor(cfg.safety)
-        needs = {'reference', 'state'} | ({'wrench'} if self.mode == 'model_based' else set())
-        self.sync = InputSync(needs, lockstep=self.clock_mode == 'sim', counters=self.counters)
+        needs = {'state'} | ({'wrench'} if self.mode == 'model_based' else set())
+        self.sync = InputSync(needs, lockstep=self.clock_mode == 'sim', dt_ns=self.dt_ns,
+                              counters=self.counters)
         self.steps = 0
         self.last_z1_norm = float('nan')
         self.latency_ms = RunningStats()   # sample stamp -> command publish (wall clock)
@@ -68,7 +69,13 @@ class ControllerNode(RehabNode):
 
     # ---------------------------------------------------------------- inputs
     def on_reference(self, msg: JointTrajectory) -> None:
-        self._take(topics.REFERENCE, 'reference', lambda: _stamped(topics.decode_reference(msg)))
+        try:
+            horizon = topics.decode_reference_horizon(msg, self.dt_ns)
+        except RehabError as err:
+            self.reject(topics.REFERENCE, err)
+            return
+        for stamp_ns, k, inputs in self.sync.add_reference(*horizon):
+            self.step(stamp_ns, k, inputs)
 
     def on_state(self, msg: JointState) -> None:
         self._take(self.state_topic, 'state', lambda: _stamped(topics.decode_joint_state(
@@ -83,22 +90,15 @@ class ControllerNode(RehabNode):
         except RehabError as err:
             self.reject(topic, err)
             return
-        inputs = self.sync.add(stamp_ns, kind, value)
-        if inputs is not None:
-            self.step(stamp_ns, inputs)
+        for step_stamp, k, inputs in self.sync.add(stamp_ns, kind, value):
+            self.step(step_stamp, k, inputs)
 
     # ------------------------------------------------------------------ step
-    def step(self, stamp_ns: int, inputs: dict) -> None:
+    def step(self, stamp_ns: int, k: int, inputs: dict) -> None:
         start = time.perf_counter()
         dt_s = self.cfg.dt_s
-        ref_msg, state = inputs['reference'], inputs['state']
-        # The tick of this step: the reference's in lockstep, else the sample's.
-        k = int(round(ref_msg.t_s / dt_s))
-        if ref_msg.stamp_ns != stamp_ns:
-            k += topics.tick_from_ns(stamp_ns, ref_msg.stamp_ns, self.dt_ns)
+        ref, state = inputs['reference'], inputs['state']
         t_s = topics.tick_time_s(k, dt_s)
-        ref = ReferenceSample(ref_msg.position_rad, ref_msg.velocity_radps,
-                              ref_msg.acceleration_radps2)
         if self.safety.measurement_received(time.monotonic_ns()):
             self.get_logger().info('fresh measurements again; control resumes')
         result = control(self.controller, self.safety, t_s, ref, state.position_rad,
@@ -109,8 +109,9 @@ class ControllerNode(RehabNode):
         self.pub_cmd.publish(topics.command_msg(result.torque_nm, stamp_ns))
         if self.clock_mode == 'wall':
             self.latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)
-        self.pub_status.publish(topics.status_msg(
-            status_values(t_s, state.velocity_radps, result)))
+        if self.pub_status.get_subscription_count():     # only where someone listens
+            self.pub_status.publish(topics.status_msg(
+                status_values(t_s, state.velocity_radps, result)))
         self.log.record(k, ref, state.position_rad, state.velocity_radps, result)
         if result.law is not None:
             self.last_z1_norm = float(np.hypot(*result.law.errors.z1))

@@ -1,13 +1,25 @@
-"""Reference node: publishes q_d, q_d', q_d'' for every sample on /reference.
+"""Reference node: streams q_d, q_d', q_d'' ahead of time on /reference.
 
-It is driven by /joint_states: for the sample stamped t_k it publishes the
-reference at trajectory time t = k dt, stamped t_k, so the controller pairs the two
-by stamp.  Trajectory time starts at the first sample it sees (t = 0 in sim time).
+Like a trajectory streamer, it sends a JointTrajectory horizon: the points of the
+next HORIZON_TICKS ticks (100 ms), re-sent every RESEND_TICKS (50 ms), so the
+reference is off the per-tick path.  ``header.stamp`` is the stamp of tick 0 and
+point j has ``time_from_start`` = k_j dt; the controller looks up the point of the
+tick of each sample.
+
+* Sim clock: it follows /clock (the plant owns time) and sends the next horizon
+  when the newest one reaches less than RESEND_TICKS ahead.  The controller waits
+  until it holds the point of t_k, so the lockstep stays deterministic.
+* Wall clock: the first /joint_states sample fixes tick 0 (then it unsubscribes);
+  a steady timer sends the horizon from the current tick every RESEND_TICKS.
 
 Run alone:  python -m rehab_controller.reference_node --ros-args --params-file config/rehab.yaml
 """
 from __future__ import annotations
 
+import time
+
+import numpy as np
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -17,6 +29,8 @@ from rehab_msgs_py.errors import RehabError
 from rehab_node_base.node import RehabNode, run_node
 
 NODE_NAME = 'reference'
+HORIZON_TICKS = 100   # 100 ms ahead
+RESEND_TICKS = 50     # re-sent every 50 ms
 
 
 class ReferenceNode(RehabNode):
@@ -24,25 +38,55 @@ class ReferenceNode(RehabNode):
         super().__init__(NODE_NAME)
         self.reference = Reference(self.cfg.scenario)
         self.origin_ns: int | None = 0 if self.clock_mode == 'sim' else None
+        self.origin_monotonic_ns = 0
+        self.sent_until = 0          # first tick not yet sent
         self.published = 0
         qos = topics.data_qos(self.clock_mode)
         self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, qos)
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos)
-        self.announce_ready_when_connected({topics.REFERENCE: 1}, {topics.JOINT_STATES: 1})
+        if self.clock_mode == 'sim':
+            self.create_subscription(Clock, topics.CLOCK, self.on_clock, topics.QOS_CLOCK)
+            needs = {topics.CLOCK: 1}
+        else:
+            self._first_sample = self.create_subscription(
+                JointState, topics.JOINT_STATES, self.on_first_sample, qos)
+            self.create_timer(RESEND_TICKS * self.cfg.dt_s, self.on_timer, clock=self.steady)
+            needs = {topics.JOINT_STATES: 1}
+        self.announce_ready_when_connected({topics.REFERENCE: 1}, needs)
 
-    def on_joint_state(self, msg: JointState) -> None:
+    def on_clock(self, msg: Clock) -> None:
         try:
-            stamp_ns = topics.stamp_to_ns(msg.header.stamp)
+            k = topics.tick_from_ns(topics.stamp_to_ns(msg.clock), 0, self.dt_ns)
+        except (AttributeError, ValueError) as err:
+            self.reject(topics.CLOCK, err)
+            return
+        if k + RESEND_TICKS >= self.sent_until:
+            self.send_from(k)
+
+    def on_first_sample(self, msg: JointState) -> None:
+        if self.origin_ns is not None:
+            return
+        try:
+            self.origin_ns = topics.stamp_to_ns(msg.header.stamp)
         except (RehabError, AttributeError, ValueError) as err:
             self.reject(topics.JOINT_STATES, err)
             return
-        if self.origin_ns is None:
-            self.origin_ns = stamp_ns
-        k = topics.tick_from_ns(stamp_ns, self.origin_ns, self.dt_ns)
-        t_s = topics.tick_time_s(k, self.cfg.dt_s)
-        ref = self.reference.sample(t_s)
-        self.pub.publish(topics.reference_msg(stamp_ns, t_s, ref.position_rad,
-                                              ref.velocity_radps, ref.acceleration_radps2))
+        self.origin_monotonic_ns = time.monotonic_ns()
+        self.destroy_subscription(self._first_sample)   # one sample is all it needs
+        self.send_from(0)
+
+    def on_timer(self) -> None:
+        if self.origin_ns is not None:
+            self.send_from((time.monotonic_ns() - self.origin_monotonic_ns) // self.dt_ns)
+
+    def send_from(self, first_tick: int) -> None:
+        dt_s = self.cfg.dt_s
+        samples = [self.reference.sample(topics.tick_time_s(k, dt_s))
+                   for k in range(first_tick, first_tick + HORIZON_TICKS)]
+        self.pub.publish(topics.reference_horizon_msg(
+            self.origin_ns, first_tick, dt_s, np.array([s.position_rad for s in samples]),
+            np.array([s.velocity_radps for s in samples]),
+            np.array([s.acceleration_radps2 for s in samples])))
+        self.sent_until = first_tick + HORIZON_TICKS
         self.published += 1
 
     def diagnostic_values(self) -> dict:

@@ -64,6 +64,7 @@ __all__ = [
     'joint_state_msg', 'decode_joint_state', 'reference_msg', 'decode_reference',
     'command_msg', 'decode_command', 'wrench_msg', 'decode_wrench', 'status_msg',
     'decode_status', 'JointSample', 'ReferenceMsg',
+    'reference_horizon_msg', 'decode_reference_horizon', 'ReferenceHorizonMsg',
 ]
 
 # Per-tick data topics are RELIABLE (so they match ros2_control's reliable
@@ -183,6 +184,60 @@ def decode_reference(msg: JointTrajectory, topic: str = REFERENCE) -> ReferenceM
                            f'{topic}.accelerations')
     t_s = p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
     return ReferenceMsg(stamp_to_ns(msg.header.stamp), t_s, pos[order], vel[order], acc[order])
+
+
+class ReferenceHorizonMsg(NamedTuple):
+    origin_ns: int                 # header.stamp: the stamp of tick 0
+    ticks: np.ndarray              # (N,) int: time_from_start / dt
+    position_rad: np.ndarray       # (N, 2)
+    velocity_radps: np.ndarray     # (N, 2)
+    acceleration_radps2: np.ndarray  # (N, 2)
+
+
+def reference_horizon_msg(origin_ns: int, first_tick: int, dt_s: float, position_rad,
+                          velocity_radps, acceleration_radps2) -> JointTrajectory:
+    """The reference for ticks first_tick .. first_tick + N - 1, (N, 2) arrays.
+
+    As a trajectory streamer sends it: ``header.stamp`` = the stamp of tick 0 (the
+    trajectory's start), point j at ``time_from_start`` = (first_tick + j) dt.
+    """
+    msg = JointTrajectory()
+    msg.header.stamp = ns_to_stamp(origin_ns)
+    msg.joint_names = list(JOINT_NAMES)
+    points = []
+    for j, (q, dq, ddq) in enumerate(zip(np.asarray(position_rad).tolist(),
+                                         np.asarray(velocity_radps).tolist(),
+                                         np.asarray(acceleration_radps2).tolist(),
+                                         strict=True)):
+        point = JointTrajectoryPoint(positions=q, velocities=dq, accelerations=ddq)
+        ns = (first_tick + j) * int(round(dt_s * 1e9))
+        point.time_from_start = Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        points.append(point)
+    msg.points = points
+    return msg
+
+
+def decode_reference_horizon(msg: JointTrajectory, dt_ns: int, topic: str = REFERENCE
+                             ) -> ReferenceHorizonMsg:
+    """Every point of a horizon, validated: finite, 2 joints, on the dt grid."""
+    if not msg.points:
+        raise ShapeError(f'{topic}.points: expected at least 1 point, got 0')
+    order = _joint_order(list(msg.joint_names), topic)
+    n = len(msg.points)
+    ticks = np.empty(n, dtype=np.int64)
+    arrays = np.empty((3, n, 2))
+    for j, p in enumerate(msg.points):
+        ns = int(p.time_from_start.sec) * 1_000_000_000 + int(p.time_from_start.nanosec)
+        if ns % dt_ns:
+            raise ShapeError(f'{topic}.points[{j}].time_from_start: expected a multiple of '
+                             f'{dt_ns} ns, got {ns} ns')
+        ticks[j] = ns // dt_ns
+        for i, (field, values) in enumerate((('positions', p.positions),
+                                             ('velocities', p.velocities),
+                                             ('accelerations', p.accelerations))):
+            arrays[i, j] = as_finite_vector(np.asarray(values, dtype=float), 2,
+                                            f'{topic}.points[{j}].{field}')[order]
+    return ReferenceHorizonMsg(stamp_to_ns(msg.header.stamp), ticks, *arrays)
 
 
 # --------------------------------------------------------------------------- command

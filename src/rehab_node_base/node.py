@@ -64,6 +64,7 @@ class RehabNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.rejected: dict[str, int] = {}
         self.counters: dict[str, int] = {}
+        self.received: dict[str, int] = {}      # messages delivered to us, per topic
         self._ready_sent = False
         self.rss_kb_start = rss_kb()
         self._expected_pubs: dict[str, int] = {}
@@ -90,6 +91,17 @@ class RehabNode(Node):
         self.get_logger().warning(reason)
         self.count('parameter_changes_refused')
         return SetParametersResult(successful=False, reason=reason)
+
+    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
+        """Node.create_subscription, counting every delivery (the per-tick message
+        budget in scripts/benchmark_graph.py is read from these counts)."""
+        received = self.received
+        received.setdefault(topic, 0)
+
+        def counted(msg, _callback=callback, _topic=topic):
+            received[_topic] += 1
+            _callback(msg)
+        return super().create_subscription(msg_type, topic, counted, qos_profile, **kwargs)
 
     # ---------------------------------------------------------------- readiness
     def announce_ready_when_connected(self, publishers: dict[str, int],
@@ -153,7 +165,8 @@ class RehabNode(Node):
         np.savez(tmp, **arrays)
         os.replace(tmp, path)
         stats = {'node': self.get_name(), 'rejected': self.rejected,
-                 'counters': self.counters, 'rss_kb_start': self.rss_kb_start,
+                 'counters': self.counters, 'received': self.received,
+                 'rss_kb_start': self.rss_kb_start,
                  'rss_kb_end': rss_kb(), **stats}
         path.with_suffix('.json').write_text(json.dumps(stats, indent=2, default=float))
 

@@ -111,11 +111,13 @@ class PlantNode(RehabNode):
             self.pub_wrench.publish(topics.wrench_msg(stamp, m.force_n))
         self.pub_state.publish(topics.joint_state_msg(
             stamp, m.position_rad, m.velocity_radps if self.velocity_sensor else None))
-        if self.pub_clock is not None:
+        # The rest only where someone listens (a matched reader: recorder, reference).
+        if self.pub_clock is not None and self.pub_clock.get_subscription_count():
             self.pub_clock.publish(Clock(clock=topics.ns_to_stamp(stamp)))
-        if not self.wrench_first:
+        if not self.wrench_first and self.pub_wrench.get_subscription_count():
             self.pub_wrench.publish(topics.wrench_msg(stamp, m.force_n))
-        self.pub_truth.publish(topics.joint_state_msg(stamp, true_q, true_dq))
+        if self.pub_truth.get_subscription_count():
+            self.pub_truth.publish(topics.joint_state_msg(stamp, true_q, true_dq))
 
     # ------------------------------------------------------------ commands in
     def on_command(self, msg: Float64MultiArray) -> None:

@@ -189,10 +189,13 @@ def _decode_into(run: BagRun, topic: str, msg) -> None:
     elif topic == topics.WRENCH:
         run.wrench.append((_stamp(msg), np.array([msg.wrench.force.x, msg.wrench.force.y])))
     elif topic == topics.REFERENCE:
-        if len(msg.points) == 1:
-            p = msg.points[0]
-            t_s = p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
-            run.reference.append((_stamp(msg), t_s, np.asarray(p.positions, dtype=float),
+        # A horizon: header.stamp = the stamp of tick 0, one point per tick ahead;
+        # each point becomes one (stamp of its tick, t, q_d, dq_d) entry.
+        origin = _stamp(msg)
+        for p in msg.points:
+            offset_ns = int(p.time_from_start.sec) * 1_000_000_000 + int(p.time_from_start.nanosec)
+            run.reference.append((origin + offset_ns, offset_ns * 1e-9,
+                                  np.asarray(p.positions, dtype=float),
                                   np.asarray(p.velocities, dtype=float)))
     elif topic == topics.COMMANDS:
         stamp = None

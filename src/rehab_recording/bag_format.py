@@ -11,7 +11,8 @@ from typing import Any
 from rehab_msgs_py import contract
 
 __all__ = ['RUN_FILE', 'PARAMS_FILE', 'CUSTOM_RUN', 'CUSTOM_RECORDER', 'CUSTOM_PARAMS',
-           'CUSTOM_REPAIRED', 'PLANT_TOPICS', 'PER_TICK_TOPICS', 'per_tick_topics',
+           'CUSTOM_REPAIRED', 'PLANT_TOPICS', 'PER_TICK_TOPICS', 'STREAMED_TOPICS',
+           'per_tick_topics',
            'default_bag_dir', 'run_settings', 'expected_samples']
 
 RUN_FILE = 'rehab_run.json'          # side files in the bag directory
@@ -24,8 +25,11 @@ CUSTOM_REPAIRED = 'rehab.repaired'
 # Published by the plant once per tick ...
 PLANT_TOPICS = (contract.CLOCK, contract.JOINT_STATES, contract.GROUND_TRUTH, contract.WRENCH)
 # ... and all topics that carry one message per tick in a complete run.
-PER_TICK_TOPICS = (*PLANT_TOPICS, contract.REFERENCE, contract.OBSERVER_STATES,
-                   contract.COMMANDS, contract.CONTROLLER_STATUS)
+PER_TICK_TOPICS = (*PLANT_TOPICS, contract.OBSERVER_STATES, contract.COMMANDS,
+                   contract.CONTROLLER_STATUS)
+# Sent ahead of time, not per tick (the reference horizon: every tick's point is in
+# some message); the recorder waits for their publishers too.
+STREAMED_TOPICS = (contract.REFERENCE,)
 
 
 def per_tick_topics(mode: str, clock: str) -> list[str]:

@@ -99,6 +99,7 @@ from rehab_recording.bag_format import (
     CUSTOM_RUN,
     PARAMS_FILE,
     RUN_FILE,
+    STREAMED_TOPICS,
     default_bag_dir,
     expected_samples,
     per_tick_topics,
@@ -134,8 +135,7 @@ TOPIC_TABLE: tuple[TopicSpec, ...] = (
               stamp='header'),
     TopicSpec(topics.WRENCH, 'geometry_msgs/msg/WrenchStamped', WrenchStamped,
               per_tick='plant', stamp='header'),
-    TopicSpec(topics.REFERENCE, 'trajectory_msgs/msg/JointTrajectory', JointTrajectory,
-              per_tick='graph', stamp='header'),
+    TopicSpec(topics.REFERENCE, 'trajectory_msgs/msg/JointTrajectory', JointTrajectory),
     TopicSpec(topics.OBSERVER_STATES, 'sensor_msgs/msg/JointState', JointState,
               per_tick='graph', stamp='header'),
     TopicSpec(topics.COMMANDS, 'std_msgs/msg/Float64MultiArray', Float64MultiArray,
@@ -311,6 +311,7 @@ class RecorderNode(RehabNode):
         self._created = time.monotonic()
         self.settings = run_settings(self.cfg, self.clock_mode)
         self.per_tick = per_tick_topics(self.cfg.run.mode, self.clock_mode)
+        self._must_match = [*self.per_tick, *STREAMED_TOPICS]
         self.sim = self.clock_mode == 'sim'
         self.finished = False
 
@@ -405,8 +406,8 @@ class RecorderNode(RehabNode):
 
     # ------------------------------------------------------------- readiness
     def _check_matched(self) -> None:
-        """Ready once every per-tick subscription is matched to its publisher."""
-        unmatched = [t for t in self.per_tick if self.subs[t].get_publisher_count() < 1]
+        """Ready once every per-tick (and streamed) subscription is matched."""
+        unmatched = [t for t in self._must_match if self.subs[t].get_publisher_count() < 1]
         now = time.monotonic()
         if unmatched and now - self._created > self.ready_timeout_s:
             # e.g. a hardware driver has no /plant/ground_truth: record what there is
@@ -415,7 +416,7 @@ class RecorderNode(RehabNode):
             self._match_timer.cancel()
             self.snapshot_publishers()
             self.announce_ready_when_connected(
-                {}, {t: 1 for t in self.per_tick if t not in unmatched})
+                {}, {t: 1 for t in self._must_match if t not in unmatched})
             return
         if unmatched:
             self._matched_since = None
@@ -427,7 +428,7 @@ class RecorderNode(RehabNode):
             return   # give the publishers' side time to match us as well
         self._match_timer.cancel()
         self.snapshot_publishers()
-        self.announce_ready_when_connected({}, {t: 1 for t in self.per_tick})
+        self.announce_ready_when_connected({}, {t: 1 for t in self._must_match})
 
     def snapshot_publishers(self) -> None:
         """Publishers' offered QoS and type hash, for the bag's topic metadata."""
