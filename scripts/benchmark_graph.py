@@ -1,99 +1,290 @@
 #!/usr/bin/env python3
-"""Benchmark the node graph: lockstep real-time factor and wall-clock timing.
+"""Benchmark the node graph: message budget, CPU per tick, lockstep RTF, wall-clock timing.
 
-    .venv/bin/python scripts/benchmark_graph.py                 # 40 s lockstep + 60 s wall
-    .venv/bin/python scripts/benchmark_graph.py --lockstep-s 10 --wall-s 10 --json out.json
+    .venv/bin/python scripts/benchmark_graph.py               # the full table, ~4-5 min
+    .venv/bin/python scripts/benchmark_graph.py --quick       # short runs, ~2 min
 
-Prints, for separate processes and for --composed (one process):
-* lockstep: real-time factor of the output-feedback run (target >= 1.0, stretch 2.0);
-* wall clock: share of periods within 1 +- 0.5 ms (target >= 99.9 %), sample-to-
-  command latency p50/p99/max (target p99 <= 1 ms), deadline misses and drift.
-Figures are measured, never asserted: they depend on the machine and its load.
+Runs, each through scripts/bringup.py in its own ROS domain:
+
+* lockstep (sim clock), output feedback, separate processes and --composed; state
+  feedback and model-based, separate: real-time factor, deliveries per tick (every
+  message delivered to a subscriber, counted by the receiving node), CPU per tick
+  of every node process (utime + stime from /proc/<pid>/stat, sampled while time runs);
+* wall clock, separate processes, real-time settings on: sample-to-command latency
+  p50/p99/max, share of periods within 1 +- 0.5 ms, deadline misses;
+* --plant external against tests/minimal_driver.py, separate processes: the share of
+  driver samples answered by a command (its stamp in the label) and the tracking rms.
+
+Figures are measured, never asserted: they depend on the machine and its load, which
+is printed with them.  The tables are Markdown, ready for the README.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'src'))
+from rehab_bringup.nodes import module_of  # noqa: E402
+
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+NODES = ('plant', 'reference', 'observer', 'controller', 'composed')
+# Who publishes each topic (for the delivery table) and the critical path of a tick.
+PUBLISHER = {'/joint_states': 'plant', '/clock': 'plant', '/interaction_wrench': 'plant',
+             '/plant/ground_truth': 'plant', '/reference': 'reference',
+             '/observer/joint_states': 'observer', '/effort_controller/commands': 'controller',
+             '/controller/status': 'controller'}
+CRITICAL = {
+    'output_feedback': {('/joint_states', 'observer'), ('/observer/joint_states', 'controller'),
+                        ('/effort_controller/commands', 'plant')},
+    'state_feedback': {('/joint_states', 'controller'), ('/effort_controller/commands', 'plant')},
+    'model_based': {('/joint_states', 'controller'), ('/interaction_wrench', 'controller'),
+                    ('/effort_controller/commands', 'plant')},
+}
+NOT_PER_TICK = ('/rehab/', '/diagnostics')
 
 
-def run_bringup(extra: list[str], domain_id: int, run_dir: Path) -> tuple[dict, dict]:
+def graph_env(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED='1',
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    return env
+
+
+def node_pids(run_dir: Path) -> dict[str, int]:
+    """Node name -> pid of the processes whose command line mentions run_dir."""
+    out = {}
+    for pid in filter(str.isdigit, os.listdir('/proc')):
+        try:
+            cmd = Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        text = b' '.join(cmd).decode(errors='replace')
+        if str(run_dir) not in text or '-m' not in text:
+            continue
+        for name in NODES:
+            module = 'rehab_bringup.composed' if name == 'composed' else module_of(name)
+            if f'-m {module} ' in text:
+                out[name] = int(pid)
+    return out
+
+
+def cpu_s(pid: int) -> float | None:
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK     # utime + stime
+
+
+def log_has(path: Path, text: str) -> bool:
+    return path.exists() and text in path.read_text(errors='replace')
+
+
+def run_bringup(extra: list[str], domain_id: int, run_dir: Path,
+                driver_s: float | None = None) -> dict:
+    """One bringup run; CPU of each node process between 'time starts' and the end."""
     summary_path = run_dir / 'summary.json'
+    run_dir.mkdir(parents=True)
     cmd = [sys.executable, str(ROOT / 'scripts' / 'bringup.py'), '--quiet',
            '--domain-id', str(domain_id), '--run-dir', str(run_dir),
            '--summary-json', str(summary_path), *extra]
-    result = subprocess.run(cmd, capture_output=True, text=True)
-    if result.returncode != 0 or not summary_path.exists():
-        raise SystemExit(f'bringup failed ({result.returncode}):\n{result.stderr[-2000:]}')
-    plant = json.loads((run_dir / 'plant.json').read_text())
-    return json.loads(summary_path.read_text()), plant
+    env = graph_env(domain_id)
+    driver = None
+    if driver_s is not None:
+        driver = subprocess.Popen([sys.executable, str(ROOT / 'tests' / 'minimal_driver.py'),
+                                   '--duration', str(driver_s), '--stats',
+                                   str(run_dir / 'driver.json')], env=env,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    started = 'time starts' if driver is None else 'connected; ready'
+    start_log = run_dir / ('plant.log' if driver is None else 'controller.log')
+    if '--composed' in extra:
+        start_log = run_dir / 'composed.log'
+    base: dict[str, float] = {}
+    last: dict[str, float] = {}
+    t0 = t1 = None
+    while proc.poll() is None:
+        time.sleep(0.1)
+        pids = node_pids(run_dir)
+        if t0 is None and log_has(start_log, started):
+            t0 = time.monotonic()
+            base = {n: c for n, p in pids.items() if (c := cpu_s(p)) is not None}
+        if t0 is not None and not log_has(run_dir / 'plant.log', 'run complete') \
+                and not log_has(run_dir / 'composed.log', 'run complete'):
+            for n, p in pids.items():
+                c = cpu_s(p)
+                if c is not None:
+                    last[n] = c
+            t1 = time.monotonic()
+    out, err = proc.communicate()
+    if driver is not None:
+        try:
+            driver.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            driver.kill()
+            driver.wait()
+    if proc.returncode != 0 or not summary_path.exists():
+        raise SystemExit(f'bringup {" ".join(extra)} failed ({proc.returncode}):\n'
+                         f'{err[-3000:]}')
+    logs = {p.stem: json.loads(p.read_text()) for p in run_dir.glob('*.json')
+            if p.stem in (*NODES, 'driver')}
+    cpu = {n: last[n] - base[n] for n in last if n in base}
+    return {'summary': json.loads(summary_path.read_text()), 'logs': logs, 'cpu_s': cpu,
+            'cpu_window_s': (t1 - t0) if t0 and t1 else None}
 
 
-def fmt(value, unit='') -> str:
-    return 'n/a' if value is None else f'{value:.3f}{unit}'
+def deliveries(logs: dict) -> dict[tuple[str, str], int]:
+    """(topic, receiving node) -> messages delivered, from each node's own count."""
+    out = {}
+    for node, log in logs.items():
+        for topic, n in (log.get('received') or {}).items():
+            if not topic.startswith(NOT_PER_TICK):
+                out[(topic, node)] = n
+    return out
+
+
+def ticks_of(run: dict) -> int:
+    plant = run['logs'].get('plant') or run['logs'].get('composed') or {}
+    return int(plant.get('ticks_completed') or run['summary']['ticks'])
+
+
+def lockstep(mode: str, seconds: float, composed: bool, domain_id: int, tmp: Path) -> dict:
+    flags = ['--composed'] if composed else []
+    run = run_bringup(['--mode', mode, '--duration', str(seconds), '--settle',
+                       str(min(5.0, seconds / 2)), *flags], domain_id,
+                      tmp / f'lock_{mode}_{int(composed)}')
+    ticks = ticks_of(run)
+    window = run['cpu_window_s'] or run['summary']['wall_time_s']
+    # CPU was sampled over `window` s of a run of wall_time_s s: scale ticks to it
+    ticks_in_window = ticks * min(1.0, window / max(run['summary']['wall_time_s'], 1e-9))
+    return {'mode': mode, 'composed': composed, 'ticks': ticks,
+            'rtf': run['summary']['real_time_factor'],
+            'cpu_us_per_tick': {n: 1e6 * c / max(ticks_in_window, 1)
+                                for n, c in run['cpu_s'].items()},
+            'deliveries': {f'{t} -> {n}': c / ticks for (t, n), c in
+                           sorted(deliveries(run['logs']).items())},
+            'critical': {f'{t} -> {n}' for t, n in CRITICAL[mode]}}
+
+
+def wall(seconds: float, domain_id: int, tmp: Path, realtime: str) -> dict:
+    run = run_bringup(['--clock', 'wall', '--duration', str(seconds), '--settle',
+                       str(min(5.0, seconds / 2)), '--realtime', realtime], domain_id,
+                      tmp / f'wall_{realtime}')
+    s, plant = run['summary'], run['logs']['plant']
+    return {'latency_ms': s['timing']['latency_ms'], 'period_ms': s['timing']['period_ms'],
+            'within': plant['period_within_1_5ms'], 'misses': s['timing']['deadline_misses'],
+            'ticks': plant['ticks_completed'], 'skipped': plant['samples_skipped'],
+            'stable': s['stable'], 'rms': s['rms_error_rad'], 'realtime': realtime,
+            'cpu_us_per_tick': {n: 1e6 * c / max(plant['ticks_completed'], 1)
+                                for n, c in run['cpu_s'].items()}}
+
+
+def external(seconds: float, domain_id: int, tmp: Path, realtime: str) -> dict:
+    run = run_bringup(['--plant', 'external', '--clock', 'wall', '--duration', str(seconds),
+                       '--settle', str(min(3.0, seconds / 2)), '--realtime', realtime],
+                      domain_id, tmp / 'external', driver_s=seconds + 30)
+    d = run['logs'].get('driver', {})
+    window = d.get('answered_window_ticks') or 0
+    return {'answered': d.get('samples_answered', 0) / window if window else 0.0,
+            'answered_n': d.get('samples_answered'), 'window': window,
+            'rms': run['summary']['rms_error_rad'], 'stable': run['summary']['stable']}
+
+
+def fmt(v, spec='.3f') -> str:
+    return 'n/a' if v is None else format(v, spec)
+
+
+def print_tables(results: dict, args) -> None:
+    load = Path('/proc/loadavg').read_text().split()[:3]
+    print(f'\nmachine: {os.cpu_count()} CPUs, load average {" ".join(load)} at the end; '
+          f'rclpy EventsExecutor, Fast DDS, separate processes unless noted')
+    print('\n### Deliveries per tick (lockstep; * = critical path)\n')
+    print('| mode | topic -> receiver | per tick |')
+    print('|---|---|---|')
+    for r in results['lockstep']:
+        if r['composed']:
+            continue
+        total = crit = 0.0
+        for name, n in r['deliveries'].items():
+            mark = '*' if name in r['critical'] else ''
+            total += n
+            crit += n if mark else 0
+            print(f'| {r["mode"]} | {mark}{name} | {n:.3f} |')
+        print(f'| {r["mode"]} | **all / critical path** | **{total:.2f} / {crit:.2f}** |')
+    print('\n### CPU per tick of each node process (lockstep, us; utime+stime from /proc)\n')
+    print('| run | ' + ' | '.join(NODES) + ' | sum | RTF |')
+    print('|---|' + '---|' * (len(NODES) + 2))
+    for r in results['lockstep']:
+        cpu = r['cpu_us_per_tick']
+        name = f'{r["mode"]}{" composed" if r["composed"] else ""}'
+        print(f'| {name} | ' + ' | '.join(fmt(cpu.get(n), '.0f') for n in NODES) +
+              f' | {sum(cpu.values()):.0f} | {r["rtf"]:.2f}x |')
+    w = results.get('wall')
+    e = results.get('external')
+    print('\n### Targets\n')
+    print('| figure | measured | target |')
+    print('|---|---|---|')
+    for r in results['lockstep']:
+        if r['mode'] == 'output_feedback':
+            print(f'| lockstep RTF, output feedback, {"composed" if r["composed"] else "separate"}'
+                  f' | {r["rtf"]:.2f}x | >= 1.3 (aim 2.5) |')
+            if not r['composed']:
+                print(f'| CPU over node processes per lockstep tick, output feedback | '
+                      f'{sum(r["cpu_us_per_tick"].values()) / 1000:.2f} ms | <= 1.0 ms |')
+    if w:
+        lat = w['latency_ms']
+        print(f'| wall clock sample -> command latency p50 / p99 / max '
+              f'({args.wall_s:.0f} s, realtime {w["realtime"]}) | {fmt(lat["p50"], ".2f")} / '
+              f'{fmt(lat["p99"], ".2f")} / {fmt(lat["max"], ".1f")} ms | p99 <= 1.0 ms |')
+        print(f'| wall clock periods within 1 +- 0.5 ms | {100 * w["within"]:.2f} % '
+              f'({w["misses"]} misses, {w["skipped"]} samples skipped, stable {w["stable"]}) '
+              f'| >= 99.9 % |')
+    if e:
+        print(f'| external Python driver at 1 kHz: samples answered | {100 * e["answered"]:.2f} % '
+              f'({e["answered_n"]} of {e["window"]}; rms {e["rms"][0]:.4f}, {e["rms"][1]:.4f} '
+              f'rad, stable {e["stable"]}) | >= 99 % |')
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--lockstep-s', type=float, default=40.0)
+    parser.add_argument('--lockstep-s', type=float, default=20.0)
     parser.add_argument('--wall-s', type=float, default=60.0)
-    parser.add_argument('--mode', default='output_feedback')
-    parser.add_argument('--skip-composed', action='store_true')
-    parser.add_argument('--domain-id', type=int, default=90)
+    parser.add_argument('--external-s', type=float, default=20.0)
+    parser.add_argument('--quick', action='store_true', help='5 s runs (about 2 min)')
+    parser.add_argument('--realtime', choices=('on', 'off'), default='on',
+                        help='real-time settings for the wall-clock runs')
+    parser.add_argument('--domain-id', type=int, default=90, help='first of 7 domain ids')
     parser.add_argument('--json', type=Path)
     args = parser.parse_args(argv)
-    layouts = [('separate processes', [])]
-    if not args.skip_composed:
-        layouts.append(('composed (1 process)', ['--composed']))
-    results = {}
+    if args.quick:
+        args.lockstep_s = args.wall_s = args.external_s = 5.0
+    results: dict = {'lockstep': []}
+    d = args.domain_id
     with tempfile.TemporaryDirectory(prefix='rehab_bench_') as tmp:
-        for i, (name, flags) in enumerate(layouts):
-            print(f'[{name}] lockstep {args.lockstep_s:.0f} s ...', flush=True)
-            lock, _ = run_bringup(['--mode', args.mode, '--duration', str(args.lockstep_s),
-                                   '--settle', str(min(5.0, args.lockstep_s / 2)),
-                                   *flags], args.domain_id + 2 * i, Path(tmp) / f'lock{i}')
-            print(f'[{name}] wall clock {args.wall_s:.0f} s ...', flush=True)
-            settle = str(min(5.0, args.wall_s / 2))
-            wall, plant = run_bringup(['--mode', args.mode, '--clock', 'wall', '--duration',
-                                       str(args.wall_s), '--settle', settle, *flags],
-                                      args.domain_id + 2 * i + 1, Path(tmp) / f'wall{i}')
-            drift_ms = plant['run_wall_s'] * 1e3 - plant['ticks_completed']
-            results[name] = {
-                'lockstep_real_time_factor': lock['real_time_factor'],
-                'lockstep_ticks': lock['ticks'], 'lockstep_wall_s': lock['wall_time_s'],
-                'wall_period_within_1ms_0.5': plant['period_within_1_5ms'],
-                'wall_period_ms': wall['timing']['period_ms'],
-                'wall_latency_ms': wall['timing']['latency_ms'],
-                'wall_deadline_misses': wall['timing']['deadline_misses'],
-                'wall_samples_skipped': plant['samples_skipped'],
-                'wall_ticks_without_command': wall['timing']['ticks_without_command'],
-                'wall_drift_ms': drift_ms, 'wall_stable': wall['stable'],
-                'wall_rms_error_rad': wall['rms_error_rad'],
-            }
-    print()
-    print(f'mode {args.mode}; lockstep {args.lockstep_s:.0f} s, wall {args.wall_s:.0f} s')
-    for name, r in results.items():
-        lat, per = r['wall_latency_ms'], r['wall_period_ms']
-        print(f'== {name}')
-        print(f'  lockstep RTF                 {r["lockstep_real_time_factor"]:.2f}x '
-              f'({r["lockstep_ticks"]} ticks in {r["lockstep_wall_s"]:.1f} s; target >= 1.0)')
-        print(f'  wall periods in 1+-0.5 ms    {100 * r["wall_period_within_1ms_0.5"]:.2f} % '
-              f'(target >= 99.9 %); p50 {fmt(per["p50"])} p99 {fmt(per["p99"])} '
-              f'max {fmt(per["max"])} ms')
-        print(f'  wall latency sample->cmd     p50 {fmt(lat["p50"])} p99 {fmt(lat["p99"])} '
-              f'max {fmt(lat["max"])} ms (target p99 <= 1 ms)')
-        print(f'  wall deadline misses         {r["wall_deadline_misses"]} '
-              f'(samples skipped {r["wall_samples_skipped"]}, ticks without a fresh command '
-              f'{r["wall_ticks_without_command"]})')
-        print(f'  wall drift                   {r["wall_drift_ms"]:.3f} ms over the run')
-        print(f'  wall run stable              {r["wall_stable"]} (rms error '
-              f'{r["wall_rms_error_rad"][0]:.4f}, {r["wall_rms_error_rad"][1]:.4f} rad)')
+        tmp = Path(tmp)
+        plan = [('output_feedback', args.lockstep_s, False), ('output_feedback',
+                 args.lockstep_s, True), ('state_feedback', args.lockstep_s / 2, False),
+                ('model_based', args.lockstep_s / 4, False)]
+        for i, (mode, seconds, composed) in enumerate(plan):
+            print(f'lockstep {mode}{" composed" if composed else ""} {seconds:.0f} s ...',
+                  flush=True)
+            results['lockstep'].append(lockstep(mode, seconds, composed, d + i, tmp))
+        print(f'wall clock {args.wall_s:.0f} s ...', flush=True)
+        results['wall'] = wall(args.wall_s, d + 5, tmp, args.realtime)
+        print(f'external driver {args.external_s:.0f} s ...', flush=True)
+        results['external'] = external(args.external_s, d + 6, tmp, args.realtime)
+    print_tables(results, args)
     if args.json:
+        for r in results['lockstep']:
+            r['critical'] = sorted(r['critical'])
         args.json.write_text(json.dumps(results, indent=2) + '\n')
     return 0
 

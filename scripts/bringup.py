@@ -35,6 +35,7 @@ from rehab_config.schema import (
     load_tree,
     merge_trees,
 )
+from rehab_msgs_py.contract import REFERENCE_RESEND_TICKS
 from rehab_msgs_py.errors import ConfigError
 
 STARTUP_TIMEOUT_S = 60.0
@@ -65,6 +66,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--composed', action='store_true',
                         help='run all nodes in one process on one executor (faster)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
+    parser.add_argument('--realtime', choices=('auto', 'on', 'off'), default='auto',
+                        help='SCHED_FIFO priority and mlockall for the nodes on the 1 kHz '
+                             'path (runtime.rt_*); auto: on with --clock wall')
+    parser.add_argument('--rt-cpus', default='', metavar='LIST',
+                        help='with --realtime: pin the plant to these CPUs, e.g. 1 '
+                             '(runtime.rt_cpus; default: any CPU)')
     BringupRecording.add_argument(parser)  # --record
     args = parser.parse_args(argv)
     if args.gains is None:
@@ -132,16 +139,35 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     common = {'runtime.clock': args.clock, 'runtime.log_dir': str(run_dir),
               'use_sim_time': 'false'}
     plant = {**common, **plant_start_parameters(cfg.run.mode, args.clock, names)}
+    if args.clock == 'sim':   # the reference node needs sim time only every 50 ticks
+        plant['runtime.clock_period_ticks'] = str(REFERENCE_RESEND_TICKS)
     ours = ['plant', *names] if args.plant == 'sim' else names
     if args.composed:
         modules = ','.join(module_of(n) for n in ours)
         return [NodeSpec('composed', COMPOSED_MODULE, [params_file],
-                         {**plant, 'runtime.modules': modules}, may_exit=True)]
-    specs = [NodeSpec(name, module_of(name), [params_file], dict(common)) for name in names]
+                         {**plant, 'runtime.modules': modules, **realtime(args, 'composed')},
+                         may_exit=True)]
+    specs = [NodeSpec(name, module_of(name), [params_file], {**common, **realtime(args, name)})
+             for name in names]
     if args.plant == 'sim':
-        specs.append(NodeSpec('plant', module_of('plant'), [params_file], plant,
-                              may_exit=True))
+        specs.append(NodeSpec('plant', module_of('plant'), [params_file],
+                              {**plant, **realtime(args, 'plant')}, may_exit=True))
     return specs
+
+
+# SCHED_FIFO priorities: the plant's loop above the critical path above the rest.
+RT_PRIORITY = {'plant': 80, 'composed': 80, 'observer': 70, 'controller': 70, 'reference': 60}
+
+
+def realtime(args, name: str) -> dict[str, str]:
+    """runtime.rt_* of one node process (README "Real-time execution")."""
+    on = args.realtime == 'on' or (args.realtime == 'auto' and args.clock == 'wall')
+    if not on or name not in RT_PRIORITY:
+        return {}
+    params = {'runtime.rt_priority': str(RT_PRIORITY[name]), 'runtime.rt_lock_memory': 'true'}
+    if args.rt_cpus and name in ('plant', 'composed'):
+        params['runtime.rt_cpus'] = args.rt_cpus
+    return params
 
 
 def summarize_external(args, cfg, run_dir: Path, node_names: list[str],

@@ -38,6 +38,8 @@ def main() -> int:
     pub = node.create_publisher(JointState, '/joint_states', qos)
     command = [0.0, 0.0]
     received = [0]
+    sent_stamps: dict[int, int] = {}  # stamps of our samples -> tick ...
+    answered: set[int] = set()        # ... and those a command answered (its label)
     last_command_tick = [None]
     tick = [0]
 
@@ -46,6 +48,11 @@ def main() -> int:
             command[:] = list(msg.data)
             received[0] += 1
             last_command_tick[0] = tick[0]
+            label = msg.layout.dim[0].label if msg.layout.dim else ''
+            if label.startswith('stamp_ns=') and label[9:].isdigit():
+                stamp = int(label[9:])
+                if stamp in sent_stamps:
+                    answered.add(stamp)
     node.create_subscription(Float64MultiArray, '/effort_controller/commands', on_command, qos)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -72,6 +79,7 @@ def main() -> int:
                 v[j] += acc * dt / 10
         msg = JointState()
         msg.header.stamp = node.get_clock().now().to_msg()
+        sent_stamps[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = k
         msg.name = ['joint1', 'joint2']
         msg.position = list(q)
         msg.velocity = [float('nan'), float('nan')]
@@ -82,8 +90,13 @@ def main() -> int:
             if remaining <= 0:
                 break
             executor.spin_once(timeout_sec=remaining)
+    answered_ticks = [sent_stamps[s] for s in answered]
     with open(args.stats, 'w') as f:
         json.dump({'ticks': tick[0], 'commands_received': received[0],
+                   'samples_published': len(sent_stamps), 'samples_answered': len(answered),
+                   # from the first to the last answered sample: the share answered there
+                   'answered_window_ticks': (max(answered_ticks) - min(answered_ticks) + 1)
+                   if answered_ticks else 0,
                    'watchdog_ticks': watchdog_ticks,
                    'wall_s': time.monotonic() - start, 'final_position_rad': q,
                    'max_abs_position_rad': [max(abs(p[j]) for p in positions) for j in (0, 1)]},

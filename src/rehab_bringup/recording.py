@@ -62,6 +62,7 @@ class BringupRecording:
             if 'runtime.expect_ready' in spec.parameters:
                 names = [n for n in spec.parameters['runtime.expect_ready'].split(',') if n]
                 spec.parameters.update(plant_start_parameters(mode, clock, [*names, NODE_NAME]))
+                spec.parameters.pop('runtime.clock_period_ticks', None)   # /clock every tick
             if self.in_process and 'runtime.modules' in spec.parameters:
                 spec.parameters['runtime.modules'] += ',' + module_of(NODE_NAME)
                 spec.parameters.update(self._recorder_parameters())

@@ -29,8 +29,8 @@ from rehab_msgs_py.errors import RehabError
 from rehab_node_base.node import RehabNode, run_node
 
 NODE_NAME = 'reference'
-HORIZON_TICKS = 100   # 100 ms ahead
-RESEND_TICKS = 50     # re-sent every 50 ms
+HORIZON_TICKS = topics.REFERENCE_HORIZON_TICKS   # 100 ms ahead
+RESEND_TICKS = topics.REFERENCE_RESEND_TICKS     # re-sent every 50 ms
 
 
 class ReferenceNode(RehabNode):

@@ -8,7 +8,8 @@ from __future__ import annotations
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
     'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
-    'STATUS_FIELDS', 'STAMP_LABEL', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_from_ns',
+    'STATUS_FIELDS', 'STAMP_LABEL', 'REFERENCE_HORIZON_TICKS', 'REFERENCE_RESEND_TICKS',
+    'MESSAGE_TYPES', 'parse_stamp_label', 'tick_from_ns',
     'tick_time_s',
 ]
 
@@ -47,6 +48,11 @@ MESSAGE_TYPES = {
 STATUS_FIELDS = ('t_s', 'z1_1', 'z1_2', 'z2_1', 'z2_2', 'weight_norm_1', 'weight_norm_2',
                  'nn_torque_1', 'nn_torque_2', 'torque_raw_1', 'torque_raw_2', 'saturated',
                  'faulted', 'velocity_used_1', 'velocity_used_2')
+
+# /reference is a JointTrajectory horizon: the points of the next 100 ticks, re-sent
+# every 50 ticks (sim clock: when /clock reaches the tick; wall clock: a timer).
+REFERENCE_HORIZON_TICKS = 100
+REFERENCE_RESEND_TICKS = 50
 
 # Float64MultiArray has no header: a command carries the stamp of the sample it
 # answers in layout.dim[0].label as 'stamp_ns=<int>'.

@@ -44,6 +44,8 @@ from rehab_msgs_py.contract import (  # noqa: F401  (re-exported: the whole cont
     OBSERVER_STATES,
     READY,
     REFERENCE,
+    REFERENCE_HORIZON_TICKS,
+    REFERENCE_RESEND_TICKS,
     RUN_INFO,
     STAMP_LABEL,
     STATUS_FIELDS,

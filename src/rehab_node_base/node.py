@@ -27,6 +27,7 @@ from rehab_analysis.running_stats import RunningStats
 from rehab_config.schema import StackConfig, config_from_node_parameters
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import ConfigError, RehabError
+from rehab_node_base.realtime import apply_realtime, parse_realtime
 
 __all__ = ['RehabNode', 'RunningStats', 'run_node', 'run_nodes']
 
@@ -58,6 +59,7 @@ class RehabNode(Node):
         self.clock_mode = str(runtime.get('clock', 'sim'))
         if self.clock_mode not in ('sim', 'wall'):
             raise ConfigError(f'runtime.clock: expected sim or wall, got {self.clock_mode!r}')
+        self.realtime = parse_realtime(runtime)     # runtime.rt_*: off unless asked
         log_dir = str(runtime.get('log_dir', ''))
         self.log_path = Path(log_dir) / f'{name}.npz' if log_dir else None
         self.dt_ns = int(round(self.cfg.dt_s * 1e9))
@@ -207,6 +209,7 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
         gc.set_threshold(100_000, 50, 1000)
         for node in nodes:
             node.rss_kb_start = rss_kb()
+        _apply_realtime(nodes)
         while rclpy.ok() and not any(getattr(n, 'finished', False) for n in nodes):
             executor.spin_once(timeout_sec=0.1)
     except (ConfigError, RehabError) as err:
@@ -226,6 +229,17 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
         traceback.print_exc()
         code = EXIT_CRASH
     return _shutdown(nodes, code)
+
+
+def _apply_realtime(nodes: list[RehabNode]) -> None:
+    """One process, one setting: that of the node asking for the highest priority."""
+    wanted = [n for n in nodes if n.realtime.any]
+    if not wanted:
+        return
+    node = max(wanted, key=lambda n: n.realtime.priority)
+    done = apply_realtime(node.realtime, node.get_logger().warning)
+    node.realtime_applied = done
+    node.get_logger().info(f'real-time settings {node.realtime._asdict()}: {done}')
 
 
 def _shutdown(nodes: list[RehabNode], code: int) -> int:

@@ -57,6 +57,13 @@ class PlantNode(RehabNode):
         self.finished = self.started = False
         self.expected_ready = set(str(self.runtime.get('expect_ready', '')).split(',')) - {''}
         self.expected_readers = parse_readers(str(self.runtime.get('expect_readers', '')))
+        # /clock every n ticks: 1 (default) for a recorder; bringup sets 50 without one,
+        # as Gazebo publishes /clock at a publish_rate below its step rate.
+        self.clock_every = self.runtime.get('clock_period_ticks', 1)
+        if isinstance(self.clock_every, bool) or not isinstance(self.clock_every, int) \
+                or self.clock_every < 1:
+            raise ConfigError(f'runtime.clock_period_ticks: expected an integer >= 1, '
+                              f'got {self.clock_every!r}')
         self.ready_nodes: set[str] = set()
         self.start_perf = self.end_perf = None
         self.wall_origin_ns = 0
@@ -103,7 +110,8 @@ class PlantNode(RehabNode):
     # ------------------------------------------------------------- sensors out
     def publish_sample(self) -> None:
         """Sample tick k and publish it, stamped with its nominal sampling instant."""
-        stamp = self.wall_origin_ns + self.run.tick * self.dt_ns
+        k = self.run.tick
+        stamp = self.wall_origin_ns + k * self.dt_ns
         m, true_q, true_dq = self.run.sample()
         self.run.samples_published += 1
         self.run.awaiting_stamp = stamp
@@ -112,7 +120,8 @@ class PlantNode(RehabNode):
         self.pub_state.publish(topics.joint_state_msg(
             stamp, m.position_rad, m.velocity_radps if self.velocity_sensor else None))
         # The rest only where someone listens (a matched reader: recorder, reference).
-        if self.pub_clock is not None and self.pub_clock.get_subscription_count():
+        if self.pub_clock is not None and k % self.clock_every == 0 \
+                and self.pub_clock.get_subscription_count():
             self.pub_clock.publish(Clock(clock=topics.ns_to_stamp(stamp)))
         if not self.wrench_first and self.pub_wrench.get_subscription_count():
             self.pub_wrench.publish(topics.wrench_msg(stamp, m.force_n))

@@ -1,0 +1,60 @@
+"""Guard: the nodes drive rclpy's EventsExecutor with spin_once(timeout_sec=...).
+
+In rclpy 7.1.6 ``EventsExecutor.spin()`` busy-loops at 100 % of a core while idle.
+Tier 1 checks the code; tier 3 runs one idle node process and reads its CPU time.
+"""
+from __future__ import annotations
+
+import ast
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+from graphutil import RosTester, start_node, stop
+
+SRC = Path(__file__).resolve().parents[1] / 'src'
+
+
+def _calls(path: Path) -> list[ast.Call]:
+    return [n for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.Call)]
+
+
+def test_no_node_code_calls_spin_and_the_node_loop_spins_once_with_a_timeout():
+    for path in SRC.glob('rehab_*/*.py'):
+        for call in _calls(path):
+            func = call.func
+            name = func.attr if isinstance(func, ast.Attribute) else getattr(func, 'id', '')
+            assert name != 'spin', f'{path}:{call.lineno}: spin() busy-loops; use spin_once'
+    loop = [c for c in _calls(SRC / 'rehab_node_base' / 'node.py')
+            if isinstance(c.func, ast.Attribute) and c.func.attr == 'spin_once']
+    assert loop and all(any(k.arg == 'timeout_sec' for k in c.keywords) for c in loop)
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+@pytest.mark.graph
+def test_an_idle_node_process_does_not_busy_loop(tmp_path):
+    """An observer with no /joint_states publisher only waits: a busy-looping executor
+    would burn about a second of CPU per second (at least a share of a core even on a
+    loaded machine); waiting costs a few per cent at most."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    tester = RosTester(97)
+    proc = start_node('rehab_observer.node', 97, {'runtime.log_dir': str(tmp_path)})
+    try:
+        diagnostics = tester.collect(DiagnosticArray, '/diagnostics', 10)
+        # two 1 Hz diagnostics: start-up (imports, discovery) is over, the loop spins
+        assert tester.spin_until(lambda: len(diagnostics) >= 2, timeout=60), 'no diagnostics'
+        assert proc.poll() is None
+        cpu0, t0 = _cpu_s(proc.pid), time.monotonic()
+        tester.spin_for(4.0)          # the measurement window
+        share = (_cpu_s(proc.pid) - cpu0) / (time.monotonic() - t0)
+    finally:
+        stop(proc)
+        tester.close()
+    print(f'idle observer: {100 * share:.1f} % of a core')
+    assert share < 0.15
