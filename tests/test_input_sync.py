@@ -1,69 +1,103 @@
-"""Tier 1: the controller's input pairing by stamp (no ROS)."""
+"""Tier 1: the controller's input pairing by stamp and the reference horizon (no ROS)."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from rehab_controller.input_sync import InputSync
+from rehab_controller.input_sync import InputSync, ReferenceHorizon
 
-NEEDS = {'state', 'reference'}
-
-
-def test_lockstep_steps_only_when_every_input_of_one_stamp_is_there():
-    sync = InputSync(NEEDS, lockstep=True)
-    assert sync.add(1000, 'state', 's0') is None
-    assert sync.add(2000, 'reference', 'r1') is None          # another stamp: no pair
-    assert sync.add(1000, 'reference', 'r0') == {'state': 's0', 'reference': 'r0'}
-    assert sync.add(2000, 'state', 's1') == {'state': 's1', 'reference': 'r1'}
-    assert sync.pending == {}
+DT = 1_000_000     # ns
+NEEDS = {'state'}
 
 
-def test_lockstep_order_of_arrival_does_not_matter():
-    a, b = InputSync(NEEDS, True), InputSync(NEEDS, True)
-    a.add(5, 'state', 1)
-    b.add(5, 'reference', 2)
-    assert a.add(5, 'reference', 2) == b.add(5, 'state', 1) == {'state': 1, 'reference': 2}
+def horizon(first: int, n: int, origin: int = 0):
+    """Points first..first+n-1 whose position is (k, -k): easy to check which one came."""
+    ticks = np.arange(first, first + n)
+    pos = np.stack([ticks, -ticks], axis=1).astype(float)
+    return origin, ticks, pos, np.zeros((n, 2)), np.zeros((n, 2))
+
+
+def tick_of(step) -> int:
+    return int(step[2]['reference'].position_rad[0])
+
+
+def test_lockstep_waits_for_the_reference_point_of_the_states_tick():
+    sync = InputSync(NEEDS, lockstep=True, dt_ns=DT)
+    assert sync.add(0, 'state', 's0') == []                     # no horizon yet
+    steps = sync.add_reference(*horizon(0, 100))
+    assert [(s[0], s[1], s[2]['state']) for s in steps] == [(0, 0, 's0')]
+    assert tick_of(steps[0]) == 0
+    steps = sync.add(7 * DT, 'state', 's7')
+    assert [s[1] for s in steps] == [7] and tick_of(steps[0]) == 7
+
+
+def test_lockstep_releases_every_waiting_state_in_order_when_the_horizon_arrives():
+    sync = InputSync(NEEDS, True, DT)
+    sync.add_reference(*horizon(0, 2))                         # covers ticks 0, 1
+    assert [s[1] for s in sync.add(0, 'state', 0)] == [0]
+    assert [s[1] for s in sync.add(DT, 'state', 1)] == [1]
+    assert sync.add(2 * DT, 'state', 2) == []                  # tick 2 not held yet
+    assert sync.add(3 * DT, 'state', 3) == []
+    assert [s[1] for s in sync.add_reference(*horizon(2, 100))] == [2, 3]
+
+
+def test_overlapping_horizons_keep_points_not_yet_used():
+    sync = InputSync(NEEDS, True, DT)
+    sync.add_reference(*horizon(0, 100))
+    sync.add(0, 'state', 0)
+    sync.add_reference(*horizon(50, 100))                      # resent ahead, overlapping
+    assert [tick_of(s) for s in sync.add(DT, 'state', 1)] == [1]
+    assert 0 not in sync.horizon.points                        # used ones are pruned
+
+
+def test_lockstep_pairs_the_wrench_by_stamp_for_the_model_based_law():
+    sync = InputSync({'state', 'wrench'}, True, DT)
+    sync.add_reference(*horizon(0, 100))
+    assert sync.add(5 * DT, 'state', 's') == []
+    steps = sync.add(5 * DT, 'wrench', 'f')
+    assert len(steps) == 1 and steps[0][2]['wrench'] == 'f' and steps[0][2]['state'] == 's'
 
 
 def test_lockstep_drops_older_incomplete_stamps_once_a_newer_one_completes():
     counters = {}
-    sync = InputSync(NEEDS, True, counters)
-    sync.add(1, 'state', 'lost reference')
-    sync.add(2, 'state', 's2')
-    assert sync.add(2, 'reference', 'r2') == {'state': 's2', 'reference': 'r2'}
-    assert counters == {'incomplete_ticks_dropped': 1}
-    assert sync.pending == {}
+    sync = InputSync({'state', 'wrench'}, True, DT, counters)
+    sync.add_reference(*horizon(0, 100))
+    sync.add(1 * DT, 'state', 'lost wrench')
+    sync.add(2 * DT, 'state', 's2')
+    assert [s[1] for s in sync.add(2 * DT, 'wrench', 'f2')] == [2]
+    assert counters == {'incomplete_ticks_dropped': 1} and sync.pending == {}
 
 
 def test_lockstep_bounds_the_stamps_waiting_for_a_partner():
     counters = {}
-    sync = InputSync(NEEDS, True, counters, max_pending=3)
-    for stamp in range(10):
-        sync.add(stamp, 'state', stamp)
-    assert len(sync.pending) == 3 and min(sync.pending) == 7
-    assert counters['incomplete_ticks_dropped'] == 7
+    sync = InputSync({'state', 'wrench'}, True, DT, counters, max_pending=3)
+    for k in range(10):
+        sync.add(k * DT, 'state', k)
+    assert len(sync.pending) == 3 and counters['incomplete_ticks_dropped'] == 7
 
 
-def test_three_inputs_for_the_model_based_law():
-    sync = InputSync({'state', 'reference', 'wrench'}, True)
-    assert sync.add(7, 'state', 's') is None
-    assert sync.add(7, 'wrench', 'f') is None
-    assert sync.add(7, 'reference', 'r') == {'state': 's', 'reference': 'r', 'wrench': 'f'}
-
-
-def test_realtime_steps_on_each_state_with_the_newest_reference_not_newer():
+def test_realtime_uses_the_point_of_the_samples_tick_or_counts_the_nearest():
     counters = {}
-    sync = InputSync(NEEDS, lockstep=False, counters=counters)
-    assert sync.add(1, 'state', 's1') is None            # no reference yet
+    origin = 10**18
+    sync = InputSync(NEEDS, lockstep=False, dt_ns=DT, counters=counters)
+    assert sync.add(origin, 'state', 's') == []                # no horizon yet
     assert counters == {'ticks_without_reference': 1}
-    sync.add(1, 'reference', 'r1')
-    sync.add(0, 'reference', 'r0 (older, arrives late)')  # never replaces a newer one
-    assert sync.add(1, 'state', 's1') == {'state': 's1', 'reference': 'r1'}
-    assert sync.add(2, 'state', 's2') == {'state': 's2', 'reference': 'r1'}
-    assert counters == {'ticks_without_reference': 1, 'ticks_with_older_reference': 1}
+    sync.add_reference(*horizon(0, 100, origin))
+    assert tick_of(sync.add(origin + 3 * DT, 'state', 's')[0]) == 3
+    late = sync.add(origin + 150 * DT, 'state', 's')            # the horizon fell behind
+    assert late[0][1] == 150 and tick_of(late[0]) == 99
+    assert counters['ticks_with_older_reference'] == 1
+
+
+def test_a_new_origin_starts_the_horizon_afresh():
+    h = ReferenceHorizon(DT)
+    h.add(*horizon(0, 10, origin=0))
+    h.add(*horizon(0, 10, origin=5 * DT))
+    assert h.origin_ns == 5 * DT and h.tick_of(7 * DT) == 2
 
 
 def test_unknown_input_kind_and_missing_state_are_named_errors():
     with pytest.raises(ValueError, match='state'):
-        InputSync({'reference'}, True)
+        InputSync({'wrench'}, True, DT)
     with pytest.raises(ValueError, match='kind'):
-        InputSync(NEEDS, True).add(0, 'wrench', None)
+        InputSync(NEEDS, True, DT).add(0, 'wrench', None)

@@ -89,7 +89,7 @@ def test_controller_drops_nonfinite_states_and_sends_no_command_for_them(tester)
         t.spin_for(0.3)
         zero = np.zeros(2)
         for k in range(3):
-            ref.publish(topics.reference_msg(k * 1_000_000, k * 1e-3, zero, zero, zero))
+            ref.publish(topics.reference_horizon_msg(0, k, 1e-3, [zero], [zero], [zero]))
         state.publish(topics.joint_state_msg(0, [0.0, NAN], [0.0, 0.0]))   # NaN position
         state.publish(topics.joint_state_msg(1_000_000, [0.0, 0.0]))       # no velocity
         state.publish(topics.joint_state_msg(2_000_000, [0.0, 0.0], [0.0, 0.0]))
@@ -147,7 +147,8 @@ def test_controller_commands_zero_torque_when_measurements_stop(tester):
         q = np.array([0.0, 0.14])
         for k in range(50):                                   # 50 fresh samples
             stamp = origin + k * 1_000_000
-            ref.publish(topics.reference_msg(stamp, k * 1e-3, q, np.zeros(2), np.zeros(2)))
+            ref.publish(topics.reference_horizon_msg(origin, k, 1e-3, [q], [np.zeros(2)],
+                                                      [np.zeros(2)]))
             state.publish(topics.joint_state_msg(stamp, [0.0, 0.0], [0.0, 0.0]))  # z1 != 0
             t.spin_for(0.002)
         last_sent = time.monotonic()
@@ -241,8 +242,8 @@ def test_controller_estop_sends_zero_and_resets(tester):
 
         def tick(k: int) -> Float64MultiArray:
             n = len(commands)
-            ref.publish(topics.reference_msg(k * 1_000_000, k * 1e-3, q, np.zeros(2),
-                                             np.zeros(2)))
+            ref.publish(topics.reference_horizon_msg(0, k, 1e-3, [q], [np.zeros(2)],
+                                                      [np.zeros(2)]))
             state.publish(topics.joint_state_msg(k * 1_000_000, [0.0, 0.0], [0.0, 0.0]))
             assert t.spin_until(lambda: any(_command_stamp(m) == k * 1_000_000
                                             for m in commands[n:]), 5.0)

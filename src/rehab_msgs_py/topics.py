@@ -3,7 +3,7 @@
 | topic | type | from -> to |
 |---|---|---|
 | /joint_states | sensor_msgs/JointState | plant/driver -> observer, ... |
-| /reference | trajectory_msgs/JointTrajectory | reference -> controller |
+| /reference | trajectory_msgs/JointTrajectory | reference -> controller (a horizon) |
 | /observer/joint_states | sensor_msgs/JointState | observer -> controller |
 | /effort_controller/commands | std_msgs/Float64MultiArray | controller -> plant/driver |
 | /interaction_wrench | geometry_msgs/WrenchStamped | plant (handle sensor) |
@@ -63,9 +63,9 @@ __all__ = [
     'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_LATCHED', 'QOS_CLOCK', 'data_qos',
     'STAMP_LABEL', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_time_s',
     'stamp_to_ns', 'ns_to_stamp', 'tick_from_ns',
-    'joint_state_msg', 'decode_joint_state', 'reference_msg', 'decode_reference',
+    'joint_state_msg', 'decode_joint_state',
     'command_msg', 'decode_command', 'wrench_msg', 'decode_wrench', 'status_msg',
-    'decode_status', 'JointSample', 'ReferenceMsg',
+    'decode_status', 'JointSample',
     'reference_horizon_msg', 'decode_reference_horizon', 'ReferenceHorizonMsg',
 ]
 
@@ -153,41 +153,6 @@ def _joint_order(names: list[str], topic: str) -> list[int]:
 
 
 # ------------------------------------------------------------------------- reference
-class ReferenceMsg(NamedTuple):
-    stamp_ns: int
-    t_s: float                 # trajectory time (time_from_start of the point)
-    position_rad: np.ndarray
-    velocity_radps: np.ndarray
-    acceleration_radps2: np.ndarray
-
-
-def reference_msg(stamp_ns: int, t_s: float, position_rad, velocity_radps,
-                  acceleration_radps2) -> JointTrajectory:
-    msg = JointTrajectory()
-    msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.joint_names = list(JOINT_NAMES)
-    point = JointTrajectoryPoint()
-    point.positions = [float(v) for v in position_rad]
-    point.velocities = [float(v) for v in velocity_radps]
-    point.accelerations = [float(v) for v in acceleration_radps2]
-    point.time_from_start = _duration(t_s)
-    msg.points = [point]
-    return msg
-
-
-def decode_reference(msg: JointTrajectory, topic: str = REFERENCE) -> ReferenceMsg:
-    if len(msg.points) != 1:
-        raise ShapeError(f'{topic}.points: expected 1 point, got {len(msg.points)}')
-    order = _joint_order(list(msg.joint_names), topic)
-    p = msg.points[0]
-    pos = as_finite_vector(np.asarray(p.positions, dtype=float), 2, f'{topic}.positions')
-    vel = as_finite_vector(np.asarray(p.velocities, dtype=float), 2, f'{topic}.velocities')
-    acc = as_finite_vector(np.asarray(p.accelerations, dtype=float), 2,
-                           f'{topic}.accelerations')
-    t_s = p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
-    return ReferenceMsg(stamp_to_ns(msg.header.stamp), t_s, pos[order], vel[order], acc[order])
-
-
 class ReferenceHorizonMsg(NamedTuple):
     origin_ns: int                 # header.stamp: the stamp of tick 0
     ticks: np.ndarray              # (N,) int: time_from_start / dt

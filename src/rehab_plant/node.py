@@ -95,7 +95,7 @@ class PlantNode(RehabNode):
         # Discovery is asymmetric: a node may say it is ready before our writer has
         # matched its reader, and a volatile sample sent then would be lost.
         if self.started or not self.expected_ready <= self.ready_nodes or not all(
-                self.count_subscribers(t) >= n for t, n in self.expected_readers.items()):
+                self._matched(t) >= n for t, n in self.expected_readers.items()):
             return
         self._start_timer.cancel()
         self.started = True
@@ -106,6 +106,12 @@ class PlantNode(RehabNode):
         else:
             self._loop_thread = threading.Thread(target=self.wall_loop, daemon=True)
             self._loop_thread.start()
+
+    def _matched(self, topic: str) -> int:
+        """Readers our own writer of ``topic`` has matched (what delivery needs)."""
+        pub = {topics.JOINT_STATES: self.pub_state, topics.GROUND_TRUTH: self.pub_truth,
+               topics.WRENCH: self.pub_wrench, topics.CLOCK: self.pub_clock}.get(topic)
+        return self.count_subscribers(topic) if pub is None else pub.get_subscription_count()
 
     # ------------------------------------------------------------- sensors out
     def publish_sample(self) -> None:
