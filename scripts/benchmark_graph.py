@@ -100,7 +100,8 @@ def run_bringup(extra: list[str], domain_id: int, run_dir: Path,
     if driver_s is not None:
         driver = subprocess.Popen([sys.executable, str(ROOT / 'tests' / 'minimal_driver.py'),
                                    '--duration', str(driver_s), '--stats',
-                                   str(run_dir / 'driver.json')], env=env,
+                                   str(run_dir / 'driver.json'), '--rt-priority', '80'],
+                                  env=env,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)

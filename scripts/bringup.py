@@ -66,14 +66,18 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--composed', action='store_true',
                         help='run all nodes in one process on one executor (faster)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
-    parser.add_argument('--realtime', choices=('auto', 'on', 'off'), default='auto',
+    parser.add_argument('--realtime', choices=('auto', 'on', 'off'),
+                        default=os.environ.get('REHAB_REALTIME', 'auto'),
                         help='SCHED_FIFO priority and mlockall for the nodes on the 1 kHz '
-                             'path (runtime.rt_*); auto: on with --clock wall')
+                             'path (runtime.rt_*); auto: on with --clock wall (default: '
+                             '$REHAB_REALTIME or auto; the tests set off)')
     parser.add_argument('--rt-cpus', default='', metavar='LIST',
                         help='with --realtime: pin the plant to these CPUs, e.g. 1 '
                              '(runtime.rt_cpus; default: any CPU)')
     BringupRecording.add_argument(parser)  # --record
     args = parser.parse_args(argv)
+    if args.realtime not in ('auto', 'on', 'off'):
+        parser.error(f'REHAB_REALTIME: expected auto, on or off, got {args.realtime!r}')
     if args.gains is None:
         # The paper's output-feedback gains are unstable under any real latency.
         args.gains = 'deployment' if args.clock == 'wall' else 'paper'

@@ -22,6 +22,7 @@ def graph_env(domain_id: int) -> dict[str, str]:
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.pop('ROS_LOCALHOST_ONLY', None)
     env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('REHAB_REALTIME', 'off')   # real-time settings off in tests (issue 8)
     return env
 
 

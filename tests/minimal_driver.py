@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 
 import rclpy
@@ -31,6 +32,9 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument('--duration', type=float, default=5.0, help='at most this long')
     parser.add_argument('--stats', required=True)
+    parser.add_argument('--rt-priority', type=int, default=0,
+                        help='SCHED_FIFO priority of every thread, as a real driver runs '
+                             '(0: the normal scheduler)')
     args = parser.parse_args()
     rclpy.init()
     node = rclpy.create_node('minimal_driver')
@@ -56,6 +60,12 @@ def main() -> int:
     node.create_subscription(Float64MultiArray, '/effort_controller/commands', on_command, qos)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    if args.rt_priority:
+        try:
+            for tid in os.listdir('/proc/self/task'):
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(args.rt_priority))
+        except OSError as err:
+            print(f'warning: --rt-priority {args.rt_priority} refused: {err}', flush=True)
     while pub.get_subscription_count() < 1:          # wait for the controller side
         executor.spin_once(timeout_sec=0.05)
     q, v = [0.0, 0.0], [0.0, 0.0]

@@ -176,3 +176,44 @@ def test_lockstep_graph_with_the_learning_network_reproduces_offline(tmp_path):
     assert summary['network'] == 'learning'
     assert min(summary['weight_norm_final']) > 1.0      # the network learns in 1.5 s
     assert_summaries_equal(load_json(tmp_path / 'offline.json'), summary)
+
+
+def test_external_driver_is_answered_and_tracked_by_separate_processes(tmp_path):
+    """bringup --plant external with every node in its own process (issue 8), against
+    the independent 1 kHz driver: the loop must stay stable and the commands must answer
+    the driver's samples (the stamp in their label is one the driver sent).  Not timed:
+    on a loaded machine some samples go unanswered, so "most" is the criterion; a graph
+    that answers nothing, answers with wrong stamps or loses the arm fails."""
+    import subprocess
+
+    from graphutil import PYTHON, graph_env
+    # A real driver runs its 1 kHz loop at real-time priority; so does ours here, else
+    # on a loaded machine our SCHED_FIFO nodes (bringup --clock wall) starve it.
+    driver = subprocess.Popen([PYTHON, str(ROOT / 'tests' / 'minimal_driver.py'),
+                               '--duration', '30', '--stats', str(tmp_path / 'driver.json'),
+                               '--rt-priority', '80'],
+                              env=graph_env(45), stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True)
+    try:
+        result = run_script('bringup.py', [
+            '--plant', 'external', '--clock', 'wall', '--duration', '5', '--settle', '3',
+            '--realtime', 'on',      # the subject: holding 1 kHz across processes
+            '--quiet', '--domain-id', '45', '--run-dir', str(tmp_path / 'run'),
+            '--summary-json', str(tmp_path / 's.json')], 45)
+        out, _ = driver.communicate(timeout=60)
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+            driver.communicate()
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert driver.returncode == 0, out
+    summary = load_json(tmp_path / 's.json')
+    stats = load_json(tmp_path / 'driver.json')
+    print(f'separate processes vs driver: answered {stats["samples_answered"]} of '
+          f'{stats["answered_window_ticks"]}, max error {summary["max_abs_error_rad"]}')
+    assert summary['plant'] == 'external' and summary['stable'], summary
+    assert max(summary['max_abs_error_rad']) < 0.05
+    assert stats['answered_window_ticks'] >= 4000          # ~5 s of control at 1 kHz
+    assert stats['samples_answered'] > 0.5 * stats['answered_window_ticks']
+    assert max(stats['max_abs_position_rad']) < 1.0      # the arm did not fall
+    assert wait_no_processes(str(tmp_path / 'run')) == []
