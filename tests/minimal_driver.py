@@ -66,7 +66,10 @@ def main() -> int:
                 os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(args.rt_priority))
         except OSError as err:
             print(f'warning: --rt-priority {args.rt_priority} refused: {err}', flush=True)
-    while pub.get_subscription_count() < 1:          # wait for the controller side
+    # Wait for the controller side: a reader of our samples and a writer of commands
+    # (before, the arm would fall under gravity with no one to hold it).
+    while pub.get_subscription_count() < 1 or \
+            node.count_publishers('/effort_controller/commands') < 1:
         executor.spin_once(timeout_sec=0.05)
     q, v = [0.0, 0.0], [0.0, 0.0]
     dt, ticks = 1e-3, int(args.duration * 1000)
