@@ -157,16 +157,17 @@ def ticks_of(run: dict) -> int:
     return int(plant.get('ticks_completed') or run['summary']['ticks'])
 
 
-def lockstep(mode: str, seconds: float, composed: bool, domain_id: int, tmp: Path) -> dict:
-    flags = ['--composed'] if composed else []
+def lockstep(mode: str, seconds: float, composed: bool, domain_id: int, tmp: Path,
+             fast_path: str = 'on') -> dict:
+    flags = (['--composed'] if composed else []) + ['--fast-path', fast_path]
     run = run_bringup(['--mode', mode, '--duration', str(seconds), '--settle',
                        str(min(5.0, seconds / 2)), *flags], domain_id,
-                      tmp / f'lock_{mode}_{int(composed)}')
+                      tmp / f'lock_{mode}_{int(composed)}_{fast_path}')
     ticks = ticks_of(run)
     window = run['cpu_window_s'] or run['summary']['wall_time_s']
     # CPU was sampled over `window` s of a run of wall_time_s s: scale ticks to it
     ticks_in_window = ticks * min(1.0, window / max(run['summary']['wall_time_s'], 1e-9))
-    return {'mode': mode, 'composed': composed, 'ticks': ticks,
+    return {'mode': mode, 'composed': composed, 'ticks': ticks, 'fast_path': fast_path,
             'rtf': run['summary']['real_time_factor'],
             'cpu_us_per_tick': {n: 1e6 * c / max(ticks_in_window, 1)
                                 for n, c in run['cpu_s'].items()},

@@ -71,6 +71,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help='SCHED_FIFO priority and mlockall for the nodes on the 1 kHz '
                              'path (runtime.rt_*); auto: on with --clock wall (default: '
                              '$REHAB_REALTIME or auto; the tests set off)')
+    parser.add_argument('--fast-path', choices=('on', 'off'), default='on',
+                        help='hot topics as prebuilt/raw CDR (runtime.fast_path; '
+                             'README "Raw fast path")')
     parser.add_argument('--rt-cpus', default='', metavar='LIST',
                         help='with --realtime: pin the plant to these CPUs, e.g. 1 '
                              '(runtime.rt_cpus; default: any CPU)')
@@ -141,7 +144,7 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     # No node takes rclpy's /clock subscription (use_sim_time): they pair by stamp,
     # and /clock at 1 kHz to every node would cost a delivery per node and tick.
     common = {'runtime.clock': args.clock, 'runtime.log_dir': str(run_dir),
-              'use_sim_time': 'false'}
+              'use_sim_time': 'false', 'runtime.fast_path': str(args.fast_path == 'on').lower()}
     plant = {**common, **plant_start_parameters(cfg.run.mode, args.clock, names)}
     if args.clock == 'sim':   # the reference node needs sim time only every 50 ticks
         plant['runtime.clock_period_ticks'] = str(REFERENCE_RESEND_TICKS)

@@ -54,7 +54,8 @@ class ControllerNode(RehabNode):
                             else topics.JOINT_STATES)
         subs = {topics.REFERENCE: 1, self.state_topic: 1}
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference, qos)
-        self.create_subscription(JointState, self.state_topic, self.on_state, qos)
+        self.create_subscription(JointState, self.state_topic, self.on_state, qos,
+                                 raw=self.fast_path)
         if self.mode == 'model_based':
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
@@ -77,8 +78,8 @@ class ControllerNode(RehabNode):
         for stamp_ns, k, inputs in self.sync.add_reference(*horizon):
             self.step(stamp_ns, k, inputs)
 
-    def on_state(self, msg: JointState) -> None:
-        self._take(self.state_topic, 'state', lambda: _stamped(topics.decode_joint_state(
+    def on_state(self, msg: JointState | bytes) -> None:
+        self._take(self.state_topic, 'state', lambda: _stamped(self.decode_state(
             msg, self.state_topic, need_velocity=True)))
 
     def on_wrench(self, msg: WrenchStamped) -> None:
@@ -106,7 +107,7 @@ class ControllerNode(RehabNode):
         if result.fault is not None and result.law is None and self.safety.active_stop:
             self.get_logger().error(f'safe stop, commanding 0 N m: {result.fault}',
                                     throttle_duration_sec=1.0)
-        self.pub_cmd.publish(topics.command_msg(result.torque_nm, stamp_ns))
+        self.pub_cmd.publish(self.command_out(result.torque_nm, stamp_ns))
         if self.clock_mode == 'wall':
             self.latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)
         if self.pub_status.get_subscription_count():     # only where someone listens

@@ -55,6 +55,7 @@ from rehab_msgs_py.contract import (  # noqa: F401  (re-exported: the whole cont
     tick_time_s,
 )
 from rehab_msgs_py.errors import ShapeError
+from rehab_msgs_py.fastpath import CommandCodec, JointStateCodec
 from rehab_msgs_py.validation import as_finite_vector
 
 __all__ = [
@@ -67,6 +68,7 @@ __all__ = [
     'command_msg', 'decode_command', 'wrench_msg', 'decode_wrench', 'status_msg',
     'decode_status', 'JointSample',
     'reference_horizon_msg', 'decode_reference_horizon', 'ReferenceHorizonMsg',
+    'RawDecoder',
 ]
 
 # Per-tick data topics are RELIABLE (so they match ros2_control's reliable
@@ -269,3 +271,52 @@ def decode_status(msg: Float64MultiArray, topic: str = CONTROLLER_STATUS) -> dic
         raise ShapeError(f'{topic}.data: expected {len(STATUS_FIELDS)} values, '
                          f'got {data.shape}')
     return dict(zip(STATUS_FIELDS, data.tolist(), strict=True))
+
+
+# ------------------------------------------------------------------ raw fast path
+class RawDecoder:
+    """Decode raw (``raw=True``) /joint_states-like and command buffers: the fast
+    layout at checked offsets (rehab_msgs_py.fastpath), anything else by full
+    deserialization and the validating decoders above.  Counts both paths."""
+
+    def __init__(self, joint_names=JOINT_NAMES):
+        self.joints = JointStateCodec(joint_names)
+        self.commands = CommandCodec()
+        self.fast = 0
+        self.slow = 0
+
+    def joint_state(self, buf: bytes, topic: str, *, need_velocity: bool = False
+                    ) -> JointSample:
+        fast = self.joints.decode(buf)
+        if fast is None:
+            self.slow += 1
+            return decode_joint_state(_deserialize(buf, JointState, topic), topic,
+                                      need_velocity=need_velocity)
+        self.fast += 1
+        stamp_ns, position, velocity = fast
+        position = as_finite_vector(np.array(position), 2, f'{topic}.position')
+        if velocity is not None and all(v != v for v in velocity):   # all NaN: no sensor
+            velocity = None
+        if velocity is not None:
+            velocity = as_finite_vector(np.array(velocity), 2, f'{topic}.velocity')
+        if need_velocity and velocity is None:
+            raise ShapeError(f'{topic}.velocity: expected 2 finite values (velocity sensor), '
+                             f'got none')
+        return JointSample(stamp_ns, position, velocity)
+
+    def command(self, buf: bytes, topic: str = COMMANDS) -> tuple[np.ndarray, int | None]:
+        fast = self.commands.decode(buf)
+        if fast is None:
+            self.slow += 1
+            return decode_command(_deserialize(buf, Float64MultiArray, topic), topic)
+        self.fast += 1
+        return as_finite_vector(np.array(fast[0]), 2, f'{topic}.data'), fast[1]
+
+
+def _deserialize(buf: bytes, msg_type, topic: str):
+    from rclpy.serialization import deserialize_message
+    try:
+        return deserialize_message(buf, msg_type)
+    except Exception as err:   # rclpy raises RMWError (or a TypeError) on bad bytes
+        raise ShapeError(f'{topic}: cannot deserialize {len(buf)} bytes as '
+                         f'{msg_type.__name__}: {type(err).__name__}') from None

@@ -60,6 +60,12 @@ class RehabNode(Node):
         if self.clock_mode not in ('sim', 'wall'):
             raise ConfigError(f'runtime.clock: expected sim or wall, got {self.clock_mode!r}')
         self.realtime = parse_realtime(runtime)     # runtime.rt_*: off unless asked
+        # runtime.fast_path: hot topics as prebuilt/raw CDR (rehab_msgs_py.fastpath)
+        self.fast_path = runtime.get('fast_path', True)
+        if not isinstance(self.fast_path, bool):
+            raise ConfigError(f'runtime.fast_path: expected true or false, got '
+                              f'{self.fast_path!r}')
+        self.raw = topics.RawDecoder()
         log_dir = str(runtime.get('log_dir', ''))
         self.log_path = Path(log_dir) / f'{name}.npz' if log_dir else None
         self.dt_ns = int(round(self.cfg.dt_s * 1e9))
@@ -104,6 +110,29 @@ class RehabNode(Node):
             received[_topic] += 1
             _callback(msg)
         return super().create_subscription(msg_type, topic, counted, qos_profile, **kwargs)
+
+    # ------------------------------------------------- hot topics (fast path)
+    def decode_state(self, msg, topic: str, need_velocity: bool = False):
+        """A JointSample from a raw buffer (fast path) or a JointState message."""
+        if isinstance(msg, bytes):
+            return self.raw.joint_state(msg, topic, need_velocity=need_velocity)
+        return topics.decode_joint_state(msg, topic, need_velocity=need_velocity)
+
+    def decode_command(self, msg):
+        if isinstance(msg, bytes):
+            return self.raw.command(msg)
+        return topics.decode_command(msg)
+
+    def state_out(self, stamp_ns: int, position_rad, velocity_radps=None):
+        """What to publish on a JointState topic: bytes on the fast path."""
+        if self.fast_path:
+            return self.raw.joints.encode(stamp_ns, position_rad, velocity_radps)
+        return topics.joint_state_msg(stamp_ns, position_rad, velocity_radps)
+
+    def command_out(self, torque_nm, stamp_ns: int):
+        if self.fast_path:
+            return self.raw.commands.encode(torque_nm, stamp_ns)
+        return topics.command_msg(torque_nm, stamp_ns)
 
     # ---------------------------------------------------------------- readiness
     def announce_ready_when_connected(self, publishers: dict[str, int],
@@ -168,6 +197,7 @@ class RehabNode(Node):
         os.replace(tmp, path)
         stats = {'node': self.get_name(), 'rejected': self.rejected,
                  'counters': self.counters, 'received': self.received,
+                 'decoded_fast': self.raw.fast, 'decoded_full': self.raw.slow,
                  'rss_kb_start': self.rss_kb_start,
                  'rss_kb_end': rss_kb(), **stats}
         path.with_suffix('.json').write_text(json.dumps(stats, indent=2, default=float))

@@ -32,13 +32,14 @@ class ObserverNode(RehabNode):
         self.processing_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
         qos = topics.data_qos(self.clock_mode)
         self.pub = self.create_publisher(JointState, topics.OBSERVER_STATES, qos)
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos,
+                                 raw=self.fast_path)
         self.announce_ready_when_connected({topics.OBSERVER_STATES: 1}, {topics.JOINT_STATES: 1})
 
-    def on_joint_state(self, msg: JointState) -> None:
+    def on_joint_state(self, msg: JointState | bytes) -> None:
         start = time.perf_counter()
         try:
-            sample = topics.decode_joint_state(msg, topics.JOINT_STATES)
+            sample = self.decode_state(msg, topics.JOINT_STATES)
         except RehabError as err:
             self.reject(topics.JOINT_STATES, err)
             return
@@ -62,7 +63,7 @@ class ObserverNode(RehabNode):
         for _ in range(steps):
             velocity = self.observer.update(sample.position_rad)
         self.updates += 1
-        self.pub.publish(topics.joint_state_msg(sample.stamp_ns, sample.position_rad, velocity))
+        self.pub.publish(self.state_out(sample.stamp_ns, sample.position_rad, velocity))
         self.processing_us.add((time.perf_counter() - start) * 1e6)
 
     def diagnostic_values(self) -> dict:

@@ -76,7 +76,8 @@ class PlantNode(RehabNode):
         self.pub_wrench = self.create_publisher(WrenchStamped, topics.WRENCH, qos)
         self.pub_clock = (self.create_publisher(Clock, topics.CLOCK, topics.QOS_CLOCK)
                           if self.clock_mode == 'sim' else None)
-        self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, qos)
+        self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, qos,
+                                 raw=self.fast_path)
         self.create_subscription(String, topics.READY, self.on_ready, topics.QOS_LATCHED)
         self.pub_run_info = self.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
         self.create_subscription(Bool, topics.ESTOP, self.on_estop, topics.QOS_LATCHED)
@@ -123,7 +124,7 @@ class PlantNode(RehabNode):
         self.run.awaiting_stamp = stamp
         if self.wrench_first:                    # on the critical path (model-based law)
             self.pub_wrench.publish(topics.wrench_msg(stamp, m.force_n))
-        self.pub_state.publish(topics.joint_state_msg(
+        self.pub_state.publish(self.state_out(
             stamp, m.position_rad, m.velocity_radps if self.velocity_sensor else None))
         # The rest only where someone listens (a matched reader: recorder, reference).
         if self.pub_clock is not None and k % self.clock_every == 0 \
@@ -135,10 +136,10 @@ class PlantNode(RehabNode):
             self.pub_truth.publish(topics.joint_state_msg(stamp, true_q, true_dq))
 
     # ------------------------------------------------------------ commands in
-    def on_command(self, msg: Float64MultiArray) -> None:
+    def on_command(self, msg: Float64MultiArray | bytes) -> None:
         arrival = time.time_ns()
         try:
-            torque, stamp = topics.decode_command(msg)
+            torque, stamp = self.decode_command(msg)
         except RehabError as err:
             self.reject(topics.COMMANDS, err)
             return
