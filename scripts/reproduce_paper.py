@@ -295,7 +295,8 @@ def main(argv=None) -> int:
          **{k: (str(v) if isinstance(v, Path) else v) for k, v in r.items()
             if k not in ('traj', 'summary', 'seeds')}}
         for (scenario, mode), r in results.items()], indent=2, default=str) + '\n')
-    print(f'reproduce_paper: {len(results)} runs in {time.perf_counter() - started:.0f} s; '
+    print(f'reproduce_paper: {runs if args.seeds else len(results)} runs in '
+          f'{time.perf_counter() - started:.0f} s; '
           f'report {report}')
     return 1 if failures else 0
 
