@@ -78,29 +78,37 @@ def parse_args(argv=None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def time_process(args: list[str], repeat: int) -> list[float]:
-    """Wall seconds of whole `simulate.py` processes (start-up and exit included)."""
-    walls = []
+def time_process(args: list[str], repeat: int) -> tuple[list[float], list[float]]:
+    """Wall and CPU (user + system) seconds of whole `simulate.py` processes, start-up
+    and exit included.  On a shared machine the CPU time is the steadier figure."""
+    import resource
+    walls, cpus = [], []
     for _ in range(repeat):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
         subprocess.run([sys.executable, str(SIMULATE), '--quiet', *args], check=True,
                        stdout=subprocess.DEVNULL)
         walls.append(time.perf_counter() - start)
-    return walls
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return walls, cpus
 
 
 def process_table(repeat: int) -> list[dict]:
     rows = []
-    print(f'  {"figure (whole process)":<34} {"best wall s":>11} {"target s":>9} {"aim s":>6}  '
-          f'verdict')
+    print(f'  {"figure (whole process)":<34} {"best wall s":>11} {"its CPU s":>9} '
+          f'{"target s":>9} {"aim s":>6}  verdict (on wall)')
     for name, args, target, aim in PROCESS_TARGETS:
-        walls = time_process(args, repeat if '--seeds' not in args else 1)
-        best = min(walls)
+        walls, cpus = time_process(args, repeat if '--seeds' not in args else 1)
+        i = walls.index(min(walls))
+        best = walls[i]
         verdict = ('aim met' if best <= aim else 'target met' if best <= target
                    else 'NOT met')
         rows.append({'figure': name, 'args': args, 'wall_s_best': best, 'wall_s_all': walls,
-                     'target_s': target, 'aim_s': aim, 'verdict': verdict})
-        print(f'  {name:<34} {best:>11.2f} {target:>9.1f} {aim:>6.1f}  {verdict}', flush=True)
+                     'cpu_s_all': cpus, 'target_s': target, 'aim_s': aim,
+                     'verdict': verdict})
+        print(f'  {name:<34} {best:>11.2f} {cpus[i]:>9.2f} {target:>9.1f} {aim:>6.1f}  '
+              f'{verdict}', flush=True)
     return rows
 
 
@@ -108,13 +116,16 @@ def batch_scaling(duration_s: float) -> list[dict]:
     """us per tick of the batched engine at each B (output feedback, circle)."""
     cfg = make_config(TARGET_MODE, 'circle', duration_s, 'paper')
     rows = []
-    print(f'  {"B":>5} {"us/tick (batch)":>16} {"us per run-tick":>16}')
+    print(f'  {"B":>5} {"us/tick (batch)":>16} {"us per run-tick":>16} {"CPU us/tick":>12}')
     for size in BATCH_SIZES:
         batch = BatchLoop(seed_configs(cfg, range(size)))
+        cpu = time.process_time()
         batch.run()
+        cpu_us = 1e6 * (time.process_time() - cpu) / cfg.ticks
         us = 1e6 * batch.wall_time_s / cfg.ticks
-        rows.append({'batch': size, 'us_per_tick': us, 'us_per_run_tick': us / size})
-        print(f'  {size:>5} {us:>16.1f} {us / size:>16.1f}', flush=True)
+        rows.append({'batch': size, 'us_per_tick': us, 'us_per_run_tick': us / size,
+                     'cpu_us_per_tick': cpu_us})
+        print(f'  {size:>5} {us:>16.1f} {us / size:>16.1f} {cpu_us:>12.1f}', flush=True)
     return rows
 
 
