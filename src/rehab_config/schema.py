@@ -29,7 +29,24 @@ __all__ = [
     'load_config', 'set_in_tree', 'dump_tree',
 ]
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / 'config'
+
+
+def _find_config_dir() -> Path:
+    """config/ of the source tree, else share/rehab_config/config of an install prefix.
+
+    A source checkout (or editable install) has ``<repo>/config``; ``colcon build`` or
+    ``setup.py install --prefix P`` puts the files into ``P/share/rehab_config/config``,
+    and this module into ``P/lib/python3.X/site-packages/rehab_config``.
+    """
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        for candidate in (parent / 'config', parent / 'share' / 'rehab_config' / 'config'):
+            if (candidate / 'rehab.yaml').is_file():
+                return candidate
+    return here.parents[2] / 'config'  # the source layout, named in the error if absent
+
+
+CONFIG_DIR = _find_config_dir()
 DEFAULT_CONFIG_FILES = (CONFIG_DIR / 'rehab.yaml', CONFIG_DIR / 'scenarios.yaml')
 MODES = ('model_based', 'state_feedback', 'output_feedback')
 NODE_NAMES = ('plant', 'reference', 'observer', 'controller', 'recorder')

@@ -1,0 +1,24 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>rehab_bringup</name>
+  <version>0.1.0</version>
+  <description>Node table, run CLI, supervisor and the composed (one-process) graph</description>
+  <maintainer email="rehab-nn-control@example.com">rehab-nn-control team</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rehab_plant</exec_depend>
+  <exec_depend>rehab_observer</exec_depend>
+  <exec_depend>rehab_controller</exec_depend>
+  <exec_depend>rehab_recording</exec_depend>
+  <exec_depend>rehab_node_base</exec_depend>
+  <exec_depend>rehab_config</exec_depend>
+  <exec_depend>rehab_msgs_py</exec_depend>
+  <exec_depend>rehab_analysis</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
