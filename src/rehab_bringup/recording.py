@@ -27,8 +27,9 @@ class BringupRecording:
     """
 
     def __init__(self, bag_dir: Path, params_file: Path, run_dir: Path, clock: str,
-                 in_process: bool = False):
+                 in_process: bool = False, compression: str = 'zstd'):
         self.bag_dir = Path(bag_dir)
+        self.compression = compression
         self.params_file = params_file
         self.run_dir = run_dir
         self.clock = clock
@@ -43,6 +44,8 @@ class BringupRecording:
                             metavar='DIR',
                             help='record every topic into a rosbag2 (MCAP) bag in DIR '
                                  '(default recordings/rosbag2_<date-time>)')
+        parser.add_argument('--record-compression', choices=('zstd', 'none'), default='zstd',
+                            help='MCAP chunk compression of the bag (default zstd)')
         parser.add_argument('--record-separate', action='store_true',
                             help='with --composed: record from a separate process instead '
                                  'of inside the composed one (slower)')
@@ -53,7 +56,8 @@ class BringupRecording:
             return None
         bag = Path(args.record) if args.record else default_bag_dir()
         in_process = bool(getattr(args, 'composed', False)) and not args.record_separate
-        return cls(bag, params_file, run_dir, args.clock, in_process)
+        return cls(bag, params_file, run_dir, args.clock, in_process,
+                   getattr(args, 'record_compression', 'zstd'))
 
     def expect_in(self, specs, mode: str, clock: str) -> None:
         """Make the plant (or the composed process) wait for the recorder; with
@@ -72,7 +76,8 @@ class BringupRecording:
     def _recorder_parameters(self) -> dict[str, str]:
         return {'runtime.clock': self.clock, 'runtime.log_dir': str(self.run_dir),
                 'runtime.bag_dir': str(self.bag_dir.resolve()),
-                'runtime.params_file': str(self.params_file)}
+                'runtime.params_file': str(self.params_file),
+                'runtime.bag_compression': self.compression}
 
     def start(self, env: dict[str, str]) -> None:
         self.bag_dir.parent.mkdir(parents=True, exist_ok=True)

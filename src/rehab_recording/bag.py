@@ -55,6 +55,7 @@ from rehab_recording.bag_format import (
     RUN_FILE,
     expected_samples,
     per_tick_topics,
+    set_ros_distro,
 )
 
 __all__ = ['BagError', 'BagRun', 'read_bag', 'bag_metadata', 'trajectory_from_bag',
@@ -497,7 +498,7 @@ def repair_bag(bag: Path | str, *, force: bool = False) -> RepairResult:
     start (``rehab_run.json``, ``params.yaml``) into ``custom_data``, and a
     ``rehab.repaired`` entry records what was recovered.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from rosbags.rosbag2.metadata import parse_qos
 
     bag = Path(bag)
@@ -526,6 +527,7 @@ def repair_bag(bag: Path | str, *, force: bool = False) -> RepairResult:
     counts: dict[str, int] = {}
     try:
         writer = Writer(target, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)  # as recorded
         writer.open()
         conns = {}
         for cid, ch in sorted(scan.channels.items()):
@@ -565,6 +567,7 @@ def repair_bag(bag: Path | str, *, force: bool = False) -> RepairResult:
             'file_was_complete': scan.complete, 'stopped_at': scan.error,
             'bytes_read': scan.bytes_read, 'bytes_total': scan.bytes_total}, sort_keys=True))
         writer.close()
+        set_ros_distro(target)
         damaged = source.with_name(source.name + '.damaged')
         if damaged.exists():
             damaged.unlink()

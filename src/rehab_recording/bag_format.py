@@ -8,12 +8,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from rehab_msgs_py import contract
 
 __all__ = ['RUN_FILE', 'PARAMS_FILE', 'CUSTOM_RUN', 'CUSTOM_RECORDER', 'CUSTOM_PARAMS',
            'CUSTOM_REPAIRED', 'PLANT_TOPICS', 'PER_TICK_TOPICS', 'STREAMED_TOPICS',
            'per_tick_topics',
-           'default_bag_dir', 'run_settings', 'expected_samples']
+           'default_bag_dir', 'run_settings', 'expected_samples', 'ROS_DISTRO',
+           'set_ros_distro']
 
 RUN_FILE = 'rehab_run.json'          # side files in the bag directory
 PARAMS_FILE = 'params.yaml'
@@ -21,6 +24,7 @@ CUSTOM_RUN = 'rehab.run'             # keys of metadata.yaml custom_data
 CUSTOM_RECORDER = 'rehab.recorder'
 CUSTOM_PARAMS = 'rehab.params_yaml'
 CUSTOM_REPAIRED = 'rehab.repaired'
+ROS_DISTRO = 'jazzy'                 # the ROS 2 these bags are recorded from
 
 # Published by the plant once per tick ...
 PLANT_TOPICS = (contract.CLOCK, contract.JOINT_STATES, contract.GROUND_TRUTH, contract.WRENCH)
@@ -68,3 +72,13 @@ def expected_samples(run_info: dict) -> int:
     return int(run_info.get('samples_published', ticks))
 
 
+
+
+def set_ros_distro(bag_dir: Path | str, distro: str = ROS_DISTRO) -> None:
+    """Write ``ros_distro`` into metadata.yaml (rosbags' writer puts ``rosbags`` there)."""
+    path = Path(bag_dir) / 'metadata.yaml'
+    meta = yaml.safe_load(path.read_text())
+    meta['rosbag2_bagfile_information']['ros_distro'] = distro
+    tmp = path.with_suffix('.yaml.tmp')
+    tmp.write_text(yaml.safe_dump(meta, sort_keys=False))
+    tmp.replace(path)

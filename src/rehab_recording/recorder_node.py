@@ -76,6 +76,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -84,7 +85,7 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -92,6 +93,7 @@ from std_msgs.msg import Bool, Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from rehab_msgs_py import topics
+from rehab_msgs_py.errors import ConfigError
 from rehab_node_base.node import RehabNode, run_node
 from rehab_recording.bag_format import (
     CUSTOM_PARAMS,
@@ -104,6 +106,7 @@ from rehab_recording.bag_format import (
     expected_samples,
     per_tick_topics,
     run_settings,
+    set_ros_distro,
 )
 
 __all__ = ['NODE_NAME', 'TopicSpec', 'TOPIC_TABLE', 'RecorderNode', 'main']
@@ -232,15 +235,16 @@ _CHUNK_LIMIT = 2 ** 20                       # rosbags' McapWriter closes chunks
 def _fast_mcap_writer(writer: Writer):
     """``writer.write`` in a third of the time, for rosbags' MCAP storage.
 
-    Does exactly what rosbags 0.11.9 ``Writer.write`` + ``McapWriter.write`` do for an
-    uncompressed bag (append a Message record to the pending chunk, index it, count
-    it, close the chunk at 1 MiB), in one struct.pack instead of a BytesIO per
-    message.  Returns None (use ``writer.write``) for any other storage or version.
+    Does exactly what rosbags 0.11.9 ``Writer.write`` + ``McapWriter.write`` do for a
+    bag without per-message compression (append a Message record to the pending chunk,
+    index it, count it, close the chunk at 1 MiB; the chunk is compressed when it is
+    closed), in one struct.pack instead of a BytesIO per message.
+    Returns None (use ``writer.write``) for any other storage or version.
     """
     from importlib.metadata import version
     storage = writer.storage
     if (version('rosbags') != '0.11.9' or type(storage).__name__ != 'McapWriter'
-            or getattr(storage, 'compression', None) != ''
+            or getattr(storage, 'compression', None) not in ('', 'zstd')
             or not all(hasattr(storage, a) for a in ('chunk', 'channel_stats', 'close_chunk'))):
         return None
     pack = _MCAP_MESSAGE.pack
@@ -314,10 +318,24 @@ class RecorderNode(RehabNode):
         self._must_match = [*self.per_tick, *STREAMED_TOPICS]
         self.sim = self.clock_mode == 'sim'
         self.finished = False
+        if self.sim:
+            # Diagnostics carry sim time, as every other node's do, without a 1 kHz
+            # /clock subscription in Python: this node's ROS clock follows the /clock
+            # messages it records (what rclpy's TimeSource would do per message).
+            self.get_clock()._set_ros_time_is_active(True)
+            self.get_clock().set_ros_time_override(Time(nanoseconds=0))
 
         # --- the bag (opened now, so a bad path fails before the run starts)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.writer = Writer(self.bag_dir, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.compression = str(rt.get('bag_compression', 'zstd'))
+        if self.compression not in ('zstd', 'none'):
+            raise ConfigError(f'runtime.bag_compression: expected zstd or none, got '
+                              f'{self.compression!r}')
+        if self.compression == 'zstd':
+            # MCAP chunk compression, as rosbag2's mcap plugin writes it (metadata.yaml
+            # then says compression_mode ''); Foxglove, ros2 bag, rosbags and mcap read it
+            self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self.writer.open()
         (self.bag_dir / RUN_FILE).write_text(json.dumps(self.settings, indent=2) + '\n')
         self.params_text = ''
@@ -593,6 +611,8 @@ class RecorderNode(RehabNode):
                 self._on_run_info(data)
             if n & 63 == 63 and self._thread is not None:
                 time.sleep(0)                        # let the executor thread in
+        if sim and sim_now != self.sim_now_ns:
+            self.get_clock().set_ros_time_override(Time(nanoseconds=sim_now))
         self.sim_now_ns, self.last_stamp_ns = sim_now, last_stamp
         self.bytes_written += nbytes
 
@@ -780,6 +800,7 @@ class RecorderNode(RehabNode):
         if self.params_text:
             self.writer.set_custom_data(CUSTOM_PARAMS, self.params_text)
         self.writer.close()
+        set_ros_distro(self.bag_dir)
         total = sum(self.written.values())
         self.get_logger().info(f'bag closed: {self.bag_dir} ({total} messages, '
                                f'{stats["dropped"]} dropped, backlog peak {self.backlog_peak}, '
