@@ -14,8 +14,13 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# The graph for 40 s of sim time, recorded; then the figures and report.html of the bag.
+DEMO := results/demo
 demo: setup
-	$(PY) scripts/bringup.py --mode output_feedback
+	rm -rf $(DEMO)
+	$(PY) scripts/bringup.py --mode output_feedback --record $(DEMO)/bag
+	$(PY) scripts/analyze.py $(DEMO)/bag --out $(DEMO)
+	@echo "demo: figure $(DEMO)/tracking.png  report $(DEMO)/report.html"
 
 test: setup
 	$(PY) -m ruff check src scripts tests

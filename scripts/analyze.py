@@ -12,6 +12,7 @@ trajectory.npz, the figures (PNG) and report.html (self-contained).
 """
 from __future__ import annotations
 
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import html
 import sys
@@ -83,7 +84,10 @@ def main(argv=None) -> int:
     figures = [(p, FIGURE_CAPTIONS.get(p.stem, p.stem)) for p in paths]
     report = write_run_report(out / 'report.html', f'Recorded run: {title}', summary, figures,
                               [('Bag contents', bag_section(run))])
-    print(f'wrote {out / "summary.json"}, {len(paths)} figures and {report}')
+    print(f'wrote {out / "summary.json"} and {out / "trajectory.npz"}')
+    for path in paths:
+        print(f'figure: {path}')
+    print(f'report: {report}')
     return 0
 
 

@@ -20,6 +20,7 @@ is printed with them.  The tables are Markdown, ready for the README.
 """
 from __future__ import annotations
 
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import json
 import os

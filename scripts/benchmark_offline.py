@@ -21,6 +21,7 @@ OPENBLAS_CORETYPE is only reported, never changed.
 """
 from __future__ import annotations
 
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import copy
 import json

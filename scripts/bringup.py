@@ -12,8 +12,10 @@ scripts/simulate.py, plus timing.
 """
 from __future__ import annotations
 
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import os
+import shutil
 import signal
 import sys
 import tempfile
@@ -24,8 +26,16 @@ import numpy as np
 
 from rehab_analysis.graph_log import assemble_trajectory, load_node_log, trajectory_from_controller
 from rehab_analysis.summary import compute_summary, format_summary_table
-from rehab_bringup.cli import add_run_arguments, fail, run_overrides, write_summary_json
+from rehab_bringup.cli import (
+    add_run_arguments,
+    add_settle_note,
+    fail,
+    run_overrides,
+    write_summary_json,
+)
+from rehab_bringup.live import BringupLive  # --live
 from rehab_bringup.nodes import COMPOSED_MODULE, module_of, plant_start_parameters
+from rehab_bringup.progress import RateFromFirstTick
 from rehab_bringup.recording import BringupRecording  # --record
 from rehab_bringup.supervisor import NodeDied, NodeSpec, Supervisor, graph_environment
 from rehab_config.schema import (
@@ -78,6 +88,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help='with --realtime: pin the plant to these CPUs, e.g. 1 '
                              '(runtime.rt_cpus; default: any CPU)')
     BringupRecording.add_argument(parser)  # --record
+    BringupLive.add_argument(parser)  # --live
     args = parser.parse_args(argv)
     if args.realtime not in ('auto', 'on', 'off'):
         parser.error(f'REHAB_REALTIME: expected auto, on or off, got {args.realtime!r}')
@@ -111,6 +122,7 @@ class Progress:
         rclpy.init(args=['bringup_monitor'], signal_handler_options=rclpy.SignalHandlerOptions.NO)
         self.node = rclpy.create_node('bringup_monitor')
         self.values: dict[str, dict[str, str]] = {}
+        self.rate: RateFromFirstTick | None = None
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
 
     def _on_diag(self, msg) -> None:
@@ -120,18 +132,21 @@ class Progress:
     def spin(self, seconds: float) -> None:
         self.rclpy.spin_once(self.node, timeout_sec=seconds)
 
-    def line(self, dt_s: float, total_ticks: int, start: float) -> str | None:
+    def line(self, dt_s: float, total_ticks: int) -> str | None:
+        """The progress line; its RTF counts from the first tick seen, not from start-up."""
         plant = self.values.get('rehab/plant')
         if not plant or 'tick' not in plant:
             return None
         tick = int(plant['tick'])
-        sim_s = tick * dt_s
-        wall = time.monotonic() - start
+        if self.rate is None:
+            self.rate = RateFromFirstTick(dt_s)
+        rtf = self.rate.update(tick, time.monotonic())
+        rtf_txt = '  RTF   -- ' if rtf is None else f'  RTF {rtf:5.2f}x'
         ctrl = self.values.get('rehab/controller', {})
         err = ctrl.get('z1_norm')
         err_txt = f'  |z1| {float(err):.2e} rad' if err not in (None, 'None') else ''
-        return (f't = {sim_s:6.2f} / {total_ticks * dt_s:.1f} s '
-                f'({100.0 * tick / total_ticks:5.1f} %)  RTF {sim_s / wall:5.2f}x{err_txt}')
+        return (f't = {tick * dt_s:6.2f} / {total_ticks * dt_s:.1f} s '
+                f'({100.0 * tick / total_ticks:5.1f} %){rtf_txt}{err_txt}')
 
     def close(self) -> None:
         self.node.destroy_node()
@@ -273,9 +288,28 @@ def run_against_driver(args, cfg, supervisor: Supervisor, progress: Progress,
 
 
 def main(argv=None) -> int:
+    """Run; a temporary run directory goes away unless the run failed (then it is named)."""
     args = parse_args(argv)
+    keep = args.run_dir is not None
     run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix='rehab_run_'))
     run_dir.mkdir(parents=True, exist_ok=True)
+    code = 1
+    try:
+        code = run(args, run_dir)
+    except SystemExit as exit_:
+        code = exit_.code if isinstance(exit_.code, int) else 1
+        raise
+    finally:
+        # 2 = rejected parameters: nothing ran, the error message says it all
+        if not keep and code in (0, 2):
+            shutil.rmtree(run_dir, ignore_errors=True)
+        elif not keep:
+            print(f'bringup: run failed (exit {code}); node logs kept in {run_dir}',
+                  file=sys.stderr)
+    return code
+
+
+def run(args: argparse.Namespace, run_dir: Path) -> int:
     try:
         cfg, params_file = build_params(args, run_dir)
     except ConfigError as err:
@@ -290,6 +324,7 @@ def main(argv=None) -> int:
     if recording is not None:
         recording.expect_in(specs, cfg.run.mode, args.clock)
     # --- end --record
+    live = BringupLive.from_args(args, params_file, run_dir)  # --live
 
     def on_signal(signum, _frame):
         raise Interrupted(signum)
@@ -300,12 +335,16 @@ def main(argv=None) -> int:
     progress = None
     code = 0
     print(f'bringup: {cfg.run.mode} / {cfg.run.scenario} / gains {cfg.run.gains} / '
-          f'clock {args.clock} / domain {args.domain_id} / logs in {run_dir}', flush=True)
+          f'clock {args.clock} / domain {args.domain_id} / logs in {run_dir}'
+          f'{"" if args.run_dir else " (removed after a good run; --run-dir DIR keeps them)"}',
+          flush=True)
     try:
         if recording is not None:  # --record
             recording.start(env)
         for spec in specs:
             supervisor.start(spec)
+        if live is not None:  # --live: after the graph, so no node waits for it
+            live.start(env)
         progress = Progress(env)
         start = time.monotonic()
         last_print = 0.0
@@ -319,10 +358,12 @@ def main(argv=None) -> int:
             supervisor.check()
             if recording is not None:  # --record
                 recording.check()
+            if live is not None:  # --live: a dead viewer is reported, the run goes on
+                live.check()
             progress.spin(0.05)
             now = time.monotonic()
             if not args.quiet and now - last_print >= (0.5 if tty else 5.0):
-                line = progress.line(cfg.dt_s, cfg.ticks, start)
+                line = progress.line(cfg.dt_s, cfg.ticks)
                 if line:
                     sys.stderr.write(('\r' + line + '\x1b[K') if tty else line + '\n')
                     sys.stderr.flush()
@@ -349,6 +390,8 @@ def main(argv=None) -> int:
                                        'reference'])
         if recording is not None:  # --record: only now, so it has /rehab/run_info
             codes.update(recording.stop())
+        if live is not None:  # --live
+            codes.update(live.stop())
         if progress is not None:
             progress.close()
     bad = {n: c for n, c in codes.items() if c not in (0, -2)}
@@ -368,6 +411,7 @@ def main(argv=None) -> int:
         return code or 1
     if recording is not None:  # --record
         recording.add_to_summary(summary)
+    add_settle_note(summary, args)
     print(f'graph run ({args.clock} clock): {cfg.run.mode} / {cfg.run.scenario} / '
           f'gains {cfg.run.gains}')
     print(format_summary_table(summary))

@@ -18,6 +18,7 @@ Two worker processes (one per core); each runs one (profile, law) search.
 """
 from __future__ import annotations
 
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import json
 import multiprocessing

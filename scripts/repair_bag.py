@@ -20,6 +20,7 @@ it is not available from PyPI, and it cannot fix a file without a footer.)
 """
 from __future__ import annotations
 
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import sys
 from pathlib import Path

@@ -30,6 +30,7 @@ The figures and claims of the main part are those of the first profile's first s
 """
 from __future__ import annotations
 
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import json
 import math
@@ -43,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from rehab_analysis.summary import Trajectory
+from rehab_bringup.cli import default_settle_s
 
 ROOT = Path(__file__).resolve().parents[1]
 MODES = ('model_based', 'state_feedback', 'output_feedback')
@@ -59,7 +61,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--duration', type=float, default=40.0, metavar='S',
                         help='simulated seconds per run (default 40, as the paper)')
     parser.add_argument('--settle', type=float, default=None, metavar='S',
-                        help='error metrics over t >= S (default 5, or duration/4 if shorter)')
+                        help='error metrics over t >= S (default min(5, duration/4))')
     parser.add_argument('--seed', type=int, default=0, metavar='N')
     parser.add_argument('--seeds', type=int, default=None, metavar='N',
                         help='offline engine: run the seeds --seed .. --seed+N-1 as one batch '
@@ -81,7 +83,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help='comma-separated subset (default all three)')
     args = parser.parse_args(argv)
     if args.settle is None:
-        args.settle = 5.0 if args.duration > 10.0 else args.duration / 4.0
+        args.settle = default_settle_s(args.duration)
     args.scenarios = [s for s in args.scenarios.split(',') if s]
     args.modes = [m for m in args.modes.split(',') if m]
     args.networks = ([args.network] if args.network is not None

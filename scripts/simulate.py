@@ -13,11 +13,17 @@ With ``--seeds N`` the seeds --seed .. --seed+N-1 run as one batch
 """
 from __future__ import annotations
 
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import sys
 from pathlib import Path
 
-from rehab_bringup.cli import add_run_arguments, load_config_or_exit, write_summary_json
+from rehab_bringup.cli import (
+    add_run_arguments,
+    add_settle_note,
+    load_config_or_exit,
+    write_summary_json,
+)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -53,6 +59,7 @@ def run_single(args, cfg) -> int:
             error = float(np.linalg.norm(rec.true_position_rad - rec.reference.position_rad))
             bar.update(k * cfg.dt_s, error)
     traj, summary = loop.run(progress=progress)
+    add_settle_note(summary, args)
     if not args.quiet:
         bar.done()
     print(f'offline run: {cfg.run.mode} / {cfg.run.scenario} / gains {cfg.run.gains}, '

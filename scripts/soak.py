@@ -9,6 +9,7 @@ messages) and the run summary.  It is a benchmark, not a test: it is not in CI.
 """
 from __future__ import annotations
 
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import json
 import subprocess

@@ -7,7 +7,7 @@ Tier 1, no ROS graph.  Order, top to bottom (README "Layout"):
     rehab_analysis       summary, figures, reports, the paper's claims
     rehab_node_base      what every node shares (rclpy)
     rehab_plant, rehab_observer, rehab_controller   the components, each with its node
-    rehab_closed_loop, rehab_recording              the tick/offline engine; bags
+    rehab_closed_loop, rehab_recording, rehab_live  the tick/offline engine; bags; live view
     rehab_bringup        node table, CLI, supervisor, composed mode
 
 The one allowed sideways import: the model-based law is given the plant model
@@ -26,7 +26,7 @@ SRC = Path(__file__).resolve().parents[1] / 'src'
 RANK = {
     'rehab_msgs_py': 0, 'rehab_config': 1, 'rehab_analysis': 2, 'rehab_node_base': 3,
     'rehab_plant': 4, 'rehab_observer': 4, 'rehab_controller': 4,
-    'rehab_closed_loop': 5, 'rehab_recording': 5, 'rehab_bringup': 6,
+    'rehab_closed_loop': 5, 'rehab_recording': 5, 'rehab_live': 5, 'rehab_bringup': 6,
 }
 ALLOWED_SIDEWAYS = {('rehab_controller', 'rehab_plant.dynamics')}
 
@@ -110,7 +110,8 @@ def test_the_checks_catch_a_backwards_import_and_a_cycle():
 ROS_FREE = ['rehab_msgs_py.contract', 'rehab_msgs_py.validation', 'rehab_config.schema',
             'rehab_analysis.summary', 'rehab_analysis.graph_log', 'rehab_analysis.report',
             'rehab_plant.plant', 'rehab_observer.high_gain', 'rehab_controller.controller',
-            'rehab_closed_loop.loop', 'rehab_recording.bag', 'rehab_recording.bag_format']
+            'rehab_closed_loop.loop', 'rehab_recording.bag', 'rehab_recording.bag_format',
+            'rehab_live.schemas']
 
 
 @pytest.mark.parametrize('module', ROS_FREE)

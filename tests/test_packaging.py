@@ -30,6 +30,7 @@ EXECUTABLES = {
     'rehab_controller': {'controller': 'rehab_controller.node',
                          'reference': 'rehab_controller.reference_node'},
     'rehab_recording': {'recorder': 'rehab_recording.recorder_node'},
+    'rehab_live': {'live': 'rehab_live.bridge_node'},
     'rehab_bringup': {'composed': 'rehab_bringup.composed'},
 }
 ROS_PACKAGES = {'rclpy', 'sensor_msgs', 'std_msgs', 'trajectory_msgs', 'geometry_msgs',
@@ -170,7 +171,7 @@ def test_colcon_built_node_starts_as_ros2_run_would_and_joins_the_graph(colcon_i
         exe = Path(get_package_prefix('rehab_controller')) / 'lib/rehab_controller/reference'
     finally:
         del os.environ['AMENT_PREFIX_PATH']
-    domain_id = 80
+    domain_id = 90
     env = dict(graph_env(domain_id), PYTHONPATH=python_path(prefixes))
     proc = subprocess.Popen([str(exe), '--ros-args', '-p', 'use_sim_time:=true'], env=env,
                             cwd=colcon_install, stdout=subprocess.PIPE,

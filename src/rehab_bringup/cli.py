@@ -16,7 +16,8 @@ from rehab_config.schema import (
 )
 from rehab_msgs_py.errors import ConfigError
 
-__all__ = ['add_run_arguments', 'config_from_args', 'write_summary_json', 'fail']
+__all__ = ['add_run_arguments', 'config_from_args', 'write_summary_json', 'fail',
+           'default_settle_s', 'settle_s', 'settle_note', 'add_settle_note']
 
 
 def add_run_arguments(parser: argparse.ArgumentParser, *, default_gains: str | None = 'paper'
@@ -38,18 +39,44 @@ def add_run_arguments(parser: argparse.ArgumentParser, *, default_gains: str | N
                         help='std of the position-measurement noise [rad]')
     parser.add_argument('--latency-ms', type=float, default=0.0, metavar='X',
                         help='sensor-to-torque delay: tau(t_k) acts from t_k + X ms')
-    parser.add_argument('--settle', type=float, default=5.0, metavar='S',
-                        help='error metrics over t >= S (default 5)')
+    parser.add_argument('--settle', type=float, default=None, metavar='S',
+                        help='error metrics over t >= S (default min(5, duration/4))')
     parser.add_argument('--config', type=Path, action='append', default=[], metavar='FILE',
                         help='extra ROS 2 parameter file layered over config/ (repeatable)')
     parser.add_argument('--summary-json', type=Path, metavar='PATH')
+
+
+SETTLE_DEFAULT_S = 5.0
+
+
+def default_settle_s(duration_s: float) -> float:
+    """settle_s when --settle is not given: 5 s, or a quarter of a short run."""
+    return min(SETTLE_DEFAULT_S, duration_s / 4.0)
+
+
+def settle_s(args: argparse.Namespace) -> float:
+    return float(args.settle) if args.settle is not None else default_settle_s(args.duration)
+
+
+def settle_note(args: argparse.Namespace) -> str | None:
+    """For the summary: why settle_s is not the 5 s default (None when it is, or given)."""
+    if args.settle is not None or settle_s(args) == SETTLE_DEFAULT_S:
+        return None
+    return (f'settle_s = duration/4 = {settle_s(args):g} s for a --duration under '
+            f'{4 * SETTLE_DEFAULT_S:g} s (--settle S to choose)')
+
+
+def add_settle_note(summary: dict, args: argparse.Namespace) -> None:
+    note = settle_note(args)
+    if note is not None:
+        summary['settle_note'] = note
 
 
 def run_overrides(args: argparse.Namespace) -> dict:
     """The parameter-tree overrides that the command-line flags stand for."""
     run = {'mode': args.mode, 'scenario': args.scenario, 'network': args.network,
            'duration_s': float(args.duration),
-           'settle_s': float(args.settle), 'latency_ms': float(args.latency_ms)}
+           'settle_s': settle_s(args), 'latency_ms': float(args.latency_ms)}
     if args.gains is not None:
         run['gains'] = args.gains
     return {

@@ -26,6 +26,7 @@ NODES: dict[str, NodeEntry] = {
     'observer': NodeEntry('rehab_observer.node', 'ObserverNode'),
     'controller': NodeEntry('rehab_controller.node', 'ControllerNode'),
     'recorder': NodeEntry('rehab_recording.recorder_node', 'RecorderNode'),
+    'live': NodeEntry('rehab_live.bridge_node', 'LiveBridgeNode'),
 }
 COMPOSED_MODULE = 'rehab_bringup.composed'
 

@@ -11,6 +11,7 @@
   <exec_depend>rehab_observer</exec_depend>
   <exec_depend>rehab_controller</exec_depend>
   <exec_depend>rehab_recording</exec_depend>
+  <exec_depend>rehab_live</exec_depend>
   <exec_depend>rehab_node_base</exec_depend>
   <exec_depend>rehab_config</exec_depend>
   <exec_depend>rehab_msgs_py</exec_depend>

@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 import time
 
-__all__ = ['Progress']
+__all__ = ['Progress', 'RateFromFirstTick']
 
 
 class Progress:
@@ -35,3 +35,26 @@ class Progress:
         if self.tty:
             self.stream.write('\n')
             self.stream.flush()
+
+
+class RateFromFirstTick:
+    """Real-time factor of a graph run, counted from the first tick seen (not start-up).
+
+    ``update(tick, now_s)`` takes the plant's tick count and a monotonic time [s]; the
+    first call with ``tick > 0`` sets the origin, later calls return
+    (tick - tick0) * dt_s / (now_s - now0), or None while there is nothing to divide.
+    """
+
+    def __init__(self, dt_s: float):
+        self.dt_s = dt_s
+        self.origin: tuple[int, float] | None = None
+
+    def update(self, tick: int, now_s: float) -> float | None:
+        if self.origin is None:
+            if tick > 0:
+                self.origin = (tick, now_s)
+            return None
+        tick0, t0 = self.origin
+        if tick <= tick0 or now_s <= t0:
+            return None
+        return (tick - tick0) * self.dt_s / (now_s - t0)

@@ -49,7 +49,7 @@ def _find_config_dir() -> Path:
 CONFIG_DIR = _find_config_dir()
 DEFAULT_CONFIG_FILES = (CONFIG_DIR / 'rehab.yaml', CONFIG_DIR / 'scenarios.yaml')
 MODES = ('model_based', 'state_feedback', 'output_feedback')
-NODE_NAMES = ('plant', 'reference', 'observer', 'controller', 'recorder')
+NODE_NAMES = ('plant', 'reference', 'observer', 'controller', 'recorder', 'live')
 SHARED = '/**'
 # Parameters rclpy declares on every node by itself.
 _ROS_BUILTIN_PARAMETERS = {'use_sim_time', 'start_type_description_service'}
