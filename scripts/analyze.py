@@ -19,16 +19,22 @@ import sys
 import time
 from pathlib import Path
 
+from rehab_analysis.figures import figure_number, write_figures
 from rehab_analysis.summary import format_summary_table
 from rehab_bringup.cli import write_summary_json
 from rehab_recording.bag import BagError, read_bag, summary_from_bag, trajectory_from_bag
 
 FIGURE_CAPTIONS = {
-    'tracking': 'Tracking q and q_d, and the error q - q_d (paper Figs. 3-4).',
-    'velocity': 'Joint velocities, with the observer estimate in output feedback (Fig. 5).',
-    'torque': 'Control inputs tau (Fig. 6).',
-    'norms': 'Norms of the NN weights and of the tracking error (Fig. 7).',
+    'tracking': 'Tracking q and q_d, and the error q - q_d [mrad]',
+    'velocity': 'Joint velocities, with the observer estimate in output feedback',
+    'torque': 'Control inputs tau [N m]',
+    'norms': 'Norms of the NN weights and of the tracking error',
 }
+
+
+def caption(kind: str, scenario: str) -> str:
+    number = figure_number(scenario, kind)
+    return f'{FIGURE_CAPTIONS.get(kind, kind)} (paper: {number}).'
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -77,11 +83,10 @@ def main(argv=None) -> int:
     if args.no_figures:
         print(f'wrote {out / "summary.json"}')
         return 0
-    from rehab_analysis.figures import write_figures
     from rehab_analysis.report import write_run_report
     title = f'{s["mode"]}, {s["scenario"]}, {s["gains"]} gains ({s["clock"]} clock)'
-    paths = write_figures({s['mode']: traj}, out, title)
-    figures = [(p, FIGURE_CAPTIONS.get(p.stem, p.stem)) for p in paths]
+    paths = write_figures({s['mode']: traj}, out, title, scenario=s['scenario'])
+    figures = [(p, caption(p.stem, s['scenario'])) for p in paths]
     report = write_run_report(out / 'report.html', f'Recorded run: {title}', summary, figures,
                               [('Bag contents', bag_section(run))])
     print(f'wrote {out / "summary.json"} and {out / "trajectory.npz"}')

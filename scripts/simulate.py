@@ -72,7 +72,8 @@ def run_single(args, cfg) -> int:
         traj.save(args.out / 'trajectory.npz')
         write_summary_json(summary, args.out / 'summary.json')
         paths = write_figures({cfg.run.mode: traj}, args.out,
-                              f'{cfg.run.mode}, {cfg.run.scenario}, {cfg.run.gains} gains')
+                              f'{cfg.run.mode}, {cfg.run.scenario}, {cfg.run.gains} gains',
+                              scenario=cfg.run.scenario)
         print(f'wrote {args.out / "trajectory.npz"} and {len(paths)} figures in {args.out}')
     return 0
 

@@ -250,7 +250,8 @@ def test_bag_is_closed_and_readable_after_sigterm_of_bringup(tmp_path):
                         61, cwd=tmp_path)
     try:
         wait_for_text(run_dir / 'plant.log', 'time starts')
-        wait_for_bytes(tmp_path / 'recordings', 3_000_000)    # > 2 s of sim time on disk
+        # zstd chunks: ~0.4 MB per s of sim time (1.26 MB uncompressed)
+        wait_for_bytes(tmp_path / 'recordings', 1_000_000)    # > 2 s of sim time on disk
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=60)
     finally:
@@ -288,7 +289,7 @@ def test_killed_recorder_is_recovered_by_repair_bag(tmp_path):
                         62)
     try:
         wait_for_text(run_dir / 'plant.log', 'time starts')
-        wait_for_bytes(bag, 2_000_000)
+        wait_for_bytes(bag, 700_000)                          # ~1.7 s of sim time
         graphutil.kill_9(str(bag), 'rehab_recording.recorder_node')
         out, _ = proc.communicate(timeout=60)
     finally:

@@ -54,7 +54,7 @@ def fmt(value: Any) -> str:
     if isinstance(value, (list, tuple)):
         return '[' + ', '.join(fmt(v) for v in value) + ']'
     if isinstance(value, dict):
-        return json.dumps(value, default=str)
+        return ', '.join(f'{k} {fmt(v)}' for k, v in value.items())
     return str(value)
 
 
@@ -78,15 +78,35 @@ def table_html(header: Sequence[str], rows: Iterable[Sequence[Any]],
     return ''.join(out)
 
 
-def summary_rows(summary: Mapping[str, Any]) -> list[tuple[str, Any]]:
-    """A summary flattened one level (``timing.latency_ms`` etc.)."""
+def summary_rows(summary: Mapping[str, Any], prefix: str = '') -> list[tuple[str, Any]]:
+    """A summary flattened to one row per value (``timing.latency_ms.p99`` etc.), so a
+    table never shows a raw dict."""
     rows = []
     for key, value in summary.items():
-        if isinstance(value, dict):
-            for sub, v in value.items():
-                rows.append((f'{key}.{sub}', v))
+        if isinstance(value, Mapping):
+            rows += summary_rows(value, f'{prefix}{key}.')
         else:
-            rows.append((key, value))
+            rows.append((f'{prefix}{key}', value))
+    return rows
+
+
+def metric_rows(summary: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """Summary rows for a reader: errors in mrad, torques in N m, units in the name,
+    joint pairs as 'a / b'."""
+    rows = []
+    for key, value in summary_rows(summary):
+        pair = isinstance(value, (list, tuple)) and len(value) == 2 and \
+            all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        if key.endswith('_rad') and pair:
+            rows.append((f'{key.removesuffix("_rad")} [mrad]', _mrad(value)))
+        elif key.endswith('_nm') and pair:
+            rows.append((f'{key.removesuffix("_nm")} [N m]', _pair(value, 2)))
+        elif key.endswith('_ms') and isinstance(value, (int, float)):
+            rows.append((f'{key.removesuffix("_ms")} [ms]', fmt(value)))
+        elif pair:
+            rows.append((key, ' / '.join(fmt(float(v)) for v in value)))
+        else:
+            rows.append((key, fmt(value)))
     return rows
 
 
@@ -103,7 +123,8 @@ def write_run_report(path: Path, title: str, summary: Mapping[str, Any],
     body = ['<h2>Figures</h2>']
     body += [figure_html(png, caption) for png, caption in figures]
     body.append('<h2>Metrics</h2>')
-    body.append(table_html(('metric', 'value'), summary_rows(summary)))
+    body.append('<p class="small">Pairs are joint 1 / joint 2.</p>')
+    body.append(table_html(('metric', 'value'), metric_rows(summary)))
     for heading, content in sections:
         body.append(f'<h2>{html.escape(heading)}</h2>{content}')
     path = Path(path)
@@ -117,19 +138,25 @@ SMALL_ERROR_RAD = 0.01          # "a small neighbourhood of zero", our reading
 PAPER_TORQUE_NM = (-5.0, 14.0)  # Sec. 4: "the control inputs are varying from -5Nm to 14Nm"
 MASS_CHANGE_S = 20.0
 WEIGHT_GROWTH = 0.5             # "not diverging": < 50 % growth from one window to the next
-FIGURE_NUMBERS = {
-    'circle': {'tracking': 'Figs. 3-4', 'velocity': 'Fig. 5', 'torque': 'Fig. 6',
-               'norms': 'Fig. 7'},
-    'mass_change': {'tracking': 'Figs. 8-9', 'velocity': 'Fig. 10', 'torque': 'Fig. 11',
-                    'norms': 'Fig. 12'},
-    'step': {'tracking': 'Figs. 13-14', 'torque': 'Fig. 15'},
-}
 FIGURE_WHAT = {'tracking': 'tracking q, q_d and the error q - q_d of both joints',
                'velocity': 'joint velocities (dotted: the observer estimate)',
                'torque': 'control inputs tau_1, tau_2',
                'norms': 'norms of the NN weights ||W_i|| and of the error ||z1||'}
 LAW_NAMES = {'model_based': 'model-based (21)', 'state_feedback': 'NN state feedback (23)',
              'output_feedback': 'NN output feedback (42)'}
+
+
+def _pair(values, digits: int) -> str:
+    """'0.67 / 0.95': a joint-1 / joint-2 pair for a table cell."""
+    return ' / '.join(f'{float(v):.{digits}f}' for v in values)
+
+
+def _mrad(values_rad) -> str:
+    return _pair([1e3 * float(v) for v in values_rad], 2)
+
+
+def _range(lo: float, hi: float) -> str:
+    return f'{float(lo):.1f} … {float(hi):.1f}'
 
 
 def _final_window(traj, settle_s: float):
@@ -404,7 +431,7 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
                        extra_sections: Sequence[tuple[str, str]] = ()) -> Path:
     """Figures per scenario (three laws overlaid), numbers, claims and assumptions;
     ``extra_sections`` ((heading, html), e.g. the seed study) follow the claims."""
-    from rehab_analysis.figures import write_figures
+    from rehab_analysis.figures import figure_number, write_figures
     from rehab_config.schema import CONFIG_DIR
 
     out = Path(out)
@@ -446,21 +473,26 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
         body.append(f'<h2>{html.escape(heading)}</h2>{content}')
     # --- numbers
     body.append('<h2>Our numbers</h2>')
-    header = ['scenario', 'law', 'stable', 'rms |q - q_d| [rad]', 'max |q - q_d| [rad]',
-              'final-window max [rad]', 'tau min (t >= 1 s) [N m]', 'tau max [N m]',
-              'clipped ticks', '||W|| final', 'observer rms error [rad/s]', 'RTF']
+    body.append(f'<p class="small">Joint 1 / joint 2. Errors |q - q_d| over t &ge; '
+                f'{settle:g} s; the final window is the last 5 s; torques over t &ge; 1 s '
+                f'(the first-millisecond transient is clipped at the torque limit and '
+                f'counted).</p>')
+    header = ['scenario', 'law', 'stable', 'rms error [mrad]', 'max error [mrad]',
+              'final-window max [mrad]', 'τ₁ range [N m]', 'τ₂ range [N m]',
+              'clipped ticks', '‖Ŵ‖ final', 'observer rms error [rad/s]']
     if args.engine == 'graph':
-        header += ['bag = live summary', 'bag messages lost']
+        header += ['real-time factor', 'bag = live summary', 'bag messages lost']
     rows = []
     for (scenario, mode), r in results.items():
         s, traj = r['summary'], r['traj']
-        row = [scenario, LAW_NAMES.get(mode, mode), s['stable'], s['rms_error_rad'],
-               s['max_abs_error_rad'], _max_err(traj, _final_window(traj, settle)),
-               s['torque_min_nm'], s['torque_max_nm'], s['saturated_ticks'],
-               s['weight_norm_final'], s['velocity_estimate_rms_error'],
-               s['real_time_factor']]
-        if args.engine == 'graph':
-            row += [r.get('bag_equals_live'), r.get('dropped')]
+        row = [scenario, LAW_NAMES.get(mode, mode), s['stable'], _mrad(s['rms_error_rad']),
+               _mrad(s['max_abs_error_rad']),
+               _mrad(_max_err(traj, _final_window(traj, settle))),
+               _range(s['torque_min_nm'][0], s['torque_max_nm'][0]),
+               _range(s['torque_min_nm'][1], s['torque_max_nm'][1]), s['saturated_ticks'],
+               _pair(s['weight_norm_final'], 3), s['velocity_estimate_rms_error']]
+        if args.engine == 'graph':   # offline, a speed means nothing to the paper
+            row += [s['real_time_factor'], r.get('bag_equals_live'), r.get('dropped')]
         rows.append(row)
     body.append(table_html(header, rows))
     # --- figures, three laws overlaid per scenario
@@ -472,11 +504,11 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
     for scenario in scenarios:
         runs = {mode: r['traj'] for (s, mode), r in results.items() if s == scenario}
         paths = write_figures(runs, fig_dir, f'{scenario} ({args.duration:g} s, paper gains)',
-                              prefix=f'{scenario}_')
+                              prefix=f'{scenario}_', scenario=scenario)
         body.append(f'<h3>Scenario {html.escape(scenario)}</h3>')
         for path in paths:
             kind = path.stem[len(scenario) + 1:]
-            paper = FIGURE_NUMBERS.get(scenario, {}).get(kind, 'not in the paper')
+            paper = figure_number(scenario, kind)
             body.append(figure_html(path, f'{scenario}: {FIGURE_WHAT.get(kind, kind)} '
                                           f'(paper: {paper}).'))
     # --- assumptions
