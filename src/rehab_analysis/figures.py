@@ -5,8 +5,9 @@ Every function takes ``{law: Trajectory}`` so one run or the three laws overlaid
 
 * the title names the paper's figure for the scenario (:data:`FIGURE_NUMBERS`);
 * one colour per law in every panel (:data:`LAW_COLORS`);
-* a chattering signal (the sgn term of the state-feedback law) is drawn as its
-  20-tick min-max band underneath, so it does not hide the others;
+* the torques, and any other chattering signal (the sgn term of the state-feedback
+  law), are drawn as their 20 ms mean over a light 20 ms min-max band, so no law
+  hides another;
 * q_d and the observer estimate are drawn on top, in black;
 * errors in mrad, torques in N m.
 
@@ -76,21 +77,25 @@ def chatters(y, window: int = ENVELOPE_TICKS) -> bool:
 
 
 def _envelope(t, y, window: int):
-    """Min and max of ``y`` over consecutive blocks of ``window`` samples."""
+    """Min, mean and max of ``y`` over consecutive blocks of ``window`` samples."""
     n = len(y) // window * window
     blocks = np.asarray(y[:n], dtype=float).reshape(-1, window)
-    return np.asarray(t)[:n:window], blocks.min(axis=1), blocks.max(axis=1)
+    return (np.asarray(t)[:n:window], blocks.min(axis=1), blocks.mean(axis=1),
+            blocks.max(axis=1))
 
 
-def _signal(ax, t, y, key: str, label: str, index: int = 0) -> None:
-    """One law's signal in its colour; a chattering one as a band underneath."""
+def _signal(ax, t, y, key: str, label: str, index: int = 0, banded: bool = False) -> None:
+    """One law's signal in its colour.  A chattering (or, with ``banded``, any) signal is
+    drawn as its 20 ms min-max band underneath and its 20 ms mean as a line, so no law
+    hides another."""
     color = _color(key, index)
-    if chatters(y):
-        tb, lo, hi = _envelope(t, y, ENVELOPE_TICKS)
-        ax.fill_between(tb, lo, hi, color=color, alpha=0.35, lw=0, zorder=1,
-                        label=f'{label} (chatters: {ENVELOPE_TICKS} ms min-max band)')
+    if banded or chatters(y):
+        tb, lo, mean, hi = _envelope(t, y, ENVELOPE_TICKS)
+        ax.fill_between(tb, lo, hi, color=color, alpha=0.25, lw=0, zorder=1)
+        ax.plot(tb, mean, color=color, lw=1.1, zorder=3,
+                label=f'{label} ({ENVELOPE_TICKS} ms mean; band: min-max)')
     else:
-        ax.plot(t, y, color=color, lw=1.0, zorder=2, label=label)
+        ax.plot(t, y, color=color, lw=1.0, alpha=0.85, zorder=2, label=label)
 
 
 def _title(fig, title: str, what: str, scenario: str | None, kind: str,
@@ -132,12 +137,16 @@ def _velocity(runs: Mapping[str, Trajectory], title: str, scenario: str | None =
     for j in range(2):
         ax = axes[j]
         for i, (key, traj) in enumerate(runs.items()):
-            _signal(ax, traj.t_s, traj.velocity_radps[:, j], key, _label(key), i)
+            _signal(ax, traj.t_s, traj.velocity_radps[:, j], key, _label(key), i,
+                    banded=True)
             if np.any(np.isfinite(traj.velocity_estimate_radps[:, j])):
-                # the estimate on top: black and dotted
-                ax.plot(traj.t_s, traj.velocity_estimate_radps[:, j], color='k',
-                        ls=(0, (1, 1.5)), lw=1.0, zorder=6,
-                        label=f'{_label(key)}: observer ' + r'$\hat x_2$')
+                # the estimate on top: black, dotted 20 ms mean over a grey band
+                tb, lo, mean, hi = _envelope(traj.t_s, traj.velocity_estimate_radps[:, j],
+                                             ENVELOPE_TICKS)
+                ax.fill_between(tb, lo, hi, color='k', alpha=0.12, lw=0, zorder=4)
+                ax.plot(tb, mean, color='k', ls=(0, (1, 1.2)), lw=1.3, zorder=6,
+                        label=f'{_label(key)}: observer ' + r'$\hat x_2$'
+                        + f' ({ENVELOPE_TICKS} ms mean; band: min-max)')
         ax.plot(first.t_s, first.reference_velocity_radps[:, j], color='0.45',
                 ls=(0, (5, 3)), lw=1.3, zorder=5, label=r'$\dot q_d$')
         ax.set_xlabel('t [s]')
@@ -155,7 +164,8 @@ def _torque(runs: Mapping[str, Trajectory], title: str, scenario: str | None = N
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
     for j in range(2):
         for i, (key, traj) in enumerate(runs.items()):
-            _signal(axes[j], traj.t_s, traj.torque_nm[:, j], key, _label(key), i)
+            _signal(axes[j], traj.t_s, traj.torque_nm[:, j], key, _label(key), i,
+                    banded=True)
         axes[j].set_xlabel('t [s]')
         axes[j].set_ylabel(rf'$\tau_{j + 1}$ [N m]')
         tau = np.concatenate([t.torque_nm[:, j][t.t_s >= 1.0] for t in runs.values()])

@@ -210,8 +210,9 @@ def evaluate_claims(results: Mapping, settle_s: float, bound_rad: float,
         late_sat = int(np.sum(traj.saturated[traj.t_s >= 1.0 - 1e-9]))
         met = bool(s.get('stable')) and finite
         rows.append((label(scenario, mode),
-                     f'max |q - q_d| for t >= {settle_s:g} s: {fmt(s["max_abs_error_rad"])} rad '
-                     f'(bound {bound_rad:g}); all signals finite: {fmt(finite)}; torque-limit '
+                     f'max |q - q_d| for t >= {settle_s:g} s: '
+                     f'{_mrad(s["max_abs_error_rad"])} mrad (bound {1e3 * bound_rad:g}); '
+                     f'all signals finite: {fmt(finite)}; torque-limit '
                      f'hits after 1 s: {late_sat}', met))
     claims.append({'claim': 'The closed loop is bounded (uniform ultimate boundedness)',
                    'source': 'Theorems 1-2; Sec. 4',
@@ -225,7 +226,7 @@ def evaluate_claims(results: Mapping, settle_s: float, bound_rad: float,
         final = _max_err(traj, _final_window(traj, settle_s))
         met = bool(np.all(np.array(final) < SMALL_ERROR_RAD))
         rows.append((label(scenario, mode),
-                     f'max |q - q_d| in the final window: {fmt(final)} rad', met))
+                     f'max |q - q_d| in the final window: {_mrad(final)} mrad', met))
     claims.append({'claim': 'The tracking error converges to a small neighbourhood of zero',
                    'source': 'Remark 5; Figs. 3-4, 7(b), 8-9, 12(b)',
                    'criterion': f'max |q_i - q_di| over the last 5 s (last quarter for runs '
@@ -285,8 +286,9 @@ def evaluate_claims(results: Mapping, settle_s: float, bound_rad: float,
         jump = max(a / b if b > 0 else float('inf') for a, b in zip(after, before, strict=True))
         met = bool(max(rest) < bound_rad and max(final) < SMALL_ERROR_RAD)
         rows.append((label(scenario, mode),
-                     f'max error [19, 20) s {fmt(before)}, [20, 21) s {fmt(after)} rad '
-                     f'(x{jump:.2f}); after 20 s {fmt(rest)}; final window {fmt(final)} rad', met))
+                     f'max error [19, 20) s {_mrad(before)}, [20, 21) s {_mrad(after)} mrad '
+                     f'(x{jump:.2f}); after 20 s {_mrad(rest)}; final window {_mrad(final)} mrad',
+                     met))
     claims.append({'claim': 'After the mass change at 20 s all three laws keep tracking and '
                             'the error converges again',
                    'source': 'Sec. 4, Figs. 8-12',
@@ -301,7 +303,7 @@ def evaluate_claims(results: Mapping, settle_s: float, bound_rad: float,
         final = _max_err(traj, _final_window(traj, settle_s))
         met = bool(s.get('stable') and max(final) < SMALL_ERROR_RAD)
         rows.append((label(scenario, mode),
-                     f'max |q - q_d| in the final window {fmt(final)} rad; torque for t >= 1 s '
+                     f'max |q - q_d| in the final window {_mrad(final)} mrad; torque for t >= 1 s '
                      f'{fmt(s["torque_min_nm"])}..{fmt(s["torque_max_nm"])} N m', met))
     claims.append({'claim': 'The step reference q_d = [0.14, 0.14] is tracked',
                    'source': 'Sec. 4, Figs. 13-15',
@@ -490,7 +492,9 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
                _mrad(_max_err(traj, _final_window(traj, settle))),
                _range(s['torque_min_nm'][0], s['torque_max_nm'][0]),
                _range(s['torque_min_nm'][1], s['torque_max_nm'][1]), s['saturated_ticks'],
-               _pair(s['weight_norm_final'], 3), s['velocity_estimate_rms_error']]
+               _pair(s['weight_norm_final'], 3),
+               None if s['velocity_estimate_rms_error'] is None
+               else _pair(s['velocity_estimate_rms_error'], 4)]
         if args.engine == 'graph':   # offline, a speed means nothing to the paper
             row += [s['real_time_factor'], r.get('bag_equals_live'), r.get('dropped')]
         rows.append(row)
