@@ -321,9 +321,11 @@ class RecorderNode(RehabNode):
         if self.sim:
             # Diagnostics carry sim time, as every other node's do, without a 1 kHz
             # /clock subscription in Python: this node's ROS clock follows the /clock
-            # messages it records (what rclpy's TimeSource would do per message).
+            # messages it records (what rclpy's TimeSource does per message), set by a
+            # timer of the executor thread only (never from the taker thread).
             self.get_clock()._set_ros_time_is_active(True)
             self.get_clock().set_ros_time_override(Time(nanoseconds=0))
+            self._clock_set_ns = 0
 
         # --- the bag (opened now, so a bad path fails before the run starts)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
@@ -402,6 +404,8 @@ class RecorderNode(RehabNode):
         self._bag_diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self.publish_bag_diagnostics, clock=self.steady)
         self.create_timer(0.05, self._check_drained, clock=self.steady)
+        if self.sim:
+            self.create_timer(0.1, self._follow_sim_time, clock=self.steady)
         self._entries = [(i, spec, self.subs[spec.name]) for i, spec in enumerate(TOPIC_TABLE)]
         self._last_flush = time.monotonic()
         self._warned_at = 0.0
@@ -611,8 +615,6 @@ class RecorderNode(RehabNode):
                 self._on_run_info(data)
             if n & 63 == 63 and self._thread is not None:
                 time.sleep(0)                        # let the executor thread in
-        if sim and sim_now != self.sim_now_ns:
-            self.get_clock().set_ros_time_override(Time(nanoseconds=sim_now))
         self.sim_now_ns, self.last_stamp_ns = sim_now, last_stamp
         self.bytes_written += nbytes
 
@@ -728,6 +730,8 @@ class RecorderNode(RehabNode):
         }
 
     def publish_bag_diagnostics(self) -> None:
+        if self.sim:
+            self._follow_sim_time()
         dropped = self.dropped()
         level, message = DiagnosticStatus.OK, 'recording'
         if self.lag_ms > self.lag_warn_s * 1e3:
@@ -766,6 +770,12 @@ class RecorderNode(RehabNode):
             self.finished = True
             return
         self._drain_since = time.perf_counter()
+
+    def _follow_sim_time(self) -> None:
+        now = self.sim_now_ns
+        if now != self._clock_set_ns:
+            self._clock_set_ns = now
+            self.get_clock().set_ros_time_override(Time(nanoseconds=now))
 
     def _check_drained(self) -> None:
         if self._drain_since is None or self.finished:
