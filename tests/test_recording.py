@@ -234,7 +234,7 @@ def test_analyze_gives_the_live_summary_figures_and_report(recorded):
     assert all(p.stat().st_size > 10_000 for p in pngs)
     html = (out / 'report.html').read_text()
     assert html.count('src="data:image/png;base64,') == len(pngs)
-    assert 'rms_error_rad' in html and '/controller/status' in html
+    assert 'rms_error [mrad]' in html and '/controller/status' in html
     import base64
     first = html.split('src="data:image/png;base64,')[1].split('"')[0]
     assert base64.b64decode(first)[:8] == b'\x89PNG\r\n\x1a\n'
