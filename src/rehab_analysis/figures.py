@@ -175,7 +175,7 @@ def _torque(runs: Mapping[str, Trajectory], title: str, scenario: str | None = N
             axes[j].set_ylim(lo - pad, hi + pad)
     axes[0].legend(fontsize=8)
     _title(fig, title, 'control inputs', scenario, 'torque',
-           '; axis: t >= 1 s range (the first-ms transient is off scale)')
+           '; axis: range after 1 s')
     return fig
 
 
