@@ -12,6 +12,7 @@
   <exec_depend>rehab_config</exec_depend>
   <exec_depend>rehab_msgs_py</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
