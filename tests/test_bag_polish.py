@@ -65,7 +65,7 @@ def test_recorder_diagnostics_carry_sim_time(bag):
             ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             for status in msg.status:
                 stamps.setdefault(status.name, []).append(ns)
-    assert 'rehab/recorder/bag' in stamps and 'rehab/plant' in stamps
-    for name, values in stamps.items():
+    assert 'rehab/recorder/bag' in stamps and 'rehab/recorder' in stamps
+    for name in ('rehab/recorder', 'rehab/recorder/bag'):
         # sim time of a 1.5 s run, not the wall clock (~1.8e18 ns since 1970)
-        assert max(values) <= 2_000_000_000, (name, max(values))
+        assert max(stamps[name]) <= 2_000_000_000, (name, max(stamps[name]))

@@ -163,22 +163,22 @@ def test_colcon_build_installs_every_package_for_ros2_run(colcon_install):
 
 
 def test_colcon_built_node_starts_as_ros2_run_would_and_joins_the_graph(colcon_install):
-    """`ros2 run rehab_controller reference`: ament index lookup, then lib/<pkg>/<exe>."""
+    """`ros2 run rehab_observer observer`: ament index lookup, then lib/<pkg>/<exe>."""
     from ament_index_python.packages import get_package_prefix
     prefixes = [colcon_install / pkg for pkg in PACKAGES]
     os.environ['AMENT_PREFIX_PATH'] = os.pathsep.join(map(str, prefixes))
     try:
-        exe = Path(get_package_prefix('rehab_controller')) / 'lib/rehab_controller/reference'
+        exe = Path(get_package_prefix('rehab_observer')) / 'lib/rehab_observer/observer'
     finally:
         del os.environ['AMENT_PREFIX_PATH']
     domain_id = 90
     env = dict(graph_env(domain_id), PYTHONPATH=python_path(prefixes))
-    proc = subprocess.Popen([str(exe), '--ros-args', '-p', 'use_sim_time:=true'], env=env,
+    proc = subprocess.Popen([str(exe), '--ros-args', '-p', 'runtime.clock:=wall'], env=env,
                             cwd=colcon_install, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     tester = RosTester(domain_id)
     try:
-        joined = tester.spin_until(lambda: 'reference' in tester.node.get_node_names(),
+        joined = tester.spin_until(lambda: 'observer' in tester.node.get_node_names(),
                                    timeout=60)
         assert joined, proc.stdout.read() if proc.poll() is not None else 'not in graph'
     finally:
