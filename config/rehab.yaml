@@ -2,7 +2,7 @@
 #
 # The same file is read by the offline simulator (scripts/simulate.py) and by every
 # node (`--ros-args --params-file config/rehab.yaml`).  `/**` applies to every node.
-# Each key is validated on load (rehab_msgs_py/config.py); an unknown key, a value of
+# Each key is validated on load (rehab_config/schema.py); an unknown key, a value of
 # the wrong length or sign is a ConfigError that names the key.
 /**:
   ros__parameters:

@@ -77,7 +77,7 @@ def stable_at(profile: str, law: str, latencies_ms: list[float], scenario: str,
         'mode': law, 'scenario': scenario, 'gains': profile, 'duration_s': duration_s,
         'network': network,
         'settle_s': min(5.0, duration_s / 2.0), 'latency_ms': 0.0}}})
-    cfgs = [replace(base, run=replace(base.run, latency_ms=float(x))) for x in latencies_ms]
+    cfgs = [replace(base, run=base.run.replace(latency_ms=float(x))) for x in latencies_ms]
     with np.errstate(over='ignore', invalid='ignore'):    # unstable runs may overflow
         _, summaries = BatchLoop(cfgs).run()
     return [bool(s['stable']) for s in summaries]

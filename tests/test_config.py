@@ -15,6 +15,7 @@ from rehab_config.schema import (
     load_tree,
     merge_trees,
     node_view,
+    runtime_params,
     unflatten,
 )
 from rehab_msgs_py.errors import ConfigError, NonFiniteError, RehabError, ShapeError
@@ -110,6 +111,38 @@ def test_wrong_length_gain_message():
 def test_unknown_key_raises_config_error_naming_it(overrides, key):
     with pytest.raises(ConfigError, match=rf'^{re.escape(key)}: unknown key'):
         load_config(overrides=overrides)
+
+
+def test_node_sections_without_parameters_reject_keys():
+    with pytest.raises(ConfigError, match=r'^recorder.bag_dir: unknown key'):
+        load_config(overrides={'recorder': {'bag_dir': '/tmp/x'}})
+
+
+# ------------------------------------------------------------- runtime options
+def test_runtime_defaults():
+    rt = runtime_params({})
+    assert (rt.clock, rt.log_dir, rt.take_in_executor, rt.drain_on_signal) == (
+        'sim', '', False, True)
+    assert rt.batch_period_s is None and rt.drain_max_s == 5.0
+
+
+def test_runtime_values_are_typed():
+    rt = runtime_params({'clock': 'wall', 'lag_warn_s': 1, 'expect_ready': 'a,b'})
+    assert (rt.clock, rt.lag_warn_s, rt.expect_ready) == ('wall', 1.0, 'a,b')
+    assert isinstance(rt.lag_warn_s, float)
+
+
+@pytest.mark.parametrize('options, message', [
+    ({'clock': 'steady'}, "runtime.clock: expected one of ['sim', 'wall'], got 'steady'"),
+    ({'take_in_executor': 'yes'}, "runtime.take_in_executor: expected true or false, got 'yes'"),
+    ({'drain_max_s': -1.0}, 'runtime.drain_max_s: expected a positive number, got -1.0'),
+    ({'batch_period_s': 0}, 'runtime.batch_period_s: expected a positive number, got 0.0'),
+    ({'log_dir': 5}, 'runtime.log_dir: expected a string, got 5'),
+    ({'bag_dri': '/tmp/x'}, 'runtime.bag_dri: unknown key'),
+])
+def test_bad_runtime_option_raises_config_error_naming_it(options, message):
+    with pytest.raises(ConfigError, match=f'^{re.escape(message)}$'):
+        runtime_params(options)
 
 
 def test_unknown_node_name_raises():
@@ -245,3 +278,11 @@ def test_grid_levels_must_be_eight_positive_integers():
     with pytest.raises(ConfigError, match=r'^controller.nn.learning.grid_levels: expected a '
                                           r'list of 8 integers >= 1'):
         load_config(overrides={'controller': {'nn': {'learning': {'grid_levels': [7, 7]}}}})
+
+
+def test_bringup_checks_runtime_options_before_starting_a_node(tmp_path):
+    from rehab_bringup.supervisor import NodeProcess, NodeSpec
+    spec = NodeSpec('plant', 'rehab_plant.node', [], {'runtime.clock': 'walll'})
+    with pytest.raises(ConfigError, match=r"^runtime.clock: expected one of \['sim', 'wall'\]"):
+        NodeProcess(spec, {}, tmp_path)
+    assert not (tmp_path / 'plant.log').exists()            # nothing was started

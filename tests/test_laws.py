@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -62,7 +61,7 @@ def s_direct(z: np.ndarray) -> np.ndarray:
 
 
 def controller_params(**robust):
-    return replace(CFG.controller, robust=replace(CFG.controller.robust, **robust))
+    return CFG.controller.replace(robust=CFG.controller.robust.replace(**robust))
 
 
 # -------------------------------------------------------------- backstepping errors
@@ -347,8 +346,8 @@ def test_controller_non_finite_law_output_skips_the_adaptation():
 def test_projection_scales_the_weights_back_onto_the_bound():
     # every weight 1 with sigma-decay 1 - dt gamma sigma and z2 = 0 (on the reference):
     # ||W_i|| = sqrt(l) * 0.9998 > bound = 2, so the row is scaled to norm 2 exactly
-    nn = replace(CFG.controller.nn, weight_bound=2.0)
-    law = StateFeedbackLaw(GAINS_NN, replace(CFG.controller, nn=nn), CFG.robot.link_length_m)
+    nn = CFG.controller.nn.replace(weight_bound=2.0)
+    law = StateFeedbackLaw(GAINS_NN, CFG.controller.replace(nn=nn), CFG.robot.link_length_m)
     law.weight_rows[:] = 1.0
     ref = ReferenceSample(Q_NN, V_NN, np.zeros(2))
     out = law.update(0.0, Q_NN, V_NN, ref, None, DT)

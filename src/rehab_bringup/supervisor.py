@@ -14,6 +14,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml
+
+from rehab_config.schema import RUNTIME_PREFIX, runtime_params
+
 __all__ = ['NodeSpec', 'NodeProcess', 'Supervisor', 'graph_environment', 'NodeDied']
 
 
@@ -50,6 +54,10 @@ def graph_environment(domain_id: int, localhost_only: bool = True) -> dict[str, 
 class NodeProcess:
     def __init__(self, spec: NodeSpec, env: dict[str, str], log_dir: Path):
         self.spec = spec
+        # the nodes read runtime.* unchecked: check it here, before the start, parsing
+        # each value as YAML the way rcl parses `-p key:=value`
+        runtime_params({k[len(RUNTIME_PREFIX):]: yaml.safe_load(str(v))
+                        for k, v in spec.parameters.items() if k.startswith(RUNTIME_PREFIX)})
         cmd = [sys.executable, '-m', spec.module, '--ros-args']
         for f in spec.params_files:
             cmd += ['--params-file', str(f)]

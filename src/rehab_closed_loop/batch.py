@@ -550,7 +550,7 @@ class BatchLoop:
 
 def seed_configs(cfg: StackConfig, seeds: Sequence[int]) -> list[StackConfig]:
     """``cfg`` once per noise seed (plant.seed), without re-reading the parameter files."""
-    return [replace(cfg, plant=replace(cfg.plant, seed=int(seed))) for seed in seeds]
+    return [replace(cfg, plant=cfg.plant.replace(seed=int(seed))) for seed in seeds]
 
 
 def _run_chunk(job: tuple[list[StackConfig], bool]):

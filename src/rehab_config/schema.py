@@ -3,30 +3,43 @@
 The files are ordinary ROS 2 parameter files (``node: ros__parameters: {...}``,
 ``/**`` for every node).  The offline simulator reads them with :func:`load_tree`;
 a node receives the same values from rclpy and rebuilds the nested dict with
-:func:`unflatten`.  Both then go through the same parsers below, so a bad value is
-rejected the same way everywhere, with a :class:`ConfigError` naming the key.
+:func:`unflatten`.  Both then go through the same pydantic models below (strict,
+frozen, unknown keys rejected), so a bad value is rejected the same way everywhere,
+with a :class:`ConfigError` ``key.path: expected ..., got ...``.  The process options
+(``-p runtime.<key>:=...``) have their own model, :class:`RuntimeParams`.
 """
 from __future__ import annotations
 
 import copy
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    ValidationError,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
 
 from rehab_msgs_py.errors import ConfigError
 
 __all__ = [
     'CONFIG_DIR', 'DEFAULT_CONFIG_FILES', 'MODES', 'NODE_NAMES',
     'RobotParams', 'UserForceParams', 'PlantParams', 'ObserverParams', 'GainSet',
-    'NNParams', 'NETWORK_CENTERS', 'RobustParams', 'SafetyParams', 'ControllerParams', 'Scenario',
-    'RunParams', 'StackConfig',
+    'NNParams', 'NETWORK_CENTERS', 'RobustParams', 'SafetyParams', 'ControllerParams',
+    'Scenario',
+    'RunParams', 'StackConfig', 'RuntimeParams',
     'load_tree', 'merge_trees', 'unflatten', 'flatten', 'node_view', 'build_config',
-    'load_config', 'set_in_tree', 'dump_tree',
+    'load_config', 'config_from_node_parameters', 'runtime_params', 'set_in_tree',
+    'dump_tree',
 ]
 
 
@@ -51,20 +64,130 @@ DEFAULT_CONFIG_FILES = (CONFIG_DIR / 'rehab.yaml', CONFIG_DIR / 'scenarios.yaml'
 MODES = ('model_based', 'state_feedback', 'output_feedback')
 NODE_NAMES = ('plant', 'reference', 'observer', 'controller', 'recorder', 'live')
 SHARED = '/**'
+RUNTIME_PREFIX = 'runtime.'
 # Parameters rclpy declares on every node by itself.
 _ROS_BUILTIN_PARAMETERS = {'use_sim_time', 'start_type_description_service'}
 
 
-# --------------------------------------------------------------------------- values
-@dataclass(frozen=True)
-class RobotParams:
+# ------------------------------------------------------------ value types
+def _fail(expected: str, value: Any) -> PydanticCustomError:
+    return PydanticCustomError('config', 'expected {expected}, got {got}',
+                               {'expected': expected, 'got': value})
+
+
+def _fail_at(key: str, problem: str) -> PydanticCustomError:
+    """An error of the sub-key ``key`` found by a model-level check."""
+    return PydanticCustomError('config_key', '{key}: {problem}', {'key': key, 'problem': problem})
+
+
+def Number(*, positive: bool = False, minimum: float | None = None,
+           allow_inf: bool = False) -> Any:
+    """A finite float (an int is accepted, a bool is not); +-inf too with ``allow_inf``."""
+    def check(value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise _fail('a number', repr(value))
+        value = float(value)
+        if math.isnan(value) or (math.isinf(value) and not allow_inf):
+            raise _fail('a finite number', value)
+        if positive and not value > 0.0:
+            raise _fail('a positive number', value)
+        if minimum is not None and value < minimum:
+            raise _fail(f'a number >= {minimum}', value)
+        return value
+    return Annotated[float, PlainValidator(check)]
+
+
+def Integer(*, minimum: int) -> Any:
+    def check(value: Any) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _fail('an integer', repr(value))
+        if value < minimum:
+            raise _fail(f'an integer >= {minimum}', value)
+        return value
+    return Annotated[int, PlainValidator(check)]
+
+
+def Vector(*, positive: bool = False, minimum: float | None = None, length: int = 2) -> Any:
+    """A read-only (length,) float64 array given as a list of numbers."""
+    def check(value: Any) -> np.ndarray:
+        if isinstance(value, np.ndarray):
+            value = value.tolist()
+        if (not isinstance(value, (list, tuple)) or len(value) != length
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
+            raise _fail(f'a list of {length} numbers', repr(value))
+        array = np.asarray(value, dtype=float)
+        if not np.all(np.isfinite(array)):
+            raise _fail('finite numbers', repr(value))
+        if positive and not np.all(array > 0.0):
+            raise _fail('positive numbers', repr(value))
+        if minimum is not None and not np.all(array >= minimum):
+            raise _fail(f'numbers >= {minimum}', repr(value))
+        array.setflags(write=False)
+        return array
+    return Annotated[np.ndarray, PlainValidator(check)]
+
+
+def Choice(*options: str) -> Any:
+    def check(value: Any) -> str:
+        if value not in options:
+            raise _fail(f'one of {list(options)}', repr(value))
+        return value
+    return Annotated[str, PlainValidator(check)]
+
+
+def _check_grid_levels(value: Any) -> tuple[int, ...]:
+    if (not isinstance(value, (list, tuple)) or len(value) != 8
+            or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in value)):
+        raise _fail('a list of 8 integers >= 1', repr(value))
+    return tuple(value)
+
+
+def _raise(error: Exception) -> Any:
+    raise error
+
+
+def _check_flag(value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise _fail('true or false', repr(value))
+    return value
+
+
+def _check_text(value: Any) -> str:
+    if not isinstance(value, str):
+        raise _fail('a string', repr(value))
+    return value
+
+
+GridLevels = Annotated[tuple[int, ...], PlainValidator(_check_grid_levels)]
+Flag = Annotated[bool, PlainValidator(_check_flag)]
+# '-p runtime.rt_cpus:=1' arrives as an int, '0,1' as a string
+CpuList = Annotated[str, PlainValidator(
+    lambda v: str(v) if isinstance(v, (str, int)) and not isinstance(v, bool)
+    else _raise(_fail('CPU numbers like "1" or "0,1"', repr(v))))]
+Text = Annotated[str, PlainValidator(_check_text)]
+AnyNumber, PositiveNumber, NonNegative = Number(), Number(positive=True), Number(minimum=0.0)
+Pair, PositivePair, NonNegativePair = Vector(), Vector(positive=True), Vector(minimum=0.0)
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(strict=True, frozen=True, extra='forbid',
+                              arbitrary_types_allowed=True)
+
+    def replace(self, **changes: Any) -> Any:
+        """A copy with ``changes``, validated like the file (models are frozen)."""
+        given = {key: getattr(self, key) for key in self.model_fields_set}
+        return type(self).model_validate({**given, **changes})
+
+
+# ------------------------------------------------------------------ the schema
+class RobotParams(_Model):
     """Two-link arm of Table 1.  All arrays are (2,), joint order."""
 
-    link_mass_kg: np.ndarray
-    link_length_m: np.ndarray
-    com_fraction: np.ndarray
-    inertia_coefficient: np.ndarray
-    gravity_mps2: float
+    link_mass_kg: PositivePair
+    link_length_m: PositivePair
+    com_fraction: PositivePair
+    inertia_coefficient: NonNegativePair
+    gravity_mps2: NonNegative
 
     @property
     def com_length_m(self) -> np.ndarray:
@@ -77,50 +200,113 @@ class RobotParams:
         return self.inertia_coefficient * self.link_mass_kg * self.link_length_m ** 2
 
     def with_masses(self, link_mass_kg: np.ndarray) -> RobotParams:
-        return replace(self, link_mass_kg=np.asarray(link_mass_kg, dtype=float))
+        """The same arm with link masses ``link_mass_kg`` (2,) [kg], validated."""
+        return self.replace(link_mass_kg=link_mass_kg)
 
 
-@dataclass(frozen=True)
-class UserForceParams:
+class LoopParams(_Model):
+    rate_hz: PositiveNumber                 # control and sampling rate; dt = 1 / rate_hz
+
+
+class RunParams(_Model):
+    mode: Choice(*MODES)
+    scenario: Text                          # a key of `scenarios` (checked in build_config)
+    gains: Text                             # a key of controller `gains` (likewise)
+    network: Text                           # a key of controller `nn` (likewise)
+    duration_s: PositiveNumber
+    settle_s: NonNegative
+    latency_ms: NonNegative
+    stability_error_bound_rad: PositiveNumber
+
+
+class SafetyParams(_Model):
+    """Limits enforced around the laws, by the controller and by the plant/driver side.
+
+    None of them can be changed at runtime (the nodes refuse such parameter changes).
+    """
+
+    torque_limit_nm: PositivePair           # |tau_i| is clipped here, on both sides
+    position_limit_rad: PositivePair        # |q_i| beyond it: safe stop (latched)
+    velocity_limit_radps: PositivePair      # |v_i| beyond it: safe stop (latched)
+    measurement_timeout_ticks: Integer(minimum=1)  # controller: no fresh sample -> 0 Nm
+    command_timeout_ticks: Integer(minimum=1)      # plant/driver: no fresh command -> 0 Nm
+
+
+class Scenario(_Model):
+    """A reference and an optional mass change of the plant (config/scenarios.yaml)."""
+
+    name: Text = ''                         # filled in from its key
+    reference: Choice('circle', 'step')
+    amplitude_rad: Pair
+    frequency_radps: NonNegative
+    phase_rad: Pair
+    offset_rad: Pair
+    mass_change_time_s: AnyNumber           # negative: no mass change
+    mass_change_link_mass_kg: PositivePair
+
+    @property
+    def has_mass_change(self) -> bool:
+        return self.mass_change_time_s >= 0.0
+
+
+class SharedParams(_Model):
+    """The ``/**`` section: what every node receives."""
+
+    robot: RobotParams
+    loop: LoopParams
+    run: RunParams
+    safety: SafetyParams
+    scenarios: dict[str, Scenario] = Field(min_length=1)
+
+
+class UserForceParams(_Model):
     """f(t) = bias + sin_amp sin(w t) + cos_amp cos(w t) + d(t), d ~ N(0, std^2) [N]."""
 
-    bias_n: np.ndarray
-    sin_amplitude_n: np.ndarray
-    cos_amplitude_n: np.ndarray
-    frequency_radps: float
-    noise_std_n: float
+    bias_n: Pair
+    sin_amplitude_n: Pair
+    cos_amplitude_n: Pair
+    frequency_radps: NonNegative
+    noise_std_n: NonNegative
 
 
-@dataclass(frozen=True)
-class PlantParams:
-    initial_position_rad: np.ndarray
-    initial_velocity_radps: np.ndarray
+class PlantParams(_Model):
+    initial_position_rad: Pair
+    initial_velocity_radps: Pair
     user_force: UserForceParams
-    position_noise_std_rad: float
-    seed: int
-    integrator_substeps: int
+    position_noise_std_rad: NonNegative
+    seed: Integer(minimum=0)
+    integrator_substeps: Integer(minimum=1)
 
 
-@dataclass(frozen=True)
-class ObserverParams:
-    epsilon: float
-    lambda1: np.ndarray
-    discretization: str
+class ObserverParams(_Model):
+    epsilon: PositiveNumber
+    lambda1: PositivePair
+    discretization: Choice('zoh_newest', 'zoh_previous', 'foh', 'euler')
 
 
-@dataclass(frozen=True)
-class GainSet:
+class GainSet(_Model):
     """Diagonals of K1 and K2, each (2,)."""
 
-    k1: np.ndarray
-    k2: np.ndarray
+    k1: PositivePair
+    k2: PositivePair
+
+
+class GainProfile(_Model):
+    """One gain set per mode."""
+
+    model_based: GainSet
+    state_feedback: GainSet
+    output_feedback: GainSet
 
 
 NETWORK_CENTERS = ('corners', 'grid')
+_ZEROS_8 = np.zeros(8)
+_ZEROS_8.setflags(write=False)
+# the keys that only one kind of centres has
+_CENTER_KEYS = {'corners': ('center_magnitude',), 'grid': ('grid_levels', 'grid_half_width')}
 
 
-@dataclass(frozen=True)
-class NNParams:
+class NNParams(_Model):
     """One RBF network profile (controller.nn.<name>).
 
     S_k(Z) = exp(-||Z / input_scale - mu_k||^2 / eta_squared), mu_k either the 2^8
@@ -130,15 +316,31 @@ class NNParams:
     and, when ``weight_bound`` is finite, by projection onto ||W_i|| <= weight_bound.
     """
 
-    centers: str
-    center_magnitude: float          # corners only
-    grid_levels: tuple[int, ...]     # grid only, (8,)
-    grid_half_width: np.ndarray      # grid only, (8,)
-    input_scale: np.ndarray          # (8,) Z_j is divided by input_scale[j]
-    eta_squared: float
-    sigma: np.ndarray
-    gamma: np.ndarray
-    weight_bound: float              # inf: no projection
+    centers: Choice(*NETWORK_CENTERS)
+    center_magnitude: PositiveNumber = math.nan                 # corners only
+    grid_levels: GridLevels = ()                                 # grid only, (8,)
+    grid_half_width: Vector(minimum=0.0, length=8) = _ZEROS_8      # grid only, (8,)
+    input_scale: Vector(positive=True, length=8)                # Z_j / input_scale[j]
+    eta_squared: PositiveNumber
+    sigma: PositivePair
+    gamma: PositivePair
+    weight_bound: Number(positive=True, allow_inf=True)         # inf: no projection
+
+    @model_validator(mode='before')
+    @classmethod
+    def _keys_of_the_centres(cls, data: Any) -> Any:
+        """Each kind of centres needs its own keys and takes none of the other's."""
+        if isinstance(data, Mapping) and data.get('centers') in _CENTER_KEYS:
+            kind = data['centers']
+            for key in _CENTER_KEYS[kind]:
+                if key not in data:
+                    raise _fail_at(key, 'missing')
+            for other, keys in _CENTER_KEYS.items():
+                for key in keys if other != kind else ():
+                    if key in data:
+                        raise _fail_at(key, f'unknown key (centers: {kind} takes '
+                                            f'{list(_CENTER_KEYS[kind])})')
+        return data
 
     @property
     def structure(self) -> tuple:
@@ -148,68 +350,83 @@ class NNParams:
                 self.eta_squared)
 
 
-@dataclass(frozen=True)
-class RobustParams:
-    term: str
-    sign: str
-    boundary_layer_width: float
-    force_bound_n: np.ndarray
+class RobustParams(_Model):
+    term: Choice('paper', 'bounded', 'none')
+    sign: Choice('sign', 'boundary_layer')
+    boundary_layer_width: PositiveNumber    # [rad/s]
+    force_bound_n: NonNegativePair
 
 
-@dataclass(frozen=True)
-class SafetyParams:
-    """Limits enforced around the laws, by the controller and by the plant/driver side.
+class ControllerSection(_Model):
+    """The ``controller`` node section as the file has it (every network profile)."""
 
-    None of them can be changed at runtime (the nodes refuse such parameter changes).
-    """
-
-    torque_limit_nm: np.ndarray          # (2,) |tau_i| is clipped here, on both sides
-    position_limit_rad: np.ndarray       # (2,) |q_i| beyond it: safe stop (latched)
-    velocity_limit_radps: np.ndarray     # (2,) |v_i| beyond it: safe stop (latched)
-    measurement_timeout_ticks: int       # controller: no fresh sample for N ticks -> 0 Nm
-    command_timeout_ticks: int           # plant/driver: no fresh command for N ticks -> 0 Nm
-
-
-@dataclass(frozen=True)
-class ControllerParams:
-    nn: NNParams                     # the profile run.network selects
-    networks: dict[str, NNParams]    # every profile of controller.nn
+    nn: dict[str, NNParams] = Field(min_length=1)
     robust: RobustParams
-    gains: dict[str, dict[str, GainSet]]
-    model_based_knows_mass_change: bool
+    gains: dict[str, GainProfile]
+    model_based_knows_mass_change: Flag
+
+
+class ControllerParams(_Model):
+    nn: NNParams                            # the profile run.network selects
+    networks: dict[str, NNParams]           # every profile of controller.nn
+    robust: RobustParams
+    gains: dict[str, GainProfile]
+    model_based_knows_mass_change: Flag
 
     def gain_set(self, profile: str, mode: str) -> GainSet:
-        return self.gains[profile][mode]
+        return getattr(self.gains[profile], mode)
 
 
-@dataclass(frozen=True)
-class Scenario:
-    name: str
-    reference: str
-    amplitude_rad: np.ndarray
-    frequency_radps: float
-    phase_rad: np.ndarray
-    offset_rad: np.ndarray
-    mass_change_time_s: float
-    mass_change_link_mass_kg: np.ndarray
-
-    @property
-    def has_mass_change(self) -> bool:
-        return self.mass_change_time_s >= 0.0
+class NoParams(_Model):
+    """A node section with no keys of its own (reference, recorder, live)."""
 
 
-@dataclass(frozen=True)
-class RunParams:
-    mode: str
-    scenario: str
-    gains: str
-    network: str
-    duration_s: float
-    settle_s: float
-    latency_ms: float
-    stability_error_bound_rad: float
+class ParameterTree(_Model):
+    """A whole parameter tree: ``/**`` and one section per node."""
+
+    shared: SharedParams = Field(alias=SHARED)
+    plant: PlantParams
+    reference: NoParams
+    observer: ObserverParams
+    controller: ControllerSection
+    recorder: NoParams
+    live: NoParams                          # the live-view bridge (bringup --live)
 
 
+class RuntimeParams(_Model):
+    """Process options, ``-p runtime.<key>:=<value>``: set by bringup, never in config/."""
+
+    clock: Choice('sim', 'wall') = 'sim'
+    log_dir: Text = ''                      # the node's per-tick log goes here ('' = none)
+    expect_ready: Text = ''                 # plant: comma-separated nodes it waits for
+    expect_readers: Text = ''               # plant: topic=count,... its writers wait for
+    clock_period_ticks: Integer(minimum=1) = 1  # plant: /clock every N ticks
+    modules: Text = ''                      # composed process: comma-separated node modules
+    # real time (rehab_node_base/realtime.py checks the values in detail)
+    rt_priority: Integer(minimum=0) = 0     # SCHED_FIFO priority 1..99; 0 = off
+    rt_cpus: CpuList = ''                   # CPU affinity, e.g. '1' or '0,1'; '' = off
+    rt_lock_memory: Flag = False            # mlockall
+    fast_path: Flag = True                  # hot topics as prebuilt/raw CDR
+    # live view (rehab_live/bridge_node.py)
+    host: Text = '127.0.0.1'
+    port: Integer(minimum=1) = 8765
+    rate_hz: PositiveNumber = 50.0
+    # recorder (rehab_recording/recorder_node.py)
+    bag_dir: Text = ''                      # '' = recordings/<time stamp>
+    params_file: Text = ''                  # copied into the bag as params.yaml
+    bag_compression: Choice('zstd', 'none') = 'zstd'   # MCAP chunk compression
+    take_in_executor: Flag = False          # take messages in the executor, not a thread
+    drain_on_signal: Flag = True            # SIGINT/SIGTERM: drain before closing the bag
+    batch_period_s: PositiveNumber | None = None   # None: 0.02 in the executor, else 0.01
+    lag_warn_s: PositiveNumber = 0.5
+    flush_period_s: PositiveNumber = 0.5
+    drain_idle_s: PositiveNumber = 0.3
+    drain_max_s: PositiveNumber = 5.0
+    ready_grace_s: NonNegative = 0.25
+    ready_timeout_s: PositiveNumber = 30.0
+
+
+# ----------------------------------------------------------- the assembled view
 @dataclass(frozen=True)
 class StackConfig:
     """Everything one run needs; built from the parameter files."""
@@ -241,246 +458,28 @@ class StackConfig:
         return int(round(self.run.duration_s * self.rate_hz))
 
 
-# ------------------------------------------------------------------------ the reader
-class _Section:
-    """Reads typed values out of one mapping and remembers which keys were used."""
-
-    def __init__(self, data: Any, path: str):
-        if not isinstance(data, Mapping):
-            raise ConfigError(f'{path}: expected a mapping, got {data!r}')
-        self.data = data
-        self.path = path
-        self.used: set[str] = set()
-
-    def _key(self, key: str) -> str:
-        return f'{self.path}.{key}' if self.path else key
-
-    def _get(self, key: str) -> Any:
-        if key not in self.data:
-            raise ConfigError(f'{self._key(key)}: missing')
-        self.used.add(key)
-        return self.data[key]
-
-    def number(self, key: str, *, minimum: float | None = None, positive: bool = False,
-               allow_inf: bool = False) -> float:
-        value = self._get(key)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f'{self._key(key)}: expected a number, got {value!r}')
-        value = float(value)
-        if math.isnan(value) or (math.isinf(value) and not allow_inf):
-            raise ConfigError(f'{self._key(key)}: expected a finite number, got {value}')
-        if positive and not value > 0.0:
-            raise ConfigError(f'{self._key(key)}: expected a positive number, got {value}')
-        if minimum is not None and value < minimum:
-            raise ConfigError(f'{self._key(key)}: expected a number >= {minimum}, got {value}')
-        return value
-
-    def integer(self, key: str, *, minimum: int | None = None) -> int:
-        value = self._get(key)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f'{self._key(key)}: expected an integer, got {value!r}')
-        if minimum is not None and value < minimum:
-            raise ConfigError(f'{self._key(key)}: expected an integer >= {minimum}, got {value}')
-        return value
-
-    def boolean(self, key: str) -> bool:
-        value = self._get(key)
-        if not isinstance(value, bool):
-            raise ConfigError(f'{self._key(key)}: expected true or false, got {value!r}')
-        return value
-
-    def vector(self, key: str, length: int = 2, *, positive: bool = False,
-               minimum: float | None = None) -> np.ndarray:
-        value = self._get(key)
-        if (not isinstance(value, (list, tuple)) or len(value) != length
-                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
-            raise ConfigError(f'{self._key(key)}: expected a list of {length} numbers, '
-                              f'got {value!r}')
-        array = np.asarray(value, dtype=float)
-        if not np.all(np.isfinite(array)):
-            raise ConfigError(f'{self._key(key)}: expected finite numbers, got {value!r}')
-        if positive and not np.all(array > 0.0):
-            raise ConfigError(f'{self._key(key)}: expected positive numbers, got {value!r}')
-        if minimum is not None and not np.all(array >= minimum):
-            raise ConfigError(f'{self._key(key)}: expected numbers >= {minimum}, '
-                              f'got {value!r}')
-        array.setflags(write=False)
-        return array
-
-    def choice(self, key: str, options: Iterable[str]) -> str:
-        options = tuple(options)
-        value = self._get(key)
-        if value not in options:
-            raise ConfigError(f'{self._key(key)}: expected one of {list(options)}, got {value!r}')
-        return value
-
-    def sub(self, key: str) -> _Section:
-        return _Section(self._get(key), self._key(key))
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def finish(self) -> None:
-        unknown = sorted(set(self.data) - self.used)
-        if unknown:
-            raise ConfigError(f'{self._key(unknown[0])}: unknown key '
-                              f'(known keys: {sorted(self.used)})')
+_KIND = {'string_type': 'a string', 'dict_type': 'a mapping', 'model_type': 'a mapping',
+         'model_attributes_type': 'a mapping', 'too_short': 'at least one entry'}
 
 
-# ------------------------------------------------------------------------ the parsers
-def _parse_robot(s: _Section) -> RobotParams:
-    robot = RobotParams(
-        link_mass_kg=s.vector('link_mass_kg', positive=True),
-        link_length_m=s.vector('link_length_m', positive=True),
-        com_fraction=s.vector('com_fraction', positive=True),
-        inertia_coefficient=s.vector('inertia_coefficient', minimum=0.0),
-        gravity_mps2=s.number('gravity_mps2', minimum=0.0),
-    )
-    s.finish()
-    return robot
-
-
-def _parse_run(s: _Section) -> RunParams:
-    run = RunParams(
-        mode=s.choice('mode', MODES),
-        scenario=str(s._get('scenario')),
-        gains=str(s._get('gains')),
-        network=str(s._get('network')),
-        duration_s=s.number('duration_s', positive=True),
-        settle_s=s.number('settle_s', minimum=0.0),
-        latency_ms=s.number('latency_ms', minimum=0.0),
-        stability_error_bound_rad=s.number('stability_error_bound_rad', positive=True),
-    )
-    s.finish()
-    return run
-
-
-def _parse_scenario(name: str, s: _Section) -> Scenario:
-    scenario = Scenario(
-        name=name,
-        reference=s.choice('reference', ('circle', 'step')),
-        amplitude_rad=s.vector('amplitude_rad'),
-        frequency_radps=s.number('frequency_radps', minimum=0.0),
-        phase_rad=s.vector('phase_rad'),
-        offset_rad=s.vector('offset_rad'),
-        mass_change_time_s=s.number('mass_change_time_s'),
-        mass_change_link_mass_kg=s.vector('mass_change_link_mass_kg', positive=True),
-    )
-    s.finish()
-    return scenario
-
-
-def _parse_scenarios(s: _Section) -> dict[str, Scenario]:
-    scenarios = {name: _parse_scenario(name, s.sub(name)) for name in list(s.data)}
-    if not scenarios:
-        raise ConfigError(f'{s.path}: expected at least one scenario')
-    return scenarios
-
-
-def _parse_plant(s: _Section) -> PlantParams:
-    f = s.sub('user_force')
-    user_force = UserForceParams(
-        bias_n=f.vector('bias_n'),
-        sin_amplitude_n=f.vector('sin_amplitude_n'),
-        cos_amplitude_n=f.vector('cos_amplitude_n'),
-        frequency_radps=f.number('frequency_radps', minimum=0.0),
-        noise_std_n=f.number('noise_std_n', minimum=0.0),
-    )
-    f.finish()
-    plant = PlantParams(
-        initial_position_rad=s.vector('initial_position_rad'),
-        initial_velocity_radps=s.vector('initial_velocity_radps'),
-        user_force=user_force,
-        position_noise_std_rad=s.number('position_noise_std_rad', minimum=0.0),
-        seed=s.integer('seed', minimum=0),
-        integrator_substeps=s.integer('integrator_substeps', minimum=1),
-    )
-    s.finish()
-    return plant
-
-
-def _parse_observer(s: _Section) -> ObserverParams:
-    observer = ObserverParams(
-        epsilon=s.number('epsilon', positive=True),
-        lambda1=s.vector('lambda1', positive=True),
-        discretization=s.choice('discretization',
-                                ('zoh_newest', 'zoh_previous', 'foh', 'euler')),
-    )
-    s.finish()
-    return observer
-
-
-def _parse_gain_set(s: _Section) -> GainSet:
-    gains = GainSet(k1=s.vector('k1', positive=True), k2=s.vector('k2', positive=True))
-    s.finish()
-    return gains
-
-
-def _parse_safety(s: _Section) -> SafetyParams:
-    safety = SafetyParams(
-        torque_limit_nm=s.vector('torque_limit_nm', positive=True),
-        position_limit_rad=s.vector('position_limit_rad', positive=True),
-        velocity_limit_radps=s.vector('velocity_limit_radps', positive=True),
-        measurement_timeout_ticks=s.integer('measurement_timeout_ticks', minimum=1),
-        command_timeout_ticks=s.integer('command_timeout_ticks', minimum=1),
-    )
-    s.finish()
-    return safety
-
-
-def _parse_network(s: _Section) -> NNParams:
-    centers = s.choice('centers', NETWORK_CENTERS)
-    magnitude, levels, half_width = math.nan, (), np.zeros(8)
-    if centers == 'corners':
-        magnitude = s.number('center_magnitude', positive=True)
-    else:
-        raw = s._get('grid_levels')
-        if (not isinstance(raw, (list, tuple)) or len(raw) != 8
-                or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in raw)):
-            raise ConfigError(f'{s._key("grid_levels")}: expected a list of 8 integers >= 1, '
-                              f'got {raw!r}')
-        levels = tuple(int(v) for v in raw)
-        half_width = s.vector('grid_half_width', 8, minimum=0.0)
-    nn = NNParams(
-        centers=centers, center_magnitude=magnitude, grid_levels=levels,
-        grid_half_width=half_width,
-        input_scale=s.vector('input_scale', 8, positive=True),
-        eta_squared=s.number('eta_squared', positive=True),
-        sigma=s.vector('sigma', positive=True),
-        gamma=s.vector('gamma', positive=True),
-        weight_bound=s.number('weight_bound', positive=True, allow_inf=True),
-    )
-    s.finish()
-    return nn
-
-
-def _parse_controller(s: _Section, network: str) -> ControllerParams:
-    nn_s = s.sub('nn')
-    networks = {name: _parse_network(nn_s.sub(name)) for name in list(nn_s.data)}
-    nn_s.finish()
-    if network not in networks:
-        raise ConfigError(f'run.network: expected one of {sorted(networks)}, got {network!r}')
-    r = s.sub('robust')
-    robust = RobustParams(
-        term=r.choice('term', ('paper', 'bounded', 'none')),
-        sign=r.choice('sign', ('sign', 'boundary_layer')),
-        boundary_layer_width=r.number('boundary_layer_width', positive=True),
-        force_bound_n=r.vector('force_bound_n', minimum=0.0),
-    )
-    r.finish()
-    g = s.sub('gains')
-    gains: dict[str, dict[str, GainSet]] = {}
-    for profile in list(g.data):
-        p = g.sub(profile)
-        gains[profile] = {mode: _parse_gain_set(p.sub(mode)) for mode in MODES}
-        p.finish()
-    g.finish()
-    controller = ControllerParams(
-        nn=networks[network], networks=networks, robust=robust, gains=gains,
-        model_based_knows_mass_change=s.boolean('model_based_knows_mass_change'),
-    )
-    s.finish()
-    return controller
+def _validate(model: type[_Model], data: Mapping, prefix: str = '') -> Any:
+    """``model.model_validate(data)``; the first error as ``ConfigError('key: ...')``."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        first = err.errors(include_url=False)[0]
+        key = '.'.join([prefix] * bool(prefix) + [str(p) for p in first['loc'] if p != SHARED])
+        if first['type'] == 'config':
+            problem = first['msg']
+        elif first['type'] == 'config_key':
+            key, problem = '.'.join([key, first['ctx']['key']]), first['ctx']['problem']
+        elif first['type'] == 'missing':
+            problem = 'missing'
+        elif first['type'] == 'extra_forbidden':
+            problem = 'unknown key'
+        else:
+            problem = f"expected {_KIND.get(first['type'], first['msg'])}, got {first['input']!r}"
+        raise ConfigError(f'{key}: {problem}') from None
 
 
 # ------------------------------------------------------------------------ file level
@@ -559,46 +558,35 @@ def node_view(tree: Mapping, node: str) -> dict:
     return merge_trees(dict(tree.get(SHARED, {})), tree.get(node, {}))
 
 
-def _parse_shared(s: _Section):
-    robot = _parse_robot(s.sub('robot'))
-    loop = s.sub('loop')
-    rate_hz = loop.number('rate_hz', positive=True)
-    loop.finish()
-    run = _parse_run(s.sub('run'))
-    safety = _parse_safety(s.sub('safety'))
-    scenarios = _parse_scenarios(s.sub('scenarios'))
-    if run.scenario not in scenarios:
-        raise ConfigError(f'run.scenario: expected one of {sorted(scenarios)}, '
-                          f'got {run.scenario!r}')
-    if run.settle_s >= run.duration_s:
-        raise ConfigError(f'run.settle_s: expected less than run.duration_s '
-                          f'({run.duration_s}), got {run.settle_s}')
-    return robot, rate_hz, run, scenarios, safety
-
-
-_SHARED_KEYS = ('robot', 'loop', 'run', 'safety', 'scenarios')
-
-
 def build_config(tree: Mapping) -> StackConfig:
     """Validate a whole parameter tree (as :func:`load_tree` returns it)."""
     unknown = sorted(set(tree) - {SHARED, *NODE_NAMES})
     if unknown:
         raise ConfigError(f'{unknown[0]}: unknown node name (known: {[SHARED, *NODE_NAMES]})')
-    shared = _Section(tree.get(SHARED, {}), '')
-    robot, rate_hz, run, scenarios, safety = _parse_shared(shared)
-    shared.finish()
-
-    def section(node: str) -> _Section:
-        return _Section(tree.get(node, {}), node)
-
-    plant = _parse_plant(section('plant'))
-    observer = _parse_observer(section('observer'))
-    controller = _parse_controller(section('controller'), run.network)
-    if run.gains not in controller.gains:
-        raise ConfigError(f'run.gains: expected one of {sorted(controller.gains)}, '
+    checked = _validate(ParameterTree, {n: tree.get(n) or {} for n in (SHARED, *NODE_NAMES)})
+    shared, section = checked.shared, checked.controller
+    run = shared.run
+    # the references between sections, which no single model can see
+    if run.scenario not in shared.scenarios:
+        raise ConfigError(f'run.scenario: expected one of {sorted(shared.scenarios)}, '
+                          f'got {run.scenario!r}')
+    if run.settle_s >= run.duration_s:
+        raise ConfigError(f'run.settle_s: expected less than run.duration_s '
+                          f'({run.duration_s}), got {run.settle_s}')
+    if run.network not in section.nn:
+        raise ConfigError(f'run.network: expected one of {sorted(section.nn)}, '
+                          f'got {run.network!r}')
+    if run.gains not in section.gains:
+        raise ConfigError(f'run.gains: expected one of {sorted(section.gains)}, '
                           f'got {run.gains!r}')
-    return StackConfig(robot=robot, rate_hz=rate_hz, run=run, scenarios=scenarios,
-                       plant=plant, observer=observer, controller=controller, safety=safety,
+    controller = ControllerParams(nn=section.nn[run.network], networks=section.nn,
+                                  robust=section.robust, gains=section.gains,
+                                  model_based_knows_mass_change=section.model_based_knows_mass_change)
+    scenarios = {name: s.model_copy(update={'name': name})
+                 for name, s in shared.scenarios.items()}
+    return StackConfig(robot=shared.robot, rate_hz=shared.loop.rate_hz, run=run,
+                       scenarios=scenarios, plant=checked.plant, observer=checked.observer,
+                       controller=controller, safety=shared.safety,
                        tree=copy.deepcopy(dict(tree)))
 
 
@@ -619,11 +607,16 @@ def config_from_node_parameters(node: str, flat_parameters: Mapping[str, Any]) -
     """
     nested = unflatten({k: v for k, v in flat_parameters.items()
                         if k not in _ROS_BUILTIN_PARAMETERS})
-    shared = {k: nested.pop(k) for k in _SHARED_KEYS if k in nested}
+    shared = {k: nested.pop(k) for k in SharedParams.model_fields if k in nested}
     tree = load_tree(DEFAULT_CONFIG_FILES)
     tree[SHARED] = merge_trees(tree.get(SHARED, {}), shared)
     tree[node] = merge_trees(tree.get(node, {}), nested) if node in tree else nested
     return build_config(tree)
+
+
+def runtime_params(options: Mapping[str, Any]) -> RuntimeParams:
+    """Validate process options: ``{'clock': 'wall', ...}`` (the part after ``runtime.``)."""
+    return _validate(RuntimeParams, options, prefix=RUNTIME_PREFIX.rstrip('.'))
 
 
 def dump_tree(tree: Mapping, path: str | Path) -> Path:

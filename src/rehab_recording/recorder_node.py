@@ -92,6 +92,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
+from rehab_config.schema import runtime_params
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import ConfigError
 from rehab_node_base.node import RehabNode, run_node
@@ -277,10 +278,6 @@ def _fast_mcap_writer(writer: Writer):
     return write
 
 
-def _flag(value) -> bool:
-    return str(value).lower() not in ('false', '0', 'no', '')
-
-
 def _cpu_s() -> float:
     """CPU time (user + system) of this process so far [s]."""
     usage = resource.getrusage(resource.RUSAGE_SELF)
@@ -299,19 +296,18 @@ class RecorderNode(RehabNode):
 
     def __init__(self):
         super().__init__(NODE_NAME)
-        rt = self.runtime
-        self.bag_dir = Path(str(rt.get('bag_dir', '')) or default_bag_dir())
-        self.params_file = str(rt.get('params_file', ''))
-        self.in_executor = _flag(rt.get('take_in_executor', False))
+        rt = runtime_params(self.runtime)
+        self.bag_dir = Path(rt.bag_dir or default_bag_dir())
+        self.params_file = rt.params_file
+        self.in_executor = rt.take_in_executor
         # how long messages collect before one take: fewer, larger batches cost less
-        self.batch_period_s = float(rt.get('batch_period_s', 0.02 if self.in_executor
-                                           else 0.01))
-        self.lag_warn_s = float(rt.get('lag_warn_s', 0.5))
-        self.flush_period_s = float(rt.get('flush_period_s', 0.5))
-        self.drain_idle_s = float(rt.get('drain_idle_s', 0.3))
-        self.drain_max_s = float(rt.get('drain_max_s', 5.0))
-        self.ready_grace_s = float(rt.get('ready_grace_s', 0.25))
-        self.ready_timeout_s = float(rt.get('ready_timeout_s', 30.0))
+        self.batch_period_s = rt.batch_period_s or (0.02 if self.in_executor else 0.01)
+        self.lag_warn_s = rt.lag_warn_s
+        self.flush_period_s = rt.flush_period_s
+        self.drain_idle_s = rt.drain_idle_s
+        self.drain_max_s = rt.drain_max_s
+        self.ready_grace_s = rt.ready_grace_s
+        self.ready_timeout_s = rt.ready_timeout_s
         self._created = time.monotonic()
         self.settings = run_settings(self.cfg, self.clock_mode)
         self.per_tick = per_tick_topics(self.cfg.run.mode, self.clock_mode)
@@ -330,7 +326,7 @@ class RecorderNode(RehabNode):
         # --- the bag (opened now, so a bad path fails before the run starts)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.writer = Writer(self.bag_dir, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.compression = str(rt.get('bag_compression', 'zstd'))
+        self.compression = rt.bag_compression
         if self.compression not in ('zstd', 'none'):
             raise ConfigError(f'runtime.bag_compression: expected zstd or none, got '
                               f'{self.compression!r}')
@@ -419,7 +415,7 @@ class RecorderNode(RehabNode):
             self._thread = threading.Thread(target=self._take_loop, name='bag-taker',
                                             daemon=True)
             self._thread.start()
-        if _flag(rt.get('drain_on_signal', True)):
+        if rt.drain_on_signal:
             signal.signal(signal.SIGINT, self._on_signal)
             signal.signal(signal.SIGTERM, self._on_signal)
         self.get_logger().info(
