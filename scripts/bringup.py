@@ -202,13 +202,8 @@ def summarize_external(args, cfg, run_dir: Path, node_names: list[str],
     traj = trajectory_from_controller(ctrl, cfg.dt_s)
     if len(traj.t_s) < 2:
         raise RuntimeError('the controller received no measurements from the driver')
-    run = cfg.run
-    summary = compute_summary(
-        traj, mode=run.mode, scenario=run.scenario, clock=args.clock, gains=run.gains,
-        network=run.network,
-        duration_s=run.duration_s, settle_s=run.settle_s,
-        stability_error_bound_rad=run.stability_error_bound_rad,
-        wall_time_s=wall_time_s, uses_observer=False)
+    summary = compute_summary(traj, cfg.run, clock=args.clock, wall_time_s=wall_time_s,
+                              uses_observer=False)
     summary['plant'] = 'external'
     summary['timing'] = {
         'period_ms': {'p50': None, 'p99': None, 'max': None},   # the driver's to measure
@@ -241,13 +236,9 @@ def summarize(args, cfg, run_dir: Path, node_names: list[str]) -> dict:
     uses_observer = cfg.run.mode == 'output_feedback'
     traj, missing = assemble_trajectory(plant, ctrl, ticks, uses_observer,
                                         hold_missing=args.clock == 'wall')
-    run = cfg.run
-    summary = compute_summary(
-        traj, mode=run.mode, scenario=run.scenario, clock=args.clock, gains=run.gains,
-        network=run.network,
-        duration_s=run.duration_s, settle_s=run.settle_s,
-        stability_error_bound_rad=run.stability_error_bound_rad,
-        wall_time_s=float(plant_stats['run_wall_s']), uses_observer=uses_observer)
+    summary = compute_summary(traj, cfg.run, clock=args.clock,
+                              wall_time_s=float(plant_stats['run_wall_s']),
+                              uses_observer=uses_observer)
     rejected = _rejected(run_dir, node_names)
     summary['timing'] = {
         'period_ms': _pct(plant_stats['period_ms']),

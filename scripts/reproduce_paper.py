@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rehab_analysis.summary import Trajectory
+from rehab_analysis.summary import Trajectory, summary_differences
 from rehab_bringup.cli import default_settle_s
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -222,22 +222,10 @@ def run_graph(args, mode: str, scenario: str, run_dir: Path, bag: Path, domain_i
     run = read_bag(bag)
     traj, info = trajectory_from_bag(run)
     from_bag = summary_from_bag(run, traj, info)
-    same = _same_summary(live, from_bag)
+    same = not summary_differences(live, from_bag, skip=('timing',))
     return traj, live, {'bag': bag, 'bag_equals_live': same,
                         'dropped': (live.get('recording') or {}).get('dropped'),
                         'bag_bytes': (live.get('recording') or {}).get('bytes')}
-
-
-def _same_summary(a: dict, b: dict, rel: float = 1e-9) -> bool:
-    def eq(x, y) -> bool:
-        if isinstance(x, float) and isinstance(y, float):
-            return x == y or abs(x - y) <= rel * max(abs(x), abs(y))
-        if isinstance(x, list) and isinstance(y, list):
-            return len(x) == len(y) and all(eq(p, q) for p, q in zip(x, y, strict=True))
-        if isinstance(x, dict) and isinstance(y, dict):
-            return x.keys() == y.keys() and all(eq(x[k], y[k]) for k in x)
-        return x == y
-    return all(k in b and eq(a[k], b[k]) for k in a if k != 'timing')
 
 
 # ---------------------------------------------------------------------- main

@@ -24,13 +24,11 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rehab_analysis.summary import Trajectory  # noqa: E402
+from rehab_analysis.summary import LAW_NAMES, Trajectory  # noqa: E402
 
 __all__ = ['FIGURES', 'FIGURE_NUMBERS', 'LAW_COLORS', 'write_figures', 'figure_number',
            'chatters']
 
-LABELS = {'model_based': 'model-based (21)', 'state_feedback': 'NN state feedback (23)',
-          'output_feedback': 'NN output feedback (42)'}
 # one colour per law in every panel of every figure
 LAW_COLORS = {'model_based': 'tab:blue', 'state_feedback': 'tab:orange',
               'output_feedback': 'tab:green'}
@@ -48,7 +46,7 @@ ENVELOPE_TICKS = 20      # a chattering signal is drawn as its min-max band over
 
 
 def _label(key: str) -> str:
-    return LABELS.get(key, key)
+    return LAW_NAMES.get(key, key)
 
 
 def _color(key: str, index: int = 0) -> str:

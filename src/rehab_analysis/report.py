@@ -12,6 +12,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from rehab_analysis.summary import LAW_NAMES
+
 __all__ = ['data_uri', 'figure_html', 'table_html', 'summary_rows', 'page',
            'write_run_report', 'fmt']
 
@@ -142,8 +144,6 @@ FIGURE_WHAT = {'tracking': 'tracking q, q_d and the error q - q_d of both joints
                'velocity': 'joint velocities (dotted: the observer estimate)',
                'torque': 'control inputs tau_1, tau_2',
                'norms': 'norms of the NN weights ||W_i|| and of the error ||z1||'}
-LAW_NAMES = {'model_based': 'model-based (21)', 'state_feedback': 'NN state feedback (23)',
-             'output_feedback': 'NN output feedback (42)'}
 
 
 def _pair(values, digits: int) -> str:
@@ -182,138 +182,96 @@ def _verdict(flags: list) -> bool | None:
     return None if not flags else all(flags)
 
 
-def evaluate_claims(results: Mapping, settle_s: float, bound_rad: float,
-                    periods: Mapping[str, float] | None = None) -> list[dict]:
-    """Each of the paper's claims against our numbers: rows of (run, measured, met).
+def _runs(results: Mapping, scenarios=None, modes=None):
+    """(scenario, mode, traj, summary) of the results that match."""
+    for (scenario, mode), r in results.items():
+        if (scenarios is None or scenario in scenarios) and (modes is None or mode in modes):
+            yield scenario, mode, r['traj'], r['summary']
 
-    ``periods``: scenario -> period of its reference [s] (None or absent: not periodic).
-    """
+
+def _label(scenario: str, mode: str) -> str:
+    return f'{LAW_NAMES.get(mode, mode)}, {scenario}'
+
+
+# Each check yields rows (run, measured, met); met None: not evaluated.
+def _bounded(results, settle_s, bound_rad, _periods):
     import numpy as np
-    periods = dict(periods or {})
-
-    def runs(scenarios=None, modes=None):
-        for (scenario, mode), r in results.items():
-            if (scenarios is None or scenario in scenarios) and (modes is None or mode in modes):
-                yield scenario, mode, r
-
-    def label(scenario, mode):
-        return f'{LAW_NAMES.get(mode, mode)}, {scenario}'
-
-    claims = []
-    # 1 ------------------------------------------------------------ boundedness
-    rows = []
-    for scenario, mode, r in runs():
-        s, traj = r['summary'], r['traj']
+    for scenario, mode, traj, s in _runs(results):
         finite = bool(np.all(np.isfinite(traj.position_rad)) and
                       np.all(np.isfinite(traj.torque_nm)) and
                       np.all(np.isfinite(traj.weight_norm[traj.t_s >= 0])))
         late_sat = int(np.sum(traj.saturated[traj.t_s >= 1.0 - 1e-9]))
-        met = bool(s.get('stable')) and finite
-        rows.append((label(scenario, mode),
-                     f'max |q - q_d| for t >= {settle_s:g} s: '
-                     f'{_mrad(s["max_abs_error_rad"])} mrad (bound {1e3 * bound_rad:g}); '
-                     f'all signals finite: {fmt(finite)}; torque-limit '
-                     f'hits after 1 s: {late_sat}', met))
-    claims.append({'claim': 'The closed loop is bounded (uniform ultimate boundedness)',
-                   'source': 'Theorems 1-2; Sec. 4',
-                   'criterion': f'every signal finite, |q_i - q_di| < {bound_rad:g} rad for '
-                                f't >= {settle_s:g} s, torque limit not hit after 1 s',
-                   'rows': rows})
-    # 2 --------------------------------------------------------- convergence
-    rows = []
-    for scenario, mode, r in runs(('circle', 'mass_change')):
-        traj = r['traj']
+        yield (_label(scenario, mode),
+               f'max |q - q_d| for t >= {settle_s:g} s: '
+               f'{_mrad(s["max_abs_error_rad"])} mrad (bound {1e3 * bound_rad:g}); '
+               f'all signals finite: {fmt(finite)}; torque-limit '
+               f'hits after 1 s: {late_sat}', bool(s.get('stable')) and finite)
+
+
+def _converges(results, settle_s, _bound_rad, _periods):
+    for scenario, mode, traj, _s in _runs(results, ('circle', 'mass_change')):
         final = _max_err(traj, _final_window(traj, settle_s))
-        met = bool(np.all(np.array(final) < SMALL_ERROR_RAD))
-        rows.append((label(scenario, mode),
-                     f'max |q - q_d| in the final window: {_mrad(final)} mrad', met))
-    claims.append({'claim': 'The tracking error converges to a small neighbourhood of zero',
-                   'source': 'Remark 5; Figs. 3-4, 7(b), 8-9, 12(b)',
-                   'criterion': f'max |q_i - q_di| over the last 5 s (last quarter for runs '
-                                f'under 10 s) below {SMALL_ERROR_RAD:g} rad',
-                   'rows': rows})
-    # 3 ------------------------------------------------------- torque range
-    rows = []
+        yield (_label(scenario, mode), f'max |q - q_d| in the final window: {_mrad(final)} mrad',
+               all(e < SMALL_ERROR_RAD for e in final))
+
+
+def _torque_range(results, _settle_s, _bound_rad, _periods):
     lo, hi = PAPER_TORQUE_NM
-    for scenario, mode, r in runs(('circle',)):
-        s = r['summary']
-        tmin, tmax = min(s['torque_min_nm']), max(s['torque_max_nm'])
-        met = bool(tmin >= lo and tmax <= hi)
-        rows.append((label(scenario, mode),
-                     f'tau for t >= 1 s: joint 1 [{s["torque_min_nm"][0]:.2f}, '
-                     f'{s["torque_max_nm"][0]:.2f}], joint 2 [{s["torque_min_nm"][1]:.2f}, '
-                     f'{s["torque_max_nm"][1]:.2f}] N m; {s["saturated_ticks"]} ticks clipped '
-                     f'at the limit in the first transient', met))
-    claims.append({'claim': f'After the initial transient the control inputs stay within '
-                            f'{lo:g}..{hi:g} N m',
-                   'source': 'Sec. 4, Fig. 6',
-                   'criterion': f'min and max of tau_i over t >= 1 s inside [{lo:g}, {hi:g}] N m '
-                                f'(circle scenario, as Fig. 6)',
-                   'rows': rows})
-    # 4 ------------------------------------------------ observer and inputs
-    rows = []
+    for scenario, mode, _traj, s in _runs(results, ('circle',)):
+        tmin, tmax = s['torque_min_nm'], s['torque_max_nm']
+        yield (_label(scenario, mode),
+               f'tau for t >= 1 s: joint 1 [{tmin[0]:.2f}, {tmax[0]:.2f}], joint 2 '
+               f'[{tmin[1]:.2f}, {tmax[1]:.2f}] N m; {s["saturated_ticks"]} ticks clipped '
+               f'at the limit in the first transient', bool(min(tmin) >= lo and max(tmax) <= hi))
+
+
+def _torque_spread(result) -> float:
+    s = result['summary']
+    return max(b - a for a, b in zip(s['torque_min_nm'], s['torque_max_nm'], strict=True))
+
+
+def _observer_inputs(results, _settle_s, _bound_rad, _periods):
     for scenario in ('circle', 'mass_change', 'step'):
         of, sf = results.get((scenario, 'output_feedback')), \
             results.get((scenario, 'state_feedback'))
         if of is None or sf is None:
             continue
-        def spread(r):
-            s = r['summary']
-            return max(b - a for a, b in zip(s['torque_min_nm'], s['torque_max_nm'],
-                                             strict=True))
-        a, b = spread(of), spread(sf)
-        rows.append((f'output vs state feedback, {scenario}',
-                     f'largest torque spread for t >= 1 s: output feedback {a:.2f} N m, state '
-                     f'feedback {b:.2f} N m', bool(a <= 1.1 * b)))
-    claims.append({'claim': 'The high-gain observer does not increase the control inputs',
-                   'source': 'Sec. 4 (discussion of Fig. 6)',
-                   'criterion': 'torque spread (max - min over t >= 1 s, worst joint) of output '
-                                'feedback at most 10 % above that of state feedback',
-                   'rows': rows})
-    # 5 --------------------------------------------------------- mass change
-    rows = []
-    for scenario, mode, r in runs(('mass_change',)):
-        traj = r['traj']
+        a, b = _torque_spread(of), _torque_spread(sf)
+        yield (f'output vs state feedback, {scenario}',
+               f'largest torque spread for t >= 1 s: output feedback {a:.2f} N m, state '
+               f'feedback {b:.2f} N m', bool(a <= 1.1 * b))
+
+
+def _mass_change(results, settle_s, bound_rad, _periods):
+    for scenario, mode, traj, _s in _runs(results, ('mass_change',)):
         end = float(traj.t_s[-1])
         if end < MASS_CHANGE_S + 5.0:
-            rows.append((label(scenario, mode), f'not evaluated: the run ends at {end:.1f} s, '
-                         f'the mass changes at {MASS_CHANGE_S:g} s', None))
+            yield (_label(scenario, mode), f'not evaluated: the run ends at {end:.1f} s, '
+                   f'the mass changes at {MASS_CHANGE_S:g} s', None)
             continue
         before = _max_err(traj, _window(traj, MASS_CHANGE_S - 1.0, MASS_CHANGE_S))
         after = _max_err(traj, _window(traj, MASS_CHANGE_S, MASS_CHANGE_S + 1.0))
         rest = _max_err(traj, traj.t_s >= MASS_CHANGE_S)
         final = _max_err(traj, _final_window(traj, settle_s))
         jump = max(a / b if b > 0 else float('inf') for a, b in zip(after, before, strict=True))
-        met = bool(max(rest) < bound_rad and max(final) < SMALL_ERROR_RAD)
-        rows.append((label(scenario, mode),
-                     f'max error [19, 20) s {_mrad(before)}, [20, 21) s {_mrad(after)} mrad '
-                     f'(x{jump:.2f}); after 20 s {_mrad(rest)}; final window {_mrad(final)} mrad',
-                     met))
-    claims.append({'claim': 'After the mass change at 20 s all three laws keep tracking and '
-                            'the error converges again',
-                   'source': 'Sec. 4, Figs. 8-12',
-                   'criterion': f'max |q_i - q_di| after 20 s below {bound_rad:g} rad and below '
-                                f'{SMALL_ERROR_RAD:g} rad in the final window (the size of '
-                                f'the jump at 20 s is reported)',
-                   'rows': rows})
-    # 6 ------------------------------------------------------------------ step
-    rows = []
-    for scenario, mode, r in runs(('step',)):
-        traj, s = r['traj'], r['summary']
+        yield (_label(scenario, mode),
+               f'max error [19, 20) s {_mrad(before)}, [20, 21) s {_mrad(after)} mrad '
+               f'(x{jump:.2f}); after 20 s {_mrad(rest)}; final window {_mrad(final)} mrad',
+               bool(max(rest) < bound_rad and max(final) < SMALL_ERROR_RAD))
+
+
+def _step(results, settle_s, _bound_rad, _periods):
+    for scenario, mode, traj, s in _runs(results, ('step',)):
         final = _max_err(traj, _final_window(traj, settle_s))
-        met = bool(s.get('stable') and max(final) < SMALL_ERROR_RAD)
-        rows.append((label(scenario, mode),
-                     f'max |q - q_d| in the final window {_mrad(final)} mrad; torque for t >= 1 s '
-                     f'{fmt(s["torque_min_nm"])}..{fmt(s["torque_max_nm"])} N m', met))
-    claims.append({'claim': 'The step reference q_d = [0.14, 0.14] is tracked',
-                   'source': 'Sec. 4, Figs. 13-15',
-                   'criterion': f'stable, and max |q_i - q_di| below {SMALL_ERROR_RAD:g} rad in '
-                                f'the final window',
-                   'rows': rows})
-    # 7 --------------------------------------------------------- NN weights
-    rows = []
-    for scenario, mode, r in runs(None, ('state_feedback', 'output_feedback')):
-        traj = r['traj']
+        yield (_label(scenario, mode),
+               f'max |q - q_d| in the final window {_mrad(final)} mrad; torque for t >= 1 s '
+               f'{fmt(s["torque_min_nm"])}..{fmt(s["torque_max_nm"])} N m',
+               bool(s.get('stable') and max(final) < SMALL_ERROR_RAD))
+
+
+def _weights_bounded(results, _settle_s, _bound_rad, periods):
+    import numpy as np
+    for scenario, mode, traj, _s in _runs(results, None, ('state_feedback', 'output_feedback')):
         w, t = traj.weight_norm, traj.t_s
         end = float(t[-1])
         # one period of a periodic reference (the weights follow it), else 5 s
@@ -324,20 +282,60 @@ def evaluate_claims(results: Mapping, settle_s: float, bound_rad: float,
         before = np.max(w[(t >= end - 2 * span) & (t < end - span)], axis=0)
         growth = float(np.max((last - before) / np.maximum(before, 1e-12)))
         finite = bool(np.all(np.isfinite(w)))
-        rows.append((label(scenario, mode),
-                     f'max ||W_i|| over the whole run {fmt(np.max(w, axis=0).tolist())}; last '
-                     f'{span:.3g} s {fmt(last.tolist())} vs the {span:.3g} s before '
-                     f'{fmt(before.tolist())} ({100 * growth:+.0f} %)',
-                     bool(finite and growth < WEIGHT_GROWTH)))
-    claims.append({'claim': 'The NN weight estimates stay bounded',
-                   'source': 'Figs. 7(a), 12(a); Remark 2 (sigma modification)',
-                   'criterion': f'finite, and not diverging: the largest ||W_i|| over the last '
-                                f'reference period (5 s for the step; the last quarter of short '
-                                f'runs) at most {100 * WEIGHT_GROWTH:.0f} % above that over the '
-                                f'period before',
-                   'rows': rows})
-    for c in claims:
-        c['met'] = _verdict([row[2] for row in c['rows']])
+        yield (_label(scenario, mode),
+               f'max ||W_i|| over the whole run {fmt(np.max(w, axis=0).tolist())}; last '
+               f'{span:.3g} s {fmt(last.tolist())} vs the {span:.3g} s before '
+               f'{fmt(before.tolist())} ({100 * growth:+.0f} %)',
+               bool(finite and growth < WEIGHT_GROWTH))
+
+
+def _claims(settle_s: float, bound_rad: float) -> list[tuple]:
+    """(claim, where in the paper, our criterion, check) for each claim."""
+    lo, hi = PAPER_TORQUE_NM
+    return [
+        ('The closed loop is bounded (uniform ultimate boundedness)', 'Theorems 1-2; Sec. 4',
+         f'every signal finite, |q_i - q_di| < {bound_rad:g} rad for t >= {settle_s:g} s, '
+         f'torque limit not hit after 1 s', _bounded),
+        ('The tracking error converges to a small neighbourhood of zero',
+         'Remark 5; Figs. 3-4, 7(b), 8-9, 12(b)',
+         f'max |q_i - q_di| over the last 5 s (last quarter for runs under 10 s) below '
+         f'{SMALL_ERROR_RAD:g} rad', _converges),
+        (f'After the initial transient the control inputs stay within {lo:g}..{hi:g} N m',
+         'Sec. 4, Fig. 6',
+         f'min and max of tau_i over t >= 1 s inside [{lo:g}, {hi:g}] N m (circle scenario, '
+         f'as Fig. 6)', _torque_range),
+        ('The high-gain observer does not increase the control inputs',
+         'Sec. 4 (discussion of Fig. 6)',
+         'torque spread (max - min over t >= 1 s, worst joint) of output feedback at most '
+         '10 % above that of state feedback', _observer_inputs),
+        ('After the mass change at 20 s all three laws keep tracking and the error converges '
+         'again', 'Sec. 4, Figs. 8-12',
+         f'max |q_i - q_di| after 20 s below {bound_rad:g} rad and below {SMALL_ERROR_RAD:g} '
+         f'rad in the final window (the size of the jump at 20 s is reported)', _mass_change),
+        ('The step reference q_d = [0.14, 0.14] is tracked', 'Sec. 4, Figs. 13-15',
+         f'stable, and max |q_i - q_di| below {SMALL_ERROR_RAD:g} rad in the final window',
+         _step),
+        ('The NN weight estimates stay bounded',
+         'Figs. 7(a), 12(a); Remark 2 (sigma modification)',
+         f'finite, and not diverging: the largest ||W_i|| over the last reference period (5 s '
+         f'for the step; the last quarter of short runs) at most {100 * WEIGHT_GROWTH:.0f} % '
+         f'above that over the period before', _weights_bounded),
+    ]
+
+
+def evaluate_claims(results: Mapping, settle_s: float, bound_rad: float,
+                    periods: Mapping[str, float] | None = None) -> list[dict]:
+    """Each of the paper's claims against our numbers: rows of (run, measured, met).
+
+    ``results``: (scenario, mode) -> {'traj': Trajectory, 'summary': dict};
+    ``periods``: scenario -> period of its reference [s] (None or absent: not periodic).
+    """
+    periods = dict(periods or {})
+    claims = []
+    for claim, source, criterion, check in _claims(settle_s, bound_rad):
+        rows = list(check(results, settle_s, bound_rad, periods))
+        claims.append({'claim': claim, 'source': source, 'criterion': criterion,
+                       'rows': rows, 'met': _verdict([row[2] for row in rows])})
     return claims
 
 

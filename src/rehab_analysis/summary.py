@@ -9,14 +9,23 @@ without the observer), stable, wall_time_s, real_time_factor.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 
-__all__ = ['Trajectory', 'compute_summary', 'TORQUE_WINDOW_START_S', 'format_summary_table']
+from rehab_config.schema import RunParams
+
+__all__ = ['Trajectory', 'compute_summary', 'TORQUE_WINDOW_START_S', 'format_summary_table',
+           'summary_differences', 'SUMMARY_REL', 'LAW_NAMES']
 
 TORQUE_WINDOW_START_S = 1.0   # torque range and estimate error skip the first transient
+# Two summaries of the same run (offline, graph, bag) agree to this relative tolerance;
+# they are computed from the same float64 data, so only summation order can differ.
+SUMMARY_REL = 1e-9
+LAW_NAMES = {'model_based': 'model-based (21)', 'state_feedback': 'NN state feedback (23)',
+             'output_feedback': 'NN output feedback (42)'}
 
 
 @dataclass
@@ -68,11 +77,14 @@ def _list(values: np.ndarray) -> list[float]:
     return [float(v) for v in values]
 
 
-def compute_summary(traj: Trajectory, *, mode: str, scenario: str, clock: str, gains: str,
-                    network: str = 'paper', duration_s: float, settle_s: float,
-                    stability_error_bound_rad: float,
-                    wall_time_s: float, uses_observer: bool) -> dict[str, Any]:
-    """Metrics of one run, as plain JSON-ready values."""
+def compute_summary(traj: Trajectory, run: RunParams, *, clock: str, wall_time_s: float,
+                    uses_observer: bool) -> dict[str, Any]:
+    """Metrics of one run, as plain JSON-ready values.
+
+    ``run`` names the run (mode, scenario, gains, duration) and sets the error window
+    (``settle_s``) and the stability bound; ``clock`` is offline, sim or wall.
+    """
+    settle_s, stability_error_bound_rad = run.settle_s, run.stability_error_bound_rad
     t = traj.t_s
     error = traj.position_rad - traj.reference_rad
     settled = t >= settle_s - 1e-9
@@ -98,8 +110,9 @@ def compute_summary(traj: Trajectory, *, mode: str, scenario: str, clock: str, g
                   and np.all(max_abs < stability_error_bound_rad) and saturated_late == 0)
     simulated_s = len(t) * (t[1] - t[0]) if len(t) > 1 else 0.0
     return {
-        'mode': mode, 'scenario': scenario, 'clock': clock, 'gains': gains, 'network': network,
-        'duration_s': float(duration_s), 'ticks': int(len(t)), 'settle_s': float(settle_s),
+        'mode': run.mode, 'scenario': run.scenario, 'clock': clock, 'gains': run.gains,
+        'network': run.network,
+        'duration_s': float(run.duration_s), 'ticks': int(len(t)), 'settle_s': float(settle_s),
         'rms_error_rad': _list(rms), 'max_abs_error_rad': _list(max_abs),
         'torque_min_nm': _list(np.min(tau, axis=0)) if len(tau) else [math.nan, math.nan],
         'torque_max_nm': _list(np.max(tau, axis=0)) if len(tau) else [math.nan, math.nan],
@@ -110,6 +123,32 @@ def compute_summary(traj: Trajectory, *, mode: str, scenario: str, clock: str, g
         'wall_time_s': float(wall_time_s),
         'real_time_factor': float(simulated_s / wall_time_s) if wall_time_s > 0 else math.inf,
     }
+
+
+def summary_differences(expected: dict, actual: dict, *, skip: Iterable[str] = (),
+                        rel: float = SUMMARY_REL) -> list[str]:
+    """Keys of ``expected`` (but ``skip``) whose value differs in ``actual``, nested keys
+    dotted; floats equal within ``rel`` relative, NaN equal to NaN.  Empty: the same."""
+    def same(a: Any, b: Any) -> bool:
+        if isinstance(a, float) and isinstance(b, (int, float)) and not isinstance(b, bool):
+            return (math.isnan(a) and math.isnan(b)) or abs(a - b) <= rel * max(
+                abs(a), abs(b), 1e-300)
+        if isinstance(a, list) and isinstance(b, list):
+            return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+        return a == b
+    differences = []
+    for key, value in expected.items():
+        if key in skip:
+            continue
+        if key not in actual:
+            differences.append(f'{key}: missing')
+        elif isinstance(value, dict) and isinstance(actual[key], dict):
+            differences += [f'{key}.{d}' for d in summary_differences(value, actual[key],
+                                                                      rel=rel)]
+            differences += [f'{key}.{k}: extra' for k in actual[key].keys() - value.keys()]
+        elif not same(value, actual[key]):
+            differences.append(f'{key}: {value!r} != {actual[key]!r}')
+    return differences
 
 
 def _fmt(value: Any) -> str:

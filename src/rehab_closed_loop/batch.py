@@ -538,12 +538,9 @@ class BatchLoop:
                 z2_radps=log['z2_radps'][:, b],
                 force_n=self.force_n[:, b])
             assert len(traj.t_s) == n
-            run = cfg.run
-            summaries.append(compute_summary(
-                traj, mode=run.mode, scenario=run.scenario, clock='offline', gains=run.gains,
-                network=run.network, duration_s=run.duration_s, settle_s=run.settle_s,
-                stability_error_bound_rad=run.stability_error_bound_rad,
-                wall_time_s=self.wall_time_s, uses_observer=self.uses_observer))
+            summaries.append(compute_summary(traj, cfg.run, clock='offline',
+                                             wall_time_s=self.wall_time_s,
+                                             uses_observer=self.uses_observer))
             trajs.append(traj)
         return trajs, summaries
 

@@ -142,10 +142,5 @@ class ClosedLoop:
         return traj, self.summary(traj, wall, clock='offline')
 
     def summary(self, traj: Trajectory, wall_time_s: float, clock: str) -> dict:
-        run = self.cfg.run
-        return compute_summary(
-            traj, mode=run.mode, scenario=run.scenario, clock=clock, gains=run.gains,
-            network=run.network,
-            duration_s=run.duration_s, settle_s=run.settle_s,
-            stability_error_bound_rad=run.stability_error_bound_rad,
-            wall_time_s=wall_time_s, uses_observer=self.uses_observer)
+        return compute_summary(traj, self.cfg.run, clock=clock, wall_time_s=wall_time_s,
+                               uses_observer=self.uses_observer)

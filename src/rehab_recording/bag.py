@@ -45,6 +45,7 @@ import yaml
 
 from rehab_analysis.graph_log import assemble_trajectory, forward_fill
 from rehab_analysis.summary import Trajectory, compute_summary
+from rehab_config.schema import RunParams
 from rehab_msgs_py import contract as topics
 from rehab_recording.bag_format import (
     CUSTOM_PARAMS,
@@ -331,11 +332,9 @@ def summary_from_bag(run: BagRun, traj: Trajectory | None = None,
         raise BagError(f'{run.path}: {info["ticks"]} ticks recorded; a summary needs more '
                        f'than 1 s of run (its torque range starts at 1 s)')
     summary = compute_summary(
-        traj, mode=s['mode'], scenario=s['scenario'], clock=s['clock'], gains=s['gains'],
-        network=s.get('network', 'paper'),
-        duration_s=s['duration_s'], settle_s=s['settle_s'],
-        stability_error_bound_rad=s['stability_error_bound_rad'],
-        wall_time_s=float(run_info.get('run_wall_s', 0.0)),
+        traj, RunParams.model_validate({'network': 'paper',   # bags from before profiles
+                                        **{k: s[k] for k in RunParams.model_fields if k in s}}),
+        clock=s['clock'], wall_time_s=float(run_info.get('run_wall_s', 0.0)),
         uses_observer=info['uses_observer'])
     rejected = sum((run_info.get('rejected') or {}).values())
     for name, values in run.diagnostics.items():   # the other nodes' last report

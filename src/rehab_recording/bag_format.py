@@ -55,14 +55,9 @@ def default_bag_dir(root: Path | str = 'recordings') -> Path:
 
 def run_settings(cfg, clock: str) -> dict[str, Any]:
     """What the bag analysis needs to compute the same summary as the live run."""
-    run = cfg.run
-    return {'mode': run.mode, 'scenario': run.scenario, 'gains': run.gains,
-            'network': run.network,
-            'duration_s': run.duration_s, 'settle_s': run.settle_s,
-            'latency_ms': run.latency_ms,
-            'stability_error_bound_rad': run.stability_error_bound_rad,
-            'clock': clock, 'rate_hz': cfg.rate_hz, 'dt_ns': int(round(cfg.dt_s * 1e9)),
-            'ticks': cfg.ticks, 'uses_observer': run.mode == 'output_feedback'}
+    return {**cfg.run.model_dump(), 'clock': clock, 'rate_hz': cfg.rate_hz,
+            'dt_ns': int(round(cfg.dt_s * 1e9)), 'ticks': cfg.ticks,
+            'uses_observer': cfg.run.mode == 'output_feedback'}
 
 
 def expected_samples(run_info: dict) -> int:
