@@ -1,12 +1,17 @@
 """Helpers for tests that start the real graph: processes talking over Fast DDS.
 
-Every test passes its own ROS_DOMAIN_ID and keeps discovery on localhost, and
-checks that it leaves no process behind.
+Every test takes its own ROS_DOMAIN_ID from :func:`new_domain_id`, keeps discovery
+on localhost, stops what it started with :func:`stop` (SIGTERM, then SIGKILL of the
+process group and of anything left that names the run) and checks that it leaves no
+process behind.
 """
 from __future__ import annotations
 
+import fcntl
+import itertools
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -14,6 +19,48 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PYTHON = sys.executable
+
+# ------------------------------------------------------------------ ROS domains
+# A test run claims a block of DOMAIN_BLOCK domain ids (one lock file per block, held
+# while pytest runs), so suites that run at the same time, by other engineers or CI,
+# never share a domain.  REHAB_TEST_DOMAIN_BASE=<n> takes ids n .. n+7 instead,
+# without a lock.  Blocks lie in 1..101, the range whose DDS ports stay below the
+# ephemeral ones, and avoid the scripts' defaults (bringup 42, reproduce_paper 80-88,
+# benchmark_graph 90, soak 95) and domain 0, every ad-hoc run's default.
+DOMAIN_BLOCK = 8
+_BLOCK_BASES = (1, 9, 51, 17, 25, 33, 43, 59, 67)
+_LOCK_DIR = Path('/tmp/rehab-test-domains')
+_claimed: list[int] = []              # this run's base, once claimed
+_locks: list = []                     # held until this process exits
+_next_offset = itertools.count()
+
+
+def _claim_domain_block(wait_s: float = 600.0) -> int:
+    if os.environ.get('REHAB_TEST_DOMAIN_BASE'):
+        return int(os.environ['REHAB_TEST_DOMAIN_BASE'])
+    _LOCK_DIR.mkdir(exist_ok=True)
+    deadline = time.monotonic() + wait_s
+    while True:
+        for base in _BLOCK_BASES:
+            lock = (_LOCK_DIR / f'{base}.lock').open('w')
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                lock.close()
+                continue
+            _locks.append(lock)
+            return base
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'every block of test domains is in use (locks in '
+                               f'{_LOCK_DIR}); set REHAB_TEST_DOMAIN_BASE')
+        time.sleep(1.0)
+
+
+def new_domain_id() -> int:
+    """A ROS domain for one test: the next id of this run's block, round robin."""
+    if not _claimed:
+        _claimed.append(_claim_domain_block())
+    return _claimed[0] + next(_next_offset) % DOMAIN_BLOCK
 
 
 def graph_env(domain_id: int) -> dict[str, str]:
@@ -26,33 +73,51 @@ def graph_env(domain_id: int) -> dict[str, str]:
     return env
 
 
+def _marker(args: list) -> str | None:
+    """The run's directory (``--run-dir`` or ``--out``): every node's command line names it."""
+    args = [str(a) for a in args]
+    for flag in ('--run-dir', '--out'):
+        if flag in args[:-1]:
+            return args[args.index(flag) + 1]
+    return None
+
+
 def run_script(script: str, args: list, domain_id: int = 0, timeout: float = 120.0,
-               cwd: Path = ROOT) -> subprocess.CompletedProcess:
+               cwd: Path = ROOT, realtime_priority: int | None = None
+               ) -> subprocess.CompletedProcess:
     """Run scripts/<script>; ``domain_id`` only matters for scripts that use DDS."""
-    cmd = [PYTHON, str(ROOT / 'scripts' / script), *map(str, args)]
-    proc = subprocess.Popen(cmd, env=graph_env(domain_id), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=cwd)
+    proc = start_script(script, args, domain_id, cwd, realtime_priority=realtime_priority)
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        # SIGTERM first: bringup then stops its nodes; a SIGKILL would orphan them
-        # (they run in their own sessions) and they would disturb the next test.
-        proc.terminate()
-        try:
-            proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
+        stop(proc, _marker(args))
         raise
-    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
 def start_script(script: str, args: list, domain_id: int, cwd: Path = ROOT,
-                 merge_stderr: bool = False) -> subprocess.Popen:
+                 merge_stderr: bool = False, realtime_priority: int | None = None
+                 ) -> subprocess.Popen:
+    """scripts/<script> in a session of its own (so :func:`stop` can kill its group);
+    with ``realtime_priority``, under SCHED_FIFO (its children inherit it)."""
     return subprocess.Popen([PYTHON, str(ROOT / 'scripts' / script), *map(str, args)],
                             env=graph_env(domain_id), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT if merge_stderr else subprocess.PIPE,
-                            text=True, cwd=cwd)
+                            text=True, cwd=cwd, start_new_session=True,
+                            preexec_fn=_scheduler(realtime_priority))
+
+
+def _scheduler(priority: int | None):
+    if priority is None:
+        return None
+    return lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+
+
+def realtime_permitted() -> bool:
+    """Whether this user may run processes under SCHED_FIFO (root, or CAP_SYS_NICE)."""
+    probe = subprocess.run([PYTHON, '-c', 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, '
+                            'os.sched_param(1))'], capture_output=True)
+    return probe.returncode == 0
 
 
 def start_node(module: str, domain_id: int, params: dict[str, str] | None = None,
@@ -63,7 +128,8 @@ def start_node(module: str, domain_id: int, params: dict[str, str] | None = None
     for k, v in (params or {}).items():
         cmd += ['-p', f'{k}:={v}']
     return subprocess.Popen(cmd, env=graph_env(domain_id), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+                            stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+                            start_new_session=True)
 
 
 def processes_mentioning(text: str) -> list[tuple[int, str]]:
@@ -84,7 +150,6 @@ def processes_mentioning(text: str) -> list[tuple[int, str]]:
 def kill_9(marker: str, module: str) -> int:
     """SIGKILL the one process running ``python -m <module>`` whose command line
     mentions ``marker`` (a run or bag directory); return its pid."""
-    import signal
     victims = [pid for pid, cmd in processes_mentioning(marker) if f'-m {module} ' in cmd]
     assert len(victims) == 1, victims
     os.kill(victims[0], signal.SIGKILL)
@@ -100,35 +165,51 @@ def wait_no_processes(text: str, timeout: float = 10.0) -> list[tuple[int, str]]
     return left
 
 
-def stop(proc: subprocess.Popen, timeout: float = 15.0) -> None:
-    if proc.poll() is None:
-        proc.terminate()
+def stop(proc: subprocess.Popen, marker: str | None = None, timeout: float = 30.0,
+         first: int = signal.SIGTERM) -> str:
+    """Stop a process started here and everything it started; return its output.
+
+    ``first`` (SIGTERM: bringup then stops its nodes in order; SIGINT for a node) and
+    ``timeout`` s to exit, then SIGKILL of its process group.  bringup's nodes run in
+    sessions of their own, so whatever still names ``marker`` (the run directory) is
+    killed too: nothing is left to disturb the next test.
+    """
+    def kill_the_rest() -> None:
+        for pid, _cmd in processes_mentioning(marker) if marker is not None else []:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    out = ''
+    try:
+        if proc.poll() is None:
+            proc.send_signal(first)
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
         try:
-            proc.wait(timeout=timeout)
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        kill_the_rest()              # before reading on: a survivor may hold the pipe
+        try:
+            out, _ = proc.communicate(timeout=10.0)
         except subprocess.TimeoutExpired:
-            proc.kill()
             proc.wait()
+    finally:
+        kill_the_rest()
+    return out or ''
 
 
 def load_json(path: Path) -> dict:
     return json.loads(Path(path).read_text())
 
 
-def assert_summaries_equal(offline: dict, graph: dict, rel: float = 1e-9) -> None:
-    """Every metric of the offline summary, except clock and wall time, equal in graph."""
-    skip = {'clock', 'wall_time_s', 'real_time_factor'}
-    for key, expected in offline.items():
-        if key in skip:
-            continue
-        actual = graph[key]
-        exp_list = expected if isinstance(expected, list) else [expected]
-        act_list = actual if isinstance(actual, list) else [actual]
-        assert len(exp_list) == len(act_list), key
-        for e, a in zip(exp_list, act_list, strict=True):
-            if isinstance(e, float):
-                assert abs(e - a) <= rel * max(abs(e), 1e-300), (key, e, a)
-            else:
-                assert e == a, (key, e, a)
+def assert_same_summary(expected: dict, actual: dict, skip: tuple[str, ...] = ()) -> None:
+    """Every key of ``expected`` but ``skip`` equal in ``actual`` (one tolerance for all:
+    rehab_analysis.summary.SUMMARY_REL)."""
+    from rehab_analysis.summary import summary_differences
+    differences = summary_differences(expected, actual, skip=skip)
+    assert not differences, differences
 
 
 class RosTester:
@@ -189,16 +270,36 @@ def diagnostics_of(msgs: list, node: str) -> dict[str, str]:
 
 
 def interrupt(proc: subprocess.Popen, timeout: float = 15.0) -> str:
-    """SIGINT (clean shutdown, logs written) and return the output."""
-    import signal
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+    """SIGINT (a node's clean shutdown, logs written), then :func:`stop`'s SIGKILL."""
+    return stop(proc, timeout=timeout, first=signal.SIGINT)
+
+
+def start_bringup_until_running(run_dir: Path, domain_id: int, extra: list = (),
+                                cwd: Path = ROOT, merge_stderr: bool = False
+                                ) -> subprocess.Popen:
+    """bringup of a 60 s lockstep run, returned once its time runs (plant.log says so)."""
+    proc = start_script('bringup.py', ['--duration', '60', '--settle', '1', '--quiet',
+                                       '--domain-id', domain_id, '--run-dir', run_dir, *extra],
+                        domain_id, cwd, merge_stderr)
     try:
-        out, _ = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return out or ''
+        wait_for_text(run_dir / 'plant.log', 'time starts')
+    except BaseException:
+        stop(proc, str(run_dir))
+        raise
+    return proc
+
+
+def wait_for_bytes(where: Path, size: int, proc: subprocess.Popen | None = None,
+                   timeout: float = 120.0) -> None:
+    """Until the .mcap files under ``where`` hold ``size`` bytes (flushed every 0.5 s);
+    fails at once if ``proc`` (the bringup that records) has exited."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if sum(p.stat().st_size for p in Path(where).rglob('*.mcap')) >= size:
+            return
+        assert proc is None or proc.poll() is None, f'exited with {proc.returncode}'
+        time.sleep(0.1)
+    raise AssertionError(f'no {size} bytes recorded under {where} after {timeout} s')
 
 
 def wait_for_text(path: Path, text: str, timeout: float = 60.0) -> None:

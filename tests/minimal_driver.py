@@ -3,7 +3,10 @@
 It behaves like a position-sensing robot under ros2_control: it publishes
 /joint_states (positions only; velocity NaN, as joint_state_broadcaster does for a
 position-only joint) at 1 kHz on an absolute schedule, and applies the newest
-/effort_controller/commands (zero-order hold, zero before the first one).  Its
+/effort_controller/commands (zero-order hold).  Until the first command its brake
+holds the arm still, as a real arm's brake does until its controller is active:
+released at start, gravity would pull joint 1 past 1 rad in about 0.3 s, before a
+controller that starts slowly (a loaded machine) has sent anything.  Its
 "robot" is two decoupled joints with inertia, viscous friction and gravity:
 I_j q_j'' = tau_j - b_j q_j' - c_j cos(q_j), integrated with 10 Euler sub-steps.
 
@@ -85,7 +88,7 @@ def main() -> int:
             break
         torque = command if age is not None and age <= 20 else [0.0, 0.0]
         watchdog_ticks += age is not None and age > 20
-        for _ in range(10):
+        for _ in range(10 if age is not None else 0):      # braked until the first command
             for j in range(2):
                 acc = (torque[j] - FRICTION[j] * v[j] - GRAVITY[j] * math.cos(q[j])) / INERTIA[j]
                 q[j] += v[j] * dt / 10

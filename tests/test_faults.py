@@ -9,13 +9,24 @@ from __future__ import annotations
 
 import json
 import signal
-import time
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 
-from graphutil import interrupt, processes_mentioning, start_node
+from graphutil import (
+    RosTester,
+    diagnostics_of,
+    interrupt,
+    kill_9,
+    processes_mentioning,
+    start_bringup_until_running,
+    start_node,
+    stop,
+    wait_for_bytes,
+)
 from rehab_bringup.nodes import module_of
+from rehab_msgs_py import topics
 
 pytestmark = pytest.mark.graph
 NODES = {name: module_of(name) for name in ('reference', 'observer', 'controller', 'plant')}
@@ -31,36 +42,33 @@ def _start_graph(tmp_path, domain_id: int):
     return procs
 
 
-def _wait_started(tmp_path, procs, timeout=60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        for name, proc in procs.items():
-            assert proc.poll() is None, f'{name} died at start-up'
-        if list(tmp_path.glob('*.npz')):
-            break
-        time.sleep(0.1)
+def _plant_tick(diagnostics: list) -> int:
+    """The plant's tick in its newest /diagnostics (published once a second)."""
+    return int(diagnostics_of(diagnostics, 'plant').get('tick', 0))
 
 
-@pytest.mark.parametrize('victim, domain_id', [('controller', 41), ('observer', 42)])
+@pytest.mark.parametrize('victim', ['controller', 'observer'])
 def test_kill_9_of_a_node_leads_to_zero_torque_at_the_plant(tmp_path, victim, domain_id):
+    tester = RosTester(domain_id)
+    diagnostics = tester.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
     procs = _start_graph(tmp_path, domain_id)
     try:
-        time.sleep(6.0)                      # start-up (~3 s) plus a few seconds of control
+        # conditions, not sleeps: 2 s of control before the kill, 1 s after it
+        assert tester.spin_until(lambda: _plant_tick(diagnostics) >= 2000, 120.0), \
+            f'the plant did not run: {diagnostics_of(diagnostics, "plant")}'
         for name, proc in procs.items():
             assert proc.poll() is None, f'{name} exited early'
         procs[victim].send_signal(signal.SIGKILL)
         procs[victim].wait(timeout=5)
-        time.sleep(1.0)
+        killed_at = _plant_tick(diagnostics)
+        assert tester.spin_until(lambda: _plant_tick(diagnostics) >= killed_at + 1000, 60.0)
         survivors = {n: p for n, p in procs.items() if n != victim}
         for name, proc in survivors.items():
             assert proc.poll() is None, f'{name} must survive the death of {victim}'
     finally:
         for name in ('plant', 'controller', 'observer', 'reference'):
-            if name != victim:
-                interrupt(procs[name])
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.kill()
+            interrupt(procs[name])
+        tester.close()
     assert not processes_mentioning(str(tmp_path))
     log = np.load(tmp_path / 'plant.npz')
     stats = json.loads((tmp_path / 'plant.json').read_text())
@@ -72,6 +80,8 @@ def test_kill_9_of_a_node_leads_to_zero_torque_at_the_plant(tmp_path, victim, do
     assert zero.size, 'the plant never went to zero torque'
     reaction_ms = float(zero[0] + 1)         # ticks of 1 ms
     assert np.all(after[zero[0]:] == 0.0), 'zero torque must hold until the end'
+    # we waited 1000 ticks after the kill: most of them are at 0 N m, not a last few
+    assert len(after) - zero[0] >= 500, (len(after), zero[0])
     print(f'kill -9 {victim}: plant at 0 N m {reaction_ms:.0f} ms after the last '
           f'answered sample')
     assert reaction_ms <= 500.0
@@ -82,25 +92,18 @@ def test_kill_9_of_a_node_leads_to_zero_torque_at_the_plant(tmp_path, victim, do
         assert ctrl['watchdog_trips'] >= 1
 
 
-
-def test_recording_stays_readable_up_to_a_kill_9_of_a_node(tmp_path):
+def test_recording_stays_readable_up_to_a_kill_9_of_a_node(tmp_path, domain_id):
     """bringup --record; kill -9 the controller mid-run: bringup exits 1 naming it, and
     the bag, closed by the recorder on the way down, holds the run up to the fault."""
-    from graphutil import kill_9, start_script, wait_for_text
     from rehab_recording.bag import read_bag
     run_dir, bag = tmp_path / 'run', tmp_path / 'bag'
-    proc = start_script('bringup.py', ['--duration', '60', '--settle', '1', '--quiet',
-                                       '--domain-id', '44', '--run-dir', str(run_dir),
-                                       '--record', str(bag)], 44)
+    proc = start_bringup_until_running(run_dir, domain_id, ['--record', bag])
     try:
-        wait_for_text(run_dir / 'plant.log', 'time starts')
-        time.sleep(2.0)
+        wait_for_bytes(bag, 400_000, proc)                # about 1 s of lockstep (zstd)
         kill_9(str(run_dir), 'rehab_controller.node')
         _, stderr = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        stop(proc, str(run_dir))
     assert proc.returncode == 1 and 'node "controller"' in stderr, stderr
     assert not processes_mentioning(str(run_dir))
     run = read_bag(bag)

@@ -1,8 +1,9 @@
 """Recording: the recorder node, bringup --record, analyze.py and repair_bag.py.
 
 The graph tests start the real graph as OS processes (scripts/bringup.py), each in
-its own ROS domain (60..69) with discovery kept on localhost, for 1.5 s of sim time,
-and check that no process is left behind.  The unit tests at the end need no graph.
+its own ROS domain (graphutil.new_domain_id) with discovery kept on localhost, for
+1.5 s of sim time, and check that no process is left behind.  The unit tests at the
+end need no graph.
 """
 from __future__ import annotations
 
@@ -19,8 +20,11 @@ import yaml
 import graphutil
 from graphutil import (
     ROOT,
+    assert_same_summary,
     run_script,
-    wait_for_text,
+    start_bringup_until_running,
+    stop,
+    wait_for_bytes,
     wait_no_processes,
 )
 
@@ -42,13 +46,9 @@ OTHER = {'/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
 
 
 # ------------------------------------------------------------------- helpers
-def script(name: str, args: list, domain_id: int = 60, timeout: float = 120.0,
+def script(name: str, args: list, domain_id: int = 0, timeout: float = 120.0,
            cwd: Path = ROOT) -> subprocess.CompletedProcess:
     return run_script(name, args, domain_id, timeout, cwd)
-
-
-def start_script(name: str, args: list, domain_id: int, cwd: Path = ROOT) -> subprocess.Popen:
-    return graphutil.start_script(name, args, domain_id, cwd, merge_stderr=True)
 
 
 def assert_none_left(text: str, timeout: float = 15.0) -> None:
@@ -59,16 +59,6 @@ def assert_none_left(text: str, timeout: float = 15.0) -> None:
         except ProcessLookupError:
             pass
     assert left == [], left
-
-
-def wait_for_bytes(where: Path, size: int, timeout: float = 60.0) -> None:
-    """Until the .mcap files under ``where`` hold ``size`` bytes (flushed every 0.5 s)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if sum(p.stat().st_size for p in where.rglob('*.mcap')) >= size:
-            return
-        time.sleep(0.1)
-    raise AssertionError(f'no {size} bytes recorded under {where} after {timeout} s')
 
 
 def read_messages(bag: Path) -> dict[str, list]:
@@ -95,37 +85,17 @@ def tick_of(topic: str, msg) -> int:
     return stamp_ns(msg) // 1_000_000
 
 
-def assert_equal_summaries(live: dict, other: dict, rel: float = 1e-9) -> None:
-    """Every key of the live summary except ``timing``; floats to 1e-9 relative."""
-    def same(a, b, key):
-        if isinstance(a, dict):
-            assert isinstance(b, dict) and a.keys() == b.keys(), key
-            for k in a:
-                same(a[k], b[k], f'{key}.{k}')
-        elif isinstance(a, list):
-            assert isinstance(b, list) and len(a) == len(b), key
-            for x, y in zip(a, b, strict=True):
-                same(x, y, key)
-        elif isinstance(a, float) and not isinstance(a, bool):
-            assert abs(a - b) <= rel * max(abs(a), abs(b), 1e-300), (key, a, b)
-        else:
-            assert a == b, (key, a, b)
-    for key in live:
-        if key == 'timing':
-            continue
-        assert key in other, key
-        same(live[key], other[key], key)
-
-
 # ------------------------------------------------------------------ fixtures
 @pytest.fixture(scope='module')
 def recorded(tmp_path_factory):
     """One recorded lockstep run, output feedback (every per-tick topic exists)."""
     tmp = tmp_path_factory.mktemp('recorded')
     bag, run_dir = tmp / 'bag', tmp / 'run'
+    domain_id = graphutil.new_domain_id()
     result = script('bringup.py', ['--mode', 'output_feedback', *SHORT, '--quiet',
-                                   '--domain-id', 60, '--run-dir', run_dir, '--record', bag,
-                                   '--summary-json', tmp / 'live.json'], 60)
+                                   '--domain-id', domain_id, '--run-dir', run_dir,
+                                   '--record', bag, '--summary-json', tmp / 'live.json'],
+                    domain_id)
     assert result.returncode == 0, result.stdout + result.stderr
     assert f'bringup: bag: {bag}' in result.stdout
     assert_none_left(str(run_dir))
@@ -228,7 +198,7 @@ def test_analyze_gives_the_live_summary_figures_and_report(recorded):
     result = script('analyze.py', [recorded['bag'], '--out', out])
     assert result.returncode == 0, result.stdout + result.stderr
     summary = json.loads((out / 'summary.json').read_text())
-    assert_equal_summaries(recorded['live'], summary)
+    assert_same_summary(recorded['live'], summary, skip=('timing',))
     pngs = sorted(out.glob('*.png'))
     assert {p.stem for p in pngs} == {'tracking', 'velocity', 'torque', 'norms'}
     assert all(p.stat().st_size > 10_000 for p in pngs)
@@ -242,22 +212,18 @@ def test_analyze_gives_the_live_summary_figures_and_report(recorded):
 
 # ------------------------------------------------------------ interruptions
 @graph
-def test_bag_is_closed_and_readable_after_sigterm_of_bringup(tmp_path):
+def test_bag_is_closed_and_readable_after_sigterm_of_bringup(tmp_path, domain_id):
     run_dir = tmp_path / 'run'
     # no DIR: the default recordings/rosbag2_<date-time>, relative to the working dir
-    proc = start_script('bringup.py', ['--duration', '60', '--settle', '1', '--quiet',
-                                       '--domain-id', 61, '--run-dir', run_dir, '--record'],
-                        61, cwd=tmp_path)
+    proc = start_bringup_until_running(run_dir, domain_id, ['--record'], cwd=tmp_path,
+                                       merge_stderr=True)
     try:
-        wait_for_text(run_dir / 'plant.log', 'time starts')
         # zstd chunks: ~0.4 MB per s of sim time (1.26 MB uncompressed)
-        wait_for_bytes(tmp_path / 'recordings', 1_000_000)    # > 2 s of sim time on disk
+        wait_for_bytes(tmp_path / 'recordings', 1_000_000, proc)    # > 2 s of sim time on disk
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        stop(proc, str(run_dir))
     assert proc.returncode == 143, out
     bags = list((tmp_path / 'recordings').glob('rosbag2_*'))
     assert len(bags) == 1, out
@@ -282,20 +248,16 @@ def test_bag_is_closed_and_readable_after_sigterm_of_bringup(tmp_path):
 
 
 @graph
-def test_killed_recorder_is_recovered_by_repair_bag(tmp_path):
+def test_killed_recorder_is_recovered_by_repair_bag(tmp_path, domain_id):
     run_dir, bag = tmp_path / 'run', tmp_path / 'bag'
-    proc = start_script('bringup.py', ['--duration', '60', '--settle', '1', '--quiet',
-                                       '--domain-id', 62, '--run-dir', run_dir, '--record', bag],
-                        62)
+    proc = start_bringup_until_running(run_dir, domain_id, ['--record', bag],
+                                       merge_stderr=True)
     try:
-        wait_for_text(run_dir / 'plant.log', 'time starts')
-        wait_for_bytes(bag, 700_000)                          # ~1.7 s of sim time
+        wait_for_bytes(bag, 700_000, proc)                    # ~1.7 s of sim time
         graphutil.kill_9(str(bag), 'rehab_recording.recorder_node')
         out, _ = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        stop(proc, str(run_dir))
     assert proc.returncode != 0
     assert 'node "recorder" was killed by signal 9' in out
     assert not (bag / 'metadata.yaml').exists()
@@ -324,11 +286,11 @@ def test_killed_recorder_is_recovered_by_repair_bag(tmp_path):
 
 # ------------------------------------------------------ other graph modes
 @graph
-def test_composed_graph_records_in_process_with_the_same_summary(tmp_path):
+def test_composed_graph_records_in_process_with_the_same_summary(tmp_path, domain_id):
     bag, run_dir = tmp_path / 'bag', tmp_path / 'run'
     result = script('bringup.py', ['--mode', 'model_based', *SHORT, '--quiet', '--composed',
-                                   '--domain-id', 63, '--run-dir', run_dir, '--record', bag,
-                                   '--summary-json', tmp_path / 'live.json'], 63)
+                                   '--domain-id', domain_id, '--run-dir', run_dir, '--record', bag,
+                                   '--summary-json', tmp_path / 'live.json'], domain_id)
     assert result.returncode == 0, result.stdout + result.stderr
     live = json.loads((tmp_path / 'live.json').read_text())
     assert live['recording']['dropped'] == 0
@@ -336,27 +298,32 @@ def test_composed_graph_records_in_process_with_the_same_summary(tmp_path):
     assert all(counts[t] == TICKS for t in PER_TICK if t != '/observer/joint_states')
     assert '/observer/joint_states' not in counts          # no observer in model_based
     from rehab_recording.bag import read_bag, summary_from_bag
-    assert_equal_summaries(live, summary_from_bag(read_bag(bag)))
+    assert_same_summary(live, summary_from_bag(read_bag(bag)), skip=('timing',))
     assert_none_left(str(run_dir))
 
 
 @graph
-def test_wall_clock_recording_counts_what_it_lost(tmp_path):
+def test_wall_clock_recording_counts_what_it_lost(tmp_path, domain_id):
     bag, run_dir = tmp_path / 'bag', tmp_path / 'run'
     result = script('bringup.py', ['--clock', 'wall', '--duration', '2', '--settle', '1',
-                                   '--quiet', '--domain-id', 64, '--run-dir', run_dir,
-                                   '--record', bag, '--summary-json', tmp_path / 's.json'], 64)
+                                   '--quiet', '--domain-id', domain_id, '--run-dir', run_dir,
+                                   '--record', bag, '--summary-json', tmp_path / 's.json'],
+                    domain_id)
     assert result.returncode == 0, result.stdout + result.stderr
     rec = json.loads((tmp_path / 's.json').read_text())['recording']
     assert isinstance(rec['dropped'], int) and rec['dropped'] >= 0
-    expected = rec['per_tick_expected']
-    assert expected > 1000
     assert set(rec['missing']) == {t for t in PER_TICK if t != '/clock'}
-    assert rec['missing']['/plant/ground_truth'] <= rec['dropped']
+    # recount, independently of the report: what the plant says it published (its own
+    # stats file) against the messages rosbags reads back from the bag
+    published = json.loads((run_dir / 'plant.json').read_text())['samples_published']
+    messages = read_messages(bag)
+    assert published > 100        # of 2000 ticks: a loaded machine skips late samples
+    assert rec['per_tick_expected'] == published
+    for topic in ('/plant/ground_truth', '/joint_states'):
+        assert rec['missing'][topic] == published - len(messages[topic]), topic
     stats = json.loads((run_dir / 'recorder.json').read_text())
     assert stats['clock'] == 'wall' and 'sequence_gaps' in stats
     # wall time: receive times are the system clock, inside the run
-    messages = read_messages(bag)
     times = [t for t, _ in messages['/plant/ground_truth']]
     assert abs(times[0] - time.time_ns()) < 600e9
     assert_none_left(str(run_dir))

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import subprocess
 import time
+from html import escape
 
 import numpy as np
 import pytest
@@ -11,13 +12,13 @@ import pytest
 from graphutil import processes_mentioning, run_script
 
 
-def run(args: list, domain_id: int, timeout: float = 240.0) -> subprocess.CompletedProcess:
+def run(args: list, domain_id: int = 0, timeout: float = 240.0) -> subprocess.CompletedProcess:
     return run_script('reproduce_paper.py', args, domain_id, timeout)
 
 
 def test_offline_engine_writes_the_full_report(tmp_path):
     out = tmp_path / 'paper'
-    result = run(['--engine', 'offline', '--duration', '2', '--out', out], 70)
+    result = run(['--engine', 'offline', '--duration', '2', '--out', out])
     assert result.returncode == 0, result.stdout + result.stderr
     lines = result.stdout.splitlines()
     assert any(line.startswith('[1/9] model_based / circle ... done in') for line in lines)
@@ -35,14 +36,17 @@ def test_offline_engine_writes_the_full_report(tmp_path):
     # the claims, each with a verdict
     claims = json.loads((out / 'claims.json').read_text())
     assert len(claims) == 7
+    verdict = {True: 'met', False: 'not met', None: 'not evaluated'}
     for c in claims:
-        assert c['met'] in (True, False, None)
-        assert c['claim'] in html
+        flags = [row[2] for row in c['rows'] if row[2] is not None]
+        assert c['met'] == (all(flags) if flags else None), c     # its rows decide it
+        # and the report's summary table shows that verdict next to the claim
+        cells = (c['claim'], c['source'], verdict[c['met']])
+        assert ''.join(f'<td>{escape(cell)}</td>' for cell in cells) in html, cells
     mass = next(c for c in claims if 'mass change' in c['claim'])
     assert mass['met'] is None                      # a 2 s run never reaches t = 20 s
     torque = next(c for c in claims if 'N m' in c['claim'])
     assert len(torque['rows']) == 3 and '-5..14' in torque['claim']
-    assert 'not met' in html or 'met' in html
     # the assumptions the paper leaves open
     for text in ('l_ci', '9.81', 'l_c1', 'one draw per 1 ms tick', 'corners', 'zoh_newest',
                  'clipped at [50, 50] N m', 'model_based_knows_mass_change', 'recomputed',
@@ -57,10 +61,10 @@ def test_offline_engine_writes_the_full_report(tmp_path):
 
 
 @pytest.mark.graph
-def test_graph_engine_records_each_run_and_matches_the_bag(tmp_path):
+def test_graph_engine_records_each_run_and_matches_the_bag(tmp_path, domain_id):
     out = tmp_path / 'paper'
     result = run(['--engine', 'graph', '--duration', '1.5', '--scenarios', 'circle',
-                  '--modes', 'state_feedback', '--domain-id', 71, '--out', out], 71)
+                  '--modes', 'state_feedback', '--domain-id', domain_id, '--out', out], domain_id)
     assert result.returncode == 0, result.stdout + result.stderr
     assert '[1/1] state_feedback / circle ... done in' in result.stdout
     (entry,) = json.loads((out / 'results.json').read_text())
@@ -97,12 +101,14 @@ def _traj(torque: float, error: float, n: int = 3000):
 def test_claims_follow_the_numbers():
     from rehab_analysis.report import evaluate_claims
     from rehab_analysis.summary import compute_summary
+    from rehab_config.schema import RunParams
 
     def result(torque, error, mode='state_feedback'):
         traj = _traj(torque, error)
-        summary = compute_summary(traj, mode=mode, scenario='circle', clock='offline',
-                                  gains='paper', duration_s=3.0, settle_s=1.0,
-                                  stability_error_bound_rad=0.05, wall_time_s=1.0,
+        run = RunParams(mode=mode, scenario='circle', gains='paper', network='paper',
+                        duration_s=3.0, settle_s=1.0, latency_ms=0.0,
+                        stability_error_bound_rad=0.05)
+        summary = compute_summary(traj, run, clock='offline', wall_time_s=1.0,
                                   uses_observer=False)
         return {'traj': traj, 'summary': summary}
 
@@ -122,7 +128,7 @@ def test_claims_follow_the_numbers():
 def test_offline_seed_study_puts_both_profiles_side_by_side(tmp_path):
     out = tmp_path / 'seeds'
     result = run(['--engine', 'offline', '--duration', '2', '--seeds', '2', '--scenarios',
-                  'circle', '--networks', 'paper,learning', '--out', out], 71)
+                  'circle', '--networks', 'paper,learning', '--out', out])
     assert result.returncode == 0, result.stdout + result.stderr
     assert '[6/6] output_feedback / circle / learning network x 2 seeds ... done' \
         in result.stdout

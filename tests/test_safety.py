@@ -54,9 +54,9 @@ def _wrong_length_state(stamp_ns: int) -> JointState:
 
 
 # ------------------------------------------------------------------ bad input
-def test_observer_drops_and_counts_nonfinite_and_wrong_length_states(tester):
-    proc = start_node('rehab_observer.node', 31)
-    t = tester(31)
+def test_observer_drops_and_counts_nonfinite_and_wrong_length_states(tester, domain_id):
+    proc = start_node('rehab_observer.node', domain_id)
+    t = tester(domain_id)
     try:
         out = t.collect(JointState, topics.OBSERVER_STATES)
         diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -76,9 +76,9 @@ def test_observer_drops_and_counts_nonfinite_and_wrong_length_states(tester):
         interrupt(proc)
 
 
-def test_controller_drops_nonfinite_states_and_sends_no_command_for_them(tester):
-    proc = start_node('rehab_controller.node', 32, {'run.mode': 'state_feedback'})
-    t = tester(32)
+def test_controller_drops_nonfinite_states_and_sends_no_command_for_them(tester, domain_id):
+    proc = start_node('rehab_controller.node', domain_id, {'run.mode': 'state_feedback'})
+    t = tester(domain_id)
     try:
         commands = t.collect(Float64MultiArray, topics.COMMANDS)
         diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -104,9 +104,10 @@ def test_controller_drops_nonfinite_states_and_sends_no_command_for_them(tester)
         interrupt(proc)
 
 
-def test_plant_drops_nonfinite_wrong_length_and_stale_commands_in_lockstep(tester, tmp_path):
-    proc = start_node('rehab_plant.node', 33, {'runtime.log_dir': str(tmp_path)})
-    t = tester(33)
+def test_plant_drops_nonfinite_wrong_length_and_stale_commands_in_lockstep(tester, tmp_path,
+                                                                         domain_id):
+    proc = start_node('rehab_plant.node', domain_id, {'runtime.log_dir': str(tmp_path)})
+    t = tester(domain_id)
     try:
         samples = t.collect(JointState, topics.JOINT_STATES)
         diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -132,10 +133,10 @@ def test_plant_drops_nonfinite_wrong_length_and_stale_commands_in_lockstep(teste
 
 
 # ------------------------------------------------------------------ watchdogs
-def test_controller_commands_zero_torque_when_measurements_stop(tester):
-    proc = start_node('rehab_controller.node', 34, {'run.mode': 'state_feedback',
+def test_controller_commands_zero_torque_when_measurements_stop(tester, domain_id):
+    proc = start_node('rehab_controller.node', domain_id, {'run.mode': 'state_feedback',
                                                     'runtime.clock': 'wall'})
-    t = tester(34)
+    t = tester(domain_id)
     try:
         commands = t.collect(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
         state = t.publisher(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)
@@ -164,22 +165,40 @@ def test_controller_commands_zero_torque_when_measurements_stop(tester):
         interrupt(proc)
 
 
-def _plant_wall(tmp_path, domain_id: int):
-    return start_node('rehab_plant.node', domain_id, {
-        'runtime.clock': 'wall', 'runtime.log_dir': str(tmp_path), 'run.duration_s': 3.0,
+def _start_wall_plant(t: RosTester, tmp_path, domain_id: int):
+    """A wall-clock plant, once it runs and hears us: (process, samples, command publisher)."""
+    proc = start_node('rehab_plant.node', domain_id, {
+        'runtime.clock': 'wall', 'runtime.log_dir': str(tmp_path), 'run.duration_s': 60.0,
         'run.settle_s': 1.0, 'run.mode': 'state_feedback'})
-
-
-def test_plant_applies_zero_torque_when_commands_stop(tester, tmp_path):
-    proc = _plant_wall(tmp_path, 35)
-    t = tester(35)
     try:
         samples = t.collect(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)
         cmd = t.publisher(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
         assert t.spin_until(lambda: len(samples) >= 10)
         assert t.wait_for_subscribers(cmd)
+    except BaseException:
+        interrupt(proc)
+        raise
+    return proc, samples, cmd
+
+
+def _runs_of(flags: np.ndarray) -> list[tuple[int, int]]:
+    """(start, length) of each run of True in a 1-D bool array."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], flags.astype(np.int8), [0]])))
+    return [(int(a), int(b - a)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def test_runs_of_hand_example():
+    assert _runs_of(np.array([0, 1, 1, 0, 1, 0, 0, 1], dtype=bool)) == [(1, 2), (4, 1), (7, 1)]
+    assert _runs_of(np.zeros(3, dtype=bool)) == []
+
+
+def test_plant_applies_zero_torque_when_commands_stop(tester, tmp_path, domain_id):
+    t = tester(domain_id)
+    proc, samples, cmd = _start_wall_plant(t, tmp_path, domain_id)
+    try:
         cmd.publish(topics.command_msg([5.0, 5.0]))         # one command, then silence
-        t.spin_for(0.3)
+        n = len(samples)
+        assert t.spin_until(lambda: len(samples) >= n + 200)   # 200 ticks on, not a sleep
     finally:
         interrupt(proc)
     log = np.load(tmp_path / 'plant.npz')
@@ -194,26 +213,24 @@ def test_plant_applies_zero_torque_when_commands_stop(tester, tmp_path):
     assert stats['command_watchdog_trips'] >= 1
 
 
-def test_emergency_stop_latches_zero_torque_until_reset(tester, tmp_path):
-    proc = _plant_wall(tmp_path, 36)
-    t = tester(36)
+def test_emergency_stop_latches_zero_torque_until_reset(tester, tmp_path, domain_id):
+    t = tester(domain_id)
+    proc, samples, cmd = _start_wall_plant(t, tmp_path, domain_id)
     try:
-        samples = t.collect(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)
-        cmd = t.publisher(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
         estop = t.publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
-        assert t.spin_until(lambda: len(samples) >= 10)
-        assert t.wait_for_subscribers(cmd) and t.wait_for_subscribers(estop)
+        assert t.wait_for_subscribers(estop)
 
-        def drive(seconds: float) -> None:
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
+        def drive(ticks: int) -> None:
+            """Send 3 N m commands until the plant has published ``ticks`` more samples."""
+            end = len(samples) + ticks
+            while len(samples) < end:
                 cmd.publish(topics.command_msg([3.0, 3.0]))
                 t.spin_for(0.002)
-        drive(0.2)
+        drive(200)
         estop.publish(Bool(data=True))
-        drive(0.3)                     # commands keep coming: they must be ignored
+        drive(300)                     # commands keep coming: they must be ignored
         estop.publish(Bool(data=False))
-        drive(0.2)
+        drive(200)
     finally:
         interrupt(proc)
     applied = np.load(tmp_path / 'plant.npz')['applied_torque_nm']
@@ -221,15 +238,21 @@ def test_emergency_stop_latches_zero_torque_until_reset(tester, tmp_path):
     stats = json.loads((tmp_path / 'plant.json').read_text())
     driven = np.all(applied == 3.0, axis=1)
     first, last = np.flatnonzero(driven)[[0, -1]]
-    zeros_between = np.all(applied[first:last] == 0.0, axis=1)
-    assert stats['estop_ticks'] >= 200          # ~300 ms latched while commands arrived
-    assert np.count_nonzero(zeros_between) >= 200
-    assert driven[last]                         # and torque came back after the reset
+    # the latched stop: the longest run of 0 N m between the first and last 3 N m tick
+    start, length = max(_runs_of(np.all(applied[first:last] == 0.0, axis=1)),
+                        key=lambda run: run[1], default=(0, 0))
+    start += first
+    assert stats['estop_ticks'] >= 200          # ~300 ticks latched while commands arrived
+    assert length >= 200
+    # driven before the stop and again after the reset (a loaded machine skips samples,
+    # so fewer than the 200 driven ticks may be logged as 3 N m)
+    assert np.count_nonzero(driven[:start]) >= 20
+    assert np.count_nonzero(driven[start + length:]) >= 20
 
 
-def test_controller_estop_sends_zero_and_resets(tester):
-    proc = start_node('rehab_controller.node', 37, {'run.mode': 'state_feedback'})
-    t = tester(37)
+def test_controller_estop_sends_zero_and_resets(tester, domain_id):
+    proc = start_node('rehab_controller.node', domain_id, {'run.mode': 'state_feedback'})
+    t = tester(domain_id)
     try:
         commands = t.collect(Float64MultiArray, topics.COMMANDS)
         state = t.publisher(JointState, topics.JOINT_STATES)
@@ -261,9 +284,9 @@ def test_controller_estop_sends_zero_and_resets(tester):
 
 
 # ------------------------------------------------------------ runtime changes
-def test_runtime_change_of_a_safety_limit_is_refused_with_a_reason(tester):
-    proc = start_node('rehab_controller.node', 38)
-    t = tester(38)
+def test_runtime_change_of_a_safety_limit_is_refused_with_a_reason(tester, domain_id):
+    proc = start_node('rehab_controller.node', domain_id)
+    t = tester(domain_id)
     try:
         client = t.node.create_client(SetParameters, '/controller/set_parameters')
         assert t.spin_until(lambda: client.service_is_ready(), 20.0)

@@ -1,0 +1,81 @@
+"""Tier 1: the test helpers themselves (domains, stopping processes, comparing summaries)."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+
+import pytest
+
+from graphutil import (
+    DOMAIN_BLOCK,
+    PYTHON,
+    ROOT,
+    new_domain_id,
+    processes_mentioning,
+    stop,
+    wait_no_processes,
+)
+from rehab_analysis.summary import SUMMARY_REL, summary_differences
+
+
+def test_domain_ids_come_from_one_block_round_robin():
+    ids = [new_domain_id() for _ in range(DOMAIN_BLOCK + 1)]
+    assert len(set(ids[:DOMAIN_BLOCK])) == DOMAIN_BLOCK
+    assert ids[DOMAIN_BLOCK] in ids[:DOMAIN_BLOCK]
+    assert max(ids) - min(ids) == DOMAIN_BLOCK - 1
+    assert 1 <= min(ids) and max(ids) <= 101
+
+
+def test_domain_base_from_the_environment():
+    code = ('import sys; sys.path.insert(0, "tests"); import graphutil; '
+            'print([graphutil.new_domain_id() for _ in range(3)])')
+    out = subprocess.run([PYTHON, '-c', code], cwd=ROOT, capture_output=True, text=True,
+                         env={'REHAB_TEST_DOMAIN_BASE': '40', 'PATH': '/usr/bin:/bin'},
+                         check=True).stdout
+    assert out.strip() == '[40, 41, 42]'
+
+
+def test_stop_leaves_nothing_that_names_the_run(tmp_path):
+    """A parent that started a child in a session of its own (as bringup starts its
+    nodes), then ignores SIGTERM: stop() kills both."""
+    marker = str(tmp_path / 'run-marker')
+    child = (f'import subprocess, time; subprocess.Popen([{sys.executable!r}, "-c", '
+             f'"import time; time.sleep(600)", {marker!r}], start_new_session=True); '
+             f'print("started", flush=True); time.sleep(600)')
+    parent = subprocess.Popen([sys.executable, '-c', 'import signal; '
+                               'signal.signal(signal.SIGTERM, signal.SIG_IGN); ' + child,
+                               marker], stdout=subprocess.PIPE, text=True,
+                              start_new_session=True)
+    try:
+        assert parent.stdout.readline().strip() == 'started'
+        deadline = time.monotonic() + 10.0         # until both have their command lines
+        while len(processes_mentioning(marker)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(processes_mentioning(marker)) == 2
+    finally:
+        stop(parent, marker, timeout=1.0)
+    assert parent.returncode == -9
+    assert wait_no_processes(marker, 5.0) == []
+
+
+def test_summary_differences_hand_examples():
+    a = {'mode': 'x', 'rms': [1.0, 2.0], 'stable': True, 'nan': math.nan,
+         'timing': {'p50': 1.0}, 'wall_time_s': 3.0}
+    close = 1.0 + 0.5 * SUMMARY_REL
+    assert summary_differences(a, {**a, 'rms': [close, 2.0]}) == []
+    assert summary_differences(a, {**a, 'rms': [1.0 + 3 * SUMMARY_REL, 2.0]}) == [
+        f'rms: [1.0, 2.0] != [{1.0 + 3 * SUMMARY_REL!r}, 2.0]']
+    assert summary_differences(a, {**a, 'stable': False}) == ['stable: True != False']
+    assert summary_differences(a, {**a, 'wall_time_s': 9.0}, skip=('wall_time_s',)) == []
+    assert summary_differences(a, {**a, 'timing': {'p50': 2.0}}) == ['timing.p50: 1.0 != 2.0']
+    assert summary_differences(a, {k: v for k, v in a.items() if k != 'mode'}) == [
+        'mode: missing']
+    assert summary_differences(a, {**a, 'rms': [1.0]}) == ['rms: [1.0, 2.0] != [1.0]']
+
+
+@pytest.mark.parametrize('value', [0.0, -1e-300])
+def test_summary_differences_near_zero(value):
+    assert summary_differences({'x': value}, {'x': value}) == []
+    assert summary_differences({'x': 0.0}, {'x': 1e-12}) == ['x: 0.0 != 1e-12']
