@@ -48,7 +48,24 @@ class LawOutput(NamedTuple):
 
 def backstepping_errors(k1: np.ndarray, position_rad: np.ndarray, velocity_radps: np.ndarray,
                         ref: ReferenceSample) -> BacksteppingErrors:
-    """z1, alpha1, z2 and alpha1' of (14)-(16) for diagonal K1 = diag(k1)."""
+    """z1, alpha1, z2 and alpha1' of (14)-(16) for diagonal K1 = diag(k1).
+
+    Parameters
+    ----------
+    k1 : (2,) ndarray
+        Diagonal of K1 [1/s].
+    position_rad : (2,) ndarray
+        q [rad].
+    velocity_radps : (2,) ndarray
+        Measured or estimated q' [rad/s].
+    ref : ReferenceSample
+        q_d (2,) [rad], q_d' (2,) [rad/s] and q_d'' (2,) [rad/s^2] at t.
+
+    Returns
+    -------
+    BacksteppingErrors
+        z1 (2,) [rad], alpha1 (2,) [rad/s], z2 (2,) [rad/s], alpha1' (2,) [rad/s^2].
+    """
     # Written per joint on floats: it runs every tick and numpy's per-call cost on
     # (2,) arrays is larger than the arithmetic.
     out = []
@@ -69,6 +86,20 @@ def robust_term(params: RobustParams, jacobian: np.ndarray, z2: np.ndarray) -> n
     ``term='paper'`` uses J^T f_bar as printed; ``'bounded'`` uses |J^T| f_bar, which
     does bound z2^T J^T f when J^T has negative entries.  ``sign='boundary_layer'``
     replaces sgn(z2) by sat(z2 / width) to reduce chattering.
+
+    Parameters
+    ----------
+    params : RobustParams
+        term, sign, boundary-layer width [rad/s] and f_bar (2,) [N].
+    jacobian : (2, 2) ndarray
+        J(q) [m/rad].
+    z2 : (2,) ndarray
+        [rad/s].
+
+    Returns
+    -------
+    (2,) ndarray
+        The term [N m] (zeros for ``term='none'``).
     """
     if params.term == 'none':
         return np.zeros(2)
@@ -102,6 +133,28 @@ class ModelBasedLaw:
 
     def update(self, t_s: float, position_rad: np.ndarray, velocity_radps: np.ndarray,
                ref: ReferenceSample, force_n: np.ndarray, dt_s: float) -> LawOutput:
+        """Torque of law (21).
+
+        Parameters
+        ----------
+        t_s : float
+            Time of the sample [s].
+        position_rad : (2,) ndarray
+            q [rad].
+        velocity_radps : (2,) ndarray
+            q' [rad/s], measured or estimated.
+        ref : ReferenceSample
+            q_d (2,) [rad], q_d' (2,) [rad/s] and q_d'' (2,) [rad/s^2] at ``t_s``.
+        force_n : (2,) ndarray or None
+            Measured end-point force [N] (used by the model-based law only).
+        dt_s : float
+            Loop period [s].
+
+        Returns
+        -------
+        LawOutput
+            Unsaturated torque (2,) [N m] and what went into it.
+        """
         e = backstepping_errors(self.gains.k1, position_rad, velocity_radps, ref)
         arm = self.arm
         if self._change is not None and t_s >= self._change[0] - 1e-12:
@@ -149,6 +202,28 @@ class _AdaptiveNNLaw:
 
     def update(self, t_s: float, position_rad: np.ndarray, velocity_radps: np.ndarray,
                ref: ReferenceSample, force_n: np.ndarray | None, dt_s: float) -> LawOutput:
+        """Torque of (23)/(42), then one explicit-Euler step of (25)/(43).
+
+        Parameters
+        ----------
+        t_s : float
+            Time of the sample [s].
+        position_rad : (2,) ndarray
+            q [rad].
+        velocity_radps : (2,) ndarray
+            q' [rad/s], measured or estimated.
+        ref : ReferenceSample
+            q_d (2,) [rad], q_d' (2,) [rad/s] and q_d'' (2,) [rad/s^2] at ``t_s``.
+        force_n : (2,) ndarray or None
+            Measured end-point force [N] (used by the model-based law only).
+        dt_s : float
+            Loop period [s].
+
+        Returns
+        -------
+        LawOutput
+            Unsaturated torque (2,) [N m] and what went into it.
+        """
         if dt_s != self._dt_s:
             self._dt_s = dt_s
             self._rate = dt_s * self.gamma                     # (2,) dt Gamma_i
@@ -200,7 +275,24 @@ class OutputFeedbackLaw(_AdaptiveNNLaw):
 
 def make_law(mode: str, gains: GainSet, params: ControllerParams, robot: RobotParams,
              scenario: Scenario | None = None):
-    """The law for ``mode``; ``robot`` is the nominal model (used by model_based only)."""
+    """The law for ``mode``.
+
+    Parameters
+    ----------
+    mode : {'model_based', 'state_feedback', 'output_feedback'}
+    gains : GainSet
+        Diagonals of K1 [1/s] and K2, each (2,).
+    params : ControllerParams
+        Network profile, robust term and what the model-based law knows.
+    robot : RobotParams
+        The nominal model (model_based), or just the link lengths [m] (the NN laws).
+    scenario : Scenario, optional
+        Its mass change is given to the model-based law when it is to know it.
+
+    Returns
+    -------
+    ModelBasedLaw, StateFeedbackLaw or OutputFeedbackLaw
+    """
     if mode == 'model_based':
         change = None
         if scenario is not None and scenario.has_mass_change and \

@@ -9,17 +9,42 @@ __all__ = ['RBFNetwork', 'hypercube_corners', 'grid_centers']
 
 
 def hypercube_corners(dimension: int, magnitude: float) -> np.ndarray:
-    """The 2^dimension corners of {-magnitude, magnitude}^dimension, (2^d, d).
+    """The 2^dimension corners of {-magnitude, magnitude}^dimension.
 
     This is our reading of the paper's "256 nodes with centers in [-1, 1]^8":
     2^8 = 256, one centre per corner.  Row order is itertools.product order.
+
+    Parameters
+    ----------
+    dimension : int
+        d, the size of Z.
+    magnitude : float
+        c, in the units of Z.
+
+    Returns
+    -------
+    (2^d, d) ndarray
+        One centre per row.
     """
     return np.array(list(itertools.product((-magnitude, magnitude), repeat=dimension)))
 
 
 def grid_centers(levels, half_width) -> np.ndarray:
-    """A grid with levels[j] points evenly over [-half_width[j], half_width[j]] in
-    coordinate j (one point: 0), (prod(levels), d); itertools.product order."""
+    """A grid of centres, itertools.product order.
+
+    Parameters
+    ----------
+    levels : (d,) sequence of int
+        Points in coordinate j; one point means the single value 0.
+    half_width : (d,) array_like
+        The points of coordinate j spread evenly over [-half_width[j], half_width[j]]
+        (in the units of Z / input_scale).
+
+    Returns
+    -------
+    (prod(levels), d) ndarray
+        One centre per row.
+    """
     axes = [np.linspace(-h, h, n) if n > 1 else np.zeros(1)
             for n, h in zip(levels, half_width, strict=True)]
     return np.array(list(itertools.product(*axes)), dtype=float)
@@ -33,6 +58,16 @@ class RBFNetwork:
 
     def __init__(self, centers: np.ndarray, eta_squared: float,
                  input_scale: np.ndarray | None = None):
+        """
+        Parameters
+        ----------
+        centers : (l, d) array_like
+            mu_k, one per row.
+        eta_squared : float
+            eta^2, the squared width of every Gaussian.
+        input_scale : (d,) array_like, optional
+            Z is divided by it before the Gaussians (None: unscaled).
+        """
         self.centers = np.asarray(centers, dtype=float)
         self.eta_squared = float(eta_squared)
         # Z / input_scale enters the Gaussians; None (or all ones) leaves Z as it is.
@@ -46,6 +81,7 @@ class RBFNetwork:
     @classmethod
     def corners(cls, dimension: int = 8, magnitude: float = 1.0,
                 eta_squared: float = 1.0) -> RBFNetwork:
+        """The paper's network: centres at the corners of {-c, c}^d, width eta^2."""
         return cls(hypercube_corners(dimension, magnitude), eta_squared)
 
     @classmethod
@@ -59,10 +95,22 @@ class RBFNetwork:
 
     @property
     def size(self) -> int:
+        """l, the number of basis functions."""
         return self.centers.shape[0]
 
     def basis(self, z: np.ndarray) -> np.ndarray:
-        """S(Z), (l,), every entry in (0, 1]."""
+        """S(Z) of one input.
+
+        Parameters
+        ----------
+        z : (d,) ndarray
+            Z = [x1, x2, alpha1, alpha1'] (rad, rad/s, rad/s, rad/s^2 per joint).
+
+        Returns
+        -------
+        (l,) ndarray
+            Basis values, each in (0, 1].
+        """
         if self.input_scale is not None:
             z = z / self.input_scale
         exponent = self._twice_centers @ z
@@ -71,8 +119,19 @@ class RBFNetwork:
         return np.exp(exponent, out=exponent)
 
     def basis_batch(self, z: np.ndarray) -> np.ndarray:
-        """S(Z) of B inputs at once, (B, l) from (B, d); row b equals basis(z[b]) bit for
-        bit (stacked matmul calls the same BLAS kernels per row as basis())."""
+        """S(Z) of B inputs at once; row b equals basis(z[b]) bit for bit (stacked
+        matmul calls the same BLAS kernels per row as basis()).
+
+        Parameters
+        ----------
+        z : (B, d) ndarray
+            One input Z per row.
+
+        Returns
+        -------
+        (B, l) ndarray
+            Basis values, each in (0, 1].
+        """
         if self.input_scale is not None:
             z = z / self.input_scale
         exponent = np.matmul(self._twice_centers, z[:, :, None])[:, :, 0]

@@ -28,6 +28,18 @@ class Reference:
         self._offset = tuple(float(v) for v in scenario.offset_rad)
 
     def sample(self, t_s: float) -> ReferenceSample:
+        """q_d and its analytic derivatives at ``t_s``.
+
+        Parameters
+        ----------
+        t_s : float
+            Time [s].
+
+        Returns
+        -------
+        ReferenceSample
+            q_d (2,) [rad], q_d' (2,) [rad/s], q_d'' (2,) [rad/s^2].
+        """
         s = self.scenario
         if s.reference == 'step':
             zero = np.zeros(2)
@@ -41,5 +53,6 @@ class Reference:
                                np.array((-a1 * w * w * s1, -a2 * w * w * s2)))
 
     def period_s(self) -> float:
+        """Period of the reference [s]; inf for a step."""
         w = self.scenario.frequency_radps
         return math.inf if w == 0.0 else 2.0 * math.pi / w

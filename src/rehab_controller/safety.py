@@ -40,12 +40,26 @@ class SafetyMonitor:
 
     @property
     def active_stop(self) -> str | None:
+        """Why torque is held at zero (e-stop first), or None."""
         if self.estop:
             return 'emergency stop'
         return self.safe_stop_reason
 
     def check_state(self, position_rad: np.ndarray, velocity_radps: np.ndarray) -> str | None:
-        """Latch a safe stop if a limit is exceeded; return the active stop reason."""
+        """Latch a safe stop if a limit is exceeded; return the active stop reason.
+
+        Parameters
+        ----------
+        position_rad : (2,) ndarray
+            q [rad], against ``position_limit_rad``.
+        velocity_radps : (2,) ndarray
+            q' [rad/s], against ``velocity_limit_radps``.
+
+        Returns
+        -------
+        str or None
+            The reason torque must be zero this tick, or None.
+        """
         if self.safe_stop_reason is None and not self.estop:
             # Plain floats: this runs every tick, and numpy on (2,) arrays is slower.
             for j in range(2):
@@ -78,10 +92,17 @@ class SafetyMonitor:
         return was
 
     def measurement_stale(self, ticks_since_measurement: int) -> bool:
+        """Whether a sample that old (in ticks) is past ``measurement_timeout_ticks``."""
         return ticks_since_measurement > self.params.measurement_timeout_ticks
 
     def measurement_received(self, now_ns: int) -> bool:
-        """Arm/feed the watchdog; True if it was tripped (control resumes now)."""
+        """Arm/feed the watchdog; True if it was tripped (control resumes now).
+
+        Parameters
+        ----------
+        now_ns : int
+            Monotonic time of the fresh measurement [ns].
+        """
         self.last_measurement_ns = now_ns
         was = self.watchdog_tripped
         self.watchdog_tripped = False
@@ -90,7 +111,20 @@ class SafetyMonitor:
     def check_measurement(self, now_ns: int, dt_ns: int) -> tuple[int, bool] | None:
         """None while fresh (or before the first measurement); otherwise the age in
         ticks and whether this check tripped the watchdog.  A stale result means
-        "command 0 N m" and is counted in ``watchdog_commands``."""
+        "command 0 N m" and is counted in ``watchdog_commands``.
+
+        Parameters
+        ----------
+        now_ns : int
+            Monotonic time of the check [ns].
+        dt_ns : int
+            Tick length [ns].
+
+        Returns
+        -------
+        (int, bool) or None
+            (age [ticks], newly tripped) when stale, else None.
+        """
         if self.last_measurement_ns is None:
             return None
         age_ticks = (now_ns - self.last_measurement_ns) // dt_ns

@@ -35,7 +35,22 @@ DISCRETIZATIONS = ('zoh_newest', 'zoh_previous', 'foh', 'euler')
 
 
 def observer_matrices(epsilon: float, lambda1: float) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous A (2, 2) [1/s] and B (2,) [1/s] of one joint's observer."""
+    """Continuous matrices of one joint's observer, pi' = A pi + B x1.
+
+    Parameters
+    ----------
+    epsilon : float
+        Small positive design constant eps of (40)-(41).
+    lambda1 : float
+        lambda_bar_1 of the joint.
+
+    Returns
+    -------
+    a : (2, 2) ndarray
+        A [1/s].
+    b : (2,) ndarray
+        B [1/s].
+    """
     a = np.array([[0.0, 1.0 / epsilon], [-1.0 / epsilon, -lambda1 / epsilon]])
     b = np.array([0.0, 1.0 / epsilon])
     return a, b
@@ -43,7 +58,28 @@ def observer_matrices(epsilon: float, lambda1: float) -> tuple[np.ndarray, np.nd
 
 def discretize(a: np.ndarray, b: np.ndarray, dt_s: float, method: str
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return (Phi (2, 2), Gamma1 (2,), Gamma2 (2,)) for the chosen method."""
+    """Exact (or Euler) discretization of pi' = A pi + B x1 at step ``dt_s``.
+
+    Parameters
+    ----------
+    a : (2, 2) ndarray
+        A [1/s].
+    b : (2,) ndarray
+        B [1/s].
+    dt_s : float
+        Sampling period [s].
+    method : {'zoh_newest', 'zoh_previous', 'foh', 'euler'}
+        How x1 moves between samples (module docstring).
+
+    Returns
+    -------
+    phi : (2, 2) ndarray
+        State transition over one period.
+    gamma1 : (2,) ndarray
+        Response to x1 held constant over the period.
+    gamma2 : (2,) ndarray
+        Response to x1 rising linearly by 1 over the period (zeros unless ``foh``).
+    """
     if method == 'euler':
         return np.eye(2) + dt_s * a, dt_s * b, np.zeros(2)
     # Van Loan: expm of [[A, B, 0], [0, 0, 1/h], [0, 0, 0]] * h gives Phi, the
@@ -70,6 +106,14 @@ class HighGainObserver:
         return cls(cfg.observer, cfg.dt_s)
 
     def __init__(self, params: ObserverParams, dt_s: float):
+        """
+        Parameters
+        ----------
+        params : ObserverParams
+            eps, lambda_bar_1 (2,) and the discretization.
+        dt_s : float
+            Sampling period [s].
+        """
         self.params = params
         self.epsilon = params.epsilon
         self.dt_s = dt_s
@@ -102,10 +146,20 @@ class HighGainObserver:
         return self.pi[:, 0].copy()
 
     def update(self, position_rad: np.ndarray) -> np.ndarray:
-        """Take the sample x1_k (2,) [rad] and return x2_hat at t_k (2,) [rad/s].
+        """Take the sample x1_k and return the velocity estimate at t_k.
 
         The first sample only initialises the input history: at t_0 the state is
         still the initial condition.
+
+        Parameters
+        ----------
+        position_rad : (2,) ndarray
+            Measured joint positions x1_k [rad].
+
+        Returns
+        -------
+        (2,) ndarray
+            x2_hat(t_k) = pi_2 / eps [rad/s].
         """
         previous = self._previous_position
         if previous is not None:

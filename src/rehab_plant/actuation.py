@@ -24,6 +24,14 @@ class ActuationDelay:
         return cls(cfg.run.latency_ms * 1e-3, cfg.dt_s)
 
     def __init__(self, latency_s: float, dt_s: float):
+        """
+        Parameters
+        ----------
+        latency_s : float
+            Sensor-to-torque delay [s], finite and >= 0.
+        dt_s : float
+            Tick length [s].
+        """
         if latency_s < 0.0 or not math.isfinite(latency_s):
             raise ValueError(f'latency_s: expected a finite number >= 0, got {latency_s}')
         self.dt_s = dt_s
@@ -34,7 +42,19 @@ class ActuationDelay:
             [np.zeros(2)] * (self.whole_ticks + 1), maxlen=self.whole_ticks + 2)
 
     def segments(self, torque_nm: np.ndarray) -> list[tuple[float, np.ndarray]]:
-        """Push tau_k and return the (duration_s, torque (2,)) pieces of tick k."""
+        """Push tau_k and return the torque pieces of tick k.
+
+        Parameters
+        ----------
+        torque_nm : (2,) array_like
+            tau_k, computed from the sample at t_k [N m].
+
+        Returns
+        -------
+        list of (float, (2,) ndarray)
+            (duration [s], torque [N m]) in order; one piece, or two when the
+            latency is not a whole number of ticks.  Durations sum to dt.
+        """
         self._history.append(np.array(torque_nm, dtype=float))   # a copy: no aliasing
         newest_applied = self._history[-1 - self.whole_ticks]
         if self.remainder_s == 0.0:

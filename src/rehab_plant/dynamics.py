@@ -28,6 +28,13 @@ class TwoLinkArm:
     """Dynamics of one parameter set.  Immutable; build a new one when masses change."""
 
     def __init__(self, robot: RobotParams):
+        """
+        Parameters
+        ----------
+        robot : RobotParams
+            Link masses [kg], lengths [m], centre-of-mass fractions, inertia
+            coefficients and gravity [m/s^2], each (2,) in joint order.
+        """
         m1, m2 = (float(v) for v in robot.link_mass_kg)
         l1, l2 = (float(v) for v in robot.link_length_m)
         lc1, lc2 = (float(v) for v in robot.com_length_m)
@@ -45,37 +52,113 @@ class TwoLinkArm:
 
     # ---------------------------------------------------------------- matrices
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """M(q), (2, 2) [kg m^2]."""
+        """M(q) of (67).
+
+        Parameters
+        ----------
+        q : (2,) array_like
+            Joint positions [rad].
+
+        Returns
+        -------
+        (2, 2) ndarray
+            Inertia matrix [kg m^2], symmetric positive definite.
+        """
         c2 = math.cos(q[1])
         m12 = self._a3 + self._a2 * c2
         return np.array([[self._a1 + 2.0 * self._a2 * c2, m12], [m12, self._a3]])
 
     def coriolis_matrix(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """C(q, q'), (2, 2) [kg m^2 / s], the factorisation of (68)."""
+        """C(q, q'), the factorisation of (68) for which M' - 2C is skew-symmetric.
+
+        Parameters
+        ----------
+        q : (2,) array_like
+            Joint positions [rad].
+        dq : (2,) array_like
+            Joint velocities [rad/s].
+
+        Returns
+        -------
+        (2, 2) ndarray
+            Coriolis and centrifugal matrix [kg m^2/s]; C(q, q') q' is in N m.
+        """
         h = self._a2 * math.sin(q[1])
         return np.array([[-h * dq[1], -h * (dq[0] + dq[1])], [h * dq[0], 0.0]])
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
-        """G(q), (2,) [N m]."""
+        """G(q) of (66), with l_c1 in link 1's term.
+
+        Parameters
+        ----------
+        q : (2,) array_like
+            Joint positions [rad].
+
+        Returns
+        -------
+        (2,) ndarray
+            Gravity torques [N m].
+        """
         c12 = math.cos(q[0] + q[1])
         return np.array([self._g1 * math.cos(q[0]) + self._g2 * c12, self._g2 * c12])
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
-        """J(q) of the end point (69)-(70), (2, 2) [m]."""
+        """J(q) of the end point (69)-(70): x' = J(q) q'.
+
+        Parameters
+        ----------
+        q : (2,) array_like
+            Joint positions [rad].
+
+        Returns
+        -------
+        (2, 2) ndarray
+            Jacobian [m/rad]; J^T f maps an end-point force f [N] to joint torques [N m].
+        """
         s1, c1 = math.sin(q[0]), math.cos(q[0])
         s12, c12 = math.sin(q[0] + q[1]), math.cos(q[0] + q[1])
         return np.array([[-(self.l1 * s1 + self.l2 * s12), -self.l2 * s12],
                          [self.l1 * c1 + self.l2 * c12, self.l2 * c12]])
 
     def mass_matrix_derivative(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """dM/dt along q', (2, 2); used to check Property 2."""
+        """dM/dt along q'; used to check Property 2 (M' - 2C skew-symmetric).
+
+        Parameters
+        ----------
+        q : (2,) array_like
+            Joint positions [rad].
+        dq : (2,) array_like
+            Joint velocities [rad/s].
+
+        Returns
+        -------
+        (2, 2) ndarray
+            Time derivative of M(q) [kg m^2/s].
+        """
         d = -self._a2 * math.sin(q[1]) * dq[1]
         return np.array([[2.0 * d, d], [d, 0.0]])
 
     # ---------------------------------------------------------------- fast path
     def acceleration(self, q1: float, q2: float, dq1: float, dq2: float,
                      tau1: float, tau2: float, f1: float, f2: float) -> tuple[float, float]:
-        """q'' = M^-1 (tau - J^T f - C q' - G) on plain floats [rad/s^2]."""
+        """q'' = M^-1 (tau - J^T f - C q' - G) of (10), on plain floats.
+
+        Parameters
+        ----------
+        q1, q2 : float
+            Joint positions [rad].
+        dq1, dq2 : float
+            Joint velocities [rad/s].
+        tau1, tau2 : float
+            Joint torques [N m].
+        f1, f2 : float
+            End-point force of the user [N].
+
+        Returns
+        -------
+        (float, float)
+            Joint accelerations [rad/s^2].
+        """
         s1, c1 = math.sin(q1), math.cos(q1)
         s2, c2 = math.sin(q2), math.cos(q2)
         s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
@@ -103,7 +186,24 @@ class TwoLinkArm:
     def rk4_step(self, state: tuple[float, float, float, float], dt_s: float,
                  tau1: float, tau2: float, f1: float, f2: float
                  ) -> tuple[float, float, float, float]:
-        """One classic RK4 step of (11)-(12) with torque and force held constant."""
+        """One classic RK4 step of (11)-(12) with torque and force held constant.
+
+        Parameters
+        ----------
+        state : (float, float, float, float)
+            (q1, q2, dq1, dq2) at the start of the step [rad, rad/s].
+        dt_s : float
+            Step length [s].
+        tau1, tau2 : float
+            Joint torques over the step [N m].
+        f1, f2 : float
+            End-point force over the step [N].
+
+        Returns
+        -------
+        (float, float, float, float)
+            (q1, q2, dq1, dq2) at the end of the step [rad, rad/s].
+        """
         acc = self.acceleration
         q1, q2, v1, v2 = state
         a1, a2 = acc(q1, q2, v1, v2, tau1, tau2, f1, f2)

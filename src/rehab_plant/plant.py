@@ -37,10 +37,23 @@ class SimulatedPlant:
 
     @classmethod
     def from_config(cls, cfg: StackConfig) -> SimulatedPlant:
+        """The plant of a StackConfig: its robot, plant section, scenario and dt."""
         return cls(cfg.robot, cfg.plant, cfg.scenario, cfg.dt_s)
 
     def __init__(self, robot: RobotParams, params: PlantParams, scenario: Scenario,
                  dt_s: float):
+        """
+        Parameters
+        ----------
+        robot : RobotParams
+            The true arm (Table 1); the scenario's mass change replaces its masses.
+        params : PlantParams
+            Initial state, user force, sensor noise, seed and RK4 sub-steps.
+        scenario : Scenario
+            When (and to what) the link masses change.
+        dt_s : float
+            Tick length [s].
+        """
         self.params = params
         self.scenario = scenario
         self.dt_s = dt_s
@@ -59,14 +72,17 @@ class SimulatedPlant:
 
     @property
     def t_s(self) -> float:
+        """Time of the current tick, t_k = k dt [s]."""
         return self.tick * self.dt_s
 
     @property
     def position_rad(self) -> np.ndarray:
+        """True joint positions q(t_k), (2,) [rad] (without sensor noise)."""
         return np.array(self._state[:2])
 
     @property
     def velocity_radps(self) -> np.ndarray:
+        """True joint velocities q'(t_k), (2,) [rad/s]."""
         return np.array(self._state[2:])
 
     def arm(self, t_s: float) -> TwoLinkArm:
@@ -86,7 +102,14 @@ class SimulatedPlant:
                            self._force_now)   # a fresh array every tick: no aliasing
 
     def step(self, torque_pieces: Sequence[tuple[float, np.ndarray]]) -> None:
-        """Advance from t_k to t_k+1 under the given (duration_s, torque (2,)) pieces."""
+        """Advance from t_k to t_k+1; call :meth:`sample` first.
+
+        Parameters
+        ----------
+        torque_pieces : sequence of (float, (2,) ndarray)
+            (duration [s], torque [N m]) pieces that fill the tick in order, as
+            :meth:`ActuationDelay.segments` returns them; durations sum to dt.
+        """
         if self._force_now is None:
             raise RuntimeError('SimulatedPlant.step() called without sample() first')
         arm = self.arm(self.t_s)
@@ -103,5 +126,15 @@ class SimulatedPlant:
 
 
 def apply(plant: SimulatedPlant, delay: ActuationDelay, torque_nm: np.ndarray) -> None:
-    """Step 4 of a tick: torque (2,) [N m] acts on the arm over [t_k, t_k+1), delayed."""
+    """Step 4 of a tick: the torque acts on the arm over [t_k, t_k+1), delayed.
+
+    Parameters
+    ----------
+    plant : SimulatedPlant
+        Sampled this tick (:meth:`SimulatedPlant.sample`).
+    delay : ActuationDelay
+        The sensor-to-torque latency.
+    torque_nm : (2,) array_like
+        The torque computed from this tick's sample [N m].
+    """
     plant.step(delay.segments(torque_nm))

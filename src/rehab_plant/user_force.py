@@ -27,7 +27,18 @@ class UserForce:
         self._cos = tuple(float(v) for v in params.cos_amplitude_n)
 
     def sample(self, t_s: float) -> np.ndarray:
-        """Force (2,) [N] acting over the tick that starts at ``t_s``; draws d once."""
+        """The force over the tick that starts at ``t_s``; draws d_k once.
+
+        Parameters
+        ----------
+        t_s : float
+            Start of the tick, t_k [s].
+
+        Returns
+        -------
+        (2,) ndarray
+            End-point force f(t_k) [N], held until t_k+1.
+        """
         p = self.params
         d = self._rng.normal(0.0, p.noise_std_n) if p.noise_std_n > 0.0 else 0.0
         wt = p.frequency_radps * t_s
