@@ -204,25 +204,7 @@ class _AdaptiveNNLaw:
                ref: ReferenceSample, force_n: np.ndarray | None, dt_s: float) -> LawOutput:
         """Torque of (23)/(42), then one explicit-Euler step of (25)/(43).
 
-        Parameters
-        ----------
-        t_s : float
-            Time of the sample [s].
-        position_rad : (2,) ndarray
-            q [rad].
-        velocity_radps : (2,) ndarray
-            q' [rad/s], measured or estimated.
-        ref : ReferenceSample
-            q_d (2,) [rad], q_d' (2,) [rad/s] and q_d'' (2,) [rad/s^2] at ``t_s``.
-        force_n : (2,) ndarray or None
-            Measured end-point force [N] (used by the model-based law only).
-        dt_s : float
-            Loop period [s].
-
-        Returns
-        -------
-        LawOutput
-            Unsaturated torque (2,) [N m] and what went into it.
+        Parameters and result as :meth:`ModelBasedLaw.update`; ``force_n`` is unused.
         """
         if dt_s != self._dt_s:
             self._dt_s = dt_s

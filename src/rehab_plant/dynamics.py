@@ -25,7 +25,11 @@ __all__ = ['TwoLinkArm']
 
 
 class TwoLinkArm:
-    """Dynamics of one parameter set.  Immutable; build a new one when masses change."""
+    """Dynamics of one parameter set.  Immutable; build a new one when masses change.
+
+    The matrix methods take ``q`` (2,) joint positions [rad] and, where they need
+    it, ``dq`` (2,) joint velocities [rad/s], as array_like.
+    """
 
     def __init__(self, robot: RobotParams):
         """
@@ -54,11 +58,6 @@ class TwoLinkArm:
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q) of (67).
 
-        Parameters
-        ----------
-        q : (2,) array_like
-            Joint positions [rad].
-
         Returns
         -------
         (2, 2) ndarray
@@ -71,13 +70,6 @@ class TwoLinkArm:
     def coriolis_matrix(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """C(q, q'), the factorisation of (68) for which M' - 2C is skew-symmetric.
 
-        Parameters
-        ----------
-        q : (2,) array_like
-            Joint positions [rad].
-        dq : (2,) array_like
-            Joint velocities [rad/s].
-
         Returns
         -------
         (2, 2) ndarray
@@ -89,11 +81,6 @@ class TwoLinkArm:
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """G(q) of (66), with l_c1 in link 1's term.
 
-        Parameters
-        ----------
-        q : (2,) array_like
-            Joint positions [rad].
-
         Returns
         -------
         (2,) ndarray
@@ -104,11 +91,6 @@ class TwoLinkArm:
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """J(q) of the end point (69)-(70): x' = J(q) q'.
-
-        Parameters
-        ----------
-        q : (2,) array_like
-            Joint positions [rad].
 
         Returns
         -------
@@ -122,13 +104,6 @@ class TwoLinkArm:
 
     def mass_matrix_derivative(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """dM/dt along q'; used to check Property 2 (M' - 2C skew-symmetric).
-
-        Parameters
-        ----------
-        q : (2,) array_like
-            Joint positions [rad].
-        dq : (2,) array_like
-            Joint velocities [rad/s].
 
         Returns
         -------
