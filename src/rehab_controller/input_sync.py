@@ -32,6 +32,7 @@ class ReferenceHorizon:
         self.points: dict[int, ReferenceSample] = {}
         self.newest_tick = -1
         self._used_tick = -1
+        self._oldest: int | None = None     # smallest tick held (pruning cursor)
 
     def add(self, origin_ns: int, ticks, position_rad, velocity_radps,
             acceleration_radps2) -> None:
@@ -39,11 +40,13 @@ class ReferenceHorizon:
         if origin_ns != self.origin_ns:
             self.origin_ns, self.points, self.newest_tick, self._used_tick = \
                 origin_ns, {}, -1, -1
+            self._oldest = None
         for j, k in enumerate(ticks.tolist()):
-            if k > self._used_tick:
+            if k > self._used_tick and k not in self.points:
                 self.points[k] = ReferenceSample(position_rad[j], velocity_radps[j],
                                                  acceleration_radps2[j])
                 self.newest_tick = max(self.newest_tick, k)
+                self._oldest = k if self._oldest is None else min(self._oldest, k)
 
     def tick_of(self, stamp_ns: int) -> int | None:
         if self.origin_ns is None:
@@ -54,8 +57,9 @@ class ReferenceHorizon:
         """The point of tick k, and forget older ones (ticks only move forward)."""
         ref = self.points.get(k)
         if ref is not None and k > self._used_tick:
-            for old in [t for t in self.points if t < k]:
-                del self.points[old]
+            while self._oldest < k:          # each tick is pruned once: O(1) per tick
+                self.points.pop(self._oldest, None)
+                self._oldest += 1
             self._used_tick = k
         return ref
 

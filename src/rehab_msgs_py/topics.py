@@ -21,6 +21,7 @@ and drop such messages instead of crashing.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -294,11 +295,16 @@ class RawDecoder:
                                       need_velocity=need_velocity)
         self.fast += 1
         stamp_ns, position, velocity = fast
-        position = as_finite_vector(np.array(position), 2, f'{topic}.position')
+        # plain floats first (cheap); the array checks only name the bad field
+        if not (math.isfinite(position[0]) and math.isfinite(position[1])):
+            as_finite_vector(np.array(position), 2, f'{topic}.position')
         if velocity is not None and all(v != v for v in velocity):   # all NaN: no sensor
             velocity = None
-        if velocity is not None:
-            velocity = as_finite_vector(np.array(velocity), 2, f'{topic}.velocity')
+        if velocity is not None and not (math.isfinite(velocity[0])
+                                         and math.isfinite(velocity[1])):
+            as_finite_vector(np.array(velocity), 2, f'{topic}.velocity')
+        position = np.array(position)
+        velocity = None if velocity is None else np.array(velocity)
         if need_velocity and velocity is None:
             raise ShapeError(f'{topic}.velocity: expected 2 finite values (velocity sensor), '
                              f'got none')
@@ -310,7 +316,10 @@ class RawDecoder:
             self.slow += 1
             return decode_command(_deserialize(buf, Float64MultiArray, topic), topic)
         self.fast += 1
-        return as_finite_vector(np.array(fast[0]), 2, f'{topic}.data'), fast[1]
+        torque = fast[0]
+        if not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
+            as_finite_vector(np.array(torque), 2, f'{topic}.data')
+        return np.array(torque), fast[1]
 
 
 def _deserialize(buf: bytes, msg_type, topic: str):
