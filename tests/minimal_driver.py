@@ -79,6 +79,7 @@ def main() -> int:
     start = time.monotonic()
     positions = []
     watchdog_ticks = 0
+    controlled_max = [0.0, 0.0]    # max |q| over the ticks with a fresh command
     for k in range(ticks):
         tick[0] = k
         # The driver contract: no fresh command for 20 ticks -> zero torque; the
@@ -93,6 +94,8 @@ def main() -> int:
                 acc = (torque[j] - FRICTION[j] * v[j] - GRAVITY[j] * math.cos(q[j])) / INERTIA[j]
                 q[j] += v[j] * dt / 10
                 v[j] += acc * dt / 10
+        if age is not None and age <= 20:            # while a controller holds the arm
+            controlled_max[:] = [max(controlled_max[j], abs(q[j])) for j in (0, 1)]
         msg = JointState()
         msg.header.stamp = node.get_clock().now().to_msg()
         sent_stamps[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = k
@@ -115,6 +118,7 @@ def main() -> int:
                    if answered_ticks else 0,
                    'watchdog_ticks': watchdog_ticks,
                    'wall_s': time.monotonic() - start, 'final_position_rad': q,
+                   'max_abs_position_controlled_rad': controlled_max,
                    'max_abs_position_rad': [max(abs(p[j]) for p in positions) for j in (0, 1)]},
                   f)
     node.destroy_node()

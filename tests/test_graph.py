@@ -245,6 +245,7 @@ def _run_against_minimal_driver(tmp_path, domain_id: int) -> dict:
     ok = (summary['stable'] and max(summary['max_abs_error_rad']) < 0.05
           and window >= 4000                       # ~5 s of control at 1 kHz
           and answered > 0.5                       # most samples answered
-          and max(stats['max_abs_position_rad']) < 1.0)   # the arm did not fall
+          # the arm did not fall while controlled (after the session it falls freely)
+          and max(stats['max_abs_position_controlled_rad']) < 1.0)
     return {'ok': bool(ok), 'stable': summary['stable'], 'answered': round(answered, 3),
             'window': window, 'max_error_rad': summary['max_abs_error_rad']}
