@@ -17,6 +17,9 @@
       inertia_coefficient: [0.25, 0.25]
       # ASSUMPTION: the paper gives no value of g.
       gravity_mps2: 9.81
+      # The robot's names of joint 1 and joint 2 (its /joint_states `name`, its effort
+      # controller's `joints`). Every node picks these two out of a larger JointState.
+      joint_names: [joint1, joint2]
     loop:
       rate_hz: 1000.0          # control and sampling rate [Hz]; dt = 1 / rate_hz
     run:

@@ -11,6 +11,12 @@ controller that starts slowly (a loaded machine) has sent anything.  Its
 I_j q_j'' = tau_j - b_j q_j' - c_j cos(q_j), integrated with 10 Euler sub-steps.
 
     python tests/minimal_driver.py --duration 6 --stats out.json
+    python tests/minimal_driver.py --names joint2,gripper,joint1 ...   # as a broadcaster
+
+``--names`` lists /joint_states ``name`` in the order it publishes them (the robot's
+two joints, in any order, among others, as joint_state_broadcaster does); velocities
+are NaN for every joint, efforts are filled.  ``--joints`` are the two joints its
+effort controller drives (``data[i]`` -> ``joints[i]``).
 """
 from __future__ import annotations
 
@@ -38,7 +44,13 @@ def main() -> int:
     parser.add_argument('--rt-priority', type=int, default=0,
                         help='SCHED_FIFO priority of every thread, as a real driver runs '
                              '(0: the normal scheduler)')
+    parser.add_argument('--joints', default='joint1,joint2',
+                        help="the effort controller's joints, data[i] -> joints[i]")
+    parser.add_argument('--names', default=None,
+                        help='/joint_states name, in publishing order (default --joints)')
     args = parser.parse_args()
+    joints = args.joints.split(',')
+    names = args.names.split(',') if args.names else joints
     rclpy.init()
     node = rclpy.create_node('minimal_driver')
     qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
@@ -99,9 +111,11 @@ def main() -> int:
         msg = JointState()
         msg.header.stamp = node.get_clock().now().to_msg()
         sent_stamps[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = k
-        msg.name = ['joint1', 'joint2']
-        msg.position = list(q)
-        msg.velocity = [float('nan'), float('nan')]
+        msg.name = list(names)
+        msg.position = [q[joints.index(n)] if n in joints else 0.0 for n in names]
+        msg.velocity = [float('nan')] * len(names)
+        if args.names:
+            msg.effort = [torque[joints.index(n)] if n in joints else 0.0 for n in names]
         pub.publish(msg)
         positions.append(list(q))
         while True:                                   # absolute schedule, no drift

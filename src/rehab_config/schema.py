@@ -158,7 +158,16 @@ def _check_text(value: Any) -> str:
     return value
 
 
+def _check_joint_names(value: Any) -> tuple[str, str]:
+    if (not isinstance(value, (list, tuple)) or len(value) != 2
+            or not all(isinstance(v, str) and v.strip() for v in value)
+            or len(set(value)) != 2):
+        raise _fail('2 distinct, non-empty names', repr(value))
+    return tuple(value)
+
+
 GridLevels = Annotated[tuple[int, ...], PlainValidator(_check_grid_levels)]
+JointNames = Annotated[tuple[str, str], PlainValidator(_check_joint_names)]
 Flag = Annotated[bool, PlainValidator(_check_flag)]
 # '-p runtime.rt_cpus:=1' arrives as an int, '0,1' as a string
 CpuList = Annotated[str, PlainValidator(
@@ -188,6 +197,10 @@ class RobotParams(_Model):
     com_fraction: PositivePair
     inertia_coefficient: NonNegativePair
     gravity_mps2: NonNegative
+    # The robot's names of joint 1 and joint 2, as its /joint_states ``name`` and its
+    # effort controller's ``joints`` list them (ros2_control); the nodes pick these two
+    # out of any larger JointState, and publish in this order.
+    joint_names: JointNames = ('joint1', 'joint2')
 
     @property
     def com_length_m(self) -> np.ndarray:

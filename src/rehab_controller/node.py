@@ -71,7 +71,8 @@ class ControllerNode(RehabNode):
     # ---------------------------------------------------------------- inputs
     def on_reference(self, msg: JointTrajectory) -> None:
         try:
-            horizon = topics.decode_reference_horizon(msg, self.dt_ns)
+            horizon = topics.decode_reference_horizon(msg, self.dt_ns,
+                                                      names=self.cfg.robot.joint_names)
         except RehabError as err:
             self.reject(topics.REFERENCE, err)
             return

@@ -66,6 +66,8 @@ class ReferenceNode(RehabNode):
         if self.origin_ns is not None:
             return
         try:
+            topics.check_joint_names(list(msg.name), topics.JOINT_STATES,
+                                     self.cfg.robot.joint_names)
             self.origin_ns = topics.stamp_to_ns(msg.header.stamp)
         except (RehabError, AttributeError, ValueError) as err:
             self.reject(topics.JOINT_STATES, err)
@@ -85,7 +87,7 @@ class ReferenceNode(RehabNode):
         self.pub.publish(topics.reference_horizon_msg(
             self.origin_ns, first_tick, dt_s, np.array([s.position_rad for s in samples]),
             np.array([s.velocity_radps for s in samples]),
-            np.array([s.acceleration_radps2 for s in samples])))
+            np.array([s.acceleration_radps2 for s in samples]), self.cfg.robot.joint_names))
         self.sent_until = first_tick + HORIZON_TICKS
         self.published += 1
 

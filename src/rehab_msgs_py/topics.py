@@ -65,7 +65,7 @@ __all__ = [
     'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_LATCHED', 'QOS_CLOCK', 'data_qos',
     'STAMP_LABEL', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_time_s',
     'stamp_to_ns', 'ns_to_stamp', 'tick_from_ns',
-    'joint_state_msg', 'decode_joint_state',
+    'joint_state_msg', 'decode_joint_state', 'check_joint_names',
     'command_msg', 'decode_command', 'wrench_msg', 'decode_wrench', 'status_msg',
     'decode_status', 'JointSample',
     'reference_horizon_msg', 'decode_reference_horizon', 'ReferenceHorizonMsg',
@@ -117,42 +117,68 @@ class JointSample(NamedTuple):
     velocity_radps: np.ndarray | None  # (2,) or None when the message has none
 
 
-def joint_state_msg(stamp_ns: int, position_rad, velocity_radps=None) -> JointState:
+def joint_state_msg(stamp_ns: int, position_rad, velocity_radps=None,
+                    names=JOINT_NAMES) -> JointState:
     msg = JointState()
     msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.name = list(JOINT_NAMES)
+    msg.name = list(names)
     msg.position = [float(v) for v in position_rad]
     if velocity_radps is not None:
         msg.velocity = [float(v) for v in velocity_radps]
     return msg
 
 
-def decode_joint_state(msg: JointState, topic: str, *, need_velocity: bool = False
-                       ) -> JointSample:
-    """Position (2,) and, if present and finite, velocity.
+def decode_joint_state(msg: JointState, topic: str, *, need_velocity: bool = False,
+                       names=JOINT_NAMES) -> JointSample:
+    """Position (2,) of the joints ``names`` and, if present and finite, their velocity.
 
-    Empty or all-NaN velocity means "no velocity sensor" (joint_state_broadcaster
-    fills NaN for position-only joints); it is an error only with ``need_velocity``.
-    Joint order follows ``name`` when it is given, as ros2_control defines it.
+    As ros2_control's controllers do, the two joints are picked by name out of any
+    JointState: other joints, and their NaN or missing fields, are ignored; the order
+    of ``name`` defines the mapping.  A message without one of ``names``, or with an
+    empty ``name``, is a ShapeError.  Empty or NaN velocity of our joints means "no
+    velocity sensor" (joint_state_broadcaster fills NaN for position-only joints); it
+    is an error only with ``need_velocity``.  Efforts are not read.
     """
-    order = _joint_order(list(msg.name), topic)
-    position = as_finite_vector(np.asarray(msg.position, dtype=float), 2, f'{topic}.position')
+    order = _joint_order(list(msg.name), topic, names)
+    count = len(msg.name)
+    position = _pick(msg.position, count, order, f'{topic}.position')
     velocity = None
-    raw_velocity = np.asarray(msg.velocity, dtype=float)
-    if raw_velocity.size and not np.all(np.isnan(raw_velocity)):
-        velocity = as_finite_vector(raw_velocity, 2, f'{topic}.velocity')[order]
+    if len(msg.velocity):
+        raw = _pick(msg.velocity, count, order, f'{topic}.velocity', finite=False)
+        if not np.all(np.isnan(raw)):
+            velocity = as_finite_vector(raw, 2, f'{topic}.velocity')
     if need_velocity and velocity is None:
         raise ShapeError(f'{topic}.velocity: expected 2 finite values (velocity sensor), '
                          f'got {list(msg.velocity)}')
-    return JointSample(stamp_to_ns(msg.header.stamp), position[order], velocity)
+    return JointSample(stamp_to_ns(msg.header.stamp), position, velocity)
 
 
-def _joint_order(names: list[str], topic: str) -> list[int]:
-    if not names:
-        return [0, 1]
-    if sorted(names) != sorted(JOINT_NAMES) or len(names) != 2:
-        raise ShapeError(f'{topic}.name: expected {list(JOINT_NAMES)}, got {names}')
-    return [names.index(n) for n in JOINT_NAMES]
+def check_joint_names(names_in_msg: list[str], topic: str, names=JOINT_NAMES) -> None:
+    """ShapeError unless the message names every joint of ``names`` (others may follow)."""
+    _joint_order(names_in_msg, topic, names)
+
+
+def _joint_order(names_in_msg: list[str], topic: str, names=JOINT_NAMES) -> list[int]:
+    """Indices of ``names`` in a message's name list."""
+    if not names_in_msg:
+        raise ShapeError(f'{topic}.name: expected names including {list(names)}, got an '
+                         f'empty list')
+    try:
+        return [names_in_msg.index(n) for n in names]
+    except ValueError:
+        raise ShapeError(f'{topic}.name: expected names including {list(names)}, got '
+                         f'{names_in_msg}') from None
+
+
+def _pick(values, count: int, order: list[int], field: str, finite: bool = True
+          ) -> np.ndarray:
+    """``values[order]``, after checking there is one value per name."""
+    array = np.asarray(values, dtype=float)
+    if array.shape != (count,):
+        raise ShapeError(f'{field}: expected {count} values (one per name), got '
+                         f'{array.shape[0] if array.ndim == 1 else array.shape}')
+    picked = array[order]
+    return as_finite_vector(picked, 2, field) if finite else picked
 
 
 # ------------------------------------------------------------------------- reference
@@ -165,7 +191,8 @@ class ReferenceHorizonMsg(NamedTuple):
 
 
 def reference_horizon_msg(origin_ns: int, first_tick: int, dt_s: float, position_rad,
-                          velocity_radps, acceleration_radps2) -> JointTrajectory:
+                          velocity_radps, acceleration_radps2, names=JOINT_NAMES
+                          ) -> JointTrajectory:
     """The reference for ticks first_tick .. first_tick + N - 1, (N, 2) arrays.
 
     As a trajectory streamer sends it: ``header.stamp`` = the stamp of tick 0 (the
@@ -173,7 +200,7 @@ def reference_horizon_msg(origin_ns: int, first_tick: int, dt_s: float, position
     """
     msg = JointTrajectory()
     msg.header.stamp = ns_to_stamp(origin_ns)
-    msg.joint_names = list(JOINT_NAMES)
+    msg.joint_names = list(names)
     points = []
     for j, (q, dq, ddq) in enumerate(zip(np.asarray(position_rad).tolist(),
                                          np.asarray(velocity_radps).tolist(),
@@ -187,12 +214,14 @@ def reference_horizon_msg(origin_ns: int, first_tick: int, dt_s: float, position
     return msg
 
 
-def decode_reference_horizon(msg: JointTrajectory, dt_ns: int, topic: str = REFERENCE
-                             ) -> ReferenceHorizonMsg:
-    """Every point of a horizon, validated: finite, 2 joints, on the dt grid."""
+def decode_reference_horizon(msg: JointTrajectory, dt_ns: int, topic: str = REFERENCE,
+                             names=JOINT_NAMES) -> ReferenceHorizonMsg:
+    """Every point of a horizon, validated: finite, our 2 joints (by name), on the dt
+    grid."""
     if not msg.points:
         raise ShapeError(f'{topic}.points: expected at least 1 point, got 0')
-    order = _joint_order(list(msg.joint_names), topic)
+    order = _joint_order(list(msg.joint_names), topic, names)
+    count = len(msg.joint_names)
     n = len(msg.points)
     ticks = np.empty(n, dtype=np.int64)
     arrays = np.empty((3, n, 2))
@@ -205,8 +234,7 @@ def decode_reference_horizon(msg: JointTrajectory, dt_ns: int, topic: str = REFE
         for i, (field, values) in enumerate((('positions', p.positions),
                                              ('velocities', p.velocities),
                                              ('accelerations', p.accelerations))):
-            arrays[i, j] = as_finite_vector(np.asarray(values, dtype=float), 2,
-                                            f'{topic}.points[{j}].{field}')[order]
+            arrays[i, j] = _pick(values, count, order, f'{topic}.points[{j}].{field}')
     return ReferenceHorizonMsg(stamp_to_ns(msg.header.stamp), ticks, *arrays)
 
 
@@ -281,6 +309,7 @@ class RawDecoder:
     deserialization and the validating decoders above.  Counts both paths."""
 
     def __init__(self, joint_names=JOINT_NAMES):
+        self.joint_names = tuple(joint_names)
         self.joints = JointStateCodec(joint_names)
         self.commands = CommandCodec()
         self.fast = 0
@@ -292,7 +321,7 @@ class RawDecoder:
         if fast is None:
             self.slow += 1
             return decode_joint_state(_deserialize(buf, JointState, topic), topic,
-                                      need_velocity=need_velocity)
+                                      need_velocity=need_velocity, names=self.joint_names)
         self.fast += 1
         stamp_ns, position, velocity = fast
         # plain floats first (cheap); the array checks only name the bad field

@@ -65,7 +65,7 @@ class RehabNode(Node):
         if not isinstance(self.fast_path, bool):
             raise ConfigError(f'runtime.fast_path: expected true or false, got '
                               f'{self.fast_path!r}')
-        self.raw = topics.RawDecoder()
+        self.raw = topics.RawDecoder(self.cfg.robot.joint_names)
         log_dir = str(runtime.get('log_dir', ''))
         self.log_path = Path(log_dir) / f'{name}.npz' if log_dir else None
         self.dt_ns = int(round(self.cfg.dt_s * 1e9))
@@ -116,7 +116,8 @@ class RehabNode(Node):
         """A JointSample from a raw buffer (fast path) or a JointState message."""
         if isinstance(msg, bytes):
             return self.raw.joint_state(msg, topic, need_velocity=need_velocity)
-        return topics.decode_joint_state(msg, topic, need_velocity=need_velocity)
+        return topics.decode_joint_state(msg, topic, need_velocity=need_velocity,
+                                         names=self.cfg.robot.joint_names)
 
     def decode_command(self, msg):
         if isinstance(msg, bytes):
@@ -127,7 +128,8 @@ class RehabNode(Node):
         """What to publish on a JointState topic: bytes on the fast path."""
         if self.fast_path:
             return self.raw.joints.encode(stamp_ns, position_rad, velocity_radps)
-        return topics.joint_state_msg(stamp_ns, position_rad, velocity_radps)
+        return topics.joint_state_msg(stamp_ns, position_rad, velocity_radps,
+                                      self.cfg.robot.joint_names)
 
     def command_out(self, torque_nm, stamp_ns: int):
         if self.fast_path:

@@ -133,7 +133,8 @@ class PlantNode(RehabNode):
         if not self.wrench_first and self.pub_wrench.get_subscription_count():
             self.pub_wrench.publish(topics.wrench_msg(stamp, m.force_n))
         if self.pub_truth.get_subscription_count():
-            self.pub_truth.publish(topics.joint_state_msg(stamp, true_q, true_dq))
+            self.pub_truth.publish(topics.joint_state_msg(stamp, true_q, true_dq,
+                                                          self.cfg.robot.joint_names))
 
     # ------------------------------------------------------------ commands in
     def on_command(self, msg: Float64MultiArray | bytes) -> None:
