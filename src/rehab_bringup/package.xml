@@ -16,6 +16,7 @@
   <exec_depend>rehab_config</exec_depend>
   <exec_depend>rehab_msgs_py</exec_depend>
   <exec_depend>rehab_analysis</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
