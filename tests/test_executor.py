@@ -38,13 +38,13 @@ def _cpu_s(pid: int) -> float:
 
 
 @pytest.mark.graph
-def test_an_idle_node_process_does_not_busy_loop(tmp_path):
+def test_an_idle_node_process_does_not_busy_loop(tmp_path, domain_id):
     """An observer with no /joint_states publisher only waits: a busy-looping executor
     would burn about a second of CPU per second (at least a share of a core even on a
     loaded machine); waiting costs a few per cent at most."""
     from diagnostic_msgs.msg import DiagnosticArray
-    tester = RosTester(97)
-    proc = start_node('rehab_observer.node', 97, {'runtime.log_dir': str(tmp_path)})
+    tester = RosTester(domain_id)
+    proc = start_node('rehab_observer.node', domain_id, {'runtime.log_dir': str(tmp_path)})
     try:
         diagnostics = tester.collect(DiagnosticArray, '/diagnostics', 10)
         # two 1 Hz diagnostics: start-up (imports, discovery) is over, the loop spins

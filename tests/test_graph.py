@@ -128,6 +128,28 @@ def test_bad_parameter_file_is_a_named_error_before_any_node_starts(tmp_path, do
     assert not list(run_dir.glob('*.log'))      # nothing was started
 
 
+def test_node_started_alone_with_use_sim_time_runs_and_stops_cleanly(tmp_path, domain_id):
+    """rclpy subscribes to /clock from inside Node.__init__ when use_sim_time is set,
+    before RehabNode's own __init__ has run; the node must still start (it used to die
+    with an AttributeError), publish its diagnostics and stop with exit code 0."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from graphutil import RosTester, start_node
+    tester = RosTester(domain_id)
+    proc = start_node('rehab_observer.node', domain_id,
+                      {'use_sim_time': 'true', 'runtime.log_dir': str(tmp_path)})
+    try:
+        diagnostics = tester.collect(DiagnosticArray, '/diagnostics', 10)
+        assert tester.spin_until(lambda: diagnostics or proc.poll() is not None,
+                                 timeout=60)
+        assert proc.poll() is None, proc.communicate()[0]
+    finally:
+        out = stop(proc, first=signal.SIGINT)
+        tester.close()
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out, out
+
+
 def test_node_started_alone_with_a_bad_parameter_exits_naming_it(tmp_path, domain_id):
     from graphutil import start_node
     bad = tmp_path / 'bad.yaml'

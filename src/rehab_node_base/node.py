@@ -72,7 +72,8 @@ class RehabNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.rejected: dict[str, int] = {}
         self.counters: dict[str, int] = {}
-        self.received: dict[str, int] = {}      # messages delivered to us, per topic
+        # messages delivered to us, per topic; may exist already (see create_subscription)
+        self.received: dict[str, int] = self.__dict__.get('received', {})
         self._ready_sent = False
         self.rss_kb_start = rss_kb()
         self._expected_pubs: dict[str, int] = {}
@@ -102,8 +103,11 @@ class RehabNode(Node):
 
     def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
         """Node.create_subscription, counting every delivery (the per-tick message
-        budget in scripts/benchmark_graph.py is read from these counts)."""
-        received = self.received
+        budget in scripts/benchmark_graph.py is read from these counts).
+
+        With ``use_sim_time`` rclpy's TimeSource subscribes to /clock from inside
+        ``Node.__init__``, before ours has run, so the counter is created here too."""
+        received = self.__dict__.setdefault('received', {})
         received.setdefault(topic, 0)
 
         def counted(msg, _callback=callback, _topic=topic):
