@@ -36,7 +36,7 @@ EXECUTABLES = {
 ROS_PACKAGES = {'rclpy', 'sensor_msgs', 'std_msgs', 'trajectory_msgs', 'geometry_msgs',
                 'diagnostic_msgs', 'rosgraph_msgs', 'builtin_interfaces', 'rcl_interfaces'}
 PY_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
-           'matplotlib': 'python3-matplotlib'}
+           'matplotlib': 'python3-matplotlib', 'pydantic': 'python3-pydantic'}
 SITE = f'lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages'
 
 
