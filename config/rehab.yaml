@@ -38,10 +38,44 @@
       # (a runtime parameter change is refused), so nothing arriving over the graph
       # can raise them.
       torque_limit_nm: [50.0, 50.0]      # |tau_i| clipped; every clip is counted
-      position_limit_rad: [1.0, 1.0]     # |q_i| beyond: safe stop (0 Nm, latched)
-      velocity_limit_radps: [20.0, 20.0] # |v_i| beyond: safe stop (0 Nm, latched)
-      measurement_timeout_ticks: 20      # controller: no fresh sample for 20 ms -> 0 Nm
-      command_timeout_ticks: 20          # plant/driver: no fresh command for 20 ms -> 0 Nm
+      position_limit_rad: [1.0, 1.0]     # controller: |q_i| beyond -> safe stop (latched)
+      velocity_limit_radps: [20.0, 20.0] # controller: |v_i| beyond -> safe stop (latched)
+      measurement_timeout_ticks: 20      # controller: no fresh sample for 20 ms -> stop
+      command_timeout_ticks: 20          # plant/driver: no fresh command for 20 ms -> stop
+      # The plant/driver's own limits, checked on its sensors whatever the controller
+      # does; wider than the controller's so the controller trips first.
+      plant_position_limit_rad: [1.2, 1.2]
+      plant_velocity_limit_radps: [25.0, 25.0]
+      # A sample is accepted only if its stamp is within +-stamp_window_s of the
+      # receiving node's clock and newer than the last one (rehab_safety/stamps.py): so
+      # one bad stamp blinds a node for at most this long.  Cover the robot-PC /
+      # control-PC clock offset plus the worst latency.
+      stamp_window_s: 0.25
+      # /joint_states, /effort_controller/commands and /observer/joint_states must have
+      # exactly one publisher; a second one (a stale driver, a forgotten test node) is
+      # an ERROR on /diagnostics and a summary event.  stop: the controller (its input)
+      # and the plant (commands) stop the arm; warn: report only; auto: stop with the
+      # wall clock, warn with the sim clock.
+      second_publisher_response: auto
+      stop:
+        # The reaction to an e-stop, a limit, a watchdog or a non-finite law output, on
+        # both sides (rehab_safety/stop.py).  category 0: 0 N m at once (power cut, the
+        # arm falls).  category 1: brake with tau = -D q' + G(q) (nominal gravity); once
+        # every |q'_i| <= capture_velocity_radps a spring K_hold to that position joins
+        # (so a pushing patient cannot make it drift); at rest (every |q'_i| <=
+        # rest_velocity_radps), or after stop_time_s (an overrun, counted), after_stop:
+        # hold = keep holding with that law (gravity compensation + spring + damping),
+        # zero = 0 N m.
+        category: 1
+        damping_nms_per_rad: [8.0, 1.5]
+        # |D q'| is clipped to this: a wrong velocity (an observer estimate peaking
+        # after a stall) can then push the arm only this hard [N m]
+        max_brake_torque_nm: [20.0, 6.0]
+        stop_time_s: 0.5
+        capture_velocity_radps: 1.0
+        rest_velocity_radps: 0.05
+        after_stop: hold
+        hold_stiffness_nm_per_rad: [100.0, 20.0]
 
 plant:
   ros__parameters:
@@ -59,6 +93,16 @@ plant:
     position_noise_std_rad: 0.0          # Gaussian noise on the published position
     seed: 0                              # seeds both noise streams (independently)
     integrator_substeps: 1               # RK4 steps per 1 ms tick
+    end_stops:
+      # Mechanical joint range (a real arm has hard stops): beyond it a stiff, damped
+      # contact torque -K (q - q_stop) - B q' pushes back (never pulls).  Inside the
+      # range it is exactly 0, so the paper's runs (|q| < 0.3 rad) are unchanged bit
+      # for bit.  Beyond the plant's own limits (safety.plant_position_limit_rad).
+      enabled: true
+      lower_rad: [-1.5, -1.5]
+      upper_rad: [1.5, 1.5]
+      stiffness_nm_per_rad: [20000.0, 20000.0]
+      damping_nms_per_rad: [20.0, 5.0]
 
 observer:
   ros__parameters:

@@ -29,6 +29,7 @@ FIGURE_CAPTIONS = {
     'velocity': 'Joint velocities, with the observer estimate in output feedback',
     'torque': 'Control inputs tau [N m]',
     'norms': 'Norms of the NN weights and of the tracking error',
+    'safety_timeline': 'q, dq and tau with the safety events of the run (dashed lines)',
 }
 
 
@@ -60,6 +61,39 @@ def bag_section(run) -> str:
     return info + table_html(('topic', 'type', 'messages'), rows)
 
 
+def safety_timeline(traj, events: list[dict], path: Path, title: str) -> Path:
+    """q, dq and tau over the run with every safety event as a vertical line."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
+    series = ((traj.position_rad, 'q [rad]'), (traj.velocity_radps, 'dq [rad/s]'),
+              (traj.torque_nm, 'tau [N m]'))
+    colors = {'estop': 'red', 'safe_stop': 'darkorange', 'plant_limit_stop': 'darkorange',
+              'command_watchdog': 'grey', 'measurement_watchdog': 'grey',
+              'second_publisher': 'purple'}
+    for ax, (values, label) in zip(axes, series, strict=True):
+        for j in range(2):
+            ax.plot(traj.t_s, values[:, j], label=f'joint {j + 1}', linewidth=0.8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    for e in events:
+        if e.get('t_s') is None:
+            continue
+        for ax in axes:
+            ax.axvline(e['t_s'], color=colors.get(e['kind'], 'black'), linewidth=0.8,
+                       linestyle='--')
+        axes[0].annotate(e['kind'], (e['t_s'], 1.0), xycoords=('data', 'axes fraction'),
+                         rotation=90, fontsize=7, va='top')
+    axes[0].legend(loc='upper right', fontsize=8)
+    axes[-1].set_xlabel('t [s]')
+    fig.suptitle(f'Safety events: {title}', fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     bag = args.bag
@@ -86,6 +120,9 @@ def main(argv=None) -> int:
     from rehab_analysis.report import write_run_report
     title = f'{s["mode"]}, {s["scenario"]}, {s["gains"]} gains ({s["clock"]} clock)'
     paths = write_figures({s['mode']: traj}, out, title, scenario=s['scenario'])
+    events = (summary.get('safety') or {}).get('events') or []
+    if events:   # the plant's events (e-stop, its own stops, watchdog) on the timeline
+        paths.append(safety_timeline(traj, events, out / 'safety_timeline.png', title))
     figures = [(p, caption(p.stem, s['scenario'])) for p in paths]
     report = write_run_report(out / 'report.html', f'Recorded run: {title}', summary, figures,
                               [('Bag contents', bag_section(run))])

@@ -40,6 +40,7 @@ from rehab_bringup.recording import BringupRecording  # --record
 from rehab_bringup.supervisor import NodeDied, NodeSpec, Supervisor, graph_environment
 from rehab_config.schema import (
     DEFAULT_CONFIG_FILES,
+    NODE_NAMES,
     build_config,
     dump_tree,
     load_tree,
@@ -47,6 +48,7 @@ from rehab_config.schema import (
 )
 from rehab_msgs_py.contract import REFERENCE_RESEND_TICKS
 from rehab_msgs_py.errors import ConfigError
+from rehab_safety.events import SAFETY_EVENT_EXIT, describe, exit_code_for, safety_report
 
 STARTUP_TIMEOUT_S = 60.0
 
@@ -205,6 +207,7 @@ def summarize_external(args, cfg, run_dir: Path, node_names: list[str],
     summary = compute_summary(traj, cfg.run, clock=args.clock, wall_time_s=wall_time_s,
                               uses_observer=False)
     summary['plant'] = 'external'
+    summary['safety'] = _safety(run_dir, node_names)
     summary['timing'] = {
         'period_ms': {'p50': None, 'p99': None, 'max': None},   # the driver's to measure
         'latency_ms': _pct(ctrl_stats['latency_ms']),           # sample stamp -> command sent
@@ -214,6 +217,27 @@ def summarize_external(args, cfg, run_dir: Path, node_names: list[str],
         'stale_commands': None,
     }
     return summary
+
+
+def _safety(run_dir: Path, node_names: list[str]) -> dict:
+    """The summary's ``safety`` object from the nodes' end-of-run statistics."""
+    # per node, also with --composed (one process, one log per node)
+    names = dict.fromkeys([*NODE_NAMES, *node_names])
+    stats = {name: (load_node_log(run_dir, name) or ({}, {}))[1] for name in names}
+    rejected = {name: s.get('rejected', {}) for name, s in stats.items()}
+    return safety_report(stats.get('controller'), stats.get('plant'), rejected)
+
+
+def _table_view(summary: dict) -> dict:
+    """The summary as the table shows it: the safety object by its counts."""
+    view = {k: v for k, v in summary.items() if k != 'safety'}
+    s = summary.get('safety')
+    if s is not None:
+        view['safety'] = {
+            'verdict': s['verdict'], 'estops': s['estops'], 'safe_stops': len(s['safe_stops']),
+            'watchdog_trips': s['watchdog_trips'], 'clamped_commands': s['clamped_commands'],
+            'rejected': {n: sum(t.values()) for n, t in s['rejected'].items()}}
+    return view
 
 
 def _rejected(run_dir: Path, node_names: list[str]) -> int:
@@ -240,6 +264,7 @@ def summarize(args, cfg, run_dir: Path, node_names: list[str]) -> dict:
                               wall_time_s=float(plant_stats['run_wall_s']),
                               uses_observer=uses_observer)
     rejected = _rejected(run_dir, node_names)
+    summary['safety'] = _safety(run_dir, node_names)
     summary['timing'] = {
         'period_ms': _pct(plant_stats['period_ms']),
         'latency_ms': _pct(plant_stats['latency_ms']),
@@ -395,8 +420,9 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
                                          external_wall_s)
         else:
             summary = summarize(args, cfg, run_dir, [s.name for s in specs])
-    except (RuntimeError, KeyError, OSError) as err:
-        print(f'bringup: no summary: {err}', file=sys.stderr)
+    except (RuntimeError, KeyError, OSError, IndexError, ValueError) as err:
+        # e.g. a run interrupted before its first tick has nothing to summarize
+        print(f'bringup: no summary: {type(err).__name__}: {err}', file=sys.stderr)
         if recording is not None:  # --record
             recording.report()
         return code or 1
@@ -405,8 +431,14 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
     add_settle_note(summary, args)
     print(f'graph run ({args.clock} clock): {cfg.run.mode} / {cfg.run.scenario} / '
           f'gains {cfg.run.gains}')
-    print(format_summary_table(summary))
+    print(format_summary_table(_table_view(summary)))
+    for line in describe(summary['safety']):
+        print(f'  safety event: {line}')
     write_summary_json(summary, args.summary_json)
+    if code == 0 and exit_code_for(summary['safety']):
+        print(f'bringup: safety event(s) during the run (see the summary\'s "safety"); '
+              f'exit {SAFETY_EVENT_EXIT}', file=sys.stderr)
+        code = SAFETY_EVENT_EXIT
     if args.clock == 'wall' and args.gains == 'paper' and not summary['stable']:
         print('bringup: note: the paper gains are unstable under real latency; the torque '
               'limit kept the robot bounded', file=sys.stderr)

@@ -77,8 +77,16 @@ def test_a_safety_stop_in_one_run_leaves_the_others_alone():
     assert batch.stop_reason[0] is None
     assert batch.stop_reason[1].startswith('joint')
     assert batch.stopped_ticks[1] > 0 and batch.stopped_ticks[0] == 0
-    assert np.all(trajs[1].torque_nm[-1] == 0.0)
+    # the default category-1 stop holds the arm against gravity (not 0 N m)
+    assert trajs[1].torque_nm[-1, 0] > 5.0
     assert_same_as_single_runs(cfgs)
+    # and category 0 cuts the torque, in the batch as in the single run
+    cat0 = [load_config(overrides={'/**': {
+        'run': {'mode': 'state_feedback', 'scenario': 'step', 'duration_s': DURATION_S,
+                'settle_s': 0.1},
+        'safety': {'position_limit_rad': [0.1, 0.1], 'stop': {'category': 0}}}})]
+    trajs, _ = assert_same_as_single_runs(cat0)
+    assert np.all(trajs[0].torque_nm[-1] == 0.0)
 
 
 def test_seed_configs_change_only_the_seed():

@@ -1,4 +1,8 @@
-"""Tier 3: kill -9 of a node mid-run; the rest of the graph reacts with zero torque.
+"""Tier 3: kill -9 of a node mid-run; the plant stops the arm by itself.
+
+With the default category-1 stop, the plant's command watchdog fires (for a dead
+controller directly; for a dead observer once the controller, without measurements,
+stops commanding) and the plant brakes with its own law to rest, then holds.
 
 The nodes are started one by one (not through bringup, which would stop them all
 as soon as one dies) so the reaction of the survivors can be observed.  Reaction
@@ -33,7 +37,9 @@ NODES = {name: module_of(name) for name in ('reference', 'observer', 'controller
 
 
 def _start_graph(tmp_path, domain_id: int):
-    common = {'runtime.clock': 'wall', 'runtime.log_dir': str(tmp_path),
+    # category 0: these tests check 0 N m (the controlled stop: test_controlled_stop*)
+    common = {'safety.stop.category': 0, 'runtime.clock': 'wall',
+              'runtime.log_dir': str(tmp_path),
               'run.duration_s': 20.0, 'run.gains': 'deployment'}
     procs = {name: start_node(NODES[name], domain_id, dict(common))
              for name in ('reference', 'observer', 'controller')}
@@ -112,3 +118,4 @@ def test_recording_stays_readable_up_to_a_kill_9_of_a_node(tmp_path, domain_id):
     assert run.topic_counts['/effort_controller/commands'] >= ticks - 1
     stamps = [s for s, *_ in run.ground_truth]
     assert stamps == sorted(stamps)
+

@@ -8,6 +8,7 @@ import pytest
 
 from graphutil import (
     ROOT,
+    assert_run_ok,
     assert_same_summary,
     kill_9,
     load_json,
@@ -80,7 +81,7 @@ def test_wall_clock_graph_with_deployment_gains_stays_stable(tmp_path, domain_id
             '--clock', 'wall', '--duration', '4', '--settle', '2', '--quiet',
             '--domain-id', domain_id, '--run-dir', run_dir,
             '--summary-json', tmp_path / f's{attempt}.json'], domain_id)
-        assert result.returncode == 0, result.stdout + result.stderr
+        assert_run_ok(result, tmp_path / f's{attempt}.json')
         assert wait_no_processes(str(run_dir)) == []
         summary = load_json(tmp_path / f's{attempt}.json')
         assert summary['clock'] == 'wall'
@@ -192,7 +193,7 @@ def test_external_driver_is_tracked_stably(tmp_path, domain_id):
         out, _ = driver.communicate(timeout=60)
     finally:
         stop(driver, first=signal.SIGINT)
-    assert result.returncode == 0, result.stdout + result.stderr
+    assert_run_ok(result, tmp_path / 's.json')
     assert driver.returncode == 0, out
     summary = load_json(tmp_path / 's.json')
     assert summary['plant'] == 'external'

@@ -5,6 +5,7 @@ Tier 1, no ROS graph.  Order, top to bottom (README "Layout"):
     rehab_msgs_py        the contract: topic names, QoS, codecs, validation, errors
     rehab_config         the parameter schema and loader
     rehab_analysis       summary, figures, reports, the paper's claims
+    rehab_safety         stop law, stamp gate, safety events (pure; beside rehab_analysis)
     rehab_node_base      what every node shares (rclpy)
     rehab_plant, rehab_observer, rehab_controller   the components, each with its node
     rehab_closed_loop, rehab_recording, rehab_live  the tick/offline engine; bags; live view
@@ -24,7 +25,8 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / 'src'
 RANK = {
-    'rehab_msgs_py': 0, 'rehab_config': 1, 'rehab_analysis': 2, 'rehab_node_base': 3,
+    'rehab_msgs_py': 0, 'rehab_config': 1, 'rehab_analysis': 2, 'rehab_safety': 2,
+    'rehab_node_base': 3,
     'rehab_plant': 4, 'rehab_observer': 4, 'rehab_controller': 4,
     'rehab_closed_loop': 5, 'rehab_recording': 5, 'rehab_live': 5, 'rehab_bringup': 6,
 }
@@ -111,7 +113,7 @@ ROS_FREE = ['rehab_msgs_py.contract', 'rehab_msgs_py.validation', 'rehab_config.
             'rehab_analysis.summary', 'rehab_analysis.graph_log', 'rehab_analysis.report',
             'rehab_plant.plant', 'rehab_observer.high_gain', 'rehab_controller.controller',
             'rehab_closed_loop.loop', 'rehab_recording.bag', 'rehab_recording.bag_format',
-            'rehab_live.schemas']
+            'rehab_live.schemas', 'rehab_safety.stop']
 
 
 @pytest.mark.parametrize('module', ROS_FREE)

@@ -210,6 +210,50 @@ def test_analyze_gives_the_live_summary_figures_and_report(recorded):
     assert base64.b64decode(first)[:8] == b'\x89PNG\r\n\x1a\n'
 
 
+def copy_bag_with_garbage(src: Path, dst: Path, garbage: dict[str, bytes]) -> None:
+    """Copy a bag message by message, inserting one raw garbage message per topic
+    after the first message of that topic (what a recorder stores when a publisher
+    sends bytes that are not valid CDR of the type)."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    meta = yaml.safe_load((src / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    writer = Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP)
+    for key, value in (meta.get('custom_data') or {}).items():
+        writer.set_custom_data(key, value)
+    writer.open()
+    with Reader(src) as reader:
+        conns = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=None,
+                                             msgdef=c.msgdef.data, rihs01=c.digest)
+                 for c in reader.connections}
+        pending = dict(garbage)
+        for conn, stamp, raw in reader.messages():
+            out = conns[conn.id]
+            writer.write(out, stamp, raw)
+            if conn.topic in pending:
+                writer.write(out, stamp, pending.pop(conn.topic))
+    writer.close()
+
+
+GARBAGE = {'/effort_controller/commands': b'\x00\x01\x00\x00\xff\xff\xff\x7f',
+           '/plant/ground_truth': b'\x00\x01\x00\x00' + bytes(range(7)),
+           '/reference': b'\x00\x01',
+           '/controller/status': b'\x00\x01\x00\x00\x10\x00\x00\x00garbage'}
+
+
+@graph
+def test_analyze_skips_and_counts_recorded_garbage(recorded, tmp_path):
+    bag = tmp_path / 'garbage_bag'
+    copy_bag_with_garbage(recorded['bag'], bag, GARBAGE)
+    out = tmp_path / 'analysis'
+    result = script('analyze.py', [bag, '--out', out, '--no-figures'])
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['bag_analysis']['undecodable'] == {t: 1 for t in GARBAGE}
+    assert 'undecodable' in result.stdout
+    # the garbage is skipped: the rest of the bag gives the live run's numbers
+    assert summary['rms_error_rad'] == pytest.approx(recorded['live']['rms_error_rad'],
+                                                     rel=1e-9)
+
+
 # ------------------------------------------------------------ interruptions
 @graph
 def test_bag_is_closed_and_readable_after_sigterm_of_bringup(tmp_path, domain_id):
@@ -309,7 +353,7 @@ def test_wall_clock_recording_counts_what_it_lost(tmp_path, domain_id):
                                    '--quiet', '--domain-id', domain_id, '--run-dir', run_dir,
                                    '--record', bag, '--summary-json', tmp_path / 's.json'],
                     domain_id)
-    assert result.returncode == 0, result.stdout + result.stderr
+    graphutil.assert_run_ok(result, tmp_path / 's.json', allow_stops=True)
     rec = json.loads((tmp_path / 's.json').read_text())['recording']
     assert isinstance(rec['dropped'], int) and rec['dropped'] >= 0
     assert set(rec['missing']) == {t for t in PER_TICK if t != '/clock'}
@@ -327,6 +371,14 @@ def test_wall_clock_recording_counts_what_it_lost(tmp_path, domain_id):
     times = [t for t, _ in messages['/plant/ground_truth']]
     assert abs(times[0] - time.time_ns()) < 600e9
     assert_none_left(str(run_dir))
+    # a wall-clock bag can be analysed: the applied torque comes from the plant
+    out = tmp_path / 'analysis'
+    result = script('analyze.py', [bag, '--out', out, '--no-figures'])
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['clock'] == 'wall'
+    assert summary['bag_analysis']['applied_torque_from'] == '/plant/ground_truth effort'
+    assert all(abs(v) <= 50.0 for v in summary['torque_max_nm'])
 
 
 # ------------------------------------------------------------- unit tests

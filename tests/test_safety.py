@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from sensor_msgs.msg import JointState
@@ -135,7 +135,8 @@ def test_plant_drops_nonfinite_wrong_length_and_stale_commands_in_lockstep(teste
 # ------------------------------------------------------------------ watchdogs
 def test_controller_commands_zero_torque_when_measurements_stop(tester, domain_id):
     proc = start_node('rehab_controller.node', domain_id, {'run.mode': 'state_feedback',
-                                                    'runtime.clock': 'wall'})
+                                                    'runtime.clock': 'wall',
+                                                    'safety.stop.category': 0})
     t = tester(domain_id)
     try:
         commands = t.collect(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
@@ -167,9 +168,13 @@ def test_controller_commands_zero_torque_when_measurements_stop(tester, domain_i
 
 def _start_wall_plant(t: RosTester, tmp_path, domain_id: int):
     """A wall-clock plant, once it runs and hears us: (process, samples, command publisher)."""
+    # category 0 (0 N m) and wide plant limits: these tests see the watchdog and the
+    # e-stop alone (the plant's own stop and limits: test_controlled_stop*.py)
     proc = start_node('rehab_plant.node', domain_id, {
         'runtime.clock': 'wall', 'runtime.log_dir': str(tmp_path), 'run.duration_s': 60.0,
-        'run.settle_s': 1.0, 'run.mode': 'state_feedback'})
+        'run.settle_s': 1.0, 'run.mode': 'state_feedback', 'safety.stop.category': 0,
+        'safety.plant_position_limit_rad': [9.0, 9.0],
+        'safety.plant_velocity_limit_radps': [99.0, 99.0]})
     try:
         samples = t.collect(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)
         cmd = t.publisher(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
@@ -251,7 +256,8 @@ def test_emergency_stop_latches_zero_torque_until_reset(tester, tmp_path, domain
 
 
 def test_controller_estop_sends_zero_and_resets(tester, domain_id):
-    proc = start_node('rehab_controller.node', domain_id, {'run.mode': 'state_feedback'})
+    proc = start_node('rehab_controller.node', domain_id, {'run.mode': 'state_feedback',
+                                                    'safety.stop.category': 0})
     t = tester(domain_id)
     try:
         commands = t.collect(Float64MultiArray, topics.COMMANDS)
@@ -300,3 +306,81 @@ def test_runtime_change_of_a_safety_limit_is_refused_with_a_reason(tester, domai
         assert 'safety.torque_limit_nm is a safety limit' in result.reason
     finally:
         interrupt(proc)
+
+
+def test_every_parameter_request_is_answered_even_malformed_and_use_sim_time_is_refused(
+        tester):
+    from rcl_interfaces.srv import SetParametersAtomically
+    proc = start_node('rehab_controller.node', 151)
+    t = tester(151)
+    try:
+        set_client = t.node.create_client(SetParameters, '/controller/set_parameters')
+        atomic = t.node.create_client(SetParametersAtomically,
+                                      '/controller/set_parameters_atomically')
+        assert t.spin_until(lambda: set_client.service_is_ready() and atomic.service_is_ready(),
+                            20.0)
+
+        def ask(client, request):
+            future = client.call_async(request)
+            assert t.spin_until(future.done, 10.0), 'no answer'
+            return future.result()
+        bogus = Parameter(name='safety.torque_limit_nm', value=ParameterValue(type=200))
+        answer = ask(set_client, SetParameters.Request(parameters=[bogus]))
+        assert not answer.results[0].successful
+        assert 'malformed' in answer.results[0].reason
+        answer = ask(atomic, SetParametersAtomically.Request(parameters=[bogus]))
+        assert not answer.result.successful and 'malformed' in answer.result.reason
+        sim_time = Parameter(name='use_sim_time', value=ParameterValue(
+            type=ParameterType.PARAMETER_BOOL, bool_value=True))
+        answer = ask(set_client, SetParameters.Request(parameters=[sim_time]))
+        assert not answer.results[0].successful
+        assert 'use_sim_time is fixed' in answer.results[0].reason
+        assert proc.poll() is None, 'the controller must survive malformed requests'
+    finally:
+        out = interrupt(proc)
+    assert 'Traceback' not in out, out
+
+
+def test_a_second_publisher_on_the_state_topic_stops_the_controller(tester):
+    proc = start_node('rehab_controller.node', 153, {'run.mode': 'state_feedback',
+                                                     'runtime.clock': 'wall'})
+    t = tester(153)
+    rogue = RosTester(153, name='rogue_driver')
+    try:
+        commands = t.collect(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
+        diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        state = t.publisher(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)
+        ref = t.publisher(topics.JointTrajectory, topics.REFERENCE, topics.QOS_DATA_REALTIME)
+        assert t.wait_for_subscribers(state) and t.wait_for_subscribers(ref)
+        rogue.publisher(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)
+        assert t.spin_until(lambda: 'second publisher' in diagnostics_message(diag), 20.0)
+        origin, q = time.time_ns(), np.array([0.0, 0.14])
+        for k in range(5):
+            stamp = origin + k * 1_000_000
+            ref.publish(topics.reference_horizon_msg(origin, k, 1e-3, [q], [np.zeros(2)],
+                                                     [np.zeros(2)]))
+            state.publish(topics.joint_state_msg(stamp, [0.0, 0.0], [0.0, 0.0]))
+            t.spin_for(0.002)
+        assert t.spin_until(lambda: len(commands) >= 3, 10.0)
+        print(f'controller diagnostics: {diagnostics_message(diag)!r}')
+        assert 'second publisher on /joint_states' in diagnostics_message(diag)
+        assert diagnostics_level(diag) == DiagnosticStatus.ERROR
+    finally:
+        rogue.close()
+        interrupt(proc)
+
+
+def diagnostics_message(msgs: list, node: str = 'controller') -> str:
+    for msg in reversed(msgs):
+        for status in msg.status:
+            if status.name == f'rehab/{node}':
+                return status.message
+    return ''
+
+
+def diagnostics_level(msgs: list, node: str = 'controller'):
+    for msg in reversed(msgs):
+        for status in msg.status:
+            if status.name == f'rehab/{node}':
+                return status.level
+    return None

@@ -31,6 +31,7 @@ from rehab_analysis.summary import Trajectory, compute_summary
 from rehab_config.schema import StackConfig
 from rehab_controller.laws import make_law
 from rehab_plant.dynamics import TwoLinkArm
+from rehab_safety.stop import ControlledStop
 
 __all__ = ['BatchLoop', 'run_batch', 'BatchConfigError', 'seed_configs']
 
@@ -56,8 +57,35 @@ def _arm_arrays(arms: Sequence[TwoLinkArm]) -> dict[str, np.ndarray]:
             for name in ('_a1', '_a2', '_a3', '_g1', '_g2', 'l1', 'l2')}
 
 
+def _with_contact(tau, q, v, lower, upper, k, b):
+    """rehab_plant.end_stops.contact_torque added to tau on (B,) arrays, only where
+    a joint is in contact (elsewhere tau is returned unchanged, as in ArmWithEndStops)."""
+    above, below = q > upper, q < lower
+    if not (above.any() or below.any()):
+        return tau
+    c = np.where(above, np.minimum(0.0, -k * (q - upper) - b * v),
+                 np.where(below, np.maximum(0.0, -k * (q - lower) - b * v), 0.0))
+    return np.where(c != 0.0, tau + c, tau)
+
+
+def _end_stop_arrays(cfgs) -> dict[str, np.ndarray]:
+    """plant.end_stops per run as (B,) arrays; a run without them never touches."""
+    out = {}
+    for j in range(2):
+        rows = [(c.plant.end_stops.lower_rad[j], c.plant.end_stops.upper_rad[j],
+                 c.plant.end_stops.stiffness_nm_per_rad[j],
+                 c.plant.end_stops.damping_nms_per_rad[j]) if c.plant.end_stops.enabled
+                else (-1e300, 1e300, 0.0, 0.0) for c in cfgs]
+        for i, name in enumerate(('lo', 'hi', 'k', 'b')):
+            out[f'es_{name}{j + 1}'] = np.array([r[i] for r in rows], dtype=float)
+    return out
+
+
 def _acceleration(p: dict, q1, q2, dq1, dq2, tau1, tau2, f1, f2):
     """TwoLinkArm.acceleration on (B,) arrays, the same expression trees."""
+    if 'es_lo1' in p:          # end stops (ArmWithEndStops.acceleration)
+        tau1 = _with_contact(tau1, q1, dq1, p['es_lo1'], p['es_hi1'], p['es_k1'], p['es_b1'])
+        tau2 = _with_contact(tau2, q2, dq2, p['es_lo2'], p['es_hi2'], p['es_k2'], p['es_b2'])
     a1, a2, a3, g1c, g2c, l1, l2 = (p['_a1'], p['_a2'], p['_a3'], p['_g1'], p['_g2'],
                                     p['l1'], p['l2'])
     s1, c1 = np.sin(q1), np.cos(q1)
@@ -195,8 +223,9 @@ class BatchLoop:
         changed = [TwoLinkArm(c.robot.with_masses(c.scenario.mass_change_link_mass_kg))
                    if c.scenario.has_mass_change else arm
                    for c, arm in zip(self.cfgs, nominal, strict=True)]
-        self._arm_nominal = _arm_arrays(nominal)
-        self._arm_changed = _arm_arrays(changed)
+        stops = _end_stop_arrays(self.cfgs)
+        self._arm_nominal = {**_arm_arrays(nominal), **stops}
+        self._arm_changed = {**_arm_arrays(changed), **stops}
         self.change_time_s = np.array([c.scenario.mass_change_time_s
                                        if c.scenario.has_mass_change else math.inf
                                        for c in self.cfgs])
@@ -234,6 +263,9 @@ class BatchLoop:
         self.limit = np.asarray(cfg.safety.torque_limit_nm, dtype=float)
         self.q_limit = np.array([c.safety.position_limit_rad for c in self.cfgs])   # (B, 2)
         self.v_limit = np.array([c.safety.velocity_limit_radps for c in self.cfgs])
+        # a stopped run gets the configured stop, as ClosedLoop's (one object per run)
+        self._stops = [ControlledStop(c.safety.stop, c.safety.torque_limit_nm,
+                                      TwoLinkArm(c.robot).gravity) for c in self.cfgs]
         if self.mode == 'model_based':
             self._mb_knows = cfg.controller.model_based_knows_mass_change
             return
@@ -349,6 +381,10 @@ class BatchLoop:
                 self.faulted_ticks += active & ~finite_out
                 sat = ok & (clipped != raw).any(axis=1)
                 torque = np.where(ok[:, None], clipped, 0.0)
+                for b in np.flatnonzero(stopped):
+                    stop = self._stops[b]
+                    stop.engage(t_s)
+                    torque[b] = stop.torque(t_s, position[b], velocity[b])
             self.saturated_ticks += sat
             # 4. apply (delayed), RK4 per piece
             history[k + pad] = torque

@@ -22,7 +22,7 @@ from rehab_analysis.summary import Trajectory, compute_summary
 from rehab_config.schema import StackConfig
 from rehab_controller.controller import ControlResult, build_controller, control
 from rehab_controller.reference import Reference, ReferenceSample
-from rehab_controller.safety import SafetyMonitor
+from rehab_controller.safety import build_safety
 from rehab_msgs_py.contract import tick_time_s
 from rehab_observer.high_gain import HighGainObserver
 from rehab_plant.actuation import ActuationDelay
@@ -106,7 +106,7 @@ class ClosedLoop:
         self.uses_observer = cfg.run.mode == 'output_feedback'
         self.observer = HighGainObserver.from_config(cfg) if self.uses_observer else None
         self.controller = build_controller(cfg)
-        self.safety = SafetyMonitor(cfg.safety)
+        self.safety = build_safety(cfg.safety, cfg.robot)
         self.uses_force = cfg.run.mode == 'model_based'
         self.reference = Reference(cfg.scenario)
         self.delay = ActuationDelay.from_config(cfg)

@@ -34,7 +34,8 @@ from rehab_msgs_py.errors import ConfigError
 __all__ = [
     'CONFIG_DIR', 'DEFAULT_CONFIG_FILES', 'MODES', 'NODE_NAMES',
     'RobotParams', 'UserForceParams', 'PlantParams', 'ObserverParams', 'GainSet',
-    'NNParams', 'NETWORK_CENTERS', 'RobustParams', 'SafetyParams', 'ControllerParams',
+    'NNParams', 'NETWORK_CENTERS', 'RobustParams', 'StopParams', 'SafetyParams',
+    'EndStopParams', 'ControllerParams',
     'Scenario',
     'RunParams', 'StackConfig', 'RuntimeParams',
     'load_tree', 'merge_trees', 'unflatten', 'flatten', 'node_view', 'build_config',
@@ -232,6 +233,20 @@ class RunParams(_Model):
     stability_error_bound_rad: PositiveNumber
 
 
+class StopParams(_Model):
+    """How the arm is stopped (rehab_safety.stop): category 0 cuts torque at once,
+    category 1 brakes with tau = -D q' + G(q) to rest, then holds or cuts."""
+
+    category: Integer(minimum=0)             # 0 | 1 (checked by SafetyParams)
+    damping_nms_per_rad: PositivePair        # D [N m s / rad]
+    max_brake_torque_nm: PositivePair        # |D q'| is clipped here [N m]
+    stop_time_s: PositiveNumber              # rest must be reached within this [s]
+    capture_velocity_radps: PositiveNumber   # every |q'_i| at or below: spring to q_c joins
+    rest_velocity_radps: PositiveNumber      # every |q'_i| at or below (captured): at rest
+    after_stop: Choice('hold', 'zero')
+    hold_stiffness_nm_per_rad: NonNegativePair  # K_hold of the capture spring [N m / rad]
+
+
 class SafetyParams(_Model):
     """Limits enforced around the laws, by the controller and by the plant/driver side.
 
@@ -242,7 +257,12 @@ class SafetyParams(_Model):
     position_limit_rad: PositivePair        # |q_i| beyond it: safe stop (latched)
     velocity_limit_radps: PositivePair      # |v_i| beyond it: safe stop (latched)
     measurement_timeout_ticks: Integer(minimum=1)  # controller: no fresh sample -> 0 Nm
-    command_timeout_ticks: Integer(minimum=1)      # plant/driver: no fresh command -> 0 Nm
+    command_timeout_ticks: Integer(minimum=1)      # plant/driver: no fresh command -> stop
+    stop: StopParams                        # the reaction of both sides
+    plant_position_limit_rad: PositivePair  # the plant/driver's own limits: beyond them
+    plant_velocity_limit_radps: PositivePair  # it stops by itself (latched)
+    stamp_window_s: PositiveNumber          # samples stamped further from our clock: dropped
+    second_publisher_response: Choice('auto', 'stop', 'warn')  # auto: stop with wall clock
 
 
 class Scenario(_Model):
@@ -282,6 +302,20 @@ class UserForceParams(_Model):
     noise_std_n: NonNegative
 
 
+class EndStopParams(_Model):
+    """Mechanical joint range of the simulated arm: a stiff, damped contact beyond it.
+
+    Inside [lower_rad, upper_rad] the contact torque is exactly zero, so a run that
+    never reaches a stop is bit for bit the run without end stops.
+    """
+
+    enabled: Flag
+    lower_rad: Pair                          # (2,) [rad]
+    upper_rad: Pair                          # (2,) [rad]
+    stiffness_nm_per_rad: PositivePair       # (2,) [N m / rad]
+    damping_nms_per_rad: NonNegativePair     # (2,) [N m s / rad], only while in contact
+
+
 class PlantParams(_Model):
     initial_position_rad: Pair
     initial_velocity_radps: Pair
@@ -289,6 +323,7 @@ class PlantParams(_Model):
     position_noise_std_rad: NonNegative
     seed: Integer(minimum=0)
     integrator_substeps: Integer(minimum=1)
+    end_stops: EndStopParams
 
 
 class ObserverParams(_Model):

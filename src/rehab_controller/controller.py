@@ -43,16 +43,6 @@ class Controller:
 
     def step(self, t_s: float, position_rad: np.ndarray, velocity_radps: np.ndarray,
              ref: ReferenceSample, force_n: np.ndarray | None, dt_s: float) -> ControlResult:
-        """One law update, clipped to the limit; zero torque on a non-finite tick.
-
-        Parameters are those of the law's ``update``: ``t_s`` [s], q (2,) [rad],
-        q' (2,) [rad/s], the reference sample, the force (2,) [N] or None, dt [s].
-
-        Returns
-        -------
-        ControlResult
-            Torque (2,) [N m] within +-``torque_limit_nm``, and why if it is zero.
-        """
         if not (_finite(position_rad) and _finite(velocity_radps)
                 and (force_n is None or _finite(force_n))):
             return self._fault('non-finite input')
@@ -80,32 +70,16 @@ def build_controller(cfg: StackConfig) -> Controller:
 def control(controller: Controller, safety: SafetyMonitor, t_s: float, ref: ReferenceSample,
             position_rad: np.ndarray, velocity_radps: np.ndarray, force_n: np.ndarray | None,
             dt_s: float) -> ControlResult:
-    """Step 3 of a tick: joint limits and e-stop first (zero torque, law frozen), then
-    the law.
+    """Step 3 of a tick: joint limits and e-stop first, then the law.
 
-    Parameters
-    ----------
-    controller : Controller
-    safety : SafetyMonitor
-    t_s : float
-        Time of the sample [s].
-    ref : ReferenceSample
-        q_d, q_d', q_d'' (2,) each [rad, rad/s, rad/s^2] at ``t_s``.
-    position_rad : (2,) ndarray
-        q [rad].
-    velocity_radps : (2,) ndarray
-        q' [rad/s], measured or estimated.
-    force_n : (2,) ndarray or None
-        End-point force [N], for the model-based law.
-    dt_s : float
-        Loop period [s].
-
-    Returns
-    -------
-    ControlResult
-        Torque (2,) [N m] to send, and why when it is zero.
+    While a stop is active (e-stop, limit, or a non-finite law output, which latches
+    one) the law is frozen and the configured stop's torque is sent instead.
     """
-    stop = safety.check_state(position_rad, velocity_radps)
-    if stop is not None:
-        return ControlResult(np.zeros(2), False, None, stop)
-    return controller.step(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
+    stop = safety.check_state(position_rad, velocity_radps, t_s)
+    if stop is None:
+        result = controller.step(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
+        if result.fault != 'non-finite torque':
+            return result
+        stop = safety.latch_safe_stop('non-finite law output', t_s)
+    return ControlResult(safety.stop_torque(t_s, position_rad, velocity_radps), False, None,
+                         stop)

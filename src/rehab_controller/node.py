@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
@@ -22,7 +23,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rehab_controller.controller import build_controller, control
 from rehab_controller.input_sync import InputSync
-from rehab_controller.safety import SafetyMonitor
+from rehab_controller.safety import build_safety
 from rehab_controller.step_log import ControllerLog, status_values
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
@@ -37,7 +38,7 @@ class ControllerNode(RehabNode):
         cfg = self.cfg
         self.mode = cfg.run.mode
         self.controller = build_controller(cfg)
-        self.safety = SafetyMonitor(cfg.safety)
+        self.safety = build_safety(cfg.safety, cfg.robot)
         needs = {'state'} | ({'wrench'} if self.mode == 'model_based' else set())
         self.sync = InputSync(needs, lockstep=self.clock_mode == 'sim', dt_ns=self.dt_ns,
                               counters=self.counters)
@@ -46,12 +47,15 @@ class ControllerNode(RehabNode):
         self.latency_ms = RunningStats()   # sample stamp -> command publish (wall clock)
         self.compute_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
         self.log = ControllerLog(cfg.ticks)
+        self.state_gate = None      # set below, once the state topic is known
 
         qos = topics.data_qos(self.clock_mode)
         self.pub_cmd = self.create_publisher(Float64MultiArray, topics.COMMANDS, qos)
         self.pub_status = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATUS, qos)
         self.state_topic = (topics.OBSERVER_STATES if self.mode == 'output_feedback'
                             else topics.JOINT_STATES)
+        self.state_gate = self.stamp_gate(self.state_topic)
+        self.watch_single_publisher(self.state_topic)
         subs = {topics.REFERENCE: 1, self.state_topic: 1}
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference, qos)
         self.create_subscription(JointState, self.state_topic, self.on_state, qos,
@@ -60,6 +64,7 @@ class ControllerNode(RehabNode):
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
         self.announce_ready_when_connected({topics.COMMANDS: 1}, subs)
+        self.offer_estop_reset()
         self.create_subscription(Bool, topics.ESTOP, self.on_estop, topics.QOS_LATCHED)
         if self.clock_mode == 'wall':
             # In sim time the simulator owns time: a stalled plant cannot move a robot.
@@ -80,8 +85,11 @@ class ControllerNode(RehabNode):
             self.step(stamp_ns, k, inputs)
 
     def on_state(self, msg: JointState | bytes) -> None:
-        self._take(self.state_topic, 'state', lambda: _stamped(self.decode_state(
-            msg, self.state_topic, need_velocity=True)))
+        def decode():
+            sample = self.decode_state(msg, self.state_topic, need_velocity=True)
+            self.state_gate.check(sample.stamp_ns, self.now_ns())
+            return sample.stamp_ns, sample
+        self._take(self.state_topic, 'state', decode)
 
     def on_wrench(self, msg: WrenchStamped) -> None:
         self._take(topics.WRENCH, 'wrench', lambda: topics.decode_wrench(msg))
@@ -106,7 +114,7 @@ class ControllerNode(RehabNode):
         result = control(self.controller, self.safety, t_s, ref, state.position_rad,
                          state.velocity_radps, inputs.get('wrench'), dt_s)
         if result.fault is not None and result.law is None and self.safety.active_stop:
-            self.get_logger().error(f'safe stop, commanding 0 N m: {result.fault}',
+            self.get_logger().error(f'safe stop ({self.safety.stop.phase}): {result.fault}',
                                     throttle_duration_sec=1.0)
         self.pub_cmd.publish(self.command_out(result.torque_nm, stamp_ns))
         if self.clock_mode == 'wall':
@@ -123,21 +131,44 @@ class ControllerNode(RehabNode):
     # ------------------------------------------------------------ safety
     def on_estop(self, msg: Bool) -> None:
         if msg.data:
+            self.estop_latch.engage()
             if self.safety.engage_estop():
-                self.get_logger().error('EMERGENCY STOP engaged: commanding 0 N m until reset')
-            self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
+                self.get_logger().error('EMERGENCY STOP engaged: stopping the arm until reset')
+            if self.cfg.safety.stop.category == 0:
+                self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
+            # category 1: the next step (within a tick) sends the controlled stop
         elif self.safety.reset_estop():
+            # NOT the deliberate reset of issue 10 yet: false on the topic still
+            # releases (the ~/reset_estop service, at rest only, is the other way)
+            self.estop_latch.engaged = False
             self.get_logger().warning('emergency stop reset: control resumes')
 
+    def reset_estop_allowed(self) -> tuple[bool, str]:
+        ok, message = self.estop_latch.request_reset(self.safety.last_speed_radps)
+        if ok and self.safety.reset_estop():
+            self.get_logger().warning('emergency stop reset through the service: '
+                                      'control resumes')
+        return ok, message
+
     def check_watchdog(self) -> None:
-        """No fresh measurement for measurement_timeout_ticks: command zero torque."""
+        """No fresh measurement for measurement_timeout_ticks.
+
+        Category 0: command 0 N m.  Category 1: without measurements we cannot brake,
+        so we stop commanding; the driver's command watchdog then runs its own
+        controlled stop on its own sensors (the driver contract).  Control resumes
+        by itself once fresh measurements arrive (README, "Resume policy").
+        """
         stale = self.safety.check_measurement(time.monotonic_ns(), self.dt_ns)
         if stale is None:
             return
+        category = self.cfg.safety.stop.category
         if stale[1]:
-            self.get_logger().error(f'no fresh measurement for {stale[0]} ticks: '
-                                    f'commanding 0 N m')
-        self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
+            self.get_logger().error(
+                f'no fresh measurement for {stale[0]} ticks: '
+                + ('commanding 0 N m' if category == 0 else
+                   'no more commands; the driver stops the arm'))
+        if category == 0:
+            self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
 
     # ------------------------------------------------------------ reporting
     def _stats(self) -> dict:
@@ -146,10 +177,35 @@ class ControllerNode(RehabNode):
                 'faulted_ticks': self.controller.faulted_ticks,
                 'watchdog_trips': s.watchdog_trips, 'watchdog_commands': s.watchdog_commands,
                 'estop_count': s.estop_count, 'stopped_ticks': s.stopped_ticks,
-                'safe_stop': s.safe_stop_reason}
+                'safe_stop': s.safe_stop_reason, 'stop': s.stop.report(),
+                'safety_events': list(s.events)}
+
+    def on_second_publisher(self, topic: str, names: list[str]) -> None:
+        reason = f'second publisher on {topic}: {names}'
+        if self.second_publisher_stops:
+            self.safety.latch_safe_stop(reason, self.safety.last_t_s)
+        else:
+            self.safety.events.append({'t_s': self.safety.last_t_s, 'kind': 'second_publisher',
+                                       'reason': reason})
+
+    def diagnostic_level(self) -> tuple[bytes, str]:
+        s = self.safety
+        if s.active_stop is not None:
+            return DiagnosticStatus.ERROR, f'stopped ({s.stop.phase}): {s.active_stop}'
+        if self.second_publishers:
+            return super().diagnostic_level()
+        if s.watchdog_tripped:
+            return DiagnosticStatus.WARN, 'measurement watchdog: no fresh measurement'
+        level, message = super().diagnostic_level()
+        if s.watchdog_trips:
+            return DiagnosticStatus.WARN, (f'measurement watchdog tripped {s.watchdog_trips} '
+                                           f'times; {message}')
+        return level, message
 
     def diagnostic_values(self) -> dict:
-        values = {**self._stats(), 'z1_norm': f'{self.last_z1_norm:.3e}',
+        stats = self._stats()
+        del stats['safety_events']
+        values = {**stats, 'z1_norm': f'{self.last_z1_norm:.3e}',
                   'estop': self.safety.estop, 'safe_stop': self.safety.safe_stop_reason or ''}
         s = self.latency_ms.summary()
         if s['count']:

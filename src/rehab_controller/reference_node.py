@@ -41,6 +41,7 @@ class ReferenceNode(RehabNode):
         self.origin_monotonic_ns = 0
         self.sent_until = 0          # first tick not yet sent
         self.published = 0
+        self.gate = self.stamp_gate(topics.JOINT_STATES)
         qos = topics.data_qos(self.clock_mode)
         self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, qos)
         if self.clock_mode == 'sim':
@@ -68,7 +69,9 @@ class ReferenceNode(RehabNode):
         try:
             topics.check_joint_names(list(msg.name), topics.JOINT_STATES,
                                      self.cfg.robot.joint_names)
-            self.origin_ns = topics.stamp_to_ns(msg.header.stamp)
+            stamp_ns = topics.stamp_to_ns(msg.header.stamp)
+            self.gate.check(stamp_ns, self.now_ns())     # a bogus first stamp must not fix tick 0
+            self.origin_ns = stamp_ns
         except (RehabError, AttributeError, ValueError) as err:
             self.reject(topics.JOINT_STATES, err)
             return

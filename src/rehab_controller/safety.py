@@ -1,16 +1,26 @@
 """Controller-side safety: joint limits, the measurement watchdog and the e-stop.
 
 Pure logic on tick counts and arrays, so it is tested without ROS.  Every reaction
-is "command zero torque" (what ros2_control's JointGroupEffortController writes
-when deactivated), and every one is counted and has a reason string.
+is the configured stop (``safety.stop``, rehab_safety.stop): by default a controlled
+category-1 stop (brake with damping plus gravity compensation, then hold), or 0 N m
+at once (category 0, what ros2_control's JointGroupEffortController writes when
+deactivated).  Every one is counted, has a reason string and a time (``events``).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from rehab_config.schema import SafetyParams
+from rehab_config.schema import RobotParams, SafetyParams
+from rehab_plant.dynamics import TwoLinkArm
+from rehab_safety.stop import ControlledStop, GravityModel
 
-__all__ = ['SafetyMonitor']
+__all__ = ['SafetyMonitor', 'build_safety']
+
+
+def _no_gravity(q: np.ndarray) -> np.ndarray:
+    return np.zeros(2)
 
 
 class SafetyMonitor:
@@ -24,8 +34,12 @@ class SafetyMonitor:
       the trips and the zero commands.
     """
 
-    def __init__(self, params: SafetyParams):
+    def __init__(self, params: SafetyParams, gravity: GravityModel = _no_gravity):
         self.params = params
+        self.stop = ControlledStop(params.stop, params.torque_limit_nm, gravity)
+        self.events: list[dict] = []    # {'t_s', 'kind', 'reason'}, in order
+        self._last_t_s = math.nan         # time of the newest checked state [s]
+        self.last_speed_radps: float | None = None   # its max |q'_i| [rad/s]
         self._q_limit = tuple(float(v) for v in params.position_limit_rad)
         self._v_limit = tuple(float(v) for v in params.velocity_limit_radps)
         self.safe_stop_reason: str | None = None
@@ -45,7 +59,8 @@ class SafetyMonitor:
             return 'emergency stop'
         return self.safe_stop_reason
 
-    def check_state(self, position_rad: np.ndarray, velocity_radps: np.ndarray) -> str | None:
+    def check_state(self, position_rad: np.ndarray, velocity_radps: np.ndarray,
+                    t_s: float = math.nan) -> str | None:
         """Latch a safe stop if a limit is exceeded; return the active stop reason.
 
         Parameters
@@ -72,17 +87,44 @@ class SafetyMonitor:
                                              f'+-{self._v_limit[j]} rad/s')
                 if self.safe_stop_reason is not None:
                     self.limit_trips += 1
+                    self.events.append({'t_s': t_s, 'kind': 'safe_stop',
+                                        'reason': self.safe_stop_reason})
                     break
+        self._last_t_s = t_s
+        self.last_speed_radps = max(abs(float(velocity_radps[0])), abs(float(velocity_radps[1])))
         reason = self.active_stop
         if reason is not None:
             self.stopped_ticks += 1
+        elif self.stop.engaged:
+            self.stop.release()           # the e-stop was reset: the law takes over again
         return reason
+
+    @property
+    def last_t_s(self) -> float:
+        """Time of the newest checked state [s] (nan before the first)."""
+        return self._last_t_s
+
+    def latch_safe_stop(self, reason: str, t_s: float = math.nan) -> str:
+        """Latch a safe stop for a reason found outside check_state (a non-finite law)."""
+        if self.safe_stop_reason is None:
+            self.safe_stop_reason = reason
+            self.events.append({'t_s': t_s, 'kind': 'safe_stop', 'reason': reason})
+        return self.active_stop
+
+    def stop_torque(self, t_s: float, position_rad: np.ndarray,
+                    velocity_radps: np.ndarray) -> np.ndarray:
+        """The configured stop's torque (2,) [N m] at ``t_s``; engages it on first call."""
+        if self.stop.engage(t_s) and self.events and math.isnan(self.events[-1]['t_s']):
+            self.events[-1]['t_s'] = float(t_s)    # an e-stop takes effect at this tick
+        return self.stop.torque(t_s, position_rad, velocity_radps)
 
     def engage_estop(self) -> bool:
         """Engage the e-stop; True if it was not engaged before."""
         newly = not self.estop
         self.estop = True
         self.estop_count += newly
+        if newly:
+            self.events.append({'t_s': math.nan, 'kind': 'estop', 'reason': 'emergency stop'})
         return newly
 
     def reset_estop(self) -> bool:
@@ -133,5 +175,14 @@ class SafetyMonitor:
         newly = not self.watchdog_tripped
         self.watchdog_tripped = True
         self.watchdog_trips += newly
+        if newly:
+            self.events.append({'t_s': self._last_t_s + age_ticks * dt_ns * 1e-9,
+                                'kind': 'measurement_watchdog',
+                                'reason': f'no fresh measurement for {age_ticks} ticks'})
         self.watchdog_commands += 1
         return int(age_ticks), newly
+
+
+def build_safety(params: SafetyParams, robot: RobotParams) -> SafetyMonitor:
+    """The monitor whose stop compensates gravity with the nominal model (Table 1)."""
+    return SafetyMonitor(params, TwoLinkArm(robot).gravity)

@@ -65,11 +65,19 @@ def parse_stamp_label(label: str) -> int | None:
     Raises
     ------
     ValueError
-        If the label starts with ``stamp_ns=`` but what follows is not an integer.
+        If the label starts with ``stamp_ns=`` but what follows is not a decimal
+        integer in [0, 2**63) (a ROS time in ns): huge, negative or non-numeric
+        labels are refused here, before any arithmetic can overflow.
     """
     if not label.startswith(STAMP_LABEL):
         return None
-    return int(label[len(STAMP_LABEL):])
+    digits = label[len(STAMP_LABEL):]
+    if not (digits.isascii() and digits.isdigit() and len(digits) <= 19):
+        raise ValueError(f'stamp_ns: expected a decimal integer, got {digits[:40]!r}')
+    stamp = int(digits)
+    if stamp >= 2 ** 63:
+        raise ValueError(f'stamp_ns: expected < 2**63, got {digits}')
+    return stamp
 
 
 def tick_from_ns(ns: int, origin_ns: int, dt_ns: int) -> int:

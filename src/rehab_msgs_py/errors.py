@@ -1,7 +1,8 @@
 """Named exceptions shared by every rehab package."""
 from __future__ import annotations
 
-__all__ = ['RehabError', 'ShapeError', 'NonFiniteError', 'ConfigError']
+__all__ = ['RehabError', 'ShapeError', 'NonFiniteError', 'ConfigError', 'UnknownJointError',
+           'StampError']
 
 
 class RehabError(Exception):
@@ -14,6 +15,14 @@ class ShapeError(RehabError, ValueError):
 
 class NonFiniteError(RehabError, ValueError):
     """An array or message field holds NaN or infinity."""
+
+
+class UnknownJointError(ShapeError):
+    """A JointState names joints other than joint1, joint2."""
+
+
+class StampError(RehabError, ValueError):
+    """A sample stamp is not newer than the last one, or too far from our clock."""
 
 
 class ConfigError(RehabError, ValueError):

@@ -55,14 +55,15 @@ from rehab_msgs_py.contract import (  # noqa: F401  (re-exported: the whole cont
     tick_from_ns,
     tick_time_s,
 )
-from rehab_msgs_py.errors import ShapeError
+from rehab_msgs_py.errors import ShapeError, UnknownJointError
 from rehab_msgs_py.fastpath import CommandCodec, JointStateCodec
 from rehab_msgs_py.validation import as_finite_vector
 
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
     'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
-    'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_LATCHED', 'QOS_CLOCK', 'data_qos',
+    'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_COMMAND_READER', 'QOS_LATCHED',
+    'QOS_CLOCK', 'data_qos',
     'STAMP_LABEL', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_time_s',
     'stamp_to_ns', 'ns_to_stamp', 'tick_from_ns',
     'joint_state_msg', 'decode_joint_state', 'check_joint_names',
@@ -82,6 +83,15 @@ QOS_DATA = QoSProfile(depth=3000, reliability=ReliabilityPolicy.RELIABLE,
 QOS_DATA_REALTIME = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                history=HistoryPolicy.KEEP_LAST,
                                durability=DurabilityPolicy.VOLATILE)
+
+
+# The plant/driver's command reader keeps a deeper queue than the keep-last-1 writers:
+# the history is shared by all writers, so with depth 1 a flood of bad commands from
+# another publisher would overwrite the good ones before they are taken (and the
+# dropped ones would never be counted).  The plant applies the newest valid one.
+QOS_COMMAND_READER = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE,
+                                history=HistoryPolicy.KEEP_LAST,
+                                durability=DurabilityPolicy.VOLATILE)
 
 
 def data_qos(clock_mode: str) -> QoSProfile:
@@ -118,13 +128,15 @@ class JointSample(NamedTuple):
 
 
 def joint_state_msg(stamp_ns: int, position_rad, velocity_radps=None,
-                    names=JOINT_NAMES) -> JointState:
+                    names=JOINT_NAMES, effort_nm=None) -> JointState:
     msg = JointState()
     msg.header.stamp = ns_to_stamp(stamp_ns)
     msg.name = list(names)
     msg.position = [float(v) for v in position_rad]
     if velocity_radps is not None:
         msg.velocity = [float(v) for v in velocity_radps]
+    if effort_nm is not None:
+        msg.effort = [float(v) for v in effort_nm]
     return msg
 
 
@@ -166,8 +178,8 @@ def _joint_order(names_in_msg: list[str], topic: str, names=JOINT_NAMES) -> list
     try:
         return [names_in_msg.index(n) for n in names]
     except ValueError:
-        raise ShapeError(f'{topic}.name: expected names including {list(names)}, got '
-                         f'{names_in_msg}') from None
+        raise UnknownJointError(f'{topic}.name: expected names including {list(names)}, '
+                                f'got {names_in_msg[:4]!r:.120}') from None
 
 
 def _pick(values, count: int, order: list[int], field: str, finite: bool = True
@@ -348,6 +360,9 @@ class RawDecoder:
         torque = fast[0]
         if not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
             as_finite_vector(np.array(torque), 2, f'{topic}.data')
+        if fast[1] >= 2 ** 63:      # as parse_stamp_label: a ROS time in ns, no overflow
+            raise ShapeError(f'{topic}.layout.dim[0].label: expected stamp_ns < 2**63, '
+                             f'got {fast[1]}')
         return np.array(torque), fast[1]
 
 

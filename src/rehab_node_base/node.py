@@ -45,6 +45,10 @@ def rss_kb() -> int:
         return -1
 
 
+_PARAMETER_SERVICES = ('describe_parameters', 'get_parameters', 'get_parameter_types',
+                       'list_parameters', 'set_parameters', 'set_parameters_atomically')
+
+
 class RehabNode(Node):
     """Base class: validated config, runtime options, readiness and diagnostics."""
 
@@ -78,20 +82,61 @@ class RehabNode(Node):
         self.rss_kb_start = rss_kb()
         self._expected_pubs: dict[str, int] = {}
         self._expected_subs: dict[str, int] = {}
+        self._single_topics: list[str] = []
+        self._single_timer = None
+        self.second_publishers: dict[str, list[str]] = {}   # topic -> publisher nodes
         self._ready_pub = self.create_publisher(String, topics.READY, topics.QOS_LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
         self._ready_timer = None
         self.add_on_set_parameters_callback(self._refuse_parameter_changes)
+        self._answer_every_parameter_request()
+
+    def _answer_every_parameter_request(self) -> None:
+        """Every parameter request gets an answer, never a crash.
+
+        rclpy converts a request before any callback of ours runs, and a malformed one
+        (``ParameterValue.type = 200``) raises ValueError inside the executor, which
+        ends the node.  So each parameter service's callback is wrapped: an exception
+        becomes a refusal with the reason (set) or an empty answer (get, list, ...),
+        and is counted.
+        """
+        from rcl_interfaces.msg import SetParametersResult
+
+        def guarded(callback, service_name):
+            def answer(request, response):
+                try:
+                    return callback(request, response)
+                except Exception as err:  # noqa: BLE001 - any malformed request
+                    reason = f'refused: malformed request: {type(err).__name__}: {err}'
+                    self.count('parameter_requests_malformed')
+                    self.get_logger().warning(f'{service_name}: {reason}',
+                                              throttle_duration_sec=1.0)
+                    if hasattr(response, 'results'):          # SetParameters
+                        response.results = [SetParametersResult(successful=False,
+                                                                reason=reason)
+                                            for _ in request.parameters]
+                    elif hasattr(response, 'result'):         # SetParametersAtomically
+                        response.result = SetParametersResult(successful=False,
+                                                              reason=reason)
+                    return response
+            return answer
+
+        for service in self.services:
+            if service.srv_name.rsplit('/', 1)[-1] in _PARAMETER_SERVICES:
+                service.callback = guarded(service.callback, service.srv_name)
 
     def _refuse_parameter_changes(self, parameters):
         """Parameters are validated once, at start-up; safety limits never change live."""
         from rcl_interfaces.msg import SetParametersResult
-        names = [p.name for p in parameters if p.name != 'use_sim_time']
+        names = [p.name for p in parameters]
         if not names:
             return SetParametersResult(successful=True)
         safety = [n for n in names if n.startswith('safety.')]
-        if safety:
+        if 'use_sim_time' in names:
+            reason = ('refused: use_sim_time is fixed by the run\'s clock (runtime.clock); '
+                      'switching clocks mid-run would break the watchdogs and the pairing')
+        elif safety:
             reason = (f'refused: {safety[0]} is a safety limit and cannot be changed at '
                       f'runtime; restart the node with a new parameter file')
         else:
@@ -165,9 +210,73 @@ class RehabNode(Node):
     def reject(self, topic: str, err: Exception) -> None:
         """Count a dropped message and warn (throttled to one line per second)."""
         self.rejected[topic] = self.rejected.get(topic, 0) + 1
+        self.count(f'rejected.{type(err).__name__}')     # why: one counter per reason
         self.get_logger().warning(
             f'dropped message on {topic} ({self.rejected[topic]} so far): {err}',
             throttle_duration_sec=1.0)
+
+    # ------------------------------------------------------ single publishers
+    def watch_single_publisher(self, topic: str, period_s: float = 0.25) -> None:
+        """``topic`` must have exactly one publisher: check the graph periodically
+        (get_publishers_info_by_topic) and call :meth:`on_second_publisher` once."""
+        self._single_topics.append(topic)
+        if self._single_timer is None:
+            self._single_timer = self.create_timer(period_s, self._check_single_publishers,
+                                                   clock=self.steady)
+
+    @property
+    def second_publisher_stops(self) -> bool:
+        """safety.second_publisher_response, with auto = stop with the wall clock."""
+        response = self.cfg.safety.second_publisher_response
+        return response == 'stop' or (response == 'auto' and self.clock_mode == 'wall')
+
+    def _check_single_publishers(self) -> None:
+        for topic in self._single_topics:
+            if topic in self.second_publishers:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if len(infos) > 1:
+                names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+                self.second_publishers[topic] = names
+                self.get_logger().error(f'{len(names)} publishers on {topic} (exactly one '
+                                        f'expected): {names}')
+                self.on_second_publisher(topic, names)
+
+    def on_second_publisher(self, topic: str, names: list[str]) -> None:
+        """Override to react (stop); the base class reports it on /diagnostics."""
+
+    # ---------------------------------------------------------------- e-stop
+    def offer_estop_reset(self) -> None:
+        """The e-stop latch (rehab_safety.estop) and its ``~/reset_estop`` service."""
+        from std_srvs.srv import Trigger
+
+        from rehab_safety.estop import EstopLatch
+        self.estop_latch = EstopLatch(self.cfg.safety.stop.rest_velocity_radps)
+        self.create_service(Trigger, '~/reset_estop', self._on_reset_estop)
+
+    def _on_reset_estop(self, request, response):
+        response.success, response.message = self.reset_estop_allowed()
+        self.get_logger().info(f'reset_estop: {response.message}')
+        return response
+
+    def reset_estop_allowed(self) -> tuple[bool, str]:
+        """Override: release the e-stop if the latch allows it; (released, message)."""
+        return False, 'this node has no e-stop'
+
+    def refuse_topic_reset(self) -> None:
+        reason = self.estop_latch.topic_false()
+        self.count('estop_topic_resets_refused')
+        self.get_logger().warning(reason, throttle_duration_sec=1.0)
+
+    def stamp_gate(self, topic: str):
+        """A StampGate for ``topic`` with the configured window (rehab_safety.stamps)."""
+        from rehab_safety.stamps import StampGate
+        return StampGate(int(round(self.cfg.safety.stamp_window_s * 1e9)), topic,
+                         against_clock=self.clock_mode == 'wall')
+
+    def now_ns(self) -> int:
+        """This node's clock [ns]: sim time with use_sim_time, else system time."""
+        return self.get_clock().now().nanoseconds
 
     def count(self, name: str, n: int = 1) -> None:
         self.counters[name] = self.counters.get(name, 0) + n
@@ -177,15 +286,27 @@ class RehabNode(Node):
         """Override to add node-specific key/values."""
         return {}
 
+    def diagnostic_level(self) -> tuple[bytes, str]:
+        """(level, message) of this node's status, diagnostic_msgs conventions: OK;
+        WARN for dropped messages (and, in the nodes, watchdog trips); ERROR for a
+        safe stop or an e-stop.  The message names the reason.  Nodes extend it."""
+        if self.second_publishers:
+            return DiagnosticStatus.ERROR, '; '.join(
+                f'second publisher on {t}: {n}' for t, n in self.second_publishers.items())
+        if self.rejected:
+            topics_ = ', '.join(f'{t} ({n})' for t, n in sorted(self.rejected.items()))
+            return DiagnosticStatus.WARN, f'rejected messages: {topics_}'
+        return DiagnosticStatus.OK, 'ok'
+
     def _publish_diagnostics(self) -> None:
         values = {'rejected_total': sum(self.rejected.values())}
         values.update({f'rejected{t}': n for t, n in self.rejected.items()})
         values.update(self.counters)
         values.update(self.diagnostic_values())
+        level, message = self.diagnostic_level()
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if not self.rejected else DiagnosticStatus.WARN,
-            name=f'rehab/{self.get_name()}', hardware_id='rehab',
-            message='ok' if not self.rejected else 'dropping bad messages',
+            level=level, name=f'rehab/{self.get_name()}', hardware_id='rehab',
+            message=message,
             values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -202,6 +323,7 @@ class RehabNode(Node):
         np.savez(tmp, **arrays)
         os.replace(tmp, path)
         stats = {'node': self.get_name(), 'rejected': self.rejected,
+                 'second_publishers': self.second_publishers,
                  'counters': self.counters, 'received': self.received,
                  'decoded_fast': self.raw.fast, 'decoded_full': self.raw.slow,
                  'rss_kb_start': self.rss_kb_start,

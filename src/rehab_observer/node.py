@@ -28,6 +28,8 @@ class ObserverNode(RehabNode):
         super().__init__(NODE_NAME)
         self.observer = HighGainObserver.from_config(self.cfg)
         self.last_stamp_ns: int | None = None
+        self.gate = self.stamp_gate(topics.JOINT_STATES)
+        self.watch_single_publisher(topics.JOINT_STATES)    # reported; the controller stops
         self.updates = 0
         self.processing_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
         qos = topics.data_qos(self.clock_mode)
@@ -40,15 +42,12 @@ class ObserverNode(RehabNode):
         start = time.perf_counter()
         try:
             sample = self.decode_state(msg, topics.JOINT_STATES)
+            self.gate.check(sample.stamp_ns, self.now_ns())   # newer, and near our clock
         except RehabError as err:
             self.reject(topics.JOINT_STATES, err)
             return
         steps = 1
-        if self.last_stamp_ns is not None:
-            if sample.stamp_ns <= self.last_stamp_ns:
-                self.reject(topics.JOINT_STATES, ValueError(
-                    f'stamp {sample.stamp_ns} ns is not newer than {self.last_stamp_ns} ns'))
-                return
+        if self.last_stamp_ns is not None and sample.stamp_ns > self.last_stamp_ns:
             # A driver stamping with its actual (jittery) sampling time: at least one
             # step per new sample, more when samples were missed.
             steps = max(1, topics.tick_from_ns(sample.stamp_ns, self.last_stamp_ns, self.dt_ns))

@@ -1,79 +1,115 @@
-"""Plant/driver-side command handling: clamp, watchdog, e-stop.
+"""Plant/driver-side command handling: clamp, own limits, watchdog, e-stop, own stop.
 
 This is what the actuator side of a real robot must do whatever the controller
-sends: never exceed its own torque limit (so nothing arriving over the graph can
-raise it), and apply zero torque when commands stop coming or an e-stop is latched.
+sends, and without it: never exceed its own torque limit (so nothing arriving over
+the graph can raise it); stop by itself (``safety.stop``: a controlled category-1
+stop by default, with its own gravity model) when commands stop coming, while an
+e-stop is latched, or when its own sensors see a joint beyond its own position or
+velocity limit (``safety.plant_position_limit_rad`` / ``plant_velocity_limit_radps``,
+wider than the controller's, latched until restart).
+
+Resume policy: a watchdog stop ends when fresh commands arrive again (the controller
+is back in charge); an e-stop ends when it is reset; a limit stop never ends.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from rehab_config.schema import SafetyParams
+from rehab_safety.stop import ControlledStop, GravityModel
 
 __all__ = ['CommandGuard']
 
 
-class CommandGuard:
-    """The actuator side's own torque limit, command watchdog and e-stop, counted."""
+def _no_gravity(q: np.ndarray) -> np.ndarray:
+    return np.zeros(2)
 
-    def __init__(self, params: SafetyParams):
-        """
-        Parameters
-        ----------
-        params : SafetyParams
-            ``torque_limit_nm`` (2,) [N m] and ``command_timeout_ticks``.
-        """
+
+class CommandGuard:
+    def __init__(self, params: SafetyParams, gravity: GravityModel = _no_gravity):
         self.limit = np.asarray(params.torque_limit_nm, dtype=float)
         self.timeout_ticks = params.command_timeout_ticks
+        self._q_limit = tuple(float(v) for v in params.plant_position_limit_rad)
+        self._v_limit = tuple(float(v) for v in params.plant_velocity_limit_radps)
+        self.stop = ControlledStop(params.stop, params.torque_limit_nm, gravity)
         self.estop = False
+        self.limit_stop_reason: str | None = None
         self.clamped_commands = 0
         self.watchdog_ticks = 0
         self.estop_ticks = 0
         self.watchdog_trips = 0
+        self.stopped_ticks = 0
+        self.events: list[dict] = []     # {'t_s', 'kind', 'reason'}, in order
         self._was_stale = False
 
     def clamp(self, torque_nm: np.ndarray) -> np.ndarray:
-        """Clip a command to the torque limit, counting the clipped ones.
-
-        Parameters
-        ----------
-        torque_nm : (2,) ndarray
-            Commanded torque [N m].
-
-        Returns
-        -------
-        (2,) ndarray
-            The command within +-``torque_limit_nm`` [N m].
-        """
         clamped = np.clip(torque_nm, -self.limit, self.limit)
         if np.any(clamped != torque_nm):
             self.clamped_commands += 1
         return clamped
 
-    def torque_to_apply(self, latest_nm: np.ndarray, ticks_since_command: int) -> np.ndarray:
-        """Torque for this tick given the newest command and its age.
+    def check_limits(self, position_rad: np.ndarray, velocity_radps: np.ndarray,
+                     t_s: float = math.nan) -> str | None:
+        """Latch the plant's own limit stop if a joint is beyond a limit."""
+        if self.limit_stop_reason is None:
+            for j in range(2):
+                q, v = float(position_rad[j]), float(velocity_radps[j])
+                if not abs(q) <= self._q_limit[j]:        # also catches NaN
+                    self.limit_stop_reason = (f'plant: joint{j + 1} position {q:.3f} rad '
+                                              f'beyond +-{self._q_limit[j]} rad')
+                elif not abs(v) <= self._v_limit[j]:
+                    self.limit_stop_reason = (f'plant: joint{j + 1} velocity {v:.3f} rad/s '
+                                              f'beyond +-{self._v_limit[j]} rad/s')
+                if self.limit_stop_reason is not None:
+                    self.events.append({'t_s': t_s, 'kind': 'plant_limit_stop',
+                                        'reason': self.limit_stop_reason})
+                    break
+        return self.limit_stop_reason
 
-        Parameters
-        ----------
-        latest_nm : (2,) ndarray
-            Newest (clamped) command [N m].
-        ticks_since_command : int
-            Ticks since it arrived.
+    def latch_stop(self, reason: str, t_s: float = math.nan) -> None:
+        """Latch the plant's own stop for a reason found outside (a second publisher)."""
+        if self.limit_stop_reason is None:
+            self.limit_stop_reason = reason
+            self.events.append({'t_s': t_s, 'kind': 'plant_limit_stop', 'reason': reason})
 
-        Returns
-        -------
-        (2,) ndarray
-            ``latest_nm``, or zeros [N m] while the e-stop is latched or the
-            command is older than ``command_timeout_ticks``.
+    def torque_to_apply(self, latest_nm: np.ndarray, ticks_since_command: int | None,
+                        t_s: float = math.nan, position_rad: np.ndarray | None = None,
+                        velocity_radps: np.ndarray | None = None) -> np.ndarray:
+        """Torque (2,) [N m] for this tick given the newest command and its age in ticks.
+
+        ``ticks_since_command`` None: no command yet; the plant holds the arm with its
+        own stop (not counted as a watchdog trip: nothing has stopped coming).
+
+        With the sensor state (``position_rad``, ``velocity_radps``) the plant checks
+        its own limits and brakes with its own controlled stop; without it a stop can
+        only cut the torque (category 0).
         """
-        if self.estop:
-            self.estop_ticks += 1
-            return np.zeros(2)
-        stale = ticks_since_command > self.timeout_ticks
+        if position_rad is not None:
+            self.check_limits(position_rad, velocity_radps, t_s)
+        awaiting = ticks_since_command is None
+        stale = not awaiting and ticks_since_command > self.timeout_ticks
         if stale:
             self.watchdog_ticks += 1
-            self.watchdog_trips += not self._was_stale
-            self._was_stale = True
+            if not self._was_stale:
+                self.watchdog_trips += 1
+                self.events.append({'t_s': t_s, 'kind': 'command_watchdog',
+                                    'reason': f'no fresh command for {ticks_since_command} '
+                                              f'ticks'})
+        self._was_stale = stale
+        if self.estop:
+            self.estop_ticks += 1
+        if not (self.estop or stale or awaiting or self.limit_stop_reason):
+            self.stop.release()
+            return latest_nm
+        self.stopped_ticks += not awaiting
+        if position_rad is None:
             return np.zeros(2)
-        self._was_stale = False
-        return latest_nm
+        self.stop.engage(t_s)
+        return self.stop.torque(t_s, position_rad, velocity_radps)
+
+    def set_estop(self, engaged: bool, t_s: float = math.nan) -> None:
+        if engaged and not self.estop:
+            self.events.append({'t_s': t_s, 'kind': 'estop', 'reason': 'emergency stop'})
+        self.estop = bool(engaged)

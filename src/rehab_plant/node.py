@@ -22,6 +22,7 @@ import json
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
@@ -76,10 +77,13 @@ class PlantNode(RehabNode):
         self.pub_wrench = self.create_publisher(WrenchStamped, topics.WRENCH, qos)
         self.pub_clock = (self.create_publisher(Clock, topics.CLOCK, topics.QOS_CLOCK)
                           if self.clock_mode == 'sim' else None)
-        self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, qos,
+        self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command,
+                                 qos if self.clock_mode == 'sim' else topics.QOS_COMMAND_READER,
                                  raw=self.fast_path)
+        self.watch_single_publisher(topics.COMMANDS)
         self.create_subscription(String, topics.READY, self.on_ready, topics.QOS_LATCHED)
         self.pub_run_info = self.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
+        self.offer_estop_reset()
         self.create_subscription(Bool, topics.ESTOP, self.on_estop, topics.QOS_LATCHED)
         self.get_logger().info(
             f'{cfg.run.mode} / {cfg.run.scenario}, {cfg.ticks} ticks, clock {self.clock_mode}, '
@@ -133,8 +137,12 @@ class PlantNode(RehabNode):
         if not self.wrench_first and self.pub_wrench.get_subscription_count():
             self.pub_wrench.publish(topics.wrench_msg(stamp, m.force_n))
         if self.pub_truth.get_subscription_count():
+            # effort = the torque that acted over the tick that just ended (for bags)
+            k = self.run.tick - 1
+            applied = self.run.log['applied_torque_nm'][k] if k >= 0 else None
             self.pub_truth.publish(topics.joint_state_msg(stamp, true_q, true_dq,
-                                                          self.cfg.robot.joint_names))
+                                                          self.cfg.robot.joint_names,
+                                                          effort_nm=applied))
 
     # ------------------------------------------------------------ commands in
     def on_command(self, msg: Float64MultiArray | bytes) -> None:
@@ -157,11 +165,25 @@ class PlantNode(RehabNode):
 
     def on_estop(self, msg: Bool) -> None:
         guard = self.run.guard
-        if msg.data and not guard.estop:
-            self.get_logger().error('EMERGENCY STOP: applying 0 N m until reset')
-        elif not msg.data and guard.estop:
-            self.get_logger().warning('emergency stop reset')
-        guard.estop = bool(msg.data)
+        if not msg.data:
+            # NOT the deliberate reset of issue 10 yet: false on the topic still releases
+            if guard.estop:
+                self.get_logger().warning('emergency stop reset')
+            self.estop_latch.engaged = False
+            guard.set_estop(False, self.run.plant.t_s)
+            return
+        if not guard.estop:
+            self.get_logger().error('EMERGENCY STOP: the plant stops the arm until reset')
+        self.estop_latch.engage()
+        guard.set_estop(True, self.run.plant.t_s)
+
+    def reset_estop_allowed(self) -> tuple[bool, str]:
+        v = self.run.plant.velocity_radps
+        ok, message = self.estop_latch.request_reset(max(abs(float(v[0])), abs(float(v[1]))))
+        if ok and self.run.guard.estop:
+            self.run.guard.set_estop(False, self.run.plant.t_s)
+            self.get_logger().warning('emergency stop reset through the service')
+        return ok, message
 
     # ------------------------------------------------------------ wall clock
     def wall_loop(self) -> None:
@@ -177,6 +199,11 @@ class PlantNode(RehabNode):
                 self._report_watchdog()
                 self.publish_sample()
             run.apply_held()
+        except Exception:
+            # A signal shuts the context down under this thread: that is the end of
+            # the run, not a crash (no traceback).  Anything else is a real error.
+            if self.context.ok():
+                raise
         finally:
             self.finish()
 
@@ -185,7 +212,7 @@ class PlantNode(RehabNode):
         if guard.watchdog_trips > self._watchdog_reported:
             self._watchdog_reported = guard.watchdog_trips
             self.get_logger().error(f'no fresh command for more than {guard.timeout_ticks} '
-                                    f'ticks: applying 0 N m')
+                                    f'ticks: the plant stops the arm by itself')
 
     # ------------------------------------------------------------------- end
     def finish(self) -> None:
@@ -198,6 +225,29 @@ class PlantNode(RehabNode):
         end = self.end_perf or time.perf_counter()
         return {**self.run.stats(), 'clock': self.clock_mode,
                 'run_wall_s': 0.0 if self.start_perf is None else end - self.start_perf}
+
+    def on_second_publisher(self, topic: str, names: list[str]) -> None:
+        reason = f'plant: second publisher on {topic}: {names}'
+        guard = self.run.guard
+        if self.second_publisher_stops:
+            guard.latch_stop(reason, self.run.plant.t_s)
+        else:
+            guard.events.append({'t_s': self.run.plant.t_s, 'kind': 'second_publisher',
+                                 'reason': reason})
+
+    def diagnostic_level(self) -> tuple[bytes, str]:
+        g = self.run.guard
+        if self.second_publishers and not g.limit_stop_reason:
+            return super().diagnostic_level()
+        if g.estop:
+            return DiagnosticStatus.ERROR, f'emergency stop: stopping ({g.stop.phase})'
+        if g.limit_stop_reason:
+            return DiagnosticStatus.ERROR, f'safe stop ({g.stop.phase}): {g.limit_stop_reason}'
+        level, message = super().diagnostic_level()
+        if g.watchdog_trips:
+            return DiagnosticStatus.WARN, (f'command watchdog tripped {g.watchdog_trips} times '
+                                           f'(own stop each time); {message}')
+        return level, message
 
     def diagnostic_values(self) -> dict:
         return self.run.diagnostics()

@@ -9,6 +9,7 @@ import numpy as np
 from rehab_config.schema import PlantParams, RobotParams, Scenario, StackConfig
 from rehab_plant.actuation import ActuationDelay
 from rehab_plant.dynamics import TwoLinkArm
+from rehab_plant.end_stops import make_arm
 from rehab_plant.user_force import UserForce
 
 __all__ = ['Measurement', 'SimulatedPlant', 'apply']
@@ -58,8 +59,10 @@ class SimulatedPlant:
         self.scenario = scenario
         self.dt_s = dt_s
         self.substeps = params.integrator_substeps
-        self._arm_nominal = TwoLinkArm(robot)
-        self._arm_changed = (TwoLinkArm(robot.with_masses(scenario.mass_change_link_mass_kg))
+        stops = params.end_stops
+        self._arm_nominal = make_arm(robot, stops)
+        self._arm_changed = (make_arm(robot.with_masses(scenario.mass_change_link_mass_kg),
+                                      stops)
                              if scenario.has_mass_change else self._arm_nominal)
         force_rng, position_rng = (np.random.default_rng(s)
                                    for s in np.random.SeedSequence(params.seed).spawn(2))

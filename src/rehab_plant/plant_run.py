@@ -6,8 +6,11 @@ counters; the plant node only moves messages in and out.
 * **Lockstep**: only the command answering the sample we wait for moves time on
   (:meth:`take_lockstep_command`).
 * **Wall clock**: the newest command is held (:meth:`hold_command`) and applied,
-  zero-order hold, at every tick (:meth:`apply_held`); the guard zeroes it when
-  it is older than ``command_timeout_ticks`` or the e-stop is latched.
+  zero-order hold, at every tick (:meth:`apply_held`).
+
+In both, the guard sees the arm's sensors and replaces the command by the plant's
+own stop (``safety.stop``) while the e-stop is latched, when the command is older
+than ``command_timeout_ticks``, or once a joint passed the plant's own limits.
 """
 from __future__ import annotations
 
@@ -18,6 +21,7 @@ import numpy as np
 from rehab_analysis.running_stats import RunningStats
 from rehab_plant.actuation import ActuationDelay
 from rehab_plant.command_guard import CommandGuard
+from rehab_plant.dynamics import TwoLinkArm
 from rehab_plant.plant import Measurement, SimulatedPlant, apply
 from rehab_plant.wall_schedule import WallSchedule
 
@@ -27,7 +31,8 @@ __all__ = ['PlantRun']
 class PlantRun:
     def __init__(self, cfg):
         self.plant = SimulatedPlant.from_config(cfg)
-        self.guard = CommandGuard(cfg.safety)
+        # the driver's own stop compensates gravity with the nominal model (Table 1)
+        self.guard = CommandGuard(cfg.safety, TwoLinkArm(cfg.robot).gravity)
         self.delay = ActuationDelay.from_config(cfg)
         self.ticks = cfg.ticks
         self.schedule = WallSchedule(int(round(cfg.dt_s * 1e9)), cfg.ticks - 1)
@@ -77,7 +82,7 @@ class PlantRun:
             self.stale_commands += 1
             return False
         self.awaiting_stamp = None
-        torque = self.guard.torque_to_apply(torque, 0)     # e-stop still wins
+        torque = self._guarded(torque, 0)     # e-stop and the plant's limits still win
         self.log['applied_torque_nm'][self.plant.tick] = torque
         apply(self.plant, self.delay, torque)
         return True
@@ -94,15 +99,22 @@ class PlantRun:
             if stamp_tick is not None and 0 <= stamp_tick < self.ticks:
                 self.log['command_latency_ms'][stamp_tick] = latency_ms
 
-    def apply_held(self) -> int:
-        """Zero-order hold of the newest command over tick k; return its age [ticks]."""
+    def apply_held(self) -> int | None:
+        """Zero-order hold of the newest command over tick k; return its age [ticks]
+        (None before the first command)."""
         with self._lock:
             held, held_tick = self._held, self._held_tick
-        age = self.plant.tick - held_tick if held_tick >= 0 else 0
-        torque = self.guard.torque_to_apply(held, age)
+        # before the first command the plant holds the arm itself (a driver at start-up)
+        age = self.plant.tick - held_tick if held_tick >= 0 else None
+        torque = self._guarded(held, age)
         self.log['applied_torque_nm'][self.plant.tick] = torque
         apply(self.plant, self.delay, torque)
         return age
+
+    def _guarded(self, torque_nm: np.ndarray, age_ticks: int | None) -> np.ndarray:
+        p = self.plant
+        return self.guard.torque_to_apply(torque_nm, age_ticks, p.t_s, p.position_rad,
+                                          p.velocity_radps)
 
     def catch_up(self, slot: int) -> None:
         """Wall clock: integrate up to tick ``slot`` with the held command; samples of
@@ -121,6 +133,8 @@ class PlantRun:
             'samples_published': self.samples_published, 'samples_skipped': self.samples_skipped,
             'command_watchdog_ticks': g.watchdog_ticks, 'command_watchdog_trips': g.watchdog_trips,
             'estop_ticks': g.estop_ticks, 'clamped_commands': g.clamped_commands,
+            'stopped_ticks': g.stopped_ticks, 'limit_stop': g.limit_stop_reason,
+            'stop': g.stop.report(), 'safety_events': list(g.events),
             'latency_ms': self.latency.summary(), 'completed': bool(self.done),
             'deadline_misses': s.deadline_misses, 'period_ms': s.period.summary(),
             'period_within_1_5ms': s.period.fraction_within(0.5, 1.5),

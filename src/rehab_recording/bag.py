@@ -58,6 +58,7 @@ from rehab_recording.bag_format import (
     per_tick_topics,
     set_ros_distro,
 )
+from rehab_safety.events import safety_report
 
 __all__ = ['BagError', 'BagRun', 'read_bag', 'bag_metadata', 'trajectory_from_bag',
            'summary_from_bag', 'recording_report', 'scan_mcap', 'repair_bag',
@@ -139,6 +140,9 @@ class BagRun:
     status: list = field(default_factory=list)          # (values (15,),)
     diagnostics: dict = field(default_factory=dict)     # status name -> {key: value}
     log_times: dict = field(default_factory=dict)       # topic -> np.ndarray of ns
+    # messages recorded as they arrived but not decodable (garbage CDR, wrong shape):
+    # skipped and counted per topic, never fatal
+    undecodable: dict = field(default_factory=dict)     # topic -> count
 
     @property
     def dt_ns(self) -> int:
@@ -173,7 +177,10 @@ def read_bag(bag: Path | str) -> BagRun:
             times.setdefault(conn.topic, []).append(stamp)
             if conn.topic not in DECODED:
                 continue
-            _decode_into(run, conn.topic, deserialize(raw, conn.msgtype))
+            try:
+                _decode_into(run, conn.topic, deserialize(raw, conn.msgtype))
+            except Exception:  # rosbags raises SerdeError, struct.error, IndexError ...
+                run.undecodable[conn.topic] = run.undecodable.get(conn.topic, 0) + 1
     run.log_times = {t: np.asarray(v, dtype=np.int64) for t, v in times.items()}
     return run
 
@@ -182,10 +189,19 @@ def _stamp(msg) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
+def _vector2(values) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if array.shape != (2,):
+        raise ValueError(f'expected 2 values, got {array.shape}')
+    return array
+
+
 def _decode_into(run: BagRun, topic: str, msg) -> None:
+    """Append one decoded message; ValueError for one the analysis cannot use."""
     if topic == topics.GROUND_TRUTH:
-        run.ground_truth.append((_stamp(msg), np.asarray(msg.position, dtype=float),
-                                 np.asarray(msg.velocity, dtype=float)))
+        effort = np.asarray(msg.effort, dtype=float)
+        run.ground_truth.append((_stamp(msg), _vector2(msg.position), _vector2(msg.velocity),
+                                 effort if effort.shape == (2,) else None))
     elif topic == topics.JOINT_STATES:
         run.joint_states.append((_stamp(msg),))
     elif topic == topics.WRENCH:
@@ -197,8 +213,7 @@ def _decode_into(run: BagRun, topic: str, msg) -> None:
         for p in msg.points:
             offset_ns = int(p.time_from_start.sec) * 1_000_000_000 + int(p.time_from_start.nanosec)
             run.reference.append((origin + offset_ns, offset_ns * 1e-9,
-                                  np.asarray(p.positions, dtype=float),
-                                  np.asarray(p.velocities, dtype=float)))
+                                  _vector2(p.positions), _vector2(p.velocities)))
     elif topic == topics.COMMANDS:
         stamp = None
         if msg.layout.dim:
@@ -258,7 +273,7 @@ def trajectory_from_bag(run: BagRun) -> tuple[Trajectory, dict]:
     plant = {'t_s': np.array([k * dt_s for k in range(n)], dtype=float),
              'position_rad': nan2(), 'velocity_radps': nan2(), 'force_n': nan2()}
     have = np.zeros(n, dtype=bool)
-    for stamp, q, dq in run.ground_truth:
+    for stamp, q, dq, _effort in run.ground_truth:
         k = tick(stamp)
         if 0 <= k < n:
             plant['position_rad'][k] = q
@@ -309,10 +324,37 @@ def trajectory_from_bag(run: BagRun) -> tuple[Trajectory, dict]:
             ref = refs[int(ref_ticks[i])] if i >= 0 else None
         if ref is not None:
             ctrl['reference_rad'][k], ctrl['reference_velocity_radps'][k] = ref
-    traj, missing = assemble_trajectory(plant, ctrl, n, uses_observer,
-                                        hold_missing=s.get('clock') == 'wall')
+    wall = s.get('clock') == 'wall'
+    if wall:
+        plant['applied_torque_nm'], source = _applied_torque(run, ctrl, n, tick)
+    traj, missing = assemble_trajectory(plant, ctrl, n, uses_observer, hold_missing=wall)
+    info_source = {'applied_torque_from': source} if wall else {}
     return traj, {'ticks': n, 'ticks_without_command': missing, 'plant_rows_held': held,
-                  'uses_observer': uses_observer}
+                  'uses_observer': uses_observer, **info_source}
+
+
+def _applied_torque(run: BagRun, ctrl: dict, n: int, tick) -> tuple[np.ndarray, str]:
+    """Wall clock: the torque that acted over each tick (n, 2) [N m], and its source.
+
+    The simulated plant puts it into /plant/ground_truth ``effort`` (the torque that
+    acted over the tick before the sample).  Bags without it (older ones, or a driver
+    that has no ground truth) get the commanded torque held from tick to tick, which
+    misses the driver's own watchdog and stops; the summary names the source.
+    """
+    torque = np.full((n, 2), np.nan)
+    have = np.zeros(n, dtype=bool)
+    for stamp, _q, _dq, effort in run.ground_truth:
+        k = tick(stamp) - 1
+        if effort is not None and 0 <= k < n:
+            torque[k] = effort
+            have[k] = True
+    if np.any(have):
+        return forward_fill(torque, have), '/plant/ground_truth effort'
+    commanded = ctrl['torque_nm']
+    have = np.all(np.isfinite(commanded), axis=1)
+    if not np.any(have):
+        return np.zeros((n, 2)), 'none (no command in the bag)'
+    return forward_fill(commanded, have), '/effort_controller/commands (held)'
 
 
 # ------------------------------------------------------------------ summary
@@ -359,6 +401,13 @@ def summary_from_bag(run: BagRun, traj: Trajectory | None = None,
         summary['incomplete'] = (f"{info['ticks']} of {int(s['ticks'])} ticks; no "
                                  f"/rehab/run_info in the bag (recording cut short)")
     summary['recording'] = recording_report(run)
+    # the plant's side of the safety report (its /rehab/run_info); the controller's
+    # counters are in its node log, not in the bag
+    summary['safety'] = safety_report(None, run_info, {'plant': run_info.get('rejected') or {}})
+    # what only a reading of every message tells (not in the live summary)
+    summary['bag_analysis'] = {
+        'undecodable': dict(sorted(run.undecodable.items())),
+        'applied_torque_from': info.get('applied_torque_from', '/effort_controller/commands')}
     return summary
 
 

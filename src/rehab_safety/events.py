@@ -1,0 +1,80 @@
+"""The ``safety`` object of a run summary, and the exit code it implies (no rclpy).
+
+Built from what the nodes write at the end of a run (``controller.json``,
+``plant.json``: counters and their ``safety_events`` lists) so that a user sees every
+stop, trip, clamp and rejected message in one place:
+
+    safety = {
+      'estops':          e-stops engaged (either side saw them),
+      'safe_stops':      [{'t_s', 'side', 'kind', 'reason'}] limit and fault stops,
+      'watchdog_trips':  {'controller_measurement': n, 'plant_command': n},
+      'clamped_commands': commands the plant clamped to its own torque limit,
+      'rejected':        {node: {topic: n}} messages dropped by the validators,
+      'events':          every event of both sides in time order,
+      'verdict':         'ok' | 'estop only' | 'safety event',
+    }
+
+Exit code (scripts/bringup.py, README "Exit codes"): SAFETY_EVENT_EXIT (3) when a
+stop was not commanded by an e-stop (a limit, a non-finite law output, the plant's
+own limit) or a watchdog tripped; an e-stop alone is a commanded stop and exits 0.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+__all__ = ['SAFETY_EVENT_EXIT', 'safety_report', 'exit_code_for', 'describe']
+
+SAFETY_EVENT_EXIT = 3
+_STOP_KINDS = ('safe_stop', 'plant_limit_stop')
+
+
+def _t(value) -> float | None:
+    return None if value is None or (isinstance(value, float) and math.isnan(value)) \
+        else float(value)
+
+
+def safety_report(controller: Mapping | None, plant: Mapping | None,
+                  rejected: Mapping[str, Mapping[str, int]] | None = None) -> dict:
+    """Merge both sides' end-of-run statistics into the summary's ``safety`` object."""
+    controller, plant = controller or {}, plant or {}
+    events = []
+    for side, stats in (('controller', controller), ('plant', plant)):
+        for e in stats.get('safety_events') or []:
+            events.append({'t_s': _t(e.get('t_s')), 'side': side, 'kind': e.get('kind'),
+                           'reason': e.get('reason')})
+    events.sort(key=lambda e: (math.inf if e['t_s'] is None else e['t_s'], e['side']))
+    estops = max(int(controller.get('estop_count', 0) or 0),
+                 sum(e['kind'] == 'estop' for e in events if e['side'] == 'plant'))
+    stops = [e for e in events if e['kind'] in _STOP_KINDS]
+    trips = {'controller_measurement': int(controller.get('watchdog_trips', 0) or 0),
+             'plant_command': int(plant.get('command_watchdog_trips', 0) or 0)}
+    rejected = {node: dict(sorted(per_topic.items()))
+                for node, per_topic in sorted((rejected or {}).items()) if per_topic}
+    report = {'estops': estops, 'safe_stops': stops, 'watchdog_trips': trips,
+              'clamped_commands': int(plant.get('clamped_commands', 0) or 0),
+              'rejected': rejected, 'events': events}
+    if stops or any(trips.values()) or any(e['kind'] == 'second_publisher' for e in events):
+        report['verdict'] = 'safety event'
+    elif estops:
+        report['verdict'] = 'estop only'
+    else:
+        report['verdict'] = 'ok'
+    return report
+
+
+def exit_code_for(report: Mapping) -> int:
+    """SAFETY_EVENT_EXIT for a stop or trip not commanded by an e-stop, else 0."""
+    return SAFETY_EVENT_EXIT if report.get('verdict') == 'safety event' else 0
+
+
+def describe(report: Mapping, limit: int = 8) -> list[str]:
+    """Lines for the summary table: one per event (at most ``limit``), then counts."""
+    lines = []
+    for e in report.get('events', [])[:limit]:
+        t = 'at ?' if e['t_s'] is None else f"at {e['t_s']:.3f} s"
+        lines.append(f"{e['side']}: {e['kind']} {t}: {e['reason']}")
+    more = len(report.get('events', [])) - limit
+    if more > 0:
+        lines.append(f'... and {more} more events (summary JSON: safety.events)')
+    return lines

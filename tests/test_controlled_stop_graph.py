@@ -1,0 +1,85 @@
+"""Tier 3: the controlled stop on the real graph, and the safety report of the run.
+
+bringup (lockstep, composed, output feedback, 9 s); the test publishes the e-stop on
+/rehab/estop once /clock passes 7 s.  Checked from the plant's log (the true arm):
+it comes to rest within safety.stop.stop_time_s (plus the time the e-stop takes to
+arrive), stays inside its limits, and the summary's ``safety`` object reports the
+e-stop, and /diagnostics goes ERROR on both sides naming it.  An e-stop is a
+commanded stop: bringup exits 0.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Bool
+
+from graphutil import RosTester, run_script, start_script, wait_no_processes
+from rehab_config.schema import load_config
+from rehab_msgs_py import topics
+
+pytestmark = pytest.mark.graph
+DOMAIN = 150
+
+
+def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_path):
+    run_dir, summary_path = tmp_path / 'run', tmp_path / 'summary.json'
+    bag = tmp_path / 'bag'
+    proc = start_script('bringup.py', ['--duration', '10', '--settle', '1', '--composed',
+                                       '--quiet', '--domain-id', DOMAIN, '--run-dir', run_dir,
+                                       '--summary-json', summary_path, '--record', bag],
+                        DOMAIN)
+    t = RosTester(DOMAIN)
+    try:
+        clock = t.collect(Clock, topics.CLOCK, topics.QOS_CLOCK)
+        diagnostics = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 50)
+        estop = t.publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
+        now = lambda: topics.stamp_to_ns(clock[-1].clock) * 1e-9 if clock else 0.0  # noqa
+        assert t.spin_until(lambda: now() >= 7.0, 120.0), 'the run never reached 7 s'
+        estop.publish(Bool(data=True))
+        engaged_at = now()
+        t.spin_until(lambda: proc.poll() is not None, 120.0)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        t.close()
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=30)
+    assert wait_no_processes(str(run_dir)) == []
+    assert proc.returncode == 0, out + err
+    errors = {s.name: s.message for m in diagnostics for s in m.status
+              if s.level == DiagnosticStatus.ERROR}
+    assert 'emergency stop' in errors.get('rehab/plant', ''), errors
+    assert 'emergency stop' in errors.get('rehab/controller', ''), errors
+    assert 'safety.estops' in out and 'estop only' in out
+    summary = json.loads(summary_path.read_text())
+    safety = summary['safety']
+    assert safety['estops'] == 1 and safety['verdict'] == 'estop only', safety
+    assert safety['safe_stops'] == []
+    cfg = load_config()
+    stop = cfg.safety.stop
+    plant = json.loads((run_dir / 'plant.json').read_text())
+    started = plant['stop']['started_s']
+    print(f'e-stop published at sim {engaged_at:.3f} s, plant stop from {started:.3f} s, '
+          f'at rest {plant["stop"]["rest_reached_s"]} s; events {safety["events"]}')
+    # the e-stop takes effect once delivered (sim time runs on meanwhile; loaded machine)
+    assert 7.0 <= started <= engaged_at + 2.0
+    assert plant['stop']['overruns'] == 0
+    assert plant['stop']['rest_reached_s'] - started <= stop.stop_time_s
+    log = np.load(run_dir / 'plant.npz')
+    t_s, q, v = log['t_s'], log['position_rad'], log['velocity_radps']
+    after = t_s >= started
+    assert np.all(np.abs(q[after]) <= cfg.safety.position_limit_rad)
+    assert np.all(np.abs(v[after]) <= cfg.safety.velocity_limit_radps)
+    held = t_s >= plant['stop']['rest_reached_s']
+    assert np.max(np.abs(q[held] - q[held][0])) < 0.15      # held where it stopped
+    # the bag alone shows the e-stop on the figures' timeline
+    out = tmp_path / 'analysis'
+    result = run_script('analyze.py', [bag, '--out', out])
+    assert result.returncode == 0, result.stdout + result.stderr
+    analysed = json.loads((out / 'summary.json').read_text())
+    assert [e['kind'] for e in analysed['safety']['events']] == ['estop']
+    assert (out / 'safety_timeline.png').stat().st_size > 10_000

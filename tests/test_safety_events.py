@@ -1,0 +1,41 @@
+"""Tier 1: the summary's ``safety`` object and the exit code it implies (no ROS)."""
+from __future__ import annotations
+
+from rehab_safety.events import SAFETY_EVENT_EXIT, describe, exit_code_for, safety_report
+
+CONTROLLER = {'estop_count': 1, 'watchdog_trips': 0, 'safety_events': [
+    {'t_s': 7.0, 'kind': 'estop', 'reason': 'emergency stop'}]}
+PLANT = {'command_watchdog_trips': 0, 'clamped_commands': 2, 'safety_events': [
+    {'t_s': 7.001, 'kind': 'estop', 'reason': 'emergency stop'}]}
+
+
+def test_an_estop_alone_is_reported_and_exits_0():
+    report = safety_report(CONTROLLER, PLANT, {'plant': {'/effort_controller/commands': 3},
+                                                'observer': {}})
+    assert report['estops'] == 1
+    assert report['safe_stops'] == []
+    assert report['clamped_commands'] == 2
+    assert report['rejected'] == {'plant': {'/effort_controller/commands': 3}}
+    assert [e['side'] for e in report['events']] == ['controller', 'plant']
+    assert report['verdict'] == 'estop only'
+    assert exit_code_for(report) == 0
+
+
+def test_a_limit_stop_or_a_watchdog_trip_is_a_safety_event_with_exit_3():
+    limit = {'safety_events': [{'t_s': 2.5, 'kind': 'safe_stop',
+                                'reason': 'joint2 velocity 21.000 rad/s beyond +-20.0 rad/s'}]}
+    report = safety_report(limit, {})
+    assert report['safe_stops'][0] == {'t_s': 2.5, 'side': 'controller', 'kind': 'safe_stop',
+                                       'reason': 'joint2 velocity 21.000 rad/s beyond '
+                                                 '+-20.0 rad/s'}
+    assert exit_code_for(report) == SAFETY_EVENT_EXIT == 3
+    trip = safety_report({}, {'command_watchdog_trips': 1, 'safety_events': [
+        {'t_s': None, 'kind': 'command_watchdog', 'reason': 'no fresh command for 21 ticks'}]})
+    assert trip['watchdog_trips'] == {'controller_measurement': 0, 'plant_command': 1}
+    assert exit_code_for(trip) == 3
+    assert describe(trip) == ['plant: command_watchdog at ?: no fresh command for 21 ticks']
+
+
+def test_a_quiet_run_is_ok():
+    report = safety_report({'estop_count': 0}, {'command_watchdog_trips': 0})
+    assert (report['verdict'], exit_code_for(report), report['events']) == ('ok', 0, [])
