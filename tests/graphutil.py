@@ -312,14 +312,18 @@ def wait_for_text(path: Path, text: str, timeout: float = 60.0) -> None:
     raise AssertionError(f'{text!r} not in {path} after {timeout} s')
 
 
-def assert_run_ok(result: subprocess.CompletedProcess, summary_path: Path) -> None:
+def assert_run_ok(result: subprocess.CompletedProcess, summary_path: Path,
+                  allow_stops: bool = False) -> None:
     """bringup finished: exit 0, or exit 3 (a safety event) when the only events were
     watchdog trips, which a wall-clock run on this shared 2-core machine can have; a
-    stop (limit, fault, second publisher) is never accepted here."""
+    stop (limit, fault, second publisher) is accepted only with ``allow_stops`` (tests
+    about something else than control, e.g. recording)."""
     if result.returncode == 3:
         safety = load_json(summary_path)['safety']
         kinds = {e['kind'] for e in safety['events']}
-        assert kinds <= {'command_watchdog', 'measurement_watchdog'}, safety['events'][:5]
+        if not allow_stops:
+            assert kinds <= {'command_watchdog', 'measurement_watchdog'}, \
+                [e for e in safety['events'] if 'watchdog' not in e['kind']][:5]
         print(f"bringup exit 3, watchdog trips only: {safety['watchdog_trips']}")
         return
     assert result.returncode == 0, result.stdout + result.stderr
