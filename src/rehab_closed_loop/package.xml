@@ -12,6 +12,7 @@
   <exec_depend>rehab_controller</exec_depend>
   <exec_depend>rehab_analysis</exec_depend>
   <exec_depend>rehab_config</exec_depend>
+  <exec_depend>rehab_safety</exec_depend>
   <exec_depend>rehab_msgs_py</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 

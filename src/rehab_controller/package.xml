@@ -10,6 +10,7 @@
   <exec_depend>rehab_node_base</exec_depend>
   <exec_depend>rehab_plant</exec_depend>
   <exec_depend>rehab_config</exec_depend>
+  <exec_depend>rehab_safety</exec_depend>
   <exec_depend>rehab_msgs_py</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
@@ -17,6 +18,8 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+
+  <exec_depend>diagnostic_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
