@@ -133,7 +133,11 @@ def run_bringup(extra: list[str], domain_id: int, run_dir: Path,
         except subprocess.TimeoutExpired:
             driver.kill()
             driver.wait()
-    if proc.returncode != 0 or not summary_path.exists():
+    if proc.returncode == 3 and summary_path.exists():
+        # a safety event (documented exit code): the timing is still a measurement
+        print(f'note: bringup {" ".join(extra)} reported a safety event (exit 3); its '
+              f'figures are kept', file=sys.stderr)
+    elif proc.returncode != 0 or not summary_path.exists():
         raise SystemExit(f'bringup {" ".join(extra)} failed ({proc.returncode}):\n'
                          f'{err[-3000:]}')
     logs = {p.stem: json.loads(p.read_text()) for p in run_dir.glob('*.json')
