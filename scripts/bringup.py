@@ -359,8 +359,13 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
             recording.start(env)
         for spec in specs:
             supervisor.start(spec)
-        if live is not None:  # --live: after the graph, so no node waits for it
+        # --live: once time runs.  A viewer subscribed during discovery counts as a
+        # reader of /observer/joint_states etc., so a node could announce itself ready
+        # before the controller's reader matched, and lockstep would lose sample 0.
+        live_pending = live is not None
+        if live_pending and args.plant == 'external':
             live.start(env)
+            live_pending = False
         progress = Progress(env)
         start = time.monotonic()
         last_print = 0.0
@@ -374,6 +379,11 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
             supervisor.check()
             if recording is not None:  # --record
                 recording.check()
+            if live_pending and any('time starts' in p.read_text(errors='replace')
+                                    for p in run_dir.glob('*.log') if p.stem in
+                                    ('plant', 'composed')):
+                live.start(env)
+                live_pending = False
             if live is not None:  # --live: a dead viewer is reported, the run goes on
                 live.check()
             progress.spin(0.05)
