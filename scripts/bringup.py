@@ -162,7 +162,10 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     # and /clock at 1 kHz to every node would cost a delivery per node and tick.
     common = {'runtime.clock': args.clock, 'runtime.log_dir': str(run_dir),
               'use_sim_time': 'false', 'runtime.fast_path': str(args.fast_path == 'on').lower()}
-    plant = {**common, **plant_start_parameters(cfg.run.mode, args.clock, names)}
+    start = plant_start_parameters(cfg.run.mode, args.clock, names)
+    # every node's writers wait for the graph's readers before it says ready
+    common['runtime.expect_readers'] = start['runtime.expect_readers']
+    plant = {**common, **start}
     if args.clock == 'sim':   # the reference node needs sim time only every 50 ticks
         plant['runtime.clock_period_ticks'] = str(REFERENCE_RESEND_TICKS)
     ours = ['plant', *names] if args.plant == 'sim' else names

@@ -12,7 +12,7 @@ from typing import NamedTuple
 from rehab_msgs_py import contract
 
 __all__ = ['NodeEntry', 'NODES', 'module_of', 'name_of_module', 'node_class',
-           'plant_readers', 'plant_start_parameters']
+           'graph_readers', 'plant_start_parameters', 'readers_parameter']
 
 
 class NodeEntry(NamedTuple):
@@ -47,30 +47,46 @@ def node_class(name: str) -> type:
     return getattr(importlib.import_module(entry.module), entry.cls)
 
 
-def plant_readers(mode: str, clock: str, names: Iterable[str]) -> dict[str, int]:
-    """Readers of the plant's topics among ``names`` whose first message must not be
-    lost (a lost one stalls the lockstep or leaves a gap in the bag), per topic: what
-    the plant waits for before tick 0."""
+def graph_readers(mode: str, clock: str, names: Iterable[str]) -> dict[str, int]:
+    """Readers among ``names`` (plus the plant, always) of every topic whose first
+    message must not be lost, per topic: a lost one stalls the lockstep or leaves a
+    gap in the bag.  Each node waits until its own writers have matched this many
+    readers before it says it is ready (the plant: before tick 0).
+
+    Only the writer's own match count says a sample will be delivered; the graph's
+    discovery count (``count_subscribers``) can already see a reader that our writer
+    has not matched yet, and a recorder or viewer can stand in for the one that
+    matters.  Both made the lockstep lose sample 0 and wait forever."""
+    names = set(names)
     wrench = {contract.WRENCH} if mode == 'model_based' else set()
     sim_clock = {contract.CLOCK} if clock == 'sim' else set()
     reads = {
+        'plant': {contract.COMMANDS},
         # sim: the reference follows /clock; wall: it takes one sample for tick 0
         'reference': sim_clock or {contract.JOINT_STATES},
         'observer': {contract.JOINT_STATES} if mode == 'output_feedback' else set(),
-        'controller': ({contract.JOINT_STATES} if mode != 'output_feedback' else set()) | wrench,
-        'recorder': {contract.JOINT_STATES, contract.GROUND_TRUTH, contract.WRENCH} | sim_clock,
+        'controller': {contract.REFERENCE} | wrench | (
+            {contract.OBSERVER_STATES} if mode == 'output_feedback'
+            else {contract.JOINT_STATES}),
+        'recorder': {contract.JOINT_STATES, contract.GROUND_TRUTH, contract.WRENCH,
+                     contract.REFERENCE, contract.COMMANDS} | sim_clock | (
+            {contract.OBSERVER_STATES} if mode == 'output_feedback' else set()),
     }
     counts: dict[str, int] = {}
-    for name in names:
+    for name in sorted(names | {'plant'}):
         for topic in sorted(reads.get(name, ())):
             counts[topic] = counts.get(topic, 0) + 1
     return counts
 
 
+def readers_parameter(readers: dict[str, int]) -> str:
+    """``runtime.expect_readers``: ``'/joint_states=2,/clock=1'``."""
+    return ','.join(f'{t}={n}' for t, n in readers.items())
+
+
 def plant_start_parameters(mode: str, clock: str, names: Iterable[str]) -> dict[str, str]:
-    """The plant's ``runtime.expect_ready`` and ``runtime.expect_readers`` for a graph
-    of these other nodes."""
+    """The plant's ``runtime.expect_ready`` (the other nodes, which it waits for) and
+    every node's ``runtime.expect_readers`` for a graph of these other nodes."""
     names = list(names)
-    readers = plant_readers(mode, clock, names)
     return {'runtime.expect_ready': ','.join(names),
-            'runtime.expect_readers': ','.join(f'{t}={n}' for t, n in readers.items())}
+            'runtime.expect_readers': readers_parameter(graph_readers(mode, clock, names))}

@@ -62,11 +62,17 @@ class BringupRecording:
     def expect_in(self, specs, mode: str, clock: str) -> None:
         """Make the plant (or the composed process) wait for the recorder; with
         --composed the recorder joins the composed process unless --record-separate."""
+        # the plant's process starts time; against an external driver there is none
+        starter = next((s for s in specs if 'runtime.expect_ready' in s.parameters), None)
+        names = ([n for n in starter.parameters['runtime.expect_ready'].split(',') if n]
+                 if starter else [s.name for s in specs])
+        start = plant_start_parameters(mode, clock, [*names, NODE_NAME])
+        if starter:
+            starter.parameters.update(start)
+            starter.parameters.pop('runtime.clock_period_ticks', None)   # /clock every tick
+        for spec in specs:   # every writer waits for the recorder's reader too
+            spec.parameters['runtime.expect_readers'] = start['runtime.expect_readers']
         for spec in specs:
-            if 'runtime.expect_ready' in spec.parameters:
-                names = [n for n in spec.parameters['runtime.expect_ready'].split(',') if n]
-                spec.parameters.update(plant_start_parameters(mode, clock, [*names, NODE_NAME]))
-                spec.parameters.pop('runtime.clock_period_ticks', None)   # /clock every tick
             if self.in_process and 'runtime.modules' in spec.parameters:
                 spec.parameters['runtime.modules'] += ',' + module_of(NODE_NAME)
                 spec.parameters.update(self._recorder_parameters())

@@ -29,7 +29,7 @@ from rehab_msgs_py import topics
 from rehab_msgs_py.errors import ConfigError, RehabError
 from rehab_node_base.realtime import apply_realtime, parse_realtime
 
-__all__ = ['RehabNode', 'RunningStats', 'run_node', 'run_nodes']
+__all__ = ['RehabNode', 'RunningStats', 'parse_readers', 'run_node', 'run_nodes']
 
 RUNTIME_PREFIX = 'runtime.'
 # Exit codes bringup understands.
@@ -47,6 +47,17 @@ def rss_kb() -> int:
 
 _PARAMETER_SERVICES = ('describe_parameters', 'get_parameters', 'get_parameter_types',
                        'list_parameters', 'set_parameters', 'set_parameters_atomically')
+
+
+def parse_readers(text: str) -> dict[str, int]:
+    """``runtime.expect_readers``: ``'/joint_states=2,/clock=1'`` -> {topic: readers}."""
+    out = {}
+    for item in filter(None, text.split(',')):
+        topic, _, count = item.partition('=')
+        if not topic.startswith('/') or not count.isdigit():
+            raise ConfigError(f'runtime.expect_readers: expected topic=count,..., got {item!r}')
+        out[topic] = int(count)
+    return out
 
 
 class RehabNode(Node):
@@ -79,6 +90,8 @@ class RehabNode(Node):
         # messages delivered to us, per topic; may exist already (see create_subscription)
         self.received: dict[str, int] = self.__dict__.get('received', {})
         self._ready_sent = False
+        # topic -> readers our writer of it must match before we say ready (bringup)
+        self.expected_readers = parse_readers(str(runtime.get('expect_readers', '')))
         self.rss_kb_start = rss_kb()
         self._expected_pubs: dict[str, int] = {}
         self._expected_subs: dict[str, int] = {}
@@ -190,15 +203,27 @@ class RehabNode(Node):
                                       subscriptions: dict[str, int]) -> None:
         """Publish our name on /rehab/ready once these topics have enough peers.
 
-        ``publishers``: topic of one of our publishers -> subscribers it needs;
+        ``publishers``: topic of one of our publishers -> readers it needs at least
+        (more if ``runtime.expect_readers`` names more: bringup knows the graph);
         ``subscriptions``: topic of one of our subscriptions -> publishers it needs.
         """
-        self._expected_pubs = publishers
+        self._expected_pubs = {t: max(n, self.expected_readers.get(t, 0))
+                               for t, n in publishers.items()}
         self._expected_subs = subscriptions
         self._ready_timer = self.create_timer(0.02, self._check_ready, clock=self.steady)
 
+    def matched_readers(self, topic: str) -> int:
+        """Readers our own writer of ``topic`` has matched: what delivery needs.  The
+        graph's count (count_subscribers) may already see a reader our writer has not
+        matched yet, so a sample sent then would be lost (volatile QoS)."""
+        pub = next((p for p in self.publishers if p.topic_name == topic), None)
+        return self.count_subscribers(topic) if pub is None else pub.get_subscription_count()
+
+    def writers_matched(self, readers: dict[str, int]) -> bool:
+        return all(self.matched_readers(t) >= n for t, n in readers.items())
+
     def _check_ready(self) -> None:
-        ok = all(self.count_subscribers(t) >= n for t, n in self._expected_pubs.items()) and \
+        ok = self.writers_matched(self._expected_pubs) and \
             all(self.count_publishers(t) >= n for t, n in self._expected_subs.items())
         if ok and not self._ready_sent:
             self._ready_sent = True

@@ -37,17 +37,6 @@ from rehab_plant.plant_run import PlantRun
 NODE_NAME = 'plant'
 
 
-def parse_readers(text: str) -> dict[str, int]:
-    """``'/joint_states=2,/interaction_wrench=1'`` -> {topic: readers}; '' -> /joint_states: 1."""
-    out = {}
-    for item in filter(None, text.split(',')):
-        topic, _, count = item.partition('=')
-        if not topic.startswith('/') or not count.isdigit():
-            raise ConfigError(f'runtime.expect_readers: expected topic=count,..., got {item!r}')
-        out[topic] = int(count)
-    return out or {topics.JOINT_STATES: 1}
-
-
 class PlantNode(RehabNode):
     def __init__(self):
         super().__init__(NODE_NAME)
@@ -57,7 +46,6 @@ class PlantNode(RehabNode):
         self.wrench_first = cfg.run.mode == 'model_based'   # the law needs it
         self.finished = self.started = False
         self.expected_ready = set(str(self.runtime.get('expect_ready', '')).split(',')) - {''}
-        self.expected_readers = parse_readers(str(self.runtime.get('expect_readers', '')))
         # /clock every n ticks: 1 (default) for a recorder; bringup sets 50 without one,
         # as Gazebo publishes /clock at a publish_rate below its step rate.
         self.clock_every = self.runtime.get('clock_period_ticks', 1)
@@ -77,6 +65,10 @@ class PlantNode(RehabNode):
         self.pub_wrench = self.create_publisher(WrenchStamped, topics.WRENCH, qos)
         self.pub_clock = (self.create_publisher(Clock, topics.CLOCK, topics.QOS_CLOCK)
                           if self.clock_mode == 'sim' else None)
+        # the readers of the topics we write (none named: the sensor topic, by one)
+        self.start_readers = {t: n for t, n in self.expected_readers.items()
+                              if any(p.topic_name == t for p in self.publishers)} \
+            or {topics.JOINT_STATES: 1}
         self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command,
                                  qos if self.clock_mode == 'sim' else topics.QOS_COMMAND_READER,
                                  raw=self.fast_path)
@@ -88,7 +80,7 @@ class PlantNode(RehabNode):
         self.get_logger().info(
             f'{cfg.run.mode} / {cfg.run.scenario}, {cfg.ticks} ticks, clock {self.clock_mode}, '
             f'velocity sensor {"on" if self.velocity_sensor else "off"}; waiting for '
-            f'{sorted(self.expected_ready) or "nobody"} and readers {self.expected_readers}')
+            f'{sorted(self.expected_ready) or "nobody"} and readers {self.start_readers}')
         self._start_timer = self.create_timer(0.02, self._try_start, clock=self.steady)
 
     # ------------------------------------------------------------------ start
@@ -99,8 +91,8 @@ class PlantNode(RehabNode):
     def _try_start(self) -> None:
         # Discovery is asymmetric: a node may say it is ready before our writer has
         # matched its reader, and a volatile sample sent then would be lost.
-        if self.started or not self.expected_ready <= self.ready_nodes or not all(
-                self._matched(t) >= n for t, n in self.expected_readers.items()):
+        if self.started or not self.expected_ready <= self.ready_nodes \
+                or not self.writers_matched(self.start_readers):
             return
         self._start_timer.cancel()
         self.started = True
@@ -111,12 +103,6 @@ class PlantNode(RehabNode):
         else:
             self._loop_thread = threading.Thread(target=self.wall_loop, daemon=True)
             self._loop_thread.start()
-
-    def _matched(self, topic: str) -> int:
-        """Readers our own writer of ``topic`` has matched (what delivery needs)."""
-        pub = {topics.JOINT_STATES: self.pub_state, topics.GROUND_TRUTH: self.pub_truth,
-               topics.WRENCH: self.pub_wrench, topics.CLOCK: self.pub_clock}.get(topic)
-        return self.count_subscribers(topic) if pub is None else pub.get_subscription_count()
 
     # ------------------------------------------------------------- sensors out
     def publish_sample(self) -> None:
