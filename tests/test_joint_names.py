@@ -116,3 +116,26 @@ def test_a_broadcaster_style_driver_with_configured_names_is_tracked(tmp_path):
     assert wait_no_processes(str(tmp_path / 'run')) == []
 
 
+def test_status_is_self_describing_named_signals_stamped_with_the_sample():
+    from rehab_msgs_py.contract import MESSAGE_TYPES, STATUS_FIELDS
+    values = {name: float(i) for i, name in enumerate(STATUS_FIELDS)}
+    msg = topics.status_msg(values, 42_000_000)
+    assert MESSAGE_TYPES[topics.CONTROLLER_STATUS] == 'sensor_msgs/msg/JointState'
+    assert isinstance(msg, JointState)
+    assert list(msg.name) == list(STATUS_FIELDS) and msg.position[3] == 3.0
+    assert topics.stamp_to_ns(msg.header.stamp) == 42_000_000
+    msg.name = list(reversed(msg.name))          # read by name, not by position
+    msg.position = list(reversed(msg.position))
+    assert topics.decode_status(msg) == values
+
+
+def test_status_missing_a_signal_or_with_too_few_values_is_rejected():
+    from rehab_msgs_py.contract import STATUS_FIELDS
+    msg = topics.status_msg(dict.fromkeys(STATUS_FIELDS, 1.0), 0)
+    short = JointState(name=list(STATUS_FIELDS[1:]), position=list(msg.position[1:]))
+    with pytest.raises(RehabError, match='t_s'):
+        topics.decode_status(short)
+    msg.position = list(msg.position[:-1])
+    with pytest.raises(RehabError, match='one per name'):
+        topics.decode_status(msg)
+

@@ -37,7 +37,7 @@ PER_TICK = {
     '/interaction_wrench': 'geometry_msgs/msg/WrenchStamped',
     '/observer/joint_states': 'sensor_msgs/msg/JointState',
     '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
-    '/controller/status': 'std_msgs/msg/Float64MultiArray',
+    '/controller/status': 'sensor_msgs/msg/JointState',
 }
 # The reference horizon: sent ahead of time; every tick's point is in some message.
 STREAMED = {'/reference': 'trajectory_msgs/msg/JointTrajectory'}
@@ -80,8 +80,8 @@ def stamp_ns(msg) -> int:
 def tick_of(topic: str, msg) -> int:
     if topic == '/effort_controller/commands':
         return int(msg.layout.dim[0].label.split('=')[1]) // 1_000_000
-    if topic == '/controller/status':
-        return int(round(msg.data[0] / 1e-3))
+    if topic == '/controller/status':      # stamped with the sample; t_s agrees
+        assert int(round(msg.position[0] / 1e-3)) == stamp_ns(msg) // 1_000_000
     return stamp_ns(msg) // 1_000_000
 
 

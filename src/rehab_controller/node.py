@@ -51,7 +51,7 @@ class ControllerNode(RehabNode):
 
         qos = topics.data_qos(self.clock_mode)
         self.pub_cmd = self.create_publisher(Float64MultiArray, topics.COMMANDS, qos)
-        self.pub_status = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATUS, qos)
+        self.pub_status = self.create_publisher(JointState, topics.CONTROLLER_STATUS, qos)
         self.state_topic = (topics.OBSERVER_STATES if self.mode == 'output_feedback'
                             else topics.JOINT_STATES)
         self.state_gate = self.stamp_gate(self.state_topic)
@@ -121,7 +121,7 @@ class ControllerNode(RehabNode):
             self.latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)
         if self.pub_status.get_subscription_count():     # only where someone listens
             self.pub_status.publish(topics.status_msg(
-                status_values(t_s, state.velocity_radps, result)))
+                status_values(t_s, state.velocity_radps, result), stamp_ns))
         self.log.record(k, ref, state.position_rad, state.velocity_radps, result)
         if result.law is not None:
             self.last_z1_norm = float(np.hypot(*result.law.errors.z1))

@@ -37,7 +37,7 @@ MESSAGE_TYPES = {
     REFERENCE: 'trajectory_msgs/msg/JointTrajectory',
     OBSERVER_STATES: 'sensor_msgs/msg/JointState',
     COMMANDS: 'std_msgs/msg/Float64MultiArray',
-    CONTROLLER_STATUS: 'std_msgs/msg/Float64MultiArray',
+    CONTROLLER_STATUS: 'sensor_msgs/msg/JointState',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     READY: 'std_msgs/msg/String',
     ESTOP: 'std_msgs/msg/Bool',

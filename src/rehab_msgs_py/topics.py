@@ -8,7 +8,7 @@
 | /effort_controller/commands | std_msgs/Float64MultiArray | controller -> plant/driver |
 | /interaction_wrench | geometry_msgs/WrenchStamped | plant (handle sensor) |
 | /plant/ground_truth | sensor_msgs/JointState | simulated plant only |
-| /controller/status | std_msgs/Float64MultiArray | controller -> analysis |
+| /controller/status | sensor_msgs/JointState (named signals) | controller -> analysis |
 | /clock | rosgraph_msgs/Clock | plant (sim clock only) |
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node, ~1 Hz |
 | /rehab/ready | std_msgs/String (latched) | every node -> plant, bringup |
@@ -298,20 +298,30 @@ def decode_wrench(msg: WrenchStamped, topic: str = WRENCH) -> tuple[int, np.ndar
 
 
 # ---------------------------------------------------------------------------- status
-def status_msg(values: dict) -> Float64MultiArray:
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=','.join(STATUS_FIELDS),
-                                          size=len(STATUS_FIELDS), stride=len(STATUS_FIELDS))]
-    msg.data = [float(values[name]) for name in STATUS_FIELDS]
+def status_msg(values: dict, stamp_ns: int) -> JointState:
+    """One controller step as named numbers: ``name`` = STATUS_FIELDS, ``position`` =
+    their values, ``header.stamp`` = the sample the step answered (the command's stamp).
+
+    JointState is the one standard message with a header and a name per value, so
+    PlotJuggler (``/controller/status/z1_1/position``), Foxglove
+    (``/controller/status.position[:]{name=="z1_1"}``) and rosbags readers plot and
+    decode it by name, with no custom interface package.
+    """
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.name = list(STATUS_FIELDS)
+    msg.position = [float(values[name]) for name in STATUS_FIELDS]
     return msg
 
 
-def decode_status(msg: Float64MultiArray, topic: str = CONTROLLER_STATUS) -> dict:
-    data = np.asarray(msg.data, dtype=float)
-    if data.shape != (len(STATUS_FIELDS),):
-        raise ShapeError(f'{topic}.data: expected {len(STATUS_FIELDS)} values, '
-                         f'got {data.shape}')
-    return dict(zip(STATUS_FIELDS, data.tolist(), strict=True))
+def decode_status(msg: JointState, topic: str = CONTROLLER_STATUS) -> dict:
+    """{field: value} of STATUS_FIELDS, picked by name (others ignored)."""
+    order = _joint_order(list(msg.name), topic, STATUS_FIELDS)
+    values = np.asarray(msg.position, dtype=float)
+    if values.shape != (len(msg.name),):
+        raise ShapeError(f'{topic}.position: expected {len(msg.name)} values (one per '
+                         f'name), got {values.shape}')
+    return dict(zip(STATUS_FIELDS, values[order].tolist(), strict=True))
 
 
 # ------------------------------------------------------------------ raw fast path

@@ -223,7 +223,12 @@ def _decode_into(run: BagRun, topic: str, msg) -> None:
                 stamp = None
         run.commands.append((stamp, np.asarray(msg.data, dtype=float)))
     elif topic == topics.CONTROLLER_STATUS:
-        run.status.append((np.asarray(msg.data, dtype=float),))
+        if hasattr(msg, 'data'):           # bags before status became named signals
+            run.status.append((np.asarray(msg.data, dtype=float),))
+        else:
+            named = dict(zip(msg.name, np.asarray(msg.position, dtype=float), strict=False))
+            run.status.append((np.array([named.get(f, np.nan)
+                                         for f in topics.STATUS_FIELDS]),))
     elif topic == topics.RUN_INFO:
         try:
             run.run_info = json.loads(msg.data)
