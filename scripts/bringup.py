@@ -240,6 +240,8 @@ def _table_view(summary: dict) -> dict:
             'verdict': s['verdict'], 'estops': s['estops'], 'safe_stops': len(s['safe_stops']),
             'watchdog_trips': s['watchdog_trips'], 'clamped_commands': s['clamped_commands'],
             'rejected': {n: sum(t.values()) for n, t in s['rejected'].items()}}
+        if any(s.get('estop_resets_refused', {}).values()):
+            view['safety']['estop_resets_refused'] = s['estop_resets_refused']
     return view
 
 

@@ -166,7 +166,7 @@ def test_controller_commands_zero_torque_when_measurements_stop(tester, domain_i
         interrupt(proc)
 
 
-def _start_wall_plant(t: RosTester, tmp_path, domain_id: int):
+def _start_wall_plant(t: RosTester, tmp_path, domain_id: int, **overrides):
     """A wall-clock plant, once it runs and hears us: (process, samples, command publisher)."""
     # category 0 (0 N m) and wide plant limits: these tests see the watchdog and the
     # e-stop alone (the plant's own stop and limits: test_controlled_stop*.py)
@@ -174,7 +174,7 @@ def _start_wall_plant(t: RosTester, tmp_path, domain_id: int):
         'runtime.clock': 'wall', 'runtime.log_dir': str(tmp_path), 'run.duration_s': 60.0,
         'run.settle_s': 1.0, 'run.mode': 'state_feedback', 'safety.stop.category': 0,
         'safety.plant_position_limit_rad': [9.0, 9.0],
-        'safety.plant_velocity_limit_radps': [99.0, 99.0]})
+        'safety.plant_velocity_limit_radps': [99.0, 99.0], **overrides})
     try:
         samples = t.collect(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)
         cmd = t.publisher(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
@@ -218,23 +218,62 @@ def test_plant_applies_zero_torque_when_commands_stop(tester, tmp_path, domain_i
     assert stats['command_watchdog_trips'] >= 1
 
 
-def test_emergency_stop_latches_zero_torque_until_reset(tester, tmp_path, domain_id):
-    t = tester(domain_id)
-    proc, samples, cmd = _start_wall_plant(t, tmp_path, domain_id)
+def _reset_estop(t: RosTester, node: str, timeout: float = 20.0):
+    """Call /<node>/reset_estop (std_srvs/Trigger) once: its response."""
+    from std_srvs.srv import Trigger
+    client = t.node.create_client(Trigger, f'/{node}/reset_estop')
     try:
-        estop = t.publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
-        assert t.wait_for_subscribers(estop)
+        assert t.spin_until(client.service_is_ready, timeout), f'no /{node}/reset_estop'
+        future = client.call_async(Trigger.Request())
+        assert t.spin_until(future.done, timeout)
+        return future.result()
+    finally:
+        t.node.destroy_client(client)
 
-        def drive(ticks: int) -> None:
-            """Send 3 N m commands until the plant has published ``ticks`` more samples."""
-            end = len(samples) + ticks
+
+def _toggler(t: RosTester):
+    """A second node (its own publisher of /rehab/estop) in the tester's executor."""
+    rogue = t.rclpy.create_node('rogue_estop', context=t.context)
+    t.executor.add_node(rogue)
+    return rogue, rogue.create_publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
+
+
+def test_plant_estop_is_not_released_by_a_second_publisher_toggling_false_at_500_hz(
+        tester, tmp_path, domain_id):
+    """The operator engages; a second publisher toggles true/false every ~1 ms (the
+    issue's 500 Hz case) while 3 N m commands keep coming: the plant never applies them
+    again, counts every refused false and says so on /diagnostics; only the reset
+    service, at rest, releases (default category-1 stop: the arm is braked and held)."""
+    t = tester(domain_id)
+    proc, samples, cmd = _start_wall_plant(t, tmp_path, domain_id, **{
+        'safety.stop.category': 1})
+    try:
+        diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        operator = t.publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
+        rogue, toggle = _toggler(t)
+        assert t.wait_for_subscribers(operator) and t.wait_for_subscribers(toggle)
+
+        def drive(ticks: int, each=lambda i: None) -> None:
+            """3 N m commands until the plant has published ``ticks`` more samples."""
+            end, i = len(samples) + ticks, 0
             while len(samples) < end:
                 cmd.publish(topics.command_msg([3.0, 3.0]))
-                t.spin_for(0.002)
+                each(i)
+                i += 1
+                t.spin_for(0.001)
         drive(200)
-        estop.publish(Bool(data=True))
-        drive(300)                     # commands keep coming: they must be ignored
-        estop.publish(Bool(data=False))
+        operator.publish(Bool(data=True))
+        drive(600, lambda i: toggle.publish(Bool(data=i % 2 == 1)))   # false, true, ...
+        toggle.publish(Bool(data=False))
+        assert t.spin_until(lambda: 'refused' in _plant_message(diag), 10.0), \
+            _plant_message(diag)
+        # at rest within the stop time; the service refuses until then (a condition)
+        deadline = time.monotonic() + 30.0
+        while not (reply := _reset_estop(t, 'plant')).success:
+            assert 'not at rest' in reply.message, reply.message
+            assert time.monotonic() < deadline, reply.message
+            drive(20)
+        assert reply.message == 'released: the arm was at rest'
         drive(200)
     finally:
         interrupt(proc)
@@ -242,38 +281,51 @@ def test_emergency_stop_latches_zero_torque_until_reset(tester, tmp_path, domain
     applied = applied[np.all(np.isfinite(applied), axis=1)]
     stats = json.loads((tmp_path / 'plant.json').read_text())
     driven = np.all(applied == 3.0, axis=1)
-    first, last = np.flatnonzero(driven)[[0, -1]]
-    # the latched stop: the longest run of 0 N m between the first and last 3 N m tick
-    start, length = max(_runs_of(np.all(applied[first:last] == 0.0, axis=1)),
-                        key=lambda run: run[1], default=(0, 0))
-    start += first
-    assert stats['estop_ticks'] >= 200          # ~300 ticks latched while commands arrived
-    assert length >= 200
-    # driven before the stop and again after the reset (a loaded machine skips samples,
-    # so fewer than the 200 driven ticks may be logged as 3 N m)
-    assert np.count_nonzero(driven[:start]) >= 20
-    assert np.count_nonzero(driven[start + length:]) >= 20
+    runs = _runs_of(~driven)
+    # the e-stop: one run of ticks not at 3 N m (commands arrived all along), from the
+    # operator's true to the service's reset; the toggling false released none of it
+    first = np.flatnonzero(driven)[0]
+    start, length = max((r for r in runs if r[0] > first), key=lambda r: r[1])
+    print(f'plant: e-stop held {length} ticks; refused false: '
+          f'{stats["counters"].get("estop_topic_resets_refused")}')
+    assert length >= 600            # 600 samples published while toggling, all stopped
+    assert stats['estop_ticks'] >= 600
+    assert not np.any(driven[start:start + length])
+    assert np.count_nonzero(driven[start + length:]) >= 20, 'no torque after the reset'
+    assert stats['counters']['estop_topic_resets_refused'] >= 10
+    assert stats['stop']['rest_reached_s'] is not None
 
 
-def test_controller_estop_sends_zero_and_resets(tester, domain_id):
+def _plant_message(diag: list) -> str:
+    for msg in reversed(diag):
+        for status in msg.status:
+            if status.name == 'rehab/plant':
+                return status.message
+    return ''
+
+
+def test_controller_estop_is_released_only_by_the_service_at_rest(tester, domain_id):
     proc = start_node('rehab_controller.node', domain_id, {'run.mode': 'state_feedback',
                                                     'safety.stop.category': 0})
     t = tester(domain_id)
     try:
         commands = t.collect(Float64MultiArray, topics.COMMANDS)
+        diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
         state = t.publisher(JointState, topics.JOINT_STATES)
         ref = t.publisher(topics.JointTrajectory, topics.REFERENCE)
         estop = t.publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
+        rogue, toggle = _toggler(t)
         assert t.wait_for_subscribers(state) and t.wait_for_subscribers(estop)
+        assert t.wait_for_subscribers(toggle)
         assert t.spin_until(lambda: t.node.count_publishers(topics.COMMANDS) >= 1)
         t.spin_for(0.3)
         q = np.array([0.0, 0.14])
 
-        def tick(k: int) -> Float64MultiArray:
+        def tick(k: int, velocity=(0.0, 0.0)) -> Float64MultiArray:
             n = len(commands)
             ref.publish(topics.reference_horizon_msg(0, k, 1e-3, [q], [np.zeros(2)],
                                                       [np.zeros(2)]))
-            state.publish(topics.joint_state_msg(k * 1_000_000, [0.0, 0.0], [0.0, 0.0]))
+            state.publish(topics.joint_state_msg(k * 1_000_000, [0.0, 0.0], velocity))
             assert t.spin_until(lambda: any(_command_stamp(m) == k * 1_000_000
                                             for m in commands[n:]), 5.0)
             return [m for m in commands[n:] if _command_stamp(m) == k * 1_000_000][0]
@@ -281,10 +333,25 @@ def test_controller_estop_sends_zero_and_resets(tester, domain_id):
         estop.publish(Bool(data=True))
         t.spin_for(0.3)
         assert list(tick(1).data) == [0.0, 0.0]
-        assert list(tick(2).data) == [0.0, 0.0]      # latched
-        estop.publish(Bool(data=False))
+        for i in range(200):                          # the rogue toggles, false last
+            toggle.publish(Bool(data=i % 2 == 1))
+            t.spin_for(0.001)
+        toggle.publish(Bool(data=False))
+        estop.publish(Bool(data=False))               # the operator's own false: refused too
         t.spin_for(0.3)
-        assert any(v != 0.0 for v in tick(3).data)
+        assert list(tick(2).data) == [0.0, 0.0], 'a false on the topic released the e-stop'
+        assert t.spin_until(lambda: int(diagnostics_of(diag, 'controller').get(
+            'estop_topic_resets_refused', 0)) >= 50, 10.0), diagnostics_of(diag, 'controller')
+        tick(3, velocity=(0.4, 0.0))                  # moving: the service refuses
+        reply = _reset_estop(t, 'controller')
+        assert not reply.success and 'not at rest' in reply.message, reply.message
+        assert list(tick(4, velocity=(0.0, 0.01)).data) == [0.0, 0.0]
+        reply = _reset_estop(t, 'controller')
+        assert reply.success, reply.message
+        assert any(v != 0.0 for v in tick(5).data)
+        levels = [s.message for m in diag for s in m.status if s.name == 'rehab/controller'
+                  and s.level == DiagnosticStatus.ERROR]
+        assert any('refused' in m and 'emergency stop' in m for m in levels), levels
     finally:
         interrupt(proc)
 

@@ -39,3 +39,11 @@ def test_a_limit_stop_or_a_watchdog_trip_is_a_safety_event_with_exit_3():
 def test_a_quiet_run_is_ok():
     report = safety_report({'estop_count': 0}, {'command_watchdog_trips': 0})
     assert (report['verdict'], exit_code_for(report), report['events']) == ('ok', 0, [])
+
+
+def test_refused_topic_resets_of_each_side_are_in_the_report_and_change_no_verdict():
+    report = safety_report({**CONTROLLER, 'counters': {'estop_topic_resets_refused': 250}},
+                           {**PLANT, 'counters': {'estop_topic_resets_refused': 248}})
+    assert report['estop_resets_refused'] == {'controller': 250, 'plant': 248}
+    assert report['verdict'] == 'estop only'
+    assert safety_report({}, {})['estop_resets_refused'] == {'controller': 0, 'plant': 0}

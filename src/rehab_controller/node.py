@@ -130,18 +130,15 @@ class ControllerNode(RehabNode):
 
     # ------------------------------------------------------------ safety
     def on_estop(self, msg: Bool) -> None:
-        if msg.data:
-            self.estop_latch.engage()
-            if self.safety.engage_estop():
-                self.get_logger().error('EMERGENCY STOP engaged: stopping the arm until reset')
-            if self.cfg.safety.stop.category == 0:
-                self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
-            # category 1: the next step (within a tick) sends the controlled stop
-        elif self.safety.reset_estop():
-            # NOT the deliberate reset of issue 10 yet: false on the topic still
-            # releases (the ~/reset_estop service, at rest only, is the other way)
-            self.estop_latch.engaged = False
-            self.get_logger().warning('emergency stop reset: control resumes')
+        if not msg.data:
+            self.refuse_topic_reset()      # only ~/reset_estop, at rest, releases
+            return
+        self.estop_latch.engage()
+        if self.safety.engage_estop():
+            self.get_logger().error('EMERGENCY STOP engaged: stopping the arm until reset')
+        if self.cfg.safety.stop.category == 0:
+            self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
+        # category 1: the next step (within a tick) sends the controlled stop
 
     def reset_estop_allowed(self) -> tuple[bool, str]:
         ok, message = self.estop_latch.request_reset(self.safety.last_speed_radps)
@@ -191,7 +188,8 @@ class ControllerNode(RehabNode):
     def diagnostic_level(self) -> tuple[bytes, str]:
         s = self.safety
         if s.active_stop is not None:
-            return DiagnosticStatus.ERROR, f'stopped ({s.stop.phase}): {s.active_stop}'
+            return DiagnosticStatus.ERROR, (f'stopped ({s.stop.phase}): {s.active_stop}'
+                                            + self.refused_resets_note())
         if self.second_publishers:
             return super().diagnostic_level()
         if s.watchdog_tripped:

@@ -289,9 +289,22 @@ class RehabNode(Node):
         return False, 'this node has no e-stop'
 
     def refuse_topic_reset(self) -> None:
+        """``false`` on /rehab/estop: never a release (rehab_safety.estop).  While an
+        e-stop is latched it is refused, counted (``estop_topic_resets_refused``, in
+        /diagnostics and the node's log) and logged; otherwise there is nothing to do."""
+        if not self.estop_latch.engaged:
+            return
         reason = self.estop_latch.topic_false()
         self.count('estop_topic_resets_refused')
-        self.get_logger().warning(reason, throttle_duration_sec=1.0)
+        self.get_logger().warning(
+            f'{reason} ({self.counters["estop_topic_resets_refused"]} so far)',
+            throttle_duration_sec=1.0)
+
+    def refused_resets_note(self) -> str:
+        """'; N false on /rehab/estop refused' for a diagnostics message, or ''."""
+        n = self.counters.get('estop_topic_resets_refused', 0)
+        return f'; {n} false on {topics.ESTOP} refused (reset: ~/reset_estop at rest)' \
+            if n else ''
 
     def stamp_gate(self, topic: str):
         """A StampGate for ``topic`` with the configured window (rehab_safety.stamps)."""

@@ -150,14 +150,10 @@ class PlantNode(RehabNode):
                 self.publish_sample()
 
     def on_estop(self, msg: Bool) -> None:
-        guard = self.run.guard
         if not msg.data:
-            # NOT the deliberate reset of issue 10 yet: false on the topic still releases
-            if guard.estop:
-                self.get_logger().warning('emergency stop reset')
-            self.estop_latch.engaged = False
-            guard.set_estop(False, self.run.plant.t_s)
+            self.refuse_topic_reset()      # only ~/reset_estop, at rest, releases
             return
+        guard = self.run.guard
         if not guard.estop:
             self.get_logger().error('EMERGENCY STOP: the plant stops the arm until reset')
         self.estop_latch.engage()
@@ -226,7 +222,8 @@ class PlantNode(RehabNode):
         if self.second_publishers and not g.limit_stop_reason:
             return super().diagnostic_level()
         if g.estop:
-            return DiagnosticStatus.ERROR, f'emergency stop: stopping ({g.stop.phase})'
+            return DiagnosticStatus.ERROR, (f'emergency stop: stopping ({g.stop.phase})'
+                                            + self.refused_resets_note())
         if g.limit_stop_reason:
             return DiagnosticStatus.ERROR, f'safe stop ({g.stop.phase}): {g.limit_stop_reason}'
         level, message = super().diagnostic_level()

@@ -1,17 +1,17 @@
 """Who may release an emergency stop, and when (no rclpy).
 
 Engaging is easy and open: ``true`` on /rehab/estop from anyone, at any time.
-Releasing has two paths today:
+Releasing is a deliberate act:
 
-* ``false`` on the topic still releases at once, from anyone (the graph tests and
-  tools rely on it).  This is a known gap: a Bool carries no sender, and the
-  EventsExecutor gives callbacks no publisher id, so "only the source that engaged
-  it" cannot be checked on the topic.  :meth:`EstopLatch.topic_false` holds the
-  refusal we intend to switch on once those callers use the service;
-* the reset service of each side (``/controller/reset_estop``, ``/plant/reset_estop``,
-  std_srvs/Trigger) releases only while the arm is at rest (every
-  |q'_i| <= safety.stop.rest_velocity_radps on that side's own measurement), so a
-  reset cannot hand a moving arm back to the law.
+* only through the reset service of each side (``/controller/reset_estop``,
+  ``/plant/reset_estop``, std_srvs/Trigger), never by ``false`` on the topic.  A
+  Bool carries no sender, and the EventsExecutor gives callbacks no publisher id, so
+  "only the source that engaged it" cannot be checked on the topic: a ``false`` from
+  anyone (a second publisher toggling at 500 Hz included) is refused, counted
+  (``estop_topic_resets_refused``, on /diagnostics and in the summary's
+  ``safety.estop_resets_refused``) and logged (:meth:`EstopLatch.topic_false`);
+* only while the arm is at rest (every |q'_i| <= safety.stop.rest_velocity_radps on
+  that side's own measurement), so a reset cannot hand a moving arm back to the law.
 
 On a real network SROS2 would add what a topic cannot: access control per topic and
 service (only the operator console's key may publish /rehab/estop or call the reset

@@ -10,6 +10,8 @@ stop, trip, clamp and rejected message in one place:
       'watchdog_trips':  {'controller_measurement': n, 'plant_command': n},
       'clamped_commands': commands the plant clamped to its own torque limit,
       'rejected':        {node: {topic: n}} messages dropped by the validators,
+      'estop_resets_refused': {'controller': n, 'plant': n} ``false`` on /rehab/estop
+                         while latched (refused: only the reset service releases),
       'events':          every event of both sides in time order,
       'verdict':         'ok' | 'estop only' | 'safety event',
     }
@@ -53,7 +55,11 @@ def safety_report(controller: Mapping | None, plant: Mapping | None,
                 for node, per_topic in sorted((rejected or {}).items()) if per_topic}
     report = {'estops': estops, 'safe_stops': stops, 'watchdog_trips': trips,
               'clamped_commands': int(plant.get('clamped_commands', 0) or 0),
-              'rejected': rejected, 'events': events}
+              'rejected': rejected,
+              'estop_resets_refused': {
+                  side: int((stats.get('counters') or {}).get('estop_topic_resets_refused', 0))
+                  for side, stats in (('controller', controller), ('plant', plant))},
+              'events': events}
     if stops or any(trips.values()) or any(e['kind'] == 'second_publisher' for e in events):
         report['verdict'] = 'safety event'
     elif estops:
