@@ -8,18 +8,17 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from graphutil import run_script, wait_no_processes
+from graphutil import new_domain_id, run_script, wait_no_processes
 from rehab_msgs_py import contract
-
-DOMAIN_ID = 95
 
 
 @pytest.fixture(scope='module')
 def bag(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('polish')
+    domain_id = new_domain_id()
     result = run_script('bringup.py', ['--duration', '1.5', '--settle', '0.5', '--quiet',
-                                       '--domain-id', DOMAIN_ID, '--run-dir', tmp / 'run',
-                                       '--record', tmp / 'bag'], DOMAIN_ID, timeout=240)
+                                       '--domain-id', domain_id, '--run-dir', tmp / 'run',
+                                       '--record', tmp / 'bag'], domain_id, timeout=240)
     assert result.returncode == 0, result.stdout + result.stderr
     assert wait_no_processes(str(tmp / 'run')) == []
     return tmp / 'bag'

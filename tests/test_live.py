@@ -27,7 +27,6 @@ websockets = pytest.importorskip('websockets', reason='make setup installs webso
 rosbags_typesys = pytest.importorskip('rosbags.typesys')
 TYPESTORE = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
 SUBPROTOCOL = 'foxglove.sdk.v1'
-DOMAIN_ID = 94
 
 
 def test_every_contract_topic_is_served_with_its_ros2msg_schema():
@@ -97,12 +96,12 @@ async def watch_joint_states(port: int, window_s: float, want: int, timeout_s: f
         return messages, time.monotonic() - t0
 
 
-def test_live_view_serves_joint_states_to_a_foxglove_websocket_client(tmp_path):
+def test_live_view_serves_joint_states_to_a_foxglove_websocket_client(tmp_path, domain_id):
     port = free_port()
     run_dir = tmp_path / 'run'
     proc = start_script('bringup.py', ['--duration', '10', '--settle', '1', '--quiet',
-                                       '--live', port, '--domain-id', DOMAIN_ID,
-                                       '--run-dir', run_dir], DOMAIN_ID)
+                                       '--live', port, '--domain-id', domain_id,
+                                       '--run-dir', run_dir], domain_id)
     try:
         wait_for_text(run_dir / 'live.log', 'live view: Foxglove WebSocket on', timeout=90)
         assert listening_addresses(port) == {'127.0.0.1'}       # localhost unless asked

@@ -35,9 +35,6 @@ from rehab_node_base.node import RehabNode, run_node
 __all__ = ['NODE_NAME', 'LiveBridgeNode', 'main']
 
 NODE_NAME = 'live'
-DEFAULT_HOST = '127.0.0.1'
-DEFAULT_PORT = 8765
-DEFAULT_RATE_HZ = 50.0
 
 _FAST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                    reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -63,12 +60,7 @@ def _noop(_msg) -> None:
 class LiveBridgeNode(RehabNode):
     def __init__(self):
         super().__init__(NODE_NAME)
-        rt = self.runtime
-        self.host = str(rt.get('host', DEFAULT_HOST))
-        self.port = int(rt.get('port', DEFAULT_PORT))
-        rate_hz = float(rt.get('rate_hz', DEFAULT_RATE_HZ))
-        if not rate_hz > 0:
-            raise ConfigError(f'runtime.rate_hz: expected > 0, got {rate_hz}')
+        self.host, self.port, rate_hz = self.rt.host, self.rt.port, self.rt.rate_hz
         try:
             self.server = foxglove.start_server(name='rehab live view', host=self.host,
                                                 port=self.port)

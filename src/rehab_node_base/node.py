@@ -24,7 +24,12 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from rehab_analysis.running_stats import RunningStats
-from rehab_config.schema import StackConfig, config_from_node_parameters
+from rehab_config.schema import (
+    RuntimeParams,
+    StackConfig,
+    config_from_node_parameters,
+    runtime_params,
+)
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import ConfigError, RehabError
 from rehab_node_base.realtime import apply_realtime, parse_realtime
@@ -71,18 +76,13 @@ class RehabNode(Node):
         stack = {k: v for k, v in flat.items() if not k.startswith(RUNTIME_PREFIX)}
         self.cfg: StackConfig = config_from_node_parameters(name, stack)
         self.runtime = runtime
-        self.clock_mode = str(runtime.get('clock', 'sim'))
-        if self.clock_mode not in ('sim', 'wall'):
-            raise ConfigError(f'runtime.clock: expected sim or wall, got {self.clock_mode!r}')
+        self.rt: RuntimeParams = runtime_params(runtime)   # every runtime.* key, validated
+        self.clock_mode = self.rt.clock
         self.realtime = parse_realtime(runtime)     # runtime.rt_*: off unless asked
         # runtime.fast_path: hot topics as prebuilt/raw CDR (rehab_msgs_py.fastpath)
-        self.fast_path = runtime.get('fast_path', True)
-        if not isinstance(self.fast_path, bool):
-            raise ConfigError(f'runtime.fast_path: expected true or false, got '
-                              f'{self.fast_path!r}')
+        self.fast_path = self.rt.fast_path
         self.raw = topics.RawDecoder(self.cfg.robot.joint_names)
-        log_dir = str(runtime.get('log_dir', ''))
-        self.log_path = Path(log_dir) / f'{name}.npz' if log_dir else None
+        self.log_path = Path(self.rt.log_dir) / f'{name}.npz' if self.rt.log_dir else None
         self.dt_ns = int(round(self.cfg.dt_s * 1e9))
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.rejected: dict[str, int] = {}
@@ -91,7 +91,7 @@ class RehabNode(Node):
         self.received: dict[str, int] = self.__dict__.get('received', {})
         self._ready_sent = False
         # topic -> readers our writer of it must match before we say ready (bringup)
-        self.expected_readers = parse_readers(str(runtime.get('expect_readers', '')))
+        self.expected_readers = parse_readers(self.rt.expect_readers)
         self.rss_kb_start = rss_kb()
         self._expected_pubs: dict[str, int] = {}
         self._expected_subs: dict[str, int] = {}

@@ -30,7 +30,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, String
 
 from rehab_msgs_py import topics
-from rehab_msgs_py.errors import ConfigError, RehabError
+from rehab_msgs_py.errors import RehabError
 from rehab_node_base.node import RehabNode, run_node
 from rehab_plant.plant_run import PlantRun
 
@@ -45,14 +45,10 @@ class PlantNode(RehabNode):
         self.velocity_sensor = cfg.run.mode != 'output_feedback'
         self.wrench_first = cfg.run.mode == 'model_based'   # the law needs it
         self.finished = self.started = False
-        self.expected_ready = set(str(self.runtime.get('expect_ready', '')).split(',')) - {''}
+        self.expected_ready = set(self.rt.expect_ready.split(',')) - {''}
         # /clock every n ticks: 1 (default) for a recorder; bringup sets 50 without one,
         # as Gazebo publishes /clock at a publish_rate below its step rate.
-        self.clock_every = self.runtime.get('clock_period_ticks', 1)
-        if isinstance(self.clock_every, bool) or not isinstance(self.clock_every, int) \
-                or self.clock_every < 1:
-            raise ConfigError(f'runtime.clock_period_ticks: expected an integer >= 1, '
-                              f'got {self.clock_every!r}')
+        self.clock_every = self.rt.clock_period_ticks
         self.ready_nodes: set[str] = set()
         self.start_perf = self.end_perf = None
         self.wall_origin_ns = 0

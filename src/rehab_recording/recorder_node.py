@@ -92,7 +92,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
-from rehab_config.schema import runtime_params
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import ConfigError
 from rehab_node_base.node import RehabNode, run_node
@@ -296,7 +295,7 @@ class RecorderNode(RehabNode):
 
     def __init__(self):
         super().__init__(NODE_NAME)
-        rt = runtime_params(self.runtime)
+        rt = self.rt
         self.bag_dir = Path(rt.bag_dir or default_bag_dir())
         self.params_file = rt.params_file
         self.in_executor = rt.take_in_executor
