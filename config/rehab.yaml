@@ -65,7 +65,8 @@
         # (so a pushing patient cannot make it drift); at rest (every |q'_i| <=
         # rest_velocity_radps), or after stop_time_s (an overrun, counted), after_stop:
         # hold = keep holding with that law (gravity compensation + spring + damping),
-        # zero = 0 N m.
+        # zero = 0 N m.  Only 0 and 1 are accepted (2 or 3 is a ConfigError): IEC
+        # 60204-1 category 2 (brake, keep power on to hold) is 1 with after_stop: hold.
         category: 1
         damping_nms_per_rad: [8.0, 1.5]
         # |D q'| is clipped to this: a wrong velocity (an observer estimate peaking

@@ -81,6 +81,9 @@ def test_config_arrays_are_read_only():
     ({'plant': {'seed': 1.5}}, 'plant.seed'),
     ({'plant': {'integrator_substeps': 0}}, 'plant.integrator_substeps'),
     ({'plant': {'user_force': {'noise_std_n': -1.0}}}, 'plant.user_force.noise_std_n'),
+    ({'/**': {'safety': {'stop': {'category': 2}}}}, 'safety.stop.category'),
+    ({'/**': {'safety': {'stop': {'category': 3}}}}, 'safety.stop.category'),
+    ({'/**': {'safety': {'stop': {'category': True}}}}, 'safety.stop.category'),
 ])
 def test_bad_value_raises_config_error_naming_the_key(overrides, key):
     with pytest.raises(ConfigError, match=rf'^{re.escape(key)}: expected'):
@@ -286,3 +289,14 @@ def test_bringup_checks_runtime_options_before_starting_a_node(tmp_path):
     with pytest.raises(ConfigError, match=r"^runtime.clock: expected one of \['sim', 'wall'\]"):
         NodeProcess(spec, {}, tmp_path)
     assert not (tmp_path / 'plant.log').exists()            # nothing was started
+
+
+def test_stop_category_2_is_refused_by_name_not_run_as_1():
+    with pytest.raises(ConfigError) as info:
+        load_config(overrides={'/**': {'safety': {'stop': {'category': 2}}}})
+    assert str(info.value) == (
+        'safety.stop.category: expected 0 (cut the torque) or 1 (controlled stop; '
+        'category 2, holding with power, is 1 with after_stop: hold), got 2')
+    for category in (0, 1):
+        cfg = load_config(overrides={'/**': {'safety': {'stop': {'category': category}}}})
+        assert cfg.safety.stop.category == category

@@ -357,6 +357,19 @@ def test_controller_estop_is_released_only_by_the_service_at_rest(tester, domain
 
 
 # ------------------------------------------------------------ runtime changes
+@pytest.mark.parametrize('node', ['rehab_controller.node', 'rehab_plant.node'])
+def test_a_node_refuses_stop_category_2_at_start_up_naming_the_key(node, domain_id):
+    """Category 2 would run as 1 (there is no other law): refused, exit 2 (config)."""
+    from graphutil import stop
+    proc = start_node(node, domain_id, {'safety.stop.category': 2})
+    try:
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        stop(proc)
+    assert proc.returncode == 2, out
+    assert 'safety.stop.category: expected 0 (cut the torque) or 1' in out, out
+
+
 def test_runtime_change_of_a_safety_limit_is_refused_with_a_reason(tester, domain_id):
     proc = start_node('rehab_controller.node', domain_id)
     t = tester(domain_id)

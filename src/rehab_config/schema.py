@@ -136,6 +136,17 @@ def Choice(*options: str) -> Any:
     return Annotated[str, PlainValidator(check)]
 
 
+def _check_stop_category(value: Any) -> int:
+    """IEC 60204-1 stop category: 0 or 1 only.  Category 2 (brake, then keep power on
+    to hold) is not a category of its own here: it is category 1 with
+    ``after_stop: hold``, the default.  A 2 or 3 would silently behave as 1, so it is
+    refused by name."""
+    if isinstance(value, bool) or value not in (0, 1):
+        raise _fail('0 (cut the torque) or 1 (controlled stop; category 2, holding with '
+                    'power, is 1 with after_stop: hold)', repr(value))
+    return int(value)
+
+
 def _check_grid_levels(value: Any) -> tuple[int, ...]:
     if (not isinstance(value, (list, tuple)) or len(value) != 8
             or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in value)):
@@ -235,9 +246,11 @@ class RunParams(_Model):
 
 class StopParams(_Model):
     """How the arm is stopped (rehab_safety.stop): category 0 cuts torque at once,
-    category 1 brakes with tau = -D q' + G(q) to rest, then holds or cuts."""
+    category 1 brakes with tau = -D q' + G(q) to rest, then holds (``after_stop: hold``,
+    power kept on: what IEC 60204-1 calls category 2) or cuts (``zero``).  Any other
+    category is a ConfigError naming ``safety.stop.category``."""
 
-    category: Integer(minimum=0)             # 0 | 1 (checked by SafetyParams)
+    category: Annotated[int, PlainValidator(_check_stop_category)]   # 0 | 1 only
     damping_nms_per_rad: PositivePair        # D [N m s / rad]
     max_brake_torque_nm: PositivePair        # |D q'| is clipped here [N m]
     stop_time_s: PositiveNumber              # rest must be reached within this [s]
