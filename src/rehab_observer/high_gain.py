@@ -24,8 +24,9 @@ how the samples are assumed to move between sampling instants:
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.linalg import expm
 
 from rehab_config.schema import ObserverParams
 
@@ -54,6 +55,29 @@ def observer_matrices(epsilon: float, lambda1: float) -> tuple[np.ndarray, np.nd
     a = np.array([[0.0, 1.0 / epsilon], [-1.0 / epsilon, -lambda1 / epsilon]])
     b = np.array([0.0, 1.0 / epsilon])
     return a, b
+
+
+def expm(m: np.ndarray) -> np.ndarray:
+    """e^M of a small square matrix: scaling and squaring with a Taylor series.
+
+    Used once per observer at start-up, instead of scipy.linalg.expm: importing
+    scipy.linalg cost ~0.15 s of every offline process's start-up (python -X importtime).
+    With ||M / 2^s||_inf <= 1/2 the 20-term Taylor remainder is below 1e-25 relative,
+    and the squarings keep the error at a few ulp of the largest entry
+    (tests/test_observer.py checks Phi and Gamma against the hand-derived exponential).
+    """
+    m = np.asarray(m, dtype=float)
+    norm = float(np.max(np.sum(np.abs(m), axis=1))) if m.size else 0.0
+    squarings = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    a = m / 2.0 ** squarings
+    term = np.eye(len(m))
+    out = term.copy()
+    for k in range(1, 21):
+        term = term @ a / k
+        out += term
+    for _ in range(squarings):
+        out = out @ out
+    return out
 
 
 def discretize(a: np.ndarray, b: np.ndarray, dt_s: float, method: str
