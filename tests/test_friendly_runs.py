@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -14,7 +15,15 @@ from pathlib import Path
 
 import pytest
 
-from graphutil import ROOT, graph_env, kill_9, stop, wait_no_processes
+from graphutil import (
+    ROOT,
+    graph_env,
+    kill_9,
+    processes_mentioning,
+    start_bringup_until_running,
+    stop,
+    wait_no_processes,
+)
 from rehab_bringup.progress import RateFromFirstTick
 
 BASE_PYTHON = getattr(sys, '_base_executable', None)
@@ -112,10 +121,10 @@ def test_rejected_parameters_leave_no_run_directory(tmp_path):
     assert run_dirs(tmp_path) == []
 
 
-def test_a_failed_run_keeps_its_directory_and_names_it(tmp_path):
+def test_a_failed_run_keeps_its_directory_and_names_it(tmp_path, domain_id):
     proc = subprocess.Popen([sys.executable, 'scripts/bringup.py', '--duration', '60',
-                             '--quiet', '--domain-id', '93'], cwd=ROOT,
-                            env=dict(graph_env(93), TMPDIR=str(tmp_path)),
+                             '--quiet', '--domain-id', str(domain_id)], cwd=ROOT,
+                            env=dict(graph_env(domain_id), TMPDIR=str(tmp_path)),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 90
@@ -133,3 +142,20 @@ def test_a_failed_run_keeps_its_directory_and_names_it(tmp_path):
     assert f'node logs kept in {run_dir}' in err
     assert (run_dir / 'plant.log').exists()
     assert wait_no_processes(str(run_dir)) == []
+
+
+def test_a_kill_9_of_bringup_leaves_no_node_behind(tmp_path, domain_id):
+    """bringup gets no chance to stop its nodes; the kernel sends each one SIGTERM
+    (PR_SET_PDEATHSIG), and they shut down as on any SIGTERM."""
+    run_dir = tmp_path / 'run'
+    proc = start_bringup_until_running(run_dir, domain_id)
+    try:
+        assert {cmd.split(' -m ')[1].split()[0] for _, cmd in processes_mentioning(
+            str(run_dir)) if ' -m ' in cmd} >= {'rehab_plant.node', 'rehab_controller.node'}
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+        left = wait_no_processes(str(run_dir), timeout=30)
+    finally:
+        stop(proc, str(run_dir))
+    assert left == [], left
+

@@ -2,10 +2,13 @@
 
 Each node is its own OS process in its own session, so a Ctrl-C at the terminal
 reaches only bringup, which then stops the nodes in order.  Nothing is left behind:
-every child gets SIGINT, then SIGTERM, then SIGKILL, with deadlines.
+every child gets SIGINT, then SIGTERM, then SIGKILL, with deadlines.  If bringup itself
+is killed (kill -9, no chance to clean up), the kernel sends each node SIGTERM
+(PR_SET_PDEATHSIG), and the nodes shut down as on any SIGTERM.
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -51,6 +54,24 @@ def graph_environment(domain_id: int, localhost_only: bool = True) -> dict[str, 
     return env
 
 
+PR_SET_PDEATHSIG = 1     # linux/prctl.h
+
+
+def _terminate_with_parent(parent_pid: int):
+    """A preexec_fn: the child gets SIGTERM when the process that started it dies
+    (Linux prctl PR_SET_PDEATHSIG; elsewhere nothing), and exits at once if that
+    happened before the call."""
+    libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith('linux') else None
+
+    def preexec() -> None:
+        if libc is None:
+            return
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != parent_pid:
+            os._exit(1)
+    return preexec
+
+
 class NodeProcess:
     def __init__(self, spec: NodeSpec, env: dict[str, str], log_dir: Path):
         self.spec = spec
@@ -66,8 +87,11 @@ class NodeProcess:
         self.cmd = cmd
         self.stderr_path = log_dir / f'{spec.name}.log'
         self._log = self.stderr_path.open('w')
+        # own session: bringup's Ctrl-C reaches a node only through bringup's ordered stop;
+        # SIGTERM on bringup's death, so a kill -9 of bringup leaves no node behind
         self.popen = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT,
-                                      stdin=subprocess.DEVNULL, start_new_session=True)
+                                      stdin=subprocess.DEVNULL, start_new_session=True,
+                                      preexec_fn=_terminate_with_parent(os.getpid()))
 
     @property
     def name(self) -> str:
