@@ -72,25 +72,25 @@ def apply_realtime(options: RealtimeOptions, warn: Callable[[str], None]) -> dic
     Each refusal is one ``warn()`` naming the key; nothing raises.
     """
     done = {}
+
+    def each_thread(key: str, apply, refused: str) -> None:
+        try:
+            for tid in _threads():
+                apply(tid)
+            done[key] = True
+        except OSError as err:
+            warn(f'runtime.{key}={refused.format(err=err.strerror)}')
+            done[key] = False
+
     if options.cpus:
-        try:
-            for tid in _threads():
-                os.sched_setaffinity(tid, options.cpus)
-            done['rt_cpus'] = True
-        except OSError as err:
-            warn(f'runtime.rt_cpus={",".join(map(str, options.cpus))} refused by the OS '
-                 f'({err.strerror}); running on any CPU')
-            done['rt_cpus'] = False
+        each_thread('rt_cpus', lambda tid: os.sched_setaffinity(tid, options.cpus),
+                    f'{",".join(map(str, options.cpus))} refused by the OS ({{err}}); '
+                    f'running on any CPU')
     if options.priority:
-        try:
-            param = os.sched_param(options.priority)
-            for tid in _threads():
-                os.sched_setscheduler(tid, os.SCHED_FIFO, param)
-            done['rt_priority'] = True
-        except OSError as err:
-            warn(f'runtime.rt_priority={options.priority} (SCHED_FIFO) refused by the OS '
-                 f'({err.strerror}); running with the normal scheduler')
-            done['rt_priority'] = False
+        param = os.sched_param(options.priority)
+        each_thread('rt_priority', lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, param),
+                    f'{options.priority} (SCHED_FIFO) refused by the OS ({{err}}); '
+                    f'running with the normal scheduler')
     if options.lock_memory:
         libc = ctypes.CDLL(None, use_errno=True)
         if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
