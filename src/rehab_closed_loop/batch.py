@@ -52,9 +52,13 @@ def _same(cfgs: Sequence[StackConfig], what: str, get) -> None:
 
 
 def _arm_arrays(arms: Sequence[TwoLinkArm]) -> dict[str, np.ndarray]:
-    """The dynamics constants of one TwoLinkArm per run, as (B,) arrays."""
-    return {name: np.array([getattr(a, name) for a in arms])
-            for name in ('_a1', '_a2', '_a3', '_g1', '_g2', 'l1', 'l2')}
+    """The dynamics constants of one TwoLinkArm per run, as (B,) arrays, with the two
+    products of constants the expressions start with (2.0 * a2 and -l2) folded."""
+    out = {name: np.array([getattr(a, name) for a in arms])
+           for name in ('_a1', '_a2', '_a3', '_g1', '_g2', 'l1', 'l2')}
+    out['2a2'] = 2.0 * out['_a2']
+    out['-l2'] = -out['l2']
+    return out
 
 
 def _with_contact(tau, q, v, lower, upper, k, b):
@@ -78,21 +82,32 @@ def _end_stop_arrays(cfgs) -> dict[str, np.ndarray]:
                 else (-1e300, 1e300, 0.0, 0.0) for c in cfgs]
         for i, name in enumerate(('lo', 'hi', 'k', 'b')):
             out[f'es_{name}{j + 1}'] = np.array([r[i] for r in rows], dtype=float)
+    out['es_lo'] = np.stack((out['es_lo1'], out['es_lo2']))      # (2, B)
+    out['es_hi'] = np.stack((out['es_hi1'], out['es_hi2']))
     return out
 
 
-def _acceleration(p: dict, q1, q2, dq1, dq2, tau1, tau2, f1, f2):
-    """TwoLinkArm.acceleration on (B,) arrays, the same expression trees."""
-    if 'es_lo1' in p:          # end stops (ArmWithEndStops.acceleration)
+def _acceleration(p: dict, q, v, tau1, tau2, f1, f2):
+    """TwoLinkArm.acceleration on (2, B) arrays q, v (rows: joints): the same expression
+    trees per element, returned as one (2, B) array.  The trigonometry of q1, q2 and
+    q1 + q2 is one np.sin and one np.cos call on a (3, B) array (elementwise, so the
+    same values as six calls): at B = 100 numpy's per-call cost, not the arithmetic,
+    is what the plant costs."""
+    q1, q2 = q
+    dq1, dq2 = v
+    # end stops (ArmWithEndStops.acceleration): one test for both joints and bounds,
+    # the contact torques only when some joint is beyond a stop
+    if 'es_hi' in p and ((q > p['es_hi']).any() or (q < p['es_lo']).any()):
         tau1 = _with_contact(tau1, q1, dq1, p['es_lo1'], p['es_hi1'], p['es_k1'], p['es_b1'])
         tau2 = _with_contact(tau2, q2, dq2, p['es_lo2'], p['es_hi2'], p['es_k2'], p['es_b2'])
     a1, a2, a3, g1c, g2c, l1, l2 = (p['_a1'], p['_a2'], p['_a3'], p['_g1'], p['_g2'],
                                     p['l1'], p['l2'])
-    s1, c1 = np.sin(q1), np.cos(q1)
-    s2, c2 = np.sin(q2), np.cos(q2)
-    q12 = q1 + q2
-    s12, c12 = np.sin(q12), np.cos(q12)
-    m11 = a1 + 2.0 * a2 * c2
+    angles = np.empty((3, q1.shape[0]))
+    angles[:2] = q
+    np.add(q1, q2, out=angles[2])
+    s1, s2, s12 = np.sin(angles)
+    c1, c2, c12 = np.cos(angles)
+    m11 = a1 + p['2a2'] * c2                # 2.0 * a2 * c2, (2.0 * a2) folded
     m12 = a3 + a2 * c2
     m22 = a3
     h = a2 * s2
@@ -101,7 +116,7 @@ def _acceleration(p: dict, q1, q2, dq1, dq2, tau1, tau2, f1, f2):
     g1 = g1c * c1 + g2c * c12
     g2 = g2c * c12
     j11 = -(l1 * s1 + l2 * s12)
-    j12 = -l2 * s12
+    j12 = p['-l2'] * s12                     # -l2 * s12, (-l2) folded
     j21 = l1 * c1 + l2 * c12
     j22 = l2 * c12
     jtf1 = j11 * f1 + j21 * f2
@@ -109,26 +124,28 @@ def _acceleration(p: dict, q1, q2, dq1, dq2, tau1, tau2, f1, f2):
     r1 = tau1 - jtf1 - cq1 - g1
     r2 = tau2 - jtf2 - cq2 - g2
     det = m11 * m22 - m12 * m12
-    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+    out = np.empty((2, q1.shape[0]))
+    np.subtract(m22 * r1, m12 * r2, out=out[0])
+    np.subtract(m11 * r2, m12 * r1, out=out[1])
+    out /= det
+    return out
 
 
 def _rk4(p: dict, state, dt_s, tau1, tau2, f1, f2):
-    """TwoLinkArm.rk4_step on (B,) arrays (dt_s may be a (B,) array)."""
-    q1, q2, v1, v2 = state
-    a1, a2 = _acceleration(p, q1, q2, v1, v2, tau1, tau2, f1, f2)
+    """TwoLinkArm.rk4_step on (2, B) arrays (q, v) (dt_s may be a (B,) array); both
+    joints of each stage in one numpy call, the same operations per element."""
+    q, v = state
+    a = _acceleration(p, q, v, tau1, tau2, f1, f2)
     h2 = 0.5 * dt_s
-    k2q1, k2q2 = v1 + h2 * a1, v2 + h2 * a2
-    b1, b2 = _acceleration(p, q1 + h2 * v1, q2 + h2 * v2, k2q1, k2q2, tau1, tau2, f1, f2)
-    k3q1, k3q2 = v1 + h2 * b1, v2 + h2 * b2
-    c1, c2 = _acceleration(p, q1 + h2 * k2q1, q2 + h2 * k2q2, k3q1, k3q2, tau1, tau2, f1, f2)
-    k4q1, k4q2 = v1 + dt_s * c1, v2 + dt_s * c2
-    d1, d2 = _acceleration(p, q1 + dt_s * k3q1, q2 + dt_s * k3q2, k4q1, k4q2, tau1, tau2,
-                           f1, f2)
+    k2q = v + h2 * a
+    b = _acceleration(p, q + h2 * v, k2q, tau1, tau2, f1, f2)
+    k3q = v + h2 * b
+    c = _acceleration(p, q + h2 * k2q, k3q, tau1, tau2, f1, f2)
+    k4q = v + dt_s * c
+    d = _acceleration(p, q + dt_s * k3q, k4q, tau1, tau2, f1, f2)
     s = dt_s / 6.0
-    return (q1 + s * (v1 + 2.0 * k2q1 + 2.0 * k3q1 + k4q1),
-            q2 + s * (v2 + 2.0 * k2q2 + 2.0 * k3q2 + k4q2),
-            v1 + s * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
-            v2 + s * (a2 + 2.0 * b2 + 2.0 * c2 + d2))
+    return (q + s * (v + 2.0 * k2q + 2.0 * k3q + k4q),
+            v + s * (a + 2.0 * b + 2.0 * c + d))
 
 
 def _select(mask, a, b):
@@ -254,6 +271,13 @@ class BatchLoop:
         self._obs_g1 = ob._gamma1_f
         self._obs_g2 = ob._gamma2_f
         self._obs_newest = ob._hold_newest
+        # HighGainObserver.update's per-joint floats as (2,) rows over the joints, so one
+        # numpy call serves both joints with the same operations per element
+        phi, g1, g2 = self._obs_phi, self._obs_g1, self._obs_g2
+        self._obs_coefficients = tuple(np.array([get(j) for j in range(2)]) for get in (
+            lambda j: phi[j][0][0], lambda j: phi[j][0][1], lambda j: phi[j][1][0],
+            lambda j: phi[j][1][1], lambda j: g1[j][0], lambda j: g1[j][1],
+            lambda j: g2[j][0], lambda j: g2[j][1]))
         self.epsilon = ob.epsilon
 
     def _prepare_law(self) -> None:
@@ -299,17 +323,19 @@ class BatchLoop:
             'weight_norm', 'nn_torque_nm', 'z2_radps')}
         saturated_log = np.zeros((n, bsz), dtype=bool)
         pad = int(self.whole_ticks.max()) + 2
-        history = np.zeros((n + pad, bsz, 2))        # tau_k at row k + pad; zeros before
+        history = np.zeros((n + pad, 2, bsz))        # tau_k^T at row k + pad; zeros before
+        force_t = np.ascontiguousarray(self.force_n.transpose(0, 2, 1))   # (N, 2, B)
         cfg0 = self.cfgs[0]
         q0, dq0 = cfg0.plant.initial_position_rad, cfg0.plant.initial_velocity_radps
-        state = tuple(np.full(bsz, float(v)) for v in (q0[0], q0[1], dq0[0], dq0[1]))
+        state = (np.array([[float(q0[0])], [float(q0[1])]]).repeat(bsz, axis=1),
+                 np.array([[float(dq0[0])], [float(dq0[1])]]).repeat(bsz, axis=1))
         stopped = np.zeros(bsz, dtype=bool)
         self.stop_reason: list[str | None] = [None] * bsz
         self.saturated_ticks = np.zeros(bsz, dtype=int)
         self.faulted_ticks = np.zeros(bsz, dtype=int)
         self.stopped_ticks = np.zeros(bsz, dtype=int)
         if self.uses_observer:
-            pi = np.zeros((bsz, 2, 2))
+            pi1, pi2 = np.zeros((bsz, 2)), np.zeros((bsz, 2))   # pi_1, pi_2 per (run, joint)
             previous = None
         weights = None if self.mode == 'model_based' else np.zeros((bsz, 2, self.network.size))
         ref_q, ref_v, ref_a = self.reference
@@ -323,8 +349,8 @@ class BatchLoop:
         for k in range(n):
             t_s = k * dt
             # 1. sample
-            true_q = np.stack(state[:2], axis=1)
-            true_v = np.stack(state[2:], axis=1)
+            true_q = state[0].T                      # (B, 2) views of the (2, B) state
+            true_v = state[1].T
             if any_noise:
                 position = np.where(self.has_position_noise[:, None],
                                     true_q + self.position_noise_rad[k], true_q)
@@ -335,16 +361,12 @@ class BatchLoop:
             if self.uses_observer:
                 if previous is not None:
                     held = position if self._obs_newest else previous
-                    for j in range(2):
-                        (p11, p12), (p21, p22) = self._obs_phi[j]
-                        g11, g12 = self._obs_g1[j]
-                        g21, g22 = self._obs_g2[j]
-                        a, b = pi[:, j, 0].copy(), pi[:, j, 1].copy()
-                        u, du = held[:, j], position[:, j] - previous[:, j]
-                        pi[:, j, 0] = p11 * a + p12 * b + g11 * u + g21 * du
-                        pi[:, j, 1] = p21 * a + p22 * b + g12 * u + g22 * du
-                previous = position.copy()
-                velocity = pi[:, :, 1] / self.epsilon
+                    du = position - previous
+                    p11, p12, p21, p22, g11, g12, g21, g22 = self._obs_coefficients
+                    pi1, pi2 = (p11 * pi1 + p12 * pi2 + g11 * held + g21 * du,
+                                p21 * pi1 + p22 * pi2 + g12 * held + g22 * du)
+                previous = position
+                velocity = pi2 / self.epsilon
                 log['velocity_estimate_radps'][k] = velocity
             else:
                 velocity = true_v
@@ -387,22 +409,22 @@ class BatchLoop:
                     torque[b] = stop.torque(t_s, position[b], velocity[b])
             self.saturated_ticks += sat
             # 4. apply (delayed), RK4 per piece
-            history[k + pad] = torque
+            history[k + pad] = torque.T
             if uniform_delay:
                 newest = history[k + pad - whole0]
             else:
-                newest = history[k + pad - self.whole_ticks, rows]
+                newest = history[k + pad - self.whole_ticks, :, rows].T
             arm = self._arm_at(t_s)
-            f1, f2 = force[:, 0], force[:, 1]
+            f1, f2 = force_t[k]
             if any_remainder:
                 prev = (history[k + pad - 1 - whole0] if uniform_delay
-                        else history[k + pad - 1 - self.whole_ticks, rows])
+                        else history[k + pad - 1 - self.whole_ticks, :, rows].T)
                 moved = state
                 for _ in range(self.substeps):
-                    moved = _rk4(arm, moved, self._first_h, prev[:, 0], prev[:, 1], f1, f2)
+                    moved = _rk4(arm, moved, self._first_h, prev[0], prev[1], f1, f2)
                 state = moved if all_remainder else _select(self.has_remainder, moved, state)
             for _ in range(self.substeps):
-                state = _rk4(arm, state, self._second_h, newest[:, 0], newest[:, 1], f1, f2)
+                state = _rk4(arm, state, self._second_h, newest[0], newest[1], f1, f2)
             # record
             log['position_rad'][k] = true_q
             log['velocity_radps'][k] = true_v
@@ -477,7 +499,9 @@ class BatchLoop:
             step = self._step_buffer
             if step is None or step.shape != weights.shape:
                 step = self._step_buffer = np.empty_like(weights)
-            np.multiply(s[:, None, :], (self._rate * z2)[:, :, None], out=step)
+            rate_z2 = self._rate * z2                                   # (B, 2)
+            for i in range(2):     # (B, l) * (B, 1) per joint: contiguous, no 3-D broadcast
+                np.multiply(s, rate_z2[:, i:i + 1], out=step[:, i, :])
             weights -= step
         elif (update := adapt & np.isfinite(torque).all(axis=1)).any():
             new = weights * self._decay[:, :, None]

@@ -77,6 +77,9 @@ class RBFNetwork:
         # (l, q) difference array; the exponent's rounding error is ~1e-15.
         self._center_sq = np.einsum('ij,ij->i', self.centers, self.centers)
         self._twice_centers = 2.0 * self.centers
+        first = self._center_sq[:1]
+        self._center_sq_all = (float(first[0]) if len(first) and
+                               np.all(self._center_sq == first[0]) else None)
 
     @classmethod
     def corners(cls, dimension: int = 8, magnitude: float = 1.0,
@@ -135,7 +138,11 @@ class RBFNetwork:
         if self.input_scale is not None:
             z = z / self.input_scale
         exponent = np.matmul(self._twice_centers, z[:, :, None])[:, :, 0]
-        exponent -= self._center_sq + np.matmul(z[:, None, :], z[:, :, None])[:, 0]
+        zz = np.matmul(z[:, None, :], z[:, :, None])[:, 0]              # (B, 1)
+        if self._center_sq_all is not None:     # every ||mu_k||^2 the same (the corners):
+            exponent -= self._center_sq_all + zz  # (B, 1), the same sums as the (B, l) ones
+        else:
+            exponent -= self._center_sq + zz
         if self.eta_squared != 1.0:          # x / 1.0 == x exactly: skipping it is exact
             exponent /= self.eta_squared
         return np.exp(exponent, out=exponent)
