@@ -6,14 +6,17 @@
 
 Runs, each through scripts/bringup.py in its own ROS domain:
 
-* lockstep (sim clock), output feedback, separate processes and --composed; state
-  feedback and model-based, separate: real-time factor, deliveries per tick (every
-  message delivered to a subscriber, counted by the receiving node), CPU per tick
-  of every node process (utime + stime from /proc/<pid>/stat, sampled while time runs);
-* wall clock, separate processes, real-time settings on: sample-to-command latency
+* lockstep (sim clock), output feedback, in each layout (``--layouts``): separate
+  processes, and the plant alone with reference + observer + controller in one control
+  process (``bringup.py --control-process``), and --composed; state feedback and
+  model-based, separate: real-time factor, deliveries per tick (every message
+  delivered to a subscriber, counted by the receiving node), CPU per tick of every
+  node process (utime + stime from /proc/<pid>/stat, sampled while time runs);
+* wall clock, per layout, real-time settings on: sample-to-command latency
   p50/p99/max, share of periods within 1 +- 0.5 ms, deadline misses;
-* --plant external against tests/minimal_driver.py, separate processes: the share of
-  driver samples answered by a command (its stamp in the label) and the tracking rms.
+* --plant external against tests/minimal_driver.py, per layout (the control process
+  is ``--composed`` there, since our side has no plant): the share of driver samples
+  answered by a command (its stamp in the label) and the tracking rms.
 
 Figures are measured, never asserted: they depend on the machine and its load, which
 is printed with them.  The tables are Markdown, ready for the README.
@@ -35,7 +38,9 @@ sys.path.insert(0, str(ROOT / 'src'))
 from rehab_bringup.nodes import module_of  # noqa: E402
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
-NODES = ('plant', 'reference', 'observer', 'controller', 'composed')
+NODES = ('plant', 'reference', 'observer', 'controller', 'control', 'composed')
+# --control-process: the plant alone, reference + observer + controller in one process
+LAYOUT_FLAGS = {'separate': [], 'control': ['--control-process'], 'composed': ['--composed']}
 # Who publishes each topic (for the delivery table) and the critical path of a tick.
 PUBLISHER = {'/joint_states': 'plant', '/clock': 'plant', '/interaction_wrench': 'plant',
              '/plant/ground_truth': 'plant', '/reference': 'reference',
@@ -70,9 +75,13 @@ def node_pids(run_dir: Path) -> dict[str, int]:
         if str(run_dir) not in text or '-m' not in text:
             continue
         for name in NODES:
+            if name == 'control':
+                continue
             module = 'rehab_bringup.composed' if name == 'composed' else module_of(name)
             if f'-m {module} ' in text:
                 out[name] = int(pid)
+    if 'composed' in out and 'plant' in out:     # the plant alone: a control process
+        out['control'] = out.pop('composed')
     return out
 
 
@@ -162,17 +171,22 @@ def ticks_of(run: dict) -> int:
     return int(plant.get('ticks_completed') or run['summary']['ticks'])
 
 
-def lockstep(mode: str, seconds: float, composed: bool, domain_id: int, tmp: Path,
+LAYOUT_LABEL = {'separate': 'separate processes',
+                'control': 'plant + one control process',
+                'composed': 'composed (one process)'}
+
+
+def lockstep(mode: str, seconds: float, layout: str, domain_id: int, tmp: Path,
              fast_path: str = 'on') -> dict:
-    flags = (['--composed'] if composed else []) + ['--fast-path', fast_path]
+    flags = LAYOUT_FLAGS[layout] + ['--fast-path', fast_path]
     run = run_bringup(['--mode', mode, '--duration', str(seconds), '--settle',
                        str(min(5.0, seconds / 2)), *flags], domain_id,
-                      tmp / f'lock_{mode}_{int(composed)}_{fast_path}')
+                      tmp / f'lock_{mode}_{layout}_{fast_path}')
     ticks = ticks_of(run)
     window = run['cpu_window_s'] or run['summary']['wall_time_s']
     # CPU was sampled over `window` s of a run of wall_time_s s: scale ticks to it
     ticks_in_window = ticks * min(1.0, window / max(run['summary']['wall_time_s'], 1e-9))
-    return {'mode': mode, 'composed': composed, 'ticks': ticks, 'fast_path': fast_path,
+    return {'mode': mode, 'layout': layout, 'ticks': ticks, 'fast_path': fast_path,
             'rtf': run['summary']['real_time_factor'],
             'cpu_us_per_tick': {n: 1e6 * c / max(ticks_in_window, 1)
                                 for n, c in run['cpu_s'].items()},
@@ -181,27 +195,32 @@ def lockstep(mode: str, seconds: float, composed: bool, domain_id: int, tmp: Pat
             'critical': {f'{t} -> {n}' for t, n in CRITICAL[mode]}}
 
 
-def wall(seconds: float, domain_id: int, tmp: Path, realtime: str) -> dict:
+def wall(seconds: float, domain_id: int, tmp: Path, realtime: str,
+         layout: str = 'separate') -> dict:
     run = run_bringup(['--clock', 'wall', '--duration', str(seconds), '--settle',
-                       str(min(5.0, seconds / 2)), '--realtime', realtime], domain_id,
-                      tmp / f'wall_{realtime}')
+                       str(min(5.0, seconds / 2)), '--realtime', realtime,
+                       *LAYOUT_FLAGS[layout]], domain_id, tmp / f'wall_{realtime}_{layout}')
     s, plant = run['summary'], run['logs']['plant']
     return {'latency_ms': s['timing']['latency_ms'], 'period_ms': s['timing']['period_ms'],
             'within': plant['period_within_1_5ms'], 'misses': s['timing']['deadline_misses'],
             'ticks': plant['ticks_completed'], 'skipped': plant['samples_skipped'],
             'stable': s['stable'], 'rms': s['rms_error_rad'], 'realtime': realtime,
+            'layout': layout,
             'cpu_us_per_tick': {n: 1e6 * c / max(plant['ticks_completed'], 1)
                                 for n, c in run['cpu_s'].items()}}
 
 
-def external(seconds: float, domain_id: int, tmp: Path, realtime: str) -> dict:
+def external(seconds: float, domain_id: int, tmp: Path, realtime: str,
+             layout: str = 'separate') -> dict:
+    # against a driver our side has no plant: --composed is the one control process
+    flags = ['--composed'] if layout == 'control' else []
     run = run_bringup(['--plant', 'external', '--clock', 'wall', '--duration', str(seconds),
-                       '--settle', str(min(3.0, seconds / 2)), '--realtime', realtime],
-                      domain_id, tmp / 'external', driver_s=seconds + 30)
+                       '--settle', str(min(3.0, seconds / 2)), '--realtime', realtime,
+                       *flags], domain_id, tmp / f'external_{layout}', driver_s=seconds + 30)
     d = run['logs'].get('driver', {})
     window = d.get('answered_window_ticks') or 0
     return {'answered': d.get('samples_answered', 0) / window if window else 0.0,
-            'answered_n': d.get('samples_answered'), 'window': window,
+            'answered_n': d.get('samples_answered'), 'window': window, 'layout': layout,
             'rms': run['summary']['rms_error_rad'], 'stable': run['summary']['stable']}
 
 
@@ -211,13 +230,13 @@ def fmt(v, spec='.3f') -> str:
 
 def print_tables(results: dict, args) -> None:
     load = Path('/proc/loadavg').read_text().split()[:3]
-    print(f'\nmachine: {os.cpu_count()} CPUs, load average {" ".join(load)} at the end; '
-          f'rclpy EventsExecutor, Fast DDS, separate processes unless noted')
-    print('\n### Deliveries per tick (lockstep; * = critical path)\n')
+    print(f'\nmachine: {os.cpu_count()} CPUs, load average {results["load_start"]} at the '
+          f'start, {" ".join(load)} at the end; rclpy EventsExecutor, Fast DDS')
+    print('\n### Deliveries per tick (lockstep, separate processes; * = critical path)\n')
     print('| mode | topic -> receiver | per tick |')
     print('|---|---|---|')
     for r in results['lockstep']:
-        if r['composed']:
+        if r['layout'] != 'separate':
             continue
         total = crit = 0.0
         for name, n in r['deliveries'].items():
@@ -227,37 +246,35 @@ def print_tables(results: dict, args) -> None:
             print(f'| {r["mode"]} | {mark}{name} | {n:.3f} |')
         print(f'| {r["mode"]} | **all / critical path** | **{total:.2f} / {crit:.2f}** |')
     print('\n### CPU per tick of each node process (lockstep, us; utime+stime from /proc)\n')
-    print('| run | ' + ' | '.join(NODES) + ' | sum | RTF |')
-    print('|---|' + '---|' * (len(NODES) + 2))
+    print('| run | layout | ' + ' | '.join(NODES) + ' | sum | RTF |')
+    print('|---|---|' + '---|' * (len(NODES) + 2))
     for r in results['lockstep']:
         cpu = r['cpu_us_per_tick']
-        name = f'{r["mode"]}{" composed" if r["composed"] else ""}'
-        print(f'| {name} | ' + ' | '.join(fmt(cpu.get(n), '.0f') for n in NODES) +
+        print(f'| {r["mode"]} | {LAYOUT_LABEL[r["layout"]]} | ' +
+              ' | '.join(fmt(cpu.get(n), '.0f') for n in NODES) +
               f' | {sum(cpu.values()):.0f} | {r["rtf"]:.2f}x |')
-    w = results.get('wall')
-    e = results.get('external')
-    print('\n### Targets\n')
-    print('| figure | measured | target |')
-    print('|---|---|---|')
+    print('\n### Targets (output feedback)\n')
+    print('| figure | layout | measured | target |')
+    print('|---|---|---|---|')
     for r in results['lockstep']:
         if r['mode'] == 'output_feedback':
-            print(f'| lockstep RTF, output feedback, {"composed" if r["composed"] else "separate"}'
-                  f' | {r["rtf"]:.2f}x | >= 1.3 (aim 2.5) |')
-            if not r['composed']:
-                print(f'| CPU over node processes per lockstep tick, output feedback | '
-                      f'{sum(r["cpu_us_per_tick"].values()) / 1000:.2f} ms | <= 1.0 ms |')
-    if w:
-        lat = w['latency_ms']
-        print(f'| wall clock sample -> command latency p50 / p99 / max '
-              f'({args.wall_s:.0f} s, realtime {w["realtime"]}) | {fmt(lat["p50"], ".2f")} / '
+            print(f'| lockstep RTF | {LAYOUT_LABEL[r["layout"]]} | {r["rtf"]:.2f}x '
+                  f'| >= 1.3 (aim 2.5) |')
+            print(f'| CPU over node processes per lockstep tick | {LAYOUT_LABEL[r["layout"]]} '
+                  f'| {sum(r["cpu_us_per_tick"].values()) / 1000:.2f} ms | <= 1.0 ms |')
+    for w in results.get('wall', []):
+        lat, label = w['latency_ms'], LAYOUT_LABEL[w['layout']]
+        print(f'| wall clock sample -> command latency p50 / p99 / max ({args.wall_s:.0f} s, '
+              f'realtime {w["realtime"]}) | {label} | {fmt(lat["p50"], ".2f")} / '
               f'{fmt(lat["p99"], ".2f")} / {fmt(lat["max"], ".1f")} ms | p99 <= 1.0 ms |')
-        print(f'| wall clock periods within 1 +- 0.5 ms | {100 * w["within"]:.2f} % '
+        print(f'| wall clock periods within 1 +- 0.5 ms | {label} | {100 * w["within"]:.2f} % '
               f'({w["misses"]} misses, {w["skipped"]} samples skipped, stable {w["stable"]}) '
               f'| >= 99.9 % |')
-    if e:
-        print(f'| external Python driver at 1 kHz: samples answered | {100 * e["answered"]:.2f} % '
-              f'({e["answered_n"]} of {e["window"]}; rms {e["rms"][0]:.4f}, {e["rms"][1]:.4f} '
-              f'rad, stable {e["stable"]}) | >= 99 % |')
+    for e in results.get('external', []):
+        label = LAYOUT_LABEL[e['layout']]
+        print(f'| external Python driver at 1 kHz: samples answered | {label} '
+              f'| {100 * e["answered"]:.2f} % ({e["answered_n"]} of {e["window"]}; rms '
+              f'{e["rms"][0]:.4f}, {e["rms"][1]:.4f} rad, stable {e["stable"]}) | >= 99 % |')
 
 
 def main(argv=None) -> int:
@@ -268,26 +285,37 @@ def main(argv=None) -> int:
     parser.add_argument('--quick', action='store_true', help='5 s runs (about 2 min)')
     parser.add_argument('--realtime', choices=('on', 'off'), default='on',
                         help='real-time settings for the wall-clock runs')
-    parser.add_argument('--domain-id', type=int, default=90, help='first of 7 domain ids')
+    parser.add_argument('--domain-id', type=int, default=90, help='first of 10 domain ids')
+    parser.add_argument('--layouts', choices=('separate', 'control', 'both'), default='both',
+                        help='separate: four node processes; control: the plant alone and '
+                             'reference + observer + controller in one process '
+                             '(--control-process); both (default)')
     parser.add_argument('--json', type=Path)
     args = parser.parse_args(argv)
     if args.quick:
         args.lockstep_s = args.wall_s = args.external_s = 5.0
-    results: dict = {'lockstep': []}
+    results: dict = {'lockstep': [], 'wall': [], 'external': [],
+                     'load_start': ' '.join(Path('/proc/loadavg').read_text().split()[:3])}
+    layouts = ('separate', 'control') if args.layouts == 'both' else (args.layouts,)
     d = args.domain_id
     with tempfile.TemporaryDirectory(prefix='rehab_bench_') as tmp:
         tmp = Path(tmp)
-        plan = [('output_feedback', args.lockstep_s, False), ('output_feedback',
-                 args.lockstep_s, True), ('state_feedback', args.lockstep_s / 2, False),
-                ('model_based', args.lockstep_s / 4, False)]
-        for i, (mode, seconds, composed) in enumerate(plan):
-            print(f'lockstep {mode}{" composed" if composed else ""} {seconds:.0f} s ...',
+        plan = [('output_feedback', args.lockstep_s, layout) for layout in layouts]
+        plan += [('output_feedback', args.lockstep_s, 'composed'),
+                 ('state_feedback', args.lockstep_s / 2, 'separate'),
+                 ('model_based', args.lockstep_s / 4, 'separate')]
+        for mode, seconds, layout in plan:
+            print(f'lockstep {mode} {LAYOUT_LABEL[layout]} {seconds:.0f} s ...', flush=True)
+            results['lockstep'].append(lockstep(mode, seconds, layout, d, tmp))
+            d += 1
+        for layout in layouts:
+            print(f'wall clock {args.wall_s:.0f} s, {LAYOUT_LABEL[layout]} ...', flush=True)
+            results['wall'].append(wall(args.wall_s, d, tmp, args.realtime, layout))
+            print(f'external driver {args.external_s:.0f} s, {LAYOUT_LABEL[layout]} ...',
                   flush=True)
-            results['lockstep'].append(lockstep(mode, seconds, composed, d + i, tmp))
-        print(f'wall clock {args.wall_s:.0f} s ...', flush=True)
-        results['wall'] = wall(args.wall_s, d + 5, tmp, args.realtime)
-        print(f'external driver {args.external_s:.0f} s ...', flush=True)
-        results['external'] = external(args.external_s, d + 6, tmp, args.realtime)
+            results['external'].append(external(args.external_s, d + 1, tmp, args.realtime,
+                                                layout))
+            d += 2
     print_tables(results, args)
     if args.json:
         for r in results['lockstep']:

@@ -77,6 +77,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                              'contract")')
     parser.add_argument('--composed', action='store_true',
                         help='run all nodes in one process on one executor (faster)')
+    parser.add_argument('--control-process', action='store_true',
+                        help='the plant (robot driver) in its own process, reference, observer '
+                             'and controller as nodes of ONE control process (as '
+                             'ros2_control\'s controller_manager hosts its controllers)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     parser.add_argument('--realtime', choices=('auto', 'on', 'off'),
                         default=os.environ.get('REHAB_REALTIME', 'auto'),
@@ -92,6 +96,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     BringupRecording.add_argument(parser)  # --record
     BringupLive.add_argument(parser)  # --live
     args = parser.parse_args(argv)
+    if args.composed and args.control_process:
+        parser.error('--composed and --control-process: choose one layout')
     if args.realtime not in ('auto', 'on', 'off'):
         parser.error(f'REHAB_REALTIME: expected auto, on or off, got {args.realtime!r}')
     if args.gains is None:
@@ -174,8 +180,13 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
         return [NodeSpec('composed', COMPOSED_MODULE, [params_file],
                          {**plant, 'runtime.modules': modules, **realtime(args, 'composed')},
                          may_exit=True)]
-    specs = [NodeSpec(name, module_of(name), [params_file], {**common, **realtime(args, name)})
-             for name in names]
+    if args.control_process:   # one process for the nodes that are not the robot
+        specs = [NodeSpec(CONTROL, COMPOSED_MODULE, [params_file],
+                          {**common, 'runtime.modules': ','.join(module_of(n) for n in names),
+                           **realtime(args, CONTROL)})]
+    else:
+        specs = [NodeSpec(name, module_of(name), [params_file],
+                          {**common, **realtime(args, name)}) for name in names]
     if args.plant == 'sim':
         specs.append(NodeSpec('plant', module_of('plant'), [params_file],
                               {**plant, **realtime(args, 'plant')}, may_exit=True))
@@ -183,7 +194,10 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
 
 
 # SCHED_FIFO priorities: the plant's loop above the critical path above the rest.
-RT_PRIORITY = {'plant': 80, 'composed': 80, 'observer': 70, 'controller': 70, 'reference': 60}
+RT_PRIORITY = {'plant': 80, 'composed': 80, 'observer': 70, 'controller': 70, 'reference': 60,
+               'control': 70}
+CONTROL = 'control'   # --control-process: reference + observer + controller
+GRAPH_NODES = ('plant', 'reference', 'observer', 'controller')
 
 
 def realtime(args, name: str) -> dict[str, str]:
@@ -247,7 +261,8 @@ def _table_view(summary: dict) -> dict:
 
 def _rejected(run_dir: Path, node_names: list[str]) -> int:
     total = 0
-    for name in node_names:
+    # per node, also when several share a process (--composed, --control-process)
+    for name in dict.fromkeys([*GRAPH_NODES, *node_names]):
         log = load_node_log(run_dir, name)
         if log is not None:
             total += sum(log[1].get('rejected', {}).values())
@@ -417,8 +432,8 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        codes = supervisor.stop(order=['plant', 'composed', 'controller', 'observer',
-                                       'reference'])
+        codes = supervisor.stop(order=['plant', 'composed', CONTROL, 'controller',
+                                       'observer', 'reference'])
         if recording is not None:  # --record: only now, so it has /rehab/run_info
             codes.update(recording.stop())
         if live is not None:  # --live

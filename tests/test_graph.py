@@ -47,6 +47,29 @@ def test_lockstep_graph_reproduces_offline_simulation(tmp_path, mode, domain_id)
     assert wait_no_processes(str(run_dir)) == []
 
 
+def test_control_process_layout_reproduces_offline_simulation(tmp_path, domain_id):
+    """--control-process: the plant alone, reference + observer + controller as nodes
+    of one process (issue 8's deployment layout); still the offline result, and each
+    node still writes its own log."""
+    args = ['--mode', 'output_feedback', *SHORT, '--seed', '3']
+    offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
+                                         str(tmp_path / 'offline.json')], domain_id)
+    assert offline.returncode == 0, offline.stderr
+    run_dir = tmp_path / 'run'
+    graph = run_script('bringup.py', [*args, '--control-process', '--quiet',
+                                      '--domain-id', str(domain_id), '--run-dir', str(run_dir),
+                                      '--summary-json', str(tmp_path / 'graph.json')],
+                       domain_id)
+    assert graph.returncode == 0, graph.stdout + graph.stderr
+    summary = load_json(tmp_path / 'graph.json')
+    assert_same_summary(load_json(tmp_path / 'offline.json'), summary, skip=NOT_COMPARED)
+    assert summary['timing']['stale_commands'] == 0
+    assert sorted(p.stem for p in run_dir.glob('*.log')) == ['control', 'plant']
+    assert {'reference', 'observer', 'controller', 'plant'} <= {
+        p.stem for p in run_dir.glob('*.json')}
+    assert wait_no_processes(str(run_dir)) == []
+
+
 @pytest.mark.parametrize('latency_ms, mode', [(0.3, 'state_feedback'),
                                               (1.5, 'output_feedback')])
 def test_lockstep_latency_emulation_matches_offline(tmp_path, latency_ms, mode, domain_id):
