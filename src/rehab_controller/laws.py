@@ -31,6 +31,13 @@ __all__ = ['LawOutput', 'BacksteppingErrors', 'backstepping_errors', 'robust_ter
            'ModelBasedLaw', 'StateFeedbackLaw', 'OutputFeedbackLaw', 'make_law']
 
 
+def _pair(values) -> tuple[float, float]:
+    """A (2,) vector as two floats (tolist() of a float64 array: the same values)."""
+    if isinstance(values, np.ndarray):
+        return values.tolist()
+    return float(values[0]), float(values[1])
+
+
 class BacksteppingErrors(NamedTuple):
     z1: np.ndarray            # (2,) [rad]
     alpha1: np.ndarray        # (2,) [rad/s]
@@ -182,10 +189,12 @@ class _AdaptiveNNLaw:
         self.weight_bound = float(nn.weight_bound)      # inf: no projection
         # W_hat stored as (2, l): row i is W_i, contiguous for the per-joint products.
         self.weight_rows = np.zeros((2, self.network.size))
-        self._scratch = np.empty(self.network.size)
         self.gamma = np.asarray(nn.gamma, dtype=float)
         self.sigma = np.asarray(nn.sigma, dtype=float)
         self.l1, self.l2 = float(link_length_m[0]), float(link_length_m[1])
+        self._k1 = tuple(float(v) for v in gains.k1)
+        self._k2 = tuple(float(v) for v in gains.k2)
+        self._step = np.empty((2, self.network.size))
         self._dt_s = None
 
     @property
@@ -210,24 +219,41 @@ class _AdaptiveNNLaw:
             self._dt_s = dt_s
             self._rate = dt_s * self.gamma                     # (2,) dt Gamma_i
             self._decay = 1.0 - dt_s * self.gamma * self.sigma  # (2,) 1 - dt Gamma_i sigma_i
-        e = backstepping_errors(self.gains.k1, position_rad, velocity_radps, ref)
-        z = np.concatenate((position_rad, velocity_radps, e.alpha1, e.alpha1_dot))
-        s = self.network.basis(z)
+            self._decay_column = self._decay[:, None]          # (2, 1)
+        # The (2,) vectors on plain floats (numpy's per-call cost on (2,) arrays is larger
+        # than the arithmetic); each element sees the same IEEE operations as in numpy.
+        (k11, k12), (k21, k22) = self._k1, self._k2
+        q1, q2 = float(position_rad[0]), float(position_rad[1])
+        v1, v2 = float(velocity_radps[0]), float(velocity_radps[1])
+        (qd1, qd2), (vd1, vd2) = _pair(ref.position_rad), _pair(ref.velocity_radps)
+        ad1, ad2 = _pair(ref.acceleration_radps2)
+        z1a, z1b = q1 - qd1, q2 - qd2
+        al1, al2 = -k11 * z1a + vd1, -k12 * z1b + vd2
+        z2a, z2b = v1 - al1, v2 - al2
+        ald1, ald2 = -k11 * (v1 - vd1) + ad1, -k12 * (v2 - vd2) + ad2
+        z2 = np.array((z2a, z2b))
+        e = BacksteppingErrors(np.array((z1a, z1b)), np.array((al1, al2)), z2,
+                               np.array((ald1, ald2)))
+        s = self.network.basis(np.array((q1, q2, v1, v2, al1, al2, ald1, ald2)))
         w = self.weight_rows
         nn_torque = w @ s
+        nn1, nn2 = nn_torque.tolist()
         if self.use_robust_term:
-            robust = -robust_term(self.params.robust, self._jacobian(position_rad), e.z2)
+            robust = -robust_term(self.params.robust, self._jacobian(position_rad), z2)
+            r1, r2 = robust.tolist()
         else:
             robust = np.zeros(2)
-        torque = -e.z1 - self.gains.k2 * e.z2 + robust + nn_torque
-        if np.isfinite(torque[0]) and np.isfinite(torque[1]):
+            r1 = r2 = 0.0
+        t1, t2 = -z1a - k21 * z2a + r1 + nn1, -z1b - k22 * z2b + r2 + nn2
+        torque = np.array((t1, t2))
+        if math.isfinite(t1) and math.isfinite(t2):
             # (25)/(43): W_i' = -Gamma_i (S z2_i + sigma_i W_i), explicit Euler; skipped
-            # on a non-finite tick so one bad sample cannot poison the weights.
-            for i in range(2):
-                row = w[i]
-                row *= self._decay[i]
-                np.multiply(s, self._rate[i] * e.z2[i], out=self._scratch)
-                row -= self._scratch
+            # on a non-finite tick so one bad sample cannot poison the weights.  Both rows
+            # at once: W *= decay_i per row, then W -= (rate_i z2_i) S.
+            w *= self._decay_column
+            step = self._step
+            np.multiply((self._rate * z2)[:, None], s, out=step)
+            w -= step
         norms = np.array((math.sqrt(w[0] @ w[0]), math.sqrt(w[1] @ w[1])))
         if norms[0] > self.weight_bound or norms[1] > self.weight_bound:
             norms = self._project(norms)

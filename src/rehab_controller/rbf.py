@@ -117,8 +117,12 @@ class RBFNetwork:
         if self.input_scale is not None:
             z = z / self.input_scale
         exponent = self._twice_centers @ z
-        exponent -= self._center_sq + float(z @ z)
-        exponent /= self.eta_squared
+        if self._center_sq_all is not None:   # every ||mu_k||^2 the same (the corners)
+            exponent -= self._center_sq_all + float(z @ z)
+        else:
+            exponent -= self._center_sq + float(z @ z)
+        if self.eta_squared != 1.0:          # x / 1.0 == x exactly: skipping it is exact
+            exponent /= self.eta_squared
         return np.exp(exponent, out=exponent)
 
     def basis_batch(self, z: np.ndarray) -> np.ndarray:

@@ -36,10 +36,15 @@ class ArmWithEndStops(TwoLinkArm):
                     float(stops.stiffness_nm_per_rad[0]), float(stops.damping_nms_per_rad[0]))
         self._j2 = (float(stops.lower_rad[1]), float(stops.upper_rad[1]),
                     float(stops.stiffness_nm_per_rad[1]), float(stops.damping_nms_per_rad[1]))
+        (self._lo1, self._hi1), (self._lo2, self._hi2) = self._j1[:2], self._j2[:2]
         self.contact_evaluations = 0     # RK4 stages evaluated in contact (for reports)
 
     def acceleration(self, q1: float, q2: float, dq1: float, dq2: float,
                      tau1: float, tau2: float, f1: float, f2: float) -> tuple[float, float]:
+        if self._lo1 <= q1 <= self._hi1 and self._lo2 <= q2 <= self._hi2:
+            # inside the range (the usual case): no contact, the plain dynamics; one
+            # comparison chain instead of two contact_torque calls (NaN goes below)
+            return TwoLinkArm.acceleration(self, q1, q2, dq1, dq2, tau1, tau2, f1, f2)
         c1 = contact_torque(q1, dq1, *self._j1)
         c2 = contact_torque(q2, dq2, *self._j2)
         if c1 != 0.0 or c2 != 0.0:
