@@ -115,7 +115,11 @@ def test_recording_stays_readable_up_to_a_kill_9_of_a_node(tmp_path, domain_id):
     run = read_bag(bag)
     ticks = run.topic_counts['/plant/ground_truth']
     assert ticks > 500                                  # > 0.5 s of lockstep recorded
-    assert run.topic_counts['/effort_controller/commands'] >= ticks - 1
+    # The plant sends tick k's ground truth once command k-1 arrived.  Commands up to
+    # k-2 are in the bag; command k-1 may be too, or the kill cut its delivery to the
+    # recorder after the plant had it (a writer that is gone cannot repeat a sample;
+    # seen in CI: 1244 commands, 1246 ground truths).
+    assert run.topic_counts['/effort_controller/commands'] >= ticks - 2
     stamps = [s for s, *_ in run.ground_truth]
     assert stamps == sorted(stamps)
 
