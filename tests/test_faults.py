@@ -120,6 +120,8 @@ def test_recording_stays_readable_up_to_a_kill_9_of_a_node(tmp_path, domain_id):
     # recorder after the plant had it (a writer that is gone cannot repeat a sample;
     # seen in CI: 1244 commands, 1246 ground truths).
     assert run.topic_counts['/effort_controller/commands'] >= ticks - 2
+    command_ticks = [stamp // 1_000_000 for stamp, _ in run.commands]
+    assert command_ticks == list(range(len(command_ticks)))     # none lost on the way
     stamps = [s for s, *_ in run.ground_truth]
     assert stamps == sorted(stamps)
 
