@@ -3,9 +3,10 @@
 For every subscribed data topic, random byte strings (and mutations of a valid
 message: bit flips, truncations, extensions) go through what a node does with a
 message: rclpy's CDR deserialization, then our decoder (rehab_msgs_py.topics).  Each
-message must end in exactly one bucket: undecodable CDR (the middleware drops those
-before a callback runs), rejected with a named RehabError (the node counts it), or
-accepted.  Anything else (OverflowError, IndexError, ...) would crash a node's
+message must end in exactly one bucket: undecodable CDR (RehabNode deserializes
+every subscription's bytes itself and counts these as MalformedMessageError; on the
+graph: tests/test_garbage_cdr_graph.py), rejected with a named RehabError (the node
+counts it), or accepted.  Anything else (OverflowError, IndexError, ...) would crash a node's
 callback.  The seed is printed; set REHAB_FUZZ_SEED to replay one.
 """
 from __future__ import annotations
@@ -66,7 +67,7 @@ def garbage(rng: random.Random, valid: bytes) -> bytes:
 def classify(msg_type, decode, raw: bytes) -> str:
     try:
         msg = deserialize_message(raw, msg_type)
-    except Exception:  # the middleware drops these before any callback
+    except Exception:  # RehabNode counts these (MalformedMessageError)
         return 'undecodable'
     try:
         decode(msg)

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 __all__ = ['RehabError', 'ShapeError', 'NonFiniteError', 'ConfigError', 'UnknownJointError',
-           'StampError']
+           'StampError', 'MalformedMessageError']
 
 
 class RehabError(Exception):
@@ -19,6 +19,10 @@ class NonFiniteError(RehabError, ValueError):
 
 class UnknownJointError(ShapeError):
     """A JointState names joints other than joint1, joint2."""
+
+
+class MalformedMessageError(ShapeError):
+    """A message's CDR bytes cannot be deserialized as its topic's type (garbage)."""
 
 
 class StampError(RehabError, ValueError):

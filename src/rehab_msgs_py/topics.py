@@ -55,7 +55,7 @@ from rehab_msgs_py.contract import (  # noqa: F401  (re-exported: the whole cont
     tick_from_ns,
     tick_time_s,
 )
-from rehab_msgs_py.errors import ShapeError, UnknownJointError
+from rehab_msgs_py.errors import MalformedMessageError, ShapeError, UnknownJointError
 from rehab_msgs_py.fastpath import CommandCodec, JointStateCodec
 from rehab_msgs_py.validation import as_finite_vector
 
@@ -63,7 +63,7 @@ __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
     'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
     'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_COMMAND_READER', 'QOS_LATCHED',
-    'QOS_CLOCK', 'data_qos',
+    'QOS_CLOCK', 'data_qos', 'deserialize_checked',
     'STAMP_LABEL', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_time_s',
     'stamp_to_ns', 'ns_to_stamp', 'tick_from_ns',
     'joint_state_msg', 'decode_joint_state', 'check_joint_names',
@@ -342,7 +342,7 @@ class RawDecoder:
         fast = self.joints.decode(buf)
         if fast is None:
             self.slow += 1
-            return decode_joint_state(_deserialize(buf, JointState, topic), topic,
+            return decode_joint_state(deserialize_checked(buf, JointState, topic), topic,
                                       need_velocity=need_velocity, names=self.joint_names)
         self.fast += 1
         stamp_ns, position, velocity = fast
@@ -365,7 +365,7 @@ class RawDecoder:
         fast = self.commands.decode(buf)
         if fast is None:
             self.slow += 1
-            return decode_command(_deserialize(buf, Float64MultiArray, topic), topic)
+            return decode_command(deserialize_checked(buf, Float64MultiArray, topic), topic)
         self.fast += 1
         torque = fast[0]
         if not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
@@ -376,10 +376,13 @@ class RawDecoder:
         return np.array(torque), fast[1]
 
 
-def _deserialize(buf: bytes, msg_type, topic: str):
+def deserialize_checked(buf: bytes, msg_type, topic: str):
+    """``msg_type`` from CDR bytes, or MalformedMessageError naming the topic."""
     from rclpy.serialization import deserialize_message
     try:
         return deserialize_message(buf, msg_type)
     except Exception as err:   # rclpy raises RMWError (or a TypeError) on bad bytes
-        raise ShapeError(f'{topic}: cannot deserialize {len(buf)} bytes as '
-                         f'{msg_type.__name__}: {type(err).__name__}') from None
+        raise MalformedMessageError(f'{topic}: cannot deserialize {len(buf)} bytes as '
+                                    f'{msg_type.__name__}: {type(err).__name__}') from None
+
+

@@ -31,7 +31,7 @@ from rehab_config.schema import (
     runtime_params,
 )
 from rehab_msgs_py import topics
-from rehab_msgs_py.errors import ConfigError, RehabError
+from rehab_msgs_py.errors import ConfigError, MalformedMessageError, RehabError
 from rehab_node_base.realtime import apply_realtime, parse_realtime
 
 __all__ = ['RehabNode', 'RunningStats', 'parse_readers', 'run_node', 'run_nodes']
@@ -159,19 +159,38 @@ class RehabNode(Node):
         self.count('parameter_changes_refused')
         return SetParametersResult(successful=False, reason=reason)
 
-    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
+    def create_subscription(self, msg_type, topic, callback, qos_profile, *, raw=False,
+                            **kwargs):
         """Node.create_subscription, counting every delivery (the per-tick message
-        budget in scripts/benchmark_graph.py is read from these counts).
+        budget in scripts/benchmark_graph.py is read from these counts) and every
+        message that cannot be deserialized.
+
+        A typed subscription would lose those silently: rmw_fastrtps drops CDR it cannot
+        deserialize inside the take, before any callback or exception (checked with
+        rclpy 7.1.6).  So every subscription takes the raw bytes, and a typed one
+        deserializes them here (the same C conversion rclpy would run): garbage is a
+        named MalformedMessageError, counted and logged like any rejected message.  A
+        ``raw=True`` caller decodes (and counts) the bytes itself (RawDecoder).
 
         With ``use_sim_time`` rclpy's TimeSource subscribes to /clock from inside
         ``Node.__init__``, before ours has run, so the counter is created here too."""
         received = self.__dict__.setdefault('received', {})
         received.setdefault(topic, 0)
-
-        def counted(msg, _callback=callback, _topic=topic):
-            received[_topic] += 1
-            _callback(msg)
-        return super().create_subscription(msg_type, topic, counted, qos_profile, **kwargs)
+        if raw:
+            def counted(msg, _callback=callback, _topic=topic):
+                received[_topic] += 1
+                _callback(msg)
+        else:
+            def counted(buf, _callback=callback, _topic=topic, _type=msg_type):
+                received[_topic] += 1
+                try:
+                    msg = topics.deserialize_checked(buf, _type, _topic)
+                except MalformedMessageError as err:
+                    self.reject(_topic, err)
+                    return
+                _callback(msg)
+        return super().create_subscription(msg_type, topic, counted, qos_profile, raw=True,
+                                           **kwargs)
 
     # ------------------------------------------------- hot topics (fast path)
     def decode_state(self, msg, topic: str, need_velocity: bool = False):
