@@ -6,8 +6,8 @@ stops commanding) and the plant brakes with its own law to rest, then holds.
 
 The nodes are started one by one (not through bringup, which would stop them all
 as soon as one dies) so the reaction of the survivors can be observed.  Reaction
-times are printed; their bounds here are loose on purpose (correctness, not speed):
-the figures for the README come from scripts/benchmark_graph.py.
+times are printed, not asserted (correctness, not speed): the figures for the README
+come from scripts/benchmark_graph.py.
 """
 from __future__ import annotations
 
@@ -30,16 +30,17 @@ from graphutil import (
     wait_for_bytes,
 )
 from rehab_bringup.nodes import module_of
+from rehab_config.schema import load_config
 from rehab_msgs_py import topics
+from rehab_safety.events import exit_code_for, safety_report
 
 pytestmark = pytest.mark.graph
 NODES = {name: module_of(name) for name in ('reference', 'observer', 'controller', 'plant')}
 
 
 def _start_graph(tmp_path, domain_id: int):
-    # category 0: these tests check 0 N m (the controlled stop: test_controlled_stop*)
-    common = {'safety.stop.category': 0, 'runtime.clock': 'wall',
-              'runtime.log_dir': str(tmp_path),
+    # the default category-1 stop: the plant's own controlled stop is what is tested
+    common = {'runtime.clock': 'wall', 'runtime.log_dir': str(tmp_path),
               'run.duration_s': 20.0, 'run.gains': 'deployment'}
     procs = {name: start_node(NODES[name], domain_id, dict(common))
              for name in ('reference', 'observer', 'controller')}
@@ -54,7 +55,7 @@ def _plant_tick(diagnostics: list) -> int:
 
 
 @pytest.mark.parametrize('victim', ['controller', 'observer'])
-def test_kill_9_of_a_node_leads_to_zero_torque_at_the_plant(tmp_path, victim, domain_id):
+def test_kill_9_of_a_node_leads_to_the_plants_own_controlled_stop(tmp_path, victim, domain_id):
     tester = RosTester(domain_id)
     diagnostics = tester.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
     procs = _start_graph(tmp_path, domain_id)
@@ -76,26 +77,43 @@ def test_kill_9_of_a_node_leads_to_zero_torque_at_the_plant(tmp_path, victim, do
             interrupt(procs[name])
         tester.close()
     assert not processes_mentioning(str(tmp_path))
+    cfg = load_config()
     log = np.load(tmp_path / 'plant.npz')
     stats = json.loads((tmp_path / 'plant.json').read_text())
-    applied = log['applied_torque_nm'][:stats['ticks_completed']]
-    latency = log['command_latency_ms'][:stats['ticks_completed']]
-    last_fresh = int(np.flatnonzero(np.isfinite(latency))[-1])   # last answered sample
-    after = applied[last_fresh + 1:]
-    zero = np.flatnonzero(np.all(after == 0.0, axis=1))
-    assert zero.size, 'the plant never went to zero torque'
-    reaction_ms = float(zero[0] + 1)         # ticks of 1 ms
-    assert np.all(after[zero[0]:] == 0.0), 'zero torque must hold until the end'
-    # we waited 1000 ticks after the kill: most of them are at 0 N m, not a last few
-    assert len(after) - zero[0] >= 500, (len(after), zero[0])
-    print(f'kill -9 {victim}: plant at 0 N m {reaction_ms:.0f} ms after the last '
-          f'answered sample')
-    assert reaction_ms <= 500.0
-    if victim == 'controller':
-        assert stats['command_watchdog_trips'] >= 1
-    else:
-        ctrl = json.loads((tmp_path / 'controller.json').read_text())
-        assert ctrl['watchdog_trips'] >= 1
+    n = stats['ticks_completed']
+    stopped, t_s = log['plant_stop'][:n], log['t_s'][:n]
+    q, v = log['position_rad'][:n], log['velocity_radps'][:n]
+    latency = log['command_latency_ms'][:n]
+    last_answered = int(np.flatnonzero(np.isfinite(latency))[-1])
+    after = np.flatnonzero(stopped[last_answered + 1:])
+    assert after.size, 'the plant never stopped the arm by itself'
+    onset = last_answered + 1 + int(after[0])
+    # by design, not by timing: once the watchdog stop began, only a command answering
+    # a sample taken after it may release it (rehab_plant.plant_run), and a dead node's
+    # controller can send none, so the plant's own stop holds every tick to the end
+    assert np.all(stopped[onset:]), np.flatnonzero(~stopped[onset:])[:10] + onset
+    assert n - onset >= 500, (n, onset)       # 1000 ticks waited after the kill
+    print(f'kill -9 {victim}: the plant\'s own stop {onset - last_answered} ticks after '
+          f'the last answered sample; late commands ignored: {stats["late_commands"]}')
+    # the controlled stop: braked to rest within stop_time_s, inside the limits, held
+    stop = stats['stop']
+    assert stop['started_s'] == pytest.approx(t_s[onset])
+    assert stop['phase'] == 'hold' and stop['rest_reached_s'] is not None, stop
+    assert stop['rest_reached_s'] - stop['started_s'] <= cfg.safety.stop.stop_time_s
+    assert np.all(np.abs(q[onset:]) <= cfg.safety.position_limit_rad)
+    assert np.all(np.abs(v[onset:]) <= cfg.safety.velocity_limit_radps)
+    held = t_s >= stop['rest_reached_s']
+    assert np.max(np.abs(q[held] - q[held][0])) < 0.05          # held where it stopped
+    # the summary (bringup builds it the same way) names the stop
+    ctrl_path = tmp_path / 'controller.json'
+    ctrl = json.loads(ctrl_path.read_text()) if ctrl_path.exists() else None
+    report = safety_report(ctrl, stats)
+    assert report['verdict'] == 'safety event' and exit_code_for(report) == 3
+    assert report['watchdog_trips']['plant_command'] >= 1
+    assert [e for e in report['events'] if e['side'] == 'plant'
+            and e['kind'] == 'command_watchdog' and e['t_s'] == pytest.approx(t_s[onset])]
+    if victim == 'observer':
+        assert report['watchdog_trips']['controller_measurement'] >= 1
 
 
 def test_recording_stays_readable_up_to_a_kill_9_of_a_node(tmp_path, domain_id):

@@ -8,8 +8,10 @@ e-stop is latched, or when its own sensors see a joint beyond its own position o
 velocity limit (``safety.plant_position_limit_rad`` / ``plant_velocity_limit_radps``,
 wider than the controller's, latched until restart).
 
-Resume policy: a watchdog stop ends when fresh commands arrive again (the controller
-is back in charge); an e-stop ends when it is reset; a limit stop never ends.
+Resume policy: a watchdog stop ends when a fresh command arrives again (the
+controller is back in charge; on the wall clock it must answer a sample taken after
+the stop began, rehab_plant.plant_run); an e-stop ends when it is reset; a limit stop
+never ends.
 """
 from __future__ import annotations
 
@@ -43,6 +45,7 @@ class CommandGuard:
         self.stopped_ticks = 0
         self.events: list[dict] = []     # {'t_s', 'kind', 'reason'}, in order
         self._was_stale = False
+        self.stopping = False            # the last torque_to_apply was the plant's own
 
     def clamp(self, torque_nm: np.ndarray) -> np.ndarray:
         clamped = np.clip(torque_nm, -self.limit, self.limit)
@@ -100,7 +103,8 @@ class CommandGuard:
         self._was_stale = stale
         if self.estop:
             self.estop_ticks += 1
-        if not (self.estop or stale or awaiting or self.limit_stop_reason):
+        self.stopping = bool(self.estop or stale or awaiting or self.limit_stop_reason)
+        if not self.stopping:
             self.stop.release()
             return latest_nm
         self.stopped_ticks += not awaiting

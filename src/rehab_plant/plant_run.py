@@ -6,7 +6,15 @@ counters; the plant node only moves messages in and out.
 * **Lockstep**: only the command answering the sample we wait for moves time on
   (:meth:`take_lockstep_command`).
 * **Wall clock**: the newest command is held (:meth:`hold_command`) and applied,
-  zero-order hold, at every tick (:meth:`apply_held`).
+  zero-order hold, at every tick (:meth:`apply_held`).  A command's age counts from
+  the sample it answers (the tick in its stamp label; from its arrival if it has
+  none), so a command delayed in transit or in our own executor queue is as old as
+  the measurement it was computed from.  Once the command watchdog has stopped the
+  arm, only a command answering a sample taken *after* the stop began releases it:
+  that proves a controller alive and seeing the stopping arm.  The last commands of
+  a dead controller (killed, or stalled with commands still queued) answer older
+  samples, so they can never resume its torque, however late they are delivered
+  (``late_commands`` counts them).
 
 In both, the guard sees the arm's sensors and replaces the command by the plant's
 own stop (``safety.stop``) while the e-stop is latched, when the command is older
@@ -42,6 +50,8 @@ class PlantRun:
             'velocity_radps': np.full((n, 2), np.nan), 'force_n': np.full((n, 2), np.nan),
             'applied_torque_nm': np.full((n, 2), np.nan),
             'command_latency_ms': np.full(n, np.nan), 'period_ms': np.full(n, np.nan),
+            # the plant's own stop replaced the command over this tick
+            'plant_stop': np.zeros(n, dtype=bool),
         }
         self.latency = RunningStats()          # sample stamp -> command arrival [ms]
         self.commands_received = 0
@@ -51,7 +61,9 @@ class PlantRun:
         self.awaiting_stamp: int | None = None     # lockstep: the sample we wait for
         self._lock = threading.Lock()              # wall: the loop thread vs the executor
         self._held = np.zeros(2)
-        self._held_tick = -1                       # tick at which the newest command came
+        self._held_tick = -1            # tick of the sample the held command answers
+        self._watchdog_since: int | None = None   # tick the watchdog stop began
+        self.late_commands = 0
 
     @property
     def tick(self) -> int:
@@ -84,6 +96,7 @@ class PlantRun:
         self.awaiting_stamp = None
         torque = self._guarded(torque, 0)     # e-stop and the plant's limits still win
         self.log['applied_torque_nm'][self.plant.tick] = torque
+        self.log['plant_stop'][self.plant.tick] = self.guard.stopping
         apply(self.plant, self.delay, torque)
         return True
 
@@ -93,7 +106,14 @@ class PlantRun:
         self.commands_received += 1
         torque = self.guard.clamp(torque_nm)
         with self._lock:
-            self._held, self._held_tick = torque, self.plant.tick
+            now = self.plant.tick
+            # a stamp from the future (a bogus label) cannot make a command younger
+            answers = now if stamp_tick is None else min(stamp_tick, now)
+            if answers < self._held_tick or (self._watchdog_since is not None
+                                              and answers < self._watchdog_since):
+                self.late_commands += 1   # older than the held one, or than the stop
+            else:
+                self._held, self._held_tick = torque, answers
         if latency_ms is not None:
             self.latency.add(latency_ms)
             if stamp_tick is not None and 0 <= stamp_tick < self.ticks:
@@ -105,9 +125,17 @@ class PlantRun:
         with self._lock:
             held, held_tick = self._held, self._held_tick
         # before the first command the plant holds the arm itself (a driver at start-up)
-        age = self.plant.tick - held_tick if held_tick >= 0 else None
+        k = self.plant.tick
+        age = k - held_tick if held_tick >= 0 else None
+        stale = age is not None and age > self.guard.timeout_ticks
+        with self._lock:
+            if not stale:
+                self._watchdog_since = None
+            elif self._watchdog_since is None:
+                self._watchdog_since = k
         torque = self._guarded(held, age)
-        self.log['applied_torque_nm'][self.plant.tick] = torque
+        self.log['applied_torque_nm'][k] = torque
+        self.log['plant_stop'][k] = self.guard.stopping
         apply(self.plant, self.delay, torque)
         return age
 
@@ -130,6 +158,7 @@ class PlantRun:
         return {
             'ticks_completed': int(self.plant.tick), 'ticks_planned': int(self.ticks),
             'commands_received': self.commands_received, 'stale_commands': self.stale_commands,
+            'late_commands': self.late_commands,
             'samples_published': self.samples_published, 'samples_skipped': self.samples_skipped,
             'command_watchdog_ticks': g.watchdog_ticks, 'command_watchdog_trips': g.watchdog_trips,
             'estop_ticks': g.estop_ticks, 'clamped_commands': g.clamped_commands,
@@ -145,7 +174,8 @@ class PlantRun:
         stats = self.stats()
         values = {k: stats[k] for k in ('commands_received', 'samples_skipped',
                                         'command_watchdog_ticks', 'clamped_commands',
-                                        'stale_commands', 'deadline_misses')}
+                                        'stale_commands', 'late_commands',
+                                        'deadline_misses')}
         values.update(tick=self.plant.tick, estop=self.guard.estop)
         for name in ('period_ms', 'latency_ms'):
             if stats[name]['count']:

@@ -1,0 +1,84 @@
+"""Tier 1: the wall-clock command hold of the plant/driver (rehab_plant.plant_run).
+
+A command is as old as the sample it answers, and once the command watchdog stopped
+the arm only a command answering a sample taken after the stop began releases it:
+a dead controller's last commands, however late delivered, never resume its torque
+(the kill -9 test under CPU hogs showed such a resume before: issue 10).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from rehab_config.schema import load_config
+from rehab_plant.plant_run import PlantRun
+
+TIMEOUT = 20      # safety.command_timeout_ticks in config/rehab.yaml
+
+
+def wall_run() -> PlantRun:
+    cfg = load_config(overrides={'/**': {'run': {'duration_s': 2.0, 'settle_s': 0.5}}})
+    assert cfg.safety.command_timeout_ticks == TIMEOUT
+    return PlantRun(cfg)
+
+
+def tick(run: PlantRun, n: int = 1) -> None:
+    for _ in range(n):
+        run.sample()
+        run.apply_held()
+
+
+def applied(run: PlantRun, k: int) -> np.ndarray:
+    return run.log['applied_torque_nm'][k]
+
+
+def test_a_command_is_applied_until_its_sample_is_older_than_the_timeout():
+    run = wall_run()
+    run.hold_command(np.array([2.0, 1.0]), None, 0)      # answers sample 0, at tick 0
+    tick(run, TIMEOUT + 5)
+    k = np.arange(TIMEOUT + 5)
+    driven = np.all(run.log['applied_torque_nm'][k] == [2.0, 1.0], axis=1)
+    # ages 0..20 applied, 21 on: the plant's own stop
+    assert np.array_equal(driven, k <= TIMEOUT)
+    assert np.array_equal(run.log['plant_stop'][k], k > TIMEOUT)
+    assert run.guard.watchdog_trips == 1
+
+
+def test_a_late_command_answering_a_sample_from_before_the_stop_never_resumes_it():
+    run = wall_run()
+    run.hold_command(np.array([2.0, 1.0]), None, 0)
+    tick(run, 30)                                         # stopped since tick 21
+    run.hold_command(np.array([9.0, 9.0]), None, 15)      # delivered late: sample 15
+    run.hold_command(np.array([9.0, 9.0]), None, 20)      # fresh by age (10) but older
+    tick(run, 5)                                          # than the stop: refused
+    assert np.all(run.log['plant_stop'][21:35])
+    assert not np.any(np.all(run.log['applied_torque_nm'][21:35] == 9.0, axis=1))
+    assert run.late_commands == 2
+    run.hold_command(np.array([3.0, 3.0]), None, 35)      # answers a sample in the stop
+    tick(run)
+    assert list(applied(run, 35)) == [3.0, 3.0] and not run.log['plant_stop'][35]
+
+
+def test_a_command_stamped_in_the_future_is_no_younger_than_its_arrival():
+    run = wall_run()
+    run.hold_command(np.array([2.0, 1.0]), None, 10_000)   # a bogus label
+    tick(run, TIMEOUT + 2)
+    assert run.log['plant_stop'][TIMEOUT + 1] and run.guard.watchdog_trips == 1
+
+
+def test_an_older_command_never_replaces_the_held_newer_one():
+    run = wall_run()
+    run.hold_command(np.array([2.0, 1.0]), None, 0)
+    tick(run, 5)
+    run.hold_command(np.array([4.0, 4.0]), None, 4)
+    run.hold_command(np.array([7.0, 7.0]), None, 3)       # reordered: older
+    tick(run)
+    assert list(applied(run, 5)) == [4.0, 4.0] and run.late_commands == 1
+
+
+def test_a_command_without_a_stamp_counts_from_its_arrival():
+    run = wall_run()
+    tick(run, 10)
+    run.hold_command(np.array([1.0, 1.0]), None, None)     # e.g. a ros2_control client
+    tick(run, TIMEOUT + 2)
+    assert list(applied(run, 10 + TIMEOUT)) == [1.0, 1.0]
+    assert run.log['plant_stop'][11 + TIMEOUT]
