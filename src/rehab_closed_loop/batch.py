@@ -28,6 +28,7 @@ from dataclasses import replace
 import numpy as np
 
 from rehab_analysis.summary import Trajectory, compute_summary
+from rehab_closed_loop.loop import no_gc
 from rehab_config.schema import StackConfig
 from rehab_controller.laws import make_law
 from rehab_plant.dynamics import TwoLinkArm
@@ -148,6 +149,27 @@ def _rk4(p: dict, state, dt_s, tau1, tau2, f1, f2):
             v + s * (a + 2.0 * b + 2.0 * c + d))
 
 
+def _reference_arrays(sc, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reference.sample at every t, as (N, 2) arrays q_d, q_d', q_d'' (the same
+    expressions per element)."""
+    n = len(t)
+    ref_q, ref_v, ref_a = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    if sc.reference == 'step':
+        ref_q[:] = np.asarray(sc.offset_rad, dtype=float)
+        ref_v[:] = 0.0
+        ref_a[:] = 0.0
+        return ref_q, ref_v, ref_a
+    w = sc.frequency_radps
+    for j in range(2):
+        a, ph, o = float(sc.amplitude_rad[j]), float(sc.phase_rad[j]), float(sc.offset_rad[j])
+        arg = w * t + ph
+        sj, cj = np.sin(arg), np.cos(arg)
+        ref_q[:, j] = o + a * sj
+        ref_v[:, j] = a * w * cj
+        ref_a[:, j] = -a * w * w * sj
+    return ref_q, ref_v, ref_a
+
+
 def _select(mask, a, b):
     return tuple(np.where(mask, x, y) for x, y in zip(a, b, strict=True))
 
@@ -196,9 +218,20 @@ class BatchLoop:
         force = np.empty((n, self.size, 2))
         noise = np.zeros((n, self.size, 2))
         self.has_position_noise = np.zeros(self.size, dtype=bool)
-        ref_q = np.empty((n, self.size, 2))
-        ref_v = np.empty((n, self.size, 2))
-        ref_a = np.empty((n, self.size, 2))
+        # One (N, 2) reference per distinct scenario; when every run follows the same one,
+        # the (N, B, 2) arrays are read-only broadcast views of it (seed studies: 1/B of
+        # the memory and of the sin/cos)
+        refs: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        keys = [repr(cfg.scenario) for cfg in self.cfgs]
+        for cfg, key in zip(self.cfgs, keys, strict=True):
+            if key not in refs:
+                refs[key] = _reference_arrays(cfg.scenario, t)
+        if len(refs) == 1:
+            ref_q, ref_v, ref_a = (np.broadcast_to(r[:, None, :], (n, self.size, 2))
+                                   for r in refs[keys[0]])
+        else:
+            ref_q, ref_v, ref_a = (np.stack([refs[key][i] for key in keys], axis=1)
+                                   for i in range(3))
         for b, cfg in enumerate(self.cfgs):
             p = cfg.plant
             force_rng, position_rng = (np.random.default_rng(s)
@@ -215,21 +248,6 @@ class BatchLoop:
                 self.has_position_noise[b] = True
                 noise[:, b, :] = position_rng.normal(0.0, p.position_noise_std_rad,
                                                      size=(n, 2))
-            sc = cfg.scenario
-            if sc.reference == 'step':
-                ref_q[:, b, :] = np.asarray(sc.offset_rad, dtype=float)
-                ref_v[:, b, :] = 0.0
-                ref_a[:, b, :] = 0.0
-            else:
-                w = sc.frequency_radps
-                for j in range(2):
-                    a, ph, o = float(sc.amplitude_rad[j]), float(sc.phase_rad[j]), \
-                        float(sc.offset_rad[j])
-                    arg = w * t + ph
-                    sj, cj = np.sin(arg), np.cos(arg)
-                    ref_q[:, b, j] = o + a * sj
-                    ref_v[:, b, j] = a * w * cj
-                    ref_a[:, b, j] = -a * w * w * sj
         self.t_s = t
         self.force_n = force
         self.position_noise_rad = noise
@@ -302,6 +320,9 @@ class BatchLoop:
         dt = self.dt_s
         self._rate = dt * gamma
         self._decay = 1.0 - dt * gamma * sigma
+        # (B, 2, l): W *= decay as a contiguous product (a (B, 2, 1) broadcast over l was
+        # 2-4x slower per element, measured at B = 100); the same factors per element
+        self._decay_full = np.repeat(self._decay[:, :, None], law.network.size, axis=2)
         self.l1, self.l2 = law.l1, law.l2
         self.weight_bound = np.array([float(c.controller.nn.weight_bound) for c in self.cfgs])
         self.weight_bound = self.weight_bound[:, None]                  # (B, 1)
@@ -316,14 +337,19 @@ class BatchLoop:
 
         ``wall_time_s`` of each summary is the batch's wall time (the runs share it).
         """
-        n, bsz, dt = self.ticks, self.size, self.dt_s
-        rows = np.arange(bsz)
-        log = {name: np.full((n, bsz, 2), np.nan) for name in (
+        n, bsz = self.ticks, self.size
+        # every row of every column is written each tick (NaN where a run is faulted), so
+        # np.empty: a NaN fill first would touch ~0.45 GB twice at 100 runs x 40 s
+        log = {name: np.empty((n, bsz, 2)) for name in (
             'position_rad', 'velocity_radps', 'velocity_estimate_radps', 'torque_nm',
             'weight_norm', 'nn_torque_nm', 'z2_radps')}
+        if not self.uses_observer:
+            log['velocity_estimate_radps'].fill(np.nan)
         saturated_log = np.zeros((n, bsz), dtype=bool)
         pad = int(self.whole_ticks.max()) + 2
-        history = np.zeros((n + pad, 2, bsz))        # tau_k^T at row k + pad; zeros before
+        # tau_k^T in row k % pad of a ring: a lookback of at most whole_ticks + 1 < pad
+        # rows, and rows not yet written hold the zeros that act before the first command
+        history = np.zeros((pad, 2, bsz))
         force_t = np.ascontiguousarray(self.force_n.transpose(0, 2, 1))   # (N, 2, B)
         cfg0 = self.cfgs[0]
         q0, dq0 = cfg0.plant.initial_position_rad, cfg0.plant.initial_velocity_radps
@@ -334,6 +360,18 @@ class BatchLoop:
         self.saturated_ticks = np.zeros(bsz, dtype=int)
         self.faulted_ticks = np.zeros(bsz, dtype=int)
         self.stopped_ticks = np.zeros(bsz, dtype=int)
+        start = time.perf_counter()
+        with no_gc():
+            self._loop(log, saturated_log, history, force_t, state, stopped, pad, progress,
+                       progress_every)
+        self.wall_time_s = time.perf_counter() - start
+        return self._results(log, saturated_log)
+
+    def _loop(self, log, saturated_log, history, force_t, state, stopped, pad, progress,
+              progress_every) -> None:
+        """The tick loop of run() (its set-up and results around it)."""
+        n, bsz, dt = self.ticks, self.size, self.dt_s
+        rows = np.arange(bsz)
         if self.uses_observer:
             pi1, pi2 = np.zeros((bsz, 2)), np.zeros((bsz, 2))   # pi_1, pi_2 per (run, joint)
             previous = None
@@ -345,7 +383,6 @@ class BatchLoop:
         whole0 = int(self.whole_ticks[0])
         any_remainder = bool(self.has_remainder.any())
         all_remainder = bool(self.has_remainder.all())
-        start = time.perf_counter()
         for k in range(n):
             t_s = k * dt
             # 1. sample
@@ -409,16 +446,16 @@ class BatchLoop:
                     torque[b] = stop.torque(t_s, position[b], velocity[b])
             self.saturated_ticks += sat
             # 4. apply (delayed), RK4 per piece
-            history[k + pad] = torque.T
+            history[k % pad] = torque.T
             if uniform_delay:
-                newest = history[k + pad - whole0]
+                newest = history[(k - whole0) % pad]
             else:
-                newest = history[k + pad - self.whole_ticks, :, rows].T
+                newest = history[(k - self.whole_ticks) % pad, :, rows].T
             arm = self._arm_at(t_s)
             f1, f2 = force_t[k]
             if any_remainder:
-                prev = (history[k + pad - 1 - whole0] if uniform_delay
-                        else history[k + pad - 1 - self.whole_ticks, :, rows].T)
+                prev = (history[(k - 1 - whole0) % pad] if uniform_delay
+                        else history[(k - 1 - self.whole_ticks) % pad, :, rows].T)
                 moved = state
                 for _ in range(self.substeps):
                     moved = _rk4(arm, moved, self._first_h, prev[0], prev[1], f1, f2)
@@ -443,8 +480,6 @@ class BatchLoop:
                 log['z2_radps'][k] = np.where(ok[:, None], z2, np.nan)
             if progress is not None and (k + 1) % progress_every == 0:
                 progress(k + 1, n, log, k)
-        self.wall_time_s = time.perf_counter() - start
-        return self._results(log, saturated_log)
 
     def _arm_mixed(self, t_s: float) -> dict:
         """The plant constants in force at t_s: per run nominal or changed (cached)."""
@@ -495,7 +530,7 @@ class BatchLoop:
             robust = np.zeros_like(z1)
         torque = -z1 - self.k2 * z2 + robust + nn_torque
         if adapt.all() and np.isfinite(torque).all():
-            weights *= self._decay[:, :, None]
+            weights *= self._decay_full
             step = self._step_buffer
             if step is None or step.shape != weights.shape:
                 step = self._step_buffer = np.empty_like(weights)

@@ -12,8 +12,10 @@ as float64 message fields, so a lockstep run reproduces this loop bit for bit.
 """
 from __future__ import annotations
 
+import gc
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import NamedTuple
 
 import numpy as np
@@ -29,7 +31,21 @@ from rehab_plant.actuation import ActuationDelay
 from rehab_plant.plant import Measurement, SimulatedPlant, apply
 
 __all__ = ['observe', 'control', 'apply', 'ClosedLoop', 'TickRecord', 'record_tick',
-           'trajectory_from_records']
+           'trajectory_from_records', 'no_gc']
+
+
+@contextmanager
+def no_gc() -> Iterator[None]:
+    """The cyclic garbage collector paused for a run loop.  The loop makes no reference
+    cycles, but it creates tuples and arrays every tick, so the collector kept scanning
+    the growing list of tick records (5-10 % of a 40 s run, measured)."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def observe(observer: HighGainObserver | None, measurement: Measurement) -> np.ndarray:
@@ -132,12 +148,13 @@ class ClosedLoop:
         records = []
         keep = records.append
         start = time.perf_counter()
-        for k in range(ticks):
-            rec = self.tick()
-            keep(rec)
-            if progress is not None and (k + 1) % progress_every == 0:
-                progress(k + 1, ticks, rec)
-        traj = trajectory_from_records(records)
+        with no_gc():
+            for k in range(ticks):
+                rec = self.tick()
+                keep(rec)
+                if progress is not None and (k + 1) % progress_every == 0:
+                    progress(k + 1, ticks, rec)
+            traj = trajectory_from_records(records)
         wall = time.perf_counter() - start
         return traj, self.summary(traj, wall, clock='offline')
 
