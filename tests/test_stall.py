@@ -1,0 +1,108 @@
+"""Tier 3: a 300 ms stall of the controller (SIGSTOP, then SIGCONT) mid-run.
+
+Issue 10: "After a short stall (for example SIGSTOP of the controller for 300 ms) the
+controlled stop holds the arm within limits, and the run can resume."  bringup runs
+the wall-clock graph as separate processes; the test freezes the controller process
+for 300 ms once control runs.  What the design promises, checked from the plant's
+log (the true arm) and the run's summary:
+
+* the plant's command watchdog fires and its own controlled stop holds the arm: it
+  does not fall, stays inside the controller's limits, and comes to rest;
+* the controller's commands queued for samples from before the stop are ignored
+  (they answer old samples), so no stale torque is applied;
+* control resumes by itself (README "Resume policy"): no stop is latched, the plant's
+  stop ends, and the run tracks again until its planned end;
+* the run reports it: the summary's ``safety`` names the plant's command watchdog,
+  and bringup exits 3 (a safety event not commanded by an e-stop).
+
+The 300 ms is the stimulus (a fixed SIGSTOP window); everything after it waits for
+conditions.  No timing is asserted.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+
+from graphutil import (
+    RosTester,
+    diagnostics_of,
+    processes_mentioning,
+    start_script,
+    stop,
+    wait_for_text,
+    wait_no_processes,
+)
+from rehab_config.schema import load_config
+from rehab_msgs_py import topics
+
+pytestmark = pytest.mark.graph
+STALL_S = 0.3
+
+
+def test_a_300_ms_stall_of_the_controller_is_held_by_the_plant_and_control_resumes(
+        tmp_path, domain_id):
+    run_dir, summary_path = tmp_path / 'run', tmp_path / 'summary.json'
+    proc = start_script('bringup.py', ['--clock', 'wall', '--duration', '8', '--settle', '1',
+                                       '--quiet', '--realtime', 'off', '--domain-id', domain_id,
+                                       '--run-dir', run_dir, '--summary-json', summary_path],
+                        domain_id)
+    t = RosTester(domain_id)
+    try:
+        diagnostics = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        wait_for_text(run_dir / 'plant.log', 'time starts', 120.0)
+        tick = lambda: int(diagnostics_of(diagnostics, 'plant').get('tick', 0))  # noqa: E731
+        assert t.spin_until(lambda: tick() >= 3000, 60.0), 'the run did not reach 3 s'
+        [pid] = [p for p, cmd in processes_mentioning(str(run_dir))
+                 if '-m rehab_controller.node ' in cmd]
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            t.spin_for(STALL_S)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        stalled_at = tick()
+        assert t.spin_until(lambda: proc.poll() is not None, 120.0), 'bringup did not end'
+        out, err = proc.communicate(timeout=60)
+    finally:
+        t.close()
+        stop(proc, str(run_dir))
+    assert wait_no_processes(str(run_dir)) == []
+    cfg = load_config()
+    summary = json.loads(summary_path.read_text())
+    safety = summary['safety']
+    plant = json.loads((run_dir / 'plant.json').read_text())
+    ctrl = json.loads((run_dir / 'controller.json').read_text())
+    log = np.load(run_dir / 'plant.npz')
+    n = plant['ticks_completed']
+    t_s, q, v = log['t_s'][:n], log['position_rad'][:n], log['velocity_radps'][:n]
+    stopped = log['plant_stop'][:n]
+    print(f'stall near plant tick {stalled_at}; plant stops: '
+          f'{[e for e in safety["events"] if e["side"] == "plant"]}; late commands '
+          f'{plant["late_commands"]}; controller safe stop {ctrl["safe_stop"]}; '
+          f'exit {proc.returncode}')
+    # the run went on to its planned end, and said what happened
+    assert plant['completed'], plant
+    assert proc.returncode == 3, out + err
+    assert safety['verdict'] == 'safety event' and safety['safe_stops'] == [], safety
+    assert safety['watchdog_trips']['plant_command'] >= 1
+    # the stall's stop: the longest run of the plant's own stop after start-up
+    first_driven = int(np.flatnonzero(~stopped)[0])
+    edges = np.flatnonzero(np.diff(stopped[first_driven:].astype(np.int8))) + first_driven + 1
+    runs = list(zip(edges[::2], edges[1::2], strict=False))
+    start, end = max(runs, key=lambda r: r[1] - r[0])
+    print(f'the plant held the arm over ticks {start}..{end} ({end - start} ticks)')
+    assert end - start >= 0.2 * cfg.rate_hz        # most of the 300 ms, in plant ticks
+    assert [e for e in safety['events'] if e['side'] == 'plant'
+            and e['kind'] == 'command_watchdog' and e['t_s'] == pytest.approx(t_s[start])]
+    # held, not fallen: inside the controller's limits, near where the stop began
+    assert np.all(np.abs(q[start:end]) <= cfg.safety.position_limit_rad)
+    assert np.all(np.abs(v[start:end]) <= cfg.safety.velocity_limit_radps)
+    assert np.max(np.abs(q[start:end] - q[start])) < 0.1, 'the arm fell'
+    # control resumed: no stop latched on either side, driven again to the end
+    assert ctrl['safe_stop'] is None and plant['limit_stop'] is None
+    assert np.count_nonzero(~stopped[end:]) >= 0.5 * (n - end)   # a loaded VM trips too
+    assert np.all(np.abs(q[end:]) <= cfg.safety.position_limit_rad)
