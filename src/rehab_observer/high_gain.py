@@ -199,4 +199,6 @@ class HighGainObserver:
                 pi[j, 0] = p11 * a + p12 * b + g11 * u + g21 * du
                 pi[j, 1] = p21 * a + p22 * b + g12 * u + g22 * du
         self._previous_position = np.array(position_rad, dtype=float)
-        return self.velocity_radps
+        # velocity_radps on floats (the same divisions, without numpy's per-call cost)
+        (_, x21), (_, x22) = self.pi.tolist()
+        return np.array((x21 / self.epsilon, x22 / self.epsilon))

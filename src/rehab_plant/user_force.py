@@ -9,6 +9,8 @@ from rehab_config.schema import UserForceParams
 
 __all__ = ['UserForce']
 
+NOISE_BLOCK = 1024        # draws of d_k per call of the generator
+
 
 class UserForce:
     """f(t_k) = bias + a_s sin(w t_k) + a_c cos(w t_k) + d_k, one d_k per tick [N].
@@ -25,6 +27,10 @@ class UserForce:
         self._bias = tuple(float(v) for v in params.bias_n)
         self._sin = tuple(float(v) for v in params.sin_amplitude_n)
         self._cos = tuple(float(v) for v in params.cos_amplitude_n)
+        # d_k drawn NOISE_BLOCK at a time: one normal(size=N) call gives the same numbers
+        # as N scalar draws (numpy draws them in order), at a fraction of the per-call cost
+        self._noise: list[float] = []
+        self._next = 0
 
     def sample(self, t_s: float) -> np.ndarray:
         """The force over the tick that starts at ``t_s``; draws d_k once.
@@ -40,8 +46,18 @@ class UserForce:
             End-point force f(t_k) [N], held until t_k+1.
         """
         p = self.params
-        d = self._rng.normal(0.0, p.noise_std_n) if p.noise_std_n > 0.0 else 0.0
+        d = self._draw() if p.noise_std_n > 0.0 else 0.0
         wt = p.frequency_radps * t_s
         s, c = math.sin(wt), math.cos(wt)
         (b1, b2), (s1, s2), (c1, c2) = self._bias, self._sin, self._cos
         return np.array((b1 + s1 * s + c1 * c + d, b2 + s2 * s + c2 * c + d))
+
+    def _draw(self) -> float:
+        """The next d_k ~ N(0, noise_std_n^2) of the seeded stream."""
+        if self._next == len(self._noise):
+            self._noise = self._rng.normal(0.0, self.params.noise_std_n,
+                                           size=NOISE_BLOCK).tolist()
+            self._next = 0
+        d = self._noise[self._next]
+        self._next += 1
+        return d
