@@ -544,6 +544,11 @@ def _validate(model: type[_Model], data: Mapping, prefix: str = '') -> Any:
 
 
 # ------------------------------------------------------------------------ file level
+# libyaml's safe loader when PyYAML has it (the same safe constructor, ~9x faster than the
+# pure-Python parser: 1.6 against 14 ms for config/rehab.yaml, every process start-up)
+_SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
 def load_tree(paths: Iterable[str | Path]) -> dict:
     """Read ROS 2 parameter files and merge them in order (later files win)."""
     tree: dict = {}
@@ -551,7 +556,7 @@ def load_tree(paths: Iterable[str | Path]) -> dict:
         path = Path(path)
         try:
             with path.open() as stream:
-                data = yaml.safe_load(stream)
+                data = yaml.load(stream, Loader=_SAFE_LOADER)
         except OSError as err:
             raise ConfigError(f'could not read parameter file {path}: {err.strerror}') from None
         except yaml.YAMLError as err:
