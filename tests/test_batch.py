@@ -27,10 +27,11 @@ NONDETERMINISTIC = {'wall_time_s', 'real_time_factor'}
 
 
 def config(mode='output_feedback', scenario='circle', seed=0, gains='paper', latency_ms=0.0,
-           position_noise=0.0, change_s=0.25, q_limit=1.0):
+           position_noise=0.0, change_s=0.25, q_limit=1.0, network='paper'):
     return load_config(overrides={
         '/**': {'run': {'mode': mode, 'scenario': scenario, 'duration_s': DURATION_S,
-                        'settle_s': 0.1, 'gains': gains, 'latency_ms': latency_ms},
+                        'settle_s': 0.1, 'gains': gains, 'latency_ms': latency_ms,
+                        'network': network},
                 'scenarios': {'mass_change': {'mass_change_time_s': change_s}},
                 'safety': {'position_limit_rad': [q_limit, q_limit]}},
         'plant': {'seed': seed, 'position_noise_std_rad': position_noise}})
@@ -66,6 +67,14 @@ def test_each_run_of_a_mixed_batch_is_its_single_run_to_the_last_bit(mode):
         config(mode, seed=0), config(mode, seed=7),
         config(mode, 'mass_change', seed=1, gains='deployment', latency_ms=1.3),
         config(mode, 'step', seed=2, latency_ms=0.5, position_noise=1e-4)])
+
+
+@pytest.mark.parametrize('mode', ['state_feedback', 'output_feedback'])
+@pytest.mark.parametrize('size', [1, 3])
+def test_learning_profile_batches_are_their_single_runs_to_the_last_bit(mode, size):
+    # the grid network (scaled inputs, eta^2 != 1, unequal ||mu||^2) at B = 1 and B > 1
+    assert_same_as_single_runs([config(mode, seed=seed, network='learning',
+                                       gains='deployment') for seed in range(size)])
 
 
 def test_a_safety_stop_in_one_run_leaves_the_others_alone():

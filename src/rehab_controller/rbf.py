@@ -73,10 +73,17 @@ class RBFNetwork:
         # Z / input_scale enters the Gaussians; None (or all ones) leaves Z as it is.
         scale = None if input_scale is None else np.asarray(input_scale, dtype=float)
         self.input_scale = None if scale is None or np.all(scale == 1.0) else scale
-        # ||Z - mu||^2 = ||Z||^2 - 2 mu.Z + ||mu||^2: one mat-vec instead of a
+        # ||Z - mu||^2 = ||Z||^2 - 2 mu.Z + ||mu||^2: one product instead of a
         # (l, q) difference array; the exponent's rounding error is ~1e-15.
         self._center_sq = np.einsum('ij,ij->i', self.centers, self.centers)
         self._twice_centers = 2.0 * self.centers
+        # 2 mu.Z as rows of one (M, d) @ (d, l) GEMM with M >= 2, for one input and for a
+        # batch alike: OpenBLAS's GEMM gives each row the same bits whatever M >= 2 is
+        # (checked for M = 2..257; tests/test_batch.py and tests/test_rbf.py hold B = 1
+        # and mixed batches to the single run bit for bit), while M = 1 goes to GEMV,
+        # which sums in another order.  At B = 100 one GEMM costs 9 us against 50-75 us
+        # for 100 stacked GEMVs.
+        self._twice_centers_t = np.ascontiguousarray(self._twice_centers.T)   # (d, l)
         first = self._center_sq[:1]
         self._center_sq_all = (float(first[0]) if len(first) and
                                np.all(self._center_sq == first[0]) else None)
@@ -116,7 +123,9 @@ class RBFNetwork:
         """
         if self.input_scale is not None:
             z = z / self.input_scale
-        exponent = self._twice_centers @ z
+        rows = np.zeros((2, len(z)))             # a fresh pair: no state shared by calls
+        rows[0] = z
+        exponent = (rows @ self._twice_centers_t)[0]
         if self._center_sq_all is not None:   # every ||mu_k||^2 the same (the corners)
             exponent -= self._center_sq_all + float(z @ z)
         else:
@@ -126,8 +135,8 @@ class RBFNetwork:
         return np.exp(exponent, out=exponent)
 
     def basis_batch(self, z: np.ndarray) -> np.ndarray:
-        """S(Z) of B inputs at once; row b equals basis(z[b]) bit for bit (stacked
-        matmul calls the same BLAS kernels per row as basis()).
+        """S(Z) of B inputs at once; row b equals basis(z[b]) bit for bit (the rows of
+        one GEMM with at least 2 rows, as basis() computes them).
 
         Parameters
         ----------
@@ -141,7 +150,10 @@ class RBFNetwork:
         """
         if self.input_scale is not None:
             z = z / self.input_scale
-        exponent = np.matmul(self._twice_centers, z[:, :, None])[:, :, 0]
+        if len(z) == 1:                          # M >= 2 rows, as basis()
+            exponent = (np.concatenate((z, np.zeros_like(z))) @ self._twice_centers_t)[:1]
+        else:
+            exponent = z @ self._twice_centers_t
         zz = np.matmul(z[:, None, :], z[:, :, None])[:, 0]              # (B, 1)
         if self._center_sq_all is not None:     # every ||mu_k||^2 the same (the corners):
             exponent -= self._center_sq_all + zz  # (B, 1), the same sums as the (B, l) ones
