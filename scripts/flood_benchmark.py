@@ -3,14 +3,15 @@
 
     .venv/bin/python scripts/flood_benchmark.py --seconds 5
 
-Runs the plant (wall clock, as a driver) and, in this process, a good controller that
-answers every /joint_states with a command labelled with its stamp, plus a second
-publisher that sends bad commands (NaN, empty, over-long) at 2 kHz on
-/effort_controller/commands.  second_publisher_response is set to warn, else the
-plant would (rightly) stop the arm the moment the flood appears.  Twice, without and
-with the flood; prints the plant's sample-to-command latency (p50 / p99 / max), the
-commands it answered, its watchdog trips and the rejected count.  The requirement is
-that the flood delays the good commands by no more than one tick (1 ms).
+Runs the plant (wall clock, as a driver) and, in this process, a good controller
+that answers every /joint_states with a command labelled with its stamp, plus, in a
+process of its own, a second publisher that sends bad commands (NaN, empty,
+over-long) at 2 kHz on /effort_controller/commands.  second_publisher_response is
+set to warn, else the plant would (rightly) stop the arm the moment the flood
+appears.  Twice, without and with the flood; prints the plant's sample-to-command
+latency (p50 / p99 / max), the commands it answered, its watchdog trips and the
+rejected count.  The requirement is that the flood delays the good commands by no
+more than one tick (1 ms).
 """
 from __future__ import annotations
 
@@ -20,7 +21,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -57,42 +57,30 @@ def run(seconds: float, flood: bool, domain_id: int, work: Path) -> dict:
         stamp = topics.stamp_to_ns(msg.header.stamp)
         pub.publish(topics.command_msg([7.0, 1.2], stamp))
     node.create_subscription(JointState, topics.JOINT_STATES, answer, topics.QOS_DATA_REALTIME)
-    stop = threading.Event()
     sent = [0]
 
-    def flooder():
-        fctx = rclpy.Context()
-        rclpy.init(context=fctx, domain_id=domain_id)
-        fnode = rclpy.create_node('flooder', context=fctx)
-        fpub = fnode.create_publisher(Float64MultiArray, topics.COMMANDS,
-                                      topics.QOS_DATA_REALTIME)
-        bad = [Float64MultiArray(data=[float('nan'), 0.0]), Float64MultiArray(data=[]),
-               Float64MultiArray(data=[1.0] * 64)]
-        next_t = time.perf_counter()
-        while not stop.is_set():
-            fpub.publish(bad[sent[0] % 3])
-            sent[0] += 1
-            next_t += 0.0005
-            time.sleep(max(0.0, next_t - time.perf_counter()))
-        fnode.destroy_node()
-        rclpy.shutdown(context=fctx)
+    flood_proc = None
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    thread = None
     try:
         end = time.monotonic() + 60
         while time.monotonic() < end and node.count_subscribers(topics.COMMANDS) < 1:
             ex.spin_once(timeout_sec=0.05)
         if flood:
-            thread = threading.Thread(target=flooder, daemon=True)
-            thread.start()
+            # its own process: a flooder thread here would take the GIL from the good
+            # controller and delay it by itself, whatever the plant does
+            flood_proc = subprocess.Popen(
+                [sys.executable, __file__, '--flooder', '--seconds', str(seconds)],
+                env=env, stdout=subprocess.PIPE, text=True, cwd=ROOT)
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.01)
+        if flood_proc is not None:
+            sent[0] = int(flood_proc.communicate(timeout=30)[0].split()[-1])
     finally:
-        stop.set()
-        if thread is not None:
-            thread.join(timeout=5)
+        if flood_proc is not None and flood_proc.poll() is None:
+            flood_proc.kill()
+            flood_proc.wait()
         plant.send_signal(2)
         plant.wait(timeout=30)
         node.destroy_node()
@@ -103,11 +91,41 @@ def run(seconds: float, flood: bool, domain_id: int, work: Path) -> dict:
             'rejected': stats['rejected'], 'flood_sent': sent[0]}
 
 
+def flooder(seconds: float) -> int:
+    """Bad commands (NaN, empty, 64 values) at 2 kHz for ``seconds``; print the count."""
+    import rclpy
+    from std_msgs.msg import Float64MultiArray
+
+    from rehab_msgs_py import topics
+    rclpy.init()
+    node = rclpy.create_node('flooder')
+    pub = node.create_publisher(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
+    end = time.monotonic() + 30
+    while time.monotonic() < end and pub.get_subscription_count() < 1:
+        time.sleep(0.01)
+    bad = [Float64MultiArray(data=[float('nan'), 0.0]), Float64MultiArray(data=[]),
+           Float64MultiArray(data=[1.0] * 64)]
+    sent, next_t = 0, time.perf_counter()
+    end = next_t + seconds
+    while time.perf_counter() < end:
+        pub.publish(bad[sent % 3])
+        sent += 1
+        next_t += 0.0005
+        time.sleep(max(0.0, next_t - time.perf_counter()))
+    print(f'sent {sent}', flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--seconds', type=float, default=5.0)
     parser.add_argument('--domain-id', type=int, default=199)
+    parser.add_argument('--flooder', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.flooder:
+        return flooder(args.seconds)
     print(f'load: {os.getloadavg()}')
     with tempfile.TemporaryDirectory(prefix='flood_') as tmp:
         for flood in (False, True):

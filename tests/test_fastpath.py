@@ -174,10 +174,13 @@ def test_damaged_buffers_are_decoded_as_the_oracle_says_or_rejected_never_crash(
             oracle = deserialize_message(buf, msg_type)
         except Exception:
             oracle = None
+        sized = topics.COMMAND_MIN_BYTES <= len(buf) <= topics.COMMAND_MAX_BYTES
         try:
             got = decode(decoder, buf)
         except RehabError:
             rejected += 1
+            if kind == 'command' and not sized:
+                continue             # refused by size before deserializing (by design)
             if oracle is not None:   # valid CDR but not a valid sample (NaN, names...)
                 with pytest.raises(RehabError):
                     (topics.decode_joint_state(oracle, '/joint_states')
@@ -204,3 +207,30 @@ def test_truncated_and_over_long_buffers_never_take_the_fast_path():
     cmd = serialize_message(command((0.0, 0.0), 42))
     assert CommandCodec().decode(cmd) is not None
     assert CommandCodec().decode(cmd[:-1]) is None and CommandCodec().decode(cmd + b'\0') is None
+
+
+@pytest.mark.parametrize('data', [[], [1.0] * 64, [1.0]], ids=['empty', '64 values', 'one'])
+def test_commands_of_impossible_size_are_refused_before_deserialization(data):
+    """The 2 kHz flood of issue 10 (empty, over-long): refused on the buffer's length,
+    without rclpy's deserialization (decoder.slow stays 0), as a named ShapeError."""
+    from rehab_msgs_py.errors import ShapeError
+    raw = serialize_message(Float64MultiArray(data=data))
+    decoder = topics.RawDecoder(NAMES)
+    with pytest.raises(ShapeError, match='bytes: a command is 36..512 bytes'):
+        decoder.command(raw)
+    assert decoder.slow == 0 and decoder.fast == 0
+
+
+def test_the_smallest_valid_command_is_still_decoded_in_full():
+    raw = serialize_message(Float64MultiArray(data=[1.0, 2.0]))     # no layout: 36 bytes
+    assert len(raw) == topics.COMMAND_MIN_BYTES
+    torque, stamp = topics.RawDecoder(NAMES).command(raw)
+    assert list(torque) == [1.0, 2.0] and stamp is None
+
+
+def test_a_nan_command_is_a_named_non_finite_error_on_the_fast_path():
+    from rehab_msgs_py.errors import NonFiniteError
+    decoder = topics.RawDecoder(NAMES)
+    with pytest.raises(NonFiniteError, match=r'data: expected finite values, got \[nan, 0.0\]'):
+        decoder.command(CommandCodec().encode((math.nan, 0.0), 5))
+    assert decoder.fast == 1

@@ -114,8 +114,8 @@ class ControllerNode(RehabNode):
         result = control(self.controller, self.safety, t_s, ref, state.position_rad,
                          state.velocity_radps, inputs.get('wrench'), dt_s)
         if result.fault is not None and result.law is None and self.safety.active_stop:
-            self.get_logger().error(f'safe stop ({self.safety.stop.phase}): {result.fault}',
-                                    throttle_duration_sec=1.0)
+            self.log_throttled('safe stop', lambda: f'safe stop ({self.safety.stop.phase}): '
+                               f'{result.fault}', level='error')
         self.pub_cmd.publish(self.command_out(result.torque_nm, stamp_ns))
         if self.clock_mode == 'wall':
             self.latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)

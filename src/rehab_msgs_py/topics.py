@@ -55,7 +55,12 @@ from rehab_msgs_py.contract import (  # noqa: F401  (re-exported: the whole cont
     tick_from_ns,
     tick_time_s,
 )
-from rehab_msgs_py.errors import MalformedMessageError, ShapeError, UnknownJointError
+from rehab_msgs_py.errors import (
+    MalformedMessageError,
+    NonFiniteError,
+    ShapeError,
+    UnknownJointError,
+)
 from rehab_msgs_py.fastpath import CommandCodec, JointStateCodec
 from rehab_msgs_py.validation import as_finite_vector
 
@@ -325,6 +330,14 @@ def decode_status(msg: JointState, topic: str = CONTROLLER_STATUS) -> dict:
 
 
 # ------------------------------------------------------------------ raw fast path
+# Raw command sizes accepted for full deserialization [bytes of CDR]: the smallest
+# Float64MultiArray holding 2 doubles (no layout), and a bound far above our own
+# labelled command (68) or a ros2_control client's (36); anything outside is refused
+# before deserializing (named ShapeError, counted).
+COMMAND_MIN_BYTES = 36
+COMMAND_MAX_BYTES = 512
+
+
 class RawDecoder:
     """Decode raw (``raw=True``) /joint_states-like and command buffers: the fast
     layout at checked offsets (rehab_msgs_py.fastpath), anything else by full
@@ -364,12 +377,18 @@ class RawDecoder:
     def command(self, buf: bytes, topic: str = COMMANDS) -> tuple[np.ndarray, int | None]:
         fast = self.commands.decode(buf)
         if fast is None:
+            # cheap refusals first (a flood of bad commands must cost little): a buffer
+            # too short to hold two doubles, or longer than any command we accept
+            if not COMMAND_MIN_BYTES <= len(buf) <= COMMAND_MAX_BYTES:
+                raise ShapeError(f'{topic}: {len(buf)} bytes: a command is '
+                                 f'{COMMAND_MIN_BYTES}..{COMMAND_MAX_BYTES} bytes of CDR '
+                                 f'(2 doubles and a short layout)')
             self.slow += 1
             return decode_command(deserialize_checked(buf, Float64MultiArray, topic), topic)
         self.fast += 1
         torque = fast[0]
         if not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
-            as_finite_vector(np.array(torque), 2, f'{topic}.data')
+            raise NonFiniteError(f'{topic}.data: expected finite values, got {list(torque)}')
         if fast[1] >= 2 ** 63:      # as parse_stamp_label: a ROS time in ns, no overflow
             raise ShapeError(f'{topic}.layout.dim[0].label: expected stamp_ns < 2**63, '
                              f'got {fast[1]}')

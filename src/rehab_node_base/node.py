@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import gc
 import json
+import math
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -86,6 +88,7 @@ class RehabNode(Node):
         self.dt_ns = int(round(self.cfg.dt_s * 1e9))
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.rejected: dict[str, int] = {}
+        self._last_log_s: dict[str, float] = {}     # log_throttled: key -> monotonic [s]
         self.counters: dict[str, int] = {}
         # messages delivered to us, per topic; may exist already (see create_subscription)
         self.received: dict[str, int] = self.__dict__.get('received', {})
@@ -255,9 +258,32 @@ class RehabNode(Node):
         """Count a dropped message and warn (throttled to one line per second)."""
         self.rejected[topic] = self.rejected.get(topic, 0) + 1
         self.count(f'rejected.{type(err).__name__}')     # why: one counter per reason
-        self.get_logger().warning(
-            f'dropped message on {topic} ({self.rejected[topic]} so far): {err}',
-            throttle_duration_sec=1.0)
+        self.log_throttled(f'reject {topic}', lambda: f'dropped message on {topic} '
+                           f'({self.rejected[topic]} so far): {err}')
+
+    def log_throttled(self, key: str, text, level: str = 'warning',
+                      period_s: float = 1.0) -> None:
+        """Log at most once per ``period_s`` per ``key``; ``text``: a str or a callable
+        making it (formatted only when logged).
+
+        rclpy's own ``throttle_duration_sec`` finds the caller's frame and source line
+        on every call, also when it then suppresses the line: 0.5 ms a call measured
+        here (an emitted line ~1 ms), so a 2 kHz flood of bad commands kept the
+        plant's executor busy and delayed the good ones (issue 10).  This check is
+        one clock read and a dict lookup."""
+        now = time.monotonic()
+        if now - self._last_log_s.get(key, -math.inf) < period_s:
+            return
+        self._last_log_s[key] = now
+        message = text() if callable(text) else text
+        # one call site per severity: rclpy refuses (ValueError) a call site whose
+        # severity changes between calls
+        if level == 'error':
+            self.get_logger().error(message)
+        elif level == 'info':
+            self.get_logger().info(message)
+        else:
+            self.get_logger().warning(message)
 
     # ------------------------------------------------------ single publishers
     def watch_single_publisher(self, topic: str, period_s: float = 0.25) -> None:
@@ -315,9 +341,8 @@ class RehabNode(Node):
             return
         reason = self.estop_latch.topic_false()
         self.count('estop_topic_resets_refused')
-        self.get_logger().warning(
-            f'{reason} ({self.counters["estop_topic_resets_refused"]} so far)',
-            throttle_duration_sec=1.0)
+        self.log_throttled('estop false', lambda: f'{reason} '
+                           f'({self.counters["estop_topic_resets_refused"]} so far)')
 
     def refused_resets_note(self) -> str:
         """'; N false on /rehab/estop refused' for a diagnostics message, or ''."""
