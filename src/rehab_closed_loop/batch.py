@@ -41,10 +41,16 @@ class BatchConfigError(ValueError):
     """The configs of one batch differ in something the batch cannot vary per run."""
 
 
-def _same(cfgs: Sequence[StackConfig], what: str, get) -> None:
-    first = get(cfgs[0])
+def _same(cfgs: Sequence[StackConfig], what: str, get, key=None) -> None:
+    """``key(get(cfg))`` equal for every config (``key`` None: the value itself); the
+    same object (seed_configs shares every section but the plant) needs no key."""
+    first_object = get(cfgs[0])
+    first = first_object if key is None else key(first_object)
     for i, cfg in enumerate(cfgs[1:], 1):
-        other = get(cfg)
+        other_object = get(cfg)
+        if other_object is first_object:
+            continue
+        other = other_object if key is None else key(other_object)
         equal = (np.array_equal(first, other) if isinstance(first, np.ndarray)
                  else first == other)
         if not equal:
@@ -181,21 +187,21 @@ class BatchLoop:
         cfgs = list(cfgs)
         if not cfgs:
             raise BatchConfigError('batch: expected at least one config')
-        for what, get in (('run.mode', lambda c: c.run.mode),
+        for what, get, *key in (('run.mode', lambda c: c.run.mode),
                           ('loop.rate_hz', lambda c: c.rate_hz),
                           ('the number of ticks', lambda c: c.ticks),
                           ('the network', lambda c: c.controller.nn.structure),
-                          ('observer', lambda c: repr(c.observer)),
-                          ('robot', lambda c: repr(c.robot)),
-                          ('safety.torque_limit_nm', lambda c: repr(c.safety.torque_limit_nm)),
-                          ('controller.robust', lambda c: repr(c.controller.robust)),
+                          ('observer', lambda c: c.observer, repr),
+                          ('robot', lambda c: c.robot, repr),
+                          ('safety.torque_limit_nm', lambda c: c.safety.torque_limit_nm, repr),
+                          ('controller.robust', lambda c: c.controller.robust, repr),
                           ('plant initial state / substeps',
                            lambda c: (repr(c.plant.initial_position_rad),
                                       repr(c.plant.initial_velocity_radps),
                                       c.plant.integrator_substeps)),
                           ('model_based_knows_mass_change',
                            lambda c: c.controller.model_based_knows_mass_change)):
-            _same(cfgs, what, get)
+            _same(cfgs, what, get, *key)
         self.cfgs = cfgs
         cfg = cfgs[0]
         self.size = len(cfgs)
@@ -215,7 +221,7 @@ class BatchLoop:
         """Force, position noise and reference of every tick, (N, B) per component."""
         n, dt = self.ticks, self.dt_s
         t = np.arange(n) * dt                                # t_k = k dt (tick_time_s)
-        force = np.empty((n, self.size, 2))
+        rows = np.empty((self.size, 2, n))     # force per (run, joint), contiguous rows
         noise = np.zeros((n, self.size, 2))
         self.has_position_noise = np.zeros(self.size, dtype=bool)
         # One (N, 2) reference per distinct scenario; when every run follows the same one,
@@ -232,6 +238,7 @@ class BatchLoop:
         else:
             ref_q, ref_v, ref_a = (np.stack([refs[key][i] for key in keys], axis=1)
                                    for i in range(3))
+        trig: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         for b, cfg in enumerate(self.cfgs):
             p = cfg.plant
             force_rng, position_rng = (np.random.default_rng(s)
@@ -239,17 +246,21 @@ class BatchLoop:
             uf = p.user_force
             d = (force_rng.normal(0.0, uf.noise_std_n, size=n) if uf.noise_std_n > 0.0
                  else np.zeros(n))
-            wt = uf.frequency_radps * t
-            s, c = np.sin(wt), np.cos(wt)
+            w = float(uf.frequency_radps)
+            if w not in trig:                    # sin/cos of w t once per frequency
+                wt = w * t
+                trig[w] = (np.sin(wt), np.cos(wt))
+            s, c = trig[w]
             for j in range(2):
-                force[:, b, j] = (float(uf.bias_n[j]) + float(uf.sin_amplitude_n[j]) * s
-                                  + float(uf.cos_amplitude_n[j]) * c + d)
+                rows[b, j] = (float(uf.bias_n[j]) + float(uf.sin_amplitude_n[j]) * s
+                              + float(uf.cos_amplitude_n[j]) * c + d)
             if p.position_noise_std_rad > 0.0:
                 self.has_position_noise[b] = True
                 noise[:, b, :] = position_rng.normal(0.0, p.position_noise_std_rad,
                                                      size=(n, 2))
         self.t_s = t
-        self.force_n = force
+        # (N, 2, B): the plant's f1, f2 rows of tick k; force_n is its (N, B, 2) view
+        self.force_t = np.ascontiguousarray(rows.transpose(2, 1, 0))
         self.position_noise_rad = noise
         self.reference = (ref_q, ref_v, ref_a)
 
@@ -350,7 +361,7 @@ class BatchLoop:
         # tau_k^T in row k % pad of a ring: a lookback of at most whole_ticks + 1 < pad
         # rows, and rows not yet written hold the zeros that act before the first command
         history = np.zeros((pad, 2, bsz))
-        force_t = np.ascontiguousarray(self.force_n.transpose(0, 2, 1))   # (N, 2, B)
+        force_t = self.force_t
         cfg0 = self.cfgs[0]
         q0, dq0 = cfg0.plant.initial_position_rad, cfg0.plant.initial_velocity_radps
         state = (np.array([[float(q0[0])], [float(q0[1])]]).repeat(bsz, axis=1),
@@ -393,7 +404,7 @@ class BatchLoop:
                                     true_q + self.position_noise_rad[k], true_q)
             else:
                 position = true_q.copy()
-            force = self.force_n[k]
+            force = force_t[k].T                         # (B, 2) view
             # 2. observe
             if self.uses_observer:
                 if previous is not None:
@@ -480,6 +491,11 @@ class BatchLoop:
                 log['z2_radps'][k] = np.where(ok[:, None], z2, np.nan)
             if progress is not None and (k + 1) % progress_every == 0:
                 progress(k + 1, n, log, k)
+
+    @property
+    def force_n(self) -> np.ndarray:
+        """The user force of every tick and run, (N, B, 2) [N] (a view of force_t)."""
+        return self.force_t.transpose(0, 2, 1)
 
     def _arm_mixed(self, t_s: float) -> dict:
         """The plant constants in force at t_s: per run nominal or changed (cached)."""
@@ -609,6 +625,7 @@ class BatchLoop:
         mass[:, 1, 0] = m12
         mass[:, 1, 1] = a3
         mv = lambda m, x: np.matmul(m, x[:, :, None])[:, :, 0]   # noqa: E731
+        force = np.ascontiguousarray(force)      # (B, 2) rows for the per-run products
         model = (mv(jac.transpose(0, 2, 1), force) + mv(cor, alpha1) + grav
                  + mv(mass, alpha1_dot))
         return -z1 - self.k2 * z2 + model
