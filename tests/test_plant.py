@@ -223,3 +223,21 @@ def test_latency_that_is_a_float_multiple_of_dt_has_no_sliver_piece():
 def test_invalid_latency_raises(latency):
     with pytest.raises(ValueError, match='latency_s: expected a finite number >= 0'):
         ActuationDelay(latency, DT)
+
+
+def test_command_clamp_equals_numpy_clip_and_counts_the_same():
+    """CommandGuard.clamp works on floats (speed); it must give np.clip's values,
+    NaN, infinities and signed zeros included, and count what np.clip would change."""
+    from rehab_plant.command_guard import CommandGuard
+    guard = CommandGuard(load_config().safety)
+    limit = guard.limit
+    rng = np.random.default_rng(0)
+    cases = [*rng.normal(0.0, 2.0 * float(limit.max()), (2000, 2)),
+             [math.nan, 1.0], [math.inf, -math.inf], [-0.0, 0.0], limit, -limit]
+    for torque in map(np.asarray, cases):
+        expected = np.clip(torque, -limit, limit)
+        before = guard.clamped_commands
+        got = guard.clamp(torque)
+        assert_array_equal(got, expected)
+        assert_array_equal(np.signbit(got), np.signbit(expected))
+        assert guard.clamped_commands - before == int(bool(np.any(expected != torque)))

@@ -59,7 +59,7 @@ class ControllerNode(RehabNode):
         subs = {topics.REFERENCE: 1, self.state_topic: 1}
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference, qos)
         self.create_subscription(JointState, self.state_topic, self.on_state, qos,
-                                 raw=self.fast_path)
+                                 raw=self.fast_path, counted_by_callback=True)
         if self.mode == 'model_based':
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
@@ -85,11 +85,16 @@ class ControllerNode(RehabNode):
             self.step(stamp_ns, k, inputs)
 
     def on_state(self, msg: JointState | bytes) -> None:
-        def decode():
-            sample = self.decode_state(msg, self.state_topic, need_velocity=True)
-            self.state_gate.check(sample.stamp_ns, self.now_ns())
-            return sample.stamp_ns, sample
-        self._take(self.state_topic, 'state', decode)
+        topic = self.state_topic
+        self.received[topic] += 1
+        try:
+            sample = self.decode_state(msg, topic, need_velocity=True)
+            self.state_gate.check(sample.stamp_ns, self.gate_now_ns(self.state_gate))
+        except RehabError as err:
+            self.reject(topic, err)
+            return
+        for step_stamp, k, inputs in self.sync.add(sample.stamp_ns, 'state', sample):
+            self.step(step_stamp, k, inputs)
 
     def on_wrench(self, msg: WrenchStamped) -> None:
         self._take(topics.WRENCH, 'wrench', lambda: topics.decode_wrench(msg))

@@ -163,7 +163,7 @@ class RehabNode(Node):
         return SetParametersResult(successful=False, reason=reason)
 
     def create_subscription(self, msg_type, topic, callback, qos_profile, *, raw=False,
-                            **kwargs):
+                            counted_by_callback: bool = False, **kwargs):
         """Node.create_subscription, counting every delivery (the per-tick message
         budget in scripts/benchmark_graph.py is read from these counts) and every
         message that cannot be deserialized.
@@ -175,11 +175,15 @@ class RehabNode(Node):
         named MalformedMessageError, counted and logged like any rejected message.  A
         ``raw=True`` caller decodes (and counts) the bytes itself (RawDecoder).
 
+        A hot raw callback (1 kHz) counts its own delivery (``counted_by_callback=True``:
+        it does ``self.received[topic] += 1``) and skips the wrapper's extra call.
         With ``use_sim_time`` rclpy's TimeSource subscribes to /clock from inside
         ``Node.__init__``, before ours has run, so the counter is created here too."""
         received = self.__dict__.setdefault('received', {})
         received.setdefault(topic, 0)
-        if raw:
+        if raw and counted_by_callback:
+            counted = callback
+        elif raw:
             def counted(msg, _callback=callback, _topic=topic):
                 received[_topic] += 1
                 _callback(msg)
@@ -302,7 +306,8 @@ class RehabNode(Node):
 
     def _check_single_publishers(self) -> None:
         for topic in self._single_topics:
-            if topic in self.second_publishers:
+            # the count is cheap; the endpoint infos (names, QoS objects) are not
+            if topic in self.second_publishers or self.count_publishers(topic) <= 1:
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if len(infos) > 1:
@@ -355,6 +360,11 @@ class RehabNode(Node):
         from rehab_safety.stamps import StampGate
         return StampGate(int(round(self.cfg.safety.stamp_window_s * 1e9)), topic,
                          against_clock=self.clock_mode == 'wall')
+
+    def gate_now_ns(self, gate) -> int:
+        """The clock a StampGate compares with: ours with the wall clock; unused in
+        lockstep (the gate anchors on the last stamp), so not read there."""
+        return self.now_ns() if gate.against_clock else 0
 
     def now_ns(self) -> int:
         """This node's clock [ns]: sim time with use_sim_time, else system time."""
@@ -450,7 +460,9 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
         for node in nodes:
             node.rss_kb_start = rss_kb()
         _apply_realtime(nodes)
-        while rclpy.ok() and not any(getattr(n, 'finished', False) for n in nodes):
+        # spin_once(timeout), never spin(): EventsExecutor.spin() busy-loops when idle
+        finishers = [n for n in nodes if hasattr(n, 'finished')]
+        while rclpy.ok() and not any(n.finished for n in finishers):
             executor.spin_once(timeout_sec=0.1)
     except (ConfigError, RehabError) as err:
         print(f'error: [{current}] invalid parameter: {err}', file=sys.stderr)

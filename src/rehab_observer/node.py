@@ -35,14 +35,15 @@ class ObserverNode(RehabNode):
         qos = topics.data_qos(self.clock_mode)
         self.pub = self.create_publisher(JointState, topics.OBSERVER_STATES, qos)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos,
-                                 raw=self.fast_path)
+                                 raw=self.fast_path, counted_by_callback=True)
         self.announce_ready_when_connected({topics.OBSERVER_STATES: 1}, {topics.JOINT_STATES: 1})
 
     def on_joint_state(self, msg: JointState | bytes) -> None:
         start = time.perf_counter()
+        self.received[topics.JOINT_STATES] += 1
         try:
             sample = self.decode_state(msg, topics.JOINT_STATES)
-            self.gate.check(sample.stamp_ns, self.now_ns())   # newer, and near our clock
+            self.gate.check(sample.stamp_ns, self.gate_now_ns(self.gate))   # newer, near our clock
         except RehabError as err:
             self.reject(topics.JOINT_STATES, err)
             return

@@ -32,6 +32,7 @@ def _no_gravity(q: np.ndarray) -> np.ndarray:
 class CommandGuard:
     def __init__(self, params: SafetyParams, gravity: GravityModel = _no_gravity):
         self.limit = np.asarray(params.torque_limit_nm, dtype=float)
+        self._limit = tuple(float(v) for v in self.limit)
         self.timeout_ticks = params.command_timeout_ticks
         self._q_limit = tuple(float(v) for v in params.plant_position_limit_rad)
         self._v_limit = tuple(float(v) for v in params.plant_velocity_limit_radps)
@@ -48,10 +49,14 @@ class CommandGuard:
         self.stopping = False            # the last torque_to_apply was the plant's own
 
     def clamp(self, torque_nm: np.ndarray) -> np.ndarray:
-        clamped = np.clip(torque_nm, -self.limit, self.limit)
-        if np.any(clamped != torque_nm):
+        """Torque (2,) within +-limit; the same values as np.clip (NaN stays NaN), on
+        floats: two numpy calls cost more than the rest of a plant tick's bookkeeping."""
+        t0, t1 = float(torque_nm[0]), float(torque_nm[1])
+        l0, l1 = self._limit
+        c0, c1 = min(max(t0, -l0), l0), min(max(t1, -l1), l1)
+        if c0 != t0 or c1 != t1:          # as before: NaN counts (NaN != NaN)
             self.clamped_commands += 1
-        return clamped
+        return np.array((c0, c1))
 
     def check_limits(self, position_rad: np.ndarray, velocity_radps: np.ndarray,
                      t_s: float = math.nan) -> str | None:

@@ -67,7 +67,7 @@ class PlantNode(RehabNode):
             or {topics.JOINT_STATES: 1}
         self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command,
                                  qos if self.clock_mode == 'sim' else topics.QOS_COMMAND_READER,
-                                 raw=self.fast_path)
+                                 raw=self.fast_path, counted_by_callback=True)
         self.watch_single_publisher(topics.COMMANDS)
         self.create_subscription(String, topics.READY, self.on_ready, topics.QOS_LATCHED)
         self.pub_run_info = self.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
@@ -129,6 +129,7 @@ class PlantNode(RehabNode):
     # ------------------------------------------------------------ commands in
     def on_command(self, msg: Float64MultiArray | bytes) -> None:
         arrival = time.time_ns()
+        self.received[topics.COMMANDS] += 1
         try:
             torque, stamp = self.decode_command(msg)
         except RehabError as err:
