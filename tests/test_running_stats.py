@@ -37,3 +37,21 @@ def test_values_beyond_the_limit_are_counted_and_the_max_stays_exact():
 
 def test_empty_stats_report_none():
     assert RunningStats().summary() == {'p50': None, 'p99': None, 'max': None, 'count': 0}
+
+
+def test_percentiles_equal_the_full_histogram_cumsum():
+    """summary() sums the histogram only up to the maximum's bin (speed): the result is
+    that of the whole histogram, for values below 0, within and beyond the limit."""
+    rng = np.random.default_rng(0)
+    for data in (rng.normal(1, 0.5, 50), rng.exponential(3, 300), rng.normal(-2, 1, 20),
+                 rng.uniform(0, 3000, 30), np.array([5.0])):
+        stats = RunningStats(limit=1000.0, resolution=0.01)
+        for v in data:
+            stats.add(float(v))
+        full = np.cumsum(stats._bins)
+        for q in (0, 10, 50, 90, 99, 100):
+            rank = q / 100.0 * (len(stats) - 1)
+            index = int(np.searchsorted(full, rank + 1, side='left'))
+            assert stats.percentile(q) == min((index + 0.5) * 0.01, float(data.max()))
+        s = stats.summary()
+        assert (s['p50'], s['p99']) == (stats.percentile(50), stats.percentile(99))

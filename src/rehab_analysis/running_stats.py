@@ -38,15 +38,24 @@ class RunningStats:
     def last(self) -> float:
         return self._last
 
-    def percentile(self, q: float) -> float:
+    def _cumulative(self) -> np.ndarray:
+        """Cumulative counts up to the bin of the maximum: every value is at or below
+        it, so the rest is flat (and summing 100 000 bins took milliseconds, at 1 Hz,
+        inside the nodes' 1 kHz loops)."""
+        top = min(max(int(self._max / self.RESOLUTION), 0), len(self._bins) - 1)
+        return np.cumsum(self._bins[:top + 1])
+
+    def percentile(self, q: float, cumulative: np.ndarray | None = None) -> float:
         rank = q / 100.0 * (self._count - 1)
-        index = int(np.searchsorted(np.cumsum(self._bins), rank + 1, side='left'))
+        c = self._cumulative() if cumulative is None else cumulative
+        index = int(np.searchsorted(c, rank + 1, side='left'))
         return min((index + 0.5) * self.RESOLUTION, self._max)
 
     def summary(self) -> dict:
         if not self._count:
             return {'p50': None, 'p99': None, 'max': None, 'count': 0}
-        return {'p50': self.percentile(50), 'p99': self.percentile(99),
+        c = self._cumulative()
+        return {'p50': self.percentile(50, c), 'p99': self.percentile(99, c),
                 'max': float(self._max), 'count': int(self._count)}
 
     def fraction_within(self, low: float, high: float) -> float:

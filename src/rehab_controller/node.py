@@ -57,7 +57,8 @@ class ControllerNode(RehabNode):
         self.state_gate = self.stamp_gate(self.state_topic)
         self.watch_single_publisher(self.state_topic)
         subs = {topics.REFERENCE: 1, self.state_topic: 1}
-        self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference, qos)
+        self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference, qos,
+                                 raw=self.fast_path)
         self.create_subscription(JointState, self.state_topic, self.on_state, qos,
                                  raw=self.fast_path, counted_by_callback=True)
         if self.mode == 'model_based':
@@ -74,10 +75,13 @@ class ControllerNode(RehabNode):
                                f'k1 {cfg.gain_set.k1.tolist()} k2 {cfg.gain_set.k2.tolist()}')
 
     # ---------------------------------------------------------------- inputs
-    def on_reference(self, msg: JointTrajectory) -> None:
+    def on_reference(self, msg: JointTrajectory | bytes) -> None:
         try:
-            horizon = topics.decode_reference_horizon(msg, self.dt_ns,
-                                                      names=self.cfg.robot.joint_names)
+            if isinstance(msg, bytes):     # fast path: ms of Python objects saved
+                horizon = self.raw.reference_horizon(msg, self.dt_ns)
+            else:
+                horizon = topics.decode_reference_horizon(msg, self.dt_ns,
+                                                          names=self.cfg.robot.joint_names)
         except RehabError as err:
             self.reject(topics.REFERENCE, err)
             return

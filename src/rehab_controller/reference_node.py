@@ -87,10 +87,17 @@ class ReferenceNode(RehabNode):
         dt_s = self.cfg.dt_s
         samples = [self.reference.sample(topics.tick_time_s(k, dt_s))
                    for k in range(first_tick, first_tick + HORIZON_TICKS)]
-        self.pub.publish(topics.reference_horizon_msg(
-            self.origin_ns, first_tick, dt_s, np.array([s.position_rad for s in samples]),
-            np.array([s.velocity_radps for s in samples]),
-            np.array([s.acceleration_radps2 for s in samples]), self.cfg.robot.joint_names))
+        position = np.array([s.position_rad for s in samples])
+        velocity = np.array([s.velocity_radps for s in samples])
+        acceleration = np.array([s.acceleration_radps2 for s in samples])
+        if self.fast_path:      # the same message as raw CDR (rehab_msgs_py.fastpath)
+            self.pub.publish(topics.reference_horizon_cdr(
+                self.origin_ns, first_tick, self.dt_ns, position, velocity, acceleration,
+                self.cfg.robot.joint_names))
+        else:
+            self.pub.publish(topics.reference_horizon_msg(
+                self.origin_ns, first_tick, dt_s, position, velocity, acceleration,
+                self.cfg.robot.joint_names))
         self.sent_until = first_tick + HORIZON_TICKS
         self.published += 1
 

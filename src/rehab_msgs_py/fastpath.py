@@ -21,7 +21,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 
-__all__ = ['JointStateCodec', 'CommandCodec']
+__all__ = ['JointStateCodec', 'CommandCodec', 'TrajectoryCdr']
 
 _CDR_LE = b'\x00\x01'            # encapsulation: CDR, little endian
 _U32 = struct.Struct('<I')
@@ -182,3 +182,195 @@ class CommandCodec:
         if struct.unpack_from('<4I', buf, off) != (2, 2, 0, 2):
             return None
         return _TWO.unpack_from(buf, data_off), int(text)
+
+
+# ------------------------------------------------------------ trajectory_msgs/JointTrajectory
+class TrajectoryCdr:
+    """``trajectory_msgs/JointTrajectory`` (/reference) as raw little-endian CDR.
+
+    The reference horizon is 100 points re-sent every 50 ticks; building 100
+    JointTrajectoryPoint objects and reading them back costs milliseconds in Python,
+    on the controller's critical path.  ``parse`` walks the buffer instead and returns
+    ``(stamp_ns, frame_id, joint_names, points)`` with every point as
+    ``(sec, nanosec, positions, velocities, accelerations, efforts)`` (tuples of
+    floats), or None when the buffer is not well-formed little-endian CDR of this type
+    (truncated, a count larger than the buffer, a string without its NUL or not
+    UTF-8): the caller then deserializes fully.  It checks structure only; the values
+    are validated by the caller, as for a typed message.
+    ``encode`` writes the same bytes the rmw serializer writes for such a message.
+    """
+
+    _I32_U32 = struct.Struct('<iI')
+
+    @classmethod
+    def parse(cls, buf: bytes):
+        try:
+            return cls._parse(buf)
+        except (struct.error, UnicodeDecodeError, _Malformed):
+            return None
+
+    @classmethod
+    def _parse(cls, buf: bytes):
+        if len(buf) < 12 or buf[0:2] != _CDR_LE:
+            return None
+        end = len(buf)
+        off = 4
+
+        def u32() -> int:
+            nonlocal off
+            off = _align(off, 4)
+            value = _U32.unpack_from(buf, off)[0]
+            off += 4
+            return value
+
+        def string() -> str:
+            nonlocal off
+            n = u32()
+            if n < 1 or off + n > end or buf[off + n - 1] != 0:
+                raise _Malformed
+            text = buf[off:off + n - 1].decode()
+            off += n
+            return text
+
+        def doubles() -> tuple[float, ...]:
+            nonlocal off
+            n = u32()
+            if not n:
+                return ()
+            off = _align(off, 8)
+            if off + 8 * n > end:
+                raise _Malformed
+            values = struct.unpack_from(f'<{n}d', buf, off)
+            off += 8 * n
+            return values
+
+        sec, nsec = cls._I32_U32.unpack_from(buf, off)
+        off += 8
+        frame_id = string()
+        n_names = u32()
+        if 5 * n_names > end - off:          # each string takes at least 5 bytes
+            raise _Malformed
+        names = [string() for _ in range(n_names)]
+        n_points = u32()
+        if 24 * n_points > end - off:        # each point takes at least 24 bytes
+            raise _Malformed
+        points = []
+        key = None        # (alignment, counts) of the previous point: the next is alike
+        for _ in range(n_points):
+            off = _align(off, 4)
+            if key is not None and (off - 4) % 8 == key[0] and off + _point_size(key) <= end:
+                point = _point_struct(key).unpack_from(buf, off)
+                if all(point[i] == n for i, n in zip(_count_index(key), key[1],
+                                                         strict=True)):
+                    points.append(_point_values(point, key))
+                    off += _point_size(key)
+                    continue
+            start = off
+            positions, velocities, accelerations, efforts = \
+                doubles(), doubles(), doubles(), doubles()
+            off = _align(off, 4)
+            p_sec, p_nsec = cls._I32_U32.unpack_from(buf, off)
+            off += 8
+            points.append((p_sec, p_nsec, positions, velocities, accelerations, efforts))
+            key = ((start - 4) % 8, (len(positions), len(velocities), len(accelerations),
+                                     len(efforts)))
+        if off > end:
+            return None
+        # Bytes after the data are ignored, as the full deserializer ignores them
+        # (rclpy's serialize_message returns the rmw's longer size estimate).
+        return sec * 1_000_000_000 + nsec, frame_id, names, points
+
+    @classmethod
+    def encode(cls, stamp: tuple[int, int], joint_names: Sequence[str], points) -> bytes:
+        """``points``: (sec, nanosec, positions, velocities, accelerations) per point
+        (no efforts); the stamp as (sec, nanosec); empty frame_id."""
+        out = bytearray(_CDR_LE + b'\x00\x00')
+
+        def pad(size: int) -> None:
+            out.extend(b'\x00' * (-(len(out) - 4) % size))
+
+        def u32(value: int) -> None:
+            pad(4)
+            out.extend(_U32.pack(value))
+
+        def string(text: str) -> None:
+            raw = text.encode()
+            u32(len(raw) + 1)
+            out.extend(raw + b'\x00')
+
+        def doubles(values) -> None:
+            u32(len(values))
+            if len(values):
+                pad(8)
+                out.extend(struct.pack(f'<{len(values)}d', *values))
+
+        out.extend(cls._I32_U32.pack(*stamp))
+        string('')
+        u32(len(joint_names))
+        for name in joint_names:
+            string(name)
+        u32(len(points))
+        for p_sec, p_nsec, positions, velocities, accelerations in points:
+            doubles(positions)
+            doubles(velocities)
+            doubles(accelerations)
+            doubles(())
+            pad(4)
+            out.extend(cls._I32_U32.pack(p_sec, p_nsec))
+        return bytes(out)
+
+
+_POINT_LAYOUTS: dict[tuple, tuple[struct.Struct, int, tuple[int, ...]]] = {}
+
+
+def _point_layout(key: tuple[int, tuple[int, int, int, int]]):
+    """One JointTrajectoryPoint starting at alignment ``key[0]`` (mod 8) with these
+    sequence lengths, as one struct: (Struct, size in bytes, index of each count)."""
+    layout = _POINT_LAYOUTS.get(key)
+    if layout is None:
+        start, counts = key
+        fmt, off, index, n_fields = ['<'], start, [], 0
+        for n in counts:
+            fmt.append('x' * (-off % 4))
+            off += -off % 4
+            fmt.append('I')
+            index.append(n_fields)
+            off += 4
+            n_fields += 1
+            if n:
+                fmt.append('x' * (-off % 8) + f'{n}d')
+                off += -off % 8 + 8 * n
+                n_fields += n
+        fmt.append('x' * (-off % 4) + 'iI')
+        off += -off % 4 + 8
+        if len(_POINT_LAYOUTS) > 64:          # bounded: odd senders cannot grow it
+            _POINT_LAYOUTS.clear()
+        layout = _POINT_LAYOUTS[key] = (struct.Struct(''.join(fmt)), off - start,
+                                        tuple(index))
+    return layout
+
+
+def _point_struct(key) -> struct.Struct:
+    return _point_layout(key)[0]
+
+
+def _point_size(key) -> int:
+    return _point_layout(key)[1]
+
+
+def _count_index(key) -> tuple[int, ...]:
+    return _point_layout(key)[2]
+
+
+def _point_values(point: tuple, key):
+    """(sec, nanosec, positions, velocities, accelerations, efforts) of an unpacked
+    point."""
+    seqs, i = [], 0
+    for n in key[1]:
+        seqs.append(point[i + 1:i + 1 + n])
+        i += 1 + n
+    return (point[-2], point[-1], *seqs)
+
+
+class _Malformed(Exception):
+    """A raw buffer that does not parse: the caller deserializes it fully."""

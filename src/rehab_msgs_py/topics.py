@@ -61,7 +61,7 @@ from rehab_msgs_py.errors import (
     ShapeError,
     UnknownJointError,
 )
-from rehab_msgs_py.fastpath import CommandCodec, JointStateCodec
+from rehab_msgs_py.fastpath import CommandCodec, JointStateCodec, TrajectoryCdr
 from rehab_msgs_py.validation import as_finite_vector
 
 __all__ = [
@@ -231,6 +231,20 @@ def reference_horizon_msg(origin_ns: int, first_tick: int, dt_s: float, position
     return msg
 
 
+def reference_horizon_cdr(origin_ns: int, first_tick: int, dt_ns: int, position_rad,
+                          velocity_radps, acceleration_radps2, names=JOINT_NAMES) -> bytes:
+    """:func:`reference_horizon_msg` as raw CDR bytes (the fast path), with dt in ns."""
+    points = []
+    for j, (q, dq, ddq) in enumerate(zip(np.asarray(position_rad).tolist(),
+                                         np.asarray(velocity_radps).tolist(),
+                                         np.asarray(acceleration_radps2).tolist(),
+                                         strict=True)):
+        ns = (first_tick + j) * dt_ns
+        points.append((ns // 1_000_000_000, ns % 1_000_000_000, q, dq, ddq))
+    stamp = (int(origin_ns // 1_000_000_000), int(origin_ns % 1_000_000_000))
+    return TrajectoryCdr.encode(stamp, list(names), points)
+
+
 def decode_reference_horizon(msg: JointTrajectory, dt_ns: int, topic: str = REFERENCE,
                              names=JOINT_NAMES) -> ReferenceHorizonMsg:
     """Every point of a horizon, validated: finite, our 2 joints (by name), on the dt
@@ -393,6 +407,44 @@ class RawDecoder:
             raise ShapeError(f'{topic}.layout.dim[0].label: expected stamp_ns < 2**63, '
                              f'got {fast[1]}')
         return np.array(torque), fast[1]
+
+
+    def reference_horizon(self, buf: bytes, dt_ns: int, topic: str = REFERENCE
+                          ) -> ReferenceHorizonMsg:
+        """A /reference horizon from raw bytes: parsed and checked as whole arrays;
+        anything unusual (another layout, a bad point) takes the typed path, which
+        raises the named error of :func:`decode_reference_horizon`."""
+        parsed = TrajectoryCdr.parse(buf)
+        horizon = None if parsed is None else _horizon_arrays(parsed, dt_ns, self.joint_names)
+        if horizon is None:
+            self.slow += 1
+            return decode_reference_horizon(deserialize_checked(buf, JointTrajectory, topic),
+                                            dt_ns, topic, names=self.joint_names)
+        self.fast += 1
+        return horizon
+
+
+def _horizon_arrays(parsed, dt_ns: int, names) -> ReferenceHorizonMsg | None:
+    """decode_reference_horizon on a parsed buffer, vectorized; None if any check
+    fails (the caller then decodes the typed message to name the error)."""
+    stamp_ns, _frame, msg_names, points = parsed
+    if not points or not msg_names:
+        return None
+    try:
+        order = [msg_names.index(n) for n in names]
+    except ValueError:
+        return None
+    count = len(msg_names)
+    if any(len(p[2]) != count or len(p[3]) != count or len(p[4]) != count for p in points):
+        return None
+    ns = np.array([p[0] * 1_000_000_000 + p[1] for p in points], dtype=np.int64)
+    if np.any(ns % dt_ns):
+        return None
+    values = np.array([p[2:5] for p in points], dtype=float)[:, :, order]   # (N, 3, 2)
+    if not np.all(np.isfinite(values)):
+        return None
+    return ReferenceHorizonMsg(stamp_ns, ns // dt_ns, values[:, 0].copy(),
+                               values[:, 1].copy(), values[:, 2].copy())
 
 
 def deserialize_checked(buf: bytes, msg_type, topic: str):
