@@ -82,10 +82,10 @@ def test_joint_names_in_config_default_and_validation():
 
 
 @pytest.mark.graph
-def test_a_broadcaster_style_driver_with_configured_names_is_tracked(tmp_path):
-    """Three joints in another order, NaN velocities, efforts filled; names configured."""
+def test_a_broadcaster_style_driver_with_configured_names_is_tracked(tmp_path, domain_id):
+    """Three joints in another order, NaN velocities, efforts filled; names configured.
+    Its own test domain: a fixed one (96) collided with another suite's run of it."""
     import subprocess
-    domain_id = 96
     config = tmp_path / 'robot.yaml'
     config.write_text('/**:\n  ros__parameters:\n    robot:\n'
                       '      joint_names: [shoulder_joint, elbow_joint]\n')
