@@ -175,8 +175,8 @@ class RehabNode(Node):
         named MalformedMessageError, counted and logged like any rejected message.  A
         ``raw=True`` caller decodes (and counts) the bytes itself (RawDecoder).
 
-        A hot raw callback (1 kHz) counts its own delivery (``counted_by_callback=True``:
-        it does ``self.received[topic] += 1``) and skips the wrapper's extra call.
+        A hot callback (1 kHz) counts its own delivery (``counted_by_callback=True``: it
+        does ``self.received[topic] += 1``); raw, it then has no wrapper call at all.
         With ``use_sim_time`` rclpy's TimeSource subscribes to /clock from inside
         ``Node.__init__``, before ours has run, so the counter is created here too."""
         received = self.__dict__.setdefault('received', {})
@@ -187,9 +187,11 @@ class RehabNode(Node):
             def counted(msg, _callback=callback, _topic=topic):
                 received[_topic] += 1
                 _callback(msg)
-        else:
+        else:   # (a hot callback counts itself here too: fast path off)
+            step = 0 if counted_by_callback else 1
+
             def counted(buf, _callback=callback, _topic=topic, _type=msg_type):
-                received[_topic] += 1
+                received[_topic] += step
                 try:
                     msg = topics.deserialize_checked(buf, _type, _topic)
                 except MalformedMessageError as err:
