@@ -95,21 +95,32 @@ def time_process(args: list[str], repeat: int) -> tuple[list[float], list[float]
     return walls, cpus
 
 
+def _verdict(seconds: float, target: float, aim: float) -> str:
+    return 'aim met' if seconds <= aim else 'target met' if seconds <= target else 'NOT met'
+
+
 def process_table(repeat: int) -> list[dict]:
+    """The whole-process rows.  The verdict is given on the best wall time and on the
+    CPU (user + system) seconds of the same process: on this shared 2-core machine the
+    CPU figure is the load-robust one, the wall figure holds only at a load below ~1
+    (the 1-minute load average is printed with each row)."""
     rows = []
     print(f'  {"figure (whole process)":<34} {"best wall s":>11} {"its CPU s":>9} '
-          f'{"target s":>9} {"aim s":>6}  verdict (on wall)')
+          f'{"target s":>9} {"aim s":>6} {"load":>5}  verdict: wall / CPU')
     for name, args, target, aim in PROCESS_TARGETS:
         walls, cpus = time_process(args, repeat if '--seeds' not in args else 1)
+        load = os.getloadavg()[0]
         i = walls.index(min(walls))
         best = walls[i]
-        verdict = ('aim met' if best <= aim else 'target met' if best <= target
-                   else 'NOT met')
+        by_wall, by_cpu = _verdict(best, target, aim), _verdict(cpus[i], target, aim)
+        if '--workers' in args:     # two processes: CPU seconds add up, wall is the figure
+            by_cpu = 'n/a'
         rows.append({'figure': name, 'args': args, 'wall_s_best': best, 'wall_s_all': walls,
                      'cpu_s_all': cpus, 'target_s': target, 'aim_s': aim,
-                     'verdict': verdict})
-        print(f'  {name:<34} {best:>11.2f} {cpus[i]:>9.2f} {target:>9.1f} {aim:>6.1f}  '
-              f'{verdict}', flush=True)
+                     'load_average_1min': round(load, 2),
+                     'verdict': by_wall, 'verdict_cpu': by_cpu})
+        print(f'  {name:<34} {best:>11.2f} {cpus[i]:>9.2f} {target:>9.1f} {aim:>6.1f} '
+              f'{load:>5.1f}  {by_wall} / {by_cpu}', flush=True)
     return rows
 
 
@@ -117,16 +128,19 @@ def batch_scaling(duration_s: float) -> list[dict]:
     """us per tick of the batched engine at each B (output feedback, circle)."""
     cfg = make_config(TARGET_MODE, 'circle', duration_s, 'paper')
     rows = []
-    print(f'  {"B":>5} {"us/tick (batch)":>16} {"us per run-tick":>16} {"CPU us/tick":>12}')
+    print(f'  {"B":>5} {"us/tick (batch)":>16} {"us per run-tick":>16} {"CPU us/tick":>12} '
+          f'{"load":>5}')
     for size in BATCH_SIZES:
         batch = BatchLoop(seed_configs(cfg, range(size)))
         cpu = time.process_time()
         batch.run()
         cpu_us = 1e6 * (time.process_time() - cpu) / cfg.ticks
         us = 1e6 * batch.wall_time_s / cfg.ticks
+        load = os.getloadavg()[0]
         rows.append({'batch': size, 'us_per_tick': us, 'us_per_run_tick': us / size,
-                     'cpu_us_per_tick': cpu_us})
-        print(f'  {size:>5} {us:>16.1f} {us / size:>16.1f} {cpu_us:>12.1f}', flush=True)
+                     'cpu_us_per_tick': cpu_us, 'load_average_1min': round(load, 2)})
+        print(f'  {size:>5} {us:>16.1f} {us / size:>16.1f} {cpu_us:>12.1f} {load:>5.1f}',
+              flush=True)
     return rows
 
 
