@@ -77,6 +77,14 @@ def _list(values: np.ndarray) -> list[float]:
     return [float(v) for v in values]
 
 
+def _from(t: np.ndarray, start_s: float, ascending: bool):
+    """The rows with t >= start_s: a slice when t is ascending (no copy; the same rows),
+    else a boolean mask."""
+    if ascending:
+        return slice(int(np.searchsorted(t, start_s, side='left')), None)
+    return t >= start_s
+
+
 def compute_summary(traj: Trajectory, run: RunParams, *, clock: str, wall_time_s: float,
                     uses_observer: bool) -> dict[str, Any]:
     """Metrics of one run, as plain JSON-ready values.
@@ -87,15 +95,16 @@ def compute_summary(traj: Trajectory, run: RunParams, *, clock: str, wall_time_s
     settle_s, stability_error_bound_rad = run.settle_s, run.stability_error_bound_rad
     t = traj.t_s
     error = traj.position_rad - traj.reference_rad
-    settled = t >= settle_s - 1e-9
-    after_transient = t >= TORQUE_WINDOW_START_S - 1e-9
+    ascending = bool(len(t) < 2 or np.all(t[1:] >= t[:-1]))   # False with a NaN time
+    settled = _from(t, settle_s - 1e-9, ascending)
+    after_transient = _from(t, TORQUE_WINDOW_START_S - 1e-9, ascending)
     all_finite = bool(np.all(np.isfinite(traj.position_rad))
                       and np.all(np.isfinite(traj.torque_nm)))
     e = error[settled]
     rms = np.sqrt(np.mean(e ** 2, axis=0)) if len(e) else np.full(2, np.nan)
     max_abs = np.max(np.abs(e), axis=0) if len(e) else np.full(2, np.nan)
     tau = traj.torque_nm[after_transient]
-    if uses_observer and np.any(after_transient):
+    if uses_observer and len(t[after_transient]):
         est = traj.velocity_estimate_radps[after_transient] - traj.velocity_radps[after_transient]
         vel_rms: list[float] | None = _list(np.sqrt(np.mean(est ** 2, axis=0)))
     elif uses_observer:
