@@ -73,7 +73,9 @@ def run(seconds: float, flood: bool, domain_id: int, work: Path) -> dict:
                 [sys.executable, __file__, '--flooder', '--seconds', str(seconds)],
                 env=env, stdout=subprocess.PIPE, text=True, cwd=ROOT)
         end = time.monotonic() + seconds
-        while time.monotonic() < end:
+        # the good controller answers all along, also while the flooder finishes
+        while time.monotonic() < end or (flood_proc is not None and flood_proc.poll() is None
+                                         and time.monotonic() < end + 60):
             ex.spin_once(timeout_sec=0.01)
         if flood_proc is not None:
             sent[0] = int(flood_proc.communicate(timeout=30)[0].split()[-1])
