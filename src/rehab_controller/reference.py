@@ -40,17 +40,21 @@ class Reference:
         ReferenceSample
             q_d (2,) [rad], q_d' (2,) [rad/s], q_d'' (2,) [rad/s^2].
         """
+        q, dq, ddq = self.sample_values(t_s)
+        return ReferenceSample(np.array(q), np.array(dq), np.array(ddq))
+
+    def sample_values(self, t_s: float) -> tuple[tuple[float, float], ...]:
+        """:meth:`sample` as plain floats, ((q1, q2), (dq1, dq2), (ddq1, ddq2)): the
+        horizon of 100 points is encoded from these without building arrays."""
         s = self.scenario
         if s.reference == 'step':
-            zero = np.zeros(2)
-            return ReferenceSample(np.array(s.offset_rad, dtype=float), zero, zero.copy())
+            return self._offset, (0.0, 0.0), (0.0, 0.0)
         w = s.frequency_radps
         (a1, a2), (p1, p2), (o1, o2) = self._amplitude, self._phase, self._offset
         s1, c1 = math.sin(w * t_s + p1), math.cos(w * t_s + p1)
         s2, c2 = math.sin(w * t_s + p2), math.cos(w * t_s + p2)
-        return ReferenceSample(np.array((o1 + a1 * s1, o2 + a2 * s2)),
-                               np.array((a1 * w * c1, a2 * w * c2)),
-                               np.array((-a1 * w * w * s1, -a2 * w * w * s2)))
+        return ((o1 + a1 * s1, o2 + a2 * s2), (a1 * w * c1, a2 * w * c2),
+                (-a1 * w * w * s1, -a2 * w * w * s2))
 
     def period_s(self) -> float:
         """Period of the reference [s]; inf for a step."""

@@ -85,19 +85,18 @@ class ReferenceNode(RehabNode):
 
     def send_from(self, first_tick: int) -> None:
         dt_s = self.cfg.dt_s
-        samples = [self.reference.sample(topics.tick_time_s(k, dt_s))
-                   for k in range(first_tick, first_tick + HORIZON_TICKS)]
-        position = np.array([s.position_rad for s in samples])
-        velocity = np.array([s.velocity_radps for s in samples])
-        acceleration = np.array([s.acceleration_radps2 for s in samples])
+        ticks = range(first_tick, first_tick + HORIZON_TICKS)
         if self.fast_path:      # the same message as raw CDR (rehab_msgs_py.fastpath)
+            values = [self.reference.sample_values(topics.tick_time_s(k, dt_s)) for k in ticks]
             self.pub.publish(topics.reference_horizon_cdr(
-                self.origin_ns, first_tick, self.dt_ns, position, velocity, acceleration,
-                self.cfg.robot.joint_names))
+                self.origin_ns, first_tick, self.dt_ns, *zip(*values, strict=True),
+                names=self.cfg.robot.joint_names))
         else:
+            samples = [self.reference.sample(topics.tick_time_s(k, dt_s)) for k in ticks]
             self.pub.publish(topics.reference_horizon_msg(
-                self.origin_ns, first_tick, dt_s, position, velocity, acceleration,
-                self.cfg.robot.joint_names))
+                self.origin_ns, first_tick, dt_s, np.array([s.position_rad for s in samples]),
+                np.array([s.velocity_radps for s in samples]),
+                np.array([s.acceleration_radps2 for s in samples]), self.cfg.robot.joint_names))
         self.sent_until = first_tick + HORIZON_TICKS
         self.published += 1
 

@@ -311,12 +311,13 @@ class TrajectoryCdr:
             string(name)
         u32(len(points))
         for p_sec, p_nsec, positions, velocities, accelerations in points:
-            doubles(positions)
-            doubles(velocities)
-            doubles(accelerations)
-            doubles(())
-            pad(4)
-            out.extend(cls._I32_U32.pack(p_sec, p_nsec))
+            pad(4)        # one struct per point, with the alignment padding in it
+            key = ((len(out) - 4) % 8, (len(positions), len(velocities),
+                                        len(accelerations), 0))
+            out.extend(_point_struct(key).pack(len(positions), *positions,
+                                               len(velocities), *velocities,
+                                               len(accelerations), *accelerations,
+                                               0, p_sec, p_nsec))
         return bytes(out)
 
 

@@ -233,16 +233,19 @@ def reference_horizon_msg(origin_ns: int, first_tick: int, dt_s: float, position
 
 def reference_horizon_cdr(origin_ns: int, first_tick: int, dt_ns: int, position_rad,
                           velocity_radps, acceleration_radps2, names=JOINT_NAMES) -> bytes:
-    """:func:`reference_horizon_msg` as raw CDR bytes (the fast path), with dt in ns."""
+    """:func:`reference_horizon_msg` as raw CDR bytes (the fast path), with dt in ns;
+    the values as (N, 2) arrays or sequences of pairs of floats."""
     points = []
-    for j, (q, dq, ddq) in enumerate(zip(np.asarray(position_rad).tolist(),
-                                         np.asarray(velocity_radps).tolist(),
-                                         np.asarray(acceleration_radps2).tolist(),
-                                         strict=True)):
+    for j, (q, dq, ddq) in enumerate(zip(_pairs(position_rad), _pairs(velocity_radps),
+                                         _pairs(acceleration_radps2), strict=True)):
         ns = (first_tick + j) * dt_ns
         points.append((ns // 1_000_000_000, ns % 1_000_000_000, q, dq, ddq))
     stamp = (int(origin_ns // 1_000_000_000), int(origin_ns % 1_000_000_000))
     return TrajectoryCdr.encode(stamp, list(names), points)
+
+
+def _pairs(values):
+    return values.tolist() if isinstance(values, np.ndarray) else values
 
 
 def decode_reference_horizon(msg: JointTrajectory, dt_ns: int, topic: str = REFERENCE,
