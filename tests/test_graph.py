@@ -91,7 +91,9 @@ def test_wall_clock_graph_with_deployment_gains_stays_stable(tmp_path, domain_id
     command 0 N m, the arm sinks and the run is (correctly) not stable.  So stability
     is asserted for runs whose loop kept time (at most 1 % of the ticks missed their
     deadline or went without a command), and a second attempt is allowed; every
-    attempt is reported.  A run that did not keep time still has to complete, name its
+    attempt is reported.  A starved run may also end in a safety stop (seen once in
+    CI at load 4-5: the plant's joint-2 velocity limit at 1.01 s); one that kept time
+    may not.  A run that did not keep time still has to complete, name its
     clock and gains and report its timing.  Measured while other jobs used the 2 cores:
     separate processes need about 2.5 ms of CPU per 1 ms tick (issue 8), so the median
     period grew to 1.2 ms; neither SCHED_FIFO (real-time throttling stalled the loop
@@ -104,9 +106,11 @@ def test_wall_clock_graph_with_deployment_gains_stays_stable(tmp_path, domain_id
             '--clock', 'wall', '--duration', '4', '--settle', '2', '--quiet',
             '--domain-id', domain_id, '--run-dir', run_dir,
             '--summary-json', tmp_path / f's{attempt}.json'], domain_id)
-        assert_run_ok(result, tmp_path / f's{attempt}.json')
+        # a starved loop may end in a (correct) safety stop; one that kept time may not
+        assert_run_ok(result, tmp_path / f's{attempt}.json', allow_stops=True)
         assert wait_no_processes(str(run_dir)) == []
         summary = load_json(tmp_path / f's{attempt}.json')
+        stops = [e for e in summary['safety']['events'] if 'watchdog' not in e['kind']]
         assert summary['clock'] == 'wall'
         assert summary['gains'] == 'deployment'     # the wall clock's default
         timing = summary['timing']
@@ -115,9 +119,10 @@ def test_wall_clock_graph_with_deployment_gains_stays_stable(tmp_path, domain_id
         kept_time = late <= 0.01 * summary['ticks']
         attempts.append({'stable': summary['stable'], 'kept_time': kept_time,
                          'late_ticks': late, 'period_ms': timing['period_ms'],
-                         'max_abs_error_rad': summary['max_abs_error_rad']})
+                         'max_abs_error_rad': summary['max_abs_error_rad'], 'stops': stops})
         if kept_time:
             assert timing['period_ms']['p50'] == pytest.approx(1.0, abs=0.2), attempts
+            assert stops == [], attempts
         if summary['stable']:
             break
     print(f'wall-clock attempts: {attempts}')
