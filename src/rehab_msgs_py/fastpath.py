@@ -3,8 +3,9 @@ decoding at fixed, checked offsets (no rclpy; rclpy.serialization is the oracle 
 tests).
 
 Covers /joint_states and /observer/joint_states (``sensor_msgs/JointState``) and
-/effort_controller/commands (``std_msgs/Float64MultiArray``).  A node publishes the
-bytes (``publisher.publish(bytes)``) and subscribes with ``raw=True``.
+/effort_controller/commands (``std_msgs/Float64MultiArray``), and the /reference
+horizon (``trajectory_msgs/JointTrajectory``, :class:`TrajectoryCdr`).  A node publishes
+the bytes (``publisher.publish(bytes)``) and subscribes with ``raw=True``.
 
 The fast layout is exactly what our nodes send: little-endian CDR, empty frame_id,
 ``name`` equal to the configured joint names in that order, 2 positions, 0 or 2
@@ -197,7 +198,9 @@ class TrajectoryCdr:
     (truncated, a count larger than the buffer, a string without its NUL or not
     UTF-8): the caller then deserializes fully.  It checks structure only; the values
     are validated by the caller, as for a typed message.
-    ``encode`` writes the same bytes the rmw serializer writes for such a message.
+    A run of points with the same sequence lengths and alignment (a horizon) is read
+    with one struct per point.  ``encode`` writes bytes that deserialize to exactly the
+    intended message (tested), padding zeroed, no trailing bytes.
     """
 
     _I32_U32 = struct.Struct('<iI')
@@ -258,13 +261,14 @@ class TrajectoryCdr:
         key = None        # (alignment, counts) of the previous point: the next is alike
         for _ in range(n_points):
             off = _align(off, 4)
-            if key is not None and (off - 4) % 8 == key[0] and off + _point_size(key) <= end:
-                point = _point_struct(key).unpack_from(buf, off)
-                if all(point[i] == n for i, n in zip(_count_index(key), key[1],
-                                                         strict=True)):
-                    points.append(_point_values(point, key))
-                    off += _point_size(key)
-                    continue
+            if key is not None and (off - 4) % 8 == key[0]:
+                layout, size, count_index = _point_layout(key)
+                if off + size <= end:
+                    point = layout.unpack_from(buf, off)
+                    if all(point[i] == n for i, n in zip(count_index, key[1], strict=True)):
+                        points.append(_point_values(point, key))
+                        off += size
+                        continue
             start = off
             positions, velocities, accelerations, efforts = \
                 doubles(), doubles(), doubles(), doubles()
@@ -314,7 +318,7 @@ class TrajectoryCdr:
             pad(4)        # one struct per point, with the alignment padding in it
             key = ((len(out) - 4) % 8, (len(positions), len(velocities),
                                         len(accelerations), 0))
-            out.extend(_point_struct(key).pack(len(positions), *positions,
+            out.extend(_point_layout(key)[0].pack(len(positions), *positions,
                                                len(velocities), *velocities,
                                                len(accelerations), *accelerations,
                                                0, p_sec, p_nsec))
@@ -349,18 +353,6 @@ def _point_layout(key: tuple[int, tuple[int, int, int, int]]):
         layout = _POINT_LAYOUTS[key] = (struct.Struct(''.join(fmt)), off - start,
                                         tuple(index))
     return layout
-
-
-def _point_struct(key) -> struct.Struct:
-    return _point_layout(key)[0]
-
-
-def _point_size(key) -> int:
-    return _point_layout(key)[1]
-
-
-def _count_index(key) -> tuple[int, ...]:
-    return _point_layout(key)[2]
 
 
 def _point_values(point: tuple, key):
