@@ -141,3 +141,19 @@ def test_basis_batch_rows_equal_basis_to_the_last_bit(profile):
     batch = net.basis_batch(z)
     for b in range(5):
         assert np.array_equal(batch[b], net.basis(z[b]))
+
+
+@pytest.mark.parametrize('centres, batch', [
+    (256, 100), (256, 1), (256, 129), (49, 3), (49, 501),
+    (300, 501),     # in GEMMs of 109 rows (one of 501 rows sums some rows otherwise)
+    (1, 4)])        # one centre: GEMM rows differ from the pair's from M = 3: per row
+def test_basis_batch_rows_are_basis_of_each_row_to_the_last_bit(centres, batch):
+    rng = np.random.default_rng(centres + batch)
+    net = RBFNetwork(rng.normal(size=(centres, 8)), 0.7)
+    z = rng.normal(0.0, 0.5, size=(batch, 8))
+    s = net.basis_batch(z)
+    assert s.shape == (batch, centres)
+    for b in range(batch):
+        assert np.array_equal(s[b], net.basis(z[b])), b
+    assert_allclose(s, np.exp(-((z[:, None, :] - net.centers[None]) ** 2).sum(-1) / 0.7),
+                    rtol=1e-12)

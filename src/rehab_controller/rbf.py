@@ -7,6 +7,8 @@ import numpy as np
 
 __all__ = ['RBFNetwork', 'hypercube_corners', 'grid_centers']
 
+GEMM_ROWS = 128     # most rows per GEMM of the products 2 mu.Z (the range checked)
+
 
 def hypercube_corners(dimension: int, magnitude: float) -> np.ndarray:
     """The 2^dimension corners of {-magnitude, magnitude}^dimension.
@@ -77,13 +79,19 @@ class RBFNetwork:
         # (l, q) difference array; the exponent's rounding error is ~1e-15.
         self._center_sq = np.einsum('ij,ij->i', self.centers, self.centers)
         self._twice_centers = 2.0 * self.centers
-        # 2 mu.Z as rows of one (M, d) @ (d, l) GEMM with M >= 2, for one input and for a
-        # batch alike: OpenBLAS's GEMM gives each row the same bits whatever M >= 2 is
-        # (checked for M = 2..257; tests/test_batch.py and tests/test_rbf.py hold B = 1
-        # and mixed batches to the single run bit for bit), while M = 1 goes to GEMV,
-        # which sums in another order.  At B = 100 one GEMM costs 9 us against 50-75 us
-        # for 100 stacked GEMVs.
+        # 2 mu.Z of one input is row 0 of a (2, d) @ (d, l) GEMM (a zero row below it; with
+        # M = 1 numpy would call GEMV, which sums in another order).  A batch takes its
+        # rows from (M, d) @ (d, l) GEMMs of at most gemm_rows rows: at B = 100 one GEMM
+        # costs ~9 us against 50-75 us for 100 stacked GEMVs.  That equals the single
+        # input's bits only where OpenBLAS computes every row of an M-row GEMM as it
+        # computes row 0 of two rows; it does for the paper's and the learning network
+        # here, but not for every shape (measured: l = 300 with M = 500, l = 1 with
+        # M = 4), so each M is checked on random rows the first time it is used, and
+        # where it fails the batch computes its rows one pair at a time.
         self._twice_centers_t = np.ascontiguousarray(self._twice_centers.T)   # (d, l)
+        # M l d below 65536 * 4 keeps OpenBLAS single-threaded (no partition by threads)
+        self.gemm_rows = int(min(GEMM_ROWS, max(2, 262144 // max(1, self.centers.size))))
+        self._rows_consistent: dict[int, bool] = {}
         first = self._center_sq[:1]
         self._center_sq_all = (float(first[0]) if len(first) and
                                np.all(self._center_sq == first[0]) else None)
@@ -134,6 +142,37 @@ class RBFNetwork:
             exponent /= self.eta_squared
         return np.exp(exponent, out=exponent)
 
+    def _alone(self, z: np.ndarray) -> np.ndarray:
+        """2 mu.Z of each row of z (B, d) as basis() computes it: row 0 of a pair."""
+        out = np.empty((len(z), self._twice_centers_t.shape[1]))
+        pair = np.zeros((2, z.shape[1]))
+        for i, row in enumerate(z):
+            pair[0] = row
+            out[i] = (pair @ self._twice_centers_t)[0]
+        return out
+
+    def rows_consistent(self, rows: int) -> bool:
+        """Whether an (rows, d) @ (d, l) GEMM gives every row the bits of basis() (random
+        inputs: another kernel or summation order shows in the last bits); cached."""
+        known = self._rows_consistent.get(rows)
+        if known is None:
+            z = np.random.default_rng(rows).normal(0.0, 1.0, size=(rows, self.centers.shape[1]))
+            known = self._rows_consistent[rows] = bool(
+                np.array_equal(z @ self._twice_centers_t, self._alone(z)))
+        return known
+
+    def _products(self, z: np.ndarray) -> np.ndarray:
+        """2 mu.Z of B inputs, (B, l), each row as basis() computes it."""
+        n, step = len(z), self.gemm_rows
+        out = np.empty((n, self._twice_centers_t.shape[1]))
+        for a in range(0, n, step):
+            b = min(n, a + step)
+            if b - a >= 2 and self.rows_consistent(b - a):
+                np.matmul(z[a:b], self._twice_centers_t, out=out[a:b])
+            else:                              # one row, or a shape that sums otherwise
+                out[a:b] = self._alone(z[a:b])
+        return out
+
     def basis_batch(self, z: np.ndarray) -> np.ndarray:
         """S(Z) of B inputs at once; row b equals basis(z[b]) bit for bit (the rows of
         one GEMM with at least 2 rows, as basis() computes them).
@@ -150,10 +189,7 @@ class RBFNetwork:
         """
         if self.input_scale is not None:
             z = z / self.input_scale
-        if len(z) == 1:                          # M >= 2 rows, as basis()
-            exponent = (np.concatenate((z, np.zeros_like(z))) @ self._twice_centers_t)[:1]
-        else:
-            exponent = z @ self._twice_centers_t
+        exponent = self._products(z)
         zz = np.matmul(z[:, None, :], z[:, :, None])[:, 0]              # (B, 1)
         if self._center_sq_all is not None:     # every ||mu_k||^2 the same (the corners):
             exponent -= self._center_sq_all + zz  # (B, 1), the same sums as the (B, l) ones
