@@ -102,7 +102,11 @@ def test_garbage_cdr_on_every_subscribed_topic_is_counted_and_survived(case, dom
             assert t.spin_until(counted, 20.0), (n, diagnostics_of(diag, node))
         values = diagnostics_of(diag, node)
         assert values['rejected_total'] == str(len(GARBAGE) * len(subs))
-        assert values['rejected.MalformedMessageError'] == str(len(GARBAGE) * len(subs))
+        # each with a named reason: MalformedMessageError, or ShapeError where a raw
+        # command of impossible size is refused before deserializing (topics.RawDecoder)
+        reasons = {k: int(v) for k, v in values.items() if k.startswith('rejected.')}
+        assert set(reasons) <= {'rejected.MalformedMessageError', 'rejected.ShapeError'}
+        assert sum(reasons.values()) == len(GARBAGE) * len(subs), reasons
         assert proc.poll() is None, f'{node} died of garbage'
     finally:
         t.close()
