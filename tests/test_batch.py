@@ -77,6 +77,20 @@ def test_learning_profile_batches_are_their_single_runs_to_the_last_bit(mode, si
                                        gains='deployment') for seed in range(size)])
 
 
+def test_end_stop_contact_in_a_batch_is_its_single_run_to_the_last_bit():
+    # stops at +-0.05 rad: the step to 0.14 rad presses joint 2 into its stop (contact in
+    # the RK4 stages), a second run with the stops out of reach
+    near = {'upper_rad': [0.05, 0.05], 'lower_rad': [-0.05, -0.05]}
+    cfgs = [load_config(overrides={
+        '/**': {'run': {'mode': 'state_feedback', 'scenario': 'step', 'duration_s': DURATION_S,
+                        'settle_s': 0.1, 'gains': 'paper'}},
+        'plant': {'seed': seed, 'end_stops': stops}}) for seed, stops in ((0, near), (1, {}))]
+    single = ClosedLoop(cfgs[0])
+    single.run()
+    assert single.plant._arm_nominal.contact_evaluations > 0
+    assert_same_as_single_runs(cfgs)
+
+
 def test_a_safety_stop_in_one_run_leaves_the_others_alone():
     # q_limit 0.1 rad: the step to 0.14 rad trips it, the circle does not
     cfgs = [config('state_feedback', 'circle', q_limit=0.15),
