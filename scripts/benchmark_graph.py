@@ -7,8 +7,9 @@
 Runs, each through scripts/bringup.py in its own ROS domain:
 
 * lockstep (sim clock), output feedback, in each layout (``--layouts``): separate
-  processes, and the plant alone with reference + observer + controller in one control
-  process (``bringup.py --control-process``), and --composed; state feedback and
+  processes (also all pinned to CPU 1, ``--cpus 1``), and the plant alone with
+  reference + observer + controller in one control process (``bringup.py
+  --control-process``), and --composed; state feedback and
   model-based, separate: real-time factor, deliveries per tick (every message
   delivered to a subscriber, counted by the receiving node), CPU per tick of every
   node process (utime + stime from /proc/<pid>/stat, sampled while time runs);
@@ -40,7 +41,10 @@ from rehab_bringup.nodes import module_of  # noqa: E402
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 NODES = ('plant', 'reference', 'observer', 'controller', 'control', 'composed')
 # --control-process: the plant alone, reference + observer + controller in one process
-LAYOUT_FLAGS = {'separate': [], 'control': ['--control-process'], 'composed': ['--composed']}
+LAYOUT_FLAGS = {'separate': [], 'control': ['--control-process'], 'composed': ['--composed'],
+                # the same four processes, all on one CPU: no hop of the chain wakes the
+                # other CPU (lockstep only: the wall clock needs both)
+                'pinned': ['--cpus', '1']}
 # Who publishes each topic (for the delivery table) and the critical path of a tick.
 PUBLISHER = {'/joint_states': 'plant', '/clock': 'plant', '/interaction_wrench': 'plant',
              '/plant/ground_truth': 'plant', '/reference': 'reference',
@@ -173,7 +177,8 @@ def ticks_of(run: dict) -> int:
 
 LAYOUT_LABEL = {'separate': 'separate processes',
                 'control': 'plant + one control process',
-                'composed': 'composed (one process)'}
+                'composed': 'composed (one process)',
+                'pinned': 'separate processes, all on CPU 1 (--cpus 1)'}
 
 
 def lockstep(mode: str, seconds: float, layout: str, domain_id: int, tmp: Path,
@@ -301,6 +306,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix='rehab_bench_') as tmp:
         tmp = Path(tmp)
         plan = [('output_feedback', args.lockstep_s, layout) for layout in layouts]
+        if 'separate' in layouts:
+            plan.append(('output_feedback', args.lockstep_s, 'pinned'))
         plan += [('output_feedback', args.lockstep_s, 'composed'),
                  ('state_feedback', args.lockstep_s / 2, 'separate'),
                  ('model_based', args.lockstep_s / 4, 'separate')]

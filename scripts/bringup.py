@@ -90,6 +90,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--fast-path', choices=('on', 'off'), default='on',
                         help='hot topics as prebuilt/raw CDR (runtime.fast_path; '
                              'README "Raw fast path")')
+    parser.add_argument('--cpus', default='', metavar='LIST',
+                        help='CPU affinity of every node process, e.g. 1 (runtime.rt_cpus; '
+                             'with or without --realtime; --rt-cpus wins for the plant). '
+                             'A lockstep is one chain of hops: on one CPU no hop wakes the '
+                             'other CPU (README, issue 8)')
     parser.add_argument('--rt-cpus', default='', metavar='LIST',
                         help='with --realtime: pin the plant to these CPUs, e.g. 1 '
                              '(runtime.rt_cpus; default: any CPU)')
@@ -168,6 +173,8 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     # and /clock at 1 kHz to every node would cost a delivery per node and tick.
     common = {'runtime.clock': args.clock, 'runtime.log_dir': str(run_dir),
               'use_sim_time': 'false', 'runtime.fast_path': str(args.fast_path == 'on').lower()}
+    if args.cpus:
+        common['runtime.rt_cpus'] = args.cpus
     start = plant_start_parameters(cfg.run.mode, args.clock, names)
     # every node's writers wait for the graph's readers before it says ready
     common['runtime.expect_readers'] = start['runtime.expect_readers']

@@ -70,6 +70,26 @@ def test_control_process_layout_reproduces_offline_simulation(tmp_path, domain_i
     assert wait_no_processes(str(run_dir)) == []
 
 
+def test_lockstep_pinned_to_one_cpu_reproduces_offline_simulation(tmp_path, domain_id):
+    """--cpus 0: every node process on CPU 0 (runtime.rt_cpus without real-time
+    priority; issue 8); still the offline result, and each node says it took effect."""
+    args = ['--mode', 'output_feedback', *SHORT, '--seed', '3']
+    offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
+                                         str(tmp_path / 'offline.json')], domain_id)
+    assert offline.returncode == 0, offline.stderr
+    run_dir = tmp_path / 'run'
+    graph = run_script('bringup.py', [*args, '--cpus', '0', '--quiet',
+                                      '--domain-id', str(domain_id), '--run-dir', str(run_dir),
+                                      '--summary-json', str(tmp_path / 'graph.json')],
+                       domain_id)
+    assert graph.returncode == 0, graph.stdout + graph.stderr
+    assert_same_summary(load_json(tmp_path / 'offline.json'), load_json(tmp_path / 'graph.json'),
+                        skip=NOT_COMPARED)
+    for name in ('plant', 'reference', 'observer', 'controller'):
+        log = (run_dir / f'{name}.log').read_text()
+        assert "'rt_cpus': True" in log, (name, log[-2000:])
+
+
 @pytest.mark.parametrize('latency_ms, mode', [(0.3, 'state_feedback'),
                                               (1.5, 'output_feedback')])
 def test_lockstep_latency_emulation_matches_offline(tmp_path, latency_ms, mode, domain_id):
