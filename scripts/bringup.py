@@ -376,6 +376,7 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
 
     supervisor = Supervisor(env, run_dir)
     progress = None
+    external_wall_s = 0.0     # against a driver: the run's wall time (0 if it never ran)
     code = 0
     print(f'bringup: {cfg.run.mode} / {cfg.run.scenario} / gains {cfg.run.gains} / '
           f'clock {args.clock} / domain {args.domain_id} / logs in {run_dir}'

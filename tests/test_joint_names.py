@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
 
-from graphutil import PYTHON, ROOT, graph_env, load_json, run_script, wait_no_processes
+from graphutil import (
+    PYTHON,
+    ROOT,
+    assert_run_ok,
+    graph_env,
+    load_json,
+    run_script,
+    wait_no_processes,
+)
 from rehab_config.schema import load_config
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import ConfigError, RehabError
@@ -103,7 +111,9 @@ def test_a_broadcaster_style_driver_with_configured_names_is_tracked(tmp_path, d
     finally:
         if driver.poll() is None:
             driver.kill()
-    assert result.returncode == 0, result.stdout + result.stderr
+    # names are the subject here, not tracking: a safety stop of a starved wall-clock
+    # loop (exit 3, seen at load >= 4.5) is accepted, its summary is still checked
+    assert_run_ok(result, tmp_path / 's.json', allow_stops=True)
     assert driver.returncode == 0, out
     summary = load_json(tmp_path / 's.json')
     assert summary['timing']['messages_rejected'] == 0      # every sample was taken

@@ -240,6 +240,23 @@ def test_reset_restores_the_initial_condition():
     assert_allclose(obs.update(np.ones(2)), np.zeros(2), atol=0)   # history cleared too
 
 
+def peak_after_restart(restart_position) -> float:
+    """max |x2_hat| over 50 ms after a restart, the arm resting at 0.1 rad."""
+    obs = make_observer('zoh_newest')
+    obs.reset(restart_position)
+    return max(float(np.max(np.abs(obs.update(np.full(2, 0.1))))) for _ in range(50))
+
+
+def test_a_restart_at_the_measured_position_does_not_peak():
+    # at zero, the high-gain observer peaks (37 rad/s here), which the controller's
+    # velocity limit (20 rad/s) takes for a runaway arm (seen on the graph: 27 rad/s)
+    assert peak_after_restart(None) > 20.0
+    assert peak_after_restart(np.full(2, 0.1)) < 1e-9       # at its equilibrium
+    obs = make_observer('zoh_newest')
+    obs.reset(np.array([0.1, -0.2]))
+    assert_allclose(obs.pi, [[0.1, 0.0], [-0.2, 0.0]], atol=0)
+
+
 def test_velocity_is_pi2_over_epsilon():
     obs = make_observer('foh')
     obs.pi[:] = [[1.0, 2e-3], [3.0, -5e-4]]

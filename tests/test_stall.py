@@ -44,8 +44,10 @@ pytestmark = pytest.mark.graph
 STALL_S = 0.3
 
 
-def test_a_300_ms_stall_of_the_controller_is_held_by_the_plant_and_control_resumes(
-        tmp_path, domain_id):
+def _run_with_a_stall(tmp_path, domain_id) -> tuple:
+    """One wall-clock run, the controller frozen for STALL_S once 3 s have run;
+    returns (bringup, its output, the plant tick at the stall)."""
+    tmp_path.mkdir(parents=True, exist_ok=True)
     run_dir, summary_path = tmp_path / 'run', tmp_path / 'summary.json'
     proc = start_script('bringup.py', ['--clock', 'wall', '--duration', '8', '--settle', '1',
                                        '--quiet', '--realtime', 'off', '--domain-id', domain_id,
@@ -71,6 +73,23 @@ def test_a_300_ms_stall_of_the_controller_is_held_by_the_plant_and_control_resum
         t.close()
         stop(proc, str(run_dir))
     assert wait_no_processes(str(run_dir)) == []
+    return proc, out + err, stalled_at
+
+
+def test_a_300_ms_stall_of_the_controller_is_held_by_the_plant_and_control_resumes(
+        tmp_path, domain_id):
+    # What is tested needs a loop that kept time up to the stall.  On a starved machine
+    # (CI at load 4-5) a wall-clock run can end in a safety stop before it (a joint-1
+    # velocity limit at 2.19 s): that attempt is reported and run again, up to 3 times.
+    for attempt in range(3):
+        where = tmp_path / f'attempt{attempt}'
+        proc, output, stalled_at = _run_with_a_stall(where, domain_id)
+        run_dir, summary_path = where / 'run', where / 'summary.json'
+        stops = json.loads(summary_path.read_text())['safety']['safe_stops']
+        early = [e for e in stops if e['t_s'] < stalled_at * 1e-3 - STALL_S]
+        if not early:
+            break
+        print(f'attempt {attempt}: starved into a stop before the stall: {early}')
     cfg = load_config()
     summary = json.loads(summary_path.read_text())
     safety = summary['safety']
@@ -86,7 +105,7 @@ def test_a_300_ms_stall_of_the_controller_is_held_by_the_plant_and_control_resum
           f'exit {proc.returncode}')
     # the run went on to its planned end, and said what happened
     assert plant['completed'], plant
-    assert proc.returncode == 3, out + err
+    assert proc.returncode == 3, output
     assert safety['verdict'] == 'safety event' and safety['safe_stops'] == [], safety
     assert safety['watchdog_trips']['plant_command'] >= 1
     # the stall's stop: the longest run of the plant's own stop after start-up

@@ -154,9 +154,22 @@ class HighGainObserver:
         self._gamma2_f = [tuple(g.tolist()) for g in self._gamma2]
         self.reset()
 
-    def reset(self) -> None:
-        """pi_1 = pi_2 = 0 (the paper's initial condition)."""
+    def reset(self, position_rad: np.ndarray | None = None) -> None:
+        """Restart the observer.
+
+        Parameters
+        ----------
+        position_rad : (2,) ndarray, optional
+            Without it, pi_1 = pi_2 = 0 (the paper's initial condition, right for an
+            arm that starts at x1 = 0).  With the measured position x1 [rad], the
+            observer restarts at its equilibrium for an arm at rest there, pi_1 = x1,
+            pi_2 = 0: restarted at zero mid-run, the high-gain observer peaks (a
+            0.1 rad offset gives |x2_hat| of tens of rad/s, which trips the velocity
+            limit although the arm hardly moves).
+        """
         self.pi = np.zeros((2, 2))      # pi[joint] = [pi_1, pi_2]
+        if position_rad is not None:
+            self.pi[:, 0] = position_rad
         self._previous_position: np.ndarray | None = None
 
     @property

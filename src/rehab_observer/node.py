@@ -55,7 +55,7 @@ class ObserverNode(RehabNode):
             if steps > MAX_GAP_TICKS:
                 self.get_logger().warning(f'{steps} ticks without a sample; observer restarted')
                 self.count('observer_restarts')
-                self.observer.reset()
+                self.observer.reset(sample.position_rad)   # at rest there: no peaking
                 steps = 1
             elif steps > 1:
                 self.count('missed_samples', steps - 1)
