@@ -306,7 +306,9 @@ def _run_against_minimal_driver(tmp_path, domain_id: int) -> dict:
         out, _ = driver.communicate(timeout=60)
     finally:
         stop(driver, first=signal.SIGINT)
-    assert result.returncode == 0, result.stdout + result.stderr
+    # exit 3 = a safety event (README "Safety"), e.g. the watchdog after a stall of the
+    # shared VM: a failed attempt (the docstring's second attempt), not a crash
+    assert result.returncode in (0, 3), result.stdout + result.stderr
     assert driver.returncode == 0, out
     assert wait_no_processes(str(tmp_path / 'run')) == []
     summary = load_json(tmp_path / 's.json')
@@ -318,11 +320,12 @@ def _run_against_minimal_driver(tmp_path, domain_id: int) -> dict:
     # also fails a run whose torque saturated once after a stall of the shared VM
     # (the watchdogs zero the torque, the catch-up saturates); that is reported.
     errors = summary['max_abs_error_rad']
-    ok = (all(math.isfinite(e) and e < 0.05 for e in errors)
+    ok = (result.returncode == 0
+          and all(math.isfinite(e) and e < 0.05 for e in errors)
           and window >= 4000                       # ~5 s of control at 1 kHz
           and answered > 0.5                       # most samples answered
           # the arm did not fall while controlled (after the session it falls freely)
           and max(stats['max_abs_position_controlled_rad']) < 1.0)
-    return {'ok': bool(ok), 'stable': summary['stable'],
+    return {'ok': bool(ok), 'exit': result.returncode, 'stable': summary['stable'],
             'saturated_ticks': summary['saturated_ticks'], 'answered': round(answered, 3),
             'window': window, 'max_error_rad': summary['max_abs_error_rad']}
