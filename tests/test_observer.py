@@ -257,6 +257,33 @@ def test_a_restart_at_the_measured_position_does_not_peak():
     assert_allclose(obs.pi, [[0.1, 0.0], [-0.2, 0.0]], atol=0)
 
 
+def test_a_gap_is_bridged_on_the_line_between_the_samples_not_as_a_step():
+    # a ramp of 0.5 rad/s sampled at 1 kHz, then 60 samples lost
+    slope, gap = 0.5, 60
+    full, bridged, held = (make_observer('zoh_newest') for _ in range(3))
+    for k in range(500 + gap):
+        x = np.full(2, slope * k * DT)
+        v_full = full.update(x)
+        if k < 500:
+            bridged.update(x)
+            held.update(x)
+    v_bridged = bridged.update_over_gap(x, gap)
+    for _ in range(gap):                      # the node's old way: the newest, held
+        v_held = held.update(x)
+    # on a ramp the line is the lost samples themselves: as if none had been lost;
+    # held, the observer saw a 30 mrad step and then no motion at all
+    assert_allclose(v_bridged, v_full, rtol=1e-9)
+    assert np.max(np.abs(v_held - v_full)) > 0.4
+
+
+def test_a_gap_of_one_tick_is_exactly_update():
+    a, b = make_observer('zoh_newest'), make_observer('zoh_newest')
+    for k in range(20):
+        x = np.array([0.01 * k, -0.02 * k])
+        assert_allclose(a.update_over_gap(x, 1), b.update(x), atol=0)
+    assert_allclose(a.pi, b.pi, atol=0)
+
+
 def test_velocity_is_pi2_over_epsilon():
     obs = make_observer('foh')
     obs.pi[:] = [[1.0, 2e-3], [3.0, -5e-4]]

@@ -182,6 +182,33 @@ class HighGainObserver:
         """pi_1, the observer's filtered position, (2,) [rad]."""
         return self.pi[:, 0].copy()
 
+    def update_over_gap(self, position_rad: np.ndarray, steps: int) -> np.ndarray:
+        """Take a sample that comes ``steps`` ticks after the previous one (the samples
+        between were lost) and return the velocity estimate at its tick.
+
+        The lost samples are taken on the straight line from the previous sample to
+        this one.  Holding this one over the gap instead would show the observer a
+        step of the distance travelled, and a high-gain observer peaks on a step (a
+        0.1 rad step: |x2_hat| of tens of rad/s).  ``steps`` = 1 is :meth:`update`.
+
+        Parameters
+        ----------
+        position_rad : (2,) ndarray
+            Measured joint positions x1_k [rad].
+        steps : int
+            Ticks since the previous sample, >= 1.
+
+        Returns
+        -------
+        (2,) ndarray
+            x2_hat(t_k) [rad/s].
+        """
+        previous = self._previous_position
+        if previous is not None:
+            for i in range(1, steps):
+                self.update(previous + (position_rad - previous) * (i / steps))
+        return self.update(position_rad)
+
     def update(self, position_rad: np.ndarray) -> np.ndarray:
         """Take the sample x1_k and return the velocity estimate at t_k.
 

@@ -60,8 +60,7 @@ class ObserverNode(RehabNode):
             elif steps > 1:
                 self.count('missed_samples', steps - 1)
         self.last_stamp_ns = sample.stamp_ns
-        for _ in range(steps):
-            velocity = self.observer.update(sample.position_rad)
+        velocity = self.observer.update_over_gap(sample.position_rad, steps)
         self.updates += 1
         self.pub.publish(self.state_out(sample.stamp_ns, sample.position_rad, velocity))
         self.processing_us.add((time.perf_counter() - start) * 1e6)
