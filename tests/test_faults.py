@@ -85,14 +85,18 @@ def test_kill_9_of_a_node_leads_to_the_plants_own_controlled_stop(tmp_path, vict
     q, v = log['position_rad'][:n], log['velocity_radps'][:n]
     latency = log['command_latency_ms'][:n]
     last_answered = int(np.flatnonzero(np.isfinite(latency))[-1])
-    after = np.flatnonzero(stopped[last_answered + 1:])
-    assert after.size, 'the plant never stopped the arm by itself'
-    onset = last_answered + 1 + int(after[0])
+    assert stopped[-1], 'the plant does not hold the arm at the end'
+    # the onset: where the final run of the plant's own stop began.  Not "the tick after
+    # the last answered sample": under load a watchdog stop can begin before the kill,
+    # and a command answering a sample from before it arrives late (logged with its
+    # latency, ignored by the stop: late_commands); seen at load 4-6.
+    onset = int(np.flatnonzero(~stopped)[-1]) + 1
     # by design, not by timing: once the watchdog stop began, only a command answering
     # a sample taken after it may release it (rehab_plant.plant_run), and a dead node's
     # controller can send none, so the plant's own stop holds every tick to the end
-    assert np.all(stopped[onset:]), np.flatnonzero(~stopped[onset:])[:10] + onset
     assert n - onset >= 500, (n, onset)       # 1000 ticks waited after the kill
+    assert onset <= last_answered + 1 + cfg.safety.command_timeout_ticks + 1, \
+        (onset, last_answered)                # it began within the watchdog's timeout
     print(f'kill -9 {victim}: the plant\'s own stop {onset - last_answered} ticks after '
           f'the last answered sample; late commands ignored: {stats["late_commands"]}')
     # the controlled stop: braked to rest within stop_time_s, inside the limits, held
