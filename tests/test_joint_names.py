@@ -92,38 +92,50 @@ def test_joint_names_in_config_default_and_validation():
 @pytest.mark.graph
 def test_a_broadcaster_style_driver_with_configured_names_is_tracked(tmp_path, domain_id):
     """Three joints in another order, NaN velocities, efforts filled; names configured.
-    Its own test domain: a fixed one (96) collided with another suite's run of it."""
+    Its own test domain: a fixed one (96) collided with another suite's run of it.
+
+    A second attempt is allowed when the first did not run: in CI with two CPU hogs the
+    observer once got 10 of the driver's first 678 samples, the controller stopped on its
+    watchdog, and the driver ended its session after 0.5 s without commands."""
     import subprocess
     config = tmp_path / 'robot.yaml'
     config.write_text('/**:\n  ros__parameters:\n    robot:\n'
                       '      joint_names: [shoulder_joint, elbow_joint]\n')
-    driver = subprocess.Popen(
-        [PYTHON, str(ROOT / 'tests' / 'minimal_driver.py'), '--duration', '30',
-         '--joints', 'shoulder_joint,elbow_joint',
-         '--names', 'elbow_joint,gripper,shoulder_joint', '--stats', str(tmp_path / 'd.json')],
-        env=graph_env(domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        result = run_script('bringup.py', [
-            '--plant', 'external', '--composed', '--clock', 'wall', '--duration', '3',
-            '--settle', '1', '--quiet', '--config', config, '--domain-id', domain_id,
-            '--run-dir', tmp_path / 'run', '--summary-json', tmp_path / 's.json'], domain_id)
-        out, _ = driver.communicate(timeout=60)
-    finally:
-        if driver.poll() is None:
-            driver.kill()
-    # names are the subject here, not tracking: a safety stop of a starved wall-clock
-    # loop (exit 3, seen at load >= 4.5) is accepted, its summary is still checked
-    assert_run_ok(result, tmp_path / 's.json', allow_stops=True)
-    assert driver.returncode == 0, out
-    summary = load_json(tmp_path / 's.json')
-    assert summary['timing']['messages_rejected'] == 0      # every sample was taken
-    stats = load_json(tmp_path / 'd.json')
+    for attempt in range(2):
+        where = tmp_path / f'attempt{attempt}'
+        where.mkdir()
+        driver = subprocess.Popen(
+            [PYTHON, str(ROOT / 'tests' / 'minimal_driver.py'), '--duration', '30',
+             '--joints', 'shoulder_joint,elbow_joint',
+             '--names', 'elbow_joint,gripper,shoulder_joint', '--stats', str(where / 'd.json')],
+            env=graph_env(domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True)
+        try:
+            result = run_script('bringup.py', [
+                '--plant', 'external', '--composed', '--clock', 'wall', '--duration', '3',
+                '--settle', '1', '--quiet', '--config', config, '--domain-id', domain_id,
+                '--run-dir', where / 'run', '--summary-json', where / 's.json'], domain_id)
+            out, _ = driver.communicate(timeout=60)
+        finally:
+            if driver.poll() is None:
+                driver.kill()
+        # names are the subject here, not tracking: a safety stop of a starved wall-clock
+        # loop (exit 3, seen at load >= 4.5) is accepted, its summary is still checked
+        assert_run_ok(result, where / 's.json', allow_stops=True)
+        assert driver.returncode == 0, out
+        summary = load_json(where / 's.json')
+        assert summary['timing']['messages_rejected'] == 0, \
+            summary['safety']['rejected']                    # every sample was taken
+        stats = load_json(where / 'd.json')
+        assert wait_no_processes(str(where / 'run')) == []
+        print(f'attempt {attempt}: the driver got {stats["commands_received"]} commands')
+        if stats['commands_received'] > 100:
+            break
     assert stats['commands_received'] > 100                  # the loop ran (272 at load 16)
     # Tracking itself is not asserted: on this shared 2-core machine a wall-clock loop
     # against a 1 kHz Python driver can stall under load (the external-driver test of
     # tests/test_graph.py fails there too); what is asserted is that every broadcaster
     # message was taken by name and the loop answered.
-    assert wait_no_processes(str(tmp_path / 'run')) == []
 
 
 def test_status_is_self_describing_named_signals_stamped_with_the_sample():
