@@ -58,3 +58,32 @@ def test_an_idle_node_process_does_not_busy_loop(tmp_path, domain_id):
         tester.close()
     print(f'idle observer: {100 * share:.1f} % of a core')
     assert share < 0.15
+
+
+def test_a_hung_rclpy_teardown_still_ends_the_process_after_the_logs(tmp_path):
+    """_shutdown writes every node's log, then gives rclpy's teardown SHUTDOWN_GRACE_S;
+    a teardown that hangs (seen once in CI: the reference node until bringup's SIGKILL)
+    ends the process with its exit code instead.  The node here is a stand-in whose
+    destroy_node() never returns; on_shutdown writes its 'log'."""
+    import subprocess
+    import sys
+    script = tmp_path / 'hung.py'
+    script.write_text(f'''
+import threading, sys
+from rehab_node_base import node as base
+
+class HungNode:
+    def get_name(self):
+        return 'hung'
+    def on_shutdown(self):
+        open({str(tmp_path / 'log.txt')!r}, 'w').write('written')
+    def destroy_node(self):
+        threading.Event().wait()      # never returns
+
+sys.exit(base._shutdown([HungNode()], 0))
+''')
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert 'rclpy shutdown hung' in done.stderr
+    assert (tmp_path / 'log.txt').read_text() == 'written'

@@ -12,6 +12,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -507,8 +508,24 @@ def _shutdown(nodes: list[RehabNode], code: int) -> int:
         except Exception as err:
             print(f'error: [{node.get_name()}] during shutdown: {err}', file=sys.stderr)
             code = code or EXIT_CRASH
+    # The logs are written.  Tearing rclpy down once hung for 10 s in CI (the reference
+    # node, after its log was written, until bringup's SIGKILL): give it 5 s, then exit.
+    guard = threading.Timer(SHUTDOWN_GRACE_S, _exit_hung, (code,))
+    guard.daemon = True
+    guard.start()
+    for node in nodes:
         node.destroy_node()
     if rclpy.ok():
         rclpy.shutdown()
+    guard.cancel()
     return code
+
+
+SHUTDOWN_GRACE_S = 5.0
+
+
+def _exit_hung(code: int) -> None:
+    print(f'warning: rclpy shutdown hung for {SHUTDOWN_GRACE_S:g} s after the logs were '
+          f'written; exiting', file=sys.stderr, flush=True)
+    os._exit(code)
 
