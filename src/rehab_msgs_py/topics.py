@@ -450,13 +450,27 @@ def _horizon_arrays(parsed, dt_ns: int, names) -> ReferenceHorizonMsg | None:
                                values[:, 1].copy(), values[:, 2].copy())
 
 
+DESERIALIZE_RETRIES = {'count': 0}   # retries that succeeded (see deserialize_checked)
+
+
 def deserialize_checked(buf: bytes, msg_type, topic: str):
-    """``msg_type`` from CDR bytes, or MalformedMessageError naming the topic."""
+    """``msg_type`` from CDR bytes, or MalformedMessageError naming the topic.
+
+    A failure is tried once more before the message is refused: in CI, twice in
+    about ten runs of the broadcaster-driver test, rclpy raised a TypeError on a valid
+    164-byte JointState (the same bytes deserialize every time offline; cause not
+    found).  A retry that succeeds is counted in ``DESERIALIZE_RETRIES``."""
     from rclpy.serialization import deserialize_message
     try:
         return deserialize_message(buf, msg_type)
-    except Exception as err:   # rclpy raises RMWError (or a TypeError) on bad bytes
-        raise MalformedMessageError(f'{topic}: cannot deserialize {len(buf)} bytes as '
-                                    f'{msg_type.__name__}: {type(err).__name__}') from None
+    except Exception as first:   # rclpy raises RMWError (or a TypeError) on bad bytes
+        try:
+            msg = deserialize_message(buf, msg_type)
+        except Exception:
+            raise MalformedMessageError(
+                f'{topic}: cannot deserialize {len(buf)} bytes as {msg_type.__name__}: '
+                f'{type(first).__name__}: {first}'[:300]) from None
+        DESERIALIZE_RETRIES['count'] += 1
+        return msg
 
 

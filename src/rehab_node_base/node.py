@@ -421,6 +421,7 @@ class RehabNode(Node):
                  'second_publishers': self.second_publishers,
                  'counters': self.counters, 'received': self.received,
                  'decoded_fast': self.raw.fast, 'decoded_full': self.raw.slow,
+                 'deserialize_retries': topics.DESERIALIZE_RETRIES['count'],
                  'rss_kb_start': self.rss_kb_start,
                  'rss_kb_end': rss_kb(), **stats}
         path.with_suffix('.json').write_text(json.dumps(stats, indent=2, default=float))
