@@ -159,14 +159,17 @@ def _mutations(raw: bytes):
         yield f'random {i}', bytes(rng.randrange(256) for _ in range(len(raw)))
 
 
-@pytest.mark.parametrize('kind', ['joint_state', 'command'])
+@pytest.mark.parametrize('kind', ['joint_state', 'command', 'unlabelled command'])
 def test_damaged_buffers_are_decoded_as_the_oracle_says_or_rejected_never_crash(kind):
     if kind == 'joint_state':
         raw = serialize_message(joint_state(123_000_000, (0.5, -0.5), (1.0, 2.0)))
         msg_type, decode = JointState, lambda d, b: d.joint_state(b, '/joint_states')
     else:
-        raw = serialize_message(command((1.0, 2.0), 123_000_000))
+        msg = (command((1.0, 2.0), 123_000_000) if kind == 'command'
+               else Float64MultiArray(data=[1.0, 2.0]))
+        raw = serialize_message(msg)
         msg_type, decode = Float64MultiArray, lambda d, b: d.command(b)
+        kind = 'command'
     rejected = 0
     for name, buf in _mutations(raw):
         decoder = topics.RawDecoder(NAMES)
@@ -221,11 +224,29 @@ def test_commands_of_impossible_size_are_refused_before_deserialization(data):
     assert decoder.slow == 0 and decoder.fast == 0
 
 
-def test_the_smallest_valid_command_is_still_decoded_in_full():
-    raw = serialize_message(Float64MultiArray(data=[1.0, 2.0]))     # no layout: 36 bytes
-    assert len(raw) == topics.COMMAND_MIN_BYTES
-    torque, stamp = topics.RawDecoder(NAMES).command(raw)
-    assert list(torque) == [1.0, 2.0] and stamp is None
+@pytest.mark.parametrize('data_offset', [0, 7])
+def test_an_unlabelled_command_is_decoded_on_the_fast_path_as_rclpy_would(data_offset):
+    """What a plain ros2_control client sends (no layout, 36 bytes): decoded at fixed
+    offsets, with no stamp; the same values as rclpy's deserialization."""
+    msg = Float64MultiArray(data=[1.0, -2.5e7])
+    msg.layout.data_offset = data_offset
+    raw = serialize_message(msg)
+    assert len(raw) == topics.COMMAND_MIN_BYTES == CommandCodec.UNLABELLED_SIZE
+    decoder = topics.RawDecoder(NAMES)
+    torque, stamp = decoder.command(raw)
+    assert list(torque) == list(deserialize_message(raw, Float64MultiArray).data)
+    assert stamp is None and (decoder.fast, decoder.slow) == (1, 0)
+
+
+def test_a_nan_command_without_layout_is_refused_without_deserialization():
+    """The third kind of the 2 kHz flood of issue 10: [nan, 0.0], no layout.  It took
+    rclpy's deserialization (~120 us of the plant's executor each); now a named
+    NonFiniteError from the fast path."""
+    from rehab_msgs_py.errors import NonFiniteError
+    decoder = topics.RawDecoder(NAMES)
+    with pytest.raises(NonFiniteError, match=r'expected finite values, got \[nan, 0.0\]'):
+        decoder.command(serialize_message(Float64MultiArray(data=[math.nan, 0.0])))
+    assert (decoder.fast, decoder.slow) == (1, 0)
 
 
 def test_a_nan_command_is_a_named_non_finite_error_on_the_fast_path():

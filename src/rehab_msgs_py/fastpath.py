@@ -136,8 +136,8 @@ class JointStateCodec:
 
 class CommandCodec:
     """The fast Float64MultiArray command: one dim labelled ``stamp_ns=<digits>``,
-    size 2, stride 2, data_offset 0, 2 values.  ``decode`` returns
-    ``(torque (2,) tuple, stamp_ns)`` or None (deserialize fully)."""
+    size 2, stride 2, data_offset 0, 2 values; or no dim and 2 values.  ``decode``
+    returns ``(torque (2,) tuple, stamp_ns or None)`` or None (deserialize fully)."""
 
     PREFIX = b'stamp_ns='
 
@@ -165,7 +165,17 @@ class CommandCodec:
         _TWO.pack_into(buf, data_off, float(torque_nm[0]), float(torque_nm[1]))
         return bytes(buf)
 
+    # A command with no layout (what a plain ros2_control client sends): no dims,
+    # data_offset, 2 values; 36 bytes.  Decoded too, with stamp None, so that a flood
+    # of such commands holding NaN is refused without rclpy's deserialization.
+    UNLABELLED_SIZE = 36
+    _UNLABELLED_COUNTS = struct.Struct('<I4xI')      # dim count, (data_offset), n
+
     def decode(self, buf: bytes):
+        if len(buf) == self.UNLABELLED_SIZE and buf[0:2] == _CDR_LE:
+            if self._UNLABELLED_COUNTS.unpack_from(buf, 4) != (0, 2):
+                return None
+            return _TWO.unpack_from(buf, 20), None
         if len(buf) < 12 or buf[0:2] != _CDR_LE or _U32.unpack_from(buf, 4)[0] != 1:
             return None
         digits = _U32.unpack_from(buf, 8)[0] - len(self.PREFIX) - 1

@@ -406,7 +406,7 @@ class RawDecoder:
         torque = fast[0]
         if not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
             raise NonFiniteError(f'{topic}.data: expected finite values, got {list(torque)}')
-        if fast[1] >= 2 ** 63:      # as parse_stamp_label: a ROS time in ns, no overflow
+        if fast[1] is not None and fast[1] >= 2 ** 63:   # as parse_stamp_label: no overflow
             raise ShapeError(f'{topic}.layout.dim[0].label: expected stamp_ns < 2**63, '
                              f'got {fast[1]}')
         return np.array(torque), fast[1]
