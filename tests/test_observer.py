@@ -286,7 +286,7 @@ def test_a_gap_of_one_tick_is_exactly_update():
 
 def test_velocity_is_pi2_over_epsilon():
     obs = make_observer('foh')
-    obs.pi[:] = [[1.0, 2e-3], [3.0, -5e-4]]
+    obs.pi = [[1.0, 2e-3], [3.0, -5e-4]]
     assert_allclose(obs.velocity_radps, [2.0, -0.5])
     assert_allclose(obs.position_rad, [1.0, 3.0])
 

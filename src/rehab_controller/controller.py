@@ -11,7 +11,7 @@ from rehab_controller.laws import LawOutput, make_law
 from rehab_controller.reference import ReferenceSample
 from rehab_controller.safety import SafetyMonitor
 
-__all__ = ['ControlResult', 'Controller', 'build_controller', 'control']
+__all__ = ['ControlResult', 'Controller', 'build_controller', 'control', 'control_values']
 
 
 def _finite(values: np.ndarray) -> bool:
@@ -49,12 +49,46 @@ class Controller:
         out = self.law.update(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
         if not _finite(out.torque_nm):
             return self._fault('non-finite torque')   # the law skipped its adaptation
-        raw1, raw2 = float(out.torque_nm[0]), float(out.torque_nm[1])
-        torque = np.array((min(max(raw1, -self._limit1), self._limit1),
-                           min(max(raw2, -self._limit2), self._limit2)))
-        saturated = bool(torque[0] != raw1 or torque[1] != raw2)   # not np.bool_
+        torque1, torque2, saturated = self._limit(float(out.torque_nm[0]),
+                                                  float(out.torque_nm[1]))
+        return ControlResult(np.array((torque1, torque2)), saturated, out, None)
+
+    def step_values(self, position_rad, velocity_radps, ref_values, dt_s: float):
+        """:meth:`step` on plain floats, for a law with ``update_values`` (the NN laws).
+
+        Parameters
+        ----------
+        position_rad, velocity_radps : (float, float)
+            q [rad] and q' [rad/s].
+        ref_values : ((float, float), (float, float), (float, float))
+            q_d, q_d', q_d'' as Reference.sample_values.
+        dt_s : float
+            Loop period [s].
+
+        Returns
+        -------
+        ((float, float), bool, tuple or None, str or None)
+            The fields of ControlResult: torque [N m], saturated, the law's
+            ``update_values`` (None when faulted) and the fault.
+        """
+        if not (_finite(position_rad) and _finite(velocity_radps)):
+            self.faulted_ticks += 1
+            return (0.0, 0.0), False, None, 'non-finite input'
+        out = self.law.update_values(position_rad, velocity_radps, ref_values, dt_s)
+        raw1, raw2 = out[0]
+        if not (math.isfinite(raw1) and math.isfinite(raw2)):
+            self.faulted_ticks += 1                   # the law skipped its adaptation
+            return (0.0, 0.0), False, None, 'non-finite torque'
+        torque1, torque2, saturated = self._limit(raw1, raw2)
+        return (torque1, torque2), saturated, out, None
+
+    def _limit(self, raw1: float, raw2: float) -> tuple[float, float, bool]:
+        """The law's torque clipped to the limit, and whether it was; counted."""
+        torque1 = min(max(raw1, -self._limit1), self._limit1)
+        torque2 = min(max(raw2, -self._limit2), self._limit2)
+        saturated = torque1 != raw1 or torque2 != raw2
         self.saturated_ticks += saturated
-        return ControlResult(torque, saturated, out, None)
+        return torque1, torque2, saturated
 
     def _fault(self, reason: str) -> ControlResult:
         self.faulted_ticks += 1
@@ -83,3 +117,18 @@ def control(controller: Controller, safety: SafetyMonitor, t_s: float, ref: Refe
         stop = safety.latch_safe_stop('non-finite law output', t_s)
     return ControlResult(safety.stop_torque(t_s, position_rad, velocity_radps), False, None,
                          stop)
+
+
+def control_values(controller: Controller, safety: SafetyMonitor, t_s: float, ref_values,
+                   position_rad, velocity_radps, dt_s: float):
+    """:func:`control` on plain floats, for a law with ``update_values`` (the NN laws):
+    the same decisions in the same order, returned as Controller.step_values returns
+    them.  Used by the offline loop, where building the arrays cost more than the law."""
+    stop = safety.check_state(position_rad, velocity_radps, t_s)
+    if stop is None:
+        result = controller.step_values(position_rad, velocity_radps, ref_values, dt_s)
+        if result[3] != 'non-finite torque':
+            return result
+        stop = safety.latch_safe_stop('non-finite law output', t_s)
+    torque = safety.stop_torque(t_s, np.array(position_rad), np.array(velocity_radps))
+    return tuple(torque.tolist()), False, None, stop

@@ -195,6 +195,12 @@ class _AdaptiveNNLaw:
         self._k1 = tuple(float(v) for v in gains.k1)
         self._k2 = tuple(float(v) for v in gains.k2)
         self._step = np.empty((2, self.network.size))
+        # (2, 1, l) @ (2, l, 1) views of the weights for ||W_i||^2 (valid: W is only
+        # ever changed in place)
+        self._w_as_rows = self.weight_rows[:, None, :]
+        self._w_as_columns = self.weight_rows[:, :, None]
+        self._norm_sq = np.empty((2, 1, 1))
+        self._norm_sq_flat = self._norm_sq.reshape(2)
         self._dt_s = None
 
     @property
@@ -214,50 +220,81 @@ class _AdaptiveNNLaw:
         """Torque of (23)/(42), then one explicit-Euler step of (25)/(43).
 
         Parameters and result as :meth:`ModelBasedLaw.update`; ``force_n`` is unused.
+        The arithmetic is :meth:`update_values`; this wraps its floats in arrays.
+        """
+        torque, errors, nn_torque, robust, norms = self.update_values(
+            _pair(position_rad), _pair(velocity_radps),
+            (_pair(ref.position_rad), _pair(ref.velocity_radps),
+             _pair(ref.acceleration_radps2)), dt_s)
+        return LawOutput(np.array(torque), BacksteppingErrors(*map(np.array, errors)),
+                         np.array(nn_torque), np.array(robust), np.array(norms))
+
+    def update_values(self, position_rad, velocity_radps, ref_values, dt_s: float):
+        """:meth:`update` on plain floats (the offline loop's fast path and the node's).
+
+        Parameters
+        ----------
+        position_rad, velocity_radps : (float, float)
+            q [rad] and q' (measured or estimated) [rad/s].
+        ref_values : ((float, float), (float, float), (float, float))
+            q_d [rad], q_d' [rad/s] and q_d'' [rad/s^2], as Reference.sample_values.
+        dt_s : float
+            Loop period [s].
+
+        Returns
+        -------
+        tuple of (float, float) pairs
+            (torque, (z1, alpha1, z2, alpha1'), W^T S, robust term, ||W_i||): the fields
+            of LawOutput, unsaturated torque [N m].
         """
         if dt_s != self._dt_s:
             self._dt_s = dt_s
-            self._rate = dt_s * self.gamma                     # (2,) dt Gamma_i
-            self._decay = 1.0 - dt_s * self.gamma * self.sigma  # (2,) 1 - dt Gamma_i sigma_i
-            self._decay_column = self._decay[:, None]          # (2, 1)
+            self._rate = (dt_s * self.gamma).tolist()            # dt Gamma_i
+            decay = 1.0 - dt_s * self.gamma * self.sigma          # 1 - dt Gamma_i sigma_i
+            self._decay_column = decay[:, None]                   # (2, 1)
+            # one factor for both rows (the paper's profiles): a scalar product, cheaper
+            # than the (2, 1) broadcast and the same multiplication per element
+            self._decay_scalar = float(decay[0]) if decay[0] == decay[1] else None
         # The (2,) vectors on plain floats (numpy's per-call cost on (2,) arrays is larger
         # than the arithmetic); each element sees the same IEEE operations as in numpy.
         (k11, k12), (k21, k22) = self._k1, self._k2
-        q1, q2 = float(position_rad[0]), float(position_rad[1])
-        v1, v2 = float(velocity_radps[0]), float(velocity_radps[1])
-        (qd1, qd2), (vd1, vd2) = _pair(ref.position_rad), _pair(ref.velocity_radps)
-        ad1, ad2 = _pair(ref.acceleration_radps2)
+        q1, q2 = position_rad
+        v1, v2 = velocity_radps
+        (qd1, qd2), (vd1, vd2), (ad1, ad2) = ref_values
         z1a, z1b = q1 - qd1, q2 - qd2
         al1, al2 = -k11 * z1a + vd1, -k12 * z1b + vd2
         z2a, z2b = v1 - al1, v2 - al2
         ald1, ald2 = -k11 * (v1 - vd1) + ad1, -k12 * (v2 - vd2) + ad2
-        z2 = np.array((z2a, z2b))
-        e = BacksteppingErrors(np.array((z1a, z1b)), np.array((al1, al2)), z2,
-                               np.array((ald1, ald2)))
-        s = self.network.basis(np.array((q1, q2, v1, v2, al1, al2, ald1, ald2)))
+        s = self.network.basis((q1, q2, v1, v2, al1, al2, ald1, ald2))
         w = self.weight_rows
-        nn_torque = w @ s
-        nn1, nn2 = nn_torque.tolist()
+        nn1, nn2 = (w @ s).tolist()
         if self.use_robust_term:
-            robust = -robust_term(self.params.robust, self._jacobian(position_rad), z2)
+            robust = -robust_term(self.params.robust,
+                                  self._jacobian(np.array((q1, q2))), np.array((z2a, z2b)))
             r1, r2 = robust.tolist()
         else:
-            robust = np.zeros(2)
             r1 = r2 = 0.0
         t1, t2 = -z1a - k21 * z2a + r1 + nn1, -z1b - k22 * z2b + r2 + nn2
-        torque = np.array((t1, t2))
         if math.isfinite(t1) and math.isfinite(t2):
             # (25)/(43): W_i' = -Gamma_i (S z2_i + sigma_i W_i), explicit Euler; skipped
             # on a non-finite tick so one bad sample cannot poison the weights.  Both rows
             # at once: W *= decay_i per row, then W -= (rate_i z2_i) S.
-            w *= self._decay_column
+            if self._decay_scalar is not None:
+                w *= self._decay_scalar
+            else:
+                w *= self._decay_column
+            rate1, rate2 = self._rate
             step = self._step
-            np.multiply((self._rate * z2)[:, None], s, out=step)
+            np.multiply.outer((rate1 * z2a, rate2 * z2b), s, out=step)
             w -= step
-        norms = np.array((math.sqrt(w[0] @ w[0]), math.sqrt(w[1] @ w[1])))
+        # ||W_i||^2 as one stacked product: per row the same dot kernel as w[i] @ w[i]
+        np.matmul(self._w_as_rows, self._w_as_columns, out=self._norm_sq)
+        sq1, sq2 = self._norm_sq_flat.tolist()
+        norms = (math.sqrt(sq1), math.sqrt(sq2))
         if norms[0] > self.weight_bound or norms[1] > self.weight_bound:
-            norms = self._project(norms)
-        return LawOutput(torque, e, nn_torque, robust, norms)
+            norms = tuple(self._project(np.array(norms)).tolist())
+        return ((t1, t2), ((z1a, z1b), (al1, al2), (z2a, z2b), (ald1, ald2)), (nn1, nn2),
+                (r1, r2), norms)
 
     def _project(self, norms: np.ndarray) -> np.ndarray:
         """Projection onto ||W_i|| <= weight_bound (radial), after the Euler step."""

@@ -116,23 +116,25 @@ class RBFNetwork:
         """l, the number of basis functions."""
         return self.centers.shape[0]
 
-    def basis(self, z: np.ndarray) -> np.ndarray:
+    def basis(self, z) -> np.ndarray:
         """S(Z) of one input.
 
         Parameters
         ----------
-        z : (d,) ndarray
-            Z = [x1, x2, alpha1, alpha1'] (rad, rad/s, rad/s, rad/s^2 per joint).
+        z : (d,) array_like
+            Z = [x1, x2, alpha1, alpha1'] (rad, rad/s, rad/s, rad/s^2 per joint); a
+            tuple of floats is taken as it is (no array built first).
 
         Returns
         -------
         (l,) ndarray
             Basis values, each in (0, 1].
         """
-        if self.input_scale is not None:
-            z = z / self.input_scale
-        rows = np.zeros((2, len(z)))             # a fresh pair: no state shared by calls
+        rows = np.zeros((2, self._twice_centers_t.shape[0]))   # a fresh pair per call
         rows[0] = z
+        z = rows[0]
+        if self.input_scale is not None:
+            z /= self.input_scale                # Z / input_scale, elementwise
         exponent = (rows @ self._twice_centers_t)[0]
         if self._center_sq_all is not None:   # every ||mu_k||^2 the same (the corners)
             exponent -= self._center_sq_all + float(z @ z)

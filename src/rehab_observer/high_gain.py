@@ -167,10 +167,22 @@ class HighGainObserver:
             0.1 rad offset gives |x2_hat| of tens of rad/s, which trips the velocity
             limit although the arm hardly moves).
         """
-        self.pi = np.zeros((2, 2))      # pi[joint] = [pi_1, pi_2]
-        if position_rad is not None:
-            self.pi[:, 0] = position_rad
-        self._previous_position: np.ndarray | None = None
+        # pi[joint] = (pi_1, pi_2), plain floats (updated every tick; the pi property
+        # gives the (2, 2) array)
+        q1, q2 = (0.0, 0.0) if position_rad is None else (float(position_rad[0]),
+                                                          float(position_rad[1]))
+        self._pi = [(q1, 0.0), (q2, 0.0)]
+        self._previous_position: tuple[float, float] | None = None
+
+    @property
+    def pi(self) -> np.ndarray:
+        """The state, (2, 2): row j is (pi_1, pi_2) of joint j (a copy; assign to set)."""
+        return np.array(self._pi)
+
+    @pi.setter
+    def pi(self, value) -> None:
+        (a, b), (c, d) = np.asarray(value, dtype=float).tolist()
+        self._pi = [(a, b), (c, d)]
 
     @property
     def velocity_radps(self) -> np.ndarray:
@@ -180,7 +192,7 @@ class HighGainObserver:
     @property
     def position_rad(self) -> np.ndarray:
         """pi_1, the observer's filtered position, (2,) [rad]."""
-        return self.pi[:, 0].copy()
+        return self.pi[:, 0]
 
     def update_over_gap(self, position_rad: np.ndarray, steps: int) -> np.ndarray:
         """Take a sample that comes ``steps`` ticks after the previous one (the samples
@@ -203,8 +215,8 @@ class HighGainObserver:
         (2,) ndarray
             x2_hat(t_k) [rad/s].
         """
-        previous = self._previous_position
-        if previous is not None:
+        if self._previous_position is not None:
+            previous = np.array(self._previous_position)
             for i in range(1, steps):
                 self.update(previous + (position_rad - previous) * (i / steps))
         return self.update(position_rad)
@@ -225,20 +237,25 @@ class HighGainObserver:
         (2,) ndarray
             x2_hat(t_k) = pi_2 / eps [rad/s].
         """
+        return np.array(self.update_values(float(position_rad[0]), float(position_rad[1])))
+
+    def update_values(self, x1_1: float, x1_2: float) -> tuple[float, float]:
+        """:meth:`update` on plain floats: the sample (x1_1, x1_2) [rad] in, x2_hat
+        (float, float) [rad/s] out."""
         previous = self._previous_position
         if previous is not None:
-            held = position_rad if self._hold_newest else previous
-            pi = self.pi
+            pi = self._pi
+            x = (x1_1, x1_2)
+            held = x if self._hold_newest else previous
             for j in range(2):
                 # Written out on floats: two 2x2 products per tick, numpy is slower here.
                 (p11, p12), (p21, p22) = self._phi_f[j]
                 g11, g12 = self._gamma1_f[j]
                 g21, g22 = self._gamma2_f[j]
-                a, b = float(pi[j, 0]), float(pi[j, 1])
-                u, du = float(held[j]), float(position_rad[j] - previous[j])
-                pi[j, 0] = p11 * a + p12 * b + g11 * u + g21 * du
-                pi[j, 1] = p21 * a + p22 * b + g12 * u + g22 * du
-        self._previous_position = np.array(position_rad, dtype=float)
-        # velocity_radps on floats (the same divisions, without numpy's per-call cost)
-        (_, x21), (_, x22) = self.pi.tolist()
-        return np.array((x21 / self.epsilon, x22 / self.epsilon))
+                a, b = pi[j]
+                u, du = held[j], x[j] - previous[j]
+                pi[j] = (p11 * a + p12 * b + g11 * u + g21 * du,
+                         p21 * a + p22 * b + g12 * u + g22 * du)
+        self._previous_position = (x1_1, x1_2)
+        (_, x2_1), (_, x2_2) = self._pi
+        return x2_1 / self.epsilon, x2_2 / self.epsilon

@@ -38,8 +38,9 @@ class ActuationDelay:
         self.whole_ticks = int(math.floor(latency_s / dt_s + 1e-9))
         remainder = latency_s - self.whole_ticks * dt_s
         self.remainder_s = remainder if remainder > 1e-12 else 0.0
-        self._history: deque[np.ndarray] = deque(
-            [np.zeros(2)] * (self.whole_ticks + 1), maxlen=self.whole_ticks + 2)
+        # (tau_1, tau_2) tuples [N m]: plain floats are copies, so nothing aliases
+        self._history: deque[tuple[float, float]] = deque(
+            [(0.0, 0.0)] * (self.whole_ticks + 1), maxlen=self.whole_ticks + 2)
 
     def segments(self, torque_nm: np.ndarray) -> list[tuple[float, np.ndarray]]:
         """Push tau_k and return the torque pieces of tick k.
@@ -55,9 +56,17 @@ class ActuationDelay:
             (duration [s], torque [N m]) in order; one piece, or two when the
             latency is not a whole number of ticks.  Durations sum to dt.
         """
-        self._history.append(np.array(torque_nm, dtype=float))   # a copy: no aliasing
-        newest_applied = self._history[-1 - self.whole_ticks]
+        return [(duration, np.array(torque)) for duration, torque
+                in self.segments_values(float(torque_nm[0]), float(torque_nm[1]))]
+
+    def segments_values(self, tau1: float, tau2: float
+                        ) -> list[tuple[float, tuple[float, float]]]:
+        """:meth:`segments` on plain floats: tau_k = (tau1, tau2) [N m] in, the
+        (duration [s], (tau_1, tau_2) [N m]) pieces of tick k out."""
+        history = self._history
+        history.append((tau1, tau2))
+        newest_applied = history[-1 - self.whole_ticks]
         if self.remainder_s == 0.0:
             return [(self.dt_s, newest_applied)]
-        previous = self._history[-2 - self.whole_ticks]
+        previous = history[-2 - self.whole_ticks]
         return [(self.remainder_s, previous), (self.dt_s - self.remainder_s, newest_applied)]

@@ -84,6 +84,11 @@ class SimulatedPlant:
         return np.array(self._state[:2])
 
     @property
+    def state_values(self) -> tuple[float, float, float, float]:
+        """The true state (q1, q2 [rad], q1', q2' [rad/s]) at t_k, plain floats."""
+        return self._state
+
+    @property
     def velocity_radps(self) -> np.ndarray:
         """True joint velocities q'(t_k), (2,) [rad/s]."""
         return np.array(self._state[2:])
@@ -96,27 +101,35 @@ class SimulatedPlant:
 
     def sample(self) -> Measurement:
         """Read the sensors at t_k.  Call once per tick, before :meth:`step`."""
-        self._force_now = self._force.sample(self.t_s)
-        position = np.array(self._state[:2])
+        y1, y2, f1, f2 = self.sample_values()
+        return Measurement(self.tick, self.t_s, np.array((y1, y2)), np.array(self._state[2:]),
+                           np.array((f1, f2)))   # fresh arrays every tick: no aliasing
+
+    def sample_values(self) -> tuple[float, float, float, float]:
+        """:meth:`sample` on plain floats: the measured positions and the handle force,
+        (x1_1 [rad], x1_2 [rad], f_x [N], f_y [N]); the velocity is ``_state[2:]``."""
+        self._force_now = f = self._force.sample_values(self.t_s)
+        q1, q2 = self._state[:2]
         if self.params.position_noise_std_rad > 0.0:
-            position = position + self._position_rng.normal(
-                0.0, self.params.position_noise_std_rad, size=2)
-        return Measurement(self.tick, self.t_s, position, np.array(self._state[2:]),
-                           self._force_now)   # a fresh array every tick: no aliasing
+            n1, n2 = self._position_rng.normal(
+                0.0, self.params.position_noise_std_rad, size=2).tolist()
+            q1, q2 = q1 + n1, q2 + n2
+        return q1, q2, f[0], f[1]
 
     def step(self, torque_pieces: Sequence[tuple[float, np.ndarray]]) -> None:
         """Advance from t_k to t_k+1; call :meth:`sample` first.
 
         Parameters
         ----------
-        torque_pieces : sequence of (float, (2,) ndarray)
+        torque_pieces : sequence of (float, (2,) array_like)
             (duration [s], torque [N m]) pieces that fill the tick in order, as
-            :meth:`ActuationDelay.segments` returns them; durations sum to dt.
+            :meth:`ActuationDelay.segments` (or ``segments_values``) returns them;
+            durations sum to dt.
         """
         if self._force_now is None:
             raise RuntimeError('SimulatedPlant.step() called without sample() first')
         arm = self.arm(self.t_s)
-        f1, f2 = float(self._force_now[0]), float(self._force_now[1])
+        f1, f2 = self._force_now
         state = self._state
         for duration_s, torque in torque_pieces:
             h = duration_s / self.substeps

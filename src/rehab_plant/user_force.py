@@ -45,12 +45,16 @@ class UserForce:
         (2,) ndarray
             End-point force f(t_k) [N], held until t_k+1.
         """
+        return np.array(self.sample_values(t_s))
+
+    def sample_values(self, t_s: float) -> tuple[float, float]:
+        """:meth:`sample` as plain floats (f_x, f_y) [N]; draws d_k once."""
         p = self.params
         d = self._draw() if p.noise_std_n > 0.0 else 0.0
         wt = p.frequency_radps * t_s
         s, c = math.sin(wt), math.cos(wt)
         (b1, b2), (s1, s2), (c1, c2) = self._bias, self._sin, self._cos
-        return np.array((b1 + s1 * s + c1 * c + d, b2 + s2 * s + c2 * c + d))
+        return b1 + s1 * s + c1 * c + d, b2 + s2 * s + c2 * c + d
 
     def _draw(self) -> float:
         """The next d_k ~ N(0, noise_std_n^2) of the seeded stream."""
