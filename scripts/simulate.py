@@ -15,10 +15,16 @@ from __future__ import annotations
 
 import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
+import os
 import sys
 from pathlib import Path
 
-from rehab_bringup.cli import (
+# Every BLAS call of the offline engine is far below OpenBLAS's threading threshold
+# (rehab_controller/rbf.py keeps the batch's GEMMs there), so its thread pool only costs
+# start-up CPU (~0.06 s of each process, measured); it must be set before numpy loads.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+from rehab_bringup.cli import (  # noqa: E402
     add_run_arguments,
     add_settle_note,
     load_config_or_exit,

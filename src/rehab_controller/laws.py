@@ -195,6 +195,7 @@ class _AdaptiveNNLaw:
         self._k1 = tuple(float(v) for v in gains.k1)
         self._k2 = tuple(float(v) for v in gains.k2)
         self._step = np.empty((2, self.network.size))
+        self._step_coefficients = np.empty((2, 1))
         # (2, 1, l) @ (2, l, 1) views of the weights for ||W_i||^2 (valid: W is only
         # ever changed in place)
         self._w_as_rows = self.weight_rows[:, None, :]
@@ -265,7 +266,7 @@ class _AdaptiveNNLaw:
         al1, al2 = -k11 * z1a + vd1, -k12 * z1b + vd2
         z2a, z2b = v1 - al1, v2 - al2
         ald1, ald2 = -k11 * (v1 - vd1) + ad1, -k12 * (v2 - vd2) + ad2
-        s = self.network.basis((q1, q2, v1, v2, al1, al2, ald1, ald2))
+        s = self.network.basis_in_place((q1, q2, v1, v2, al1, al2, ald1, ald2))
         w = self.weight_rows
         nn1, nn2 = (w @ s).tolist()
         if self.use_robust_term:
@@ -284,8 +285,9 @@ class _AdaptiveNNLaw:
             else:
                 w *= self._decay_column
             rate1, rate2 = self._rate
-            step = self._step
-            np.multiply.outer((rate1 * z2a, rate2 * z2b), s, out=step)
+            step, coefficients = self._step, self._step_coefficients
+            coefficients[:, 0] = (rate1 * z2a, rate2 * z2b)      # (2, 1): rate_i z2_i
+            np.multiply(coefficients, s, out=step)
             w -= step
         # ||W_i||^2 as one stacked product: per row the same dot kernel as w[i] @ w[i]
         np.matmul(self._w_as_rows, self._w_as_columns, out=self._norm_sq)

@@ -89,6 +89,9 @@ class RBFNetwork:
         # M = 4), so each M is checked on random rows the first time it is used, and
         # where it fails the batch computes its rows one pair at a time.
         self._twice_centers_t = np.ascontiguousarray(self._twice_centers.T)   # (d, l)
+        # basis_in_place's buffers: the (2, d) pair (row 1 zero) and its (2, l) products
+        self._pair = np.zeros((2, self.centers.shape[1]))
+        self._products_of_pair = np.empty((2, self.centers.shape[0]))
         # M l d below 65536 * 4 keeps OpenBLAS single-threaded (no partition by threads)
         self.gemm_rows = int(min(GEMM_ROWS, max(2, 262144 // max(1, self.centers.size))))
         self._rows_consistent: dict[int, bool] = {}
@@ -128,14 +131,20 @@ class RBFNetwork:
         Returns
         -------
         (l,) ndarray
-            Basis values, each in (0, 1].
+            Basis values, each in (0, 1] (a fresh array).
         """
-        rows = np.zeros((2, self._twice_centers_t.shape[0]))   # a fresh pair per call
-        rows[0] = z
-        z = rows[0]
+        return self.basis_in_place(z).copy()
+
+    def basis_in_place(self, z) -> np.ndarray:
+        """:meth:`basis` in the network's own buffer, overwritten by the next call (the
+        law's per-tick path: no arrays allocated).  The same operations as basis()."""
+        pair, products = self._pair, self._products_of_pair
+        pair[0] = z                      # row 1 stays zero: 2 mu.Z is row 0 of a GEMM
+        z = pair[0]
         if self.input_scale is not None:
             z /= self.input_scale                # Z / input_scale, elementwise
-        exponent = (rows @ self._twice_centers_t)[0]
+        np.matmul(pair, self._twice_centers_t, out=products)
+        exponent = products[0]
         if self._center_sq_all is not None:   # every ||mu_k||^2 the same (the corners)
             exponent -= self._center_sq_all + float(z @ z)
         else:

@@ -75,29 +75,40 @@ class SafetyMonitor:
         str or None
             The reason torque must be zero this tick, or None.
         """
+        # Plain floats: this runs every tick, and numpy on (2,) arrays is slower.
+        q1, q2 = float(position_rad[0]), float(position_rad[1])
+        v1, v2 = float(velocity_radps[0]), float(velocity_radps[1])
         if self.safe_stop_reason is None and not self.estop:
-            # Plain floats: this runs every tick, and numpy on (2,) arrays is slower.
-            for j in range(2):
-                q, v = float(position_rad[j]), float(velocity_radps[j])
-                if abs(q) > self._q_limit[j]:
-                    self.safe_stop_reason = (f'joint{j + 1} position {q:.3f} rad beyond '
-                                             f'+-{self._q_limit[j]} rad')
-                elif abs(v) > self._v_limit[j]:
-                    self.safe_stop_reason = (f'joint{j + 1} velocity {v:.3f} rad/s beyond '
-                                             f'+-{self._v_limit[j]} rad/s')
-                if self.safe_stop_reason is not None:
-                    self.limit_trips += 1
-                    self.events.append({'t_s': t_s, 'kind': 'safe_stop',
-                                        'reason': self.safe_stop_reason})
-                    break
+            (q_limit1, q_limit2), (v_limit1, v_limit2) = self._q_limit, self._v_limit
+            # one test for the usual case; the loop below names the first limit passed
+            if (abs(q1) > q_limit1 or abs(v1) > v_limit1 or abs(q2) > q_limit2
+                    or abs(v2) > v_limit2):
+                self._latch_limit((q1, q2), (v1, v2), t_s)
         self._last_t_s = t_s
-        self.last_speed_radps = max(abs(float(velocity_radps[0])), abs(float(velocity_radps[1])))
+        self.last_speed_radps = max(abs(v1), abs(v2))
         reason = self.active_stop
         if reason is not None:
             self.stopped_ticks += 1
         elif self.stop.engaged:
             self.stop.release()           # the e-stop was reset: the law takes over again
         return reason
+
+    def _latch_limit(self, position_rad, velocity_radps, t_s: float) -> None:
+        """Latch the safe stop of the first joint limit passed (joint 1 first, position
+        before velocity), with its reason and event."""
+        for j in range(2):
+            q, v = position_rad[j], velocity_radps[j]
+            if abs(q) > self._q_limit[j]:
+                self.safe_stop_reason = (f'joint{j + 1} position {q:.3f} rad beyond '
+                                         f'+-{self._q_limit[j]} rad')
+            elif abs(v) > self._v_limit[j]:
+                self.safe_stop_reason = (f'joint{j + 1} velocity {v:.3f} rad/s beyond '
+                                         f'+-{self._v_limit[j]} rad/s')
+            if self.safe_stop_reason is not None:
+                self.limit_trips += 1
+                self.events.append({'t_s': t_s, 'kind': 'safe_stop',
+                                    'reason': self.safe_stop_reason})
+                return
 
     @property
     def last_t_s(self) -> float:
