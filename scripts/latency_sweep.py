@@ -79,7 +79,7 @@ def stable_at(profile: str, law: str, latencies_ms: list[float], scenario: str,
         'settle_s': min(5.0, duration_s / 2.0), 'latency_ms': 0.0}}})
     cfgs = [replace(base, run=base.run.replace(latency_ms=float(x))) for x in latencies_ms]
     with np.errstate(over='ignore', invalid='ignore'):    # unstable runs may overflow
-        _, summaries = BatchLoop(cfgs).run()
+        _, summaries = BatchLoop(cfgs).run(keep_trajectories=False)
     return [bool(s['stable']) for s in summaries]
 
 

@@ -106,7 +106,7 @@ def run_seeds(args, cfg) -> int:
         def progress(k, total, log, row):
             error = log['position_rad'][row] - batch.reference[0][row]
             bar.update(k * cfg.dt_s, float(np.max(np.linalg.norm(error, axis=1))))
-    trajs, summaries = batch.run(progress=progress)
+    trajs, summaries = batch.run(progress=progress, keep_trajectories=args.out is not None)
     if not args.quiet:
         bar.done()
     return report_seeds(args, cfg, seeds, trajs, summaries, batch.wall_time_s)

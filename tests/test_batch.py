@@ -46,6 +46,10 @@ def assert_same_as_single_runs(cfgs):
             # bit for bit: array_equal, NaN rows (faulted ticks) where the single run has them
             assert np.array_equal(values, getattr(trajs[b], name), equal_nan=True), (b, name)
         assert strip(summaries[b]) == strip(ref_summary), b
+    # without trajectories the batch logs only what the summaries read: the same summaries
+    none, lean = BatchLoop(cfgs).run(keep_trajectories=False)
+    assert none is None
+    assert [strip(x) for x in lean] == [strip(x) for x in summaries]
     return trajs, summaries
 
 
@@ -75,6 +79,15 @@ def test_learning_profile_batches_are_their_single_runs_to_the_last_bit(mode, si
     # the grid network (scaled inputs, eta^2 != 1, unequal ||mu||^2) at B = 1 and B > 1
     assert_same_as_single_runs([config(mode, seed=seed, network='learning',
                                        gains='deployment') for seed in range(size)])
+
+
+def test_runs_with_their_own_gamma_and_sigma_are_their_single_runs_to_the_last_bit():
+    # a weight decay per run and joint (the seed batches share one factor)
+    other = load_config(overrides={
+        '/**': {'run': {'mode': 'output_feedback', 'scenario': 'circle',
+                        'duration_s': DURATION_S, 'settle_s': 0.1}},
+        'controller': {'nn': {'paper': {'sigma': [0.5, 0.02], 'gamma': [10.0, 40.0]}}}})
+    assert_same_as_single_runs([config('output_feedback'), other])
 
 
 def test_end_stop_contact_in_a_batch_is_its_single_run_to_the_last_bit():

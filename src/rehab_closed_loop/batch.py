@@ -176,6 +176,11 @@ def _reference_arrays(sc, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     return ref_q, ref_v, ref_a
 
 
+# what compute_summary reads of a trajectory, every tick (of the law's logs only the
+# last row of weight_norm)
+_SUMMARY_LOGS = ('position_rad', 'velocity_radps', 'velocity_estimate_radps', 'torque_nm')
+
+
 def _select(mask, a, b):
     return tuple(np.where(mask, x, y) for x, y in zip(a, b, strict=True))
 
@@ -334,26 +339,32 @@ class BatchLoop:
         # (B, 2, l): W *= decay as a contiguous product (a (B, 2, 1) broadcast over l was
         # 2-4x slower per element, measured at B = 100); the same factors per element
         self._decay_full = np.repeat(self._decay[:, :, None], law.network.size, axis=2)
+        if np.all(self._decay == self._decay.flat[0]):   # one factor (a seed batch): a
+            self._decay_full = float(self._decay.flat[0])  # scalar product, the same values
         self.l1, self.l2 = law.l1, law.l2
         self.weight_bound = np.array([float(c.controller.nn.weight_bound) for c in self.cfgs])
         self.weight_bound = self.weight_bound[:, None]                  # (B, 1)
         self._step_buffer = None
 
     # ------------------------------------------------------------------ run
-    def run(self, progress=None, progress_every: int = 1000
-            ) -> tuple[list[Trajectory], list[dict]]:
+    def run(self, progress=None, progress_every: int = 1000, keep_trajectories: bool = True
+            ) -> tuple[list[Trajectory] | None, list[dict]]:
         """Advance every run cfg.ticks ticks; return their trajectories and summaries.
 
         ``progress(k, ticks, log, row)`` is called every ``progress_every`` ticks.
+        Without ``keep_trajectories`` the trajectories are None and only what the
+        summaries read is logged (not W^T S and z2, and ||W_i|| of the last tick only):
+        3 of the 7 per-tick logs, ~0.19 GB at 100 runs x 40 s, are never written.
 
         ``wall_time_s`` of each summary is the batch's wall time (the runs share it).
         """
         n, bsz = self.ticks, self.size
         # every row of every column is written each tick (NaN where a run is faulted), so
         # np.empty: a NaN fill first would touch ~0.45 GB twice at 100 runs x 40 s
-        log = {name: np.empty((n, bsz, 2)) for name in (
-            'position_rad', 'velocity_radps', 'velocity_estimate_radps', 'torque_nm',
-            'weight_norm', 'nn_torque_nm', 'z2_radps')}
+        law_rows = n if keep_trajectories else 1     # 1: row 0 holds the newest tick
+        log = {name: np.empty((n if name in _SUMMARY_LOGS else law_rows, bsz, 2))
+               for name in ('position_rad', 'velocity_radps', 'velocity_estimate_radps',
+                            'torque_nm', 'weight_norm', 'nn_torque_nm', 'z2_radps')}
         if not self.uses_observer:
             log['velocity_estimate_radps'].fill(np.nan)
         saturated_log = np.zeros((n, bsz), dtype=bool)
@@ -374,13 +385,15 @@ class BatchLoop:
         start = time.perf_counter()
         with no_gc():
             self._loop(log, saturated_log, history, force_t, state, stopped, pad, progress,
-                       progress_every)
+                       progress_every, law_rows)
         self.wall_time_s = time.perf_counter() - start
-        return self._results(log, saturated_log)
+        trajs, summaries = self._results(log, saturated_log)
+        return (trajs if keep_trajectories else None), summaries
 
     def _loop(self, log, saturated_log, history, force_t, state, stopped, pad, progress,
-              progress_every) -> None:
-        """The tick loop of run() (its set-up and results around it)."""
+              progress_every, law_rows) -> None:
+        """The tick loop of run() (its set-up and results around it); the law's logs
+        have ``law_rows`` rows (tick k goes to row k % law_rows)."""
         n, bsz, dt = self.ticks, self.size, self.dt_s
         rows = np.arange(bsz)
         if self.uses_observer:
@@ -481,14 +494,15 @@ class BatchLoop:
             all_ok = bool(ok.all())
             if norms is None:
                 norms = nn_torque = np.zeros((bsz, 2))
+            row = k % law_rows
             if all_ok:
-                log['weight_norm'][k] = norms
-                log['nn_torque_nm'][k] = nn_torque
-                log['z2_radps'][k] = z2
+                log['weight_norm'][row] = norms
+                log['nn_torque_nm'][row] = nn_torque
+                log['z2_radps'][row] = z2
             else:
-                log['weight_norm'][k] = np.where(ok[:, None], norms, np.nan)
-                log['nn_torque_nm'][k] = np.where(ok[:, None], nn_torque, np.nan)
-                log['z2_radps'][k] = np.where(ok[:, None], z2, np.nan)
+                log['weight_norm'][row] = np.where(ok[:, None], norms, np.nan)
+                log['nn_torque_nm'][row] = np.where(ok[:, None], nn_torque, np.nan)
+                log['z2_radps'][row] = np.where(ok[:, None], z2, np.nan)
             if progress is not None and (k + 1) % progress_every == 0:
                 progress(k + 1, n, log, k)
 
@@ -551,8 +565,10 @@ class BatchLoop:
             if step is None or step.shape != weights.shape:
                 step = self._step_buffer = np.empty_like(weights)
             rate_z2 = self._rate * z2                                   # (B, 2)
-            for i in range(2):     # (B, l) * (B, 1) per joint: contiguous, no 3-D broadcast
-                np.multiply(s, rate_z2[:, i:i + 1], out=step[:, i, :])
+            # step[b, i, :] = rate_z2[b, i] * s[b, :]: one product per element, as the
+            # single law's (2, 1) * (l,); einsum without a summed index is that product
+            # (~2x faster here than two (B, l) * (B, 1) broadcasts, measured)
+            np.einsum('bi,bl->bil', rate_z2, s, out=step)
             weights -= step
         elif (update := adapt & np.isfinite(torque).all(axis=1)).any():
             new = weights * self._decay[:, :, None]
@@ -665,8 +681,8 @@ def seed_configs(cfg: StackConfig, seeds: Sequence[int]) -> list[StackConfig]:
 def _run_chunk(job: tuple[list[StackConfig], bool]):
     cfgs, keep_trajectories = job
     batch = BatchLoop(cfgs)
-    trajs, summaries = batch.run()
-    return (trajs if keep_trajectories else None), summaries, batch.wall_time_s
+    trajs, summaries = batch.run(keep_trajectories=keep_trajectories)
+    return trajs, summaries, batch.wall_time_s
 
 
 def run_batch(cfgs: Sequence[StackConfig], workers: int = 1, keep_trajectories: bool = True
@@ -678,8 +694,7 @@ def run_batch(cfgs: Sequence[StackConfig], workers: int = 1, keep_trajectories: 
     cfgs = list(cfgs)
     workers = max(1, min(int(workers), len(cfgs)))
     if workers == 1:
-        trajs, summaries = BatchLoop(cfgs).run()
-        return (trajs if keep_trajectories else None), summaries
+        return BatchLoop(cfgs).run(keep_trajectories=keep_trajectories)
     import multiprocessing
     bounds = np.linspace(0, len(cfgs), workers + 1).round().astype(int)
     jobs = [(cfgs[a:b], keep_trajectories) for a, b in zip(bounds[:-1], bounds[1:],
