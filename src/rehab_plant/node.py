@@ -32,6 +32,7 @@ from std_msgs.msg import Bool, Float64MultiArray, String
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
 from rehab_node_base.node import RehabNode, run_node
+from rehab_node_base.polled import PolledSubscription
 from rehab_plant.plant_run import PlantRun
 
 NODE_NAME = 'plant'
@@ -65,9 +66,17 @@ class PlantNode(RehabNode):
         self.start_readers = {t: n for t, n in self.expected_readers.items()
                               if any(p.topic_name == t for p in self.publishers)} \
             or {topics.JOINT_STATES: 1}
-        self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command,
-                                 qos if self.clock_mode == 'sim' else topics.QOS_COMMAND_READER,
-                                 raw=self.fast_path, counted_by_callback=True)
+        # Lockstep: the executor delivers commands (each answer moves time on).  Wall
+        # clock: the loop thread takes them at each tick (PolledSubscription), so a
+        # flood of bad commands wakes no executor and cannot queue up the good ones.
+        self.command_reader = None
+        if self.clock_mode == 'sim':
+            self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command,
+                                     qos, raw=self.fast_path, counted_by_callback=True)
+        else:
+            self.received.setdefault(topics.COMMANDS, 0)
+            self.command_reader = PolledSubscription(self, Float64MultiArray, topics.COMMANDS,
+                                                     topics.QOS_COMMAND_READER)
         self.watch_single_publisher(topics.COMMANDS)
         self.create_subscription(String, topics.READY, self.on_ready, topics.QOS_LATCHED)
         self.pub_run_info = self.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
@@ -87,6 +96,8 @@ class PlantNode(RehabNode):
     def _try_start(self) -> None:
         # Discovery is asymmetric: a node may say it is ready before our writer has
         # matched its reader, and a volatile sample sent then would be lost.
+        if self.command_reader is not None and not self.started:
+            self.take_commands()       # count what came before time starts (no loop yet)
         if self.started or not self.expected_ready <= self.ready_nodes \
                 or not self.writers_matched(self.start_readers):
             return
@@ -127,8 +138,14 @@ class PlantNode(RehabNode):
                                                           effort_nm=applied))
 
     # ------------------------------------------------------------ commands in
-    def on_command(self, msg: Float64MultiArray | bytes) -> None:
-        arrival = time.time_ns()
+    def take_commands(self) -> None:
+        """Wall clock: every command waiting in the reader, oldest first."""
+        while (taken := self.command_reader.take()) is not None:
+            self.on_command(*taken)
+
+    def on_command(self, msg: Float64MultiArray | bytes, arrival: int | None = None) -> None:
+        """``arrival``: when the middleware received it [ns] (now if not given)."""
+        arrival = time.time_ns() if arrival is None else arrival
         self.received[topics.COMMANDS] += 1
         try:
             torque, stamp = self.decode_command(msg)
@@ -172,11 +189,14 @@ class PlantNode(RehabNode):
         try:
             self.publish_sample()
             while run.tick < last and not self.finished:
+                self.take_commands()    # while the controller computes: off the critical path
                 wake = self.run.schedule.wait_for(run.tick + 1)
+                self.take_commands()    # the answer to the last sample, if it is here
                 run.log['period_ms'][min(run.tick + 1, last)] = wake.period_ms
                 run.catch_up(wake.slot)
                 self._report_watchdog()
                 self.publish_sample()
+            self.take_commands()
             run.apply_held()
         except Exception:
             # A signal shuts the context down under this thread: that is the end of
@@ -203,6 +223,7 @@ class PlantNode(RehabNode):
     def run_stats(self) -> dict:
         end = self.end_perf or time.perf_counter()
         return {**self.run.stats(), 'clock': self.clock_mode,
+                'wall_origin_ns': self.wall_origin_ns,        # stamp of sample 0 (wall)
                 'run_wall_s': 0.0 if self.start_perf is None else end - self.start_perf}
 
     def on_second_publisher(self, topic: str, names: list[str]) -> None:
@@ -236,6 +257,9 @@ class PlantNode(RehabNode):
         self.finished = True             # stops the wall-clock loop at its next tick
         if self._loop_thread is not None:
             self._loop_thread.join(timeout=2.0)
+        if self.command_reader is not None and not (self._loop_thread
+                                                    and self._loop_thread.is_alive()):
+            self.command_reader.destroy()     # no thread takes from it any more
         stats = self.run_stats()
         self.write_log(self.run.log, stats)
         # Latched, and we wait for the acks, so a recorder has it in the bag.  After a

@@ -52,7 +52,11 @@ class PlantRun:
             'command_latency_ms': np.full(n, np.nan), 'period_ms': np.full(n, np.nan),
             # the plant's own stop replaced the command over this tick
             'plant_stop': np.zeros(n, dtype=bool),
+            # wall clock: ticks between the sample the applied command answers and the
+            # tick it acts over (0: the answer to the last sample arrived in time)
+            'command_age_ticks': np.full(n, np.nan),
         }
+        self.age_counts = [0, 0, 0, 0]             # command ages 0, 1, 2, 3+ [ticks]
         self.latency = RunningStats()          # sample stamp -> command arrival [ms]
         self.commands_received = 0
         self.stale_commands = 0
@@ -127,6 +131,9 @@ class PlantRun:
         # before the first command the plant holds the arm itself (a driver at start-up)
         k = self.plant.tick
         age = k - held_tick if held_tick >= 0 else None
+        if age is not None:
+            self.log['command_age_ticks'][k] = age
+            self.age_counts[min(age, 3)] += 1
         stale = age is not None and age > self.guard.timeout_ticks
         with self._lock:
             if not stale:
@@ -165,6 +172,7 @@ class PlantRun:
             'stopped_ticks': g.stopped_ticks, 'limit_stop': g.limit_stop_reason,
             'stop': g.stop.report(), 'safety_events': list(g.events),
             'latency_ms': self.latency.summary(), 'completed': bool(self.done),
+            'command_age_ticks': dict(zip(('0', '1', '2', '3+'), self.age_counts, strict=True)),
             'deadline_misses': s.deadline_misses, 'period_ms': s.period.summary(),
             'period_within_1_5ms': s.period.fraction_within(0.5, 1.5),
         }
