@@ -45,6 +45,7 @@ from rehab_config.schema import MODES, StackConfig, load_config
 SIMULATE = Path(__file__).resolve().parent / 'simulate.py'
 PROCESS_TARGETS = (   # (figure, simulate.py arguments, target s, aim s)
     ('one 40 s output-feedback run', ['--duration', '40'], 1.0, 0.4),
+    ('  its start-up and exit alone', ['--duration', '0.001'], math.nan, math.nan),
     ('100 seeds x 40 s, batched', ['--duration', '40', '--seeds', '100'], 20.0, 5.0),
     ('  the same, --workers 2', ['--duration', '40', '--seeds', '100', '--workers', '2'],
      20.0, 5.0),
@@ -96,6 +97,8 @@ def time_process(args: list[str], repeat: int) -> tuple[list[float], list[float]
 
 
 def _verdict(seconds: float, target: float, aim: float) -> str:
+    if math.isnan(target):
+        return '-'                          # a part of a figure, no target of its own
     return 'aim met' if seconds <= aim else 'target met' if seconds <= target else 'NOT met'
 
 
@@ -119,7 +122,9 @@ def process_table(repeat: int) -> list[dict]:
                      'cpu_s_all': cpus, 'target_s': target, 'aim_s': aim,
                      'load_average_1min': round(load, 2),
                      'verdict': by_wall, 'verdict_cpu': by_cpu})
-        print(f'  {name:<34} {best:>11.2f} {cpus[i]:>9.2f} {target:>9.1f} {aim:>6.1f} '
+        goals = (f'{"-":>9} {"-":>6}' if math.isnan(target)
+                 else f'{target:>9.1f} {aim:>6.1f}')
+        print(f'  {name:<34} {best:>11.2f} {cpus[i]:>9.2f} {goals} '
               f'{load:>5.1f}  {by_wall} / {by_cpu}', flush=True)
     return rows
 

@@ -92,6 +92,7 @@ class RBFNetwork:
         # basis_in_place's buffers: the (2, d) pair (row 1 zero) and its (2, l) products
         self._pair = np.zeros((2, self.centers.shape[1]))
         self._products_of_pair = np.empty((2, self.centers.shape[0]))
+        self._pair_row0, self._exponent = self._pair[0], self._products_of_pair[0]
         # M l d below 65536 * 4 keeps OpenBLAS single-threaded (no partition by threads)
         self.gemm_rows = int(min(GEMM_ROWS, max(2, 262144 // max(1, self.centers.size))))
         self._rows_consistent: dict[int, bool] = {}
@@ -138,13 +139,13 @@ class RBFNetwork:
     def basis_in_place(self, z) -> np.ndarray:
         """:meth:`basis` in the network's own buffer, overwritten by the next call (the
         law's per-tick path: no arrays allocated).  The same operations as basis()."""
-        pair, products = self._pair, self._products_of_pair
-        pair[0] = z                      # row 1 stays zero: 2 mu.Z is row 0 of a GEMM
-        z = pair[0]
+        row = self._pair_row0
+        row[:] = z                       # row 1 stays zero: 2 mu.Z is row 0 of a GEMM
+        z = row
         if self.input_scale is not None:
             z /= self.input_scale                # Z / input_scale, elementwise
-        np.matmul(pair, self._twice_centers_t, out=products)
-        exponent = products[0]
+        np.matmul(self._pair, self._twice_centers_t, out=self._products_of_pair)
+        exponent = self._exponent
         if self._center_sq_all is not None:   # every ||mu_k||^2 the same (the corners)
             exponent -= self._center_sq_all + float(z @ z)
         else:
