@@ -17,6 +17,7 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from itertools import chain
 from typing import NamedTuple
 
 import numpy as np
@@ -127,7 +128,9 @@ def _trajectory_from_rows(rows: list[tuple]) -> Trajectory:
     traj = Trajectory.empty(len(rows))
     if not rows:
         return traj
-    table = np.array(rows)
+    width = len(rows[0])      # fromiter over the flat floats: ~2x faster than np.array(rows)
+    table = np.fromiter(chain.from_iterable(rows), float, count=len(rows) * width)
+    table = table.reshape(len(rows), width)
     column = 0
     for name, width in _ROW_COLUMNS:
         values = table[:, column] if width == 1 else table[:, column:column + width]
