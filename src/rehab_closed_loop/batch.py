@@ -313,12 +313,17 @@ class BatchLoop:
             lambda j: phi[j][1][1], lambda j: g1[j][0], lambda j: g1[j][1],
             lambda j: g2[j][0], lambda j: g2[j][1]))
         self.epsilon = ob.epsilon
+        p11, p12, p21, p22, g11, g12, g21, g22 = self._obs_coefficients
+        # (2, 1, 2) factors of the stacked update: [row pi_1, row pi_2] x (run) x (joint)
+        self._obs_stacked = tuple(np.stack((a, b))[:, None, :] for a, b in (
+            (p11, p21), (p12, p22), (g11, g12), (g21, g22)))
 
     def _prepare_law(self) -> None:
         cfg = self.cfgs[0]
         self.k1 = np.array([c.gain_set.k1 for c in self.cfgs])       # (B, 2)
         self.k2 = np.array([c.gain_set.k2 for c in self.cfgs])
         self.limit = np.asarray(cfg.safety.torque_limit_nm, dtype=float)
+        self._minus_limit = -self.limit
         self.q_limit = np.array([c.safety.position_limit_rad for c in self.cfgs])   # (B, 2)
         self.v_limit = np.array([c.safety.velocity_limit_radps for c in self.cfgs])
         # a stopped run gets the configured stop, as ClosedLoop's (one object per run)
@@ -397,7 +402,7 @@ class BatchLoop:
         n, bsz, dt = self.ticks, self.size, self.dt_s
         rows = np.arange(bsz)
         if self.uses_observer:
-            pi1, pi2 = np.zeros((bsz, 2)), np.zeros((bsz, 2))   # pi_1, pi_2 per (run, joint)
+            pi = np.zeros((2, bsz, 2))          # pi[0] = pi_1, pi[1] = pi_2 per (run, joint)
             previous = None
         weights = None if self.mode == 'model_based' else np.zeros((bsz, 2, self.network.size))
         ref_q, ref_v, ref_a = self.reference
@@ -423,11 +428,12 @@ class BatchLoop:
                 if previous is not None:
                     held = position if self._obs_newest else previous
                     du = position - previous
-                    p11, p12, p21, p22, g11, g12, g21, g22 = self._obs_coefficients
-                    pi1, pi2 = (p11 * pi1 + p12 * pi2 + g11 * held + g21 * du,
-                                p21 * pi1 + p22 * pi2 + g12 * held + g22 * du)
+                    # both rows of pi in each call: pi_1 = p11 pi_1 + p12 pi_2 + g11 u +
+                    # g21 du and pi_2 = p21 pi_1 + p22 pi_2 + g12 u + g22 du, in that order
+                    phi_a, phi_b, gamma1, gamma2 = self._obs_stacked
+                    pi = phi_a * pi[0] + phi_b * pi[1] + gamma1 * held + gamma2 * du
                 previous = position
-                velocity = pi2 / self.epsilon
+                velocity = pi[1] / self.epsilon
                 log['velocity_estimate_radps'][k] = velocity
             else:
                 velocity = true_v
@@ -453,7 +459,7 @@ class BatchLoop:
             qd, vd, ad = ref_q[k], ref_v[k], ref_a[k]
             raw, z2, nn_torque, norms = self._law(t_s, position, velocity, qd, vd, ad, force,
                                                   weights, active)
-            clipped = np.minimum(np.maximum(raw, -self.limit), self.limit)
+            clipped = np.minimum(np.maximum(raw, self._minus_limit), self.limit)
             if active is ones and np.isfinite(raw).all():
                 ok = ones
                 sat = (clipped != raw).any(axis=1)
@@ -557,7 +563,7 @@ class BatchLoop:
         if self.use_robust_term:
             robust = -self._robust(q, z2)
         else:
-            robust = np.zeros_like(z1)
+            robust = 0.0          # the single law adds r_i = 0.0 (x + 0.0: -0.0 becomes 0.0)
         torque = -z1 - self.k2 * z2 + robust + nn_torque
         if adapt.all() and np.isfinite(torque).all():
             weights *= self._decay_full
