@@ -58,7 +58,7 @@ TARGET_DURATION_S = 40.0
 WARMUP_S = 5.0
 TICK = f'whole tick ({TARGET_MODE}, ClosedLoop.tick)'
 LOGGING = 'logging (record_tick)'
-W = 46                       # name column width
+W = 56                       # name column width
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -254,6 +254,50 @@ def component_costs(scenario: str, gains: str, laws: list[str], number: int
     return costs
 
 
+def values_parts(number: int) -> dict[str, float]:
+    """us per call of each part of the single run's tick (ClosedLoop._run_values: the
+    components' *_values methods), output feedback warmed for 2 s, timeit best of 7.  The
+    plant's RK4 step is timed on a fixed state (a plant stepped 10^5 times with one torque
+    would drift into its end stops)."""
+    from rehab_controller.controller import control_values
+    cfg = make_config(TARGET_MODE, 'circle', 2.0, 'paper')
+    loop = ClosedLoop(cfg)
+    loop.run()
+    plant, observer, law = loop.plant, loop.observer, loop.controller.law
+    ref = loop.reference.sample_values(1.0)
+    state = plant.state_values
+    arm = plant.arm(0.0)
+    q, v = state[:2], state[2:]
+    z = (*q, *v, 0.1, 0.2, 0.3, 0.4)
+    parts = {
+        'user force (UserForce.sample_values)': lambda: plant._force.sample_values(1.0),
+        'reference (Reference.sample_values)': lambda: loop.reference.sample_values(1.0),
+        'observer (update_values)': lambda: observer.update_values(q[0], q[1]),
+        'safety (check_state)': lambda: loop.safety.check_state(q, v, 1.0),
+        'law (update_values)': lambda: law.update_values(q, v, ref, cfg.dt_s),
+        '  of it the RBF basis (basis_in_place)': lambda: law.network.basis_in_place(z),
+        'step 3 (control_values: safety, law, limit)': lambda: control_values(
+            loop.controller, loop.safety, 1.0, ref, q, v, cfg.dt_s),
+        'delay (segments_values)': lambda: loop.delay.segments_values(0.1, 0.2),
+        'plant RK4 step (rk4_step)': lambda: arm.rk4_step(state, cfg.dt_s, 1.0, 2.0, 0.1, 0.2),
+    }
+    costs = {name: min(timeit.repeat(call, number=number, repeat=7)) / number * 1e6
+             for name, call in parts.items()}
+    long = make_config(TARGET_MODE, 'circle', 10.0, 'paper')
+    best = math.inf
+    for _ in range(3):
+        run = ClosedLoop(long)
+        cpu = time.process_time()
+        run.run()
+        best = min(best, (time.process_time() - cpu) / long.ticks * 1e6)
+    costs['whole tick in ClosedLoop.run (CPU, 10 s run, best of 3)'] = best
+    print(f'  {"single run, part of the tick (one call)":<{W}} {"us":>7}   load '
+          f'{os.getloadavg()[0]:.1f}')
+    for name, us in costs.items():
+        print(f'  {name:<{W}} {us:>7.2f}')
+    return costs
+
+
 def environment() -> dict:
     try:
         load = os.getloadavg()
@@ -277,11 +321,15 @@ def main(argv=None) -> int:
     table = process_table(args.repeat)
     print()
     scaling = batch_scaling(args.batch_duration)
+    print()
+    parts = values_parts(args.number)
     if args.only_table:
         if args.json is not None:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps({'environment': env, 'processes': table,
-                                             'batch_scaling': scaling}, indent=2) + '\n')
+                                             'batch_scaling': scaling,
+                                             'single_run_parts_us': parts},
+                                            indent=2) + '\n')
         return 0
     cfgs = {mode: make_config(mode, args.scenario, args.duration, args.gains)
             for mode in args.laws}
@@ -326,7 +374,7 @@ def main(argv=None) -> int:
         args.json.write_text(json.dumps({
             'scenario': args.scenario, 'duration_s': args.duration, 'gains': args.gains,
             'repeat': args.repeat, 'environment': env, 'processes': table,
-            'batch_scaling': scaling, 'runs': runs,
+            'batch_scaling': scaling, 'single_run_parts_us': parts, 'runs': runs,
             'component_us_per_tick': costs, 'target': target}, indent=2) + '\n')
         print(f'wrote {args.json}')
     return 0
