@@ -18,6 +18,11 @@ applied at each tick (0: the answer to the last sample was there in time), good
 commands and ticks, plant stop ticks and watchdog trips, bad sent and counted, and
 the CPU of each process.
 
+``--realtime on`` runs the plant and the good controller as ``bringup.py --clock wall``
+runs them (SCHED_FIFO 80 for every thread of the plant, 70 for the controller, memory
+locked); the flooder, a rogue process, keeps the normal scheduler.  ``off`` (default):
+every process on the normal scheduler, as the tests run.
+
 ``--flooder typed`` (default) builds and serializes each message in Python, as a
 rogue rclpy node would; it runs on the same 2 cores and takes CPU from the graph.
 ``--flooder raw`` publishes pre-serialized bytes: it models an attacker on another
@@ -76,7 +81,27 @@ def window_figures(work: Path, window_ns: tuple[int, int] | None) -> dict:
     }
 
 
-def run(seconds: float, flood: str | None, domain_id: int, work: Path) -> dict:
+# as scripts/bringup.py (RT_PRIORITY) runs the plant and the controller with --clock wall
+PLANT_RT_PRIORITY, CONTROLLER_RT_PRIORITY = 80, 70
+
+
+def set_scheduler(priority: int) -> None:
+    """Every thread of this process: SCHED_FIFO ``priority``, or the normal one (0)."""
+    policy = os.SCHED_FIFO if priority else os.SCHED_OTHER
+    for tid in os.listdir('/proc/self/task'):
+        try:
+            os.sched_setscheduler(int(tid), policy, os.sched_param(priority))
+        except ProcessLookupError:
+            pass
+
+
+def normal_scheduler() -> None:
+    """preexec_fn: a child of a SCHED_FIFO thread would inherit it."""
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+def run(seconds: float, flood: str | None, domain_id: int, work: Path,
+        realtime: bool = False) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
@@ -89,6 +114,9 @@ def run(seconds: float, flood: str | None, domain_id: int, work: Path) -> dict:
               'run.mode': 'state_feedback', 'run.duration_s': seconds + 60.0,
               'safety.second_publisher_response': 'warn',
               'safety.plant_position_limit_rad': [9.0, 9.0]}
+    if realtime:
+        params.update({'runtime.rt_priority': PLANT_RT_PRIORITY,
+                       'runtime.rt_lock_memory': 'true'})
     cmd = [sys.executable, '-m', 'rehab_plant.node', '--ros-args',
            '--params-file', str(ROOT / 'config' / 'rehab.yaml'),
            '--params-file', str(ROOT / 'config' / 'scenarios.yaml')]
@@ -113,6 +141,8 @@ def run(seconds: float, flood: str | None, domain_id: int, work: Path) -> dict:
     flood_proc = None
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
+    if realtime:     # the controller's process: this one, all its threads (DDS's too)
+        set_scheduler(CONTROLLER_RT_PRIORITY)
     try:
         end = time.monotonic() + 60
         while time.monotonic() < end and not answered[0]:
@@ -123,7 +153,8 @@ def run(seconds: float, flood: str | None, domain_id: int, work: Path) -> dict:
             # controller and delay it by itself, whatever the plant does
             flood_proc = subprocess.Popen(
                 [sys.executable, __file__, '--as-flooder', flood, '--seconds', str(seconds)],
-                env=env, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+                env=env, stdout=subprocess.PIPE, text=True, cwd=ROOT,
+                preexec_fn=normal_scheduler)
         end = time.monotonic() + seconds
         # the good controller answers all along, also while the flooder finishes
         while time.monotonic() < end or (flood_proc is not None and flood_proc.poll() is None
@@ -147,6 +178,7 @@ def run(seconds: float, flood: str | None, domain_id: int, work: Path) -> dict:
         plant.wait(timeout=30)
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+        set_scheduler(0)
     out['answered'] = answered[0]
     return {**out, **window_figures(work, out['window_ns'])}
 
@@ -195,16 +227,19 @@ def main(argv=None) -> int:
     parser.add_argument('--flooder', choices=('typed', 'raw'), default='typed',
                         help='typed: a rogue rclpy node on this host (default); raw: '
                              'pre-serialized bytes, an attacker elsewhere')
+    parser.add_argument('--realtime', choices=('off', 'on'), default='off',
+                        help='on: plant and controller under SCHED_FIFO, as bringup '
+                             '--clock wall runs them')
     parser.add_argument('--as-flooder', choices=('typed', 'raw'), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.as_flooder:
         return flooder(args.as_flooder, args.seconds)
-    print(f'load before: {os.getloadavg()}')
+    print(f'load before: {os.getloadavg()}; realtime {args.realtime}, flooder {args.flooder}')
     with tempfile.TemporaryDirectory(prefix='flood_') as tmp:
         tmp = os.environ.get('FLOOD_KEEP', tmp)
         for flood in (None, args.flooder):
             work = Path(tmp) / (flood or 'clean')
-            r = run(args.seconds, flood, args.domain_id, work)
+            r = run(args.seconds, flood, args.domain_id, work, args.realtime == 'on')
             lat, age = r['latency_ms'], r['age_ticks']
             stop_note = f", LIMIT STOP {r['limit_stop']}" if r['limit_stop'] else ''
             print(f"{'flood (' + flood + ')' if flood else 'no flood'}: latency p50 "
