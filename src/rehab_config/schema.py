@@ -192,8 +192,8 @@ Pair, PositivePair, NonNegativePair = Vector(), Vector(positive=True), Vector(mi
 
 class _Model(BaseModel):
     # defer_build: a model's validator is built when it first validates, not when the
-    # class is created (a process validates a few of them; ~25 ms CPU less start-up of
-    # every process, measured: import + load_config 200 -> 175 ms)
+    # class is created (measured: import + load_config 204 -> 192 ms of CPU, medians of
+    # five at load 3-5)
     model_config = ConfigDict(strict=True, frozen=True, extra='forbid',
                               arbitrary_types_allowed=True, defer_build=True)
 
