@@ -82,3 +82,81 @@ def test_a_command_without_a_stamp_counts_from_its_arrival():
     tick(run, TIMEOUT + 2)
     assert list(applied(run, 10 + TIMEOUT)) == [1.0, 1.0]
     assert run.log['plant_stop'][11 + TIMEOUT]
+
+
+# ------------------------------------------------------- the wall-clock loop
+class FakeClock:
+    """A monotonic clock that a sleep advances exactly, plus an optional extra delay."""
+
+    def __init__(self):
+        self.ns = 0
+        self.late_ns = 0        # added once to the next sleep (a late wake-up)
+
+    def now(self) -> int:
+        return self.ns
+
+    def sleep(self, seconds: float) -> None:
+        self.ns += int(round(seconds * 1e9)) + self.late_ns
+        self.late_ns = 0
+
+
+def test_run_wall_publishes_every_tick_and_logs_the_ticks_a_late_wake_up_passed_over():
+    from rehab_plant.wall_schedule import WallSchedule
+    run = wall_run()
+    clock = FakeClock()
+    run.schedule = WallSchedule(run.schedule.dt_ns, run.ticks - 1, clock.now, clock.sleep)
+    published = []
+
+    def publish():                              # the node's publish_sample, minus ROS
+        stamp_ns = run.next_sample()[0]
+        assert stamp_ns == run.wall_origin_ns + run.tick * 1_000_000
+        published.append(run.tick)
+        if run.tick == 100:
+            clock.late_ns = 3_500_000          # the wake-up for tick 101 is 3.5 ms late
+        run.hold_command(np.array([1.0, 0.5]), None, run.tick)   # a prompt controller
+    run.run_wall(publish, stopped=lambda: False)
+    # ticks 101..103 passed over: integrated with the held command, not published
+    assert published == [k for k in range(run.ticks) if k not in (101, 102, 103)]
+    assert run.samples_skipped == 3 and run.schedule.deadline_misses == 1
+    assert run.samples_published == len(published) and run.wall_origin_ns > 0
+    assert run.tick == run.ticks and run.done
+    assert not np.any(np.isnan(run.log['applied_torque_nm']))
+    # the held command drives every tick, skipped ones too (until 1 N m lets the arm
+    # fall past the plant's own limit, ~0.3 s in: its stop then takes over)
+    assert np.all(run.log['applied_torque_nm'][1:300] == [1.0, 0.5])
+
+
+def test_run_wall_stops_when_asked():
+    from rehab_plant.wall_schedule import WallSchedule
+    run = wall_run()
+    clock = FakeClock()
+    run.schedule = WallSchedule(run.schedule.dt_ns, run.ticks - 1, clock.now, clock.sleep)
+    run.run_wall(run.sample, stopped=lambda: run.tick >= 50)
+    assert run.tick == 51 and not run.done       # tick 50 applied once more at the end
+
+
+# ------------------------------------------------------ the safety side
+def test_the_plant_side_estop_stops_until_reset_and_reports_it():
+    run = wall_run()
+    assert run.stop_status() is None and run.engage_estop() and not run.engage_estop()
+    assert run.stop_status().startswith('emergency stop: stopping')
+    assert run.reset_estop() and not run.reset_estop() and run.stop_status() is None
+    assert [e['kind'] for e in run.guard.events] == ['estop']
+
+
+def test_a_second_publisher_latches_the_plant_stop_or_is_only_recorded():
+    warned, stopped = wall_run(), wall_run()
+    warned.second_publisher('second publisher on /x: [a, b]', stop=False)
+    assert warned.stop_status() is None
+    assert warned.guard.events[-1]['kind'] == 'second_publisher'
+    stopped.second_publisher('second publisher on /x: [a, b]', stop=True)
+    assert stopped.stop_status() == \
+        'safe stop (next tick): plant: second publisher on /x: [a, b]'
+
+
+def test_the_plant_watchdog_status_counts_trips():
+    run = wall_run()
+    assert run.watchdog_status() is None
+    run.hold_command(np.array([2.0, 1.0]), None, 0)
+    tick(run, TIMEOUT + 2)
+    assert run.watchdog_status() == 'command watchdog tripped 1 times (own stop each time)'

@@ -274,6 +274,7 @@ def test_plant_estop_is_not_released_by_a_second_publisher_toggling_false_at_500
             assert time.monotonic() < deadline, reply.message
             drive(20)
         assert reply.message == 'released: the arm was at rest'
+        reset_after_s = len(samples) * 1e-3     # the plant's time then, at least [s]
         drive(200)
     finally:
         interrupt(proc)
@@ -293,7 +294,12 @@ def test_plant_estop_is_not_released_by_a_second_publisher_toggling_false_at_500
     assert not np.any(driven[start:start + length])
     assert np.count_nonzero(driven[start + length:]) >= 20, 'no torque after the reset'
     assert stats['counters']['estop_topic_resets_refused'] >= 10
-    assert stats['stop']['rest_reached_s'] is not None
+    stop = stats['stop']            # the newest stop only
+    if stop['rest_reached_s'] is None:
+        # on a loaded machine our last command can be > 20 ticks before the SIGTERM:
+        # the plant's watchdog then starts a stop of its own, after the reset
+        assert stats['command_watchdog_trips'] >= 1 and stop['started_s'] > reset_after_s, \
+            stop
 
 
 def _plant_message(diag: list) -> str:

@@ -38,3 +38,31 @@ def test_limits_latch_a_safe_stop_with_a_reason():
     assert reason is not None and 'joint2 position' in reason
     assert s.check_state(np.zeros(2), np.zeros(2)) == reason          # latched
     assert s.limit_trips == 1 and s.stopped_ticks == 2
+
+
+def test_the_controller_side_reports_stops_and_watchdog_trips_for_diagnostics():
+    s = SafetyMonitor(CFG.safety)
+    assert s.stop_status() is None and s.watchdog_status() is None
+    s.check_state(np.zeros(2), np.array([0.0, -0.25]), 1.0)
+    assert s.speed_radps == 0.25
+    s.engage_estop()
+    assert s.stop_status() == 'stopped (next tick): emergency stop'
+    s.stop_torque(1.001, np.zeros(2), np.array([0.0, 1.0]))     # still moving
+    assert s.stop_status().startswith('stopped (decelerate')
+    s.measurement_received(0)
+    s.check_measurement((TIMEOUT + 1) * DT, DT)
+    assert s.watchdog_status() == 'measurement watchdog: no fresh measurement'
+    s.measurement_received((TIMEOUT + 2) * DT)
+    assert s.watchdog_status() == 'measurement watchdog tripped 1 times'
+    report = s.report()
+    assert report['estop_count'] == 1 and report['watchdog_trips'] == 1
+    assert [e['kind'] for e in report['safety_events']] == ['estop', 'measurement_watchdog']
+
+
+def test_a_second_publisher_is_a_safe_stop_or_only_an_event():
+    warned, stopped = SafetyMonitor(CFG.safety), SafetyMonitor(CFG.safety)
+    warned.second_publisher('second publisher on /joint_states: [a, b]', stop=False)
+    assert warned.active_stop is None and warned.events[-1]['kind'] == 'second_publisher'
+    stopped.second_publisher('second publisher on /joint_states: [a, b]', stop=True)
+    assert stopped.active_stop == 'second publisher on /joint_states: [a, b]'
+    assert stopped.events[-1]['kind'] == 'safe_stop'

@@ -14,11 +14,9 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64MultiArray
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from rehab_controller.controller import build_controller, control
@@ -42,12 +40,9 @@ class ControllerNode(RehabNode):
         needs = {'state'} | ({'wrench'} if self.mode == 'model_based' else set())
         self.sync = InputSync(needs, lockstep=self.clock_mode == 'sim', dt_ns=self.dt_ns,
                               counters=self.counters)
-        self.steps = 0
-        self.last_z1_norm = float('nan')
         self.latency_ms = RunningStats()   # sample stamp -> command publish (wall clock)
         self.compute_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
         self.log = ControllerLog(cfg.ticks)
-        self.state_gate = None      # set below, once the state topic is known
 
         qos = topics.data_qos(self.clock_mode)
         self.pub_cmd = self.create_publisher(Float64MultiArray, topics.COMMANDS, qos)
@@ -65,8 +60,8 @@ class ControllerNode(RehabNode):
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
         self.announce_ready_when_connected({topics.COMMANDS: 1}, subs)
-        self.offer_estop_reset()
-        self.create_subscription(Bool, topics.ESTOP, self.on_estop, topics.QOS_LATCHED)
+        self.safety_side = self.safety
+        self.offer_estop()
         if self.clock_mode == 'wall':
             # In sim time the simulator owns time: a stalled plant cannot move a robot.
             period_s = max(cfg.safety.measurement_timeout_ticks * cfg.dt_s / 4.0, 0.001)
@@ -77,11 +72,7 @@ class ControllerNode(RehabNode):
     # ---------------------------------------------------------------- inputs
     def on_reference(self, msg: JointTrajectory | bytes) -> None:
         try:
-            if isinstance(msg, bytes):     # fast path: ms of Python objects saved
-                horizon = self.raw.reference_horizon(msg, self.dt_ns)
-            else:
-                horizon = topics.decode_reference_horizon(msg, self.dt_ns,
-                                                          names=self.cfg.robot.joint_names)
+            horizon = self.decode_reference(msg)
         except RehabError as err:
             self.reject(topics.REFERENCE, err)
             return
@@ -101,15 +92,12 @@ class ControllerNode(RehabNode):
             self.step(step_stamp, k, inputs)
 
     def on_wrench(self, msg: WrenchStamped) -> None:
-        self._take(topics.WRENCH, 'wrench', lambda: topics.decode_wrench(msg))
-
-    def _take(self, topic: str, kind: str, decode) -> None:
         try:
-            stamp_ns, value = decode()
+            stamp_ns, force_n = topics.decode_wrench(msg)
         except RehabError as err:
-            self.reject(topic, err)
+            self.reject(topics.WRENCH, err)
             return
-        for step_stamp, k, inputs in self.sync.add(stamp_ns, kind, value):
+        for step_stamp, k, inputs in self.sync.add(stamp_ns, 'wrench', force_n):
             self.step(step_stamp, k, inputs)
 
     # ------------------------------------------------------------------ step
@@ -132,29 +120,13 @@ class ControllerNode(RehabNode):
             self.pub_status.publish(topics.status_msg(
                 status_values(t_s, state.velocity_radps, result), stamp_ns))
         self.log.record(k, ref, state.position_rad, state.velocity_radps, result)
-        if result.law is not None:
-            self.last_z1_norm = float(np.hypot(*result.law.errors.z1))
-        self.steps += 1
         self.compute_us.add((time.perf_counter() - start) * 1e6)
 
     # ------------------------------------------------------------ safety
-    def on_estop(self, msg: Bool) -> None:
-        if not msg.data:
-            self.refuse_topic_reset()      # only ~/reset_estop, at rest, releases
-            return
-        self.estop_latch.engage()
-        if self.safety.engage_estop():
-            self.get_logger().error('EMERGENCY STOP engaged: stopping the arm until reset')
+    def on_estop_engaged(self) -> None:
         if self.cfg.safety.stop.category == 0:
             self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
         # category 1: the next step (within a tick) sends the controlled stop
-
-    def reset_estop_allowed(self) -> tuple[bool, str]:
-        ok, message = self.estop_latch.request_reset(self.safety.last_speed_radps)
-        if ok and self.safety.reset_estop():
-            self.get_logger().warning('emergency stop reset through the service: '
-                                      'control resumes')
-        return ok, message
 
     def check_watchdog(self) -> None:
         """No fresh measurement for measurement_timeout_ticks.
@@ -167,52 +139,22 @@ class ControllerNode(RehabNode):
         stale = self.safety.check_measurement(time.monotonic_ns(), self.dt_ns)
         if stale is None:
             return
-        category = self.cfg.safety.stop.category
+        zero = self.cfg.safety.stop.category == 0
         if stale[1]:
-            self.get_logger().error(
-                f'no fresh measurement for {stale[0]} ticks: '
-                + ('commanding 0 N m' if category == 0 else
-                   'no more commands; the driver stops the arm'))
-        if category == 0:
+            self.get_logger().error(f'no fresh measurement for {stale[0]} ticks: ' + (
+                'commanding 0 N m' if zero else 'no more commands; the driver stops the arm'))
+        if zero:
             self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
 
     # ------------------------------------------------------------ reporting
     def _stats(self) -> dict:
-        s = self.safety
-        return {'steps': self.steps, 'saturated_ticks': self.controller.saturated_ticks,
-                'faulted_ticks': self.controller.faulted_ticks,
-                'watchdog_trips': s.watchdog_trips, 'watchdog_commands': s.watchdog_commands,
-                'estop_count': s.estop_count, 'stopped_ticks': s.stopped_ticks,
-                'safe_stop': s.safe_stop_reason, 'stop': s.stop.report(),
-                'safety_events': list(s.events)}
-
-    def on_second_publisher(self, topic: str, names: list[str]) -> None:
-        reason = f'second publisher on {topic}: {names}'
-        if self.second_publisher_stops:
-            self.safety.latch_safe_stop(reason, self.safety.last_t_s)
-        else:
-            self.safety.events.append({'t_s': self.safety.last_t_s, 'kind': 'second_publisher',
-                                       'reason': reason})
-
-    def diagnostic_level(self) -> tuple[bytes, str]:
-        s = self.safety
-        if s.active_stop is not None:
-            return DiagnosticStatus.ERROR, (f'stopped ({s.stop.phase}): {s.active_stop}'
-                                            + self.refused_resets_note())
-        if self.second_publishers:
-            return super().diagnostic_level()
-        if s.watchdog_tripped:
-            return DiagnosticStatus.WARN, 'measurement watchdog: no fresh measurement'
-        level, message = super().diagnostic_level()
-        if s.watchdog_trips:
-            return DiagnosticStatus.WARN, (f'measurement watchdog tripped {s.watchdog_trips} '
-                                           f'times; {message}')
-        return level, message
+        return {'steps': self.log.steps, 'saturated_ticks': self.controller.saturated_ticks,
+                'faulted_ticks': self.controller.faulted_ticks, **self.safety.report()}
 
     def diagnostic_values(self) -> dict:
         stats = self._stats()
         del stats['safety_events']
-        values = {**stats, 'z1_norm': f'{self.last_z1_norm:.3e}',
+        values = {**stats, 'z1_norm': f'{self.log.last_z1_norm:.3e}',
                   'estop': self.safety.estop, 'safe_stop': self.safety.safe_stop_reason or ''}
         s = self.latency_ms.summary()
         if s['count']:
@@ -222,10 +164,6 @@ class ControllerNode(RehabNode):
     def on_shutdown(self) -> None:
         self.write_log(self.log.arrays, {**self._stats(), 'latency_ms': self.latency_ms.summary(),
                                          'compute_us': self.compute_us.summary()})
-
-
-def _stamped(decoded) -> tuple[int, object]:
-    return decoded.stamp_ns, decoded
 
 
 def main(args=None) -> int:

@@ -39,7 +39,7 @@ class SafetyMonitor:
         self.stop = ControlledStop(params.stop, params.torque_limit_nm, gravity)
         self.events: list[dict] = []    # {'t_s', 'kind', 'reason'}, in order
         self._last_t_s = math.nan         # time of the newest checked state [s]
-        self.last_speed_radps: float | None = None   # its max |q'_i| [rad/s]
+        self.speed_radps: float | None = None   # its max |q'_i| [rad/s]
         self._q_limit = tuple(float(v) for v in params.position_limit_rad)
         self._v_limit = tuple(float(v) for v in params.velocity_limit_radps)
         self.safe_stop_reason: str | None = None
@@ -85,7 +85,7 @@ class SafetyMonitor:
                     or abs(v2) > v_limit2):
                 self._latch_limit((q1, q2), (v1, v2), t_s)
         self._last_t_s = t_s
-        self.last_speed_radps = max(abs(v1), abs(v2))
+        self.speed_radps = max(abs(v1), abs(v2))
         reason = self.active_stop
         if reason is not None:
             self.stopped_ticks += 1
@@ -143,6 +143,35 @@ class SafetyMonitor:
         was = self.estop
         self.estop = False
         return was
+
+    def second_publisher(self, reason: str, stop: bool) -> None:
+        """A second publisher on our state topic: a safe stop, or only the event."""
+        if stop:
+            self.latch_safe_stop(reason, self._last_t_s)
+        else:
+            self.events.append({'t_s': self._last_t_s, 'kind': 'second_publisher',
+                                'reason': reason})
+
+    def stop_status(self) -> str | None:
+        """'stopped (phase): reason' while a stop is active, else None."""
+        reason = self.active_stop
+        return None if reason is None else f'stopped ({self.stop.phase or "next tick"}): {reason}'
+
+    def watchdog_status(self) -> str | None:
+        """The measurement watchdog, now tripped or tripped before; else None."""
+        if self.watchdog_tripped:
+            return 'measurement watchdog: no fresh measurement'
+        if self.watchdog_trips:
+            return f'measurement watchdog tripped {self.watchdog_trips} times'
+        return None
+
+    def report(self) -> dict:
+        """This side's safety statistics for the node's log (rehab_safety.events)."""
+        return {'watchdog_trips': self.watchdog_trips,
+                'watchdog_commands': self.watchdog_commands,
+                'estop_count': self.estop_count, 'stopped_ticks': self.stopped_ticks,
+                'safe_stop': self.safe_stop_reason, 'stop': self.stop.report(),
+                'safety_events': list(self.events)}
 
     def measurement_stale(self, ticks_since_measurement: int) -> bool:
         """Whether a sample that old (in ticks) is past ``measurement_timeout_ticks``."""

@@ -12,7 +12,8 @@ _NAN2 = (np.nan, np.nan)
 
 
 class ControllerLog:
-    """Per-tick arrays (``n`` ticks; rows of ticks never computed stay NaN/False)."""
+    """Per-tick arrays (``n`` ticks; rows of ticks never computed stay NaN/False),
+    the step count and the newest |z1| [rad] (for /diagnostics)."""
 
     def __init__(self, n: int):
         self.arrays = {
@@ -25,9 +26,14 @@ class ControllerLog:
             'z2_radps': np.full((n, 2), np.nan), 'computed': np.zeros(n, dtype=bool),
         }
         self.n = n
+        self.steps = 0
+        self.last_z1_norm = float('nan')
 
     def record(self, k: int, ref: ReferenceSample, position_rad, velocity_radps,
                result: ControlResult) -> None:
+        self.steps += 1
+        if result.law is not None:
+            self.last_z1_norm = float(np.hypot(*result.law.errors.z1))
         if not 0 <= k < self.n:
             return
         law, a = result.law, self.arrays

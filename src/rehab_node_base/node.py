@@ -24,7 +24,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
 
 from rehab_analysis.running_stats import RunningStats
 from rehab_config.schema import (
@@ -36,6 +36,7 @@ from rehab_config.schema import (
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import ConfigError, MalformedMessageError, RehabError
 from rehab_node_base.realtime import apply_realtime, parse_realtime
+from rehab_safety.side import SafetySide
 
 __all__ = ['RehabNode', 'RunningStats', 'parse_readers', 'run_node', 'run_nodes']
 
@@ -102,6 +103,8 @@ class RehabNode(Node):
         self._single_topics: list[str] = []
         self._single_timer = None
         self.second_publishers: dict[str, list[str]] = {}   # topic -> publisher nodes
+        # the node's safety core (rehab_safety.side.SafetySide); set by plant, controller
+        self.safety_side: SafetySide | None = None
         self._ready_pub = self.create_publisher(String, topics.READY, topics.QOS_LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
@@ -209,6 +212,13 @@ class RehabNode(Node):
             return self.raw.joint_state(msg, topic, need_velocity=need_velocity)
         return topics.decode_joint_state(msg, topic, need_velocity=need_velocity,
                                          names=self.cfg.robot.joint_names)
+
+    def decode_reference(self, msg):
+        """The /reference horizon (rehab_msgs_py.topics.decode_reference_horizon) from
+        a raw buffer (fast path: ms of Python objects saved) or a JointTrajectory."""
+        if isinstance(msg, bytes):
+            return self.raw.reference_horizon(msg, self.dt_ns)
+        return topics.decode_reference_horizon(msg, self.dt_ns, names=self.cfg.robot.joint_names)
 
     def decode_command(self, msg):
         if isinstance(msg, bytes):
@@ -321,25 +331,41 @@ class RehabNode(Node):
                 self.on_second_publisher(topic, names)
 
     def on_second_publisher(self, topic: str, names: list[str]) -> None:
-        """Override to react (stop); the base class reports it on /diagnostics."""
+        """Stop, or only record the event (``safety.second_publisher_response``)."""
+        if self.safety_side is not None:
+            self.safety_side.second_publisher(f'second publisher on {topic}: {names}',
+                                              stop=self.second_publisher_stops)
 
     # ---------------------------------------------------------------- e-stop
-    def offer_estop_reset(self) -> None:
-        """The e-stop latch (rehab_safety.estop) and its ``~/reset_estop`` service."""
+    def offer_estop(self) -> None:
+        """/rehab/estop (``true`` engages the e-stop of :attr:`safety_side`) and the
+        ``~/reset_estop`` service, behind the latch of rehab_safety.estop."""
         from std_srvs.srv import Trigger
 
         from rehab_safety.estop import EstopLatch
         self.estop_latch = EstopLatch(self.cfg.safety.stop.rest_velocity_radps)
         self.create_service(Trigger, '~/reset_estop', self._on_reset_estop)
+        self.create_subscription(Bool, topics.ESTOP, self._on_estop, topics.QOS_LATCHED)
+
+    def _on_estop(self, msg: Bool) -> None:
+        if not msg.data:
+            self.refuse_topic_reset()      # only ~/reset_estop, at rest, releases
+            return
+        self.estop_latch.engage()
+        if self.safety_side.engage_estop():
+            self.get_logger().error('EMERGENCY STOP engaged: stopping the arm until reset')
+        self.on_estop_engaged()
+
+    def on_estop_engaged(self) -> None:
+        """Override: an immediate reaction to the e-stop (the controller's 0 N m)."""
 
     def _on_reset_estop(self, request, response):
-        response.success, response.message = self.reset_estop_allowed()
+        side = self.safety_side
+        response.success, response.message = self.estop_latch.request_reset(side.speed_radps)
+        if response.success and side.reset_estop():
+            self.get_logger().warning('emergency stop reset through the service')
         self.get_logger().info(f'reset_estop: {response.message}')
         return response
-
-    def reset_estop_allowed(self) -> tuple[bool, str]:
-        """Override: release the e-stop if the latch allows it; (released, message)."""
-        return False, 'this node has no e-stop'
 
     def refuse_topic_reset(self) -> None:
         """``false`` on /rehab/estop: never a release (rehab_safety.estop).  While an
@@ -382,16 +408,24 @@ class RehabNode(Node):
         return {}
 
     def diagnostic_level(self) -> tuple[bytes, str]:
-        """(level, message) of this node's status, diagnostic_msgs conventions: OK;
-        WARN for dropped messages (and, in the nodes, watchdog trips); ERROR for a
-        safe stop or an e-stop.  The message names the reason.  Nodes extend it."""
+        """(level, message) of this node's status, diagnostic_msgs conventions: ERROR
+        for a stop (e-stop, safe stop) or a second publisher; WARN for rejected
+        messages or a watchdog trip; else OK.  The message names the reason."""
+        side = self.safety_side
+        stop = side.stop_status() if side is not None else None
+        if stop is not None:
+            return DiagnosticStatus.ERROR, stop + self.refused_resets_note()
         if self.second_publishers:
             return DiagnosticStatus.ERROR, '; '.join(
                 f'second publisher on {t}: {n}' for t, n in self.second_publishers.items())
+        level, message = DiagnosticStatus.OK, 'ok'
         if self.rejected:
             topics_ = ', '.join(f'{t} ({n})' for t, n in sorted(self.rejected.items()))
-            return DiagnosticStatus.WARN, f'rejected messages: {topics_}'
-        return DiagnosticStatus.OK, 'ok'
+            level, message = DiagnosticStatus.WARN, f'rejected messages: {topics_}'
+        trip = side.watchdog_status() if side is not None else None
+        if trip is not None:
+            return DiagnosticStatus.WARN, f'{trip}; {message}'
+        return level, message
 
     def _publish_diagnostics(self) -> None:
         values = {'rejected_total': sum(self.rejected.values())}

@@ -22,12 +22,11 @@ import json
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, String
 
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
@@ -43,6 +42,8 @@ class PlantNode(RehabNode):
         super().__init__(NODE_NAME)
         cfg = self.cfg
         self.run = PlantRun(cfg)
+        self.run.clock = self.clock_mode
+        self.safety_side = self.run
         self.velocity_sensor = cfg.run.mode != 'output_feedback'
         self.wrench_first = cfg.run.mode == 'model_based'   # the law needs it
         self.finished = self.started = False
@@ -51,10 +52,7 @@ class PlantNode(RehabNode):
         # as Gazebo publishes /clock at a publish_rate below its step rate.
         self.clock_every = self.rt.clock_period_ticks
         self.ready_nodes: set[str] = set()
-        self.start_perf = self.end_perf = None
-        self.wall_origin_ns = 0
         self._loop_thread: threading.Thread | None = None
-        self._watchdog_reported = 0
 
         qos = topics.data_qos(self.clock_mode)
         self.pub_state = self.create_publisher(JointState, topics.JOINT_STATES, qos)
@@ -80,8 +78,7 @@ class PlantNode(RehabNode):
         self.watch_single_publisher(topics.COMMANDS)
         self.create_subscription(String, topics.READY, self.on_ready, topics.QOS_LATCHED)
         self.pub_run_info = self.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
-        self.offer_estop_reset()
-        self.create_subscription(Bool, topics.ESTOP, self.on_estop, topics.QOS_LATCHED)
+        self.offer_estop()
         self.get_logger().info(
             f'{cfg.run.mode} / {cfg.run.scenario}, {cfg.ticks} ticks, clock {self.clock_mode}, '
             f'velocity sensor {"on" if self.velocity_sensor else "off"}; waiting for '
@@ -103,7 +100,7 @@ class PlantNode(RehabNode):
             return
         self._start_timer.cancel()
         self.started = True
-        self.start_perf = time.perf_counter()
+        self.run.mark_start()
         self.get_logger().info('graph connected; time starts')
         if self.clock_mode == 'sim':
             self.publish_sample()
@@ -114,28 +111,25 @@ class PlantNode(RehabNode):
     # ------------------------------------------------------------- sensors out
     def publish_sample(self) -> None:
         """Sample tick k and publish it, stamped with its nominal sampling instant."""
-        k = self.run.tick
-        stamp = self.wall_origin_ns + k * self.dt_ns
-        m, true_q, true_dq = self.run.sample()
-        self.run.samples_published += 1
-        self.run.awaiting_stamp = stamp
+        stamp, m, true_q, true_dq = self.run.next_sample()
+        if self.run.new_watchdog_trip():                     # wall clock only
+            self.get_logger().error(f'no fresh command for more than '
+                                    f'{self.run.guard.timeout_ticks} ticks: the plant stops '
+                                    f'the arm by itself')
         if self.wrench_first:                    # on the critical path (model-based law)
             self.pub_wrench.publish(topics.wrench_msg(stamp, m.force_n))
         self.pub_state.publish(self.state_out(
             stamp, m.position_rad, m.velocity_radps if self.velocity_sensor else None))
         # The rest only where someone listens (a matched reader: recorder, reference).
-        if self.pub_clock is not None and k % self.clock_every == 0 \
+        if self.pub_clock is not None and (self.run.tick % self.clock_every == 0) \
                 and self.pub_clock.get_subscription_count():
             self.pub_clock.publish(Clock(clock=topics.ns_to_stamp(stamp)))
         if not self.wrench_first and self.pub_wrench.get_subscription_count():
             self.pub_wrench.publish(topics.wrench_msg(stamp, m.force_n))
-        if self.pub_truth.get_subscription_count():
-            # effort = the torque that acted over the tick that just ended (for bags)
-            k = self.run.tick - 1
-            applied = self.run.log['applied_torque_nm'][k] if k >= 0 else None
-            self.pub_truth.publish(topics.joint_state_msg(stamp, true_q, true_dq,
-                                                          self.cfg.robot.joint_names,
-                                                          effort_nm=applied))
+        if self.pub_truth.get_subscription_count():         # effort: for bags
+            self.pub_truth.publish(topics.joint_state_msg(
+                stamp, true_q, true_dq, self.cfg.robot.joint_names,
+                effort_nm=self.run.last_applied_nm()))
 
     # ------------------------------------------------------------ commands in
     def take_commands(self) -> None:
@@ -155,7 +149,7 @@ class PlantNode(RehabNode):
         if self.clock_mode == 'wall':
             latency = None if stamp is None else (arrival - stamp) * 1e-6
             tick = None if stamp is None else topics.tick_from_ns(
-                stamp, self.wall_origin_ns, self.dt_ns)
+                stamp, self.run.wall_origin_ns, self.dt_ns)
             self.run.hold_command(torque, latency, tick)
         elif self.run.take_lockstep_command(torque, stamp):
             if self.run.done:
@@ -163,41 +157,11 @@ class PlantNode(RehabNode):
             else:
                 self.publish_sample()
 
-    def on_estop(self, msg: Bool) -> None:
-        if not msg.data:
-            self.refuse_topic_reset()      # only ~/reset_estop, at rest, releases
-            return
-        guard = self.run.guard
-        if not guard.estop:
-            self.get_logger().error('EMERGENCY STOP: the plant stops the arm until reset')
-        self.estop_latch.engage()
-        guard.set_estop(True, self.run.plant.t_s)
-
-    def reset_estop_allowed(self) -> tuple[bool, str]:
-        v = self.run.plant.velocity_radps
-        ok, message = self.estop_latch.request_reset(max(abs(float(v[0])), abs(float(v[1]))))
-        if ok and self.run.guard.estop:
-            self.run.guard.set_estop(False, self.run.plant.t_s)
-            self.get_logger().warning('emergency stop reset through the service')
-        return ok, message
-
     # ------------------------------------------------------------ wall clock
     def wall_loop(self) -> None:
-        run, last = self.run, self.run.ticks - 1
-        self.run.schedule.start()
-        self.wall_origin_ns = time.time_ns()
         try:
-            self.publish_sample()
-            while run.tick < last and not self.finished:
-                self.take_commands()    # while the controller computes: off the critical path
-                wake = self.run.schedule.wait_for(run.tick + 1)
-                self.take_commands()    # the answer to the last sample, if it is here
-                run.log['period_ms'][min(run.tick + 1, last)] = wake.period_ms
-                run.catch_up(wake.slot)
-                self._report_watchdog()
-                self.publish_sample()
-            self.take_commands()
-            run.apply_held()
+            self.run.run_wall(self.publish_sample, lambda: self.finished,
+                              take_commands=self.take_commands)
         except Exception:
             # A signal shuts the context down under this thread: that is the end of
             # the run, not a crash (no traceback).  Anything else is a real error.
@@ -206,49 +170,11 @@ class PlantNode(RehabNode):
         finally:
             self.finish()
 
-    def _report_watchdog(self) -> None:
-        guard = self.run.guard
-        if guard.watchdog_trips > self._watchdog_reported:
-            self._watchdog_reported = guard.watchdog_trips
-            self.get_logger().error(f'no fresh command for more than {guard.timeout_ticks} '
-                                    f'ticks: the plant stops the arm by itself')
-
     # ------------------------------------------------------------------- end
     def finish(self) -> None:
-        if not self.finished:
-            self.end_perf = time.perf_counter()
+        if self.run.mark_end():
             self.get_logger().info(f'run complete: {self.run.tick} ticks')
         self.finished = True
-
-    def run_stats(self) -> dict:
-        end = self.end_perf or time.perf_counter()
-        return {**self.run.stats(), 'clock': self.clock_mode,
-                'wall_origin_ns': self.wall_origin_ns,        # stamp of sample 0 (wall)
-                'run_wall_s': 0.0 if self.start_perf is None else end - self.start_perf}
-
-    def on_second_publisher(self, topic: str, names: list[str]) -> None:
-        reason = f'plant: second publisher on {topic}: {names}'
-        guard = self.run.guard
-        if self.second_publisher_stops:
-            guard.latch_stop(reason, self.run.plant.t_s)
-        else:
-            guard.events.append({'t_s': self.run.plant.t_s, 'kind': 'second_publisher',
-                                 'reason': reason})
-
-    def diagnostic_level(self) -> tuple[bytes, str]:
-        g = self.run.guard
-        if self.second_publishers and not g.limit_stop_reason:
-            return super().diagnostic_level()
-        if g.estop:
-            return DiagnosticStatus.ERROR, (f'emergency stop: stopping ({g.stop.phase})'
-                                            + self.refused_resets_note())
-        if g.limit_stop_reason:
-            return DiagnosticStatus.ERROR, f'safe stop ({g.stop.phase}): {g.limit_stop_reason}'
-        level, message = super().diagnostic_level()
-        if g.watchdog_trips:
-            return DiagnosticStatus.WARN, (f'command watchdog tripped {g.watchdog_trips} times '
-                                           f'(own stop each time); {message}')
-        return level, message
 
     def diagnostic_values(self) -> dict:
         return self.run.diagnostics()
@@ -260,7 +186,7 @@ class PlantNode(RehabNode):
         if self.command_reader is not None and not (self._loop_thread
                                                     and self._loop_thread.is_alive()):
             self.command_reader.destroy()     # no thread takes from it any more
-        stats = self.run_stats()
+        stats = self.run.stats()
         self.write_log(self.run.log, stats)
         # Latched, and we wait for the acks, so a recorder has it in the bag.  After a
         # signal rclpy has already shut the context down and nothing can be sent.

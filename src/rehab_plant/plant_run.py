@@ -23,6 +23,8 @@ than ``command_timeout_ticks``, or once a joint passed the plant's own limits.
 from __future__ import annotations
 
 import threading
+import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -68,6 +70,13 @@ class PlantRun:
         self._held_tick = -1            # tick of the sample the held command answers
         self._watchdog_since: int | None = None   # tick the watchdog stop began
         self.late_commands = 0
+        self._watchdog_reported = 0
+        self.clock = 'sim'                 # the node sets 'wall'; reported in stats()
+        # stamp of tick k = wall_origin_ns + k dt: 0 in lockstep (sim time starts at
+        # 0), system time at tick 0 on the wall clock
+        self.wall_origin_ns = 0
+        self.start_perf: float | None = None     # perf_counter when time started [s]
+        self.end_perf: float | None = None       # ... and when the run ended [s]
 
     @property
     def tick(self) -> int:
@@ -87,6 +96,26 @@ class PlantRun:
         self.log['velocity_radps'][k] = true_dq
         self.log['force_n'][k] = m.force_n
         return m, true_q, true_dq
+
+    def next_sample(self) -> tuple[int, Measurement, np.ndarray, np.ndarray]:
+        """Sample tick k for publishing: (stamp [ns], its nominal sampling instant;
+        measurement; true q; true dq).  In lockstep it is the sample we then wait for."""
+        stamp_ns = self.wall_origin_ns + self.plant.tick * self.schedule.dt_ns
+        m, true_q, true_dq = self.sample()
+        self.samples_published += 1
+        self.awaiting_stamp = stamp_ns
+        return stamp_ns, m, true_q, true_dq
+
+    def last_applied_nm(self) -> np.ndarray | None:
+        """The torque that acted over the tick that just ended (None before tick 1)."""
+        k = self.plant.tick - 1
+        return self.log['applied_torque_nm'][k] if k >= 0 else None
+
+    def new_watchdog_trip(self) -> bool:
+        """True once for each trip of the command watchdog (for the node's log)."""
+        new = self.guard.watchdog_trips > self._watchdog_reported
+        self._watchdog_reported = self.guard.watchdog_trips
+        return new
 
     # ---------------------------------------------------------------- lockstep
     def take_lockstep_command(self, torque_nm: np.ndarray, stamp_ns: int | None) -> bool:
@@ -160,6 +189,77 @@ class PlantRun:
                 self.samples_skipped += 1
                 self.sample()
 
+    def run_wall(self, publish_sample: Callable[[], None], stopped: Callable[[], bool],
+                 take_commands: Callable[[], None] = lambda: None) -> None:
+        """The wall clock: publish sample 0, then at every absolute 1 kHz deadline
+        apply the held command over the ticks passed (catch_up) and publish the next
+        sample; the last command is applied once more to end the run.
+
+        ``take_commands`` hands the commands that arrived to :meth:`hold_command`; it
+        runs before the sleep (while the controller computes: off the critical path)
+        and after it (the answer to the last sample, if it is here)."""
+        last = self.ticks - 1
+        self.schedule.start()
+        self.wall_origin_ns = time.time_ns()
+        publish_sample()
+        while self.tick < last and not stopped():
+            take_commands()
+            wake = self.schedule.wait_for(self.tick + 1)
+            take_commands()
+            self.log['period_ms'][min(self.tick + 1, last)] = wake.period_ms
+            self.catch_up(wake.slot)
+            publish_sample()
+        take_commands()
+        self.apply_held()
+
+    def mark_start(self) -> None:
+        self.start_perf = time.perf_counter()
+
+    def mark_end(self) -> bool:
+        """Note the end of the run; True the first time."""
+        first = self.end_perf is None
+        if first:
+            self.end_perf = time.perf_counter()
+        return first
+
+    # ---------------------------------------------------------- safety side
+    # (rehab_safety.side.SafetySide: what the node base wires to topics/services)
+    @property
+    def speed_radps(self) -> float:
+        """max |q'_i| of the arm now [rad/s] (the e-stop reset's test)."""
+        v = self.plant.velocity_radps
+        return max(abs(float(v[0])), abs(float(v[1])))
+
+    def engage_estop(self) -> bool:
+        newly = not self.guard.estop
+        self.guard.set_estop(True, self.plant.t_s)
+        return newly
+
+    def reset_estop(self) -> bool:
+        was = self.guard.estop
+        self.guard.set_estop(False, self.plant.t_s)
+        return was
+
+    def second_publisher(self, reason: str, stop: bool) -> None:
+        reason = f'plant: {reason}'
+        if stop:
+            self.guard.latch_stop(reason, self.plant.t_s)
+        else:
+            self.guard.events.append({'t_s': self.plant.t_s, 'kind': 'second_publisher',
+                                      'reason': reason})
+
+    def stop_status(self) -> str | None:
+        g = self.guard
+        if g.estop:
+            return f'emergency stop: stopping ({g.stop.phase or "next tick"})'
+        if g.limit_stop_reason:
+            return f'safe stop ({g.stop.phase or "next tick"}): {g.limit_stop_reason}'
+        return None
+
+    def watchdog_status(self) -> str | None:
+        trips = self.guard.watchdog_trips
+        return f'command watchdog tripped {trips} times (own stop each time)' if trips else None
+
     def stats(self) -> dict:
         g, s = self.guard, self.schedule
         return {
@@ -175,6 +275,9 @@ class PlantRun:
             'command_age_ticks': dict(zip(('0', '1', '2', '3+'), self.age_counts, strict=True)),
             'deadline_misses': s.deadline_misses, 'period_ms': s.period.summary(),
             'period_within_1_5ms': s.period.fraction_within(0.5, 1.5),
+            'clock': self.clock, 'wall_origin_ns': self.wall_origin_ns,   # stamp of sample 0
+            'run_wall_s': 0.0 if self.start_perf is None else
+            (self.end_perf or time.perf_counter()) - self.start_perf,
         }
 
     def diagnostics(self) -> dict:
