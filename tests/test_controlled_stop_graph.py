@@ -18,21 +18,21 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool
 
 from graphutil import RosTester, run_script, start_script, wait_no_processes
+from graphutil import stop as stop_bringup
 from rehab_config.schema import load_config
 from rehab_msgs_py import topics
 
 pytestmark = pytest.mark.graph
-DOMAIN = 150
 
 
-def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_path):
+def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_path, domain_id):
     run_dir, summary_path = tmp_path / 'run', tmp_path / 'summary.json'
     bag = tmp_path / 'bag'
     proc = start_script('bringup.py', ['--duration', '10', '--settle', '1', '--composed',
-                                       '--quiet', '--domain-id', DOMAIN, '--run-dir', run_dir,
+                                       '--quiet', '--domain-id', domain_id, '--run-dir', run_dir,
                                        '--summary-json', summary_path, '--record', bag],
-                        DOMAIN)
-    t = RosTester(DOMAIN)
+                        domain_id)
+    t = RosTester(domain_id)
     try:
         clock = t.collect(Clock, topics.CLOCK, topics.QOS_CLOCK)
         diagnostics = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 50)
@@ -45,9 +45,8 @@ def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_pa
         out, err = proc.communicate(timeout=60)
     finally:
         t.close()
-        if proc.poll() is None:
-            proc.terminate()
-            proc.wait(timeout=30)
+        if proc.poll() is None:          # the test failed early: SIGTERM, then the group
+            stop_bringup(proc, str(run_dir))
     assert wait_no_processes(str(run_dir)) == []
     assert proc.returncode == 0, out + err
     errors = {s.name: s.message for m in diagnostics for s in m.status

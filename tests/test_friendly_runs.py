@@ -64,12 +64,12 @@ def test_rate_counts_from_the_first_tick_not_from_start_up():
     assert rate.update(2400, 11.0) == pytest.approx(1.0)
 
 
-def test_card_command_runs_from_a_fresh_shell_without_the_venv(tmp_path):
+def test_card_command_runs_from_a_fresh_shell_without_the_venv(tmp_path, domain_id):
     """`python scripts/bringup.py --mode output_feedback` as the card writes it (shortened)."""
     python = base_python_without_project()
     out = subprocess.run([python, 'scripts/bringup.py', '--mode', 'output_feedback',
-                          '--duration', '2', '--quiet', '--domain-id', '91'],
-                         env=fresh_shell_env(91, tmp_path), cwd=ROOT, capture_output=True,
+                          '--duration', '2', '--quiet', '--domain-id', str(domain_id)],
+                         env=fresh_shell_env(domain_id, tmp_path), cwd=ROOT, capture_output=True,
                          text=True, timeout=240)
     assert out.returncode == 0, out.stdout + out.stderr
     assert 'settle_s = duration/4 = 0.5 s' in out.stdout     # short run: settle follows
@@ -109,12 +109,12 @@ def test_short_duration_settles_at_a_quarter_and_an_explicit_large_settle_is_an_
     assert default.returncode == 0 and 'settle_note' not in default.stdout
 
 
-def test_rejected_parameters_leave_no_run_directory(tmp_path):
+def test_rejected_parameters_leave_no_run_directory(tmp_path, domain_id):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('/**:\n  ros__parameters:\n    safety:\n      torque_limit_nm: [-1.0, 1.0]\n')
     out = subprocess.run([sys.executable, 'scripts/bringup.py', '--config', str(bad),
-                          '--duration', '1', '--domain-id', '92'], cwd=ROOT,
-                         env=dict(graph_env(92), TMPDIR=str(tmp_path)), capture_output=True,
+                          '--duration', '1', '--domain-id', str(domain_id)], cwd=ROOT,
+                         env=dict(graph_env(domain_id), TMPDIR=str(tmp_path)), capture_output=True,
                          text=True, timeout=120)
     assert out.returncode == 2, out.stderr
     assert 'safety.torque_limit_nm' in out.stderr

@@ -2,9 +2,11 @@
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -35,6 +37,31 @@ def test_domain_base_from_the_environment():
                          env={'REHAB_TEST_DOMAIN_BASE': '40', 'PATH': '/usr/bin:/bin'},
                          check=True).stdout
     assert out.strip() == '[40, 41, 42]'
+
+
+def literal_domain_ids(source: str) -> list[str]:
+    """Places in a test's source that give a ROS domain as a number literal."""
+    patterns = (r"DOMAIN\w*\s*=\s*\d+", r"domain_id\s*=\s*\d+", r"'--domain-id',\s*'?\d+",
+                r"(?:RosTester|tester)\(\s*\d+",
+                r"(?:start_node|start_script|run_script)\([^)]*?,\s*\d+\b",
+                r"ROS_DOMAIN_ID'\]?\s*[:=]\s*'\d+")
+    return [m.group(0) for p in patterns for m in re.finditer(p, source)]
+
+
+def test_literal_domain_ids_are_found():
+    for bad in ("DOMAIN = 150", "run_split(h, p, domain_id=152)", "RosTester(153, name='x')",
+                "start_node('rehab_controller.node', 153, {})", "['--domain-id', '7']",
+                "env['ROS_DOMAIN_ID'] = '5'"):
+        assert literal_domain_ids(bad), bad
+    assert literal_domain_ids("start_node('m', domain_id, {'a': 1})") == []
+
+
+def test_every_test_takes_its_domain_from_the_one_helper():
+    """A fixed domain can collide with another suite or an engineer's run (CI saw a
+    benchmark's node on the domain a test had hard-coded)."""
+    found = {p.name: literal_domain_ids(p.read_text())
+             for p in sorted((ROOT / 'tests').glob('test_*.py')) if p.name != Path(__file__).name}
+    assert {name: hits for name, hits in found.items() if hits} == {}
 
 
 def test_stop_leaves_nothing_that_names_the_run(tmp_path):

@@ -162,7 +162,8 @@ def test_colcon_build_installs_every_package_for_ros2_run(colcon_install):
     check_entry_points_import_from_install(prefixes, colcon_install)
 
 
-def test_colcon_built_node_starts_as_ros2_run_would_and_joins_the_graph(colcon_install):
+def test_colcon_built_node_starts_as_ros2_run_would_and_joins_the_graph(colcon_install,
+                                                                       domain_id):
     """`ros2 run rehab_observer observer`: ament index lookup, then lib/<pkg>/<exe>."""
     from ament_index_python.packages import get_package_prefix
     prefixes = [colcon_install / pkg for pkg in PACKAGES]
@@ -171,7 +172,6 @@ def test_colcon_built_node_starts_as_ros2_run_would_and_joins_the_graph(colcon_i
         exe = Path(get_package_prefix('rehab_observer')) / 'lib/rehab_observer/observer'
     finally:
         del os.environ['AMENT_PREFIX_PATH']
-    domain_id = 90
     env = dict(graph_env(domain_id), PYTHONPATH=python_path(prefixes))
     proc = subprocess.Popen([str(exe), '--ros-args', '-p', 'runtime.clock:=wall'], env=env,
                             cwd=colcon_install, stdout=subprocess.PIPE,

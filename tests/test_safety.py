@@ -395,10 +395,10 @@ def test_runtime_change_of_a_safety_limit_is_refused_with_a_reason(tester, domai
 
 
 def test_every_parameter_request_is_answered_even_malformed_and_use_sim_time_is_refused(
-        tester):
+        tester, domain_id):
     from rcl_interfaces.srv import SetParametersAtomically
-    proc = start_node('rehab_controller.node', 151)
-    t = tester(151)
+    proc = start_node('rehab_controller.node', domain_id)
+    t = tester(domain_id)
     try:
         set_client = t.node.create_client(SetParameters, '/controller/set_parameters')
         atomic = t.node.create_client(SetParametersAtomically,
@@ -427,11 +427,11 @@ def test_every_parameter_request_is_answered_even_malformed_and_use_sim_time_is_
     assert 'Traceback' not in out, out
 
 
-def test_a_second_publisher_on_the_state_topic_stops_the_controller(tester):
-    proc = start_node('rehab_controller.node', 153, {'run.mode': 'state_feedback',
-                                                     'runtime.clock': 'wall'})
-    t = tester(153)
-    rogue = RosTester(153, name='rogue_driver')
+def test_a_second_publisher_on_the_state_topic_stops_the_controller(tester, domain_id):
+    proc = start_node('rehab_controller.node', domain_id, {'run.mode': 'state_feedback',
+                                                           'runtime.clock': 'wall'})
+    t = tester(domain_id)
+    rogue = RosTester(domain_id, name='rogue_driver')
     try:
         commands = t.collect(Float64MultiArray, topics.COMMANDS, topics.QOS_DATA_REALTIME)
         diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)

@@ -29,10 +29,10 @@ def test_namespaces_are_removed_even_when_the_test_fails():
 
 
 @pytest.mark.skipif(WHY_NOT is not None, reason=f'network namespaces: {WHY_NOT}')
-def test_control_pc_tracks_the_robot_pc_across_the_link(tmp_path):
+def test_control_pc_tracks_the_robot_pc_across_the_link(tmp_path, domain_id):
     hosts = TwoHosts('rehab-safety-')
     with hosts:
-        result = run_split(hosts, tmp_path, domain_id=152, duration_s=5.0)
+        result = run_split(hosts, tmp_path, domain_id=domain_id, duration_s=5.0)
     assert hosts.exist() == []
     summary, plant = result['summary'], result['plant']
     assert summary is not None, result['control_log'][-3000:]
