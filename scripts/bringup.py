@@ -81,6 +81,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help='the plant (robot driver) in its own process, reference, observer '
                              'and controller as nodes of ONE control process (as '
                              'ros2_control\'s controller_manager hosts its controllers)')
+    parser.add_argument('--chain', choices=('on', 'off'), default='on',
+                        help='with --control-process in output feedback: the observer hands '
+                             'its estimate to the controller in the same callback, as '
+                             'ros2_control chains controllers, instead of over DDS '
+                             '(runtime.chain_state; still published for a recorder)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     parser.add_argument('--realtime', choices=('auto', 'on', 'off'),
                         default=os.environ.get('REHAB_REALTIME', 'auto'),
@@ -175,7 +180,9 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
               'use_sim_time': 'false', 'runtime.fast_path': str(args.fast_path == 'on').lower()}
     if args.cpus:
         common['runtime.rt_cpus'] = args.cpus
-    start = plant_start_parameters(cfg.run.mode, args.clock, names)
+    # --control-process: the observer hands its output to the controller directly
+    chained = args.control_process and uses_observer and args.chain == 'on'
+    start = plant_start_parameters(cfg.run.mode, args.clock, names, chained)
     # every node's writers wait for the graph's readers before it says ready
     common['runtime.expect_readers'] = start['runtime.expect_readers']
     plant = {**common, **start}
@@ -190,6 +197,7 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     if args.control_process:   # one process for the nodes that are not the robot
         specs = [NodeSpec(CONTROL, COMPOSED_MODULE, [params_file],
                           {**common, 'runtime.modules': ','.join(module_of(n) for n in names),
+                           'runtime.chain_state': str(chained).lower(),
                            **realtime(args, CONTROL)})]
     else:
         specs = [NodeSpec(name, module_of(name), [params_file],

@@ -16,6 +16,7 @@ from graphutil import (
     realtime_permitted,
     run_script,
     start_bringup_until_running,
+    start_node,
     stop,
     wait_no_processes,
 )
@@ -47,26 +48,40 @@ def test_lockstep_graph_reproduces_offline_simulation(tmp_path, mode, domain_id)
     assert wait_no_processes(str(run_dir)) == []
 
 
-def test_control_process_layout_reproduces_offline_simulation(tmp_path, domain_id):
+@pytest.mark.parametrize('chain', ['on', 'off'])
+def test_control_process_layout_reproduces_offline_simulation(tmp_path, domain_id, chain):
     """--control-process: the plant alone, reference + observer + controller as nodes
     of one process (issue 8's deployment layout); still the offline result, and each
-    node still writes its own log."""
+    node still writes its own log.  Chained (the default), the observer hands its
+    estimate to the controller directly: no DDS delivery, and with --record the
+    estimate is still published and recorded, every tick of it."""
     args = ['--mode', 'output_feedback', *SHORT, '--seed', '3']
     offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
                                          str(tmp_path / 'offline.json')], domain_id)
     assert offline.returncode == 0, offline.stderr
     run_dir = tmp_path / 'run'
-    graph = run_script('bringup.py', [*args, '--control-process', '--quiet',
-                                      '--domain-id', str(domain_id), '--run-dir', str(run_dir),
+    record = ['--record', str(tmp_path / 'bag')] if chain == 'on' else []
+    graph = run_script('bringup.py', [*args, '--control-process', '--chain', chain, *record,
+                                      '--quiet', '--domain-id', str(domain_id),
+                                      '--run-dir', str(run_dir),
                                       '--summary-json', str(tmp_path / 'graph.json')],
                        domain_id)
     assert graph.returncode == 0, graph.stdout + graph.stderr
     summary = load_json(tmp_path / 'graph.json')
     assert_same_summary(load_json(tmp_path / 'offline.json'), summary, skip=NOT_COMPARED)
     assert summary['timing']['stale_commands'] == 0
-    assert sorted(p.stem for p in run_dir.glob('*.log')) == ['control', 'plant']
+    assert {'control', 'plant'} <= {p.stem for p in run_dir.glob('*.log')}
     assert {'reference', 'observer', 'controller', 'plant'} <= {
         p.stem for p in run_dir.glob('*.json')}
+    controller = load_json(run_dir / 'controller.json')
+    ticks = load_json(run_dir / 'plant.json')['ticks_completed']
+    assert controller['steps'] == ticks
+    delivered = controller['received'].get('/observer/joint_states')
+    assert delivered == (None if chain == 'on' else ticks), controller['received']
+    if record:
+        recording = summary['recording']
+        assert recording['topics']['/observer/joint_states'] == ticks, recording
+        assert recording['missing']['/observer/joint_states'] == 0, recording
     assert wait_no_processes(str(run_dir)) == []
 
 
@@ -183,7 +198,7 @@ def test_node_started_alone_with_use_sim_time_runs_and_stops_cleanly(tmp_path, d
     with an AttributeError), publish its diagnostics and stop with exit code 0."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from graphutil import RosTester, start_node
+    from graphutil import RosTester
     tester = RosTester(domain_id)
     proc = start_node('rehab_observer.node', domain_id,
                       {'use_sim_time': 'true', 'runtime.log_dir': str(tmp_path)})
@@ -329,3 +344,15 @@ def _run_against_minimal_driver(tmp_path, domain_id: int) -> dict:
     return {'ok': bool(ok), 'exit': result.returncode, 'stable': summary['stable'],
             'saturated_ticks': summary['saturated_ticks'], 'answered': round(answered, 3),
             'window': window, 'max_error_rad': summary['max_abs_error_rad']}
+
+
+def test_a_chained_controller_without_an_observer_in_its_process_is_a_config_error(domain_id):
+    proc = start_node('rehab_bringup.composed', domain_id, {
+        'runtime.modules': 'rehab_controller.node', 'runtime.chain_state': 'true',
+        'run.mode': 'output_feedback'})
+    try:
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        stop(proc)
+    assert proc.returncode == 2, out
+    assert 'runtime.chain_state: expected a node publishing /observer/joint_states' in out, out

@@ -47,7 +47,8 @@ def node_class(name: str) -> type:
     return getattr(importlib.import_module(entry.module), entry.cls)
 
 
-def graph_readers(mode: str, clock: str, names: Iterable[str]) -> dict[str, int]:
+def graph_readers(mode: str, clock: str, names: Iterable[str],
+                  chained: bool = False) -> dict[str, int]:
     """Readers among ``names`` (plus the plant, always) of every topic whose first
     message must not be lost, per topic: a lost one stalls the lockstep or leaves a
     gap in the bag.  Each node waits until its own writers have matched this many
@@ -66,7 +67,8 @@ def graph_readers(mode: str, clock: str, names: Iterable[str]) -> dict[str, int]
         'reference': sim_clock or {contract.JOINT_STATES},
         'observer': {contract.JOINT_STATES} if mode == 'output_feedback' else set(),
         'controller': {contract.REFERENCE} | wrench | (
-            {contract.OBSERVER_STATES} if mode == 'output_feedback'
+            set() if chained and mode == 'output_feedback'
+            else {contract.OBSERVER_STATES} if mode == 'output_feedback'
             else {contract.JOINT_STATES}),
         'recorder': {contract.JOINT_STATES, contract.GROUND_TRUTH, contract.WRENCH,
                      contract.REFERENCE, contract.COMMANDS} | sim_clock | (
@@ -84,9 +86,11 @@ def readers_parameter(readers: dict[str, int]) -> str:
     return ','.join(f'{t}={n}' for t, n in readers.items())
 
 
-def plant_start_parameters(mode: str, clock: str, names: Iterable[str]) -> dict[str, str]:
+def plant_start_parameters(mode: str, clock: str, names: Iterable[str],
+                           chained: bool = False) -> dict[str, str]:
     """The plant's ``runtime.expect_ready`` (the other nodes, which it waits for) and
     every node's ``runtime.expect_readers`` for a graph of these other nodes."""
     names = list(names)
+    readers = graph_readers(mode, clock, names, chained)
     return {'runtime.expect_ready': ','.join(names),
-            'runtime.expect_readers': readers_parameter(graph_readers(mode, clock, names))}
+            'runtime.expect_readers': readers_parameter(readers)}

@@ -66,7 +66,8 @@ class BringupRecording:
         starter = next((s for s in specs if 'runtime.expect_ready' in s.parameters), None)
         names = ([n for n in starter.parameters['runtime.expect_ready'].split(',') if n]
                  if starter else [s.name for s in specs])
-        start = plant_start_parameters(mode, clock, [*names, NODE_NAME])
+        chained = any(s.parameters.get('runtime.chain_state') == 'true' for s in specs)
+        start = plant_start_parameters(mode, clock, [*names, NODE_NAME], chained)
         if starter:
             starter.parameters.update(start)
             starter.parameters.pop('runtime.clock_period_ticks', None)   # /clock every tick

@@ -471,6 +471,8 @@ class RuntimeParams(_Model):
     rt_cpus: CpuList = ''                   # CPU affinity, e.g. '1' or '0,1'; '' = off
     rt_lock_memory: Flag = False            # mlockall
     fast_path: Flag = True                  # hot topics as prebuilt/raw CDR
+    # observer -> controller handed over in one process (rehab_node_base.node.run_nodes)
+    chain_state: Flag = False
     # live view (rehab_live/bridge_node.py)
     host: Text = '127.0.0.1'
     port: Integer(minimum=1) = 8765

@@ -51,11 +51,15 @@ class ControllerNode(RehabNode):
                             else topics.JOINT_STATES)
         self.state_gate = self.stamp_gate(self.state_topic)
         self.watch_single_publisher(self.state_topic)
-        subs = {topics.REFERENCE: 1, self.state_topic: 1}
+        subs = {topics.REFERENCE: 1}
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference, qos,
                                  raw=self.fast_path)
-        self.create_subscription(JointState, self.state_topic, self.on_state, qos,
-                                 raw=self.fast_path, counted_by_callback=True)
+        if self.rt.chain_state and self.mode == 'output_feedback':
+            self.chain_input = (self.state_topic, self.take_state)   # see run_nodes
+        else:
+            self.create_subscription(JointState, self.state_topic, self.on_state, qos,
+                                     raw=self.fast_path, counted_by_callback=True)
+            subs[self.state_topic] = 1
         if self.mode == 'model_based':
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
@@ -80,8 +84,12 @@ class ControllerNode(RehabNode):
             self.step(stamp_ns, k, inputs)
 
     def on_state(self, msg: JointState | bytes) -> None:
+        self.received[self.state_topic] += 1        # a DDS delivery
+        self.take_state(msg)
+
+    def take_state(self, msg: JointState | bytes) -> None:
+        """A state sample, delivered or handed over by the observer (chained)."""
         topic = self.state_topic
-        self.received[topic] += 1
         try:
             sample = self.decode_state(msg, topic, need_velocity=True)
             self.state_gate.check(sample.stamp_ns, self.gate_now_ns(self.state_gate))

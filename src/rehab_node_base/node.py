@@ -103,6 +103,10 @@ class RehabNode(Node):
         self._single_topics: list[str] = []
         self._single_timer = None
         self.second_publishers: dict[str, list[str]] = {}   # topic -> publisher nodes
+        # runtime.chain_state, in one process: (topic, callback) a node takes directly
+        # from the node that publishes it there, and that node's hand-over (run_nodes)
+        self.chain_input: tuple[str, Callable] | None = None
+        self.chained_to: dict[str, Callable] = {}
         # the node's safety core (rehab_safety.side.SafetySide); set by plant, controller
         self.safety_side: SafetySide | None = None
         self._ready_pub = self.create_publisher(String, topics.READY, topics.QOS_LATCHED)
@@ -212,6 +216,17 @@ class RehabNode(Node):
             return self.raw.joint_state(msg, topic, need_velocity=need_velocity)
         return topics.decode_joint_state(msg, topic, need_velocity=need_velocity,
                                          names=self.cfg.robot.joint_names)
+
+    chain_output: str | None = None     # the topic a chained node may take from us
+
+    def publish_or_hand_over(self, publisher, msg) -> None:
+        """Publish; chained (runtime.chain_state), hand ``msg`` to the node of this
+        process that takes it, and publish only while another reader is matched."""
+        take = self.chained_to.get(publisher.topic_name)
+        if take is None or publisher.get_subscription_count():
+            publisher.publish(msg)
+        if take is not None:
+            take(msg)
 
     def decode_reference(self, msg):
         """The /reference horizon (rehab_msgs_py.topics.decode_reference_horizon) from
@@ -495,6 +510,7 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
         gc.collect()
         gc.freeze()
         gc.set_threshold(100_000, 50, 1000)
+        _connect_chains(nodes)
         for node in nodes:
             node.rss_kb_start = rss_kb()
         _apply_realtime(nodes)
@@ -519,6 +535,22 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
         traceback.print_exc()
         code = EXIT_CRASH
     return _shutdown(nodes, code)
+
+
+def _connect_chains(nodes: list[RehabNode]) -> None:
+    """``runtime.chain_state``: a node that takes a topic directly (``chain_input``)
+    gets it from the node of this process that publishes it, as ros2_control chains
+    controllers: one call in the same callback instead of a DDS hop (the producer still
+    publishes for any other reader, a recorder).  No producer here: a config error."""
+    for node in nodes:
+        if node.chain_input is None:
+            continue
+        topic, callback = node.chain_input
+        producer = next((n for n in nodes if n is not node and n.chain_output == topic), None)
+        if producer is None:
+            raise ConfigError(f'runtime.chain_state: expected a node publishing {topic} in '
+                              f'this process, got {[n.get_name() for n in nodes]}')
+        producer.chained_to[topic] = callback
 
 
 def _apply_realtime(nodes: list[RehabNode]) -> None:

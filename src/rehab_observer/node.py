@@ -24,6 +24,8 @@ MAX_GAP_TICKS = 100   # a longer silence restarts the observer instead of extrap
 
 
 class ObserverNode(RehabNode):
+    chain_output = topics.OBSERVER_STATES       # the controller may take it directly
+
     def __init__(self):
         super().__init__(NODE_NAME)
         self.observer = HighGainObserver.from_config(self.cfg)
@@ -36,7 +38,9 @@ class ObserverNode(RehabNode):
         self.pub = self.create_publisher(JointState, topics.OBSERVER_STATES, qos)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos,
                                  raw=self.fast_path, counted_by_callback=True)
-        self.announce_ready_when_connected({topics.OBSERVER_STATES: 1}, {topics.JOINT_STATES: 1})
+        # chained, the controller is no DDS reader (a recorder may be: expect_readers)
+        self.announce_ready_when_connected({topics.OBSERVER_STATES: 0 if self.rt.chain_state
+                                            else 1}, {topics.JOINT_STATES: 1})
 
     def on_joint_state(self, msg: JointState | bytes) -> None:
         start = time.perf_counter()
@@ -62,7 +66,8 @@ class ObserverNode(RehabNode):
         self.last_stamp_ns = sample.stamp_ns
         velocity = self.observer.update_over_gap(sample.position_rad, steps)
         self.updates += 1
-        self.pub.publish(self.state_out(sample.stamp_ns, sample.position_rad, velocity))
+        self.publish_or_hand_over(self.pub, self.state_out(sample.stamp_ns, sample.position_rad,
+                                                           velocity))
         self.processing_us.add((time.perf_counter() - start) * 1e6)
 
     def diagnostic_values(self) -> dict:
