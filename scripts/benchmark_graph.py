@@ -42,6 +42,8 @@ CLK_TCK = os.sysconf('SC_CLK_TCK')
 NODES = ('plant', 'reference', 'observer', 'controller', 'control', 'composed')
 # --control-process: the plant alone, reference + observer + controller in one process
 LAYOUT_FLAGS = {'separate': [], 'control': ['--control-process'], 'composed': ['--composed'],
+                # the control process without the observer -> controller chain (A/B)
+                'unchained': ['--control-process', '--chain', 'off'],
                 # the same four processes, all on one CPU: no hop of the chain wakes the
                 # other CPU (lockstep only: the wall clock needs both)
                 'pinned': ['--cpus', '1']}
@@ -176,7 +178,8 @@ def ticks_of(run: dict) -> int:
 
 
 LAYOUT_LABEL = {'separate': 'separate processes',
-                'control': 'plant + one control process',
+                'control': 'plant + one control process (observer chained to controller)',
+                'unchained': 'plant + one control process, not chained (--chain off)',
                 'composed': 'composed (one process)',
                 'pinned': 'separate processes, all on CPU 1 (--cpus 1)'}
 
@@ -217,8 +220,7 @@ def wall(seconds: float, domain_id: int, tmp: Path, realtime: str,
 
 def external(seconds: float, domain_id: int, tmp: Path, realtime: str,
              layout: str = 'separate') -> dict:
-    # against a driver our side has no plant: --composed is the one control process
-    flags = ['--composed'] if layout == 'control' else []
+    flags = LAYOUT_FLAGS[layout]     # against a driver the control process is our side
     run = run_bringup(['--plant', 'external', '--clock', 'wall', '--duration', str(seconds),
                        '--settle', str(min(3.0, seconds / 2)), '--realtime', realtime,
                        *flags], domain_id, tmp / f'external_{layout}', driver_s=seconds + 30)
@@ -291,17 +293,21 @@ def main(argv=None) -> int:
     parser.add_argument('--realtime', choices=('on', 'off'), default='on',
                         help='real-time settings for the wall-clock runs')
     parser.add_argument('--domain-id', type=int, default=90, help='first of 10 domain ids')
-    parser.add_argument('--layouts', choices=('separate', 'control', 'both'), default='both',
-                        help='separate: four node processes; control: the plant alone and '
-                             'reference + observer + controller in one process '
-                             '(--control-process); both (default)')
+    parser.add_argument('--layouts', default='both',
+                        help='comma-separated: separate (four node processes), control (the '
+                             'plant alone and reference + observer + controller in one '
+                             'process, --control-process, observer chained to controller), '
+                             'unchained (the same with --chain off); both = separate,control '
+                             '(default)')
     parser.add_argument('--json', type=Path)
     args = parser.parse_args(argv)
     if args.quick:
         args.lockstep_s = args.wall_s = args.external_s = 5.0
     results: dict = {'lockstep': [], 'wall': [], 'external': [],
                      'load_start': ' '.join(Path('/proc/loadavg').read_text().split()[:3])}
-    layouts = ('separate', 'control') if args.layouts == 'both' else (args.layouts,)
+    layouts = tuple(('separate,control' if args.layouts == 'both' else args.layouts).split(','))
+    if unknown := set(layouts) - {'separate', 'control', 'unchained'}:
+        parser.error(f'--layouts: expected separate, control, unchained or both, got {unknown}')
     d = args.domain_id
     with tempfile.TemporaryDirectory(prefix='rehab_bench_') as tmp:
         tmp = Path(tmp)

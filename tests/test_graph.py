@@ -343,7 +343,10 @@ def _run_against_minimal_driver(tmp_path, domain_id: int) -> dict:
           and max(stats['max_abs_position_controlled_rad']) < 1.0)
     return {'ok': bool(ok), 'exit': result.returncode, 'stable': summary['stable'],
             'saturated_ticks': summary['saturated_ticks'], 'answered': round(answered, 3),
-            'window': window, 'max_error_rad': summary['max_abs_error_rad']}
+            'window': window, 'max_error_rad': summary['max_abs_error_rad'],
+            # what made a run exit 3, for the report
+            'safety_events': [(e['side'], e['kind'], e['t_s'], e['reason'])
+                              for e in summary['safety']['events'][:4]]}
 
 
 def test_a_chained_controller_without_an_observer_in_its_process_is_a_config_error(domain_id):
