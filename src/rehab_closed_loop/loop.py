@@ -128,9 +128,9 @@ def _trajectory_from_rows(rows: list[tuple]) -> Trajectory:
     traj = Trajectory.empty(len(rows))
     if not rows:
         return traj
-    width = len(rows[0])      # fromiter over the flat floats: ~2x faster than np.array(rows)
-    table = np.fromiter(chain.from_iterable(rows), float, count=len(rows) * width)
-    table = table.reshape(len(rows), width)
+    row_width = len(rows[0])  # fromiter over the flat floats: ~2x faster than np.array(rows)
+    table = np.fromiter(chain.from_iterable(rows), float, count=len(rows) * row_width)
+    table = table.reshape(len(rows), row_width)
     column = 0
     for name, width in _ROW_COLUMNS:
         values = table[:, column] if width == 1 else table[:, column:column + width]
