@@ -137,7 +137,7 @@ def run(seconds: float, flood: str | None, domain_id: int, work: Path,
         pub.publish(topics.command_msg([7.0, 1.2], stamp))
         answered[0] += 1
     node.create_subscription(JointState, topics.JOINT_STATES, answer, topics.QOS_DATA_REALTIME)
-    out: dict = {'window_ns': None, 'sent': 0, 'flooder_cpu_s': 0.0}
+    out: dict = {'window_ns': None, 'sent': 0, 'flooder_cpu_s': 0.0, 'acked': True}
     flood_proc = None
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -161,9 +161,10 @@ def run(seconds: float, flood: str | None, domain_id: int, work: Path,
                                          and time.monotonic() < end + 60):
             ex.spin_once(timeout_sec=0.01)
         if flood_proc is not None:
-            first, last, sent, cpu = flood_proc.communicate(timeout=30)[0].split()[-4:]
+            report = flood_proc.communicate(timeout=60)[0]
+            first, last, sent, cpu = report.split()[-4:]
             out.update(window_ns=(int(first), int(last)), sent=int(sent),
-                       flooder_cpu_s=float(cpu))
+                       flooder_cpu_s=float(cpu), acked='NOT' not in report)
             end = time.monotonic() + 0.3          # the last bad ones are taken too
             while time.monotonic() < end:
                 ex.spin_once(timeout_sec=0.01)
@@ -214,7 +215,13 @@ def flooder(kind: str, seconds: float) -> int:
         next_t += 0.0005
         time.sleep(max(0.0, next_t - time.perf_counter()))
     last = time.time_ns()
-    print(f'{first} {last} {sent} {time.process_time() - cpu0:.3f}', flush=True)
+    cpu = time.process_time() - cpu0
+    # every one delivered (acknowledged by the plant's reader) before we exit: what the
+    # plant did not count was then lost at the plant, not in this process's history
+    from rclpy.duration import Duration
+    acked = pub.wait_for_all_acked(Duration(seconds=20.0))
+    print(f'{"all acknowledged" if acked else "NOT ALL ACKNOWLEDGED"}: '
+          f'{first} {last} {sent} {cpu:.3f}', flush=True)
     node.destroy_node()
     rclpy.shutdown()
     return 0
@@ -246,7 +253,8 @@ def main(argv=None) -> int:
                   f"{lat[0]:.3f} / p99 {lat[1]:.3f} / max {lat[2]:.1f} ms; applied command "
                   f"age 0/1/2/3+ ticks {age}; good commands {r['good']} of {r['ticks']} "
                   f"ticks; plant stop ticks {r['stop_ticks']}, watchdog trips "
-                  f"{r['watchdog_trips']}{stop_note}; bad sent {r['sent']}, counted "
+                  f"{r['watchdog_trips']}{stop_note}; bad sent {r['sent']}"
+                  f"{'' if r['acked'] else ' (NOT all acknowledged)'}, counted "
                   f"{r['counted']}; "
                   f"CPU [s] plant {r['plant_cpu_s']:.2f}, controller "
                   f"{r['controller_cpu_s']:.2f}, flooder {r['flooder_cpu_s']:.2f} "

@@ -95,8 +95,7 @@ QOS_DATA_REALTIME = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 # another publisher would overwrite the good ones before they are taken (and the
 # dropped ones would never be counted).  The plant applies the newest valid one.
 # Depth 200: the wall-clock plant takes twice a tick; a 2 kHz flood and the 1 kHz good
-# commands fill it only if its loop stalls for ~65 ms (at depth 50, a loaded run lost
-# 113 bad commands, uncounted; tests/test_command_flood.py).
+# commands fill it only if its loop stalls for ~65 ms (tests/test_command_flood.py).
 QOS_COMMAND_READER = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,
                                 history=HistoryPolicy.KEEP_LAST,
                                 durability=DurabilityPolicy.VOLATILE)
