@@ -92,6 +92,9 @@ class RehabNode(Node):
         self.rejected: dict[str, int] = {}
         self._last_log_s: dict[str, float] = {}     # log_throttled: key -> monotonic [s]
         self.counters: dict[str, int] = {}
+        # the wall-clock plant's loop thread counts its commands' rejections while the
+        # executor thread counts the other topics' (shared reason counters)
+        self._count_lock = threading.Lock()
         # messages delivered to us, per topic; may exist already (see create_subscription)
         self.received: dict[str, int] = self.__dict__.get('received', {})
         self._ready_sent = False
@@ -288,7 +291,8 @@ class RehabNode(Node):
     # ---------------------------------------------------------------- bad input
     def reject(self, topic: str, err: Exception) -> None:
         """Count a dropped message and warn (throttled to one line per second)."""
-        self.rejected[topic] = self.rejected.get(topic, 0) + 1
+        with self._count_lock:
+            self.rejected[topic] = self.rejected.get(topic, 0) + 1
         self.count(f'rejected.{type(err).__name__}')     # why: one counter per reason
         self.log_throttled(f'reject {topic}', lambda: f'dropped message on {topic} '
                            f'({self.rejected[topic]} so far): {err}')
@@ -415,7 +419,8 @@ class RehabNode(Node):
         return self.get_clock().now().nanoseconds
 
     def count(self, name: str, n: int = 1) -> None:
-        self.counters[name] = self.counters.get(name, 0) + n
+        with self._count_lock:
+            self.counters[name] = self.counters.get(name, 0) + n
 
     # -------------------------------------------------------------- diagnostics
     def diagnostic_values(self) -> dict:
@@ -443,9 +448,11 @@ class RehabNode(Node):
         return level, message
 
     def _publish_diagnostics(self) -> None:
-        values = {'rejected_total': sum(self.rejected.values())}
-        values.update({f'rejected{t}': n for t, n in self.rejected.items()})
-        values.update(self.counters)
+        with self._count_lock:        # copies: another thread may add a key meanwhile
+            rejected, counters = dict(self.rejected), dict(self.counters)
+        values = {'rejected_total': sum(rejected.values())}
+        values.update({f'rejected{t}': n for t, n in rejected.items()})
+        values.update(counters)
         values.update(self.diagnostic_values())
         level, message = self.diagnostic_level()
         status = DiagnosticStatus(
