@@ -78,6 +78,7 @@ def window_figures(work: Path, window_ns: tuple[int, int] | None) -> dict:
         'counted': sum(stats['rejected'].values()),
         'late_commands': stats['late_commands'], 'limit_stop': stats['limit_stop'],
         'samples_skipped': stats['samples_skipped'],
+        'commands_received': stats['commands_received'],
     }
 
 
@@ -259,7 +260,8 @@ def main(argv=None) -> int:
                   f"CPU [s] plant {r['plant_cpu_s']:.2f}, controller "
                   f"{r['controller_cpu_s']:.2f}, flooder {r['flooder_cpu_s']:.2f} "
                   f"in {r['run_s']:.1f} s; samples skipped by the plant {r['samples_skipped']}"
-                  f", answered by the controller {r['answered']}", flush=True)
+                  f", answered by the controller {r['answered']} (the plant received "
+                  f"{r['commands_received']} good commands in all)", flush=True)
     print(f'load after: {os.getloadavg()}')
     return 0
 
