@@ -32,7 +32,7 @@ from pydantic_core import PydanticCustomError
 from rehab_msgs_py.errors import ConfigError
 
 __all__ = [
-    'CONFIG_DIR', 'DEFAULT_CONFIG_FILES', 'MODES', 'NODE_NAMES',
+    'CONFIG_DIR', 'DEFAULT_CONFIG_FILES', 'FASTDDS_PROFILE_FILE', 'MODES', 'NODE_NAMES',
     'RobotParams', 'UserForceParams', 'PlantParams', 'ObserverParams', 'GainSet',
     'NNParams', 'NETWORK_CENTERS', 'RobustParams', 'StopParams', 'SafetyParams',
     'EndStopParams', 'ControllerParams',
@@ -62,6 +62,8 @@ def _find_config_dir() -> Path:
 
 CONFIG_DIR = _find_config_dir()
 DEFAULT_CONFIG_FILES = (CONFIG_DIR / 'rehab.yaml', CONFIG_DIR / 'scenarios.yaml')
+# Fast DDS writer defaults (heartbeat period); rehab_node_base.node.run_nodes uses it
+FASTDDS_PROFILE_FILE = CONFIG_DIR / 'fastdds.xml'
 MODES = ('model_based', 'state_feedback', 'output_feedback')
 NODE_NAMES = ('plant', 'reference', 'observer', 'controller', 'recorder', 'live')
 SHARED = '/**'

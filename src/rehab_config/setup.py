@@ -16,7 +16,8 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         # the parameter files, found by rehab_config.schema.CONFIG_DIR in an install
-        (f'share/{PACKAGE}/config', ['../../config/rehab.yaml', '../../config/scenarios.yaml']),
+        (f'share/{PACKAGE}/config', ['../../config/rehab.yaml', '../../config/scenarios.yaml',
+                                     '../../config/fastdds.xml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

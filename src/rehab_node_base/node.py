@@ -28,6 +28,7 @@ from std_msgs.msg import Bool, String
 
 from rehab_analysis.running_stats import RunningStats
 from rehab_config.schema import (
+    FASTDDS_PROFILE_FILE,
     RuntimeParams,
     StackConfig,
     config_from_node_parameters,
@@ -491,6 +492,14 @@ def run_node(name: str, factory: Callable[[], RehabNode], args: list[str] | None
     return run_nodes([(name, factory)], args)
 
 
+def use_fastdds_profile(environ=os.environ) -> None:
+    """Point Fast DDS at config/fastdds.xml (a 100 ms writer heartbeat: a lost sample
+    is repaired within 0.1 s, not 3 s) unless the user chose a profile file.  Read when
+    the first participant is created, so call it before rclpy.init."""
+    if 'FASTRTPS_DEFAULT_PROFILES_FILE' not in environ and FASTDDS_PROFILE_FILE.is_file():
+        environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE_FILE)
+
+
 def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
               args: list[str] | None = None) -> int:
     """Create the nodes, spin them on one executor, shut down cleanly on SIGINT/SIGTERM.
@@ -501,6 +510,7 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
     so its log is written.
     """
     args = sys.argv if args is None else args
+    use_fastdds_profile()
     rclpy.init(args=args)
     nodes: list[RehabNode] = []
     code = EXIT_OK
