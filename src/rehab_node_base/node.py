@@ -270,6 +270,33 @@ class RehabNode(Node):
         self._expected_subs = subscriptions
         self._ready_timer = self.create_timer(0.02, self._check_ready, clock=self.steady)
 
+    def start_when_graph_ready(self, start: Callable[[], None], readers: dict[str, int],
+                               before: Callable[[], None] | None = None) -> None:
+        """Call ``start`` once, when every node of ``runtime.expect_ready`` said it is
+        ready (on /rehab/ready) and our writers have matched ``readers`` (topic ->
+        count).  Discovery is asymmetric: a node may say it is ready before our writer
+        has matched its reader, and a volatile sample sent then would be lost.
+        ``before`` runs at every check until then (the plant counts early commands)."""
+        expected = set(self.rt.expect_ready.split(',')) - {''}
+        ready: set[str] = set()
+        timer = None
+
+        def check(msg: String | None = None) -> None:
+            if msg is not None:
+                ready.add(msg.data)
+            if timer.is_canceled():
+                return
+            if before is not None:
+                before()
+            if expected <= ready and self.writers_matched(readers):
+                timer.cancel()
+                self.get_logger().info('graph connected; time starts')
+                start()
+        self.create_subscription(String, topics.READY, check, topics.QOS_LATCHED)
+        timer = self.create_timer(0.02, check, clock=self.steady)
+        self.get_logger().info(f'waiting for {sorted(expected) or "nobody"} and readers '
+                               f'{readers}')
+
     def matched_readers(self, topic: str) -> int:
         """Readers our own writer of ``topic`` has matched: what delivery needs.  The
         graph's count (count_subscribers) may already see a reader our writer has not
@@ -482,6 +509,17 @@ class RehabNode(Node):
                  'rss_kb_start': self.rss_kb_start,
                  'rss_kb_end': rss_kb(), **stats}
         path.with_suffix('.json').write_text(json.dumps(stats, indent=2, default=float))
+
+    def publish_latched(self, publisher, text: str, wait_s: float = 1.0) -> None:
+        """Send a String on a latched topic at the end of a run and wait for the acks,
+        so a recorder has it in the bag.  After a signal rclpy has already shut the
+        context down and nothing can be sent: a warning, not a crash."""
+        from rclpy.duration import Duration
+        try:
+            publisher.publish(String(data=text))
+            publisher.wait_for_all_acked(Duration(seconds=wait_s))
+        except Exception as err:  # rclpy raises RCLError subclasses here
+            self.get_logger().warning(f'{publisher.topic_name} not sent: {err}')
 
     def on_shutdown(self) -> None:
         """Override: called once when the node stops (normal end or signal)."""

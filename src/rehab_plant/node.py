@@ -23,7 +23,6 @@ import threading
 import time
 
 from geometry_msgs.msg import WrenchStamped
-from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -47,11 +46,9 @@ class PlantNode(RehabNode):
         self.velocity_sensor = cfg.run.mode != 'output_feedback'
         self.wrench_first = cfg.run.mode == 'model_based'   # the law needs it
         self.finished = self.started = False
-        self.expected_ready = set(self.rt.expect_ready.split(',')) - {''}
         # /clock every n ticks: 1 (default) for a recorder; bringup sets 50 without one,
         # as Gazebo publishes /clock at a publish_rate below its step rate.
         self.clock_every = self.rt.clock_period_ticks
-        self.ready_nodes: set[str] = set()
         self._loop_thread: threading.Thread | None = None
 
         qos = topics.data_qos(self.clock_mode)
@@ -76,32 +73,19 @@ class PlantNode(RehabNode):
             self.command_reader = PolledSubscription(self, Float64MultiArray, topics.COMMANDS,
                                                      topics.QOS_COMMAND_READER)
         self.watch_single_publisher(topics.COMMANDS)
-        self.create_subscription(String, topics.READY, self.on_ready, topics.QOS_LATCHED)
         self.pub_run_info = self.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
         self.offer_estop()
         self.get_logger().info(
             f'{cfg.run.mode} / {cfg.run.scenario}, {cfg.ticks} ticks, clock {self.clock_mode}, '
-            f'velocity sensor {"on" if self.velocity_sensor else "off"}; waiting for '
-            f'{sorted(self.expected_ready) or "nobody"} and readers {self.start_readers}')
-        self._start_timer = self.create_timer(0.02, self._try_start, clock=self.steady)
+            f'velocity sensor {"on" if self.velocity_sensor else "off"}')
+        # before time starts, commands are only counted (the wall loop is not running)
+        self.start_when_graph_ready(self.start_time, self.start_readers, before=(
+            self.take_commands if self.command_reader is not None else None))
 
     # ------------------------------------------------------------------ start
-    def on_ready(self, msg) -> None:
-        self.ready_nodes.add(msg.data)
-        self._try_start()
-
-    def _try_start(self) -> None:
-        # Discovery is asymmetric: a node may say it is ready before our writer has
-        # matched its reader, and a volatile sample sent then would be lost.
-        if self.command_reader is not None and not self.started:
-            self.take_commands()       # count what came before time starts (no loop yet)
-        if self.started or not self.expected_ready <= self.ready_nodes \
-                or not self.writers_matched(self.start_readers):
-            return
-        self._start_timer.cancel()
+    def start_time(self) -> None:
         self.started = True
         self.run.mark_start()
-        self.get_logger().info('graph connected; time starts')
         if self.clock_mode == 'sim':
             self.publish_sample()
         else:
@@ -146,12 +130,7 @@ class PlantNode(RehabNode):
         except RehabError as err:
             self.reject(topics.COMMANDS, err)
             return
-        if self.clock_mode == 'wall':
-            latency = None if stamp is None else (arrival - stamp) * 1e-6
-            tick = None if stamp is None else topics.tick_from_ns(
-                stamp, self.run.wall_origin_ns, self.dt_ns)
-            self.run.hold_command(torque, latency, tick)
-        elif self.run.take_lockstep_command(torque, stamp):
+        if self.run.take_command(torque, stamp, arrival):    # lockstep: time moved on
             if self.run.done:
                 self.finish()
             else:
@@ -188,15 +167,8 @@ class PlantNode(RehabNode):
             self.command_reader.destroy()     # no thread takes from it any more
         stats = self.run.stats()
         self.write_log(self.run.log, stats)
-        # Latched, and we wait for the acks, so a recorder has it in the bag.  After a
-        # signal rclpy has already shut the context down and nothing can be sent.
-        try:
-            self.pub_run_info.publish(String(data=json.dumps(
-                {**stats, 'rejected': self.rejected, 'counters': self.counters},
-                default=float)))
-            self.pub_run_info.wait_for_all_acked(Duration(seconds=1.0))
-        except Exception as err:  # rclpy raises RCLError subclasses here
-            self.get_logger().warning(f'/rehab/run_info not sent: {err}')
+        self.publish_latched(self.pub_run_info, json.dumps(
+            {**stats, 'rejected': self.rejected, 'counters': self.counters}, default=float))
 
 
 def main(args=None) -> int:

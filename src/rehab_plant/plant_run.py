@@ -29,6 +29,7 @@ from collections.abc import Callable
 import numpy as np
 
 from rehab_analysis.running_stats import RunningStats
+from rehab_msgs_py.contract import tick_from_ns
 from rehab_plant.actuation import ActuationDelay
 from rehab_plant.command_guard import CommandGuard
 from rehab_plant.dynamics import TwoLinkArm
@@ -134,6 +135,20 @@ class PlantRun:
         return True
 
     # -------------------------------------------------------------- wall clock
+    def take_command(self, torque_nm: np.ndarray, stamp_ns: int | None,
+                     arrival_ns: int) -> bool:
+        """A decoded command, in either clock; True when (lockstep) it moved time on.
+
+        ``stamp_ns``: the stamp of the sample it answers (its label; None without
+        one); ``arrival_ns``: when it was received (system time) [ns]."""
+        if self.clock == 'sim':
+            return self.take_lockstep_command(torque_nm, stamp_ns)
+        latency = None if stamp_ns is None else (arrival_ns - stamp_ns) * 1e-6
+        tick = None if stamp_ns is None else tick_from_ns(stamp_ns, self.wall_origin_ns,
+                                                          self.schedule.dt_ns)
+        self.hold_command(torque_nm, latency, tick)
+        return False
+
     def hold_command(self, torque_nm: np.ndarray, latency_ms: float | None,
                      stamp_tick: int | None) -> None:
         self.commands_received += 1
