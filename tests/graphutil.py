@@ -132,6 +132,18 @@ def start_node(module: str, domain_id: int, params: dict[str, str] | None = None
                             start_new_session=True)
 
 
+def run_node_to_exit(module: str, domain_id: int, params: dict[str, str],
+                     timeout: float = 60.0) -> tuple[int, str]:
+    """Start a node that is expected to exit by itself (a refused config): its exit
+    code and output; stopped (and its group killed) if it does not."""
+    proc = start_node(module, domain_id, params)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    finally:
+        stop(proc)
+    return proc.returncode, out
+
+
 def processes_mentioning(text: str) -> list[tuple[int, str]]:
     """(pid, command line) of live processes that mention ``text`` (e.g. a run dir)."""
     out = []

@@ -14,9 +14,9 @@ from graphutil import (
     load_json,
     new_domain_id,
     realtime_permitted,
+    run_node_to_exit,
     run_script,
     start_bringup_until_running,
-    start_node,
     stop,
     wait_no_processes,
 )
@@ -198,7 +198,7 @@ def test_node_started_alone_with_use_sim_time_runs_and_stops_cleanly(tmp_path, d
     with an AttributeError), publish its diagnostics and stop with exit code 0."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from graphutil import RosTester
+    from graphutil import RosTester, start_node
     tester = RosTester(domain_id)
     proc = start_node('rehab_observer.node', domain_id,
                       {'use_sim_time': 'true', 'runtime.log_dir': str(tmp_path)})
@@ -350,12 +350,8 @@ def _run_against_minimal_driver(tmp_path, domain_id: int) -> dict:
 
 
 def test_a_chained_controller_without_an_observer_in_its_process_is_a_config_error(domain_id):
-    proc = start_node('rehab_bringup.composed', domain_id, {
+    code, out = run_node_to_exit('rehab_bringup.composed', domain_id, {
         'runtime.modules': 'rehab_controller.node', 'runtime.chain_state': 'true',
         'run.mode': 'output_feedback'})
-    try:
-        out, _ = proc.communicate(timeout=60)
-    finally:
-        stop(proc)
-    assert proc.returncode == 2, out
+    assert code == 2, out
     assert 'runtime.chain_state: expected a node publishing /observer/joint_states' in out, out

@@ -366,13 +366,9 @@ def test_controller_estop_is_released_only_by_the_service_at_rest(tester, domain
 @pytest.mark.parametrize('node', ['rehab_controller.node', 'rehab_plant.node'])
 def test_a_node_refuses_stop_category_2_at_start_up_naming_the_key(node, domain_id):
     """Category 2 would run as 1 (there is no other law): refused, exit 2 (config)."""
-    from graphutil import stop
-    proc = start_node(node, domain_id, {'safety.stop.category': 2})
-    try:
-        out, _ = proc.communicate(timeout=60)
-    finally:
-        stop(proc)
-    assert proc.returncode == 2, out
+    from graphutil import run_node_to_exit
+    code, out = run_node_to_exit(node, domain_id, {'safety.stop.category': 2})
+    assert code == 2, out
     assert 'safety.stop.category: expected 0 (cut the torque) or 1' in out, out
 
 
