@@ -231,7 +231,9 @@ def flooder(kind: str, seconds: float) -> int:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--seconds', type=float, default=5.0)
-    parser.add_argument('--domain-id', type=int, default=199)
+    parser.add_argument('--domain-id', type=int, default=100,
+                        help='ROS domain (default 100: ids 0..101 keep the DDS ports below '
+                             'Linux\'s ephemeral ones)')
     parser.add_argument('--flooder', choices=('typed', 'raw'), default='typed',
                         help='typed: a rogue rclpy node on this host (default); raw: '
                              'pre-serialized bytes, an attacker elsewhere')
