@@ -327,12 +327,17 @@ def wait_for_text(path: Path, text: str, timeout: float = 60.0) -> None:
 def assert_run_ok(result: subprocess.CompletedProcess, summary_path: Path,
                   allow_stops: bool = False) -> None:
     """bringup finished: exit 0, or exit 3 (a safety event) when the only events were
-    watchdog trips, which a wall-clock run on this shared 2-core machine can have; a
-    stop (limit, fault, second publisher) is accepted only with ``allow_stops`` (tests
-    about something else than control, e.g. recording)."""
+    watchdog trips during the run, which a wall-clock run on this shared 2-core machine
+    can have; a stop (limit, fault, second publisher) is accepted only with
+    ``allow_stops`` (tests about something else than control, e.g. recording)."""
     if result.returncode == 3:
-        safety = load_json(summary_path)['safety']
+        summary = load_json(summary_path)
+        safety = summary['safety']
         kinds = {e['kind'] for e in safety['events']}
+        # the plant ending its run is no fault: no trip may come after the last tick
+        after_end = [e for e in safety['events']
+                     if e['t_s'] is not None and e['t_s'] > summary['duration_s']]
+        assert after_end == [], after_end
         if not allow_stops:
             assert kinds <= {'command_watchdog', 'measurement_watchdog'}, \
                 [e for e in safety['events'] if 'watchdog' not in e['kind']][:5]

@@ -144,6 +144,11 @@ class ControllerNode(RehabNode):
         controlled stop on its own sensors (the driver contract).  Control resumes
         by itself once fresh measurements arrive (README, "Resume policy").
         """
+        # Within a timeout of the run's last tick the plant is ending (its last samples
+        # may be lost as its process exits): silence then is the end, not a fault.
+        timeout = self.cfg.safety.measurement_timeout_ticks
+        if self.log.last_tick >= self.cfg.ticks - 1 - timeout:
+            return
         stale = self.safety.check_measurement(time.monotonic_ns(), self.dt_ns)
         if stale is None:
             return

@@ -13,7 +13,7 @@ _NAN2 = (np.nan, np.nan)
 
 class ControllerLog:
     """Per-tick arrays (``n`` ticks; rows of ticks never computed stay NaN/False),
-    the step count and the newest |z1| [rad] (for /diagnostics)."""
+    the step count, the newest tick and the newest |z1| [rad] (for /diagnostics)."""
 
     def __init__(self, n: int):
         self.arrays = {
@@ -28,10 +28,12 @@ class ControllerLog:
         self.n = n
         self.steps = 0
         self.last_z1_norm = float('nan')
+        self.last_tick = -1          # the newest tick computed
 
     def record(self, k: int, ref: ReferenceSample, position_rad, velocity_radps,
                result: ControlResult) -> None:
         self.steps += 1
+        self.last_tick = max(self.last_tick, k)
         if result.law is not None:
             self.last_z1_norm = float(np.hypot(*result.law.errors.z1))
         if not 0 <= k < self.n:
