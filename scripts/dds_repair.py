@@ -31,9 +31,8 @@ OUR_PROFILE = ROOT / 'config' / 'fastdds.xml'
 
 
 def _qos():
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(depth=3000, reliability=ReliabilityPolicy.RELIABLE,
-                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+    from rehab_msgs_py.topics import QOS_CLOCK  # reliable, KEEP_LAST 3000: /clock's own
+    return QOS_CLOCK
 
 
 def writer(seconds: float) -> None:

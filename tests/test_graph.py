@@ -27,15 +27,17 @@ SHORT = ['--duration', '1.5', '--settle', '0.5']
 NOT_COMPARED = ('clock', 'wall_time_s', 'real_time_factor')    # offline vs graph
 
 
-@pytest.mark.parametrize('mode', ['output_feedback', 'state_feedback', 'model_based'])
-def test_lockstep_graph_reproduces_offline_simulation(tmp_path, mode, domain_id):
+# fast path off: every hot topic, the /reference horizon too, as typed messages
+@pytest.mark.parametrize('mode, fast_path', [('output_feedback', 'on'), ('state_feedback', 'on'),
+                                             ('model_based', 'on'), ('output_feedback', 'off')])
+def test_lockstep_graph_reproduces_offline_simulation(tmp_path, mode, fast_path, domain_id):
     args = ['--mode', mode, *SHORT, '--seed', '3']
     offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
                                          str(tmp_path / 'offline.json')], domain_id)
     assert offline.returncode == 0, offline.stderr
     run_dir = tmp_path / 'run'
-    graph = run_script('bringup.py', [*args, '--quiet', '--domain-id', str(domain_id),
-                                      '--run-dir', str(run_dir),
+    graph = run_script('bringup.py', [*args, '--fast-path', fast_path, '--quiet',
+                                      '--domain-id', str(domain_id), '--run-dir', str(run_dir),
                                       '--summary-json', str(tmp_path / 'graph.json')],
                        domain_id)
     assert graph.returncode == 0, graph.stdout + graph.stderr

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-from math import isfinite
 from typing import NamedTuple
 
 import numpy as np
@@ -73,12 +72,12 @@ class Controller:
             ``update_values`` (None when faulted) and the fault.
         """
         (q1, q2), (v1, v2) = position_rad, velocity_radps
-        if not (isfinite(q1) and isfinite(q2) and isfinite(v1) and isfinite(v2)):
+        if not (_finite((q1, q2)) and _finite((v1, v2))):
             self.faulted_ticks += 1
             return (0.0, 0.0), False, None, 'non-finite input'
         out = self.law.update_values(position_rad, velocity_radps, ref_values, dt_s)
         raw1, raw2 = out[0]
-        if not (isfinite(raw1) and isfinite(raw2)):
+        if not _finite((raw1, raw2)):
             self.faulted_ticks += 1                   # the law skipped its adaptation
             return (0.0, 0.0), False, None, 'non-finite torque'
         torque1, torque2, saturated = self._limit(raw1, raw2)

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -86,17 +85,16 @@ class ReferenceNode(RehabNode):
     def send_from(self, first_tick: int) -> None:
         dt_s = self.cfg.dt_s
         ticks = range(first_tick, first_tick + HORIZON_TICKS)
+        values = [self.reference.sample_values(topics.tick_time_s(k, dt_s)) for k in ticks]
+        position, velocity, acceleration = zip(*values, strict=True)
         if self.fast_path:      # the same message as raw CDR (rehab_msgs_py.fastpath)
-            values = [self.reference.sample_values(topics.tick_time_s(k, dt_s)) for k in ticks]
             self.pub.publish(topics.reference_horizon_cdr(
-                self.origin_ns, first_tick, self.dt_ns, *zip(*values, strict=True),
+                self.origin_ns, first_tick, self.dt_ns, position, velocity, acceleration,
                 names=self.cfg.robot.joint_names))
         else:
-            samples = [self.reference.sample(topics.tick_time_s(k, dt_s)) for k in ticks]
             self.pub.publish(topics.reference_horizon_msg(
-                self.origin_ns, first_tick, dt_s, np.array([s.position_rad for s in samples]),
-                np.array([s.velocity_radps for s in samples]),
-                np.array([s.acceleration_radps2 for s in samples]), self.cfg.robot.joint_names))
+                self.origin_ns, first_tick, dt_s, position, velocity, acceleration,
+                self.cfg.robot.joint_names))
         self.sent_until = first_tick + HORIZON_TICKS
         self.published += 1
 

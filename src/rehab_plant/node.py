@@ -40,8 +40,7 @@ class PlantNode(RehabNode):
     def __init__(self):
         super().__init__(NODE_NAME)
         cfg = self.cfg
-        self.run = PlantRun(cfg)
-        self.run.clock = self.clock_mode
+        self.run = PlantRun(cfg, self.clock_mode)
         self.safety_side = self.run
         self.velocity_sensor = cfg.run.mode != 'output_feedback'
         self.wrench_first = cfg.run.mode == 'model_based'   # the law needs it

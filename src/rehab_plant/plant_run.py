@@ -40,13 +40,15 @@ __all__ = ['PlantRun']
 
 
 class PlantRun:
-    def __init__(self, cfg):
+    def __init__(self, cfg, clock: str = 'sim'):
         self.plant = SimulatedPlant.from_config(cfg)
+        self.clock = clock                 # 'sim' (lockstep) or 'wall'
         # the driver's own stop compensates gravity with the nominal model (Table 1)
         self.guard = CommandGuard(cfg.safety, TwoLinkArm(cfg.robot).gravity)
         self.delay = ActuationDelay.from_config(cfg)
         self.ticks = cfg.ticks
-        self.schedule = WallSchedule(int(round(cfg.dt_s * 1e9)), cfg.ticks - 1)
+        self.dt_ns = int(round(cfg.dt_s * 1e9))
+        self.schedule = WallSchedule(self.dt_ns, cfg.ticks - 1)
         n = self.ticks
         self.log = {
             't_s': np.full(n, np.nan), 'position_rad': np.full((n, 2), np.nan),
@@ -72,7 +74,6 @@ class PlantRun:
         self._watchdog_since: int | None = None   # tick the watchdog stop began
         self.late_commands = 0
         self._watchdog_reported = 0
-        self.clock = 'sim'                 # the node sets 'wall'; reported in stats()
         # stamp of tick k = wall_origin_ns + k dt: 0 in lockstep (sim time starts at
         # 0), system time at tick 0 on the wall clock
         self.wall_origin_ns = 0
@@ -101,7 +102,7 @@ class PlantRun:
     def next_sample(self) -> tuple[int, Measurement, np.ndarray, np.ndarray]:
         """Sample tick k for publishing: (stamp [ns], its nominal sampling instant;
         measurement; true q; true dq).  In lockstep it is the sample we then wait for."""
-        stamp_ns = self.wall_origin_ns + self.plant.tick * self.schedule.dt_ns
+        stamp_ns = self.wall_origin_ns + self.plant.tick * self.dt_ns
         m, true_q, true_dq = self.sample()
         self.samples_published += 1
         self.awaiting_stamp = stamp_ns
@@ -145,7 +146,7 @@ class PlantRun:
             return self.take_lockstep_command(torque_nm, stamp_ns)
         latency = None if stamp_ns is None else (arrival_ns - stamp_ns) * 1e-6
         tick = None if stamp_ns is None else tick_from_ns(stamp_ns, self.wall_origin_ns,
-                                                          self.schedule.dt_ns)
+                                                          self.dt_ns)
         self.hold_command(torque_nm, latency, tick)
         return False
 
