@@ -87,3 +87,31 @@ sys.exit(base._shutdown([HungNode()], 0))
     assert done.returncode == 0, done.stderr
     assert 'rclpy shutdown hung' in done.stderr
     assert (tmp_path / 'log.txt').read_text() == 'written'
+
+
+def test_a_teardown_hung_while_holding_the_gil_still_ends_with_every_stack(tmp_path):
+    """The Python timer cannot run while a C call holds the GIL; faulthandler's C
+    watchdog then dumps every thread's stack and exits 1.  The stand-in's destroy_node
+    sleeps in libc through ctypes.PyDLL, which keeps the GIL."""
+    import subprocess
+    import sys
+    script = tmp_path / 'hung_gil.py'
+    script.write_text(f'''
+import ctypes, sys
+from rehab_node_base import node as base
+
+class HungNode:
+    def get_name(self):
+        return 'hung'
+    def on_shutdown(self):
+        open({str(tmp_path / 'log.txt')!r}, 'w').write('written')
+    def destroy_node(self):
+        ctypes.PyDLL(None).sleep(60)       # libc sleep, the GIL held throughout
+
+sys.exit(base._shutdown([HungNode()], 0))
+''')
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=50)
+    assert done.returncode == 1, done.stderr
+    assert 'Timeout' in done.stderr and 'destroy_node' in done.stderr, done.stderr
+    assert (tmp_path / 'log.txt').read_text() == 'written'

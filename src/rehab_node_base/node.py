@@ -6,6 +6,7 @@ calls the core code and publishes the result.  Everything here is plumbing.
 """
 from __future__ import annotations
 
+import faulthandler
 import gc
 import json
 import math
@@ -635,10 +636,16 @@ def _shutdown(nodes: list[RehabNode], code: int) -> int:
     guard = threading.Timer(SHUTDOWN_GRACE_S, _exit_hung, (code,))
     guard.daemon = True
     guard.start()
+    # The timer needs the GIL.  A teardown that hangs holding it (seen once under CPU
+    # hogs: the observer's log written, then no exit until bringup's SIGKILL 13 s later)
+    # blocks it; faulthandler's watchdog is a C thread: a second later it writes every
+    # thread's stack to stderr (the node's .log, for the next person) and exits 1.
+    faulthandler.dump_traceback_later(SHUTDOWN_GRACE_S + 1.0, exit=True)
     for node in nodes:
         node.destroy_node()
     if rclpy.ok():
         rclpy.shutdown()
+    faulthandler.cancel_dump_traceback_later()
     guard.cancel()
     return code
 
