@@ -115,3 +115,41 @@ sys.exit(base._shutdown([HungNode()], 0))
     assert done.returncode == 1, done.stderr
     assert 'Timeout' in done.stderr and 'destroy_node' in done.stderr, done.stderr
     assert (tmp_path / 'log.txt').read_text() == 'written'
+
+
+@pytest.mark.graph
+def test_a_stopped_node_leaves_without_the_interpreters_finalization(tmp_path, domain_id):
+    """After its logs and rclpy's teardown a node ends with os._exit: finalization
+    (garbage collection of handles in no fixed order, C++ static destructors) is where
+    nodes hung in CI until bringup's SIGKILL.  A real observer process, with an atexit
+    handler that would never return: it still exits 0 on SIGINT, its log written."""
+    import signal
+    import subprocess
+    import sys
+
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from graphutil import ROOT, graph_env
+    script = tmp_path / 'observer_with_hanging_exit.py'
+    script.write_text('''
+import atexit, sys, threading
+atexit.register(lambda: threading.Event().wait())     # finalization would hang here
+from rehab_observer import node
+node.main(sys.argv)
+''')
+    cmd = [sys.executable, str(script), '--ros-args',
+           '--params-file', str(ROOT / 'config' / 'rehab.yaml'),
+           '-p', f'runtime.log_dir:={tmp_path}']
+    proc = subprocess.Popen(cmd, env=graph_env(domain_id), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    tester = RosTester(domain_id)
+    try:
+        diagnostics = tester.collect(DiagnosticArray, '/diagnostics', 10)
+        assert tester.spin_until(lambda: len(diagnostics) >= 1, timeout=60), 'no diagnostics'
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        stop(proc)
+        tester.close()
+    assert proc.returncode == 0, out
+    assert list(tmp_path.glob('observer*.json')), (out, list(tmp_path.iterdir()))

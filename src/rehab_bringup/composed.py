@@ -11,6 +11,7 @@ the plant's, which publishes /rehab/run_info.
 from __future__ import annotations
 
 import sys
+from typing import NoReturn
 
 from rehab_bringup.nodes import NODES, name_of_module, node_class
 from rehab_node_base.node import run_nodes
@@ -23,7 +24,7 @@ def _modules_from_args(args: list[str]) -> list[str]:
     raise SystemExit('error: [composed] expected -p runtime.modules:=<module,...>')
 
 
-def main(args=None) -> int:
+def main(args=None) -> NoReturn:
     args = sys.argv if args is None else args
     names = []
     for module_name in _modules_from_args(args):

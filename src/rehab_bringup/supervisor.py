@@ -119,6 +119,17 @@ class NodeProcess:
         self._log.close()
 
 
+def _report_stacks(hung: list[NodeProcess]) -> None:
+    """A node that ignored SIGINT: have it write its threads' stacks (SIGUSR1, see
+    rehab_node_base.node.STACK_DUMP_SIGNAL) and show them, so the hang names its place."""
+    for proc in hung:
+        proc.signal(signal.SIGUSR1)
+    time.sleep(0.5)
+    for proc in hung:
+        print(f'bringup: node "{proc.name}" ignored SIGINT; the end of its log, with its '
+              f'stacks:\n{proc.tail(40)}', file=sys.stderr)
+
+
 class Supervisor:
     """Owns the node processes; guarantees they are all gone when it is done."""
 
@@ -156,11 +167,13 @@ class Supervisor:
         for sig, wait_until in ((signal.SIGTERM, deadline), (signal.SIGKILL, deadline + 3.0)):
             while time.monotonic() < wait_until and any(p.poll() is None for p in ordered):
                 time.sleep(0.02)
-            for proc in ordered:
-                if proc.poll() is None:
-                    print(f'bringup: node "{proc.name}" did not stop; sending '
-                          f'{signal.Signals(sig).name}', file=sys.stderr)
-                    proc.signal(sig)
+            hung = [p for p in ordered if p.poll() is None]
+            if sig == signal.SIGTERM and hung:
+                _report_stacks(hung)
+            for proc in hung:
+                print(f'bringup: node "{proc.name}" did not stop; sending '
+                      f'{signal.Signals(sig).name}', file=sys.stderr)
+                proc.signal(sig)
         codes = {}
         for proc in ordered:
             try:

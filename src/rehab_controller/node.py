@@ -13,6 +13,7 @@ Run alone:  python -m rehab_controller.node --ros-args --params-file config/reha
 from __future__ import annotations
 
 import time
+from typing import NoReturn
 
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
@@ -179,7 +180,7 @@ class ControllerNode(RehabNode):
                                          'compute_us': self.compute_us.summary()})
 
 
-def main(args=None) -> int:
+def main(args=None) -> NoReturn:
     return run_node(NODE_NAME, ControllerNode, args)
 
 

@@ -17,6 +17,7 @@ Run alone:  python -m rehab_controller.reference_node --ros-args --params-file c
 from __future__ import annotations
 
 import time
+from typing import NoReturn
 
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -105,7 +106,7 @@ class ReferenceNode(RehabNode):
         self.write_log({}, {'published': self.published})
 
 
-def main(args=None) -> int:
+def main(args=None) -> NoReturn:
     return run_node(NODE_NAME, ReferenceNode, args)
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import importlib
 import time
+from typing import NoReturn
 
 import foxglove
 import rclpy
@@ -121,7 +122,7 @@ class LiveBridgeNode(RehabNode):
         self.sub_node.destroy_node()
 
 
-def main(args=None) -> int:
+def main(args=None) -> NoReturn:
     return run_node(NODE_NAME, LiveBridgeNode, args)
 
 

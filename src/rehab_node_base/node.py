@@ -17,6 +17,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 import rclpy
@@ -526,7 +527,8 @@ class RehabNode(Node):
         """Override: called once when the node stops (normal end or signal)."""
 
 
-def run_node(name: str, factory: Callable[[], RehabNode], args: list[str] | None = None) -> int:
+def run_node(name: str, factory: Callable[[], RehabNode],
+             args: list[str] | None = None) -> NoReturn:
     """Run one node in this process (see :func:`run_nodes`)."""
     return run_nodes([(name, factory)], args)
 
@@ -540,20 +542,26 @@ def use_fastdds_profile(environ=os.environ) -> None:
 
 
 def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
-              args: list[str] | None = None) -> int:
+              args: list[str] | None = None) -> NoReturn:
     """Create the nodes, spin them on one executor, shut down cleanly on SIGINT/SIGTERM.
 
     The process ends when a node sets ``finished`` (the plant, at the end of a run)
     or on a signal.  Exit codes: 0 normal, 2 invalid parameters (the message names
     the node and the key), 3 crash.  Every node's on_shutdown() runs in any case,
-    so its log is written.
+    so its log is written; then the process ends (:func:`end_process`), it does not
+    return.
     """
     args = sys.argv if args is None else args
     use_fastdds_profile()
     rclpy.init(args=args)
+    # `kill -USR1 <pid>` writes every thread's Python stack to stderr (the node's .log),
+    # from C, so even a process stuck holding the GIL says where: bringup asks for it
+    # before it escalates a stop that did not happen.
+    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
     nodes: list[RehabNode] = []
     code = EXIT_OK
     current = factories[0][0]
+    executor = None
     try:
         executor = EventsExecutor()
         for name, factory in factories:
@@ -584,13 +592,13 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
             # rclpy's experimental EventsExecutor can raise while a signal shuts the
             # context down; that is the end of a run, not a crash.
             print(f'warning: executor error during shutdown ignored: {err}', file=sys.stderr)
-            return _shutdown(nodes, code)
+            end_process(_shutdown(nodes, code, executor))
         where = current if len(nodes) < len(factories) else '+'.join(n for n, _ in factories)
         print(f'error: [{where}] crashed: {type(err).__name__}: {err}', file=sys.stderr)
         import traceback
         traceback.print_exc()
         code = EXIT_CRASH
-    return _shutdown(nodes, code)
+    end_process(_shutdown(nodes, code, executor))
 
 
 def _connect_chains(nodes: list[RehabNode]) -> None:
@@ -620,8 +628,9 @@ def _apply_realtime(nodes: list[RehabNode]) -> None:
     node.get_logger().info(f'real-time settings {node.realtime._asdict()}: {done}')
 
 
-def _shutdown(nodes: list[RehabNode], code: int) -> int:
-    """Run every node's on_shutdown (its log is written), then shut rclpy down."""
+def _shutdown(nodes: list[RehabNode], code: int, executor=None) -> int:
+    """Run every node's on_shutdown (its log is written), then tear rclpy down in a
+    fixed order under a watchdog: executor, nodes, context."""
     # No second signal may interrupt writing the logs.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -636,21 +645,37 @@ def _shutdown(nodes: list[RehabNode], code: int) -> int:
     guard = threading.Timer(SHUTDOWN_GRACE_S, _exit_hung, (code,))
     guard.daemon = True
     guard.start()
-    # The timer needs the GIL.  A teardown that hangs holding it (seen once under CPU
-    # hogs: the observer's log written, then no exit until bringup's SIGKILL 13 s later)
-    # blocks it; faulthandler's watchdog is a C thread: a second later it writes every
-    # thread's stack to stderr (the node's .log, for the next person) and exits 1.
+    # The timer needs the GIL.  A teardown that hangs holding it blocks it;
+    # faulthandler's watchdog is a C thread: a second later it writes every thread's
+    # stack to stderr (the node's .log, for the next person) and exits 1.
     faulthandler.dump_traceback_later(SHUTDOWN_GRACE_S + 1.0, exit=True)
+    if executor is not None:
+        executor.shutdown()
     for node in nodes:
         node.destroy_node()
-    if rclpy.ok():
-        rclpy.shutdown()
+    # The context last, here and not at interpreter exit: destroying it deletes the
+    # DDS participant (and its shared-memory segments in /dev/shm).
+    context = rclpy.get_default_context()
+    context.try_shutdown()
+    context.destroy()
     faulthandler.cancel_dump_traceback_later()
     guard.cancel()
     return code
 
 
+def end_process(code: int) -> NoReturn:
+    """Leave without the interpreter's finalization.  Everything is written and torn
+    down by now; what finalization would still run (garbage collection of handles in
+    no fixed order, C++ static destructors, daemon threads frozen) is where a node
+    twice hung in CI after its log was written and its watchdog cancelled (the
+    reference node, then the observer, until bringup's SIGKILL)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 SHUTDOWN_GRACE_S = 5.0
+STACK_DUMP_SIGNAL = signal.SIGUSR1
 
 
 def _exit_hung(code: int) -> None:

@@ -10,6 +10,7 @@ Run alone:  python -m rehab_observer.node --ros-args --params-file config/rehab.
 from __future__ import annotations
 
 import time
+from typing import NoReturn
 
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -80,7 +81,7 @@ class ObserverNode(RehabNode):
                        {'updates': self.updates, 'processing_us': self.processing_us.summary()})
 
 
-def main(args=None) -> int:
+def main(args=None) -> NoReturn:
     return run_node(NODE_NAME, ObserverNode, args)
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from typing import NoReturn
 
 from geometry_msgs.msg import WrenchStamped
 from rosgraph_msgs.msg import Clock
@@ -170,7 +171,7 @@ class PlantNode(RehabNode):
             {**stats, 'rejected': self.rejected, 'counters': self.counters}, default=float))
 
 
-def main(args=None) -> int:
+def main(args=None) -> NoReturn:
     return run_node(NODE_NAME, PlantNode, args)
 
 

@@ -70,7 +70,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -816,7 +816,7 @@ class RecorderNode(RehabNode):
             raise RuntimeError(f'bag writer failed: {self.write_error}')
 
 
-def main(args=None) -> int:
+def main(args=None) -> NoReturn:
     return run_node(NODE_NAME, RecorderNode, args)
 
 
