@@ -401,9 +401,12 @@ class RehabNode(Node):
             self.refuse_topic_reset()      # only ~/reset_estop, at rest, releases
             return
         self.estop_latch.engage()
-        if self.safety_side.engage_estop():
+        newly = self.safety_side.engage_estop()
+        if newly:
             self.get_logger().error('EMERGENCY STOP engaged: stopping the arm until reset')
         self.on_estop_engaged()
+        if newly:   # at once, as diagnostic_updater's force_update, not at the 1 Hz timer
+            self._publish_diagnostics()
 
     def on_estop_engaged(self) -> None:
         """Override: an immediate reaction to the e-stop (the controller's 0 N m)."""
