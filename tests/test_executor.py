@@ -117,6 +117,33 @@ sys.exit(base._shutdown([HungNode()], 0))
     assert (tmp_path / 'log.txt').read_text() == 'written'
 
 
+def test_a_failing_rclpy_teardown_is_a_warning_once_the_logs_are_written(tmp_path):
+    """destroy_node raising (rclpy's RCLError, say) after on_shutdown wrote the log:
+    the teardown goes on, a warning names the error, the exit code stays."""
+    import subprocess
+    import sys
+    script = tmp_path / 'failing.py'
+    script.write_text(f'''
+import sys
+from rehab_node_base import node as base
+
+class FailingNode:
+    def get_name(self):
+        return 'failing'
+    def on_shutdown(self):
+        open({str(tmp_path / 'log.txt')!r}, 'w').write('written')
+    def destroy_node(self):
+        raise RuntimeError('rcl node is invalid')
+
+base.end_process(base._shutdown([FailingNode()], 0))
+''')
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert 'rclpy teardown failed: RuntimeError: rcl node is invalid' in done.stderr
+    assert (tmp_path / 'log.txt').read_text() == 'written'
+
+
 @pytest.mark.graph
 def test_a_stopped_node_leaves_without_the_interpreters_finalization(tmp_path, domain_id):
     """After its logs and rclpy's teardown a node ends with os._exit: finalization

@@ -652,15 +652,18 @@ def _shutdown(nodes: list[RehabNode], code: int, executor=None) -> int:
     # faulthandler's watchdog is a C thread: a second later it writes every thread's
     # stack to stderr (the node's .log, for the next person) and exits 1.
     faulthandler.dump_traceback_later(SHUTDOWN_GRACE_S + 1.0, exit=True)
-    if executor is not None:
-        executor.shutdown()
-    for node in nodes:
-        node.destroy_node()
-    # The context last, here and not at interpreter exit: destroying it deletes the
-    # DDS participant (and its shared-memory segments in /dev/shm).
-    context = rclpy.get_default_context()
-    context.try_shutdown()
-    context.destroy()
+    try:
+        if executor is not None:
+            executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        # The context last, here and not at interpreter exit: destroying it deletes the
+        # DDS participant (and its shared-memory segments in /dev/shm).
+        context = rclpy.get_default_context()
+        context.try_shutdown()
+        context.destroy()
+    except Exception as err:   # the logs are written: a warning, the exit code stays
+        print(f'warning: rclpy teardown failed: {type(err).__name__}: {err}', file=sys.stderr)
     faulthandler.cancel_dump_traceback_later()
     guard.cancel()
     return code
