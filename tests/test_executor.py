@@ -27,7 +27,7 @@ def test_no_node_code_calls_spin_and_the_node_loop_spins_once_with_a_timeout():
             func = call.func
             name = func.attr if isinstance(func, ast.Attribute) else getattr(func, 'id', '')
             assert name != 'spin', f'{path}:{call.lineno}: spin() busy-loops; use spin_once'
-    loop = [c for c in _calls(SRC / 'rehab_node_base' / 'node.py')
+    loop = [c for c in _calls(SRC / 'rehab_node_base' / 'process.py')
             if isinstance(c.func, ast.Attribute) and c.func.attr == 'spin_once']
     assert loop and all(any(k.arg == 'timeout_sec' for k in c.keywords) for c in loop)
 
@@ -70,7 +70,7 @@ def test_a_hung_rclpy_teardown_still_ends_the_process_after_the_logs(tmp_path):
     script = tmp_path / 'hung.py'
     script.write_text(f'''
 import threading, sys
-from rehab_node_base import node as base
+from rehab_node_base import process as base
 
 class HungNode:
     def get_name(self):
@@ -98,7 +98,7 @@ def test_a_teardown_hung_while_holding_the_gil_still_ends_with_every_stack(tmp_p
     script = tmp_path / 'hung_gil.py'
     script.write_text(f'''
 import ctypes, sys
-from rehab_node_base import node as base
+from rehab_node_base import process as base
 
 class HungNode:
     def get_name(self):
@@ -125,7 +125,7 @@ def test_a_failing_rclpy_teardown_is_a_warning_once_the_logs_are_written(tmp_pat
     script = tmp_path / 'failing.py'
     script.write_text(f'''
 import sys
-from rehab_node_base import node as base
+from rehab_node_base import process as base
 
 class FailingNode:
     def get_name(self):

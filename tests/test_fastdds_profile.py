@@ -12,7 +12,7 @@ import subprocess
 
 from graphutil import PYTHON, ROOT, graph_env
 from rehab_config.schema import FASTDDS_PROFILE_FILE
-from rehab_node_base.node import use_fastdds_profile
+from rehab_node_base.process import use_fastdds_profile
 
 CREATE_A_WRITER = ('import rclpy; from std_msgs.msg import String; rclpy.init(); '
                    'n = rclpy.create_node("profile_check"); '

@@ -14,7 +14,7 @@ import sys
 from typing import NoReturn
 
 from rehab_bringup.nodes import NODES, name_of_module, node_class
-from rehab_node_base.node import run_nodes
+from rehab_node_base.process import run_nodes
 
 
 def _modules_from_args(args: list[str]) -> list[str]:

@@ -121,7 +121,7 @@ class NodeProcess:
 
 def _report_stacks(hung: list[NodeProcess]) -> None:
     """A node that ignored SIGINT: have it write its threads' stacks (SIGUSR1, see
-    rehab_node_base.node.STACK_DUMP_SIGNAL) and show them, so the hang names its place."""
+    rehab_node_base.process.STACK_DUMP_SIGNAL) and show them, so the hang names its place."""
     for proc in hung:
         proc.signal(signal.SIGUSR1)
     time.sleep(0.5)

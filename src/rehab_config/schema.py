@@ -62,7 +62,7 @@ def _find_config_dir() -> Path:
 
 CONFIG_DIR = _find_config_dir()
 DEFAULT_CONFIG_FILES = (CONFIG_DIR / 'rehab.yaml', CONFIG_DIR / 'scenarios.yaml')
-# Fast DDS writer defaults (heartbeat period); rehab_node_base.node.run_nodes uses it
+# Fast DDS writer defaults (heartbeat period); rehab_node_base.process.run_nodes uses it
 FASTDDS_PROFILE_FILE = CONFIG_DIR / 'fastdds.xml'
 MODES = ('model_based', 'state_feedback', 'output_feedback')
 NODE_NAMES = ('plant', 'reference', 'observer', 'controller', 'recorder', 'live')
@@ -473,7 +473,7 @@ class RuntimeParams(_Model):
     rt_cpus: CpuList = ''                   # CPU affinity, e.g. '1' or '0,1'; '' = off
     rt_lock_memory: Flag = False            # mlockall
     fast_path: Flag = True                  # hot topics as prebuilt/raw CDR
-    # observer -> controller handed over in one process (rehab_node_base.node.run_nodes)
+    # observer -> controller handed over in one process (rehab_node_base.process.run_nodes)
     chain_state: Flag = False
     # live view (rehab_live/bridge_node.py)
     host: Text = '127.0.0.1'

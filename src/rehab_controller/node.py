@@ -26,7 +26,8 @@ from rehab_controller.safety import build_safety
 from rehab_controller.step_log import ControllerLog, status_values
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
-from rehab_node_base.node import RehabNode, RunningStats, run_node
+from rehab_node_base.node import RehabNode, RunningStats
+from rehab_node_base.process import run_node
 
 NODE_NAME = 'controller'
 

@@ -26,7 +26,8 @@ from trajectory_msgs.msg import JointTrajectory
 from rehab_controller.reference import Reference
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
-from rehab_node_base.node import RehabNode, run_node
+from rehab_node_base.node import RehabNode
+from rehab_node_base.process import run_node
 
 NODE_NAME = 'reference'
 HORIZON_TICKS = topics.REFERENCE_HORIZON_TICKS   # 100 ms ahead

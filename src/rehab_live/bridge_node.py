@@ -31,7 +31,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from rehab_live.schemas import LIVE_TOPICS, cdr_stamp_ns, ros2msg_schema
 from rehab_msgs_py.errors import ConfigError
-from rehab_node_base.node import RehabNode, run_node
+from rehab_node_base.node import RehabNode
+from rehab_node_base.process import run_node
 
 __all__ = ['NODE_NAME', 'LiveBridgeNode', 'main']
 

@@ -1,51 +1,41 @@
 """What every rehab node shares: parameters, readiness, rejection counters,
-diagnostics, the per-tick log and a main() with clean shutdown.
+diagnostics and the per-tick log.  The process around the nodes (start, spin,
+signals, teardown, exit) is rehab_node_base.process.
 
 A node is a thin adapter: it converts messages to arrays (rehab_msgs_py.topics),
 calls the core code and publishes the result.  Everything here is plumbing.
 """
 from __future__ import annotations
 
-import faulthandler
-import gc
 import json
 import math
 import os
-import signal
-import sys
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_msgs.msg import Bool, String
 
 from rehab_analysis.running_stats import RunningStats
 from rehab_config.schema import (
-    FASTDDS_PROFILE_FILE,
     RuntimeParams,
     StackConfig,
     config_from_node_parameters,
     runtime_params,
 )
 from rehab_msgs_py import topics
-from rehab_msgs_py.errors import ConfigError, MalformedMessageError, RehabError
-from rehab_node_base.realtime import apply_realtime, parse_realtime
+from rehab_msgs_py.errors import ConfigError, MalformedMessageError
+from rehab_node_base.realtime import parse_realtime
 from rehab_safety.side import SafetySide
 
-__all__ = ['RehabNode', 'RunningStats', 'parse_readers', 'run_node', 'run_nodes']
+__all__ = ['RehabNode', 'RunningStats', 'parse_readers']
 
 RUNTIME_PREFIX = 'runtime.'
-# Exit codes bringup understands.
-EXIT_OK, EXIT_CONFIG, EXIT_CRASH = 0, 2, 3
 
 
 def rss_kb() -> int:
@@ -528,164 +518,3 @@ class RehabNode(Node):
 
     def on_shutdown(self) -> None:
         """Override: called once when the node stops (normal end or signal)."""
-
-
-def run_node(name: str, factory: Callable[[], RehabNode],
-             args: list[str] | None = None) -> NoReturn:
-    """Run one node in this process (see :func:`run_nodes`)."""
-    return run_nodes([(name, factory)], args)
-
-
-def use_fastdds_profile(environ=os.environ) -> None:
-    """Point Fast DDS at config/fastdds.xml (a 100 ms writer heartbeat: a lost sample
-    is repaired within 0.1 s, not 3 s) unless the user chose a profile file.  Read when
-    the first participant is created, so call it before rclpy.init."""
-    if 'FASTRTPS_DEFAULT_PROFILES_FILE' not in environ and FASTDDS_PROFILE_FILE.is_file():
-        environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE_FILE)
-
-
-def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
-              args: list[str] | None = None) -> NoReturn:
-    """Create the nodes, spin them on one executor, shut down cleanly on SIGINT/SIGTERM.
-
-    The process ends when a node sets ``finished`` (the plant, at the end of a run)
-    or on a signal.  Exit codes: 0 normal, 2 invalid parameters (the message names
-    the node and the key), 3 crash.  Every node's on_shutdown() runs in any case,
-    so its log is written; then the process ends (:func:`end_process`), it does not
-    return.
-    """
-    args = sys.argv if args is None else args
-    use_fastdds_profile()
-    rclpy.init(args=args)
-    # `kill -USR1 <pid>` writes every thread's Python stack to stderr (the node's .log),
-    # from C, so even a process stuck holding the GIL says where: bringup asks for it
-    # before it escalates a stop that did not happen.
-    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
-    nodes: list[RehabNode] = []
-    code = EXIT_OK
-    current = factories[0][0]
-    executor = None
-    try:
-        executor = EventsExecutor()
-        for name, factory in factories:
-            current = name   # named in the error message if its construction fails
-            node = factory()
-            nodes.append(node)
-            executor.add_node(node)
-        # Real-time habit: no long cyclic-GC pauses in the loop.  Everything built so
-        # far is frozen out of collection; the per-tick code allocates no cycles.
-        gc.collect()
-        gc.freeze()
-        gc.set_threshold(100_000, 50, 1000)
-        _connect_chains(nodes)
-        for node in nodes:
-            node.rss_kb_start = rss_kb()
-        _apply_realtime(nodes)
-        # spin_once(timeout), never spin(): EventsExecutor.spin() busy-loops when idle
-        finishers = [n for n in nodes if hasattr(n, 'finished')]
-        while rclpy.ok() and not any(n.finished for n in finishers):
-            executor.spin_once(timeout_sec=0.1)
-    except (ConfigError, RehabError) as err:
-        print(f'error: [{current}] invalid parameter: {err}', file=sys.stderr)
-        code = EXIT_CONFIG
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as err:  # a bug: say which node, and still write what we have
-        if nodes and not rclpy.ok():
-            # rclpy's experimental EventsExecutor can raise while a signal shuts the
-            # context down; that is the end of a run, not a crash.
-            print(f'warning: executor error during shutdown ignored: {err}', file=sys.stderr)
-            end_process(_shutdown(nodes, code, executor))
-        where = current if len(nodes) < len(factories) else '+'.join(n for n, _ in factories)
-        print(f'error: [{where}] crashed: {type(err).__name__}: {err}', file=sys.stderr)
-        import traceback
-        traceback.print_exc()
-        code = EXIT_CRASH
-    end_process(_shutdown(nodes, code, executor))
-
-
-def _connect_chains(nodes: list[RehabNode]) -> None:
-    """``runtime.chain_state``: a node that takes a topic directly (``chain_input``)
-    gets it from the node of this process that publishes it, as ros2_control chains
-    controllers: one call in the same callback instead of a DDS hop (the producer still
-    publishes for any other reader, a recorder).  No producer here: a config error."""
-    for node in nodes:
-        if node.chain_input is None:
-            continue
-        topic, callback = node.chain_input
-        producer = next((n for n in nodes if n is not node and n.chain_output == topic), None)
-        if producer is None:
-            raise ConfigError(f'runtime.chain_state: expected a node publishing {topic} in '
-                              f'this process, got {[n.get_name() for n in nodes]}')
-        producer.chained_to[topic] = callback
-
-
-def _apply_realtime(nodes: list[RehabNode]) -> None:
-    """One process, one setting: that of the node asking for the highest priority."""
-    wanted = [n for n in nodes if n.realtime.any]
-    if not wanted:
-        return
-    node = max(wanted, key=lambda n: n.realtime.priority)
-    done = apply_realtime(node.realtime, node.get_logger().warning)
-    node.realtime_applied = done
-    node.get_logger().info(f'real-time settings {node.realtime._asdict()}: {done}')
-
-
-def _shutdown(nodes: list[RehabNode], code: int, executor=None) -> int:
-    """Run every node's on_shutdown (its log is written), then tear rclpy down in a
-    fixed order under a watchdog: executor, nodes, context."""
-    # No second signal may interrupt writing the logs.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    for node in nodes:
-        try:
-            node.on_shutdown()
-        except Exception as err:
-            print(f'error: [{node.get_name()}] during shutdown: {err}', file=sys.stderr)
-            code = code or EXIT_CRASH
-    # The logs are written.  Tearing rclpy down once hung for 10 s in CI (the reference
-    # node, after its log was written, until bringup's SIGKILL): give it 5 s, then exit.
-    guard = threading.Timer(SHUTDOWN_GRACE_S, _exit_hung, (code,))
-    guard.daemon = True
-    guard.start()
-    # The timer needs the GIL.  A teardown that hangs holding it blocks it;
-    # faulthandler's watchdog is a C thread: a second later it writes every thread's
-    # stack to stderr (the node's .log, for the next person) and exits 1.
-    faulthandler.dump_traceback_later(SHUTDOWN_GRACE_S + 1.0, exit=True)
-    try:
-        if executor is not None:
-            executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        # The context last, here and not at interpreter exit: destroying it deletes the
-        # DDS participant (and its shared-memory segments in /dev/shm).
-        context = rclpy.get_default_context()
-        context.try_shutdown()
-        context.destroy()
-    except Exception as err:   # the logs are written: a warning, the exit code stays
-        print(f'warning: rclpy teardown failed: {type(err).__name__}: {err}', file=sys.stderr)
-    faulthandler.cancel_dump_traceback_later()
-    guard.cancel()
-    return code
-
-
-def end_process(code: int) -> NoReturn:
-    """Leave without the interpreter's finalization.  Everything is written and torn
-    down by now; what finalization would still run (garbage collection of handles in
-    no fixed order, C++ static destructors, daemon threads frozen) is where a node
-    twice hung in CI after its log was written and its watchdog cancelled (the
-    reference node, then the observer, until bringup's SIGKILL)."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
-
-
-SHUTDOWN_GRACE_S = 5.0
-STACK_DUMP_SIGNAL = signal.SIGUSR1
-
-
-def _exit_hung(code: int) -> None:
-    print(f'warning: rclpy shutdown hung for {SHUTDOWN_GRACE_S:g} s after the logs were '
-          f'written; exiting', file=sys.stderr, flush=True)
-    os._exit(code)
-

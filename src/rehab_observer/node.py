@@ -17,7 +17,8 @@ from sensor_msgs.msg import JointState
 
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
-from rehab_node_base.node import RehabNode, RunningStats, run_node
+from rehab_node_base.node import RehabNode, RunningStats
+from rehab_node_base.process import run_node
 from rehab_observer.high_gain import HighGainObserver
 
 NODE_NAME = 'observer'

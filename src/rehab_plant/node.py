@@ -30,8 +30,9 @@ from std_msgs.msg import Float64MultiArray, String
 
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
-from rehab_node_base.node import RehabNode, run_node
+from rehab_node_base.node import RehabNode
 from rehab_node_base.polled import PolledSubscription
+from rehab_node_base.process import run_node
 from rehab_plant.plant_run import PlantRun
 
 NODE_NAME = 'plant'

@@ -94,7 +94,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import ConfigError
-from rehab_node_base.node import RehabNode, run_node
+from rehab_node_base.node import RehabNode
+from rehab_node_base.process import run_node
 from rehab_recording.bag_format import (
     CUSTOM_PARAMS,
     CUSTOM_RECORDER,
