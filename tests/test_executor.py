@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import ast
 import os
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -60,30 +63,34 @@ def test_an_idle_node_process_does_not_busy_loop(tmp_path, domain_id):
     assert share < 0.15
 
 
-def test_a_hung_rclpy_teardown_still_ends_the_process_after_the_logs(tmp_path):
-    """_shutdown writes every node's log, then gives rclpy's teardown SHUTDOWN_GRACE_S;
-    a teardown that hangs (seen once in CI: the reference node until bringup's SIGKILL)
-    ends the process with its exit code instead.  The node here is a stand-in whose
-    destroy_node() never returns; on_shutdown writes its 'log'."""
-    import subprocess
-    import sys
-    script = tmp_path / 'hung.py'
+def _shut_down_a_stand_in(tmp_path: Path, destroy_node: str) -> subprocess.CompletedProcess:
+    """process._shutdown and end_process, as after a run, in a process of their own, for
+    a stand-in node whose on_shutdown writes its 'log' and whose destroy_node runs the
+    given line."""
+    script = tmp_path / 'stand_in.py'
     script.write_text(f'''
-import threading, sys
-from rehab_node_base import process as base
+import ctypes, sys, threading
+from rehab_node_base import process
 
-class HungNode:
+class StandIn:
     def get_name(self):
-        return 'hung'
+        return 'stand_in'
     def on_shutdown(self):
         open({str(tmp_path / 'log.txt')!r}, 'w').write('written')
     def destroy_node(self):
-        threading.Event().wait()      # never returns
+        {destroy_node}
 
-sys.exit(base._shutdown([HungNode()], 0))
+process.end_process(process._shutdown([StandIn()], 0))
 ''')
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                           timeout=60)
+
+
+def test_a_hung_rclpy_teardown_still_ends_the_process_after_the_logs(tmp_path):
+    """_shutdown writes every node's log, then gives rclpy's teardown SHUTDOWN_GRACE_S;
+    a teardown that hangs (seen once in CI: the reference node until bringup's SIGKILL)
+    ends the process with its exit code instead."""
+    done = _shut_down_a_stand_in(tmp_path, 'threading.Event().wait()   # never returns')
     assert done.returncode == 0, done.stderr
     assert 'rclpy shutdown hung' in done.stderr
     assert (tmp_path / 'log.txt').read_text() == 'written'
@@ -93,25 +100,7 @@ def test_a_teardown_hung_while_holding_the_gil_still_ends_with_every_stack(tmp_p
     """The Python timer cannot run while a C call holds the GIL; faulthandler's C
     watchdog then dumps every thread's stack and exits 1.  The stand-in's destroy_node
     sleeps in libc through ctypes.PyDLL, which keeps the GIL."""
-    import subprocess
-    import sys
-    script = tmp_path / 'hung_gil.py'
-    script.write_text(f'''
-import ctypes, sys
-from rehab_node_base import process as base
-
-class HungNode:
-    def get_name(self):
-        return 'hung'
-    def on_shutdown(self):
-        open({str(tmp_path / 'log.txt')!r}, 'w').write('written')
-    def destroy_node(self):
-        ctypes.PyDLL(None).sleep(60)       # libc sleep, the GIL held throughout
-
-sys.exit(base._shutdown([HungNode()], 0))
-''')
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          timeout=50)
+    done = _shut_down_a_stand_in(tmp_path, 'ctypes.PyDLL(None).sleep(60)   # GIL held')
     assert done.returncode == 1, done.stderr
     assert 'Timeout' in done.stderr and 'destroy_node' in done.stderr, done.stderr
     assert (tmp_path / 'log.txt').read_text() == 'written'
@@ -120,25 +109,7 @@ sys.exit(base._shutdown([HungNode()], 0))
 def test_a_failing_rclpy_teardown_is_a_warning_once_the_logs_are_written(tmp_path):
     """destroy_node raising (rclpy's RCLError, say) after on_shutdown wrote the log:
     the teardown goes on, a warning names the error, the exit code stays."""
-    import subprocess
-    import sys
-    script = tmp_path / 'failing.py'
-    script.write_text(f'''
-import sys
-from rehab_node_base import process as base
-
-class FailingNode:
-    def get_name(self):
-        return 'failing'
-    def on_shutdown(self):
-        open({str(tmp_path / 'log.txt')!r}, 'w').write('written')
-    def destroy_node(self):
-        raise RuntimeError('rcl node is invalid')
-
-base.end_process(base._shutdown([FailingNode()], 0))
-''')
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          timeout=60)
+    done = _shut_down_a_stand_in(tmp_path, "raise RuntimeError('rcl node is invalid')")
     assert done.returncode == 0, done.stderr
     assert 'rclpy teardown failed: RuntimeError: rcl node is invalid' in done.stderr
     assert (tmp_path / 'log.txt').read_text() == 'written'
@@ -150,10 +121,6 @@ def test_a_stopped_node_leaves_without_the_interpreters_finalization(tmp_path, d
     (garbage collection of handles in no fixed order, C++ static destructors) is where
     nodes hung in CI until bringup's SIGKILL.  A real observer process, with an atexit
     handler that would never return: it still exits 0 on SIGINT, its log written."""
-    import signal
-    import subprocess
-    import sys
-
     from diagnostic_msgs.msg import DiagnosticArray
 
     from graphutil import ROOT, graph_env
