@@ -59,7 +59,8 @@ class ControllerNode(RehabNode):
         if self.rt.chain_state and self.mode == 'output_feedback':
             self.chain_input = (self.state_topic, self.take_state)   # see run_nodes
         else:
-            self.create_subscription(JointState, self.state_topic, self.on_state, qos,
+            self.create_subscription(JointState, self.state_topic, self.on_state,
+                                     topics.state_reader_qos(self.clock_mode),
                                      raw=self.fast_path, counted_by_callback=True)
             subs[self.state_topic] = 1
         if self.mode == 'model_based':

@@ -67,8 +67,9 @@ from rehab_msgs_py.validation import as_finite_vector
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
     'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
-    'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_COMMAND_READER', 'QOS_LATCHED',
-    'QOS_CLOCK', 'data_qos', 'deserialize_checked',
+    'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_STATE_READER_REALTIME',
+    'QOS_COMMAND_READER', 'QOS_LATCHED',
+    'QOS_CLOCK', 'data_qos', 'state_reader_qos', 'deserialize_checked',
     'STAMP_LABEL', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_time_s',
     'stamp_to_ns', 'ns_to_stamp', 'tick_from_ns',
     'joint_state_msg', 'decode_joint_state', 'check_joint_names',
@@ -88,6 +89,14 @@ QOS_DATA = QoSProfile(depth=3000, reliability=ReliabilityPolicy.RELIABLE,
 QOS_DATA_REALTIME = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                history=HistoryPolicy.KEEP_LAST,
                                durability=DurabilityPolicy.VOLATILE)
+# The control loop's readers of the per-sample state (wall clock): best effort,
+# keep-last 1, as rclcpp's SensorDataQoS.  They match a reliable writer (ours, a
+# driver's; a recorder still reads it reliably), and a sample lost on a starved reader's
+# port is skipped instead of holding back every later one until the writer's heartbeat
+# repairs it (issue 8).
+QOS_STATE_READER_REALTIME = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                                       history=HistoryPolicy.KEEP_LAST,
+                                       durability=DurabilityPolicy.VOLATILE)
 
 
 # The plant/driver's command reader keeps a deeper queue than the keep-last-1 writers:
@@ -104,6 +113,11 @@ QOS_COMMAND_READER = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABL
 def data_qos(clock_mode: str) -> QoSProfile:
     """QoS of the per-tick data topics for the ``sim`` or ``wall`` clock."""
     return QOS_DATA if clock_mode == 'sim' else QOS_DATA_REALTIME
+
+
+def state_reader_qos(clock_mode: str) -> QoSProfile:
+    """QoS of a control node's reader of /joint_states or /observer/joint_states."""
+    return QOS_DATA if clock_mode == 'sim' else QOS_STATE_READER_REALTIME
 # Late joiners still get the last value (readiness, emergency stop).
 QOS_LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST,

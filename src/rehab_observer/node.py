@@ -38,7 +38,8 @@ class ObserverNode(RehabNode):
         self.processing_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
         qos = topics.data_qos(self.clock_mode)
         self.pub = self.create_publisher(JointState, topics.OBSERVER_STATES, qos)
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos,
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state,
+                                 topics.state_reader_qos(self.clock_mode),
                                  raw=self.fast_path, counted_by_callback=True)
         # chained, the controller is no DDS reader (a recorder may be: expect_readers)
         self.announce_ready_when_connected({topics.OBSERVER_STATES: 0 if self.rt.chain_state
