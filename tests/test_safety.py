@@ -76,6 +76,32 @@ def test_observer_drops_and_counts_nonfinite_and_wrong_length_states(tester, dom
         interrupt(proc)
 
 
+def test_wall_clock_observer_takes_a_best_effort_drivers_samples(tester, domain_id):
+    """A driver publishing /joint_states best effort (SensorDataQoS, as many do) is
+    matched: with the wall clock the observer's reader is best effort (a reliable
+    reader would not match that writer and would get nothing)."""
+    from rclpy.qos import qos_profile_sensor_data
+    proc = start_node('rehab_observer.node', domain_id, {'runtime.clock': 'wall'})
+    t = tester(domain_id)
+    try:
+        out = t.collect(JointState, topics.OBSERVER_STATES, topics.QOS_DATA_REALTIME)
+        pub = t.publisher(JointState, topics.JOINT_STATES, qos_profile_sensor_data)
+        assert t.wait_for_subscribers(pub), 'the observer does not match a best-effort writer'
+        assert t.spin_until(lambda: t.node.count_publishers(topics.OBSERVER_STATES) >= 1)
+        t.spin_for(0.3)
+
+        def sent_and_estimated() -> bool:
+            pub.publish(topics.joint_state_msg(time.time_ns(), [0.01, 0.02]))
+            t.spin_for(0.005)
+            return len(out) >= 5
+        assert t.spin_until(sent_and_estimated, 20.0), f'{len(out)} estimates'
+        infos = t.node.get_subscriptions_info_by_topic(topics.JOINT_STATES)
+        assert [i.qos_profile.reliability.name for i in infos
+                if i.node_name == 'observer'] == ['BEST_EFFORT']
+    finally:
+        interrupt(proc)
+
+
 def test_controller_drops_nonfinite_states_and_sends_no_command_for_them(tester, domain_id):
     proc = start_node('rehab_controller.node', domain_id, {'run.mode': 'state_feedback'})
     t = tester(domain_id)
