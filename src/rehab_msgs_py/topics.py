@@ -118,6 +118,8 @@ def data_qos(clock_mode: str) -> QoSProfile:
 def state_reader_qos(clock_mode: str) -> QoSProfile:
     """QoS of a control node's reader of /joint_states or /observer/joint_states."""
     return QOS_DATA if clock_mode == 'sim' else QOS_STATE_READER_REALTIME
+
+
 # Late joiners still get the last value (readiness, emergency stop).
 QOS_LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST,
