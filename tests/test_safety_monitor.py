@@ -66,3 +66,19 @@ def test_a_second_publisher_is_a_safe_stop_or_only_an_event():
     stopped.second_publisher('second publisher on /joint_states: [a, b]', stop=True)
     assert stopped.active_stop == 'second publisher on /joint_states: [a, b]'
     assert stopped.events[-1]['kind'] == 'safe_stop'
+
+
+def test_a_late_watchdog_check_dates_the_trip_to_when_the_silence_passed_the_timeout():
+    """A starved controller may run its 5 ms watchdog check 335 ms after the last
+    measurement (seen in CI, next to CPU hogs), even after the run's end: the event is
+    dated to the onset, last state + timeout + 1 ticks, and the reason says how old
+    the measurement was when seen."""
+    s = SafetyMonitor(CFG.safety)
+    s.check_state(np.zeros(2), np.zeros(2), 1.864)             # the last state, at 1.864 s
+    s.measurement_received(0)
+    assert s.check_measurement(335 * DT, DT) == (335, True)
+    (event,) = s.events
+    assert event['kind'] == 'measurement_watchdog'
+    assert abs(event['t_s'] - (1.864 + (TIMEOUT + 1) * 1e-3)) < 1e-12
+    assert event['reason'] == (f'no fresh measurement for 335 ticks '
+                               f'(stale from {1.864 + (TIMEOUT + 1) * 1e-3:.3f} s)')

@@ -216,9 +216,12 @@ class SafetyMonitor:
         self.watchdog_tripped = True
         self.watchdog_trips += newly
         if newly:
-            self.events.append({'t_s': self._last_t_s + age_ticks * dt_ns * 1e-9,
-                                'kind': 'measurement_watchdog',
-                                'reason': f'no fresh measurement for {age_ticks} ticks'})
+            # The event's time is when the silence passed the timeout, not when this
+            # check ran: a starved process checks late, at worst after the run's end.
+            onset_s = self._last_t_s + (self.params.measurement_timeout_ticks + 1) * dt_ns * 1e-9
+            self.events.append({'t_s': onset_s, 'kind': 'measurement_watchdog',
+                                'reason': f'no fresh measurement for {age_ticks} ticks '
+                                          f'(stale from {onset_s:.3f} s)'})
         self.watchdog_commands += 1
         return int(age_ticks), newly
 
