@@ -1,0 +1,16 @@
+"""The benchmark record writer: the header names commit, date, machine and both loads."""
+from rehab_analysis.bench_record import BenchmarkRecord
+
+
+def test_a_record_holds_commit_machine_and_load_at_start_and_end(tmp_path):
+    record = BenchmarkRecord('demo', 'Demo benchmark', directory=tmp_path)
+    path = record.write('| figure | value |\n|---|---|\n| x | 1 |\n')
+    text = path.read_text()
+    assert path == tmp_path / 'demo.md'
+    assert text.startswith('# Demo benchmark\n')
+    for key in ('| commit | `', '| date | 20', '| machine | ',
+                '| load average (1/5/15 min) at start | ',
+                '| load average (1/5/15 min) at end | '):
+        assert key in text, key
+    assert ' cores, ' in text
+    assert text.rstrip().endswith('| x | 1 |')
