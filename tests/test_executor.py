@@ -104,6 +104,10 @@ def test_a_teardown_hung_while_holding_the_gil_still_ends_with_every_stack(tmp_p
     assert done.returncode == 1, done.stderr
     assert 'Timeout' in done.stderr and 'destroy_node' in done.stderr, done.stderr
     assert (tmp_path / 'log.txt').read_text() == 'written'
+    # ...and before the hang it said its work was written, with its own exit code,
+    # which bringup takes instead of the watchdog's 1 (exit_protocol)
+    from rehab_node_base.exit_protocol import read_done_code
+    assert read_done_code(done.stderr) == 0, done.stderr
 
 
 def test_a_failing_rclpy_teardown_is_a_warning_once_the_logs_are_written(tmp_path):

@@ -280,14 +280,14 @@ def test_bag_is_closed_and_readable_after_sigterm_of_bringup(tmp_path, domain_id
     result = script('analyze.py', [bag, '--out', tmp_path / 'a', '--no-figures'])
     assert result.returncode == 0, result.stderr
     summary = json.loads((tmp_path / 'a' / 'summary.json').read_text())
-    assert summary['ticks'] == ticks and summary['stable'] is False and 'incomplete' in summary
-    # The recorder stops last, so it has /rehab/run_info if the plant could send it;
-    # a plant stopped by a signal may find its ROS context already shut down.
-    if '/rehab/run_info' in messages:
-        info = json.loads(messages['/rehab/run_info'][-1][1].data)
-        assert info['ticks_completed'] == ticks and not info['completed']
-    else:
-        assert 'no /rehab/run_info' in summary['incomplete']
+    assert summary['stable'] is False and 'incomplete' in summary
+    # The recorder stops last and a signal leaves the plant's ROS context alive until
+    # its log is written, so the bag has /rehab/run_info.  Its tick count is the ticks
+    # completed; the last ground-truth sample may be that of a tick the signal ended.
+    info = json.loads(messages['/rehab/run_info'][-1][1].data)
+    assert not info['completed']
+    assert info['ticks_completed'] in (ticks - 1, ticks)
+    assert summary['ticks'] == info['ticks_completed']
     assert_none_left(str(run_dir))
 
 

@@ -9,7 +9,7 @@ without the observer), stable, wall_time_s, real_time_factor.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -17,8 +17,9 @@ import numpy as np
 
 from rehab_config.schema import RunParams
 
-__all__ = ['Trajectory', 'compute_summary', 'TORQUE_WINDOW_START_S', 'format_summary_table',
-           'summary_differences', 'SUMMARY_REL', 'LAW_NAMES']
+__all__ = ['Trajectory', 'compute_summary', 'timing_summary', 'TORQUE_WINDOW_START_S',
+           'format_summary_table', 'summary_differences', 'SUMMARY_REL', 'LAW_NAMES']
+
 
 TORQUE_WINDOW_START_S = 1.0   # torque range and estimate error skip the first transient
 # Two summaries of the same run (offline, graph, bag) agree to this relative tolerance;
@@ -178,6 +179,35 @@ def _fmt(value: Any) -> str:
     if isinstance(value, float):
         return f'{value:.4g}'
     return str(value)
+
+
+def _percentiles(stats: Mapping[str, Any] | None) -> dict[str, Any]:
+    stats = stats or {}
+    return {k: stats.get(k) for k in ('p50', 'p99', 'max')}
+
+
+def timing_summary(plant_stats: Mapping[str, Any] | None, *, messages_rejected: int,
+                   ticks_without_command: int,
+                   latency_ms: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The summary's ``timing`` object, for a graph run and for its bag alike.
+
+    ``plant_stats`` are the plant's end-of-run statistics (its node log, or the
+    ``/rehab/run_info`` it latched): period and sample-to-command latency percentiles
+    [ms], deadline misses, stale commands.  None against an external driver, whose
+    timing is its own to measure; then ``latency_ms`` is the controller's (sample stamp
+    to command sent) and the plant's counts are None.
+    """
+    plant = plant_stats or {}
+    return {
+        'period_ms': _percentiles(plant.get('period_ms')),
+        'latency_ms': _percentiles(latency_ms if latency_ms is not None
+                                   else plant.get('latency_ms')),
+        'deadline_misses': None if plant_stats is None
+        else int(plant.get('deadline_misses', 0)),
+        'messages_rejected': int(messages_rejected),
+        'ticks_without_command': int(ticks_without_command),
+        'stale_commands': None if plant_stats is None else int(plant.get('stale_commands', 0)),
+    }
 
 
 def format_summary_table(summary: dict[str, Any]) -> str:

@@ -7,12 +7,16 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Iterable
+from pathlib import Path
 from typing import NamedTuple
 
+from rehab_bringup.supervisor import NodeSpec
 from rehab_msgs_py import contract
+from rehab_msgs_py.contract import REFERENCE_RESEND_TICKS
 
-__all__ = ['NodeEntry', 'NODES', 'module_of', 'name_of_module', 'node_class',
-           'graph_readers', 'plant_start_parameters', 'readers_parameter']
+__all__ = ['NodeEntry', 'NODES', 'CONTROL', 'GRAPH_NODES', 'RT_PRIORITY', 'module_of',
+           'name_of_module', 'node_class', 'graph_readers', 'node_specs',
+           'plant_start_parameters', 'readers_parameter', 'realtime']
 
 
 class NodeEntry(NamedTuple):
@@ -29,6 +33,7 @@ NODES: dict[str, NodeEntry] = {
     'live': NodeEntry('rehab_live.bridge_node', 'LiveBridgeNode'),
 }
 COMPOSED_MODULE = 'rehab_bringup.composed'
+GRAPH_NODES = ('plant', 'reference', 'observer', 'controller')
 
 
 def module_of(name: str) -> str:
@@ -94,3 +99,57 @@ def plant_start_parameters(mode: str, clock: str, names: Iterable[str],
     readers = graph_readers(mode, clock, names, chained)
     return {'runtime.expect_ready': ','.join(names),
             'runtime.expect_readers': readers_parameter(readers)}
+
+
+def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
+    uses_observer = cfg.run.mode == 'output_feedback'
+    names = ['reference', 'controller'] + (['observer'] if uses_observer else [])
+    # No node takes rclpy's /clock subscription (use_sim_time): they pair by stamp,
+    # and /clock at 1 kHz to every node would cost a delivery per node and tick.
+    common = {'runtime.clock': args.clock, 'runtime.log_dir': str(run_dir),
+              'use_sim_time': 'false', 'runtime.fast_path': str(args.fast_path == 'on').lower()}
+    if args.cpus:
+        common['runtime.rt_cpus'] = args.cpus
+    # --control-process: the observer hands its output to the controller directly
+    chained = args.control_process and uses_observer and args.chain == 'on'
+    start = plant_start_parameters(cfg.run.mode, args.clock, names, chained)
+    # every node's writers wait for the graph's readers before it says ready
+    common['runtime.expect_readers'] = start['runtime.expect_readers']
+    plant = {**common, **start}
+    if args.clock == 'sim':   # the reference node needs sim time only every 50 ticks
+        plant['runtime.clock_period_ticks'] = str(REFERENCE_RESEND_TICKS)
+    ours = ['plant', *names] if args.plant == 'sim' else names
+    if args.composed:
+        modules = ','.join(module_of(n) for n in ours)
+        return [NodeSpec('composed', COMPOSED_MODULE, [params_file],
+                         {**plant, 'runtime.modules': modules, **realtime(args, 'composed')},
+                         may_exit=True)]
+    if args.control_process:   # one process for the nodes that are not the robot
+        specs = [NodeSpec(CONTROL, COMPOSED_MODULE, [params_file],
+                          {**common, 'runtime.modules': ','.join(module_of(n) for n in names),
+                           'runtime.chain_state': str(chained).lower(),
+                           **realtime(args, CONTROL)})]
+    else:
+        specs = [NodeSpec(name, module_of(name), [params_file],
+                          {**common, **realtime(args, name)}) for name in names]
+    if args.plant == 'sim':
+        specs.append(NodeSpec('plant', module_of('plant'), [params_file],
+                              {**plant, **realtime(args, 'plant')}, may_exit=True))
+    return specs
+
+
+# SCHED_FIFO priorities: the plant's loop above the critical path above the rest.
+RT_PRIORITY = {'plant': 80, 'composed': 80, 'observer': 70, 'controller': 70, 'reference': 60,
+               'control': 70}
+CONTROL = 'control'   # --control-process: reference + observer + controller
+
+
+def realtime(args, name: str) -> dict[str, str]:
+    """runtime.rt_* of one node process (README "Real-time execution")."""
+    on = args.realtime == 'on' or (args.realtime == 'auto' and args.clock == 'wall')
+    if not on or name not in RT_PRIORITY:
+        return {}
+    params = {'runtime.rt_priority': str(RT_PRIORITY[name]), 'runtime.rt_lock_memory': 'true'}
+    if args.rt_cpus and name in ('plant', 'composed'):
+        params['runtime.rt_cpus'] = args.rt_cpus
+    return params

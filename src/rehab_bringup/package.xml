@@ -17,6 +17,9 @@
   <exec_depend>rehab_safety</exec_depend>
   <exec_depend>rehab_msgs_py</exec_depend>
   <exec_depend>rehab_analysis</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -22,6 +22,7 @@ setup(
         'Node table, run CLI, supervisor and the composed (one-process) graph'),
     license='Apache-2.0',
     entry_points={'console_scripts': [
+        'bringup = rehab_bringup.bringup:main',
         'composed = rehab_bringup.composed:main',
     ]},
 )

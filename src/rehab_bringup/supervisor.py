@@ -20,6 +20,7 @@ from pathlib import Path
 import yaml
 
 from rehab_config.schema import RUNTIME_PREFIX, runtime_params
+from rehab_node_base.exit_protocol import STACK_DUMP_SIGNAL, read_done_code
 
 __all__ = ['NodeSpec', 'NodeProcess', 'Supervisor', 'graph_environment', 'NodeDied']
 
@@ -107,6 +108,15 @@ class NodeProcess:
             except ProcessLookupError:
                 pass
 
+    def done_code(self) -> int | None:
+        """The exit code the node announced once its work was written (None: not yet,
+        or never).  See rehab_node_base.exit_protocol."""
+        self._log.flush()
+        try:
+            return read_done_code(self.stderr_path.read_text(errors='replace'))
+        except OSError:
+            return None
+
     def tail(self, lines: int = 8) -> str:
         self._log.flush()
         try:
@@ -121,9 +131,10 @@ class NodeProcess:
 
 def _report_stacks(hung: list[NodeProcess]) -> None:
     """A node that ignored SIGINT: have it write its threads' stacks (SIGUSR1, see
-    rehab_node_base.process.STACK_DUMP_SIGNAL) and show them, so the hang names its place."""
+    rehab_node_base.exit_protocol.STACK_DUMP_SIGNAL) and show them, so the hang names
+    its place."""
     for proc in hung:
-        proc.signal(signal.SIGUSR1)
+        proc.signal(STACK_DUMP_SIGNAL)
     time.sleep(0.5)
     for proc in hung:
         print(f'bringup: node "{proc.name}" ignored SIGINT; the end of its log, with its '
@@ -137,6 +148,9 @@ class Supervisor:
         self.env = env
         self.log_dir = log_dir
         self.nodes: list[NodeProcess] = []
+        # nodes that hung or were killed in rclpy's teardown after their work was
+        # written: name -> the raw exit status (a warning, counted in the summary)
+        self.teardown_hangs: dict[str, int] = {}
 
     def start(self, spec: NodeSpec) -> NodeProcess:
         proc = NodeProcess(spec, self.env, self.log_dir)
@@ -152,6 +166,7 @@ class Supervisor:
             code = proc.poll()
             if code is None:
                 continue
+            code = self._effective_code(proc, code)
             if code == 0 and proc.spec.may_exit:
                 continue
             raise NodeDied(proc.name, code, proc.tail(3))
@@ -177,8 +192,23 @@ class Supervisor:
         codes = {}
         for proc in ordered:
             try:
-                codes[proc.name] = proc.popen.wait(timeout=5.0)
+                raw = proc.popen.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
-                codes[proc.name] = -9
+                raw = -9
+            codes[proc.name] = self._effective_code(proc, raw)
             proc.close()
         return codes
+
+    def _effective_code(self, proc: NodeProcess, raw: int) -> int:
+        """A node that announced its work written and then hung in teardown (its own
+        watchdog's exit 1, or our SIGTERM/SIGKILL) ends with the code it announced."""
+        announced = proc.done_code()
+        if announced is None or raw == announced:
+            return raw
+        if proc.name in self.teardown_hangs:
+            return announced
+        self.teardown_hangs[proc.name] = raw
+        print(f'bringup: warning: node "{proc.name}" hung in rclpy teardown after its '
+              f'work was written (exit status {raw}); its exit code is {announced}, '
+              f'nothing was lost (see {proc.stderr_path})', file=sys.stderr)
+        return announced

@@ -19,13 +19,17 @@ from rclpy.experimental import EventsExecutor
 
 from rehab_config.schema import FASTDDS_PROFILE_FILE
 from rehab_msgs_py.errors import ConfigError, RehabError
+from rehab_node_base.exit_protocol import (
+    EXIT_CONFIG,
+    EXIT_CRASH,
+    EXIT_OK,
+    STACK_DUMP_SIGNAL,
+    done_marker_line,
+)
 from rehab_node_base.node import RehabNode, rss_kb
 from rehab_node_base.realtime import apply_realtime
 
 __all__ = ['end_process', 'run_node', 'run_nodes', 'use_fastdds_profile']
-
-# Exit codes bringup understands.
-EXIT_OK, EXIT_CONFIG, EXIT_CRASH = 0, 2, 3
 
 
 def run_node(name: str, factory: Callable[[], RehabNode],
@@ -54,7 +58,13 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
     """
     args = sys.argv if args is None else args
     use_fastdds_profile()
-    rclpy.init(args=args)
+    # Our own signal handling, not rclpy's: rclpy's shuts the context down on the
+    # signal itself, so on_shutdown could no longer publish the latched end-of-run
+    # message ("publisher's context is invalid" after a Ctrl-C under `ros2 run`).
+    # Here a signal only ends the spin loop; the context lives until the logs are out.
+    rclpy.init(args=args, signal_handler_options=rclpy.SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _stop_spinning)
+    signal.signal(signal.SIGTERM, _stop_spinning)
     # `kill -USR1 <pid>` writes every thread's Python stack to stderr (the node's .log),
     # from C, so even a process stuck holding the GIL says where: bringup asks for it
     # before it escalates a stop that did not happen.
@@ -102,6 +112,10 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
     end_process(_shutdown(nodes, code, executor))
 
 
+def _stop_spinning(signum, _frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def _connect_chains(nodes: list[RehabNode]) -> None:
     """``runtime.chain_state``: a node that takes a topic directly (``chain_input``)
     gets it from the node of this process that publishes it, as ros2_control chains
@@ -130,8 +144,9 @@ def _apply_realtime(nodes: list[RehabNode]) -> None:
 
 
 def _shutdown(nodes: list[RehabNode], code: int, executor=None) -> int:
-    """Run every node's on_shutdown (its log is written), then tear rclpy down in a
-    fixed order under a watchdog: executor, nodes, context."""
+    """Run every node's on_shutdown (its log is written), say so in the log (the done
+    marker bringup reads), then tear rclpy down in a fixed order under a watchdog:
+    executor, nodes, context."""
     # No second signal may interrupt writing the logs.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -141,8 +156,12 @@ def _shutdown(nodes: list[RehabNode], code: int, executor=None) -> int:
         except Exception as err:
             print(f'error: [{node.get_name()}] during shutdown: {err}', file=sys.stderr)
             code = code or EXIT_CRASH
-    # The logs are written.  Tearing rclpy down once hung for 10 s in CI (the reference
-    # node, after its log was written, until bringup's SIGKILL): give it 5 s, then exit.
+    # The work is written: from here on nothing can be lost, and bringup treats a hang
+    # or a watchdog exit after this line as a warning (exit_protocol).  The teardown
+    # still runs, because a participant that leaves cleanly is gone from its peers at
+    # once and removes its /dev/shm segments; one that just vanishes stays matched
+    # until its lease expires.
+    print(done_marker_line(code), file=sys.stderr, flush=True)
     guard = threading.Timer(SHUTDOWN_GRACE_S, _exit_hung, (code,))
     guard.daemon = True
     guard.start()
@@ -178,8 +197,7 @@ def end_process(code: int) -> NoReturn:
     os._exit(code)
 
 
-SHUTDOWN_GRACE_S = 5.0
-STACK_DUMP_SIGNAL = signal.SIGUSR1
+SHUTDOWN_GRACE_S = 3.0
 
 
 def _exit_hung(code: int) -> None:

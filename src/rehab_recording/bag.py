@@ -44,7 +44,7 @@ import numpy as np
 import yaml
 
 from rehab_analysis.graph_log import assemble_trajectory, forward_fill
-from rehab_analysis.summary import Trajectory, compute_summary
+from rehab_analysis.summary import Trajectory, compute_summary, timing_summary
 from rehab_config.schema import RunParams
 from rehab_msgs_py import contract as topics
 from rehab_recording.bag_format import (
@@ -363,11 +363,6 @@ def _applied_torque(run: BagRun, ctrl: dict, n: int, tick) -> tuple[np.ndarray, 
 
 
 # ------------------------------------------------------------------ summary
-def _pct(stats: dict | None) -> dict:
-    stats = stats or {}
-    return {k: stats.get(k) for k in ('p50', 'p99', 'max')}
-
-
 def summary_from_bag(run: BagRun, traj: Trajectory | None = None,
                      info: dict | None = None) -> dict:
     """The live bringup summary, recomputed from the bag alone."""
@@ -390,14 +385,9 @@ def summary_from_bag(run: BagRun, traj: Trajectory | None = None,
                 rejected += int(values['rejected_total'])
             except ValueError:
                 pass
-    summary['timing'] = {
-        'period_ms': _pct(run_info.get('period_ms')),
-        'latency_ms': _pct(run_info.get('latency_ms')),
-        'deadline_misses': int(run_info.get('deadline_misses', 0)),
-        'messages_rejected': int(rejected),
-        'ticks_without_command': int(info['ticks_without_command']),
-        'stale_commands': int(run_info.get('stale_commands', 0)),
-    }
+    summary['timing'] = timing_summary(
+        run_info, messages_rejected=rejected,
+        ticks_without_command=info['ticks_without_command'])
     if info['ticks'] < int(s['ticks']):
         summary['stable'] = False
         summary['incomplete'] = f"{info['ticks']} of {int(s['ticks'])} ticks"
