@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test check lint bench clean
 
 setup: $(STAMP)
 
@@ -23,15 +23,20 @@ demo: setup
 	@echo "demo: figure $(DEMO)/tracking.png  report $(DEMO)/report.html"
 
 test: setup
-	$(PY) -m ruff check src scripts tests
+	$(PY) -m ruff check src scripts bench tests
 	$(PY) -m pytest
 
+# The quick tier while you work: lint, unit and closed-loop tests (no ROS graph).
+check: setup
+	$(PY) -m ruff check src scripts bench tests
+	$(PY) -m pytest -q -m 'not graph'
+
 lint: setup
-	$(PY) -m ruff check src scripts tests
+	$(PY) -m ruff check src scripts bench tests
 
 bench: setup
-	$(PY) scripts/benchmark_offline.py
-	$(PY) scripts/benchmark_graph.py
+	$(PY) bench/benchmark_offline.py
+	$(PY) bench/benchmark_graph.py
 	$(PY) scripts/latency_sweep.py --out results/latency
 
 clean:

@@ -10,6 +10,7 @@ each hang leaves ``<out>/run_<i>/<node>.native-stack.txt``.  Needs gdb on PATH.
 """
 from __future__ import annotations
 
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import os
 import shutil
@@ -19,11 +20,10 @@ import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'src'))
+from rehab_bringup.nodes import name_of_module
+from rehab_node_base.exit_protocol import read_done_code
 
-from rehab_bringup.nodes import name_of_module  # noqa: E402
-from rehab_node_base.exit_protocol import read_done_code  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 GRACE_AFTER_MARKER_S = 1.0
 

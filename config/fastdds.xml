@@ -8,7 +8,7 @@
   heartbeatPeriod 100 ms (Fast DDS default: 3 s).  A reliable reader delivers in order,
   so one lost sample (a shared-memory port full while the reader's process was starved
   on a loaded machine) holds back every later sample until the writer's next heartbeat
-  lets the reader ask for it again.  Measured here (scripts/dds_repair.py, a 1 kHz
+  lets the reader ask for it again.  Measured here (bench/dds_repair.py, a 1 kHz
   writer and a reader stopped for 1 s): caught up 1.7 s after it resumed with the
   default, 3 ms with 50 ms.  README "Clocks and DDS".
 -->

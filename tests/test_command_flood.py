@@ -4,7 +4,7 @@ The wall-clock plant takes its commands in its own loop thread, at each tick, fr
 reader no executor sees (rehab_node_base.polled.PolledSubscription), with a queue of
 topics.QOS_COMMAND_READER.depth.  A second publisher's burst of bad commands must not
 push a good command out of that queue before it is taken, and every bad one must be
-counted (issue 10).  Correctness only; the timing is scripts/flood_benchmark.py.
+counted (issue 10).  Correctness only; the timing is bench/flood_benchmark.py.
 """
 from __future__ import annotations
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from rehab_config.errors import ConfigError
 from rehab_config.schema import (
     DEFAULT_CONFIG_FILES,
     build_config,
@@ -18,7 +19,7 @@ from rehab_config.schema import (
     runtime_params,
     unflatten,
 )
-from rehab_msgs_py.errors import ConfigError, NonFiniteError, RehabError, ShapeError
+from rehab_msgs_py.errors import NonFiniteError, RehabError, ShapeError
 from rehab_msgs_py.validation import as_finite_vector, as_vector, check_finite
 
 

@@ -7,7 +7,7 @@ stops commanding) and the plant brakes with its own law to rest, then holds.
 The nodes are started one by one (not through bringup, which would stop them all
 as soon as one dies) so the reaction of the survivors can be observed.  Reaction
 times are printed, not asserted (correctness, not speed): the figures for the README
-come from scripts/benchmark_graph.py.
+come from bench/benchmark_graph.py.
 """
 from __future__ import annotations
 

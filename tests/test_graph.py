@@ -135,7 +135,7 @@ def test_wall_clock_graph_with_deployment_gains_stays_stable(tmp_path, domain_id
     separate processes need about 2.5 ms of CPU per 1 ms tick (issue 8), so the median
     period grew to 1.2 ms; neither SCHED_FIFO (real-time throttling stalled the loop
     for 35-53 ms) nor --composed under SCHED_FIFO (p50 1.3 ms) kept time.  The timing
-    itself is scripts/benchmark_graph.py's to measure, not this test's."""
+    itself is bench/benchmark_graph.py's to measure, not this test's."""
     attempts = []
     for attempt in range(2):
         run_dir = tmp_path / f'run{attempt}'

@@ -20,9 +20,10 @@ from graphutil import (
     run_script,
     wait_no_processes,
 )
+from rehab_config.errors import ConfigError
 from rehab_config.schema import load_config
 from rehab_msgs_py import topics
-from rehab_msgs_py.errors import ConfigError, RehabError
+from rehab_msgs_py.errors import RehabError
 
 NAN = float('nan')
 

@@ -113,7 +113,8 @@ ROS_FREE = ['rehab_msgs_py.contract', 'rehab_msgs_py.validation', 'rehab_config.
             'rehab_analysis.summary', 'rehab_analysis.graph_log', 'rehab_analysis.report',
             'rehab_plant.plant', 'rehab_observer.high_gain', 'rehab_controller.controller',
             'rehab_closed_loop.loop', 'rehab_recording.bag', 'rehab_recording.bag_format',
-            'rehab_live.schemas', 'rehab_safety.stop']
+            'rehab_live.schemas', 'rehab_safety.stop', 'rehab_node_base.running_stats',
+            'rehab_node_base.exit_protocol']
 
 
 @pytest.mark.parametrize('module', ROS_FREE)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from rehab_bringup.nodes import graph_readers, plant_start_parameters
-from rehab_msgs_py.errors import ConfigError
+from rehab_config.errors import ConfigError
 from rehab_node_base.node import parse_readers
 
 OF_NODES = ['reference', 'controller', 'observer']

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from rehab_msgs_py.errors import ConfigError
+from rehab_config.errors import ConfigError
 from rehab_node_base.realtime import RealtimeOptions, apply_realtime, parse_realtime
 
 

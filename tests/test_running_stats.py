@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rehab_node_base.node import RunningStats
+from rehab_node_base.running_stats import RunningStats
 
 
 def test_percentiles_match_numpy_to_one_bin():

@@ -6,7 +6,7 @@ DDS discovery goes over the veth /24 (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET), nev
 over loopback.  Checked: the control PC tracks the robot, the plant answered most
 samples, and both namespaces are gone afterwards, also after a failure.  Needs root
 (skips with the reason otherwise).  Latencies are printed, not asserted; the delay
-sweep is scripts/split_latency.py.
+sweep is bench/split_latency.py.
 """
 from __future__ import annotations
 

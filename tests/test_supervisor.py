@@ -87,7 +87,7 @@ def test_a_node_hung_in_teardown_after_its_work_is_written_ends_with_its_own_cod
     seen in CI): the node's watchdog exits it with 1, but its log says its work was
     written with code 0, so the supervisor reports 0 and counts the hang."""
     module = _stand_in_node(tmp_path, on_shutdown="open('work.txt', 'w').write('done')",
-                            destroy_node='while True: ctypes.PyDLL(None).sleep(60)   # GIL held')
+                            destroy_node='while True: ctypes.PyDLL(None).sleep(60)  # GIL held')
     supervisor = _start_and_wait_up(tmp_path, module)
     codes = supervisor.stop(timeout_s=30.0)
     err = capsys.readouterr().err
@@ -101,8 +101,8 @@ def test_the_same_hang_before_the_work_is_written_is_a_failure_named_by_its_stac
     """on_shutdown itself blocked holding the GIL: no done marker, so the escalation's
     SIGKILL is the node's exit status, and the stacks printed before it name the place.
     (A loop: the stack request's signal ends one libc sleep.)"""
-    module = _stand_in_node(tmp_path, on_shutdown='while True: ctypes.PyDLL(None).sleep(60)   # GIL held',
-                            destroy_node='pass')
+    module = _stand_in_node(tmp_path, destroy_node='pass',
+                            on_shutdown='while True: ctypes.PyDLL(None).sleep(60)   # GIL held')
     supervisor = _start_and_wait_up(tmp_path, module)
     codes = supervisor.stop(timeout_s=2.0)
     err = capsys.readouterr().err

@@ -34,6 +34,7 @@ from rehab_bringup.nodes import CONTROL, node_specs
 from rehab_bringup.recording import BringupRecording  # --record
 from rehab_bringup.run_summary import summarize, summarize_external, table_view
 from rehab_bringup.supervisor import NodeDied, Supervisor, graph_environment
+from rehab_config.errors import ConfigError
 from rehab_config.schema import (
     DEFAULT_CONFIG_FILES,
     build_config,
@@ -41,7 +42,6 @@ from rehab_config.schema import (
     load_tree,
     merge_trees,
 )
-from rehab_msgs_py.errors import ConfigError
 from rehab_safety.events import SAFETY_EVENT_EXIT, describe, exit_code_for
 
 STARTUP_TIMEOUT_S = 60.0

@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+from rehab_config.errors import ConfigError
 from rehab_config.schema import (
     DEFAULT_CONFIG_FILES,
     MODES,
@@ -14,7 +15,6 @@ from rehab_config.schema import (
     load_tree,
     merge_trees,
 )
-from rehab_msgs_py.errors import ConfigError
 
 __all__ = ['add_run_arguments', 'config_from_args', 'write_summary_json', 'fail',
            'default_settle_s', 'settle_s', 'settle_note', 'add_settle_note']

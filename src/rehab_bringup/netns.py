@@ -1,6 +1,6 @@
 """Two "hosts" on one machine: network namespaces joined by a veth pair (root only).
 
-Used by tests/test_split_hosts.py and scripts/split_latency.py to run the plant as
+Used by tests/test_split_hosts.py and bench/split_latency.py to run the plant as
 the robot PC in one namespace and bringup as the control PC in the other, with DDS
 discovery over the subnet (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET), as two machines on
 a dedicated wire would.  Everything created is removed on exit, also on failure.

@@ -29,7 +29,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from rehab_msgs_py.errors import ConfigError
+from rehab_config.errors import ConfigError
 
 __all__ = [
     'CONFIG_DIR', 'DEFAULT_CONFIG_FILES', 'FASTDDS_PROFILE_FILE', 'MODES', 'NODE_NAMES',

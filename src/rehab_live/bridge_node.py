@@ -29,8 +29,8 @@ import foxglove
 import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from rehab_config.errors import ConfigError
 from rehab_live.schemas import LIVE_TOPICS, cdr_stamp_ns, ros2msg_schema
-from rehab_msgs_py.errors import ConfigError
 from rehab_node_base.node import RehabNode
 from rehab_node_base.process import run_node
 

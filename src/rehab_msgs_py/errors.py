@@ -1,8 +1,8 @@
 """Named exceptions shared by every rehab package."""
 from __future__ import annotations
 
-__all__ = ['RehabError', 'ShapeError', 'NonFiniteError', 'ConfigError', 'UnknownJointError',
-           'StampError', 'MalformedMessageError']
+__all__ = ['RehabError', 'ShapeError', 'NonFiniteError', 'UnknownJointError', 'StampError',
+           'MalformedMessageError']
 
 
 class RehabError(Exception):
@@ -28,6 +28,3 @@ class MalformedMessageError(ShapeError):
 class StampError(RehabError, ValueError):
     """A sample stamp is not newer than the last one, or too far from our clock."""
 
-
-class ConfigError(RehabError, ValueError):
-    """A parameter file or parameter value is invalid; the message names the key."""

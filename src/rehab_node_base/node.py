@@ -21,7 +21,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import Bool, String
 
-from rehab_analysis.running_stats import RunningStats
+from rehab_config.errors import ConfigError
 from rehab_config.schema import (
     RuntimeParams,
     StackConfig,
@@ -29,8 +29,9 @@ from rehab_config.schema import (
     runtime_params,
 )
 from rehab_msgs_py import topics
-from rehab_msgs_py.errors import ConfigError, MalformedMessageError
+from rehab_msgs_py.errors import MalformedMessageError
 from rehab_node_base.realtime import parse_realtime
+from rehab_node_base.running_stats import RunningStats
 from rehab_safety.side import SafetySide
 
 __all__ = ['RehabNode', 'RunningStats', 'parse_readers']
@@ -169,7 +170,7 @@ class RehabNode(Node):
     def create_subscription(self, msg_type, topic, callback, qos_profile, *, raw=False,
                             counted_by_callback: bool = False, **kwargs):
         """Node.create_subscription, counting every delivery (the per-tick message
-        budget in scripts/benchmark_graph.py is read from these counts) and every
+        budget in bench/benchmark_graph.py is read from these counts) and every
         message that cannot be deserialized.
 
         A typed subscription would lose those silently: rmw_fastrtps drops CDR it cannot

@@ -7,7 +7,6 @@
   <maintainer email="rehab-nn-control@example.com">rehab-nn-control team</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>rehab_analysis</exec_depend>
   <exec_depend>rehab_config</exec_depend>
   <exec_depend>rehab_safety</exec_depend>
   <exec_depend>rehab_msgs_py</exec_depend>

@@ -17,8 +17,9 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 
+from rehab_config.errors import ConfigError
 from rehab_config.schema import FASTDDS_PROFILE_FILE
-from rehab_msgs_py.errors import ConfigError, RehabError
+from rehab_msgs_py.errors import RehabError
 from rehab_node_base.exit_protocol import (
     EXIT_CONFIG,
     EXIT_CRASH,

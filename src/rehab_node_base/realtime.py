@@ -21,7 +21,7 @@ import os
 from collections.abc import Callable
 from typing import NamedTuple
 
-from rehab_msgs_py.errors import ConfigError
+from rehab_config.errors import ConfigError
 
 __all__ = ['RealtimeOptions', 'parse_realtime', 'apply_realtime']
 

@@ -28,8 +28,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from rehab_analysis.running_stats import RunningStats
 from rehab_msgs_py.contract import tick_from_ns
+from rehab_node_base.running_stats import RunningStats
 from rehab_plant.actuation import ActuationDelay
 from rehab_plant.command_guard import CommandGuard
 from rehab_plant.dynamics import TwoLinkArm

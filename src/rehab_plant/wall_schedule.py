@@ -11,7 +11,7 @@ import time
 from collections.abc import Callable
 from typing import NamedTuple
 
-from rehab_analysis.running_stats import RunningStats
+from rehab_node_base.running_stats import RunningStats
 
 __all__ = ['WallSchedule', 'Wake']
 

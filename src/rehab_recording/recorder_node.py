@@ -92,8 +92,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
+from rehab_config.errors import ConfigError
 from rehab_msgs_py import topics
-from rehab_msgs_py.errors import ConfigError
 from rehab_node_base.node import RehabNode
 from rehab_node_base.process import run_node
 from rehab_recording.bag_format import (

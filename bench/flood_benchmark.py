@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """A flood of bad commands at 2 kHz against the plant: are the good ones delayed?
 
-    .venv/bin/python scripts/flood_benchmark.py --seconds 5 [--flooder raw]
+    .venv/bin/python bench/flood_benchmark.py --seconds 5 [--flooder raw]
 
 Runs the plant (wall clock, as a driver) and, in this process, a good controller
 that answers every /joint_states with a command labelled with its stamp, plus, in a

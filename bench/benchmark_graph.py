@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Benchmark the node graph: message budget, CPU per tick, lockstep RTF, wall-clock timing.
 
-    .venv/bin/python scripts/benchmark_graph.py               # the full table, ~4-5 min
-    .venv/bin/python scripts/benchmark_graph.py --quick       # short runs, ~2 min
+    .venv/bin/python bench/benchmark_graph.py               # the full table, ~4-5 min
+    .venv/bin/python bench/benchmark_graph.py --quick       # short runs, ~2 min
 
 Runs, each through scripts/bringup.py in its own ROS domain:
 

@@ -2,7 +2,7 @@
 """What `bringup.py --live` costs the loop: lockstep speed without it, with it idle,
 and with a viewer subscribed to every channel (alternating runs, medians).
 
-    .venv/bin/python scripts/benchmark_live.py --duration 10 --rounds 2
+    .venv/bin/python bench/benchmark_live.py --duration 10 --rounds 2
 
 Prints the real-time factor of each variant and the live node's CPU time.
 """

@@ -14,7 +14,7 @@ the plant (sample + step), the observer update, the control law (Controller.step
 the reference.  Nothing is asserted; the target (the 40 s output-feedback run in <= 2 s
 of wall time, i.e. >= 20x real time) is reported as met or not met.
 
-    .venv/bin/python scripts/benchmark_offline.py [--json results/benchmark.json]
+    .venv/bin/python bench/benchmark_offline.py [--json results/benchmark.json]
 
 Timings depend on what else runs on the machine; the load average is printed with them.
 OPENBLAS_CORETYPE is only reported, never changed.

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Robot PC / control PC split with emulated link delay: where the deployment gains stop holding.
 
-    sudo .venv/bin/python scripts/split_latency.py --latency-ms 0 2 4 6 8
+    sudo .venv/bin/python bench/split_latency.py --latency-ms 0 2 4 6 8
 
 Runs the split of tests/test_split_hosts.py (two network namespaces on a veth pair;
 the plant as robot PC, bringup --plant external as control PC) once per emulated

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Bounded soak: a long wall-clock run, then drift, memory and losses per node.
 
-    .venv/bin/python scripts/soak.py --minutes 10
+    .venv/bin/python bench/soak.py --minutes 10
 
 Reports RSS at start and end of every node, the plant's drift against the wall
 clock, every counted loss (samples skipped, ticks without a fresh command, rejected

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """How long a reliable DDS reader stays blocked after it lost samples, per heartbeat period.
 
-    .venv/bin/python scripts/dds_repair.py --stop-s 1.0 1.5
+    .venv/bin/python bench/dds_repair.py --stop-s 1.0 1.5
 
 A writer process publishes at 1 kHz (reliable, KEEP_LAST 3000, as /clock and the
 lockstep topics); a reader process is stopped (SIGSTOP) for ``--stop-s`` seconds, long
