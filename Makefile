@@ -29,7 +29,7 @@ test: setup
 # The quick tier while you work: lint, unit and closed-loop tests (no ROS graph).
 check: setup
 	$(PY) -m ruff check src scripts bench tests
-	$(PY) -m pytest -q -m 'not graph'
+	$(PY) -m pytest -q -m 'not graph and not slow'
 
 lint: setup
 	$(PY) -m ruff check src scripts bench tests

@@ -73,6 +73,8 @@ def main() -> int:
     parser.add_argument('--out', type=Path, default=ROOT / 'results' / 'teardown_stress')
     parser.add_argument('--domain-id', type=int, default=0)   # the tests use 1..101
     parser.add_argument('--mode', default='output_feedback')
+    parser.add_argument('--record', action='store_true', help='record each run (a recorder '
+                        'process too, as in the run where the hang was seen)')
     args = parser.parse_args()
     if shutil.which('gdb') is None:
         parser.error('gdb is not on PATH')
@@ -88,7 +90,8 @@ def main() -> int:
         start = time.monotonic()
         done = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'bringup.py'), '--mode',
                                args.mode, '--duration', '1', '--settle', '0.5', '--quiet',
-                               '--domain-id', str(args.domain_id), '--run-dir', str(run_dir)],
+                               '--domain-id', str(args.domain_id), '--run-dir', str(run_dir),
+                               *(['--record', str(run_dir / 'bag')] if args.record else [])],
                               capture_output=True, text=True, timeout=300)
         stop.set()
         watcher.join()

@@ -120,6 +120,7 @@ def check_entry_points_import_from_install(prefixes: list[Path], cwd: Path) -> N
     assert any(plant_file.startswith(str(p / SITE)) for p in prefixes), plant_file
 
 
+@pytest.mark.slow
 def test_setup_py_install_puts_marker_manifest_and_executables_where_ros2_run_looks(tmp_path):
     src = copy_sources(tmp_path / 'ws')
     prefix = tmp_path / 'install'
@@ -156,6 +157,7 @@ def colcon_install(tmp_path_factory) -> Path:
     return ws / 'install'
 
 
+@pytest.mark.slow
 def test_colcon_build_installs_every_package_for_ros2_run(colcon_install):
     check_ros2_run_layout(lambda pkg: colcon_install / pkg)
     prefixes = [colcon_install / pkg for pkg in PACKAGES]

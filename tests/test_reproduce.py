@@ -16,6 +16,7 @@ def run(args: list, domain_id: int = 0, timeout: float = 240.0) -> subprocess.Co
     return run_script('reproduce_paper.py', args, domain_id, timeout)
 
 
+@pytest.mark.slow
 def test_offline_engine_writes_the_full_report(tmp_path):
     out = tmp_path / 'paper'
     result = run(['--engine', 'offline', '--duration', '2', '--out', out])
@@ -125,6 +126,7 @@ def test_claims_follow_the_numbers():
     assert next(v for k, v in by_claim.items() if 'bounded' in k and 'closed' in k) is False
 
 
+@pytest.mark.slow
 def test_offline_seed_study_puts_both_profiles_side_by_side(tmp_path):
     out = tmp_path / 'seeds'
     result = run(['--engine', 'offline', '--duration', '2', '--seeds', '2', '--scenarios',

@@ -93,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='CPU affinity of every node process, e.g. 1 (runtime.rt_cpus; '
                              'with or without --realtime; --rt-cpus wins for the plant). '
                              'A lockstep is one chain of hops: on one CPU no hop wakes the '
-                             'other CPU (README, issue 8)')
+                             'other CPU')
     parser.add_argument('--rt-cpus', default='', metavar='LIST',
                         help='with --realtime: pin the plant to these CPUs, e.g. 1 '
                              '(runtime.rt_cpus; default: any CPU)')

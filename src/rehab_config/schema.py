@@ -194,8 +194,7 @@ Pair, PositivePair, NonNegativePair = Vector(), Vector(positive=True), Vector(mi
 
 class _Model(BaseModel):
     # defer_build: a model's validator is built when it first validates, not when the
-    # class is created (measured: import + load_config 204 -> 192 ms of CPU, medians of
-    # five at load 3-5)
+    # class is created, so importing the schema stays cheap for every node process
     model_config = ConfigDict(strict=True, frozen=True, extra='forbid',
                               arbitrary_types_allowed=True, defer_build=True)
 

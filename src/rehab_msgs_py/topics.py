@@ -93,7 +93,7 @@ QOS_DATA_REALTIME = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 # keep-last 1, as rclcpp's SensorDataQoS.  They match a reliable writer (ours, a
 # driver's; a recorder still reads it reliably), and a sample lost on a starved reader's
 # port is skipped instead of holding back every later one until the writer's heartbeat
-# repairs it (issue 8).
+# repairs it.
 QOS_STATE_READER_REALTIME = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                                        history=HistoryPolicy.KEEP_LAST,
                                        durability=DurabilityPolicy.VOLATILE)

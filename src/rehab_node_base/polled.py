@@ -4,7 +4,7 @@ Why: the wall-clock plant applies the newest command at each tick boundary, so a
 command only has to be in the reader's queue by then.  Taken by the executor, every
 message first wakes the executor thread and waits for it and for the GIL; under a
 2 kHz flood of bad commands that wait, not the rejection's CPU, delayed the good
-commands by up to 2-3 ms at p99 (issue 10; bench/flood_benchmark.py).  Taken here,
+commands by milliseconds (bench/flood_benchmark.py measures it).  Taken here,
 in the plant's loop thread, a flood costs one take and one cheap refusal per message
 and wakes no other thread.
 
