@@ -42,6 +42,11 @@
       velocity_limit_radps: [20.0, 20.0] # controller: |v_i| beyond -> safe stop (latched)
       measurement_timeout_ticks: 20      # controller: no fresh sample for 20 ms -> stop
       command_timeout_ticks: 20          # plant/driver: no fresh command for 20 ms -> stop
+      # At start the plant/driver holds the arm (as a brake) until the controller's
+      # first fresh command: the first messages of a new graph may take tens of ms.
+      # That hold is no fault.  No command at all within this (1 s), or no fresh one
+      # within command_timeout_ticks of the first: a failed start, reported.
+      startup_timeout_ticks: 1000
       # The plant/driver's own limits, checked on its sensors whatever the controller
       # does; wider than the controller's so the controller trips first.
       plant_position_limit_rad: [1.2, 1.2]

@@ -84,6 +84,52 @@ def test_a_command_without_a_stamp_counts_from_its_arrival():
     assert run.log['plant_stop'][11 + TIMEOUT]
 
 
+# ------------------------------------------------------- the start-up hold
+def test_a_late_first_command_is_held_as_a_brake_not_a_fault():
+    # issue 16: the first command answered sample 5 and arrived at tick 96 (warm-up of
+    # the first messages); that used to be a watchdog trip ("no fresh command for 91")
+    run = wall_run()
+    tick(run, 96)
+    run.hold_command(np.array([9.0, 9.0]), None, 5)        # late: 91 ticks old
+    tick(run)
+    run.hold_command(np.array([2.0, 1.0]), None, 96)       # the first fresh one
+    tick(run, 3)
+    assert run.guard.watchdog_trips == 0 and run.guard.events == []
+    assert np.all(run.log['plant_stop'][:97])              # held by the plant
+    assert not np.any(np.all(run.log['applied_torque_nm'][:100] == 9.0, axis=1))
+    assert list(applied(run, 97)) == [2.0, 1.0] and not run.log['plant_stop'][97]
+    assert run.stats()['startup_hold_ticks'] == 97
+    assert run.stats()['first_command_tick'] == 96
+    assert run.guard.stopped_ticks == 0                    # the hold is not a stop
+
+
+def test_no_fresh_command_within_the_timeout_of_the_first_is_a_failed_start():
+    run = wall_run()
+    tick(run, 30)
+    run.hold_command(np.array([9.0, 9.0]), None, 2)        # the first: stale
+    tick(run, TIMEOUT + 5)                                  # and nothing fresh follows
+    assert run.guard.watchdog_trips == 1
+    (event,) = run.guard.events
+    assert event['kind'] == 'command_watchdog'
+    assert event['reason'] == f'no fresh command for {TIMEOUT + 1} ticks'
+    assert event['t_s'] == (30 + TIMEOUT + 1) * 0.001
+    run.hold_command(np.array([2.0, 1.0]), None, run.tick)   # the controller is back
+    tick(run)
+    assert list(applied(run, run.tick - 1)) == [2.0, 1.0]
+
+
+def test_no_command_at_all_is_a_failed_start_after_the_startup_timeout():
+    run = wall_run()
+    limit = run.startup_timeout_ticks
+    assert limit < run.ticks - 10
+    tick(run, limit + 1)
+    assert run.guard.watchdog_trips == 0                    # the hold may last this long
+    tick(run)
+    assert run.guard.watchdog_trips == 1
+    assert run.guard.events[0]['reason'] == f'no fresh command for {limit + 1} ticks'
+    assert run.stats()['first_command_tick'] is None
+
+
 # ------------------------------------------------------- the wall-clock loop
 class FakeClock:
     """A monotonic clock that a sleep advances exactly, plus an optional extra delay."""

@@ -276,6 +276,7 @@ class SafetyParams(_Model):
     velocity_limit_radps: PositivePair      # |v_i| beyond it: safe stop (latched)
     measurement_timeout_ticks: Integer(minimum=1)  # controller: no fresh sample -> 0 Nm
     command_timeout_ticks: Integer(minimum=1)      # plant/driver: no fresh command -> stop
+    startup_timeout_ticks: Integer(minimum=1)      # plant/driver: no command since start -> failed
     stop: StopParams                        # the reaction of both sides
     plant_position_limit_rad: PositivePair  # the plant/driver's own limits: beyond them
     plant_velocity_limit_radps: PositivePair  # it stops by itself (latched)

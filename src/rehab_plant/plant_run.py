@@ -16,6 +16,13 @@ counters; the plant node only moves messages in and out.
   samples, so they can never resume its torque, however late they are delivered
   (``late_commands`` counts them).
 
+**Start-up hold** (wall clock): until the first *fresh* command (one answering a
+sample at most ``command_timeout_ticks`` old) the plant holds the arm with its own
+stop, as a brake does until its controller is active; the first messages of a new
+graph may be late (warm-up), and that is no fault.  A start that really fails is
+still a command-watchdog trip: no fresh command within ``command_timeout_ticks`` of
+the first command's arrival, or no command at all within ``startup_timeout_ticks``.
+
 In both, the guard sees the arm's sensors and replaces the command by the plant's
 own stop (``safety.stop``) while the e-stop is latched, when the command is older
 than ``command_timeout_ticks``, or once a joint passed the plant's own limits.
@@ -72,6 +79,11 @@ class PlantRun:
         self._held = np.zeros(2)
         self._held_tick = -1            # tick of the sample the held command answers
         self._watchdog_since: int | None = None   # tick the watchdog stop began
+        # start-up hold: until a fresh command is applied (wall clock)
+        self.startup_timeout_ticks = cfg.safety.startup_timeout_ticks
+        self.in_control = False                  # a fresh command has been applied
+        self.first_command_tick: int | None = None    # tick the first command arrived
+        self.startup_hold_ticks = 0              # ticks held before the first fresh one
         self.late_commands = 0
         self._watchdog_reported = 0
         # stamp of tick k = wall_origin_ns + k dt: 0 in lockstep (sim time starts at
@@ -156,6 +168,8 @@ class PlantRun:
         torque = self.guard.clamp(torque_nm)
         with self._lock:
             now = self.plant.tick
+            if self.first_command_tick is None:
+                self.first_command_tick = now
             # a stamp from the future (a bogus label) cannot make a command younger
             answers = now if stamp_tick is None else min(stamp_tick, now)
             if answers < self._held_tick or (self._watchdog_since is not None
@@ -173,23 +187,38 @@ class PlantRun:
         (None before the first command)."""
         with self._lock:
             held, held_tick = self._held, self._held_tick
-        # before the first command the plant holds the arm itself (a driver at start-up)
         k = self.plant.tick
         age = k - held_tick if held_tick >= 0 else None
         if age is not None:
             self.log['command_age_ticks'][k] = age
             self.age_counts[min(age, 3)] += 1
-        stale = age is not None and age > self.guard.timeout_ticks
+        timeout = self.guard.timeout_ticks
+        if not self.in_control and age is not None and age <= timeout:
+            self.in_control = True
+        # what the watchdog sees: the command's age, or during the start-up hold None
+        # (the plant holds the arm: no fault) until the start has failed
+        watched = age if self.in_control else self._startup_wait(k)
+        if watched is None:
+            self.startup_hold_ticks += 1
+        stale = watched is not None and watched > timeout
         with self._lock:
             if not stale:
                 self._watchdog_since = None
             elif self._watchdog_since is None:
                 self._watchdog_since = k
-        torque = self._guarded(held, age)
+        torque = self._guarded(held, watched)
         self.log['applied_torque_nm'][k] = torque
         self.log['plant_stop'][k] = self.guard.stopping
         apply(self.plant, self.delay, torque)
         return age
+
+    def _startup_wait(self, k: int) -> int | None:
+        """Before the first fresh command: None while the hold may last, else the
+        ticks waited (> command_timeout_ticks: a failed start, a watchdog trip)."""
+        if self.first_command_tick is None:
+            return None if k <= self.startup_timeout_ticks else k
+        waited = k - self.first_command_tick
+        return None if waited <= self.guard.timeout_ticks else waited
 
     def _guarded(self, torque_nm: np.ndarray, age_ticks: int | None) -> np.ndarray:
         p = self.plant
@@ -282,6 +311,8 @@ class PlantRun:
             'ticks_completed': int(self.plant.tick), 'ticks_planned': int(self.ticks),
             'commands_received': self.commands_received, 'stale_commands': self.stale_commands,
             'late_commands': self.late_commands,
+            'startup_hold_ticks': self.startup_hold_ticks,
+            'first_command_tick': self.first_command_tick,
             'samples_published': self.samples_published, 'samples_skipped': self.samples_skipped,
             'command_watchdog_ticks': g.watchdog_ticks, 'command_watchdog_trips': g.watchdog_trips,
             'estop_ticks': g.estop_ticks, 'clamped_commands': g.clamped_commands,
