@@ -13,9 +13,10 @@ Parts (``--parts``, comma list):
   should finish, slower, without a stop.
 * ``rt``: default and ``--realtime off`` runs interleaved next to the hog, same
   benchmark: latency, periods, trips.
-* ``join``: one 20 s run; ten times an rclpy node that subscribes to /joint_states
-  (as ``ros2 topic echo`` does) starts, spins 1 s and exits; the longest gap between
-  commands the plant saw (its applied command's age), and the trips.
+* ``join``: a ``--join-seconds`` run without, then one with, joins: up to ten times
+  an rclpy node that subscribes to /joint_states (as ``ros2 topic echo`` does)
+  starts, spins 1 s and exits; the longest gap between commands the plant saw (the
+  age of the command it applied), and the trips.
 
 ``--code DIR`` runs another checkout's bringup and packages (its ``src/`` first on
 PYTHONPATH) with this venv, for a before/after pair in one benchmark.  Every figure
@@ -57,9 +58,7 @@ rclpy.shutdown()
 def env_for(code: Path, domain: int) -> dict[str, str]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     if code != ROOT:
-        env['PYTHONPATH'] = os.pathsep.join(
-            [str(code / 'src' / p.name) for p in sorted((code / 'src').iterdir())
-             if p.is_dir()] + [env.get('PYTHONPATH', '')])
+        env['PYTHONPATH'] = os.pathsep.join([str(code / 'src'), env.get('PYTHONPATH', '')])
     return env
 
 
@@ -187,23 +186,31 @@ class Bench:
                 + '\n'.join(rows))
 
     def part_join(self) -> str:
-        started = self.run(seconds=20.0)
+        """A baseline run, then the same run with up to ten joins (as many as fit)."""
+        seconds = self.args.join_seconds
+        base = self.wait(self.run(seconds=seconds))
+        print('join baseline', base, flush=True)
+        started = self.run(seconds=seconds)
         proc, run_dir, _ = started
         env = env_for(self.args.code, self.domain + self.n % 2)
-        time.sleep(6.0)                                # start-up, then ~2 s of run
-        joins = []
-        for i in range(10):
-            t0 = time.monotonic()
-            subprocess.run([sys.executable, '-c', LISTENER, str(i)], env=env, timeout=60,
-                           capture_output=True)
-            joins.append(time.monotonic() - t0)
+        while proc.poll() is None and not (run_dir / 'plant.log').exists():
             time.sleep(0.2)
+        time.sleep(4.0)                                # start-up and ~2 s of run
+        joins = []
+        while len(joins) < 10 and proc.poll() is None:
+            t0 = time.monotonic()
+            subprocess.run([sys.executable, '-c', LISTENER, str(len(joins))], env=env,
+                           timeout=120, capture_output=True)
+            joins.append(time.monotonic() - t0)
         r = self.wait(started)
-        print('join', r, flush=True)
-        return (f'## Ten joins of an rclpy /joint_states listener during one 20 s run '
-                f'(each process {min(joins):.1f}–{max(joins):.1f} s from start to exit)\n\n'
-                f'Longest gap between commands: **{r.get("longest_gap_ms")} ms**.\n\n'
-                f'{HEAD}\n{row("join run", r)}')
+        print('join', len(joins), r, flush=True)
+        return (f'## Joins of an rclpy /joint_states listener (as `ros2 topic echo`) during '
+                f'a {seconds:g} s run: {len(joins)} joins (each process '
+                f'{min(joins):.1f}–{max(joins):.1f} s from start to exit), against the same '
+                f'run without joins\n\nLongest gap between commands: '
+                f'**{r.get("longest_gap_ms")} ms** with joins, '
+                f'{base.get("longest_gap_ms")} ms without.\n\n'
+                f'{HEAD}\n{row("no joins", base)}\n{row("with joins", r)}')
 
 
 def main(argv=None) -> int:
@@ -215,6 +222,7 @@ def main(argv=None) -> int:
     parser.add_argument('--pairs', type=int, default=3)
     parser.add_argument('--rt-runs', type=int, default=3)
     parser.add_argument('--seconds', type=float, default=10.0)
+    parser.add_argument('--join-seconds', type=float, default=40.0)
     parser.add_argument('--domain-id', type=int, default=90)
     parser.add_argument('--name', default='rt_stall')
     args = parser.parse_args(argv)

@@ -68,38 +68,3 @@ def test_affinity_is_applied_to_this_process(tmp_path):
     finally:
         for tid in os.listdir('/proc/self/task'):
             os.sched_setaffinity(int(tid), before)
-
-
-def test_the_priority_goes_to_the_calling_thread_only_and_is_not_inherited():
-    # issue 16: every thread at SCHED_FIFO (DDS threads too) stalled the loop; as
-    # realtime_tools does, only the loop's thread runs real time.
-    code = (
-        'import os, threading, time\n'
-        'from rehab_node_base.realtime import RealtimeOptions, apply_realtime\n'
-        'ev = threading.Event()\n'
-        'before = threading.Thread(target=ev.wait); before.start()\n'
-        'warnings = []\n'
-        'done = apply_realtime(RealtimeOptions(10, (), False), warnings.append)\n'
-        'policy = {}\n'
-        'def started_later():\n'
-        '    policy["later"] = os.sched_getscheduler(0)\n'
-        'later = threading.Thread(target=started_later); later.start(); later.join()\n'
-        'print(done, warnings)\n'
-        'print(os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO)\n'
-        'print(os.sched_getscheduler(before.native_id) == os.SCHED_OTHER)\n'
-        'print(policy["later"] == os.SCHED_OTHER)\n'
-        'ev.set(); before.join()\n')
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         timeout=60)
-    assert out.returncode == 0, out.stderr
-    lines = out.stdout.splitlines()
-    if 'False' in lines[0]:
-        pytest.skip(f'SCHED_FIFO refused here: {lines[0]}')
-    assert lines[1:] == ['True', 'True', 'True'], out.stdout
-
-
-def test_a_node_with_its_own_loop_thread_leaves_the_priority_to_it():
-    warnings = []
-    done = apply_realtime(RealtimeOptions(10, (), False), warnings.append, this_thread=False)
-    assert done == {} and warnings == []
-    assert os.sched_getscheduler(0) == os.SCHED_OTHER

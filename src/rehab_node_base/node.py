@@ -77,9 +77,6 @@ class RehabNode(Node):
         self.rt: RuntimeParams = runtime_params(runtime)   # every runtime.* key, validated
         self.clock_mode = self.rt.clock
         self.realtime = parse_realtime(runtime)     # runtime.rt_*: off unless asked
-        # True for a node whose loop runs in its own thread (which then takes
-        # runtime.rt_priority itself); else the executor's thread takes it
-        self.runs_own_loop = False
         # runtime.fast_path: hot topics as prebuilt/raw CDR (rehab_msgs_py.fastpath)
         self.fast_path = self.rt.fast_path
         self.raw = topics.RawDecoder(self.cfg.robot.joint_names)

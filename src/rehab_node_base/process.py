@@ -139,9 +139,7 @@ def _apply_realtime(nodes: list[RehabNode]) -> None:
     if not wanted:
         return
     node = max(wanted, key=lambda n: n.realtime.priority)
-    # the priority goes to the executor's thread unless every node loops in its own
-    done = apply_realtime(node.realtime, node.get_logger().warning,
-                          this_thread=not all(n.runs_own_loop for n in wanted))
+    done = apply_realtime(node.realtime, node.get_logger().warning)
     node.realtime_applied = done
     node.get_logger().info(f'real-time settings {node.realtime._asdict()}: {done}')
 

@@ -3,13 +3,11 @@
 Three ``runtime.*`` keys, all off by default (tests); bringup turns them on for
 ``--clock wall`` unless ``--realtime off``:
 
-* ``runtime.rt_priority``: SCHED_FIFO priority 1..99 for the one thread that runs the
-  node's loop (the executor's thread, or the plant's own 1 kHz loop thread), as
-  ros2_control's realtime_tools does; 0 = off (the normal scheduler).  Every other
-  thread (DDS receive and event threads, timers, threads started later) keeps the
-  normal scheduler: at one fixed priority a DDS thread could hold a core or a lock
-  that the loop waits for, and the kernel throttles all real-time threads together
-  (sched_rt_runtime_us), so only the loop may preempt the rest.
+* ``runtime.rt_priority``: SCHED_FIFO priority 1..99 for every thread of the node's
+  process (threads started later inherit it); 0 = off (the normal scheduler).  Every
+  thread, not only the loop's (as realtime_tools would): the DDS receive threads carry
+  each sample to the loop, and at the normal scheduler they queue behind other load
+  (measured: docs/benchmarks/rt_stall_loop_only.md against rt_stall_all_threads.md).
 * ``runtime.rt_cpus``: CPU affinity, a comma list of CPU numbers (``'1'``, ``'0,1'``);
   '' = off (any CPU).
 * ``runtime.rt_lock_memory``: mlockall(MCL_CURRENT | MCL_FUTURE), so no page fault
@@ -28,7 +26,7 @@ from typing import NamedTuple
 
 from rehab_config.errors import ConfigError
 
-__all__ = ['RealtimeOptions', 'parse_realtime', 'apply_realtime', 'set_thread_priority']
+__all__ = ['RealtimeOptions', 'parse_realtime', 'apply_realtime']
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
@@ -71,27 +69,31 @@ def _threads() -> list[int]:
         return [0]
 
 
-def apply_realtime(options: RealtimeOptions, warn: Callable[[str], None],
-                   this_thread: bool = True) -> dict[str, bool]:
-    """Apply what is asked; return what took effect.  CPU affinity and memory locking
-    hold for the whole process; the priority only for the calling thread, and only
-    if ``this_thread`` (a node whose loop has its own thread sets it there:
-    :func:`set_thread_priority`).
+def apply_realtime(options: RealtimeOptions, warn: Callable[[str], None]) -> dict[str, bool]:
+    """Apply what is asked to every thread of this process; return what took effect.
 
     Each refusal is one ``warn()`` naming the key; nothing raises.
     """
     done = {}
-    if options.cpus:
+
+    def each_thread(key: str, apply, refused: str) -> None:
         try:
             for tid in _threads():
-                os.sched_setaffinity(tid, options.cpus)
-            done['rt_cpus'] = True
+                apply(tid)
+            done[key] = True
         except OSError as err:
-            warn(f'runtime.rt_cpus={",".join(map(str, options.cpus))} refused by the OS '
-                 f'({err.strerror}); running on any CPU')
-            done['rt_cpus'] = False
-    if options.priority and this_thread:
-        done['rt_priority'] = set_thread_priority(options.priority, warn)
+            warn(f'runtime.{key}={refused.format(err=err.strerror)}')
+            done[key] = False
+
+    if options.cpus:
+        each_thread('rt_cpus', lambda tid: os.sched_setaffinity(tid, options.cpus),
+                    f'{",".join(map(str, options.cpus))} refused by the OS ({{err}}); '
+                    f'running on any CPU')
+    if options.priority:
+        param = os.sched_param(options.priority)
+        each_thread('rt_priority', lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, param),
+                    f'{options.priority} (SCHED_FIFO) refused by the OS ({{err}}); '
+                    f'running with the normal scheduler')
     if options.lock_memory:
         libc = ctypes.CDLL(None, use_errno=True)
         if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
@@ -102,17 +104,3 @@ def apply_realtime(options: RealtimeOptions, warn: Callable[[str], None],
         else:
             done['rt_lock_memory'] = True
     return done
-
-
-def set_thread_priority(priority: int, warn: Callable[[str], None]) -> bool:
-    """SCHED_FIFO ``priority`` for the calling thread only; True if it took effect.
-    SCHED_RESET_ON_FORK: threads it starts later (DDS, timers) get the normal
-    scheduler instead of inheriting it."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK,
-                              os.sched_param(priority))
-        return True
-    except OSError as err:
-        warn(f'runtime.rt_priority={priority} (SCHED_FIFO) refused by the OS '
-             f'({err.strerror}); running with the normal scheduler')
-        return False

@@ -33,7 +33,6 @@ from rehab_msgs_py.errors import RehabError
 from rehab_node_base.node import RehabNode
 from rehab_node_base.polled import PolledSubscription
 from rehab_node_base.process import run_node
-from rehab_node_base.realtime import set_thread_priority
 from rehab_plant.plant_run import PlantRun
 
 NODE_NAME = 'plant'
@@ -52,7 +51,6 @@ class PlantNode(RehabNode):
         # as Gazebo publishes /clock at a publish_rate below its step rate.
         self.clock_every = self.rt.clock_period_ticks
         self._loop_thread: threading.Thread | None = None
-        self.runs_own_loop = self.clock_mode == 'wall'   # the loop thread takes rt_priority
 
         qos = topics.data_qos(self.clock_mode)
         self.pub_state = self.create_publisher(JointState, topics.JOINT_STATES, qos)
@@ -141,9 +139,6 @@ class PlantNode(RehabNode):
 
     # ------------------------------------------------------------ wall clock
     def wall_loop(self) -> None:
-        if self.realtime.priority:
-            done = set_thread_priority(self.realtime.priority, self.get_logger().warning)
-            self.get_logger().info(f'loop thread: SCHED_FIFO {self.realtime.priority}: {done}')
         try:
             self.run.run_wall(self.publish_sample, lambda: self.finished,
                               take_commands=self.take_commands)
