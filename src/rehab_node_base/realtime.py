@@ -4,7 +4,10 @@ Three ``runtime.*`` keys, all off by default (tests); bringup turns them on for
 ``--clock wall`` unless ``--realtime off``:
 
 * ``runtime.rt_priority``: SCHED_FIFO priority 1..99 for every thread of the node's
-  process (threads started later inherit it); 0 = off (the normal scheduler).
+  process (threads started later inherit it); 0 = off (the normal scheduler).  Every
+  thread, not only the loop's (as realtime_tools would): the DDS receive threads carry
+  each sample to the loop, and at the normal scheduler they queue behind other load
+  (measured: docs/benchmarks/rt_stall_loop_only.md against rt_stall_all_threads.md).
 * ``runtime.rt_cpus``: CPU affinity, a comma list of CPU numbers (``'1'``, ``'0,1'``);
   '' = off (any CPU).
 * ``runtime.rt_lock_memory``: mlockall(MCL_CURRENT | MCL_FUTURE), so no page fault
