@@ -56,6 +56,12 @@
       # one bad stamp blinds a node for at most this long.  Cover the robot-PC /
       # control-PC clock offset plus the worst latency.
       stamp_window_s: 0.25
+      # A position sample is accepted only if it is within reach of the last accepted
+      # one: |q - q_last| <= velocity_limit * elapsed + sample_noise_rad on every joint
+      # (rehab_safety/plausibility.py); a bit flip (1e200 rad) or a rogue's 0.5 rad
+      # is dropped and counted, however finite.  Cover the sensor's noise, both
+      # samples' worth [rad].
+      sample_noise_rad: 0.005
       # /joint_states, /effort_controller/commands and /observer/joint_states must have
       # exactly one publisher; a second one (a stale driver, a forgotten test node) is
       # an ERROR on /diagnostics and a summary event.  stop: the controller (its input)

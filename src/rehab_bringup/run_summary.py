@@ -97,7 +97,8 @@ def _safety(run_dir: Path, node_names: list[str]) -> dict:
     names = dict.fromkeys([*NODE_NAMES, *node_names])
     stats = {name: (load_node_log(run_dir, name) or ({}, {}))[1] for name in names}
     rejected = {name: s.get('rejected', {}) for name, s in stats.items()}
-    return safety_report(stats.get('controller'), stats.get('plant'), rejected)
+    others = {name: s for name, s in stats.items() if name not in ('controller', 'plant')}
+    return safety_report(stats.get('controller'), stats.get('plant'), rejected, others)
 
 
 def table_view(summary: dict) -> dict:
@@ -111,6 +112,9 @@ def table_view(summary: dict) -> dict:
             'rejected': {n: sum(t.values()) for n, t in s['rejected'].items()}}
         if any(s.get('estop_resets_refused', {}).values()):
             view['safety']['estop_resets_refused'] = s['estop_resets_refused']
+        for key in ('second_publishers', 'counted'):
+            if s.get(key):
+                view['safety'][key] = s[key]
     return view
 
 

@@ -280,6 +280,7 @@ class SafetyParams(_Model):
     plant_position_limit_rad: PositivePair  # the plant/driver's own limits: beyond them
     plant_velocity_limit_radps: PositivePair  # it stops by itself (latched)
     stamp_window_s: PositiveNumber          # samples stamped further from our clock: dropped
+    sample_noise_rad: NonNegative           # jump allowed beyond v_limit * elapsed [rad]
     second_publisher_response: Choice('auto', 'stop', 'warn')  # auto: stop with wall clock
 
 

@@ -25,7 +25,7 @@ from rehab_controller.input_sync import InputSync
 from rehab_controller.safety import build_safety
 from rehab_controller.step_log import ControllerLog, status_values
 from rehab_msgs_py import topics
-from rehab_msgs_py.errors import RehabError
+from rehab_msgs_py.errors import ImplausibleSampleError, RehabError
 from rehab_node_base.node import RehabNode, RunningStats
 from rehab_node_base.process import run_node
 
@@ -52,7 +52,19 @@ class ControllerNode(RehabNode):
         self.state_topic = (topics.OBSERVER_STATES if self.mode == 'output_feedback'
                             else topics.JOINT_STATES)
         self.state_gate = self.stamp_gate(self.state_topic)
+        # the sensor's own topic is checked in the graph too: in output feedback the
+        # observer is our reader of it, but a rogue there feeds our estimate
         self.watch_single_publisher(self.state_topic)
+        self.watch_single_publisher(topics.JOINT_STATES)
+        # positions within reach of the last accepted one; the observer's output is
+        # gated already (its input), the sensor's own samples are gated here
+        self.plausible = (self.plausibility_gate(self.state_topic)
+                          if self.state_topic == topics.JOINT_STATES else None)
+        # with the wall clock, a second publisher on a measurement topic hands the arm
+        # over to the driver's own stop (SafetyMonitor.second_publisher); in lockstep
+        # nothing moves without our command, so the stop is ours
+        self.hand_over = self.clock_mode == 'wall'
+        self.handed_over = False
         subs = {topics.REFERENCE: 1}
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference, qos,
                                  raw=self.fast_path)
@@ -93,12 +105,20 @@ class ControllerNode(RehabNode):
     def take_state(self, msg: JointState | bytes) -> None:
         """A state sample, delivered or handed over by the observer (chained)."""
         topic = self.state_topic
+        received_ns = time.monotonic_ns()
         try:
             sample = self.decode_state(msg, topic, need_velocity=True)
+            if self.plausible is not None:
+                self.plausible.check(sample.position_rad, sample.stamp_ns, received_ns)
             self.state_gate.check(sample.stamp_ns, self.gate_now_ns(self.state_gate))
+        except ImplausibleSampleError as err:
+            self.reject_implausible(topic, err)
+            return
         except RehabError as err:
             self.reject(topic, err)
             return
+        if self.plausible is not None:
+            self.plausible.accept(sample.position_rad, sample.stamp_ns, received_ns)
         for step_stamp, k, inputs in self.sync.add(sample.stamp_ns, 'state', sample):
             self.step(step_stamp, k, inputs)
 
@@ -124,7 +144,10 @@ class ControllerNode(RehabNode):
         if result.fault is not None and result.law is None and self.safety.active_stop:
             self.log_throttled('safe stop', lambda: f'safe stop ({self.safety.stop.phase}): '
                                f'{result.fault}', level='error')
-        self.pub_cmd.publish(self.command_out(result.torque_nm, stamp_ns))
+        if self.hand_over and self.safety.measurement_doubt is not None:
+            self.stop_commanding()
+        else:
+            self.pub_cmd.publish(self.command_out(result.torque_nm, stamp_ns))
         if self.clock_mode == 'wall':
             self.latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)
         if self.pub_status.get_subscription_count():     # only where someone listens
@@ -134,6 +157,26 @@ class ControllerNode(RehabNode):
         self.compute_us.add((time.perf_counter() - start) * 1e6)
 
     # ------------------------------------------------------------ safety
+    def on_second_publisher(self, topic: str, names: list[str]) -> None:
+        super().on_second_publisher(topic, names)
+        if self.hand_over and self.safety.measurement_doubt is not None:
+            self.stop_commanding()         # now, not at the next sample (which may not come)
+
+    def stop_commanding(self) -> None:
+        """The measurement is in doubt: whatever we compute may be steered by a rogue
+        sample, so we send nothing more (category 0: 0 N m); the driver's command
+        watchdog then stops the arm on its own sensors, the authority from now on."""
+        if self.cfg.safety.stop.category == 0:
+            self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
+        if not self.handed_over:
+            self.handed_over = True
+            self.get_logger().error(f'measurement in doubt ({self.safety.measurement_doubt}): '
+                                    f'no more commands; the driver stops the arm on its '
+                                    f'own sensors')
+
+    def event_time_s(self) -> float:
+        return self.safety.last_t_s
+
     def on_estop_engaged(self) -> None:
         if self.cfg.safety.stop.category == 0:
             self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
@@ -164,7 +207,8 @@ class ControllerNode(RehabNode):
 
     # ------------------------------------------------------------ reporting
     def _stats(self) -> dict:
-        return {'steps': self.log.steps, 'saturated_ticks': self.controller.saturated_ticks,
+        return {'steps': self.log.steps, 'handed_over': self.handed_over,
+                'saturated_ticks': self.controller.saturated_ticks,
                 'faulted_ticks': self.controller.faulted_ticks, **self.safety.report()}
 
     def diagnostic_values(self) -> dict:

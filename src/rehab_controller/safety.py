@@ -51,6 +51,9 @@ class SafetyMonitor:
         self.watchdog_tripped = False
         self.watchdog_trips = 0
         self.watchdog_commands = 0
+        # why this side no longer trusts its measurement (a second publisher on it),
+        # or None; with ``hand_over`` the node then stops commanding (see second_publisher)
+        self.measurement_doubt: str | None = None
 
     @property
     def active_stop(self) -> str | None:
@@ -134,8 +137,9 @@ class SafetyMonitor:
         newly = not self.estop
         self.estop = True
         self.estop_count += newly
-        if newly:
-            self.events.append({'t_s': math.nan, 'kind': 'estop', 'reason': 'emergency stop'})
+        if newly:   # the newest tick; an e-stop before the first one is dated by stop_torque
+            self.events.append({'t_s': self._last_t_s, 'kind': 'estop',
+                                'reason': 'emergency stop'})
         return newly
 
     def reset_estop(self) -> bool:
@@ -145,8 +149,15 @@ class SafetyMonitor:
         return was
 
     def second_publisher(self, reason: str, stop: bool) -> None:
-        """A second publisher on our state topic: a safe stop, or only the event."""
+        """A second publisher on a measurement topic: a safe stop, or only the event.
+
+        With ``stop`` the measurement is in doubt from now on (``measurement_doubt``):
+        any sample may be the rogue's, so a stop braking on the estimate could be
+        steered by it.  The node then hands the arm to the driver's own stop on its
+        own sensors (it stops commanding, ControllerNode.step) instead of braking.
+        """
         if stop:
+            self.measurement_doubt = reason
             self.latch_safe_stop(reason, self._last_t_s)
         else:
             self.events.append({'t_s': self._last_t_s, 'kind': 'second_publisher',
@@ -167,7 +178,8 @@ class SafetyMonitor:
 
     def report(self) -> dict:
         """This side's safety statistics for the node's log (rehab_safety.events)."""
-        return {'watchdog_trips': self.watchdog_trips,
+        return {'measurement_doubt': self.measurement_doubt,
+                'watchdog_trips': self.watchdog_trips,
                 'watchdog_commands': self.watchdog_commands,
                 'estop_count': self.estop_count, 'stopped_ticks': self.stopped_ticks,
                 'safe_stop': self.safe_stop_reason, 'stop': self.stop.report(),

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 __all__ = ['RehabError', 'ShapeError', 'NonFiniteError', 'UnknownJointError', 'StampError',
-           'MalformedMessageError']
+           'MalformedMessageError', 'ImplausibleSampleError']
 
 
 class RehabError(Exception):
@@ -28,3 +28,7 @@ class MalformedMessageError(ShapeError):
 class StampError(RehabError, ValueError):
     """A sample stamp is not newer than the last one, or too far from our clock."""
 
+
+class ImplausibleSampleError(RehabError, ValueError):
+    """A position sample jumps further from the last accepted one than the arm can move
+    (rehab_safety.plausibility): finite, but no measurement of this arm."""

@@ -29,7 +29,7 @@ from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Bool, Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from rehab_msgs_py.contract import (  # noqa: F401  (re-exported: the whole contract)
@@ -69,7 +69,7 @@ __all__ = [
     'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
     'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_STATE_READER_REALTIME',
     'QOS_COMMAND_READER', 'QOS_LATCHED',
-    'QOS_CLOCK', 'data_qos', 'state_reader_qos', 'deserialize_checked',
+    'QOS_CLOCK', 'data_qos', 'state_reader_qos', 'deserialize_checked', 'decode_bool',
     'STAMP_LABEL', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_time_s',
     'stamp_to_ns', 'ns_to_stamp', 'tick_from_ns',
     'joint_state_msg', 'decode_joint_state', 'check_joint_names',
@@ -492,3 +492,12 @@ def deserialize_checked(buf: bytes, msg_type, topic: str):
         return msg
 
 
+def decode_bool(buf: bytes, topic: str) -> bool:
+    """A std_msgs/Bool from CDR bytes, or MalformedMessageError: garbage, and also a
+    bool byte other than 0 or 1, which rclpy's deserialization reads as true (CDR
+    allows only 0 and 1)."""
+    msg = deserialize_checked(buf, Bool, topic)
+    if len(buf) < 5 or buf[4] not in (0, 1):
+        raise MalformedMessageError(f'{topic}: bool byte {buf[4:5].hex() or "missing"} is '
+                                    f'neither 0 nor 1')
+    return bool(msg.data)

@@ -37,6 +37,16 @@ from rehab_safety.side import SafetySide
 __all__ = ['RehabNode', 'RunningStats', 'parse_readers']
 
 RUNTIME_PREFIX = 'runtime.'
+UNNAMED = '<unnamed writer'   # a publisher whose node DDS has not named yet
+
+
+def publisher_name(info) -> str:
+    """'/namespace/node' of a TopicEndpointInfo, or '<unnamed writer GID>' while its
+    node is ``_NODE_NAME_UNKNOWN_`` to the graph (not discovered yet, or no ROS node)."""
+    if info.node_name == '_NODE_NAME_UNKNOWN_':
+        gid = ''.join(f'{b:02x}' for b in info.endpoint_gid)
+        return f'{UNNAMED} {gid[:24]}>'
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
 def rss_kb() -> int:
@@ -100,6 +110,7 @@ class RehabNode(Node):
         self._single_topics: list[str] = []
         self._single_timer = None
         self.second_publishers: dict[str, list[str]] = {}   # topic -> publisher nodes
+        self.safety_events: list[dict] = []   # record_event (nodes without a safety side)
         # runtime.chain_state, in one process: (topic, callback) a node takes directly
         # from the node that publishes it there, and that node's hand-over (run_nodes)
         self.chain_input: tuple[str, Callable] | None = None
@@ -343,9 +354,14 @@ class RehabNode(Node):
             self.get_logger().warning(message)
 
     # ------------------------------------------------------ single publishers
-    def watch_single_publisher(self, topic: str, period_s: float = 0.25) -> None:
+    def watch_single_publisher(self, topic: str, period_s: float = 0.05) -> None:
         """``topic`` must have exactly one publisher: check the graph periodically
-        (get_publishers_info_by_topic) and call :meth:`on_second_publisher` once."""
+        (get_publishers_info_by_topic) and call :meth:`on_second_publisher` once.
+
+        Every 50 ms: the controller must stop commanding within 0.25 s of a second
+        publisher's appearance, and discovery itself takes part of that."""
+        if topic in self._single_topics:
+            return
         self._single_topics.append(topic)
         if self._single_timer is None:
             self._single_timer = self.create_timer(period_s, self._check_single_publishers,
@@ -359,22 +375,52 @@ class RehabNode(Node):
 
     def _check_single_publishers(self) -> None:
         for topic in self._single_topics:
+            known = self.second_publishers.get(topic)
+            if known is not None:
+                self._rename_publishers(topic, known)
+                continue
             # the count is cheap; the endpoint infos (names, QoS objects) are not
-            if topic in self.second_publishers or self.count_publishers(topic) <= 1:
+            if self.count_publishers(topic) <= 1:
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if len(infos) > 1:
-                names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+                names = sorted(publisher_name(i) for i in infos)
                 self.second_publishers[topic] = names
                 self.get_logger().error(f'{len(names)} publishers on {topic} (exactly one '
                                         f'expected): {names}')
                 self.on_second_publisher(topic, names)
 
+    def _rename_publishers(self, topic: str, known: list[str]) -> None:
+        """A writer whose node DDS has not named yet (``_NODE_NAME_UNKNOWN_``: its
+        participant's node list arrives after its endpoints) is shown by its GID
+        first; once a second, look again, so the report ends with its node's name."""
+        if not any(n.startswith(UNNAMED) for n in known) or \
+                time.monotonic() - self._last_log_s.get(f'rename {topic}', 0.0) < 1.0:
+            return
+        self._last_log_s[f'rename {topic}'] = time.monotonic()
+        names = sorted(publisher_name(i) for i in self.get_publishers_info_by_topic(topic))
+        if len(names) > 1 and names != known:
+            self.second_publishers[topic] = names
+            self.get_logger().error(f'publishers on {topic} now: {names}')
+
     def on_second_publisher(self, topic: str, names: list[str]) -> None:
-        """Stop, or only record the event (``safety.second_publisher_response``)."""
+        """Stop, or only record the event (``safety.second_publisher_response``).  A
+        node without a safety side (the observer) records the event itself."""
+        reason = f'second publisher on {topic}: {names}'
         if self.safety_side is not None:
-            self.safety_side.second_publisher(f'second publisher on {topic}: {names}',
-                                              stop=self.second_publisher_stops)
+            self.safety_side.second_publisher(reason, stop=self.second_publisher_stops)
+        else:
+            self.record_event('second_publisher', reason)
+
+    def record_event(self, kind: str, reason: str) -> None:
+        """A safety event of a node without a safety side, for the summary's
+        ``safety.events`` (written with the node's log), at :meth:`event_time_s`."""
+        self.safety_events.append({'t_s': self.event_time_s(), 'kind': kind,
+                                   'reason': reason})
+
+    def event_time_s(self) -> float:
+        """Run time [s] of an event this node records; override (nan: unknown)."""
+        return math.nan
 
     # ---------------------------------------------------------------- e-stop
     def offer_estop(self) -> None:
@@ -385,7 +431,23 @@ class RehabNode(Node):
         from rehab_safety.estop import EstopLatch
         self.estop_latch = EstopLatch(self.cfg.safety.stop.rest_velocity_radps)
         self.create_service(Trigger, '~/reset_estop', self._on_reset_estop)
-        self.create_subscription(Bool, topics.ESTOP, self._on_estop, topics.QOS_LATCHED)
+        self.create_subscription(Bool, topics.ESTOP, self._on_estop_bytes, topics.QOS_LATCHED,
+                                 raw=True)
+
+    def _on_estop_bytes(self, buf: bytes) -> None:
+        """/rehab/estop, raw: a message that is no valid Bool (garbage, or a bool byte
+        other than 0 or 1, which rclpy would read as true) is counted as malformed
+        (``rejected/rehab/estop`` and ``estop_malformed``, in the summary's
+        ``safety``) AND engages the e-stop.  Only ``true`` engages and nothing on
+        the topic releases, so an unreadable message can only have meant "stop"; and a
+        stop is the side a fault must fail to (as a broken e-stop circuit does)."""
+        try:
+            value = topics.decode_bool(buf, topics.ESTOP)
+        except MalformedMessageError as err:
+            self.reject(topics.ESTOP, err)
+            self.count('estop_malformed')
+            value = True
+        self._on_estop(Bool(data=value))
 
     def _on_estop(self, msg: Bool) -> None:
         if not msg.data:
@@ -426,6 +488,22 @@ class RehabNode(Node):
         n = self.counters.get('estop_topic_resets_refused', 0)
         return f'; {n} false on {topics.ESTOP} refused (reset: ~/reset_estop at rest)' \
             if n else ''
+
+    def plausibility_gate(self, topic: str):
+        """A PlausibilityGate for ``topic``'s positions (rehab_safety.plausibility)."""
+        from rehab_safety.plausibility import PlausibilityGate
+        safety = self.cfg.safety
+        return PlausibilityGate(safety.velocity_limit_radps, safety.sample_noise_rad,
+                                self.dt_ns, topic)
+
+    def reject_implausible(self, topic: str, err: Exception) -> None:
+        """An implausible sample: dropped and counted like any rejected message, and
+        ``implausible_samples`` (the summary's ``safety``); the first one is a safety
+        event: a sensor or a publisher is lying."""
+        self.count('implausible_samples')
+        if self.counters['implausible_samples'] == 1:
+            self.record_event('implausible_sample', f'{err} (dropped; later ones counted)')
+        self.reject(topic, err)
 
     def stamp_gate(self, topic: str):
         """A StampGate for ``topic`` with the configured window (rehab_safety.stamps)."""
@@ -497,8 +575,12 @@ class RehabNode(Node):
         tmp = path.with_suffix('.tmp.npz')
         np.savez(tmp, **arrays)
         os.replace(tmp, path)
+        # a safety side's events (stats) and the node's own (record_event), in time order
+        events = sorted([*self.safety_events, *stats.pop('safety_events', [])],
+                        key=lambda e: e['t_s'] if e['t_s'] == e['t_s'] else math.inf)
         stats = {'node': self.get_name(), 'rejected': self.rejected,
                  'second_publishers': self.second_publishers,
+                 'safety_events': events,
                  'counters': self.counters, 'received': self.received,
                  'decoded_fast': self.raw.fast, 'decoded_full': self.raw.slow,
                  'deserialize_retries': topics.DESERIALIZE_RETRIES['count'],

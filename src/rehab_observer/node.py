@@ -16,7 +16,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from rehab_msgs_py import topics
-from rehab_msgs_py.errors import RehabError
+from rehab_msgs_py.errors import ImplausibleSampleError, RehabError
 from rehab_node_base.node import RehabNode, RunningStats
 from rehab_node_base.process import run_node
 from rehab_observer.high_gain import HighGainObserver
@@ -33,6 +33,8 @@ class ObserverNode(RehabNode):
         self.observer = HighGainObserver.from_config(self.cfg)
         self.last_stamp_ns: int | None = None
         self.gate = self.stamp_gate(topics.JOINT_STATES)
+        self.plausible = self.plausibility_gate(topics.JOINT_STATES)
+        self.first_stamp_ns: int | None = None      # the run time of our events counts from it
         self.watch_single_publisher(topics.JOINT_STATES)    # reported; the controller stops
         self.updates = 0
         self.processing_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
@@ -48,12 +50,22 @@ class ObserverNode(RehabNode):
     def on_joint_state(self, msg: JointState | bytes) -> None:
         start = time.perf_counter()
         self.received[topics.JOINT_STATES] += 1
+        received_ns = time.monotonic_ns()
         try:
             sample = self.decode_state(msg, topics.JOINT_STATES)
-            self.gate.check(sample.stamp_ns, self.gate_now_ns(self.gate))   # newer, near our clock
+            # within reach of the last accepted sample (checked first: a rejected sample
+            # must not become the stamp gate's "last" either), then newer, near our clock
+            self.plausible.check(sample.position_rad, sample.stamp_ns, received_ns)
+            self.gate.check(sample.stamp_ns, self.gate_now_ns(self.gate))
+        except ImplausibleSampleError as err:
+            self.reject_implausible(topics.JOINT_STATES, err)
+            return
         except RehabError as err:
             self.reject(topics.JOINT_STATES, err)
             return
+        self.plausible.accept(sample.position_rad, sample.stamp_ns, received_ns)
+        if self.first_stamp_ns is None:
+            self.first_stamp_ns = sample.stamp_ns
         steps = 1
         if self.last_stamp_ns is not None and sample.stamp_ns > self.last_stamp_ns:
             # A driver stamping with its actual (jittery) sampling time: at least one
@@ -72,6 +84,12 @@ class ObserverNode(RehabNode):
         self.publish_or_hand_over(self.pub, self.state_out(sample.stamp_ns, sample.position_rad,
                                                            velocity))
         self.processing_us.add((time.perf_counter() - start) * 1e6)
+
+    def event_time_s(self) -> float:
+        """Run time of our newest accepted sample [s], counted from our first one."""
+        if self.first_stamp_ns is None:
+            return 0.0
+        return (self.gate.last_ns - self.first_stamp_ns) * 1e-9
 
     def diagnostic_values(self) -> dict:
         s = self.processing_us.summary()

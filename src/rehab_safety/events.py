@@ -12,7 +12,10 @@ stop, trip, clamp and rejected message in one place:
       'rejected':        {node: {topic: n}} messages dropped by the validators,
       'estop_resets_refused': {'controller': n, 'plant': n} ``false`` on /rehab/estop
                          while latched (refused: only the reset service releases),
-      'events':          every event of both sides in time order,
+      'second_publishers': {node: {topic: [publishers]}} every node's finding,
+      'counted':         {node: {counter: n}} refused parameter changes and requests,
+                         malformed e-stop messages, implausible samples (COUNTED),
+      'events':          every event of every node in time order,
       'verdict':         'ok' | 'estop only' | 'safety event',
     }
 
@@ -29,6 +32,11 @@ __all__ = ['SAFETY_EVENT_EXIT', 'safety_report', 'exit_code_for', 'describe']
 
 SAFETY_EVENT_EXIT = 3
 _STOP_KINDS = ('safe_stop', 'plant_limit_stop')
+# events that make a run a 'safety event' although nothing stopped (a rogue, a liar)
+_ALARM_KINDS = ('second_publisher', 'implausible_sample')
+# counters of every node the summary shows: attempts refused or survived
+COUNTED = ('implausible_samples', 'estop_malformed', 'parameter_changes_refused',
+           'parameter_requests_malformed')
 
 
 def _t(value) -> float | None:
@@ -37,12 +45,15 @@ def _t(value) -> float | None:
 
 
 def safety_report(controller: Mapping | None, plant: Mapping | None,
-                  rejected: Mapping[str, Mapping[str, int]] | None = None) -> dict:
-    """Merge both sides' end-of-run statistics into the summary's ``safety`` object."""
+                  rejected: Mapping[str, Mapping[str, int]] | None = None,
+                  others: Mapping[str, Mapping] | None = None) -> dict:
+    """Merge both sides' end-of-run statistics, and those of the ``others`` nodes
+    (name -> stats: the observer, the reference), into the summary's ``safety``."""
     controller, plant = controller or {}, plant or {}
+    nodes = {'controller': controller, 'plant': plant, **(others or {})}
     events = []
-    for side, stats in (('controller', controller), ('plant', plant)):
-        for e in stats.get('safety_events') or []:
+    for side, stats in nodes.items():
+        for e in (stats or {}).get('safety_events') or []:
             events.append({'t_s': _t(e.get('t_s')), 'side': side, 'kind': e.get('kind'),
                            'reason': e.get('reason')})
     events.sort(key=lambda e: (math.inf if e['t_s'] is None else e['t_s'], e['side']))
@@ -59,8 +70,15 @@ def safety_report(controller: Mapping | None, plant: Mapping | None,
               'estop_resets_refused': {
                   side: int((stats.get('counters') or {}).get('estop_topic_resets_refused', 0))
                   for side, stats in (('controller', controller), ('plant', plant))},
+              'second_publishers': {node: dict(stats['second_publishers'])
+                                    for node, stats in nodes.items()
+                                    if (stats or {}).get('second_publishers')},
+              'counted': {node: counted for node, stats in nodes.items()
+                          if (counted := {k: int(v) for k, v in
+                                          ((stats or {}).get('counters') or {}).items()
+                                          if k in COUNTED and v})},
               'events': events}
-    if stops or any(trips.values()) or any(e['kind'] == 'second_publisher' for e in events):
+    if stops or any(trips.values()) or any(e['kind'] in _ALARM_KINDS for e in events):
         report['verdict'] = 'safety event'
     elif estops:
         report['verdict'] = 'estop only'

@@ -1,0 +1,95 @@
+"""Which position samples are plausible: the arm cannot jump (no rclpy).
+
+A finite sample can still be no measurement of this arm: one bit flip makes q2 =
+1e200 rad, a rogue publisher sends 0.5 rad while the arm is at 0.1.  Fed to the
+high-gain observer, one such sample gives a velocity estimate of 1e202 rad/s, and
+the stop that follows brakes against that invented velocity.  So a sample is
+accepted only if, on every joint,
+
+    |q - q_last| <= v_limit * n * dt + noise
+
+where q_last is the last accepted sample, n the ticks elapsed since it, v_limit
+``safety.velocity_limit_radps`` (faster than that, the controller stops anyway) and
+noise ``safety.sample_noise_rad`` (the sensor's noise, both samples' worth).
+
+Elapsed ticks: the stamps' difference, but never more than the local receive times
+allow (plus one tick): a rogue stamping its sample ahead cannot widen the bound.
+
+Recovery: a rejected sample does not move q_last, so the bound grows with the time
+since the last accepted sample.  If the true arm really moved while nothing was
+accepted (a long gap, a real fast motion), its samples are accepted again as soon as
+the velocity limit could have carried it there: after at most
+(range of travel) / v_limit, 0.15 s for +-1.5 rad at 20 rad/s.  A sample that no
+motion within the limit reaches (1e200 rad) is never accepted; the controller's
+measurement watchdog then hands the arm to the plant's own stop.
+"""
+from __future__ import annotations
+
+import math
+
+from rehab_msgs_py.errors import ImplausibleSampleError
+
+__all__ = ['PlausibilityGate']
+
+
+class PlausibilityGate:
+    """Per-topic jump check of (2,) position samples; counted rejections."""
+
+    def __init__(self, velocity_limit_radps, noise_rad: float, dt_ns: int, topic: str):
+        self.v_limit = tuple(float(v) for v in velocity_limit_radps)
+        self.noise_rad = float(noise_rad)
+        self.dt_ns = int(dt_ns)
+        self.topic = topic
+        self.last_position: tuple[float, float] | None = None
+        self.last_stamp_ns = 0
+        self.last_received_ns: int | None = None
+        self.rejected = 0
+        self.first_rejected_stamp_ns: int | None = None
+
+    def elapsed_ticks(self, stamp_ns: int, received_ns: int | None) -> int:
+        """Ticks since the last accepted sample, >= 1 (module docstring)."""
+        ticks = (stamp_ns - self.last_stamp_ns) // self.dt_ns
+        if received_ns is not None and self.last_received_ns is not None:
+            ticks = min(ticks, (received_ns - self.last_received_ns) // self.dt_ns + 1)
+        return max(1, ticks)
+
+    def check(self, position_rad, stamp_ns: int, received_ns: int | None = None) -> None:
+        """Raise ImplausibleSampleError (counted) unless ``position_rad`` (2,) [rad] is
+        within reach of the last accepted sample; nothing is updated either way
+        (:meth:`accept` does, once every other check passed too).
+
+        ``stamp_ns``: the sample's stamp; ``received_ns``: a monotonic receive time
+        [ns], or None to trust the stamps alone."""
+        last = self.last_position
+        if last is None:
+            return
+        q1, q2 = float(position_rad[0]), float(position_rad[1])
+        n = self.elapsed_ticks(stamp_ns, received_ns)
+        reach = n * self.dt_ns * 1e-9
+        bound1 = self.v_limit[0] * reach + self.noise_rad
+        bound2 = self.v_limit[1] * reach + self.noise_rad
+        jump1, jump2 = abs(q1 - last[0]), abs(q2 - last[1])
+        if jump1 <= bound1 and jump2 <= bound2:       # NaN never passes
+            return
+        self.rejected += 1
+        if self.first_rejected_stamp_ns is None:
+            self.first_rejected_stamp_ns = stamp_ns
+        j, jump, bound = (1, jump1, bound1) if not jump1 <= bound1 else (2, jump2, bound2)
+        raise ImplausibleSampleError(
+            f'{self.topic}: joint{j} jumps {_fmt(jump)} rad from the last accepted sample, '
+            f'more than the {bound:.3f} rad the velocity limit allows in {n} ticks')
+
+    def accept(self, position_rad, stamp_ns: int, received_ns: int | None = None) -> None:
+        """``position_rad`` becomes the last accepted sample."""
+        self.last_position = (float(position_rad[0]), float(position_rad[1]))
+        self.last_stamp_ns = int(stamp_ns)
+        self.last_received_ns = received_ns
+
+    def reset(self) -> None:
+        """Forget the last sample: the next one is accepted (a restarted source)."""
+        self.last_position = None
+        self.last_received_ns = None
+
+
+def _fmt(value: float) -> str:
+    return f'{value:.3g}' if math.isfinite(value) and abs(value) < 1e6 else f'{value:.3e}'
