@@ -119,6 +119,8 @@ class ControllerNode(RehabNode):
             return
         if self.plausible is not None:
             self.plausible.accept(sample.position_rad, sample.stamp_ns, received_ns)
+            if self.withhold_in_doubt(self.plausible, received_ns):
+                return
         for step_stamp, k, inputs in self.sync.add(sample.stamp_ns, 'state', sample):
             self.step(step_stamp, k, inputs)
 

@@ -493,8 +493,30 @@ class RehabNode(Node):
         """A PlausibilityGate for ``topic``'s positions (rehab_safety.plausibility)."""
         from rehab_safety.plausibility import PlausibilityGate
         safety = self.cfg.safety
+        # doubt shorter than the controller's watchdog: one bad sample stops nothing
         return PlausibilityGate(safety.velocity_limit_radps, safety.sample_noise_rad,
-                                self.dt_ns, topic)
+                                self.dt_ns, topic,
+                                doubt_ticks=max(1, safety.measurement_timeout_ticks // 2))
+
+    def withhold_in_doubt(self, gate, received_ns: int) -> bool:
+        """Whether to publish nothing for this (accepted) sample: its stream had an
+        implausible sample within the gate's doubt (rehab_safety.plausibility),
+        counted in ``samples_withheld``.  Wall clock only: in lockstep time moves
+        only with our output, nothing moves the arm meanwhile, and the sim's stamps
+        are the only ones a rogue cannot know ahead."""
+        if self.clock_mode != 'wall' or not gate.in_doubt(received_ns):
+            return False
+        if gate.latched is not None and not self.counters.get('measurement_doubt_latched'):
+            self.count('measurement_doubt_latched')
+            self.record_event('measurement_doubt', f'{gate.latched}; the plant\'s own stop '
+                              f'on its own sensors takes over')
+            self.get_logger().error(gate.latched)
+        self.count('samples_withheld')
+        self.log_throttled('withheld', lambda: f'{gate.topic} in doubt (an implausible '
+                           f'sample within {gate.doubt_ns // 1_000_000} ms): '
+                           f'{self.counters["samples_withheld"]} samples withheld so far',
+                           level='error')
+        return True
 
     def reject_implausible(self, topic: str, err: Exception) -> None:
         """An implausible sample: dropped and counted like any rejected message, and

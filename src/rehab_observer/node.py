@@ -81,6 +81,8 @@ class ObserverNode(RehabNode):
         self.last_stamp_ns = sample.stamp_ns
         velocity = self.observer.update_over_gap(sample.position_rad, steps)
         self.updates += 1
+        if self.withhold_in_doubt(self.plausible, received_ns):
+            return
         self.publish_or_hand_over(self.pub, self.state_out(sample.stamp_ns, sample.position_rad,
                                                            velocity))
         self.processing_us.add((time.perf_counter() - start) * 1e6)

@@ -33,10 +33,10 @@ __all__ = ['SAFETY_EVENT_EXIT', 'safety_report', 'exit_code_for', 'describe']
 SAFETY_EVENT_EXIT = 3
 _STOP_KINDS = ('safe_stop', 'plant_limit_stop')
 # events that make a run a 'safety event' although nothing stopped (a rogue, a liar)
-_ALARM_KINDS = ('second_publisher', 'implausible_sample')
+_ALARM_KINDS = ('second_publisher', 'implausible_sample', 'measurement_doubt')
 # counters of every node the summary shows: attempts refused or survived
-COUNTED = ('implausible_samples', 'estop_malformed', 'parameter_changes_refused',
-           'parameter_requests_malformed')
+COUNTED = ('implausible_samples', 'samples_withheld', 'estop_malformed',
+           'parameter_changes_refused', 'parameter_requests_malformed')
 
 
 def _t(value) -> float | None:

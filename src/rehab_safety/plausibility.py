@@ -15,6 +15,20 @@ noise ``safety.sample_noise_rad`` (the sensor's noise, both samples' worth).
 Elapsed ticks: the stamps' difference, but never more than the local receive times
 allow (plus one tick): a rogue stamping its sample ahead cannot widen the bound.
 
+Doubt: two interleaved streams (the arm's and a rogue's) defeat a check against the
+last accepted sample alone.  A rogue that starts where the arm is and drifts away
+slowly is accepted at first, and whichever stream was accepted last when the two
+part wins: the arm's samples are then the ones rejected.  So a rejection puts the
+measurement in doubt for ``doubt_ticks`` (of the receive clock): while it lasts
+the node vouches for no sample (it publishes nothing), and a rejection every few
+ticks keeps it in doubt, so the controller's measurement watchdog hands the arm to
+the plant's own stop on its own sensors.  A single corrupt sample costs
+``doubt_ticks`` of silence, shorter than that watchdog's timeout.  A sustained
+attack (``SUSTAINED`` rejections within ``SUSTAINED_TICKS``: no random sensor fault
+looks like that) latches the doubt until restart, as a second publisher does: a
+rogue that publishes unevenly must not let control resume between its samples
+(each resume hands a stale law a moving reference).
+
 Recovery: a rejected sample does not move q_last, so the bound grows with the time
 since the last accepted sample.  If the true arm really moved while nothing was
 accepted (a long gap, a real fast motion), its samples are accepted again as soon as
@@ -29,14 +43,22 @@ import math
 
 from rehab_msgs_py.errors import ImplausibleSampleError
 
-__all__ = ['PlausibilityGate']
+__all__ = ['PlausibilityGate', 'SUSTAINED', 'SUSTAINED_TICKS']
+
+SUSTAINED = 3            # rejections ...
+SUSTAINED_TICKS = 100    # ... within this many ticks: doubt latched
 
 
 class PlausibilityGate:
     """Per-topic jump check of (2,) position samples; counted rejections."""
 
-    def __init__(self, velocity_limit_radps, noise_rad: float, dt_ns: int, topic: str):
+    def __init__(self, velocity_limit_radps, noise_rad: float, dt_ns: int, topic: str,
+                 doubt_ticks: int = 10):
         self.v_limit = tuple(float(v) for v in velocity_limit_radps)
+        self.doubt_ns = int(doubt_ticks) * int(dt_ns)
+        self.last_rejected_received_ns: int | None = None
+        self._recent: list[int] = []   # receive times (or stamps) of the newest rejections [ns]
+        self.latched: str | None = None          # why the doubt is latched, or None
         self.noise_rad = float(noise_rad)
         self.dt_ns = int(dt_ns)
         self.topic = topic
@@ -72,12 +94,26 @@ class PlausibilityGate:
         if jump1 <= bound1 and jump2 <= bound2:       # NaN never passes
             return
         self.rejected += 1
+        self.last_rejected_received_ns = received_ns
+        self._recent.append(stamp_ns if received_ns is None else received_ns)
+        del self._recent[:-SUSTAINED]
+        if (self.latched is None and len(self._recent) == SUSTAINED
+                and self._recent[-1] - self._recent[0] <= SUSTAINED_TICKS * self.dt_ns):
+            self.latched = (f'{self.topic}: {SUSTAINED} implausible samples within '
+                            f'{SUSTAINED_TICKS} ticks: measurement in doubt until restart')
         if self.first_rejected_stamp_ns is None:
             self.first_rejected_stamp_ns = stamp_ns
         j, jump, bound = (1, jump1, bound1) if not jump1 <= bound1 else (2, jump2, bound2)
         raise ImplausibleSampleError(
             f'{self.topic}: joint{j} jumps {_fmt(jump)} rad from the last accepted sample, '
             f'more than the {bound:.3f} rad the velocity limit allows in {n} ticks')
+
+    def in_doubt(self, received_ns: int) -> bool:
+        """Whether a sample was rejected within ``doubt_ticks`` before ``received_ns``
+        (monotonic [ns]); the node then publishes nothing (module docstring)."""
+        last = self.last_rejected_received_ns
+        return self.latched is not None or (last is not None
+                                            and received_ns - last < self.doubt_ns)
 
     def accept(self, position_rad, stamp_ns: int, received_ns: int | None = None) -> None:
         """``position_rad`` becomes the last accepted sample."""

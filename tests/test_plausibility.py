@@ -1,0 +1,92 @@
+"""Tier 1: the plausibility gate of position samples (rehab_safety.plausibility),
+against hand-derived bounds: v_limit = (20, 10) rad/s, noise 0.005 rad, dt = 1 ms, so
+one tick allows 0.025 rad on joint 1 and 0.015 rad on joint 2."""
+from __future__ import annotations
+
+import pytest
+
+from rehab_msgs_py.errors import ImplausibleSampleError
+from rehab_safety.plausibility import SUSTAINED, SUSTAINED_TICKS, PlausibilityGate
+
+MS = 1_000_000
+
+
+def gate(doubt_ticks: int = 10) -> PlausibilityGate:
+    g = PlausibilityGate((20.0, 10.0), 0.005, MS, '/joint_states', doubt_ticks=doubt_ticks)
+    g.accept((0.1, 0.1), 0, 0)
+    return g
+
+
+def test_the_first_sample_is_accepted_and_anchors_the_gate():
+    g = PlausibilityGate((20.0, 10.0), 0.005, MS, '/joint_states')
+    g.check((0.7, -0.3), 0, 0)          # nothing to compare with
+    g.accept((0.7, -0.3), 0, 0)
+    assert g.last_position == (0.7, -0.3) and g.rejected == 0
+
+
+def test_a_jump_within_one_ticks_reach_is_accepted_and_one_beyond_it_is_not():
+    g = gate()
+    g.check((0.1 + 0.0249, 0.1 - 0.0149), MS, MS)    # 0.025 / 0.015 rad allowed
+    with pytest.raises(ImplausibleSampleError, match='joint1 jumps 0.0251 rad'):
+        g.check((0.1 + 0.0251, 0.1), MS, MS)
+    with pytest.raises(ImplausibleSampleError, match='joint2'):
+        g.check((0.1, 0.1 + 0.0151), MS, MS)
+    assert g.rejected == 2 and g.last_position == (0.1, 0.1)   # untouched
+
+
+def test_a_huge_finite_sample_is_rejected_and_changes_nothing():
+    g = gate()
+    with pytest.raises(ImplausibleSampleError, match='1.000e\\+200'):
+        g.check((0.1, 1e200), MS, MS)
+    assert g.last_position == (0.1, 0.1) and g.last_stamp_ns == 0
+    g.check((0.1, 0.101), MS, MS)             # the arm's next sample passes
+    with pytest.raises(ImplausibleSampleError):
+        g.check((float('nan'), 0.1), MS, MS)  # NaN never passes
+
+
+def test_the_bound_grows_with_the_time_since_the_last_accepted_sample():
+    """Recovery: a rejected sample leaves the anchor where it was, so after a gap the
+    arm's real new position is reachable again: 0.4 rad on joint 1 needs
+    (0.4 - 0.005) / 20 = 19.75 ms, i.e. 20 ticks."""
+    g = gate()
+    with pytest.raises(ImplausibleSampleError):
+        g.check((0.5, 0.1), 19 * MS, 19 * MS)
+    g.check((0.5, 0.1), 20 * MS, 20 * MS)
+
+
+def test_a_stamp_far_ahead_does_not_widen_the_bound_beyond_the_receive_time():
+    """A rogue stamps 200 ms ahead: 200 ticks by the stamps, but received 1 ms after
+    the last accepted sample, so 1 + 1 ticks (the receive clock allows 2 ticks)."""
+    g = gate()
+    assert g.elapsed_ticks(200 * MS, MS) == 2
+    with pytest.raises(ImplausibleSampleError, match='in 2 ticks'):
+        g.check((0.5, 0.1), 200 * MS, MS)
+    assert g.elapsed_ticks(200 * MS, None) == 200       # stamps only (lockstep)
+    assert g.elapsed_ticks(-5 * MS, MS) == 1            # never below one tick
+
+
+def test_a_rejection_puts_the_stream_in_doubt_for_doubt_ticks_only():
+    g = gate(doubt_ticks=10)
+    with pytest.raises(ImplausibleSampleError):
+        g.check((0.1, 1e200), MS, MS)
+    assert g.in_doubt(MS) and g.in_doubt(10 * MS)
+    assert not g.in_doubt(11 * MS) and g.latched is None
+
+
+def test_sustained_rejections_latch_the_doubt():
+    g = gate(doubt_ticks=10)
+    for k in range(1, SUSTAINED + 1):
+        assert g.latched is None
+        with pytest.raises(ImplausibleSampleError):
+            g.check((0.5, 0.5), 2 * k * MS, 2 * k * MS)
+    assert g.latched is not None and 'until restart' in g.latched
+    assert g.in_doubt(10_000 * MS)
+
+
+def test_rejections_spread_wider_than_the_window_do_not_latch():
+    g = gate()
+    for k in range(SUSTAINED + 2):
+        with pytest.raises(ImplausibleSampleError):
+            t = k * (SUSTAINED_TICKS // 2 + 1) * MS
+            g.check((50.0, 50.0), t, t)
+    assert g.latched is None
