@@ -5,7 +5,8 @@ It waits until the run's ground truth (/plant/ground_truth) is flowing, then, af
 the graph, written to ``--stats`` as ``appeared_ns``, wall clock) and sends:
 
 * ``constant``: [0.5, 0.5] rad at ``--rate-hz`` (500 Hz) until the end;
-* ``single``: one sample with q2 = 1e200 rad (a bit flip), stamped like the arm's;
+* ``single``: a sample with q2 = 1e200 rad (a bit flip), stamped like the arm's,
+  5 times, 0.3 s apart (each one alone: no burst);
 * ``ramp``: the true position plus an offset growing at ``--ramp-radps`` (a drifting
   spoof that starts where the arm is), at ``--rate-hz``.
 
@@ -25,6 +26,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+SINGLES, SINGLE_SPACING_S = 5, 0.3     # single mode: isolated corrupt samples
 QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                  history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 
@@ -72,11 +74,16 @@ def main() -> int:
                 pub.publish(sample(now, (0.5, 0.5)))
             elif args.mode == 'single':
                 # stamped with the arm's next sampling instant (1 ms grid), as a bit
-                # flip in a real sample would be
-                time.sleep(0.5)
-                pub.publish(sample(now - now % 1_000_000 + 1_000_000, (truth[-1][0], 1e200)))
-                stats['sent'] += 1
-                time.sleep(0.5)
+                # flip in a real sample would be.  The observer's reader keeps only the
+                # newest sample (best effort, depth 1), so one may be overwritten by the
+                # arm's next before it is taken: SINGLES of them, each alone
+                for _ in range(SINGLES):
+                    time.sleep(SINGLE_SPACING_S)
+                    now = time.time_ns()
+                    pub.publish(sample(now - now % 1_000_000 + 1_000_000,
+                                       (truth[-1][0], 1e200)))
+                    stats['sent'] += 1
+                    executor.spin_once(timeout_sec=0.0)
                 break
             else:
                 offset = args.ramp_radps * (time.monotonic() - t0)

@@ -1,22 +1,27 @@
 """Tier 3: attacks on /joint_states against the real graph, judged by the true arm.
 
-Each test runs bringup (wall clock, output feedback, separate processes) and a rogue
-rclpy process (tests/rogue_publisher.py) that joins /joint_states about 4 s into the
-run.  What counts is the plant's own log of the TRUE arm (plant.npz, what it also
-publishes on /plant/ground_truth), never what the controller believed.
+Each test runs bringup (wall clock, output feedback; the plant in its own process,
+reference, observer and controller in a control process) and a rogue rclpy process
+(tests/rogue_publisher.py) that joins /joint_states about 4 s into the run.  What
+counts is the plant's own log of the TRUE arm (plant.npz, what it also publishes on
+/plant/ground_truth), never what the controller believed, judged from the rogue's
+appearance on.  A run the machine starved before the attack (watchdog trips) is run
+again, up to ATTEMPTS times: a starved loop's resumes are the machine's, not the
+attack's.
 
 * The rogue run (default ``second_publisher_response: auto`` = stop with the wall
   clock): the summary names the second publisher on /joint_states and who it is,
   the controller stops commanding within 0.25 s of the rogue's appearance (its
   second-publisher event, dated on its ticks) and the plant's own stop on its own
-  sensors holds the arm: inside the controller's position limits all run, and
-  within 0.1 rad of where it was when the stop started.
+  sensors holds the arm: inside the controller's position limits, and within
+  0.1 rad of where it was when the stop started; the plant's own limits never trip.
 * The sample attacks with ``second_publisher_response: warn`` (nothing stops for
   the rogue's presence, so only the plausibility gate stands between the samples and
-  the arm): a single 1e200 rad sample, constant 0.5 rad at 500 Hz, and the true
+  the arm): isolated 1e200 rad samples, constant 0.5 rad at 500 Hz, and the true
   position plus an offset ramp.  The arm stays inside +-1 rad and below the velocity
-  limit, the summary names implausible samples on /joint_states, and if any stop
-  started the arm moves at most 0.1 rad after it.
+  limit, the summary names implausible samples on /joint_states, every stop that
+  started moves the arm at most 0.1 rad; isolated samples stop nothing, a stream of
+  them latches the doubt and the plant's own stop takes over.
 """
 from __future__ import annotations
 
@@ -156,7 +161,7 @@ def test_a_rogue_on_joint_states_is_named_and_the_plant_stops_the_arm(tmp_path, 
     assert run.plant['limit_stop'] is None, run.plant['limit_stop']
 
 
-ATTACKS = {'single': 'one sample with q2 = 1e200 rad',
+ATTACKS = {'single': 'a sample with q2 = 1e200 rad, 5 times 0.3 s apart',
            'constant': '[0.5, 0.5] rad at 500 Hz',
            'ramp': 'the true position plus 1 rad/s of offset at 500 Hz'}
 
@@ -188,3 +193,10 @@ def test_implausible_samples_never_move_the_true_arm(tmp_path, domain_id, mode):
     assert causes and '/joint_states' in causes[0]['reason'], safety['events']
     assert safety['verdict'] == 'safety event'
     assert all(moved <= 0.1 for _, moved in stops), stops
+    doubt = [e for e in safety['events'] if e['kind'] == 'measurement_doubt']
+    if mode == 'single':
+        # isolated corrupt samples cost a few withheld samples each, never the run
+        assert doubt == [] and run.controller['handed_over'] is False, doubt
+    else:
+        # a stream of them latches the doubt: the plant's own stop holds the arm
+        assert doubt and run.plant['stop']['started_s'] is not None, safety['events']
