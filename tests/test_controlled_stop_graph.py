@@ -4,7 +4,9 @@ bringup (lockstep, composed, output feedback, 9 s); the test publishes the e-sto
 /rehab/estop once /clock passes 7 s.  Checked from the plant's log (the true arm):
 it comes to rest within safety.stop.stop_time_s (plus the time the e-stop takes to
 arrive), stays inside its limits, and the summary's ``safety`` object reports the
-e-stop, and /diagnostics goes ERROR on both sides naming it.  An e-stop is a
+e-stop, and /diagnostics goes ERROR on both sides naming it.  A subscriber of
+/rehab/safety_state created only after the e-stop engaged (a late console) gets
+both sides' ERROR naming it at once: the topic is latched.  An e-stop is a
 commanded stop: bringup exits 0.
 """
 from __future__ import annotations
@@ -41,6 +43,15 @@ def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_pa
         assert t.spin_until(lambda: now() >= 7.0, 120.0), 'the run never reached 7 s'
         estop.publish(Bool(data=True))
         engaged_at = now()
+        # a console that subscribes only after the e-stop engaged (late) still sees it,
+        # from both sides: /rehab/safety_state is latched
+        assert t.spin_until(lambda: now() >= engaged_at + 0.3, 60.0)
+        late = t.collect(DiagnosticArray, topics.SAFETY_STATE, topics.QOS_LATCHED)
+
+        def late_sees_estop() -> bool:
+            return all('emergency stop' in latest_states(late).get(f'rehab/{side}', ('', ''))[1]
+                       for side in ('plant', 'controller'))
+        late_ok = t.spin_until(late_sees_estop, 30.0)
         t.spin_until(lambda: proc.poll() is not None, 120.0)
         out, err = proc.communicate(timeout=60)
     finally:
@@ -49,6 +60,11 @@ def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_pa
             stop_bringup(proc, str(run_dir))
     assert wait_no_processes(str(run_dir)) == []
     assert proc.returncode == 0, out + err
+    states = latest_states(late)
+    print(f'late subscriber of {topics.SAFETY_STATE}: {states}')
+    assert late_ok, states
+    assert all(states[f'rehab/{side}'][0] == DiagnosticStatus.ERROR
+               for side in ('plant', 'controller')), states
     errors = {s.name: s.message for m in diagnostics for s in m.status
               if s.level == DiagnosticStatus.ERROR}
     assert 'emergency stop' in errors.get('rehab/plant', ''), errors
@@ -82,3 +98,12 @@ def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_pa
     analysed = json.loads((out / 'summary.json').read_text())
     assert [e['kind'] for e in analysed['safety']['events']] == ['estop']
     assert (out / 'safety_timeline.png').stat().st_size > 10_000
+
+
+def latest_states(msgs: list) -> dict[str, tuple[bytes, str]]:
+    """status name -> (level, message) of the newest /rehab/safety_state of each node."""
+    states = {}
+    for msg in msgs:
+        for status in msg.status:
+            states[status.name] = (status.level, status.message)
+    return states

@@ -8,8 +8,8 @@ from __future__ import annotations
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
     'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
-    'STATUS_FIELDS', 'STAMP_LABEL', 'REFERENCE_HORIZON_TICKS', 'REFERENCE_RESEND_TICKS',
-    'MESSAGE_TYPES', 'parse_stamp_label', 'tick_from_ns',
+    'SAFETY_STATE', 'STATUS_FIELDS', 'STAMP_LABEL', 'REFERENCE_HORIZON_TICKS',
+    'REFERENCE_RESEND_TICKS', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_from_ns',
     'tick_time_s',
 ]
 
@@ -27,6 +27,9 @@ DIAGNOSTICS = '/diagnostics'
 READY = '/rehab/ready'
 ESTOP = '/rehab/estop'
 RUN_INFO = '/rehab/run_info'
+# each node's safety state (a DiagnosticArray of one status, as on /diagnostics),
+# latched and sent on every change: a console that subscribes late still sees a stop
+SAFETY_STATE = '/rehab/safety_state'
 
 # ROS 2 type of every topic, as rosbag2 writes it into a bag.
 MESSAGE_TYPES = {
@@ -42,6 +45,7 @@ MESSAGE_TYPES = {
     READY: 'std_msgs/msg/String',
     ESTOP: 'std_msgs/msg/Bool',
     RUN_INFO: 'std_msgs/msg/String',
+    SAFETY_STATE: 'diagnostic_msgs/msg/DiagnosticArray',
 }
 
 # /controller/status data layout (also written into the message's layout labels).

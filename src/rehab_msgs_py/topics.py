@@ -48,6 +48,7 @@ from rehab_msgs_py.contract import (  # noqa: F401  (re-exported: the whole cont
     REFERENCE_HORIZON_TICKS,
     REFERENCE_RESEND_TICKS,
     RUN_INFO,
+    SAFETY_STATE,
     STAMP_LABEL,
     STATUS_FIELDS,
     WRENCH,
@@ -67,7 +68,7 @@ from rehab_msgs_py.validation import as_finite_vector
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
     'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
-    'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_STATE_READER_REALTIME',
+    'SAFETY_STATE', 'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_STATE_READER_REALTIME',
     'QOS_COMMAND_READER', 'QOS_LATCHED',
     'QOS_CLOCK', 'data_qos', 'state_reader_qos', 'deserialize_checked', 'decode_bool',
     'STAMP_LABEL', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_time_s',

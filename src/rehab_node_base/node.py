@@ -120,6 +120,12 @@ class RehabNode(Node):
         self._ready_pub = self.create_publisher(String, topics.READY, topics.QOS_LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
+        # the safety state, latched, on every change (checked at 20 Hz, and at once on
+        # an e-stop or a second publisher): _check_safety_state
+        self._safety_pub = self.create_publisher(DiagnosticArray, topics.SAFETY_STATE,
+                                                 topics.QOS_LATCHED)
+        self._safety_state: tuple[bytes, str] | None = None
+        self.create_timer(0.05, self._check_safety_state, clock=self.steady)
         self._ready_timer = None
         self.add_on_set_parameters_callback(self._refuse_parameter_changes)
         self._answer_every_parameter_request()
@@ -389,6 +395,7 @@ class RehabNode(Node):
                 self.get_logger().error(f'{len(names)} publishers on {topic} (exactly one '
                                         f'expected): {names}')
                 self.on_second_publisher(topic, names)
+                self._check_safety_state()
 
     def _rename_publishers(self, topic: str, known: list[str]) -> None:
         """A writer whose node DDS has not named yet (``_NODE_NAME_UNKNOWN_``: its
@@ -459,7 +466,7 @@ class RehabNode(Node):
             self.get_logger().error('EMERGENCY STOP engaged: stopping the arm until reset')
         self.on_estop_engaged()
         if newly:   # at once, as diagnostic_updater's force_update, not at the 1 Hz timer
-            self._publish_diagnostics()
+            self._check_safety_state()
 
     def on_estop_engaged(self) -> None:
         """Override: an immediate reaction to the e-stop (the controller's 0 N m)."""
@@ -551,10 +558,10 @@ class RehabNode(Node):
         """Override to add node-specific key/values."""
         return {}
 
-    def diagnostic_level(self) -> tuple[bytes, str]:
-        """(level, message) of this node's status, diagnostic_msgs conventions: ERROR
-        for a stop (e-stop, safe stop) or a second publisher; WARN for rejected
-        messages or a watchdog trip; else OK.  The message names the reason."""
+    def safety_state(self) -> tuple[bytes, str]:
+        """(level, message) of this node's safety, diagnostic_msgs conventions: ERROR
+        for a stop (e-stop, safe stop), a second publisher or a measurement in doubt;
+        WARN for a watchdog trip; else OK.  The message names the reason."""
         side = self.safety_side
         stop = side.stop_status() if side is not None else None
         if stop is not None:
@@ -562,14 +569,37 @@ class RehabNode(Node):
         if self.second_publishers:
             return DiagnosticStatus.ERROR, '; '.join(
                 f'second publisher on {t}: {n}' for t, n in self.second_publishers.items())
-        level, message = DiagnosticStatus.OK, 'ok'
-        if self.rejected:
-            topics_ = ', '.join(f'{t} ({n})' for t, n in sorted(self.rejected.items()))
-            level, message = DiagnosticStatus.WARN, f'rejected messages: {topics_}'
+        doubt = [e['reason'] for e in self.safety_events if e['kind'] == 'measurement_doubt']
+        if doubt:
+            return DiagnosticStatus.ERROR, doubt[0]
         trip = side.watchdog_status() if side is not None else None
         if trip is not None:
-            return DiagnosticStatus.WARN, f'{trip}; {message}'
-        return level, message
+            return DiagnosticStatus.WARN, trip
+        return DiagnosticStatus.OK, 'ok'
+
+    def diagnostic_level(self) -> tuple[bytes, str]:
+        """(level, message) for /diagnostics: :meth:`safety_state`, and WARN for
+        rejected messages (named with their counts) where the safety state is OK or
+        WARN."""
+        level, message = self.safety_state()
+        if level == DiagnosticStatus.ERROR or not self.rejected:
+            return level, message
+        topics_ = ', '.join(f'{t} ({n})' for t, n in sorted(self.rejected.items()))
+        rejected = f'rejected messages: {topics_}'
+        return DiagnosticStatus.WARN, rejected if message == 'ok' else f'{message}; {rejected}'
+
+    def _check_safety_state(self) -> None:
+        """On a change of :meth:`safety_state`: publish it on the latched
+        /rehab/safety_state (a console that subscribes later gets it at once), and
+        /diagnostics now, not at the next 1 Hz beat (which repeats it while it lasts)."""
+        state = self.safety_state()
+        if state == self._safety_state:
+            return
+        first = self._safety_state is None
+        self._safety_state = state
+        self._safety_pub.publish(self._status_array(*state, values={}))
+        if not first:
+            self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
         with self._count_lock:        # copies: another thread may add a key meanwhile
@@ -578,14 +608,17 @@ class RehabNode(Node):
         values.update({f'rejected{t}': n for t, n in rejected.items()})
         values.update(counters)
         values.update(self.diagnostic_values())
-        level, message = self.diagnostic_level()
+        self._diag_pub.publish(self._status_array(*self.diagnostic_level(), values=values))
+
+    def _status_array(self, level: bytes, message: str, values: dict) -> DiagnosticArray:
+        """This node's status as /diagnostics and /rehab/safety_state carry it."""
         status = DiagnosticStatus(
             level=level, name=f'rehab/{self.get_name()}', hardware_id='rehab',
             message=message,
             values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+        return msg
 
     # -------------------------------------------------------------- the tick log
     def write_log(self, arrays: dict[str, np.ndarray], stats: dict) -> None:

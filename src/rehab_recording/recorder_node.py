@@ -153,6 +153,8 @@ TOPIC_TABLE: tuple[TopicSpec, ...] = (
     TopicSpec(topics.ESTOP, 'std_msgs/msg/Bool', Bool, latched=True, offered='latched'),
     TopicSpec(topics.RUN_INFO, 'std_msgs/msg/String', String, latched=True,
               offered='latched'),
+    TopicSpec(topics.SAFETY_STATE, 'diagnostic_msgs/msg/DiagnosticArray', DiagnosticArray,
+              latched=True, offered='latched'),
 )
 TABLE = {spec.name: spec for spec in TOPIC_TABLE}
 
