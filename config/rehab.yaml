@@ -57,7 +57,7 @@
       # control-PC clock offset plus the worst latency.
       stamp_window_s: 0.25
       # A position sample is accepted only if it is within reach of the last accepted
-      # one: |q - q_last| <= velocity_limit * elapsed + sample_noise_rad on every joint
+      # one: |q - q_last| <= plant_velocity_limit * elapsed + sample_noise_rad per joint
       # (rehab_safety/plausibility.py); a bit flip (1e200 rad) or a rogue's 0.5 rad
       # is dropped and counted, however finite.  Cover the sensor's noise, both
       # samples' worth [rad].

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from rehab_msgs_py.errors import ImplausibleSampleError
-from rehab_safety.plausibility import SUSTAINED, SUSTAINED_TICKS, PlausibilityGate
+from rehab_safety.plausibility import BURST_TICKS, SUSTAINED, SUSTAINED_TICKS, PlausibilityGate
 
 MS = 1_000_000
 
@@ -56,13 +56,23 @@ def test_the_bound_grows_with_the_time_since_the_last_accepted_sample():
 
 def test_a_stamp_far_ahead_does_not_widen_the_bound_beyond_the_receive_time():
     """A rogue stamps 200 ms ahead: 200 ticks by the stamps, but received 1 ms after
-    the last accepted sample, so 1 + 1 ticks (the receive clock allows 2 ticks)."""
+    the last accepted sample, so 1 + BURST_TICKS = 6 ticks: 20 * 0.006 + 0.005 =
+    0.125 rad on joint 1."""
     g = gate()
-    assert g.elapsed_ticks(200 * MS, MS) == 2
-    with pytest.raises(ImplausibleSampleError, match='in 2 ticks'):
-        g.check((0.5, 0.1), 200 * MS, MS)
+    assert BURST_TICKS == 5
+    assert g.elapsed_ticks(200 * MS, MS) == 6
+    g.check((0.1 + 0.124, 0.1), 200 * MS, MS)
+    with pytest.raises(ImplausibleSampleError, match='in 6 ticks'):
+        g.check((0.1 + 0.126, 0.1), 200 * MS, MS)
     assert g.elapsed_ticks(200 * MS, None) == 200       # stamps only (lockstep)
     assert g.elapsed_ticks(-5 * MS, MS) == 1            # never below one tick
+
+
+def test_samples_taken_in_a_burst_keep_the_ticks_between_their_stamps():
+    """A stalled process takes two samples 2 ticks apart by their stamps within the
+    same millisecond: 2 ticks allowed (0.045 rad), not 1."""
+    g = gate()
+    g.check((0.1 + 0.044, 0.1), 2 * MS, 0)
 
 
 def test_a_rejection_puts_the_stream_in_doubt_for_doubt_ticks_only():

@@ -54,6 +54,7 @@ class SafetyMonitor:
         # why this side no longer trusts its measurement (a second publisher on it),
         # or None; with ``hand_over`` the node then stops commanding (see second_publisher)
         self.measurement_doubt: str | None = None
+        self._undated: dict | None = None   # an e-stop event awaiting its tick
 
     @property
     def active_stop(self) -> str | None:
@@ -88,6 +89,8 @@ class SafetyMonitor:
                     or abs(v2) > v_limit2):
                 self._latch_limit((q1, q2), (v1, v2), t_s)
         self._last_t_s = t_s
+        if self._undated is not None:      # an e-stop engaged since the last tick
+            self._undated['t_s'], self._undated = float(t_s), None
         self.speed_radps = max(abs(v1), abs(v2))
         reason = self.active_stop
         if reason is not None:
@@ -128,8 +131,7 @@ class SafetyMonitor:
     def stop_torque(self, t_s: float, position_rad: np.ndarray,
                     velocity_radps: np.ndarray) -> np.ndarray:
         """The configured stop's torque (2,) [N m] at ``t_s``; engages it on first call."""
-        if self.stop.engage(t_s) and self.events and math.isnan(self.events[-1]['t_s']):
-            self.events[-1]['t_s'] = float(t_s)    # an e-stop takes effect at this tick
+        self.stop.engage(t_s)
         return self.stop.torque(t_s, position_rad, velocity_radps)
 
     def engage_estop(self) -> bool:
@@ -137,9 +139,9 @@ class SafetyMonitor:
         newly = not self.estop
         self.estop = True
         self.estop_count += newly
-        if newly:   # the newest tick; an e-stop before the first one is dated by stop_torque
-            self.events.append({'t_s': self._last_t_s, 'kind': 'estop',
-                                'reason': 'emergency stop'})
+        if newly:   # dated by the next checked tick, when it takes effect (check_state)
+            self._undated = {'t_s': math.nan, 'kind': 'estop', 'reason': 'emergency stop'}
+            self.events.append(self._undated)
         return newly
 
     def reset_estop(self) -> bool:
@@ -177,7 +179,10 @@ class SafetyMonitor:
         return None
 
     def report(self) -> dict:
-        """This side's safety statistics for the node's log (rehab_safety.events)."""
+        """This side's safety statistics for the node's log (rehab_safety.events).  An
+        e-stop after the last tick is dated at it (never a null time)."""
+        if self._undated is not None and not math.isnan(self._last_t_s):
+            self._undated['t_s'], self._undated = self._last_t_s, None
         return {'measurement_doubt': self.measurement_doubt,
                 'watchdog_trips': self.watchdog_trips,
                 'watchdog_commands': self.watchdog_commands,

@@ -500,8 +500,12 @@ class RehabNode(Node):
         """A PlausibilityGate for ``topic``'s positions (rehab_safety.plausibility)."""
         from rehab_safety.plausibility import PlausibilityGate
         safety = self.cfg.safety
-        # doubt shorter than the controller's watchdog: one bad sample stops nothing
-        return PlausibilityGate(safety.velocity_limit_radps, safety.sample_noise_rad,
+        # The plant's velocity limit, not the controller's: the samples of an arm
+        # between the two must reach the controller, whose velocity limit then stops
+        # it (rejected, they would hide the overspeed); beyond the plant's own limit
+        # the plant stops by itself.  Doubt shorter than the controller's watchdog:
+        # one bad sample stops nothing.
+        return PlausibilityGate(safety.plant_velocity_limit_radps, safety.sample_noise_rad,
                                 self.dt_ns, topic,
                                 doubt_ticks=max(1, safety.measurement_timeout_ticks // 2))
 

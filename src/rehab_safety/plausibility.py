@@ -9,11 +9,16 @@ accepted only if, on every joint,
     |q - q_last| <= v_limit * n * dt + noise
 
 where q_last is the last accepted sample, n the ticks elapsed since it, v_limit
-``safety.velocity_limit_radps`` (faster than that, the controller stops anyway) and
-noise ``safety.sample_noise_rad`` (the sensor's noise, both samples' worth).
+``safety.plant_velocity_limit_radps`` and noise ``safety.sample_noise_rad`` (the
+sensor's noise, both samples' worth).  The plant's limit, wider than the
+controller's ``velocity_limit_radps``: a real arm moving between the two must still
+be seen, so that the controller's velocity limit stops it; beyond the plant's own
+limit the plant stops the arm by itself, whatever the samples say.
 
 Elapsed ticks: the stamps' difference, but never more than the local receive times
-allow (plus one tick): a rogue stamping its sample ahead cannot widen the bound.
+allow plus ``BURST_TICKS``: a rogue stamping its sample ahead cannot widen the bound
+by more than that, and samples a stalled process takes in a burst (their receive
+times closer than their stamps) still get the ticks that passed between them.
 
 Doubt: two interleaved streams (the arm's and a rogue's) defeat a check against the
 last accepted sample alone.  A rogue that starts where the arm is and drifts away
@@ -33,7 +38,7 @@ Recovery: a rejected sample does not move q_last, so the bound grows with the ti
 since the last accepted sample.  If the true arm really moved while nothing was
 accepted (a long gap, a real fast motion), its samples are accepted again as soon as
 the velocity limit could have carried it there: after at most
-(range of travel) / v_limit, 0.15 s for +-1.5 rad at 20 rad/s.  A sample that no
+(range of travel) / v_limit, 0.12 s for +-1.5 rad at 25 rad/s.  A sample that no
 motion within the limit reaches (1e200 rad) is never accepted; the controller's
 measurement watchdog then hands the arm to the plant's own stop.
 """
@@ -43,8 +48,9 @@ import math
 
 from rehab_msgs_py.errors import ImplausibleSampleError
 
-__all__ = ['PlausibilityGate', 'SUSTAINED', 'SUSTAINED_TICKS']
+__all__ = ['BURST_TICKS', 'PlausibilityGate', 'SUSTAINED', 'SUSTAINED_TICKS']
 
+BURST_TICKS = 5          # receive-time slack of the elapsed ticks (module docstring)
 SUSTAINED = 3            # rejections ...
 SUSTAINED_TICKS = 100    # ... within this many ticks: doubt latched
 
@@ -72,7 +78,8 @@ class PlausibilityGate:
         """Ticks since the last accepted sample, >= 1 (module docstring)."""
         ticks = (stamp_ns - self.last_stamp_ns) // self.dt_ns
         if received_ns is not None and self.last_received_ns is not None:
-            ticks = min(ticks, (received_ns - self.last_received_ns) // self.dt_ns + 1)
+            ticks = min(ticks, (received_ns - self.last_received_ns) // self.dt_ns
+                        + BURST_TICKS)
         return max(1, ticks)
 
     def check(self, position_rad, stamp_ns: int, received_ns: int | None = None) -> None:
