@@ -469,8 +469,16 @@ def test_a_second_publisher_on_the_state_topic_stops_the_controller(tester, doma
                                                      [np.zeros(2)]))
             state.publish(topics.joint_state_msg(stamp, [0.0, 0.0], [0.0, 0.0]))
             t.spin_for(0.002)
-        assert t.spin_until(lambda: len(commands) >= 3, 10.0)
-        print(f'controller diagnostics: {diagnostics_message(diag)!r}')
+        # the measurement is in doubt: the controller hands the arm to the driver's
+        # own stop, so it sends nothing at all (no stop torque computed from a
+        # measurement a rogue may be writing)
+        def stepped() -> bool:       # it did compute: the samples reached it
+            values = diagnostics_of(diag, 'controller')
+            return int(values.get('steps', 0)) >= 3 and values.get('handed_over') == 'True'
+        assert t.spin_until(stepped, 10.0), diagnostics_of(diag, 'controller')
+        print(f'controller diagnostics: {diagnostics_message(diag)!r}; '
+              f'{len(commands)} commands')
+        assert commands == []
         assert 'second publisher on /joint_states' in diagnostics_message(diag)
         assert diagnostics_level(diag) == DiagnosticStatus.ERROR
     finally:
