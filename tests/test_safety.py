@@ -500,3 +500,27 @@ def diagnostics_level(msgs: list, node: str = 'controller'):
             if status.name == f'rehab/{node}':
                 return status.level
     return None
+
+
+def test_an_estop_message_with_an_invalid_bool_byte_is_counted_and_engages(tester, domain_id):
+    """/rehab/estop CDR whose bool byte is 5 (rclpy reads it as true): counted as
+    malformed (``estop_malformed``, ``rejected/rehab/estop``) and it engages: nothing
+    on the topic can release, so an unreadable message can only have meant stop."""
+    from rclpy.qos import QoSProfile
+    proc = start_node('rehab_controller.node', domain_id, {'runtime.clock': 'wall'})
+    t = tester(domain_id)
+    try:
+        diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        raw = t.node.create_publisher(Bool, topics.ESTOP, QoSProfile(
+            depth=10, reliability=topics.QOS_LATCHED.reliability,
+            durability=topics.QOS_LATCHED.durability))
+        assert t.wait_for_subscribers(raw)
+        raw.publish(b'\x00\x01\x00\x00\x05\x00\x00\x00')
+        assert t.spin_until(lambda: diagnostics_of(diag, 'controller').get(
+            'estop_malformed') == '1', 20.0), diagnostics_of(diag, 'controller')
+        values = diagnostics_of(diag, 'controller')
+        print(f'controller: {diagnostics_message(diag)!r}, estop {values["estop"]}')
+        assert values['rejected/rehab/estop'] == '1' and values['estop'] == 'True'
+        assert 'emergency stop' in diagnostics_message(diag)
+    finally:
+        interrupt(proc)

@@ -47,3 +47,28 @@ def test_refused_topic_resets_of_each_side_are_in_the_report_and_change_no_verdi
     assert report['estop_resets_refused'] == {'controller': 250, 'plant': 248}
     assert report['verdict'] == 'estop only'
     assert safety_report({}, {})['estop_resets_refused'] == {'controller': 0, 'plant': 0}
+
+
+def test_every_nodes_events_second_publishers_and_refusals_are_in_the_report():
+    """The observer (no safety side) names a second publisher and implausible
+    samples; the counters of attempts refused or survived are listed per node."""
+    observer = {'second_publishers': {'/joint_states': ['/plant', '/rogue']},
+                'counters': {'implausible_samples': 7, 'samples_withheld': 12,
+                             'missed_samples': 3},
+                'safety_events': [{'t_s': 4.2, 'kind': 'implausible_sample', 'reason': 'j'},
+                                  {'t_s': 4.1, 'kind': 'second_publisher', 'reason': 'r'}]}
+    plant = {'counters': {'estop_malformed': 2, 'parameter_changes_refused': 1}}
+    report = safety_report({}, plant, None, {'observer': observer, 'reference': {}})
+    assert report['second_publishers'] == {'observer': {'/joint_states': ['/plant', '/rogue']}}
+    assert report['counted'] == {
+        'observer': {'implausible_samples': 7, 'samples_withheld': 12},
+        'plant': {'estop_malformed': 2, 'parameter_changes_refused': 1}}
+    assert [(e['side'], e['kind']) for e in report['events']] == [
+        ('observer', 'second_publisher'), ('observer', 'implausible_sample')]
+    assert report['verdict'] == 'safety event' and exit_code_for(report) == 3
+
+
+def test_refused_parameters_alone_change_no_verdict():
+    report = safety_report({'counters': {'parameter_changes_refused': 3}}, {})
+    assert report['counted'] == {'controller': {'parameter_changes_refused': 3}}
+    assert report['verdict'] == 'ok'

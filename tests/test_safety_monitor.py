@@ -82,3 +82,27 @@ def test_a_late_watchdog_check_dates_the_trip_to_when_the_silence_passed_the_tim
     assert abs(event['t_s'] - (1.864 + (TIMEOUT + 1) * 1e-3)) < 1e-12
     assert event['reason'] == (f'no fresh measurement for 335 ticks '
                                f'(stale from {1.864 + (TIMEOUT + 1) * 1e-3:.3f} s)')
+
+
+def test_a_stopping_second_publisher_puts_the_measurement_in_doubt():
+    monitor = SafetyMonitor(load_config().safety)
+    monitor.check_state(np.zeros(2), np.zeros(2), 1.5)
+    monitor.second_publisher('second publisher on /joint_states: [a, b]', stop=True)
+    assert monitor.measurement_doubt == 'second publisher on /joint_states: [a, b]'
+    assert monitor.events[-1]['t_s'] == 1.5
+    warned = SafetyMonitor(load_config().safety)
+    warned.second_publisher('second publisher on /joint_states: [a, b]', stop=False)
+    assert warned.measurement_doubt is None
+
+
+def test_an_estop_is_dated_by_the_tick_it_takes_effect_never_null():
+    monitor = SafetyMonitor(load_config().safety)
+    monitor.check_state(np.zeros(2), np.zeros(2), 2.0)
+    monitor.latch_safe_stop('joint1 position beyond', 2.0)    # a stop already running
+    monitor.engage_estop()
+    monitor.check_state(np.zeros(2), np.zeros(2), 2.001)
+    assert monitor.events[-1] == {'t_s': 2.001, 'kind': 'estop', 'reason': 'emergency stop'}
+    late = SafetyMonitor(load_config().safety)
+    late.check_state(np.zeros(2), np.zeros(2), 9.999)
+    late.engage_estop()                         # after the last tick
+    assert late.report()['safety_events'][-1]['t_s'] == 9.999
