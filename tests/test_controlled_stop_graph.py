@@ -1,6 +1,6 @@
 """Tier 3: the controlled stop on the real graph, and the safety report of the run.
 
-bringup (lockstep, composed, output feedback, 9 s); the test publishes the e-stop on
+bringup (lockstep, composed, output feedback, 14 s); the test publishes the e-stop on
 /rehab/estop once /clock passes 7 s.  Checked from the plant's log (the true arm):
 it comes to rest within safety.stop.stop_time_s (plus the time the e-stop takes to
 arrive), stays inside its limits, and the summary's ``safety`` object reports the
@@ -16,6 +16,7 @@ import json
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool
 
@@ -30,13 +31,17 @@ pytestmark = pytest.mark.graph
 def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_path, domain_id):
     run_dir, summary_path = tmp_path / 'run', tmp_path / 'summary.json'
     bag = tmp_path / 'bag'
-    proc = start_script('bringup.py', ['--duration', '10', '--settle', '1', '--composed',
+    # 14 s: the late subscriber must join while the nodes (and their latched state) live
+    proc = start_script('bringup.py', ['--duration', '14', '--settle', '1', '--composed',
                                        '--quiet', '--domain-id', domain_id, '--run-dir', run_dir,
                                        '--summary-json', summary_path, '--record', bag],
                         domain_id)
     t = RosTester(domain_id)
     try:
-        clock = t.collect(Clock, topics.CLOCK, topics.QOS_CLOCK)
+        # the newest /clock only (best effort, depth 1, as rclpy's TimeSource): a deep
+        # reliable queue makes a starved tester read time seconds behind the run's
+        clock = t.collect(Clock, topics.CLOCK, QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         diagnostics = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 50)
         estop = t.publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
         now = lambda: topics.stamp_to_ns(clock[-1].clock) * 1e-9 if clock else 0.0  # noqa
@@ -44,8 +49,10 @@ def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_pa
         estop.publish(Bool(data=True))
         engaged_at = now()
         # a console that subscribes only after the e-stop engaged (late) still sees it,
-        # from both sides: /rehab/safety_state is latched
-        assert t.spin_until(lambda: now() >= engaged_at + 0.3, 60.0)
+        # from both sides: /rehab/safety_state is latched.  "After": once /diagnostics
+        # showed it (or 5 s, if a loaded machine lost those), in wall time: this
+        # process's view of /clock lags behind the run's when it is starved
+        t.spin_until(lambda: len(errors_of(diagnostics)) == 2, 5.0)
         late = t.collect(DiagnosticArray, topics.SAFETY_STATE, topics.QOS_LATCHED)
 
         def late_sees_estop() -> bool:
@@ -65,8 +72,7 @@ def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_pa
     assert late_ok, states
     assert all(states[f'rehab/{side}'][0] == DiagnosticStatus.ERROR
                for side in ('plant', 'controller')), states
-    errors = {s.name: s.message for m in diagnostics for s in m.status
-              if s.level == DiagnosticStatus.ERROR}
+    errors = errors_of(diagnostics)
     assert 'emergency stop' in errors.get('rehab/plant', ''), errors
     assert 'emergency stop' in errors.get('rehab/controller', ''), errors
     assert 'safety.estops' in out and 'estop only' in out
@@ -98,6 +104,12 @@ def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_pa
     analysed = json.loads((out / 'summary.json').read_text())
     assert [e['kind'] for e in analysed['safety']['events']] == ['estop']
     assert (out / 'safety_timeline.png').stat().st_size > 10_000
+
+
+def errors_of(msgs: list) -> dict[str, str]:
+    """status name -> message of the rehab nodes' ERRORs seen on /diagnostics."""
+    return {s.name: s.message for m in msgs for s in m.status
+            if s.level == DiagnosticStatus.ERROR and 'emergency stop' in s.message}
 
 
 def latest_states(msgs: list) -> dict[str, tuple[bytes, str]]:

@@ -635,6 +635,7 @@ class RehabNode(Node):
         np.savez(tmp, **arrays)
         os.replace(tmp, path)
         # a safety side's events (stats) and the node's own (record_event), in time order
+        stats = dict(stats)       # the caller may send the same stats on (run_info)
         events = sorted([*self.safety_events, *stats.pop('safety_events', [])],
                         key=lambda e: e['t_s'] if e['t_s'] == e['t_s'] else math.inf)
         stats = {'node': self.get_name(), 'rejected': self.rejected,
