@@ -100,3 +100,13 @@ def test_rejections_spread_wider_than_the_window_do_not_latch():
             t = k * (SUSTAINED_TICKS // 2 + 1) * MS
             g.check((50.0, 50.0), t, t)
     assert g.latched is None
+
+
+def test_a_measured_velocity_beyond_the_limit_is_rejected_and_counted():
+    g = gate()
+    g.check_velocity((19.9, -9.9), MS, MS)
+    with pytest.raises(ImplausibleSampleError, match='velocity'):
+        g.check_velocity((0.0, 1e200), MS, MS)
+    with pytest.raises(ImplausibleSampleError):
+        g.check_velocity((float('nan'), 0.0), MS, MS)
+    assert g.rejected == 2 and g.in_doubt(MS)

@@ -108,8 +108,10 @@ class ControllerNode(RehabNode):
         received_ns = time.monotonic_ns()
         try:
             sample = self.decode_state(msg, topic, need_velocity=True)
-            if self.plausible is not None:
+            if self.plausible is not None:     # the sensor's own positions and velocity
                 self.plausible.check(sample.position_rad, sample.stamp_ns, received_ns)
+                self.plausible.check_velocity(sample.velocity_radps, sample.stamp_ns,
+                                              received_ns)
             self.state_gate.check(sample.stamp_ns, self.gate_now_ns(self.state_gate))
         except ImplausibleSampleError as err:
             self.reject_implausible(topic, err)

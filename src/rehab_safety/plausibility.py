@@ -100,6 +100,33 @@ class PlausibilityGate:
         jump1, jump2 = abs(q1 - last[0]), abs(q2 - last[1])
         if jump1 <= bound1 and jump2 <= bound2:       # NaN never passes
             return
+        self._rejected(stamp_ns, received_ns)
+        j, jump, bound = (1, jump1, bound1) if not jump1 <= bound1 else (2, jump2, bound2)
+        raise ImplausibleSampleError(
+            f'{self.topic}: joint{j} jumps {_fmt(jump)} rad from the last accepted sample, '
+            f'more than the {bound:.3f} rad the velocity limit allows in {n} ticks')
+
+    def check_velocity(self, velocity_radps, stamp_ns: int,
+                       received_ns: int | None = None) -> None:
+        """Raise ImplausibleSampleError (counted, as :meth:`check`) for a measured
+        velocity (2,) [rad/s] beyond v_limit: the stop would brake against it, and an
+        arm really that fast is stopped by the plant's own limit anyway."""
+        v1, v2 = float(velocity_radps[0]), float(velocity_radps[1])
+        if abs(v1) <= self.v_limit[0] and abs(v2) <= self.v_limit[1]:
+            return
+        self._rejected(stamp_ns, received_ns)
+        raise ImplausibleSampleError(f'{self.topic}: velocity [{_fmt(v1)}, {_fmt(v2)}] '
+                                     f'rad/s beyond the plant\'s own limit {self.v_limit}')
+
+    def in_doubt(self, received_ns: int) -> bool:
+        """Whether a sample was rejected within ``doubt_ticks`` before ``received_ns``
+        (monotonic [ns]); the node then publishes nothing (module docstring)."""
+        last = self.last_rejected_received_ns
+        return self.latched is not None or (last is not None
+                                            and received_ns - last < self.doubt_ns)
+
+    def _rejected(self, stamp_ns: int, received_ns: int | None) -> None:
+        """Count a rejection; the doubt and its latch (module docstring)."""
         self.rejected += 1
         self.last_rejected_received_ns = received_ns
         self._recent.append(stamp_ns if received_ns is None else received_ns)
@@ -110,17 +137,6 @@ class PlausibilityGate:
                             f'{SUSTAINED_TICKS} ticks: measurement in doubt until restart')
         if self.first_rejected_stamp_ns is None:
             self.first_rejected_stamp_ns = stamp_ns
-        j, jump, bound = (1, jump1, bound1) if not jump1 <= bound1 else (2, jump2, bound2)
-        raise ImplausibleSampleError(
-            f'{self.topic}: joint{j} jumps {_fmt(jump)} rad from the last accepted sample, '
-            f'more than the {bound:.3f} rad the velocity limit allows in {n} ticks')
-
-    def in_doubt(self, received_ns: int) -> bool:
-        """Whether a sample was rejected within ``doubt_ticks`` before ``received_ns``
-        (monotonic [ns]); the node then publishes nothing (module docstring)."""
-        last = self.last_rejected_received_ns
-        return self.latched is not None or (last is not None
-                                            and received_ns - last < self.doubt_ns)
 
     def accept(self, position_rad, stamp_ns: int, received_ns: int | None = None) -> None:
         """``position_rad`` becomes the last accepted sample."""
