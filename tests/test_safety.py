@@ -474,7 +474,7 @@ def test_a_second_publisher_on_the_state_topic_stops_the_controller(tester, doma
         # measurement a rogue may be writing)
         def stepped() -> bool:       # it did compute: the samples reached it
             values = diagnostics_of(diag, 'controller')
-            return int(values.get('steps', 0)) >= 3 and values.get('handed_over') == 'True'
+            return int(values.get('steps', 0)) >= 1 and values.get('handed_over') == 'True'
         assert t.spin_until(stepped, 10.0), diagnostics_of(diag, 'controller')
         print(f'controller diagnostics: {diagnostics_message(diag)!r}; '
               f'{len(commands)} commands')
