@@ -15,7 +15,7 @@ Runs, each through scripts/bringup.py in its own ROS domain:
   node process (utime + stime from /proc/<pid>/stat, sampled while time runs);
 * wall clock, per layout, real-time settings on: sample-to-command latency
   p50/p99/max, share of periods within 1 +- 0.5 ms, deadline misses;
-* --plant external against tests/minimal_driver.py, per layout (the control process
+* --plant external against examples/minimal_driver.py, per layout (the control process
   is ``--composed`` there, since our side has no plant): the share of driver samples
   answered by a command (its stamp in the label) and the tracking rms.
 
@@ -114,7 +114,7 @@ def run_bringup(extra: list[str], domain_id: int, run_dir: Path,
     env = graph_env(domain_id)
     driver = None
     if driver_s is not None:
-        driver = subprocess.Popen([sys.executable, str(ROOT / 'tests' / 'minimal_driver.py'),
+        driver = subprocess.Popen([sys.executable, str(ROOT / 'examples' / 'minimal_driver.py'),
                                    '--duration', str(driver_s), '--stats',
                                    str(run_dir / 'driver.json'), '--rt-priority', '80'],
                                   env=env,
@@ -284,7 +284,8 @@ def print_tables(results: dict, args) -> None:
               f'{e["rms"][0]:.4f}, {e["rms"][1]:.4f} rad, stable {e["stable"]}) | >= 99 % |')
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--lockstep-s', type=float, default=20.0)
     parser.add_argument('--wall-s', type=float, default=60.0)
@@ -300,6 +301,11 @@ def main(argv=None) -> int:
                              'unchained (the same with --chain off); both = separate,control '
                              '(default)')
     parser.add_argument('--json', type=Path)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.quick:
         args.lockstep_s = args.wall_s = args.external_s = 5.0

@@ -93,12 +93,18 @@ def one_run(variant: str, duration: float, domain_id: int) -> dict:
         return result
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--duration', type=float, default=10.0, metavar='S')
     parser.add_argument('--rounds', type=int, default=2)
     parser.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID',
                                                                             '45')))
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     variants = ('no live view', 'live view, no viewer', 'live view + viewer')
     results = {v: [] for v in variants}

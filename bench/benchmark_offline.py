@@ -61,7 +61,8 @@ LOGGING = 'logging (record_tick)'
 W = 56                       # name column width
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--duration', type=float, default=40.0, metavar='S',
                         help='simulated seconds of each whole run (default 40)')
@@ -77,6 +78,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--only-table', action='store_true',
                         help='only the whole-process table and the batch scaling')
     parser.add_argument('--json', type=Path, metavar='PATH', help='write the results here')
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = build_parser()
     return parser.parse_args(argv)
 
 

@@ -103,12 +103,18 @@ def measure(stop_s: float, profile: Path | None, domain_id: int, work: Path) -> 
             'max_delay_s': max((t_recv - t_sent for _, t_sent, t_recv in got), default=None)}
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--stop-s', type=float, nargs='+', default=[1.0, 1.5])
     parser.add_argument('--domain-id', type=int, default=96)
     parser.add_argument('--as', dest='role', choices=('writer', 'reader'), help=argparse.SUPPRESS)
     parser.add_argument('arg', nargs='?', help=argparse.SUPPRESS)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.role == 'writer':
         writer(float(args.arg))

@@ -228,7 +228,8 @@ def flooder(kind: str, seconds: float) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--seconds', type=float, default=5.0)
     parser.add_argument('--domain-id', type=int, default=100,
@@ -241,6 +242,11 @@ def main(argv=None) -> int:
                         help='on: plant and controller under SCHED_FIFO, as bringup '
                              '--clock wall runs them')
     parser.add_argument('--as-flooder', choices=('typed', 'raw'), help=argparse.SUPPRESS)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.as_flooder:
         return flooder(args.as_flooder, args.seconds)

@@ -64,7 +64,8 @@ def sample_rss_until_exit(proc: subprocess.Popen, marker: str, every_s: float
     return samples
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--minutes', type=float, default=10.0)
     parser.add_argument('--mode', default='output_feedback')
@@ -72,6 +73,11 @@ def main(argv=None) -> int:
     parser.add_argument('--domain-id', type=int, default=95)
     parser.add_argument('--rss-every-s', type=float, default=30.0)
     parser.add_argument('--json', type=Path)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     seconds = args.minutes * 60.0
     with tempfile.TemporaryDirectory(prefix='rehab_soak_') as tmp:

@@ -21,11 +21,17 @@ from pathlib import Path
 from rehab_bringup.netns import TwoHosts, netns_unavailable, run_split
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--latency-ms', type=float, nargs='+', default=[0, 2, 4, 6, 8])
     parser.add_argument('--duration', type=float, default=6.0)
     parser.add_argument('--domain-id', type=int, default=197)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     why = netns_unavailable()
     if why:

@@ -38,7 +38,8 @@ def caption(kind: str, scenario: str) -> str:
     return f'{FIGURE_CAPTIONS.get(kind, kind)} (paper: {number}).'
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('bag', type=Path, help='rosbag2 directory (metadata.yaml + .mcap)')
     parser.add_argument('--out', type=Path, metavar='DIR',
@@ -46,6 +47,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--summary-json', type=Path, metavar='PATH',
                         help='also write the summary here')
     parser.add_argument('--no-figures', action='store_true', help='summary only')
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = build_parser()
     return parser.parse_args(argv)
 
 

@@ -9,7 +9,7 @@ after colcon build); this file only runs it from a checkout.
 import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import sys
 
-from rehab_bringup.bringup import main
+from rehab_bringup.bringup import build_parser, main  # noqa: F401  (build_parser: the docs)
 
 if __name__ == '__main__':
     sys.exit(main())

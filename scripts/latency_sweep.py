@@ -38,7 +38,8 @@ WORKERS = 2
 SECTIONS = 7          # latencies per refinement round (one batch)
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--duration', type=float, default=10.0, metavar='S',
                         help='simulated seconds per run (default 10)')
@@ -59,6 +60,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--json', type=Path, metavar='PATH', help='write the results here')
     parser.add_argument('--workers', type=int, default=WORKERS, choices=(1, 2),
                         help='worker processes (default 2)')
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = build_parser()
     return parser.parse_args(argv)
 
 

@@ -28,11 +28,17 @@ from pathlib import Path
 from rehab_recording.bag import BagError, repair_bag
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('bag', type=Path, help='bag directory (or its .mcap file)')
     parser.add_argument('--force', action='store_true',
                         help='rebuild even if metadata.yaml exists')
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = build_parser()
     return parser.parse_args(argv)
 
 

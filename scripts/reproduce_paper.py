@@ -51,7 +51,8 @@ MODES = ('model_based', 'state_feedback', 'output_feedback')
 SCENARIOS = ('circle', 'mass_change', 'step')
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--out', type=Path, default=ROOT / 'results' / 'reproduce_paper',
                         metavar='DIR', help='output directory (default results/reproduce_paper)')
@@ -81,6 +82,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help='comma-separated subset (default all three)')
     parser.add_argument('--modes', default=','.join(MODES),
                         help='comma-separated subset (default all three)')
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.settle is None:
         args.settle = default_settle_s(args.duration)

@@ -15,10 +15,16 @@ from rehab_config.schema import MODES, load_config
 SCENARIOS = ('circle', 'mass_change', 'step')
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--gains', default='paper')
     parser.add_argument('--duration', type=float, default=40.0)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     print('| law | scenario | rms error [mrad] | max error [mrad] | torque range t>=1 s [N m] '
           '| saturated ticks | ‖Ŵ‖ final | stable |')

@@ -32,7 +32,8 @@ from rehab_bringup.cli import (  # noqa: E402
 )
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     add_run_arguments(parser)
     parser.add_argument('--seeds', type=int, metavar='N',
@@ -44,6 +45,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help='with --seeds: split the batch over N forked processes '
                              '(the machine has 2 cores; default 1)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.seeds is not None and args.seeds < 1:
         parser.error('--seeds: expected at least 1')

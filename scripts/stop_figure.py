@@ -36,11 +36,17 @@ def run(category: int, estop_s: float, duration_s: float):
     return cfg, loop, np.array(rows)
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--out', type=Path, default=ROOT / 'docs' / 'figures'
                         / 'estop_categories.png')
     parser.add_argument('--estop-s', type=float, default=7.0)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     import matplotlib
     matplotlib.use('Agg')

@@ -244,7 +244,7 @@ def test_external_driver_is_tracked_stably(tmp_path, domain_id):
 
     from graphutil import PYTHON, _scheduler, graph_env
     priority = 10 if realtime_permitted() else None
-    driver = subprocess.Popen([PYTHON, str(ROOT / 'tests' / 'minimal_driver.py'),
+    driver = subprocess.Popen([PYTHON, str(ROOT / 'examples' / 'minimal_driver.py'),
                                '--duration', '30', '--stats', str(tmp_path / 'driver.json')],
                               env=graph_env(domain_id), stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True, start_new_session=True,
@@ -309,7 +309,7 @@ def _run_against_minimal_driver(tmp_path, domain_id: int) -> dict:
     tmp_path.mkdir()
     # A real driver runs its 1 kHz loop at real-time priority; so does ours here, else
     # our SCHED_FIFO nodes (the subject: holding 1 kHz across processes) starve it.
-    driver = subprocess.Popen([PYTHON, str(ROOT / 'tests' / 'minimal_driver.py'),
+    driver = subprocess.Popen([PYTHON, str(ROOT / 'examples' / 'minimal_driver.py'),
                                '--duration', '30', '--stats', str(tmp_path / 'driver.json'),
                                '--rt-priority', '80'],
                               env=graph_env(domain_id), stdout=subprocess.PIPE,

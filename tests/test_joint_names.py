@@ -106,7 +106,7 @@ def test_a_broadcaster_style_driver_with_configured_names_is_tracked(tmp_path, d
         where = tmp_path / f'attempt{attempt}'
         where.mkdir()
         driver = subprocess.Popen(
-            [PYTHON, str(ROOT / 'tests' / 'minimal_driver.py'), '--duration', '30',
+            [PYTHON, str(ROOT / 'examples' / 'minimal_driver.py'), '--duration', '30',
              '--joints', 'shoulder_joint,elbow_joint',
              '--names', 'elbow_joint,gripper,shoulder_joint', '--stats', str(where / 'd.json')],
             env=graph_env(domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

@@ -1,4 +1,4 @@
-"""A minimal hardware driver, written independently of rehab_plant, for the tests.
+"""A minimal hardware driver, independent of rehab_plant: start here to connect a robot.
 
 It behaves like a position-sensing robot under ros2_control: it publishes
 /joint_states (positions only; velocity NaN, as joint_state_broadcaster does for a
@@ -10,8 +10,8 @@ controller that starts slowly (a loaded machine) has sent anything.  Its
 "robot" is two decoupled joints with inertia, viscous friction and gravity:
 I_j q_j'' = tau_j - b_j q_j' - c_j cos(q_j), integrated with 10 Euler sub-steps.
 
-    python tests/minimal_driver.py --duration 6 --stats out.json
-    python tests/minimal_driver.py --names joint2,gripper,joint1 ...   # as a broadcaster
+    python examples/minimal_driver.py --duration 6 --stats out.json
+    python examples/minimal_driver.py --names joint2,gripper,joint1 ...   # as a broadcaster
 
 ``--names`` lists /joint_states ``name`` in the order it publishes them (the robot's
 two joints, in any order, among others, as joint_state_broadcaster does); velocities
