@@ -1,0 +1,226 @@
+"""The README stays a short guide, and what the prose quotes agrees with the code.
+
+The reference pages for topics, parameters, scripts and the API are generated from the
+code at build time (docs/_ext/rehab_docs.py), so they need no check here.  What is left is
+hand-written prose (README.md, docs/**/*.md): every topic name, parameter key, quoted
+default and QoS depth in it is checked against the code.  `make docs` builds the site
+itself (with -W); here only the cheap parts run.
+"""
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rehab_config import schema
+from rehab_msgs_py import contract
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / 'docs'
+README = ROOT / 'README.md'
+sys.path.insert(0, str(DOCS / '_ext'))
+import check_links  # noqa: E402  (docs/_ext is not a package)
+
+
+def prose_files() -> list[Path]:
+    """README.md and the hand-written pages (not the generated ones, not benchmark records)."""
+    pages = [p for p in DOCS.rglob('*.md')
+             if not {'_generated', '_build', 'benchmarks'} & set(p.relative_to(DOCS).parts)]
+    return [README, *sorted(pages)]
+
+
+def code_spans(text: str) -> list[str]:
+    """Inline code spans (`...`) outside fenced code blocks."""
+    text = re.sub(r'^(```|~~~).*?^\1', '', text, flags=re.S | re.M)
+    return re.findall(r'`([^`\n]+)`', text)
+
+
+# ------------------------------------------------------------------ README
+ISSUE_NUMBER = re.compile(r'\bissues?\s*#?\d+|(?<![\w&/])#\d+\b', re.I)
+LOAD_AVERAGE = re.compile(r'\bload[\s-]+average|\bload\s+\d', re.I)
+
+
+def readme_problems(text: str) -> list[str]:
+    problems = []
+    words = len(text.split())
+    if words >= 1500:
+        problems.append(f'{words} words (a guide stays under 1500)')
+    problems += [f'issue number {m.group(0)!r}' for m in ISSUE_NUMBER.finditer(text)]
+    problems += [f'load average {m.group(0)!r}' for m in LOAD_AVERAGE.finditer(text)]
+    return problems
+
+
+def test_readme_is_a_short_guide_without_issue_numbers_or_load_averages():
+    assert readme_problems(README.read_text()) == []
+
+
+def test_the_readme_check_catches_length_issue_numbers_and_load_averages():
+    assert readme_problems('fine ' * 100) == []
+    assert readme_problems('word ' * 1500) == ['1500 words (a guide stays under 1500)']
+    assert readme_problems('as in issue 8, see #12') == [
+        "issue number 'issue 8'", "issue number '#12'"]
+    assert readme_problems('measured at load average 2.3') == [
+        "load average 'load average'"]
+    assert readme_problems('(load 1.9)') == ["load average 'load 1'"]
+
+
+def test_readme_follows_the_guide_order():
+    text = README.read_text()
+    marks = ['![', 'make demo', 'make test', 'scripts/bringup.py --mode output_feedback',
+             'reproduce_paper.py', '--record', '--live', '--plant external', '--seeds',
+             'make docs']
+    positions = [text.find(mark) for mark in marks]
+    assert all(p >= 0 for p in positions), dict(zip(marks, positions, strict=True))
+    assert positions == sorted(positions), dict(zip(marks, positions, strict=True))
+
+
+# ------------------------------------------------------------------ facts in the prose
+def parameter_values() -> dict[str, object]:
+    """Every parameter path (leaves and the sections above them) -> value in config/."""
+    tree = schema.load_tree(schema.DEFAULT_CONFIG_FILES)
+    values: dict[str, object] = {}
+    for node, section in tree.items():
+        prefix = '' if node == schema.SHARED else node
+        for key, value in schema.flatten(section, prefix).items():
+            values[key] = value
+            parts = key.split('.')
+            for i in range(1, len(parts)):
+                values.setdefault('.'.join(parts[:i]), None)
+    for name, info in schema.RuntimeParams.model_fields.items():
+        values[f'runtime.{name}'] = info.get_default()
+    values['runtime'] = None
+    return values
+
+
+def summary_words() -> set[str]:
+    """String literals of src/: the summary's keys (safety.safe_stops, timing....)."""
+    words: set[str] = set()
+    for path in (ROOT / 'src').rglob('*.py'):
+        words |= set(re.findall(r"'([a-z_][a-z0-9_]*)'", path.read_text()))
+    return words
+
+
+PARAMETER_SECTIONS = ('robot', 'loop', 'run', 'safety', 'plant', 'observer', 'controller',
+                      'runtime', 'scenarios')
+SUMMARY_SECTIONS = ('safety', 'timing', 'recording')
+KEY = re.compile(r'^(' + '|'.join(PARAMETER_SECTIONS) + r')\.[a-z0-9_.<>*]+$')
+SERVICES = {f'/{node}/reset_estop' for node in ('controller', 'plant')}
+PATH_PREFIXES = ('/opt/', '/tmp/', '/dev/', '/proc/', '/usr/', '/etc/', '/home/')
+DEPTH = re.compile(r'\b(?:KEEP_LAST|keep-last|keep last|depth)\s+(\d+)', re.I)
+
+
+def qos_depths() -> set[int]:
+    from rehab_msgs_py import topics
+    return {getattr(topics, name).depth for name in topics.__all__
+            if name.startswith('QOS_')}
+
+
+def unknown_names(span: str, values: dict, words: set[str]) -> str | None:
+    """Why ``span`` (an inline code span) names no topic or parameter of ours, else None."""
+    if span.startswith('/') and not span.startswith((*PATH_PREFIXES, '/**')):
+        name = re.split(r'[\s.\[{]', span, maxsplit=1)[0]
+        if name in SERVICES or any(name == t or name.startswith(t + '/')
+                                   for t in contract.MESSAGE_TYPES):
+            return None
+        return f'{span!r}: no such topic or service in rehab_msgs_py.contract'
+    match = KEY.match(span.split(':')[0].split(' ')[0].split('=')[0])
+    if match and not re.search(r'\.(py|ya?ml|xml|md|json|html)$', match.group(0)):
+        key = re.sub(r'\.(\*|<[a-z_]+>)$', '', match.group(0))
+        if key in values or (key.endswith('*') and any(k.startswith(key[:-1]) for k in values)):
+            return None
+        if (key.split('.')[0] in SUMMARY_SECTIONS
+                and all(part in words for part in key.split('.')[1:])):
+            return None                           # a key of the run summary
+        return f'{span!r}: no such parameter in config/ (or summary key in src/)'
+    return None
+
+
+def _number(text: str):
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def wrong_defaults(text: str, values: dict) -> list[str]:
+    """`key` = 20, `key: 20`, `key` defaults to 20: the value must be the one in config/."""
+    problems = []
+    quoted = re.compile(r'`(?P<key>[a-z_][a-z0-9_.]+)`\s*(?:=|defaults? to|is by default)\s*'
+                        r'`?(?P<value>-?[\d.]+)'
+                        r'|`(?P<key2>[a-z_][a-z0-9_.]+)\s*[:=]\s*(?P<value2>-?[\d.]+)`')
+    for m in quoted.finditer(text):
+        key, value = m.group('key') or m.group('key2'), m.group('value') or m.group('value2')
+        if key not in values or values[key] is None:
+            continue
+        expected = values[key]
+        said = _number(value.rstrip('.'))
+        if isinstance(expected, (int, float)) and not isinstance(expected, bool) \
+                and said is not None and said != float(expected):
+            problems.append(f'`{key}` quoted as {value}, config/ has {expected}')
+    return problems
+
+
+def prose_problems(path: Path, values=None, words=None, depths=None) -> list[str]:
+    values = parameter_values() if values is None else values
+    words = summary_words() if words is None else words
+    depths = qos_depths() if depths is None else depths
+    text = path.read_text() if isinstance(path, Path) else path
+    problems = [p for span in code_spans(text)
+                if (p := unknown_names(span, values, words)) is not None]
+    problems += wrong_defaults(text, values)
+    problems += [f'QoS depth {m.group(0)!r}: the QoS profiles have depths {sorted(depths)}'
+                 for m in DEPTH.finditer(text) if int(m.group(1)) not in depths]
+    return problems
+
+
+@pytest.fixture(scope='module')
+def facts():
+    return parameter_values(), summary_words(), qos_depths()
+
+
+@pytest.mark.parametrize('path', prose_files(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_topics_parameters_defaults_and_qos_depths_in_the_prose_match_the_code(path, facts):
+    assert prose_problems(path, *facts) == []
+
+
+def test_the_prose_check_catches_a_stale_topic_key_default_and_depth(facts):
+    text = ('Send `/rehab/e_stop` or `/rehab/estop`; set `safety.torque_limit`; '
+            '`safety.command_timeout_ticks` = 25 ticks, `safety.command_timeout_ticks` = 20; '
+            'the sim clock keeps KEEP_LAST 100, the latched topics KEEP_LAST 10; '
+            'the summary counts `safety.safe_stops`.')
+    assert prose_problems(text, *facts) == [
+        "'/rehab/e_stop': no such topic or service in rehab_msgs_py.contract",
+        "'safety.torque_limit': no such parameter in config/ (or summary key in src/)",
+        '`safety.command_timeout_ticks` quoted as 25, config/ has 20',
+        "QoS depth 'KEEP_LAST 100': the QoS profiles have depths [1, 10, 200, 3000]",
+    ]
+
+
+# ------------------------------------------------------------------ the site's tools
+def test_the_link_check_finds_a_missing_page_and_a_missing_anchor(tmp_path):
+    (tmp_path / 'index.html').write_text(
+        '<a href="a.html#here">ok</a> <a href="a.html#gone">anchor</a> '
+        '<a href="b.html">page</a> <a href="https://example.org/x">external</a> '
+        '<a href="#top">self</a><h1 id="top">t</h1>')
+    (tmp_path / 'a.html').write_text('<section id="here">a</section>')
+    assert check_links.broken_links(tmp_path) == [
+        'index.html: a.html#gone (no anchor #gone)',
+        'index.html: b.html (no such file)',
+    ]
+
+
+def test_every_script_has_a_parser_for_the_cli_reference():
+    """The docs' CLI page is generated from build_parser(); a script without one is a
+    failed `make docs` (run here in a subprocess: importing scripts sets process state)."""
+    code = ('import sys; sys.path.insert(0, "docs/_ext"); import rehab_docs\n'
+            'missing = []\n'
+            'text = rehab_docs.cli_md(missing.append)\n'
+            'assert not missing, missing\n'
+            'for p in rehab_docs.script_paths():\n'
+            '    assert f"## `scripts/{p.name}`" in text, p\n')
+    out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
