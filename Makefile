@@ -19,7 +19,7 @@ DEMO := results/demo
 demo: setup
 	rm -rf $(DEMO)
 	$(PY) scripts/bringup.py --mode output_feedback --record $(DEMO)/bag
-	$(PY) scripts/analyze.py $(DEMO)/bag --out $(DEMO)
+	$(PY) scripts/analyze.py $(DEMO)/bag --out $(DEMO) --quiet
 	@echo "demo: figure $(DEMO)/tracking.png  report $(DEMO)/report.html"
 
 test: setup

@@ -8,7 +8,8 @@ hand), rebuilds the run's trajectory from /plant/ground_truth, /reference,
 /effort_controller/commands, /controller/status and /interaction_wrench
 (rehab_recording.bag), and computes the same summary as the live run.  Writes into
 ``--out`` (default ``<BAG>_analysis`` beside the bag): summary.json,
-trajectory.npz, the figures (PNG) and report.html (self-contained).
+trajectory.npz, the figures (PNG; PDF and SVG with --format) and report.html
+(self-contained: the run's configuration, gains, seed and commit, figures, metrics).
 """
 from __future__ import annotations
 
@@ -19,23 +20,10 @@ import sys
 import time
 from pathlib import Path
 
-from rehab_analysis.figures import figure_number, write_figures
+from rehab_analysis.figures import FIGURE_FORMATS, caption, write_figures
 from rehab_analysis.summary import format_summary_table
 from rehab_bringup.cli import write_summary_json
 from rehab_recording.bag import BagError, read_bag, summary_from_bag, trajectory_from_bag
-
-FIGURE_CAPTIONS = {
-    'tracking': 'Tracking q and q_d, and the error q - q_d [mrad]',
-    'velocity': 'Joint velocities, with the observer estimate in output feedback',
-    'torque': 'Control inputs tau [N m]',
-    'norms': 'Norms of the NN weights and of the tracking error',
-    'safety_timeline': 'q, dq and tau with the safety events of the run (dashed lines)',
-}
-
-
-def caption(kind: str, scenario: str) -> str:
-    number = figure_number(scenario, kind)
-    return f'{FIGURE_CAPTIONS.get(kind, kind)} (paper: {number}).'
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,12 +35,27 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--summary-json', type=Path, metavar='PATH',
                         help='also write the summary here')
     parser.add_argument('--no-figures', action='store_true', help='summary only')
+    parser.add_argument('--format', default='png', metavar='LIST',
+                        help='figure formats, comma-separated, of png, pdf and svg (default '
+                             'png; PNG is always written, for report.html)')
+    parser.add_argument('--dpi', type=int, default=200, metavar='N',
+                        help='resolution of the PNG figures (default 200)')
+    parser.add_argument('--quiet', action='store_true',
+                        help='no summary table (make demo: bringup has just printed it)')
     return parser
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     parser = build_parser()
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    args.formats = tuple(f.strip().lower() for f in args.format.split(',') if f.strip())
+    unknown = [f for f in args.formats if f not in FIGURE_FORMATS]
+    if unknown or not args.formats:
+        parser.error(f'--format: expected some of {",".join(FIGURE_FORMATS)}, '
+                     f'got {args.format!r}')
+    if args.dpi < 10:
+        parser.error(f'--dpi: expected at least 10, got {args.dpi}')
+    return args
 
 
 def bag_section(run) -> str:
@@ -65,6 +68,24 @@ def bag_section(run) -> str:
             f'{meta.get("message_count")} messages, files '
             f'{html.escape(", ".join(meta.get("relative_file_paths", [])))}.</p>')
     return info + table_html(('topic', 'type', 'messages'), rows)
+
+
+def identity(run) -> list[tuple[str, str]]:
+    """The run's configuration, gains, seed and commit, from the parameters in the bag."""
+    import yaml
+
+    from rehab_analysis.bench_record import code_commit
+    from rehab_analysis.report import run_rows
+    from rehab_config.schema import build_config
+    from rehab_msgs_py.errors import ConfigError
+    try:
+        raw = yaml.safe_load(run.params_yaml or '') or {}
+        cfg = build_config({node: body['ros__parameters'] for node, body in raw.items()})
+    except (yaml.YAMLError, ConfigError, KeyError, TypeError, AttributeError) as err:
+        return [('configuration', f'not readable from the bag: {err}'),
+                ('commit', f'{code_commit()} (of this analysis)')]
+    return run_rows(cfg, 'the merged parameter file kept in the bag (params.yaml)',
+                    f'{code_commit()} (of this analysis)')
 
 
 def safety_timeline(traj, events: list[dict], path: Path, title: str) -> Path:
@@ -115,7 +136,8 @@ def main(argv=None) -> int:
     s = run.settings
     print(f'bag {bag}: {s["mode"]} / {s["scenario"]} / gains {s["gains"]} / clock '
           f'{s["clock"]}, {info["ticks"]} ticks (read in {time.perf_counter() - start:.1f} s)')
-    print(format_summary_table(summary))
+    if not args.quiet:
+        print(format_summary_table(summary))
     out.mkdir(parents=True, exist_ok=True)
     write_summary_json(summary, out / 'summary.json')
     write_summary_json(summary, args.summary_json)
@@ -125,16 +147,18 @@ def main(argv=None) -> int:
         return 0
     from rehab_analysis.report import write_run_report
     title = f'{s["mode"]}, {s["scenario"]}, {s["gains"]} gains ({s["clock"]} clock)'
-    paths = write_figures({s['mode']: traj}, out, title, scenario=s['scenario'])
+    paths = write_figures({s['mode']: traj}, out, title, scenario=s['scenario'],
+                          formats=args.formats, dpi=args.dpi)
     events = (summary.get('safety') or {}).get('events') or []
     if events:   # the plant's events (e-stop, its own stops, watchdog) on the timeline
         paths.append(safety_timeline(traj, events, out / 'safety_timeline.png', title))
-    figures = [(p, caption(p.stem, s['scenario'])) for p in paths]
+    figures = [(p, caption(p.stem, s['scenario'], title.capitalize())) for p in paths]
     report = write_run_report(out / 'report.html', f'Recorded run: {title}', summary, figures,
-                              [('Bag contents', bag_section(run))])
+                              [('Bag contents', bag_section(run))], run=identity(run))
     print(f'wrote {out / "summary.json"} and {out / "trajectory.npz"}')
     for path in paths:
-        print(f'figure: {path}')
+        others = [path.with_suffix(f'.{f}') for f in args.formats if f != 'png']
+        print(f'figure: {path}' + ''.join(f', {o.name}' for o in others if o.exists()))
     print(f'report: {report}')
     return 0
 

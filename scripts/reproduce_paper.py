@@ -1,16 +1,16 @@
 #!/usr/bin/env python3
 """Reproduce the paper's simulation study: 3 laws x 3 scenarios, one HTML report.
 
-    .venv/bin/python scripts/reproduce_paper.py                      # ROS 2 graph, 40 s
-    .venv/bin/python scripts/reproduce_paper.py --engine offline     # same numbers, fast
+    .venv/bin/python scripts/reproduce_paper.py                   # offline: about half a minute
+    .venv/bin/python scripts/reproduce_paper.py --engine graph    # the ROS 2 graph: minutes
     .venv/bin/python scripts/reproduce_paper.py --engine offline --duration 2 --out /tmp/p
 
 Runs the model-based law (21), NN state feedback (23) and NN output feedback (42)
 with the paper's gains on the circle, mass-change and step scenarios.  With
-``--engine graph`` (default) each run goes through ``scripts/bringup.py`` in
+``--engine graph`` each run goes through ``scripts/bringup.py`` in
 lockstep as separate processes, in its own ROS domain, recorded with ``--record``
 (bags under ``OUT/bags``), and the figures are drawn from the bags; with
-``--engine offline`` the runs use rehab_closed_loop.loop.ClosedLoop directly
+``--engine offline`` (default) the runs use rehab_closed_loop.loop.ClosedLoop directly
 (the lockstep graph reproduces it bit for bit).  The report (``OUT/report.html``)
 overlays the three laws in each figure as the paper does (Figs. 3-15), tabulates our
 numbers, checks each of the paper's claims against them (met / not met), and lists
@@ -56,9 +56,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--out', type=Path, default=ROOT / 'results' / 'reproduce_paper',
                         metavar='DIR', help='output directory (default results/reproduce_paper)')
-    parser.add_argument('--engine', choices=('graph', 'offline'), default='graph',
-                        help='graph: the ROS 2 node graph in lockstep, recorded (default); '
-                             'offline: the closed loop in this process')
+    parser.add_argument('--engine', choices=('graph', 'offline'), default='offline',
+                        help='offline (default): the closed loop in this process, about half '
+                             'a minute for the nine runs; graph: each run as the ROS 2 node '
+                             'graph in lockstep, recorded, at about real time or slower: '
+                             'several minutes for the nine 40 s runs')
     parser.add_argument('--duration', type=float, default=40.0, metavar='S',
                         help='simulated seconds per run (default 40, as the paper)')
     parser.add_argument('--settle', type=float, default=None, metavar='S',

@@ -53,6 +53,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.seeds is not None and args.seeds < 1:
         parser.error('--seeds: expected at least 1')
+    if args.workers < 1:
+        parser.error(f'--workers: expected at least 1 process, got {args.workers}')
     return args
 
 

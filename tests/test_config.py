@@ -142,7 +142,7 @@ def test_runtime_values_are_typed():
     ({'drain_max_s': -1.0}, 'runtime.drain_max_s: expected a positive number, got -1.0'),
     ({'batch_period_s': 0}, 'runtime.batch_period_s: expected a positive number, got 0.0'),
     ({'log_dir': 5}, 'runtime.log_dir: expected a string, got 5'),
-    ({'bag_dri': '/tmp/x'}, 'runtime.bag_dri: unknown key'),
+    ({'bag_dri': '/tmp/x'}, 'runtime.bag_dri: unknown key (did you mean `bag_dir`?)'),
 ])
 def test_bad_runtime_option_raises_config_error_naming_it(options, message):
     with pytest.raises(ConfigError, match=f'^{re.escape(message)}$'):

@@ -75,6 +75,8 @@ def test_card_command_runs_from_a_fresh_shell_without_the_venv(tmp_path, domain_
     assert 'settle_s = duration/4 = 0.5 s' in out.stdout     # short run: settle follows
     assert any(line.split()[:2] == ['settle_s', '0.5'] for line in out.stdout.splitlines())
     assert 'stable' in out.stdout
+    assert 'None' not in out.stdout                          # fields without a value: left out
+    assert 'no bag kept (--record [DIR]' in out.stdout       # how to keep one
     assert run_dirs(tmp_path) == []                          # a good run leaves nothing
 
 

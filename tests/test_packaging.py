@@ -164,6 +164,26 @@ def test_colcon_build_installs_every_package_for_ros2_run(colcon_install):
     check_entry_points_import_from_install(prefixes, colcon_install)
 
 
+def test_colcon_install_setup_sh_puts_every_package_on_the_paths(colcon_install):
+    """`. install/setup.sh`, as the docs say: colcon-core writes the POSIX sh script; the
+    bash one needs colcon-bash, which make setup does not install."""
+    assert (colcon_install / 'setup.sh').is_file()
+    assert not (colcon_install / 'setup.bash').exists()     # the docs say why not
+    script = ('. ./setup.sh && printf "%s\\n" "$AMENT_PREFIX_PATH" "$PYTHONPATH" && '
+              'python3 -c "import rehab_observer, sys; print(rehab_observer.__file__)"')
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('AMENT_PREFIX_PATH', 'PYTHONPATH', 'COLCON_PREFIX_PATH')}
+    env['PATH'] = f'{Path(sys.executable).parent}{os.pathsep}{env["PATH"]}'
+    out = subprocess.run(['sh', '-c', script], cwd=colcon_install, env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stdout + out.stderr
+    ament, python, module = out.stdout.splitlines()[-3:]
+    for pkg in PACKAGES:
+        assert str(colcon_install / pkg) in ament.split(os.pathsep), pkg
+    assert any(p.startswith(str(colcon_install)) for p in python.split(os.pathsep)), python
+    assert module.startswith(str(colcon_install)), module     # from the install, not src/
+
+
 def test_colcon_built_node_starts_as_ros2_run_would_and_joins_the_graph(colcon_install,
                                                                        domain_id):
     """`ros2 run rehab_observer observer`: ament index lookup, then lib/<pkg>/<exe>."""

@@ -16,13 +16,14 @@ import platform
 import subprocess
 from pathlib import Path
 
-__all__ = ['BenchmarkRecord', 'machine_description', 'BENCHMARK_DIR']
+__all__ = ['BenchmarkRecord', 'machine_description', 'code_commit', 'BENCHMARK_DIR']
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 BENCHMARK_DIR = REPO_ROOT / 'docs' / 'benchmarks'
 
 
-def _commit() -> str:
+def code_commit() -> str:
+    """The short commit of this checkout, '+dirty' with uncommitted changes."""
     try:
         out = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=REPO_ROOT,
                              capture_output=True, text=True, timeout=10, check=True)
@@ -66,7 +67,7 @@ class BenchmarkRecord:
         return '\n'.join([
             f'# {self.title}', '',
             '| | |', '|---|---|',
-            f'| commit | `{_commit()}` |',
+            f'| commit | `{code_commit()}` |',
             f'| date | {self.started:%Y-%m-%d %H:%M} UTC |',
             f'| machine | {machine_description()} |',
             f'| load average (1/5/15 min) at start | {self.load_start} |',

@@ -1,21 +1,26 @@
-"""The paper's figures (Figs. 3-15: circle, mass change and step) as PNGs.
+"""The paper's figures (Figs. 3-15: circle, mass change and step), fit for a paper.
 
 Every function takes ``{law: Trajectory}`` so one run or the three laws overlaid
-(as the paper draws them) use the same code.  Read at a glance:
+(as the paper draws them) use the same code.  Read at a glance, also in print:
 
-* the title names the paper's figure for the scenario (:data:`FIGURE_NUMBERS`);
-* one colour per law in every panel (:data:`LAW_COLORS`);
+* sized for a two-column paper (:data:`FIGURE_WIDTH_IN`, the full text width), with
+  8-9 pt text at that size (:data:`PAPER_STYLE`), written as PNG, PDF or SVG;
+* one colour and one line style per law in every panel (:data:`LAW_STYLES`), so the
+  laws stay apart in grey print too;
+* the reference (q_d, the desired velocity) as a wide light-grey line under the laws;
+  the observer estimate in black dots, so it cannot be taken for the reference;
 * the torques, and any other chattering signal (the sgn term of the state-feedback
   law), are drawn as their 20 ms mean over a light 20 ms min-max band, so no law
   hides another;
-* q_d and the observer estimate are drawn on top, in black;
+* no titles: what a figure shows, and the paper's figure it matches, is its caption
+  (:func:`caption`), which the reports print under it;
 * errors in mrad, torques in N m.
 
 matplotlib runs headless (Agg).
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -26,12 +31,22 @@ import numpy as np  # noqa: E402
 
 from rehab_analysis.summary import LAW_NAMES, Trajectory  # noqa: E402
 
-__all__ = ['FIGURES', 'FIGURE_NUMBERS', 'LAW_COLORS', 'write_figures', 'figure_number',
-           'chatters']
+__all__ = ['FIGURES', 'FIGURE_NUMBERS', 'FIGURE_FORMATS', 'LAW_STYLES', 'LAW_COLORS',
+           'PAPER_STYLE', 'write_figures', 'figure_number', 'caption', 'chatters']
 
-# one colour per law in every panel of every figure
-LAW_COLORS = {'model_based': 'tab:blue', 'state_feedback': 'tab:orange',
-              'output_feedback': 'tab:green'}
+# one colour and one line style per law in every panel of every figure (Okabe-Ito
+# colours, told apart by colour-blind readers; the dashes tell them apart in grey print)
+LAW_STYLES = {'model_based': ('#0072B2', '-'), 'state_feedback': ('#D55E00', (0, (5, 2))),
+              'output_feedback': ('#009E73', (0, (6, 1.5, 1.5, 1.5)))}
+LAW_COLORS = {law: color for law, (color, _) in LAW_STYLES.items()}
+REFERENCE_STYLE = {'color': '0.78', 'lw': 3.2, 'solid_capstyle': 'butt', 'zorder': 0}
+ESTIMATE_STYLE = {'color': 'k', 'ls': (0, (1, 1.4)), 'lw': 1.4, 'zorder': 6}
+FIGURE_FORMATS = ('png', 'pdf', 'svg')
+FIGURE_WIDTH_IN = 7.16       # the text width of a two-column (IEEE) paper
+PAPER_STYLE = {'font.size': 9, 'axes.labelsize': 9, 'axes.titlesize': 9,
+               'legend.fontsize': 7.5, 'xtick.labelsize': 8, 'ytick.labelsize': 8,
+               'lines.linewidth': 1.2, 'axes.grid': True, 'grid.alpha': 0.3,
+               'legend.framealpha': 0.85, 'pdf.fonttype': 42, 'svg.fonttype': 'none'}
 # The paper's figure of each kind, per scenario (Sec. 4: circle Figs. 3-7, mass change
 # Figs. 8-12, step Figs. 13-15; the step has no velocity and no norm figure).
 FIGURE_NUMBERS = {
@@ -41,8 +56,29 @@ FIGURE_NUMBERS = {
                     'norms': 'Fig. 12'},
     'step': {'tracking': 'Figs. 13-14', 'torque': 'Fig. 15'},
 }
+# What each figure shows: the caption under it in the reports
+FIGURE_CAPTIONS = {
+    'tracking': 'Joint angles q against the reference q_d (wide grey), and the tracking '
+                'error q - q_d [mrad]; the error axis is scaled to t >= 1 s',
+    'velocity': 'Joint velocities against the desired velocity (wide grey); in output '
+                'feedback the observer estimate in black dots (20 ms mean over its min-max '
+                'band); the axis is scaled to t >= 1 s',
+    'torque': 'Control inputs tau [N m] (20 ms mean over the min-max band); the axis is '
+              'scaled to t >= 1 s',
+    'norms': 'Norms of the NN weights ||W_i|| (solid: joint 1, dashed: joint 2) and of the '
+             'tracking error ||z1||',
+    'safety_timeline': 'q, dq and tau with the safety events of the run (dashed lines)',
+}
 NO_PAPER_FIGURE = 'no paper figure'
 ENVELOPE_TICKS = 20      # a chattering signal is drawn as its min-max band over 20 ticks
+
+
+def caption(kind: str, scenario: str | None = None, run: str = '') -> str:
+    """The caption of figure ``kind``: what it shows, the run, the paper's figure."""
+    number = figure_number(scenario, kind)
+    paper = '' if not number else \
+        ' No figure of the paper.' if number == NO_PAPER_FIGURE else f' Paper: {number}.'
+    return f'{FIGURE_CAPTIONS.get(kind, kind)}.{f" {run}." if run else ""}{paper}'
 
 
 def _label(key: str) -> str:
@@ -51,6 +87,10 @@ def _label(key: str) -> str:
 
 def _color(key: str, index: int = 0) -> str:
     return LAW_COLORS.get(key, f'C{3 + index}')
+
+
+def _style(key: str) -> object:
+    return LAW_STYLES.get(key, (None, '-'))[1]
 
 
 def figure_number(scenario: str | None, kind: str) -> str:
@@ -86,35 +126,26 @@ def _signal(ax, t, y, key: str, label: str, index: int = 0, banded: bool = False
     """One law's signal in its colour.  A chattering (or, with ``banded``, any) signal is
     drawn as its 20 ms min-max band underneath and its 20 ms mean as a line, so no law
     hides another."""
-    color = _color(key, index)
+    color, ls = _color(key, index), _style(key)
     if banded or chatters(y):
         tb, lo, mean, hi = _envelope(t, y, ENVELOPE_TICKS)
-        ax.fill_between(tb, lo, hi, color=color, alpha=0.25, lw=0, zorder=1)
-        ax.plot(tb, mean, color=color, lw=1.1, zorder=3,
-                label=f'{label} ({ENVELOPE_TICKS} ms mean; band: min-max)')
+        ax.fill_between(tb, lo, hi, color=color, alpha=0.2, lw=0, zorder=1)
+        ax.plot(tb, mean, color=color, ls=ls, zorder=3, label=label)
     else:
-        ax.plot(t, y, color=color, lw=1.0, alpha=0.85, zorder=2, label=label)
-
-
-def _title(fig, title: str, what: str, scenario: str | None, kind: str,
-           note: str = '') -> None:
-    number = figure_number(scenario, kind)
-    paper = '' if not number else \
-        ' (no paper figure)' if number == NO_PAPER_FIGURE else f' (paper {number})'
-    fig.suptitle(f'{title}: {what}{paper}{note}')
+        ax.plot(t, y, color=color, ls=ls, zorder=2, label=label)
 
 
 def _tracking(runs: Mapping[str, Trajectory], title: str, scenario: str | None = None):
-    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
+    fig, axes = plt.subplots(2, 2, figsize=(FIGURE_WIDTH_IN, 4.6), sharex=True)
     first = next(iter(runs.values()))
     for j in range(2):
         for i, (key, traj) in enumerate(runs.items()):
             _signal(axes[0, j], traj.t_s, traj.position_rad[:, j], key, _label(key), i)
             error_mrad = 1e3 * (traj.position_rad[:, j] - traj.reference_rad[:, j])
             _signal(axes[1, j], traj.t_s, error_mrad, key, _label(key), i)
-        # q_d on top, black and dashed, so the laws underneath cannot hide it
-        axes[0, j].plot(first.t_s, first.reference_rad[:, j], color='k', ls=(0, (5, 3)),
-                        lw=1.3, zorder=5, label='$q_d$')
+        # q_d underneath, wide and light, so every law shows on it
+        axes[0, j].plot(first.t_s, first.reference_rad[:, j], **REFERENCE_STYLE,
+                        label='$q_d$')
         axes[0, j].set_ylabel(f'$q_{j + 1}$ [rad]')
         axes[1, j].set_ylabel(f'$q_{j + 1} - q_{{d{j + 1}}}$ [mrad]')
         axes[1, j].set_xlabel('t [s]')
@@ -123,43 +154,39 @@ def _tracking(runs: Mapping[str, Trajectory], title: str, scenario: str | None =
         if len(err) and np.all(np.isfinite(err)):
             lim = max(1.5 * float(np.max(err)), 1e-4)
             axes[1, j].set_ylim(-lim, lim)   # the transient would hide the steady error
-    axes[0, 0].legend(fontsize=8)
-    _title(fig, title, 'tracking and error', scenario, 'tracking',
-           '; error axis clipped after 1 s')
+    axes[0, 0].legend()
     return fig
 
 
 def _velocity(runs: Mapping[str, Trajectory], title: str, scenario: str | None = None):
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
+    fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 2.9), sharex=True)
     first = next(iter(runs.values()))
     for j in range(2):
         ax = axes[j]
+        ax.plot(first.t_s, first.reference_velocity_radps[:, j], **REFERENCE_STYLE,
+                label=r'$\dot q_d$')
         for i, (key, traj) in enumerate(runs.items()):
             _signal(ax, traj.t_s, traj.velocity_radps[:, j], key, _label(key), i,
                     banded=True)
             if np.any(np.isfinite(traj.velocity_estimate_radps[:, j])):
-                # the estimate on top: black, dotted 20 ms mean over a grey band
+                # the estimate on top: black dots (20 ms mean) over a light band
                 tb, lo, mean, hi = _envelope(traj.t_s, traj.velocity_estimate_radps[:, j],
                                              ENVELOPE_TICKS)
-                ax.fill_between(tb, lo, hi, color='k', alpha=0.12, lw=0, zorder=4)
-                ax.plot(tb, mean, color='k', ls=(0, (1, 1.2)), lw=1.3, zorder=6,
-                        label=f'{_label(key)}: observer ' + r'$\hat x_2$'
-                        + f' ({ENVELOPE_TICKS} ms mean; band: min-max)')
-        ax.plot(first.t_s, first.reference_velocity_radps[:, j], color='0.45',
-                ls=(0, (5, 3)), lw=1.3, zorder=5, label=r'$\dot q_d$')
+                ax.fill_between(tb, lo, hi, color='k', alpha=0.1, lw=0, zorder=4)
+                ax.plot(tb, mean, **ESTIMATE_STYLE,
+                        label=f'{_label(key)}: observer ' + r'$\hat x_2$')
         ax.set_xlabel('t [s]')
         ax.set_ylabel(rf'$\dot q_{j + 1}$ [rad/s]')
         v = np.concatenate([t.velocity_radps[:, j][t.t_s >= 1.0] for t in runs.values()])
         if len(v) and np.all(np.isfinite(v)):
             lim = max(1.5 * float(np.max(np.abs(v))), 0.05)
             ax.set_ylim(-lim, lim)
-    axes[0].legend(fontsize=7)
-    _title(fig, title, 'joint velocities', scenario, 'velocity', '; axis clipped after 1 s')
+    axes[0].legend()
     return fig
 
 
 def _torque(runs: Mapping[str, Trajectory], title: str, scenario: str | None = None):
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
+    fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 2.9), sharex=True)
     for j in range(2):
         for i, (key, traj) in enumerate(runs.items()):
             _signal(axes[j], traj.t_s, traj.torque_nm[:, j], key, _label(key), i,
@@ -171,28 +198,25 @@ def _torque(runs: Mapping[str, Trajectory], title: str, scenario: str | None = N
             lo, hi = float(np.min(tau)), float(np.max(tau))
             pad = 0.2 * max(hi - lo, 1.0)
             axes[j].set_ylim(lo - pad, hi + pad)
-    axes[0].legend(fontsize=8)
-    _title(fig, title, 'control inputs', scenario, 'torque',
-           '; axis: range after 1 s')
+    axes[0].legend()
     return fig
 
 
 def _norms(runs: Mapping[str, Trajectory], title: str, scenario: str | None = None):
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
+    fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 2.9), sharex=True)
     for i, (key, traj) in enumerate(runs.items()):
         if key != 'model_based':
             for j, ls in ((0, '-'), (1, '--')):     # colour = law, line style = joint
                 axes[0].plot(traj.t_s, traj.weight_norm[:, j], color=_color(key, i), ls=ls,
-                             lw=1, label=rf'{_label(key)}: $\|\hat W_{j + 1}\|$')
+                             label=rf'{_label(key)}: $\|\hat W_{j + 1}\|$')
         z1_mrad = 1e3 * np.linalg.norm(traj.position_rad - traj.reference_rad, axis=1)
-        axes[1].semilogy(traj.t_s, np.maximum(z1_mrad, 1e-9), color=_color(key, i), lw=1,
-                         label=_label(key))
+        axes[1].semilogy(traj.t_s, np.maximum(z1_mrad, 1e-9), color=_color(key, i),
+                         ls=_style(key), label=_label(key))
     axes[0].set_ylabel(r'$\|\hat W_i\|$')
     axes[1].set_ylabel(r'$\|z_1\|$ [mrad]')
     for ax in axes:
         ax.set_xlabel('t [s]')
-        ax.legend(fontsize=7)
-    _title(fig, title, 'weight norms and error norm', scenario, 'norms')
+        ax.legend()
     return fig
 
 
@@ -205,16 +229,28 @@ FIGURES = {
 
 
 def write_figures(runs: Mapping[str, Trajectory], out_dir: Path, title: str,
-                  prefix: str = '', scenario: str | None = None) -> list[Path]:
-    """Write one PNG per figure kind; return their paths.  With ``scenario`` the titles
-    name the paper's figure for that scenario."""
+                  prefix: str = '', scenario: str | None = None,
+                  formats: Sequence[str] = ('png',), dpi: int = 200) -> list[Path]:
+    """Write each figure kind in every one of ``formats`` (``png``, ``pdf``, ``svg``);
+    return the PNG paths, which the HTML reports embed (PNG is always written).
+
+    ``title`` goes into the files' metadata, not onto the figure: what a figure shows is
+    its caption (:func:`caption`).  ``dpi`` sets the resolution of the PNG.
+    """
+    unknown = [f for f in formats if f not in FIGURE_FORMATS]
+    if unknown:
+        raise ValueError(f'figure format {unknown[0]!r}: expected some of {FIGURE_FORMATS}')
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, draw in FIGURES.items():
-        fig = draw(runs, title, scenario)
-        fig.tight_layout()
-        path = out_dir / f'{prefix}{name}.png'
-        fig.savefig(path, dpi=90)
+        with plt.rc_context(PAPER_STYLE):
+            fig = draw(runs, title, scenario)
+            fig.tight_layout()
+            for fmt in dict.fromkeys(('png', *formats)):
+                path = out_dir / f'{prefix}{name}.{fmt}'
+                metadata = {'Title': title} if fmt in ('png', 'pdf', 'svg') else None
+                fig.savefig(path, dpi=dpi, metadata=metadata)
+                if fmt == 'png':
+                    paths.append(path)
         plt.close(fig)
-        paths.append(path)
     return paths

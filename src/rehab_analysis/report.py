@@ -118,11 +118,34 @@ def page(title: str, body: str) -> str:
             f'<body><h1>{html.escape(title)}</h1>\n{body}\n</body></html>\n')
 
 
+def _diag(values) -> str:
+    return ', '.join(fmt(float(v)) for v in values)
+
+
+def run_rows(cfg, configuration: str, commit: str) -> list[tuple[str, str]]:
+    """What a reader needs to repeat a run: its configuration, law, gains, seed, commit."""
+    gains = cfg.gain_set
+    return [('configuration', configuration),
+            ('law', LAW_NAMES.get(cfg.run.mode, cfg.run.mode)),
+            ('scenario', cfg.run.scenario),
+            ('gains', f'{cfg.run.gains}: K1 = diag({_diag(gains.k1)}), '
+                      f'K2 = diag({_diag(gains.k2)})'),
+            ('network', cfg.run.network),
+            ('seed', str(cfg.plant.seed)),
+            ('duration [s]', fmt(cfg.run.duration_s)),
+            ('commit', commit)]
+
+
 def write_run_report(path: Path, title: str, summary: Mapping[str, Any],
                      figures: Sequence[tuple[Path, str]],
-                     sections: Sequence[tuple[str, str]] = ()) -> Path:
-    """Figures, then the metrics table, then extra ``(heading, html)`` sections."""
-    body = ['<h2>Figures</h2>']
+                     sections: Sequence[tuple[str, str]] = (),
+                     run: Sequence[tuple[str, str]] = ()) -> Path:
+    """The run (``run_rows``), figures, the metrics table, then extra ``(heading, html)``
+    sections."""
+    body = []
+    if run:
+        body += ['<h2>Run</h2>', table_html(('', ''), run)]
+    body.append('<h2>Figures</h2>')
     body += [figure_html(png, caption) for png, caption in figures]
     body.append('<h2>Metrics</h2>')
     body.append('<p class="small">Pairs are joint 1 / joint 2.</p>')
@@ -140,10 +163,6 @@ SMALL_ERROR_RAD = 0.01          # "a small neighbourhood of zero", our reading
 PAPER_TORQUE_NM = (-5.0, 14.0)  # Sec. 4: "the control inputs are varying from -5Nm to 14Nm"
 MASS_CHANGE_S = 20.0
 WEIGHT_GROWTH = 0.5             # "not diverging": < 50 % growth from one window to the next
-FIGURE_WHAT = {'tracking': 'tracking q, q_d and the error q - q_d of both joints',
-               'velocity': 'joint velocities (dotted: the observer estimate)',
-               'torque': 'control inputs tau_1, tau_2',
-               'norms': 'norms of the NN weights ||W_i|| and of the error ||z1||'}
 
 
 def _pair(values, digits: int) -> str:
@@ -431,7 +450,8 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
                        extra_sections: Sequence[tuple[str, str]] = ()) -> Path:
     """Figures per scenario (three laws overlaid), numbers, claims and assumptions;
     ``extra_sections`` ((heading, html), e.g. the seed study) follow the claims."""
-    from rehab_analysis.figures import figure_number, write_figures
+    from rehab_analysis.bench_record import code_commit
+    from rehab_analysis.figures import caption, write_figures
     from rehab_config.schema import CONFIG_DIR
 
     out = Path(out)
@@ -447,7 +467,8 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
                'bit)') + f', seed {args.seed}, error metrics over t &ge; {settle:g} s, '
             f'network profile <b>{html.escape(network)}</b>'
             + (' (the paper\'s network)' if network == 'paper' else ' (ours, not the paper\'s)')
-            + '.</p>']
+            + f'; configuration <code>config/</code>, commit <code>{html.escape(code_commit())}'
+            + '</code>.</p>']
     # --- claims first: the point of the report
     periods = {name: 2 * math.pi / sc.frequency_radps
                for name, sc in cfg.scenarios.items()
@@ -505,14 +526,13 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
             scenarios.append(scenario)
     for scenario in scenarios:
         runs = {mode: r['traj'] for (s, mode), r in results.items() if s == scenario}
-        paths = write_figures(runs, fig_dir, f'{scenario} ({args.duration:g} s, paper gains)',
-                              prefix=f'{scenario}_', scenario=scenario)
+        what = f'{scenario}, {args.duration:g} s, paper gains'
+        paths = write_figures(runs, fig_dir, what, prefix=f'{scenario}_', scenario=scenario,
+                              formats=getattr(args, 'formats', ('png',)))
         body.append(f'<h3>Scenario {html.escape(scenario)}</h3>')
         for path in paths:
             kind = path.stem[len(scenario) + 1:]
-            paper = figure_number(scenario, kind)
-            body.append(figure_html(path, f'{scenario}: {FIGURE_WHAT.get(kind, kind)} '
-                                          f'(paper: {paper}).'))
+            body.append(figure_html(path, caption(kind, scenario, what.capitalize())))
     # --- assumptions
     body.append('<h2>Assumptions where the paper is silent</h2>')
     body.append(table_html(('what', 'our choice', 'where'),

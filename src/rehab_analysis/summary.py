@@ -174,8 +174,12 @@ def summary_differences(expected: dict, actual: dict, *, skip: Iterable[str] = (
 
 
 def _fmt(value: Any) -> str:
-    if isinstance(value, list):
+    """A value as the table shows it: floats to 4 significant digits, at any depth."""
+    if isinstance(value, (list, tuple)):
         return '[' + ', '.join(_fmt(v) for v in value) + ']'
+    if isinstance(value, dict):
+        shown = {k: v for k, v in value.items() if v is not None}
+        return ', '.join(f'{k} {_fmt(v)}' for k, v in shown.items()) if shown else 'none'
     if isinstance(value, float):
         return f'{value:.4g}'
     return str(value)
@@ -210,14 +214,25 @@ def timing_summary(plant_stats: Mapping[str, Any] | None, *, messages_rejected: 
     }
 
 
+def _empty(value: Any) -> bool:
+    """None, or a mapping of nothing but None (sim-clock runs have no period timing)."""
+    return value is None or (isinstance(value, dict) and bool(value)
+                             and all(_empty(v) for v in value.values()))
+
+
 def format_summary_table(summary: dict[str, Any]) -> str:
-    """A readable two-column table of a summary (nested dicts are flattened)."""
+    """A readable two-column table of a summary.
+
+    Nested dicts are flattened one level (``timing.latency_ms``), floats are rounded to
+    4 significant digits, and fields without a value (None) are left out.
+    """
     rows = []
     for key, value in summary.items():
-        if isinstance(value, dict):
-            for sub, v in value.items():
-                rows.append((f'{key}.{sub}', _fmt(v)))
+        if _empty(value):
+            continue
+        if isinstance(value, dict) and value:
+            rows += [(f'{key}.{sub}', _fmt(v)) for sub, v in value.items() if not _empty(v)]
         else:
             rows.append((key, _fmt(value)))
-    width = max(len(k) for k, _ in rows)
+    width = max((len(k) for k, _ in rows), default=0)
     return '\n'.join(f'  {k:<{width}}  {v}' for k, v in rows)

@@ -4,7 +4,25 @@ from __future__ import annotations
 import sys
 import time
 
-__all__ = ['Progress', 'RateFromFirstTick']
+__all__ = ['Progress', 'RateFromFirstTick', 'TickProgress', 'progress_text']
+
+BAR_WIDTH = 24
+
+
+def progress_text(sim_s: float, total_s: float, rtf: float | None = None,
+                  error_rad: float | None = None, label: str = '') -> str:
+    """``[#####-----]  20.8 %  t =   8.33 / 40.0 s  RTF  1.02x  |z1| 8.8e-04 rad``.
+
+    The one format of every progress line (offline runs and the graph); ``rtf`` None
+    while there is no rate yet, ``error_rad`` None when there is no error to show.
+    """
+    share = min(max(sim_s / total_s, 0.0), 1.0) if total_s > 0 else 0.0
+    filled = int(round(share * BAR_WIDTH))
+    bar = '#' * filled + '-' * (BAR_WIDTH - filled)
+    rate = 'RTF   -- ' if rtf is None else f'RTF {rtf:5.2f}x'
+    error = '' if error_rad is None else f'  |z1| {error_rad:.1e} rad'
+    return (f'{label}[{bar}] {100 * share:5.1f} %  t = {sim_s:6.2f} / {total_s:.1f} s  '
+            f'{rate}{error}')
 
 
 class Progress:
@@ -21,10 +39,8 @@ class Progress:
         if not self.tty and wall - self._last_line < 5.0 and sim_s < self.total_s:
             return   # in a log file: one line every 5 s is enough
         self._last_line = wall
-        rtf = sim_s / wall if wall > 0 else float('inf')
-        err = '' if error_rad is None else f'  |z1| {error_rad:.2e} rad'
-        line = (f'{self.label}t = {sim_s:6.2f} / {self.total_s:.1f} s  '
-                f'({100 * sim_s / self.total_s:5.1f} %)  RTF {rtf:5.2f}x{err}{extra}')
+        rtf = sim_s / wall if wall > 0 else None
+        line = progress_text(sim_s, self.total_s, rtf, error_rad, self.label) + extra
         if self.tty:
             self.stream.write('\r' + line + '\x1b[K')
         else:
@@ -58,3 +74,25 @@ class RateFromFirstTick:
         if tick <= tick0 or now_s <= t0:
             return None
         return (tick - tick0) * self.dt_s / (now_s - t0)
+
+
+class TickProgress:
+    """The graph's progress line, written only when the plant's tick has moved on.
+
+    The graph reports its tick at 1 Hz; printing the same tick twice would show the same
+    time with a different real-time factor.  ``line(tick, now_s, error_rad)`` returns the
+    new line, or None while the tick is the one already shown.
+    """
+
+    def __init__(self, dt_s: float, total_ticks: int, label: str = ''):
+        self.dt_s, self.total_ticks, self.label = dt_s, total_ticks, label
+        self.rate = RateFromFirstTick(dt_s)
+        self.shown_tick: int | None = None
+
+    def line(self, tick: int, now_s: float, error_rad: float | None = None) -> str | None:
+        if tick == self.shown_tick:
+            return None
+        self.shown_tick = tick
+        rtf = self.rate.update(tick, now_s)
+        return progress_text(tick * self.dt_s, self.total_ticks * self.dt_s, rtf, error_rad,
+                             self.label)

@@ -11,7 +11,9 @@ with a :class:`ConfigError` ``key.path: expected ..., got ...``.  The process op
 from __future__ import annotations
 
 import copy
+import difflib
 import math
+import typing
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -530,6 +532,33 @@ _KIND = {'string_type': 'a string', 'dict_type': 'a mapping', 'model_type': 'a m
          'model_attributes_type': 'a mapping', 'too_short': 'at least one entry'}
 
 
+def _keys_at(model: Any, loc: tuple) -> list[str]:
+    """The keys the model nested at ``loc`` (an error location) takes."""
+    for part in loc:
+        if isinstance(model, tuple):             # this part is the entry's name
+            model = model[1]
+            continue
+        if not (isinstance(model, type) and issubclass(model, BaseModel)):
+            return []
+        fields = {(f.alias or name): f for name, f in model.model_fields.items()}
+        if part not in fields:
+            return []
+        model = fields[part].annotation
+        if typing.get_origin(model) is dict:     # dict[str, Model]: skip the entry's name
+            model = ('entry', typing.get_args(model)[1])
+    if isinstance(model, tuple):
+        return []
+    if isinstance(model, type) and issubclass(model, BaseModel):
+        return [f.alias or name for name, f in model.model_fields.items()]
+    return []
+
+
+def _did_you_mean(key: Any, known: Iterable[str]) -> str:
+    """' (did you mean `torque_limit_nm`?)' for a near miss, else ''."""
+    close = difflib.get_close_matches(str(key), list(known), n=1, cutoff=0.6)
+    return f' (did you mean `{close[0]}`?)' if close else ''
+
+
 def _validate(model: type[_Model], data: Mapping, prefix: str = '') -> Any:
     """``model.model_validate(data)``; the first error as ``ConfigError('key: ...')``."""
     try:
@@ -544,7 +573,8 @@ def _validate(model: type[_Model], data: Mapping, prefix: str = '') -> Any:
         elif first['type'] == 'missing':
             problem = 'missing'
         elif first['type'] == 'extra_forbidden':
-            problem = 'unknown key'
+            problem = 'unknown key' + _did_you_mean(first['loc'][-1],
+                                                    _keys_at(model, first['loc'][:-1]))
         else:
             problem = f"expected {_KIND.get(first['type'], first['msg'])}, got {first['input']!r}"
         raise ConfigError(f'{key}: {problem}') from None
@@ -635,7 +665,9 @@ def build_config(tree: Mapping) -> StackConfig:
     """Validate a whole parameter tree (as :func:`load_tree` returns it)."""
     unknown = sorted(set(tree) - {SHARED, *NODE_NAMES})
     if unknown:
-        raise ConfigError(f'{unknown[0]}: unknown node name (known: {[SHARED, *NODE_NAMES]})')
+        raise ConfigError(f'{unknown[0]}: unknown node name'
+                          f'{_did_you_mean(unknown[0], NODE_NAMES)} '
+                          f'(known: {[SHARED, *NODE_NAMES]})')
     checked = _validate(ParameterTree, {n: tree.get(n) or {} for n in (SHARED, *NODE_NAMES)})
     shared, section = checked.shared, checked.controller
     run = shared.run
