@@ -35,6 +35,9 @@ napoleon_numpy_docstring = True
 napoleon_google_docstring = False
 autodoc_member_order = 'bysource'
 autodoc_typehints = 'description'
+# defaults as written in the source: `environ=os.environ` must not print this machine's
+# environment into the page
+autodoc_preserve_defaults = True
 autodoc_default_options = {'members': True, 'undoc-members': False}
 
 html_theme = 'alabaster'

@@ -76,8 +76,8 @@ def identity(run) -> list[tuple[str, str]]:
 
     from rehab_analysis.bench_record import code_commit
     from rehab_analysis.report import run_rows
+    from rehab_config.errors import ConfigError
     from rehab_config.schema import build_config
-    from rehab_msgs_py.errors import ConfigError
     try:
         raw = yaml.safe_load(run.params_yaml or '') or {}
         cfg = build_config({node: body['ros__parameters'] for node, body in raw.items()})

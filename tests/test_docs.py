@@ -220,7 +220,7 @@ def test_every_script_has_a_parser_for_the_cli_reference():
             'text = rehab_docs.cli_md(missing.append)\n'
             'assert not missing, missing\n'
             'for p in rehab_docs.script_paths():\n'
-            '    assert f"## `scripts/{p.name}`" in text, p\n')
+            '    assert f"### `{p.parent.name}/{p.name}`" in text, p\n')
     out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]

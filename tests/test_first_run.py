@@ -24,8 +24,8 @@ from rehab_analysis.report import run_rows, write_run_report
 from rehab_analysis.summary import format_summary_table
 from rehab_bringup.progress import TickProgress, progress_text
 from rehab_closed_loop.loop import ClosedLoop
+from rehab_config.errors import ConfigError
 from rehab_config.schema import DEFAULT_CONFIG_FILES, MODES, build_config, load_config, load_tree
-from rehab_msgs_py.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 

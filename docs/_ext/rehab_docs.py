@@ -182,16 +182,21 @@ def parameters_md() -> str:
 # ------------------------------------------------------------------ scripts
 def load_script(path: Path):
     """Import ``scripts/NAME.py`` as a module (its ``main()`` is not run)."""
-    if str(SCRIPTS) not in sys.path:
-        sys.path.insert(0, str(SCRIPTS))
+    if str(path.parent) not in sys.path:
+        sys.path.insert(0, str(path.parent))
     spec = importlib.util.spec_from_file_location(f'rehab_script_{path.stem}', path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
+BENCH = ROOT / 'bench'
+
+
 def script_paths() -> list[Path]:
-    return sorted(p for p in SCRIPTS.glob('*.py') if not p.name.startswith('_'))
+    """The user commands (scripts/) and the benchmarks and probes (bench/)."""
+    return [p for directory in (SCRIPTS, BENCH)
+            for p in sorted(directory.glob('*.py')) if not p.name.startswith('_')]
 
 
 def _option_row(action) -> list[str] | None:
@@ -221,16 +226,22 @@ def _option_row(action) -> list[str] | None:
 
 def cli_md(warn) -> str:
     out = []
+    section = None
     for path in script_paths():
+        if path.parent != section:
+            section = path.parent
+            out.append('## User commands (`scripts/`)\n' if section == SCRIPTS else
+                       '## Benchmarks and probes (`bench/`)\n')
         module = load_script(path)
         build = getattr(module, 'build_parser', None)
         if build is None:
-            warn(f'scripts/{path.name} has no build_parser(): its options cannot be '
-                 f'documented (docs/_ext/rehab_docs.py)')
+            warn(f'{path.parent.name}/{path.name} has no build_parser(): its options '
+                 f'cannot be documented (docs/_ext/rehab_docs.py)')
             continue
+        name = f'{path.parent.name}/{path.name}'
         parser = build()
-        parser.prog = f'python scripts/{path.name}'
-        out.append(f'## `scripts/{path.name}`\n')
+        parser.prog = f'python {name}'
+        out.append(f'### `{name}`\n')
         doc = inspect.cleandoc(module.__doc__ or parser.description or '')
         first = doc.split('\n\n')[0].replace('\n', ' ')
         if first:

@@ -240,7 +240,7 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
                     sys.stderr.write(('\r' + line + '\x1b[K') if tty else line + '\n')
                     sys.stderr.flush()
                     last_print = now
-                elif now - start > STARTUP_TIMEOUT_S:
+                elif line is None and now - start > STARTUP_TIMEOUT_S:
                     raise RuntimeError(f'graph did not start within {STARTUP_TIMEOUT_S:.0f} s '
                                        f'(see {run_dir}/*.log)')
         if tty and not args.quiet:
@@ -304,6 +304,8 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
               'limit kept the robot bounded', file=sys.stderr)
     if recording is not None:  # --record
         recording.report()
+    else:
+        print('bringup: no bag kept (--record [DIR] records every topic for analyze.py)')
     return code
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import time
 
-from rehab_bringup.progress import RateFromFirstTick
+from rehab_bringup.progress import TickProgress
 
 __all__ = ['GraphMonitor']
 
@@ -21,7 +21,7 @@ class GraphMonitor:
         rclpy.init(args=['bringup_monitor'], signal_handler_options=rclpy.SignalHandlerOptions.NO)
         self.node = rclpy.create_node('bringup_monitor')
         self.values: dict[str, dict[str, str]] = {}
-        self.rate: RateFromFirstTick | None = None
+        self.ticks: TickProgress | None = None
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
 
     def _on_diag(self, msg) -> None:
@@ -32,20 +32,16 @@ class GraphMonitor:
         self.rclpy.spin_once(self.node, timeout_sec=seconds)
 
     def line(self, dt_s: float, total_ticks: int) -> str | None:
-        """The progress line; its RTF counts from the first tick seen, not from start-up."""
+        """The progress line when the plant's tick moved on, '' when it has not, None
+        before the first tick; its RTF counts from the first tick seen."""
         plant = self.values.get('rehab/plant')
         if not plant or 'tick' not in plant:
             return None
-        tick = int(plant['tick'])
-        if self.rate is None:
-            self.rate = RateFromFirstTick(dt_s)
-        rtf = self.rate.update(tick, time.monotonic())
-        rtf_txt = '  RTF   -- ' if rtf is None else f'  RTF {rtf:5.2f}x'
-        ctrl = self.values.get('rehab/controller', {})
-        err = ctrl.get('z1_norm')
-        err_txt = f'  |z1| {float(err):.2e} rad' if err not in (None, 'None') else ''
-        return (f't = {tick * dt_s:6.2f} / {total_ticks * dt_s:.1f} s '
-                f'({100.0 * tick / total_ticks:5.1f} %){rtf_txt}{err_txt}')
+        if self.ticks is None:
+            self.ticks = TickProgress(dt_s, total_ticks)
+        err = self.values.get('rehab/controller', {}).get('z1_norm')
+        error = float(err) if err not in (None, 'None') else None
+        return self.ticks.line(int(plant['tick']), time.monotonic(), error) or ''
 
     def close(self) -> None:
         self.node.destroy_node()
