@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Reproduce the paper's simulation study: 3 laws x 3 scenarios, one HTML report.
 
-    .venv/bin/python scripts/reproduce_paper.py                   # offline: about half a minute
+    .venv/bin/python scripts/reproduce_paper.py                   # offline: ~30 s of CPU
     .venv/bin/python scripts/reproduce_paper.py --engine graph    # the ROS 2 graph: minutes
     .venv/bin/python scripts/reproduce_paper.py --engine offline --duration 2 --out /tmp/p
 
@@ -58,8 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar='DIR', help='output directory (default results/reproduce_paper)')
     parser.add_argument('--engine', choices=('graph', 'offline'), default='offline',
                         help='offline (default): the closed loop in this process, about half '
-                             'a minute for the nine runs; graph: each run as the ROS 2 node '
-                             'graph in lockstep, recorded, at about real time or slower: '
+                             'a minute of CPU for the nine runs; graph: each run as the ROS 2 '
+                             'node graph in lockstep, recorded, at about real time or slower: '
                              'several minutes for the nine 40 s runs')
     parser.add_argument('--duration', type=float, default=40.0, metavar='S',
                         help='simulated seconds per run (default 40, as the paper)')

@@ -8,6 +8,7 @@ itself (with -W); here only the cheap parts run.
 """
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -212,15 +213,38 @@ def test_the_link_check_finds_a_missing_page_and_a_missing_anchor(tmp_path):
     ]
 
 
-def test_every_script_has_a_parser_for_the_cli_reference():
-    """The docs' CLI page is generated from build_parser(); a script without one is a
-    failed `make docs` (run here in a subprocess: importing scripts sets process state)."""
-    code = ('import sys; sys.path.insert(0, "docs/_ext"); import rehab_docs\n'
+def script_options() -> set[str]:
+    """Every option string of every script's parser (scripts/ and bench/), read in a
+    subprocess (importing the scripts sets process state); the docs' CLI page is
+    generated from the same parsers, and a script without build_parser() fails here."""
+    code = ('import json, sys; sys.path.insert(0, "docs/_ext"); import rehab_docs\n'
             'missing = []\n'
             'text = rehab_docs.cli_md(missing.append)\n'
             'assert not missing, missing\n'
+            'options = set()\n'
             'for p in rehab_docs.script_paths():\n'
-            '    assert f"### `{p.parent.name}/{p.name}`" in text, p\n')
+            '    assert f"### `{p.parent.name}/{p.name}`" in text, p\n'
+            '    parser = rehab_docs.load_script(p).build_parser()\n'
+            '    options |= {o for a in parser._actions for o in a.option_strings}\n'
+            'print(json.dumps(sorted(options)))\n')
     out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
+    return set(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+# options that are not our scripts': ROS's own, and the example driver's
+OTHER_OPTIONS = {'--ros-args', '--params-file', '--help'} | set(re.findall(
+    r"add_argument\('(--[a-z-]+)'", (ROOT / 'examples' / 'minimal_driver.py').read_text()))
+
+
+def test_every_option_the_prose_names_is_an_option_of_a_script():
+    options = script_options() | OTHER_OPTIONS
+    unknown = {}
+    for path in prose_files():
+        text = path.read_text()
+        for span in code_spans(text) + re.findall(r'^.*$', text, flags=re.M):
+            for flag in re.findall(r'(?<![\w-])--[a-z][a-z0-9-]*', span):
+                if flag not in options:
+                    unknown.setdefault(str(path.relative_to(ROOT)), set()).add(flag)
+    assert unknown == {}
