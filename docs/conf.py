@@ -30,6 +30,9 @@ root_doc = 'index'
 exclude_patterns = ['_build', '_generated/*', 'README.md']
 myst_enable_extensions = ['colon_fence', 'dollarmath', 'deflist']
 myst_heading_anchors = 3
+# Benchmark records are written by scripts (docs/benchmarks/); a skipped heading level
+# there is a style slip, not a broken page.
+suppress_warnings = ['myst.header']
 
 napoleon_numpy_docstring = True
 napoleon_google_docstring = False

@@ -39,8 +39,8 @@ __all__ = ['FIGURES', 'FIGURE_NUMBERS', 'FIGURE_FORMATS', 'LAW_STYLES', 'LAW_COL
 LAW_STYLES = {'model_based': ('#0072B2', '-'), 'state_feedback': ('#D55E00', (0, (5, 2))),
               'output_feedback': ('#009E73', (0, (6, 1.5, 1.5, 1.5)))}
 LAW_COLORS = {law: color for law, (color, _) in LAW_STYLES.items()}
-REFERENCE_STYLE = {'color': '0.78', 'lw': 3.2, 'solid_capstyle': 'butt', 'zorder': 0}
-ESTIMATE_STYLE = {'color': 'k', 'ls': (0, (1, 1.4)), 'lw': 1.4, 'zorder': 6}
+REFERENCE_STYLE = {'color': '0.75', 'lw': 4.0, 'solid_capstyle': 'butt', 'zorder': 0}
+ESTIMATE_STYLE = {'color': 'k', 'ls': (0, (1, 1.5)), 'lw': 1.1, 'zorder': 6}
 FIGURE_FORMATS = ('png', 'pdf', 'svg')
 FIGURE_WIDTH_IN = 7.16       # the text width of a two-column (IEEE) paper
 PAPER_STYLE = {'font.size': 9, 'axes.labelsize': 9, 'axes.titlesize': 9,
