@@ -45,7 +45,8 @@ autodoc_default_options = {'members': True, 'undoc-members': False}
 
 html_theme = 'alabaster'
 html_title = 'rehab-nn-control'
-html_static_path = []
+html_static_path = ['_static']
+html_css_files = ['rehab.css']
 html_theme_options = {
     'description': 'Adaptive RBF-NN control of a 2-DOF rehabilitation robot on ROS 2 Jazzy',
     'fixed_sidebar': True,
