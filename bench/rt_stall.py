@@ -213,7 +213,8 @@ class Bench:
                 f'{HEAD}\n{row("no joins", base)}\n{row("with joins", r)}')
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--parts', default='hog,pair,rt,join')
     parser.add_argument('--code', type=Path, default=ROOT,
@@ -225,6 +226,11 @@ def main(argv=None) -> int:
     parser.add_argument('--join-seconds', type=float, default=40.0)
     parser.add_argument('--domain-id', type=int, default=90)
     parser.add_argument('--name', default='rt_stall')
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     args.code = args.code.resolve()
     parts = args.parts.split(',')

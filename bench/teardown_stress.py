@@ -67,7 +67,8 @@ def _watch(run_dir: Path, stop: threading.Event, hangs: list[str]) -> None:
         time.sleep(0.05)
 
 
-def main() -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--runs', type=int, default=20)
     parser.add_argument('--out', type=Path, default=ROOT / 'results' / 'teardown_stress')
@@ -75,6 +76,11 @@ def main() -> int:
     parser.add_argument('--mode', default='output_feedback')
     parser.add_argument('--record', action='store_true', help='record each run (a recorder '
                         'process too, as in the run where the hang was seen)')
+    return parser
+
+
+def main() -> int:
+    parser = build_parser()
     args = parser.parse_args()
     if shutil.which('gdb') is None:
         parser.error('gdb is not on PATH')
