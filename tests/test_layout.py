@@ -10,6 +10,7 @@ Tier 1, no ROS graph.  Order, top to bottom (README "Layout"):
     rehab_plant, rehab_observer, rehab_controller   the components, each with its node
     rehab_closed_loop, rehab_recording, rehab_live  the tick/offline engine; bags; live view
     rehab_bringup        node table, CLI, supervisor, composed mode
+    rehab_sweep          parameter sweeps over the offline engine (in process or Dask), maps
 
 The one allowed sideways import: the model-based law is given the plant model
 (``rehab_controller`` -> ``rehab_plant.dynamics``).
@@ -29,6 +30,7 @@ RANK = {
     'rehab_node_base': 3,
     'rehab_plant': 4, 'rehab_observer': 4, 'rehab_controller': 4,
     'rehab_closed_loop': 5, 'rehab_recording': 5, 'rehab_live': 5, 'rehab_bringup': 6,
+    'rehab_sweep': 7,
 }
 ALLOWED_SIDEWAYS = {('rehab_controller', 'rehab_plant.dynamics')}
 

@@ -1,0 +1,16 @@
+# The high-gain observer's epsilon against position-measurement noise, NN output
+# feedback, both gain profiles (scripts/sweep.py; docs/guides/sweeps.md shows the maps).
+description: observer epsilon x position noise, NN output feedback, both gain profiles
+set:
+  run.mode: output_feedback
+  run.scenario: circle
+axes:
+  run.gains: [paper, deployment]
+  observer.epsilon: [0.0005, 0.001, 0.002, 0.005, 0.01, 0.02]
+  plant.position_noise_std_rad: [0.0, 0.00001, 0.00003, 0.0001, 0.0003, 0.001]
+seeds: 5
+design: {kind: grid}
+maps:
+  heatmap: [observer.epsilon, plant.position_noise_std_rad]
+  line: [plant.position_noise_std_rad]
+  panels: [run.gains]

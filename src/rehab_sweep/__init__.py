@@ -1,0 +1,1 @@
+"""Parameter sweeps over the batched offline engine: spec, batches, Dask, table, maps."""
