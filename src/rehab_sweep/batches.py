@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -160,6 +162,7 @@ def run_task(task: Task, progress: Callable[[float], None] | None = None
             for i, summary in zip(mine, _run_batch([cfgs[i] for i in mine], None),
                                   strict=True):
                 summaries[i] = summary
+    host = f'{socket.gethostname()}:{os.getpid()}'
     rows = []
     for run, summary in zip(task.runs, summaries, strict=True):
         params = task.points[run.point][1]
@@ -168,6 +171,7 @@ def run_task(task: Task, progress: Callable[[float], None] | None = None
         row.update(flatten_summary(summary))
         row['batch_runs'] = len(task.runs)
         row['batch_started_unix_s'] = started
+        row['batch_host'] = host     # which machine and process ran it (a bad node shows)
         rows.append(row)
     return rows
 
