@@ -14,14 +14,14 @@ unstable latency is reported beside it.
     .venv/bin/python scripts/latency_sweep.py --out results/latency \
         --json results/latency/margins.json --measured-p99-ms 1.2
 
-Two worker processes (one per core); each runs one (profile, law) search.
+Two worker processes (one per core, a Dask LocalCluster: rehab_sweep); each runs one
+(profile, law) search.
 """
 from __future__ import annotations
 
 import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import json
-import multiprocessing
 import os
 import sys
 import time
@@ -203,12 +203,19 @@ def main(argv=None) -> int:
     if args.workers == 1:
         results = [search(job) for job in jobs]
     else:
-        # fork: the workers inherit the interpreter as started (no second bootstrap).
-        with multiprocessing.get_context('fork').Pool(args.workers) as pool:
-            for r in pool.imap_unordered(search, jobs):
+        from distributed import as_completed
+
+        from rehab_sweep.execute import DaskCluster
+        cluster = DaskCluster(workers=args.workers)
+        try:
+            futures = [cluster.client.submit(search, job, pure=False) for job in jobs]
+            for future in as_completed(futures):
+                r = future.result()
                 results.append(r)
                 print(f'  done: {r["profile"]}/{r["law"]} ({len(r["runs"])} runs, '
                       f'{r["wall_s"]:.1f} s)', flush=True)
+        finally:
+            cluster.close()
     order = {(p, law): i for i, (p, law, *_) in enumerate(jobs)}
     results.sort(key=lambda r: order[(r['profile'], r['law'])])
     print()

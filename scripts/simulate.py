@@ -41,8 +41,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help='write trajectory.npz, summary.json and the figures here '
                              '(with --seeds: one seed_<n>/ directory per seed, no figures)')
     parser.add_argument('--workers', type=int, default=1, metavar='N',
-                        help='with --seeds: split the batch over N forked processes '
-                             '(the machine has 2 cores; default 1)')
+                        help='with --seeds: split the batch over a Dask LocalCluster of N '
+                             'processes (the machine has 2 cores; default 1)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     args = parser.parse_args(argv)
     if args.seeds is not None and args.seeds < 1:
@@ -87,13 +87,15 @@ def run_single(args, cfg) -> int:
 def run_seeds(args, cfg) -> int:
     import numpy as np
 
-    from rehab_closed_loop.batch import BatchLoop, run_batch, seed_configs
+    from rehab_closed_loop.batch import BatchLoop, seed_configs
     seeds = list(range(args.seed, args.seed + args.seeds))
     if args.workers > 1:
         import time
+
+        from rehab_sweep.execute import run_split_batch
         start = time.perf_counter()
-        trajs, summaries = run_batch(seed_configs(cfg, seeds), workers=args.workers,
-                                     keep_trajectories=args.out is not None)
+        trajs, summaries = run_split_batch(seed_configs(cfg, seeds), workers=args.workers,
+                                           keep_trajectories=args.out is not None)
         return report_seeds(args, cfg, seeds, trajs, summaries,
                             time.perf_counter() - start)
     batch = BatchLoop(seed_configs(cfg, seeds))

@@ -184,9 +184,12 @@ def test_simulate_seeds_writes_runs_mean_and_interval(tmp_path):
 
 
 def test_a_batch_split_over_two_processes_gives_the_same_runs():
+    """simulate.py --workers 2: two batches on a Dask LocalCluster (rehab_sweep)."""
+    from rehab_sweep.execute import run_split_batch
     cfgs = seed_configs(config('state_feedback'), [0, 1, 2])
     _, one = run_batch(cfgs)
-    trajs, two = run_batch(cfgs, workers=2)
+    trajs, two = run_split_batch(cfgs, workers=2)
     assert [strip(s) for s in one] == [strip(s) for s in two]
     assert len(trajs) == 3
-    assert run_batch(cfgs, workers=2, keep_trajectories=False)[0] is None
+    assert np.array_equal(trajs[2].position_rad, BatchLoop(cfgs[2:]).run()[0][0].position_rad)
+    assert run_split_batch(cfgs, workers=2, keep_trajectories=False)[0] is None

@@ -684,29 +684,9 @@ def seed_configs(cfg: StackConfig, seeds: Sequence[int]) -> list[StackConfig]:
     return [replace(cfg, plant=cfg.plant.replace(seed=int(seed))) for seed in seeds]
 
 
-def _run_chunk(job: tuple[list[StackConfig], bool]):
-    cfgs, keep_trajectories = job
-    batch = BatchLoop(cfgs)
-    trajs, summaries = batch.run(keep_trajectories=keep_trajectories)
-    return trajs, summaries, batch.wall_time_s
-
-
-def run_batch(cfgs: Sequence[StackConfig], workers: int = 1, keep_trajectories: bool = True
+def run_batch(cfgs: Sequence[StackConfig], keep_trajectories: bool = True
               ) -> tuple[list[Trajectory] | None, list[dict]]:
-    """Run the configs as one batch (see :class:`BatchLoop`), or split into ``workers``
-    batches run in forked processes (one per core); the runs are independent, so the
-    results are the same either way.  Without ``keep_trajectories`` only the summaries
-    come back (nothing large crosses the process boundary)."""
-    cfgs = list(cfgs)
-    workers = max(1, min(int(workers), len(cfgs)))
-    if workers == 1:
-        return BatchLoop(cfgs).run(keep_trajectories=keep_trajectories)
-    import multiprocessing
-    bounds = np.linspace(0, len(cfgs), workers + 1).round().astype(int)
-    jobs = [(cfgs[a:b], keep_trajectories) for a, b in zip(bounds[:-1], bounds[1:],
-                                                          strict=True)]
-    with multiprocessing.get_context('fork').Pool(workers) as pool:
-        parts = pool.map(_run_chunk, jobs)
-    trajs = [t for part in parts for t in part[0]] if keep_trajectories else None
-    summaries = [s for part in parts for s in part[1]]
-    return trajs, summaries
+    """Run the configs as one batch (see :class:`BatchLoop`); without
+    ``keep_trajectories`` only the summaries come back.  Batches over several processes
+    or machines: rehab_sweep (scripts/sweep.py, simulate.py --workers)."""
+    return BatchLoop(cfgs).run(keep_trajectories=keep_trajectories)

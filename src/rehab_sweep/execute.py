@@ -7,6 +7,7 @@ on another worker (its rows are written once, when it finishes).
 """
 from __future__ import annotations
 
+import logging
 import math
 import sys
 import time
@@ -18,7 +19,7 @@ from rehab_sweep.batches import Task, make_tasks, run_task
 from rehab_sweep.spec import Sweep
 from rehab_sweep.table import TableWriter, claim_directory, done_runs
 
-__all__ = ['InProcess', 'DaskCluster', 'SweepProgress', 'run_sweep']
+__all__ = ['InProcess', 'DaskCluster', 'SweepProgress', 'run_sweep', 'run_split_batch']
 
 
 class SweepProgress:
@@ -105,7 +106,8 @@ class DaskCluster:
         self.cluster = None
         if workers is not None:
             self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                        processes=True, dashboard_address=None)
+                                        processes=True, host='127.0.0.1', dashboard_address=':0',
+                                        silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
         else:
             self.client = Client(scheduler, timeout='30s')
@@ -123,6 +125,32 @@ class DaskCluster:
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+
+
+def _run_part(cfgs: list, keep_trajectories: bool):
+    from rehab_closed_loop.batch import BatchLoop
+    return BatchLoop(cfgs).run(keep_trajectories=keep_trajectories)
+
+
+def run_split_batch(cfgs: list, workers: int, keep_trajectories: bool = True
+                    ) -> tuple[list | None, list[dict]]:
+    """``BatchLoop(cfgs).run()`` split into ``workers`` batches on a Dask LocalCluster of
+    that many processes (simulate.py --seeds N --workers W); the runs are independent,
+    so the results are those of one batch.  Without ``keep_trajectories`` only the
+    summaries cross the process boundary."""
+    import numpy as np
+    workers = max(1, min(int(workers), len(cfgs)))
+    bounds = np.linspace(0, len(cfgs), workers + 1).round().astype(int)
+    parts = [list(cfgs[a:b]) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    cluster = DaskCluster(workers=workers)
+    try:
+        futures = [cluster.client.submit(_run_part, part, keep_trajectories, pure=False)
+                   for part in parts]
+        results = cluster.client.gather(futures)
+    finally:
+        cluster.close()
+    trajs = [t for part in results for t in part[0]] if keep_trajectories else None
+    return trajs, [s for part in results for s in part[1]]
 
 
 def run_sweep(sweep: Sweep, out: str | Path, backend: InProcess | DaskCluster,
