@@ -21,7 +21,7 @@ from pathlib import Path
 # one BLAS thread per process (see simulate.py); the Dask workers inherit it
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
-from rehab_msgs_py.errors import ConfigError  # noqa: E402
+from rehab_config.errors import ConfigError  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:

@@ -21,8 +21,8 @@ import pytest
 from graphutil import ROOT
 from rehab_analysis.summary import summary_differences
 from rehab_closed_loop.loop import ClosedLoop
+from rehab_config.errors import ConfigError
 from rehab_config.schema import load_config
-from rehab_msgs_py.errors import ConfigError
 from rehab_sweep.batches import flatten_summary, make_tasks
 from rehab_sweep.execute import DaskCluster, InProcess, run_sweep
 from rehab_sweep.maps import cell_statistics, write_maps

@@ -11,7 +11,6 @@
   <exec_depend>rehab_bringup</exec_depend>
   <exec_depend>rehab_analysis</exec_depend>
   <exec_depend>rehab_config</exec_depend>
-  <exec_depend>rehab_msgs_py</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

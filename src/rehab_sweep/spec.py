@@ -39,6 +39,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from rehab_config.errors import ConfigError
 from rehab_config.schema import (
     CONFIG_DIR,
     DEFAULT_CONFIG_FILES,
@@ -48,7 +49,6 @@ from rehab_config.schema import (
     load_tree,
     set_in_tree,
 )
-from rehab_msgs_py.errors import ConfigError
 
 __all__ = ['SweepSpec', 'Sweep', 'Point', 'load_sweep', 'resolve_key', 'SEED_KEY',
            'DURATION_KEY', 'SETTLE_KEY']

@@ -17,7 +17,7 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
-from rehab_msgs_py.errors import ConfigError
+from rehab_config.errors import ConfigError
 
 __all__ = ['TableWriter', 'read_table', 'done_runs', 'write_csv', 'claim_directory']
 

@@ -11,7 +11,7 @@ Writes docs/benchmarks/sweep.md (rehab_analysis.bench_record):
    and BatchLoop, outside the engine's tick loop);
 4. from these, a projection for 10^5 runs on 64 cores.
 
-    .venv/bin/python scripts/benchmark_sweep.py --duration 10
+    .venv/bin/python bench/benchmark_sweep.py --duration 10
 """
 from __future__ import annotations
 
