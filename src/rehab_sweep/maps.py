@@ -119,6 +119,11 @@ def _heatmaps(sweep: Sweep, rows: list[dict], out: Path) -> list[Path]:
                 else:
                     image = ax.imshow(value, origin='lower', aspect='auto', cmap='RdYlGn',
                                       vmin=0.0, vmax=1.0)
+                if value.size <= 60:        # the figure behind each colour, when legible
+                    for (i, j), v in np.ndenumerate(value):
+                        if np.isfinite(v):
+                            ax.text(j, i, f'{v:.2g}', ha='center', va='center', fontsize=6,
+                                    color='white' if what == 'rms' else 'black')
                 if len(xs) > 1 and len(ys) > 1 and np.nanmin(share) < 0.5 < np.nanmax(share):
                     ax.contour(np.arange(len(xs)), np.arange(len(ys)), share, levels=[0.5],
                                colors='white' if what == 'rms' else 'black', linewidths=1.5)
