@@ -200,7 +200,8 @@ class Cluster:
 
     def __init__(self, tmp_path: Path):
         self.procs: dict[str, subprocess.Popen] = {}
-        self.env = {**os.environ, 'OPENBLAS_NUM_THREADS': '1'}
+        self.env = {**os.environ, 'OPENBLAS_NUM_THREADS': '1',
+                    'DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED': 'False'}  # as the guide says
         self.file = tmp_path / 'scheduler.json'
         self.logs = tmp_path
 

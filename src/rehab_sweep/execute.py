@@ -4,6 +4,11 @@ Every backend runs the same function (rehab_sweep.batches.run_task) on the same 
 so a row does not depend on where it ran.  On Dask one task is one batch; a worker
 that is lost takes its running task with it, and the scheduler runs that task again
 on another worker (its rows are written once, when it finishes).
+
+The workers run without Dask's statistical profiler: it takes the GIL every 10 ms, and
+the engine's tick loop (thousands of small numpy calls) then waits for it, on a loaded
+machine at each handover (measured: a batch 3x slower; docs/benchmarks/sweep.md).  A
+cluster's own workers: ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``.
 """
 from __future__ import annotations
 
@@ -18,6 +23,8 @@ from typing import Any
 from rehab_sweep.batches import Task, make_tasks, run_task
 from rehab_sweep.spec import Sweep
 from rehab_sweep.table import TableWriter, claim_directory, done_runs
+
+PROFILER = 'distributed.worker.profile.enabled'
 
 __all__ = ['InProcess', 'DaskCluster', 'SweepProgress', 'run_sweep', 'run_split_batch']
 
@@ -100,14 +107,16 @@ class DaskCluster:
     worker processes here; ``scheduler`` (tcp://HOST:PORT) joins a running cluster."""
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None):
+        import dask
         from distributed import Client, LocalCluster
         if (workers is None) == (scheduler is None):
             raise ValueError('DaskCluster: give workers or scheduler, not both')
         self.cluster = None
         if workers is not None:
-            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                        processes=True, host='127.0.0.1', dashboard_address=':0',
-                                        silence_logs=logging.ERROR)
+            with dask.config.set({PROFILER: False}):     # the workers take this config
+                self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
+                                            processes=True, host='127.0.0.1',
+                                            dashboard_address=':0', silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
         else:
             self.client = Client(scheduler, timeout='30s')
