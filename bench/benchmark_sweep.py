@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
+import importlib
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -52,8 +54,17 @@ seeds: 10
 """
 
 
+def warm(backend) -> None:
+    """The workers import the engine once, before the clock starts (a long sweep pays
+    this once per worker)."""
+    if isinstance(backend, DaskCluster):
+        backend.client.run(importlib.import_module, 'rehab_sweep.batches')
+
+
 def timed_sweep(text: str, duration_s: float, backend) -> tuple[float, int, int]:
+    """Wall time of run_sweep (the cluster already up), runs, tasks."""
     sweep = load_sweep(text=text, duration_s=duration_s)
+    warm(backend)
     out = Path(tempfile.mkdtemp(prefix='sweep-bench-'))
     try:
         start = time.perf_counter()
@@ -109,6 +120,7 @@ def main(argv=None) -> int:
     setup_per_task_s = (inproc_s - engine_s) / len(tasks)
     one = DaskCluster(workers=1)
     try:
+        warm(one)
         start = time.perf_counter()
         one.client.gather([one.client.submit(run_task, t, pure=False) for t in tasks])
         task_s = time.perf_counter() - start
@@ -119,6 +131,23 @@ def main(argv=None) -> int:
                 f'| tasks on a 1-worker LocalCluster | {len(tasks)} x {len(tasks[0].runs)} | '
                 f'{task_s:.1f} | {sweep.runs / task_s:.2f} |')
     print(per_core, flush=True)
+    # control: is there a second core to be had?  The same batch in one plain process,
+    # then in two at once (no Dask)
+    code = ('import os, sys, time; os.environ["OPENBLAS_NUM_THREADS"] = "1"\n'
+            'from rehab_sweep.spec import load_sweep\n'
+            'from rehab_sweep.batches import make_tasks, run_task\n'
+            f'task = make_tasks(load_sweep(text={ONE_SHAPE!r}, duration_s={args.duration!r}),'
+            ' workers=2)[0]\n'
+            't = time.perf_counter(); run_task(task); print(time.perf_counter() - t)')
+    alone = float(subprocess.run([sys.executable, '-c', code], capture_output=True,
+                                 text=True, check=True).stdout)
+    pair = [subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE, text=True)
+            for _ in range(2)]
+    together = [float(p.communicate()[0]) for p in pair]
+    control = (f'One 100-run batch in a plain process: {alone:.1f} s alone, '
+               f'{together[0]:.1f} and {together[1]:.1f} s as two at once: the machine gave '
+               f'two processes {2 * alone / max(together):.2f}x the throughput of one.')
+    print(control, flush=True)
     overhead_s = scheduler_overhead_s()
     print(f'scheduler per no-op task {overhead_s * 1e3:.2f} ms, set-up per task '
           f'{setup_per_task_s:.3f} s', flush=True)
@@ -154,8 +183,10 @@ def main(argv=None) -> int:
 
     body = '\n'.join([
         f'Runs of {args.duration:g} s (offline, 1 kHz), `--workers 2` = a Dask LocalCluster '
-        'of two single-threaded worker processes; in process = the default path. '
-        'Wall time includes the cluster start-up.', '',
+        'of two single-threaded worker processes (no profiler); in process = the default '
+        'path. The wall time is that of the sweep once the cluster is up and its workers '
+        'have imported the engine (the start-up, a few seconds, is paid once).', '',
+        control, '',
         '## A 200-run sweep', '',
         '| sweep | runs | in-process batches | in-process s | runs/s | Dask tasks | '
         'Dask s | runs/s | speed-up |',
