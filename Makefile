@@ -38,6 +38,7 @@ bench: setup
 	$(PY) bench/benchmark_offline.py
 	$(PY) bench/benchmark_graph.py
 	$(PY) scripts/latency_sweep.py --out results/latency
+	$(PY) bench/benchmark_sweep.py
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info
