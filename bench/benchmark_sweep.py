@@ -92,11 +92,16 @@ def scheduler_overhead_s(tasks: int = 400) -> float:
         backend.close()
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='benchmark_sweep.py',
+                                     description=__doc__.split('\n')[0])
     parser.add_argument('--duration', type=float, default=10.0, metavar='S',
                         help='simulated seconds per run (default 10)')
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     record = BenchmarkRecord('sweep', 'Sweep throughput: in process and on Dask')
     rows, figures = [], {}
     for name, text in (('one shape', ONE_SHAPE), ('two shapes', TWO_SHAPES)):

@@ -24,8 +24,8 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 from rehab_config.errors import ConfigError  # noqa: E402
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='sweep.py', description=__doc__.split('\n')[0])
     parser.add_argument('spec', type=Path, help='sweep spec (YAML), e.g. config/sweeps/*.yaml')
     parser.add_argument('--out', type=Path, required=True, metavar='DIR',
                         help='table (DIR/*.parquet), figures and index.html go here')
@@ -41,6 +41,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument('--resume', action='store_true',
                         help='continue the sweep in DIR: skip the runs it already has')
     parser.add_argument('--csv', action='store_true', help='also write DIR/runs.csv')
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.limit is not None and args.limit < 1:
         parser.error('--limit: expected at least 1')

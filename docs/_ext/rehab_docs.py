@@ -279,6 +279,10 @@ TOPIC_ROLES = {
     'CONTROLLER_STATUS': ('controller → analysis, plotting',
                           'named signals (`name` = the status fields below, `position` = '
                           'their values), stamped with the sample the step answered'),
+    'SAFETY_STATE': ('every node → operator console, recorder',
+                     'latched (transient local): each node\'s safety state (e-stop, stops, '
+                     'second publishers, doubt), sent on every change, so a console that '
+                     'subscribes late still sees it'),
     'CLOCK': ('plant → reference, recorder', 'sim clock only: the simulator owns time'),
     'DIAGNOSTICS': ('every node, 1 Hz', 'counts of rejected messages, steps, saturation, '
                     'watchdog and e-stop state, timing percentiles'),
