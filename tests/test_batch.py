@@ -1,10 +1,12 @@
 """Tier 2: the batched offline engine (BatchLoop) against the single-run loop (ClosedLoop).
 
 ClosedLoop is the tick the graph nodes run (tests/test_graph.py holds the graph to it),
-so "run b of a batch equals ClosedLoop(cfgs[b]) to the last bit" is the property that
-makes seed studies, latency sweeps and the report trustworthy.  Runs are 0.5 s (500
-ticks): every per-tick code path (observer start, delay pieces, mass change, safety
-latch) is reached well within that.
+so "run b of a batch is ClosedLoop(cfgs[b])" is the property that makes seed studies,
+latency sweeps and the report trustworthy.  Both call the same kernels, the batch on
+arrays, whose BLAS products (a (B, 8) GEMM against the single run's GEMV) may round
+otherwise: the trajectories agree within TOLERANCE, not bit for bit.  Runs are 0.5 s
+(500 ticks): every per-tick code path (observer start, delay pieces, mass change,
+safety latch) is reached well within that; one test runs each law for 40 s.
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ import sys
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
 from graphutil import ROOT
 from rehab_analysis.stats import mean_ci95, seed_statistics, t_quantile_975
@@ -24,12 +27,14 @@ from rehab_config.schema import MODES, load_config
 
 DURATION_S = 0.5
 NONDETERMINISTIC = {'wall_time_s', 'real_time_factor'}
+TOLERANCE = 1e-9          # absolute, every logged value (rad, rad/s, N m)
 
 
 def config(mode='output_feedback', scenario='circle', seed=0, gains='paper', latency_ms=0.0,
-           position_noise=0.0, change_s=0.25, q_limit=1.0, network='paper'):
+           position_noise=0.0, change_s=0.25, q_limit=1.0, network='paper',
+           duration_s=DURATION_S):
     return load_config(overrides={
-        '/**': {'run': {'mode': mode, 'scenario': scenario, 'duration_s': DURATION_S,
+        '/**': {'run': {'mode': mode, 'scenario': scenario, 'duration_s': duration_s,
                         'settle_s': 0.1, 'gains': gains, 'latency_ms': latency_ms,
                         'network': network},
                 'scenarios': {'mass_change': {'mass_change_time_s': change_s}},
@@ -43,14 +48,37 @@ def assert_same_as_single_runs(cfgs):
     for b, cfg in enumerate(cfgs):
         ref_traj, ref_summary = ClosedLoop(cfg).run()
         for name, values in ref_traj.as_dict().items():
-            # bit for bit: array_equal, NaN rows (faulted ticks) where the single run has them
-            assert np.array_equal(values, getattr(trajs[b], name), equal_nan=True), (b, name)
-        assert strip(summaries[b]) == strip(ref_summary), b
+            got = getattr(trajs[b], name)
+            if values.dtype == bool:        # saturated ticks: the same ticks
+                assert np.array_equal(values, got), (b, name)
+            else:                           # NaN rows (faulted ticks) as in the single run
+                assert_allclose(got, values, rtol=0.0, atol=TOLERANCE, equal_nan=True,
+                                err_msg=f'run {b}, {name}')
+        assert_summaries_close(summaries[b], ref_summary)
     # without trajectories the batch logs only what the summaries read: the same summaries
     none, lean = BatchLoop(cfgs).run(keep_trajectories=False)
     assert none is None
     assert [strip(x) for x in lean] == [strip(x) for x in summaries]
     return trajs, summaries
+
+
+def assert_summaries_close(got: dict, expected: dict) -> None:
+    """The same keys and flags, numbers within TOLERANCE."""
+    got, expected = json.loads(strip(got)), json.loads(strip(expected))
+    assert got.keys() == expected.keys()
+    for key, value in expected.items():
+        if isinstance(value, (bool, str)) or value is None:
+            assert got[key] == value, key
+        elif isinstance(value, (int, float, list)) and not _nested(value):
+            assert_allclose(np.array(got[key], dtype=float), np.array(value, dtype=float),
+                            rtol=0.0, atol=TOLERANCE, equal_nan=True, err_msg=key)
+        else:
+            assert got[key] == value, key
+
+
+def _nested(value) -> bool:
+    return isinstance(value, list) and any(isinstance(x, (list, dict, str)) or x is None
+                                           for x in value)
 
 
 def strip(summary: dict) -> str:
@@ -59,12 +87,24 @@ def strip(summary: dict) -> str:
 
 
 @pytest.mark.parametrize('mode', MODES)
-def test_batch_of_one_is_the_single_run_to_the_last_bit(mode):
+def test_batch_of_one_is_the_single_run(mode):
     assert_same_as_single_runs([config(mode)])
 
 
 @pytest.mark.parametrize('mode', MODES)
-def test_each_run_of_a_mixed_batch_is_its_single_run_to_the_last_bit(mode):
+def test_a_40_s_batch_stays_within_the_tolerance_of_its_single_runs(mode):
+    # the paper's run length: rounding differences must not grow over the run
+    cfgs = [config(mode, duration_s=40.0, seed=seed) for seed in (0, 1)]
+    trajs, _ = BatchLoop(cfgs).run()
+    for cfg, traj in zip(cfgs, trajs, strict=True):
+        single, _ = ClosedLoop(cfg).run()
+        for name in ('position_rad', 'velocity_radps', 'torque_nm', 'weight_norm'):
+            assert_allclose(getattr(traj, name), getattr(single, name), rtol=0.0,
+                            atol=TOLERANCE, equal_nan=True, err_msg=name)
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_each_run_of_a_mixed_batch_is_its_single_run(mode):
     # seeds, gains, a latency with a sub-tick remainder, a mass change, a step, and
     # position noise in one batch
     assert_same_as_single_runs([
@@ -75,13 +115,13 @@ def test_each_run_of_a_mixed_batch_is_its_single_run_to_the_last_bit(mode):
 
 @pytest.mark.parametrize('mode', ['state_feedback', 'output_feedback'])
 @pytest.mark.parametrize('size', [1, 3])
-def test_learning_profile_batches_are_their_single_runs_to_the_last_bit(mode, size):
+def test_learning_profile_batches_are_their_single_runs(mode, size):
     # the grid network (scaled inputs, eta^2 != 1, unequal ||mu||^2) at B = 1 and B > 1
     assert_same_as_single_runs([config(mode, seed=seed, network='learning',
                                        gains='deployment') for seed in range(size)])
 
 
-def test_runs_with_their_own_gamma_and_sigma_are_their_single_runs_to_the_last_bit():
+def test_runs_with_their_own_gamma_and_sigma_are_their_single_runs():
     # a weight decay per run and joint (the seed batches share one factor)
     other = load_config(overrides={
         '/**': {'run': {'mode': 'output_feedback', 'scenario': 'circle',
@@ -90,7 +130,7 @@ def test_runs_with_their_own_gamma_and_sigma_are_their_single_runs_to_the_last_b
     assert_same_as_single_runs([config('output_feedback'), other])
 
 
-def test_end_stop_contact_in_a_batch_is_its_single_run_to_the_last_bit():
+def test_end_stop_contact_in_a_batch_is_its_single_run():
     # stops at +-0.05 rad: the step to 0.14 rad presses joint 2 into its stop (contact in
     # the RK4 stages), a second run with the stops out of reach
     near = {'upper_rad': [0.05, 0.05], 'lower_rad': [-0.05, -0.05]}
@@ -100,7 +140,7 @@ def test_end_stop_contact_in_a_batch_is_its_single_run_to_the_last_bit():
         'plant': {'seed': seed, 'end_stops': stops}}) for seed, stops in ((0, near), (1, {}))]
     single = ClosedLoop(cfgs[0])
     single.run()
-    assert single.plant._arm_nominal.contact_evaluations > 0
+    assert single.plant.arm(0.0).contact_evaluations > 0
     assert_same_as_single_runs(cfgs)
 
 
@@ -177,7 +217,7 @@ def test_simulate_seeds_writes_runs_mean_and_interval(tmp_path):
     assert len(stats['runs']) == 3
     single = _simulate(tmp_path, '--seed', '6')
     assert set(single) == set(stats['runs'][1])          # same keys as a single run
-    assert strip(stats['runs'][1]) == strip(single)       # seed 6 is run 1 of the batch
+    assert_summaries_close(stats['runs'][1], single)      # seed 6 is run 1 of the batch
     rms = np.array([r['rms_error_rad'] for r in stats['runs']])
     assert stats['mean']['rms_error_rad'] == pytest.approx(list(rms.mean(axis=0)))
     assert 'stable' not in stats['mean']
@@ -189,7 +229,8 @@ def test_a_batch_split_over_two_processes_gives_the_same_runs():
     cfgs = seed_configs(config('state_feedback'), [0, 1, 2])
     _, one = run_batch(cfgs)
     trajs, two = run_split_batch(cfgs, workers=2)
-    assert [strip(s) for s in one] == [strip(s) for s in two]
+    for a, b in zip(one, two, strict=True):     # batches of 2 + 1 round as a batch of 3
+        assert_summaries_close(a, b)
     assert len(trajs) == 3
     assert np.array_equal(trajs[2].position_rad, BatchLoop(cfgs[2:]).run()[0][0].position_rad)
     assert run_split_batch(cfgs, workers=2, keep_trajectories=False)[0] is None

@@ -389,3 +389,17 @@ def test_another_seed_changes_the_force_noise_but_not_stability():
     assert not np.array_equal(traj_a.force_n, traj_b.force_n)
     assert b['stable'], b
     assert max(b['rms_error_rad']) < RMS_BOUND_RAD
+
+
+def test_progress_gets_the_tick_record_of_its_tick():
+    cfg = load_config(overrides={'/**': {'run': {'mode': 'output_feedback', 'duration_s': 0.5,
+                                                 'settle_s': 0.1}}})
+    seen = []
+    traj, _ = ClosedLoop(cfg).run(progress=lambda k, n, rec: seen.append((k, n, rec)),
+                                  progress_every=100)
+    assert [k for k, _, _ in seen] == [100, 200, 300, 400, 500]
+    k, n, rec = seen[-1]
+    assert n == cfg.ticks and rec.measurement.tick == k - 1
+    assert np.array_equal(rec.true_position_rad, traj.position_rad[k - 1])
+    assert np.array_equal(rec.result.torque_nm, traj.torque_nm[k - 1])
+    assert np.array_equal(rec.result.law.weight_norm, traj.weight_norm[k - 1])

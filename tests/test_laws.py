@@ -20,7 +20,7 @@ from rehab_controller.laws import (
     robust_term,
 )
 from rehab_controller.reference import ReferenceSample
-from rehab_plant.dynamics import TwoLinkArm
+from rehab_plant.dynamics import ARRAYS, FLOATS, TwoLinkArm
 
 DT = 1e-3
 SQRT3 = math.sqrt(3.0)
@@ -93,30 +93,43 @@ def robust(term='paper', sign='sign', width=0.01):
     return RobustParams(term=term, sign=sign, boundary_layer_width=width, force_bound_n=F_BAR)
 
 
+def robust_of(params, jac, z2, ops=FLOATS):
+    """robust_term at J (2, 2) and z2 (2,), on floats (or, with ARRAYS, on (1,) arrays)."""
+    if ops is ARRAYS:
+        jac, z2 = [np.array([x]) for x in np.ravel(jac)], [np.array([x]) for x in z2]
+        return np.concatenate(robust_term(params, *jac, *z2, ARRAYS))
+    return robust_term(params, *np.ravel(jac).tolist(), *np.asarray(z2, dtype=float).tolist(),
+                       ops)
+
+
 def test_paper_robust_term_is_sign_z2_times_jt_fbar():
     # sgn([0.8, -4.7]) (.) [-0.42443, -0.93] = [-0.42443, 0.93]
-    assert_allclose(robust_term(robust(), J, np.array(Z2)), [JT_FBAR[0], 0.93], rtol=1e-12)
+    assert_allclose(robust_of(robust(), J, Z2), [JT_FBAR[0], 0.93], rtol=1e-12)
     assert_allclose(JT_FBAR, [-0.424430, -0.93], atol=1e-6)
 
 
 def test_bounded_robust_term_uses_abs_jt():
     # |J^T| f_bar = [0.485 * 3 + 0.30311 * 3.4, 0.31 * 3] = [2.48557, 0.93]
     expected = [0.485 * 3.0 + 0.35 * SQRT3 / 2 * 3.4, -0.93]
-    assert_allclose(robust_term(robust('bounded'), J, np.array(Z2)), expected, rtol=1e-12)
+    assert_allclose(robust_of(robust('bounded'), J, Z2), expected, rtol=1e-12)
     assert expected[0] == pytest.approx(2.48557, abs=1e-5)
 
 
 @pytest.mark.parametrize('z2, switch', [([0.004, -4.7], [0.4, -1.0]),
                                         ([-0.0025, 0.02], [-0.25, 1.0]),
                                         ([0.0, 0.01], [0.0, 1.0])])
-def test_boundary_layer_uses_clipped_z2_over_width(z2, switch):
-    got = robust_term(robust(sign='boundary_layer', width=0.01), J, np.array(z2))
+@pytest.mark.parametrize('ops', [FLOATS, ARRAYS], ids=['floats', 'arrays'])
+def test_boundary_layer_uses_clipped_z2_over_width(z2, switch, ops):
+    got = robust_of(robust(sign='boundary_layer', width=0.01), J, z2, ops)
     assert_allclose(got, np.array(switch) * JT_FBAR, rtol=1e-12, atol=1e-15)
 
 
-def test_robust_term_none_and_zero_z2():
-    assert_array_equal(robust_term(robust('none'), J, np.array(Z2)), np.zeros(2))
-    assert_array_equal(robust_term(robust(), J, np.zeros(2)), np.zeros(2))   # sgn(0) = 0
+@pytest.mark.parametrize('ops', [FLOATS, ARRAYS], ids=['floats', 'arrays'])
+def test_robust_term_none_and_zero_z2(ops):
+    assert_array_equal(robust_of(robust('none'), J, Z2, ops), np.zeros(2))
+    assert_array_equal(robust_of(robust(), J, np.zeros(2), ops), np.zeros(2))   # sgn(0) = 0
+    # the sign of z2 on floats and on arrays
+    assert_array_equal(robust_of(robust(), J, Z2, ops), robust_of(robust(), J, Z2, ARRAYS))
 
 
 # -------------------------------------------------------------- model-based (21)
@@ -280,9 +293,9 @@ class FixedLaw:
         self.calls = 0
 
     def update(self, t_s, position_rad, velocity_radps, ref, force_n, dt_s):
-        torque = self.torques[self.calls]
+        torque = tuple(self.torques[self.calls].tolist())
         self.calls += 1
-        zero = np.zeros(2)
+        zero = (0.0, 0.0)
         return LawOutput(torque, None, zero, zero, zero)
 
 

@@ -13,19 +13,16 @@ as float64 message fields, so a lockstep run reproduces this loop bit for bit.
 from __future__ import annotations
 
 import gc
-import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from itertools import chain
 from typing import NamedTuple
 
 import numpy as np
 
 from rehab_analysis.summary import Trajectory, compute_summary
 from rehab_config.schema import StackConfig
-from rehab_controller.controller import ControlResult, build_controller, control, control_values
-from rehab_controller.laws import BacksteppingErrors, LawOutput
+from rehab_controller.controller import ControlResult, build_controller, control
 from rehab_controller.reference import Reference, ReferenceSample
 from rehab_controller.safety import build_safety
 from rehab_msgs_py.contract import tick_time_s
@@ -56,15 +53,17 @@ def observe(observer: HighGainObserver | None, measurement: Measurement) -> np.n
     the observer or, without one, read from the velocity sensor."""
     if observer is None:
         return measurement.velocity_radps
-    return observer.update(measurement.position_rad)
+    return observer.update_values(*measurement.position_rad)
 
 
 class TickRecord(NamedTuple):
+    """One tick's values (2-vectors as pairs of floats)."""
+
     measurement: Measurement
-    true_position_rad: np.ndarray
-    true_velocity_radps: np.ndarray
+    true_position_rad: tuple[float, float]
+    true_velocity_radps: tuple[float, float]
     reference: ReferenceSample
-    velocity_estimate_radps: np.ndarray | None
+    velocity_estimate_radps: tuple[float, float] | None
     result: ControlResult
 
 
@@ -116,44 +115,6 @@ def trajectory_from_records(records: list[TickRecord]) -> Trajectory:
     return traj
 
 
-# the columns of a _run_values row, in order: (name, width)
-_ROW_COLUMNS = (('t_s', 1), ('position_rad', 2), ('velocity_radps', 2), ('reference_rad', 2),
-                ('reference_velocity_radps', 2), ('velocity_estimate_radps', 2),
-                ('torque_nm', 2), ('saturated', 1), ('weight_norm', 2), ('nn_torque_nm', 2),
-                ('z2_radps', 2), ('force_n', 2))
-
-
-def _trajectory_from_rows(rows: list[tuple]) -> Trajectory:
-    """The Trajectory of _run_values's flat float rows (one numpy conversion in all)."""
-    traj = Trajectory.empty(len(rows))
-    if not rows:
-        return traj
-    row_width = len(rows[0])  # fromiter over the flat floats: ~2x faster than np.array(rows)
-    table = np.fromiter(chain.from_iterable(rows), float, count=len(rows) * row_width)
-    table = table.reshape(len(rows), row_width)
-    column = 0
-    for name, width in _ROW_COLUMNS:
-        values = table[:, column] if width == 1 else table[:, column:column + width]
-        getattr(traj, name)[:] = values != 0.0 if name == 'saturated' else values
-        column += width
-    return traj
-
-
-def _record_of_values(k, t_s, sample, state, ref, estimate, control_values_) -> TickRecord:
-    """The TickRecord of one _run_values tick (for the progress callback)."""
-    y1, y2, f1, f2 = sample
-    torque, saturated, law, fault = control_values_
-    if law is not None:
-        raw, errors, nn, robust, norms = law
-        law = LawOutput(np.array(raw), BacksteppingErrors(*map(np.array, errors)),
-                        np.array(nn), np.array(robust), np.array(norms))
-    m = Measurement(k, t_s, np.array((y1, y2)), np.array(state[2:]), np.array((f1, f2)))
-    return TickRecord(m, np.array(state[:2]), np.array(state[2:]),
-                      ReferenceSample(*map(np.array, ref)),
-                      None if estimate is None else np.array(estimate),
-                      ControlResult(np.array(torque), saturated, law, fault))
-
-
 class ClosedLoop:
     """The offline loop: plant, observer, controller and reference in one process."""
 
@@ -169,85 +130,42 @@ class ClosedLoop:
         self.delay = ActuationDelay.from_config(cfg)
 
     def tick(self) -> TickRecord:
-        cfg = self.cfg
-        m = self.plant.sample()                                           # 1. sample
-        true_q, true_dq = self.plant.position_rad, m.velocity_radps
-        t_s = tick_time_s(m.tick, cfg.dt_s)
-        ref = self.reference.sample(t_s)
+        """One tick: the four steps as the graph's nodes run them (observe, control and
+        apply are the functions the nodes call), on pairs of floats."""
+        cfg, plant = self.cfg, self.plant
+        k = plant.tick
+        true_state = plant.state_values
+        t_s = tick_time_s(k, cfg.dt_s)
+        y1, y2, f1, f2 = plant.sample_values()                            # 1. sample
+        m = Measurement(k, t_s, (y1, y2), true_state[2:], (f1, f2))
+        ref = ReferenceSample(*self.reference.sample_values(t_s))
         velocity = observe(self.observer, m)                              # 2. observe
         result = control(self.controller, self.safety, t_s, ref,          # 3. control
                          m.position_rad, velocity, m.force_n if self.uses_force else None,
                          cfg.dt_s)
-        apply(self.plant, self.delay, result.torque_nm)                   # 4. apply
+        apply(plant, self.delay, result.torque_nm)                        # 4. apply
         estimate = velocity if self.uses_observer else None
-        return TickRecord(m, true_q, true_dq, ref, estimate, result)
+        return TickRecord(m, true_state[:2], true_state[2:], ref, estimate, result)
 
     def run(self, progress: Callable[[int, int, TickRecord], None] | None = None,
             progress_every: int = 1000) -> tuple[Trajectory, dict]:
         """Run cfg.ticks ticks; return the trajectory and the summary dict.
 
-        The NN laws run :meth:`tick`'s steps on plain floats (:meth:`_run_values`: the
-        components' ``*_values`` methods, which their array methods wrap), the same
-        operations in the same order; tests/test_closed_loop_values.py holds the two
-        equal to the last bit.
-        """
+        ``progress(k, ticks, record)`` is called every ``progress_every`` ticks."""
         start = time.perf_counter()
-        with no_gc():
-            if self.runs_on_values:
-                traj = self._run_values(progress, progress_every)
-            else:
-                traj = self._run_ticks(progress, progress_every)
-        wall = time.perf_counter() - start
-        return traj, self.summary(traj, wall, clock='offline')
-
-    @property
-    def runs_on_values(self) -> bool:
-        """Whether run() takes the plain-float path (every law with ``update_values``,
-        i.e. the NN laws; the model-based law's 2x2 products stay on arrays)."""
-        return hasattr(self.controller.law, 'update_values') and not self.uses_force
-
-    def _run_ticks(self, progress, progress_every: int) -> Trajectory:
-        """cfg.ticks calls of :meth:`tick`, recorded."""
         ticks = self.cfg.ticks
         records = []
         keep = records.append
-        for k in range(ticks):
-            rec = self.tick()
-            keep(rec)
-            if progress is not None and (k + 1) % progress_every == 0:
-                progress(k + 1, ticks, rec)
-        return trajectory_from_records(records)
-
-    def _run_values(self, progress, progress_every: int) -> Trajectory:
-        """:meth:`tick` ``cfg.ticks`` times on plain floats, one flat row per tick."""
-        cfg = self.cfg
-        dt_s, ticks = cfg.dt_s, cfg.ticks
-        plant, observer, delay = self.plant, self.observer, self.delay
-        controller, safety, reference = self.controller, self.safety, self.reference
-        nan2 = no_estimate = (math.nan, math.nan)
-        no_law = (nan2, (nan2,) * 4, nan2, nan2, nan2)    # a faulted tick logs NaN
-        rows = []
-        keep = rows.append
-        for k in range(ticks):
-            t_s = tick_time_s(k, dt_s)
-            q1, q2, v1, v2 = plant.state_values
-            y1, y2, f1, f2 = plant.sample_values()                        # 1. sample
-            ref = reference.sample_values(t_s)
-            velocity = ((v1, v2) if observer is None                     # 2. observe
-                        else observer.update_values(y1, y2))
-            torque, saturated, law, fault = control_values(              # 3. control
-                controller, safety, t_s, ref, (y1, y2), velocity, dt_s)
-            plant.step(delay.segments_values(*torque))                    # 4. apply
-            _, (_, _, z2, _), nn, _, norms = law or no_law
-            keep((t_s, q1, q2, v1, v2, *ref[0], *ref[1],
-                  *(no_estimate if observer is None else velocity), *torque, saturated,
-                  *norms, *nn, *z2, f1, f2))
-            if progress is not None and (k + 1) % progress_every == 0:
-                progress(k + 1, ticks, _record_of_values(
-                    k, t_s, (y1, y2, f1, f2), (q1, q2, v1, v2), ref,
-                    None if observer is None else velocity,
-                    (torque, saturated, law, fault)))
-        return _trajectory_from_rows(rows)
+        tick = self.tick
+        with no_gc():
+            for k in range(ticks):
+                rec = tick()
+                keep(rec)
+                if progress is not None and (k + 1) % progress_every == 0:
+                    progress(k + 1, ticks, rec)
+            traj = trajectory_from_records(records)
+        wall = time.perf_counter() - start
+        return traj, self.summary(traj, wall, clock='offline')
 
     def summary(self, traj: Trajectory, wall_time_s: float, clock: str) -> dict:
         return compute_summary(traj, self.cfg.run, clock=clock, wall_time_s=wall_time_s,

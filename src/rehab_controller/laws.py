@@ -14,6 +14,12 @@ Shared backstepping errors (14)-(15), for measured or estimated velocity v:
 Each law returns the unsaturated torque; torque limits and fault handling live in
 :mod:`rehab_controller.controller`.  The weight update is explicit Euler at the loop
 period: its fastest rate is Gamma*sigma = 0.2 1/s, far below 1/dt.
+
+Every formula is written once: the elementwise kernels (:func:`backstepping`,
+:func:`robust_term`, :func:`model_based_torque`, :func:`nn_torque`) take plain floats of
+a single run or (B, 2) / (B,) arrays of a batch, and the network's BLAS products
+(:func:`network_output`, :func:`adapt_weights`, :func:`weight_norms`) take weights
+(2, l) or (B, 2, l).  The law classes are the single run's state around them.
 """
 from __future__ import annotations
 
@@ -25,100 +31,140 @@ import numpy as np
 from rehab_config.schema import ControllerParams, GainSet, RobotParams, RobustParams, Scenario
 from rehab_controller.rbf import RBFNetwork
 from rehab_controller.reference import ReferenceSample
-from rehab_plant.dynamics import TwoLinkArm
+from rehab_plant.dynamics import FLOATS, ArmConstants, Ops, jacobian_entries, rigid_body_terms
 
-__all__ = ['LawOutput', 'BacksteppingErrors', 'backstepping_errors', 'robust_term',
-           'ModelBasedLaw', 'StateFeedbackLaw', 'OutputFeedbackLaw', 'make_law']
+__all__ = ['LawOutput', 'BacksteppingErrors', 'backstepping', 'backstepping_errors',
+           'robust_term', 'model_based_torque', 'nn_torque', 'network_output', 'adapt_weights',
+           'weight_norms', 'ModelBasedLaw', 'StateFeedbackLaw', 'OutputFeedbackLaw', 'make_law']
+
+Pair = tuple[float, float]
 
 
-def _pair(values) -> tuple[float, float]:
-    """A (2,) vector as two floats (tolist() of a float64 array: the same values)."""
+def _pair(values) -> Pair:
+    """A 2-vector as two floats (tolist() of a float64 array: the same values)."""
     if isinstance(values, np.ndarray):
         return values.tolist()
     return float(values[0]), float(values[1])
 
 
 class BacksteppingErrors(NamedTuple):
-    z1: np.ndarray            # (2,) [rad]
-    alpha1: np.ndarray        # (2,) [rad/s]
-    z2: np.ndarray            # (2,) [rad/s]
-    alpha1_dot: np.ndarray    # (2,) [rad/s^2]
+    z1: Pair            # [rad]
+    alpha1: Pair        # [rad/s]
+    z2: Pair            # [rad/s]
+    alpha1_dot: Pair    # [rad/s^2]
 
 
 class LawOutput(NamedTuple):
-    torque_nm: np.ndarray        # (2,) unsaturated
+    torque_nm: Pair           # unsaturated
     errors: BacksteppingErrors
-    nn_torque_nm: np.ndarray     # (2,) W^T S(Z); zeros for the model-based law
-    robust_torque_nm: np.ndarray  # (2,) the robust term as added to tau
-    weight_norm: np.ndarray      # (2,) ||W_i|| after this tick's update
+    nn_torque_nm: Pair        # W^T S(Z); zeros for the model-based law
+    robust_torque_nm: Pair    # the robust term as added to tau
+    weight_norm: Pair         # ||W_i|| after this tick's update
 
 
-def backstepping_errors(k1: np.ndarray, position_rad: np.ndarray, velocity_radps: np.ndarray,
-                        ref: ReferenceSample) -> BacksteppingErrors:
-    """z1, alpha1, z2 and alpha1' of (14)-(16) for diagonal K1 = diag(k1).
+# ----------------------------------------------------------------- elementwise kernels
+def backstepping(k1, q, v, qd, vd, ad):
+    """z1, alpha1, z2 and alpha1' of (14)-(16) for one joint (floats) or elementwise.
 
-    Parameters
-    ----------
-    k1 : (2,) ndarray
-        Diagonal of K1 [1/s].
-    position_rad : (2,) ndarray
-        q [rad].
-    velocity_radps : (2,) ndarray
-        Measured or estimated q' [rad/s].
-    ref : ReferenceSample
-        q_d (2,) [rad], q_d' (2,) [rad/s] and q_d'' (2,) [rad/s^2] at t.
-
-    Returns
-    -------
-    BacksteppingErrors
-        z1 (2,) [rad], alpha1 (2,) [rad/s], z2 (2,) [rad/s], alpha1' (2,) [rad/s^2].
+    k1 [1/s], q [rad], v (measured or estimated) [rad/s], q_d [rad], q_d' [rad/s],
+    q_d'' [rad/s^2]  ->  (z1 [rad], alpha1 [rad/s], z2 [rad/s], alpha1' [rad/s^2]).
     """
-    # Written per joint on floats: it runs every tick and numpy's per-call cost on
-    # (2,) arrays is larger than the arithmetic.
-    out = []
-    for j in range(2):
-        k, q, v = float(k1[j]), float(position_rad[j]), float(velocity_radps[j])
-        qd, vd = float(ref.position_rad[j]), float(ref.velocity_radps[j])
-        z1 = q - qd
-        alpha1 = -k * z1 + vd
-        out.append((z1, alpha1, v - alpha1, -k * (v - vd) + float(ref.acceleration_radps2[j])))
-    (a, b, c, d), (e, f, g, h) = out
-    return BacksteppingErrors(np.array((a, e)), np.array((b, f)), np.array((c, g)),
-                              np.array((d, h)))
+    z1 = q - qd
+    alpha1 = -k1 * z1 + vd
+    return z1, alpha1, v - alpha1, -k1 * (v - vd) + ad
 
 
-def robust_term(params: RobustParams, jacobian: np.ndarray, z2: np.ndarray) -> np.ndarray:
-    """The term *subtracted* in (23): sgn(z2) (.) J^T f_bar, or a variant (2,) [N m].
+def backstepping_errors(k1, position_rad, velocity_radps, ref: ReferenceSample
+                        ) -> BacksteppingErrors:
+    """:func:`backstepping` of both joints for diagonal K1 = diag(k1), as pairs."""
+    k, q, v = _pair(k1), _pair(position_rad), _pair(velocity_radps)
+    qd, vd, ad = _pair(ref.position_rad), _pair(ref.velocity_radps), \
+        _pair(ref.acceleration_radps2)
+    a = backstepping(k[0], q[0], v[0], qd[0], vd[0], ad[0])
+    b = backstepping(k[1], q[1], v[1], qd[1], vd[1], ad[1])
+    return BacksteppingErrors(*zip(a, b, strict=True))
+
+
+def robust_term(params: RobustParams, j11, j12, j21, j22, z2_1, z2_2, ops: Ops = FLOATS):
+    """The term *subtracted* in (23): sgn(z2) (.) J^T f_bar, or a variant [N m].
 
     ``term='paper'`` uses J^T f_bar as printed; ``'bounded'`` uses |J^T| f_bar, which
     does bound z2^T J^T f when J^T has negative entries.  ``sign='boundary_layer'``
-    replaces sgn(z2) by sat(z2 / width) to reduce chattering.
-
-    Parameters
-    ----------
-    params : RobustParams
-        term, sign, boundary-layer width [rad/s] and f_bar (2,) [N].
-    jacobian : (2, 2) ndarray
-        J(q) [m/rad].
-    z2 : (2,) ndarray
-        [rad/s].
+    replaces sgn(z2) by sat(z2 / width) to reduce chattering.  J entries [m/rad] and
+    z2 [rad/s] are floats or arrays (elementwise).
 
     Returns
     -------
-    (2,) ndarray
-        The term [N m] (zeros for ``term='none'``).
+    (term_1, term_2)
+        [N m], zeros for ``term='none'``.
     """
     if params.term == 'none':
-        return np.zeros(2)
-    jt = jacobian.T
-    gain = (np.abs(jt) if params.term == 'bounded' else jt) @ params.force_bound_n
+        return 0.0 * z2_1, 0.0 * z2_2
+    if params.term == 'bounded':
+        j11, j12, j21, j22 = abs(j11), abs(j12), abs(j21), abs(j22)
+    f1, f2 = (float(v) for v in params.force_bound_n)
+    gain1, gain2 = j11 * f1 + j21 * f2, j12 * f1 + j22 * f2
     if params.sign == 'boundary_layer':
-        switch = np.clip(z2 / params.boundary_layer_width, -1.0, 1.0)
+        width = params.boundary_layer_width
+        switch1 = ops.minimum(ops.maximum(z2_1 / width, -1.0), 1.0)
+        switch2 = ops.minimum(ops.maximum(z2_2 / width, -1.0), 1.0)
     else:
-        switch = np.sign(z2)
-    return switch * gain
+        switch1, switch2 = ops.sign(z2_1), ops.sign(z2_2)
+    return switch1 * gain1, switch2 * gain2
 
 
+def model_based_torque(arm: ArmConstants, ops: Ops, k2_1, k2_2, q1, q2, v1, v2,
+                       errors_1, errors_2, f1, f2):
+    """Law (21): tau = -z1 - K2 z2 + J^T f + C(q, v) alpha1 + G(q) + M(q) alpha1',
+    elementwise; ``errors_i`` is :func:`backstepping` of joint i.  Returns (tau_1, tau_2)."""
+    z1a, al1, z2a, ald1 = errors_1
+    z1b, al2, z2b, ald2 = errors_2
+    m11, m12, m22, n1, n2 = rigid_body_terms(arm, ops, q1, q2, v1, v2, al1, al2, f1, f2)
+    return (-z1a - k2_1 * z2a + (n1 + m11 * ald1 + m12 * ald2),
+            -z1b - k2_2 * z2b + (n2 + m12 * ald1 + m22 * ald2))
+
+
+def nn_torque(k2, z1, z2, robust, nn):
+    """(23)/(42): tau_i = -z1_i - k2_i z2_i + robust_i + W_i^T S, elementwise [N m]."""
+    return -z1 - k2 * z2 + robust + nn
+
+
+# ---------------------------------------------------------------- the network's products
+def network_output(network: RBFNetwork, weights: np.ndarray, z) -> tuple[np.ndarray, ...]:
+    """S(Z) and W^T S for one input (weights (2, l), z (d,)) or B ((B, 2, l), (B, d)).
+
+    Returns
+    -------
+    s : (l,) or (B, l) ndarray
+    nn : (2,) or (B, 2) ndarray
+        W_i^T S [N m].
+    """
+    s = network.basis(z)
+    return s, np.matmul(weights, s[..., None])[..., 0]
+
+
+def adapt_weights(weights: np.ndarray, s: np.ndarray, rate_z2, decay) -> None:
+    """(25)/(43) in place, explicit Euler: W_i <- (1 - dt Gamma_i sigma_i) W_i
+    - (dt Gamma_i z2_i) S.  ``rate_z2`` and ``decay``: (2,) or (B, 2)."""
+    weights *= np.asarray(decay)[..., None]
+    weights -= np.asarray(rate_z2)[..., None] * s[..., None, :]
+
+
+def weight_norms(weights: np.ndarray, bound) -> np.ndarray:
+    """||W_i|| after projection onto ||W_i|| <= bound (radial; in place), (2,) or (B, 2).
+
+    ``bound``: a float or (B, 1); inf for no projection."""
+    def norms():
+        return np.sqrt(np.matmul(weights[..., None, :], weights[..., :, None])[..., 0, 0])
+    out = norms()
+    over = out > bound
+    if over.any():
+        weights *= np.where(over, bound / np.where(over, out, 1.0), 1.0)[..., None]
+        out = norms()
+    return out
+
+
+# ------------------------------------------------------------------------ the laws
 class ModelBasedLaw:
     """Law (21) with the measured handle force and a model of the arm.
 
@@ -134,25 +180,33 @@ class ModelBasedLaw:
     def __init__(self, gains: GainSet, nominal_robot: RobotParams,
                  mass_change: tuple[float, np.ndarray] | None = None):
         self.gains = gains
-        self.arm = TwoLinkArm(nominal_robot)
+        self.arm = ArmConstants.of(nominal_robot)
+        self._k1, self._k2 = _pair(gains.k1), _pair(gains.k2)
         self._change = (None if mass_change is None else
-                        (mass_change[0], TwoLinkArm(nominal_robot.with_masses(mass_change[1]))))
+                        (mass_change[0], ArmConstants.of(nominal_robot.with_masses(
+                            mass_change[1]))))
 
-    def update(self, t_s: float, position_rad: np.ndarray, velocity_radps: np.ndarray,
-               ref: ReferenceSample, force_n: np.ndarray, dt_s: float) -> LawOutput:
+    def model_at(self, t_s: float) -> ArmConstants:
+        """The model the law uses at ``t_s`` (the changed one from the change on)."""
+        if self._change is not None and t_s >= self._change[0] - 1e-12:
+            return self._change[1]
+        return self.arm
+
+    def update(self, t_s: float, position_rad, velocity_radps, ref: ReferenceSample,
+               force_n, dt_s: float) -> LawOutput:
         """Torque of law (21).
 
         Parameters
         ----------
         t_s : float
             Time of the sample [s].
-        position_rad : (2,) ndarray
+        position_rad : (2,) array_like
             q [rad].
-        velocity_radps : (2,) ndarray
+        velocity_radps : (2,) array_like
             q' [rad/s], measured or estimated.
         ref : ReferenceSample
             q_d (2,) [rad], q_d' (2,) [rad/s] and q_d'' (2,) [rad/s^2] at ``t_s``.
-        force_n : (2,) ndarray or None
+        force_n : (2,) array_like
             Measured end-point force [N] (used by the model-based law only).
         dt_s : float
             Loop period [s].
@@ -160,19 +214,15 @@ class ModelBasedLaw:
         Returns
         -------
         LawOutput
-            Unsaturated torque (2,) [N m] and what went into it.
+            Unsaturated torque [N m] and what went into it, as pairs of floats.
         """
-        e = backstepping_errors(self.gains.k1, position_rad, velocity_radps, ref)
-        arm = self.arm
-        if self._change is not None and t_s >= self._change[0] - 1e-12:
-            arm = self._change[1]
-        model = (arm.jacobian(position_rad).T @ force_n
-                 + arm.coriolis_matrix(position_rad, velocity_radps) @ e.alpha1
-                 + arm.gravity(position_rad)
-                 + arm.mass_matrix(position_rad) @ e.alpha1_dot)
-        torque = -e.z1 - self.gains.k2 * e.z2 + model
-        zero = np.zeros(2)
-        return LawOutput(torque, e, zero, zero.copy(), zero.copy())
+        e = backstepping_errors(self._k1, position_rad, velocity_radps, ref)
+        (q1, q2), (v1, v2), (f1, f2) = (_pair(position_rad), _pair(velocity_radps),
+                                        _pair(force_n))
+        torque = model_based_torque(self.model_at(t_s), FLOATS, *self._k2, q1, q2, v1, v2,
+                                    [x[0] for x in e], [x[1] for x in e], f1, f2)
+        zero = (0.0, 0.0)
+        return LawOutput(torque, e, zero, zero, zero)
 
 
 class _AdaptiveNNLaw:
@@ -192,16 +242,7 @@ class _AdaptiveNNLaw:
         self.gamma = np.asarray(nn.gamma, dtype=float)
         self.sigma = np.asarray(nn.sigma, dtype=float)
         self.l1, self.l2 = float(link_length_m[0]), float(link_length_m[1])
-        self._k1 = tuple(float(v) for v in gains.k1)
-        self._k2 = tuple(float(v) for v in gains.k2)
-        self._step = np.empty((2, self.network.size))
-        self._step_coefficients = np.empty((2, 1))
-        # (2, 1, l) @ (2, l, 1) views of the weights for ||W_i||^2 (valid: W is only
-        # ever changed in place)
-        self._w_as_rows = self.weight_rows[:, None, :]
-        self._w_as_columns = self.weight_rows[:, :, None]
-        self._norm_sq = np.empty((2, 1, 1))
-        self._norm_sq_flat = self._norm_sq.reshape(2)
+        self._k1, self._k2 = _pair(gains.k1), _pair(gains.k2)
         self._dt_s = None
 
     @property
@@ -209,102 +250,43 @@ class _AdaptiveNNLaw:
         """W_hat as in the paper, (l, 2): column i is W_i (a view)."""
         return self.weight_rows.T
 
-    def _jacobian(self, q: np.ndarray) -> np.ndarray:
-        # Kinematics only (link lengths), which the robust term (23) needs anyway.
-        s1, c1 = np.sin(q[0]), np.cos(q[0])
-        s12, c12 = np.sin(q[0] + q[1]), np.cos(q[0] + q[1])
-        return np.array([[-(self.l1 * s1 + self.l2 * s12), -self.l2 * s12],
-                         [self.l1 * c1 + self.l2 * c12, self.l2 * c12]])
-
-    def update(self, t_s: float, position_rad: np.ndarray, velocity_radps: np.ndarray,
-               ref: ReferenceSample, force_n: np.ndarray | None, dt_s: float) -> LawOutput:
+    def update(self, t_s: float, position_rad, velocity_radps, ref: ReferenceSample,
+               force_n, dt_s: float) -> LawOutput:
         """Torque of (23)/(42), then one explicit-Euler step of (25)/(43).
 
         Parameters and result as :meth:`ModelBasedLaw.update`; ``force_n`` is unused.
-        The arithmetic is :meth:`update_values`; this wraps its floats in arrays.
-        """
-        torque, errors, nn_torque, robust, norms = self.update_values(
-            _pair(position_rad), _pair(velocity_radps),
-            (_pair(ref.position_rad), _pair(ref.velocity_radps),
-             _pair(ref.acceleration_radps2)), dt_s)
-        return LawOutput(np.array(torque), BacksteppingErrors(*map(np.array, errors)),
-                         np.array(nn_torque), np.array(robust), np.array(norms))
-
-    def update_values(self, position_rad, velocity_radps, ref_values, dt_s: float):
-        """:meth:`update` on plain floats (the offline loop's fast path and the node's).
-
-        Parameters
-        ----------
-        position_rad, velocity_radps : (float, float)
-            q [rad] and q' (measured or estimated) [rad/s].
-        ref_values : ((float, float), (float, float), (float, float))
-            q_d [rad], q_d' [rad/s] and q_d'' [rad/s^2], as Reference.sample_values.
-        dt_s : float
-            Loop period [s].
-
-        Returns
-        -------
-        tuple of (float, float) pairs
-            (torque, (z1, alpha1, z2, alpha1'), W^T S, robust term, ||W_i||): the fields
-            of LawOutput, unsaturated torque [N m].
+        A non-finite torque skips the adaptation, so one bad sample cannot poison the
+        weights.
         """
         if dt_s != self._dt_s:
             self._dt_s = dt_s
-            self._rate = (dt_s * self.gamma).tolist()            # dt Gamma_i
-            decay = 1.0 - dt_s * self.gamma * self.sigma          # 1 - dt Gamma_i sigma_i
-            self._decay_column = decay[:, None]                   # (2, 1)
-            # one factor for both rows (the paper's profiles): a scalar product, cheaper
-            # than the (2, 1) broadcast and the same multiplication per element
-            self._decay_scalar = float(decay[0]) if decay[0] == decay[1] else None
-        # The (2,) vectors on plain floats (numpy's per-call cost on (2,) arrays is larger
-        # than the arithmetic); each element sees the same IEEE operations as in numpy.
+            self._rate = dt_s * self.gamma                       # dt Gamma_i
+            self._decay = 1.0 - dt_s * self.gamma * self.sigma   # 1 - dt Gamma_i sigma_i
         (k11, k12), (k21, k22) = self._k1, self._k2
-        q1, q2 = position_rad
-        v1, v2 = velocity_radps
-        (qd1, qd2), (vd1, vd2), (ad1, ad2) = ref_values
-        z1a, z1b = q1 - qd1, q2 - qd2
-        al1, al2 = -k11 * z1a + vd1, -k12 * z1b + vd2
-        z2a, z2b = v1 - al1, v2 - al2
-        ald1, ald2 = -k11 * (v1 - vd1) + ad1, -k12 * (v2 - vd2) + ad2
-        s = self.network.basis_in_place((q1, q2, v1, v2, al1, al2, ald1, ald2))
+        q1, q2 = _pair(position_rad)
+        v1, v2 = _pair(velocity_radps)
+        (qd1, qd2), (vd1, vd2), (ad1, ad2) = (_pair(ref.position_rad),
+                                              _pair(ref.velocity_radps),
+                                              _pair(ref.acceleration_radps2))
+        z1a, al1, z2a, ald1 = backstepping(k11, q1, v1, qd1, vd1, ad1)
+        z1b, al2, z2b, ald2 = backstepping(k12, q2, v2, qd2, vd2, ad2)
         w = self.weight_rows
-        nn1, nn2 = (w @ s).tolist()
+        s, nn = network_output(self.network, w, (q1, q2, v1, v2, al1, al2, ald1, ald2))
+        nn1, nn2 = nn.tolist()
+        r1 = r2 = 0.0
         if self.use_robust_term:
-            robust = -robust_term(self.params.robust,
-                                  self._jacobian(np.array((q1, q2))), np.array((z2a, z2b)))
-            r1, r2 = robust.tolist()
-        else:
-            r1 = r2 = 0.0
-        t1, t2 = -z1a - k21 * z2a + r1 + nn1, -z1b - k22 * z2b + r2 + nn2
+            q12 = q1 + q2
+            j = jacobian_entries(self.l1, self.l2, math.sin(q1), math.cos(q1),
+                                 math.sin(q12), math.cos(q12))
+            term1, term2 = robust_term(self.params.robust, *j, z2a, z2b)
+            r1, r2 = -term1, -term2
+        t1, t2 = nn_torque(k21, z1a, z2a, r1, nn1), nn_torque(k22, z1b, z2b, r2, nn2)
         if math.isfinite(t1) and math.isfinite(t2):
-            # (25)/(43): W_i' = -Gamma_i (S z2_i + sigma_i W_i), explicit Euler; skipped
-            # on a non-finite tick so one bad sample cannot poison the weights.  Both rows
-            # at once: W *= decay_i per row, then W -= (rate_i z2_i) S.
-            if self._decay_scalar is not None:
-                w *= self._decay_scalar
-            else:
-                w *= self._decay_column
-            rate1, rate2 = self._rate
-            step, coefficients = self._step, self._step_coefficients
-            coefficients[:, 0] = (rate1 * z2a, rate2 * z2b)      # (2, 1): rate_i z2_i
-            np.multiply(coefficients, s, out=step)
-            w -= step
-        # ||W_i||^2 as one stacked product: per row the same dot kernel as w[i] @ w[i]
-        np.matmul(self._w_as_rows, self._w_as_columns, out=self._norm_sq)
-        sq1, sq2 = self._norm_sq_flat.tolist()
-        norms = (math.sqrt(sq1), math.sqrt(sq2))
-        if norms[0] > self.weight_bound or norms[1] > self.weight_bound:
-            norms = tuple(self._project(np.array(norms)).tolist())
-        return ((t1, t2), ((z1a, z1b), (al1, al2), (z2a, z2b), (ald1, ald2)), (nn1, nn2),
-                (r1, r2), norms)
-
-    def _project(self, norms: np.ndarray) -> np.ndarray:
-        """Projection onto ||W_i|| <= weight_bound (radial), after the Euler step."""
-        w = self.weight_rows
-        for i in range(2):
-            if norms[i] > self.weight_bound:
-                w[i] *= self.weight_bound / norms[i]
-        return np.array((math.sqrt(w[0] @ w[0]), math.sqrt(w[1] @ w[1])))
+            adapt_weights(w, s, self._rate * (z2a, z2b), self._decay)
+        norms = weight_norms(w, self.weight_bound).tolist()
+        return LawOutput((t1, t2), BacksteppingErrors((z1a, z1b), (al1, al2), (z2a, z2b),
+                                                      (ald1, ald2)),
+                         (nn1, nn2), (r1, r2), tuple(norms))
 
 
 class StateFeedbackLaw(_AdaptiveNNLaw):

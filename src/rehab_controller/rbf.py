@@ -7,8 +7,6 @@ import numpy as np
 
 __all__ = ['RBFNetwork', 'hypercube_corners', 'grid_centers']
 
-GEMM_ROWS = 128     # most rows per GEMM of the products 2 mu.Z (the range checked)
-
 
 def hypercube_corners(dimension: int, magnitude: float) -> np.ndarray:
     """The 2^dimension corners of {-magnitude, magnitude}^dimension.
@@ -78,25 +76,9 @@ class RBFNetwork:
         # ||Z - mu||^2 = ||Z||^2 - 2 mu.Z + ||mu||^2: one product instead of a
         # (l, q) difference array; the exponent's rounding error is ~1e-15.
         self._center_sq = np.einsum('ij,ij->i', self.centers, self.centers)
-        self._twice_centers = 2.0 * self.centers
-        # 2 mu.Z of one input is row 0 of a (2, d) @ (d, l) GEMM (a zero row below it; with
-        # M = 1 numpy would call GEMV, which sums in another order).  A batch takes its
-        # rows from (M, d) @ (d, l) GEMMs of at most gemm_rows rows: at B = 100 one GEMM
-        # costs ~9 us against 50-75 us for 100 stacked GEMVs.  That equals the single
-        # input's bits only where OpenBLAS computes every row of an M-row GEMM as it
-        # computes row 0 of two rows; it does for the paper's and the learning network
-        # here, but not for every shape (measured: l = 300 with M = 500, l = 1 with
-        # M = 4), so each M is checked on random rows the first time it is used, and
-        # where it fails the batch computes its rows one pair at a time.
-        self._twice_centers_t = np.ascontiguousarray(self._twice_centers.T)   # (d, l)
-        # basis_in_place's buffers: the (2, d) pair (row 1 zero) and its (2, l) products
-        self._pair = np.zeros((2, self.centers.shape[1]))
-        self._products_of_pair = np.empty((2, self.centers.shape[0]))
-        self._pair_row0, self._exponent = self._pair[0], self._products_of_pair[0]
-        # M l d below 65536 * 4 keeps OpenBLAS single-threaded (no partition by threads)
-        self.gemm_rows = int(min(GEMM_ROWS, max(2, 262144 // max(1, self.centers.size))))
-        self._rows_consistent: dict[int, bool] = {}
+        self._twice_centers_t = np.ascontiguousarray(2.0 * self.centers.T)   # (d, l)
         first = self._center_sq[:1]
+        # every ||mu_k||^2 the same (the corners): one scalar instead of an (l,) array
         self._center_sq_all = (float(first[0]) if len(first) and
                                np.all(self._center_sq == first[0]) else None)
 
@@ -121,92 +103,26 @@ class RBFNetwork:
         return self.centers.shape[0]
 
     def basis(self, z) -> np.ndarray:
-        """S(Z) of one input.
+        """S(Z) of one input, or of B inputs at once.
 
         Parameters
         ----------
-        z : (d,) array_like
-            Z = [x1, x2, alpha1, alpha1'] (rad, rad/s, rad/s, rad/s^2 per joint); a
-            tuple of floats is taken as it is (no array built first).
+        z : (d,) or (B, d) array_like
+            Z = [x1, x2, alpha1, alpha1'] (rad, rad/s, rad/s, rad/s^2 per joint), one
+            input per row.
 
         Returns
         -------
-        (l,) ndarray
+        (l,) or (B, l) ndarray
             Basis values, each in (0, 1] (a fresh array).
         """
-        return self.basis_in_place(z).copy()
-
-    def basis_in_place(self, z) -> np.ndarray:
-        """:meth:`basis` in the network's own buffer, overwritten by the next call (the
-        law's per-tick path: no arrays allocated).  The same operations as basis()."""
-        row = self._pair_row0
-        row[:] = z                       # row 1 stays zero: 2 mu.Z is row 0 of a GEMM
-        z = row
+        z = np.asarray(z, dtype=float)
         if self.input_scale is not None:
-            z /= self.input_scale                # Z / input_scale, elementwise
-        np.matmul(self._pair, self._twice_centers_t, out=self._products_of_pair)
-        exponent = self._exponent
-        if self._center_sq_all is not None:   # every ||mu_k||^2 the same (the corners)
-            exponent -= self._center_sq_all + float(z @ z)
-        else:
-            exponent -= self._center_sq + float(z @ z)
-        if self.eta_squared != 1.0:          # x / 1.0 == x exactly: skipping it is exact
-            exponent /= self.eta_squared
-        return np.exp(exponent, out=exponent)
-
-    def _alone(self, z: np.ndarray) -> np.ndarray:
-        """2 mu.Z of each row of z (B, d) as basis() computes it: row 0 of a pair."""
-        out = np.empty((len(z), self._twice_centers_t.shape[1]))
-        pair = np.zeros((2, z.shape[1]))
-        for i, row in enumerate(z):
-            pair[0] = row
-            out[i] = (pair @ self._twice_centers_t)[0]
-        return out
-
-    def rows_consistent(self, rows: int) -> bool:
-        """Whether an (rows, d) @ (d, l) GEMM gives every row the bits of basis() (random
-        inputs: another kernel or summation order shows in the last bits); cached."""
-        known = self._rows_consistent.get(rows)
-        if known is None:
-            z = np.random.default_rng(rows).normal(0.0, 1.0, size=(rows, self.centers.shape[1]))
-            known = self._rows_consistent[rows] = bool(
-                np.array_equal(z @ self._twice_centers_t, self._alone(z)))
-        return known
-
-    def _products(self, z: np.ndarray) -> np.ndarray:
-        """2 mu.Z of B inputs, (B, l), each row as basis() computes it."""
-        n, step = len(z), self.gemm_rows
-        out = np.empty((n, self._twice_centers_t.shape[1]))
-        for a in range(0, n, step):
-            b = min(n, a + step)
-            if b - a >= 2 and self.rows_consistent(b - a):
-                np.matmul(z[a:b], self._twice_centers_t, out=out[a:b])
-            else:                              # one row, or a shape that sums otherwise
-                out[a:b] = self._alone(z[a:b])
-        return out
-
-    def basis_batch(self, z: np.ndarray) -> np.ndarray:
-        """S(Z) of B inputs at once; row b equals basis(z[b]) bit for bit (the rows of
-        one GEMM with at least 2 rows, as basis() computes them).
-
-        Parameters
-        ----------
-        z : (B, d) ndarray
-            One input Z per row.
-
-        Returns
-        -------
-        (B, l) ndarray
-            Basis values, each in (0, 1].
-        """
-        if self.input_scale is not None:
-            z = z / self.input_scale
-        exponent = self._products(z)
-        zz = np.matmul(z[:, None, :], z[:, :, None])[:, 0]              # (B, 1)
-        if self._center_sq_all is not None:     # every ||mu_k||^2 the same (the corners):
-            exponent -= self._center_sq_all + zz  # (B, 1), the same sums as the (B, l) ones
-        else:
-            exponent -= self._center_sq + zz
+            z = z / self.input_scale                # Z / input_scale, elementwise
+        exponent = z @ self._twice_centers_t        # 2 mu.Z, (l,) or (B, l)
+        zz = np.matmul(z[..., None, :], z[..., :, None])[..., 0]   # ||Z||^2, (1,) or (B, 1)
+        exponent -= (self._center_sq if self._center_sq_all is None
+                     else self._center_sq_all) + zz
         if self.eta_squared != 1.0:          # x / 1.0 == x exactly: skipping it is exact
             exponent /= self.eta_squared
         return np.exp(exponent, out=exponent)

@@ -8,13 +8,27 @@ import numpy as np
 
 from rehab_config.schema import Scenario
 
-__all__ = ['ReferenceSample', 'Reference']
+__all__ = ['ReferenceSample', 'Reference', 'circle_point']
 
 
 class ReferenceSample(NamedTuple):
     position_rad: np.ndarray        # q_d (2,)
     velocity_radps: np.ndarray      # q_d' (2,)
     acceleration_radps2: np.ndarray  # q_d'' (2,)
+
+
+def circle_point(amplitude, frequency, phase, offset, t_s, sin, cos):
+    """q_d = offset + A sin(w t + phase) of one joint and its analytic derivatives,
+    elementwise (``t_s`` a float or an array; ``sin``/``cos`` of math or numpy).
+
+    Returns
+    -------
+    (q_d [rad], q_d' [rad/s], q_d'' [rad/s^2])
+    """
+    arg = frequency * t_s + phase
+    s, c = sin(arg), cos(arg)
+    return (offset + amplitude * s, amplitude * frequency * c,
+            -amplitude * frequency * frequency * s)
 
 
 class Reference:
@@ -51,10 +65,9 @@ class Reference:
             return self._offset, (0.0, 0.0), (0.0, 0.0)
         w = s.frequency_radps
         (a1, a2), (p1, p2), (o1, o2) = self._amplitude, self._phase, self._offset
-        s1, c1 = math.sin(w * t_s + p1), math.cos(w * t_s + p1)
-        s2, c2 = math.sin(w * t_s + p2), math.cos(w * t_s + p2)
-        return ((o1 + a1 * s1, o2 + a2 * s2), (a1 * w * c1, a2 * w * c2),
-                (-a1 * w * w * s1, -a2 * w * w * s2))
+        q1, v1, acc1 = circle_point(a1, w, p1, o1, t_s, math.sin, math.cos)
+        q2, v2, acc2 = circle_point(a2, w, p2, o2, t_s, math.sin, math.cos)
+        return (q1, q2), (v1, v2), (acc1, acc2)
 
     def period_s(self) -> float:
         """Period of the reference [s]; inf for a step."""

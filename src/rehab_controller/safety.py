@@ -16,11 +16,19 @@ from rehab_config.schema import RobotParams, SafetyParams
 from rehab_plant.dynamics import TwoLinkArm
 from rehab_safety.stop import ControlledStop, GravityModel
 
-__all__ = ['SafetyMonitor', 'build_safety']
+__all__ = ['SafetyMonitor', 'build_safety', 'beyond_limits']
 
 
 def _no_gravity(q: np.ndarray) -> np.ndarray:
     return np.zeros(2)
+
+
+def beyond_limits(q1, q2, v1, v2, q_limit, v_limit):
+    """Whether some joint is beyond its position or velocity limit, elementwise (floats,
+    or arrays of B runs); ``q_limit``, ``v_limit``: the two joints' limits [rad, rad/s]."""
+    (q_limit1, q_limit2), (v_limit1, v_limit2) = q_limit, v_limit
+    return ((abs(q1) > q_limit1) | (abs(v1) > v_limit1) | (abs(q2) > q_limit2)
+            | (abs(v2) > v_limit2))
 
 
 class SafetyMonitor:
@@ -83,10 +91,8 @@ class SafetyMonitor:
         q1, q2 = float(position_rad[0]), float(position_rad[1])
         v1, v2 = float(velocity_radps[0]), float(velocity_radps[1])
         if self.safe_stop_reason is None and not self.estop:
-            (q_limit1, q_limit2), (v_limit1, v_limit2) = self._q_limit, self._v_limit
-            # one test for the usual case; the loop below names the first limit passed
-            if (abs(q1) > q_limit1 or abs(v1) > v_limit1 or abs(q2) > q_limit2
-                    or abs(v2) > v_limit2):
+            # one test for the usual case; _latch_limit names the first limit passed
+            if beyond_limits(q1, q2, v1, v2, self._q_limit, self._v_limit):
                 self._latch_limit((q1, q2), (v1, v2), t_s)
         self._last_t_s = t_s
         if self._undated is not None:      # an e-stop engaged since the last tick

@@ -25,12 +25,14 @@ how the samples are assumed to move between sampling instants:
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from rehab_config.schema import ObserverParams
 
-__all__ = ['DISCRETIZATIONS', 'HighGainObserver', 'observer_matrices', 'discretize']
+__all__ = ['DISCRETIZATIONS', 'HighGainObserver', 'ObserverCoefficients', 'observer_step',
+           'observer_matrices', 'discretize']
 
 DISCRETIZATIONS = ('zoh_newest', 'zoh_previous', 'foh', 'euler')
 
@@ -121,6 +123,36 @@ def discretize(a: np.ndarray, b: np.ndarray, dt_s: float, method: str
     raise ValueError(f'discretization: expected one of {DISCRETIZATIONS}, got {method!r}')
 
 
+class ObserverCoefficients(NamedTuple):
+    """Phi, Gamma1 and Gamma2 of :func:`discretize` entry by entry: floats (one joint),
+    or (2,) arrays (both joints, for a (B, 2) batch), and the hold of the input."""
+
+    p11: float
+    p12: float
+    p21: float
+    p22: float
+    g11: float      # Gamma1
+    g12: float
+    g21: float      # Gamma2
+    g22: float
+    hold_newest: bool   # zoh_newest: the input over the interval is its newest sample
+
+
+def observer_step(c: ObserverCoefficients, pi1, pi2, previous, x1):
+    """pi_k from pi_{k-1} = (pi1, pi2) and the samples x1_{k-1} (``previous``) and x1_k,
+    elementwise (floats of one joint, or (B, 2) arrays with (2,) coefficients).
+
+    Returns
+    -------
+    (pi1, pi2)
+        The new state; x2_hat = pi2 / eps.
+    """
+    u = x1 if c.hold_newest else previous
+    du = x1 - previous
+    return (c.p11 * pi1 + c.p12 * pi2 + c.g11 * u + c.g21 * du,
+            c.p21 * pi1 + c.p22 * pi2 + c.g12 * u + c.g22 * du)
+
+
 class HighGainObserver:
     """Both joints' observers.  Call :meth:`update` once per sample, in order."""
 
@@ -141,18 +173,24 @@ class HighGainObserver:
         self.params = params
         self.epsilon = params.epsilon
         self.dt_s = dt_s
-        self._hold_newest = params.discretization == 'zoh_newest'
-        self._phi, self._gamma1, self._gamma2 = [], [], []
+        hold_newest = params.discretization == 'zoh_newest'
+        joints = []
         for lam in params.lambda1:
             a, b = observer_matrices(params.epsilon, float(lam))
             phi, g1, g2 = discretize(a, b, dt_s, params.discretization)
-            self._phi.append(phi)
-            self._gamma1.append(g1)
-            self._gamma2.append(g2)
-        self._phi_f = [tuple(map(tuple, p.tolist())) for p in self._phi]
-        self._gamma1_f = [tuple(g.tolist()) for g in self._gamma1]
-        self._gamma2_f = [tuple(g.tolist()) for g in self._gamma2]
+            joints.append(ObserverCoefficients(*phi.ravel().tolist(), *g1.tolist(),
+                                               *g2.tolist(), hold_newest))
+        #: the coefficients of joint 1 and joint 2 (floats)
+        self.joint_coefficients: tuple[ObserverCoefficients, ...] = tuple(joints)
         self.reset()
+
+    @property
+    def coefficients(self) -> ObserverCoefficients:
+        """Both joints' coefficients as (2,) arrays (for (B, 2) states)."""
+        a, b = self.joint_coefficients
+        return ObserverCoefficients(*(np.array((x, y)) for x, y in zip(a[:8], b[:8],
+                                                                        strict=True)),
+                                    a.hold_newest)
 
     def reset(self, position_rad: np.ndarray | None = None) -> None:
         """Restart the observer.
@@ -244,18 +282,9 @@ class HighGainObserver:
         (float, float) [rad/s] out."""
         previous = self._previous_position
         if previous is not None:
-            pi = self._pi
-            x = (x1_1, x1_2)
-            held = x if self._hold_newest else previous
-            for j in range(2):
-                # Written out on floats: two 2x2 products per tick, numpy is slower here.
-                (p11, p12), (p21, p22) = self._phi_f[j]
-                g11, g12 = self._gamma1_f[j]
-                g21, g22 = self._gamma2_f[j]
-                a, b = pi[j]
-                u, du = held[j], x[j] - previous[j]
-                pi[j] = (p11 * a + p12 * b + g11 * u + g21 * du,
-                         p21 * a + p22 * b + g12 * u + g22 * du)
+            pi, (c1, c2) = self._pi, self.joint_coefficients
+            pi[0] = observer_step(c1, *pi[0], previous[0], x1_1)
+            pi[1] = observer_step(c2, *pi[1], previous[1], x1_2)
         self._previous_position = (x1_1, x1_2)
         (_, x2_1), (_, x2_2) = self._pi
         return x2_1 / self.epsilon, x2_2 / self.epsilon

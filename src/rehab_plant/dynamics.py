@@ -10,187 +10,229 @@ equations, both documented in README.md:
 * link 1's gravity term uses l_c1, as the potential energy (64)/(65) implies, not
   the l_c2 printed in (65)/(66).
 
-The scalar functions are written out on floats because the 1 kHz loop evaluates
-them four times per RK4 step and numpy's per-call cost would dominate.
+Every formula is written once, elementwise, per joint component: the same body runs
+on plain floats (a single run: ``math`` functions, no numpy call per tick, whose cost
+would be larger than the arithmetic) and on (B,) arrays (a batch of B runs: ``numpy``
+functions).  Which of the two a :class:`TwoLinkArm` uses is its :class:`Ops`.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
 from rehab_config.schema import RobotParams
 
-__all__ = ['TwoLinkArm']
+__all__ = ['Ops', 'FLOATS', 'ARRAYS', 'ArmConstants', 'jacobian_entries', 'rigid_body_terms',
+           'rk4_step', 'TwoLinkArm']
 
 
-class TwoLinkArm:
-    """Dynamics of one parameter set.  Immutable; build a new one when masses change.
+def _sign(x: float) -> float:
+    return 0.0 if x == 0.0 else math.copysign(1.0, x)
 
-    The matrix methods take ``q`` (2,) joint positions [rad] and, where they need
-    it, ``dq`` (2,) joint velocities [rad/s], as array_like.
-    """
 
-    def __init__(self, robot: RobotParams):
-        """
-        Parameters
-        ----------
-        robot : RobotParams
-            Link masses [kg], lengths [m], centre-of-mass fractions, inertia
-            coefficients and gravity [m/s^2], each (2,) in joint order.
-        """
+class Ops(NamedTuple):
+    """The elementwise functions a kernel calls, for floats or for arrays."""
+
+    sin: Callable
+    cos: Callable
+    sign: Callable
+    minimum: Callable
+    maximum: Callable
+    where: Callable           # where(condition, a, b): a where condition holds, else b
+    any: Callable             # any(condition) -> bool
+
+
+FLOATS = Ops(math.sin, math.cos, _sign, min, max, lambda c, a, b: a if c else b, bool)
+ARRAYS = Ops(np.sin, np.cos, np.sign, np.minimum, np.maximum, np.where,
+             lambda c: bool(np.any(c)))
+
+
+class ArmConstants(NamedTuple):
+    """The constants of (66)-(70): floats, or (B,) arrays with one run per element."""
+
+    a1: float       # M11 = a1 + 2 a2 cos q2,  M12 = a3 + a2 cos q2,  M22 = a3   (67) [kg m^2]
+    a2: float
+    a3: float
+    g1: float       # G1 = g1 cos q1 + g2 cos(q1 + q2),  G2 = g2 cos(q1 + q2)     (66) [N m]
+    g2: float
+    l1: float       # link lengths [m]
+    l2: float
+
+    @classmethod
+    def of(cls, robot: RobotParams) -> ArmConstants:
         m1, m2 = (float(v) for v in robot.link_mass_kg)
         l1, l2 = (float(v) for v in robot.link_length_m)
         lc1, lc2 = (float(v) for v in robot.com_length_m)
         i1, i2 = (float(v) for v in robot.inertia_kgm2)
         g = float(robot.gravity_mps2)
+        return cls(m1 * lc1 ** 2 + m2 * (l1 ** 2 + lc2 ** 2) + i1 + i2, m2 * l1 * lc2,
+                   m2 * lc2 ** 2 + i2, (m1 * lc1 + m2 * l1) * g, m2 * lc2 * g, l1, l2)
+
+    @classmethod
+    def stacked(cls, constants: Sequence[ArmConstants]) -> ArmConstants:
+        """One (B,) array per constant, element b from ``constants[b]``."""
+        return cls(*(np.array(column) for column in zip(*constants, strict=True)))
+
+
+def jacobian_entries(l1, l2, s1, c1, s12, c12):
+    """J(q) of the end point (69)-(70), x' = J(q) q', as (j11, j12, j21, j22) [m/rad].
+
+    From sin/cos of q1 and of q1 + q2 (floats or arrays, elementwise)."""
+    return (-(l1 * s1 + l2 * s12), -l2 * s12, l1 * c1 + l2 * c12, l2 * c12)
+
+
+def rigid_body_terms(k: ArmConstants, ops: Ops, q1, q2, v1, v2, x1, x2, f1, f2):
+    """M(q) and  n = C(q, v) x + G(q) + J(q)^T f,  elementwise.
+
+    With x = v this is what (10) moves to the right-hand side; the model-based law (21)
+    takes x = alpha1.  C is the factorisation of (68) for which M' - 2C is
+    skew-symmetric: C = [[-h v2, -h (v1 + v2)], [h v1, 0]], h = a2 sin q2.
+
+    Returns
+    -------
+    (m11, m12, m22, n1, n2)
+        M entries [kg m^2] and n [N m].
+    """
+    s2, c2 = ops.sin(q2), ops.cos(q2)
+    q12 = q1 + q2
+    s1, c1, s12, c12 = ops.sin(q1), ops.cos(q1), ops.sin(q12), ops.cos(q12)
+    j11, j12, j21, j22 = jacobian_entries(k.l1, k.l2, s1, c1, s12, c12)
+    h = k.a2 * s2
+    gravity2 = k.g2 * c12
+    n1 = -h * v2 * x1 - h * (v1 + v2) * x2 + (k.g1 * c1 + gravity2) + (j11 * f1 + j21 * f2)
+    n2 = h * v1 * x1 + gravity2 + (j12 * f1 + j22 * f2)
+    return k.a1 + 2.0 * k.a2 * c2, k.a3 + k.a2 * c2, k.a3, n1, n2
+
+
+def rk4_step(acceleration, state, dt_s, tau1, tau2, f1, f2):
+    """One classic RK4 step of (11)-(12) with torque and force held constant.
+
+    Parameters
+    ----------
+    acceleration : callable
+        (q1, q2, dq1, dq2, tau1, tau2, f1, f2) -> (q1'', q2'').
+    state : (q1, q2, dq1, dq2)
+        At the start of the step [rad, rad/s]; floats or (B,) arrays.
+    dt_s : float or (B,) array
+        Step length [s].
+    tau1, tau2, f1, f2
+        Joint torques [N m] and end-point force [N] over the step.
+
+    Returns
+    -------
+    (q1, q2, dq1, dq2) at the end of the step.
+    """
+    q1, q2, v1, v2 = state
+    a1, a2 = acceleration(q1, q2, v1, v2, tau1, tau2, f1, f2)
+    h2 = 0.5 * dt_s
+    k2q1, k2q2 = v1 + h2 * a1, v2 + h2 * a2
+    b1, b2 = acceleration(q1 + h2 * v1, q2 + h2 * v2, k2q1, k2q2, tau1, tau2, f1, f2)
+    k3q1, k3q2 = v1 + h2 * b1, v2 + h2 * b2
+    c1, c2 = acceleration(q1 + h2 * k2q1, q2 + h2 * k2q2, k3q1, k3q2, tau1, tau2, f1, f2)
+    k4q1, k4q2 = v1 + dt_s * c1, v2 + dt_s * c2
+    d1, d2 = acceleration(q1 + dt_s * k3q1, q2 + dt_s * k3q2, k4q1, k4q2, tau1, tau2, f1, f2)
+    s = dt_s / 6.0
+    return (q1 + s * (v1 + 2.0 * k2q1 + 2.0 * k3q1 + k4q1),
+            q2 + s * (v2 + 2.0 * k2q2 + 2.0 * k3q2 + k4q2),
+            v1 + s * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
+            v2 + s * (a2 + 2.0 * b2 + 2.0 * c2 + d2))
+
+
+class TwoLinkArm:
+    """Dynamics of one parameter set (floats), or of B sets (:meth:`stacked`, arrays).
+
+    Immutable; build a new one when masses change.  The matrix methods take ``q`` (2,)
+    joint positions [rad] and, where they need it, ``dq`` (2,) joint velocities
+    [rad/s], as array_like (single parameter set only).
+    """
+
+    def __init__(self, robot: RobotParams | None, constants: ArmConstants | None = None,
+                 ops: Ops = FLOATS):
+        """
+        Parameters
+        ----------
+        robot : RobotParams
+            Link masses [kg], lengths [m], centre-of-mass fractions, inertia
+            coefficients and gravity [m/s^2], each (2,) in joint order.  None with
+            ``constants`` given (:meth:`stacked`).
+        """
         self.robot = robot
-        self.l1, self.l2 = l1, l2
-        # M11 = a1 + 2 a2 cos q2,  M12 = a3 + a2 cos q2,  M22 = a3          (67)
-        self._a1 = m1 * lc1 ** 2 + m2 * (l1 ** 2 + lc2 ** 2) + i1 + i2
-        self._a2 = m2 * l1 * lc2
-        self._a3 = m2 * lc2 ** 2 + i2
-        # G1 = g1 cos q1 + g2 cos(q1 + q2),  G2 = g2 cos(q1 + q2)            (66)
-        self._g1 = (m1 * lc1 + m2 * l1) * g
-        self._g2 = m2 * lc2 * g
+        self.constants = ArmConstants.of(robot) if constants is None else constants
+        self.ops = ops
+        self.l1, self.l2 = self.constants.l1, self.constants.l2
+
+    @classmethod
+    def stacked(cls, arms: Sequence[TwoLinkArm], **kwargs) -> TwoLinkArm:
+        """B arms as one, on (B,) arrays (element b is ``arms[b]``)."""
+        return cls(None, constants=ArmConstants.stacked([a.constants for a in arms]), ops=ARRAYS,
+                   **kwargs)
 
     # ---------------------------------------------------------------- matrices
-    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """M(q) of (67).
+    def _terms(self, q, dq=(0.0, 0.0), x=(0.0, 0.0), f=(0.0, 0.0)):
+        return rigid_body_terms(self.constants, self.ops, float(q[0]), float(q[1]),
+                                float(dq[0]), float(dq[1]), float(x[0]), float(x[1]),
+                                float(f[0]), float(f[1]))
 
-        Returns
-        -------
-        (2, 2) ndarray
-            Inertia matrix [kg m^2], symmetric positive definite.
-        """
-        c2 = math.cos(q[1])
-        m12 = self._a3 + self._a2 * c2
-        return np.array([[self._a1 + 2.0 * self._a2 * c2, m12], [m12, self._a3]])
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) of (67): (2, 2) [kg m^2], symmetric positive definite."""
+        m11, m12, m22, _, _ = self._terms(q)
+        return np.array([[m11, m12], [m12, m22]])
 
     def coriolis_matrix(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """C(q, q'), the factorisation of (68) for which M' - 2C is skew-symmetric.
-
-        Returns
-        -------
-        (2, 2) ndarray
-            Coriolis and centrifugal matrix [kg m^2/s]; C(q, q') q' is in N m.
-        """
-        h = self._a2 * math.sin(q[1])
-        return np.array([[-h * dq[1], -h * (dq[0] + dq[1])], [h * dq[0], 0.0]])
+        """C(q, q') of (68): (2, 2) [kg m^2/s]; C(q, q') q' is in N m.  Column i is
+        C e_i, without gravity (n at x = e_i less n at x = 0, both from one formula)."""
+        *_, g1, g2 = self._terms(q)
+        columns = [self._terms(q, dq, e)[3:] for e in ((1.0, 0.0), (0.0, 1.0))]
+        return np.array([[columns[0][0] - g1, columns[1][0] - g1],
+                         [columns[0][1] - g2, columns[1][1] - g2]])
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
-        """G(q) of (66), with l_c1 in link 1's term.
-
-        Returns
-        -------
-        (2,) ndarray
-            Gravity torques [N m].
-        """
-        c12 = math.cos(q[0] + q[1])
-        return np.array([self._g1 * math.cos(q[0]) + self._g2 * c12, self._g2 * c12])
+        """G(q) of (66), with l_c1 in link 1's term: (2,) [N m]."""
+        return np.array(self._terms(q)[3:])
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
-        """J(q) of the end point (69)-(70): x' = J(q) q'.
-
-        Returns
-        -------
-        (2, 2) ndarray
-            Jacobian [m/rad]; J^T f maps an end-point force f [N] to joint torques [N m].
-        """
-        s1, c1 = math.sin(q[0]), math.cos(q[0])
-        s12, c12 = math.sin(q[0] + q[1]), math.cos(q[0] + q[1])
-        return np.array([[-(self.l1 * s1 + self.l2 * s12), -self.l2 * s12],
-                         [self.l1 * c1 + self.l2 * c12, self.l2 * c12]])
+        """J(q) of the end point (69)-(70): (2, 2) [m/rad]; J^T f maps an end-point
+        force f [N] to joint torques [N m]."""
+        q1, q12 = float(q[0]), float(q[0]) + float(q[1])
+        j11, j12, j21, j22 = jacobian_entries(self.l1, self.l2, math.sin(q1), math.cos(q1),
+                                              math.sin(q12), math.cos(q12))
+        return np.array([[j11, j12], [j21, j22]])
 
     def mass_matrix_derivative(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """dM/dt along q'; used to check Property 2 (M' - 2C skew-symmetric).
-
-        Returns
-        -------
-        (2, 2) ndarray
-            Time derivative of M(q) [kg m^2/s].
-        """
-        d = -self._a2 * math.sin(q[1]) * dq[1]
+        """dM/dt along q' (2, 2) [kg m^2/s]; used to check Property 2 (M' - 2C skew)."""
+        d = -self.constants.a2 * math.sin(q[1]) * dq[1]
         return np.array([[2.0 * d, d], [d, 0.0]])
 
-    # ---------------------------------------------------------------- fast path
-    def acceleration(self, q1: float, q2: float, dq1: float, dq2: float,
-                     tau1: float, tau2: float, f1: float, f2: float) -> tuple[float, float]:
-        """q'' = M^-1 (tau - J^T f - C q' - G) of (10), on plain floats.
+    # ---------------------------------------------------------------- the step
+    def acceleration(self, q1, q2, dq1, dq2, tau1, tau2, f1, f2):
+        """q'' = M^-1 (tau - J^T f - C q' - G) of (10), elementwise.
 
         Parameters
         ----------
-        q1, q2 : float
+        q1, q2 : float or (B,) array
             Joint positions [rad].
-        dq1, dq2 : float
+        dq1, dq2 : float or (B,) array
             Joint velocities [rad/s].
-        tau1, tau2 : float
+        tau1, tau2 : float or (B,) array
             Joint torques [N m].
-        f1, f2 : float
+        f1, f2 : float or (B,) array
             End-point force of the user [N].
 
         Returns
         -------
-        (float, float)
+        (q1'', q2'')
             Joint accelerations [rad/s^2].
         """
-        s1, c1 = math.sin(q1), math.cos(q1)
-        s2, c2 = math.sin(q2), math.cos(q2)
-        s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
-        m11 = self._a1 + 2.0 * self._a2 * c2
-        m12 = self._a3 + self._a2 * c2
-        m22 = self._a3
-        h = self._a2 * s2
-        # C q'
-        cq1 = -h * dq2 * dq1 - h * (dq1 + dq2) * dq2
-        cq2 = h * dq1 * dq1
-        g1 = self._g1 * c1 + self._g2 * c12
-        g2 = self._g2 * c12
-        # J^T f
-        j11 = -(self.l1 * s1 + self.l2 * s12)
-        j12 = -self.l2 * s12
-        j21 = self.l1 * c1 + self.l2 * c12
-        j22 = self.l2 * c12
-        jtf1 = j11 * f1 + j21 * f2
-        jtf2 = j12 * f1 + j22 * f2
-        r1 = tau1 - jtf1 - cq1 - g1
-        r2 = tau2 - jtf2 - cq2 - g2
+        m11, m12, m22, n1, n2 = rigid_body_terms(self.constants, self.ops, q1, q2, dq1, dq2,
+                                                 dq1, dq2, f1, f2)
+        r1, r2 = tau1 - n1, tau2 - n2
         det = m11 * m22 - m12 * m12
         return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
-    def rk4_step(self, state: tuple[float, float, float, float], dt_s: float,
-                 tau1: float, tau2: float, f1: float, f2: float
-                 ) -> tuple[float, float, float, float]:
-        """One classic RK4 step of (11)-(12) with torque and force held constant.
-
-        Parameters
-        ----------
-        state : (float, float, float, float)
-            (q1, q2, dq1, dq2) at the start of the step [rad, rad/s].
-        dt_s : float
-            Step length [s].
-        tau1, tau2 : float
-            Joint torques over the step [N m].
-        f1, f2 : float
-            End-point force over the step [N].
-
-        Returns
-        -------
-        (float, float, float, float)
-            (q1, q2, dq1, dq2) at the end of the step [rad, rad/s].
-        """
-        acc = self.acceleration
-        q1, q2, v1, v2 = state
-        a1, a2 = acc(q1, q2, v1, v2, tau1, tau2, f1, f2)
-        h2 = 0.5 * dt_s
-        k2q1, k2q2 = v1 + h2 * a1, v2 + h2 * a2
-        b1, b2 = acc(q1 + h2 * v1, q2 + h2 * v2, k2q1, k2q2, tau1, tau2, f1, f2)
-        k3q1, k3q2 = v1 + h2 * b1, v2 + h2 * b2
-        c1, c2 = acc(q1 + h2 * k2q1, q2 + h2 * k2q2, k3q1, k3q2, tau1, tau2, f1, f2)
-        k4q1, k4q2 = v1 + dt_s * c1, v2 + dt_s * c2
-        d1, d2 = acc(q1 + dt_s * k3q1, q2 + dt_s * k3q2, k4q1, k4q2, tau1, tau2, f1, f2)
-        s = dt_s / 6.0
-        return (q1 + s * (v1 + 2.0 * k2q1 + 2.0 * k3q1 + k4q1),
-                q2 + s * (v2 + 2.0 * k2q2 + 2.0 * k3q2 + k4q2),
-                v1 + s * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
-                v2 + s * (a2 + 2.0 * b2 + 2.0 * c2 + d2))
+    def rk4_step(self, state, dt_s, tau1, tau2, f1, f2):
+        """:func:`rk4_step` of this arm's :meth:`acceleration`: (q1, q2, dq1, dq2) at
+        the end of a ``dt_s`` step with torque and force held."""
+        return rk4_step(self.acceleration, state, dt_s, tau1, tau2, f1, f2)

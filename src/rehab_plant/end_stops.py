@@ -10,47 +10,62 @@ run that never touches a stop is bit for bit the run without end stops.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+
+import numpy as np
+
 from rehab_config.schema import EndStopParams, RobotParams
-from rehab_plant.dynamics import TwoLinkArm
+from rehab_plant.dynamics import FLOATS, Ops, TwoLinkArm
 
 __all__ = ['ArmWithEndStops', 'contact_torque', 'make_arm']
 
+_OUT_OF_REACH = (-1e300, 1e300, 0.0, 0.0)      # the stops of a run without end stops
 
-def contact_torque(q: float, v: float, lower: float, upper: float, k: float,
-                   b: float) -> float:
-    """Contact torque of one joint [N m]; 0.0 inside [lower, upper]."""
-    if q > upper:
-        return min(0.0, -k * (q - upper) - b * v)
-    if q < lower:
-        return max(0.0, -k * (q - lower) - b * v)
-    return 0.0
+
+def contact_torque(q, v, lower, upper, k, b, ops: Ops = FLOATS):
+    """Contact torque of one joint [N m], elementwise; 0.0 inside [lower, upper]."""
+    return ops.where(q > upper, ops.minimum(0.0, -k * (q - upper) - b * v),
+                     ops.where(q < lower, ops.maximum(0.0, -k * (q - lower) - b * v), 0.0))
+
+
+def _joint(stops: EndStopParams, j: int) -> tuple[float, float, float, float]:
+    if not stops.enabled:
+        return _OUT_OF_REACH
+    return (float(stops.lower_rad[j]), float(stops.upper_rad[j]),
+            float(stops.stiffness_nm_per_rad[j]), float(stops.damping_nms_per_rad[j]))
 
 
 class ArmWithEndStops(TwoLinkArm):
-    """The two-link arm with joint range limits (plain floats: evaluated 4x per RK4)."""
+    """The two-link arm with joint range limits (floats, or (B,) arrays: :meth:`stacked`)."""
 
-    def __init__(self, robot: RobotParams, stops: EndStopParams):
-        super().__init__(robot)
-        self.stops = stops
-        self._j1 = (float(stops.lower_rad[0]), float(stops.upper_rad[0]),
-                    float(stops.stiffness_nm_per_rad[0]), float(stops.damping_nms_per_rad[0]))
-        self._j2 = (float(stops.lower_rad[1]), float(stops.upper_rad[1]),
-                    float(stops.stiffness_nm_per_rad[1]), float(stops.damping_nms_per_rad[1]))
+    def __init__(self, robot: RobotParams | None, stops: EndStopParams | None = None,
+                 constants=None, ops: Ops = FLOATS, joints=None):
+        super().__init__(robot, constants, ops)
+        #: (lower [rad], upper [rad], stiffness [N m/rad], damping [N m s/rad]) per joint
+        self.joint_stops = joints if joints is not None else (_joint(stops, 0),
+                                                              _joint(stops, 1))
+        self._j1, self._j2 = self.joint_stops
         (self._lo1, self._hi1), (self._lo2, self._hi2) = self._j1[:2], self._j2[:2]
         self.contact_evaluations = 0     # RK4 stages evaluated in contact (for reports)
 
-    def acceleration(self, q1: float, q2: float, dq1: float, dq2: float,
-                     tau1: float, tau2: float, f1: float, f2: float) -> tuple[float, float]:
-        if self._lo1 <= q1 <= self._hi1 and self._lo2 <= q2 <= self._hi2:
-            # inside the range (the usual case): no contact, the plain dynamics; one
-            # comparison chain instead of two contact_torque calls (NaN goes below)
-            return TwoLinkArm.acceleration(self, q1, q2, dq1, dq2, tau1, tau2, f1, f2)
-        c1 = contact_torque(q1, dq1, *self._j1)
-        c2 = contact_torque(q2, dq2, *self._j2)
-        if c1 != 0.0 or c2 != 0.0:
-            self.contact_evaluations += 1
-            tau1, tau2 = tau1 + c1, tau2 + c2
-        return super().acceleration(q1, q2, dq1, dq2, tau1, tau2, f1, f2)
+    @classmethod
+    def stacked(cls, arms: Sequence[TwoLinkArm]) -> ArmWithEndStops:
+        """B arms (with or without stops) as one, on (B,) arrays."""
+        joints = tuple(tuple(np.array(column) for column in zip(
+            *(getattr(a, 'joint_stops', (_OUT_OF_REACH,) * 2)[j] for a in arms), strict=True))
+            for j in range(2))
+        return super().stacked(arms, joints=joints)
+
+    def acceleration(self, q1, q2, dq1, dq2, tau1, tau2, f1, f2):
+        ops = self.ops
+        # inside the range (the usual case): no contact, the plain dynamics
+        if ops.any((q1 > self._hi1) | (q1 < self._lo1) | (q2 > self._hi2) | (q2 < self._lo2)):
+            c1 = contact_torque(q1, dq1, *self._j1, ops)
+            c2 = contact_torque(q2, dq2, *self._j2, ops)
+            if ops.any((c1 != 0.0) | (c2 != 0.0)):
+                self.contact_evaluations += 1
+                tau1, tau2 = tau1 + c1, tau2 + c2
+        return TwoLinkArm.acceleration(self, q1, q2, dq1, dq2, tau1, tau2, f1, f2)
 
 
 def make_arm(robot: RobotParams, stops: EndStopParams) -> TwoLinkArm:

@@ -12,7 +12,14 @@ from rehab_plant.dynamics import TwoLinkArm
 from rehab_plant.end_stops import make_arm
 from rehab_plant.user_force import UserForce
 
-__all__ = ['Measurement', 'SimulatedPlant', 'apply']
+__all__ = ['Measurement', 'SimulatedPlant', 'apply', 'noise_generators']
+
+
+def noise_generators(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """The user-force and the position-noise generators of ``plant.seed``."""
+    force_rng, position_rng = (np.random.default_rng(s)
+                               for s in np.random.SeedSequence(seed).spawn(2))
+    return force_rng, position_rng
 
 
 class Measurement(NamedTuple):
@@ -64,8 +71,7 @@ class SimulatedPlant:
         self._arm_changed = (make_arm(robot.with_masses(scenario.mass_change_link_mass_kg),
                                       stops)
                              if scenario.has_mass_change else self._arm_nominal)
-        force_rng, position_rng = (np.random.default_rng(s)
-                                   for s in np.random.SeedSequence(params.seed).spawn(2))
+        force_rng, position_rng = noise_generators(params.seed)
         self._force = UserForce(params.user_force, force_rng)
         self._position_rng = position_rng
         q0, dq0 = params.initial_position_rad, params.initial_velocity_radps
@@ -153,4 +159,4 @@ def apply(plant: SimulatedPlant, delay: ActuationDelay, torque_nm: np.ndarray) -
     torque_nm : (2,) array_like
         The torque computed from this tick's sample [N m].
     """
-    plant.step(delay.segments(torque_nm))
+    plant.step(delay.segments_values(float(torque_nm[0]), float(torque_nm[1])))

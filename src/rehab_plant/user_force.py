@@ -7,9 +7,15 @@ import numpy as np
 
 from rehab_config.schema import UserForceParams
 
-__all__ = ['UserForce']
+__all__ = ['UserForce', 'force_component']
 
 NOISE_BLOCK = 1024        # draws of d_k per call of the generator
+
+
+def force_component(bias, sin_amplitude, cos_amplitude, sin_wt, cos_wt, noise):
+    """One component of f(t_k) = bias + a_s sin(w t_k) + a_c cos(w t_k) + d_k [N],
+    elementwise."""
+    return bias + sin_amplitude * sin_wt + cos_amplitude * cos_wt + noise
 
 
 class UserForce:
@@ -54,7 +60,7 @@ class UserForce:
         wt = p.frequency_radps * t_s
         s, c = math.sin(wt), math.cos(wt)
         (b1, b2), (s1, s2), (c1, c2) = self._bias, self._sin, self._cos
-        return b1 + s1 * s + c1 * c + d, b2 + s2 * s + c2 * c + d
+        return force_component(b1, s1, c1, s, c, d), force_component(b2, s2, c2, s, c, d)
 
     def _draw(self) -> float:
         """The next d_k ~ N(0, noise_std_n^2) of the seeded stream."""
