@@ -1,23 +1,24 @@
 #!/usr/bin/env python3
-"""Speed of the offline closed loop: whole processes, the batch, whole runs per law, tick parts.
+"""Speed of the offline closed loop: whole processes against a reference, the batch, tick parts.
 
-First the issue-12 table, measured as whole processes (start-up, imports, summary and
-exit included): one 40 s output-feedback run (`simulate.py`, best of --repeat) and 100
-seeds x 40 s as one batch (`simulate.py --seeds 100`), against their targets; then the
-batched engine's cost per tick at B = 1, 10 and 100 (rehab_closed_loop.batch, a
---batch-duration run each, so the scaling shows).
+First the targets of issue 17, each a ratio measured in the same run, whole processes
+(start-up, imports, summary and exit included): one 40 s output-feedback run
+(`simulate.py`) against a straightforward implementation of the paper's equations
+(`bench/paper_reference.py`, the same run, best of --repeat each), and `simulate.py --seeds 100`
+against 100 such reference runs (100 x the best reference process: the runs are
+independent).  The reference's trajectory is compared with the engine's, so the two are
+seen to compute the same run.  With --baseline DIR the same processes of another
+checkout (with its own .venv) are timed alongside, for a before/after.
 
-For each law the 40 s offline loop (ClosedLoop.run, as scripts/simulate.py runs it) is
-timed best of 3, giving steps/s and the real-time factor.  Then, on a representative
-state (the loop warmed up for 5 s of the circle), timeit measures one tick's pieces:
-the plant (sample + step), the observer update, the control law (Controller.step) and
-the reference.  Nothing is asserted; the target (the 40 s output-feedback run in <= 2 s
-of wall time, i.e. >= 20x real time) is reported as met or not met.
+Then the batched engine's cost per tick at B = 1, 10 and 100, each law's 40 s loop
+(ClosedLoop.run), and one tick's parts by timeit on a representative state.  Nothing is
+asserted; targets are reported as met or not met.  The record goes to
+docs/benchmarks/offline.md (rehab_analysis.bench_record).
 
-    .venv/bin/python bench/benchmark_offline.py [--json results/benchmark.json]
+    python bench/benchmark_offline.py [--baseline /work/main] [--json PATH]
 
-Timings depend on what else runs on the machine; the load average is printed with them.
-OPENBLAS_CORETYPE is only reported, never changed.
+Timings depend on what else runs on the machine; the load average is printed with them
+and written to the record.  OPENBLAS_CORETYPE is only reported, never changed.
 """
 from __future__ import annotations
 
@@ -37,24 +38,36 @@ from pathlib import Path
 
 import numpy as np
 
+from rehab_analysis.bench_record import BenchmarkRecord
 from rehab_analysis.summary import Trajectory
 from rehab_closed_loop.batch import BatchLoop, seed_configs
 from rehab_closed_loop.loop import ClosedLoop, control, observe, record_tick
 from rehab_config.schema import MODES, StackConfig, load_config
+from rehab_controller.reference import ReferenceSample
 
-SIMULATE = Path(__file__).resolve().parent / 'simulate.py'
-PROCESS_TARGETS = (   # (figure, simulate.py arguments, target s, aim s)
-    ('one 40 s output-feedback run', ['--duration', '40'], 1.0, 0.4),
-    ('  its start-up and exit alone', ['--duration', '0.001'], math.nan, math.nan),
-    ('100 seeds x 40 s, batched', ['--duration', '40', '--seeds', '100'], 20.0, 5.0),
-    ('  the same, --workers 2', ['--duration', '40', '--seeds', '100', '--workers', '2'],
-     20.0, 5.0),
+BENCH = Path(__file__).resolve().parent
+SCRIPTS = BENCH.parent / 'scripts'
+SIMULATE = SCRIPTS / 'simulate.py'
+REFERENCE = BENCH / 'paper_reference.py'
+ONE_RUN = ['--mode', 'output_feedback', '--scenario', 'circle', '--duration', '40']
+PROCESSES = (   # (figure, script, arguments, repeat: None = --repeat)
+    ('one 40 s output-feedback run', 'simulate.py', ONE_RUN, None),
+    ('  its start-up and exit alone', 'simulate.py',
+     ['--mode', 'output_feedback', '--duration', '0.001', '--settle', '0.0005'], None),
+    ('100 seeds x 40 s, batched', 'simulate.py', [*ONE_RUN, '--seeds', '100'], 1),
+    ('  the same, --workers 2', 'simulate.py', [*ONE_RUN, '--seeds', '100', '--workers', '2'],
+     1),
+    ('reference: one 40 s run', 'paper_reference.py', ['--duration', '40'], None),
+)
+TARGETS = (     # (name, numerator figure x factor, denominator figure, target, aim)
+    ('one run: reference / simulate.py', ('reference: one 40 s run', 1),
+     'one 40 s output-feedback run', 5.0, 10.0),
+    ('100 seeds: 100 x reference / simulate.py --seeds 100', ('reference: one 40 s run', 100),
+     '100 seeds x 40 s, batched', 25.0, None),
 )
 BATCH_SIZES = (1, 10, 100)
 
 TARGET_MODE = 'output_feedback'
-TARGET_WALL_S = 2.0          # for TARGET_DURATION_S of simulated time
-TARGET_DURATION_S = 40.0
 WARMUP_S = 5.0
 TICK = f'whole tick ({TARGET_MODE}, ClosedLoop.tick)'
 LOGGING = 'logging (record_tick)'
@@ -76,7 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--batch-duration', type=float, default=2.0, metavar='S',
                         help='simulated seconds of each per-tick batch measurement (default 2)')
     parser.add_argument('--only-table', action='store_true',
-                        help='only the whole-process table and the batch scaling')
+                        help='only the targets, the batch scaling and the tick parts')
+    parser.add_argument('--baseline', type=Path, metavar='DIR',
+                        help='another checkout (with its .venv) whose simulate.py is timed '
+                             'alongside')
     parser.add_argument('--json', type=Path, metavar='PATH', help='write the results here')
     return parser
 
@@ -86,15 +102,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def time_process(args: list[str], repeat: int) -> tuple[list[float], list[float]]:
-    """Wall and CPU (user + system) seconds of whole `simulate.py` processes, start-up
-    and exit included.  On a shared machine the CPU time is the steadier figure."""
+def time_process(script: Path, args: list[str], repeat: int) -> tuple[list[float], list[float]]:
+    """Wall and CPU (user + system) seconds of whole processes, start-up and exit
+    included.  On a shared machine the CPU time is the steadier figure."""
     import resource
     walls, cpus = [], []
     for _ in range(repeat):
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
-        subprocess.run([sys.executable, str(SIMULATE), '--quiet', *args], check=True,
+        quiet = ['--quiet'] if script.name == 'simulate.py' else []
+        subprocess.run([sys.executable, str(script), *quiet, *args], check=True,
                        stdout=subprocess.DEVNULL)
         walls.append(time.perf_counter() - start)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -102,37 +119,60 @@ def time_process(args: list[str], repeat: int) -> tuple[list[float], list[float]
     return walls, cpus
 
 
-def _verdict(seconds: float, target: float, aim: float) -> str:
-    if math.isnan(target):
-        return '-'                          # a part of a figure, no target of its own
-    return 'aim met' if seconds <= aim else 'target met' if seconds <= target else 'NOT met'
-
-
-def process_table(repeat: int) -> list[dict]:
-    """The whole-process rows.  The verdict is given on the best wall time and on the
-    CPU (user + system) seconds of the same process: on this shared 2-core machine the
-    CPU figure is the load-robust one, the wall figure holds only at a load below ~1
-    (the 1-minute load average is printed with each row)."""
+def process_table(repeat: int, baseline: Path | None) -> list[dict]:
+    """The whole-process rows (best wall, and the CPU seconds of that process), this
+    checkout's and, with ``baseline``, that checkout's simulate.py alongside; the rows
+    alternate between the two so a change of load hits both."""
     rows = []
-    print(f'  {"figure (whole process)":<34} {"best wall s":>11} {"its CPU s":>9} '
-          f'{"target s":>9} {"aim s":>6} {"load":>5}  verdict: wall / CPU')
-    for name, args, target, aim in PROCESS_TARGETS:
-        walls, cpus = time_process(args, repeat if '--seeds' not in args else 1)
-        load = os.getloadavg()[0]
-        i = walls.index(min(walls))
-        best = walls[i]
-        by_wall, by_cpu = _verdict(best, target, aim), _verdict(cpus[i], target, aim)
-        if '--workers' in args:     # two processes: CPU seconds add up, wall is the figure
-            by_cpu = 'n/a'
-        rows.append({'figure': name, 'args': args, 'wall_s_best': best, 'wall_s_all': walls,
-                     'cpu_s_all': cpus, 'target_s': target, 'aim_s': aim,
-                     'load_average_1min': round(load, 2),
-                     'verdict': by_wall, 'verdict_cpu': by_cpu})
-        goals = (f'{"-":>9} {"-":>6}' if math.isnan(target)
-                 else f'{target:>9.1f} {aim:>6.1f}')
-        print(f'  {name:<34} {best:>11.2f} {cpus[i]:>9.2f} {goals} '
-              f'{load:>5.1f}  {by_wall} / {by_cpu}', flush=True)
+    print(f'  {"figure (whole process)":<40} {"checkout":<9} {"best wall s":>11} '
+          f'{"its CPU s":>9} {"load":>5}')
+    for name, script, args, times in PROCESSES:
+        checkouts = [('this', SCRIPTS if script == 'simulate.py' else BENCH)]
+        if baseline is not None and script == 'simulate.py':
+            checkouts.append(('baseline', baseline / 'scripts'))
+        for label, folder in checkouts:
+            walls, cpus = time_process(folder / script, args, times or repeat)
+            i = walls.index(min(walls))
+            load = os.getloadavg()[0]
+            rows.append({'figure': name, 'checkout': label, 'script': script, 'args': args,
+                         'wall_s_best': walls[i], 'cpu_s': cpus[i], 'wall_s_all': walls,
+                         'cpu_s_all': cpus, 'load_average_1min': round(load, 2)})
+            print(f'  {name:<40} {label:<9} {walls[i]:>11.2f} {cpus[i]:>9.2f} {load:>5.1f}',
+                  flush=True)
     return rows
+
+
+def target_ratios(rows: list[dict]) -> list[dict]:
+    """The issue's ratios from the rows of this checkout (wall and CPU)."""
+    mine = {r['figure']: r for r in rows if r['checkout'] == 'this'}
+    out = []
+    for name, (numerator, factor), denominator, target, aim in TARGETS:
+        top, bottom = mine[numerator], mine[denominator]
+        wall = factor * top['wall_s_best'] / bottom['wall_s_best']
+        cpu = factor * top['cpu_s'] / bottom['cpu_s']
+        verdict = ('aim met' if aim is not None and wall >= aim else
+                   'target met' if wall >= target else 'NOT met')
+        out.append({'ratio': name, 'wall': wall, 'cpu': cpu, 'target': target, 'aim': aim,
+                    'verdict_wall': verdict})
+        print(f'  {name:<54} {wall:>6.1f}x wall, {cpu:>6.1f}x CPU  (target {target:g}x'
+              f'{"" if aim is None else f", aim {aim:g}x"}): {verdict}')
+    return out
+
+
+def reference_agreement(duration_s: float = 2.0) -> dict:
+    """Max |reference - engine| over a short run, per logged signal."""
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / 'reference.npz'
+        subprocess.run([sys.executable, str(REFERENCE), '--duration', str(duration_s),
+                        '--out', str(out)], check=True, stdout=subprocess.DEVNULL)
+        ref = dict(np.load(out))
+    traj, _ = ClosedLoop(make_config(TARGET_MODE, 'circle', duration_s, 'paper')).run()
+    diff = {name: float(np.max(np.abs(ref[name] - getattr(traj, name))))
+            for name in ('position_rad', 'velocity_radps', 'torque_nm')}
+    print(f'  reference vs engine over {duration_s:g} s, max |difference|: '
+          + ', '.join(f'{k} {v:.1e}' for k, v in diff.items()))
+    return {'duration_s': duration_s, 'max_abs_difference': diff}
 
 
 def batch_scaling(duration_s: float) -> list[dict]:
@@ -261,29 +301,28 @@ def component_costs(scenario: str, gains: str, laws: list[str], number: int
 
 
 def values_parts(number: int) -> dict[str, float]:
-    """us per call of each part of the single run's tick (ClosedLoop._run_values: the
-    components' *_values methods), output feedback warmed for 2 s, timeit best of 7.  The
-    plant's RK4 step is timed on a fixed state (a plant stepped 10^5 times with one torque
-    would drift into its end stops)."""
-    from rehab_controller.controller import control_values
+    """us per call of each part of the single run's tick (ClosedLoop.tick: the functions
+    the nodes call), output feedback warmed for 2 s, timeit best of 7.  The plant's RK4
+    step is timed on a fixed state (a plant stepped 10^5 times with one torque would drift
+    into its end stops)."""
     cfg = make_config(TARGET_MODE, 'circle', 2.0, 'paper')
     loop = ClosedLoop(cfg)
     loop.run()
     plant, observer, law = loop.plant, loop.observer, loop.controller.law
-    ref = loop.reference.sample_values(1.0)
+    ref = ReferenceSample(*loop.reference.sample_values(1.0))
     state = plant.state_values
     arm = plant.arm(0.0)
     q, v = state[:2], state[2:]
     z = (*q, *v, 0.1, 0.2, 0.3, 0.4)
     parts = {
-        'user force (UserForce.sample_values)': lambda: plant._force.sample_values(1.0),
+        'user force and position (SimulatedPlant.sample_values)': plant.sample_values,
         'reference (Reference.sample_values)': lambda: loop.reference.sample_values(1.0),
         'observer (update_values)': lambda: observer.update_values(q[0], q[1]),
         'safety (check_state)': lambda: loop.safety.check_state(q, v, 1.0),
-        'law (update_values)': lambda: law.update_values(q, v, ref, cfg.dt_s),
-        '  of it the RBF basis (basis_in_place)': lambda: law.network.basis_in_place(z),
-        'step 3 (control_values: safety, law, limit)': lambda: control_values(
-            loop.controller, loop.safety, 1.0, ref, q, v, cfg.dt_s),
+        'law (update)': lambda: law.update(1.0, q, v, ref, None, cfg.dt_s),
+        '  of it the RBF basis (RBFNetwork.basis)': lambda: law.network.basis(z),
+        'step 3 (control: safety, law, limit)': lambda: control(
+            loop.controller, loop.safety, 1.0, ref, q, v, None, cfg.dt_s),
         'delay (segments_values)': lambda: loop.delay.segments_values(0.1, 0.2),
         'plant RK4 step (rk4_step)': lambda: arm.rk4_step(state, cfg.dt_s, 1.0, 2.0, 0.1, 0.2),
     }
@@ -315,8 +354,47 @@ def environment() -> dict:
             'OPENBLAS_CORETYPE': os.environ.get('OPENBLAS_CORETYPE')}
 
 
+def record_markdown(env: dict, table: list[dict], ratios: list[dict], agreement: dict,
+                    scaling: list[dict], parts: dict, runs: dict) -> str:
+    """The body of docs/benchmarks/offline.md."""
+    lines = ['Measured by `bench/benchmark_offline.py`: whole processes, start-up and exit',
+             'included; best wall time of the repeats and the CPU seconds of that process.',
+             f'Python {env["python"]}, numpy {env["numpy"]}.', '',
+             '## Targets (issue 17)', '',
+             '| ratio | wall | CPU | target | aim | verdict (wall) |', '|---|---|---|---|---|---|']
+    for r in ratios:
+        aim = '-' if r['aim'] is None else f'{r["aim"]:g}x'
+        lines.append(f'| {r["ratio"]} | {r["wall"]:.1f}x | {r["cpu"]:.1f}x | '
+                     f'{r["target"]:g}x | {aim} | {r["verdict_wall"]} |')
+    diff = agreement['max_abs_difference']
+    lines += ['', 'The reference is `bench/paper_reference.py`, the paper\'s equations with '
+              'numpy matrices (independent of `src/`\'s arithmetic); over '
+              f'{agreement["duration_s"]:g} s its trajectory differs from the engine\'s by at '
+              'most ' + ', '.join(f'{v:.1e} ({k})' for k, v in diff.items()) + '.', '',
+              '## Whole processes', '',
+              '| figure | checkout | best wall s | its CPU s | load (1 min) |',
+              '|---|---|---|---|---|']
+    for r in table:
+        lines.append(f'| {r["figure"].strip()} | {r["checkout"]} | {r["wall_s_best"]:.2f} | '
+                     f'{r["cpu_s"]:.2f} | {r["load_average_1min"]} |')
+    lines += ['', '## Batched engine per tick (output feedback, circle)', '',
+              '| B | us/tick | us per run-tick | CPU us/tick | load |', '|---|---|---|---|---|']
+    for r in scaling:
+        lines.append(f'| {r["batch"]} | {r["us_per_tick"]:.1f} | {r["us_per_run_tick"]:.1f} | '
+                     f'{r["cpu_us_per_tick"]:.1f} | {r["load_average_1min"]} |')
+    lines += ['', '## Parts of the single run\'s tick', '', '| part | us |', '|---|---|']
+    lines += [f'| {name.strip()} | {us:.2f} |' for name, us in parts.items()]
+    if runs:
+        lines += ['', '## Each law, 40 s loop (ClosedLoop.run, in process)', '',
+                  '| law | best wall s | x real time | us/tick |', '|---|---|---|---|']
+        lines += [f'| {mode} | {r["wall_s_best"]:.3f} | {r["real_time_factor"]:.1f} | '
+                  f'{r["us_per_tick"]:.1f} |' for mode, r in runs.items()]
+    return '\n'.join(lines) + '\n'
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
+    record = BenchmarkRecord('offline', 'Offline engine speed')
     env = environment()
     print(f'offline benchmark: {args.scenario}, {args.duration:g} s simulated, gains '
           f'{args.gains}, best of {args.repeat}')
@@ -324,64 +402,39 @@ def main(argv=None) -> int:
           f'{env["cpu_count"]} cpus, load average {env["load_average_1_5_15"]}, '
           f'OPENBLAS_CORETYPE={env["OPENBLAS_CORETYPE"]}')
     print()
-    table = process_table(args.repeat)
+    table = process_table(args.repeat, args.baseline)
+    print()
+    ratios = target_ratios(table)
+    agreement = reference_agreement()
     print()
     scaling = batch_scaling(args.batch_duration)
     print()
     parts = values_parts(args.number)
-    if args.only_table:
-        if args.json is not None:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps({'environment': env, 'processes': table,
-                                             'batch_scaling': scaling,
-                                             'single_run_parts_us': parts},
-                                            indent=2) + '\n')
-        return 0
-    cfgs = {mode: make_config(mode, args.scenario, args.duration, args.gains)
-            for mode in args.laws}
-    runs = {}
-    print()
-    print(f'  {"law":<16} {"best wall s":>11} {"steps/s":>9} {"x real time":>11} '
-          f'{"us/tick":>8}')
-    for mode, cfg in cfgs.items():
-        r = runs[mode] = time_whole_runs(cfg, args.repeat)
-        print(f'  {mode:<16} {r["wall_s_best"]:>11.3f} {r["steps_per_s"]:>9.0f} '
-              f'{r["real_time_factor"]:>11.1f} {r["us_per_tick"]:>8.1f}', flush=True)
-
-    costs = component_costs(args.scenario, args.gains, args.laws, args.number)
-    print()
-    print(f'  {"component (one call, timeit best of 5)":<{W}} {"us":>7}')
-    for name, us in costs.items():
-        print(f'  {name:<{W}} {us:>7.1f}')
-    parts = sum(costs[k] for k in ('plant (sample + step)', 'observer update',
-                                   'reference sample', 'safety check',
-                                   'actuation delay (segments)', f'control law ({TARGET_MODE})'))
-    glue = costs[TICK] - parts
-    print(f'  {"  tick minus its parts above":<{W}} {glue:>7.1f}   (tuples, arrays, calls)')
-    if TARGET_MODE in runs:
-        rest = runs[TARGET_MODE]['us_per_tick'] - costs[TICK] - costs[LOGGING]
-        print(f'  {"whole run per tick - tick - logging":<{W}} {rest:>7.1f}'
-              '   (run loop, caches, other processes)')
-
-    target = None
-    if TARGET_MODE in runs:
-        r = runs[TARGET_MODE]
-        wall_40 = r['wall_s_best'] * TARGET_DURATION_S / r['simulated_s']
-        met = wall_40 <= TARGET_WALL_S
-        target = {'mode': TARGET_MODE, 'scenario': args.scenario,
-                  'wall_s_for_40_s': wall_40, 'limit_s': TARGET_WALL_S, 'met': met}
-        scaled = '' if r['simulated_s'] == TARGET_DURATION_S else ' (scaled to 40 s)'
+    runs: dict = {}
+    result = {'environment': env, 'processes': table, 'targets': ratios,
+              'reference_agreement': agreement, 'batch_scaling': scaling,
+              'single_run_parts_us': parts}
+    if not args.only_table:
+        cfgs = {mode: make_config(mode, args.scenario, args.duration, args.gains)
+                for mode in args.laws}
         print()
-        print(f'target: {TARGET_MODE} 40 s in <= {TARGET_WALL_S:g} s wall (>= 20x real '
-              f'time): {wall_40:.2f} s{scaled}, {r["real_time_factor"]:.1f}x -> '
-              f'target {"met" if met else "not met"}')
+        print(f'  {"law":<16} {"best wall s":>11} {"steps/s":>9} {"x real time":>11} '
+              f'{"us/tick":>8}')
+        for mode, cfg in cfgs.items():
+            r = runs[mode] = time_whole_runs(cfg, args.repeat)
+            print(f'  {mode:<16} {r["wall_s_best"]:>11.3f} {r["steps_per_s"]:>9.0f} '
+                  f'{r["real_time_factor"]:>11.1f} {r["us_per_tick"]:>8.1f}', flush=True)
+        costs = component_costs(args.scenario, args.gains, args.laws, args.number)
+        print()
+        print(f'  {"component (one call, timeit best of 5)":<{W}} {"us":>7}')
+        for name, us in costs.items():
+            print(f'  {name:<{W}} {us:>7.1f}')
+        result.update(runs=runs, component_us_per_tick=costs)
+    path = record.write(record_markdown(env, table, ratios, agreement, scaling, parts, runs))
+    print(f'wrote {path}')
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({
-            'scenario': args.scenario, 'duration_s': args.duration, 'gains': args.gains,
-            'repeat': args.repeat, 'environment': env, 'processes': table,
-            'batch_scaling': scaling, 'single_run_parts_us': parts, 'runs': runs,
-            'component_us_per_tick': costs, 'target': target}, indent=2) + '\n')
+        args.json.write_text(json.dumps(result, indent=2) + '\n')
         print(f'wrote {args.json}')
     return 0
 
