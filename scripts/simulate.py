@@ -70,7 +70,8 @@ def run_single(args, cfg) -> int:
         bar = Progress(cfg.run.duration_s, label=f'[{cfg.run.mode}/{cfg.run.scenario}] ')
 
         def progress(k, total, rec):
-            error = float(np.linalg.norm(rec.true_position_rad - rec.reference.position_rad))
+            error = float(np.linalg.norm(np.subtract(rec.true_position_rad,
+                                                     rec.reference.position_rad)))
             bar.update(k * cfg.dt_s, error)
     traj, summary = loop.run(progress=progress)
     add_settle_note(summary, args)

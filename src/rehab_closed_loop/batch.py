@@ -232,10 +232,14 @@ class BatchLoop:
         sigma = np.array([c.controller.nn.sigma for c in self.cfgs])
         dt = self.dt_s
         self._rate = dt * gamma
-        self._decay = 1.0 - dt * gamma * sigma
+        decay = 1.0 - dt * gamma * sigma
+        # one factor for every run and joint (a seed batch): a scalar product
+        self._decay = float(decay.flat[0]) if np.all(decay == decay.flat[0]) else \
+            decay[:, :, None]                                            # (B, 2, 1)
+        self._step = None
         self.l1, self.l2 = law.l1, law.l2
-        self.weight_bound = np.array([float(c.controller.nn.weight_bound) for c in self.cfgs])
-        self.weight_bound = self.weight_bound[:, None]                  # (B, 1)
+        bound = np.array([float(c.controller.nn.weight_bound) for c in self.cfgs])
+        self.weight_bound = None if np.all(np.isinf(bound)) else bound[:, None]   # (B, 1)
 
     def _prepare_safety(self) -> None:
         # the single run's monitors: the limits, the latch, its reasons and the stop
@@ -414,11 +418,14 @@ class BatchLoop:
             robust = -np.stack(robust_term(self.robust, *j, z2[:, 0], z2[:, 1], ARRAYS), axis=1)
         torque = nn_torque(self.k2, z1, z2, robust, nn)
         update = adapt & np.isfinite(torque).all(axis=1)
+        if self._step is None:
+            self._step = np.empty_like(weights)
+        rate_z2 = (self._rate * z2)[:, :, None]                          # (B, 2, 1)
         if update.all():
-            adapt_weights(weights, s, self._rate * z2, self._decay)
+            adapt_weights(weights, s, rate_z2, self._decay, self._step)
         elif update.any():
             new = weights.copy()
-            adapt_weights(new, s, self._rate * z2, self._decay)
+            adapt_weights(new, s, rate_z2, self._decay, self._step)
             weights[update] = new[update]
         return torque, z2, nn, weight_norms(weights, self.weight_bound)
 

@@ -164,6 +164,7 @@ class ClosedLoop:
                 if progress is not None and (k + 1) % progress_every == 0:
                     progress(k + 1, ticks, rec)
             traj = trajectory_from_records(records)
+            del records      # freed here: the collector, on again, need not scan them
         wall = time.perf_counter() - start
         return traj, self.summary(traj, wall, clock='offline')
 

@@ -42,6 +42,8 @@ Pair = tuple[float, float]
 
 def _pair(values) -> Pair:
     """A 2-vector as two floats (tolist() of a float64 array: the same values)."""
+    if type(values) is tuple:          # the offline loop's pairs of floats, as they are
+        return values
     if isinstance(values, np.ndarray):
         return values.tolist()
     return float(values[0]), float(values[1])
@@ -119,7 +121,8 @@ def model_based_torque(arm: ArmConstants, ops: Ops, k2_1, k2_2, q1, q2, v1, v2,
     elementwise; ``errors_i`` is :func:`backstepping` of joint i.  Returns (tau_1, tau_2)."""
     z1a, al1, z2a, ald1 = errors_1
     z1b, al2, z2b, ald2 = errors_2
-    m11, m12, m22, n1, n2 = rigid_body_terms(arm, ops, q1, q2, v1, v2, al1, al2, f1, f2)
+    m11, m12, m22, n1, n2 = rigid_body_terms(arm, ops.sin, ops.cos, q1, q2, v1, v2, al1, al2,
+                                             f1, f2)
     return (-z1a - k2_1 * z2a + (n1 + m11 * ald1 + m12 * ald2),
             -z1b - k2_2 * z2b + (n2 + m12 * ald1 + m22 * ald2))
 
@@ -140,28 +143,31 @@ def network_output(network: RBFNetwork, weights: np.ndarray, z) -> tuple[np.ndar
         W_i^T S [N m].
     """
     s = network.basis(z)
-    return s, np.matmul(weights, s[..., None])[..., 0]
+    return s, np.vecdot(weights, s[..., None, :])
 
 
-def adapt_weights(weights: np.ndarray, s: np.ndarray, rate_z2, decay) -> None:
+def adapt_weights(weights: np.ndarray, s: np.ndarray, rate_z2: np.ndarray, decay,
+                  step: np.ndarray) -> None:
     """(25)/(43) in place, explicit Euler: W_i <- (1 - dt Gamma_i sigma_i) W_i
-    - (dt Gamma_i z2_i) S.  ``rate_z2`` and ``decay``: (2,) or (B, 2)."""
-    weights *= np.asarray(decay)[..., None]
-    weights -= np.asarray(rate_z2)[..., None] * s[..., None, :]
+    - (dt Gamma_i z2_i) S.
+
+    ``rate_z2``: dt Gamma_i z2_i, (2, 1) or (B, 2, 1); ``decay``: 1 - dt Gamma_i sigma_i,
+    a float or the same shape; ``step``: a buffer of the weights' shape."""
+    weights *= decay
+    np.multiply(rate_z2, s[..., None, :], out=step)
+    weights -= step
 
 
 def weight_norms(weights: np.ndarray, bound) -> np.ndarray:
-    """||W_i|| after projection onto ||W_i|| <= bound (radial; in place), (2,) or (B, 2).
+    """||W_i||, (2,) or (B, 2), after projection onto ||W_i|| <= bound (radial; in place).
 
-    ``bound``: a float or (B, 1); inf for no projection."""
-    def norms():
-        return np.sqrt(np.matmul(weights[..., None, :], weights[..., :, None])[..., 0, 0])
-    out = norms()
-    over = out > bound
-    if over.any():
-        weights *= np.where(over, bound / np.where(over, out, 1.0), 1.0)[..., None]
-        out = norms()
-    return out
+    ``bound``: a float or (B, 1) [same units as W]; None for no projection."""
+    norms = np.sqrt(np.vecdot(weights, weights))
+    if bound is not None and (norms > bound).any():
+        over = norms > bound
+        weights *= np.where(over, bound / np.where(over, norms, 1.0), 1.0)[..., None]
+        norms = np.sqrt(np.vecdot(weights, weights))
+    return norms
 
 
 # ------------------------------------------------------------------------ the laws
@@ -237,8 +243,11 @@ class _AdaptiveNNLaw:
         nn = params.nn
         self.network = RBFNetwork.from_params(nn)
         self.weight_bound = float(nn.weight_bound)      # inf: no projection
+        self._bound = None if math.isinf(self.weight_bound) else self.weight_bound
         # W_hat stored as (2, l): row i is W_i, contiguous for the per-joint products.
         self.weight_rows = np.zeros((2, self.network.size))
+        self._step = np.empty_like(self.weight_rows)
+        self._rate_z2 = np.empty((2, 1))
         self.gamma = np.asarray(nn.gamma, dtype=float)
         self.sigma = np.asarray(nn.sigma, dtype=float)
         self.l1, self.l2 = float(link_length_m[0]), float(link_length_m[1])
@@ -260,8 +269,10 @@ class _AdaptiveNNLaw:
         """
         if dt_s != self._dt_s:
             self._dt_s = dt_s
-            self._rate = dt_s * self.gamma                       # dt Gamma_i
-            self._decay = 1.0 - dt_s * self.gamma * self.sigma   # 1 - dt Gamma_i sigma_i
+            self._rate = (dt_s * self.gamma).tolist()            # dt Gamma_i
+            decay = 1.0 - dt_s * self.gamma * self.sigma         # 1 - dt Gamma_i sigma_i
+            # one factor for both rows (the paper's profiles): a scalar product
+            self._decay = float(decay[0]) if decay[0] == decay[1] else decay[:, None]
         (k11, k12), (k21, k22) = self._k1, self._k2
         q1, q2 = _pair(position_rad)
         v1, v2 = _pair(velocity_radps)
@@ -282,8 +293,10 @@ class _AdaptiveNNLaw:
             r1, r2 = -term1, -term2
         t1, t2 = nn_torque(k21, z1a, z2a, r1, nn1), nn_torque(k22, z1b, z2b, r2, nn2)
         if math.isfinite(t1) and math.isfinite(t2):
-            adapt_weights(w, s, self._rate * (z2a, z2b), self._decay)
-        norms = weight_norms(w, self.weight_bound).tolist()
+            rate1, rate2 = self._rate
+            self._rate_z2[:, 0] = (rate1 * z2a, rate2 * z2b)
+            adapt_weights(w, s, self._rate_z2, self._decay, self._step)
+        norms = weight_norms(w, self._bound).tolist()
         return LawOutput((t1, t2), BacksteppingErrors((z1a, z1b), (al1, al2), (z2a, z2b),
                                                       (ald1, ald2)),
                          (nn1, nn2), (r1, r2), tuple(norms))

@@ -120,7 +120,7 @@ class RBFNetwork:
         if self.input_scale is not None:
             z = z / self.input_scale                # Z / input_scale, elementwise
         exponent = z @ self._twice_centers_t        # 2 mu.Z, (l,) or (B, l)
-        zz = np.matmul(z[..., None, :], z[..., :, None])[..., 0]   # ||Z||^2, (1,) or (B, 1)
+        zz = np.vecdot(z, z)[..., None]             # ||Z||^2, (1,) or (B, 1)
         exponent -= (self._center_sq if self._center_sq_all is None
                      else self._center_sq_all) + zz
         if self.eta_squared != 1.0:          # x / 1.0 == x exactly: skipping it is exact

@@ -43,11 +43,21 @@ class Ops(NamedTuple):
     maximum: Callable
     where: Callable           # where(condition, a, b): a where condition holds, else b
     any: Callable             # any(condition) -> bool
+    outside: Callable         # outside(q1, q2, lo1, hi1, lo2, hi2) -> bool: some q not in range
 
 
-FLOATS = Ops(math.sin, math.cos, _sign, min, max, lambda c, a, b: a if c else b, bool)
+def _outside_floats(q1, q2, lo1, hi1, lo2, hi2) -> bool:
+    return not (lo1 <= q1 <= hi1 and lo2 <= q2 <= hi2)
+
+
+def _outside_arrays(q1, q2, lo1, hi1, lo2, hi2) -> bool:
+    return bool(np.any((q1 > hi1) | (q1 < lo1) | (q2 > hi2) | (q2 < lo2)))
+
+
+FLOATS = Ops(math.sin, math.cos, _sign, min, max, lambda c, a, b: a if c else b, bool,
+             _outside_floats)
 ARRAYS = Ops(np.sin, np.cos, np.sign, np.minimum, np.maximum, np.where,
-             lambda c: bool(np.any(c)))
+             lambda c: bool(np.any(c)), _outside_arrays)
 
 
 class ArmConstants(NamedTuple):
@@ -84,8 +94,9 @@ def jacobian_entries(l1, l2, s1, c1, s12, c12):
     return (-(l1 * s1 + l2 * s12), -l2 * s12, l1 * c1 + l2 * c12, l2 * c12)
 
 
-def rigid_body_terms(k: ArmConstants, ops: Ops, q1, q2, v1, v2, x1, x2, f1, f2):
-    """M(q) and  n = C(q, v) x + G(q) + J(q)^T f,  elementwise.
+def rigid_body_terms(k: ArmConstants, sin, cos, q1, q2, v1, v2, x1, x2, f1, f2):
+    """M(q) and  n = C(q, v) x + G(q) + J(q)^T f,  elementwise (``sin``/``cos`` of math
+    for floats, of numpy for arrays).
 
     With x = v this is what (10) moves to the right-hand side; the model-based law (21)
     takes x = alpha1.  C is the factorisation of (68) for which M' - 2C is
@@ -96,15 +107,15 @@ def rigid_body_terms(k: ArmConstants, ops: Ops, q1, q2, v1, v2, x1, x2, f1, f2):
     (m11, m12, m22, n1, n2)
         M entries [kg m^2] and n [N m].
     """
-    s2, c2 = ops.sin(q2), ops.cos(q2)
+    a1, a2, a3, g1, g2, l1, l2 = k
     q12 = q1 + q2
-    s1, c1, s12, c12 = ops.sin(q1), ops.cos(q1), ops.sin(q12), ops.cos(q12)
-    j11, j12, j21, j22 = jacobian_entries(k.l1, k.l2, s1, c1, s12, c12)
-    h = k.a2 * s2
-    gravity2 = k.g2 * c12
-    n1 = -h * v2 * x1 - h * (v1 + v2) * x2 + (k.g1 * c1 + gravity2) + (j11 * f1 + j21 * f2)
+    c2, c12 = cos(q2), cos(q12)
+    j11, j12, j21, j22 = jacobian_entries(l1, l2, sin(q1), cos(q1), sin(q12), c12)
+    h = a2 * sin(q2)
+    gravity2 = g2 * c12
+    n1 = -h * v2 * x1 - h * (v1 + v2) * x2 + (g1 * cos(q1) + gravity2) + (j11 * f1 + j21 * f2)
     n2 = h * v1 * x1 + gravity2 + (j12 * f1 + j22 * f2)
-    return k.a1 + 2.0 * k.a2 * c2, k.a3 + k.a2 * c2, k.a3, n1, n2
+    return a1 + 2.0 * a2 * c2, a3 + a2 * c2, a3, n1, n2
 
 
 def rk4_step(acceleration, state, dt_s, tau1, tau2, f1, f2):
@@ -162,6 +173,7 @@ class TwoLinkArm:
         self.robot = robot
         self.constants = ArmConstants.of(robot) if constants is None else constants
         self.ops = ops
+        self._sin, self._cos = ops.sin, ops.cos
         self.l1, self.l2 = self.constants.l1, self.constants.l2
 
     @classmethod
@@ -172,7 +184,8 @@ class TwoLinkArm:
 
     # ---------------------------------------------------------------- matrices
     def _terms(self, q, dq=(0.0, 0.0), x=(0.0, 0.0), f=(0.0, 0.0)):
-        return rigid_body_terms(self.constants, self.ops, float(q[0]), float(q[1]),
+        return rigid_body_terms(self.constants, self.ops.sin, self.ops.cos, float(q[0]),
+                                float(q[1]),
                                 float(dq[0]), float(dq[1]), float(x[0]), float(x[1]),
                                 float(f[0]), float(f[1]))
 
@@ -226,8 +239,8 @@ class TwoLinkArm:
         (q1'', q2'')
             Joint accelerations [rad/s^2].
         """
-        m11, m12, m22, n1, n2 = rigid_body_terms(self.constants, self.ops, q1, q2, dq1, dq2,
-                                                 dq1, dq2, f1, f2)
+        m11, m12, m22, n1, n2 = rigid_body_terms(self.constants, self._sin, self._cos, q1, q2,
+                                                 dq1, dq2, dq1, dq2, f1, f2)
         r1, r2 = tau1 - n1, tau2 - n2
         det = m11 * m22 - m12 * m12
         return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det

@@ -47,6 +47,7 @@ class ArmWithEndStops(TwoLinkArm):
         self._j1, self._j2 = self.joint_stops
         (self._lo1, self._hi1), (self._lo2, self._hi2) = self._j1[:2], self._j2[:2]
         self.contact_evaluations = 0     # RK4 stages evaluated in contact (for reports)
+        self._outside = self.ops.outside
 
     @classmethod
     def stacked(cls, arms: Sequence[TwoLinkArm]) -> ArmWithEndStops:
@@ -57,9 +58,9 @@ class ArmWithEndStops(TwoLinkArm):
         return super().stacked(arms, joints=joints)
 
     def acceleration(self, q1, q2, dq1, dq2, tau1, tau2, f1, f2):
-        ops = self.ops
         # inside the range (the usual case): no contact, the plain dynamics
-        if ops.any((q1 > self._hi1) | (q1 < self._lo1) | (q2 > self._hi2) | (q2 < self._lo2)):
+        if self._outside(q1, q2, self._lo1, self._hi1, self._lo2, self._hi2):
+            ops = self.ops
             c1 = contact_torque(q1, dq1, *self._j1, ops)
             c2 = contact_torque(q2, dq2, *self._j2, ops)
             if ops.any((c1 != 0.0) | (c2 != 0.0)):
