@@ -13,9 +13,11 @@ as float64 message fields, so a lockstep run reproduces this loop bit for bit.
 from __future__ import annotations
 
 import gc
+import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from itertools import chain
 from typing import NamedTuple
 
 import numpy as np
@@ -86,33 +88,45 @@ def record_tick(traj: Trajectory, k: int, rec: TickRecord) -> None:
         traj.z2_radps[k] = law.errors.z2
 
 
+# the columns of a tick's row, in order: (name, width)
+_ROW_COLUMNS = (('t_s', 1), ('position_rad', 2), ('velocity_radps', 2), ('reference_rad', 2),
+                ('reference_velocity_radps', 2), ('velocity_estimate_radps', 2),
+                ('torque_nm', 2), ('saturated', 1), ('weight_norm', 2), ('nn_torque_nm', 2),
+                ('z2_radps', 2), ('force_n', 2))
+_NAN2 = (math.nan, math.nan)
+
+
+def _row(rec: TickRecord) -> tuple[float, ...]:
+    """The floats of one tick in _ROW_COLUMNS order (NaN where there is no value)."""
+    m, ref, result = rec.measurement, rec.reference, rec.result
+    law = result.law
+    return (m.t_s, *rec.true_position_rad, *rec.true_velocity_radps, *ref.position_rad,
+            *ref.velocity_radps, *(rec.velocity_estimate_radps or _NAN2), *result.torque_nm,
+            result.saturated, *(law.weight_norm if law else _NAN2),
+            *(law.nn_torque_nm if law else _NAN2), *(law.errors.z2 if law else _NAN2),
+            *m.force_n)
+
+
+def _trajectory_from_rows(rows: list[tuple]) -> Trajectory:
+    """The Trajectory of _row()'s flat rows (one numpy conversion in all)."""
+    traj = Trajectory.empty(len(rows))
+    if not rows:
+        return traj
+    row_width = len(rows[0])  # fromiter over the flat floats: ~2x faster than np.array(rows)
+    table = np.fromiter(chain.from_iterable(rows), float, count=len(rows) * row_width)
+    table = table.reshape(len(rows), row_width)
+    column = 0
+    for name, width in _ROW_COLUMNS:
+        values = table[:, column] if width == 1 else table[:, column:column + width]
+        getattr(traj, name)[:] = values != 0.0 if name == 'saturated' else values
+        column += width
+    return traj
+
+
 def trajectory_from_records(records: list[TickRecord]) -> Trajectory:
     """The trajectory of a run's TickRecords, filled column by column at the end of the run:
-    the same values record_tick() writes row by row, at a fraction of its per-tick cost
-    (one numpy row assignment per field and tick was 11-15 us of the 60 us tick)."""
-    traj = Trajectory.empty(len(records))
-    if not records:
-        return traj
-    m = [r.measurement for r in records]
-    traj.t_s[:] = [x.t_s for x in m]
-    traj.force_n[:] = [x.force_n for x in m]
-    traj.position_rad[:] = [r.true_position_rad for r in records]
-    traj.velocity_radps[:] = [r.true_velocity_radps for r in records]
-    traj.reference_rad[:] = [r.reference.position_rad for r in records]
-    traj.reference_velocity_radps[:] = [r.reference.velocity_radps for r in records]
-    results = [r.result for r in records]
-    traj.torque_nm[:] = [x.torque_nm for x in results]
-    traj.saturated[:] = [x.saturated for x in results]
-    rows = [k for k, r in enumerate(records) if r.velocity_estimate_radps is not None]
-    if rows:
-        traj.velocity_estimate_radps[rows] = [records[k].velocity_estimate_radps for k in rows]
-    rows = [k for k, x in enumerate(results) if x.law is not None]
-    if rows:
-        laws = [results[k].law for k in rows]
-        traj.weight_norm[rows] = [x.weight_norm for x in laws]
-        traj.nn_torque_nm[rows] = [x.nn_torque_nm for x in laws]
-        traj.z2_radps[rows] = [x.errors.z2 for x in laws]
-    return traj
+    the same values record_tick() writes row by row."""
+    return _trajectory_from_rows([_row(r) for r in records])
 
 
 class ClosedLoop:
@@ -154,17 +168,16 @@ class ClosedLoop:
         ``progress(k, ticks, record)`` is called every ``progress_every`` ticks."""
         start = time.perf_counter()
         ticks = self.cfg.ticks
-        records = []
-        keep = records.append
+        rows = []
+        keep = rows.append
         tick = self.tick
         with no_gc():
             for k in range(ticks):
                 rec = tick()
-                keep(rec)
+                keep(_row(rec))      # flat floats: the record's objects are freed at once
                 if progress is not None and (k + 1) % progress_every == 0:
                     progress(k + 1, ticks, rec)
-            traj = trajectory_from_records(records)
-            del records      # freed here: the collector, on again, need not scan them
+            traj = _trajectory_from_rows(rows)
         wall = time.perf_counter() - start
         return traj, self.summary(traj, wall, clock='offline')
 
