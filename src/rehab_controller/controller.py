@@ -49,21 +49,8 @@ class Controller:
 
     def step(self, t_s: float, position_rad, velocity_radps, ref: ReferenceSample,
              force_n, dt_s: float) -> ControlResult:
-        """One law step, limited.
-
-        Parameters
-        ----------
-        t_s : float
-            Time of the sample [s].
-        position_rad, velocity_radps : (2,) array_like
-            q [rad] and q' (measured or estimated) [rad/s].
-        ref : ReferenceSample
-            q_d, q_d', q_d'' at ``t_s``.
-        force_n : (2,) array_like or None
-            The measured handle force [N] (the model-based law), else None.
-        dt_s : float
-            Loop period [s].
-        """
+        """One law step, limited: the arguments of the law's ``update`` (pairs or (2,)
+        arrays; ``force_n`` None unless the law uses the handle force)."""
         if not (_finite(position_rad) and _finite(velocity_radps)
                 and (force_n is None or _finite(force_n))):
             return self._fault('non-finite input')
