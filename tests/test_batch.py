@@ -91,6 +91,7 @@ def test_batch_of_one_is_the_single_run(mode):
     assert_same_as_single_runs([config(mode)])
 
 
+@pytest.mark.slow            # six 40 s runs: make test, not the quick make check
 @pytest.mark.parametrize('mode', MODES)
 def test_a_40_s_batch_stays_within_the_tolerance_of_its_single_runs(mode):
     # the paper's run length: rounding differences must not grow over the run
