@@ -233,8 +233,10 @@ def script_options() -> set[str]:
     return set(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
-# options that are not our scripts': ROS's own, and the example driver's
-OTHER_OPTIONS = {'--ros-args', '--params-file', '--help'} | set(re.findall(
+# options that are not our scripts': ROS's own, Dask's cluster commands (the sweep guide
+# starts a cluster by hand), and the example driver's
+DASK_OPTIONS = {'--host', '--port', '--nthreads', '--nworkers'}
+OTHER_OPTIONS = {'--ros-args', '--params-file', '--help'} | DASK_OPTIONS | set(re.findall(
     r"add_argument\('(--[a-z-]+)'", (ROOT / 'examples' / 'minimal_driver.py').read_text()))
 
 
