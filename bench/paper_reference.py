@@ -29,12 +29,18 @@ import scipy.linalg
 from rehab_config.schema import load_config
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--duration', type=float, default=40.0, metavar='S')
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='paper_reference.py',
+                                     description=__doc__.split('\n')[0])
+    parser.add_argument('--duration', type=float, default=40.0, metavar='S',
+                        help='simulated seconds (default 40)')
     parser.add_argument('--seed', type=int, default=0, help='plant.seed (default 0)')
     parser.add_argument('--out', type=Path, metavar='NPZ', help='write t, q, dq, tau here')
-    return parser.parse_args(argv)
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    return build_parser().parse_args(argv)
 
 
 def main(argv=None) -> int:
