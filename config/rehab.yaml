@@ -115,6 +115,34 @@ plant:
       upper_rad: [1.5, 1.5]
       stiffness_nm_per_rad: [20000.0, 20000.0]
       damping_nms_per_rad: [20.0, 5.0]
+    mujoco:
+      # The MuJoCo plant (simulate.py / bringup.py --plant mujoco, rehab_mujoco): the arm
+      # of the URDF generated from `robot`, stepped by MuJoCo (RK4, 1 ms), with the
+      # non-ideal effects of one set below (--effects picks one; docs/guides/mujoco.md).
+      effects: ideal
+      effect_sets:
+        ideal:                               # the rigid arm of Table 1, nothing else
+          joint_damping_nms_per_rad: [0.0, 0.0]
+          coulomb_friction_nm: [0.0, 0.0]
+          armature_kgm2: [0.0, 0.0]
+          encoder_counts_per_rev: 0          # 0: exact position
+          torque_noise_std_nm: [0.0, 0.0]
+          torque_ripple_nm: [0.0, 0.0]
+          torque_ripple_cycles_per_rev: 0
+          payload_kg: 0.0
+          link_mass_error_percent: [0.0, 0.0]
+        realistic:
+          # Values typical of a small geared rehabilitation arm (issue 19 gives the first
+          # five; the rest are ASSUMPTIONS of the same order, docs/guides/mujoco.md).
+          joint_damping_nms_per_rad: [0.05, 0.05]
+          coulomb_friction_nm: [0.1, 0.1]
+          armature_kgm2: [0.01, 0.01]
+          encoder_counts_per_rev: 131072     # 2^17, a 17-bit absolute encoder
+          torque_noise_std_nm: [0.02, 0.02]
+          torque_ripple_nm: [0.05, 0.05]
+          torque_ripple_cycles_per_rev: 6
+          payload_kg: 0.5
+          link_mass_error_percent: [5.0, -5.0]
 
 observer:
   ros__parameters:

@@ -7,6 +7,9 @@ is the reference the lockstep graph must reproduce.  Example:
     .venv/bin/python scripts/simulate.py --mode output_feedback --scenario circle \
         --summary-json results/of.json --out results/of
 
+``--plant mujoco`` drives the MuJoCo arm (rehab_mujoco) instead of the closed-form one,
+with the effects of ``--effects`` (ideal or realistic; docs/guides/mujoco.md).
+
 With ``--seeds N`` the seeds --seed .. --seed+N-1 run as one batch
 (rehab_closed_loop.batch; run b equals the single run of its seed bit for bit), and
 --summary-json holds {"runs": [one summary per seed], "mean": {...}, "ci95": {...}}.
@@ -36,6 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     add_run_arguments(parser)
+    parser.add_argument('--plant', choices=('sim', 'mujoco'), default='sim',
+                        help='sim: the closed-form arm (default); mujoco: the MuJoCo arm of '
+                             'the URDF, with --effects')
     parser.add_argument('--seeds', type=int, metavar='N',
                         help='run the seeds --seed .. --seed+N-1 as one batch')
     parser.add_argument('--out', type=Path, metavar='DIR',
@@ -63,7 +69,8 @@ def run_single(args, cfg) -> int:
 
     from rehab_analysis.summary import format_summary_table
     from rehab_closed_loop.loop import ClosedLoop
-    loop = ClosedLoop(cfg)
+    from rehab_closed_loop.plants import build_plant
+    loop = ClosedLoop(cfg, plant=build_plant(cfg, args.plant))
     progress = None
     if not args.quiet:
         from rehab_bringup.progress import Progress
@@ -77,8 +84,10 @@ def run_single(args, cfg) -> int:
     add_settle_note(summary, args)
     if not args.quiet:
         bar.done()
+    plant = ('simulated' if args.plant == 'sim'
+             else f'MuJoCo, effects {cfg.plant.mujoco.effects}')
     print(f'offline run: {cfg.run.mode} / {cfg.run.scenario} / gains {cfg.run.gains}, '
-          f'latency {cfg.run.latency_ms} ms')
+          f'latency {cfg.run.latency_ms} ms, plant {plant}')
     print(format_summary_table(summary))
     write_summary_json(summary, args.summary_json)
     if args.out is not None:
@@ -98,6 +107,8 @@ def run_seeds(args, cfg) -> int:
 
     from rehab_closed_loop.batch import BatchLoop, seed_configs
     seeds = list(range(args.seed, args.seed + args.seeds))
+    if args.plant == 'mujoco':
+        return run_seeds_one_by_one(args, cfg, seeds)
     if args.workers > 1:
         import time
 
@@ -121,6 +132,22 @@ def run_seeds(args, cfg) -> int:
     if not args.quiet:
         bar.done()
     return report_seeds(args, cfg, seeds, trajs, summaries, batch.wall_time_s)
+
+
+def run_seeds_one_by_one(args, cfg, seeds) -> int:
+    """The MuJoCo plant has no batched engine: one ClosedLoop per seed, in turn."""
+    import time
+
+    from rehab_closed_loop.batch import seed_configs
+    from rehab_closed_loop.loop import ClosedLoop
+    from rehab_closed_loop.plants import build_plant
+    start = time.perf_counter()
+    trajs, summaries = [], []
+    for seed_cfg in seed_configs(cfg, seeds):
+        traj, summary = ClosedLoop(seed_cfg, plant=build_plant(seed_cfg, 'mujoco')).run()
+        trajs.append(traj)
+        summaries.append(summary)
+    return report_seeds(args, cfg, seeds, trajs, summaries, time.perf_counter() - start)
 
 
 def report_seeds(args, cfg, seeds, trajs, summaries, wall_s: float) -> int:

@@ -8,6 +8,7 @@ Tier 1, no ROS graph.  Order, top to bottom (README "Layout"):
     rehab_safety         stop law, stamp gate, safety events (pure; beside rehab_analysis)
     rehab_node_base      what every node shares (rclpy)
     rehab_plant, rehab_observer, rehab_controller   the components, each with its node
+    rehab_mujoco         the arm on MuJoCo: URDF, plant, driver node (beside rehab_plant)
     rehab_closed_loop, rehab_recording, rehab_live  the tick/offline engine; bags; live view
     rehab_bringup        node table, CLI, supervisor, composed mode
     rehab_sweep          parameter sweeps over the offline engine (in process or Dask), maps
@@ -28,7 +29,7 @@ SRC = Path(__file__).resolve().parents[1] / 'src'
 RANK = {
     'rehab_msgs_py': 0, 'rehab_config': 1, 'rehab_analysis': 2, 'rehab_safety': 2,
     'rehab_node_base': 3,
-    'rehab_plant': 4, 'rehab_observer': 4, 'rehab_controller': 4,
+    'rehab_plant': 4, 'rehab_observer': 4, 'rehab_controller': 4, 'rehab_mujoco': 4,
     'rehab_closed_loop': 5, 'rehab_recording': 5, 'rehab_live': 5, 'rehab_bringup': 6,
     'rehab_sweep': 7,
 }
@@ -99,6 +100,23 @@ def test_no_import_cycle():
     assert cycles(module_graph()) == []
 
 
+# The MuJoCo driver is written against the driver contract only: a driver that borrowed
+# the simulated plant's, the controller's or the observer's code would not test it.
+CONTRACT_ONLY = {'rehab_mujoco': ('rehab_plant', 'rehab_controller', 'rehab_observer')}
+
+
+def contract_violations(graph: dict[str, set[str]]) -> list[str]:
+    return sorted(f'{module} imports {dep}' for module, deps in graph.items()
+                  for dep in deps
+                  if dep.split('.')[0] in CONTRACT_ONLY.get(module.split('.')[0], ()))
+
+
+def test_the_mujoco_driver_uses_only_the_contract():
+    assert contract_violations(module_graph()) == []
+    assert contract_violations({'rehab_mujoco.x': {'rehab_plant.dynamics'}}) == [
+        'rehab_mujoco.x imports rehab_plant.dynamics']
+
+
 def test_the_checks_catch_a_backwards_import_and_a_cycle():
     bad = {'rehab_plant.node': {'rehab_closed_loop.loop'}, 'rehab_closed_loop.loop': set(),
            'rehab_recording.bag': {'rehab_recording.recorder_node'},
@@ -116,7 +134,8 @@ ROS_FREE = ['rehab_msgs_py.contract', 'rehab_msgs_py.validation', 'rehab_config.
             'rehab_plant.plant', 'rehab_observer.high_gain', 'rehab_controller.controller',
             'rehab_closed_loop.loop', 'rehab_recording.bag', 'rehab_recording.bag_format',
             'rehab_live.schemas', 'rehab_safety.stop', 'rehab_node_base.running_stats',
-            'rehab_node_base.exit_protocol']
+            'rehab_node_base.exit_protocol', 'rehab_mujoco.robot_description',
+            'rehab_mujoco.plant', 'rehab_closed_loop.plants']
 
 
 @pytest.mark.parametrize('module', ROS_FREE)

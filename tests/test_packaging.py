@@ -94,6 +94,12 @@ def check_ros2_run_layout(prefix_of) -> None:
             assert script.is_file() and os.access(script, os.X_OK), script
             assert f"'console_scripts','{exe}'" in script.read_text(), script
     assert (prefix_of('rehab_config') / 'share/rehab_config/config/rehab.yaml').is_file()
+    # the robot description, generated from the config at build time
+    from rehab_config.schema import load_config
+    from rehab_mujoco.robot_description import urdf_from_config
+    cfg = load_config()
+    assert (prefix_of('rehab_mujoco') / 'share/rehab_mujoco/urdf/rehab_arm.urdf').read_text() \
+        == urdf_from_config(cfg.robot, cfg.safety)
 
 
 def python_path(prefixes: list[Path]) -> str:

@@ -41,6 +41,9 @@ def add_run_arguments(parser: argparse.ArgumentParser, *, default_gains: str | N
                         help='sensor-to-torque delay: tau(t_k) acts from t_k + X ms')
     parser.add_argument('--settle', type=float, default=None, metavar='S',
                         help='error metrics over t >= S (default min(5, duration/4))')
+    parser.add_argument('--effects', default=None, metavar='SET',
+                        help='with --plant mujoco: the non-ideal effects, ideal or realistic '
+                             '(keys of plant.mujoco.effect_sets; default: the config\'s)')
     parser.add_argument('--config', type=Path, action='append', default=[], metavar='FILE',
                         help='extra ROS 2 parameter file layered over config/ (repeatable)')
     parser.add_argument('--summary-json', type=Path, metavar='PATH')
@@ -79,12 +82,12 @@ def run_overrides(args: argparse.Namespace) -> dict:
            'settle_s': settle_s(args), 'latency_ms': float(args.latency_ms)}
     if args.gains is not None:
         run['gains'] = args.gains
-    return {
-        '/**': {'run': run},
-        'plant': {'seed': int(args.seed),
-                  'user_force': {'noise_std_n': float(args.force_noise_std)},
-                  'position_noise_std_rad': float(args.position_noise_std)},
-    }
+    plant = {'seed': int(args.seed),
+             'user_force': {'noise_std_n': float(args.force_noise_std)},
+             'position_noise_std_rad': float(args.position_noise_std)}
+    if getattr(args, 'effects', None) is not None:
+        plant['mujoco'] = {'effects': args.effects}
+    return {'/**': {'run': run}, 'plant': plant}
 
 
 def config_from_args(args: argparse.Namespace) -> StackConfig:

@@ -130,11 +130,14 @@ def trajectory_from_records(records: list[TickRecord]) -> Trajectory:
 
 
 class ClosedLoop:
-    """The offline loop: plant, observer, controller and reference in one process."""
+    """The offline loop: plant, observer, controller and reference in one process.
 
-    def __init__(self, cfg: StackConfig):
+    ``plant``: any object with the simulated plant's sample/step interface (the MuJoCo
+    arm, rehab_closed_loop.plants); default the simulated plant of ``cfg``."""
+
+    def __init__(self, cfg: StackConfig, plant=None):
         self.cfg = cfg
-        self.plant = SimulatedPlant.from_config(cfg)
+        self.plant = SimulatedPlant.from_config(cfg) if plant is None else plant
         self.uses_observer = cfg.run.mode == 'output_feedback'
         self.observer = HighGainObserver.from_config(cfg) if self.uses_observer else None
         self.controller = build_controller(cfg)

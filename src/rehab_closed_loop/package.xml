@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rehab_plant</exec_depend>
+  <exec_depend>rehab_mujoco</exec_depend>
   <exec_depend>rehab_observer</exec_depend>
   <exec_depend>rehab_controller</exec_depend>
   <exec_depend>rehab_analysis</exec_depend>

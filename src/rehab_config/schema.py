@@ -37,7 +37,7 @@ __all__ = [
     'CONFIG_DIR', 'DEFAULT_CONFIG_FILES', 'FASTDDS_PROFILE_FILE', 'MODES', 'NODE_NAMES',
     'RobotParams', 'UserForceParams', 'PlantParams', 'ObserverParams', 'GainSet',
     'NNParams', 'NETWORK_CENTERS', 'RobustParams', 'StopParams', 'SafetyParams',
-    'EndStopParams', 'ControllerParams',
+    'EndStopParams', 'MujocoEffects', 'MujocoParams', 'ControllerParams',
     'Scenario',
     'RunParams', 'StackConfig', 'RuntimeParams',
     'load_tree', 'merge_trees', 'unflatten', 'flatten', 'node_view', 'build_config',
@@ -337,6 +337,50 @@ class EndStopParams(_Model):
     damping_nms_per_rad: NonNegativePair     # (2,) [N m s / rad], only while in contact
 
 
+class MujocoEffects(_Model):
+    """Non-ideal effects of the MuJoCo arm (rehab_mujoco.plant), each (2,) in joint
+    order where per joint.  All zero is the ideal rigid arm of Table 1."""
+
+    # viscous joint friction: tau = -b q' [N m s / rad] (MuJoCo joint ``damping``)
+    joint_damping_nms_per_rad: NonNegativePair
+    # dry (Coulomb) friction: up to this torque opposes motion [N m] (``frictionloss``)
+    coulomb_friction_nm: NonNegativePair
+    # motor rotor and gear inertia reflected to the joint, added to M_ii [kg m^2]
+    # (MuJoCo joint ``armature``)
+    armature_kgm2: NonNegativePair
+    # encoder resolution: the measured position is q rounded to 2 pi / counts [rad];
+    # 0 = exact
+    encoder_counts_per_rev: Integer(minimum=0)
+    # white Gaussian noise added to the applied torque, one draw per tick [N m] (std)
+    torque_noise_std_nm: NonNegativePair
+    # position-periodic torque ripple (cogging): A_i sin(n q_i) [N m], n per joint rev
+    torque_ripple_nm: NonNegativePair
+    torque_ripple_cycles_per_rev: Integer(minimum=0)
+    # a point mass at the end effector (the handle: a patient's hand, a tool) [kg]
+    payload_kg: NonNegative
+    # the true link masses are (1 + e_i / 100) of the model's (inertias follow) [%]
+    link_mass_error_percent: Vector(minimum=-90.0)
+
+
+class MujocoParams(_Model):
+    """The MuJoCo plant (``--plant mujoco``): which set of effects it runs with."""
+
+    effects: Text                                   # a key of effect_sets
+    effect_sets: dict[str, MujocoEffects] = Field(min_length=1)
+
+    @model_validator(mode='after')
+    def _effects_is_a_set(self) -> MujocoParams:
+        if self.effects not in self.effect_sets:
+            raise _fail_at('effects', f'expected one of {sorted(self.effect_sets)}, '
+                                      f'got {self.effects!r}')
+        return self
+
+    @property
+    def active(self) -> MujocoEffects:
+        """The effects in force (``effect_sets[effects]``)."""
+        return self.effect_sets[self.effects]
+
+
 class PlantParams(_Model):
     initial_position_rad: Pair
     initial_velocity_radps: Pair
@@ -345,6 +389,7 @@ class PlantParams(_Model):
     seed: Integer(minimum=0)
     integrator_substeps: Integer(minimum=1)
     end_stops: EndStopParams
+    mujoco: MujocoParams
 
 
 class ObserverParams(_Model):
