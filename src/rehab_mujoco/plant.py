@@ -23,7 +23,7 @@ seeded by ``plant.seed`` (user force, position noise, torque noise).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import mujoco
@@ -38,12 +38,10 @@ from rehab_config.schema import (
     Scenario,
     StackConfig,
 )
+from rehab_config.user_force import UserForce
 from rehab_mujoco.robot_description import END_EFFECTOR, LINK_NAMES, urdf_from_config
 
-__all__ = ['MujocoPlant', 'Measurement', 'build_model', 'ForceSource']
-
-# (t_s [s]) -> (f_x, f_y) [N]: the handle force over the tick starting at t_s
-ForceSource = Callable[[float], tuple[float, float]]
+__all__ = ['MujocoPlant', 'Measurement', 'build_model', 'set_link_masses']
 # a payload is a small solid sphere, not a point: MuJoCo wants positive inertia [m]
 PAYLOAD_RADIUS_M = 0.03
 
@@ -108,41 +106,38 @@ class MujocoPlant:
     """The MuJoCo arm and its sensors, tick by tick (the simulated plant's interface)."""
 
     @classmethod
-    def from_config(cls, cfg: StackConfig, force: ForceSource | None = None,
-                    effects: MujocoEffects | None = None) -> MujocoPlant:
+    def from_config(cls, cfg: StackConfig, effects: MujocoEffects | None = None
+                    ) -> MujocoPlant:
         """The plant of a StackConfig; ``effects`` default: ``plant.mujoco``'s active set."""
         return cls(cfg.robot, cfg.safety, cfg.plant, cfg.scenario, cfg.dt_s,
-                   effects or cfg.plant.mujoco.active, force)
+                   effects or cfg.plant.mujoco.active)
 
     def __init__(self, robot: RobotParams, safety: SafetyParams, params: PlantParams,
-                 scenario: Scenario, dt_s: float, effects: MujocoEffects,
-                 force: ForceSource | None = None):
+                 scenario: Scenario, dt_s: float, effects: MujocoEffects):
         """
         Parameters
         ----------
         robot, safety : RobotParams, SafetyParams
             The arm of the URDF and its limits.
         params : PlantParams
-            Initial state, sensor noise, seed and end stops (``mujoco`` is not read:
-            ``effects`` is).
+            Initial state, user force, sensor noise, seed and end stops (``mujoco`` is
+            not read: ``effects`` is).
         scenario : Scenario
             When (and to what) the link masses change.
         dt_s : float
             Tick length [s].
         effects : MujocoEffects
             The non-ideal effects.
-        force : callable, optional
-            The handle force f(t_k) (N), one call per tick; None: no user force.
         """
         self.robot, self.params, self.scenario, self.effects = robot, params, scenario, effects
         self.dt_s = dt_s
         self.model = build_model(robot, safety, params.end_stops, effects)
         self.data = mujoco.MjData(self.model)
         self._handle = self.model.body(END_EFFECTOR).id
-        self._force = force
-        # children 0 and 1 are the simulated plant's force and position streams
-        _, position_rng, torque_rng = (np.random.default_rng(s) for s in
-                                       np.random.SeedSequence(params.seed).spawn(3))
+        # streams 0 and 1 are the simulated plant's: the same f(t) and position noise
+        force_rng, position_rng, torque_rng = (np.random.default_rng(s) for s in
+                                               np.random.SeedSequence(params.seed).spawn(3))
+        self._force = UserForce(params.user_force, force_rng)
         self._position_rng, self._torque_rng = position_rng, torque_rng
         counts = effects.encoder_counts_per_rev
         self._resolution = 2.0 * math.pi / counts if counts else 0.0
@@ -201,7 +196,7 @@ class MujocoPlant:
             set_link_masses(self.model, _true_masses(
                 self.scenario.mass_change_link_mass_kg, self.effects))
             self._changed = True
-        self._force_now = f = (0.0, 0.0) if self._force is None else self._force(t_s)
+        self._force_now = f = self._force.sample_values(t_s)
         q1, q2 = float(self.data.qpos[0]), float(self.data.qpos[1])
         if self._resolution:
             r = self._resolution

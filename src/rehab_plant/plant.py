@@ -7,10 +7,10 @@ from typing import NamedTuple
 import numpy as np
 
 from rehab_config.schema import PlantParams, RobotParams, Scenario, StackConfig
+from rehab_config.user_force import UserForce
 from rehab_plant.actuation import ActuationDelay
 from rehab_plant.dynamics import TwoLinkArm
 from rehab_plant.end_stops import make_arm
-from rehab_plant.user_force import UserForce
 
 __all__ = ['Measurement', 'SimulatedPlant', 'apply', 'noise_generators']
 

@@ -1,4 +1,8 @@
-"""The user's force on the handle, f(t) of Section 4, with seeded Gaussian noise."""
+"""The user's force on the handle, f(t) of Section 4, with seeded Gaussian noise.
+
+The simulated patient of ``plant.user_force``: here, beside its parameters, because
+every simulated plant feels it (rehab_plant and the MuJoCo driver, which must not
+import rehab_plant), not only the closed-form one."""
 from __future__ import annotations
 
 import math
