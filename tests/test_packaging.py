@@ -31,6 +31,7 @@ EXECUTABLES = {
                          'reference': 'rehab_controller.reference_node'},
     'rehab_recording': {'recorder': 'rehab_recording.recorder_node'},
     'rehab_live': {'live': 'rehab_live.bridge_node'},
+    'rehab_mujoco': {'driver': 'rehab_mujoco.driver_node'},
     'rehab_bringup': {'bringup': 'rehab_bringup.bringup', 'composed': 'rehab_bringup.composed'},
 }
 ROS_PACKAGES = {'rclpy', 'sensor_msgs', 'std_msgs', 'trajectory_msgs', 'geometry_msgs',

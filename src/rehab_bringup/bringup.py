@@ -65,8 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='let DDS discovery leave this host (multi-machine setups)')
     parser.add_argument('--run-dir', type=Path, metavar='DIR',
                         help='keep node logs and the merged parameter file here')
-    parser.add_argument('--plant', choices=('sim', 'external'), default='sim',
-                        help='sim: our simulated robot (default); external: start everything '
+    parser.add_argument('--plant', choices=('sim', 'mujoco', 'external'), default='sim',
+                        help='sim: our simulated robot (default); mujoco: the MuJoCo arm '
+                             'behind its own driver (rehab_mujoco, with --effects); '
+                             'external: start everything '
                              'but the plant and drive a hardware driver (README, "Driver '
                              'contract")')
     parser.add_argument('--composed', action='store_true',
@@ -107,6 +109,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.composed and args.control_process:
         parser.error('--composed and --control-process: choose one layout')
+    if args.plant == 'mujoco' and args.composed:
+        parser.error('--plant mujoco: its driver runs as a process of its own (no --composed)')
+    if args.plant == 'mujoco' and args.latency_ms:
+        parser.error('--plant mujoco: a driver applies each command at once; --latency-ms '
+                     'is emulated by the simulated plant only')
     if args.realtime not in ('auto', 'on', 'off'):
         parser.error(f'REHAB_REALTIME: expected auto, on or off, got {args.realtime!r}')
     if args.gains is None:
@@ -220,7 +227,7 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
             _, external_wall_s = run_against_driver(args, cfg, supervisor,
                                                     progress, start)
         plant = supervisor.by_name('composed' if args.composed else 'plant') \
-            if args.plant == 'sim' else None
+            if args.plant != 'external' else None
         while plant is not None and plant.poll() is None:
             supervisor.check()
             if recording is not None:  # --record

@@ -101,6 +101,9 @@ def plant_start_parameters(mode: str, clock: str, names: Iterable[str],
             'runtime.expect_readers': readers_parameter(readers)}
 
 
+MUJOCO_DRIVER_MODULE = 'rehab_mujoco.driver_node'
+
+
 def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     uses_observer = cfg.run.mode == 'output_feedback'
     names = ['reference', 'controller'] + (['observer'] if uses_observer else [])
@@ -118,7 +121,7 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     plant = {**common, **start}
     if args.clock == 'sim':   # the reference node needs sim time only every 50 ticks
         plant['runtime.clock_period_ticks'] = str(REFERENCE_RESEND_TICKS)
-    ours = ['plant', *names] if args.plant == 'sim' else names
+    ours = names if args.plant == 'external' else ['plant', *names]
     if args.composed:
         modules = ','.join(module_of(n) for n in ours)
         return [NodeSpec('composed', COMPOSED_MODULE, [params_file],
@@ -132,8 +135,10 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     else:
         specs = [NodeSpec(name, module_of(name), [params_file],
                           {**common, **realtime(args, name)}) for name in names]
-    if args.plant == 'sim':
-        specs.append(NodeSpec('plant', module_of('plant'), [params_file],
+    if args.plant != 'external':
+        # --plant mujoco: the MuJoCo arm's driver stands where the simulated plant stands
+        module = MUJOCO_DRIVER_MODULE if args.plant == 'mujoco' else module_of('plant')
+        specs.append(NodeSpec('plant', module, [params_file],
                               {**plant, **realtime(args, 'plant')}, may_exit=True))
     return specs
 
