@@ -1,0 +1,165 @@
+#!/usr/bin/env python3
+"""The claim judged where it can fail: every law on our plant, MuJoCo ideal, MuJoCo realistic.
+
+Offline closed loops (rehab_closed_loop.loop.ClosedLoop with rehab_closed_loop.plants),
+each law x plant x scenario over the seeds --seed .. --seed+N-1, summarised by
+rehab_analysis.summary (one summary per run) and rehab_analysis.stats.seed_statistics
+(mean +- 95 % interval).  Then, for each law, the realistic effects one at a time
+(circle), to say which effect costs what.  Writes a Markdown page (default
+docs/guides/mujoco_results.md, included by docs/guides/mujoco.md):
+
+    .venv/bin/python scripts/mujoco_results.py --seeds 5 --workers 2
+"""
+from __future__ import annotations
+
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
+import argparse
+import os
+import subprocess
+import sys
+import time
+from multiprocessing import get_context
+from pathlib import Path
+
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+from rehab_analysis.stats import seed_statistics  # noqa: E402
+from rehab_closed_loop.loop import ClosedLoop  # noqa: E402
+from rehab_closed_loop.plants import build_plant  # noqa: E402
+from rehab_config.schema import load_config  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+# (label, run.mode, run.network)
+LAWS = (('model-based (21)', 'model_based', 'paper'),
+        ('NN state feedback (23)', 'state_feedback', 'paper'),
+        ('NN output feedback (42)', 'output_feedback', 'paper'),
+        ('NN output feedback, learning profile (ours)', 'output_feedback', 'learning'))
+# (label, plant kind, effect set)
+PLANTS = (('ours (closed form)', 'sim', None), ('MuJoCo ideal', 'mujoco', 'ideal'),
+          ('MuJoCo realistic', 'mujoco', 'realistic'))
+SCENARIOS = ('circle', 'mass_change')
+# the effects of the realistic set, one at a time: the keys that turn each on
+EFFECTS = (('viscous damping', ('joint_damping_nms_per_rad',)),
+           ('Coulomb friction', ('coulomb_friction_nm',)),
+           ('armature', ('armature_kgm2',)),
+           ('encoder 2^17', ('encoder_counts_per_rev',)),
+           ('torque noise', ('torque_noise_std_nm',)),
+           ('torque ripple', ('torque_ripple_nm', 'torque_ripple_cycles_per_rev')),
+           ('payload 0.5 kg', ('payload_kg',)),
+           ('link mass error', ('link_mass_error_percent',)))
+
+
+def run_one(job: tuple) -> dict:
+    """One offline run: (mode, network, scenario, plant kind, effects, seed, duration)."""
+    mode, network, scenario, kind, effects, seed, duration_s = job
+    cfg = load_config(overrides={'/**': {'run': {'mode': mode, 'network': network,
+                                                 'scenario': scenario,
+                                                 'duration_s': duration_s}},
+                                 'plant': {'seed': seed}})
+    _, summary = ClosedLoop(cfg, plant=build_plant(cfg, kind, effects)).run()
+    return summary
+
+
+def one_effect(name_keys: tuple[str, ...]):
+    """The ideal set with only these keys taken from the realistic set."""
+    sets = load_config().plant.mujoco.effect_sets
+    realistic = sets['realistic']
+    return sets['ideal'].replace(**{k: getattr(realistic, k) for k in name_keys})
+
+
+def cell(stats: dict, key: str, scale: float = 1.0, digits: int = 3) -> str:
+    mean, half = stats['mean'].get(key), stats['ci95'].get(key)
+    if mean is None:
+        return 'n/a'
+    means = mean if isinstance(mean, list) else [mean]
+    halves = half if isinstance(half, list) else [half]
+    out = []
+    for m, h in zip(means, halves, strict=True):
+        if m is None:
+            out.append('n/a')
+        elif h is None:
+            out.append(f'{m * scale:.{digits}g}')
+        else:
+            out.append(f'{m * scale:.{digits}g} ± {h * scale:.2g}')
+    return ', '.join(out)
+
+
+def torque_range(stats: dict) -> str:
+    lo, hi = stats['mean']['torque_min_nm'], stats['mean']['torque_max_nm']
+    return ', '.join(f'{a:.1f}..{b:.1f}' for a, b in zip(lo, hi, strict=True))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--seeds', type=int, default=5, metavar='N')
+    parser.add_argument('--seed', type=int, default=0, metavar='N', help='the first seed')
+    parser.add_argument('--duration', type=float, default=40.0, metavar='S')
+    parser.add_argument('--workers', type=int, default=1, metavar='N',
+                        help='forked processes (the machine has 2 cores; default 1)')
+    parser.add_argument('--out', type=Path, default=ROOT / 'docs/guides/mujoco_results.md')
+    args = parser.parse_args(argv)
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    start, load_start = time.perf_counter(), os.getloadavg()[0]
+
+    main_cells = [(law, plant, sc) for law in LAWS for plant in PLANTS for sc in SCENARIOS]
+    effect_cells = [(law, effect) for law in LAWS for effect in EFFECTS]
+    jobs = [(law[1], law[2], sc, plant[1], None if plant[2] is None else
+             load_config().plant.mujoco.effect_sets[plant[2]], seed, args.duration)
+            for law, plant, sc in main_cells for seed in seeds]
+    jobs += [(law[1], law[2], 'circle', 'mujoco', one_effect(effect[1]), seed, args.duration)
+             for law, effect in effect_cells for seed in seeds]
+    print(f'{len(jobs)} runs of {args.duration:g} s on {args.workers} process(es)...',
+          flush=True)
+    if args.workers > 1:
+        with get_context('fork').Pool(args.workers) as pool:
+            summaries = pool.map(run_one, jobs, chunksize=1)
+    else:
+        summaries = [run_one(job) for job in jobs]
+    n = len(seeds)
+    groups = [seed_statistics(summaries[i:i + n]) for i in range(0, len(summaries), n)]
+    main_stats, effect_stats = groups[:len(main_cells)], groups[len(main_cells):]
+    wall_s, load_end = time.perf_counter() - start, os.getloadavg()[0]
+
+    commit = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT,
+                            capture_output=True, text=True).stdout.strip() or 'unknown'
+    lines = [
+        '<!-- Generated by scripts/mujoco_results.py; do not edit. -->',
+        f'Seeds {seeds[0]}..{seeds[-1]} ({n} runs per row; the seed draws the user-force '
+        'noise d(t) and, on MuJoCo realistic, the torque noise), '
+        f'{args.duration:g} s each, paper gains, offline; commit `{commit}`. Errors are '
+        'over t >= settle_s = 5 s, mean ± half-width of the 95 % t-interval of the mean, '
+        'per joint. Torque range: the means of min and max of τ over t >= 1 s. '
+        f'{len(jobs)} runs took {wall_s:.0f} s on {args.workers} process(es), load '
+        f'average {load_start:.1f} at the start and {load_end:.1f} at the end.',
+        '',
+        '| law | plant | scenario | rms error [mrad] | max error [mrad] | torque range [N m] '
+        '| saturated ticks | stable |',
+        '|---|---|---|---|---|---|---|---|']
+    for (law, plant, sc), st in zip(main_cells, main_stats, strict=True):
+        stable = sum(bool(r['stable']) for r in st['runs'])
+        lines.append(f'| {law[0]} | {plant[0]} | {sc} | {cell(st, "rms_error_rad", 1e3)} | '
+                     f'{cell(st, "max_abs_error_rad", 1e3)} | {torque_range(st)} | '
+                     f'{cell(st, "saturated_ticks")} | {stable} of {n} |')
+    lines += ['', '### Which effect costs what (MuJoCo, circle, one realistic effect at a time)',
+              '',
+              'Each row turns on one effect of the `realistic` set, the others off. rms error '
+              '[mrad], mean ± 95 % interval over the same seeds; "ideal" and "realistic" '
+              'repeat the circle rows above.', '']
+    header = ['law', 'ideal', *[e[0] for e in EFFECTS], 'all (realistic)']
+    lines += ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+    by_cell = dict(zip(main_cells, main_stats, strict=True))
+    for i, law in enumerate(LAWS):
+        row = [law[0], cell(by_cell[(law, PLANTS[1], 'circle')], 'rms_error_rad', 1e3)]
+        for j in range(len(EFFECTS)):
+            row.append(cell(effect_stats[i * len(EFFECTS) + j], 'rms_error_rad', 1e3))
+        row.append(cell(by_cell[(law, PLANTS[2], 'circle')], 'rms_error_rad', 1e3))
+        lines.append('| ' + ' | '.join(row) + ' |')
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text('\n'.join(lines) + '\n')
+    print('\n'.join(lines))
+    print(f'wrote {args.out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
