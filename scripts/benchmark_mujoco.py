@@ -1,0 +1,137 @@
+#!/usr/bin/env python3
+"""Speed of the MuJoCo plant: CPU per tick, lockstep real-time factor, wall-clock period.
+
+1. CPU per tick of the driver's work (rehab_mujoco.driver_run, no ROS): sample the
+   sensors, take a command (clamp, stamp match, own limits, watchdog, e-stop check) and
+   step MuJoCo 1 ms; and of MuJoCo's mj_step alone.  Target: <= 100 us per tick.
+2. The graph in separate processes, lockstep, output feedback: real-time factor with
+   --plant mujoco against --plant sim (alternating rounds).  Target: >= 1.0.
+3. The same on the wall clock: period p50 / p99 / max and deadline misses of the driver
+   against the simulated plant's.
+
+Writes docs/benchmarks/mujoco.md (rehab_analysis.bench_record):
+
+    .venv/bin/python scripts/benchmark_mujoco.py --rounds 2 --duration 10
+"""
+from __future__ import annotations
+
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+
+from rehab_analysis.bench_record import BenchmarkRecord
+from rehab_config.schema import load_config
+from rehab_mujoco.driver_run import MujocoDriverRun
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cpu_per_tick_us(effects: str, ticks: int) -> tuple[float, float]:
+    """(driver tick, mj_step alone) CPU [us per tick], median of 5 blocks of ``ticks``."""
+    cfg = load_config(overrides={'/**': {'run': {'duration_s': 5 * ticks / 1000 + 1.0,
+                                                 'settle_s': 0.0}},
+                                 'plant': {'mujoco': {'effects': effects}}})
+    run = MujocoDriverRun(cfg, 'sim')
+    hold = run.guard.stop._gravity(run.plant.position_rad)   # keeps the arm near rest
+    blocks = []
+    for _ in range(5):
+        start = time.process_time()
+        for _ in range(ticks):
+            stamp, *_ = run.next_sample()
+            run.take_command(hold, stamp, 0)
+        blocks.append((time.process_time() - start) / ticks * 1e6)
+    model, data = run.plant.model, run.plant.data
+    steps = []
+    for _ in range(5):
+        start = time.process_time()
+        for _ in range(ticks):
+            mujoco.mj_step(model, data)
+        steps.append((time.process_time() - start) / ticks * 1e6)
+    return statistics.median(blocks), statistics.median(steps)
+
+
+def graph_run(plant: str, clock: str, duration_s: float, domain_id: int) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        summary_path = Path(tmp) / 'summary.json'
+        cmd = [sys.executable, str(ROOT / 'scripts/bringup.py'), '--plant', plant,
+               '--mode', 'output_feedback', '--clock', clock, '--duration', str(duration_s),
+               '--quiet', '--domain-id', str(domain_id), '--summary-json', str(summary_path)]
+        result = subprocess.run(cmd, capture_output=True, text=True,
+                                timeout=120 + 10 * duration_s)
+        if not summary_path.exists():
+            raise RuntimeError(f'bringup {plant}/{clock} failed ({result.returncode}): '
+                               f'{result.stderr[-1500:]}')
+        summary = json.loads(summary_path.read_text())
+        summary['exit_code'] = result.returncode
+        return summary
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--rounds', type=int, default=2)
+    parser.add_argument('--duration', type=float, default=10.0, metavar='S')
+    parser.add_argument('--ticks', type=int, default=2000, help='per CPU block')
+    parser.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID',
+                                                                           '57')))
+    args = parser.parse_args(argv)
+    record = BenchmarkRecord('mujoco', 'MuJoCo plant: CPU per tick, lockstep RTF, wall period')
+    lines = ['## 1. CPU per tick (no ROS)', '',
+             f'`MujocoDriverRun` in lockstep, one command per sample; median of 5 blocks of '
+             f'{args.ticks} ticks, `time.process_time`. Target: <= 100 us.', '',
+             '| effects | driver tick: sample + command checks + mj_step [us] '
+             '| mj_step alone (RK4, 1 ms) [us] |', '|---|---|---|']
+    for effects in ('ideal', 'realistic'):
+        tick_us, step_us = cpu_per_tick_us(effects, args.ticks)
+        lines.append(f'| {effects} | {tick_us:.1f} | {step_us:.1f} |')
+        print(lines[-1], flush=True)
+    figures: dict[tuple[str, str], list[dict]] = {}
+    for _ in range(args.rounds):
+        for clock in ('sim', 'wall'):
+            for plant in ('sim', 'mujoco'):
+                s = graph_run(plant, clock, args.duration, args.domain_id)
+                figures.setdefault((plant, clock), []).append(s)
+                print(f'{plant}/{clock}: rtf {s["real_time_factor"]:.3f} period '
+                      f'{s["timing"]["period_ms"]} exit {s["exit_code"]}', flush=True)
+    lines += ['', '## 2. Lockstep, separate processes (output feedback)', '',
+              f'`bringup.py --plant P --clock sim --duration {args.duration:g}`, '
+              f'{args.rounds} alternating rounds (real-time factor of each). Target: >= 1.0.',
+              '', '| plant | real-time factor per round | median | safety verdicts |',
+              '|---|---|---|---|']
+    for plant in ('sim', 'mujoco'):
+        runs = figures[(plant, 'sim')]
+        rtf = [s['real_time_factor'] for s in runs]
+        lines.append(f'| {plant} | {", ".join(f"{x:.2f}" for x in rtf)} | '
+                     f'{statistics.median(rtf):.2f} | '
+                     f'{", ".join(s["safety"]["verdict"] for s in runs)} |')
+    lines += ['', '## 3. Wall clock (output feedback, deployment gains)', '',
+              f'`bringup.py --plant P --clock wall --duration {args.duration:g}`: the '
+              'driver\'s period (wake-up to wake-up) and deadline misses (a wake-up more '
+              'than 0.5 ms late), per round.', '',
+              '| plant | period p50 [ms] | p99 [ms] | max [ms] | deadline misses | '
+              'stable | safety verdict |', '|---|---|---|---|---|---|---|']
+    for plant in ('sim', 'mujoco'):
+        for s in figures[(plant, 'wall')]:
+            p = s['timing']['period_ms']
+            lines.append(f'| {plant} | {p["p50"]:.3f} | {p["p99"]:.3f} | {p["max"]:.3f} | '
+                         f'{s["timing"]["deadline_misses"]} | {s["stable"]} | '
+                         f'{s["safety"]["verdict"]} |')
+    lines += ['', 'The machine is shared by several engineers (2 cores); the load average '
+              'above says how busy it was. Each figure is printed by this script; none is '
+              'asserted by a test.']
+    body = '\n'.join(lines)
+    print(body)
+    print(f'wrote {record.write(body)}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
