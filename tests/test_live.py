@@ -75,7 +75,7 @@ async def watch_joint_states(port: int, window_s: float, want: int, timeout_s: f
         assert ws.subprotocol == SUBPROTOCOL
         channels: dict[str, dict] = {}
         deadline = time.monotonic() + timeout_s
-        while set(channels) != set(contract.MESSAGE_TYPES):
+        while not set(contract.MESSAGE_TYPES) <= set(channels):   # and the 3D view's
             op = json.loads(await asyncio.wait_for(ws.recv(), deadline - time.monotonic()))
             if op['op'] == 'advertise':
                 channels.update({c['topic']: c for c in op['channels']})

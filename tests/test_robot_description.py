@@ -74,3 +74,29 @@ def test_urdf_carries_names_and_the_safety_limits():
     assert [(float(x['lower']), float(x['upper']), float(x['velocity']), float(x['effort']))
             for x in limits] == [(-1.1, 1.1, 22.0, 40.0), (-0.9, 0.9, 24.0, 30.0)]
     assert [j.find('axis').get('xyz') for j in revolute] == ['0 -1 0', '0 -1 0']
+
+
+def test_link_transforms_put_the_end_effector_where_mujoco_does():
+    """The frames the live view sends follow the URDF: the end effector of the
+    transforms chained is MuJoCo's, and each angle reads back."""
+    from rehab_mujoco.robot_description import joint_angle, link_transforms
+    cfg = load_config()
+    spec = mujoco.MjSpec.from_string(urdf_from_config(cfg.robot, cfg.safety))
+    spec.compiler.fusestatic = False          # keep end_effector as a body
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    for q in ([0.3, -0.7], [-1.1, 2.0]):
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        pose = np.eye(4)
+        transforms = link_transforms(cfg.robot, q)
+        for tf in transforms:
+            x, y, z, w = tf.rotation_xyzw
+            rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+            step = np.eye(4)
+            step[:3, :3], step[:3, 3] = rot, tf.translation_m
+            pose = pose @ step
+        assert np.allclose(pose[:3, 3], data.xpos[model.body('end_effector').id], atol=1e-12)
+        assert [joint_angle(tf.rotation_xyzw) for tf in transforms[:2]] == pytest.approx(q)

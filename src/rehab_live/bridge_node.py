@@ -16,6 +16,12 @@ Never on the control path:
 * the latched topics (/rehab/ready, /rehab/estop, /rehab/run_info) and /diagnostics
   are forwarded whole (they are slow).
 * It binds 127.0.0.1 unless ``runtime.host`` says otherwise.
+* The arm in 3D: the node publishes the URDF (rehab_mujoco.robot_description, from the
+  config) on /robot_description (std_msgs/String, transient local, as
+  robot_state_publisher does) and serves it to each viewer that subscribes; for every
+  /joint_states it forwards, it sends the link transforms at the same stamp on /tf
+  (foxglove.FrameTransforms: tf2_msgs has no wheel here).  Foxglove's 3D panel shows the
+  URDF moving with the arm.
 Message times are the messages' own stamps (sim time in lockstep), else the newest
 stamp seen, so Foxglove's timeline follows the robot's time.
 """
@@ -26,17 +32,26 @@ import time
 from typing import NoReturn
 
 import foxglove
+import foxglove.channels
 import rclpy
+from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from rehab_config.errors import ConfigError
 from rehab_live.schemas import LIVE_TOPICS, cdr_stamp_ns, ros2msg_schema
+from rehab_msgs_py import contract
+from rehab_mujoco.robot_description import link_transforms, urdf_from_config
 from rehab_node_base.node import RehabNode
 from rehab_node_base.process import run_node
 
-__all__ = ['NODE_NAME', 'LiveBridgeNode', 'main']
+__all__ = ['NODE_NAME', 'LiveBridgeNode', 'main', 'ROBOT_DESCRIPTION', 'TRANSFORMS']
 
 NODE_NAME = 'live'
+ROBOT_DESCRIPTION = '/robot_description'
+TRANSFORMS = '/tf'
 
 _FAST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                    reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -59,13 +74,26 @@ def _noop(_msg) -> None:
     pass
 
 
+class _DescriptionRequests(foxglove.ServerListener):
+    """Notes a viewer's subscription to /robot_description (the server's thread)."""
+
+    def __init__(self):
+        self.pending = False
+
+    def on_subscribe(self, client, channel) -> None:
+        if channel.topic == ROBOT_DESCRIPTION:
+            self.pending = True
+
+
 class LiveBridgeNode(RehabNode):
     def __init__(self):
         super().__init__(NODE_NAME)
         self.host, self.port, rate_hz = self.rt.host, self.rt.port, self.rt.rate_hz
+        self.requests = _DescriptionRequests()
         try:
             self.server = foxglove.start_server(name='rehab live view', host=self.host,
-                                                port=self.port)
+                                                port=self.port,
+                                                server_listener=self.requests)
         except RuntimeError as err:   # e.g. the port is taken
             raise ConfigError(f'runtime.port: cannot serve on {self.host}:{self.port}: '
                               f'{err}') from None
@@ -82,6 +110,16 @@ class LiveBridgeNode(RehabNode):
                 schema=foxglove.Schema(name=topic.msgtype, encoding='ros2msg',
                                        data=ros2msg_schema(topic.msgtype)))
             self.entries.append((topic, cls, sub, channel))
+        # the arm in 3D: its URDF (latched on ROS, sent to each new viewer) and frames
+        self.urdf = urdf_from_config(self.cfg.robot, self.cfg.safety)
+        self.pub_description = self.create_publisher(String, ROBOT_DESCRIPTION, _LATCHED)
+        self.pub_description.publish(String(data=self.urdf))
+        self.description_cdr = serialize_message(String(data=self.urdf))
+        self.description_channel = foxglove.Channel(
+            ROBOT_DESCRIPTION, message_encoding='cdr',
+            schema=foxglove.Schema(name='std_msgs/msg/String', encoding='ros2msg',
+                                   data=ros2msg_schema('std_msgs/msg/String')))
+        self.tf_channel = foxglove.channels.FrameTransformsChannel(TRANSFORMS)
         self.sent = 0
         self.taken = 0
         self.last_stamp_ns = 0
@@ -93,8 +131,14 @@ class LiveBridgeNode(RehabNode):
     def forward(self) -> None:
         """Take what waits (the newest, for the per-tick topics) and send it to viewers."""
         cpu0 = time.process_time()
+        if self.requests.pending:
+            self.requests.pending = False
+            self.description_channel.log(self.description_cdr, log_time=self.last_stamp_ns)
+            self.sent += 1
+        frames = self.tf_channel.has_sinks()
         for topic, cls, sub, channel in self.entries:
-            if not channel.has_sinks():
+            tf_source = frames and topic.name == contract.JOINT_STATES
+            if not (channel.has_sinks() or tf_source):
                 continue
             with sub.handle:
                 while True:
@@ -109,7 +153,28 @@ class LiveBridgeNode(RehabNode):
                     channel.log(data, log_time=stamp if stamp is not None
                                 else self.last_stamp_ns)
                     self.sent += 1
+                    if tf_source:
+                        self.send_frames(data, stamp)
         self.forward_cpu_s += time.process_time() - cpu0
+
+    def send_frames(self, joint_states_cdr: bytes, stamp_ns: int) -> None:
+        """The link transforms at the joint positions of this /joint_states."""
+        msg = deserialize_message(joint_states_cdr, JointState)
+        names = list(msg.name)
+        try:
+            q = [msg.position[names.index(n)] for n in self.cfg.robot.joint_names]
+        except (ValueError, IndexError):
+            return          # not our joints: the controller rejects it too
+        sec, nsec = divmod(stamp_ns, 1_000_000_000)
+        stamp = Timestamp(sec=sec, nsec=nsec)
+        self.tf_channel.log(FrameTransforms(transforms=[
+            FrameTransform(timestamp=stamp, parent_frame_id=t.parent, child_frame_id=t.child,
+                           translation=Vector3(x=t.translation_m[0], y=t.translation_m[1],
+                                               z=t.translation_m[2]),
+                           rotation=Quaternion(x=t.rotation_xyzw[0], y=t.rotation_xyzw[1],
+                                               z=t.rotation_xyzw[2], w=t.rotation_xyzw[3]))
+            for t in link_transforms(self.cfg.robot, q)]), log_time=stamp_ns)
+        self.sent += 1
 
     def diagnostic_values(self) -> dict:
         return {'url': f'ws://{self.host}:{self.port}', 'messages_sent': self.sent,

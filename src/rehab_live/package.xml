@@ -10,6 +10,7 @@
   <exec_depend>rehab_node_base</exec_depend>
   <exec_depend>rehab_config</exec_depend>
   <exec_depend>rehab_msgs_py</exec_depend>
+  <exec_depend>rehab_mujoco</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -25,13 +25,17 @@ this package writes the file of the default config into ``share/rehab_mujoco/urd
 """
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 from xml.sax.saxutils import quoteattr
 
 from rehab_config.schema import RobotParams, SafetyParams
 
 __all__ = ['ROBOT_NAME', 'BASE_LINK', 'LINK_NAMES', 'END_EFFECTOR', 'ROD_AXIS_INERTIA',
-           'URDF_FILE_NAME', 'urdf_from_config', 'write_urdf']
+           'URDF_FILE_NAME', 'urdf_from_config', 'write_urdf', 'LinkTransform',
+           'link_transforms', 'joint_angle']
 
 ROBOT_NAME = 'rehab_arm'
 BASE_LINK = 'base_link'
@@ -104,3 +108,33 @@ def write_urdf(path: str | Path, robot: RobotParams, safety: SafetyParams) -> Pa
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(urdf_from_config(robot, safety))
     return path
+
+
+class LinkTransform(NamedTuple):
+    """Pose of ``child`` in ``parent`` (as tf / Foxglove's FrameTransform take it)."""
+
+    parent: str
+    child: str
+    translation_m: tuple[float, float, float]
+    rotation_xyzw: tuple[float, float, float, float]    # unit quaternion
+
+
+def link_transforms(robot: RobotParams, position_rad: Sequence[float]
+                    ) -> list[LinkTransform]:
+    """The URDF's joint transforms at joint positions q (2,) [rad]: base_link -> link1
+    -> link2 -> end_effector (each joint: translation along the parent link, then the
+    rotation by q_i about the axis (0, -1, 0))."""
+    out, parent, offset = [], BASE_LINK, 0.0
+    for i, link in enumerate(LINK_NAMES):
+        half = 0.5 * float(position_rad[i])
+        out.append(LinkTransform(parent, link, (offset, 0.0, 0.0),
+                                 (0.0, -math.sin(half), 0.0, math.cos(half))))
+        parent, offset = link, float(robot.link_length_m[i])
+    out.append(LinkTransform(parent, END_EFFECTOR, (offset, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)))
+    return out
+
+
+def joint_angle(rotation_xyzw: Sequence[float]) -> float:
+    """The joint angle [rad] of a rotation about (0, -1, 0) (the inverse of the above)."""
+    x, y, z, w = rotation_xyzw
+    return 2.0 * math.atan2(-y, w)
