@@ -4,9 +4,10 @@
 Offline closed loops (rehab_closed_loop.loop.ClosedLoop with rehab_closed_loop.plants),
 each law x plant x scenario over the seeds --seed .. --seed+N-1, summarised by
 rehab_analysis.summary (one summary per run) and rehab_analysis.stats.seed_statistics
-(mean +- 95 % interval).  Then, for each law, the realistic effects one at a time
-(circle), to say which effect costs what.  Writes a Markdown page (default
-docs/guides/mujoco_results.md, included by docs/guides/mujoco.md):
+(mean +- 95 % interval).  Then, for each law that loses on the realistic arm (its rms
+error on the circle more than LOSS_FACTOR times the ideal arm's, or a run not stable),
+the realistic effects one at a time (circle), to say which effect costs what.  Writes a
+Markdown page (default docs/guides/mujoco_results.md, included by docs/guides/mujoco.md):
 
     .venv/bin/python scripts/mujoco_results.py --seeds 5 --workers 2
 """
@@ -24,6 +25,7 @@ from pathlib import Path
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 from rehab_analysis.stats import seed_statistics  # noqa: E402
+from rehab_bringup.cli import default_settle_s  # noqa: E402
 from rehab_closed_loop.loop import ClosedLoop  # noqa: E402
 from rehab_closed_loop.plants import build_plant  # noqa: E402
 from rehab_config.schema import load_config  # noqa: E402
@@ -38,6 +40,7 @@ LAWS = (('model-based (21)', 'model_based', 'paper'),
 PLANTS = (('ours (closed form)', 'sim', None), ('MuJoCo ideal', 'mujoco', 'ideal'),
           ('MuJoCo realistic', 'mujoco', 'realistic'))
 SCENARIOS = ('circle', 'mass_change')
+LOSS_FACTOR = 2.0
 # the effects of the realistic set, one at a time: the keys that turn each on
 EFFECTS = (('viscous damping', ('joint_damping_nms_per_rad',)),
            ('Coulomb friction', ('coulomb_friction_nm',)),
@@ -54,7 +57,8 @@ def run_one(job: tuple) -> dict:
     mode, network, scenario, kind, effects, seed, duration_s = job
     cfg = load_config(overrides={'/**': {'run': {'mode': mode, 'network': network,
                                                  'scenario': scenario,
-                                                 'duration_s': duration_s}},
+                                                 'duration_s': duration_s,
+                                                 'settle_s': default_settle_s(duration_s)}},
                                  'plant': {'seed': seed}})
     _, summary = ClosedLoop(cfg, plant=build_plant(cfg, kind, effects)).run()
     return summary
@@ -65,6 +69,27 @@ def one_effect(name_keys: tuple[str, ...]):
     sets = load_config().plant.mujoco.effect_sets
     realistic = sets['realistic']
     return sets['ideal'].replace(**{k: getattr(realistic, k) for k in name_keys})
+
+
+def run_all(jobs: list[tuple], seeds_per_cell: int, workers: int) -> list[dict]:
+    """Run the jobs; seed_statistics of each consecutive group of seeds_per_cell."""
+    print(f'{len(jobs)} runs on {workers} process(es)...', flush=True)
+    if not jobs:
+        return []
+    if workers > 1:
+        with get_context('fork').Pool(workers) as pool:
+            summaries = pool.map(run_one, jobs, chunksize=1)
+    else:
+        summaries = [run_one(job) for job in jobs]
+    n = seeds_per_cell
+    return [seed_statistics(summaries[i:i + n]) for i in range(0, len(summaries), n)]
+
+
+def loses(ideal: dict, realistic: dict) -> bool:
+    """The law does markedly worse on the realistic arm than on the ideal one."""
+    worst = max(realistic['mean']['rms_error_rad'])
+    return (worst > LOSS_FACTOR * max(ideal['mean']['rms_error_rad'])
+            or not all(r['stable'] for r in realistic['runs']))
 
 
 def cell(stats: dict, key: str, scale: float = 1.0, digits: int = 3) -> str:
@@ -101,23 +126,20 @@ def main(argv=None) -> int:
     seeds = list(range(args.seed, args.seed + args.seeds))
     start, load_start = time.perf_counter(), os.getloadavg()[0]
 
+    n = len(seeds)
     main_cells = [(law, plant, sc) for law in LAWS for plant in PLANTS for sc in SCENARIOS]
-    effect_cells = [(law, effect) for law in LAWS for effect in EFFECTS]
     jobs = [(law[1], law[2], sc, plant[1], None if plant[2] is None else
              load_config().plant.mujoco.effect_sets[plant[2]], seed, args.duration)
             for law, plant, sc in main_cells for seed in seeds]
-    jobs += [(law[1], law[2], 'circle', 'mujoco', one_effect(effect[1]), seed, args.duration)
-             for law, effect in effect_cells for seed in seeds]
-    print(f'{len(jobs)} runs of {args.duration:g} s on {args.workers} process(es)...',
-          flush=True)
-    if args.workers > 1:
-        with get_context('fork').Pool(args.workers) as pool:
-            summaries = pool.map(run_one, jobs, chunksize=1)
-    else:
-        summaries = [run_one(job) for job in jobs]
-    n = len(seeds)
-    groups = [seed_statistics(summaries[i:i + n]) for i in range(0, len(summaries), n)]
-    main_stats, effect_stats = groups[:len(main_cells)], groups[len(main_cells):]
+    main_stats = run_all(jobs, n, args.workers)
+    by_cell = dict(zip(main_cells, main_stats, strict=True))
+    losing = [law for law in LAWS if loses(by_cell[(law, PLANTS[1], 'circle')],
+                                           by_cell[(law, PLANTS[2], 'circle')])]
+    effect_cells = [(law, effect) for law in losing for effect in EFFECTS]
+    effect_jobs = [(law[1], law[2], 'circle', 'mujoco', one_effect(effect[1]), seed,
+                    args.duration) for law, effect in effect_cells for seed in seeds]
+    effect_stats = run_all(effect_jobs, n, args.workers)
+    jobs += effect_jobs
     wall_s, load_end = time.perf_counter() - start, os.getloadavg()[0]
 
     commit = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT,
@@ -127,7 +149,8 @@ def main(argv=None) -> int:
         f'Seeds {seeds[0]}..{seeds[-1]} ({n} runs per row; the seed draws the user-force '
         'noise d(t) and, on MuJoCo realistic, the torque noise), '
         f'{args.duration:g} s each, paper gains, offline; commit `{commit}`. Errors are '
-        'over t >= settle_s = 5 s, mean ± half-width of the 95 % t-interval of the mean, '
+        f'over t >= settle_s = {default_settle_s(args.duration):g} s, mean ± half-width '
+        'of the 95 % t-interval of the mean, '
         'per joint. Torque range: the means of min and max of τ over t >= 1 s. '
         f'{len(jobs)} runs took {wall_s:.0f} s on {args.workers} process(es), load '
         f'average {load_start:.1f} at the start and {load_end:.1f} at the end.',
@@ -140,20 +163,23 @@ def main(argv=None) -> int:
         lines.append(f'| {law[0]} | {plant[0]} | {sc} | {cell(st, "rms_error_rad", 1e3)} | '
                      f'{cell(st, "max_abs_error_rad", 1e3)} | {torque_range(st)} | '
                      f'{cell(st, "saturated_ticks")} | {stable} of {n} |')
+    held = [law[0] for law in LAWS if law not in losing]
     lines += ['', '### Which effect costs what (MuJoCo, circle, one realistic effect at a time)',
-              '',
-              'Each row turns on one effect of the `realistic` set, the others off. rms error '
-              '[mrad], mean ± 95 % interval over the same seeds; "ideal" and "realistic" '
-              'repeat the circle rows above.', '']
-    header = ['law', 'ideal', *[e[0] for e in EFFECTS], 'all (realistic)']
-    lines += ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
-    by_cell = dict(zip(main_cells, main_stats, strict=True))
-    for i, law in enumerate(LAWS):
-        row = [law[0], cell(by_cell[(law, PLANTS[1], 'circle')], 'rms_error_rad', 1e3)]
-        for j in range(len(EFFECTS)):
-            row.append(cell(effect_stats[i * len(EFFECTS) + j], 'rms_error_rad', 1e3))
-        row.append(cell(by_cell[(law, PLANTS[2], 'circle')], 'rms_error_rad', 1e3))
-        lines.append('| ' + ' | '.join(row) + ' |')
+              '', f'A law loses on the realistic arm when its rms error on the circle is more '
+              f'than {LOSS_FACTOR:g} times that on the ideal arm (larger joint), or a run is '
+              f'not stable. Losing: {", ".join(law[0] for law in losing) or "none"}; '
+              f'holding: {", ".join(held) or "none"}. For each losing law, each row turns '
+              'on one effect of the `realistic` set, the others off: rms error [mrad], mean '
+              '± 95 % interval over the same seeds.', '']
+    for law in losing:
+        ideal = cell(by_cell[(law, PLANTS[1], 'circle')], 'rms_error_rad', 1e3)
+        lines += [f'**{law[0]}**', '', '| effect | rms error [mrad] |', '|---|---|',
+                  f'| none (ideal) | {ideal} |']
+        for (cell_law, effect), st in zip(effect_cells, effect_stats, strict=True):
+            if cell_law == law:
+                lines.append(f'| {effect[0]} | {cell(st, "rms_error_rad", 1e3)} |')
+        lines += [f'| all (realistic) | '
+                  f'{cell(by_cell[(law, PLANTS[2], "circle")], "rms_error_rad", 1e3)} |', '']
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text('\n'.join(lines) + '\n')
     print('\n'.join(lines))

@@ -98,7 +98,12 @@ def run_single(args, cfg) -> int:
         paths = write_figures({cfg.run.mode: traj}, args.out,
                               f'{cfg.run.mode}, {cfg.run.scenario}, {cfg.run.gains} gains',
                               scenario=cfg.run.scenario)
-        print(f'wrote {args.out / "trajectory.npz"} and {len(paths)} figures in {args.out}')
+        from rehab_mujoco.animation import write_arm_animation
+        paths.append(write_arm_animation(
+            traj.t_s, traj.position_rad, traj.reference_rad, cfg.robot, args.out / 'arm.gif',
+            f'{cfg.run.mode}, {cfg.run.scenario}, plant {args.plant}: the last period'))
+        print(f'wrote {args.out / "trajectory.npz"}, {len(paths) - 1} figures and arm.gif '
+              f'in {args.out}')
     return 0
 
 

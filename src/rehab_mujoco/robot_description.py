@@ -35,7 +35,7 @@ from rehab_config.schema import RobotParams, SafetyParams
 
 __all__ = ['ROBOT_NAME', 'BASE_LINK', 'LINK_NAMES', 'END_EFFECTOR', 'ROD_AXIS_INERTIA',
            'URDF_FILE_NAME', 'urdf_from_config', 'write_urdf', 'LinkTransform',
-           'link_transforms', 'joint_angle']
+           'link_transforms', 'joint_angle', 'frame_origins']
 
 ROBOT_NAME = 'rehab_arm'
 BASE_LINK = 'base_link'
@@ -138,3 +138,16 @@ def joint_angle(rotation_xyzw: Sequence[float]) -> float:
     """The joint angle [rad] of a rotation about (0, -1, 0) (the inverse of the above)."""
     x, y, z, w = rotation_xyzw
     return 2.0 * math.atan2(-y, w)
+
+
+def frame_origins(robot: RobotParams, position_rad: Sequence[float]) -> list[tuple[float, float]]:
+    """(x, z) [m] of base_link, link2's joint and the end effector at q (2,): the arm in
+    the paper's plane (its y is the world's z), by chaining :func:`link_transforms`."""
+    origin, angle, points = (0.0, 0.0), 0.0, []
+    for tf in link_transforms(robot, position_rad):
+        # a rotation about (0, -1, 0) by a turns the parent's x into (cos a, 0, sin a)
+        dx = tf.translation_m[0]
+        origin = (origin[0] + dx * math.cos(angle), origin[1] + dx * math.sin(angle))
+        points.append(origin)
+        angle += joint_angle(tf.rotation_xyzw)
+    return points
