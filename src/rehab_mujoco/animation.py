@@ -1,5 +1,9 @@
-"""An animated GIF of the arm in its plane, the end effector tracing its path against
-the reference's (matplotlib's PillowWriter).  No rclpy."""
+"""An animated GIF of the arm (matplotlib's PillowWriter), no rclpy.
+
+Left: the arm in its plane, the end effector tracing its path against the reference's.
+Right: the same in joint space, where the paper's reference is a circle
+(q_d = 0.14 [sin 0.5 t, cos 0.5 t] rad): in the plane that circle is a thin arc, since
+both joints swing the tip nearly the same way."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -36,26 +40,28 @@ def write_arm_animation(t_s: np.ndarray, position_rad: np.ndarray, reference_rad
     tip = np.array([frame_origins(robot, q)[-1] for q in position_rad[start:]])
     ref_tip = np.array([frame_origins(robot, q)[-1] for q in reference_rad[start:]])
     reach = float(np.sum(robot.link_length_m))
-    fig, (ax, zoom) = plt.subplots(1, 2, figsize=(9, 4.2))
-    for a in (ax, zoom):
-        a.plot(ref_tip[:, 0], ref_tip[:, 1], 'k--', lw=1, label='reference path')
-        a.set_aspect('equal')
-        a.grid(alpha=0.3)
-        a.set_xlabel('x [m]')
+    q, q_ref = position_rad[start:], reference_rad[start:]
+    fig, (ax, joints) = plt.subplots(1, 2, figsize=(9, 4.2))
+    ax.plot(ref_tip[:, 0], ref_tip[:, 1], 'k--', lw=1, label='reference')
+    ax.set_aspect('equal')
     ax.set_xlim(-0.1, reach + 0.05)
     ax.set_ylim(-0.35, 0.45)
-    ax.set_ylabel('y [m] (up)')
-    ax.set_title('the arm', fontsize=9)
-    pad = 0.01
-    zoom.set_xlim(ref_tip[:, 0].min() - pad, ref_tip[:, 0].max() + pad)
-    zoom.set_ylim(ref_tip[:, 1].min() - pad, ref_tip[:, 1].max() + pad)
-    zoom.set_title('end effector, zoomed', fontsize=9)
+    ax.set(xlabel='x [m]', ylabel='y [m] (up)')
+    ax.set_title('the arm in its plane', fontsize=9)
+    joints.plot(q_ref[:, 0], q_ref[:, 1], 'k--', lw=1, label='reference q_d')
+    joints.set_aspect('equal')
+    span = 1.15 * float(np.max(np.abs(q_ref))) + 0.01
+    joints.set(xlim=(-span, span), ylim=(-span, span), xlabel='q1 [rad]', ylabel='q2 [rad]')
+    joints.set_title('joint space', fontsize=9)
+    for a in (ax, joints):
+        a.grid(alpha=0.3)
     arm_line, = ax.plot([], [], 'o-', color='tab:blue', lw=4, ms=6)
-    trace_lines = [a.plot([], [], color='tab:red', lw=1.2, label='end effector')[0]
-                   for a in (ax, zoom)]
-    tip_dot, = zoom.plot([], [], 'o', color='tab:red', ms=5)
+    tip_trace, = ax.plot([], [], color='tab:red', lw=1.2, label='end effector')
+    joint_trace, = joints.plot([], [], color='tab:red', lw=1.2, label='q')
+    joint_dot, = joints.plot([], [], 'o', color='tab:red', ms=5)
     clock = ax.text(0.02, 0.95, '', transform=ax.transAxes, fontsize=9)
-    zoom.legend(fontsize=7, loc='lower right')
+    ax.legend(fontsize=7, loc='lower left')
+    joints.legend(fontsize=7, loc='lower right')
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
 
@@ -63,11 +69,11 @@ def write_arm_animation(t_s: np.ndarray, position_rad: np.ndarray, reference_rad
         points = [(0.0, 0.0), *frame_origins(robot, position_rad[k])[1:]]
         arm_line.set_data([p[0] for p in points], [p[1] for p in points])
         upto = k - start + 1
-        for line in trace_lines:
-            line.set_data(tip[:upto, 0], tip[:upto, 1])
-        tip_dot.set_data([tip[upto - 1, 0]], [tip[upto - 1, 1]])
+        tip_trace.set_data(tip[:upto, 0], tip[:upto, 1])
+        joint_trace.set_data(q[:upto, 0], q[:upto, 1])
+        joint_dot.set_data([q[upto - 1, 0]], [q[upto - 1, 1]])
         clock.set_text(f't = {t_s[k]:.1f} s')
-        return arm_line, *trace_lines, tip_dot, clock
+        return arm_line, tip_trace, joint_trace, joint_dot, clock
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
