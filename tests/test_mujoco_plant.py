@@ -19,8 +19,8 @@ import pytest
 
 from rehab_closed_loop.loop import ClosedLoop
 from rehab_closed_loop.plants import build_plant
+from rehab_config.errors import ConfigError
 from rehab_config.schema import load_config
-from rehab_msgs_py.errors import ConfigError
 from rehab_mujoco.plant import MujocoPlant, build_model
 from rehab_plant.dynamics import TwoLinkArm
 

@@ -29,10 +29,10 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
-from rehab_analysis.running_stats import RunningStats
 from rehab_config.schema import StackConfig
 from rehab_msgs_py.contract import tick_from_ns
 from rehab_mujoco.plant import MujocoPlant
+from rehab_node_base.running_stats import RunningStats
 from rehab_safety.stop import ControlledStop
 
 __all__ = ['DriverGuard', 'MujocoDriverRun']

@@ -11,7 +11,6 @@
   <exec_depend>rehab_config</exec_depend>
   <exec_depend>rehab_safety</exec_depend>
   <exec_depend>rehab_msgs_py</exec_depend>
-  <exec_depend>rehab_analysis</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -11,7 +11,7 @@
 
 Writes docs/benchmarks/mujoco.md (rehab_analysis.bench_record):
 
-    .venv/bin/python scripts/benchmark_mujoco.py --rounds 2 --duration 10
+    .venv/bin/python bench/benchmark_mujoco.py --rounds 2 --duration 10
 """
 from __future__ import annotations
 
