@@ -18,6 +18,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <!-- MuJoCo has no rosdep key here: pip install mujoco==4.1.0 (pyproject.toml) -->
 
   <test_depend>python3-pytest</test_depend>
