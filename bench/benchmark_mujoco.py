@@ -75,6 +75,12 @@ def graph_run(plant: str, clock: str, duration_s: float, domain_id: int) -> dict
         return summary
 
 
+def verdict(summary: dict) -> str:
+    """The safety verdict, with the kinds of its events (e.g. a watchdog trip)."""
+    kinds = sorted({e['kind'] for e in summary['safety'].get('events', [])})
+    return summary['safety']['verdict'] + (f' ({", ".join(kinds)})' if kinds else '')
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--rounds', type=int, default=2)
@@ -111,7 +117,7 @@ def main(argv=None) -> int:
         rtf = [s['real_time_factor'] for s in runs]
         lines.append(f'| {plant} | {", ".join(f"{x:.2f}" for x in rtf)} | '
                      f'{statistics.median(rtf):.2f} | '
-                     f'{", ".join(s["safety"]["verdict"] for s in runs)} |')
+                     f'{", ".join(verdict(s) for s in runs)} |')
     lines += ['', '## 3. Wall clock (output feedback, deployment gains)', '',
               f'`bringup.py --plant P --clock wall --duration {args.duration:g}`: the '
               'driver\'s period (wake-up to wake-up) and deadline misses (a wake-up more '
@@ -123,7 +129,7 @@ def main(argv=None) -> int:
             p = s['timing']['period_ms']
             lines.append(f'| {plant} | {p["p50"]:.3f} | {p["p99"]:.3f} | {p["max"]:.3f} | '
                          f'{s["timing"]["deadline_misses"]} | {s["stable"]} | '
-                         f'{s["safety"]["verdict"]} |')
+                         f'{verdict(s)} |')
     lines += ['', 'The machine is shared by several engineers (2 cores); the load average '
               'above says how busy it was. Each figure is printed by this script; none is '
               'asserted by a test.']
