@@ -81,13 +81,19 @@ def verdict(summary: dict) -> str:
     return summary['safety']['verdict'] + (f' ({", ".join(kinds)})' if kinds else '')
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='benchmark_mujoco.py',
+                                     description=__doc__.split('\n')[0])
     parser.add_argument('--rounds', type=int, default=2)
     parser.add_argument('--duration', type=float, default=10.0, metavar='S')
     parser.add_argument('--ticks', type=int, default=2000, help='per CPU block')
     parser.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID',
                                                                            '57')))
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     record = BenchmarkRecord('mujoco', 'MuJoCo plant: CPU per tick, lockstep RTF, wall period')
     lines = ['## 1. CPU per tick (no ROS)', '',

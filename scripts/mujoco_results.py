@@ -115,14 +115,19 @@ def torque_range(stats: dict) -> str:
     return ', '.join(f'{a:.1f}..{b:.1f}' for a, b in zip(lo, hi, strict=True))
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='mujoco_results.py', description=__doc__.split('\n')[0])
     parser.add_argument('--seeds', type=int, default=5, metavar='N')
     parser.add_argument('--seed', type=int, default=0, metavar='N', help='the first seed')
     parser.add_argument('--duration', type=float, default=40.0, metavar='S')
     parser.add_argument('--workers', type=int, default=1, metavar='N',
                         help='forked processes (the machine has 2 cores; default 1)')
     parser.add_argument('--out', type=Path, default=ROOT / 'docs/guides/mujoco_results.md')
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     seeds = list(range(args.seed, args.seed + args.seeds))
     start, load_start = time.perf_counter(), os.getloadavg()[0]

@@ -380,7 +380,7 @@ def assumptions(cfg, config_file: Path | None = None) -> list[tuple[str, str, st
         ('User-force noise d(t): "N(0, 1)" but quoted as -0.783..0.818',
          f'one draw per 1 ms tick, the same draw in both components, held over the tick; '
          f'std {plant.user_force.noise_std_n:g} N (configurable), seed {plant.seed}',
-         'rehab_plant/user_force.py; config/rehab.yaml plant.user_force'),
+         'rehab_config/user_force.py; config/rehab.yaml plant.user_force'),
         ('The 256 RBF centres "in [-1, 1]^8"',
          f'the 2^8 = 256 corners of {{-c, c}}^8 with c = {ctrl.nn.center_magnitude:g}, '
          f'eta^2 = {ctrl.nn.eta_squared:g}; every basis value near the operating point is '

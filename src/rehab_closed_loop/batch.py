@@ -30,6 +30,7 @@ import numpy as np
 from rehab_analysis.summary import Trajectory, compute_summary
 from rehab_closed_loop.loop import no_gc
 from rehab_config.schema import StackConfig
+from rehab_config.user_force import force_component
 from rehab_controller.controller import build_controller, limit_torque
 from rehab_controller.laws import (
     adapt_weights,
@@ -47,7 +48,6 @@ from rehab_plant.actuation import ActuationDelay
 from rehab_plant.dynamics import ARRAYS, ArmConstants, jacobian_entries
 from rehab_plant.end_stops import ArmWithEndStops
 from rehab_plant.plant import SimulatedPlant, noise_generators
-from rehab_plant.user_force import force_component
 
 __all__ = ['BatchLoop', 'run_batch', 'BatchConfigError', 'seed_configs']
 
