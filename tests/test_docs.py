@@ -123,8 +123,9 @@ def unknown_names(span: str, values: dict, words: set[str]) -> str | None:
     """Why ``span`` (an inline code span) names no topic or parameter of ours, else None."""
     if span.startswith('/') and not span.startswith((*PATH_PREFIXES, '/**')):
         name = re.split(r'[\s.\[{]', span, maxsplit=1)[0]
-        if name in SERVICES or any(name == t or name.startswith(t + '/')
-                                   for t in contract.MESSAGE_TYPES):
+        known = (*contract.MESSAGE_TYPES, contract.ROBOT_DESCRIPTION,
+                 contract.TRANSFORMS_CHANNEL)
+        if name in SERVICES or any(name == t or name.startswith(t + '/') for t in known):
             return None
         return f'{span!r}: no such topic or service in rehab_msgs_py.contract'
     match = KEY.match(span.split(':')[0].split(' ')[0].split('=')[0])

@@ -50,8 +50,8 @@ from rehab_node_base.process import run_node
 __all__ = ['NODE_NAME', 'LiveBridgeNode', 'main', 'ROBOT_DESCRIPTION', 'TRANSFORMS']
 
 NODE_NAME = 'live'
-ROBOT_DESCRIPTION = '/robot_description'
-TRANSFORMS = '/tf'
+ROBOT_DESCRIPTION = contract.ROBOT_DESCRIPTION
+TRANSFORMS = contract.TRANSFORMS_CHANNEL
 
 _FAST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                    reliability=ReliabilityPolicy.BEST_EFFORT,

@@ -8,7 +8,8 @@ from __future__ import annotations
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
     'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
-    'SAFETY_STATE', 'STATUS_FIELDS', 'STAMP_LABEL', 'REFERENCE_HORIZON_TICKS',
+    'SAFETY_STATE', 'ROBOT_DESCRIPTION', 'TRANSFORMS_CHANNEL', 'STATUS_FIELDS', 'STAMP_LABEL',
+    'REFERENCE_HORIZON_TICKS',
     'REFERENCE_RESEND_TICKS', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_from_ns',
     'tick_time_s',
 ]
@@ -30,6 +31,10 @@ RUN_INFO = '/rehab/run_info'
 # each node's safety state (a DiagnosticArray of one status, as on /diagnostics),
 # latched and sent on every change: a console that subscribes late still sees a stop
 SAFETY_STATE = '/rehab/safety_state'
+# The live view's 3D scene: the URDF (a ROS topic, latched) and the link transforms (a
+# Foxglove channel of the viewer's WebSocket, foxglove.FrameTransforms; no ROS topic).
+ROBOT_DESCRIPTION = '/robot_description'
+TRANSFORMS_CHANNEL = '/tf'
 
 # ROS 2 type of every topic, as rosbag2 writes it into a bag.
 MESSAGE_TYPES = {
