@@ -59,6 +59,9 @@ class StandIn:
     def destroy_node(self):
         {destroy_node}
 
+# as run_nodes does: SIGINT ends the wait whatever this process inherited (a shell
+# that starts a job in the background hands it SIGINT ignored)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 print('stand-in up', flush=True)
 try:
     threading.Event().wait()
