@@ -116,7 +116,9 @@ def test_a_viewer_gets_the_urdf_and_transforms_that_follow_the_joint_states(tmp_
                                                                              domain_id):
     port = free_port()
     run_dir = tmp_path / 'run'
-    proc = start_script('bringup.py', ['--duration', '10', '--settle', '1', '--quiet',
+    # 40 s of sim time: the viewer starts only once time runs, and a short lockstep run
+    # (10 s at an RTF of 2-3) could end before it had its frames (seen in a CI run)
+    proc = start_script('bringup.py', ['--duration', '40', '--settle', '1', '--quiet',
                                        '--live', port, '--domain-id', domain_id,
                                        '--run-dir', run_dir], domain_id)
     try:
