@@ -99,7 +99,9 @@ async def watch_joint_states(port: int, window_s: float, want: int, timeout_s: f
 def test_live_view_serves_joint_states_to_a_foxglove_websocket_client(tmp_path, domain_id):
     port = free_port()
     run_dir = tmp_path / 'run'
-    proc = start_script('bringup.py', ['--duration', '10', '--settle', '1', '--quiet',
+    # 40 s of sim time: the viewer starts only once time runs, and a short lockstep run
+    # (10 s at an RTF of 2-3) could end before it had its messages (seen in a CI run)
+    proc = start_script('bringup.py', ['--duration', '40', '--settle', '1', '--quiet',
                                        '--live', port, '--domain-id', domain_id,
                                        '--run-dir', run_dir], domain_id)
     try:
