@@ -10,6 +10,7 @@ safety latch) is reached well within that; one test runs each law for 40 s.
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 import subprocess
@@ -19,27 +20,33 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from configutil import stack_config
 from graphutil import ROOT
 from rehab_analysis.stats import mean_ci95, seed_statistics, t_quantile_975
 from rehab_closed_loop.batch import BatchConfigError, BatchLoop, run_batch, seed_configs
 from rehab_closed_loop.loop import ClosedLoop
-from rehab_config.schema import MODES, load_config
+from rehab_config.schema import MODES, merge_trees
 
 DURATION_S = 0.5
 NONDETERMINISTIC = {'wall_time_s', 'real_time_factor'}
 TOLERANCE = 1e-9          # absolute, every logged value (rad, rad/s, N m)
 
 
-def config(mode='output_feedback', scenario='circle', seed=0, gains='paper', latency_ms=0.0,
-           position_noise=0.0, change_s=0.25, q_limit=1.0, network='paper',
-           duration_s=DURATION_S):
-    return load_config(overrides={
-        '/**': {'run': {'mode': mode, 'scenario': scenario, 'duration_s': duration_s,
-                        'settle_s': 0.1, 'gains': gains, 'latency_ms': latency_ms,
-                        'network': network},
-                'scenarios': {'mass_change': {'mass_change_time_s': change_s}},
-                'safety': {'position_limit_rad': [q_limit, q_limit]}},
-        'plant': {'seed': seed, 'position_noise_std_rad': position_noise}})
+# every batch test's runs: short, a mass change within them, seed 0, no position noise
+BATCH_RUN = {'/**': {'scenarios': {'mass_change': {'mass_change_time_s': 0.25}},
+                     'safety': {'position_limit_rad': [1.0, 1.0]}},
+             'plant': {'seed': 0, 'position_noise_std_rad': 0.0}}
+config = functools.partial(stack_config, BATCH_RUN, duration_s=DURATION_S, settle_s=0.1,
+                           gains='paper', latency_ms=0.0, network='paper')
+
+
+def seeded(seed: int, **plant) -> dict:
+    """The plant section of a run with this seed (and other plant keys)."""
+    return {'seed': seed, **plant}
+
+
+def position_limit(q_rad: float) -> dict:
+    return {'safety': {'position_limit_rad': [q_rad, q_rad]}}
 
 
 def assert_same_as_single_runs(cfgs):
@@ -88,14 +95,14 @@ def strip(summary: dict) -> str:
 
 @pytest.mark.parametrize('mode', MODES)
 def test_batch_of_one_is_the_single_run(mode):
-    assert_same_as_single_runs([config(mode)])
+    assert_same_as_single_runs([config(mode=mode)])
 
 
 @pytest.mark.slow            # six 40 s runs: make test, not the quick make check
 @pytest.mark.parametrize('mode', MODES)
 def test_a_40_s_batch_stays_within_the_tolerance_of_its_single_runs(mode):
     # the paper's run length: rounding differences must not grow over the run
-    cfgs = [config(mode, duration_s=40.0, seed=seed) for seed in (0, 1)]
+    cfgs = [config(mode=mode, duration_s=40.0, plant=seeded(seed)) for seed in (0, 1)]
     trajs, _ = BatchLoop(cfgs).run()
     for cfg, traj in zip(cfgs, trajs, strict=True):
         single, _ = ClosedLoop(cfg).run()
@@ -109,36 +116,34 @@ def test_each_run_of_a_mixed_batch_is_its_single_run(mode):
     # seeds, gains, a latency with a sub-tick remainder, a mass change, a step, and
     # position noise in one batch
     assert_same_as_single_runs([
-        config(mode, seed=0), config(mode, seed=7),
-        config(mode, 'mass_change', seed=1, gains='deployment', latency_ms=1.3),
-        config(mode, 'step', seed=2, latency_ms=0.5, position_noise=1e-4)])
+        config(mode=mode), config(mode=mode, plant=seeded(7)),
+        config(mode=mode, scenario='mass_change', plant=seeded(1), gains='deployment',
+               latency_ms=1.3),
+        config(mode=mode, scenario='step', plant=seeded(2, position_noise_std_rad=1e-4),
+               latency_ms=0.5)])
 
 
 @pytest.mark.parametrize('mode', ['state_feedback', 'output_feedback'])
 @pytest.mark.parametrize('size', [1, 3])
 def test_learning_profile_batches_are_their_single_runs(mode, size):
     # the grid network (scaled inputs, eta^2 != 1, unequal ||mu||^2) at B = 1 and B > 1
-    assert_same_as_single_runs([config(mode, seed=seed, network='learning',
+    assert_same_as_single_runs([config(mode=mode, plant=seeded(seed), network='learning',
                                        gains='deployment') for seed in range(size)])
 
 
 def test_runs_with_their_own_gamma_and_sigma_are_their_single_runs():
     # a weight decay per run and joint (the seed batches share one factor)
-    other = load_config(overrides={
-        '/**': {'run': {'mode': 'output_feedback', 'scenario': 'circle',
-                        'duration_s': DURATION_S, 'settle_s': 0.1}},
-        'controller': {'nn': {'paper': {'sigma': [0.5, 0.02], 'gamma': [10.0, 40.0]}}}})
-    assert_same_as_single_runs([config('output_feedback'), other])
+    other = config({'controller': {'nn': {'paper': {'sigma': [0.5, 0.02],
+                                                    'gamma': [10.0, 40.0]}}}})
+    assert_same_as_single_runs([config(), other])
 
 
 def test_end_stop_contact_in_a_batch_is_its_single_run():
     # stops at +-0.05 rad: the step to 0.14 rad presses joint 2 into its stop (contact in
     # the RK4 stages), a second run with the stops out of reach
     near = {'upper_rad': [0.05, 0.05], 'lower_rad': [-0.05, -0.05]}
-    cfgs = [load_config(overrides={
-        '/**': {'run': {'mode': 'state_feedback', 'scenario': 'step', 'duration_s': DURATION_S,
-                        'settle_s': 0.1, 'gains': 'paper'}},
-        'plant': {'seed': seed, 'end_stops': stops}}) for seed, stops in ((0, near), (1, {}))]
+    cfgs = [config(mode='state_feedback', scenario='step', plant=seeded(seed, end_stops=stops))
+            for seed, stops in ((0, near), (1, {}))]
     single = ClosedLoop(cfgs[0])
     single.run()
     assert single.plant.arm(0.0).contact_evaluations > 0
@@ -147,8 +152,8 @@ def test_end_stop_contact_in_a_batch_is_its_single_run():
 
 def test_a_safety_stop_in_one_run_leaves_the_others_alone():
     # q_limit 0.1 rad: the step to 0.14 rad trips it, the circle does not
-    cfgs = [config('state_feedback', 'circle', q_limit=0.15),
-            config('state_feedback', 'step', q_limit=0.1)]
+    cfgs = [config(mode='state_feedback', shared=position_limit(0.15)),
+            config(mode='state_feedback', scenario='step', shared=position_limit(0.1))]
     batch = BatchLoop(cfgs)
     trajs, summaries = batch.run()
     assert batch.stop_reason[0] is None
@@ -158,10 +163,8 @@ def test_a_safety_stop_in_one_run_leaves_the_others_alone():
     assert trajs[1].torque_nm[-1, 0] > 5.0
     assert_same_as_single_runs(cfgs)
     # and category 0 cuts the torque, in the batch as in the single run
-    cat0 = [load_config(overrides={'/**': {
-        'run': {'mode': 'state_feedback', 'scenario': 'step', 'duration_s': DURATION_S,
-                'settle_s': 0.1},
-        'safety': {'position_limit_rad': [0.1, 0.1], 'stop': {'category': 0}}}})]
+    cat0 = [config(mode='state_feedback', scenario='step',
+                   shared=merge_trees(position_limit(0.1), {'safety': {'stop': {'category': 0}}}))]
     trajs, _ = assert_same_as_single_runs(cat0)
     assert np.all(trajs[0].torque_nm[-1] == 0.0)
 
@@ -177,7 +180,7 @@ def test_seed_configs_change_only_the_seed():
 
 def test_batch_refuses_runs_that_differ_in_the_law():
     with pytest.raises(BatchConfigError, match='run.mode must be the same'):
-        BatchLoop([config('output_feedback'), config('state_feedback')])
+        BatchLoop([config(), config(mode='state_feedback')])
 
 
 # ------------------------------------------------------------------------ statistics
@@ -227,7 +230,7 @@ def test_simulate_seeds_writes_runs_mean_and_interval(tmp_path):
 def test_a_batch_split_over_two_processes_gives_the_same_runs():
     """simulate.py --workers 2: two batches on a Dask LocalCluster (rehab_sweep)."""
     from rehab_sweep.execute import run_split_batch
-    cfgs = seed_configs(config('state_feedback'), [0, 1, 2])
+    cfgs = seed_configs(config(mode='state_feedback'), [0, 1, 2])
     _, one = run_batch(cfgs)
     trajs, two = run_split_batch(cfgs, workers=2)
     for a, b in zip(one, two, strict=True):     # batches of 2 + 1 round as a batch of 3

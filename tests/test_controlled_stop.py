@@ -16,11 +16,13 @@ Pure numpy, no ROS.  What is checked, and why:
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
+from configutil import stack_config
 from rehab_closed_loop.loop import ClosedLoop
-from rehab_config.schema import load_config
 from rehab_plant.actuation import ActuationDelay
 from rehab_plant.command_guard import CommandGuard
 from rehab_plant.dynamics import TwoLinkArm
@@ -31,11 +33,11 @@ QUIET_USER = {'user_force': {'bias_n': [0.0, 0.0], 'sin_amplitude_n': [0.0, 0.0]
                              'cos_amplitude_n': [0.0, 0.0], 'noise_std_n': 0.0}}
 
 
-def config(duration_s=10.0, mode='output_feedback', stop=None, plant=None):
-    overrides = {'/**': {'run': {'duration_s': duration_s, 'settle_s': 0.5, 'mode': mode},
-                         'safety': {'stop': stop or {}}},
-                 'plant': plant or {}}
-    return load_config(overrides=overrides)
+config = functools.partial(stack_config, duration_s=10.0, settle_s=0.5)
+
+
+def stop_changed(**stop):
+    return {'safety': {'stop': stop}}
 
 
 def run_with_estop(cfg, estop_at_s):
@@ -80,7 +82,7 @@ def test_estop_at_7_s_brings_the_arm_to_rest_within_the_stop_time_and_within_lim
 
 
 def test_category_0_cuts_the_torque_and_the_arm_falls_onto_its_end_stop():
-    cfg = config(stop={'category': 0})
+    cfg = config(shared=stop_changed(category=0))
     _, t, q, _, tau = run_with_estop(cfg, 7.0)
     after = t >= 7.0
     assert np.all(tau[after] == 0.0)
@@ -90,7 +92,7 @@ def test_category_0_cuts_the_torque_and_the_arm_falls_onto_its_end_stop():
 
 
 def test_after_stop_zero_brakes_then_removes_the_torque():
-    cfg = config(stop={'after_stop': 'zero'})
+    cfg = config(shared=stop_changed(after_stop='zero'))
     loop, t, _, _, tau = run_with_estop(cfg, 7.0)
     rest = loop.safety.stop.rest_reached_s
     assert 7.0 < rest <= 7.0 + cfg.safety.stop.stop_time_s

@@ -11,12 +11,14 @@
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import mujoco
 import numpy as np
 import pytest
 
+from configutil import stack_config
 from rehab_closed_loop.loop import ClosedLoop
 from rehab_closed_loop.plants import build_plant
 from rehab_config.errors import ConfigError
@@ -27,12 +29,7 @@ from rehab_plant.dynamics import TwoLinkArm
 EARLY_MASS_CHANGE = {'scenarios': {'mass_change': {'mass_change_time_s': 1.0}}}
 
 
-def config(mode='output_feedback', scenario='circle', duration_s=3.0, shared=None, plant=None):
-    tree = {'/**': {'run': {'mode': mode, 'scenario': scenario, 'duration_s': duration_s,
-                            'settle_s': 1.0}, **(shared or {})}}
-    if plant:
-        tree['plant'] = plant
-    return load_config(overrides=tree)
+config = functools.partial(stack_config, duration_s=3.0, settle_s=1.0)
 
 
 def effects(**changes):
@@ -51,7 +48,7 @@ def terms(model, q):
 @pytest.mark.parametrize('mode', ['output_feedback', 'model_based'])
 @pytest.mark.parametrize('scenario', ['circle', 'mass_change'])
 def test_ideal_mujoco_arm_runs_the_loop_as_the_simulated_arm(mode, scenario):
-    cfg = config(mode, scenario, shared=EARLY_MASS_CHANGE)
+    cfg = config(mode=mode, scenario=scenario, shared=EARLY_MASS_CHANGE)
     sim, _ = ClosedLoop(cfg).run()
     mj, summary = ClosedLoop(cfg, plant=build_plant(cfg, 'mujoco')).run()
     assert np.max(np.abs(sim.position_rad - mj.position_rad)) < 1e-9
