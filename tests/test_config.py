@@ -140,7 +140,7 @@ def test_runtime_values_are_typed():
     ({'clock': 'steady'}, "runtime.clock: expected one of ['sim', 'wall'], got 'steady'"),
     ({'take_in_executor': 'yes'}, "runtime.take_in_executor: expected true or false, got 'yes'"),
     ({'drain_max_s': -1.0}, 'runtime.drain_max_s: expected a positive number, got -1.0'),
-    ({'batch_period_s': 0}, 'runtime.batch_period_s: expected a positive number, got 0.0'),
+    ({'batch_period_s': 0}, 'runtime.batch_period_s: expected a positive number, got 0'),
     ({'log_dir': 5}, 'runtime.log_dir: expected a string, got 5'),
     ({'bag_dri': '/tmp/x'}, 'runtime.bag_dri: unknown key (did you mean `bag_dir`?)'),
 ])

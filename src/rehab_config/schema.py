@@ -13,11 +13,12 @@ from __future__ import annotations
 import copy
 import difflib
 import math
+import re
 import typing
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
@@ -87,29 +88,14 @@ def _fail_at(key: str, problem: str) -> PydanticCustomError:
 
 def Number(*, positive: bool = False, minimum: float | None = None,
            allow_inf: bool = False) -> Any:
-    """A finite float (an int is accepted, a bool is not); +-inf too with ``allow_inf``."""
-    def check(value: Any) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise _fail('a number', repr(value))
-        value = float(value)
-        if math.isnan(value) or (math.isinf(value) and not allow_inf):
-            raise _fail('a finite number', value)
-        if positive and not value > 0.0:
-            raise _fail('a positive number', value)
-        if minimum is not None and value < minimum:
-            raise _fail(f'a number >= {minimum}', value)
-        return value
-    return Annotated[float, PlainValidator(check)]
+    """A finite float (strict: an int is accepted, a bool is not); +inf too with
+    ``allow_inf`` (with ``positive``, NaN still fails the bound)."""
+    return Annotated[float, Field(gt=0.0 if positive else None, ge=minimum,
+                                  allow_inf_nan=allow_inf)]
 
 
 def Integer(*, minimum: int) -> Any:
-    def check(value: Any) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise _fail('an integer', repr(value))
-        if value < minimum:
-            raise _fail(f'an integer >= {minimum}', value)
-        return value
-    return Annotated[int, PlainValidator(check)]
+    return Annotated[int, Field(ge=minimum)]
 
 
 def Vector(*, positive: bool = False, minimum: float | None = None, length: int = 2) -> Any:
@@ -133,11 +119,7 @@ def Vector(*, positive: bool = False, minimum: float | None = None, length: int 
 
 
 def Choice(*options: str) -> Any:
-    def check(value: Any) -> str:
-        if value not in options:
-            raise _fail(f'one of {list(options)}', repr(value))
-        return value
-    return Annotated[str, PlainValidator(check)]
+    return Literal[options]
 
 
 def _check_stop_category(value: Any) -> int:
@@ -162,18 +144,6 @@ def _raise(error: Exception) -> Any:
     raise error
 
 
-def _check_flag(value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise _fail('true or false', repr(value))
-    return value
-
-
-def _check_text(value: Any) -> str:
-    if not isinstance(value, str):
-        raise _fail('a string', repr(value))
-    return value
-
-
 def _check_joint_names(value: Any) -> tuple[str, str]:
     if (not isinstance(value, (list, tuple)) or len(value) != 2
             or not all(isinstance(v, str) and v.strip() for v in value)
@@ -184,12 +154,12 @@ def _check_joint_names(value: Any) -> tuple[str, str]:
 
 GridLevels = Annotated[tuple[int, ...], PlainValidator(_check_grid_levels)]
 JointNames = Annotated[tuple[str, str], PlainValidator(_check_joint_names)]
-Flag = Annotated[bool, PlainValidator(_check_flag)]
+Flag = bool                     # strict: true or false, never 1 or 'yes'
 # '-p runtime.rt_cpus:=1' arrives as an int, '0,1' as a string
 CpuList = Annotated[str, PlainValidator(
     lambda v: str(v) if isinstance(v, (str, int)) and not isinstance(v, bool)
     else _raise(_fail('CPU numbers like "1" or "0,1"', repr(v))))]
-Text = Annotated[str, PlainValidator(_check_text)]
+Text = str
 AnyNumber, PositiveNumber, NonNegative = Number(), Number(positive=True), Number(minimum=0.0)
 Pair, PositivePair, NonNegativePair = Vector(), Vector(positive=True), Vector(minimum=0.0)
 
@@ -575,7 +545,25 @@ class StackConfig:
 
 
 _KIND = {'string_type': 'a string', 'dict_type': 'a mapping', 'model_type': 'a mapping',
-         'model_attributes_type': 'a mapping', 'too_short': 'at least one entry'}
+         'model_attributes_type': 'a mapping', 'too_short': 'at least one entry',
+         'float_type': 'a number', 'int_type': 'an integer', 'bool_type': 'true or false',
+         'finite_number': 'a finite number'}
+
+
+_QUOTED = re.compile(r"'([^']*)'")
+
+
+def _expected(error: Mapping) -> str:
+    """What pydantic's error says was expected, in the words of the schema."""
+    kind, ctx = error['type'], error.get('ctx') or {}
+    if kind == 'greater_than':
+        return 'a positive number' if ctx['gt'] == 0 else f"a number > {ctx['gt']}"
+    if kind == 'greater_than_equal':
+        whole = isinstance(ctx['ge'], int)
+        return f"{'an integer' if whole else 'a number'} >= {ctx['ge']}"
+    if kind == 'literal_error':     # ctx: "'sim' or 'wall'", said as build_config says it
+        return f'one of {_QUOTED.findall(ctx["expected"])}'
+    return _KIND.get(kind, error['msg'])
 
 
 def _keys_at(model: Any, loc: tuple) -> list[str]:
@@ -622,7 +610,7 @@ def _validate(model: type[_Model], data: Mapping, prefix: str = '') -> Any:
             problem = 'unknown key' + _did_you_mean(first['loc'][-1],
                                                     _keys_at(model, first['loc'][:-1]))
         else:
-            problem = f"expected {_KIND.get(first['type'], first['msg'])}, got {first['input']!r}"
+            problem = f"expected {_expected(first)}, got {first['input']!r}"
         raise ConfigError(f'{key}: {problem}') from None
 
 
