@@ -88,8 +88,8 @@ def _from(t: np.ndarray, start_s: float, ascending: bool):
 
 def _column_max(values: np.ndarray) -> np.ndarray:
     """np.max(values, axis=0) of an (N, 2) array, one column at a time: the same values
-    (a maximum does not depend on the order; NaN propagates alike), ~15x faster than
-    the axis-0 reduction over two columns (measured on 40 000 rows)."""
+    (a maximum does not depend on the order; NaN propagates alike), without the
+    strided axis-0 reduction numpy runs over a two-column array."""
     return np.array([values[:, j].max() for j in range(values.shape[1])])
 
 

@@ -39,8 +39,8 @@ __all__ = ['observe', 'control', 'apply', 'ClosedLoop', 'TickRecord', 'record_ti
 @contextmanager
 def no_gc() -> Iterator[None]:
     """The cyclic garbage collector paused for a run loop.  The loop makes no reference
-    cycles, but it creates tuples and arrays every tick, so the collector kept scanning
-    the growing list of tick records (5-10 % of a 40 s run, measured)."""
+    cycles, but it creates tuples and arrays every tick, so the collector would keep
+    scanning the growing list of tick records."""
     was_enabled = gc.isenabled()
     gc.disable()
     try:
@@ -112,7 +112,7 @@ def _trajectory_from_rows(rows: list[tuple]) -> Trajectory:
     traj = Trajectory.empty(len(rows))
     if not rows:
         return traj
-    row_width = len(rows[0])  # fromiter over the flat floats: ~2x faster than np.array(rows)
+    row_width = len(rows[0])  # fromiter over the flat floats: no per-row array objects
     table = np.fromiter(chain.from_iterable(rows), float, count=len(rows) * row_width)
     table = table.reshape(len(rows), row_width)
     column = 0

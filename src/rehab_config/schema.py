@@ -615,8 +615,8 @@ def _validate(model: type[_Model], data: Mapping, prefix: str = '') -> Any:
 
 
 # ------------------------------------------------------------------------ file level
-# libyaml's safe loader when PyYAML has it (the same safe constructor, ~9x faster than the
-# pure-Python parser: 1.6 against 14 ms for config/rehab.yaml, every process start-up)
+# libyaml's safe loader when PyYAML has it (the same safe constructor, in C: every node
+# process reads config/ at start-up)
 _SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 
 

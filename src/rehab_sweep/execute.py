@@ -7,7 +7,7 @@ on another worker (its rows are written once, when it finishes).
 
 The workers run without Dask's statistical profiler: it takes the GIL every 10 ms, and
 the engine's tick loop (thousands of small numpy calls) then waits for it, on a loaded
-machine at each handover (measured: a batch 3x slower; docs/benchmarks/sweep.md).  A
+machine at each handover (docs/benchmarks/sweep.md has the figures).  A
 cluster's own workers: ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``.
 """
 from __future__ import annotations
