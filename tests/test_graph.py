@@ -9,7 +9,6 @@ import pytest
 from graphutil import (
     ROOT,
     assert_run_ok,
-    assert_same_summary,
     kill_9,
     load_json,
     new_domain_id,
@@ -24,53 +23,32 @@ from rehab_bringup.nodes import module_of
 
 pytestmark = pytest.mark.graph
 SHORT = ['--duration', '1.5', '--settle', '0.5']
-NOT_COMPARED = ('clock', 'wall_time_s', 'real_time_factor')    # offline vs graph
 
 
 # fast path off: every hot topic, the /reference horizon too, as typed messages
 @pytest.mark.parametrize('mode, fast_path', [('output_feedback', 'on'), ('state_feedback', 'on'),
                                              ('model_based', 'on'), ('output_feedback', 'off')])
-def test_lockstep_graph_reproduces_offline_simulation(tmp_path, mode, fast_path, domain_id):
-    args = ['--mode', mode, *SHORT, '--seed', '3']
-    offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
-                                         str(tmp_path / 'offline.json')], domain_id)
-    assert offline.returncode == 0, offline.stderr
-    run_dir = tmp_path / 'run'
-    graph = run_script('bringup.py', [*args, '--fast-path', fast_path, '--quiet',
-                                      '--domain-id', str(domain_id), '--run-dir', str(run_dir),
-                                      '--summary-json', str(tmp_path / 'graph.json')],
-                       domain_id)
-    assert graph.returncode == 0, graph.stdout + graph.stderr
-    summary = load_json(tmp_path / 'graph.json')
+def test_lockstep_graph_reproduces_offline_simulation(graph_matches_offline, mode, fast_path):
+    summary, run_dir = graph_matches_offline(['--mode', mode, *SHORT, '--seed', '3'],
+                                             ['--fast-path', fast_path])
     assert summary['clock'] == 'sim'
     assert summary['ticks'] == 1500
-    assert_same_summary(load_json(tmp_path / 'offline.json'), summary, skip=NOT_COMPARED)
     assert summary['timing']['stale_commands'] == 0
     assert summary['timing']['messages_rejected'] == 0
     assert wait_no_processes(str(run_dir)) == []
 
 
 @pytest.mark.parametrize('chain', ['on', 'off'])
-def test_control_process_layout_reproduces_offline_simulation(tmp_path, domain_id, chain):
+def test_control_process_layout_reproduces_offline_simulation(tmp_path, graph_matches_offline,
+                                                               chain):
     """--control-process: the plant alone, reference + observer + controller as nodes
     of one process (issue 8's deployment layout); still the offline result, and each
     node still writes its own log.  Chained (the default), the observer hands its
     estimate to the controller directly: no DDS delivery, and with --record the
     estimate is still published and recorded, every tick of it."""
-    args = ['--mode', 'output_feedback', *SHORT, '--seed', '3']
-    offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
-                                         str(tmp_path / 'offline.json')], domain_id)
-    assert offline.returncode == 0, offline.stderr
-    run_dir = tmp_path / 'run'
     record = ['--record', str(tmp_path / 'bag')] if chain == 'on' else []
-    graph = run_script('bringup.py', [*args, '--control-process', '--chain', chain, *record,
-                                      '--quiet', '--domain-id', str(domain_id),
-                                      '--run-dir', str(run_dir),
-                                      '--summary-json', str(tmp_path / 'graph.json')],
-                       domain_id)
-    assert graph.returncode == 0, graph.stdout + graph.stderr
-    summary = load_json(tmp_path / 'graph.json')
-    assert_same_summary(load_json(tmp_path / 'offline.json'), summary, skip=NOT_COMPARED)
+    summary, run_dir = graph_matches_offline(['--mode', 'output_feedback', *SHORT, '--seed', '3'],
+                                             ['--control-process', '--chain', chain, *record])
     assert summary['timing']['stale_commands'] == 0
     assert {'control', 'plant'} <= {p.stem for p in run_dir.glob('*.log')}
     assert {'reference', 'observer', 'controller', 'plant'} <= {
@@ -87,21 +65,11 @@ def test_control_process_layout_reproduces_offline_simulation(tmp_path, domain_i
     assert wait_no_processes(str(run_dir)) == []
 
 
-def test_lockstep_pinned_to_one_cpu_reproduces_offline_simulation(tmp_path, domain_id):
+def test_lockstep_pinned_to_one_cpu_reproduces_offline_simulation(graph_matches_offline):
     """--cpus 0: every node process on CPU 0 (runtime.rt_cpus without real-time
     priority; issue 8); still the offline result, and each node says it took effect."""
-    args = ['--mode', 'output_feedback', *SHORT, '--seed', '3']
-    offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
-                                         str(tmp_path / 'offline.json')], domain_id)
-    assert offline.returncode == 0, offline.stderr
-    run_dir = tmp_path / 'run'
-    graph = run_script('bringup.py', [*args, '--cpus', '0', '--quiet',
-                                      '--domain-id', str(domain_id), '--run-dir', str(run_dir),
-                                      '--summary-json', str(tmp_path / 'graph.json')],
-                       domain_id)
-    assert graph.returncode == 0, graph.stdout + graph.stderr
-    assert_same_summary(load_json(tmp_path / 'offline.json'), load_json(tmp_path / 'graph.json'),
-                        skip=NOT_COMPARED)
+    _, run_dir = graph_matches_offline(['--mode', 'output_feedback', *SHORT, '--seed', '3'],
+                                       ['--cpus', '0'])
     for name in ('plant', 'reference', 'observer', 'controller'):
         log = (run_dir / f'{name}.log').read_text()
         assert "'rt_cpus': True" in log, (name, log[-2000:])
@@ -109,18 +77,9 @@ def test_lockstep_pinned_to_one_cpu_reproduces_offline_simulation(tmp_path, doma
 
 @pytest.mark.parametrize('latency_ms, mode', [(0.3, 'state_feedback'),
                                               (1.5, 'output_feedback')])
-def test_lockstep_latency_emulation_matches_offline(tmp_path, latency_ms, mode, domain_id):
-    args = ['--mode', mode, '--gains', 'deployment', *SHORT, '--latency-ms', str(latency_ms)]
-    offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
-                                         str(tmp_path / 'offline.json')], domain_id)
-    assert offline.returncode == 0, offline.stderr
-    graph = run_script('bringup.py', [*args, '--quiet', '--domain-id', str(domain_id),
-                                      '--run-dir', str(tmp_path / 'run'),
-                                      '--summary-json', str(tmp_path / 'graph.json')],
-                       domain_id)
-    assert graph.returncode == 0, graph.stdout + graph.stderr
-    assert_same_summary(load_json(tmp_path / 'offline.json'), load_json(tmp_path / 'graph.json'),
-                        skip=NOT_COMPARED)
+def test_lockstep_latency_emulation_matches_offline(graph_matches_offline, latency_ms, mode):
+    graph_matches_offline(['--mode', mode, '--gains', 'deployment', *SHORT,
+                           '--latency-ms', str(latency_ms)])
 
 
 def test_wall_clock_graph_with_deployment_gains_stays_stable(tmp_path, domain_id):
@@ -269,19 +228,11 @@ def test_external_driver_is_tracked_stably(tmp_path, domain_id):
     assert wait_no_processes(str(tmp_path / 'run')) == []
 
 
-def test_lockstep_graph_with_the_learning_network_reproduces_offline(tmp_path, domain_id):
-    args = ['--mode', 'output_feedback', '--network', 'learning', *SHORT, '--seed', '3']
-    offline = run_script('simulate.py', [*args, '--quiet', '--summary-json',
-                                         str(tmp_path / 'offline.json')], domain_id)
-    assert offline.returncode == 0, offline.stderr
-    graph = run_script('bringup.py', [*args, '--quiet', '--domain-id', domain_id,
-                                      '--run-dir', str(tmp_path / 'run'),
-                                      '--summary-json', str(tmp_path / 'graph.json')], domain_id)
-    assert graph.returncode == 0, graph.stdout + graph.stderr
-    summary = load_json(tmp_path / 'graph.json')
+def test_lockstep_graph_with_the_learning_network_reproduces_offline(graph_matches_offline):
+    summary, _ = graph_matches_offline(['--mode', 'output_feedback', '--network', 'learning',
+                                        *SHORT, '--seed', '3'])
     assert summary['network'] == 'learning'
     assert min(summary['weight_norm_final']) > 1.0      # the network learns in 1.5 s
-    assert_same_summary(load_json(tmp_path / 'offline.json'), summary, skip=NOT_COMPARED)
 
 
 def test_external_driver_is_answered_and_tracked_by_separate_processes(tmp_path):

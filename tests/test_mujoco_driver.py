@@ -15,7 +15,6 @@ import pytest
 
 from graphutil import (
     assert_run_ok,
-    assert_same_summary,
     load_json,
     run_script,
     wait_no_processes,
@@ -105,26 +104,14 @@ def test_own_position_limit_latches_a_stop():
 
 # ------------------------------------------------------------------ the graph
 SHORT = ['--duration', '1.5', '--settle', '0.5']
-NOT_COMPARED = ('clock', 'wall_time_s', 'real_time_factor')
 
 
 @pytest.mark.graph
 @pytest.mark.parametrize('effects', ['ideal', 'realistic'])
-def test_lockstep_mujoco_graph_reproduces_offline_mujoco(tmp_path, domain_id, effects):
-    args = ['--mode', 'output_feedback', *SHORT, '--seed', '3', '--effects', effects]
-    offline = run_script('simulate.py', [*args, '--plant', 'mujoco', '--quiet',
-                                         '--summary-json', str(tmp_path / 'offline.json')],
-                         domain_id)
-    assert offline.returncode == 0, offline.stderr
-    run_dir = tmp_path / 'run'
-    graph = run_script('bringup.py', [*args, '--plant', 'mujoco', '--quiet',
-                                      '--domain-id', str(domain_id), '--run-dir', str(run_dir),
-                                      '--summary-json', str(tmp_path / 'graph.json')],
-                       domain_id)
-    assert graph.returncode == 0, graph.stdout + graph.stderr
-    summary = load_json(tmp_path / 'graph.json')
+def test_lockstep_mujoco_graph_reproduces_offline_mujoco(graph_matches_offline, effects):
+    summary, run_dir = graph_matches_offline(['--mode', 'output_feedback', *SHORT, '--seed',
+                                              '3', '--effects', effects, '--plant', 'mujoco'])
     assert summary['ticks'] == 1500 and summary['safety']['verdict'] == 'ok'
-    assert_same_summary(load_json(tmp_path / 'offline.json'), summary, skip=NOT_COMPARED)
     assert load_json(run_dir / 'plant.json')['plant'] == 'mujoco'
     assert wait_no_processes(str(run_dir)) == []
 
