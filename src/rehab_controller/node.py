@@ -67,14 +67,11 @@ class ControllerNode(RehabNode):
         self.handed_over = False
         subs = {topics.REFERENCE: 1}
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference, qos,
-                                 raw=self.fast_path)
-        if self.rt.chain_state and self.mode == 'output_feedback':
-            self.chain_input = (self.state_topic, self.take_state)   # see run_nodes
-        else:
-            self.create_subscription(JointState, self.state_topic, self.on_state,
-                                     topics.state_reader_qos(self.clock_mode),
-                                     raw=self.fast_path, counted_by_callback=True)
-            subs[self.state_topic] = 1
+                                 raw=True)
+        self.create_subscription(JointState, self.state_topic, self.on_state,
+                                 topics.state_reader_qos(self.clock_mode),
+                                 raw=True, counted_by_callback=True)
+        subs[self.state_topic] = 1
         if self.mode == 'model_based':
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
@@ -89,7 +86,7 @@ class ControllerNode(RehabNode):
                                f'k1 {cfg.gain_set.k1.tolist()} k2 {cfg.gain_set.k2.tolist()}')
 
     # ---------------------------------------------------------------- inputs
-    def on_reference(self, msg: JointTrajectory | bytes) -> None:
+    def on_reference(self, msg: bytes) -> None:
         try:
             horizon = self.decode_reference(msg)
         except RehabError as err:
@@ -98,12 +95,9 @@ class ControllerNode(RehabNode):
         for stamp_ns, k, inputs in self.sync.add_reference(*horizon):
             self.step(stamp_ns, k, inputs)
 
-    def on_state(self, msg: JointState | bytes) -> None:
-        self.received[self.state_topic] += 1        # a DDS delivery
-        self.take_state(msg)
-
-    def take_state(self, msg: JointState | bytes) -> None:
-        """A state sample, delivered or handed over by the observer (chained)."""
+    def on_state(self, msg: bytes) -> None:
+        """A state sample: the observer's estimate or the sensor's, raw CDR."""
+        self.received[self.state_topic] += 1
         topic = self.state_topic
         received_ns = time.monotonic_ns()
         try:

@@ -89,14 +89,10 @@ class ReferenceNode(RehabNode):
         ticks = range(first_tick, first_tick + HORIZON_TICKS)
         values = [self.reference.sample_values(topics.tick_time_s(k, dt_s)) for k in ticks]
         position, velocity, acceleration = zip(*values, strict=True)
-        if self.fast_path:      # the same message as raw CDR (rehab_msgs_py.fastpath)
-            self.pub.publish(topics.reference_horizon_cdr(
-                self.origin_ns, first_tick, self.dt_ns, position, velocity, acceleration,
-                names=self.cfg.robot.joint_names))
-        else:
-            self.pub.publish(topics.reference_horizon_msg(
-                self.origin_ns, first_tick, dt_s, position, velocity, acceleration,
-                self.cfg.robot.joint_names))
+        # the JointTrajectory as raw CDR (rehab_msgs_py.fastpath)
+        self.pub.publish(topics.reference_horizon_cdr(
+            self.origin_ns, first_tick, self.dt_ns, position, velocity, acceleration,
+            names=self.cfg.robot.joint_names))
         self.sent_until = first_tick + HORIZON_TICKS
         self.published += 1
 

@@ -59,7 +59,7 @@ class MujocoDriverNode(RehabNode):
         self.command_reader = None
         if self.clock_mode == 'sim':     # each answer moves time on, in the executor
             self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command,
-                                     qos, raw=self.fast_path, counted_by_callback=True)
+                                     qos, raw=True, counted_by_callback=True)
         else:                            # the loop thread takes them at each tick
             self.received.setdefault(topics.COMMANDS, 0)
             self.command_reader = PolledSubscription(self, Float64MultiArray, topics.COMMANDS,

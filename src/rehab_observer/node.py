@@ -26,7 +26,6 @@ MAX_GAP_TICKS = 100   # a longer silence restarts the observer instead of extrap
 
 
 class ObserverNode(RehabNode):
-    chain_output = topics.OBSERVER_STATES       # the controller may take it directly
 
     def __init__(self):
         super().__init__(NODE_NAME)
@@ -42,12 +41,10 @@ class ObserverNode(RehabNode):
         self.pub = self.create_publisher(JointState, topics.OBSERVER_STATES, qos)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state,
                                  topics.state_reader_qos(self.clock_mode),
-                                 raw=self.fast_path, counted_by_callback=True)
-        # chained, the controller is no DDS reader (a recorder may be: expect_readers)
-        self.announce_ready_when_connected({topics.OBSERVER_STATES: 0 if self.rt.chain_state
-                                            else 1}, {topics.JOINT_STATES: 1})
+                                 raw=True, counted_by_callback=True)
+        self.announce_ready_when_connected({topics.OBSERVER_STATES: 1}, {topics.JOINT_STATES: 1})
 
-    def on_joint_state(self, msg: JointState | bytes) -> None:
+    def on_joint_state(self, msg: bytes) -> None:
         start = time.perf_counter()
         self.received[topics.JOINT_STATES] += 1
         received_ns = time.monotonic_ns()
@@ -83,8 +80,7 @@ class ObserverNode(RehabNode):
         self.updates += 1
         if self.withhold_in_doubt(self.plausible, received_ns):
             return
-        self.publish_or_hand_over(self.pub, self.state_out(sample.stamp_ns, sample.position_rad,
-                                                           velocity))
+        self.pub.publish(self.state_out(sample.stamp_ns, sample.position_rad, velocity))
         self.processing_us.add((time.perf_counter() - start) * 1e6)
 
     def event_time_s(self) -> float:

@@ -68,7 +68,7 @@ class PlantNode(RehabNode):
         self.command_reader = None
         if self.clock_mode == 'sim':
             self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command,
-                                     qos, raw=self.fast_path, counted_by_callback=True)
+                                     qos, raw=True, counted_by_callback=True)
         else:
             self.received.setdefault(topics.COMMANDS, 0)
             self.command_reader = PolledSubscription(self, Float64MultiArray, topics.COMMANDS,
