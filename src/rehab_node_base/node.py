@@ -87,8 +87,6 @@ class RehabNode(Node):
         self.rt: RuntimeParams = runtime_params(runtime)   # every runtime.* key, validated
         self.clock_mode = self.rt.clock
         self.realtime = parse_realtime(runtime)     # runtime.rt_*: off unless asked
-        # runtime.fast_path: hot topics as prebuilt/raw CDR (rehab_msgs_py.fastpath)
-        self.fast_path = self.rt.fast_path
         self.raw = topics.RawDecoder(self.cfg.robot.joint_names)
         self.log_path = Path(self.rt.log_dir) / f'{name}.npz' if self.rt.log_dir else None
         self.dt_ns = int(round(self.cfg.dt_s * 1e9))
@@ -111,10 +109,6 @@ class RehabNode(Node):
         self._single_timer = None
         self.second_publishers: dict[str, list[str]] = {}   # topic -> publisher nodes
         self.safety_events: list[dict] = []   # record_event (nodes without a safety side)
-        # runtime.chain_state, in one process: (topic, callback) a node takes directly
-        # from the node that publishes it there, and that node's hand-over (run_nodes)
-        self.chain_input: tuple[str, Callable] | None = None
-        self.chained_to: dict[str, Callable] = {}
         # the node's safety core (rehab_safety.side.SafetySide); set by plant, controller
         self.safety_side: SafetySide | None = None
         self._ready_pub = self.create_publisher(String, topics.READY, topics.QOS_LATCHED)
@@ -209,7 +203,7 @@ class RehabNode(Node):
             def counted(msg, _callback=callback, _topic=topic):
                 received[_topic] += 1
                 _callback(msg)
-        else:   # (a hot callback counts itself here too: fast path off)
+        else:
             step = 0 if counted_by_callback else 1
 
             def counted(buf, _callback=callback, _topic=topic, _type=msg_type):
@@ -224,47 +218,24 @@ class RehabNode(Node):
                                            **kwargs)
 
     # ------------------------------------------------- hot topics (fast path)
-    def decode_state(self, msg, topic: str, need_velocity: bool = False):
-        """A JointSample from a raw buffer (fast path) or a JointState message."""
-        if isinstance(msg, bytes):
-            return self.raw.joint_state(msg, topic, need_velocity=need_velocity)
-        return topics.decode_joint_state(msg, topic, need_velocity=need_velocity,
-                                         names=self.cfg.robot.joint_names)
+    def decode_state(self, msg: bytes, topic: str, need_velocity: bool = False):
+        """A JointSample from a raw buffer."""
+        return self.raw.joint_state(msg, topic, need_velocity=need_velocity)
 
-    chain_output: str | None = None     # the topic a chained node may take from us
-
-    def publish_or_hand_over(self, publisher, msg) -> None:
-        """Publish; chained (runtime.chain_state), hand ``msg`` to the node of this
-        process that takes it, and publish only while another reader is matched."""
-        take = self.chained_to.get(publisher.topic_name)
-        if take is None or publisher.get_subscription_count():
-            publisher.publish(msg)
-        if take is not None:
-            take(msg)
-
-    def decode_reference(self, msg):
+    def decode_reference(self, msg: bytes):
         """The /reference horizon (rehab_msgs_py.topics.decode_reference_horizon) from
-        a raw buffer (fast path: ms of Python objects saved) or a JointTrajectory."""
-        if isinstance(msg, bytes):
-            return self.raw.reference_horizon(msg, self.dt_ns)
-        return topics.decode_reference_horizon(msg, self.dt_ns, names=self.cfg.robot.joint_names)
+        a raw buffer."""
+        return self.raw.reference_horizon(msg, self.dt_ns)
 
-    def decode_command(self, msg):
-        if isinstance(msg, bytes):
-            return self.raw.command(msg)
-        return topics.decode_command(msg)
+    def decode_command(self, msg: bytes):
+        return self.raw.command(msg)
 
-    def state_out(self, stamp_ns: int, position_rad, velocity_radps=None):
-        """What to publish on a JointState topic: bytes on the fast path."""
-        if self.fast_path:
-            return self.raw.joints.encode(stamp_ns, position_rad, velocity_radps)
-        return topics.joint_state_msg(stamp_ns, position_rad, velocity_radps,
-                                      self.cfg.robot.joint_names)
+    def state_out(self, stamp_ns: int, position_rad, velocity_radps=None) -> bytes:
+        """What to publish on a JointState topic: prebuilt CDR."""
+        return self.raw.joints.encode(stamp_ns, position_rad, velocity_radps)
 
-    def command_out(self, torque_nm, stamp_ns: int):
-        if self.fast_path:
-            return self.raw.commands.encode(torque_nm, stamp_ns)
-        return topics.command_msg(torque_nm, stamp_ns)
+    def command_out(self, torque_nm, stamp_ns: int) -> bytes:
+        return self.raw.commands.encode(torque_nm, stamp_ns)
 
     # ---------------------------------------------------------------- readiness
     def announce_ready_when_connected(self, publishers: dict[str, int],
