@@ -86,7 +86,6 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
         gc.collect()
         gc.freeze()
         gc.set_threshold(100_000, 50, 1000)
-        _connect_chains(nodes)
         for node in nodes:
             node.rss_kb_start = rss_kb()
         _apply_realtime(nodes)
@@ -115,22 +114,6 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
 
 def _stop_spinning(signum, _frame) -> None:
     raise KeyboardInterrupt(signal.Signals(signum).name)
-
-
-def _connect_chains(nodes: list[RehabNode]) -> None:
-    """``runtime.chain_state``: a node that takes a topic directly (``chain_input``)
-    gets it from the node of this process that publishes it, as ros2_control chains
-    controllers: one call in the same callback instead of a DDS hop (the producer still
-    publishes for any other reader, a recorder).  No producer here: a config error."""
-    for node in nodes:
-        if node.chain_input is None:
-            continue
-        topic, callback = node.chain_input
-        producer = next((n for n in nodes if n is not node and n.chain_output == topic), None)
-        if producer is None:
-            raise ConfigError(f'runtime.chain_state: expected a node publishing {topic} in '
-                              f'this process, got {[n.get_name() for n in nodes]}')
-        producer.chained_to[topic] = callback
 
 
 def _apply_realtime(nodes: list[RehabNode]) -> None:
