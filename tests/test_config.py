@@ -125,9 +125,8 @@ def test_node_sections_without_parameters_reject_keys():
 # ------------------------------------------------------------- runtime options
 def test_runtime_defaults():
     rt = runtime_params({})
-    assert (rt.clock, rt.log_dir, rt.take_in_executor, rt.drain_on_signal) == (
-        'sim', '', False, True)
-    assert rt.batch_period_s is None and rt.drain_max_s == 5.0
+    assert (rt.clock, rt.log_dir, rt.drain_on_signal) == ('sim', '', True)
+    assert rt.batch_period_s == 0.01 and rt.drain_max_s == 5.0
 
 
 def test_runtime_values_are_typed():
@@ -138,7 +137,7 @@ def test_runtime_values_are_typed():
 
 @pytest.mark.parametrize('options, message', [
     ({'clock': 'steady'}, "runtime.clock: expected one of ['sim', 'wall'], got 'steady'"),
-    ({'take_in_executor': 'yes'}, "runtime.take_in_executor: expected true or false, got 'yes'"),
+    ({'drain_on_signal': 'yes'}, "runtime.drain_on_signal: expected true or false, got 'yes'"),
     ({'drain_max_s': -1.0}, 'runtime.drain_max_s: expected a positive number, got -1.0'),
     ({'batch_period_s': 0}, 'runtime.batch_period_s: expected a positive number, got 0'),
     ({'log_dir': 5}, 'runtime.log_dir: expected a string, got 5'),

@@ -20,9 +20,8 @@ class BringupRecording:
     plant and the others have exited (it must get /rehab/run_info).  With
     ``--composed`` it joins the composed process as its last node instead (unless
     ``--record-separate``): a subscriber in another process costs the publishers of
-    a one-process graph about 25 us of system time per message, which would more
-    than halve that graph's speed, while intra-process delivery costs a fraction of
-    it.  There its on_shutdown runs after the plant's, so it still gets
+    a one-process graph system time for every message, intra-process delivery a
+    fraction of it.  There its on_shutdown runs after the plant's, so it still gets
     /rehab/run_info.
     """
 
@@ -66,8 +65,7 @@ class BringupRecording:
         starter = next((s for s in specs if 'runtime.expect_ready' in s.parameters), None)
         names = ([n for n in starter.parameters['runtime.expect_ready'].split(',') if n]
                  if starter else [s.name for s in specs])
-        chained = any(s.parameters.get('runtime.chain_state') == 'true' for s in specs)
-        start = plant_start_parameters(mode, clock, [*names, NODE_NAME], chained)
+        start = plant_start_parameters(mode, clock, [*names, NODE_NAME])
         if starter:
             starter.parameters.update(start)
             starter.parameters.pop('runtime.clock_period_ticks', None)   # /clock every tick
@@ -78,7 +76,6 @@ class BringupRecording:
                 spec.parameters['runtime.modules'] += ',' + module_of(NODE_NAME)
                 spec.parameters.update(self._recorder_parameters())
                 spec.parameters['runtime.drain_on_signal'] = 'false'
-                spec.parameters['runtime.take_in_executor'] = 'true'
 
     def _recorder_parameters(self) -> dict[str, str]:
         return {'runtime.clock': self.clock, 'runtime.log_dir': str(self.run_dir),

@@ -19,8 +19,8 @@ hash go into metadata.yaml, as rosbag2 does) or when its first message arrives.
   TRANSIENT_LOCAL).  They belong to a helper node that no executor spins: a taker
   thread waits on them with its own wait set, lets ``runtime.batch_period_s`` of
   messages collect, takes them all, orders them by reception time and writes them
-  (in a composed process the executor does the same from a timer instead, so no
-  second Python thread competes for the GIL).  Taking in batches costs about half
+  (also in a composed process, where a timer of the executor measured no faster:
+  docs/benchmarks/switches.md).  Taking in batches costs about half
   the CPU of one executor callback per message.  The recorder announces itself on
   /rehab/ready only once each per-tick subscription is matched to its publisher
   (plus ``runtime.ready_grace_s`` so the publishers match it too), and bringup adds
@@ -301,9 +301,8 @@ class RecorderNode(RehabNode):
         rt = self.rt
         self.bag_dir = Path(rt.bag_dir or default_bag_dir())
         self.params_file = rt.params_file
-        self.in_executor = rt.take_in_executor
         # how long messages collect before one take: fewer, larger batches cost less
-        self.batch_period_s = rt.batch_period_s or (0.02 if self.in_executor else 0.01)
+        self.batch_period_s = rt.batch_period_s
         self.lag_warn_s = rt.lag_warn_s
         self.flush_period_s = rt.flush_period_s
         self.drain_idle_s = rt.drain_idle_s
@@ -407,16 +406,9 @@ class RecorderNode(RehabNode):
         self._entries = [(i, spec, self.subs[spec.name]) for i, spec in enumerate(TOPIC_TABLE)]
         self._last_flush = time.monotonic()
         self._warned_at = 0.0
-        self._thread = None
-        if self.in_executor:
-            # in a composed process: no second Python thread fighting for the GIL; the
-            # executor takes the batch itself, every batch_period_s
-            self.create_timer(max(self.batch_period_s, 0.001), self._take_once,
-                              clock=self.steady)
-        else:
-            self._thread = threading.Thread(target=self._take_loop, name='bag-taker',
-                                            daemon=True)
-            self._thread.start()
+        self._thread = threading.Thread(target=self._take_loop, name='bag-taker',
+                                        daemon=True)
+        self._thread.start()
         if rt.drain_on_signal:
             signal.signal(signal.SIGINT, self._on_signal)
             signal.signal(signal.SIGTERM, self._on_signal)
@@ -506,25 +498,6 @@ class RecorderNode(RehabNode):
             if stopping:
                 break
 
-    def _take_once(self, final: bool = False) -> None:
-        """In-executor mode: one batch (timer callback, and once more at shutdown)."""
-        if self.closed and not final:
-            return
-        start = time.thread_time()
-        try:
-            cutoff = time.time_ns()
-            batch = self._take_all(self._entries)
-        except Exception:
-            if self.context.ok():
-                raise
-            batch, final = [], True
-        taken = time.thread_time()
-        self._write_batch(batch, None if final else cutoff)
-        self._housekeeping()
-        end = time.thread_time()
-        self.take_cpu_s += taken - start
-        self.taker_cpu_s += end - start
-
     def _housekeeping(self) -> None:
         now = time.monotonic()
         if now - self._last_flush >= self.flush_period_s:
@@ -611,7 +584,7 @@ class RecorderNode(RehabNode):
             elif index == run_info_index:
                 self.sim_now_ns, self.last_stamp_ns = sim_now, last_stamp
                 self._on_run_info(data)
-            if n & 63 == 63 and self._thread is not None:
+            if n & 63 == 63:
                 time.sleep(0)                        # let the executor thread in
         self.sim_now_ns, self.last_stamp_ns = sim_now, last_stamp
         self.bytes_written += nbytes
@@ -787,13 +760,7 @@ class RecorderNode(RehabNode):
         if self.closed:
             return
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join()      # it takes and writes what is left, then ends
-        else:
-            try:
-                self._take_once(final=True)
-            except Exception as err:
-                self.write_error = f'{type(err).__name__}: {err}'
+        self._thread.join()      # it takes and writes what is left, then ends
         self.closed = True
         # topics whose publishers were seen but which carried no message still get
         # an entry in metadata.yaml, as rosbag2 does
