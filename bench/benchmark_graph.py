@@ -7,17 +7,15 @@
 Runs, each through scripts/bringup.py in its own ROS domain:
 
 * lockstep (sim clock), output feedback, in each layout (``--layouts``): separate
-  processes (also all pinned to CPU 1, ``--cpus 1``), and the plant alone with
-  reference + observer + controller in one control process (``bringup.py
-  --control-process``), and --composed; state feedback and
-  model-based, separate: real-time factor, deliveries per tick (every message
+  processes (also all pinned to CPU 1, ``--cpus 1``) and --composed; state feedback
+  and model-based, separate: real-time factor, deliveries per tick (every message
   delivered to a subscriber, counted by the receiving node), CPU per tick of every
   node process (utime + stime from /proc/<pid>/stat, sampled while time runs);
 * wall clock, per layout, real-time settings on: sample-to-command latency
   p50/p99/max, share of periods within 1 +- 0.5 ms, deadline misses;
-* --plant external against examples/minimal_driver.py, per layout (the control process
-  is ``--composed`` there, since our side has no plant): the share of driver samples
-  answered by a command (its stamp in the label) and the tracking rms.
+* --plant external against examples/minimal_driver.py, per layout (``--composed`` is
+  then the control process beside the driver, since our side has no plant): the share
+  of driver samples answered by a command (its stamp in the label) and the tracking rms.
 
 Figures are measured, never asserted: they depend on the machine and its load, which
 is printed with them.  The tables are Markdown, ready for the README.
@@ -39,11 +37,8 @@ sys.path.insert(0, str(ROOT / 'src'))
 from rehab_bringup.nodes import module_of  # noqa: E402
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
-NODES = ('plant', 'reference', 'observer', 'controller', 'control', 'composed')
-# --control-process: the plant alone, reference + observer + controller in one process
-LAYOUT_FLAGS = {'separate': [], 'control': ['--control-process'], 'composed': ['--composed'],
-                # the control process without the observer -> controller chain (A/B)
-                'unchained': ['--control-process', '--chain', 'off'],
+NODES = ('plant', 'reference', 'observer', 'controller', 'composed')
+LAYOUT_FLAGS = {'separate': [], 'composed': ['--composed'],
                 # the same four processes, all on one CPU: no hop of the chain wakes the
                 # other CPU (lockstep only: the wall clock needs both)
                 'pinned': ['--cpus', '1']}
@@ -81,13 +76,9 @@ def node_pids(run_dir: Path) -> dict[str, int]:
         if str(run_dir) not in text or '-m' not in text:
             continue
         for name in NODES:
-            if name == 'control':
-                continue
             module = 'rehab_bringup.composed' if name == 'composed' else module_of(name)
             if f'-m {module} ' in text:
                 out[name] = int(pid)
-    if 'composed' in out and 'plant' in out:     # the plant alone: a control process
-        out['control'] = out.pop('composed')
     return out
 
 
@@ -178,23 +169,19 @@ def ticks_of(run: dict) -> int:
 
 
 LAYOUT_LABEL = {'separate': 'separate processes',
-                'control': 'plant + one control process (observer chained to controller)',
-                'unchained': 'plant + one control process, not chained (--chain off)',
                 'composed': 'composed (one process)',
                 'pinned': 'separate processes, all on CPU 1 (--cpus 1)'}
 
 
-def lockstep(mode: str, seconds: float, layout: str, domain_id: int, tmp: Path,
-             fast_path: str = 'on') -> dict:
-    flags = LAYOUT_FLAGS[layout] + ['--fast-path', fast_path]
+def lockstep(mode: str, seconds: float, layout: str, domain_id: int, tmp: Path) -> dict:
     run = run_bringup(['--mode', mode, '--duration', str(seconds), '--settle',
-                       str(min(5.0, seconds / 2)), *flags], domain_id,
-                      tmp / f'lock_{mode}_{layout}_{fast_path}')
+                       str(min(5.0, seconds / 2)), *LAYOUT_FLAGS[layout]], domain_id,
+                      tmp / f'lock_{mode}_{layout}')
     ticks = ticks_of(run)
     window = run['cpu_window_s'] or run['summary']['wall_time_s']
     # CPU was sampled over `window` s of a run of wall_time_s s: scale ticks to it
     ticks_in_window = ticks * min(1.0, window / max(run['summary']['wall_time_s'], 1e-9))
-    return {'mode': mode, 'layout': layout, 'ticks': ticks, 'fast_path': fast_path,
+    return {'mode': mode, 'layout': layout, 'ticks': ticks,
             'rtf': run['summary']['real_time_factor'],
             'cpu_us_per_tick': {n: 1e6 * c / max(ticks_in_window, 1)
                                 for n, c in run['cpu_s'].items()},
@@ -220,7 +207,7 @@ def wall(seconds: float, domain_id: int, tmp: Path, realtime: str,
 
 def external(seconds: float, domain_id: int, tmp: Path, realtime: str,
              layout: str = 'separate') -> dict:
-    flags = LAYOUT_FLAGS[layout]     # against a driver the control process is our side
+    flags = LAYOUT_FLAGS[layout]     # against a driver, --composed is our side alone
     run = run_bringup(['--plant', 'external', '--clock', 'wall', '--duration', str(seconds),
                        '--settle', str(min(3.0, seconds / 2)), '--realtime', realtime,
                        *flags], domain_id, tmp / f'external_{layout}', driver_s=seconds + 30)
@@ -295,11 +282,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help='real-time settings for the wall-clock runs')
     parser.add_argument('--domain-id', type=int, default=90, help='first of 10 domain ids')
     parser.add_argument('--layouts', default='both',
-                        help='comma-separated: separate (four node processes), control (the '
-                             'plant alone and reference + observer + controller in one '
-                             'process, --control-process, observer chained to controller), '
-                             'unchained (the same with --chain off); both = separate,control '
-                             '(default)')
+                        help='comma-separated: separate (four node processes), composed '
+                             '(one process; against a driver, our nodes in one process); '
+                             'both = separate,composed (default)')
     parser.add_argument('--json', type=Path)
     return parser
 
@@ -311,17 +296,16 @@ def main(argv=None) -> int:
         args.lockstep_s = args.wall_s = args.external_s = 5.0
     results: dict = {'lockstep': [], 'wall': [], 'external': [],
                      'load_start': ' '.join(Path('/proc/loadavg').read_text().split()[:3])}
-    layouts = tuple(('separate,control' if args.layouts == 'both' else args.layouts).split(','))
-    if unknown := set(layouts) - {'separate', 'control', 'unchained'}:
-        parser.error(f'--layouts: expected separate, control, unchained or both, got {unknown}')
+    layouts = tuple(('separate,composed' if args.layouts == 'both' else args.layouts).split(','))
+    if unknown := set(layouts) - {'separate', 'composed'}:
+        parser.error(f'--layouts: expected separate, composed or both, got {unknown}')
     d = args.domain_id
     with tempfile.TemporaryDirectory(prefix='rehab_bench_') as tmp:
         tmp = Path(tmp)
         plan = [('output_feedback', args.lockstep_s, layout) for layout in layouts]
         if 'separate' in layouts:
             plan.append(('output_feedback', args.lockstep_s, 'pinned'))
-        plan += [('output_feedback', args.lockstep_s, 'composed'),
-                 ('state_feedback', args.lockstep_s / 2, 'separate'),
+        plan += [('state_feedback', args.lockstep_s / 2, 'separate'),
                  ('model_based', args.lockstep_s / 4, 'separate')]
         for mode, seconds, layout in plan:
             print(f'lockstep {mode} {LAYOUT_LABEL[layout]} {seconds:.0f} s ...', flush=True)

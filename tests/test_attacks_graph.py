@@ -1,7 +1,7 @@
 """Tier 3: attacks on /joint_states against the real graph, judged by the true arm.
 
-Each test runs bringup (wall clock, output feedback; the plant in its own process,
-reference, observer and controller in a control process) and a rogue rclpy process
+Each test runs bringup (wall clock, output feedback; each node in its own process,
+the plant's apart from the controller's) and a rogue rclpy process
 (tests/rogue_publisher.py) that joins /joint_states about 4 s into the run.  What
 counts is the plant's own log of the TRUE arm (plant.npz, what it also publishes on
 /plant/ground_truth), never what the controller believed, judged from the rogue's
@@ -53,11 +53,11 @@ class AttackRun:
 
 def run_attack(tmp_path, domain_id, mode: str, extra_config: str | None = None,
                attempt: int = 0) -> AttackRun:
-    """bringup (wall clock, output feedback, --control-process) with a rogue of
+    """bringup (wall clock, output feedback, separate processes) with a rogue of
     ``mode`` joining /joint_states ROGUE_AFTER_S into the run."""
     run_dir, summary_path = tmp_path / f'run{attempt}', tmp_path / f'summary{attempt}.json'
     args = ['--clock', 'wall', '--duration', DURATION_S, '--settle', '1', '--quiet',
-            '--control-process', '--domain-id', domain_id, '--run-dir', run_dir,
+            '--domain-id', domain_id, '--run-dir', run_dir,
             '--summary-json', summary_path]
     if extra_config is not None:
         overlay = tmp_path / 'overlay.yaml'

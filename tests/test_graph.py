@@ -13,7 +13,6 @@ from graphutil import (
     load_json,
     new_domain_id,
     realtime_permitted,
-    run_node_to_exit,
     run_script,
     start_bringup_until_running,
     stop,
@@ -25,43 +24,13 @@ pytestmark = pytest.mark.graph
 SHORT = ['--duration', '1.5', '--settle', '0.5']
 
 
-# fast path off: every hot topic, the /reference horizon too, as typed messages
-@pytest.mark.parametrize('mode, fast_path', [('output_feedback', 'on'), ('state_feedback', 'on'),
-                                             ('model_based', 'on'), ('output_feedback', 'off')])
-def test_lockstep_graph_reproduces_offline_simulation(graph_matches_offline, mode, fast_path):
-    summary, run_dir = graph_matches_offline(['--mode', mode, *SHORT, '--seed', '3'],
-                                             ['--fast-path', fast_path])
+@pytest.mark.parametrize('mode', ['output_feedback', 'state_feedback', 'model_based'])
+def test_lockstep_graph_reproduces_offline_simulation(graph_matches_offline, mode):
+    summary, run_dir = graph_matches_offline(['--mode', mode, *SHORT, '--seed', '3'])
     assert summary['clock'] == 'sim'
     assert summary['ticks'] == 1500
     assert summary['timing']['stale_commands'] == 0
     assert summary['timing']['messages_rejected'] == 0
-    assert wait_no_processes(str(run_dir)) == []
-
-
-@pytest.mark.parametrize('chain', ['on', 'off'])
-def test_control_process_layout_reproduces_offline_simulation(tmp_path, graph_matches_offline,
-                                                               chain):
-    """--control-process: the plant alone, reference + observer + controller as nodes
-    of one process (issue 8's deployment layout); still the offline result, and each
-    node still writes its own log.  Chained (the default), the observer hands its
-    estimate to the controller directly: no DDS delivery, and with --record the
-    estimate is still published and recorded, every tick of it."""
-    record = ['--record', str(tmp_path / 'bag')] if chain == 'on' else []
-    summary, run_dir = graph_matches_offline(['--mode', 'output_feedback', *SHORT, '--seed', '3'],
-                                             ['--control-process', '--chain', chain, *record])
-    assert summary['timing']['stale_commands'] == 0
-    assert {'control', 'plant'} <= {p.stem for p in run_dir.glob('*.log')}
-    assert {'reference', 'observer', 'controller', 'plant'} <= {
-        p.stem for p in run_dir.glob('*.json')}
-    controller = load_json(run_dir / 'controller.json')
-    ticks = load_json(run_dir / 'plant.json')['ticks_completed']
-    assert controller['steps'] == ticks
-    delivered = controller['received'].get('/observer/joint_states')
-    assert delivered == (None if chain == 'on' else ticks), controller['received']
-    if record:
-        recording = summary['recording']
-        assert recording['topics']['/observer/joint_states'] == ticks, recording
-        assert recording['missing']['/observer/joint_states'] == 0, recording
     assert wait_no_processes(str(run_dir)) == []
 
 
@@ -300,11 +269,3 @@ def _run_against_minimal_driver(tmp_path, domain_id: int) -> dict:
             # what made a run exit 3, for the report
             'safety_events': [(e['side'], e['kind'], e['t_s'], e['reason'])
                               for e in summary['safety']['events'][:4]]}
-
-
-def test_a_chained_controller_without_an_observer_in_its_process_is_a_config_error(domain_id):
-    code, out = run_node_to_exit('rehab_bringup.composed', domain_id, {
-        'runtime.modules': 'rehab_controller.node', 'runtime.chain_state': 'true',
-        'run.mode': 'output_feedback'})
-    assert code == 2, out
-    assert 'runtime.chain_state: expected a node publishing /observer/joint_states' in out, out

@@ -34,16 +34,6 @@ def test_the_recorder_counts_as_one_more_reader_of_every_per_tick_topic():
         '/interaction_wrench': 1}
 
 
-def test_chained_the_controller_reads_no_state_topic_but_a_recorder_still_does():
-    chained = graph_readers('output_feedback', 'sim', OF_NODES, chained=True)
-    assert '/observer/joint_states' not in chained
-    recorded = graph_readers('output_feedback', 'sim', [*OF_NODES, 'recorder'], chained=True)
-    assert recorded['/observer/joint_states'] == 1
-    # state feedback has no observer to chain: unchanged
-    assert graph_readers('state_feedback', 'sim', ['reference', 'controller'], chained=True) \
-        == graph_readers('state_feedback', 'sim', ['reference', 'controller'])
-
-
 def test_model_based_controller_also_reads_the_wrench():
     readers = graph_readers('model_based', 'sim', ['reference', 'controller'])
     assert readers['/interaction_wrench'] == 1 and readers['/joint_states'] == 1

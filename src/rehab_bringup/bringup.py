@@ -30,7 +30,7 @@ from rehab_bringup.cli import (
 )
 from rehab_bringup.live import BringupLive  # --live
 from rehab_bringup.monitor import GraphMonitor
-from rehab_bringup.nodes import CONTROL, node_specs
+from rehab_bringup.nodes import node_specs
 from rehab_bringup.recording import BringupRecording  # --record
 from rehab_bringup.run_summary import summarize, summarize_external, table_view
 from rehab_bringup.supervisor import NodeDied, Supervisor, graph_environment
@@ -73,24 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
                              'contract")')
     parser.add_argument('--composed', action='store_true',
                         help='run all nodes in one process on one executor (faster)')
-    parser.add_argument('--control-process', action='store_true',
-                        help='the plant (robot driver) in its own process, reference, observer '
-                             'and controller as nodes of ONE control process (as '
-                             'ros2_control\'s controller_manager hosts its controllers)')
-    parser.add_argument('--chain', choices=('on', 'off'), default='on',
-                        help='with --control-process in output feedback: the observer hands '
-                             'its estimate to the controller in the same callback, as '
-                             'ros2_control chains controllers, instead of over DDS '
-                             '(runtime.chain_state; still published for a recorder)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     parser.add_argument('--realtime', choices=('auto', 'on', 'off'),
                         default=os.environ.get('REHAB_REALTIME', 'auto'),
                         help='SCHED_FIFO priority and mlockall for the nodes on the 1 kHz '
                              'path (runtime.rt_*); auto: on with --clock wall (default: '
                              '$REHAB_REALTIME or auto; the tests set off)')
-    parser.add_argument('--fast-path', choices=('on', 'off'), default='on',
-                        help='hot topics as prebuilt/raw CDR (runtime.fast_path; '
-                             'README "Raw fast path")')
     parser.add_argument('--cpus', default='', metavar='LIST',
                         help='CPU affinity of every node process, e.g. 1 (runtime.rt_cpus; '
                              'with or without --realtime; --rt-cpus wins for the plant). '
@@ -107,8 +95,6 @@ def build_parser() -> argparse.ArgumentParser:
 def parse_args(argv=None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.composed and args.control_process:
-        parser.error('--composed and --control-process: choose one layout')
     if args.plant == 'mujoco' and args.composed:
         parser.error('--plant mujoco: its driver runs as a process of its own (no --composed)')
     if args.plant == 'mujoco' and args.latency_ms:
@@ -265,7 +251,7 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        codes = supervisor.stop(order=['plant', 'composed', CONTROL, 'controller',
+        codes = supervisor.stop(order=['plant', 'composed', 'controller',
                                        'observer', 'reference'])
         if recording is not None:  # --record: only now, so it has /rehab/run_info
             codes.update(recording.stop())

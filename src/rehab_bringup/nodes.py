@@ -14,7 +14,7 @@ from rehab_bringup.supervisor import NodeSpec
 from rehab_msgs_py import contract
 from rehab_msgs_py.contract import REFERENCE_RESEND_TICKS
 
-__all__ = ['NodeEntry', 'NODES', 'CONTROL', 'GRAPH_NODES', 'RT_PRIORITY', 'module_of',
+__all__ = ['NodeEntry', 'NODES', 'GRAPH_NODES', 'RT_PRIORITY', 'module_of',
            'name_of_module', 'node_class', 'graph_readers', 'node_specs',
            'plant_start_parameters', 'readers_parameter', 'realtime']
 
@@ -52,8 +52,7 @@ def node_class(name: str) -> type:
     return getattr(importlib.import_module(entry.module), entry.cls)
 
 
-def graph_readers(mode: str, clock: str, names: Iterable[str],
-                  chained: bool = False) -> dict[str, int]:
+def graph_readers(mode: str, clock: str, names: Iterable[str]) -> dict[str, int]:
     """Readers among ``names`` (plus the plant, always) of every topic whose first
     message must not be lost, per topic: a lost one stalls the lockstep or leaves a
     gap in the bag.  Each node waits until its own writers have matched this many
@@ -72,9 +71,7 @@ def graph_readers(mode: str, clock: str, names: Iterable[str],
         'reference': sim_clock or {contract.JOINT_STATES},
         'observer': {contract.JOINT_STATES} if mode == 'output_feedback' else set(),
         'controller': {contract.REFERENCE} | wrench | (
-            set() if chained and mode == 'output_feedback'
-            else {contract.OBSERVER_STATES} if mode == 'output_feedback'
-            else {contract.JOINT_STATES}),
+            {contract.OBSERVER_STATES} if mode == 'output_feedback' else {contract.JOINT_STATES}),
         'recorder': {contract.JOINT_STATES, contract.GROUND_TRUTH, contract.WRENCH,
                      contract.REFERENCE, contract.COMMANDS} | sim_clock | (
             {contract.OBSERVER_STATES} if mode == 'output_feedback' else set()),
@@ -91,12 +88,11 @@ def readers_parameter(readers: dict[str, int]) -> str:
     return ','.join(f'{t}={n}' for t, n in readers.items())
 
 
-def plant_start_parameters(mode: str, clock: str, names: Iterable[str],
-                           chained: bool = False) -> dict[str, str]:
+def plant_start_parameters(mode: str, clock: str, names: Iterable[str]) -> dict[str, str]:
     """The plant's ``runtime.expect_ready`` (the other nodes, which it waits for) and
     every node's ``runtime.expect_readers`` for a graph of these other nodes."""
     names = list(names)
-    readers = graph_readers(mode, clock, names, chained)
+    readers = graph_readers(mode, clock, names)
     return {'runtime.expect_ready': ','.join(names),
             'runtime.expect_readers': readers_parameter(readers)}
 
@@ -110,12 +106,10 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     # No node takes rclpy's /clock subscription (use_sim_time): they pair by stamp,
     # and /clock at 1 kHz to every node would cost a delivery per node and tick.
     common = {'runtime.clock': args.clock, 'runtime.log_dir': str(run_dir),
-              'use_sim_time': 'false', 'runtime.fast_path': str(args.fast_path == 'on').lower()}
+              'use_sim_time': 'false'}
     if args.cpus:
         common['runtime.rt_cpus'] = args.cpus
-    # --control-process: the observer hands its output to the controller directly
-    chained = args.control_process and uses_observer and args.chain == 'on'
-    start = plant_start_parameters(cfg.run.mode, args.clock, names, chained)
+    start = plant_start_parameters(cfg.run.mode, args.clock, names)
     # every node's writers wait for the graph's readers before it says ready
     common['runtime.expect_readers'] = start['runtime.expect_readers']
     plant = {**common, **start}
@@ -127,14 +121,8 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
         return [NodeSpec('composed', COMPOSED_MODULE, [params_file],
                          {**plant, 'runtime.modules': modules, **realtime(args, 'composed')},
                          may_exit=True)]
-    if args.control_process:   # one process for the nodes that are not the robot
-        specs = [NodeSpec(CONTROL, COMPOSED_MODULE, [params_file],
-                          {**common, 'runtime.modules': ','.join(module_of(n) for n in names),
-                           'runtime.chain_state': str(chained).lower(),
-                           **realtime(args, CONTROL)})]
-    else:
-        specs = [NodeSpec(name, module_of(name), [params_file],
-                          {**common, **realtime(args, name)}) for name in names]
+    specs = [NodeSpec(name, module_of(name), [params_file],
+                      {**common, **realtime(args, name)}) for name in names]
     if args.plant != 'external':
         # --plant mujoco: the MuJoCo arm's driver stands where the simulated plant stands
         module = MUJOCO_DRIVER_MODULE if args.plant == 'mujoco' else module_of('plant')
@@ -144,9 +132,7 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
 
 
 # SCHED_FIFO priorities: the plant's loop above the critical path above the rest.
-RT_PRIORITY = {'plant': 80, 'composed': 80, 'observer': 70, 'controller': 70, 'reference': 60,
-               'control': 70}
-CONTROL = 'control'   # --control-process: reference + observer + controller
+RT_PRIORITY = {'plant': 80, 'composed': 80, 'observer': 70, 'controller': 70, 'reference': 60}
 
 
 def realtime(args, name: str) -> dict[str, str]:

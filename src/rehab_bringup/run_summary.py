@@ -120,7 +120,7 @@ def table_view(summary: dict) -> dict:
 
 def _rejected(run_dir: Path, node_names: list[str]) -> int:
     total = 0
-    # per node, also when several share a process (--composed, --control-process)
+    # per node, also when several share a process (--composed)
     for name in dict.fromkeys([*GRAPH_NODES, *node_names]):
         log = load_node_log(run_dir, name)
         if log is not None:

@@ -490,9 +490,6 @@ class RuntimeParams(_Model):
     rt_priority: Integer(minimum=0) = 0     # SCHED_FIFO priority 1..99; 0 = off
     rt_cpus: CpuList = ''                   # CPU affinity, e.g. '1' or '0,1'; '' = off
     rt_lock_memory: Flag = False            # mlockall
-    fast_path: Flag = True                  # hot topics as prebuilt/raw CDR
-    # observer -> controller handed over in one process (rehab_node_base.process.run_nodes)
-    chain_state: Flag = False
     # live view (rehab_live/bridge_node.py)
     host: Text = '127.0.0.1'
     port: Integer(minimum=1) = 8765
@@ -501,9 +498,8 @@ class RuntimeParams(_Model):
     bag_dir: Text = ''                      # '' = recordings/<time stamp>
     params_file: Text = ''                  # copied into the bag as params.yaml
     bag_compression: Choice('zstd', 'none') = 'zstd'   # MCAP chunk compression
-    take_in_executor: Flag = False          # take messages in the executor, not a thread
     drain_on_signal: Flag = True            # SIGINT/SIGTERM: drain before closing the bag
-    batch_period_s: PositiveNumber | None = None   # None: 0.02 in the executor, else 0.01
+    batch_period_s: PositiveNumber = 0.01   # messages collect this long before one take
     lag_warn_s: PositiveNumber = 0.5
     flush_period_s: PositiveNumber = 0.5
     drain_idle_s: PositiveNumber = 0.3
