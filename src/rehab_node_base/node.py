@@ -312,10 +312,9 @@ class RehabNode(Node):
         making it (formatted only when logged).
 
         rclpy's own ``throttle_duration_sec`` finds the caller's frame and source line
-        on every call, also when it then suppresses the line: 0.5 ms a call measured
-        here (an emitted line ~1 ms), so a 2 kHz flood of bad commands kept the
-        plant's executor busy and delayed the good ones (issue 10).  This check is
-        one clock read and a dict lookup."""
+        on every call, also when it then suppresses the line, so a 2 kHz flood of bad
+        commands kept the plant's executor busy and delayed the good ones (issue 10).
+        This check is one clock read and a dict lookup."""
         now = time.monotonic()
         if now - self._last_log_s.get(key, -math.inf) < period_s:
             return
