@@ -27,6 +27,12 @@
       scenario: circle         # a key of `scenarios` (config/scenarios.yaml)
       gains: paper             # a key of controller `gains`: paper | deployment
       network: paper           # a key of controller `nn`: paper | learning
+      # What `bringup.py --clock wall` runs unless --gains / --network say otherwise: the
+      # profile a user on a real robot gets.  Chosen with config/sweeps/wall_default.yaml
+      # (docs/guides/sweeps.md, "The wall-clock default"): the least rms error on the
+      # circle among the profiles stable up to the required latency margin.
+      wall_clock_gains: deployment
+      wall_clock_network: learning
       duration_s: 40.0
       settle_s: 5.0            # error metrics are taken over t >= settle_s
       latency_ms: 0.0          # emulated sensor-to-torque delay (offline and lockstep)
@@ -214,7 +220,11 @@ controller:
       deployment:
         # For a real 1 kHz loop: tuned so the largest stable sensor-to-torque latency
         # (scripts/latency_sweep.py) exceeds the p99 latency measured in wall-clock
-        # mode on our 2-core test machine (README, "Latency margins").
+        # mode on our 2-core test machine (README, "Latency margins").  Output
+        # feedback (the wall-clock default, with the learning network): chosen by
+        # config/sweeps/wall_default.yaml, the least rms on the circle among the gains
+        # stable to 5 ms (3x the wall-clock p99 plus a robot-PC / control-PC hop);
+        # joint 1's K2 above 12 and joint 2's above 2.5 lose that margin.
         model_based:     {k1: [10.0, 10.0],  k2: [5.0, 4.0]}
         state_feedback:  {k1: [40.0, 40.0],  k2: [10.0, 4.0]}
-        output_feedback: {k1: [60.0, 40.0],  k2: [8.0, 2.0]}
+        output_feedback: {k1: [60.0, 40.0],  k2: [12.0, 2.5]}

@@ -107,6 +107,7 @@ def test_claims_follow_the_numbers():
     def result(torque, error, mode='state_feedback'):
         traj = _traj(torque, error)
         run = RunParams(mode=mode, scenario='circle', gains='paper', network='paper',
+                        wall_clock_gains='deployment', wall_clock_network='learning',
                         duration_s=3.0, settle_s=1.0, latency_ms=0.0,
                         stability_error_bound_rad=0.05)
         summary = compute_summary(traj, run, clock='offline', wall_time_s=1.0,

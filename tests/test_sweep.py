@@ -31,7 +31,7 @@ from rehab_sweep.table import done_runs, read_table
 
 # not a property of the run: when and where its batch ran
 TIMING = ('wall_time_s', 'real_time_factor', 'batch_started_unix_s', 'batch_runs',
-          'batch_host')
+          'batch_host', 'batch_cpu_s')
 
 # 2 x 2 axes x 3 seeds; the two laws cannot share a batch, so two groups
 SMALL = """

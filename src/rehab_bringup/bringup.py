@@ -55,7 +55,7 @@ class Interrupted(Exception):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='bringup.py', description=__doc__.split('\n')[0])
-    add_run_arguments(parser, default_gains=None)
+    add_run_arguments(parser, default_gains=None, default_network=None)
     parser.add_argument('--clock', choices=('sim', 'wall'), default='sim',
                         help='sim: deterministic lockstep on /clock (default); '
                              'wall: real-time 1 kHz')
@@ -116,9 +116,18 @@ def parse_args(argv=None) -> argparse.Namespace:
                      'is emulated by the simulated plant only')
     if args.realtime not in ('auto', 'on', 'off'):
         parser.error(f'REHAB_REALTIME: expected auto, on or off, got {args.realtime!r}')
-    if args.gains is None:
-        # The paper's output-feedback gains are unstable under any real latency.
-        args.gains = 'deployment' if args.clock == 'wall' else 'paper'
+    if args.gains is None or args.network is None:
+        # The paper's output-feedback gains are unstable under any real latency, so a
+        # wall-clock run gets the profile the config names for it (run.wall_clock_*).
+        try:
+            run = build_config(load_tree([*DEFAULT_CONFIG_FILES, *args.config])).run
+        except ConfigError as err:
+            parser.error(f'invalid configuration: {err}')
+        wall = args.clock == 'wall'
+        if args.gains is None:
+            args.gains = run.wall_clock_gains if wall else run.gains
+        if args.network is None:
+            args.network = run.wall_clock_network if wall else run.network
     if args.domain_id is None:
         args.domain_id = int(os.environ.get('ROS_DOMAIN_ID', '42'))
     # Fast DDS takes 0..232 on Linux; 0..101 keeps clear of the ephemeral ports.

@@ -20,18 +20,26 @@ __all__ = ['add_run_arguments', 'config_from_args', 'write_summary_json', 'fail'
            'default_settle_s', 'settle_s', 'settle_note', 'add_settle_note']
 
 
-def add_run_arguments(parser: argparse.ArgumentParser, *, default_gains: str | None = 'paper'
-                      ) -> None:
+def _default_text(default: str | None, key: str) -> str:
+    if default is not None:
+        return default
+    return f'the config\'s run.{key}, with --clock wall run.wall_clock_{key}'
+
+
+def add_run_arguments(parser: argparse.ArgumentParser, *, default_gains: str | None = 'paper',
+                      default_network: str | None = 'paper') -> None:
     parser.add_argument('--mode', choices=MODES, default='output_feedback')
     parser.add_argument('--scenario', default='circle',
                         help='circle, mass_change or step (keys of config/scenarios.yaml)')
     parser.add_argument('--duration', type=float, default=40.0, metavar='S',
                         help='simulated seconds (default 40)')
     parser.add_argument('--gains', default=default_gains,
-                        help='gain profile: paper or deployment (default %(default)s)')
-    parser.add_argument('--network', default='paper',
+                        help='gain profile: paper or deployment (default '
+                             f'{_default_text(default_gains, "gains")})')
+    parser.add_argument('--network', default=default_network,
                         help='RBF network profile: paper or learning (keys of controller.nn '
-                             'in config/rehab.yaml; default %(default)s)')
+                             f'in config/rehab.yaml; default '
+                             f'{_default_text(default_network, "network")})')
     parser.add_argument('--seed', type=int, default=0, metavar='N')
     parser.add_argument('--force-noise-std', type=float, default=1.0, metavar='X',
                         help='std of the user-force noise d(t) [N]; 0 disables it')

@@ -244,6 +244,8 @@ class RunParams(_Model):
     scenario: Text                          # a key of `scenarios` (checked in build_config)
     gains: Text                             # a key of controller `gains` (likewise)
     network: Text                           # a key of controller `nn` (likewise)
+    wall_clock_gains: Text                  # what a wall-clock bringup gets (likewise)
+    wall_clock_network: Text                # likewise, a key of controller `nn`
     duration_s: PositiveNumber
     settle_s: NonNegative
     latency_ms: NonNegative
@@ -724,12 +726,14 @@ def build_config(tree: Mapping) -> StackConfig:
     if run.settle_s >= run.duration_s:
         raise ConfigError(f'run.settle_s: expected less than run.duration_s '
                           f'({run.duration_s}), got {run.settle_s}')
-    if run.network not in section.nn:
-        raise ConfigError(f'run.network: expected one of {sorted(section.nn)}, '
-                          f'got {run.network!r}')
-    if run.gains not in section.gains:
-        raise ConfigError(f'run.gains: expected one of {sorted(section.gains)}, '
-                          f'got {run.gains!r}')
+    for key in ('network', 'wall_clock_network'):
+        if getattr(run, key) not in section.nn:
+            raise ConfigError(f'run.{key}: expected one of {sorted(section.nn)}, '
+                              f'got {getattr(run, key)!r}')
+    for key in ('gains', 'wall_clock_gains'):
+        if getattr(run, key) not in section.gains:
+            raise ConfigError(f'run.{key}: expected one of {sorted(section.gains)}, '
+                              f'got {getattr(run, key)!r}')
     controller = ControllerParams(nn=section.nn[run.network], networks=section.nn,
                                   robust=section.robust, gains=section.gains,
                                   model_based_knows_mass_change=section.model_based_knows_mass_change)

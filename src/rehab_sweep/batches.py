@@ -153,6 +153,7 @@ def run_task(task: Task, progress: Callable[[float], None] | None = None
             configs[run.point] = merge_point(task.base_tree, task.points[run.point][0])
     cfgs = [seed_configs(configs[run.point], [run.seed])[0] for run in task.runs]
     started = time.time()
+    cpu_start = time.process_time()
     try:
         summaries = _run_batch(cfgs, progress)
     except BatchConfigError:
@@ -162,6 +163,7 @@ def run_task(task: Task, progress: Callable[[float], None] | None = None
             for i, summary in zip(mine, _run_batch([cfgs[i] for i in mine], None),
                                   strict=True):
                 summaries[i] = summary
+    cpu_s = time.process_time() - cpu_start
     host = f'{socket.gethostname()}:{os.getpid()}'
     rows = []
     for run, summary in zip(task.runs, summaries, strict=True):
@@ -171,6 +173,9 @@ def run_task(task: Task, progress: Callable[[float], None] | None = None
         row.update(flatten_summary(summary))
         row['batch_runs'] = len(task.runs)
         row['batch_started_unix_s'] = started
+        # the CPU time of the whole process over the batch (on a worker, its own
+        # threads too), so a batch's cost can be told from the machine's load
+        row['batch_cpu_s'] = cpu_s
         row['batch_host'] = host     # which machine and process ran it (a bad node shows)
         rows.append(row)
     return rows
