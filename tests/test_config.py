@@ -278,6 +278,29 @@ def test_unknown_network_profile_is_named():
         load_config(overrides={'/**': {'run': {'network': 'big'}}})
 
 
+@pytest.mark.parametrize('key, known', [('wall_clock_network', "['learning', 'paper']"),
+                                        ('wall_clock_gains', "['deployment', 'paper']")])
+def test_unknown_wall_clock_profile_is_named(key, known):
+    with pytest.raises(ConfigError, match=re.escape(
+            f"run.{key}: expected one of {known}, got 'big'")):
+        load_config(overrides={'/**': {'run': {key: 'big'}}})
+
+
+def test_wall_clock_bringup_gets_the_configured_profile(tmp_path):
+    from rehab_bringup.bringup import parse_args
+    wall = parse_args(['--clock', 'wall'])
+    cfg = load_config()
+    assert (wall.gains, wall.network) == (cfg.run.wall_clock_gains, cfg.run.wall_clock_network)
+    assert (wall.gains, wall.network) == ('deployment', 'learning')
+    lockstep = parse_args([])
+    assert (lockstep.gains, lockstep.network) == (cfg.run.gains, cfg.run.network)
+    other = tmp_path / 'other.yaml'
+    other.write_text("/**:\n  ros__parameters:\n    run:\n      wall_clock_network: paper\n")
+    assert parse_args(['--clock', 'wall', '--config', str(other)]).network == 'paper'
+    assert parse_args(['--clock', 'wall', '--network', 'paper', '--gains', 'paper']
+                      ).gains == 'paper'
+
+
 def test_grid_levels_must_be_eight_positive_integers():
     with pytest.raises(ConfigError, match=r'^controller.nn.learning.grid_levels: expected a '
                                           r'list of 8 integers >= 1'):
