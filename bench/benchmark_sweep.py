@@ -66,6 +66,22 @@ def load1() -> float:
     return os.getloadavg()[0]
 
 
+def autogroup_note() -> str:
+    """Linux's autogroup gives each session one equal share of the CPUs, however many
+    processes it runs: under other sessions' load, two workers share one session's part."""
+    try:
+        enabled = Path('/proc/sys/kernel/sched_autogroup_enabled').read_text().strip()
+        group = Path('/proc/self/autogroup').read_text().split()[0]
+    except OSError:
+        return 'Scheduler autogroup: unknown (no /proc/sys/kernel/sched_autogroup_enabled).'
+    if enabled != '1':
+        return 'Scheduler autogroup: off (every process competes on its own).'
+    return (f'Scheduler autogroup: **on** (this benchmark and its workers are all in '
+            f'{group}). The kernel shares the CPUs between sessions first, so while other '
+            'sessions are busy, a second worker in this session does not get a second '
+            'share: the in-process run and the two workers draw on the same one.')
+
+
 def engine_cost(duration_s: float) -> tuple[float, float, list[tuple[int, float]]]:
     """CPU seconds per tick of one batch against its size b; fit a + c * b."""
     base = load_sweep(text=ONE_SHAPE, duration_s=duration_s).configs[0]
@@ -248,6 +264,7 @@ def main(argv=None) -> int:
         f'{args.repeats} times, interleaved, in this one run; wall times are those of the '
         'sweep once the cluster is up and its workers are warm (the start-up, a few '
         'seconds, is paid once). CPU times are the processes\' own (`batch_cpu_s`).', '',
+        autogroup_note(), '',
         '## The engine against the batch size (CPU time, one process)', '',
         '| runs in the batch b | CPU per tick, us | per run and tick, us |',
         '|---|---|---|', cost_rows, '',
