@@ -34,9 +34,10 @@ from rehab_config.user_force import force_component
 from rehab_controller.controller import build_controller, limit_torque
 from rehab_controller.laws import (
     adapt_weights,
+    adapted_norm,
     backstepping,
     model_based_torque,
-    network_output,
+    network_gram,
     nn_torque,
     robust_term,
     weight_norms,
@@ -45,7 +46,7 @@ from rehab_controller.reference import circle_point
 from rehab_controller.safety import beyond_limits, build_safety
 from rehab_observer.high_gain import HighGainObserver, observer_step
 from rehab_plant.actuation import ActuationDelay
-from rehab_plant.dynamics import ARRAYS, ArmConstants, jacobian_entries
+from rehab_plant.dynamics import ARRAYS, ArmConstants, jacobian_at
 from rehab_plant.end_stops import ArmWithEndStops
 from rehab_plant.plant import SimulatedPlant, noise_generators
 
@@ -231,12 +232,8 @@ class BatchLoop:
         gamma = np.array([c.controller.nn.gamma for c in self.cfgs])  # (B, 2)
         sigma = np.array([c.controller.nn.sigma for c in self.cfgs])
         dt = self.dt_s
-        self._rate = dt * gamma
-        decay = 1.0 - dt * gamma * sigma
-        # one factor for every run and joint (a seed batch): a scalar product
-        self._decay = float(decay.flat[0]) if np.all(decay == decay.flat[0]) else \
-            decay[:, :, None]                                            # (B, 2, 1)
-        self._step = None
+        self._rate = dt * gamma                                          # (B, 2)
+        self._decay = 1.0 - dt * gamma * sigma
         self.l1, self.l2 = law.l1, law.l2
         bound = np.array([float(c.controller.nn.weight_bound) for c in self.cfgs])
         self.weight_bound = None if np.all(np.isinf(bound)) else bound[:, None]   # (B, 1)
@@ -304,7 +301,8 @@ class BatchLoop:
         if self.uses_observer:
             pi1, pi2 = np.zeros((bsz, 2)), np.zeros((bsz, 2))   # per (run, joint)
             previous = None
-        weights = None if self.mode == 'model_based' else np.zeros((bsz, 2, self.network.size))
+        # [W_1; W_2; S] per run (rehab_controller.laws.network_gram)
+        weights = None if self.mode == 'model_based' else np.zeros((bsz, 3, self.network.size))
         stopped = np.zeros(bsz, dtype=bool)
         force_t = self.force_t
         ref_q, ref_v, ref_a = self.reference
@@ -409,25 +407,31 @@ class BatchLoop:
                 (z1[:, 1], alpha1[:, 1], z2[:, 1], alpha1_dot[:, 1]), force[:, 0], force[:, 1])
             return np.stack(torque, axis=1), z2, None, None
         z = np.concatenate((q, v, alpha1, alpha1_dot), axis=1)       # (B, 8)
-        s, nn = network_output(self.network, weights, z)
+        stack = weights
+        stack[:, 2] = self.network.basis(z)
+        gram = network_gram(stack)
+        nn = gram[:, :2, 2]                                             # W_i^T S, (B, 2)
         robust = 0.0
         if self.use_robust_term:
-            q1, q12 = q[:, 0], q[:, 0] + q[:, 1]
-            j = jacobian_entries(self.l1, self.l2, np.sin(q1), np.cos(q1), np.sin(q12),
-                                 np.cos(q12))
+            j = jacobian_at(self.l1, self.l2, q[:, 0], q[:, 1], ARRAYS)
             robust = -np.stack(robust_term(self.robust, *j, z2[:, 0], z2[:, 1], ARRAYS), axis=1)
         torque = nn_torque(self.k2, z1, z2, robust, nn)
         update = adapt & np.isfinite(torque).all(axis=1)
-        if self._step is None:
-            self._step = np.empty_like(weights)
-        rate_z2 = (self._rate * z2)[:, :, None]                          # (B, 2, 1)
+        rate_z2 = self._rate * z2                                        # (B, 2)
+        decay = self._decay
+        new = adapt_weights(stack, decay[:, 0], decay[:, 1], rate_z2[:, 0], rate_z2[:, 1],
+                            np.empty((len(stack), 2, stack.shape[2])))
+        squared = (gram[:, 0, 0], gram[:, 1, 1])
+        norms = np.stack([adapted_norm(squared[i], nn[:, i], gram[:, 2, 2], decay[:, i],
+                                       rate_z2[:, i], ARRAYS) for i in range(2)], axis=1)
         if update.all():
-            adapt_weights(weights, s, rate_z2, self._decay, self._step)
-        elif update.any():
-            new = weights.copy()
-            adapt_weights(new, s, rate_z2, self._decay, self._step)
-            weights[update] = new[update]
-        return torque, z2, nn, weight_norms(weights, self.weight_bound)
+            stack[:, :2] = new
+        else:
+            stack[update, :2] = new[update]
+            norms = np.where(update[:, None], norms, np.sqrt(np.stack(squared, axis=1)))
+        if self.weight_bound is not None and (norms > self.weight_bound).any():
+            norms = weight_norms(stack[:, :2], self.weight_bound)
+        return torque, z2, nn, norms
 
     def _model_at(self, t_s: float) -> ArmConstants:
         """The model-based laws' models at t_s, stacked (cached per combination)."""

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from rehab_config.schema import MujocoEffects, StackConfig
-from rehab_mujoco.plant import MujocoPlant
 from rehab_plant.plant import SimulatedPlant
 
 __all__ = ['PLANTS', 'build_plant']
@@ -18,4 +17,6 @@ def build_plant(cfg: StackConfig, kind: str = 'sim', effects: MujocoEffects | No
         return SimulatedPlant.from_config(cfg)
     if kind != 'mujoco':
         raise ValueError(f'plant: expected one of {list(PLANTS)}, got {kind!r}')
+    # imported here: loading MuJoCo is a large part of a closed-form run's start-up
+    from rehab_mujoco.plant import MujocoPlant
     return MujocoPlant.from_config(cfg, effects=effects)

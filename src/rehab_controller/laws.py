@@ -18,8 +18,8 @@ period: its fastest rate is Gamma*sigma = 0.2 1/s, far below 1/dt.
 Every formula is written once: the elementwise kernels (:func:`backstepping`,
 :func:`robust_term`, :func:`model_based_torque`, :func:`nn_torque`) take plain floats of
 a single run or (B, 2) / (B,) arrays of a batch, and the network's BLAS products
-(:func:`network_output`, :func:`adapt_weights`, :func:`weight_norms`) take weights
-(2, l) or (B, 2, l).  The law classes are the single run's state around them.
+(:func:`network_gram`, :func:`adapt_weights`) take the stack [W_1; W_2; S], (3, l) or
+(B, 3, l).  The law classes are the single run's state around them.
 """
 from __future__ import annotations
 
@@ -31,11 +31,12 @@ import numpy as np
 from rehab_config.schema import ControllerParams, GainSet, RobotParams, RobustParams, Scenario
 from rehab_controller.rbf import RBFNetwork
 from rehab_controller.reference import ReferenceSample
-from rehab_plant.dynamics import FLOATS, ArmConstants, Ops, jacobian_entries, rigid_body_terms
+from rehab_plant.dynamics import FLOATS, ArmConstants, Ops, jacobian_at, rigid_body_terms
 
 __all__ = ['LawOutput', 'BacksteppingErrors', 'backstepping', 'backstepping_errors',
-           'robust_term', 'model_based_torque', 'nn_torque', 'network_output', 'adapt_weights',
-           'weight_norms', 'ModelBasedLaw', 'StateFeedbackLaw', 'OutputFeedbackLaw', 'make_law']
+           'robust_term', 'model_based_torque', 'nn_torque', 'network_gram', 'adapt_weights',
+           'adapted_norm', 'weight_norms', 'ModelBasedLaw', 'StateFeedbackLaw',
+           'OutputFeedbackLaw', 'make_law']
 
 Pair = tuple[float, float]
 
@@ -133,29 +134,35 @@ def nn_torque(k2, z1, z2, robust, nn):
 
 
 # ---------------------------------------------------------------- the network's products
-def network_output(network: RBFNetwork, weights: np.ndarray, z) -> tuple[np.ndarray, ...]:
-    """S(Z) and W^T S for one input (weights (2, l), z (d,)) or B ((B, 2, l), (B, d)).
-
-    Returns
-    -------
-    s : (l,) or (B, l) ndarray
-    nn : (2,) or (B, 2) ndarray
-        W_i^T S [N m].
-    """
-    s = network.basis(z)
-    return s, np.vecdot(weights, s[..., None, :])
+# The weights live in a stack [W_1; W_2; S], (3, l) for one run or (B, 3, l) for B: S(Z)
+# is written into its last row, and one product of the stack with itself gives W_i^T S,
+# ||W_i||^2 and S.S, one more the adapted weights.
+def network_gram(stack: np.ndarray) -> np.ndarray:
+    """The stack times its transpose, (3, 3) or (B, 3, 3): entry (i, j) is row i . row j,
+    so (0, 2) and (1, 2) are W_1^T S and W_2^T S [N m], (i, i) are ||W_i||^2, (2, 2) S.S."""
+    return stack.dot(stack.T) if stack.ndim == 2 else np.matmul(stack, stack.mT)
 
 
-def adapt_weights(weights: np.ndarray, s: np.ndarray, rate_z2: np.ndarray, decay,
-                  step: np.ndarray) -> None:
-    """(25)/(43) in place, explicit Euler: W_i <- (1 - dt Gamma_i sigma_i) W_i
-    - (dt Gamma_i z2_i) S.
+def adapt_weights(stack: np.ndarray, decay1, decay2, rate_z2_1, rate_z2_2,
+                  out: np.ndarray) -> np.ndarray:
+    """(25)/(43), explicit Euler: W_i <- decay_i W_i - (dt Gamma_i z2_i) S into ``out``
+    ((2, l) or (B, 2, l), not the stack), as [[d_1, 0, -r_1], [0, d_2, -r_2]] times the
+    stack.  ``decay_i`` = 1 - dt Gamma_i sigma_i and ``rate_z2_i`` = dt Gamma_i z2_i are
+    floats, or (B,) arrays for a (B, 3, l) stack."""
+    if stack.ndim == 2:
+        step = np.array(((decay1, 0.0, -rate_z2_1), (0.0, decay2, -rate_z2_2)))
+        return np.dot(step, stack, out=out)
+    step = np.zeros((len(stack), 2, 3))
+    step[:, 0, 0], step[:, 1, 1] = decay1, decay2
+    step[:, 0, 2], step[:, 1, 2] = -rate_z2_1, -rate_z2_2
+    return np.matmul(step, stack, out=out)
 
-    ``rate_z2``: dt Gamma_i z2_i, (2, 1) or (B, 2, 1); ``decay``: 1 - dt Gamma_i sigma_i,
-    a float or the same shape; ``step``: a buffer of the weights' shape."""
-    weights *= decay
-    np.multiply(rate_z2, s[..., None, :], out=step)
-    weights -= step
+
+def adapted_norm(ww, ws, ss, decay, rate_z2, ops: Ops = FLOATS):
+    """||decay W - rate_z2 S|| of one row from this tick's Gram entries (W.W, W^T S, S.S),
+    elementwise: decay^2 W.W - 2 decay rate_z2 W^T S + rate_z2^2 S.S, under the root."""
+    return ops.sqrt(ops.maximum(decay * decay * ww - 2.0 * decay * rate_z2 * ws
+                                + rate_z2 * rate_z2 * ss, 0.0))
 
 
 def weight_norms(weights: np.ndarray, bound) -> np.ndarray:
@@ -244,15 +251,19 @@ class _AdaptiveNNLaw:
         self.network = RBFNetwork.from_params(nn)
         self.weight_bound = float(nn.weight_bound)      # inf: no projection
         self._bound = None if math.isinf(self.weight_bound) else self.weight_bound
-        # W_hat stored as (2, l): row i is W_i, contiguous for the per-joint products.
-        self.weight_rows = np.zeros((2, self.network.size))
-        self._step = np.empty_like(self.weight_rows)
-        self._rate_z2 = np.empty((2, 1))
+        # [W_1; W_2; S] (network_gram), and a second stack the adapted weights go to
+        self._stack = np.zeros((3, self.network.size))
+        self._spare = np.zeros_like(self._stack)
         self.gamma = np.asarray(nn.gamma, dtype=float)
         self.sigma = np.asarray(nn.sigma, dtype=float)
         self.l1, self.l2 = float(link_length_m[0]), float(link_length_m[1])
         self._k1, self._k2 = _pair(gains.k1), _pair(gains.k2)
         self._dt_s = None
+
+    @property
+    def weight_rows(self) -> np.ndarray:
+        """W_hat as (2, l): row i is W_i (a view: writing to it sets the weights)."""
+        return self._stack[:2]
 
     @property
     def weights(self) -> np.ndarray:
@@ -269,10 +280,8 @@ class _AdaptiveNNLaw:
         """
         if dt_s != self._dt_s:
             self._dt_s = dt_s
-            self._rate = (dt_s * self.gamma).tolist()            # dt Gamma_i
-            decay = 1.0 - dt_s * self.gamma * self.sigma         # 1 - dt Gamma_i sigma_i
-            # one factor for both rows (the paper's profiles): a scalar product
-            self._decay = float(decay[0]) if decay[0] == decay[1] else decay[:, None]
+            self._rate = (dt_s * self.gamma).tolist()                    # dt Gamma_i
+            self._decay = (1.0 - dt_s * self.gamma * self.sigma).tolist()  # 1 - dt Gamma_i sigma_i
         (k11, k12), (k21, k22) = self._k1, self._k2
         q1, q2 = _pair(position_rad)
         v1, v2 = _pair(velocity_radps)
@@ -281,25 +290,30 @@ class _AdaptiveNNLaw:
                                               _pair(ref.acceleration_radps2))
         z1a, al1, z2a, ald1 = backstepping(k11, q1, v1, qd1, vd1, ad1)
         z1b, al2, z2b, ald2 = backstepping(k12, q2, v2, qd2, vd2, ad2)
-        w = self.weight_rows
-        s, nn = network_output(self.network, w, (q1, q2, v1, v2, al1, al2, ald1, ald2))
-        nn1, nn2 = nn.tolist()
+        stack = self._stack
+        self.network.basis((q1, q2, v1, v2, al1, al2, ald1, ald2), out=stack[2])
+        (w11, w12, nn1), (_, w22, nn2), (_, _, ss) = network_gram(stack).tolist()
         r1 = r2 = 0.0
         if self.use_robust_term:
-            q12 = q1 + q2
-            j = jacobian_entries(self.l1, self.l2, math.sin(q1), math.cos(q1),
-                                 math.sin(q12), math.cos(q12))
-            term1, term2 = robust_term(self.params.robust, *j, z2a, z2b)
+            term1, term2 = robust_term(self.params.robust,
+                                       *jacobian_at(self.l1, self.l2, q1, q2), z2a, z2b)
             r1, r2 = -term1, -term2
         t1, t2 = nn_torque(k21, z1a, z2a, r1, nn1), nn_torque(k22, z1b, z2b, r2, nn2)
         if math.isfinite(t1) and math.isfinite(t2):
-            rate1, rate2 = self._rate
-            self._rate_z2[:, 0] = (rate1 * z2a, rate2 * z2b)
-            adapt_weights(w, s, self._rate_z2, self._decay, self._step)
-        norms = weight_norms(w, self._bound).tolist()
+            (rate1, rate2), (decay1, decay2) = self._rate, self._decay
+            rz1, rz2 = rate1 * z2a, rate2 * z2b
+            spare = self._spare
+            adapt_weights(stack, decay1, decay2, rz1, rz2, out=spare[:2])
+            self._stack, self._spare = spare, stack
+            norms = (adapted_norm(w11, nn1, ss, decay1, rz1),
+                     adapted_norm(w22, nn2, ss, decay2, rz2))
+        else:
+            norms = (math.sqrt(w11), math.sqrt(w22))
+        if self._bound is not None and max(norms) > self._bound:
+            norms = tuple(weight_norms(self.weight_rows, self._bound).tolist())
         return LawOutput((t1, t2), BacksteppingErrors((z1a, z1b), (al1, al2), (z2a, z2b),
                                                       (ald1, ald2)),
-                         (nn1, nn2), (r1, r2), tuple(norms))
+                         (nn1, nn2), (r1, r2), norms)
 
 
 class StateFeedbackLaw(_AdaptiveNNLaw):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import itertools
+from operator import mul
 
 import numpy as np
 
@@ -73,14 +74,16 @@ class RBFNetwork:
         # Z / input_scale enters the Gaussians; None (or all ones) leaves Z as it is.
         scale = None if input_scale is None else np.asarray(input_scale, dtype=float)
         self.input_scale = None if scale is None or np.all(scale == 1.0) else scale
-        # ||Z - mu||^2 = ||Z||^2 - 2 mu.Z + ||mu||^2: one product instead of a
-        # (l, q) difference array; the exponent's rounding error is ~1e-15.
-        self._center_sq = np.einsum('ij,ij->i', self.centers, self.centers)
-        self._twice_centers_t = np.ascontiguousarray(2.0 * self.centers.T)   # (d, l)
-        first = self._center_sq[:1]
-        # every ||mu_k||^2 the same (the corners): one scalar instead of an (l,) array
-        self._center_sq_all = (float(first[0]) if len(first) and
-                               np.all(self._center_sq == first[0]) else None)
+        self._scale_values = None if self.input_scale is None else tuple(
+            self.input_scale.tolist())
+        # -||Z - mu_k||^2 / eta^2 = (2 mu_k.Z - ||Z||^2 - ||mu_k||^2) / eta^2 is linear in
+        # the augmented input [Z, ||Z||^2, 1]: one product gives the whole exponent, with
+        # no (l, d) difference array and no further pass over it (rounding ~1e-15)
+        center_sq = np.einsum('ij,ij->i', self.centers, self.centers)
+        rows = np.vstack((2.0 * self.centers.T, -np.ones((1, len(self.centers))),
+                          -center_sq[None, :]))
+        self._exponent_rows = np.ascontiguousarray(
+            rows if self.eta_squared == 1.0 else rows / self.eta_squared)   # (d + 2, l)
 
     @classmethod
     def corners(cls, dimension: int = 8, magnitude: float = 1.0,
@@ -102,27 +105,31 @@ class RBFNetwork:
         """l, the number of basis functions."""
         return self.centers.shape[0]
 
-    def basis(self, z) -> np.ndarray:
+    def basis(self, z, out: np.ndarray | None = None) -> np.ndarray:
         """S(Z) of one input, or of B inputs at once.
 
         Parameters
         ----------
-        z : (d,) or (B, d) array_like
+        z : tuple of d floats, (d,) or (B, d) array_like
             Z = [x1, x2, alpha1, alpha1'] (rad, rad/s, rad/s, rad/s^2 per joint), one
-            input per row.
+            input per row.  A tuple (the single run's floats) is augmented in Python.
+        out : (l,) or (B, l) ndarray, optional
+            Where to write S (C-contiguous); default a fresh array.
 
         Returns
         -------
         (l,) or (B, l) ndarray
-            Basis values, each in (0, 1] (a fresh array).
+            Basis values, each in (0, 1].
         """
-        z = np.asarray(z, dtype=float)
-        if self.input_scale is not None:
-            z = z / self.input_scale                # Z / input_scale, elementwise
-        exponent = z @ self._twice_centers_t        # 2 mu.Z, (l,) or (B, l)
-        zz = np.vecdot(z, z)[..., None]             # ||Z||^2, (1,) or (B, 1)
-        exponent -= (self._center_sq if self._center_sq_all is None
-                     else self._center_sq_all) + zz
-        if self.eta_squared != 1.0:          # x / 1.0 == x exactly: skipping it is exact
-            exponent /= self.eta_squared
+        if type(z) is tuple:
+            if self._scale_values is not None:
+                z = tuple(x / s for x, s in zip(z, self._scale_values, strict=True))
+            augmented = np.array((*z, sum(map(mul, z, z)), 1.0))
+        else:
+            z = np.asarray(z, dtype=float)
+            if self.input_scale is not None:
+                z = z / self.input_scale                # Z / input_scale, elementwise
+            zz = np.vecdot(z, z)[..., None]             # ||Z||^2, (1,) or (B, 1)
+            augmented = np.concatenate((z, zz, np.ones_like(zz)), axis=-1)
+        exponent = augmented.dot(self._exponent_rows, out=out)
         return np.exp(exponent, out=exponent)

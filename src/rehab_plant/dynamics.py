@@ -25,7 +25,8 @@ import numpy as np
 
 from rehab_config.schema import RobotParams
 
-__all__ = ['Ops', 'FLOATS', 'ARRAYS', 'ArmConstants', 'jacobian_entries', 'rigid_body_terms',
+__all__ = ['Ops', 'FLOATS', 'ARRAYS', 'ArmConstants', 'jacobian_entries', 'jacobian_at',
+           'rigid_body_terms',
            'rk4_step', 'TwoLinkArm']
 
 
@@ -44,6 +45,7 @@ class Ops(NamedTuple):
     where: Callable           # where(condition, a, b): a where condition holds, else b
     any: Callable             # any(condition) -> bool
     outside: Callable         # outside(q1, q2, lo1, hi1, lo2, hi2) -> bool: some q not in range
+    sqrt: Callable
 
 
 def _outside_floats(q1, q2, lo1, hi1, lo2, hi2) -> bool:
@@ -55,9 +57,9 @@ def _outside_arrays(q1, q2, lo1, hi1, lo2, hi2) -> bool:
 
 
 FLOATS = Ops(math.sin, math.cos, _sign, min, max, lambda c, a, b: a if c else b, bool,
-             _outside_floats)
+             _outside_floats, math.sqrt)
 ARRAYS = Ops(np.sin, np.cos, np.sign, np.minimum, np.maximum, np.where,
-             lambda c: bool(np.any(c)), _outside_arrays)
+             lambda c: bool(np.any(c)), _outside_arrays, np.sqrt)
 
 
 class ArmConstants(NamedTuple):
@@ -92,6 +94,12 @@ def jacobian_entries(l1, l2, s1, c1, s12, c12):
 
     From sin/cos of q1 and of q1 + q2 (floats or arrays, elementwise)."""
     return (-(l1 * s1 + l2 * s12), -l2 * s12, l1 * c1 + l2 * c12, l2 * c12)
+
+
+def jacobian_at(l1, l2, q1, q2, ops: Ops = FLOATS):
+    """:func:`jacobian_entries` at the joint positions q1, q2 [rad] (floats or arrays)."""
+    q12 = q1 + q2
+    return jacobian_entries(l1, l2, ops.sin(q1), ops.cos(q1), ops.sin(q12), ops.cos(q12))
 
 
 def rigid_body_terms(k: ArmConstants, sin, cos, q1, q2, v1, v2, x1, x2, f1, f2):
@@ -209,9 +217,7 @@ class TwoLinkArm:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """J(q) of the end point (69)-(70): (2, 2) [m/rad]; J^T f maps an end-point
         force f [N] to joint torques [N m]."""
-        q1, q12 = float(q[0]), float(q[0]) + float(q[1])
-        j11, j12, j21, j22 = jacobian_entries(self.l1, self.l2, math.sin(q1), math.cos(q1),
-                                              math.sin(q12), math.cos(q12))
+        j11, j12, j21, j22 = jacobian_at(self.l1, self.l2, float(q[0]), float(q[1]))
         return np.array([[j11, j12], [j21, j22]])
 
     def mass_matrix_derivative(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
