@@ -34,6 +34,7 @@ from rehab_config.user_force import force_component
 from rehab_controller.controller import build_controller, limit_torque
 from rehab_controller.laws import (
     adapt_weights,
+    adaptation_matrix,
     adapted_norm,
     backstepping,
     model_based_torque,
@@ -234,6 +235,7 @@ class BatchLoop:
         dt = self.dt_s
         self._rate = dt * gamma                                          # (B, 2)
         self._decay = 1.0 - dt * gamma * sigma
+        self._adaptation = None                          # adaptation_matrix, (B, 2, 3)
         self.l1, self.l2 = law.l1, law.l2
         bound = np.array([float(c.controller.nn.weight_bound) for c in self.cfgs])
         self.weight_bound = None if np.all(np.isinf(bound)) else bound[:, None]   # (B, 1)
@@ -419,8 +421,11 @@ class BatchLoop:
         update = adapt & np.isfinite(torque).all(axis=1)
         rate_z2 = self._rate * z2                                        # (B, 2)
         decay = self._decay
-        new = adapt_weights(stack, decay[:, 0], decay[:, 1], rate_z2[:, 0], rate_z2[:, 1],
-                            np.empty((len(stack), 2, stack.shape[2])))
+        if self._adaptation is None:
+            self._adaptation = adaptation_matrix(decay[:, 0], decay[:, 1], len(stack))
+        step = self._adaptation
+        step[:, 0, 2], step[:, 1, 2] = -rate_z2[:, 0], -rate_z2[:, 1]
+        new = adapt_weights(step, stack, np.empty((len(stack), 2, stack.shape[2])))
         squared = (gram[:, 0, 0], gram[:, 1, 1])
         norms = np.stack([adapted_norm(squared[i], nn[:, i], gram[:, 2, 2], decay[:, i],
                                        rate_z2[:, i], ARRAYS) for i in range(2)], axis=1)

@@ -34,8 +34,8 @@ from rehab_controller.reference import ReferenceSample
 from rehab_plant.dynamics import FLOATS, ArmConstants, Ops, jacobian_at, rigid_body_terms
 
 __all__ = ['LawOutput', 'BacksteppingErrors', 'backstepping', 'backstepping_errors',
-           'robust_term', 'model_based_torque', 'nn_torque', 'network_gram', 'adapt_weights',
-           'adapted_norm', 'weight_norms', 'ModelBasedLaw', 'StateFeedbackLaw',
+           'robust_term', 'model_based_torque', 'nn_torque', 'network_gram', 'adaptation_matrix',
+           'adapt_weights', 'adapted_norm', 'weight_norms', 'ModelBasedLaw', 'StateFeedbackLaw',
            'OutputFeedbackLaw', 'make_law']
 
 Pair = tuple[float, float]
@@ -143,18 +143,22 @@ def network_gram(stack: np.ndarray) -> np.ndarray:
     return stack.dot(stack.T) if stack.ndim == 2 else np.matmul(stack, stack.mT)
 
 
-def adapt_weights(stack: np.ndarray, decay1, decay2, rate_z2_1, rate_z2_2,
-                  out: np.ndarray) -> np.ndarray:
-    """(25)/(43), explicit Euler: W_i <- decay_i W_i - (dt Gamma_i z2_i) S into ``out``
-    ((2, l) or (B, 2, l), not the stack), as [[d_1, 0, -r_1], [0, d_2, -r_2]] times the
-    stack.  ``decay_i`` = 1 - dt Gamma_i sigma_i and ``rate_z2_i`` = dt Gamma_i z2_i are
-    floats, or (B,) arrays for a (B, 3, l) stack."""
+def adaptation_matrix(decay1, decay2, batch: int | None = None) -> np.ndarray:
+    """[[d_1, 0, -r_1], [0, d_2, -r_2]] of :func:`adapt_weights`, (2, 3), or (B, 2, 3) for
+    ``batch`` = B, with ``decay_i`` = 1 - dt Gamma_i sigma_i (floats or (B,) arrays) and the
+    column of the rates r_i = dt Gamma_i z2_i left at 0 (set each tick: ``m[..., i, 2] =
+    -r_i``)."""
+    m = np.zeros((2, 3) if batch is None else (batch, 2, 3))
+    m[..., 0, 0], m[..., 1, 1] = decay1, decay2
+    return m
+
+
+def adapt_weights(step: np.ndarray, stack: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """(25)/(43), explicit Euler: W_i <- decay_i W_i - (dt Gamma_i z2_i) S, as ``step``
+    (:func:`adaptation_matrix`) times the stack [W_1; W_2; S], into ``out`` ((2, l) or
+    (B, 2, l), not the stack)."""
     if stack.ndim == 2:
-        step = np.array(((decay1, 0.0, -rate_z2_1), (0.0, decay2, -rate_z2_2)))
-        return np.dot(step, stack, out=out)
-    step = np.zeros((len(stack), 2, 3))
-    step[:, 0, 0], step[:, 1, 1] = decay1, decay2
-    step[:, 0, 2], step[:, 1, 2] = -rate_z2_1, -rate_z2_2
+        return step.dot(stack, out=out)
     return np.matmul(step, stack, out=out)
 
 
@@ -282,6 +286,7 @@ class _AdaptiveNNLaw:
             self._dt_s = dt_s
             self._rate = (dt_s * self.gamma).tolist()                    # dt Gamma_i
             self._decay = (1.0 - dt_s * self.gamma * self.sigma).tolist()  # 1 - dt Gamma_i sigma_i
+            self._adaptation = adaptation_matrix(*self._decay)
         (k11, k12), (k21, k22) = self._k1, self._k2
         q1, q2 = _pair(position_rad)
         v1, v2 = _pair(velocity_radps)
@@ -302,8 +307,9 @@ class _AdaptiveNNLaw:
         if math.isfinite(t1) and math.isfinite(t2):
             (rate1, rate2), (decay1, decay2) = self._rate, self._decay
             rz1, rz2 = rate1 * z2a, rate2 * z2b
-            spare = self._spare
-            adapt_weights(stack, decay1, decay2, rz1, rz2, out=spare[:2])
+            spare, step = self._spare, self._adaptation
+            step[0, 2], step[1, 2] = -rz1, -rz2
+            adapt_weights(step, stack, out=spare[:2])
             self._stack, self._spare = spare, stack
             norms = (adapted_norm(w11, nn1, ss, decay1, rz1),
                      adapted_norm(w22, nn2, ss, decay2, rz2))

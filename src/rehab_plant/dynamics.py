@@ -183,6 +183,7 @@ class TwoLinkArm:
         self.ops = ops
         self._sin, self._cos = ops.sin, ops.cos
         self.l1, self.l2 = self.constants.l1, self.constants.l2
+        self._acceleration = self.acceleration     # bound once: RK4 calls it 4 times a step
 
     @classmethod
     def stacked(cls, arms: Sequence[TwoLinkArm], **kwargs) -> TwoLinkArm:
@@ -254,4 +255,4 @@ class TwoLinkArm:
     def rk4_step(self, state, dt_s, tau1, tau2, f1, f2):
         """:func:`rk4_step` of this arm's :meth:`acceleration`: (q1, q2, dq1, dq2) at
         the end of a ``dt_s`` step with torque and force held."""
-        return rk4_step(self.acceleration, state, dt_s, tau1, tau2, f1, f2)
+        return rk4_step(self._acceleration, state, dt_s, tau1, tau2, f1, f2)

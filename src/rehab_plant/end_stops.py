@@ -45,7 +45,7 @@ class ArmWithEndStops(TwoLinkArm):
         self.joint_stops = joints if joints is not None else (_joint(stops, 0),
                                                               _joint(stops, 1))
         self._j1, self._j2 = self.joint_stops
-        (self._lo1, self._hi1), (self._lo2, self._hi2) = self._j1[:2], self._j2[:2]
+        self._range = (*self._j1[:2], *self._j2[:2])   # (lower 1, upper 1, lower 2, upper 2)
         self.contact_evaluations = 0     # RK4 stages evaluated in contact (for reports)
         self._outside = self.ops.outside
 
@@ -59,7 +59,7 @@ class ArmWithEndStops(TwoLinkArm):
 
     def acceleration(self, q1, q2, dq1, dq2, tau1, tau2, f1, f2):
         # inside the range (the usual case): no contact, the plain dynamics
-        if self._outside(q1, q2, self._lo1, self._hi1, self._lo2, self._hi2):
+        if self._outside(q1, q2, *self._range):
             ops = self.ops
             c1 = contact_torque(q1, dq1, *self._j1, ops)
             c2 = contact_torque(q2, dq2, *self._j2, ops)

@@ -1,6 +1,7 @@
 """The simulated robot: integrates (10) tick by tick and produces measurements."""
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -71,6 +72,9 @@ class SimulatedPlant:
         self._arm_changed = (make_arm(robot.with_masses(scenario.mass_change_link_mass_kg),
                                       stops)
                              if scenario.has_mass_change else self._arm_nominal)
+        # the arm changes from this time on [s] (inf: never); read every tick
+        self._change_s = (scenario.mass_change_time_s - 1e-12 if scenario.has_mass_change
+                          else math.inf)
         force_rng, position_rng = noise_generators(params.seed)
         self._force = UserForce(params.user_force, force_rng)
         self._position_rng = position_rng
@@ -101,7 +105,7 @@ class SimulatedPlant:
 
     def arm(self, t_s: float) -> TwoLinkArm:
         """The dynamics in force at time ``t_s`` (changes at mass_change_time_s)."""
-        if self.scenario.has_mass_change and t_s >= self.scenario.mass_change_time_s - 1e-12:
+        if t_s >= self._change_s:
             return self._arm_changed
         return self._arm_nominal
 
