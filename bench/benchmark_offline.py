@@ -58,7 +58,17 @@ PROCESSES = (   # (figure, script, arguments, repeat: None = --repeat)
     ('  the same, --workers 2', 'simulate.py', [*ONE_RUN, '--seeds', '100', '--workers', '2'],
      1),
     ('reference: one 40 s run', 'paper_reference.py', ['--duration', '40'], None),
+    ('one 40 s output-feedback run, no bytecode cache', 'simulate.py', ONE_RUN, 1),
+    ('reference: one 40 s run, no bytecode cache', 'paper_reference.py', ['--duration', '40'],
+     1),
 )
+# The processes run as Python runs by default, with compiled modules cached in __pycache__
+# (warmed by one untimed run of each script); the rows "no bytecode cache" run with
+# PYTHONDONTWRITEBYTECODE=1, as in an environment that sets it, where every process
+# compiles the project's modules again.
+NO_CACHE = 'no bytecode cache'
+CACHE_ENV = {k: v for k, v in os.environ.items() if k != 'PYTHONDONTWRITEBYTECODE'}
+NO_CACHE_ENV = {**CACHE_ENV, 'PYTHONDONTWRITEBYTECODE': '1'}
 TARGETS = (     # (name, numerator figure x factor, denominator figure, target, aim)
     ('one run: reference / simulate.py', ('reference: one 40 s run', 1),
      'one 40 s output-feedback run', 5.0, 10.0),
@@ -102,7 +112,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def time_process(script: Path, args: list[str], repeat: int) -> tuple[list[float], list[float]]:
+def time_process(script: Path, args: list[str], repeat: int, env: dict | None = None
+                 ) -> tuple[list[float], list[float]]:
     """Wall and CPU (user + system) seconds of whole processes, start-up and exit
     included.  On a shared machine the CPU time is the steadier figure."""
     import resource
@@ -112,7 +123,7 @@ def time_process(script: Path, args: list[str], repeat: int) -> tuple[list[float
         start = time.perf_counter()
         quiet = ['--quiet'] if script.name == 'simulate.py' else []
         subprocess.run([sys.executable, str(script), *quiet, *args], check=True,
-                       stdout=subprocess.DEVNULL)
+                       stdout=subprocess.DEVNULL, env=CACHE_ENV if env is None else env)
         walls.append(time.perf_counter() - start)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
@@ -124,38 +135,50 @@ def process_table(repeat: int, baseline: Path | None) -> list[dict]:
     checkout's and, with ``baseline``, that checkout's simulate.py alongside; the rows
     alternate between the two so a change of load hits both."""
     rows = []
-    print(f'  {"figure (whole process)":<40} {"checkout":<9} {"best wall s":>11} '
+    folders = [SCRIPTS, BENCH] + ([] if baseline is None else [baseline / 'scripts'])
+    for folder in folders:                        # warm the bytecode caches, untimed
+        for script in ('simulate.py', 'paper_reference.py'):
+            if (folder / script).exists():
+                time_process(folder / script, ['--duration', '0.002'], 1)
+    print(f'  {"figure (whole process)":<48} {"checkout":<9} {"best wall s":>11} '
           f'{"its CPU s":>9} {"load":>5}')
     for name, script, args, times in PROCESSES:
         checkouts = [('this', SCRIPTS if script == 'simulate.py' else BENCH)]
         if baseline is not None and script == 'simulate.py':
             checkouts.append(('baseline', baseline / 'scripts'))
         for label, folder in checkouts:
-            walls, cpus = time_process(folder / script, args, times or repeat)
+            env = NO_CACHE_ENV if NO_CACHE in name else None
+            walls, cpus = time_process(folder / script, args, times or repeat, env)
             i = walls.index(min(walls))
             load = os.getloadavg()[0]
             rows.append({'figure': name, 'checkout': label, 'script': script, 'args': args,
                          'wall_s_best': walls[i], 'cpu_s': cpus[i], 'wall_s_all': walls,
                          'cpu_s_all': cpus, 'load_average_1min': round(load, 2)})
-            print(f'  {name:<40} {label:<9} {walls[i]:>11.2f} {cpus[i]:>9.2f} {load:>5.1f}',
+            print(f'  {name:<48} {label:<9} {walls[i]:>11.2f} {cpus[i]:>9.2f} {load:>5.1f}',
                   flush=True)
     return rows
 
 
+def _verdict(ratio: float, target: float, aim: float | None) -> str:
+    return ('aim met' if aim is not None and ratio >= aim else
+            'target met' if ratio >= target else 'NOT met')
+
+
 def target_ratios(rows: list[dict]) -> list[dict]:
-    """The issue's ratios from the rows of this checkout (wall and CPU)."""
+    """The issue's ratios from the rows of this checkout (wall and CPU; on a loaded
+    machine the wall ratio also measures the scheduler, the CPU ratio less so)."""
     mine = {r['figure']: r for r in rows if r['checkout'] == 'this'}
     out = []
     for name, (numerator, factor), denominator, target, aim in TARGETS:
         top, bottom = mine[numerator], mine[denominator]
         wall = factor * top['wall_s_best'] / bottom['wall_s_best']
         cpu = factor * top['cpu_s'] / bottom['cpu_s']
-        verdict = ('aim met' if aim is not None and wall >= aim else
-                   'target met' if wall >= target else 'NOT met')
         out.append({'ratio': name, 'wall': wall, 'cpu': cpu, 'target': target, 'aim': aim,
-                    'verdict_wall': verdict})
+                    'verdict_wall': _verdict(wall, target, aim),
+                    'verdict_cpu': _verdict(cpu, target, aim)})
         print(f'  {name:<54} {wall:>6.1f}x wall, {cpu:>6.1f}x CPU  (target {target:g}x'
-              f'{"" if aim is None else f", aim {aim:g}x"}): {verdict}')
+              f'{"" if aim is None else f", aim {aim:g}x"}): wall {out[-1]["verdict_wall"]}, '
+              f'CPU {out[-1]["verdict_cpu"]}')
     return out
 
 
@@ -350,6 +373,7 @@ def environment() -> dict:
         load = (math.nan,) * 3
     return {'python': platform.python_version(), 'numpy': np.__version__,
             'machine': platform.machine(), 'cpu_count': os.cpu_count(),
+            'PYTHONDONTWRITEBYTECODE (inherited)': os.environ.get('PYTHONDONTWRITEBYTECODE'),
             'load_average_1_5_15': [round(v, 2) for v in load],
             'OPENBLAS_CORETYPE': os.environ.get('OPENBLAS_CORETYPE')}
 
@@ -359,13 +383,21 @@ def record_markdown(env: dict, table: list[dict], ratios: list[dict], agreement:
     """The body of docs/benchmarks/offline.md."""
     lines = ['Measured by `bench/benchmark_offline.py`: whole processes, start-up and exit',
              'included; best wall time of the repeats and the CPU seconds of that process.',
-             f'Python {env["python"]}, numpy {env["numpy"]}.', '',
+             f'Python {env["python"]}, numpy {env["numpy"]}.  The processes run with '
+             'compiled modules cached (Python\'s default; the environment set',
+             f'PYTHONDONTWRITEBYTECODE={env["PYTHONDONTWRITEBYTECODE (inherited)"]}, so the '
+             'rows "no bytecode cache" show that case too).', '',
              '## Targets (issue 17)', '',
-             '| ratio | wall | CPU | target | aim | verdict (wall) |', '|---|---|---|---|---|---|']
+             '| ratio | wall | CPU | target | aim | verdict (wall) | verdict (CPU) |',
+             '|---|---|---|---|---|---|---|']
     for r in ratios:
         aim = '-' if r['aim'] is None else f'{r["aim"]:g}x'
         lines.append(f'| {r["ratio"]} | {r["wall"]:.1f}x | {r["cpu"]:.1f}x | '
-                     f'{r["target"]:g}x | {aim} | {r["verdict_wall"]} |')
+                     f'{r["target"]:g}x | {aim} | {r["verdict_wall"]} | {r["verdict_cpu"]} |')
+    load = env['load_average_1_5_15'][0]
+    lines += ['', f'The machine was {"quiet" if load < 1.0 else "not quiet"}: load average '
+              f'{load} (1 min) at the start on {env["cpu_count"]} cores, other engineers\' '
+              'processes running; the CPU ratio is the steadier figure then.']
     diff = agreement['max_abs_difference']
     lines += ['', 'The reference is `bench/paper_reference.py`, the paper\'s equations with '
               'numpy matrices (independent of `src/`\'s arithmetic); over '

@@ -137,6 +137,7 @@ class ClosedLoop:
 
     def __init__(self, cfg: StackConfig, plant=None):
         self.cfg = cfg
+        self.dt_s = cfg.dt_s
         self.plant = SimulatedPlant.from_config(cfg) if plant is None else plant
         self.uses_observer = cfg.run.mode == 'output_feedback'
         self.observer = HighGainObserver.from_config(cfg) if self.uses_observer else None
@@ -149,17 +150,17 @@ class ClosedLoop:
     def tick(self) -> TickRecord:
         """One tick: the four steps as the graph's nodes run them (observe, control and
         apply are the functions the nodes call), on pairs of floats."""
-        cfg, plant = self.cfg, self.plant
+        plant, dt_s = self.plant, self.dt_s
         k = plant.tick
         true_state = plant.state_values
-        t_s = tick_time_s(k, cfg.dt_s)
+        t_s = tick_time_s(k, dt_s)
         y1, y2, f1, f2 = plant.sample_values()                            # 1. sample
         m = Measurement(k, t_s, (y1, y2), true_state[2:], (f1, f2))
         ref = ReferenceSample(*self.reference.sample_values(t_s))
         velocity = observe(self.observer, m)                              # 2. observe
         result = control(self.controller, self.safety, t_s, ref,          # 3. control
                          m.position_rad, velocity, m.force_n if self.uses_force else None,
-                         cfg.dt_s)
+                         dt_s)
         apply(plant, self.delay, result.torque_nm)                        # 4. apply
         estimate = velocity if self.uses_observer else None
         return TickRecord(m, true_state[:2], true_state[2:], ref, estimate, result)
