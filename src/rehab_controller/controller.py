@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from math import isfinite
 from typing import NamedTuple
 
 import numpy as np
@@ -13,11 +14,6 @@ from rehab_controller.safety import SafetyMonitor
 from rehab_plant.dynamics import FLOATS, Ops
 
 __all__ = ['ControlResult', 'Controller', 'build_controller', 'control', 'limit_torque']
-
-
-def _finite(values) -> bool:
-    # Cheaper than np.all(np.isfinite()) for the 2-vectors of every tick.
-    return math.isfinite(values[0]) and math.isfinite(values[1])
 
 
 def limit_torque(raw, limit, ops: Ops = FLOATS):
@@ -51,8 +47,9 @@ class Controller:
              force_n, dt_s: float) -> ControlResult:
         """One law step, limited: the arguments of the law's ``update`` (pairs or (2,)
         arrays; ``force_n`` None unless the law uses the handle force)."""
-        if not (_finite(position_rad) and _finite(velocity_radps)
-                and (force_n is None or _finite(force_n))):
+        if not (isfinite(position_rad[0]) and isfinite(position_rad[1])
+                and isfinite(velocity_radps[0]) and isfinite(velocity_radps[1])
+                and (force_n is None or (isfinite(force_n[0]) and isfinite(force_n[1])))):
             return self._fault('non-finite input')
         out = self.law.update(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
         raw1, raw2 = out.torque_nm

@@ -288,11 +288,12 @@ class _AdaptiveNNLaw:
             self._decay = (1.0 - dt_s * self.gamma * self.sigma).tolist()  # 1 - dt Gamma_i sigma_i
             self._adaptation = adaptation_matrix(*self._decay)
         (k11, k12), (k21, k22) = self._k1, self._k2
-        q1, q2 = _pair(position_rad)
-        v1, v2 = _pair(velocity_radps)
-        (qd1, qd2), (vd1, vd2), (ad1, ad2) = (_pair(ref.position_rad),
-                                              _pair(ref.velocity_radps),
-                                              _pair(ref.acceleration_radps2))
+        q, v, qd, vd, ad = (position_rad, velocity_radps, ref.position_rad,
+                            ref.velocity_radps, ref.acceleration_radps2)
+        # the offline loop's values are pairs of floats already; the nodes' may be arrays
+        if not (type(q) is type(v) is type(qd) is type(vd) is type(ad) is tuple):
+            q, v, qd, vd, ad = (_pair(x) for x in (q, v, qd, vd, ad))
+        (q1, q2), (v1, v2), (qd1, qd2), (vd1, vd2), (ad1, ad2) = q, v, qd, vd, ad
         z1a, al1, z2a, ald1 = backstepping(k11, q1, v1, qd1, vd1, ad1)
         z1b, al2, z2b, ald2 = backstepping(k12, q2, v2, qd2, vd2, ad2)
         stack = self._stack

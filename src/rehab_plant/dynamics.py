@@ -117,11 +117,11 @@ def rigid_body_terms(k: ArmConstants, sin, cos, q1, q2, v1, v2, x1, x2, f1, f2):
     """
     a1, a2, a3, g1, g2, l1, l2 = k
     q12 = q1 + q2
-    c2, c12 = cos(q2), cos(q12)
-    j11, j12, j21, j22 = jacobian_entries(l1, l2, sin(q1), cos(q1), sin(q12), c12)
+    c1, c2, c12 = cos(q1), cos(q2), cos(q12)
+    j11, j12, j21, j22 = jacobian_entries(l1, l2, sin(q1), c1, sin(q12), c12)
     h = a2 * sin(q2)
     gravity2 = g2 * c12
-    n1 = -h * v2 * x1 - h * (v1 + v2) * x2 + (g1 * cos(q1) + gravity2) + (j11 * f1 + j21 * f2)
+    n1 = -h * v2 * x1 - h * (v1 + v2) * x2 + (g1 * c1 + gravity2) + (j11 * f1 + j21 * f2)
     n2 = h * v1 * x1 + gravity2 + (j12 * f1 + j22 * f2)
     return a1 + 2.0 * a2 * c2, a3 + a2 * c2, a3, n1, n2
 
@@ -184,6 +184,10 @@ class TwoLinkArm:
         self._sin, self._cos = ops.sin, ops.cos
         self.l1, self.l2 = self.constants.l1, self.constants.l2
         self._acceleration = self.acceleration     # bound once: RK4 calls it 4 times a step
+        # (lower 1, upper 1, lower 2, upper 2) [rad] beyond which _contact_torques acts
+        # (an arm with end stops); None: no end stops
+        self._range = None
+        self._outside = ops.outside
 
     @classmethod
     def stacked(cls, arms: Sequence[TwoLinkArm], **kwargs) -> TwoLinkArm:
@@ -246,11 +250,17 @@ class TwoLinkArm:
         (q1'', q2'')
             Joint accelerations [rad/s^2].
         """
+        if self._range is not None and self._outside(q1, q2, *self._range):
+            tau1, tau2 = self._contact_torques(q1, q2, dq1, dq2, tau1, tau2)
         m11, m12, m22, n1, n2 = rigid_body_terms(self.constants, self._sin, self._cos, q1, q2,
                                                  dq1, dq2, dq1, dq2, f1, f2)
         r1, r2 = tau1 - n1, tau2 - n2
         det = m11 * m22 - m12 * m12
         return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+    def _contact_torques(self, q1, q2, dq1, dq2, tau1, tau2):
+        """The torques with the end stops' contact added (rehab_plant.end_stops)."""
+        raise NotImplementedError('an arm without end stops has no contact')
 
     def rk4_step(self, state, dt_s, tau1, tau2, f1, f2):
         """:func:`rk4_step` of this arm's :meth:`acceleration`: (q1, q2, dq1, dq2) at

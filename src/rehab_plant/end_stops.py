@@ -47,7 +47,6 @@ class ArmWithEndStops(TwoLinkArm):
         self._j1, self._j2 = self.joint_stops
         self._range = (*self._j1[:2], *self._j2[:2])   # (lower 1, upper 1, lower 2, upper 2)
         self.contact_evaluations = 0     # RK4 stages evaluated in contact (for reports)
-        self._outside = self.ops.outside
 
     @classmethod
     def stacked(cls, arms: Sequence[TwoLinkArm]) -> ArmWithEndStops:
@@ -57,16 +56,15 @@ class ArmWithEndStops(TwoLinkArm):
             for j in range(2))
         return super().stacked(arms, joints=joints)
 
-    def acceleration(self, q1, q2, dq1, dq2, tau1, tau2, f1, f2):
-        # inside the range (the usual case): no contact, the plain dynamics
-        if self._outside(q1, q2, *self._range):
-            ops = self.ops
-            c1 = contact_torque(q1, dq1, *self._j1, ops)
-            c2 = contact_torque(q2, dq2, *self._j2, ops)
-            if ops.any((c1 != 0.0) | (c2 != 0.0)):
-                self.contact_evaluations += 1
-                tau1, tau2 = tau1 + c1, tau2 + c2
-        return TwoLinkArm.acceleration(self, q1, q2, dq1, dq2, tau1, tau2, f1, f2)
+    def _contact_torques(self, q1, q2, dq1, dq2, tau1, tau2):
+        # TwoLinkArm.acceleration asks only beyond the range (the usual case: plain dynamics)
+        ops = self.ops
+        c1 = contact_torque(q1, dq1, *self._j1, ops)
+        c2 = contact_torque(q2, dq2, *self._j2, ops)
+        if ops.any((c1 != 0.0) | (c2 != 0.0)):
+            self.contact_evaluations += 1
+            return tau1 + c1, tau2 + c2
+        return tau1, tau2
 
 
 def make_arm(robot: RobotParams, stops: EndStopParams) -> TwoLinkArm:
