@@ -236,6 +236,7 @@ class BatchLoop:
         self._rate = dt * gamma                                          # (B, 2)
         self._decay = 1.0 - dt * gamma * sigma
         self._adaptation = None                          # adaptation_matrix, (B, 2, 3)
+        self._work = self._basis = None
         self.l1, self.l2 = law.l1, law.l2
         bound = np.array([float(c.controller.nn.weight_bound) for c in self.cfgs])
         self.weight_bound = None if np.all(np.isinf(bound)) else bound[:, None]   # (B, 1)
@@ -410,9 +411,12 @@ class BatchLoop:
             return np.stack(torque, axis=1), z2, None, None
         z = np.concatenate((q, v, alpha1, alpha1_dot), axis=1)       # (B, 8)
         stack = weights
-        stack[:, 2] = self.network.basis(z)
-        gram = network_gram(stack)
-        nn = gram[:, :2, 2]                                             # W_i^T S, (B, 2)
+        if self._work is None:          # buffers kept: fresh ones each tick cost page faults
+            self._work = np.empty((len(stack), 2, stack.shape[2]))
+            self._basis = np.empty((len(stack), stack.shape[2]))
+        stack[:, 2] = self.network.basis(z, out=self._basis)
+        ww1, ww2, ws1, ws2, ss = network_gram(stack)
+        nn = np.stack((ws1, ws2), axis=1)                               # W_i^T S, (B, 2)
         robust = 0.0
         if self.use_robust_term:
             j = jacobian_at(self.l1, self.l2, q[:, 0], q[:, 1], ARRAYS)
@@ -425,13 +429,13 @@ class BatchLoop:
             self._adaptation = adaptation_matrix(decay[:, 0], decay[:, 1], len(stack))
         step = self._adaptation
         step[:, 0, 2], step[:, 1, 2] = -rate_z2[:, 0], -rate_z2[:, 1]
-        new = adapt_weights(step, stack, np.empty((len(stack), 2, stack.shape[2])))
-        squared = (gram[:, 0, 0], gram[:, 1, 1])
-        norms = np.stack([adapted_norm(squared[i], nn[:, i], gram[:, 2, 2], decay[:, i],
+        squared = (ww1, ww2)
+        norms = np.stack([adapted_norm(squared[i], nn[:, i], ss, decay[:, i],
                                        rate_z2[:, i], ARRAYS) for i in range(2)], axis=1)
         if update.all():
-            stack[:, :2] = new
+            adapt_weights(step, stack, stack[:, :2], self._work)
         else:
+            new = adapt_weights(step, stack, np.empty_like(self._work), self._work)
             stack[update, :2] = new[update]
             norms = np.where(update[:, None], norms, np.sqrt(np.stack(squared, axis=1)))
         if self.weight_bound is not None and (norms > self.weight_bound).any():

@@ -137,10 +137,18 @@ def nn_torque(k2, z1, z2, robust, nn):
 # The weights live in a stack [W_1; W_2; S], (3, l) for one run or (B, 3, l) for B: S(Z)
 # is written into its last row, and one product of the stack with itself gives W_i^T S,
 # ||W_i||^2 and S.S, one more the adapted weights.
-def network_gram(stack: np.ndarray) -> np.ndarray:
-    """The stack times its transpose, (3, 3) or (B, 3, 3): entry (i, j) is row i . row j,
-    so (0, 2) and (1, 2) are W_1^T S and W_2^T S [N m], (i, i) are ||W_i||^2, (2, 2) S.S."""
-    return stack.dot(stack.T) if stack.ndim == 2 else np.matmul(stack, stack.mT)
+def network_gram(stack: np.ndarray) -> tuple:
+    """The products of the stack's rows that a tick needs: (||W_1||^2, ||W_2||^2, W_1^T S,
+    W_2^T S [N m], S.S), floats for a (3, l) stack or (B,) arrays for (B, 3, l).
+
+    One run: one product of the stack with its transpose (a 3 x 3 Gram).  B runs: two
+    vecdot ufuncs (a stacked matmul would call BLAS B times)."""
+    if stack.ndim == 2:
+        (ww1, _, ws1), (_, ww2, ws2), (_, _, ss) = stack.dot(stack.T).tolist()
+        return ww1, ww2, ws1, ws2, ss
+    ww1, ww2, ss = np.vecdot(stack, stack).T
+    ws1, ws2 = np.vecdot(stack[:, :2], stack[:, 2:3]).T
+    return ww1, ww2, ws1, ws2, ss
 
 
 def adaptation_matrix(decay1, decay2, batch: int | None = None) -> np.ndarray:
@@ -153,13 +161,21 @@ def adaptation_matrix(decay1, decay2, batch: int | None = None) -> np.ndarray:
     return m
 
 
-def adapt_weights(step: np.ndarray, stack: np.ndarray, out: np.ndarray) -> np.ndarray:
+def adapt_weights(step: np.ndarray, stack: np.ndarray, out: np.ndarray,
+                  work: np.ndarray | None = None) -> np.ndarray:
     """(25)/(43), explicit Euler: W_i <- decay_i W_i - (dt Gamma_i z2_i) S, as ``step``
-    (:func:`adaptation_matrix`) times the stack [W_1; W_2; S], into ``out`` ((2, l) or
-    (B, 2, l), not the stack)."""
+    (:func:`adaptation_matrix`) times the stack [W_1; W_2; S], into ``out``: (2, l), not
+    the stack's rows, or (B, 2, l), which may be the stack's weight rows (in place), with
+    ``work`` a buffer of its shape (kept by the caller: a fresh one every tick would be
+    mapped and faulted in again at this size)."""
     if stack.ndim == 2:
         return step.dot(stack, out=out)
-    return np.matmul(step, stack, out=out)
+    # B runs: the same product, elementwise on its non-zero entries (a stacked matmul
+    # would call BLAS B times): out_i = d_i W_i + (-r_i) S
+    np.multiply(step[:, :, 2:], stack[:, 2:3], out=work)
+    np.multiply(step[:, :, :2].diagonal(axis1=1, axis2=2)[..., None], stack[:, :2], out=out)
+    out += work
+    return out
 
 
 def adapted_norm(ww, ws, ss, decay, rate_z2, ops: Ops = FLOATS):
@@ -298,7 +314,7 @@ class _AdaptiveNNLaw:
         z1b, al2, z2b, ald2 = backstepping(k12, q2, v2, qd2, vd2, ad2)
         stack = self._stack
         self.network.basis((q1, q2, v1, v2, al1, al2, ald1, ald2), out=stack[2])
-        (w11, w12, nn1), (_, w22, nn2), (_, _, ss) = network_gram(stack).tolist()
+        w11, w22, nn1, nn2, ss = network_gram(stack)
         r1 = r2 = 0.0
         if self.use_robust_term:
             term1, term2 = robust_term(self.params.robust,
