@@ -144,7 +144,9 @@ def test_each_row_is_the_single_run_of_its_parameters(tmp_path):
             'plant': {'seed': row['plant.seed'], 'position_noise_std_rad': 0.0001}})
         _, summary = ClosedLoop(cfg).run()
         expected = {k: v for k, v in flatten_summary(summary).items() if k not in TIMING}
-        assert summary_differences(expected, row, rel=0.0) == [], run
+        # the rows come from the batch engine, which keeps single runs within 1e-9, not
+        # bit for bit (its products sum in another order; tests/test_batch.py)
+        assert summary_differences(expected, row, rel=1e-9) == [], run
 
 
 def test_resume_runs_only_what_is_missing_and_refuses_another_sweep(tmp_path):
