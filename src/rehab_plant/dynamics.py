@@ -25,7 +25,8 @@ import numpy as np
 
 from rehab_config.schema import RobotParams
 
-__all__ = ['Ops', 'FLOATS', 'ARRAYS', 'ArmConstants', 'jacobian_entries', 'rigid_body_terms',
+__all__ = ['Ops', 'FLOATS', 'ARRAYS', 'ArmConstants', 'jacobian_entries', 'jacobian_at',
+           'rigid_body_terms',
            'rk4_step', 'TwoLinkArm']
 
 
@@ -44,6 +45,7 @@ class Ops(NamedTuple):
     where: Callable           # where(condition, a, b): a where condition holds, else b
     any: Callable             # any(condition) -> bool
     outside: Callable         # outside(q1, q2, lo1, hi1, lo2, hi2) -> bool: some q not in range
+    sqrt: Callable
 
 
 def _outside_floats(q1, q2, lo1, hi1, lo2, hi2) -> bool:
@@ -55,9 +57,9 @@ def _outside_arrays(q1, q2, lo1, hi1, lo2, hi2) -> bool:
 
 
 FLOATS = Ops(math.sin, math.cos, _sign, min, max, lambda c, a, b: a if c else b, bool,
-             _outside_floats)
+             _outside_floats, math.sqrt)
 ARRAYS = Ops(np.sin, np.cos, np.sign, np.minimum, np.maximum, np.where,
-             lambda c: bool(np.any(c)), _outside_arrays)
+             lambda c: bool(np.any(c)), _outside_arrays, np.sqrt)
 
 
 class ArmConstants(NamedTuple):
@@ -94,6 +96,12 @@ def jacobian_entries(l1, l2, s1, c1, s12, c12):
     return (-(l1 * s1 + l2 * s12), -l2 * s12, l1 * c1 + l2 * c12, l2 * c12)
 
 
+def jacobian_at(l1, l2, q1, q2, ops: Ops = FLOATS):
+    """:func:`jacobian_entries` at the joint positions q1, q2 [rad] (floats or arrays)."""
+    q12 = q1 + q2
+    return jacobian_entries(l1, l2, ops.sin(q1), ops.cos(q1), ops.sin(q12), ops.cos(q12))
+
+
 def rigid_body_terms(k: ArmConstants, sin, cos, q1, q2, v1, v2, x1, x2, f1, f2):
     """M(q) and  n = C(q, v) x + G(q) + J(q)^T f,  elementwise (``sin``/``cos`` of math
     for floats, of numpy for arrays).
@@ -109,11 +117,11 @@ def rigid_body_terms(k: ArmConstants, sin, cos, q1, q2, v1, v2, x1, x2, f1, f2):
     """
     a1, a2, a3, g1, g2, l1, l2 = k
     q12 = q1 + q2
-    c2, c12 = cos(q2), cos(q12)
-    j11, j12, j21, j22 = jacobian_entries(l1, l2, sin(q1), cos(q1), sin(q12), c12)
+    c1, c2, c12 = cos(q1), cos(q2), cos(q12)
+    j11, j12, j21, j22 = jacobian_entries(l1, l2, sin(q1), c1, sin(q12), c12)
     h = a2 * sin(q2)
     gravity2 = g2 * c12
-    n1 = -h * v2 * x1 - h * (v1 + v2) * x2 + (g1 * cos(q1) + gravity2) + (j11 * f1 + j21 * f2)
+    n1 = -h * v2 * x1 - h * (v1 + v2) * x2 + (g1 * c1 + gravity2) + (j11 * f1 + j21 * f2)
     n2 = h * v1 * x1 + gravity2 + (j12 * f1 + j22 * f2)
     return a1 + 2.0 * a2 * c2, a3 + a2 * c2, a3, n1, n2
 
@@ -175,6 +183,11 @@ class TwoLinkArm:
         self.ops = ops
         self._sin, self._cos = ops.sin, ops.cos
         self.l1, self.l2 = self.constants.l1, self.constants.l2
+        self._acceleration = self.acceleration     # bound once: RK4 calls it 4 times a step
+        # (lower 1, upper 1, lower 2, upper 2) [rad] beyond which _contact_torques acts
+        # (an arm with end stops); None: no end stops
+        self._range = None
+        self._outside = ops.outside
 
     @classmethod
     def stacked(cls, arms: Sequence[TwoLinkArm], **kwargs) -> TwoLinkArm:
@@ -209,9 +222,7 @@ class TwoLinkArm:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """J(q) of the end point (69)-(70): (2, 2) [m/rad]; J^T f maps an end-point
         force f [N] to joint torques [N m]."""
-        q1, q12 = float(q[0]), float(q[0]) + float(q[1])
-        j11, j12, j21, j22 = jacobian_entries(self.l1, self.l2, math.sin(q1), math.cos(q1),
-                                              math.sin(q12), math.cos(q12))
+        j11, j12, j21, j22 = jacobian_at(self.l1, self.l2, float(q[0]), float(q[1]))
         return np.array([[j11, j12], [j21, j22]])
 
     def mass_matrix_derivative(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
@@ -239,13 +250,19 @@ class TwoLinkArm:
         (q1'', q2'')
             Joint accelerations [rad/s^2].
         """
+        if self._range is not None and self._outside(q1, q2, *self._range):
+            tau1, tau2 = self._contact_torques(q1, q2, dq1, dq2, tau1, tau2)
         m11, m12, m22, n1, n2 = rigid_body_terms(self.constants, self._sin, self._cos, q1, q2,
                                                  dq1, dq2, dq1, dq2, f1, f2)
         r1, r2 = tau1 - n1, tau2 - n2
         det = m11 * m22 - m12 * m12
         return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
+    def _contact_torques(self, q1, q2, dq1, dq2, tau1, tau2):
+        """The torques with the end stops' contact added (rehab_plant.end_stops)."""
+        raise NotImplementedError('an arm without end stops has no contact')
+
     def rk4_step(self, state, dt_s, tau1, tau2, f1, f2):
         """:func:`rk4_step` of this arm's :meth:`acceleration`: (q1, q2, dq1, dq2) at
         the end of a ``dt_s`` step with torque and force held."""
-        return rk4_step(self.acceleration, state, dt_s, tau1, tau2, f1, f2)
+        return rk4_step(self._acceleration, state, dt_s, tau1, tau2, f1, f2)
