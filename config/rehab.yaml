@@ -68,6 +68,14 @@
       # and the plant (commands) stop the arm; warn: report only; auto: stop with the
       # wall clock, warn with the sim clock.
       second_publisher_response: auto
+      resume:
+        # After a watchdog stop ends by itself (fresh data again) the reference moved on
+        # while the arm was held; resumed as it was, the law's first torque saturates.
+        # The law's reference is re-aligned to the held arm (at rest) and blended back
+        # to q_d over blend_s, and its torque ramped from the gravity torque over
+        # torque_ramp_s (rehab_controller/reentry.py) [s].
+        blend_s: 0.5
+        torque_ramp_s: 0.05
       stop:
         # The reaction to an e-stop, a limit, a watchdog or a non-finite law output, on
         # both sides (rehab_safety/stop.py).  category 0: 0 N m at once (power cut, the

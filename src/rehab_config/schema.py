@@ -266,6 +266,16 @@ class StopParams(_Model):
     hold_stiffness_nm_per_rad: NonNegativePair  # K_hold of the capture spring [N m / rad]
 
 
+class ResumeParams(_Model):
+    """How the law takes the arm back after a watchdog stop ended by itself
+    (rehab_controller.reentry): the reference re-aligned to the held arm and blended
+    back over ``blend_s``, the torque ramped from the gravity torque over
+    ``torque_ramp_s``."""
+
+    blend_s: PositiveNumber                 # re-aligned reference back to q_d [s]
+    torque_ramp_s: PositiveNumber           # G(q) -> the law's torque [s]
+
+
 class SafetyParams(_Model):
     """Limits enforced around the laws, by the controller and by the plant/driver side.
 
@@ -279,6 +289,7 @@ class SafetyParams(_Model):
     command_timeout_ticks: Integer(minimum=1)      # plant/driver: no fresh command -> stop
     startup_timeout_ticks: Integer(minimum=1)      # plant/driver: no command since start -> failed
     stop: StopParams                        # the reaction of both sides
+    resume: ResumeParams                    # the law's re-entry after a watchdog stop
     plant_position_limit_rad: PositivePair  # the plant/driver's own limits: beyond them
     plant_velocity_limit_radps: PositivePair  # it stops by itself (latched)
     stamp_window_s: PositiveNumber          # samples stamped further from our clock: dropped

@@ -38,7 +38,7 @@ class ControllerNode(RehabNode):
         cfg = self.cfg
         self.mode = cfg.run.mode
         self.controller = build_controller(cfg)
-        self.safety = build_safety(cfg.safety, cfg.robot)
+        self.safety = build_safety(cfg.safety, cfg.robot, cfg.dt_s)
         needs = {'state'} | ({'wrench'} if self.mode == 'model_based' else set())
         self.sync = InputSync(needs, lockstep=self.clock_mode == 'sim', dt_ns=self.dt_ns,
                               counters=self.counters)
@@ -141,7 +141,8 @@ class ControllerNode(RehabNode):
         dt_s = self.cfg.dt_s
         ref, state = inputs['reference'], inputs['state']
         t_s = topics.tick_time_s(k, dt_s)
-        if self.safety.measurement_received(time.monotonic_ns()):
+        wall = self.clock_mode == 'wall'    # the re-entry's lateness check needs it
+        if self.safety.measurement_received(time.monotonic_ns(), stamp_ns if wall else None):
             self.get_logger().info('fresh measurements again; control resumes')
         result = control(self.controller, self.safety, t_s, ref, state.position_rad,
                          state.velocity_radps, inputs.get('wrench'), dt_s)

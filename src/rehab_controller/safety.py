@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from rehab_config.schema import RobotParams, SafetyParams
+from rehab_controller.reentry import ReEntry
 from rehab_plant.dynamics import TwoLinkArm
 from rehab_safety.stop import ControlledStop, GravityModel
 
@@ -42,9 +43,13 @@ class SafetyMonitor:
       the trips and the zero commands.
     """
 
-    def __init__(self, params: SafetyParams, gravity: GravityModel = _no_gravity):
+    def __init__(self, params: SafetyParams, gravity: GravityModel = _no_gravity,
+                 dt_ns: int = 1_000_000):
         self.params = params
         self.stop = ControlledStop(params.stop, params.torque_limit_nm, gravity)
+        # how the law takes the arm back after a watchdog stop (rehab_controller.reentry)
+        self.reentry = ReEntry(params.resume.blend_s, params.resume.torque_ramp_s,
+                               params.command_timeout_ticks, dt_ns, gravity)
         self.events: list[dict] = []    # {'t_s', 'kind', 'reason'}, in order
         self._last_t_s = math.nan         # time of the newest checked state [s]
         self.speed_radps: float | None = None   # its max |q'_i| [rad/s]
@@ -194,23 +199,30 @@ class SafetyMonitor:
                 'watchdog_commands': self.watchdog_commands,
                 'estop_count': self.estop_count, 'stopped_ticks': self.stopped_ticks,
                 'safe_stop': self.safe_stop_reason, 'stop': self.stop.report(),
-                'safety_events': list(self.events)}
+                **self.reentry.report(), 'safety_events': list(self.events)}
 
     def measurement_stale(self, ticks_since_measurement: int) -> bool:
         """Whether a sample that old (in ticks) is past ``measurement_timeout_ticks``."""
         return ticks_since_measurement > self.params.measurement_timeout_ticks
 
-    def measurement_received(self, now_ns: int) -> bool:
+    def measurement_received(self, now_ns: int, stamp_ns: int | None = None) -> bool:
         """Arm/feed the watchdog; True if it was tripped (control resumes now).
 
         Parameters
         ----------
         now_ns : int
             Monotonic time of the fresh measurement [ns].
+        stamp_ns : int, optional
+            Its stamp (wall clock [ns]): the re-entry's check whether the arm was out
+            of our hands (rehab_controller.reentry); None: not checked (lockstep).
         """
         self.last_measurement_ns = now_ns
         was = self.watchdog_tripped
         self.watchdog_tripped = False
+        if was:
+            self.reentry.out_of_hands()
+        if stamp_ns is not None:
+            self.reentry.observe(stamp_ns, now_ns)
         return was
 
     def check_measurement(self, now_ns: int, dt_ns: int) -> tuple[int, bool] | None:
@@ -249,6 +261,8 @@ class SafetyMonitor:
         return int(age_ticks), newly
 
 
-def build_safety(params: SafetyParams, robot: RobotParams) -> SafetyMonitor:
-    """The monitor whose stop compensates gravity with the nominal model (Table 1)."""
-    return SafetyMonitor(params, TwoLinkArm(robot).gravity)
+def build_safety(params: SafetyParams, robot: RobotParams,
+                 dt_s: float = 0.001) -> SafetyMonitor:
+    """The monitor whose stop (and re-entry) compensate gravity with the nominal model
+    (Table 1); ``dt_s`` the tick [s]."""
+    return SafetyMonitor(params, TwoLinkArm(robot).gravity, int(round(dt_s * 1e9)))

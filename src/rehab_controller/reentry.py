@@ -1,0 +1,176 @@
+"""Re-entry: how the law takes the arm back after a stop that ended by itself (no rclpy).
+
+A watchdog stop ends by itself once fresh data flows again: the controller's
+measurement watchdog (no sample for ``measurement_timeout_ticks``) and the plant's
+command watchdog (our commands came later than ``command_timeout_ticks``).  Meanwhile
+the plant's own stop held the arm, but the reference moved on.  Resumed as it was,
+the law sees the whole distance at once: with K1 K2 = 12 000 N m/rad (joint 1, the
+paper's output-feedback gains) 4 mrad of reference motion already saturate the
+torque, and a saturated law on a starved loop drove the arm to 25 rad/s.
+
+So the first fresh step after the arm was out of our hands starts a re-entry at
+t_r, with the measured position q(t_r):
+
+* **Reference re-aligned, blended back.**  The law sees q_d + e(t) instead of q_d,
+  with e(t_r) = q(t_r) - q_d(t_r), e'(t_r) = -q_d'(t_r), e''(t_r) = -q_d''(t_r): the
+  blended reference starts at rest where the arm is (the stop held it), so z1 = 0 and
+  alpha1 = 0 at t_r and the law's first torque is -K2 v plus the network's term.
+  e(t) is the quintic that reaches e = e' = e'' = 0 at t_r + ``blend_s``
+  (s = (t - t_r) / blend_s):
+
+      e(s) = e0 H0(s) + T e1 H1(s) + T^2 e2 H2(s)
+      H0 = 1 - 10 s^3 + 15 s^4 - 6 s^5,  H1 = s - 6 s^3 + 8 s^4 - 3 s^5,
+      H2 = (s^2 - 3 s^3 + 3 s^4 - s^5) / 2
+
+  Bounded: the offset's own speed is at most 1.875 |e0| / T (plus the reference's
+  own); with |e0| <= 2 rad (both position limits) and T = 0.5 s that is 7.5 rad/s,
+  below the velocity limit.
+* **Torque ramped from the hold torque.**  Over ``torque_ramp_s`` the command goes
+  linearly from the nominal gravity torque G(q), what the plant's stop applies to
+  an arm at rest, to the law's: tau = (1 - w) G(q) + w tau_law.  Both are inside
+  the torque limit, so their blend is.
+
+When the arm was out of our hands (:meth:`ReEntry.observe`): after a measurement
+watchdog trip; after a gap in the stamps of the steps we ran; or while our steps run
+late.  Late is measured on our own clock only: the sample's age at the step,
+monotonic receive time minus stamp, less the smallest such age seen (the path's own
+latency and any clock offset between the hosts).  The threshold of both is half the
+plant's ``command_timeout_ticks``: the command still has its way back to travel, so
+a step that late may already answer a sample the plant has given up on, and a
+re-entry that was not needed costs only a gentle blend.  The next fresh step
+re-enters.
+The first step of a run is no re-entry: the plant's start-up hold hands over to
+the law's first command as the paper's initial transient.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from rehab_controller.reference import ReferenceSample
+
+__all__ = ['ReEntry', 'blend_offset']
+
+
+def blend_offset(coefficients, s: float, blend_s: float) -> tuple[float, float, float]:
+    """(e, e', e'') of one joint's quintic at s in [0, 1] (1 and beyond: 0, 0, 0)."""
+    if s >= 1.0:
+        return 0.0, 0.0, 0.0
+    c0, c1, c2, c3, c4, c5 = coefficients
+    e = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
+    de = (c1 + s * (2 * c2 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5)))) / blend_s
+    dde = (2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))) / (blend_s * blend_s)
+    return e, de, dde
+
+
+def _quintic(e0: float, e1: float, e2: float, blend_s: float) -> tuple[float, ...]:
+    """Coefficients in s of e0 H0 + T e1 H1 + T^2 e2 H2 (module docstring)."""
+    a, b, c = e0, blend_s * e1, blend_s * blend_s * e2
+    return (a, b, c / 2, -10 * a - 6 * b - 1.5 * c, 15 * a + 8 * b + 1.5 * c,
+            -6 * a - 3 * b - 0.5 * c)
+
+
+class ReEntry:
+    """Detects when the arm was out of the law's hands and blends the law back in.
+
+    Parameters
+    ----------
+    blend_s : float
+        Time over which the re-aligned reference returns to q_d [s].
+    torque_ramp_s : float
+        Time over which the torque goes from G(q) to the law's [s].
+    timeout_ticks : int
+        The plant's ``command_timeout_ticks``.
+    dt_ns : int
+        Tick length [ns].
+    gravity : callable
+        q (2,) -> G(q) (2,) [N m], the nominal gravity model.
+    """
+
+    def __init__(self, blend_s: float, torque_ramp_s: float, timeout_ticks: int,
+                 dt_ns: int, gravity: Callable[[np.ndarray], np.ndarray]):
+        self.blend_s = float(blend_s)
+        self.torque_ramp_s = float(torque_ramp_s)
+        # half the plant's timeout: the command's way back (module docstring)
+        self.threshold_ns = max(1, int(timeout_ticks) // 2) * int(dt_ns)
+        self.gravity = gravity
+        self._best_age_ns: int | None = None     # smallest receive - stamp seen [ns]
+        self._last_fresh_stamp_ns: int | None = None
+        self._out_of_hands = False
+        self.pending = False         # the next law step starts a re-entry
+        self.started_s = math.nan    # t_r of the newest re-entry [s]
+        self._coefficients: tuple[tuple[float, ...], ...] | None = None
+        self.count = 0
+        self.late_steps = 0
+        self.max_offset_rad = 0.0    # largest |e0| of any re-entry [rad]
+
+    @property
+    def active(self) -> bool:
+        return self._coefficients is not None
+
+    def out_of_hands(self) -> None:
+        """The arm is not driven by us (a measurement watchdog trip)."""
+        self._out_of_hands = True
+
+    def observe(self, stamp_ns: int, received_ns: int) -> bool:
+        """Note a step on the sample stamped ``stamp_ns`` (wall clock [ns]), run at
+        ``received_ns`` (monotonic [ns]); True if it starts a re-entry (module
+        docstring), which the next :meth:`reference` call then begins."""
+        age = received_ns - stamp_ns
+        if self._best_age_ns is None or age < self._best_age_ns:
+            self._best_age_ns = age
+        if age - self._best_age_ns > self.threshold_ns:
+            self.late_steps += 1
+            self._out_of_hands = True
+            return False
+        last = self._last_fresh_stamp_ns
+        self._last_fresh_stamp_ns = stamp_ns
+        if last is not None and (self._out_of_hands or stamp_ns - last > self.threshold_ns):
+            self._out_of_hands = False
+            self.pending = True
+        return self.pending
+
+    def reference(self, t_s: float, position_rad, ref: ReferenceSample) -> ReferenceSample:
+        """The reference the law is given at ``t_s``: ``ref`` itself, or, during a
+        re-entry, ``ref`` plus the blend offset (a re-entry pending starts here, at
+        the measured ``position_rad``)."""
+        if self.pending:
+            self._start(t_s, position_rad, ref)
+        if self._coefficients is None:
+            return ref
+        s = (t_s - self.started_s) / self.blend_s
+        if s >= 1.0:
+            self._coefficients = None
+            return ref
+        (e1, de1, dde1), (e2, de2, dde2) = (blend_offset(c, s, self.blend_s)
+                                            for c in self._coefficients)
+        q, v, a = (np.asarray(x, dtype=float) for x in ref)
+        return ReferenceSample(q + (e1, e2), v + (de1, de2), a + (dde1, dde2))
+
+    def _start(self, t_s: float, position_rad, ref: ReferenceSample) -> None:
+        self.pending = False
+        self.count += 1
+        self.started_s = float(t_s)
+        q = np.asarray(position_rad, dtype=float)
+        qd, vd, ad = (np.asarray(x, dtype=float) for x in ref)
+        e0 = q - qd
+        self.max_offset_rad = max(self.max_offset_rad, float(np.max(np.abs(e0))))
+        self._coefficients = tuple(_quintic(float(e0[j]), -float(vd[j]), -float(ad[j]),
+                                            self.blend_s) for j in range(2))
+
+    def torque(self, t_s: float, position_rad, law_torque_nm) -> tuple[float, float]:
+        """The command (2,) [N m]: the law's, or during the ramp its blend with G(q)."""
+        w = (t_s - self.started_s) / self.torque_ramp_s
+        if not w < 1.0:          # also nan: no re-entry yet
+            return law_torque_nm
+        g = self.gravity(np.asarray(position_rad, dtype=float))
+        w = max(w, 0.0)
+        return ((1.0 - w) * float(g[0]) + w * float(law_torque_nm[0]),
+                (1.0 - w) * float(g[1]) + w * float(law_torque_nm[1]))
+
+    def report(self) -> dict:
+        return {'reentries': self.count, 'late_steps': self.late_steps,
+                'reentry_max_offset_rad': self.max_offset_rad,
+                'last_reentry_s': None if math.isnan(self.started_s) else self.started_s}

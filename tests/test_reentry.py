@@ -1,0 +1,154 @@
+"""Tier 1: the law's re-entry after a watchdog stop (rehab_controller.reentry), against
+hand-derived values, and offline in the closed loop: an arm held by the plant's stop
+for 0.3 s while the reference moves on is taken back without a saturated command."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rehab_closed_loop.loop import ClosedLoop
+from rehab_config.schema import load_config
+from rehab_controller.reentry import ReEntry, blend_offset
+from rehab_controller.reference import ReferenceSample
+from rehab_plant.dynamics import TwoLinkArm
+from rehab_plant.plant import apply
+from rehab_safety.stop import ControlledStop
+
+DT_NS = 1_000_000
+T = 0.5
+
+
+def _gravity(q):
+    return np.array([3.0, 1.0])
+
+
+def _reentry(**kw) -> ReEntry:
+    return ReEntry(kw.get('blend_s', T), kw.get('ramp_s', 0.05), 20, DT_NS, _gravity)
+
+
+def test_the_quintic_against_hand_derived_values():
+    # e0 = 1 alone: H0(1/2) = 1 - 10/8 + 15/16 - 6/32 = 1/2, H0'(1/2) = -30/4 + 60/8
+    # - 30/16 = -1.875 (per T), H0''(1/2) = -30 + 45 - 15 = 0
+    from rehab_controller.reentry import _quintic
+    c = _quintic(1.0, 0.0, 0.0, T)
+    assert blend_offset(c, 0.5, T) == pytest.approx((0.5, -1.875 / T, 0.0), abs=1e-12)
+    # e1 = 1 alone: T H1(1/2) = T (1/2 - 6/8 + 8/16 - 3/32) = 0.15625 T
+    c = _quintic(0.0, 1.0, 0.0, T)
+    assert blend_offset(c, 0.5, T)[0] == pytest.approx(0.15625 * T, abs=1e-12)
+    # the start values, and nothing left at the end (from either side)
+    c = _quintic(0.2, -0.07, 0.3, T)
+    assert blend_offset(c, 0.0, T) == pytest.approx((0.2, -0.07, 0.3), abs=1e-12)
+    assert blend_offset(c, 1.0 - 1e-9, T) == pytest.approx((0.0, 0.0, 0.0), abs=1e-7)
+    assert blend_offset(c, 1.0, T) == (0.0, 0.0, 0.0)
+
+
+def test_the_blended_reference_starts_at_rest_where_the_arm_is_and_ends_at_q_d():
+    r = _reentry()
+    ref = ReferenceSample(np.array([0.1, 0.2]), np.array([0.07, -0.03]),
+                          np.array([0.01, 0.02]))
+    r.pending = True
+    start = r.reference(3.0, (0.05, 0.25), ref)
+    np.testing.assert_allclose(start.position_rad, [0.05, 0.25], atol=1e-15)
+    np.testing.assert_allclose(start.velocity_radps, [0.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(start.acceleration_radps2, [0.0, 0.0], atol=1e-15)
+    half = r.reference(3.0 + T / 2, (0.0, 0.0), ref)     # same ref: the offset alone
+    np.testing.assert_allclose(half.position_rad - ref.position_rad,
+                               0.5 * np.array([-0.05, 0.05])
+                               + 0.15625 * T * np.array([-0.07, 0.03])
+                               + T * T * (0.25 - 3 / 8 + 3 / 16 - 1 / 32) / 2
+                               * np.array([-0.01, -0.02]), atol=1e-12)
+    assert r.reference(3.0 + T, (0.0, 0.0), ref) is ref and not r.active
+    assert r.count == 1 and r.max_offset_rad == pytest.approx(0.05)
+
+
+def test_the_torque_ramps_from_the_gravity_torque_to_the_law():
+    r = _reentry(ramp_s=0.05)
+    law = (40.0, -20.0)
+    assert r.torque(1.0, (0.0, 0.0), law) is law            # no re-entry yet
+    r.pending = True
+    r.reference(1.0, (0.0, 0.0), ReferenceSample(np.zeros(2), np.zeros(2), np.zeros(2)))
+    assert r.torque(1.0, (0.0, 0.0), law) == pytest.approx((3.0, 1.0))
+    assert r.torque(1.025, (0.0, 0.0), law) == pytest.approx((21.5, -9.5))
+    assert r.torque(1.05, (0.0, 0.0), law) is law
+
+
+def test_when_the_arm_was_out_of_our_hands():
+    r = _reentry()
+    base = 10**12
+    stamp = lambda k: base + k * DT_NS             # noqa: E731
+    # the first step (the start-up hold's end) and steady steps: no re-entry
+    assert [r.observe(stamp(k), 5_000 + stamp(k)) for k in range(5)] == [False] * 5
+    # a gap of 10 ticks (half the plant's 20) is still ours, 11 is not
+    assert r.observe(stamp(14), 5_000 + stamp(14)) is False
+    assert r.observe(stamp(25), 5_000 + stamp(25)) is True
+    r.reference(0.025, (0.0, 0.0), ReferenceSample(np.zeros(2), np.zeros(2), np.zeros(2)))
+    assert r.observe(stamp(26), 5_000 + stamp(26)) is False
+    # steps 11 ticks late (a queue of old samples): not applied; the first fresh one
+    # after them re-enters, though its stamp follows on
+    assert r.observe(stamp(27), 5_000 + stamp(27) + 11 * DT_NS) is False
+    assert r.late_steps == 1
+    assert r.observe(stamp(28), 5_000 + stamp(28)) is True
+    r.reference(0.028, (0.0, 0.0), ReferenceSample(np.zeros(2), np.zeros(2), np.zeros(2)))
+    # a measurement watchdog trip
+    r.out_of_hands()
+    assert r.observe(stamp(29), 5_000 + stamp(29)) is True
+    # a constant clock offset between hosts is no lateness
+    other = _reentry()
+    assert not any(other.observe(stamp(k), stamp(k) - 3 * 10**9) for k in range(50))
+
+
+def _hold_then_resume(use_reentry: bool, hold_ticks: int = 300):
+    """Offline closed loop (output feedback, the paper's gains): 2 s of control, then
+    the plant's own stop holds the arm for ``hold_ticks`` while the controller gets
+    nothing (the observer still samples), then control resumes.  Returns the commands
+    and the true velocities of the 300 ticks after the resume, and the true arm's
+    tracking error at their end."""
+    cfg = load_config()
+    loop = ClosedLoop(cfg)
+    for _ in range(2000):
+        loop.tick()
+    plant, stop = loop.plant, ControlledStop(cfg.safety.stop, cfg.safety.torque_limit_nm,
+                                             TwoLinkArm(cfg.robot).gravity)
+    stop.engage(plant.t_s)
+    for _ in range(hold_ticks):
+        m = plant.sample()
+        loop.observer.update(m.position_rad)
+        apply(plant, loop.delay, stop.torque(plant.t_s, plant.position_rad,
+                                             plant.velocity_radps))
+    if use_reentry:      # what the node's step does with the sample's stamp
+        dt_ns = int(round(cfg.dt_s * 1e9))
+        loop.safety.measurement_received(0, 1999 * dt_ns)
+        k = plant.tick
+        assert loop.safety.measurement_received(0, k * dt_ns) is False
+        assert loop.safety.reentry.pending
+    torques, speeds = [], []
+    for _ in range(300):
+        rec = loop.tick()
+        torques.append(rec.result.torque_nm)
+        speeds.append(plant.velocity_radps)
+    q, qd = plant.position_rad, loop.reference.sample(plant.t_s).position_rad
+    return np.array(torques), np.array(speeds), float(np.max(np.abs(q - qd))), loop
+
+
+def test_without_the_reentry_the_resumed_law_saturates():
+    torques, _, _, _ = _hold_then_resume(use_reentry=False)
+    assert np.max(np.abs(torques[0])) == pytest.approx(50.0)     # the defect, offline
+
+
+def test_the_reentry_takes_the_held_arm_back_gently_and_tracks_again():
+    cfg = load_config()
+    torques, speeds, error, loop = _hold_then_resume(use_reentry=True)
+    gravity = TwoLinkArm(cfg.robot).gravity(loop.plant.position_rad)
+    # the first command is the gravity torque the plant held with (w = 0) ...
+    np.testing.assert_allclose(torques[0], gravity, atol=0.5)
+    # ... and no command of the re-entry saturates; the arm moves slowly
+    print(f'max |tau| {np.max(np.abs(torques), axis=0)}, max |v| '
+          f'{np.max(np.abs(speeds), axis=0)}, error after 0.3 s {error:.2e} rad')
+    assert np.max(np.abs(torques)) < 0.5 * float(np.min(cfg.safety.torque_limit_nm))
+    assert np.max(np.abs(speeds)) < 1.0
+    # after the blend the law tracks q_d as before the hold
+    for _ in range(500):
+        loop.tick()
+    q = loop.plant.position_rad
+    qd = loop.reference.sample(loop.plant.t_s).position_rad
+    assert np.max(np.abs(q - qd)) < 2e-3
