@@ -8,8 +8,10 @@ import pytest
 
 from rehab_closed_loop.loop import ClosedLoop
 from rehab_config.schema import load_config
+from rehab_controller.controller import build_controller, control
 from rehab_controller.reentry import ReEntry, blend_offset
 from rehab_controller.reference import ReferenceSample
+from rehab_controller.safety import build_safety
 from rehab_plant.dynamics import TwoLinkArm
 from rehab_plant.plant import apply
 from rehab_safety.stop import ControlledStop
@@ -23,7 +25,9 @@ def _gravity(q):
 
 
 def _reentry(**kw) -> ReEntry:
-    return ReEntry(kw.get('blend_s', T), kw.get('ramp_s', 0.05), 20, DT_NS, _gravity)
+    cfg = load_config()
+    return ReEntry(kw.get('blend_s', T), kw.get('ramp_s', 0.05), 20, DT_NS, _gravity,
+                   cfg.safety.stop, cfg.safety.torque_limit_nm)
 
 
 def test_the_quintic_against_hand_derived_values():
@@ -61,40 +65,72 @@ def test_the_blended_reference_starts_at_rest_where_the_arm_is_and_ends_at_q_d()
     assert r.count == 1 and r.max_offset_rad == pytest.approx(0.05)
 
 
-def test_the_torque_ramps_from_the_gravity_torque_to_the_law():
+def test_the_torque_ramps_from_the_hold_to_the_law_and_the_hold_keeps_its_anchor():
     r = _reentry(ramp_s=0.05)
-    law = (40.0, -20.0)
-    assert r.torque(1.0, (0.0, 0.0), law) is law            # no re-entry yet
+    law, rest = (40.0, -20.0), (0.0, 0.0)
+    assert r.torque(1.0, (0.0, 0.0), rest, law) is law            # no re-entry yet
     r.pending = True
     r.reference(1.0, (0.0, 0.0), ReferenceSample(np.zeros(2), np.zeros(2), np.zeros(2)))
-    assert r.torque(1.0, (0.0, 0.0), law) == pytest.approx((3.0, 1.0))
-    assert r.torque(1.025, (0.0, 0.0), law) == pytest.approx((21.5, -9.5))
-    assert r.torque(1.05, (0.0, 0.0), law) is law
+    # at rest the hold captures there: G(q) alone (w = 0), then halfway, then the law
+    assert r.torque(1.0, (0.0, 0.0), rest, law) == pytest.approx((3.0, 1.0))
+    assert r.torque(1.025, (0.0, 0.0), rest, law) == pytest.approx((21.5, -9.5))
+    # re-entered again before the ramp completed: the hold is still anchored at 0,
+    # so 0.1 rad away its spring (K_hold = 100, 20 N m/rad) pulls back
+    r.pending = True
+    r.reference(1.03, (0.1, 0.1), ReferenceSample(np.zeros(2), np.zeros(2), np.zeros(2)))
+    assert r.torque(1.03, (0.1, 0.1), rest, law) == pytest.approx((3.0 - 10.0, 1.0 - 2.0))
+    assert r.torque(1.08, (0.1, 0.1), rest, law) is law
+    assert not r.hold.engaged                    # a completed ramp lets the anchor go
 
 
 def test_when_the_arm_was_out_of_our_hands():
     r = _reentry()
     base = 10**12
     stamp = lambda k: base + k * DT_NS             # noqa: E731
-    # the first step (the start-up hold's end) and steady steps: no re-entry
-    assert [r.observe(stamp(k), 5_000 + stamp(k)) for k in range(5)] == [False] * 5
+    zero = ReferenceSample(np.zeros(2), np.zeros(2), np.zeros(2))
+    # the first step (the start-up hold's end) and steady steps: the law
+    assert [r.observe(stamp(k), 5_000 + stamp(k)) for k in range(5)] == ['law'] * 5
     # a gap of 10 ticks (half the plant's 20) is still ours, 11 is not
-    assert r.observe(stamp(14), 5_000 + stamp(14)) is False
-    assert r.observe(stamp(25), 5_000 + stamp(25)) is True
-    r.reference(0.025, (0.0, 0.0), ReferenceSample(np.zeros(2), np.zeros(2), np.zeros(2)))
-    assert r.observe(stamp(26), 5_000 + stamp(26)) is False
-    # steps 11 ticks late (a queue of old samples): not applied; the first fresh one
-    # after them re-enters, though its stamp follows on
-    assert r.observe(stamp(27), 5_000 + stamp(27) + 11 * DT_NS) is False
-    assert r.late_steps == 1
-    assert r.observe(stamp(28), 5_000 + stamp(28)) is True
-    r.reference(0.028, (0.0, 0.0), ReferenceSample(np.zeros(2), np.zeros(2), np.zeros(2)))
+    assert r.observe(stamp(14), 5_000 + stamp(14)) == 'law'
+    assert r.observe(stamp(25), 5_000 + stamp(25)) == 'reenter'
+    r.reference(0.025, (0.0, 0.0), zero)
+    assert r.observe(stamp(26), 5_000 + stamp(26)) == 'law'
+    # a step 11 ticks late (a queue of old samples) holds; the first fresh one after
+    # it re-enters, though its stamp follows on; 10 ticks late is still on time
+    assert r.observe(stamp(27), 5_000 + stamp(27) + 10 * DT_NS) == 'law'
+    assert r.observe(stamp(28), 5_000 + stamp(28) + 11 * DT_NS) == 'hold' and r.holding
+    assert r.observe(stamp(29), 5_000 + stamp(29)) == 'reenter' and not r.holding
+    r.reference(0.029, (0.0, 0.0), zero)
+    assert r.hold_steps == 1 and r.count == 2
     # a measurement watchdog trip
     r.out_of_hands()
-    assert r.observe(stamp(29), 5_000 + stamp(29)) is True
+    assert r.observe(stamp(30), 5_000 + stamp(30)) == 'reenter'
     # a constant clock offset between hosts is no lateness
     other = _reentry()
-    assert not any(other.observe(stamp(k), stamp(k) - 3 * 10**9) for k in range(50))
+    assert {other.observe(stamp(k), stamp(k) - 3 * 10**9) for k in range(50)} == {'law'}
+
+
+def test_a_late_step_holds_with_the_stop_and_never_runs_the_law():
+    cfg = load_config()
+    monitor = build_safety(cfg.safety, cfg.robot, cfg.dt_s)
+    controller = build_controller(cfg)
+    gravity = TwoLinkArm(cfg.robot).gravity
+    q, ref = np.array([0.1, -0.2]), ReferenceSample(np.array([0.4, 0.3]), np.zeros(2),
+                                                    np.zeros(2))
+    monitor.measurement_received(0, 0)
+    monitor.measurement_received(5 * DT_NS, DT_NS)   # 4 ticks later than the best: law
+    law = control(controller, monitor, 0.001, ref, q, np.zeros(2), None, 0.001)
+    assert law.law is not None and law.saturated        # 0.3 rad away: +-50 N m
+    monitor.measurement_received(20 * DT_NS, 2 * DT_NS)  # 18 ticks late: hold
+    held = control(controller, monitor, 0.002, ref, q, np.zeros(2), None, 0.001)
+    # at rest: captured where it is, so the hold is the gravity torque alone
+    assert held.law is None and held.fault == 'late step: holding'
+    np.testing.assert_allclose(held.torque_nm, gravity(q), atol=1e-12)
+    assert monitor.active_stop is None and monitor.events == []   # no safety event
+    monitor.measurement_received(20 * DT_NS, 19 * DT_NS)  # fresh again: re-entry
+    back = control(controller, monitor, 0.019, ref, q, np.zeros(2), None, 0.001)
+    np.testing.assert_allclose(back.torque_nm, gravity(q), atol=1e-12)   # w = 0
+    assert back.law is not None and back.law.errors.z1 == pytest.approx((0.0, 0.0))
 
 
 def _hold_then_resume(use_reentry: bool, hold_ticks: int = 300):
@@ -118,8 +154,7 @@ def _hold_then_resume(use_reentry: bool, hold_ticks: int = 300):
     if use_reentry:      # what the node's step does with the sample's stamp
         dt_ns = int(round(cfg.dt_s * 1e9))
         loop.safety.measurement_received(0, 1999 * dt_ns)
-        k = plant.tick
-        assert loop.safety.measurement_received(0, k * dt_ns) is False
+        loop.safety.measurement_received(0, plant.tick * dt_ns)   # 300 ticks on: a gap
         assert loop.safety.reentry.pending
     torques, speeds = [], []
     for _ in range(300):

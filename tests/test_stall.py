@@ -44,9 +44,10 @@ pytestmark = pytest.mark.graph
 STALL_S = 0.3
 
 
-def _run_with_a_stall(tmp_path, domain_id) -> tuple:
-    """One wall-clock run, the controller frozen for STALL_S once 3 s have run;
-    returns (bringup, its output, the plant tick at the stall)."""
+def _run_with_a_stall(tmp_path, domain_id, stalls=(STALL_S,), gap_s: float = 0.0) -> tuple:
+    """One wall-clock run, the controller frozen for each of ``stalls`` [s] (``gap_s``
+    apart) once 3 s have run; returns (bringup, its output, the plant tick after the
+    first stall)."""
     tmp_path.mkdir(parents=True, exist_ok=True)
     run_dir, summary_path = tmp_path / 'run', tmp_path / 'summary.json'
     proc = start_script('bringup.py', ['--clock', 'wall', '--duration', '8', '--settle', '1',
@@ -61,12 +62,16 @@ def _run_with_a_stall(tmp_path, domain_id) -> tuple:
         assert t.spin_until(lambda: tick() >= 3000, 60.0), 'the run did not reach 3 s'
         [pid] = [p for p, cmd in processes_mentioning(str(run_dir))
                  if '-m rehab_controller.node ' in cmd]
-        os.kill(pid, signal.SIGSTOP)
-        try:
-            t.spin_for(STALL_S)
-        finally:
-            os.kill(pid, signal.SIGCONT)
-        stalled_at = tick()
+        stalled_at = None
+        for i, stall_s in enumerate(stalls):
+            if i:
+                t.spin_for(gap_s)
+            os.kill(pid, signal.SIGSTOP)
+            try:
+                t.spin_for(stall_s)
+            finally:
+                os.kill(pid, signal.SIGCONT)
+            stalled_at = tick() if stalled_at is None else stalled_at
         assert t.spin_until(lambda: proc.poll() is not None, 120.0), 'bringup did not end'
         out, err = proc.communicate(timeout=60)
     finally:
@@ -125,3 +130,44 @@ def test_a_300_ms_stall_of_the_controller_is_held_by_the_plant_and_control_resum
     assert ctrl['safe_stop'] is None and plant['limit_stop'] is None
     assert np.count_nonzero(~stopped[end:]) >= 0.5 * (n - end)   # a loaded VM trips too
     assert np.all(np.abs(q[end:]) <= cfg.safety.position_limit_rad)
+
+
+def _driven_again(stopped: np.ndarray) -> list[int]:
+    """Ticks at which the plant's own stop ended after start-up (the law drives again)."""
+    first_driven = int(np.flatnonzero(~stopped)[0])
+    ends = np.flatnonzero(stopped[:-1] & ~stopped[1:]) + 1
+    return [int(k) for k in ends if k > first_driven]
+
+
+def test_after_repeated_stalls_the_law_takes_the_arm_back_without_a_jolt(tmp_path, domain_id):
+    """Starved loop: the controller frozen 5 times for 60 ms (each past both watchdogs'
+    20 ms), 0.6 s apart.  After each the plant's stop held the arm while the reference
+    moved on; the law must take it back through its re-entry (rehab_controller.reentry),
+    not with the saturated command it computed before (+-50 N m, 25 rad/s on a starved
+    machine).  Judged on the plant's log: the torque applied over the 50 ticks after
+    each hand-back and the true arm's velocity."""
+    cfg = load_config()
+    proc, output, _ = _run_with_a_stall(tmp_path, domain_id, stalls=(0.06,) * 5, gap_s=0.6)
+    run_dir = tmp_path / 'run'
+    plant = json.loads((run_dir / 'plant.json').read_text())
+    ctrl = json.loads((run_dir / 'controller.json').read_text())
+    log = np.load(run_dir / 'plant.npz')
+    n = plant['ticks_completed']
+    v, tau = log['velocity_radps'][:n], log['applied_torque_nm'][:n]
+    stopped = log['plant_stop'][:n]
+    handbacks = _driven_again(stopped)
+    first_driven = int(np.flatnonzero(~stopped)[0])
+    after = [float(np.max(np.abs(tau[k:k + 50]))) for k in handbacks]
+    v_max = float(np.max(np.abs(v[first_driven + 1000:])))   # after the initial transient
+    print(f'hand-backs at ticks {handbacks}; max |tau| over the 50 ticks after each '
+          f'{[round(x, 2) for x in after]} N m; true arm max |v| after 1 s {v_max:.3f} '
+          f'rad/s; controller re-entries {ctrl["reentries"]} (late steps held '
+          f'{ctrl["late_steps_held"]}, largest offset {ctrl["reentry_max_offset_rad"]:.4f} rad); '
+          f'plant watchdog trips {plant["command_watchdog_trips"]}; exit {proc.returncode}')
+    assert plant['completed'], plant
+    assert plant['command_watchdog_trips'] >= 1 and handbacks, plant   # the stalls bit
+    assert ctrl['reentries'] >= 1, ctrl
+    limit = float(np.min(cfg.safety.torque_limit_nm))
+    assert max(after) <= 0.5 * limit, after
+    assert v_max < float(np.min(cfg.safety.velocity_limit_radps))
+    assert ctrl['safe_stop'] is None and plant['limit_stop'] is None

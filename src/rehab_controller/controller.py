@@ -82,15 +82,18 @@ def control(controller: Controller, safety: SafetyMonitor, t_s: float, ref: Refe
     While a stop is active (e-stop, limit, or a non-finite law output, which latches
     one) the law is frozen and the configured stop's torque is sent instead.  After a
     watchdog stop the law takes the arm back through ``safety.reentry`` (a re-aligned
-    reference, a torque ramp from G(q); rehab_controller.reentry).
+    reference, a torque ramp from G(q)); a late step holds (rehab_controller.reentry).
     """
     stop = safety.check_state(position_rad, velocity_radps, t_s)
     if stop is None:
         reentry = safety.reentry      # after a watchdog stop: blended back (its module)
+        if reentry.holding:           # a late step: a hold, whoever applies it
+            return ControlResult(reentry.hold_torque(t_s, position_rad, velocity_radps),
+                                 False, None, 'late step: holding')
         ref = reentry.reference(t_s, position_rad, ref)
         result = controller.step(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
         if result.fault is None:
-            torque = reentry.torque(t_s, position_rad, result.torque_nm)
+            torque = reentry.torque(t_s, position_rad, velocity_radps, result.torque_nm)
             return result if torque is result.torque_nm else result._replace(torque_nm=torque)
         if result.fault != 'non-finite torque':
             return result

@@ -25,20 +25,33 @@ t_r, with the measured position q(t_r):
   Bounded: the offset's own speed is at most 1.875 |e0| / T (plus the reference's
   own); with |e0| <= 2 rad (both position limits) and T = 0.5 s that is 7.5 rad/s,
   below the velocity limit.
-* **Torque ramped from the hold torque.**  Over ``torque_ramp_s`` the command goes
-  linearly from the nominal gravity torque G(q), what the plant's stop applies to
-  an arm at rest, to the law's: tau = (1 - w) G(q) + w tau_law.  Both are inside
-  the torque limit, so their blend is.
+* **Torque ramped from the hold.**  Over ``torque_ramp_s`` the command goes linearly
+  from a hold to the law's: tau = (1 - w) hold + w tau_law.  The hold is the
+  configured stop (rehab_safety.stop, our own instance: not latched, no safety
+  event): brake, capture, then hold the captured position with gravity
+  compensation, as the plant's own stop does; at rest it is G(q).  Its anchor stays
+  until a ramp completes, so a loop that keeps being starved (re-entering again and
+  again) is held where the series began, instead of drifting with a reference
+  re-aligned to wherever the arm went.  Both terms are inside the torque limit, so
+  their blend is.
 
 When the arm was out of our hands (:meth:`ReEntry.observe`): after a measurement
-watchdog trip; after a gap in the stamps of the steps we ran; or while our steps run
+watchdog trip, after a gap in the stamps of the steps we ran, or while our steps run
 late.  Late is measured on our own clock only: the sample's age at the step,
 monotonic receive time minus stamp, less the smallest such age seen (the path's own
 latency and any clock offset between the hosts).  The threshold of both is half the
-plant's ``command_timeout_ticks``: the command still has its way back to travel, so
-a step that late may already answer a sample the plant has given up on, and a
-re-entry that was not needed costs only a gentle blend.  The next fresh step
-re-enters.
+plant's ``command_timeout_ticks``: the command still has its way back to travel, and
+a re-entry that was not needed costs only a gentle blend.
+
+* **A late step holds.**  Its command may or may not be applied: a plant that is
+  starved too counts its ticks late and takes it as fresh.  So it must be safe in
+  either case, and the law's, computed against a reference that moved on while the
+  plant held the arm, is not (it was +-50 N m).  A late step sends the configured
+  stop's hold instead (the same hold as the ramp's), as the plant's own stop would
+  on its sensors.
+* **The next fresh step re-enters** as above.  So does a fresh step after a gap or a
+  measurement watchdog trip.
+
 The first step of a run is no re-entry: the plant's start-up hold hands over to
 the law's first command as the paper's initial transient.
 """
@@ -49,7 +62,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from rehab_config.schema import StopParams
 from rehab_controller.reference import ReferenceSample
+from rehab_safety.stop import ControlledStop
 
 __all__ = ['ReEntry', 'blend_offset']
 
@@ -87,23 +102,28 @@ class ReEntry:
         Tick length [ns].
     gravity : callable
         q (2,) -> G(q) (2,) [N m], the nominal gravity model.
+    stop : StopParams
+        The hold of late steps and the ramp's start; with ``torque_limit_nm`` (2,) [N m].
     """
 
     def __init__(self, blend_s: float, torque_ramp_s: float, timeout_ticks: int,
-                 dt_ns: int, gravity: Callable[[np.ndarray], np.ndarray]):
+                 dt_ns: int, gravity: Callable[[np.ndarray], np.ndarray],
+                 stop: StopParams, torque_limit_nm):
+        self.hold = ControlledStop(stop, torque_limit_nm, gravity)
+        self.holding = False         # this step is late: it holds (module docstring)
+        self.hold_steps = 0
         self.blend_s = float(blend_s)
         self.torque_ramp_s = float(torque_ramp_s)
         # half the plant's timeout: the command's way back (module docstring)
         self.threshold_ns = max(1, int(timeout_ticks) // 2) * int(dt_ns)
         self.gravity = gravity
         self._best_age_ns: int | None = None     # smallest receive - stamp seen [ns]
-        self._last_fresh_stamp_ns: int | None = None
+        self._last_stamp_ns: int | None = None
         self._out_of_hands = False
         self.pending = False         # the next law step starts a re-entry
         self.started_s = math.nan    # t_r of the newest re-entry [s]
         self._coefficients: tuple[tuple[float, ...], ...] | None = None
         self.count = 0
-        self.late_steps = 0
         self.max_offset_rad = 0.0    # largest |e0| of any re-entry [rad]
 
     @property
@@ -114,23 +134,33 @@ class ReEntry:
         """The arm is not driven by us (a measurement watchdog trip)."""
         self._out_of_hands = True
 
-    def observe(self, stamp_ns: int, received_ns: int) -> bool:
+    def observe(self, stamp_ns: int, received_ns: int) -> str:
         """Note a step on the sample stamped ``stamp_ns`` (wall clock [ns]), run at
-        ``received_ns`` (monotonic [ns]); True if it starts a re-entry (module
-        docstring), which the next :meth:`reference` call then begins."""
+        ``received_ns`` (monotonic [ns]), before it runs.  Returns what it does
+        (module docstring): ``'hold'`` (late: :attr:`holding`), ``'reenter'`` (the
+        next :meth:`reference` call starts a re-entry) or ``'law'``."""
         age = received_ns - stamp_ns
         if self._best_age_ns is None or age < self._best_age_ns:
             self._best_age_ns = age
-        if age - self._best_age_ns > self.threshold_ns:
-            self.late_steps += 1
+        last, self._last_stamp_ns = self._last_stamp_ns, stamp_ns
+        if last is not None and stamp_ns - last > self.threshold_ns:
             self._out_of_hands = True
-            return False
-        last = self._last_fresh_stamp_ns
-        self._last_fresh_stamp_ns = stamp_ns
-        if last is not None and (self._out_of_hands or stamp_ns - last > self.threshold_ns):
+        self.holding = age - self._best_age_ns > self.threshold_ns and last is not None
+        if self.holding:
+            self.hold_steps += 1
+            self._out_of_hands = True
+            return 'hold'
+        if self._out_of_hands:
             self._out_of_hands = False
             self.pending = True
-        return self.pending
+        return 'reenter' if self.pending else 'law'
+
+    def hold_torque(self, t_s: float, position_rad, velocity_radps) -> tuple[float, float]:
+        """The hold (2,) [N m] on our measurement: the stop's brake, capture and hold
+        with gravity compensation, anchored where this series of events began."""
+        self.hold.engage(t_s)
+        return tuple(self.hold.torque(t_s, np.asarray(position_rad, dtype=float),
+                                      np.asarray(velocity_radps, dtype=float)).tolist())
 
     def reference(self, t_s: float, position_rad, ref: ReferenceSample) -> ReferenceSample:
         """The reference the law is given at ``t_s``: ``ref`` itself, or, during a
@@ -160,17 +190,22 @@ class ReEntry:
         self._coefficients = tuple(_quintic(float(e0[j]), -float(vd[j]), -float(ad[j]),
                                             self.blend_s) for j in range(2))
 
-    def torque(self, t_s: float, position_rad, law_torque_nm) -> tuple[float, float]:
-        """The command (2,) [N m]: the law's, or during the ramp its blend with G(q)."""
+    def torque(self, t_s: float, position_rad, velocity_radps,
+               law_torque_nm) -> tuple[float, float]:
+        """The command (2,) [N m]: the law's, or during the ramp (1 - w) hold + w law.
+        The hold keeps its anchor until a ramp completes: a loop that keeps being
+        starved keeps re-entering and is held there, instead of drifting with a
+        reference re-aligned to wherever the arm went."""
         w = (t_s - self.started_s) / self.torque_ramp_s
         if not w < 1.0:          # also nan: no re-entry yet
+            self.hold.release()
             return law_torque_nm
-        g = self.gravity(np.asarray(position_rad, dtype=float))
+        h1, h2 = self.hold_torque(t_s, position_rad, velocity_radps)
         w = max(w, 0.0)
-        return ((1.0 - w) * float(g[0]) + w * float(law_torque_nm[0]),
-                (1.0 - w) * float(g[1]) + w * float(law_torque_nm[1]))
+        return ((1.0 - w) * h1 + w * float(law_torque_nm[0]),
+                (1.0 - w) * h2 + w * float(law_torque_nm[1]))
 
     def report(self) -> dict:
-        return {'reentries': self.count, 'late_steps': self.late_steps,
+        return {'reentries': self.count, 'late_steps_held': self.hold_steps,
                 'reentry_max_offset_rad': self.max_offset_rad,
                 'last_reentry_s': None if math.isnan(self.started_s) else self.started_s}
