@@ -12,6 +12,7 @@ I_j q_j'' = tau_j - b_j q_j' - c_j cos(q_j), integrated with 10 Euler sub-steps.
 
     python examples/minimal_driver.py --duration 6 --stats out.json
     python examples/minimal_driver.py --names joint2,gripper,joint1 ...   # as a broadcaster
+    python examples/minimal_driver.py ... --trajectory arm.npz   # q, q', torque per tick
 
 ``--names`` lists /joint_states ``name`` in the order it publishes them (the robot's
 two joints, in any order, among others, as joint_state_broadcaster does); velocities
@@ -48,6 +49,9 @@ def main() -> int:
                         help="the effort controller's joints, data[i] -> joints[i]")
     parser.add_argument('--names', default=None,
                         help='/joint_states name, in publishing order (default --joints)')
+    parser.add_argument('--trajectory', default=None,
+                        help='write the arm per tick (position_rad, velocity_radps, '
+                             'torque_nm, watchdog) to this .npz')
     args = parser.parse_args()
     joints = args.joints.split(',')
     names = args.names.split(',') if args.names else joints
@@ -89,7 +93,7 @@ def main() -> int:
     q, v = [0.0, 0.0], [0.0, 0.0]
     dt, ticks = 1e-3, int(args.duration * 1000)
     start = time.monotonic()
-    positions = []
+    positions, velocities, torques, stopped = [], [], [], []
     watchdog_ticks = 0
     controlled_max = [0.0, 0.0]    # max |q| over the ticks with a fresh command
     for k in range(ticks):
@@ -118,6 +122,9 @@ def main() -> int:
             msg.effort = [torque[joints.index(n)] if n in joints else 0.0 for n in names]
         pub.publish(msg)
         positions.append(list(q))
+        velocities.append(list(v))
+        torques.append(list(torque))
+        stopped.append(age is None or age > 20)
         while True:                                   # absolute schedule, no drift
             remaining = start + (k + 1) * dt - time.monotonic()
             if remaining <= 0:
@@ -135,6 +142,11 @@ def main() -> int:
                    'max_abs_position_controlled_rad': controlled_max,
                    'max_abs_position_rad': [max(abs(p[j]) for p in positions) for j in (0, 1)]},
                   f)
+    if args.trajectory:
+        import numpy as np
+        np.savez(args.trajectory, position_rad=np.array(positions),
+                 velocity_radps=np.array(velocities), torque_nm=np.array(torques),
+                 watchdog=np.array(stopped))
     node.destroy_node()
     rclpy.shutdown()
     return 0

@@ -132,6 +132,79 @@ def test_a_300_ms_stall_of_the_controller_is_held_by_the_plant_and_control_resum
     assert np.all(np.abs(q[end:]) <= cfg.safety.position_limit_rad)
 
 
+def _stall_against_the_minimal_driver(tmp_path, domain_id, stalls_s: float, count: int,
+                                      gap_s: float) -> tuple:
+    """bringup --plant external (separate processes) against examples/minimal_driver.py,
+    whose watchdog stop is 0 N m (the arm falls while it lasts); the controller frozen
+    ``count`` times for ``stalls_s`` once it has run 2 s.  Returns (bringup's exit,
+    the controller's log, the driver's trajectory)."""
+    import subprocess
+
+    from graphutil import PYTHON, ROOT, graph_env
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    run_dir, arm = tmp_path / 'run', tmp_path / 'arm.npz'
+    driver = subprocess.Popen([PYTHON, str(ROOT / 'examples' / 'minimal_driver.py'),
+                               '--duration', '30', '--stats', str(tmp_path / 'driver.json'),
+                               '--trajectory', str(arm)],
+                              env=graph_env(domain_id), stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc = start_script('bringup.py', ['--plant', 'external', '--clock', 'wall',
+                                       '--duration', '7', '--settle', '1', '--quiet',
+                                       '--realtime', 'off', '--domain-id', domain_id,
+                                       '--run-dir', run_dir,
+                                       '--summary-json', tmp_path / 's.json'], domain_id)
+    t = RosTester(domain_id)
+    try:
+        wait_for_text(run_dir / 'controller.log', 'connected; ready', 120.0)
+        t.spin_for(2.0)
+        [pid] = [p for p, cmd in processes_mentioning(str(run_dir))
+                 if '-m rehab_controller.node ' in cmd]
+        for i in range(count):
+            if i:
+                t.spin_for(gap_s)
+            os.kill(pid, signal.SIGSTOP)
+            try:
+                t.spin_for(stalls_s)
+            finally:
+                os.kill(pid, signal.SIGCONT)
+        assert t.spin_until(lambda: proc.poll() is not None, 120.0), 'bringup did not end'
+        proc.communicate(timeout=60)
+        driver.communicate(timeout=60)
+    finally:
+        t.close()
+        stop(proc, str(run_dir))
+        stop(driver, first=signal.SIGINT)
+    assert wait_no_processes(str(run_dir)) == []
+    return (proc.returncode, json.loads((run_dir / 'controller.json').read_text()),
+            dict(np.load(arm)))
+
+
+def test_after_a_stall_the_law_takes_a_falling_arm_back_without_a_jolt(tmp_path, domain_id):
+    """The driver contract's watchdog stop may be 0 N m (examples/minimal_driver.py):
+    during each 80 ms stall of the controller the arm falls under gravity, and the
+    reference moves on.  Resumed as it was, the law met the fallen, moving arm with a
+    saturated command (+-50 N m; 25 rad/s on a starved machine).  Through its re-entry
+    (rehab_controller.reentry) it takes the arm back from a hold: judged on the
+    driver's own log, the torque over the 100 ticks after each hand-back stays within
+    half the limit, and the arm below the controller's velocity limit."""
+    cfg = load_config()
+    code, ctrl, arm = _stall_against_the_minimal_driver(tmp_path, domain_id, 0.08, 3, 0.7)
+    stopped, tau, v = arm['watchdog'], arm['torque_nm'], arm['velocity_radps']
+    handbacks = _driven_again(stopped)
+    after = [float(np.max(np.abs(tau[k:k + 100]))) for k in handbacks]
+    driven = np.flatnonzero(~stopped)      # after the session the arm falls freely
+    v_max = float(np.max(np.abs(v[driven[0] + 1000:driven[-1]])))
+    print(f'hand-backs at driver ticks {handbacks}; max |tau| over the 100 ticks after '
+          f'each {[round(x, 2) for x in after]} N m; arm max |v| after 1 s {v_max:.3f} '
+          f'rad/s while driven; controller {ctrl.get("reentries")} re-entries, '
+          f'{ctrl.get("late_steps_held")} late steps held; exit {code}')
+    assert len(handbacks) >= 3, handbacks             # each stall stopped the driver
+    assert ctrl['reentries'] >= 3, ctrl
+    assert max(after) <= 0.5 * float(np.min(cfg.safety.torque_limit_nm)), after
+    assert v_max < float(np.min(cfg.safety.velocity_limit_radps))
+    assert ctrl['safe_stop'] is None, ctrl['safe_stop']
+
+
 def _driven_again(stopped: np.ndarray) -> list[int]:
     """Ticks at which the plant's own stop ended after start-up (the law drives again)."""
     first_driven = int(np.flatnonzero(~stopped)[0])
