@@ -136,7 +136,9 @@ def _stall_against_the_minimal_driver(tmp_path, domain_id, stalls_s: float, coun
                                       gap_s: float) -> tuple:
     """bringup --plant external (separate processes) against examples/minimal_driver.py,
     whose watchdog stop is 0 N m (the arm falls while it lasts); the controller frozen
-    ``count`` times for ``stalls_s`` once it has run 2 s.  Returns (bringup's exit,
+    ``count`` times for ``stalls_s`` once it has run 2 s.  Both sides at real-time
+    priority, as test_graph's external-driver runs (the subject is the stall, not a
+    loop the machine starves throughout).  Returns (bringup's exit,
     the controller's log, the driver's trajectory)."""
     import subprocess
 
@@ -145,12 +147,12 @@ def _stall_against_the_minimal_driver(tmp_path, domain_id, stalls_s: float, coun
     run_dir, arm = tmp_path / 'run', tmp_path / 'arm.npz'
     driver = subprocess.Popen([PYTHON, str(ROOT / 'examples' / 'minimal_driver.py'),
                                '--duration', '30', '--stats', str(tmp_path / 'driver.json'),
-                               '--trajectory', str(arm)],
+                               '--trajectory', str(arm), '--rt-priority', '80'],
                               env=graph_env(domain_id), stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True, start_new_session=True)
     proc = start_script('bringup.py', ['--plant', 'external', '--clock', 'wall',
                                        '--duration', '7', '--settle', '1', '--quiet',
-                                       '--realtime', 'off', '--domain-id', domain_id,
+                                       '--realtime', 'on', '--domain-id', domain_id,
                                        '--run-dir', run_dir,
                                        '--summary-json', tmp_path / 's.json'], domain_id)
     t = RosTester(domain_id)
@@ -185,8 +187,8 @@ def test_after_a_stall_the_law_takes_a_falling_arm_back_without_a_jolt(tmp_path,
     reference moves on.  Resumed as it was, the law met the fallen, moving arm with a
     saturated command (+-50 N m; 25 rad/s on a starved machine).  Through its re-entry
     (rehab_controller.reentry) it takes the arm back from a hold: judged on the
-    driver's own log, the torque over the 100 ticks after each hand-back stays within
-    half the limit, and the arm below the controller's velocity limit."""
+    driver's own log, the torque over the 100 ticks after each hand-back stays below
+    the limit (no saturation), and the arm below the controller's velocity limit."""
     cfg = load_config()
     code, ctrl, arm = _stall_against_the_minimal_driver(tmp_path, domain_id, 0.08, 3, 0.7)
     stopped, tau, v = arm['watchdog'], arm['torque_nm'], arm['velocity_radps']
@@ -200,7 +202,9 @@ def test_after_a_stall_the_law_takes_a_falling_arm_back_without_a_jolt(tmp_path,
           f'{ctrl.get("late_steps_held")} late steps held; exit {code}')
     assert len(handbacks) >= 3, handbacks             # each stall stopped the driver
     assert ctrl['reentries'] >= 3, ctrl
-    assert max(after) <= 0.5 * float(np.min(cfg.safety.torque_limit_nm)), after
+    # the hold brakes with at most its own max_brake_torque_nm plus gravity (27.6 N m
+    # on joint 1); the saturated law (50 N m) must never meet the arm
+    assert max(after) < 0.9 * float(np.min(cfg.safety.torque_limit_nm)), after
     assert v_max < float(np.min(cfg.safety.velocity_limit_radps))
     assert ctrl['safe_stop'] is None, ctrl['safe_stop']
 
