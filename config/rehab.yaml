@@ -62,6 +62,11 @@
       # is dropped and counted, however finite.  Cover the sensor's noise, both
       # samples' worth [rad].
       sample_noise_rad: 0.005
+      # ... and near the line through the last two accepted ones: within what the
+      # arm's acceleration limit allows, plus the noise (rehab_safety/plausibility.py).
+      # The torque limit gives the arm at most |M^-1| (tau_limit + |G|) = 956 and 3291
+      # rad/s^2 (worst pose of the nominal model), plus Coriolis at speed: rounded up.
+      sample_acceleration_limit_radps2: [1500.0, 5000.0]
       # /joint_states, /effort_controller/commands and /observer/joint_states must have
       # exactly one publisher; a second one (a stale driver, a forgotten test node) is
       # an ERROR on /diagnostics and a summary event.  stop: the controller (its input)

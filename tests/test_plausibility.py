@@ -110,3 +110,73 @@ def test_a_measured_velocity_beyond_the_limit_is_rejected_and_counted():
     with pytest.raises(ImplausibleSampleError):
         g.check_velocity((float('nan'), 0.0), MS, MS)
     assert g.rejected == 2 and g.in_doubt(MS)
+
+
+def predicting_gate() -> PlausibilityGate:
+    """Velocity limits (20, 10) rad/s, noise 0.005 rad, acceleration limits (1500,
+    5000) rad/s^2: one tick after two consecutive ones allows noise (1 + 1) + a/2 *
+    1 * 2 ms^2 = 0.0115 rad on joint 1 and 0.015 rad on joint 2 off the line."""
+    return PlausibilityGate((20.0, 10.0), 0.005, MS, '/joint_states',
+                            acceleration_limit_radps2=(1500.0, 5000.0))
+
+
+def test_a_sample_must_lie_near_the_line_through_the_last_two():
+    g = predicting_gate()
+    g.accept((0.1, 0.1), 0, 0)
+    g.accept((0.11, 0.1), MS, MS)           # joint 1 moving at 10 rad/s: next 0.12
+    g.check((0.12 + 0.0114, 0.1), 2 * MS, 2 * MS)
+    with pytest.raises(ImplausibleSampleError, match='joint1 is 0.0116 rad off the line'):
+        g.check((0.12 + 0.0116, 0.1), 2 * MS, 2 * MS)      # the jump (0.0216) passes
+    with pytest.raises(ImplausibleSampleError, match='joint1 is 0.0116 rad off the line'):
+        g.check((0.12 - 0.0116, 0.1), 2 * MS, 2 * MS)
+    g.check((0.12, 0.1 + 0.0149), 2 * MS, 2 * MS)
+    assert g.rejected == 2 and g.last_position == (0.11, 0.1)
+
+
+def test_the_line_stretches_over_a_gap():
+    # last two 2 ticks apart, the next 1 tick on: r = 1/2, predicted 0.1 + 0.01 / 2;
+    # noise * 1.5 + 1500/2 * 1 * 3 ms^2 = 0.0075 + 0.00225 = 0.00975 rad on joint 1
+    g = predicting_gate()
+    g.accept((0.1, 0.1), 0, 0)
+    g.accept((0.11, 0.1), 2 * MS, 2 * MS)
+    g.check((0.115 + 0.0097, 0.1), 3 * MS, 3 * MS)
+    with pytest.raises(ImplausibleSampleError, match='0.0098 rad off'):
+        g.check((0.115 + 0.0098, 0.1), 3 * MS, 3 * MS)
+
+
+def _offset_ramp(g: PlausibilityGate, ramp_radps: float = 1.0, ticks: int = 60):
+    """The arm at rest at 0.1 rad sampled every tick; from tick 10 a rogue sends the
+    arm's position plus ramp_radps * t every other tick, stamped half a tick later.
+    Returns (tick the doubt latched, largest rogue offset accepted [rad])."""
+    accepted_offset, q = 0.0, (0.1, 0.1)
+    for k in range(ticks):
+        samples = [(q, k * MS)]
+        if k >= 10 and k % 2 == 0:
+            offset = ramp_radps * (k - 10) * 1e-3
+            samples.append(((0.1 + offset, 0.1 + offset), k * MS + MS // 2))
+        for position, stamp in samples:
+            try:
+                g.check(position, stamp, stamp)
+            except ImplausibleSampleError:
+                pass
+            else:
+                g.accept(position, stamp, stamp)
+                if position is not q:
+                    accepted_offset = max(accepted_offset, position[0] - 0.1)
+        if g.latched:
+            return k, accepted_offset
+    return None, accepted_offset
+
+
+def test_an_offset_ramp_latches_the_doubt_sooner_with_the_line():
+    # without the line, every rogue sample up to 0.025 rad passes the jump check, and
+    # the doubt waits for them to part by more than that
+    late, late_offset = _offset_ramp(PlausibilityGate((20.0, 10.0), 0.005, MS,
+                                                      '/joint_states'))
+    k, offset = _offset_ramp(predicting_gate())
+    print(f'jump check alone: latched at tick {late}, rogue accepted up to '
+          f'{late_offset:.4f} rad; with the line: tick {k}, {offset:.4f} rad')
+    # measured: tick 30 and 0.014 rad alone, tick 21 and 0.010 rad with the line (the
+    # noise allowance, 0.005 rad, is most of the 0.0115 rad a tick)
+    assert k is not None and offset <= 0.010 + 1e-12
+    assert late is not None and late > k and late_offset > offset

@@ -294,6 +294,7 @@ class SafetyParams(_Model):
     plant_velocity_limit_radps: PositivePair  # it stops by itself (latched)
     stamp_window_s: PositiveNumber          # samples stamped further from our clock: dropped
     sample_noise_rad: NonNegative           # jump allowed beyond v_limit * elapsed [rad]
+    sample_acceleration_limit_radps2: PositivePair  # a sample's reach off the line [rad/s^2]
     second_publisher_response: Choice('auto', 'stop', 'warn')  # auto: stop with wall clock
 
 

@@ -505,9 +505,11 @@ class RehabNode(Node):
         # it (rejected, they would hide the overspeed); beyond the plant's own limit
         # the plant stops by itself.  Doubt shorter than the controller's watchdog:
         # one bad sample stops nothing.
+        self._doubt_estop = self.create_publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
         return PlausibilityGate(safety.plant_velocity_limit_radps, safety.sample_noise_rad,
                                 self.dt_ns, topic,
-                                doubt_ticks=max(1, safety.measurement_timeout_ticks // 2))
+                                doubt_ticks=max(1, safety.measurement_timeout_ticks // 2),
+                                acceleration_limit_radps2=safety.sample_acceleration_limit_radps2)
 
     def withhold_in_doubt(self, gate, received_ns: int) -> bool:
         """Whether to publish nothing for this (accepted) sample: its stream had an
@@ -519,8 +521,11 @@ class RehabNode(Node):
             return False
         if gate.latched is not None and not self.counters.get('measurement_doubt_latched'):
             self.count('measurement_doubt_latched')
-            self.record_event('measurement_doubt', f'{gate.latched}; the plant\'s own stop '
-                              f'on its own sensors takes over')
+            # at once, on the e-stop path: through the plant's command watchdog the last
+            # commands, computed on samples a rogue may have written, acted 20 ms more
+            self._doubt_estop.publish(Bool(data=True))
+            self.record_event('measurement_doubt', f'{gate.latched}; /rehab/estop sent: the '
+                              f'plant\'s own stop on its own sensors takes over at once')
             self.get_logger().error(gate.latched)
         self.count('samples_withheld')
         self.log_throttled('withheld', lambda: f'{gate.topic} in doubt (an implausible '

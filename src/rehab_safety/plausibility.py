@@ -15,6 +15,23 @@ controller's ``velocity_limit_radps``: a real arm moving between the two must st
 be seen, so that the controller's velocity limit stops it; beyond the plant's own
 limit the plant stops the arm by itself, whatever the samples say.
 
+Prediction (with ``acceleration_limit_radps2``): a rogue that starts where the arm
+is and drifts away slowly passes the jump check for its first samples (each within
+the 0.030 rad a tick the velocity limit allows); interleaved with the arm's own,
+those make a sawtooth that the high-gain observer (eps = 0.001) turns into tens of
+rad/s.  So a sample must also lie near the straight line through the last two
+accepted ones: with r = n / n_prev (the ticks since the last accepted sample over
+those between the last two) and a the arm's acceleration limit (what the torque
+limit can give it),
+
+    |q - (q_last + r (q_last - q_prev))| <= noise (1 + r) + a/2 (n dt) (n + n_prev) dt
+
+(each sample within noise/2 of the truth; the difference quotient is the velocity
+somewhere between the two samples, at most a n_prev dt off the last one's).  At
+1 kHz, 1500 rad/s^2 and noise 0.005 rad that is 0.0115 rad a tick instead of 0.030,
+and an accepted rogue sample bends the line, so the arm's next one is rejected
+already at half that offset: the doubt below latches within a few ticks.
+
 Elapsed ticks: the stamps' difference, but never more than the local receive times
 allow plus ``BURST_TICKS``: a rogue stamping its sample ahead cannot widen the bound
 by more than that, and samples a stalled process takes in a burst (their receive
@@ -59,8 +76,12 @@ class PlausibilityGate:
     """Per-topic jump check of (2,) position samples; counted rejections."""
 
     def __init__(self, velocity_limit_radps, noise_rad: float, dt_ns: int, topic: str,
-                 doubt_ticks: int = 10):
+                 doubt_ticks: int = 10, acceleration_limit_radps2=None):
         self.v_limit = tuple(float(v) for v in velocity_limit_radps)
+        # None: the jump check alone; else (2,) [rad/s^2], the prediction (docstring)
+        self.a_limit = (None if acceleration_limit_radps2 is None else
+                        tuple(float(a) for a in acceleration_limit_radps2))
+        self._previous: tuple[float, float, int] | None = None   # q1, q2, stamp before last
         self.doubt_ns = int(doubt_ticks) * int(dt_ns)
         self.last_rejected_received_ns: int | None = None
         self._recent: list[int] = []   # receive times (or stamps) of the newest rejections [ns]
@@ -98,13 +119,35 @@ class PlausibilityGate:
         bound1 = self.v_limit[0] * reach + self.noise_rad
         bound2 = self.v_limit[1] * reach + self.noise_rad
         jump1, jump2 = abs(q1 - last[0]), abs(q2 - last[1])
-        if jump1 <= bound1 and jump2 <= bound2:       # NaN never passes
+        if not (jump1 <= bound1 and jump2 <= bound2):       # NaN never passes
+            self._rejected(stamp_ns, received_ns)
+            j, jump, bound = (1, jump1, bound1) if not jump1 <= bound1 else (2, jump2, bound2)
+            raise ImplausibleSampleError(
+                f'{self.topic}: joint{j} jumps {_fmt(jump)} rad from the last accepted '
+                f'sample, more than the {bound:.3f} rad the velocity limit allows in {n} ticks')
+        if self.a_limit is not None and self._previous is not None:
+            self._check_prediction(q1, q2, n, stamp_ns, received_ns)
+
+    def _check_prediction(self, q1: float, q2: float, n: int, stamp_ns: int,
+                          received_ns: int | None) -> None:
+        """Raise ImplausibleSampleError (counted) unless (q1, q2) lies near the line
+        through the last two accepted samples (module docstring)."""
+        p1, p2, p_stamp = self._previous
+        (l1, l2), dt = self.last_position, self.dt_ns * 1e-9
+        n_prev = max(1, (self.last_stamp_ns - p_stamp) // self.dt_ns)
+        r = n / n_prev
+        slack = self.noise_rad * (1.0 + r)
+        reach = 0.5 * n * (n + n_prev) * dt * dt
+        miss1, miss2 = abs(q1 - (l1 + r * (l1 - p1))), abs(q2 - (l2 + r * (l2 - p2)))
+        bound1, bound2 = slack + self.a_limit[0] * reach, slack + self.a_limit[1] * reach
+        if miss1 <= bound1 and miss2 <= bound2:
             return
         self._rejected(stamp_ns, received_ns)
-        j, jump, bound = (1, jump1, bound1) if not jump1 <= bound1 else (2, jump2, bound2)
+        j, miss, bound = (1, miss1, bound1) if not miss1 <= bound1 else (2, miss2, bound2)
         raise ImplausibleSampleError(
-            f'{self.topic}: joint{j} jumps {_fmt(jump)} rad from the last accepted sample, '
-            f'more than the {bound:.3f} rad the velocity limit allows in {n} ticks')
+            f'{self.topic}: joint{j} is {_fmt(miss)} rad off the line through the last two '
+            f'accepted samples, more than the {bound:.4f} rad the acceleration limit '
+            f'allows in {n} ticks')
 
     def check_velocity(self, velocity_radps, stamp_ns: int,
                        received_ns: int | None = None) -> None:
@@ -140,6 +183,8 @@ class PlausibilityGate:
 
     def accept(self, position_rad, stamp_ns: int, received_ns: int | None = None) -> None:
         """``position_rad`` becomes the last accepted sample."""
+        last = self.last_position
+        self._previous = None if last is None else (*last, self.last_stamp_ns)
         self.last_position = (float(position_rad[0]), float(position_rad[1]))
         self.last_stamp_ns = int(stamp_ns)
         self.last_received_ns = received_ns
@@ -147,6 +192,7 @@ class PlausibilityGate:
     def reset(self) -> None:
         """Forget the last sample: the next one is accepted (a restarted source)."""
         self.last_position = None
+        self._previous = None
         self.last_received_ns = None
 
 
