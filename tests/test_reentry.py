@@ -187,3 +187,19 @@ def test_the_reentry_takes_the_held_arm_back_gently_and_tracks_again():
     q = loop.plant.position_rad
     qd = loop.reference.sample(loop.plant.t_s).position_rad
     assert np.max(np.abs(q - qd)) < 2e-3
+
+
+def test_after_an_estop_reset_the_law_re_enters_from_where_the_stop_held_the_arm():
+    cfg = load_config()
+    monitor = build_safety(cfg.safety, cfg.robot, cfg.dt_s)
+    controller = build_controller(cfg)
+    gravity = TwoLinkArm(cfg.robot).gravity
+    q, ref = np.array([0.1, -0.2]), ReferenceSample(np.array([0.4, 0.3]), np.zeros(2),
+                                                    np.zeros(2))
+    monitor.engage_estop()
+    stopped = control(controller, monitor, 1.0, ref, q, np.zeros(2), None, 0.001)
+    assert stopped.fault == 'emergency stop'
+    monitor.reset_estop()
+    back = control(controller, monitor, 2.0, ref, q, np.zeros(2), None, 0.001)
+    np.testing.assert_allclose(back.torque_nm, gravity(q), atol=1e-12)   # not +-50 N m
+    assert back.law.errors.z1 == pytest.approx((0.0, 0.0)) and monitor.reentry.count == 1

@@ -95,7 +95,7 @@ class ReEntry:
     blend_s : float
         Time over which the re-aligned reference returns to q_d [s].
     torque_ramp_s : float
-        Time over which the torque goes from G(q) to the law's [s].
+        Time over which the torque goes from the hold to the law's [s].
     timeout_ticks : int
         The plant's ``command_timeout_ticks``.
     dt_ns : int
@@ -116,7 +116,6 @@ class ReEntry:
         self.torque_ramp_s = float(torque_ramp_s)
         # half the plant's timeout: the command's way back (module docstring)
         self.threshold_ns = max(1, int(timeout_ticks) // 2) * int(dt_ns)
-        self.gravity = gravity
         self._best_age_ns: int | None = None     # smallest receive - stamp seen [ns]
         self._last_stamp_ns: int | None = None
         self._out_of_hands = False
@@ -133,6 +132,10 @@ class ReEntry:
     def out_of_hands(self) -> None:
         """The arm is not driven by us (a measurement watchdog trip)."""
         self._out_of_hands = True
+
+    def after_stop(self) -> None:
+        """A stop of ours ended (an e-stop reset at rest): the next law step re-enters."""
+        self.pending = True
 
     def observe(self, stamp_ns: int, received_ns: int) -> str:
         """Note a step on the sample stamped ``stamp_ns`` (wall clock [ns]), run at

@@ -108,7 +108,8 @@ class SafetyMonitor:
         if reason is not None:
             self.stopped_ticks += 1
         elif self.stop.engaged:
-            self.stop.release()           # the e-stop was reset: the law takes over again
+            self.stop.release()           # the e-stop was reset: the law takes over again,
+            self.reentry.after_stop()     # from where the stop held the arm (reentry)
         return reason
 
     def _latch_limit(self, position_rad, velocity_radps, t_s: float) -> None:
