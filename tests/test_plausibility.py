@@ -180,3 +180,24 @@ def test_an_offset_ramp_latches_the_doubt_sooner_with_the_line():
     # noise allowance, 0.005 rad, is most of the 0.0115 rad a tick)
     assert k is not None and offset <= 0.010 + 1e-12
     assert late is not None and late > k and late_offset > offset
+
+
+def test_a_sample_after_a_gap_waits_for_the_next_to_confirm_it():
+    # 17 ticks after the last accepted one, a rogue's 0.5 rad is within the velocity
+    # limit's reach of an arm at 0.07 rad (17 * 0.025 + 0.005 = 0.43): accepted, but
+    # unconfirmed; the arm's next sample rejects it
+    g = PlausibilityGate((25.0, 25.0), 0.005, MS, '/joint_states')
+    g.accept((0.07, 0.07), 0, 0)
+    assert g.unconfirmed                                   # the first one, too
+    g.accept((0.07, 0.07), MS, MS)
+    assert not g.unconfirmed
+    g.check((0.5, 0.5), 18 * MS, 18 * MS)
+    g.accept((0.5, 0.5), 18 * MS, 18 * MS)
+    assert g.unconfirmed                                   # 17 ticks on: withheld
+    with pytest.raises(ImplausibleSampleError):
+        g.check((0.07, 0.07), 19 * MS, 19 * MS)
+    g.check((0.51, 0.5), 19 * MS, 19 * MS)                 # a consistent next one ...
+    g.accept((0.51, 0.5), 19 * MS, 19 * MS)
+    assert not g.unconfirmed                               # ... confirms
+    g.accept((0.51, 0.5), (19 + BURST_TICKS) * MS, (19 + BURST_TICKS) * MS)
+    assert not g.unconfirmed                               # BURST_TICKS on: still ours

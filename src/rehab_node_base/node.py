@@ -517,7 +517,12 @@ class RehabNode(Node):
         counted in ``samples_withheld``.  Wall clock only: in lockstep time moves
         only with our output, nothing moves the arm meanwhile, and the sim's stamps
         are the only ones a rogue cannot know ahead."""
-        if self.clock_mode != 'wall' or not gate.in_doubt(received_ns):
+        if self.clock_mode != 'wall':
+            return False
+        if gate.unconfirmed:     # accepted after a gap: the next sample must confirm it
+            self.count('samples_unconfirmed')
+            return True
+        if not gate.in_doubt(received_ns):
             return False
         if gate.latched is not None and not self.counters.get('measurement_doubt_latched'):
             self.count('measurement_doubt_latched')

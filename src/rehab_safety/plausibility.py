@@ -51,6 +51,14 @@ looks like that) latches the doubt until restart, as a second publisher does: a
 rogue that publishes unevenly must not let control resume between its samples
 (each resume hands a stale law a moving reference).
 
+Confirmation: the reach grows with the ticks since the last accepted sample, so after
+a gap (a starved reader that got one sample in 17) a rogue's 0.5 rad is within reach
+of an arm at 0.07 rad and is accepted; one such sample made the observer estimate 16
+rad/s and the controller command -50 N m.  So a sample accepted more than
+``BURST_TICKS`` after the last one is ``unconfirmed``: the node withholds it until the
+next sample, accepted within ``BURST_TICKS`` of it, confirms it (the arm's next
+sample rejects a rogue's, and the doubt follows).
+
 Recovery: a rejected sample does not move q_last, so the bound grows with the time
 since the last accepted sample.  If the true arm really moved while nothing was
 accepted (a long gap, a real fast motion), its samples are accepted again as soon as
@@ -86,6 +94,8 @@ class PlausibilityGate:
         self.last_rejected_received_ns: int | None = None
         self._recent: list[int] = []   # receive times (or stamps) of the newest rejections [ns]
         self.latched: str | None = None          # why the doubt is latched, or None
+        # accepted after a gap: withheld until the next sample confirms it (docstring)
+        self.unconfirmed = False
         self.noise_rad = float(noise_rad)
         self.dt_ns = int(dt_ns)
         self.topic = topic
@@ -182,8 +192,11 @@ class PlausibilityGate:
             self.first_rejected_stamp_ns = stamp_ns
 
     def accept(self, position_rad, stamp_ns: int, received_ns: int | None = None) -> None:
-        """``position_rad`` becomes the last accepted sample."""
+        """``position_rad`` becomes the last accepted sample (``unconfirmed`` if it
+        comes more than BURST_TICKS after the last one, or is the first)."""
         last = self.last_position
+        self.unconfirmed = (last is None
+                            or self.elapsed_ticks(stamp_ns, received_ns) > BURST_TICKS)
         self._previous = None if last is None else (*last, self.last_stamp_ns)
         self.last_position = (float(position_rad[0]), float(position_rad[1]))
         self.last_stamp_ns = int(stamp_ns)
