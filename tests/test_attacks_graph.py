@@ -172,15 +172,15 @@ WARN_ONLY = """/**:
 """
 
 
-# Not met for the offset ramp (seen in a quiet fresh-clone CI run: the arm moved
-# 0.39 rad after the plant's stop began at 7.168 s).  The gate admits the rogue's first
-# samples (each within the 0.030 rad a tick the velocity limit allows); alternating
-# with the true ones they become tens of rad/s in the high-gain observer, and the
-# torques they cause act for 26-47 ms before the doubt reaches the plant's watchdog.
-# Kept as a known failure, not hidden: it passes when the arm stays within 0.1 rad.
+# Not met for the offset ramp on a starved machine (the arm moved 0.18 rad after a
+# stop at load 14; passed at load 8, 0.044 rad).  After a gap in the observer's accepted
+# samples the reach covers the rogue and its self-consistent stream confirms itself;
+# the gate cannot tell two such streams apart (docs/guides/safety-attacks.md).  Kept
+# as a known failure, not hidden: it passes when the arm stays within 0.1 rad.
 RAMP_NOT_MET = pytest.mark.xfail(strict=False, reason=(
-    'offset ramp: the arm can move more than 0.1 rad after the stop starts (the gate '
-    'passes per-tick jumps up to the velocity limit; see docs/guides/safety-attacks.md)'))
+    'offset ramp: on a starved machine the observer can follow the rogue after a gap '
+    'and the arm can move more than 0.1 rad after the stop starts (see '
+    'docs/guides/safety-attacks.md)'))
 
 
 @pytest.mark.parametrize('mode', [pytest.param(m, marks=RAMP_NOT_MET) if m == 'ramp' else m
