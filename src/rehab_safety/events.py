@@ -35,7 +35,7 @@ _STOP_KINDS = ('safe_stop', 'plant_limit_stop')
 # events that make a run a 'safety event' although nothing stopped (a rogue, a liar)
 _ALARM_KINDS = ('second_publisher', 'implausible_sample', 'measurement_doubt')
 # counters of every node the summary shows: attempts refused or survived
-COUNTED = ('implausible_samples', 'samples_withheld', 'estop_malformed',
+COUNTED = ('implausible_samples', 'samples_withheld', 'samples_unconfirmed', 'estop_malformed',
            'parameter_changes_refused', 'parameter_requests_malformed')
 
 
