@@ -201,3 +201,11 @@ def test_a_sample_after_a_gap_waits_for_the_next_to_confirm_it():
     assert not g.unconfirmed                               # ... confirms
     g.accept((0.51, 0.5), (19 + BURST_TICKS) * MS, (19 + BURST_TICKS) * MS)
     assert not g.unconfirmed                               # BURST_TICKS on: still ours
+
+
+def test_a_latch_from_outside_keeps_the_first_reason():
+    g = gate()
+    assert not g.in_doubt(0)
+    g.latch('a sample after a gap while two writers publish it')
+    g.latch('another reason')
+    assert g.in_doubt(10**12) and g.latched == 'a sample after a gap while two writers publish it'

@@ -57,7 +57,9 @@ of an arm at 0.07 rad and is accepted; one such sample made the observer estimat
 rad/s and the controller command -50 N m.  So a sample accepted more than
 ``BURST_TICKS`` after the last one is ``unconfirmed``: the node withholds it until the
 next sample, accepted within ``BURST_TICKS`` of it, confirms it (the arm's next
-sample rejects a rogue's, and the doubt follows).
+sample rejects a rogue's, and the doubt follows).  A rogue's own stream confirms
+itself, though: with a second writer on the topic known, the node latches the doubt
+(:meth:`latch`) at a sample after a gap instead, since nothing tells its source.
 
 Recovery: a rejected sample does not move q_last, so the bound grows with the time
 since the last accepted sample.  If the true arm really moved while nothing was
@@ -177,6 +179,12 @@ class PlausibilityGate:
         last = self.last_rejected_received_ns
         return self.latched is not None or (last is not None
                                             and received_ns - last < self.doubt_ns)
+
+    def latch(self, reason: str) -> None:
+        """Latch the doubt for a reason found outside (a sample after a gap while two
+        writers publish the topic); the first reason stays."""
+        if self.latched is None:
+            self.latched = reason
 
     def _rejected(self, stamp_ns: int, received_ns: int | None) -> None:
         """Count a rejection; the doubt and its latch (module docstring)."""
