@@ -193,7 +193,7 @@ def test_a_sample_after_a_gap_waits_for_the_next_to_confirm_it():
     assert not g.unconfirmed
     g.check((0.5, 0.5), 18 * MS, 18 * MS)
     g.accept((0.5, 0.5), 18 * MS, 18 * MS)
-    assert g.unconfirmed                                   # 17 ticks on: withheld
+    assert g.unconfirmed and g.stretched                   # 17 ticks on: withheld
     with pytest.raises(ImplausibleSampleError):
         g.check((0.07, 0.07), 19 * MS, 19 * MS)
     g.check((0.51, 0.5), 19 * MS, 19 * MS)                 # a consistent next one ...
@@ -209,3 +209,12 @@ def test_a_latch_from_outside_keeps_the_first_reason():
     g.latch('a sample after a gap while two writers publish it')
     g.latch('another reason')
     assert g.in_doubt(10**12) and g.latched == 'a sample after a gap while two writers publish it'
+
+
+def test_an_arms_own_sample_after_a_gap_is_not_stretched():
+    # 20 ticks on, 0.02 rad moved: within one tick's 0.025 + 0.005 rad
+    g = PlausibilityGate((25.0, 25.0), 0.005, MS, '/joint_states')
+    g.accept((0.07, 0.07), 0, 0)
+    g.accept((0.07, 0.07), MS, MS)
+    g.accept((0.09, 0.07), 21 * MS, 21 * MS)
+    assert g.unconfirmed and not g.stretched

@@ -520,14 +520,15 @@ class RehabNode(Node):
         if self.clock_mode != 'wall':
             return False
         if gate.unconfirmed and gate.latched is None:
-            writers = self.second_publishers.get(gate.topic)
+            writers = self.second_publishers.get(gate.topic) if gate.stretched else None
             if not writers:      # accepted after a gap: the next sample must confirm it
                 self.count('samples_unconfirmed')
                 return True
             # with two writers a sample after a gap has no known source, and a rogue's
             # stream confirms itself (rehab_safety.plausibility): the doubt latches
-            gate.latch(f'{gate.topic}: a sample after a gap while {writers} publish it: '
-                       f'its source is unknown; measurement in doubt until restart')
+            gate.latch(f'{gate.topic}: a sample far off the last after a gap, while '
+                       f'{writers} publish it: its source is unknown; measurement in doubt '
+                       f'until restart')
         if not gate.in_doubt(received_ns):
             return False
         if gate.latched is not None and not self.counters.get('measurement_doubt_latched'):

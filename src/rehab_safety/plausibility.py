@@ -59,7 +59,9 @@ rad/s and the controller command -50 N m.  So a sample accepted more than
 next sample, accepted within ``BURST_TICKS`` of it, confirms it (the arm's next
 sample rejects a rogue's, and the doubt follows).  A rogue's own stream confirms
 itself, though: with a second writer on the topic known, the node latches the doubt
-(:meth:`latch`) at a sample after a gap instead, since nothing tells its source.
+(:meth:`latch`) at a sample after a gap that is farther from the last accepted one
+than one tick allows (``stretched``: only the gap's reach admitted it), since nothing
+tells its source.  An arm's own sample after a gap is near where it was.
 
 Recovery: a rejected sample does not move q_last, so the bound grows with the time
 since the last accepted sample.  If the true arm really moved while nothing was
@@ -98,6 +100,7 @@ class PlausibilityGate:
         self.latched: str | None = None          # why the doubt is latched, or None
         # accepted after a gap: withheld until the next sample confirms it (docstring)
         self.unconfirmed = False
+        self.stretched = False     # ... and farther from the last than one tick allows
         self.noise_rad = float(noise_rad)
         self.dt_ns = int(dt_ns)
         self.topic = topic
@@ -203,10 +206,16 @@ class PlausibilityGate:
         """``position_rad`` becomes the last accepted sample (``unconfirmed`` if it
         comes more than BURST_TICKS after the last one, or is the first)."""
         last = self.last_position
+        q1, q2 = float(position_rad[0]), float(position_rad[1])
         self.unconfirmed = (last is None
                             or self.elapsed_ticks(stamp_ns, received_ns) > BURST_TICKS)
+        # ... and it needed the gap's reach: more than one tick's allows (module docstring)
+        tick_s = self.dt_ns * 1e-9
+        self.stretched = last is not None and self.unconfirmed and (
+            abs(q1 - last[0]) > self.v_limit[0] * tick_s + self.noise_rad
+            or abs(q2 - last[1]) > self.v_limit[1] * tick_s + self.noise_rad)
         self._previous = None if last is None else (*last, self.last_stamp_ns)
-        self.last_position = (float(position_rad[0]), float(position_rad[1]))
+        self.last_position = (q1, q2)
         self.last_stamp_ns = int(stamp_ns)
         self.last_received_ns = received_ns
 
