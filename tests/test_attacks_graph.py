@@ -172,19 +172,7 @@ WARN_ONLY = """/**:
 """
 
 
-# Not met for the offset ramp on a starved machine (the arm moved 0.18 rad after a
-# stop at load 14; passed at load 8, 0.044 rad).  After a gap in the observer's accepted
-# samples the reach covers the rogue and its self-consistent stream confirms itself;
-# the gate cannot tell two such streams apart (docs/guides/safety-attacks.md).  Kept
-# as a known failure, not hidden: it passes when the arm stays within 0.1 rad.
-RAMP_NOT_MET = pytest.mark.xfail(strict=False, reason=(
-    'offset ramp: on a starved machine the observer can follow the rogue after a gap '
-    'and the arm can move more than 0.1 rad after the stop starts (see '
-    'docs/guides/safety-attacks.md)'))
-
-
-@pytest.mark.parametrize('mode', [pytest.param(m, marks=RAMP_NOT_MET) if m == 'ramp' else m
-                                  for m in sorted(ATTACKS)])
+@pytest.mark.parametrize('mode', sorted(ATTACKS))
 def test_implausible_samples_never_move_the_true_arm(tmp_path, domain_id, mode):
     cfg = load_config()
     run = unstarved_attack(tmp_path, domain_id, mode, WARN_ONLY)
