@@ -190,7 +190,16 @@ def test_after_a_stall_the_law_takes_a_falling_arm_back_without_a_jolt(tmp_path,
     driver's own log, the torque over the 100 ticks after each hand-back stays below
     the limit (no saturation), and the arm below the controller's velocity limit."""
     cfg = load_config()
-    code, ctrl, arm = _stall_against_the_minimal_driver(tmp_path, domain_id, 0.08, 3, 0.7)
+    # A start the machine starved (the driver's 0 N m stop lets the arm fall before the
+    # first stall: a latched limit stop at 0.64 s was seen) tests nothing here: run
+    # again, up to 3 times, each reported.
+    for attempt in range(3):
+        code, ctrl, arm = _stall_against_the_minimal_driver(
+            tmp_path / f'attempt{attempt}', domain_id, 0.08, 3, 0.7)
+        early = [e for e in ctrl['safety_events'] if e['t_s'] is not None and e['t_s'] < 1.5]
+        if not early:
+            break
+        print(f'attempt {attempt}: starved before the stalls: {early}')
     stopped, tau, v = arm['watchdog'], arm['torque_nm'], arm['velocity_radps']
     handbacks = _driven_again(stopped)
     after = [float(np.max(np.abs(tau[k:k + 100]))) for k in handbacks]
