@@ -68,12 +68,25 @@
       # is dropped and counted, however finite.  Cover the sensor's noise, both
       # samples' worth [rad].
       sample_noise_rad: 0.005
+      # ... and near the line through the last two accepted ones: within what the
+      # arm's acceleration limit allows, plus the noise (rehab_safety/plausibility.py).
+      # The torque limit gives the arm at most |M^-1| (tau_limit + |G|) = 956 and 3291
+      # rad/s^2 (worst pose of the nominal model), plus Coriolis at speed: rounded up.
+      sample_acceleration_limit_radps2: [1500.0, 5000.0]
       # /joint_states, /effort_controller/commands and /observer/joint_states must have
       # exactly one publisher; a second one (a stale driver, a forgotten test node) is
       # an ERROR on /diagnostics and a summary event.  stop: the controller (its input)
       # and the plant (commands) stop the arm; warn: report only; auto: stop with the
       # wall clock, warn with the sim clock.
       second_publisher_response: auto
+      resume:
+        # After a watchdog stop ends by itself (fresh data again) the reference moved on
+        # while the arm was held; resumed as it was, the law's first torque saturates.
+        # The law's reference is re-aligned to the held arm (at rest) and blended back
+        # to q_d over blend_s, and its torque ramped from the gravity torque over
+        # torque_ramp_s (rehab_controller/reentry.py) [s].
+        blend_s: 0.5
+        torque_ramp_s: 0.05
       stop:
         # The reaction to an e-stop, a limit, a watchdog or a non-finite law output, on
         # both sides (rehab_safety/stop.py).  category 0: 0 N m at once (power cut, the

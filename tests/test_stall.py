@@ -44,9 +44,10 @@ pytestmark = pytest.mark.graph
 STALL_S = 0.3
 
 
-def _run_with_a_stall(tmp_path, domain_id) -> tuple:
-    """One wall-clock run, the controller frozen for STALL_S once 3 s have run;
-    returns (bringup, its output, the plant tick at the stall)."""
+def _run_with_a_stall(tmp_path, domain_id, stalls=(STALL_S,), gap_s: float = 0.0) -> tuple:
+    """One wall-clock run, the controller frozen for each of ``stalls`` [s] (``gap_s``
+    apart) once 3 s have run; returns (bringup, its output, the plant tick after the
+    first stall)."""
     tmp_path.mkdir(parents=True, exist_ok=True)
     run_dir, summary_path = tmp_path / 'run', tmp_path / 'summary.json'
     proc = start_script('bringup.py', ['--clock', 'wall', '--duration', '8', '--settle', '1',
@@ -61,12 +62,16 @@ def _run_with_a_stall(tmp_path, domain_id) -> tuple:
         assert t.spin_until(lambda: tick() >= 3000, 60.0), 'the run did not reach 3 s'
         [pid] = [p for p, cmd in processes_mentioning(str(run_dir))
                  if '-m rehab_controller.node ' in cmd]
-        os.kill(pid, signal.SIGSTOP)
-        try:
-            t.spin_for(STALL_S)
-        finally:
-            os.kill(pid, signal.SIGCONT)
-        stalled_at = tick()
+        stalled_at = None
+        for i, stall_s in enumerate(stalls):
+            if i:
+                t.spin_for(gap_s)
+            os.kill(pid, signal.SIGSTOP)
+            try:
+                t.spin_for(stall_s)
+            finally:
+                os.kill(pid, signal.SIGCONT)
+            stalled_at = tick() if stalled_at is None else stalled_at
         assert t.spin_until(lambda: proc.poll() is not None, 120.0), 'bringup did not end'
         out, err = proc.communicate(timeout=60)
     finally:
@@ -125,3 +130,130 @@ def test_a_300_ms_stall_of_the_controller_is_held_by_the_plant_and_control_resum
     assert ctrl['safe_stop'] is None and plant['limit_stop'] is None
     assert np.count_nonzero(~stopped[end:]) >= 0.5 * (n - end)   # a loaded VM trips too
     assert np.all(np.abs(q[end:]) <= cfg.safety.position_limit_rad)
+
+
+def _stall_against_the_minimal_driver(tmp_path, domain_id, stalls_s: float, count: int,
+                                      gap_s: float) -> tuple:
+    """bringup --plant external (separate processes) against examples/minimal_driver.py,
+    whose watchdog stop is 0 N m (the arm falls while it lasts); the controller frozen
+    ``count`` times for ``stalls_s`` once it has run 2 s.  Both sides at real-time
+    priority, as test_graph's external-driver runs (the subject is the stall, not a
+    loop the machine starves throughout).  Returns (bringup's exit,
+    the controller's log, the driver's trajectory)."""
+    import subprocess
+
+    from graphutil import PYTHON, ROOT, graph_env
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    run_dir, arm = tmp_path / 'run', tmp_path / 'arm.npz'
+    driver = subprocess.Popen([PYTHON, str(ROOT / 'examples' / 'minimal_driver.py'),
+                               '--duration', '30', '--stats', str(tmp_path / 'driver.json'),
+                               '--trajectory', str(arm), '--rt-priority', '80'],
+                              env=graph_env(domain_id), stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc = start_script('bringup.py', ['--plant', 'external', '--clock', 'wall',
+                                       '--duration', '7', '--settle', '1', '--quiet',
+                                       '--realtime', 'on', '--domain-id', domain_id,
+                                       '--run-dir', run_dir,
+                                       '--summary-json', tmp_path / 's.json'], domain_id)
+    t = RosTester(domain_id)
+    try:
+        wait_for_text(run_dir / 'controller.log', 'connected; ready', 120.0)
+        t.spin_for(2.0)
+        [pid] = [p for p, cmd in processes_mentioning(str(run_dir))
+                 if '-m rehab_controller.node ' in cmd]
+        for i in range(count):
+            if i:
+                t.spin_for(gap_s)
+            os.kill(pid, signal.SIGSTOP)
+            try:
+                t.spin_for(stalls_s)
+            finally:
+                os.kill(pid, signal.SIGCONT)
+        assert t.spin_until(lambda: proc.poll() is not None, 120.0), 'bringup did not end'
+        proc.communicate(timeout=60)
+        driver.communicate(timeout=60)
+    finally:
+        t.close()
+        stop(proc, str(run_dir))
+        stop(driver, first=signal.SIGINT)
+    assert wait_no_processes(str(run_dir)) == []
+    return (proc.returncode, json.loads((run_dir / 'controller.json').read_text()),
+            dict(np.load(arm)))
+
+
+def test_after_a_stall_the_law_takes_a_falling_arm_back_without_a_jolt(tmp_path, domain_id):
+    """The driver contract's watchdog stop may be 0 N m (examples/minimal_driver.py):
+    during each 80 ms stall of the controller the arm falls under gravity, and the
+    reference moves on.  Resumed as it was, the law met the fallen, moving arm with a
+    saturated command (+-50 N m; 25 rad/s on a starved machine).  Through its re-entry
+    (rehab_controller.reentry) it takes the arm back from a hold: judged on the
+    driver's own log, the torque over the 100 ticks after each hand-back stays below
+    the limit (no saturation), and the arm below the controller's velocity limit."""
+    cfg = load_config()
+    # A start the machine starved (the driver's 0 N m stop lets the arm fall before the
+    # first stall: a latched limit stop at 0.64 s was seen) tests nothing here: run
+    # again, up to 3 times, each reported.
+    for attempt in range(3):
+        code, ctrl, arm = _stall_against_the_minimal_driver(
+            tmp_path / f'attempt{attempt}', domain_id, 0.08, 3, 0.7)
+        early = [e for e in ctrl['safety_events'] if e['t_s'] is not None and e['t_s'] < 1.5]
+        if not early:
+            break
+        print(f'attempt {attempt}: starved before the stalls: {early}')
+    stopped, tau, v = arm['watchdog'], arm['torque_nm'], arm['velocity_radps']
+    handbacks = _driven_again(stopped)
+    after = [float(np.max(np.abs(tau[k:k + 100]))) for k in handbacks]
+    driven = np.flatnonzero(~stopped)      # after the session the arm falls freely
+    v_max = float(np.max(np.abs(v[driven[0] + 1000:driven[-1]])))
+    print(f'hand-backs at driver ticks {handbacks}; max |tau| over the 100 ticks after '
+          f'each {[round(x, 2) for x in after]} N m; arm max |v| after 1 s {v_max:.3f} '
+          f'rad/s while driven; controller {ctrl.get("reentries")} re-entries, '
+          f'{ctrl.get("late_steps_held")} late steps held; exit {code}')
+    assert len(handbacks) >= 3, handbacks             # each stall stopped the driver
+    assert ctrl['reentries'] >= 3, ctrl
+    # the hold brakes with at most its own max_brake_torque_nm plus gravity (27.6 N m
+    # on joint 1); the saturated law (50 N m) must never meet the arm
+    assert max(after) < 0.9 * float(np.min(cfg.safety.torque_limit_nm)), after
+    assert v_max < float(np.min(cfg.safety.velocity_limit_radps))
+    assert ctrl['safe_stop'] is None, ctrl['safe_stop']
+
+
+def _driven_again(stopped: np.ndarray) -> list[int]:
+    """Ticks at which the plant's own stop ended after start-up (the law drives again)."""
+    first_driven = int(np.flatnonzero(~stopped)[0])
+    ends = np.flatnonzero(stopped[:-1] & ~stopped[1:]) + 1
+    return [int(k) for k in ends if k > first_driven]
+
+
+def test_after_repeated_stalls_the_law_takes_the_arm_back_without_a_jolt(tmp_path, domain_id):
+    """Starved loop: the controller frozen 5 times for 60 ms (each past both watchdogs'
+    20 ms), 0.6 s apart.  After each the plant's stop held the arm while the reference
+    moved on; the law must take it back through its re-entry (rehab_controller.reentry),
+    not with the saturated command it computed before (+-50 N m, 25 rad/s on a starved
+    machine).  Judged on the plant's log: the torque applied over the 50 ticks after
+    each hand-back and the true arm's velocity."""
+    cfg = load_config()
+    proc, output, _ = _run_with_a_stall(tmp_path, domain_id, stalls=(0.06,) * 5, gap_s=0.6)
+    run_dir = tmp_path / 'run'
+    plant = json.loads((run_dir / 'plant.json').read_text())
+    ctrl = json.loads((run_dir / 'controller.json').read_text())
+    log = np.load(run_dir / 'plant.npz')
+    n = plant['ticks_completed']
+    v, tau = log['velocity_radps'][:n], log['applied_torque_nm'][:n]
+    stopped = log['plant_stop'][:n]
+    handbacks = _driven_again(stopped)
+    first_driven = int(np.flatnonzero(~stopped)[0])
+    after = [float(np.max(np.abs(tau[k:k + 50]))) for k in handbacks]
+    v_max = float(np.max(np.abs(v[first_driven + 1000:])))   # after the initial transient
+    print(f'hand-backs at ticks {handbacks}; max |tau| over the 50 ticks after each '
+          f'{[round(x, 2) for x in after]} N m; true arm max |v| after 1 s {v_max:.3f} '
+          f'rad/s; controller re-entries {ctrl["reentries"]} (late steps held '
+          f'{ctrl["late_steps_held"]}, largest offset {ctrl["reentry_max_offset_rad"]:.4f} rad); '
+          f'plant watchdog trips {plant["command_watchdog_trips"]}; exit {proc.returncode}')
+    assert plant['completed'], plant
+    assert plant['command_watchdog_trips'] >= 1 and handbacks, plant   # the stalls bit
+    assert ctrl['reentries'] >= 1, ctrl
+    limit = float(np.min(cfg.safety.torque_limit_nm))
+    assert max(after) <= 0.5 * limit, after
+    assert v_max < float(np.min(cfg.safety.velocity_limit_radps))
+    assert ctrl['safe_stop'] is None and plant['limit_stop'] is None
