@@ -304,8 +304,8 @@ class BatchLoop:
         if self.uses_observer:
             pi1, pi2 = np.zeros((bsz, 2)), np.zeros((bsz, 2))   # per (run, joint)
             previous = None
-        # [W_1; W_2; S] per run (rehab_controller.laws.network_gram)
-        weights = None if self.mode == 'model_based' else np.zeros((bsz, 3, self.network.size))
+        # W_1, W_2 per run; S(Z) in self._basis (rehab_controller.laws.network_gram)
+        weights = None if self.mode == 'model_based' else np.zeros((bsz, 2, self.network.size))
         stopped = np.zeros(bsz, dtype=bool)
         force_t = self.force_t
         ref_q, ref_v, ref_a = self.reference
@@ -410,12 +410,11 @@ class BatchLoop:
                 (z1[:, 1], alpha1[:, 1], z2[:, 1], alpha1_dot[:, 1]), force[:, 0], force[:, 1])
             return np.stack(torque, axis=1), z2, None, None
         z = np.concatenate((q, v, alpha1, alpha1_dot), axis=1)       # (B, 8)
-        stack = weights
         if self._work is None:          # buffers kept: fresh ones each tick cost page faults
-            self._work = np.empty((len(stack), 2, stack.shape[2]))
-            self._basis = np.empty((len(stack), stack.shape[2]))
-        stack[:, 2] = self.network.basis(z, out=self._basis)
-        ww1, ww2, ws1, ws2, ss = network_gram(stack)
+            self._work = np.empty_like(weights)
+            self._basis = np.empty((len(weights), weights.shape[2]))
+        rows = (weights, self.network.basis(z, out=self._basis))
+        ww1, ww2, ws1, ws2, ss = network_gram(rows)
         nn = np.stack((ws1, ws2), axis=1)                               # W_i^T S, (B, 2)
         robust = 0.0
         if self.use_robust_term:
@@ -426,20 +425,20 @@ class BatchLoop:
         rate_z2 = self._rate * z2                                        # (B, 2)
         decay = self._decay
         if self._adaptation is None:
-            self._adaptation = adaptation_matrix(decay[:, 0], decay[:, 1], len(stack))
+            self._adaptation = adaptation_matrix(decay[:, 0], decay[:, 1], len(weights))
         step = self._adaptation
         step[:, 0, 2], step[:, 1, 2] = -rate_z2[:, 0], -rate_z2[:, 1]
         squared = (ww1, ww2)
         norms = np.stack([adapted_norm(squared[i], nn[:, i], ss, decay[:, i],
                                        rate_z2[:, i], ARRAYS) for i in range(2)], axis=1)
         if update.all():
-            adapt_weights(step, stack, stack[:, :2], self._work)
+            adapt_weights(step, rows, weights, self._work)
         else:
-            new = adapt_weights(step, stack, np.empty_like(self._work), self._work)
-            stack[update, :2] = new[update]
+            new = adapt_weights(step, rows, np.empty_like(self._work), self._work)
+            weights[update] = new[update]
             norms = np.where(update[:, None], norms, np.sqrt(np.stack(squared, axis=1)))
         if self.weight_bound is not None and (norms > self.weight_bound).any():
-            norms = weight_norms(stack[:, :2], self.weight_bound)
+            norms = weight_norms(weights, self.weight_bound)
         return torque, z2, nn, norms
 
     def _model_at(self, t_s: float) -> ArmConstants:

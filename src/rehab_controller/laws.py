@@ -18,8 +18,8 @@ period: its fastest rate is Gamma*sigma = 0.2 1/s, far below 1/dt.
 Every formula is written once: the elementwise kernels (:func:`backstepping`,
 :func:`robust_term`, :func:`model_based_torque`, :func:`nn_torque`) take plain floats of
 a single run or (B, 2) / (B,) arrays of a batch, and the network's BLAS products
-(:func:`network_gram`, :func:`adapt_weights`) take the stack [W_1; W_2; S], (3, l) or
-(B, 3, l).  The law classes are the single run's state around them.
+(:func:`network_gram`, :func:`adapt_weights`) take one run's stack [W_1; W_2; S], (3, l),
+or a batch's weights (B, 2, l) and basis (B, l).  The law classes are the single run's state around them.
 """
 from __future__ import annotations
 
@@ -134,21 +134,25 @@ def nn_torque(k2, z1, z2, robust, nn):
 
 
 # ---------------------------------------------------------------- the network's products
-# The weights live in a stack [W_1; W_2; S], (3, l) for one run or (B, 3, l) for B: S(Z)
-# is written into its last row, and one product of the stack with itself gives W_i^T S,
-# ||W_i||^2 and S.S, one more the adapted weights.
-def network_gram(stack: np.ndarray) -> tuple:
-    """The products of the stack's rows that a tick needs: (||W_1||^2, ||W_2||^2, W_1^T S,
-    W_2^T S [N m], S.S), floats for a (3, l) stack or (B,) arrays for (B, 3, l).
+# One run keeps its weights and S(Z) in one stack [W_1; W_2; S], (3, l): S(Z) is written
+# into its last row, and one product of the stack with itself gives W_i^T S, ||W_i||^2 and
+# S.S, one more the adapted weights.  A batch keeps the pair (weights (B, 2, l), basis
+# (B, l)) instead: in-place updates of the weight rows of a (B, 3, l) stack (strided by
+# run) are slower than of a contiguous array, and its products are ufuncs anyway.
+def network_gram(rows) -> tuple:
+    """The products of the network's rows that a tick needs: (||W_1||^2, ||W_2||^2, W_1^T S,
+    W_2^T S [N m], S.S), floats for one run's (3, l) stack, or (B,) arrays for a batch's
+    pair (weights (B, 2, l), basis (B, l)).
 
-    One run: one product of the stack with its transpose (a 3 x 3 Gram).  B runs: two
-    vecdot ufuncs (a stacked matmul would call BLAS B times)."""
-    if stack.ndim == 2:
-        (ww1, _, ws1), (_, ww2, ws2), (_, _, ss) = stack.dot(stack.T).tolist()
+    One run: one product of the stack with its transpose (a 3 x 3 Gram).  B runs: vecdot
+    ufuncs (a stacked matmul would call BLAS B times)."""
+    if isinstance(rows, np.ndarray):
+        (ww1, _, ws1), (_, ww2, ws2), (_, _, ss) = rows.dot(rows.T).tolist()
         return ww1, ww2, ws1, ws2, ss
-    ww1, ww2, ss = np.vecdot(stack, stack).T
-    ws1, ws2 = np.vecdot(stack[:, :2], stack[:, 2:3]).T
-    return ww1, ww2, ws1, ws2, ss
+    weights, basis = rows
+    ww1, ww2 = np.vecdot(weights, weights).T
+    ws1, ws2 = np.vecdot(weights, basis[:, None]).T
+    return ww1, ww2, ws1, ws2, np.vecdot(basis, basis)
 
 
 def adaptation_matrix(decay1, decay2, batch: int | None = None) -> np.ndarray:
@@ -161,19 +165,22 @@ def adaptation_matrix(decay1, decay2, batch: int | None = None) -> np.ndarray:
     return m
 
 
-def adapt_weights(step: np.ndarray, stack: np.ndarray, out: np.ndarray,
+def adapt_weights(step: np.ndarray, rows, out: np.ndarray,
                   work: np.ndarray | None = None) -> np.ndarray:
     """(25)/(43), explicit Euler: W_i <- decay_i W_i - (dt Gamma_i z2_i) S, as ``step``
-    (:func:`adaptation_matrix`) times the stack [W_1; W_2; S], into ``out``: (2, l), not
-    the stack's rows, or (B, 2, l), which may be the stack's weight rows (in place), with
-    ``work`` a buffer of its shape (kept by the caller: a fresh one every tick would be
-    mapped and faulted in again at this size)."""
-    if stack.ndim == 2:
-        return step.dot(stack, out=out)
+    (:func:`adaptation_matrix`) times [W_1; W_2; S], into ``out``.
+
+    ``rows`` as in :func:`network_gram`: one run's (3, l) stack, with ``out`` (2, l) and
+    not the stack's rows; or a batch's pair (weights, basis), with ``out`` (B, 2, l), which
+    may be the weights (in place), and ``work`` a buffer of its shape (kept by the caller:
+    a fresh one every tick would be mapped and faulted in again at this size)."""
+    if isinstance(rows, np.ndarray):
+        return step.dot(rows, out=out)
     # B runs: the same product, elementwise on its non-zero entries (a stacked matmul
     # would call BLAS B times): out_i = d_i W_i + (-r_i) S
-    np.multiply(step[:, :, 2:], stack[:, 2:3], out=work)
-    np.multiply(step[:, :, :2].diagonal(axis1=1, axis2=2)[..., None], stack[:, :2], out=out)
+    weights, basis = rows
+    np.multiply(step[:, :, 2:], basis[:, None], out=work)
+    np.multiply(step[:, :, :2].diagonal(axis1=1, axis2=2)[..., None], weights, out=out)
     out += work
     return out
 
