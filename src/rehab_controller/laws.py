@@ -19,7 +19,8 @@ Every formula is written once: the elementwise kernels (:func:`backstepping`,
 :func:`robust_term`, :func:`model_based_torque`, :func:`nn_torque`) take plain floats of
 a single run or (B, 2) / (B,) arrays of a batch, and the network's BLAS products
 (:func:`network_gram`, :func:`adapt_weights`) take one run's stack [W_1; W_2; S], (3, l),
-or a batch's weights (B, 2, l) and basis (B, l).  The law classes are the single run's state around them.
+or a batch's weights (B, 2, l) and basis (B, l).  The law classes are the single run's
+state around them.
 """
 from __future__ import annotations
 
