@@ -5,7 +5,7 @@ import pytest
 
 from rehab_bringup.nodes import graph_readers, plant_start_parameters
 from rehab_config.errors import ConfigError
-from rehab_node_base.node import parse_readers
+from rehab_node_base.readiness import parse_readers
 
 OF_NODES = ['reference', 'controller', 'observer']
 

@@ -387,7 +387,7 @@ def test_cdr_peeking_matches_rclpy_serialization():
     from std_msgs.msg import String
 
     from rehab_msgs_py import topics
-    from rehab_recording.recorder_node import command_stamp_ns, header_stamp_ns, string_data
+    from rehab_recording.cdr_peek import command_stamp_ns, header_stamp_ns, string_data
     data = serialize_message(topics.joint_state_msg(12_345_678_901, [0.1, 0.2]))
     assert header_stamp_ns(data) == 12_345_678_901
     data = serialize_message(topics.command_msg([1.0, 2.0], 987_654_321))
@@ -400,7 +400,7 @@ def test_fast_mcap_write_is_byte_identical_to_rosbags(tmp_path):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from rehab_recording.recorder_node import _fast_mcap_writer
+    from rehab_recording.fast_mcap import fast_mcap_writer
     store = get_typestore(Stores.ROS2_JAZZY)
     files = []
     for name, fast in (('a', False), ('b', True)):
@@ -408,7 +408,7 @@ def test_fast_mcap_write_is_byte_identical_to_rosbags(tmp_path):
         writer.open()
         conns = [writer.add_connection(f'/t{i}', 'std_msgs/msg/String', typestore=store)
                  for i in range(3)]
-        write = _fast_mcap_writer(writer) if fast else writer.write
+        write = fast_mcap_writer(writer) if fast else writer.write
         assert write is not None
         for i in range(20_000):     # > 1 MiB: several chunks
             write(conns[i % 3], 1_000 + i, bytes([i % 251]) * (40 + i % 9))
@@ -452,7 +452,7 @@ def test_repair_recovers_a_truncated_mcap_file(tmp_path):
 
 def test_bag_qos_conversion():
     from rehab_msgs_py import topics
-    from rehab_recording.recorder_node import bag_qos
+    from rehab_recording.qos import bag_qos
     qos = bag_qos(topics.QOS_LATCHED)
     assert qos.reliability.name == 'RELIABLE' and qos.durability.name == 'TRANSIENT_LOCAL'
     assert qos.history.name == 'KEEP_LAST' and qos.depth == topics.QOS_LATCHED.depth

@@ -41,7 +41,7 @@ class ControllerNode(RehabNode):
         self.safety = build_safety(cfg.safety, cfg.robot)
         needs = {'state'} | ({'wrench'} if self.mode == 'model_based' else set())
         self.sync = InputSync(needs, lockstep=self.clock_mode == 'sim', dt_ns=self.dt_ns,
-                              counters=self.counters)
+                              counters=self.counts.counters)
         self.latency_ms = RunningStats()   # sample stamp -> command publish (wall clock)
         self.compute_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
         self.log = ControllerLog(cfg.ticks)
@@ -51,14 +51,14 @@ class ControllerNode(RehabNode):
         self.pub_status = self.create_publisher(JointState, topics.CONTROLLER_STATUS, qos)
         self.state_topic = (topics.OBSERVER_STATES if self.mode == 'output_feedback'
                             else topics.JOINT_STATES)
-        self.state_gate = self.stamp_gate(self.state_topic)
+        self.state_gate = self.checks.stamp_gate(self.state_topic)
         # the sensor's own topic is checked in the graph too: in output feedback the
         # observer is our reader of it, but a rogue there feeds our estimate
-        self.watch_single_publisher(self.state_topic)
-        self.watch_single_publisher(topics.JOINT_STATES)
+        self.watch.watch(self.state_topic)
+        self.watch.watch(topics.JOINT_STATES)
         # positions within reach of the last accepted one; the observer's output is
         # gated already (its input), the sensor's own samples are gated here
-        self.plausible = (self.plausibility_gate(self.state_topic)
+        self.plausible = (self.checks.plausibility_gate(self.state_topic)
                           if self.state_topic == topics.JOINT_STATES else None)
         # with the wall clock, a second publisher on a measurement topic hands the arm
         # over to the driver's own stop (SafetyMonitor.second_publisher); in lockstep
@@ -78,7 +78,7 @@ class ControllerNode(RehabNode):
         if self.mode == 'model_based':
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
-        self.announce_ready_when_connected({topics.COMMANDS: 1}, subs)
+        self.readiness.announce_when_connected({topics.COMMANDS: 1}, subs)
         self.safety_side = self.safety
         self.offer_estop()
         if self.clock_mode == 'wall':
@@ -91,15 +91,15 @@ class ControllerNode(RehabNode):
     # ---------------------------------------------------------------- inputs
     def on_reference(self, msg: JointTrajectory | bytes) -> None:
         try:
-            horizon = self.decode_reference(msg)
+            horizon = self.wire.decode_reference(msg)
         except RehabError as err:
-            self.reject(topics.REFERENCE, err)
+            self.counts.reject(topics.REFERENCE, err)
             return
         for stamp_ns, k, inputs in self.sync.add_reference(*horizon):
             self.step(stamp_ns, k, inputs)
 
     def on_state(self, msg: JointState | bytes) -> None:
-        self.received[self.state_topic] += 1        # a DDS delivery
+        self.counts.received[self.state_topic] += 1        # a DDS delivery
         self.take_state(msg)
 
     def take_state(self, msg: JointState | bytes) -> None:
@@ -107,21 +107,21 @@ class ControllerNode(RehabNode):
         topic = self.state_topic
         received_ns = time.monotonic_ns()
         try:
-            sample = self.decode_state(msg, topic, need_velocity=True)
+            sample = self.wire.decode_state(msg, topic, need_velocity=True)
             if self.plausible is not None:     # the sensor's own positions and velocity
                 self.plausible.check(sample.position_rad, sample.stamp_ns, received_ns)
                 self.plausible.check_velocity(sample.velocity_radps, sample.stamp_ns,
                                               received_ns)
             self.state_gate.check(sample.stamp_ns, self.gate_now_ns(self.state_gate))
         except ImplausibleSampleError as err:
-            self.reject_implausible(topic, err)
+            self.checks.reject_implausible(topic, err)
             return
         except RehabError as err:
-            self.reject(topic, err)
+            self.counts.reject(topic, err)
             return
         if self.plausible is not None:
             self.plausible.accept(sample.position_rad, sample.stamp_ns, received_ns)
-            if self.withhold_in_doubt(self.plausible, received_ns):
+            if self.checks.withhold_in_doubt(self.plausible, received_ns):
                 return
         for step_stamp, k, inputs in self.sync.add(sample.stamp_ns, 'state', sample):
             self.step(step_stamp, k, inputs)
@@ -130,7 +130,7 @@ class ControllerNode(RehabNode):
         try:
             stamp_ns, force_n = topics.decode_wrench(msg)
         except RehabError as err:
-            self.reject(topics.WRENCH, err)
+            self.counts.reject(topics.WRENCH, err)
             return
         for step_stamp, k, inputs in self.sync.add(stamp_ns, 'wrench', force_n):
             self.step(step_stamp, k, inputs)
@@ -151,7 +151,7 @@ class ControllerNode(RehabNode):
         if self.hand_over and self.safety.measurement_doubt is not None:
             self.stop_commanding()
         else:
-            self.pub_cmd.publish(self.command_out(result.torque_nm, stamp_ns))
+            self.pub_cmd.publish(self.wire.command_out(result.torque_nm, stamp_ns))
         if self.clock_mode == 'wall':
             self.latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)
         if self.pub_status.get_subscription_count():     # only where someone listens

@@ -42,7 +42,7 @@ class ReferenceNode(RehabNode):
         self.origin_monotonic_ns = 0
         self.sent_until = 0          # first tick not yet sent
         self.published = 0
-        self.gate = self.stamp_gate(topics.JOINT_STATES)
+        self.gate = self.checks.stamp_gate(topics.JOINT_STATES)
         qos = topics.data_qos(self.clock_mode)
         self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, qos)
         if self.clock_mode == 'sim':
@@ -53,13 +53,13 @@ class ReferenceNode(RehabNode):
                 JointState, topics.JOINT_STATES, self.on_first_sample, qos)
             self.create_timer(RESEND_TICKS * self.cfg.dt_s, self.on_timer, clock=self.steady)
             needs = {topics.JOINT_STATES: 1}
-        self.announce_ready_when_connected({topics.REFERENCE: 1}, needs)
+        self.readiness.announce_when_connected({topics.REFERENCE: 1}, needs)
 
     def on_clock(self, msg: Clock) -> None:
         try:
             k = topics.tick_from_ns(topics.stamp_to_ns(msg.clock), 0, self.dt_ns)
         except (AttributeError, ValueError) as err:
-            self.reject(topics.CLOCK, err)
+            self.counts.reject(topics.CLOCK, err)
             return
         if k + RESEND_TICKS >= self.sent_until:
             self.send_from(k)
@@ -74,7 +74,7 @@ class ReferenceNode(RehabNode):
             self.gate.check(stamp_ns, self.now_ns())     # a bogus first stamp must not fix tick 0
             self.origin_ns = stamp_ns
         except (RehabError, AttributeError, ValueError) as err:
-            self.reject(topics.JOINT_STATES, err)
+            self.counts.reject(topics.JOINT_STATES, err)
             return
         self.origin_monotonic_ns = time.monotonic_ns()
         self.destroy_subscription(self._first_sample)   # one sample is all it needs

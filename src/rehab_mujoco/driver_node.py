@@ -32,6 +32,7 @@ from rehab_mujoco.driver_run import MujocoDriverRun
 from rehab_node_base.node import RehabNode
 from rehab_node_base.polled import PolledSubscription
 from rehab_node_base.process import run_node
+from rehab_node_base.run_log import publish_latched
 
 NODE_NAME = 'plant'       # the driver stands where the simulated plant stands
 
@@ -53,7 +54,7 @@ class MujocoDriverNode(RehabNode):
         self.pub_wrench = self.create_publisher(WrenchStamped, topics.WRENCH, qos)
         self.pub_clock = (self.create_publisher(Clock, topics.CLOCK, topics.QOS_CLOCK)
                           if self.clock_mode == 'sim' else None)
-        self.start_readers = {t: n for t, n in self.expected_readers.items()
+        self.start_readers = {t: n for t, n in self.readiness.expected_readers.items()
                               if any(p.topic_name == t for p in self.publishers)} \
             or {topics.JOINT_STATES: 1}
         self.command_reader = None
@@ -61,16 +62,16 @@ class MujocoDriverNode(RehabNode):
             self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command,
                                      qos, raw=self.fast_path, counted_by_callback=True)
         else:                            # the loop thread takes them at each tick
-            self.received.setdefault(topics.COMMANDS, 0)
+            self.counts.received.setdefault(topics.COMMANDS, 0)
             self.command_reader = PolledSubscription(self, Float64MultiArray, topics.COMMANDS,
                                                      topics.QOS_COMMAND_READER)
-        self.watch_single_publisher(topics.COMMANDS)
+        self.watch.watch(topics.COMMANDS)
         self.pub_run_info = self.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
         self.offer_estop()
         self.get_logger().info(
             f'MuJoCo arm, effects {cfg.plant.mujoco.effects}: {cfg.run.mode} / '
             f'{cfg.run.scenario}, {cfg.ticks} ticks, clock {self.clock_mode}')
-        self.start_when_graph_ready(self.start_time, self.start_readers, before=(
+        self.readiness.start_when_graph_ready(self.start_time, self.start_readers, before=(
             self.take_commands if self.command_reader is not None else None))
 
     def start_time(self) -> None:
@@ -86,7 +87,7 @@ class MujocoDriverNode(RehabNode):
         stamp, position, velocity, force = self.run.next_sample()
         if self.wrench_first:
             self.pub_wrench.publish(topics.wrench_msg(stamp, force))
-        self.pub_state.publish(self.state_out(
+        self.pub_state.publish(self.wire.state_out(
             stamp, position, velocity if self.velocity_sensor else None))
         if self.pub_clock is not None and self.run.tick % self.clock_every == 0 \
                 and self.pub_clock.get_subscription_count():
@@ -104,11 +105,11 @@ class MujocoDriverNode(RehabNode):
 
     def on_command(self, msg: Float64MultiArray | bytes, arrival: int | None = None) -> None:
         arrival = time.time_ns() if arrival is None else arrival
-        self.received[topics.COMMANDS] += 1
+        self.counts.received[topics.COMMANDS] += 1
         try:
-            torque, stamp = self.decode_command(msg)
+            torque, stamp = self.wire.decode_command(msg)
         except RehabError as err:
-            self.reject(topics.COMMANDS, err)
+            self.counts.reject(topics.COMMANDS, err)
             return
         if self.run.take_command(torque, stamp, arrival):    # lockstep: time moved on
             if self.run.done:
@@ -143,8 +144,9 @@ class MujocoDriverNode(RehabNode):
             self.command_reader.destroy()
         stats = self.run.stats()
         self.write_log(self.run.log, stats)
-        self.publish_latched(self.pub_run_info, json.dumps(
-            {**stats, 'rejected': self.rejected, 'counters': self.counters}, default=float))
+        publish_latched(self.pub_run_info, self.get_logger(), json.dumps(
+            {**stats, 'rejected': self.counts.rejected, 'counters': self.counts.counters},
+            default=float))
 
 
 def main(args=None) -> NoReturn:

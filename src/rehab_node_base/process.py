@@ -27,8 +27,9 @@ from rehab_node_base.exit_protocol import (
     STACK_DUMP_SIGNAL,
     done_marker_line,
 )
-from rehab_node_base.node import RehabNode, rss_kb
+from rehab_node_base.node import RehabNode
 from rehab_node_base.realtime import apply_realtime
+from rehab_node_base.run_log import rss_kb
 
 __all__ = ['end_process', 'run_node', 'run_nodes', 'use_fastdds_profile']
 
@@ -88,7 +89,7 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
         gc.set_threshold(100_000, 50, 1000)
         _connect_chains(nodes)
         for node in nodes:
-            node.rss_kb_start = rss_kb()
+            node.run_log.rss_kb_start = rss_kb()
         _apply_realtime(nodes)
         # spin_once(timeout), never spin(): EventsExecutor.spin() busy-loops when idle
         finishers = [n for n in nodes if hasattr(n, 'finished')]

@@ -32,10 +32,10 @@ class ObserverNode(RehabNode):
         super().__init__(NODE_NAME)
         self.observer = HighGainObserver.from_config(self.cfg)
         self.last_stamp_ns: int | None = None
-        self.gate = self.stamp_gate(topics.JOINT_STATES)
-        self.plausible = self.plausibility_gate(topics.JOINT_STATES)
+        self.gate = self.checks.stamp_gate(topics.JOINT_STATES)
+        self.plausible = self.checks.plausibility_gate(topics.JOINT_STATES)
         self.first_stamp_ns: int | None = None      # the run time of our events counts from it
-        self.watch_single_publisher(topics.JOINT_STATES)    # reported; the controller stops
+        self.watch.watch(topics.JOINT_STATES)    # reported; the controller stops
         self.updates = 0
         self.processing_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
         qos = topics.data_qos(self.clock_mode)
@@ -44,24 +44,24 @@ class ObserverNode(RehabNode):
                                  topics.state_reader_qos(self.clock_mode),
                                  raw=self.fast_path, counted_by_callback=True)
         # chained, the controller is no DDS reader (a recorder may be: expect_readers)
-        self.announce_ready_when_connected({topics.OBSERVER_STATES: 0 if self.rt.chain_state
+        self.readiness.announce_when_connected({topics.OBSERVER_STATES: 0 if self.rt.chain_state
                                             else 1}, {topics.JOINT_STATES: 1})
 
     def on_joint_state(self, msg: JointState | bytes) -> None:
         start = time.perf_counter()
-        self.received[topics.JOINT_STATES] += 1
+        self.counts.received[topics.JOINT_STATES] += 1
         received_ns = time.monotonic_ns()
         try:
-            sample = self.decode_state(msg, topics.JOINT_STATES)
+            sample = self.wire.decode_state(msg, topics.JOINT_STATES)
             # within reach of the last accepted sample (checked first: a rejected sample
             # must not become the stamp gate's "last" either), then newer, near our clock
             self.plausible.check(sample.position_rad, sample.stamp_ns, received_ns)
             self.gate.check(sample.stamp_ns, self.gate_now_ns(self.gate))
         except ImplausibleSampleError as err:
-            self.reject_implausible(topics.JOINT_STATES, err)
+            self.checks.reject_implausible(topics.JOINT_STATES, err)
             return
         except RehabError as err:
-            self.reject(topics.JOINT_STATES, err)
+            self.counts.reject(topics.JOINT_STATES, err)
             return
         self.plausible.accept(sample.position_rad, sample.stamp_ns, received_ns)
         if self.first_stamp_ns is None:
@@ -73,18 +73,18 @@ class ObserverNode(RehabNode):
             steps = max(1, topics.tick_from_ns(sample.stamp_ns, self.last_stamp_ns, self.dt_ns))
             if steps > MAX_GAP_TICKS:
                 self.get_logger().warning(f'{steps} ticks without a sample; observer restarted')
-                self.count('observer_restarts')
+                self.counts.count('observer_restarts')
                 self.observer.reset(sample.position_rad)   # at rest there: no peaking
                 steps = 1
             elif steps > 1:
-                self.count('missed_samples', steps - 1)
+                self.counts.count('missed_samples', steps - 1)
         self.last_stamp_ns = sample.stamp_ns
         velocity = self.observer.update_over_gap(sample.position_rad, steps)
         self.updates += 1
-        if self.withhold_in_doubt(self.plausible, received_ns):
+        if self.checks.withhold_in_doubt(self.plausible, received_ns):
             return
-        self.publish_or_hand_over(self.pub, self.state_out(sample.stamp_ns, sample.position_rad,
-                                                           velocity))
+        self.publish_or_hand_over(self.pub, self.wire.state_out(
+            sample.stamp_ns, sample.position_rad, velocity))
         self.processing_us.add((time.perf_counter() - start) * 1e6)
 
     def event_time_s(self) -> float:

@@ -33,6 +33,7 @@ from rehab_msgs_py.errors import RehabError
 from rehab_node_base.node import RehabNode
 from rehab_node_base.polled import PolledSubscription
 from rehab_node_base.process import run_node
+from rehab_node_base.run_log import publish_latched
 from rehab_plant.plant_run import PlantRun
 
 NODE_NAME = 'plant'
@@ -59,7 +60,7 @@ class PlantNode(RehabNode):
         self.pub_clock = (self.create_publisher(Clock, topics.CLOCK, topics.QOS_CLOCK)
                           if self.clock_mode == 'sim' else None)
         # the readers of the topics we write (none named: the sensor topic, by one)
-        self.start_readers = {t: n for t, n in self.expected_readers.items()
+        self.start_readers = {t: n for t, n in self.readiness.expected_readers.items()
                               if any(p.topic_name == t for p in self.publishers)} \
             or {topics.JOINT_STATES: 1}
         # Lockstep: the executor delivers commands (each answer moves time on).  Wall
@@ -70,17 +71,17 @@ class PlantNode(RehabNode):
             self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command,
                                      qos, raw=self.fast_path, counted_by_callback=True)
         else:
-            self.received.setdefault(topics.COMMANDS, 0)
+            self.counts.received.setdefault(topics.COMMANDS, 0)
             self.command_reader = PolledSubscription(self, Float64MultiArray, topics.COMMANDS,
                                                      topics.QOS_COMMAND_READER)
-        self.watch_single_publisher(topics.COMMANDS)
+        self.watch.watch(topics.COMMANDS)
         self.pub_run_info = self.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
         self.offer_estop()
         self.get_logger().info(
             f'{cfg.run.mode} / {cfg.run.scenario}, {cfg.ticks} ticks, clock {self.clock_mode}, '
             f'velocity sensor {"on" if self.velocity_sensor else "off"}')
         # before time starts, commands are only counted (the wall loop is not running)
-        self.start_when_graph_ready(self.start_time, self.start_readers, before=(
+        self.readiness.start_when_graph_ready(self.start_time, self.start_readers, before=(
             self.take_commands if self.command_reader is not None else None))
 
     # ------------------------------------------------------------------ start
@@ -103,7 +104,7 @@ class PlantNode(RehabNode):
                                     f'the arm by itself')
         if self.wrench_first:                    # on the critical path (model-based law)
             self.pub_wrench.publish(topics.wrench_msg(stamp, m.force_n))
-        self.pub_state.publish(self.state_out(
+        self.pub_state.publish(self.wire.state_out(
             stamp, m.position_rad, m.velocity_radps if self.velocity_sensor else None))
         # The rest only where someone listens (a matched reader: recorder, reference).
         if self.pub_clock is not None and (self.run.tick % self.clock_every == 0) \
@@ -125,11 +126,11 @@ class PlantNode(RehabNode):
     def on_command(self, msg: Float64MultiArray | bytes, arrival: int | None = None) -> None:
         """``arrival``: when the middleware received it [ns] (now if not given)."""
         arrival = time.time_ns() if arrival is None else arrival
-        self.received[topics.COMMANDS] += 1
+        self.counts.received[topics.COMMANDS] += 1
         try:
-            torque, stamp = self.decode_command(msg)
+            torque, stamp = self.wire.decode_command(msg)
         except RehabError as err:
-            self.reject(topics.COMMANDS, err)
+            self.counts.reject(topics.COMMANDS, err)
             return
         if self.run.take_command(torque, stamp, arrival):    # lockstep: time moved on
             if self.run.done:
@@ -168,8 +169,9 @@ class PlantNode(RehabNode):
             self.command_reader.destroy()     # no thread takes from it any more
         stats = self.run.stats()
         self.write_log(self.run.log, stats)
-        self.publish_latched(self.pub_run_info, json.dumps(
-            {**stats, 'rejected': self.rejected, 'counters': self.counters}, default=float))
+        publish_latched(self.pub_run_info, self.get_logger(), json.dumps(
+            {**stats, 'rejected': self.counts.rejected, 'counters': self.counts.counters},
+            default=float))
 
 
 def main(args=None) -> NoReturn:

@@ -1,0 +1,176 @@
+"""Taking the recorder's messages: every subscription's waiting messages at once,
+in batches, by a thread with its own wait set (or by an executor timer in a
+composed process), handed to the BagSink in reception order."""
+from __future__ import annotations
+
+import resource
+import threading
+import time
+from collections.abc import Callable
+
+from rehab_recording.sink import BagSink
+from rehab_recording.topic_table import TOPIC_TABLE
+
+__all__ = ['Drain', 'Taker', 'subscribe_all']
+
+
+def _noop(_msg) -> None:
+    """Never called: the taker takes the messages itself."""
+
+
+def subscribe_all(node) -> dict:
+    """A raw subscription to every topic of the table on ``node`` (one no executor
+    spins): RELIABLE + KEEP_ALL, latched topics TRANSIENT_LOCAL, so nothing is lost."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return {spec.name: node.create_subscription(spec.cls, spec.name, _noop, QoSProfile(
+        depth=1000, history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.latched
+                    else DurabilityPolicy.VOLATILE)), raw=True) for spec in TOPIC_TABLE}
+
+
+def take_all(entries) -> list:
+    """Every message waiting in every subscription: (received ns, index, seq, bytes)."""
+    batch = []
+    for index, spec, sub in entries:
+        handle = sub.handle
+        with handle:
+            while True:
+                taken = handle.take_message(spec.cls, True)
+                if taken is None:
+                    break
+                data, info = taken
+                batch.append((info.get('received_timestamp') or time.time_ns(), index,
+                              info.get('publication_sequence_number'), data))
+    return batch
+
+
+class Taker:
+    """``subs``: topic -> raw subscription of a node no executor spins (threaded)."""
+
+    def __init__(self, sink: BagSink, subs: dict, context, logger, *, batch_period_s: float,
+                 flush_period_s: float, lag_warn_s: float, threaded: bool):
+        self.sink, self.context, self.logger = sink, context, logger
+        self.batch_period_s, self.flush_period_s = batch_period_s, flush_period_s
+        self.lag_warn_s = lag_warn_s
+        self.entries = [(i, spec, subs[spec.name]) for i, spec in enumerate(TOPIC_TABLE)]
+        self.write_error: str | None = None
+        self.taker_cpu_s = self.take_cpu_s = 0.0
+        self.closed = False
+        self._stop = threading.Event()
+        self._last_flush = time.monotonic()
+        self._warned_at = 0.0
+        self.thread = None
+        if threaded:
+            sink.yield_every_64 = True
+            self.thread = threading.Thread(target=self._loop, name='bag-taker', daemon=True)
+
+    def start(self) -> None:
+        if self.thread is not None:
+            self.thread.start()
+
+    def finish(self) -> None:
+        """Take and write what is left; then nothing more is taken."""
+        self._stop.set()
+        if self.thread is not None:
+            self.thread.join()
+        else:
+            try:
+                self.take_once(final=True)
+            except Exception as err:
+                self.write_error = f'{type(err).__name__}: {err}'
+        self.closed = True
+
+    def _loop(self) -> None:
+        try:
+            self._loop_inner()
+        except Exception as err:   # kept for the end of the run; never die silently
+            self.write_error = f'{type(err).__name__}: {err}'
+            self.logger.error(f'bag writer failed: {self.write_error}')
+        finally:
+            self.taker_cpu_s = time.thread_time()
+
+    def _loop_inner(self) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        entries = self.entries
+        with self.context.handle:
+            wait_set = _rclpy.WaitSet(len(entries), 0, 0, 0, 0, 0, self.context.handle)
+        while True:
+            stopping = self._stop.is_set()
+            try:
+                if not stopping:
+                    wait_set.clear_entities()
+                    for _i, _spec, sub in entries:
+                        wait_set.add_subscription(sub.handle)
+                    wait_set.wait(50_000_000)                      # GIL released
+                    if wait_set.get_ready_entities('subscription') and self.batch_period_s > 0:
+                        time.sleep(self.batch_period_s)            # let a batch accumulate
+                cutoff = time.time_ns()
+                batch = take_all(entries)
+            except Exception:
+                if self.context.ok():
+                    raise
+                stopping, cutoff, batch = True, None, []   # the context is gone: finish
+            self.sink.write_batch(batch, None if stopping else cutoff)
+            self._housekeeping()
+            if stopping:
+                break
+
+    def take_once(self, final: bool = False) -> None:
+        """In-executor mode: one batch (timer callback, and once more at the end)."""
+        if self.closed and not final:
+            return
+        start = time.thread_time()
+        try:
+            cutoff = time.time_ns()
+            batch = take_all(self.entries)
+        except Exception:
+            if self.context.ok():
+                raise
+            batch, final = [], True
+        taken = time.thread_time()
+        self.sink.write_batch(batch, None if final else cutoff)
+        self._housekeeping()
+        end = time.thread_time()
+        self.take_cpu_s += taken - start
+        self.taker_cpu_s += end - start
+
+    def stats(self) -> dict:
+        usage = resource.getrusage(resource.RUSAGE_SELF)     # the whole process
+        return {'cpu_s': round(float(usage.ru_utime + usage.ru_stime), 3),
+                'taker_cpu_s': round(self.taker_cpu_s, 3),
+                'take_cpu_s': round(self.take_cpu_s, 3), 'write_error': self.write_error}
+
+    def _housekeeping(self) -> None:
+        now = time.monotonic()
+        sink = self.sink
+        if now - self._last_flush >= self.flush_period_s:
+            sink.flush()
+            self._last_flush = now
+        if sink.lag_ms > self.lag_warn_s * 1e3 and now - self._warned_at > 1.0:
+            self._warned_at = now
+            self.logger.warning(f'falling behind: messages wait {sink.lag_ms:.0f} ms to be '
+                                f'taken ({sink.backlog} at once)')
+
+
+class Drain:
+    """A clean close on SIGINT/SIGTERM: the first signal keeps the recorder taking
+    messages until they have been idle for ``idle_s`` (at most ``max_s``); a second
+    one ends it now.  ``last_message``: perf_counter of the newest message taken."""
+
+    def __init__(self, idle_s: float, max_s: float, last_message: Callable[[], float]):
+        self.idle_s, self.max_s, self.last_message = idle_s, max_s, last_message
+        self.since: float | None = None
+        self.signals = 0
+
+    def on_signal(self, signum, _frame) -> None:
+        self.signals += 1
+        if self.since is None:
+            self.since = time.perf_counter()
+
+    def done(self) -> bool:
+        if self.signals > 1:
+            return True
+        if self.since is None:
+            return False
+        now = time.perf_counter()
+        return now - self.last_message() >= self.idle_s or now - self.since >= self.max_s
