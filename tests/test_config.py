@@ -131,8 +131,8 @@ def test_runtime_defaults():
 
 
 def test_runtime_values_are_typed():
-    rt = runtime_params({'clock': 'wall', 'lag_warn_s': 1, 'expect_ready': 'a,b'})
-    assert (rt.clock, rt.lag_warn_s, rt.expect_ready) == ('wall', 1.0, 'a,b')
+    rt = runtime_params({'clock': 'wall', 'lag_warn_s': 1, 'autostart': 'false'})
+    assert (rt.clock, rt.lag_warn_s, rt.autostart) == ('wall', 1.0, False)
     assert isinstance(rt.lag_warn_s, float)
 
 

@@ -29,7 +29,8 @@ from graphutil import (
     stop,
     wait_for_bytes,
 )
-from rehab_bringup.nodes import module_of
+from rehab_bringup.lifecycle import LifecycleManager
+from rehab_bringup.nodes import module_of, plant_start_parameters
 from rehab_config.schema import load_config
 from rehab_msgs_py import topics
 from rehab_safety.events import exit_code_for, safety_report
@@ -38,14 +39,22 @@ pytestmark = pytest.mark.graph
 NODES = {name: module_of(name) for name in ('reference', 'observer', 'controller', 'plant')}
 
 
-def _start_graph(tmp_path, domain_id: int):
+def _start_graph(tmp_path, domain_id: int, tester: RosTester):
+    """The four node processes, brought up by bringup's lifecycle manager from the
+    tester's node: configured, then activated in order, the plant (time) last."""
     # the default category-1 stop: the plant's own controlled stop is what is tested
+    names = ('reference', 'observer', 'controller')
     common = {'runtime.clock': 'wall', 'runtime.log_dir': str(tmp_path),
-              'run.duration_s': 20.0, 'run.gains': 'deployment'}
+              'run.duration_s': 20.0, 'run.gains': 'deployment', 'runtime.autostart': 'false',
+              **plant_start_parameters('output_feedback', 'wall', names)}
     procs = {name: start_node(NODES[name], domain_id, dict(common))
-             for name in ('reference', 'observer', 'controller')}
-    procs['plant'] = start_node(NODES['plant'], domain_id, {
-        **common, 'runtime.expect_ready': 'reference,observer,controller'})
+             for name in (*names, 'plant')}
+    try:
+        LifecycleManager(tester.node, tester.spin_for).bring_up(procs)
+    except Exception:
+        for proc in procs.values():
+            interrupt(proc)
+        raise
     return procs
 
 
@@ -58,7 +67,7 @@ def _plant_tick(diagnostics: list) -> int:
 def test_kill_9_of_a_node_leads_to_the_plants_own_controlled_stop(tmp_path, victim, domain_id):
     tester = RosTester(domain_id)
     diagnostics = tester.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
-    procs = _start_graph(tmp_path, domain_id)
+    procs = _start_graph(tmp_path, domain_id, tester)
     try:
         # conditions, not sleeps: 2 s of control before the kill, 1 s after it
         assert tester.spin_until(lambda: _plant_tick(diagnostics) >= 2000, 120.0), \

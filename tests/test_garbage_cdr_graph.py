@@ -66,7 +66,7 @@ def _publisher_like(t: RosTester, node: str, topic: str, type_name: str):
 
 
 EXPECTED_TOPICS = {
-    'plant': {topics.COMMANDS, topics.READY, topics.ESTOP},
+    'plant': {topics.COMMANDS, topics.ESTOP},
     'observer': {topics.JOINT_STATES},
     'controller': {topics.JOINT_STATES, topics.REFERENCE, topics.WRENCH, topics.ESTOP},
     'reference': {topics.CLOCK},

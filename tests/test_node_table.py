@@ -50,9 +50,9 @@ def test_model_based_controller_also_reads_the_wrench():
     assert '/observer/joint_states' not in readers
 
 
-def test_start_parameters_name_the_nodes_and_the_readers():
+def test_start_parameters_name_the_readers():
     params = plant_start_parameters('state_feedback', 'wall', ['reference', 'controller'])
-    assert params['runtime.expect_ready'] == 'reference,controller'
+    assert list(params) == ['runtime.expect_readers']
     assert parse_readers(params['runtime.expect_readers']) == {
         '/effort_controller/commands': 1, '/joint_states': 2, '/reference': 1}
 

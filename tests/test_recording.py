@@ -42,7 +42,7 @@ PER_TICK = {
 # The reference horizon: sent ahead of time; every tick's point is in some message.
 STREAMED = {'/reference': 'trajectory_msgs/msg/JointTrajectory'}
 OTHER = {'/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-         '/rehab/ready': 'std_msgs/msg/String', '/rehab/run_info': 'std_msgs/msg/String'}
+         '/rehab/run_info': 'std_msgs/msg/String'}
 
 
 # ------------------------------------------------------------------- helpers
@@ -148,8 +148,6 @@ def test_every_topic_with_its_type_and_one_message_per_tick(recorded):
     assert len(messages['/rehab/run_info']) == 1
     info = json.loads(messages['/rehab/run_info'][0][1].data)
     assert info['ticks_completed'] == TICKS
-    ready = {m.data for _, m in messages['/rehab/ready']}
-    assert {'reference', 'observer', 'controller', 'recorder'} <= ready
 
 
 @graph

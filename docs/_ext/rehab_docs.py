@@ -286,7 +286,6 @@ TOPIC_ROLES = {
     'CLOCK': ('plant → reference, recorder', 'sim clock only: the simulator owns time'),
     'DIAGNOSTICS': ('every node, 1 Hz', 'counts of rejected messages, steps, saturation, '
                     'watchdog and e-stop state, timing percentiles'),
-    'READY': ('every node → plant', "the node's name once its endpoints are matched"),
     'ESTOP': ('anyone → controller, plant', '`true` engages the emergency stop; `false` '
               'is refused (release: the `~/reset_estop` service, at rest)'),
     'RUN_INFO': ('plant, at the end', 'JSON: ticks, wall time, timing statistics'),

@@ -28,9 +28,10 @@ from rehab_bringup.cli import (
     run_overrides,
     write_summary_json,
 )
+from rehab_bringup.lifecycle import LifecycleManager
 from rehab_bringup.live import BringupLive  # --live
 from rehab_bringup.monitor import GraphMonitor
-from rehab_bringup.nodes import CONTROL, node_specs
+from rehab_bringup.nodes import CONTROL, managed_names, node_specs
 from rehab_bringup.recording import BringupRecording  # --record
 from rehab_bringup.run_summary import summarize, summarize_external, table_view
 from rehab_bringup.supervisor import NodeDied, Supervisor, graph_environment
@@ -213,13 +214,20 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
         for spec in specs:
             supervisor.start(spec)
         # --live: once time runs.  A viewer subscribed during discovery counts as a
-        # reader of /observer/joint_states etc., so a node could announce itself ready
-        # before the controller's reader matched, and lockstep would lose sample 0.
+        # reader of /observer/joint_states etc., so a node's activation could see its
+        # readers before the controller's reader matched, and lockstep would lose
+        # sample 0.
         live_pending = live is not None
+        progress = GraphMonitor(env)
+        manager = LifecycleManager(progress.node, progress.spin_for, lambda: (
+            supervisor.check(), recording is not None and recording.check()))
+        managed = managed_names(specs) + (
+            ['recorder'] if recording is not None and not recording.in_process else [])
+        manager.bring_up(managed)
         if live_pending and args.plant == 'external':
             live.start(env)
+            manager.bring_up(['live'])
             live_pending = False
-        progress = GraphMonitor(env)
         start = time.monotonic()
         last_print = 0.0
         tty = sys.stderr.isatty()
@@ -232,10 +240,9 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
             supervisor.check()
             if recording is not None:  # --record
                 recording.check()
-            if live_pending and any('time starts' in p.read_text(errors='replace')
-                                    for p in run_dir.glob('*.log') if p.stem in
-                                    ('plant', 'composed')):
+            if live_pending:   # time runs: the plant is active
                 live.start(env)
+                manager.bring_up(['live'])
                 live_pending = False
             if live is not None:  # --live: a dead viewer is reported, the run goes on
                 live.check()

@@ -54,7 +54,7 @@ class BringupLive:
         self.supervisor = Supervisor(env, self.run_dir)
         self.supervisor.start(NodeSpec(NODE_NAME, module_of(NODE_NAME), [self.params_file], {
             'runtime.host': self.host, 'runtime.port': str(self.port),
-            'runtime.clock': self.clock, 'use_sim_time': 'false'}))
+            'runtime.clock': self.clock, 'use_sim_time': 'false', 'runtime.autostart': 'false'}))
         print(f'bringup: live view on ws://{self.host}:{self.port} (Foxglove: Open connection '
               f'> Foxglove WebSocket)', flush=True)
 

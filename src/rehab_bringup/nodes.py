@@ -16,7 +16,7 @@ from rehab_msgs_py.contract import REFERENCE_RESEND_TICKS
 
 __all__ = ['NodeEntry', 'NODES', 'CONTROL', 'GRAPH_NODES', 'RT_PRIORITY', 'module_of',
            'name_of_module', 'node_class', 'graph_readers', 'node_specs',
-           'plant_start_parameters', 'readers_parameter', 'realtime']
+           'managed_names', 'plant_start_parameters', 'readers_parameter', 'realtime']
 
 
 class NodeEntry(NamedTuple):
@@ -56,8 +56,8 @@ def graph_readers(mode: str, clock: str, names: Iterable[str],
                   chained: bool = False) -> dict[str, int]:
     """Readers among ``names`` (plus the plant, always) of every topic whose first
     message must not be lost, per topic: a lost one stalls the lockstep or leaves a
-    gap in the bag.  Each node waits until its own writers have matched this many
-    readers before it says it is ready (the plant: before tick 0).
+    gap in the bag.  Each node's activation waits until its own writers have matched
+    this many readers (the plant's: before tick 0; rehab_node_base.readiness).
 
     Only the writer's own match count says a sample will be delivered; the graph's
     discovery count (``count_subscribers``) can already see a reader that our writer
@@ -93,12 +93,19 @@ def readers_parameter(readers: dict[str, int]) -> str:
 
 def plant_start_parameters(mode: str, clock: str, names: Iterable[str],
                            chained: bool = False) -> dict[str, str]:
-    """The plant's ``runtime.expect_ready`` (the other nodes, which it waits for) and
-    every node's ``runtime.expect_readers`` for a graph of these other nodes."""
-    names = list(names)
-    readers = graph_readers(mode, clock, names, chained)
-    return {'runtime.expect_ready': ','.join(names),
-            'runtime.expect_readers': readers_parameter(readers)}
+    """Every node's ``runtime.expect_readers`` for a graph of the plant and these
+    other nodes."""
+    return {'runtime.expect_readers': readers_parameter(
+        graph_readers(mode, clock, list(names), chained))}
+
+
+def managed_names(specs) -> list[str]:
+    """The managed nodes these processes run (a composed process runs several)."""
+    out = []
+    for spec in specs:
+        modules = spec.parameters.get('runtime.modules')
+        out += [name_of_module(m) for m in modules.split(',')] if modules else [spec.name]
+    return out
 
 
 MUJOCO_DRIVER_MODULE = 'rehab_mujoco.driver_node'
@@ -109,16 +116,18 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     names = ['reference', 'controller'] + (['observer'] if uses_observer else [])
     # No node takes rclpy's /clock subscription (use_sim_time): they pair by stamp,
     # and /clock at 1 kHz to every node would cost a delivery per node and tick.
+    # runtime.autostart false: bringup's lifecycle manager configures and activates them
     common = {'runtime.clock': args.clock, 'runtime.log_dir': str(run_dir),
-              'use_sim_time': 'false', 'runtime.fast_path': str(args.fast_path == 'on').lower()}
+              'use_sim_time': 'false', 'runtime.autostart': 'false',
+              'runtime.fast_path': str(args.fast_path == 'on').lower()}
     if args.cpus:
         common['runtime.rt_cpus'] = args.cpus
     # --control-process: the observer hands its output to the controller directly
     chained = args.control_process and uses_observer and args.chain == 'on'
     start = plant_start_parameters(cfg.run.mode, args.clock, names, chained)
-    # every node's writers wait for the graph's readers before it says ready
-    common['runtime.expect_readers'] = start['runtime.expect_readers']
-    plant = {**common, **start}
+    # every node's writers wait for the graph's readers at its activation
+    common.update(start)
+    plant = dict(common)
     if args.clock == 'sim':   # the reference node needs sim time only every 50 ticks
         plant['runtime.clock_period_ticks'] = str(REFERENCE_RESEND_TICKS)
     ours = names if args.plant == 'external' else ['plant', *names]

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rehab_bringup.nodes import module_of, plant_start_parameters
+from rehab_bringup.nodes import managed_names, module_of, plant_start_parameters
 from rehab_bringup.supervisor import NodeSpec, Supervisor
 from rehab_recording.bag import recording_report
 from rehab_recording.bag_format import default_bag_dir
@@ -60,19 +60,14 @@ class BringupRecording:
                    getattr(args, 'record_compression', 'zstd'))
 
     def expect_in(self, specs, mode: str, clock: str) -> None:
-        """Make the plant (or the composed process) wait for the recorder; with
+        """Every writer's activation waits for the recorder's reader too; with
         --composed the recorder joins the composed process unless --record-separate."""
-        # the plant's process starts time; against an external driver there is none
-        starter = next((s for s in specs if 'runtime.expect_ready' in s.parameters), None)
-        names = ([n for n in starter.parameters['runtime.expect_ready'].split(',') if n]
-                 if starter else [s.name for s in specs])
+        names = [n for n in managed_names(specs) if n != 'plant']
         chained = any(s.parameters.get('runtime.chain_state') == 'true' for s in specs)
         start = plant_start_parameters(mode, clock, [*names, NODE_NAME], chained)
-        if starter:
-            starter.parameters.update(start)
-            starter.parameters.pop('runtime.clock_period_ticks', None)   # /clock every tick
-        for spec in specs:   # every writer waits for the recorder's reader too
-            spec.parameters['runtime.expect_readers'] = start['runtime.expect_readers']
+        for spec in specs:
+            spec.parameters.update(start)
+            spec.parameters.pop('runtime.clock_period_ticks', None)   # /clock every tick
         for spec in specs:
             if self.in_process and 'runtime.modules' in spec.parameters:
                 spec.parameters['runtime.modules'] += ',' + module_of(NODE_NAME)
@@ -93,7 +88,8 @@ class BringupRecording:
         self.supervisor = Supervisor(env, self.run_dir)
         self.supervisor.start(NodeSpec(NODE_NAME, module_of(NODE_NAME),
                                        [self.params_file],
-                                       {**self._recorder_parameters(), 'use_sim_time': 'false'}))
+                                       {**self._recorder_parameters(), 'use_sim_time': 'false',
+                                        'runtime.autostart': 'false'}))
 
     def check(self) -> None:
         if self.supervisor is not None:

@@ -512,7 +512,7 @@ class RuntimeParams(_Model):
 
     clock: Choice('sim', 'wall') = 'sim'
     log_dir: Text = ''                      # the node's per-tick log goes here ('' = none)
-    expect_ready: Text = ''                 # plant: comma-separated nodes it waits for
+    autostart: Flag = True                  # configure + activate itself (False: bringup does)
     expect_readers: Text = ''               # every node: topic=count,... its writers wait for
     clock_period_ticks: Integer(minimum=1) = 1  # plant: /clock every N ticks
     modules: Text = ''                      # composed process: comma-separated node modules

@@ -35,6 +35,10 @@ NODE_NAME = 'controller'
 class ControllerNode(RehabNode):
     def __init__(self):
         super().__init__(NODE_NAME)
+        self.active = False
+
+    def configure(self) -> None:
+        super().configure()
         cfg = self.cfg
         self.mode = cfg.run.mode
         self.controller = build_controller(cfg)
@@ -78,7 +82,7 @@ class ControllerNode(RehabNode):
         if self.mode == 'model_based':
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
-        self.readiness.announce_when_connected({topics.COMMANDS: 1}, subs)
+        self.needs = subs
         self.safety_side = self.safety
         self.offer_estop()
         if self.clock_mode == 'wall':
@@ -87,6 +91,19 @@ class ControllerNode(RehabNode):
             self.create_timer(period_s, self.check_watchdog, clock=self.steady)
         self.get_logger().info(f'{self.mode} law, gains {cfg.run.gains}: '
                                f'k1 {cfg.gain_set.k1.tolist()} k2 {cfg.gain_set.k2.tolist()}')
+
+    def activate(self) -> None:
+        self.readiness.when_connected({topics.COMMANDS: 1}, self.needs, self._run)
+
+    def _run(self) -> None:
+        self.active = True
+
+    def deactivate(self) -> None:
+        """No more commands: the driver's command watchdog stops the arm on its own
+        sensors (the driver contract), as at a measurement timeout."""
+        self.active = False
+        if self.cfg.safety.stop.category == 0:
+            self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
 
     # ---------------------------------------------------------------- inputs
     def on_reference(self, msg: JointTrajectory | bytes) -> None:
@@ -150,7 +167,7 @@ class ControllerNode(RehabNode):
                                f'{result.fault}', level='error')
         if self.hand_over and self.safety.measurement_doubt is not None:
             self.stop_commanding()
-        else:
+        elif self.active:
             self.pub_cmd.publish(self.wire.command_out(result.torque_nm, stamp_ns))
         if self.clock_mode == 'wall':
             self.latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)
@@ -225,7 +242,7 @@ class ControllerNode(RehabNode):
             values['latency_ms.p99'] = f"{s['p99']:.3f}"
         return values
 
-    def on_shutdown(self) -> None:
+    def write_results(self) -> None:
         self.write_log(self.log.arrays, {**self._stats(), 'latency_ms': self.latency_ms.summary(),
                                          'compute_us': self.compute_us.summary()})
 

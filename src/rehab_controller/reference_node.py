@@ -37,6 +37,10 @@ RESEND_TICKS = topics.REFERENCE_RESEND_TICKS     # re-sent every 50 ms
 class ReferenceNode(RehabNode):
     def __init__(self):
         super().__init__(NODE_NAME)
+        self.active = False
+
+    def configure(self) -> None:
+        super().configure()
         self.reference = Reference(self.cfg.scenario)
         self.origin_ns: int | None = 0 if self.clock_mode == 'sim' else None
         self.origin_monotonic_ns = 0
@@ -53,7 +57,16 @@ class ReferenceNode(RehabNode):
                 JointState, topics.JOINT_STATES, self.on_first_sample, qos)
             self.create_timer(RESEND_TICKS * self.cfg.dt_s, self.on_timer, clock=self.steady)
             needs = {topics.JOINT_STATES: 1}
-        self.readiness.announce_when_connected({topics.REFERENCE: 1}, needs)
+        self.needs = needs
+
+    def activate(self) -> None:
+        self.readiness.when_connected({topics.REFERENCE: 1}, self.needs, self._run)
+
+    def _run(self) -> None:
+        self.active = True
+
+    def deactivate(self) -> None:
+        self.active = False
 
     def on_clock(self, msg: Clock) -> None:
         try:
@@ -85,6 +98,8 @@ class ReferenceNode(RehabNode):
             self.send_from((time.monotonic_ns() - self.origin_monotonic_ns) // self.dt_ns)
 
     def send_from(self, first_tick: int) -> None:
+        if not self.active:
+            return
         dt_s = self.cfg.dt_s
         ticks = range(first_tick, first_tick + HORIZON_TICKS)
         values = [self.reference.sample_values(topics.tick_time_s(k, dt_s)) for k in ticks]
@@ -103,7 +118,7 @@ class ReferenceNode(RehabNode):
     def diagnostic_values(self) -> dict:
         return {'published': self.published}
 
-    def on_shutdown(self) -> None:
+    def write_results(self) -> None:
         self.write_log({}, {'published': self.published})
 
 

@@ -13,7 +13,7 @@ Never on the control path:
   a timer at ``runtime.rate_hz`` (default 50 Hz) takes the newest message of each,
   so Python runs 50 times a second, not 1000 times per topic;
 * nothing is taken while no viewer is subscribed to a channel;
-* the latched topics (/rehab/ready, /rehab/estop, /rehab/run_info) and /diagnostics
+* the latched topics (/rehab/estop, /rehab/run_info) and /diagnostics
   are forwarded whole (they are slow).
 * It binds 127.0.0.1 unless ``runtime.host`` says otherwise.
 * The arm in 3D: the node publishes the URDF (rehab_mujoco.robot_description, from the
@@ -86,8 +86,14 @@ class _DescriptionRequests(foxglove.ServerListener):
 
 
 class LiveBridgeNode(RehabNode):
+    """Forwards while active; cleanup stops the server."""
+
     def __init__(self):
         super().__init__(NODE_NAME)
+        self.active = False
+
+    def configure(self) -> None:
+        super().configure()
         self.host, self.port, rate_hz = self.rt.host, self.rt.port, self.rt.rate_hz
         self.requests = _DescriptionRequests()
         try:
@@ -128,8 +134,20 @@ class LiveBridgeNode(RehabNode):
         print(f'live view: Foxglove WebSocket on ws://{self.host}:{self.port} '
               f'({len(self.entries)} topics, {rate_hz:g} Hz)', flush=True)
 
+    def activate(self) -> None:
+        self.active = True
+
+    def deactivate(self) -> None:
+        self.active = False
+
+    def cleanup(self) -> None:
+        self.end_run()
+        super().cleanup()
+
     def forward(self) -> None:
         """Take what waits (the newest, for the per-tick topics) and send it to viewers."""
+        if not self.active:
+            return
         cpu0 = time.process_time()
         if self.requests.pending:
             self.requests.pending = False
@@ -180,7 +198,7 @@ class LiveBridgeNode(RehabNode):
         return {'url': f'ws://{self.host}:{self.port}', 'messages_sent': self.sent,
                 'messages_taken': self.taken, 'forward_cpu_s': round(self.forward_cpu_s, 3)}
 
-    def on_shutdown(self) -> None:
+    def write_results(self) -> None:
         print(f'live view: sent {self.sent} messages, forwarding took '
               f'{self.forward_cpu_s:.3f} s CPU, the process {time.process_time():.2f} s',
               flush=True)

@@ -29,7 +29,7 @@ class LiveTopic(NamedTuple):
     latched: bool         # TRANSIENT_LOCAL on our side: a late viewer sees the last value
 
 
-_LATCHED = {contract.READY, contract.ESTOP, contract.RUN_INFO, contract.SAFETY_STATE}
+_LATCHED = {contract.ESTOP, contract.RUN_INFO, contract.SAFETY_STATE}
 _LOW_RATE = {contract.DIAGNOSTICS} | _LATCHED
 LIVE_TOPICS: tuple[LiveTopic, ...] = tuple(
     LiveTopic(name, msgtype, decimate=name not in _LOW_RATE, latched=name in _LATCHED)

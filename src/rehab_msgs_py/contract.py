@@ -7,7 +7,7 @@ from __future__ import annotations
 
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
-    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
+    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'ESTOP', 'RUN_INFO',
     'SAFETY_STATE', 'ROBOT_DESCRIPTION', 'TRANSFORMS_CHANNEL', 'STATUS_FIELDS', 'STAMP_LABEL',
     'REFERENCE_HORIZON_TICKS',
     'REFERENCE_RESEND_TICKS', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_from_ns',
@@ -25,7 +25,6 @@ GROUND_TRUTH = '/plant/ground_truth'
 CONTROLLER_STATUS = '/controller/status'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
-READY = '/rehab/ready'
 ESTOP = '/rehab/estop'
 RUN_INFO = '/rehab/run_info'
 # each node's safety state (a DiagnosticArray of one status, as on /diagnostics),
@@ -47,7 +46,6 @@ MESSAGE_TYPES = {
     COMMANDS: 'std_msgs/msg/Float64MultiArray',
     CONTROLLER_STATUS: 'sensor_msgs/msg/JointState',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
-    READY: 'std_msgs/msg/String',
     ESTOP: 'std_msgs/msg/Bool',
     RUN_INFO: 'std_msgs/msg/String',
     SAFETY_STATE: 'diagnostic_msgs/msg/DiagnosticArray',

@@ -11,7 +11,6 @@
 | /controller/status | sensor_msgs/JointState (named signals) | controller -> analysis |
 | /clock | rosgraph_msgs/Clock | plant (sim clock only) |
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node, ~1 Hz |
-| /rehab/ready | std_msgs/String (latched) | every node -> plant, bringup |
 | /rehab/estop | std_msgs/Bool (latched) | anyone -> controller, plant |
 | /rehab/run_info | std_msgs/String (latched JSON) | plant, at the end of a run |
 
@@ -43,7 +42,6 @@ from rehab_msgs_py.contract import (  # noqa: F401  (re-exported: the whole cont
     JOINT_STATES,
     MESSAGE_TYPES,
     OBSERVER_STATES,
-    READY,
     REFERENCE,
     REFERENCE_HORIZON_TICKS,
     REFERENCE_RESEND_TICKS,
@@ -67,7 +65,7 @@ from rehab_msgs_py.validation import as_finite_vector
 
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
-    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'READY', 'ESTOP', 'RUN_INFO',
+    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'ESTOP', 'RUN_INFO',
     'SAFETY_STATE', 'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_STATE_READER_REALTIME',
     'QOS_COMMAND_READER', 'QOS_LATCHED',
     'QOS_CLOCK', 'data_qos', 'state_reader_qos', 'deserialize_checked', 'decode_bool',

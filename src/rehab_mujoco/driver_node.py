@@ -29,6 +29,7 @@ from std_msgs.msg import Float64MultiArray, String
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
 from rehab_mujoco.driver_run import MujocoDriverRun
+from rehab_node_base.managed import ActivationRefused
 from rehab_node_base.node import RehabNode
 from rehab_node_base.polled import PolledSubscription
 from rehab_node_base.process import run_node
@@ -40,6 +41,10 @@ NODE_NAME = 'plant'       # the driver stands where the simulated plant stands
 class MujocoDriverNode(RehabNode):
     def __init__(self):
         super().__init__(NODE_NAME)
+        self.started = False
+
+    def configure(self) -> None:
+        super().configure()
         cfg = self.cfg
         self.run = MujocoDriverRun(cfg, self.clock_mode)
         self.safety_side = self.run
@@ -71,10 +76,21 @@ class MujocoDriverNode(RehabNode):
         self.get_logger().info(
             f'MuJoCo arm, effects {cfg.plant.mujoco.effects}: {cfg.run.mode} / '
             f'{cfg.run.scenario}, {cfg.ticks} ticks, clock {self.clock_mode}')
-        self.readiness.start_when_graph_ready(self.start_time, self.start_readers, before=(
+
+    def activate(self) -> None:
+        """As the simulated plant's (rehab_plant.node)."""
+        if self.started:
+            raise ActivationRefused('time ran already in this process; start a new run')
+        self.readiness.when_connected(self.start_readers, {}, self.start_time, every=(
             self.take_commands if self.command_reader is not None else None))
 
+    def deactivate(self) -> None:
+        self.run.guard.latch('driver deactivated (lifecycle)', self.run.plant.t_s)
+        self.diagnostics.force_update()
+
     def start_time(self) -> None:
+        self.started = True
+        self.get_logger().info('graph connected; time starts')
         self.run.mark_start()
         if self.clock_mode == 'sim':
             self.publish_sample()
@@ -135,7 +151,7 @@ class MujocoDriverNode(RehabNode):
     def diagnostic_values(self) -> dict:
         return self.run.diagnostics()
 
-    def on_shutdown(self) -> None:
+    def write_results(self) -> None:
         self.finished = True
         if self._loop_thread is not None:
             self._loop_thread.join(timeout=2.0)

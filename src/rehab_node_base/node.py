@@ -2,8 +2,10 @@
 counters and the throttled log (counters), /diagnostics and the safety state
 (diagnostics), the single-publisher watch (publisher_watch), the e-stop input
 (estop_input), the sample checks (sample_checks), the hot topics' wire format
-(wire), readiness (readiness) and the run log (run_log).  The process around the
-nodes (start, spin, signals, teardown, exit) is rehab_node_base.process.
+(wire), the connection wait (readiness) and the run log (run_log); the lifecycle
+(configure, activate, deactivate, cleanup, shutdown) is rehab_node_base.managed.
+The process around the nodes (start, spin, signals, teardown, exit) is
+rehab_node_base.process.
 
 A node is a thin adapter: it converts messages to arrays, calls the core code and
 publishes the result.
@@ -14,13 +16,13 @@ import math
 from collections.abc import Callable
 
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import MalformedMessageError
 from rehab_node_base.counters import Counters, ThrottledLog
 from rehab_node_base.diagnostics import Diagnostics, safety_status
 from rehab_node_base.estop_input import EstopInput
+from rehab_node_base.managed import ManagedNode
 from rehab_node_base.params import guard_parameter_services, load_params, refuse_changes
 from rehab_node_base.publisher_watch import PublisherWatch
 from rehab_node_base.readiness import Readiness
@@ -34,8 +36,9 @@ from rehab_safety.side import SafetySide
 __all__ = ['RehabNode', 'RunningStats']
 
 
-class RehabNode(Node):
-    """Base class: validated config, runtime options, the parts every node composes."""
+class RehabNode(ManagedNode):
+    """Base class: validated config, runtime options, the parts every node composes.
+    A subclass's ``configure`` calls this one's first."""
 
     chain_output: str | None = None     # the topic a chained node may take from us
     safety_side: SafetySide | None = None   # the node's safety core (plant, controller)
@@ -46,9 +49,25 @@ class RehabNode(Node):
         self.counts = Counters()
         super().__init__(name, automatically_declare_parameters_from_overrides=True)
         self.counts.log = self.log_throttled = ThrottledLog(self.get_logger())
+        # runtime.autostart: run alone, the process configures and activates its nodes
+        # itself; under bringup, its lifecycle manager does (rehab_bringup.lifecycle)
+        autostart = self.get_parameters_by_prefix('runtime').get('autostart')
+        self.autostart = autostart is None or autostart.value in (True, 'true')
+        self.estop: EstopInput | None = None
+        # process options, known before configuration (run_nodes applies them)
+        self.realtime = parse_realtime({k: p.value for k, p in
+                                        self.get_parameters_by_prefix('runtime').items()})
+        # runtime.chain_state, in one process: (topic, callback) a node takes directly
+        # from the node that publishes it there, and that node's hand-over (run_nodes)
+        self.chain_input: tuple[str, Callable] | None = None
+        self.chained_to: dict[str, Callable] = {}
+        refuse_changes(self, self.counts.count)
+        guard_parameter_services(self, self.counts.count)
+
+    def configure(self) -> None:
+        name = self.get_name()
         self.cfg, self.runtime, self.rt = load_params(self, name)
         self.clock_mode = self.rt.clock
-        self.realtime = parse_realtime(self.runtime)     # runtime.rt_*: off unless asked
         self.fast_path = self.rt.fast_path
         self.dt_ns = int(round(self.cfg.dt_s * 1e9))
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -57,16 +76,12 @@ class RehabNode(Node):
         self.checks = SampleChecks(self.cfg, self.dt_ns, self.clock_mode, self.counts,
                                    self.run_log, self.get_logger())
         self.watch = PublisherWatch(self, self.on_second_publisher, self.steady)
-        self.estop: EstopInput | None = None
-        self.readiness = Readiness(self, self.rt, self.steady)
-        # runtime.chain_state, in one process: (topic, callback) a node takes directly
-        # from the node that publishes it there, and that node's hand-over (run_nodes)
-        self.chain_input: tuple[str, Callable] | None = None
-        self.chained_to: dict[str, Callable] = {}
+        self.readiness = Readiness(self, self.rt)
         self.diagnostics = Diagnostics(self, self.counts, self.safety_state,
                                        self.diagnostic_values, self.steady)
-        refuse_changes(self, self.counts.count)
-        guard_parameter_services(self, self.counts.count)
+
+    def cleanup(self) -> None:
+        self.estop = None     # its service and subscription go with the node's entities
 
     def create_subscription(self, msg_type, topic, callback, qos_profile, *, raw=False,
                             counted_by_callback: bool = False, **kwargs):
@@ -170,6 +185,3 @@ class RehabNode(Node):
     def write_log(self, arrays: dict, stats: dict) -> None:
         """Save this node's per-tick log and final statistics for bringup."""
         self.run_log.write(arrays, stats)
-
-    def on_shutdown(self) -> None:
-        """Override: called once when the node stops (normal end or signal)."""

@@ -11,11 +11,13 @@ import signal
 import sys
 import threading
 from collections.abc import Callable
+from functools import partial
 from typing import NoReturn
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 
 from rehab_config.errors import ConfigError
 from rehab_config.schema import FASTDDS_PROFILE_FILE
@@ -29,7 +31,6 @@ from rehab_node_base.exit_protocol import (
 )
 from rehab_node_base.node import RehabNode
 from rehab_node_base.realtime import apply_realtime
-from rehab_node_base.run_log import rss_kb
 
 __all__ = ['end_process', 'run_node', 'run_nodes', 'use_fastdds_profile']
 
@@ -52,11 +53,14 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
               args: list[str] | None = None) -> NoReturn:
     """Create the nodes, spin them on one executor, shut down cleanly on SIGINT/SIGTERM.
 
-    The process ends when a node sets ``finished`` (the plant, at the end of a run)
-    or on a signal.  Exit codes: 0 normal, 2 invalid parameters (the message names
-    the node and the key), 3 crash.  Every node's on_shutdown() runs in any case,
-    so its log is written; then the process ends (:func:`end_process`), it does not
-    return.
+    The nodes are managed (rehab_node_base.managed): with ``runtime.autostart``
+    (the default, run alone) this process configures, then activates them, in the
+    given order; under bringup its lifecycle manager does, over the services.
+    The process ends when a node is ``finished`` (the plant at the end of a run, a
+    node shut down through its lifecycle, a failed configuration) or on a signal.
+    Exit codes: 0 normal, 2 invalid parameters (the message names the node and the
+    key), 3 crash.  Every configured node's results are written in any case
+    (end_run); then the process ends (:func:`end_process`), it does not return.
     """
     args = sys.argv if args is None else args
     use_fastdds_profile()
@@ -87,14 +91,14 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
         gc.collect()
         gc.freeze()
         gc.set_threshold(100_000, 50, 1000)
-        _connect_chains(nodes)
-        for node in nodes:
-            node.run_log.rss_kb_start = rss_kb()
+        for node in nodes:     # each configuration connects the chains it can
+            node.on_configured = partial(_connect_chains, nodes)
         _apply_realtime(nodes)
+        code = _autostart(nodes)
         # spin_once(timeout), never spin(): EventsExecutor.spin() busy-loops when idle
-        finishers = [n for n in nodes if hasattr(n, 'finished')]
-        while rclpy.ok() and not any(n.finished for n in finishers):
+        while code == EXIT_OK and rclpy.ok() and not any(n.finished for n in nodes):
             executor.spin_once(timeout_sec=0.1)
+        code = code or max((n.exit_code for n in nodes), default=EXIT_OK)
     except (ConfigError, RehabError) as err:
         print(f'error: [{current}] invalid parameter: {err}', file=sys.stderr)
         code = EXIT_CONFIG
@@ -114,6 +118,20 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
     end_process(_shutdown(nodes, code, executor))
 
 
+def _autostart(nodes: list[RehabNode]) -> int:
+    """Configure every node of ``runtime.autostart``, then activate them; the exit
+    code of the first that fails (its error is printed), else 0."""
+    starting = [n for n in nodes if n.autostart]
+    for node in starting:
+        node.trigger_configure()
+        if not node.configured:
+            return node.exit_code or EXIT_CONFIG
+    for node in starting:
+        if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            return node.exit_code or EXIT_CRASH
+    return EXIT_OK
+
+
 def _stop_spinning(signum, _frame) -> None:
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
@@ -124,7 +142,7 @@ def _connect_chains(nodes: list[RehabNode]) -> None:
     controllers: one call in the same callback instead of a DDS hop (the producer still
     publishes for any other reader, a recorder).  No producer here: a config error."""
     for node in nodes:
-        if node.chain_input is None:
+        if node.chain_input is None or not node.configured:
             continue
         topic, callback = node.chain_input
         producer = next((n for n in nodes if n is not node and n.chain_output == topic), None)
@@ -154,7 +172,7 @@ def _shutdown(nodes: list[RehabNode], code: int, executor=None) -> int:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     for node in nodes:
         try:
-            node.on_shutdown()
+            node.end_run()
         except Exception as err:
             print(f'error: [{node.get_name()}] during shutdown: {err}', file=sys.stderr)
             code = code or EXIT_CRASH

@@ -1,15 +1,21 @@
-"""When time may start: every node of ``runtime.expect_ready`` said it is ready on
-the latched /rehab/ready, and our writers matched their readers.  Discovery is
-asymmetric: a node may say it is ready before our writer has matched its reader,
-and a volatile sample sent then would be lost."""
+"""When a node may run: at activation, its writers have matched their readers and
+its subscriptions see their publishers.
+
+bringup's lifecycle manager activates the nodes in dependency order, the plant last
+(time starts at its activation), so every other node is running by then.  What the
+order alone cannot give is the DDS match: discovery is asymmetric, and a node's
+writer may not have matched a reader the graph already lists, so a volatile sample
+sent then is lost: the lockstep then waits forever for sample 0's answer (seen
+before this wait existed; rehab_bringup.nodes.graph_readers).  So each activation
+waits, bounded, for its own writers' match counts (``runtime.expect_readers``, from
+bringup, which knows the graph)."""
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
-from std_msgs.msg import String
-
 from rehab_config.errors import ConfigError
-from rehab_msgs_py import topics
+from rehab_node_base.managed import ActivationRefused
 
 __all__ = ['Readiness', 'parse_readers']
 
@@ -33,57 +39,59 @@ def matched_readers(node, topic: str) -> int:
     return node.count_subscribers(topic) if pub is None else pub.get_subscription_count()
 
 
-def writers_matched(node, readers: dict[str, int]) -> bool:
-    return all(matched_readers(node, t) >= n for t, n in readers.items())
-
-
 class Readiness:
-    def __init__(self, node, rt, clock):
-        self.node, self.clock = node, clock
-        self.expected_ready = set(rt.expect_ready.split(',')) - {''}
-        # topic -> readers our writer of it must match before we say ready (bringup)
+    def __init__(self, node, rt):
+        self.node = node
+        self.timeout_s = rt.ready_timeout_s
+        # topic -> readers our writer of it must match before we run (bringup)
         self.expected_readers = parse_readers(rt.expect_readers)
-        self._pub = node.create_publisher(String, topics.READY, topics.QOS_LATCHED)
-        self._sent = False
-        self._timer = None
 
-    def announce_when_connected(self, publishers: dict[str, int],
-                                subscriptions: dict[str, int]) -> None:
-        """Publish our name on /rehab/ready once these topics have enough peers.
-        ``publishers``: topic of one of ours -> readers it needs at least (more if
-        ``runtime.expect_readers`` names more); ``subscriptions``: topic -> publishers."""
-        pubs = {t: max(n, self.expected_readers.get(t, 0)) for t, n in publishers.items()}
+    def missing(self, publishers: dict[str, int], subscriptions: dict[str, int]) -> list[str]:
         node = self.node
+        pubs = {t: max(n, self.expected_readers.get(t, 0)) for t, n in publishers.items()}
+        out = [f'{t}: {m} of {n} readers' for t, n in pubs.items()
+               if (m := matched_readers(node, t)) < n]
+        return out + [f'{t}: no publisher' for t, n in subscriptions.items()
+                      if node.count_publishers(t) < n]
 
-        def check() -> None:
-            if self._sent or not writers_matched(node, pubs) or \
-                    any(node.count_publishers(t) < n for t, n in subscriptions.items()):
-                return
-            self._sent = True
-            self._pub.publish(String(data=node.get_name()))
-            node.get_logger().info('connected; ready')
-            self._timer.cancel()
-        self._timer = node.create_timer(0.02, check, clock=self.clock)
+    def when_connected(self, publishers: dict[str, int], subscriptions: dict[str, int],
+                       then: Callable[[], None], every: Callable[[], None] | None = None) -> None:
+        """:meth:`when` ``publishers`` (topic of one of ours -> readers it needs at
+        least, more if ``runtime.expect_readers`` says so) and ``subscriptions`` (topic
+        -> publishers) are connected."""
+        self.when(lambda: self.missing(publishers, subscriptions), then, every)
 
-    def start_when_graph_ready(self, start: Callable[[], None], readers: dict[str, int],
-                               before: Callable[[], None] | None = None) -> None:
-        """Call ``start`` once, when every expected node is ready and our writers have
-        matched ``readers``.  ``before`` runs at every check until then."""
-        node, expected, ready = self.node, self.expected_ready, set()
-        timer = None
+    def when(self, missing: Callable[[], list[str]], then: Callable[[], None],
+             every: Callable[[], None] | None = None,
+             on_timeout: Callable[[list[str]], None] | None = None) -> None:
+        """Call ``then`` once ``missing()`` is empty; ``every`` runs at each check (the
+        plant counts early commands).  Managed by bringup, this blocks the activation
+        (bounded by ``runtime.ready_timeout_s``; then ``on_timeout(missing)``, or
+        ActivationRefused naming what is missing), so the manager activates the next
+        node only once this one is connected.  Run alone (``runtime.autostart``), a
+        timer checks, as long as it takes."""
+        if self.node.autostart:
+            timer = None
 
-        def check(msg: String | None = None) -> None:
-            if msg is not None:
-                ready.add(msg.data)
-            if timer.is_canceled():
-                return
-            if before is not None:
-                before()
-            if expected <= ready and writers_matched(node, readers):
-                timer.cancel()
-                node.get_logger().info('graph connected; time starts')
-                start()
-        node.create_subscription(String, topics.READY, check, topics.QOS_LATCHED)
-        timer = node.create_timer(0.02, check, clock=self.clock)
-        node.get_logger().info(f'waiting for {sorted(expected) or "nobody"} and readers '
-                               f'{readers}')
+            def check() -> None:
+                if every is not None:
+                    every()
+                if not timer.is_canceled() and not missing():
+                    timer.cancel()
+                    self.node.get_logger().info('connected')
+                    then()
+            timer = self.node.create_timer(0.02, check, clock=self.node.steady)
+            return
+        deadline = time.monotonic() + self.timeout_s
+        while left := missing():
+            if time.monotonic() > deadline:
+                if on_timeout is None:
+                    raise ActivationRefused(f'not connected after {self.timeout_s:g} s: '
+                                            f'{left}')
+                on_timeout(left)
+                break
+            if every is not None:
+                every()
+            time.sleep(0.01)
+        self.node.get_logger().info('connected' if not left else f'running without {left}')
+        then()

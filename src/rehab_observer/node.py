@@ -30,6 +30,10 @@ class ObserverNode(RehabNode):
 
     def __init__(self):
         super().__init__(NODE_NAME)
+        self.active = False
+
+    def configure(self) -> None:
+        super().configure()
         self.observer = HighGainObserver.from_config(self.cfg)
         self.last_stamp_ns: int | None = None
         self.gate = self.checks.stamp_gate(topics.JOINT_STATES)
@@ -43,9 +47,17 @@ class ObserverNode(RehabNode):
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state,
                                  topics.state_reader_qos(self.clock_mode),
                                  raw=self.fast_path, counted_by_callback=True)
+
+    def activate(self) -> None:
         # chained, the controller is no DDS reader (a recorder may be: expect_readers)
-        self.readiness.announce_when_connected({topics.OBSERVER_STATES: 0 if self.rt.chain_state
-                                            else 1}, {topics.JOINT_STATES: 1})
+        self.readiness.when_connected({topics.OBSERVER_STATES: 0 if self.rt.chain_state
+                                       else 1}, {topics.JOINT_STATES: 1}, self._run)
+
+    def _run(self) -> None:
+        self.active = True
+
+    def deactivate(self) -> None:
+        self.active = False       # samples still update the estimate; nothing is sent
 
     def on_joint_state(self, msg: JointState | bytes) -> None:
         start = time.perf_counter()
@@ -81,7 +93,7 @@ class ObserverNode(RehabNode):
         self.last_stamp_ns = sample.stamp_ns
         velocity = self.observer.update_over_gap(sample.position_rad, steps)
         self.updates += 1
-        if self.checks.withhold_in_doubt(self.plausible, received_ns):
+        if not self.active or self.checks.withhold_in_doubt(self.plausible, received_ns):
             return
         self.publish_or_hand_over(self.pub, self.wire.state_out(
             sample.stamp_ns, sample.position_rad, velocity))
@@ -98,7 +110,7 @@ class ObserverNode(RehabNode):
         return {'updates': self.updates,
                 'processing_us.p99': None if s['p99'] is None else f"{s['p99']:.1f}"}
 
-    def on_shutdown(self) -> None:
+    def write_results(self) -> None:
         self.write_log({'velocity_estimate_radps': np.asarray(self.observer.velocity_radps)},
                        {'updates': self.updates, 'processing_us': self.processing_us.summary()})
 

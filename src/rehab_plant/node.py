@@ -10,7 +10,7 @@ rehab_plant.wall_schedule.  ``runtime.clock``: ``sim`` is the deterministic lock
 (publish sample k, wait for the command answering it, apply, repeat); ``wall`` an
 absolute 1 kHz schedule with the newest command held.
 
-Time starts when every node in ``runtime.expect_ready`` said it is ready and our
+A managed node (rehab_node_base.managed): time starts at its activation, once our
 writers see the readers in ``runtime.expect_readers`` (``topic=count,...``, from
 bringup, which knows the graph); run alone, once someone reads /joint_states.
 
@@ -30,6 +30,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
+from rehab_node_base.managed import ActivationRefused
 from rehab_node_base.node import RehabNode
 from rehab_node_base.polled import PolledSubscription
 from rehab_node_base.process import run_node
@@ -42,12 +43,15 @@ NODE_NAME = 'plant'
 class PlantNode(RehabNode):
     def __init__(self):
         super().__init__(NODE_NAME)
+        self.started = False
+
+    def configure(self) -> None:
+        super().configure()
         cfg = self.cfg
         self.run = PlantRun(cfg, self.clock_mode)
         self.safety_side = self.run
         self.velocity_sensor = cfg.run.mode != 'output_feedback'
         self.wrench_first = cfg.run.mode == 'model_based'   # the law needs it
-        self.finished = self.started = False
         # /clock every n ticks: 1 (default) for a recorder; bringup sets 50 without one,
         # as Gazebo publishes /clock at a publish_rate below its step rate.
         self.clock_every = self.rt.clock_period_ticks
@@ -80,13 +84,26 @@ class PlantNode(RehabNode):
         self.get_logger().info(
             f'{cfg.run.mode} / {cfg.run.scenario}, {cfg.ticks} ticks, clock {self.clock_mode}, '
             f'velocity sensor {"on" if self.velocity_sensor else "off"}')
-        # before time starts, commands are only counted (the wall loop is not running)
-        self.readiness.start_when_graph_ready(self.start_time, self.start_readers, before=(
+
+    def activate(self) -> None:
+        """Time starts, once our writers see their readers (the other nodes are active
+        by now: bringup activates the plant last).  Before that, commands are only
+        counted (the wall loop is not running).  Time runs once per process."""
+        if self.started:
+            raise ActivationRefused('time ran already in this process; start a new run')
+        self.readiness.when_connected(self.start_readers, {}, self.start_time, every=(
             self.take_commands if self.command_reader is not None else None))
+
+    def deactivate(self) -> None:
+        """The category-1 stop: the arm is braked to rest and held, to the end of the
+        run, whatever commands come (docs/guides/safety.md)."""
+        self.run.guard.latch_stop('plant deactivated (lifecycle)', self.run.plant.t_s)
+        self.diagnostics.force_update()
 
     # ------------------------------------------------------------------ start
     def start_time(self) -> None:
         self.started = True
+        self.get_logger().info('graph connected; time starts')
         self.run.mark_start()
         if self.clock_mode == 'sim':
             self.publish_sample()
@@ -160,7 +177,7 @@ class PlantNode(RehabNode):
     def diagnostic_values(self) -> dict:
         return self.run.diagnostics()
 
-    def on_shutdown(self) -> None:
+    def write_results(self) -> None:
         self.finished = True             # stops the wall-clock loop at its next tick
         if self._loop_thread is not None:
             self._loop_thread.join(timeout=2.0)

@@ -17,10 +17,10 @@ hash go into metadata.yaml, as rosbag2 does) or when its first message arrives.
   messages collect, takes them all, orders them by reception time and writes them
   (in a composed process the executor does the same from a timer instead, so no
   second Python thread competes for the GIL).  Taking in batches costs about half
-  the CPU of one executor callback per message.  The recorder announces itself on
-  /rehab/ready only once each per-tick subscription is matched to its publisher
-  (plus ``runtime.ready_grace_s`` so the publishers match it too), and bringup adds
-  it to the plant's ``runtime.expect_ready``, so time starts only then.
+  the CPU of one executor callback per message.  A managed node, its activation
+  completes only once each per-tick subscription is matched to its publisher (plus
+  ``runtime.ready_grace_s`` so the publishers match it too), and bringup activates
+  the plant, which starts time, after it.
 * **Receive time.**  Each message is stored with the time it was received, as
   rosbag2 does.  With ``runtime.clock: sim`` that is *sim* time: the newest /clock
   value received before it (what ``ros2 bag record --use-sim-time`` does, but from

@@ -40,15 +40,18 @@ NODE_NAME = 'recorder'
 
 class RecorderNode(RehabNode):
     """Threads: the executor (main) runs readiness, diagnostics and the drain check;
-    the taker thread owns the subscriptions and the bag writer."""
+    the taker thread owns the subscriptions and the bag writer.  It records from
+    configuration on (the latched topics first); cleanup closes the bag."""
 
     def __init__(self):
         super().__init__(NODE_NAME)
+
+    def configure(self) -> None:
+        super().configure()
         rt = self.rt
         self.in_executor = rt.take_in_executor
         self.sim = self.clock_mode == 'sim'
         self.finished = False
-        self._created = time.monotonic()
         self.per_tick = per_tick_topics(self.cfg.run.mode, self.clock_mode)
         self._must_match = [*self.per_tick, *STREAMED_TOPICS]
         if self.sim:
@@ -72,8 +75,6 @@ class RecorderNode(RehabNode):
                                                                 else 0.01),
                            flush_period_s=rt.flush_period_s, lag_warn_s=rt.lag_warn_s,
                            threaded=not self.in_executor)
-        self._matched_since: float | None = None
-        self._match_timer = self.create_timer(0.05, self._check_matched, clock=self.steady)
         self._bag_diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self.publish_bag_diagnostics, clock=self.steady)
         self.create_timer(0.05, self._check_drained, clock=self.steady)
@@ -90,27 +91,23 @@ class RecorderNode(RehabNode):
         self.get_logger().info(f'recording to {self.sink.bag_dir} ({self.clock_mode} time); '
                                f'per-tick topics {self.per_tick}')
 
-    def _check_matched(self) -> None:
-        """Ready once every per-tick (and streamed) subscription is matched, and
-        ``runtime.ready_grace_s`` later, so the publishers match it too."""
-        unmatched = [t for t in self._must_match if self.subs[t].get_publisher_count() < 1]
-        now = time.monotonic()
-        if unmatched and now - self._created > self.rt.ready_timeout_s:
-            # e.g. a hardware driver has no /plant/ground_truth: record what there is
-            self.get_logger().warning(f'no publisher of {unmatched} after '
-                                      f'{self.rt.ready_timeout_s:g} s; recording the rest')
-            self._ready({t: 1 for t in self._must_match if t not in unmatched})
-        elif unmatched:
-            self._matched_since = None
-        elif self._matched_since is None:
-            self._matched_since = now
-        elif now - self._matched_since >= self.rt.ready_grace_s:
-            self._ready({t: 1 for t in self._must_match})
+    def activate(self) -> None:
+        """Once every per-tick (and streamed) subscription is matched, and
+        ``runtime.ready_grace_s`` later, so the publishers match it too (bringup
+        activates the plant, which starts time, after us).  A topic without a
+        publisher by ``runtime.ready_timeout_s`` (a hardware driver has no
+        /plant/ground_truth) is named, and the rest recorded."""
+        def unmatched() -> list[str]:
+            return [t for t in self._must_match if self.subs[t].get_publisher_count() < 1]
 
-    def _ready(self, subscriptions: dict[str, int]) -> None:
-        self._match_timer.cancel()
+        def warn(left: list[str]) -> None:
+            self.get_logger().warning(f'no publisher of {left} after '
+                                      f'{self.rt.ready_timeout_s:g} s; recording the rest')
+        self.readiness.when(unmatched, self._matched, on_timeout=warn)
+
+    def _matched(self) -> None:
+        time.sleep(self.rt.ready_grace_s)
         self.sink.snapshot_publishers(self.get_publishers_info_by_topic)
-        self.readiness.announce_when_connected({}, subscriptions)
 
     def diagnostic_values(self) -> dict:
         return {'messages': sum(self.sink.written.values()), 'backlog': self.sink.backlog,
@@ -135,9 +132,11 @@ class RecorderNode(RehabNode):
     def _check_drained(self) -> None:
         self.finished = self.finished or self.drain.done()
 
-    def on_shutdown(self) -> None:
-        if self.taker.closed:
-            return
+    def cleanup(self) -> None:
+        self.end_run()
+        super().cleanup()
+
+    def write_results(self) -> None:
         self.taker.finish()      # takes and writes what is left
         taker = self.taker
         stats = self.sink.close(taker.stats())

@@ -46,8 +46,6 @@ TOPIC_TABLE: tuple[TopicSpec, ...] = (
               per_tick='graph', stamp='header'),
     TopicSpec(topics.DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', DiagnosticArray,
               offered='diagnostics'),
-    TopicSpec(topics.READY, 'std_msgs/msg/String', String, latched=True,
-              offered='latched'),
     TopicSpec(topics.ESTOP, 'std_msgs/msg/Bool', Bool, latched=True, offered='latched'),
     TopicSpec(topics.RUN_INFO, 'std_msgs/msg/String', String, latched=True,
               offered='latched'),
