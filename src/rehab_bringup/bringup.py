@@ -139,7 +139,6 @@ def build_params(args: argparse.Namespace, run_dir: Path):
 def run_against_driver(args, cfg, supervisor: Supervisor, progress: GraphMonitor,
                        start: float) -> tuple[float, float]:
     """Wait for the driver's first measurement, then run --duration seconds."""
-    print(f'bringup: waiting for a driver on /joint_states (clock {args.clock})', flush=True)
     first = None
     while True:
         supervisor.check()
@@ -185,6 +184,9 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
         fail(f'invalid configuration: {err}')
     env = graph_environment(args.domain_id, localhost_only=not args.open_discovery)
     specs = node_specs(args, cfg, params_file, run_dir)
+    if args.plant == 'external':   # activations wait for the driver, as long as bringup does
+        for spec in specs:
+            spec.parameters['runtime.ready_timeout_s'] = str(STARTUP_TIMEOUT_S)
     # --- --record: the recorder is one more process, the plant waits for it, it stops last
     try:
         recording = BringupRecording.from_args(args, params_file, run_dir)
@@ -220,9 +222,13 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
         live_pending = live is not None
         progress = GraphMonitor(env)
         manager = LifecycleManager(progress.node, progress.spin_for, lambda: (
-            supervisor.check(), recording is not None and recording.check()))
+            supervisor.check(), recording is not None and recording.check()),
+            call_timeout_s=STARTUP_TIMEOUT_S + 15.0)
         managed = managed_names(specs) + (
             ['recorder'] if recording is not None and not recording.in_process else [])
+        if args.plant == 'external':   # the control side's activation waits for it
+            print(f'bringup: waiting for a driver on /joint_states (clock {args.clock})',
+                  flush=True)
         manager.bring_up(managed)
         if live_pending and args.plant == 'external':
             live.start(env)

@@ -33,8 +33,9 @@ class LifecycleManager:
     """``node``: an rclpy node of bringup's to call the services from; ``spin``:
     spins it for up to the given seconds (GraphMonitor.spin_for)."""
 
-    def __init__(self, node, spin, check=lambda: None):
+    def __init__(self, node, spin, check=lambda: None, call_timeout_s: float = CALL_TIMEOUT_S):
         self.node, self.spin, self.check = node, spin, check
+        self.call_timeout_s = call_timeout_s
         self._clients: dict[tuple[str, str], object] = {}
 
     def _client(self, name: str, kind: str):
@@ -64,9 +65,9 @@ class LifecycleManager:
     def state(self, name: str, timeout_s: float = 10.0) -> str:
         return self._call(name, 'get_state', GetState.Request(), timeout_s).current_state.label
 
-    def change(self, name: str, transition: int, timeout_s: float = CALL_TIMEOUT_S) -> None:
+    def change(self, name: str, transition: int) -> None:
         request = ChangeState.Request(transition=Transition(id=transition))
-        if not self._call(name, 'change_state', request, timeout_s).success:
+        if not self._call(name, 'change_state', request, self.call_timeout_s).success:
             raise LifecycleError(f'{name}: transition {transition} failed in state '
                                  f'{self.state(name)!r} (see its log)')
 
