@@ -1,7 +1,7 @@
 """A managed node driven through every lifecycle transition from another process.
 
-The test calls the observer's ``~/change_state`` and ``~/get_state`` services itself,
-as ``ros2 lifecycle set /observer <transition>`` would (ros2cli has no wheel here),
+The test calls the observer's ``~/change_state`` and ``~/get_state`` services, as
+``ros2 lifecycle set /observer <transition>`` would (ros2cli has no wheel here),
 and after each transition checks the state and what the node does: unconfigured, it
 has no output topic; inactive, it takes samples but publishes nothing; active, it
 answers each sample; cleaned up, its output topic is gone; shut down, it writes its
@@ -13,10 +13,10 @@ import json
 
 import pytest
 from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState, GetState
 from sensor_msgs.msg import JointState
 
 from graphutil import RosTester, start_node, stop
+from rehab_bringup.lifecycle import LifecycleError, LifecycleManager
 from rehab_config.schema import load_config
 from rehab_msgs_py import topics
 
@@ -26,26 +26,27 @@ DT_NS = 1_000_000
 
 
 class Lifecycle:
-    """``ros2 lifecycle get/set`` for one node, from the tester's node."""
+    """``ros2 lifecycle get/set`` for one node, over its services, through bringup's
+    lifecycle manager (which also copes with a lost service response)."""
+
+    GOAL = {Transition.TRANSITION_CONFIGURE: 'inactive', Transition.TRANSITION_ACTIVATE: 'active',
+            Transition.TRANSITION_DEACTIVATE: 'inactive',
+            Transition.TRANSITION_CLEANUP: 'unconfigured',
+            Transition.TRANSITION_INACTIVE_SHUTDOWN: 'finalized'}
 
     def __init__(self, tester: RosTester, node: str):
-        self.tester = tester
-        self.change = tester.node.create_client(ChangeState, f'/{node}/change_state')
-        self.get = tester.node.create_client(GetState, f'/{node}/get_state')
-        assert tester.spin_until(lambda: self.change.service_is_ready()
-                                 and self.get.service_is_ready(), 60.0), 'no services'
-
-    def _call(self, client, request):
-        future = client.call_async(request)
-        assert self.tester.spin_until(future.done, 60.0), 'no answer'
-        return future.result()
+        self.manager = LifecycleManager(tester.node, tester.spin_for)
+        self.node = node
 
     def state(self) -> str:
-        return self._call(self.get, GetState.Request()).current_state.label
+        return self.manager.state(self.node, 60.0)
 
     def set(self, transition: int) -> bool:
-        request = ChangeState.Request(transition=Transition(id=transition))
-        return self._call(self.change, request).success
+        try:
+            self.manager.change(self.node, transition, self.GOAL[transition])
+        except LifecycleError:
+            return False
+        return True
 
 
 def test_the_observer_goes_through_every_transition(tmp_path, domain_id):

@@ -15,6 +15,7 @@ __all__ = ['LifecycleError', 'LifecycleManager', 'activation_order']
 # a node's activation waits (bounded by its runtime.ready_timeout_s, 30 s) for its
 # connections, so the manager waits longer than that for the answer
 CALL_TIMEOUT_S = 45.0
+RETRY_S = 2.0
 ORDER = ('recorder', 'reference', 'observer', 'controller', 'plant', 'live')
 
 
@@ -45,40 +46,61 @@ class LifecycleManager:
             self._clients[key] = self.node.create_client(srv, f'/{name}/{kind}')
         return self._clients[key]
 
-    def _call(self, name: str, kind: str, request, timeout_s: float):
+    def _ready(self, name: str, kind: str, deadline: float):
         client = self._client(name, kind)
-        deadline = time.monotonic() + timeout_s
         while not client.service_is_ready():
             self.check()
             if time.monotonic() > deadline:
-                raise LifecycleError(f'{name}: no /{name}/{kind} service within '
-                                     f'{timeout_s:g} s')
+                raise LifecycleError(f'{name}: no /{name}/{kind} service in time')
             self.spin(0.05)
-        future = client.call_async(request)
-        while not future.done():
-            self.check()
-            if time.monotonic() > deadline:
-                raise LifecycleError(f'{name}: /{name}/{kind} unanswered for {timeout_s:g} s')
-            self.spin(0.05)
-        return future.result()
+        return client
 
     def state(self, name: str, timeout_s: float = 10.0) -> str:
-        return self._call(name, 'get_state', GetState.Request(), timeout_s).current_state.label
+        """The node's state label.  Re-asked every RETRY_S: a response sent before the
+        server's response writer matched our reader is lost (Fast DDS says "failed to
+        send response"), and get_state is safe to repeat."""
+        deadline = time.monotonic() + timeout_s
+        client = self._ready(name, 'get_state', deadline)
+        while True:
+            future = client.call_async(GetState.Request())
+            retry = time.monotonic() + RETRY_S
+            while not future.done() and time.monotonic() < min(retry, deadline):
+                self.check()
+                self.spin(0.05)
+            if future.done():
+                return future.result().current_state.label
+            if time.monotonic() > deadline:
+                raise LifecycleError(f'{name}: /{name}/get_state unanswered for {timeout_s:g} s')
 
-    def change(self, name: str, transition: int) -> None:
-        request = ChangeState.Request(transition=Transition(id=transition))
-        if not self._call(name, 'change_state', request, self.call_timeout_s).success:
-            raise LifecycleError(f'{name}: transition {transition} failed in state '
-                                 f'{self.state(name)!r} (see its log)')
+    def change(self, name: str, transition: int, goal: str) -> None:
+        """Ask once (a transition is not safe to repeat); if the answer is lost, the
+        node's state says whether it reached ``goal``."""
+        deadline = time.monotonic() + self.call_timeout_s
+        client = self._ready(name, 'change_state', deadline)
+        future = client.call_async(ChangeState.Request(transition=Transition(id=transition)))
+        retry = time.monotonic() + RETRY_S
+        while not future.done():
+            self.check()
+            self.spin(0.05)
+            if time.monotonic() > retry:
+                if self.state(name, max(deadline - time.monotonic(), RETRY_S)) == goal:
+                    return                      # done; only its answer was lost
+                retry = time.monotonic() + RETRY_S
+            if time.monotonic() > deadline:
+                raise LifecycleError(f'{name}: /{name}/change_state unanswered for '
+                                     f'{self.call_timeout_s:g} s')
+        if not future.result().success:
+            raise LifecycleError(f'{name}: {goal!r} not reached, state {self.state(name)!r} '
+                                 f'(see its log)')
 
     def bring_up(self, names, start_timeout_s: float = 60.0) -> None:
         """Configure every node, then activate them in :func:`activation_order`."""
         order = activation_order(names)
         for name in order:   # the processes may still be starting
-            self._call(name, 'get_state', GetState.Request(), start_timeout_s)
+            self.state(name, start_timeout_s)
         for name in order:
-            self.change(name, Transition.TRANSITION_CONFIGURE)
+            self.change(name, Transition.TRANSITION_CONFIGURE, 'inactive')
         for name in order:
-            self.change(name, Transition.TRANSITION_ACTIVATE)
+            self.change(name, Transition.TRANSITION_ACTIVATE, 'active')
             print(f'bringup: {name} active', flush=True)
 

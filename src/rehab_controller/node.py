@@ -20,12 +20,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
+from rehab_controller.command_stops import CommandStops
 from rehab_controller.controller import build_controller, control
 from rehab_controller.input_sync import InputSync
 from rehab_controller.safety import build_safety
-from rehab_controller.step_log import ControllerLog, status_values
+from rehab_controller.state_input import StateInput
+from rehab_controller.step_log import ControllerLog, diagnostic_values, status_values
 from rehab_msgs_py import topics
-from rehab_msgs_py.errors import ImplausibleSampleError, RehabError
+from rehab_msgs_py.errors import RehabError
 from rehab_node_base.node import RehabNode, RunningStats
 from rehab_node_base.process import run_node
 
@@ -55,20 +57,16 @@ class ControllerNode(RehabNode):
         self.pub_status = self.create_publisher(JointState, topics.CONTROLLER_STATUS, qos)
         self.state_topic = (topics.OBSERVER_STATES if self.mode == 'output_feedback'
                             else topics.JOINT_STATES)
-        self.state_gate = self.checks.stamp_gate(self.state_topic)
+        self.state_input = StateInput(self, self.state_topic, topics.JOINT_STATES)
         # the sensor's own topic is checked in the graph too: in output feedback the
         # observer is our reader of it, but a rogue there feeds our estimate
         self.watch.watch(self.state_topic)
         self.watch.watch(topics.JOINT_STATES)
-        # positions within reach of the last accepted one; the observer's output is
-        # gated already (its input), the sensor's own samples are gated here
-        self.plausible = (self.checks.plausibility_gate(self.state_topic)
-                          if self.state_topic == topics.JOINT_STATES else None)
         # with the wall clock, a second publisher on a measurement topic hands the arm
         # over to the driver's own stop (SafetyMonitor.second_publisher); in lockstep
         # nothing moves without our command, so the stop is ours
         self.hand_over = self.clock_mode == 'wall'
-        self.handed_over = False
+        self.stops = CommandStops(cfg, self.safety, self.pub_cmd, self.get_logger(), self.dt_ns)
         subs = {topics.REFERENCE: 1}
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference, qos,
                                  raw=self.fast_path)
@@ -88,7 +86,8 @@ class ControllerNode(RehabNode):
         if self.clock_mode == 'wall':
             # In sim time the simulator owns time: a stalled plant cannot move a robot.
             period_s = max(cfg.safety.measurement_timeout_ticks * cfg.dt_s / 4.0, 0.001)
-            self.create_timer(period_s, self.check_watchdog, clock=self.steady)
+            self.create_timer(period_s, lambda: self.stops.check_watchdog(self.log.last_tick),
+                              clock=self.steady)
         self.get_logger().info(f'{self.mode} law, gains {cfg.run.gains}: '
                                f'k1 {cfg.gain_set.k1.tolist()} k2 {cfg.gain_set.k2.tolist()}')
 
@@ -102,8 +101,7 @@ class ControllerNode(RehabNode):
         """No more commands: the driver's command watchdog stops the arm on its own
         sensors (the driver contract), as at a measurement timeout."""
         self.active = False
-        if self.cfg.safety.stop.category == 0:
-            self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
+        self.stops.zero()
 
     # ---------------------------------------------------------------- inputs
     def on_reference(self, msg: JointTrajectory | bytes) -> None:
@@ -112,8 +110,7 @@ class ControllerNode(RehabNode):
         except RehabError as err:
             self.counts.reject(topics.REFERENCE, err)
             return
-        for stamp_ns, k, inputs in self.sync.add_reference(*horizon):
-            self.step(stamp_ns, k, inputs)
+        self.steps(self.sync.add_reference(*horizon))
 
     def on_state(self, msg: JointState | bytes) -> None:
         self.counts.received[self.state_topic] += 1        # a DDS delivery
@@ -121,27 +118,10 @@ class ControllerNode(RehabNode):
 
     def take_state(self, msg: JointState | bytes) -> None:
         """A state sample, delivered or handed over by the observer (chained)."""
-        topic = self.state_topic
-        received_ns = time.monotonic_ns()
-        try:
-            sample = self.wire.decode_state(msg, topic, need_velocity=True)
-            if self.plausible is not None:     # the sensor's own positions and velocity
-                self.plausible.check(sample.position_rad, sample.stamp_ns, received_ns)
-                self.plausible.check_velocity(sample.velocity_radps, sample.stamp_ns,
-                                              received_ns)
-            self.state_gate.check(sample.stamp_ns, self.gate_now_ns(self.state_gate))
-        except ImplausibleSampleError as err:
-            self.checks.reject_implausible(topic, err)
+        sample = self.state_input.take(msg)
+        if sample is None:
             return
-        except RehabError as err:
-            self.counts.reject(topic, err)
-            return
-        if self.plausible is not None:
-            self.plausible.accept(sample.position_rad, sample.stamp_ns, received_ns)
-            if self.checks.withhold_in_doubt(self.plausible, received_ns):
-                return
-        for step_stamp, k, inputs in self.sync.add(sample.stamp_ns, 'state', sample):
-            self.step(step_stamp, k, inputs)
+        self.steps(self.sync.add(sample.stamp_ns, 'state', sample))
 
     def on_wrench(self, msg: WrenchStamped) -> None:
         try:
@@ -149,10 +129,14 @@ class ControllerNode(RehabNode):
         except RehabError as err:
             self.counts.reject(topics.WRENCH, err)
             return
-        for step_stamp, k, inputs in self.sync.add(stamp_ns, 'wrench', force_n):
-            self.step(step_stamp, k, inputs)
+        self.steps(self.sync.add(stamp_ns, 'wrench', force_n))
 
     # ------------------------------------------------------------------ step
+    def steps(self, ready) -> None:
+        """Every (stamp, tick, inputs) set that is complete now (InputSync)."""
+        for stamp_ns, k, inputs in ready:
+            self.step(stamp_ns, k, inputs)
+
     def step(self, stamp_ns: int, k: int, inputs: dict) -> None:
         start = time.perf_counter()
         dt_s = self.cfg.dt_s
@@ -166,7 +150,7 @@ class ControllerNode(RehabNode):
             self.log_throttled('safe stop', lambda: f'safe stop ({self.safety.stop.phase}): '
                                f'{result.fault}', level='error')
         if self.hand_over and self.safety.measurement_doubt is not None:
-            self.stop_commanding()
+            self.stops.hand_over()
         elif self.active:
             self.pub_cmd.publish(self.wire.command_out(result.torque_nm, stamp_ns))
         if self.clock_mode == 'wall':
@@ -181,66 +165,22 @@ class ControllerNode(RehabNode):
     def on_second_publisher(self, topic: str, names: list[str]) -> None:
         super().on_second_publisher(topic, names)
         if self.hand_over and self.safety.measurement_doubt is not None:
-            self.stop_commanding()         # now, not at the next sample (which may not come)
-
-    def stop_commanding(self) -> None:
-        """The measurement is in doubt: whatever we compute may be steered by a rogue
-        sample, so we send nothing more (category 0: 0 N m); the driver's command
-        watchdog then stops the arm on its own sensors, the authority from now on."""
-        if self.cfg.safety.stop.category == 0:
-            self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
-        if not self.handed_over:
-            self.handed_over = True
-            self.get_logger().error(f'measurement in doubt ({self.safety.measurement_doubt}): '
-                                    f'no more commands; the driver stops the arm on its '
-                                    f'own sensors')
+            self.stops.hand_over()      # now, not at the next sample (which may not come)
 
     def event_time_s(self) -> float:
         return self.safety.last_t_s
 
     def on_estop_engaged(self) -> None:
-        if self.cfg.safety.stop.category == 0:
-            self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
-        # category 1: the next step (within a tick) sends the controlled stop
-
-    def check_watchdog(self) -> None:
-        """No fresh measurement for measurement_timeout_ticks.
-
-        Category 0: command 0 N m.  Category 1: without measurements we cannot brake,
-        so we stop commanding; the driver's command watchdog then runs its own
-        controlled stop on its own sensors (the driver contract).  Control resumes
-        by itself once fresh measurements arrive (README, "Resume policy").
-        """
-        # Within a timeout of the run's last tick the plant is ending (its last samples
-        # may be lost as its process exits): silence then is the end, not a fault.
-        timeout = self.cfg.safety.measurement_timeout_ticks
-        if self.log.last_tick >= self.cfg.ticks - 1 - timeout:
-            return
-        stale = self.safety.check_measurement(time.monotonic_ns(), self.dt_ns)
-        if stale is None:
-            return
-        zero = self.cfg.safety.stop.category == 0
-        if stale[1]:
-            self.get_logger().error(f'no fresh measurement for {stale[0]} ticks: ' + (
-                'commanding 0 N m' if zero else 'no more commands; the driver stops the arm'))
-        if zero:
-            self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
+        self.stops.zero()
 
     # ------------------------------------------------------------ reporting
+    def diagnostic_values(self) -> dict:
+        return diagnostic_values(self._stats(), self.log, self.safety, self.latency_ms)
+
     def _stats(self) -> dict:
-        return {'steps': self.log.steps, 'handed_over': self.handed_over,
+        return {'steps': self.log.steps, 'handed_over': self.stops.handed_over,
                 'saturated_ticks': self.controller.saturated_ticks,
                 'faulted_ticks': self.controller.faulted_ticks, **self.safety.report()}
-
-    def diagnostic_values(self) -> dict:
-        stats = self._stats()
-        del stats['safety_events']
-        values = {**stats, 'z1_norm': f'{self.log.last_z1_norm:.3e}',
-                  'estop': self.safety.estop, 'safe_stop': self.safety.safe_stop_reason or ''}
-        s = self.latency_ms.summary()
-        if s['count']:
-            values['latency_ms.p99'] = f"{s['p99']:.3f}"
-        return values
 
     def write_results(self) -> None:
         self.write_log(self.log.arrays, {**self._stats(), 'latency_ms': self.latency_ms.summary(),

@@ -6,7 +6,7 @@ import numpy as np
 from rehab_controller.controller import ControlResult
 from rehab_controller.reference import ReferenceSample
 
-__all__ = ['ControllerLog', 'status_values']
+__all__ = ['ControllerLog', 'diagnostic_values', 'status_values']
 
 _NAN2 = (np.nan, np.nan)
 
@@ -65,3 +65,15 @@ def status_values(t_s: float, velocity_radps, result: ControlResult) -> dict:
         'nn_torque_2': nn[1], 'torque_raw_1': raw[0], 'torque_raw_2': raw[1],
         'saturated': float(result.saturated), 'faulted': float(result.fault is not None),
         'velocity_used_1': velocity_radps[0], 'velocity_used_2': velocity_radps[1]}
+
+
+def diagnostic_values(stats: dict, log: ControllerLog, safety, latency_ms) -> dict:
+    """The controller's /diagnostics key/values: its statistics (without the events),
+    |z1|, the e-stop and safe stop, and the p99 latency once there is one."""
+    values = {k: v for k, v in stats.items() if k != 'safety_events'}
+    values.update(z1_norm=f'{log.last_z1_norm:.3e}', estop=safety.estop,
+                  safe_stop=safety.safe_stop_reason or '')
+    s = latency_ms.summary()
+    if s['count']:
+        values['latency_ms.p99'] = f"{s['p99']:.3f}"
+    return values
