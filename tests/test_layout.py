@@ -6,7 +6,9 @@ Tier 1, no ROS graph.  Order, top to bottom (README "Layout"):
     rehab_config         the parameter schema and loader
     rehab_analysis       summary, figures, reports, the paper's claims
     rehab_safety         stop law, stamp gate, safety events (pure; beside rehab_analysis)
-    rehab_node_base      what every node shares (rclpy)
+    rehab_node_base      what every node shares (rclpy): the managed-node lifecycle and the
+                         small parts a node composes (counters, diagnostics, e-stop input,
+                         publisher watch, sample checks, run log, the arm side)
     rehab_plant, rehab_observer, rehab_controller   the components, each with its node
     rehab_mujoco         the arm on MuJoCo: URDF, plant, driver node (beside rehab_plant)
     rehab_closed_loop, rehab_recording, rehab_live  the tick/offline engine; bags; live view
@@ -135,7 +137,10 @@ ROS_FREE = ['rehab_msgs_py.contract', 'rehab_msgs_py.validation', 'rehab_config.
             'rehab_closed_loop.loop', 'rehab_recording.bag', 'rehab_recording.bag_format',
             'rehab_live.schemas', 'rehab_safety.stop', 'rehab_node_base.running_stats',
             'rehab_node_base.exit_protocol', 'rehab_mujoco.robot_description',
-            'rehab_mujoco.plant', 'rehab_closed_loop.plants']
+            'rehab_mujoco.plant', 'rehab_closed_loop.plants', 'rehab_node_base.counters',
+            'rehab_node_base.run_log', 'rehab_node_base.sample_checks',
+            'rehab_recording.cdr_peek', 'rehab_recording.fast_mcap',
+            'rehab_controller.state_input']
 
 
 @pytest.mark.parametrize('module', ROS_FREE)
@@ -147,3 +152,24 @@ def test_module_does_not_import_rclpy(module):
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+# Small parts instead of one base class: a node file is a thin adapter.
+NODE_FILE_LINES = 200
+
+
+def node_files() -> list[Path]:
+    return sorted([*SRC.glob('rehab_*/node.py'), *SRC.glob('rehab_*/*_node.py')])
+
+
+def test_node_files_stay_small():
+    sizes = {str(p.relative_to(SRC)): len(p.read_text().splitlines()) for p in node_files()}
+    assert len(sizes) >= 8, sizes
+    assert {p: n for p, n in sizes.items() if n > NODE_FILE_LINES} == {}
+
+
+def test_no_node_reads_its_own_dict():
+    """No init-order tricks (``self.__dict__.get(...)``) in the nodes or their base."""
+    found = [str(p.relative_to(SRC)) for p in [*node_files(), *SRC.glob('rehab_node_base/*.py')]
+             if '__dict__' in p.read_text()]
+    assert found == []

@@ -27,23 +27,28 @@ stamp seen, so Foxglove's timeline follows the robot's time.
 """
 from __future__ import annotations
 
-import importlib
 import time
 from typing import NoReturn
 
 import foxglove
 import foxglove.channels
 import rclpy
-from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import JointState
+from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
 from rehab_config.errors import ConfigError
+from rehab_live.foxglove_io import (
+    FAST_QOS,
+    LATCHED_QOS,
+    SLOW_QOS,
+    DescriptionRequests,
+    frame_transforms,
+    message_class,
+    noop,
+)
 from rehab_live.schemas import LIVE_TOPICS, cdr_stamp_ns, ros2msg_schema
 from rehab_msgs_py import contract
-from rehab_mujoco.robot_description import link_transforms, urdf_from_config
+from rehab_mujoco.robot_description import urdf_from_config
 from rehab_node_base.node import RehabNode
 from rehab_node_base.process import run_node
 
@@ -52,38 +57,6 @@ __all__ = ['NODE_NAME', 'LiveBridgeNode', 'main', 'ROBOT_DESCRIPTION', 'TRANSFOR
 NODE_NAME = 'live'
 ROBOT_DESCRIPTION = contract.ROBOT_DESCRIPTION
 TRANSFORMS = contract.TRANSFORMS_CHANNEL
-
-_FAST = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                   reliability=ReliabilityPolicy.BEST_EFFORT,
-                   durability=DurabilityPolicy.VOLATILE)
-_LATCHED = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-_SLOW = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
-                   reliability=ReliabilityPolicy.BEST_EFFORT,
-                   durability=DurabilityPolicy.VOLATILE)
-
-
-def message_class(msgtype: str) -> type:
-    """'sensor_msgs/msg/JointState' -> sensor_msgs.msg.JointState."""
-    package, _, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{package}.msg'), name)
-
-
-def _noop(_msg) -> None:
-    pass
-
-
-class _DescriptionRequests(foxglove.ServerListener):
-    """Notes a viewer's subscription to /robot_description (the server's thread)."""
-
-    def __init__(self):
-        self.pending = False
-
-    def on_subscribe(self, client, channel) -> None:
-        if channel.topic == ROBOT_DESCRIPTION:
-            self.pending = True
-
 
 class LiveBridgeNode(RehabNode):
     """Forwards while active; cleanup stops the server."""
@@ -95,7 +68,7 @@ class LiveBridgeNode(RehabNode):
     def configure(self) -> None:
         super().configure()
         self.host, self.port, rate_hz = self.rt.host, self.rt.port, self.rt.rate_hz
-        self.requests = _DescriptionRequests()
+        self.requests = DescriptionRequests()
         try:
             self.server = foxglove.start_server(name='rehab live view', host=self.host,
                                                 port=self.port,
@@ -109,8 +82,8 @@ class LiveBridgeNode(RehabNode):
         self.entries = []
         for topic in LIVE_TOPICS:
             cls = message_class(topic.msgtype)
-            qos = _LATCHED if topic.latched else _FAST if topic.decimate else _SLOW
-            sub = self.sub_node.create_subscription(cls, topic.name, _noop, qos, raw=True)
+            qos = LATCHED_QOS if topic.latched else FAST_QOS if topic.decimate else SLOW_QOS
+            sub = self.sub_node.create_subscription(cls, topic.name, noop, qos, raw=True)
             channel = foxglove.Channel(
                 topic.name, message_encoding='cdr',
                 schema=foxglove.Schema(name=topic.msgtype, encoding='ros2msg',
@@ -118,7 +91,7 @@ class LiveBridgeNode(RehabNode):
             self.entries.append((topic, cls, sub, channel))
         # the arm in 3D: its URDF (latched on ROS, sent to each new viewer) and frames
         self.urdf = urdf_from_config(self.cfg.robot, self.cfg.safety)
-        self.pub_description = self.create_publisher(String, ROBOT_DESCRIPTION, _LATCHED)
+        self.pub_description = self.create_publisher(String, ROBOT_DESCRIPTION, LATCHED_QOS)
         self.pub_description.publish(String(data=self.urdf))
         self.description_cdr = serialize_message(String(data=self.urdf))
         self.description_channel = foxglove.Channel(
@@ -177,22 +150,10 @@ class LiveBridgeNode(RehabNode):
 
     def send_frames(self, joint_states_cdr: bytes, stamp_ns: int) -> None:
         """The link transforms at the joint positions of this /joint_states."""
-        msg = deserialize_message(joint_states_cdr, JointState)
-        names = list(msg.name)
-        try:
-            q = [msg.position[names.index(n)] for n in self.cfg.robot.joint_names]
-        except (ValueError, IndexError):
-            return          # not our joints: the controller rejects it too
-        sec, nsec = divmod(stamp_ns, 1_000_000_000)
-        stamp = Timestamp(sec=sec, nsec=nsec)
-        self.tf_channel.log(FrameTransforms(transforms=[
-            FrameTransform(timestamp=stamp, parent_frame_id=t.parent, child_frame_id=t.child,
-                           translation=Vector3(x=t.translation_m[0], y=t.translation_m[1],
-                                               z=t.translation_m[2]),
-                           rotation=Quaternion(x=t.rotation_xyzw[0], y=t.rotation_xyzw[1],
-                                               z=t.rotation_xyzw[2], w=t.rotation_xyzw[3]))
-            for t in link_transforms(self.cfg.robot, q)]), log_time=stamp_ns)
-        self.sent += 1
+        frames = frame_transforms(self.cfg.robot, joint_states_cdr, stamp_ns)
+        if frames is not None:       # None: not our joints (the controller rejects it too)
+            self.tf_channel.log(frames, log_time=stamp_ns)
+            self.sent += 1
 
     def diagnostic_values(self) -> dict:
         return {'url': f'ws://{self.host}:{self.port}', 'messages_sent': self.sent,

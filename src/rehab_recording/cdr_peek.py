@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import struct
 
-from rehab_msgs_py import topics
+from rehab_msgs_py import contract
 
 __all__ = ['command_stamp_ns', 'header_stamp_ns', 'string_data']
 
@@ -27,10 +27,10 @@ def command_stamp_ns(data: bytes) -> int | None:
         return None
     (length,) = struct.unpack_from(e + 'I', data, 8)
     label = data[12:12 + max(length - 1, 0)].decode('utf-8', 'replace')
-    if not label.startswith(topics.STAMP_LABEL):
+    if not label.startswith(contract.STAMP_LABEL):
         return None
     try:
-        return int(label[len(topics.STAMP_LABEL):])
+        return int(label[len(contract.STAMP_LABEL):])
     except ValueError:
         return None
 

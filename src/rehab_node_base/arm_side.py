@@ -1,0 +1,139 @@
+"""What a node standing where the robot stands shares (the simulated plant, the
+MuJoCo driver): its sensor topics, its command intake and the wall-clock loop.
+
+``run`` is the node's run (rehab_plant.plant_run.PlantRun,
+rehab_mujoco.driver_run.MujocoDriverRun): ``take_command``, ``run_wall``,
+``mark_start``/``mark_end``, ``done``, ``tick``, ``stats``.  ``sample`` publishes the
+next sample (the node's own: what it samples differs).
+"""
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable
+
+from geometry_msgs.msg import WrenchStamped
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+
+from rehab_msgs_py import topics
+from rehab_msgs_py.errors import RehabError
+from rehab_node_base.polled import PolledSubscription
+from rehab_node_base.run_log import publish_latched
+
+__all__ = ['ArmSide']
+
+
+class ArmSide:
+    def __init__(self, node, run, sample: Callable[[], None]):
+        self.node, self.run, self.sample = node, run, sample
+        cfg, clock = node.cfg, node.clock_mode
+        self.velocity_sensor = cfg.run.mode != 'output_feedback'
+        self.wrench_first = cfg.run.mode == 'model_based'   # the law needs it
+        # /clock every n ticks: 1 (default) for a recorder; bringup sets 50 without one,
+        # as Gazebo publishes /clock at a publish_rate below its step rate.
+        self.clock_every = node.rt.clock_period_ticks
+        self.thread: threading.Thread | None = None
+        qos = topics.data_qos(clock)
+        self.pub_state = node.create_publisher(JointState, topics.JOINT_STATES, qos)
+        self.pub_truth = node.create_publisher(JointState, topics.GROUND_TRUTH, qos)
+        self.pub_wrench = node.create_publisher(WrenchStamped, topics.WRENCH, qos)
+        self.pub_clock = (node.create_publisher(Clock, topics.CLOCK, topics.QOS_CLOCK)
+                          if clock == 'sim' else None)
+        self.pub_run_info = node.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
+        # the readers of the topics we write (none named: the sensor topic, by one)
+        self.start_readers = {t: n for t, n in node.readiness.expected_readers.items()
+                              if any(p.topic_name == t for p in node.publishers)} \
+            or {topics.JOINT_STATES: 1}
+        # Lockstep: the executor delivers commands (each answer moves time on).  Wall
+        # clock: the loop thread takes them at each tick (PolledSubscription), so a
+        # flood of bad commands wakes no executor and cannot queue up the good ones.
+        self.command_reader = None
+        if clock == 'sim':
+            node.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command,
+                                     qos, raw=node.fast_path, counted_by_callback=True)
+        else:
+            node.counts.received.setdefault(topics.COMMANDS, 0)
+            self.command_reader = PolledSubscription(node, Float64MultiArray, topics.COMMANDS,
+                                                     topics.QOS_COMMAND_READER)
+        node.watch.watch(topics.COMMANDS)
+
+    def publish(self, stamp: int, position, velocity, force, true_q, true_dq) -> None:
+        """One sample, stamped with its nominal sampling instant; the topics besides the
+        sensor's only where someone listens (a recorder, the reference)."""
+        if self.wrench_first:                    # on the critical path (model-based law)
+            self.pub_wrench.publish(topics.wrench_msg(stamp, force))
+        self.pub_state.publish(self.node.wire.state_out(
+            stamp, position, velocity if self.velocity_sensor else None))
+        if self.pub_clock is not None and self.run.tick % self.clock_every == 0 \
+                and self.pub_clock.get_subscription_count():
+            self.pub_clock.publish(Clock(clock=topics.ns_to_stamp(stamp)))
+        if not self.wrench_first and self.pub_wrench.get_subscription_count():
+            self.pub_wrench.publish(topics.wrench_msg(stamp, force))
+        if self.pub_truth.get_subscription_count():         # effort: for bags
+            self.pub_truth.publish(topics.joint_state_msg(
+                stamp, true_q, true_dq, self.node.cfg.robot.joint_names,
+                effort_nm=self.run.last_applied_nm()))
+
+    def take_commands(self) -> None:
+        """Wall clock: every command waiting in the reader, oldest first."""
+        while (taken := self.command_reader.take()) is not None:
+            self.on_command(*taken)
+
+    def on_command(self, msg, arrival: int | None = None) -> None:
+        """``arrival``: when the middleware received it [ns] (now if not given)."""
+        arrival = time.time_ns() if arrival is None else arrival
+        node = self.node
+        node.counts.received[topics.COMMANDS] += 1
+        try:
+            torque, stamp = node.wire.decode_command(msg)
+        except RehabError as err:
+            node.counts.reject(topics.COMMANDS, err)
+            return
+        if self.run.take_command(torque, stamp, arrival):    # lockstep: time moved on
+            if self.run.done:
+                self.finish()
+            else:
+                self.sample()
+
+    def start(self) -> None:
+        self.node.get_logger().info('graph connected; time starts')
+        self.run.mark_start()
+        if self.node.clock_mode == 'sim':
+            self.sample()
+        else:
+            self.thread = threading.Thread(target=self._wall_loop, daemon=True)
+            self.thread.start()
+
+    def _wall_loop(self) -> None:
+        try:
+            self.run.run_wall(self.sample, lambda: self.node.finished,
+                              take_commands=self.take_commands)
+        except Exception:
+            # A signal shuts the context down under this thread: that is the end of
+            # the run, not a crash (no traceback).  Anything else is a real error.
+            if self.node.context.ok():
+                raise
+        finally:
+            self.finish()
+
+    def finish(self) -> None:
+        if self.run.mark_end():
+            self.node.get_logger().info(f'run complete: {self.run.tick} ticks')
+        self.node.finished = True
+
+    def write_results(self) -> None:
+        """Stop the loop, write the log, send /rehab/run_info (latched, acked)."""
+        node = self.node
+        node.finished = True             # stops the wall-clock loop at its next tick
+        if self.thread is not None:
+            self.thread.join(timeout=2.0)
+        if self.command_reader is not None and not (self.thread and self.thread.is_alive()):
+            self.command_reader.destroy()     # no thread takes from it any more
+        stats = self.run.stats()
+        node.write_log(self.run.log, stats)
+        publish_latched(self.pub_run_info, node.get_logger(), json.dumps(
+            {**stats, 'rejected': node.counts.rejected, 'counters': node.counts.counters},
+            default=float))
