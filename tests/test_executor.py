@@ -65,7 +65,7 @@ def test_an_idle_node_process_does_not_busy_loop(tmp_path, domain_id):
 
 def _shut_down_a_stand_in(tmp_path: Path, destroy_node: str) -> subprocess.CompletedProcess:
     """process._shutdown and end_process, as after a run, in a process of their own, for
-    a stand-in node whose on_shutdown writes its 'log' and whose destroy_node runs the
+    a stand-in node whose end_run writes its 'log' and whose destroy_node runs the
     given line."""
     script = tmp_path / 'stand_in.py'
     script.write_text(f'''
@@ -75,7 +75,7 @@ from rehab_node_base import process
 class StandIn:
     def get_name(self):
         return 'stand_in'
-    def on_shutdown(self):
+    def end_run(self):
         open({str(tmp_path / 'log.txt')!r}, 'w').write('written')
     def destroy_node(self):
         {destroy_node}
@@ -111,7 +111,7 @@ def test_a_teardown_hung_while_holding_the_gil_still_ends_with_every_stack(tmp_p
 
 
 def test_a_failing_rclpy_teardown_is_a_warning_once_the_logs_are_written(tmp_path):
-    """destroy_node raising (rclpy's RCLError, say) after on_shutdown wrote the log:
+    """destroy_node raising (rclpy's RCLError, say) after end_run wrote the log:
     the teardown goes on, a warning names the error, the exit code stays."""
     done = _shut_down_a_stand_in(tmp_path, "raise RuntimeError('rcl node is invalid')")
     assert done.returncode == 0, done.stderr

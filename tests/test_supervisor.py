@@ -42,9 +42,9 @@ stuck_in_teardown()
     assert 'did not stop; sending SIGTERM' in err
 
 
-def _stand_in_node(tmp_path, on_shutdown: str, destroy_node: str) -> str:
+def _stand_in_node(tmp_path, end_run: str, destroy_node: str) -> str:
     """A node process that runs the real shutdown path (process._shutdown, end_process)
-    on SIGINT, for a stand-in node with the given on_shutdown and destroy_node bodies."""
+    on SIGINT, for a stand-in node with the given end_run and destroy_node bodies."""
     (tmp_path / 'stand_in_node.py').write_text(f'''
 import ctypes, faulthandler, signal, threading
 from rehab_node_base import process
@@ -54,8 +54,8 @@ faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)   # as run_nodes does
 class StandIn:
     def get_name(self):
         return 'stand_in'
-    def on_shutdown(self):
-        {on_shutdown}
+    def end_run(self):
+        {end_run}
     def destroy_node(self):
         {destroy_node}
 
@@ -89,7 +89,7 @@ def test_a_node_hung_in_teardown_after_its_work_is_written_ends_with_its_own_cod
     """destroy_node blocked in C holding the GIL (as rclpy's destroy_when_not_in_use was
     seen in CI): the node's watchdog exits it with 1, but its log says its work was
     written with code 0, so the supervisor reports 0 and counts the hang."""
-    module = _stand_in_node(tmp_path, on_shutdown="open('work.txt', 'w').write('done')",
+    module = _stand_in_node(tmp_path, end_run="open('work.txt', 'w').write('done')",
                             destroy_node='while True: ctypes.PyDLL(None).sleep(60)  # GIL held')
     supervisor = _start_and_wait_up(tmp_path, module)
     codes = supervisor.stop(timeout_s=30.0)
@@ -101,14 +101,14 @@ def test_a_node_hung_in_teardown_after_its_work_is_written_ends_with_its_own_cod
 
 def test_the_same_hang_before_the_work_is_written_is_a_failure_named_by_its_stack(
         tmp_path, capsys):
-    """on_shutdown itself blocked holding the GIL: no done marker, so the escalation's
+    """end_run itself blocked holding the GIL: no done marker, so the escalation's
     SIGKILL is the node's exit status, and the stacks printed before it name the place.
     (A loop: the stack request's signal ends one libc sleep.)"""
     module = _stand_in_node(tmp_path, destroy_node='pass',
-                            on_shutdown='while True: ctypes.PyDLL(None).sleep(60)   # GIL held')
+                            end_run='while True: ctypes.PyDLL(None).sleep(60)   # GIL held')
     supervisor = _start_and_wait_up(tmp_path, module)
     codes = supervisor.stop(timeout_s=2.0)
     err = capsys.readouterr().err
     assert codes == {'stand_in': -signal.SIGKILL}, (codes, err)
     assert supervisor.teardown_hangs == {}
-    assert 'node "stand_in" ignored SIGINT' in err and 'on_shutdown' in err, err
+    assert 'node "stand_in" ignored SIGINT' in err and 'end_run' in err, err

@@ -5,7 +5,7 @@
 
 The nodes talk over DDS exactly as they do in separate processes; only the process
 boundary (and its context switches) is gone.  A recorder, if listed, always comes
-last: its on_shutdown (which takes what is left and closes the bag) then runs after
+last: its end_run (which takes what is left and closes the bag) then runs after
 the plant's, which publishes /rehab/run_info.
 """
 from __future__ import annotations

@@ -22,7 +22,7 @@ class BringupRecording:
     ``--record-separate``): a subscriber in another process costs the publishers of
     a one-process graph about 25 us of system time per message, which would more
     than halve that graph's speed, while intra-process delivery costs a fraction of
-    it.  There its on_shutdown runs after the plant's, so it still gets
+    it.  There its end_run runs after the plant's, so it still gets
     /rehab/run_info.
     """
 

@@ -538,8 +538,8 @@ class RuntimeParams(_Model):
     flush_period_s: PositiveNumber = 0.5
     drain_idle_s: PositiveNumber = 0.3
     drain_max_s: PositiveNumber = 5.0
-    ready_grace_s: NonNegative = 0.25
-    ready_timeout_s: PositiveNumber = 30.0
+    ready_grace_s: NonNegative = 0.25       # recorder: after its readers matched, at activation
+    ready_timeout_s: PositiveNumber = 30.0  # a managed activation's connection wait, at most
 
 
 # ----------------------------------------------------------- the assembled view

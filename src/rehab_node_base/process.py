@@ -65,7 +65,7 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
     args = sys.argv if args is None else args
     use_fastdds_profile()
     # Our own signal handling, not rclpy's: rclpy's shuts the context down on the
-    # signal itself, so on_shutdown could no longer publish the latched end-of-run
+    # signal itself, so end_run could no longer publish the latched end-of-run
     # message ("publisher's context is invalid" after a Ctrl-C under `ros2 run`).
     # Here a signal only ends the spin loop; the context lives until the logs are out.
     rclpy.init(args=args, signal_handler_options=rclpy.SignalHandlerOptions.NO)
@@ -164,7 +164,7 @@ def _apply_realtime(nodes: list[RehabNode]) -> None:
 
 
 def _shutdown(nodes: list[RehabNode], code: int, executor=None) -> int:
-    """Run every node's on_shutdown (its log is written), say so in the log (the done
+    """Run every node's end_run (its results are written), say so in the log (the done
     marker bringup reads), then tear rclpy down in a fixed order under a watchdog:
     executor, nodes, context."""
     # No second signal may interrupt writing the logs.
