@@ -17,6 +17,7 @@ key), anything else with its traceback (exit 3).
 """
 from __future__ import annotations
 
+import gc
 import sys
 import traceback
 from collections.abc import Callable
@@ -99,6 +100,10 @@ class ManagedNode(LifecycleNode):
             self.on_configured()
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        # real-time habit (as run_nodes at start): what configure built is frozen out
+        # of the cyclic GC before the loop runs; the per-tick code allocates no cycles
+        gc.collect()
+        gc.freeze()
         result = self._call(self.activate, 'activate')
         return super().on_activate(state) if result is SUCCESS else result
 
