@@ -42,7 +42,8 @@ def one_run(args, wait: bool, run_dir: Path, node) -> tuple[bool, float]:
     from rehab_bringup.lifecycle import LifecycleManager
     from rehab_bringup.nodes import module_of, plant_start_parameters
     params = {'runtime.clock': 'sim', 'runtime.log_dir': str(run_dir),
-              'run.duration_s': str(args.duration), 'runtime.autostart': 'false',
+              'run.duration_s': str(args.duration), 'run.settle_s': str(args.duration / 4),
+              'runtime.autostart': 'false',
               'use_sim_time': 'false'}
     if wait:
         params.update(plant_start_parameters('output_feedback', 'sim', NAMES[:3]))
@@ -58,7 +59,11 @@ def one_run(args, wait: bool, run_dir: Path, node) -> tuple[bool, float]:
         procs[name] = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL,
                                        stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        LifecycleManager(node, lambda s: _spin(node, s)).bring_up(NAMES)
+        def check() -> None:
+            dead = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
+            if dead:
+                raise RuntimeError(f'node processes exited during the bring-up: {dead}')
+        LifecycleManager(node, lambda s: _spin(node, s), check).bring_up(NAMES)
         start = time.monotonic()
         while procs['plant'].poll() is None and time.monotonic() - start < args.timeout:
             time.sleep(0.05)

@@ -31,11 +31,11 @@ def activation_order(names) -> list[str]:
 
 
 class LifecycleManager:
-    """``node``: an rclpy node of bringup's to call the services from; ``spin``:
+    """``node``: an rclpy node of bringup's to call the services from; ``spin_for``:
     spins it for up to the given seconds (GraphMonitor.spin_for)."""
 
-    def __init__(self, node, spin, check=lambda: None, call_timeout_s: float = CALL_TIMEOUT_S):
-        self.node, self.spin, self.check = node, spin, check
+    def __init__(self, node, spin_for, check=lambda: None, call_timeout_s: float = CALL_TIMEOUT_S):
+        self.node, self.spin_for, self.check = node, spin_for, check
         self.call_timeout_s = call_timeout_s
         self._clients: dict[tuple[str, str], object] = {}
 
@@ -52,7 +52,7 @@ class LifecycleManager:
             self.check()
             if time.monotonic() > deadline:
                 raise LifecycleError(f'{name}: no /{name}/{kind} service in time')
-            self.spin(0.05)
+            self.spin_for(0.05)
         return client
 
     def state(self, name: str, timeout_s: float = 10.0) -> str:
@@ -66,7 +66,7 @@ class LifecycleManager:
             retry = time.monotonic() + RETRY_S
             while not future.done() and time.monotonic() < min(retry, deadline):
                 self.check()
-                self.spin(0.05)
+                self.spin_for(0.05)
             if future.done():
                 return future.result().current_state.label
             if time.monotonic() > deadline:
@@ -81,7 +81,7 @@ class LifecycleManager:
         retry = time.monotonic() + RETRY_S
         while not future.done():
             self.check()
-            self.spin(0.05)
+            self.spin_for(0.05)
             if time.monotonic() > retry:
                 if self.state(name, max(deadline - time.monotonic(), RETRY_S)) == goal:
                     return                      # done; only its answer was lost
