@@ -184,9 +184,9 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
         fail(f'invalid configuration: {err}')
     env = graph_environment(args.domain_id, localhost_only=not args.open_discovery)
     specs = node_specs(args, cfg, params_file, run_dir)
-    if args.plant == 'external':   # activations wait for the driver, as long as bringup does
+    if args.plant == 'external':   # the driver may publish already: connect in the background
         for spec in specs:
-            spec.parameters['runtime.ready_timeout_s'] = str(STARTUP_TIMEOUT_S)
+            spec.parameters['runtime.activation_wait'] = 'false'
     # --- --record: the recorder is one more process, the plant waits for it, it stops last
     try:
         recording = BringupRecording.from_args(args, params_file, run_dir)
@@ -226,7 +226,7 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
             call_timeout_s=STARTUP_TIMEOUT_S + 15.0)
         managed = managed_names(specs) + (
             ['recorder'] if recording is not None and not recording.in_process else [])
-        if args.plant == 'external':   # the control side's activation waits for it
+        if args.plant == 'external':   # then run_against_driver waits for its samples
             print(f'bringup: waiting for a driver on /joint_states (clock {args.clock})',
                   flush=True)
         manager.bring_up(managed)

@@ -513,6 +513,10 @@ class RuntimeParams(_Model):
     clock: Choice('sim', 'wall') = 'sim'
     log_dir: Text = ''                      # the node's per-tick log goes here ('' = none)
     autostart: Flag = True                  # configure + activate itself (False: bringup does)
+    # managed: the activation blocks until connected (bringup's own graph, where nothing
+    # flows before the plant starts); false: it connects in the background (a driver
+    # already publishing would otherwise queue samples behind a blocked executor)
+    activation_wait: Flag = True
     expect_readers: Text = ''               # every node: topic=count,... its writers wait for
     clock_period_ticks: Integer(minimum=1) = 1  # plant: /clock every N ticks
     modules: Text = ''                      # composed process: comma-separated node modules

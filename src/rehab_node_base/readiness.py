@@ -43,6 +43,7 @@ class Readiness:
     def __init__(self, node, rt):
         self.node = node
         self.timeout_s = rt.ready_timeout_s
+        self.activation_wait = rt.activation_wait
         # topic -> readers our writer of it must match before we run (bringup)
         self.expected_readers = parse_readers(rt.expect_readers)
 
@@ -68,9 +69,10 @@ class Readiness:
         plant counts early commands).  Managed by bringup, this blocks the activation
         (bounded by ``runtime.ready_timeout_s``; then ``on_timeout(missing)``, or
         ActivationRefused naming what is missing), so the manager activates the next
-        node only once this one is connected.  Run alone (``runtime.autostart``), a
-        timer checks, as long as it takes."""
-        if self.node.autostart:
+        node only once this one is connected.  Run alone (``runtime.autostart``) or
+        against a driver that already publishes (``runtime.activation_wait`` false), a
+        timer checks, as long as it takes, and the executor keeps taking samples."""
+        if self.node.autostart or not self.activation_wait:
             timer = None
 
             def check() -> None:
