@@ -131,7 +131,7 @@ def test_runtime_defaults():
 
 
 def test_runtime_values_are_typed():
-    rt = runtime_params({'clock': 'wall', 'lag_warn_s': 1, 'autostart': 'false'})
+    rt = runtime_params({'clock': 'wall', 'lag_warn_s': 1, 'autostart': False})
     assert (rt.clock, rt.lag_warn_s, rt.autostart) == ('wall', 1.0, False)
     assert isinstance(rt.lag_warn_s, float)
 

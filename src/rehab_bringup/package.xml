@@ -7,6 +7,7 @@
   <maintainer email="rehab-nn-control@example.com">rehab-nn-control team</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>rehab_plant</exec_depend>
   <exec_depend>rehab_observer</exec_depend>
   <exec_depend>rehab_controller</exec_depend>
