@@ -27,6 +27,12 @@
       scenario: circle         # a key of `scenarios` (config/scenarios.yaml)
       gains: paper             # a key of controller `gains`: paper | deployment
       network: paper           # a key of controller `nn`: paper | learning
+      # What `bringup.py --clock wall` runs unless --gains / --network say otherwise: the
+      # profile a user on a real robot gets.  Chosen with config/sweeps/wall_default.yaml
+      # (docs/guides/sweeps.md, "The wall-clock default"): the least rms error on the
+      # circle among the profiles stable up to the required latency margin.
+      wall_clock_gains: deployment
+      wall_clock_network: learning
       duration_s: 40.0
       settle_s: 5.0            # error metrics are taken over t >= settle_s
       latency_ms: 0.0          # emulated sensor-to-torque delay (offline and lockstep)
@@ -62,12 +68,25 @@
       # is dropped and counted, however finite.  Cover the sensor's noise, both
       # samples' worth [rad].
       sample_noise_rad: 0.005
+      # ... and near the line through the last two accepted ones: within what the
+      # arm's acceleration limit allows, plus the noise (rehab_safety/plausibility.py).
+      # The torque limit gives the arm at most |M^-1| (tau_limit + |G|) = 956 and 3291
+      # rad/s^2 (worst pose of the nominal model), plus Coriolis at speed: rounded up.
+      sample_acceleration_limit_radps2: [1500.0, 5000.0]
       # /joint_states, /effort_controller/commands and /observer/joint_states must have
       # exactly one publisher; a second one (a stale driver, a forgotten test node) is
       # an ERROR on /diagnostics and a summary event.  stop: the controller (its input)
       # and the plant (commands) stop the arm; warn: report only; auto: stop with the
       # wall clock, warn with the sim clock.
       second_publisher_response: auto
+      resume:
+        # After a watchdog stop ends by itself (fresh data again) the reference moved on
+        # while the arm was held; resumed as it was, the law's first torque saturates.
+        # The law's reference is re-aligned to the held arm (at rest) and blended back
+        # to q_d over blend_s, and its torque ramped from the gravity torque over
+        # torque_ramp_s (rehab_controller/reentry.py) [s].
+        blend_s: 0.5
+        torque_ramp_s: 0.05
       stop:
         # The reaction to an e-stop, a limit, a watchdog or a non-finite law output, on
         # both sides (rehab_safety/stop.py).  category 0: 0 N m at once (power cut, the
@@ -214,7 +233,11 @@ controller:
       deployment:
         # For a real 1 kHz loop: tuned so the largest stable sensor-to-torque latency
         # (scripts/latency_sweep.py) exceeds the p99 latency measured in wall-clock
-        # mode on our 2-core test machine (README, "Latency margins").
+        # mode on our 2-core test machine (README, "Latency margins").  Output
+        # feedback (the wall-clock default, with the learning network): chosen by
+        # config/sweeps/wall_default.yaml, the least rms on the circle among the gains
+        # stable to 5 ms (3x the wall-clock p99 plus a robot-PC / control-PC hop);
+        # joint 1's K2 above 12 and joint 2's above 2.5 lose that margin.
         model_based:     {k1: [10.0, 10.0],  k2: [5.0, 4.0]}
         state_feedback:  {k1: [40.0, 40.0],  k2: [10.0, 4.0]}
-        output_feedback: {k1: [60.0, 40.0],  k2: [8.0, 2.0]}
+        output_feedback: {k1: [60.0, 40.0],  k2: [12.0, 2.5]}

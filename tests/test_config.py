@@ -125,9 +125,8 @@ def test_node_sections_without_parameters_reject_keys():
 # ------------------------------------------------------------- runtime options
 def test_runtime_defaults():
     rt = runtime_params({})
-    assert (rt.clock, rt.log_dir, rt.take_in_executor, rt.drain_on_signal) == (
-        'sim', '', False, True)
-    assert rt.batch_period_s is None and rt.drain_max_s == 5.0
+    assert (rt.clock, rt.log_dir, rt.drain_on_signal) == ('sim', '', True)
+    assert rt.batch_period_s == 0.01 and rt.drain_max_s == 5.0
 
 
 def test_runtime_values_are_typed():
@@ -138,9 +137,9 @@ def test_runtime_values_are_typed():
 
 @pytest.mark.parametrize('options, message', [
     ({'clock': 'steady'}, "runtime.clock: expected one of ['sim', 'wall'], got 'steady'"),
-    ({'take_in_executor': 'yes'}, "runtime.take_in_executor: expected true or false, got 'yes'"),
+    ({'drain_on_signal': 'yes'}, "runtime.drain_on_signal: expected true or false, got 'yes'"),
     ({'drain_max_s': -1.0}, 'runtime.drain_max_s: expected a positive number, got -1.0'),
-    ({'batch_period_s': 0}, 'runtime.batch_period_s: expected a positive number, got 0.0'),
+    ({'batch_period_s': 0}, 'runtime.batch_period_s: expected a positive number, got 0'),
     ({'log_dir': 5}, 'runtime.log_dir: expected a string, got 5'),
     ({'bag_dri': '/tmp/x'}, 'runtime.bag_dri: unknown key (did you mean `bag_dir`?)'),
 ])
@@ -276,6 +275,29 @@ def test_unknown_network_profile_is_named():
     with pytest.raises(ConfigError, match=re.escape(
             "run.network: expected one of ['learning', 'paper'], got 'big'")):
         load_config(overrides={'/**': {'run': {'network': 'big'}}})
+
+
+@pytest.mark.parametrize('key, known', [('wall_clock_network', "['learning', 'paper']"),
+                                        ('wall_clock_gains', "['deployment', 'paper']")])
+def test_unknown_wall_clock_profile_is_named(key, known):
+    with pytest.raises(ConfigError, match=re.escape(
+            f"run.{key}: expected one of {known}, got 'big'")):
+        load_config(overrides={'/**': {'run': {key: 'big'}}})
+
+
+def test_wall_clock_bringup_gets_the_configured_profile(tmp_path):
+    from rehab_bringup.bringup import parse_args
+    wall = parse_args(['--clock', 'wall'])
+    cfg = load_config()
+    assert (wall.gains, wall.network) == (cfg.run.wall_clock_gains, cfg.run.wall_clock_network)
+    assert (wall.gains, wall.network) == ('deployment', 'learning')
+    lockstep = parse_args([])
+    assert (lockstep.gains, lockstep.network) == (cfg.run.gains, cfg.run.network)
+    other = tmp_path / 'other.yaml'
+    other.write_text("/**:\n  ros__parameters:\n    run:\n      wall_clock_network: paper\n")
+    assert parse_args(['--clock', 'wall', '--config', str(other)]).network == 'paper'
+    assert parse_args(['--clock', 'wall', '--network', 'paper', '--gains', 'paper']
+                      ).gains == 'paper'
 
 
 def test_grid_levels_must_be_eight_positive_integers():

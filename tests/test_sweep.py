@@ -31,7 +31,7 @@ from rehab_sweep.table import done_runs, read_table
 
 # not a property of the run: when and where its batch ran
 TIMING = ('wall_time_s', 'real_time_factor', 'batch_started_unix_s', 'batch_runs',
-          'batch_host')
+          'batch_host', 'batch_cpu_s')
 
 # 2 x 2 axes x 3 seeds; the two laws cannot share a batch, so two groups
 SMALL = """
@@ -144,7 +144,9 @@ def test_each_row_is_the_single_run_of_its_parameters(tmp_path):
             'plant': {'seed': row['plant.seed'], 'position_noise_std_rad': 0.0001}})
         _, summary = ClosedLoop(cfg).run()
         expected = {k: v for k, v in flatten_summary(summary).items() if k not in TIMING}
-        assert summary_differences(expected, row, rel=0.0) == [], run
+        # The row comes from the batched engine, whose (2, B) reductions may sum in
+        # another order than the single run's: equal to SUMMARY_REL, not bit for bit.
+        assert summary_differences(expected, row) == [], run
 
 
 def test_resume_runs_only_what_is_missing_and_refuses_another_sweep(tmp_path):

@@ -20,9 +20,8 @@ class BringupRecording:
     plant and the others have exited (it must get /rehab/run_info).  With
     ``--composed`` it joins the composed process as its last node instead (unless
     ``--record-separate``): a subscriber in another process costs the publishers of
-    a one-process graph about 25 us of system time per message, which would more
-    than halve that graph's speed, while intra-process delivery costs a fraction of
-    it.  There its end_run runs after the plant's, so it still gets
+    a one-process graph system time for every message, intra-process delivery a
+    fraction of it.  There its end_run runs after the plant's, so it still gets
     /rehab/run_info.
     """
 
@@ -63,8 +62,7 @@ class BringupRecording:
         """Every writer's activation waits for the recorder's reader too; with
         --composed the recorder joins the composed process unless --record-separate."""
         names = [n for n in managed_names(specs) if n != 'plant']
-        chained = any(s.parameters.get('runtime.chain_state') == 'true' for s in specs)
-        start = plant_start_parameters(mode, clock, [*names, NODE_NAME], chained)
+        start = plant_start_parameters(mode, clock, [*names, NODE_NAME])
         for spec in specs:
             spec.parameters.update(start)
             spec.parameters.pop('runtime.clock_period_ticks', None)   # /clock every tick
@@ -73,7 +71,6 @@ class BringupRecording:
                 spec.parameters['runtime.modules'] += ',' + module_of(NODE_NAME)
                 spec.parameters.update(self._recorder_parameters())
                 spec.parameters['runtime.drain_on_signal'] = 'false'
-                spec.parameters['runtime.take_in_executor'] = 'true'
 
     def _recorder_parameters(self) -> dict[str, str]:
         return {'runtime.clock': self.clock, 'runtime.log_dir': str(self.run_dir),

@@ -39,8 +39,8 @@ __all__ = ['observe', 'control', 'apply', 'ClosedLoop', 'TickRecord', 'record_ti
 @contextmanager
 def no_gc() -> Iterator[None]:
     """The cyclic garbage collector paused for a run loop.  The loop makes no reference
-    cycles, but it creates tuples and arrays every tick, so the collector kept scanning
-    the growing list of tick records (5-10 % of a 40 s run, measured)."""
+    cycles, but it creates tuples and arrays every tick, so the collector would keep
+    scanning the growing list of tick records."""
     was_enabled = gc.isenabled()
     gc.disable()
     try:
@@ -112,7 +112,7 @@ def _trajectory_from_rows(rows: list[tuple]) -> Trajectory:
     traj = Trajectory.empty(len(rows))
     if not rows:
         return traj
-    row_width = len(rows[0])  # fromiter over the flat floats: ~2x faster than np.array(rows)
+    row_width = len(rows[0])  # fromiter over the flat floats: no per-row array objects
     table = np.fromiter(chain.from_iterable(rows), float, count=len(rows) * row_width)
     table = table.reshape(len(rows), row_width)
     column = 0
@@ -137,6 +137,7 @@ class ClosedLoop:
 
     def __init__(self, cfg: StackConfig, plant=None):
         self.cfg = cfg
+        self.dt_s = cfg.dt_s
         self.plant = SimulatedPlant.from_config(cfg) if plant is None else plant
         self.uses_observer = cfg.run.mode == 'output_feedback'
         self.observer = HighGainObserver.from_config(cfg) if self.uses_observer else None
@@ -149,17 +150,17 @@ class ClosedLoop:
     def tick(self) -> TickRecord:
         """One tick: the four steps as the graph's nodes run them (observe, control and
         apply are the functions the nodes call), on pairs of floats."""
-        cfg, plant = self.cfg, self.plant
+        plant, dt_s = self.plant, self.dt_s
         k = plant.tick
         true_state = plant.state_values
-        t_s = tick_time_s(k, cfg.dt_s)
+        t_s = tick_time_s(k, dt_s)
         y1, y2, f1, f2 = plant.sample_values()                            # 1. sample
         m = Measurement(k, t_s, (y1, y2), true_state[2:], (f1, f2))
         ref = ReferenceSample(*self.reference.sample_values(t_s))
         velocity = observe(self.observer, m)                              # 2. observe
         result = control(self.controller, self.safety, t_s, ref,          # 3. control
                          m.position_rad, velocity, m.force_n if self.uses_force else None,
-                         cfg.dt_s)
+                         dt_s)
         apply(plant, self.delay, result.torque_nm)                        # 4. apply
         estimate = velocity if self.uses_observer else None
         return TickRecord(m, true_state[:2], true_state[2:], ref, estimate, result)

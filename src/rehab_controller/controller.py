@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from math import isfinite
 from typing import NamedTuple
 
 import numpy as np
@@ -13,11 +14,6 @@ from rehab_controller.safety import SafetyMonitor
 from rehab_plant.dynamics import FLOATS, Ops
 
 __all__ = ['ControlResult', 'Controller', 'build_controller', 'control', 'limit_torque']
-
-
-def _finite(values) -> bool:
-    # Cheaper than np.all(np.isfinite()) for the 2-vectors of every tick.
-    return math.isfinite(values[0]) and math.isfinite(values[1])
 
 
 def limit_torque(raw, limit, ops: Ops = FLOATS):
@@ -51,8 +47,9 @@ class Controller:
              force_n, dt_s: float) -> ControlResult:
         """One law step, limited: the arguments of the law's ``update`` (pairs or (2,)
         arrays; ``force_n`` None unless the law uses the handle force)."""
-        if not (_finite(position_rad) and _finite(velocity_radps)
-                and (force_n is None or _finite(force_n))):
+        if not (isfinite(position_rad[0]) and isfinite(position_rad[1])
+                and isfinite(velocity_radps[0]) and isfinite(velocity_radps[1])
+                and (force_n is None or (isfinite(force_n[0]) and isfinite(force_n[1])))):
             return self._fault('non-finite input')
         out = self.law.update(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
         raw1, raw2 = out.torque_nm
@@ -80,11 +77,21 @@ def control(controller: Controller, safety: SafetyMonitor, t_s: float, ref: Refe
     """Step 3 of a tick: joint limits and e-stop first, then the law.
 
     While a stop is active (e-stop, limit, or a non-finite law output, which latches
-    one) the law is frozen and the configured stop's torque is sent instead.
+    one) the law is frozen and the configured stop's torque is sent instead.  After a
+    watchdog stop the law takes the arm back through ``safety.reentry`` (a re-aligned
+    reference, a torque ramp from G(q)); a late step holds (rehab_controller.reentry).
     """
     stop = safety.check_state(position_rad, velocity_radps, t_s)
     if stop is None:
+        reentry = safety.reentry      # after a watchdog stop: blended back (its module)
+        if reentry.holding:           # a late step: a hold, whoever applies it
+            return ControlResult(reentry.hold_torque(t_s, position_rad, velocity_radps),
+                                 False, None, 'late step: holding')
+        ref = reentry.reference(t_s, position_rad, ref)
         result = controller.step(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
+        if result.fault is None:
+            torque = reentry.torque(t_s, position_rad, velocity_radps, result.torque_nm)
+            return result if torque is result.torque_nm else result._replace(torque_nm=torque)
         if result.fault != 'non-finite torque':
             return result
         stop = safety.latch_safe_stop('non-finite law output', t_s)

@@ -18,8 +18,8 @@ period: its fastest rate is Gamma*sigma = 0.2 1/s, far below 1/dt.
 Every formula is written once: the elementwise kernels (:func:`backstepping`,
 :func:`robust_term`, :func:`model_based_torque`, :func:`nn_torque`) take plain floats of
 a single run or (B, 2) / (B,) arrays of a batch, and the network's BLAS products
-(:func:`network_output`, :func:`adapt_weights`, :func:`weight_norms`) take weights
-(2, l) or (B, 2, l).  The law classes are the single run's state around them.
+(:func:`network_gram`, :func:`adapt_weights`) take the stack [W_1; W_2; S], (3, l) or
+(B, 3, l).  The law classes are the single run's state around them.
 """
 from __future__ import annotations
 
@@ -31,11 +31,12 @@ import numpy as np
 from rehab_config.schema import ControllerParams, GainSet, RobotParams, RobustParams, Scenario
 from rehab_controller.rbf import RBFNetwork
 from rehab_controller.reference import ReferenceSample
-from rehab_plant.dynamics import FLOATS, ArmConstants, Ops, jacobian_entries, rigid_body_terms
+from rehab_plant.dynamics import FLOATS, ArmConstants, Ops, jacobian_at, rigid_body_terms
 
 __all__ = ['LawOutput', 'BacksteppingErrors', 'backstepping', 'backstepping_errors',
-           'robust_term', 'model_based_torque', 'nn_torque', 'network_output', 'adapt_weights',
-           'weight_norms', 'ModelBasedLaw', 'StateFeedbackLaw', 'OutputFeedbackLaw', 'make_law']
+           'robust_term', 'model_based_torque', 'nn_torque', 'network_gram', 'adaptation_matrix',
+           'adapt_weights', 'adapted_norm', 'weight_norms', 'ModelBasedLaw', 'StateFeedbackLaw',
+           'OutputFeedbackLaw', 'make_law']
 
 Pair = tuple[float, float]
 
@@ -133,29 +134,55 @@ def nn_torque(k2, z1, z2, robust, nn):
 
 
 # ---------------------------------------------------------------- the network's products
-def network_output(network: RBFNetwork, weights: np.ndarray, z) -> tuple[np.ndarray, ...]:
-    """S(Z) and W^T S for one input (weights (2, l), z (d,)) or B ((B, 2, l), (B, d)).
+# The weights live in a stack [W_1; W_2; S], (3, l) for one run or (B, 3, l) for B: S(Z)
+# is written into its last row, and one product of the stack with itself gives W_i^T S,
+# ||W_i||^2 and S.S, one more the adapted weights.
+def network_gram(stack: np.ndarray) -> tuple:
+    """The products of the stack's rows that a tick needs: (||W_1||^2, ||W_2||^2, W_1^T S,
+    W_2^T S [N m], S.S), floats for a (3, l) stack or (B,) arrays for (B, 3, l).
 
-    Returns
-    -------
-    s : (l,) or (B, l) ndarray
-    nn : (2,) or (B, 2) ndarray
-        W_i^T S [N m].
-    """
-    s = network.basis(z)
-    return s, np.vecdot(weights, s[..., None, :])
+    One run: one product of the stack with its transpose (a 3 x 3 Gram).  B runs: two
+    vecdot ufuncs (a stacked matmul would call BLAS B times)."""
+    if stack.ndim == 2:
+        (ww1, _, ws1), (_, ww2, ws2), (_, _, ss) = stack.dot(stack.T).tolist()
+        return ww1, ww2, ws1, ws2, ss
+    ww1, ww2, ss = np.vecdot(stack, stack).T
+    ws1, ws2 = np.vecdot(stack[:, :2], stack[:, 2:3]).T
+    return ww1, ww2, ws1, ws2, ss
 
 
-def adapt_weights(weights: np.ndarray, s: np.ndarray, rate_z2: np.ndarray, decay,
-                  step: np.ndarray) -> None:
-    """(25)/(43) in place, explicit Euler: W_i <- (1 - dt Gamma_i sigma_i) W_i
-    - (dt Gamma_i z2_i) S.
+def adaptation_matrix(decay1, decay2, batch: int | None = None) -> np.ndarray:
+    """[[d_1, 0, -r_1], [0, d_2, -r_2]] of :func:`adapt_weights`, (2, 3), or (B, 2, 3) for
+    ``batch`` = B, with ``decay_i`` = 1 - dt Gamma_i sigma_i (floats or (B,) arrays) and the
+    column of the rates r_i = dt Gamma_i z2_i left at 0 (set each tick: ``m[..., i, 2] =
+    -r_i``)."""
+    m = np.zeros((2, 3) if batch is None else (batch, 2, 3))
+    m[..., 0, 0], m[..., 1, 1] = decay1, decay2
+    return m
 
-    ``rate_z2``: dt Gamma_i z2_i, (2, 1) or (B, 2, 1); ``decay``: 1 - dt Gamma_i sigma_i,
-    a float or the same shape; ``step``: a buffer of the weights' shape."""
-    weights *= decay
-    np.multiply(rate_z2, s[..., None, :], out=step)
-    weights -= step
+
+def adapt_weights(step: np.ndarray, stack: np.ndarray, out: np.ndarray,
+                  work: np.ndarray | None = None) -> np.ndarray:
+    """(25)/(43), explicit Euler: W_i <- decay_i W_i - (dt Gamma_i z2_i) S, as ``step``
+    (:func:`adaptation_matrix`) times the stack [W_1; W_2; S], into ``out``: (2, l), not
+    the stack's rows, or (B, 2, l), which may be the stack's weight rows (in place), with
+    ``work`` a buffer of its shape (kept by the caller: a fresh one every tick would be
+    mapped and faulted in again at this size)."""
+    if stack.ndim == 2:
+        return step.dot(stack, out=out)
+    # B runs: the same product, elementwise on its non-zero entries (a stacked matmul
+    # would call BLAS B times): out_i = d_i W_i + (-r_i) S
+    np.multiply(step[:, :, 2:], stack[:, 2:3], out=work)
+    np.multiply(step[:, :, :2].diagonal(axis1=1, axis2=2)[..., None], stack[:, :2], out=out)
+    out += work
+    return out
+
+
+def adapted_norm(ww, ws, ss, decay, rate_z2, ops: Ops = FLOATS):
+    """||decay W - rate_z2 S|| of one row from this tick's Gram entries (W.W, W^T S, S.S),
+    elementwise: decay^2 W.W - 2 decay rate_z2 W^T S + rate_z2^2 S.S, under the root."""
+    return ops.sqrt(ops.maximum(decay * decay * ww - 2.0 * decay * rate_z2 * ws
+                                + rate_z2 * rate_z2 * ss, 0.0))
 
 
 def weight_norms(weights: np.ndarray, bound) -> np.ndarray:
@@ -244,15 +271,19 @@ class _AdaptiveNNLaw:
         self.network = RBFNetwork.from_params(nn)
         self.weight_bound = float(nn.weight_bound)      # inf: no projection
         self._bound = None if math.isinf(self.weight_bound) else self.weight_bound
-        # W_hat stored as (2, l): row i is W_i, contiguous for the per-joint products.
-        self.weight_rows = np.zeros((2, self.network.size))
-        self._step = np.empty_like(self.weight_rows)
-        self._rate_z2 = np.empty((2, 1))
+        # [W_1; W_2; S] (network_gram), and a second stack the adapted weights go to
+        self._stack = np.zeros((3, self.network.size))
+        self._spare = np.zeros_like(self._stack)
         self.gamma = np.asarray(nn.gamma, dtype=float)
         self.sigma = np.asarray(nn.sigma, dtype=float)
         self.l1, self.l2 = float(link_length_m[0]), float(link_length_m[1])
         self._k1, self._k2 = _pair(gains.k1), _pair(gains.k2)
         self._dt_s = None
+
+    @property
+    def weight_rows(self) -> np.ndarray:
+        """W_hat as (2, l): row i is W_i (a view: writing to it sets the weights)."""
+        return self._stack[:2]
 
     @property
     def weights(self) -> np.ndarray:
@@ -269,37 +300,43 @@ class _AdaptiveNNLaw:
         """
         if dt_s != self._dt_s:
             self._dt_s = dt_s
-            self._rate = (dt_s * self.gamma).tolist()            # dt Gamma_i
-            decay = 1.0 - dt_s * self.gamma * self.sigma         # 1 - dt Gamma_i sigma_i
-            # one factor for both rows (the paper's profiles): a scalar product
-            self._decay = float(decay[0]) if decay[0] == decay[1] else decay[:, None]
+            self._rate = (dt_s * self.gamma).tolist()                    # dt Gamma_i
+            self._decay = (1.0 - dt_s * self.gamma * self.sigma).tolist()  # 1 - dt Gamma_i sigma_i
+            self._adaptation = adaptation_matrix(*self._decay)
         (k11, k12), (k21, k22) = self._k1, self._k2
-        q1, q2 = _pair(position_rad)
-        v1, v2 = _pair(velocity_radps)
-        (qd1, qd2), (vd1, vd2), (ad1, ad2) = (_pair(ref.position_rad),
-                                              _pair(ref.velocity_radps),
-                                              _pair(ref.acceleration_radps2))
+        q, v, qd, vd, ad = (position_rad, velocity_radps, ref.position_rad,
+                            ref.velocity_radps, ref.acceleration_radps2)
+        # the offline loop's values are pairs of floats already; the nodes' may be arrays
+        if not (type(q) is type(v) is type(qd) is type(vd) is type(ad) is tuple):
+            q, v, qd, vd, ad = (_pair(x) for x in (q, v, qd, vd, ad))
+        (q1, q2), (v1, v2), (qd1, qd2), (vd1, vd2), (ad1, ad2) = q, v, qd, vd, ad
         z1a, al1, z2a, ald1 = backstepping(k11, q1, v1, qd1, vd1, ad1)
         z1b, al2, z2b, ald2 = backstepping(k12, q2, v2, qd2, vd2, ad2)
-        w = self.weight_rows
-        s, nn = network_output(self.network, w, (q1, q2, v1, v2, al1, al2, ald1, ald2))
-        nn1, nn2 = nn.tolist()
+        stack = self._stack
+        self.network.basis((q1, q2, v1, v2, al1, al2, ald1, ald2), out=stack[2])
+        w11, w22, nn1, nn2, ss = network_gram(stack)
         r1 = r2 = 0.0
         if self.use_robust_term:
-            q12 = q1 + q2
-            j = jacobian_entries(self.l1, self.l2, math.sin(q1), math.cos(q1),
-                                 math.sin(q12), math.cos(q12))
-            term1, term2 = robust_term(self.params.robust, *j, z2a, z2b)
+            term1, term2 = robust_term(self.params.robust,
+                                       *jacobian_at(self.l1, self.l2, q1, q2), z2a, z2b)
             r1, r2 = -term1, -term2
         t1, t2 = nn_torque(k21, z1a, z2a, r1, nn1), nn_torque(k22, z1b, z2b, r2, nn2)
         if math.isfinite(t1) and math.isfinite(t2):
-            rate1, rate2 = self._rate
-            self._rate_z2[:, 0] = (rate1 * z2a, rate2 * z2b)
-            adapt_weights(w, s, self._rate_z2, self._decay, self._step)
-        norms = weight_norms(w, self._bound).tolist()
+            (rate1, rate2), (decay1, decay2) = self._rate, self._decay
+            rz1, rz2 = rate1 * z2a, rate2 * z2b
+            spare, step = self._spare, self._adaptation
+            step[0, 2], step[1, 2] = -rz1, -rz2
+            adapt_weights(step, stack, out=spare[:2])
+            self._stack, self._spare = spare, stack
+            norms = (adapted_norm(w11, nn1, ss, decay1, rz1),
+                     adapted_norm(w22, nn2, ss, decay2, rz2))
+        else:
+            norms = (math.sqrt(w11), math.sqrt(w22))
+        if self._bound is not None and max(norms) > self._bound:
+            norms = tuple(weight_norms(self.weight_rows, self._bound).tolist())
         return LawOutput((t1, t2), BacksteppingErrors((z1a, z1b), (al1, al2), (z2a, z2b),
                                                       (ald1, ald2)),
-                         (nn1, nn2), (r1, r2), tuple(norms))
+                         (nn1, nn2), (r1, r2), norms)
 
 
 class StateFeedbackLaw(_AdaptiveNNLaw):

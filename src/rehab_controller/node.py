@@ -44,7 +44,7 @@ class ControllerNode(RehabNode):
         cfg = self.cfg
         self.mode = cfg.run.mode
         self.controller = build_controller(cfg)
-        self.safety = build_safety(cfg.safety, cfg.robot)
+        self.safety = build_safety(cfg.safety, cfg.robot, cfg.dt_s)
         needs = {'state'} | ({'wrench'} if self.mode == 'model_based' else set())
         self.sync = InputSync(needs, lockstep=self.clock_mode == 'sim', dt_ns=self.dt_ns,
                               counters=self.counts.counters)
@@ -69,14 +69,11 @@ class ControllerNode(RehabNode):
         self.stops = CommandStops(cfg, self.safety, self.pub_cmd, self.get_logger(), self.dt_ns)
         subs = {topics.REFERENCE: 1}
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference, qos,
-                                 raw=self.fast_path)
-        if self.rt.chain_state and self.mode == 'output_feedback':
-            self.chain_input = (self.state_topic, self.take_state)   # see run_nodes
-        else:
-            self.create_subscription(JointState, self.state_topic, self.on_state,
-                                     topics.state_reader_qos(self.clock_mode),
-                                     raw=self.fast_path, counted_by_callback=True)
-            subs[self.state_topic] = 1
+                                 raw=True)
+        self.create_subscription(JointState, self.state_topic, self.on_state,
+                                 topics.state_reader_qos(self.clock_mode),
+                                 raw=True, counted_by_callback=True)
+        subs[self.state_topic] = 1
         if self.mode == 'model_based':
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
@@ -104,7 +101,7 @@ class ControllerNode(RehabNode):
         self.stops.zero()
 
     # ---------------------------------------------------------------- inputs
-    def on_reference(self, msg: JointTrajectory | bytes) -> None:
+    def on_reference(self, msg: bytes) -> None:
         try:
             horizon = self.wire.decode_reference(msg)
         except RehabError as err:
@@ -112,12 +109,9 @@ class ControllerNode(RehabNode):
             return
         self.steps(self.sync.add_reference(*horizon))
 
-    def on_state(self, msg: JointState | bytes) -> None:
-        self.counts.received[self.state_topic] += 1        # a DDS delivery
-        self.take_state(msg)
-
-    def take_state(self, msg: JointState | bytes) -> None:
-        """A state sample, delivered or handed over by the observer (chained)."""
+    def on_state(self, msg: bytes) -> None:
+        """A state sample: the observer's estimate or the sensor's, raw CDR."""
+        self.counts.received[self.state_topic] += 1
         sample = self.state_input.take(msg)
         if sample is None:
             return
@@ -142,7 +136,8 @@ class ControllerNode(RehabNode):
         dt_s = self.cfg.dt_s
         ref, state = inputs['reference'], inputs['state']
         t_s = topics.tick_time_s(k, dt_s)
-        if self.safety.measurement_received(time.monotonic_ns()):
+        wall = self.clock_mode == 'wall'    # the re-entry's lateness check needs it
+        if self.safety.measurement_received(time.monotonic_ns(), stamp_ns if wall else None):
             self.get_logger().info('fresh measurements again; control resumes')
         result = control(self.controller, self.safety, t_s, ref, state.position_rad,
                          state.velocity_radps, inputs.get('wrench'), dt_s)

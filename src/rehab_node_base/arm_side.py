@@ -53,7 +53,7 @@ class ArmSide:
         self.command_reader = None
         if clock == 'sim':
             node.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command,
-                                     qos, raw=node.fast_path, counted_by_callback=True)
+                                     qos, raw=True, counted_by_callback=True)
         else:
             node.counts.received.setdefault(topics.COMMANDS, 0)
             self.command_reader = PolledSubscription(node, Float64MultiArray, topics.COMMANDS,

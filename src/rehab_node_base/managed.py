@@ -20,7 +20,6 @@ from __future__ import annotations
 import gc
 import sys
 import traceback
-from collections.abc import Callable
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
@@ -46,7 +45,6 @@ class ManagedNode(LifecycleNode):
         self.configured = False
         self._results_written = False
         self._before: set[int] = set()
-        self.on_configured: Callable[[], None] | None = None   # the process's hook
         self._answer_every_transition_request()
 
     def _answer_every_transition_request(self) -> None:
@@ -96,8 +94,6 @@ class ManagedNode(LifecycleNode):
     def _configure(self) -> None:
         self.configure()
         self.configured = True
-        if self.on_configured is not None:
-            self.on_configured()
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         # real-time habit (as run_nodes at start): what configure built is frozen out

@@ -13,9 +13,9 @@ publishes the result.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 from rclpy.clock import Clock, ClockType
+from std_msgs.msg import Bool
 
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import MalformedMessageError
@@ -40,7 +40,6 @@ class RehabNode(ManagedNode):
     """Base class: validated config, runtime options, the parts every node composes.
     A subclass's ``configure`` calls this one's first."""
 
-    chain_output: str | None = None     # the topic a chained node may take from us
     safety_side: SafetySide | None = None   # the node's safety core (plant, controller)
 
     def __init__(self, name: str):
@@ -57,10 +56,6 @@ class RehabNode(ManagedNode):
         # process options, known before configuration (run_nodes applies them)
         self.realtime = parse_realtime({k: p.value for k, p in
                                         self.get_parameters_by_prefix('runtime').items()})
-        # runtime.chain_state, in one process: (topic, callback) a node takes directly
-        # from the node that publishes it there, and that node's hand-over (run_nodes)
-        self.chain_input: tuple[str, Callable] | None = None
-        self.chained_to: dict[str, Callable] = {}
         refuse_changes(self, self.counts.count)
         guard_parameter_services(self, self.counts.count)
 
@@ -68,14 +63,15 @@ class RehabNode(ManagedNode):
         name = self.get_name()
         self.cfg, self.runtime, self.rt = load_params(self, name)
         self.clock_mode = self.rt.clock
-        self.fast_path = self.rt.fast_path
         self.dt_ns = int(round(self.cfg.dt_s * 1e9))
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.wire = Wire(self.cfg.robot.joint_names, self.dt_ns, self.fast_path)
+        self.wire = Wire(self.cfg.robot.joint_names, self.dt_ns)
         self.run_log = RunLog(name, self.rt.log_dir, self.event_time_s, self._log_extra)
-        self.checks = SampleChecks(self.cfg, self.dt_ns, self.clock_mode, self.counts,
-                                   self.run_log, self.get_logger())
         self.watch = PublisherWatch(self, self.on_second_publisher, self.steady)
+        self.checks = SampleChecks(
+            self.cfg, self.dt_ns, self.clock_mode, self.counts, self.run_log, self.get_logger(),
+            self.watch.second_publishers,
+            lambda: self.create_publisher(Bool, topics.ESTOP, topics.QOS_LATCHED))
         self.readiness = Readiness(self, self.rt)
         self.diagnostics = Diagnostics(self, self.counts, self.safety_state,
                                        self.diagnostic_values, self.steady)
@@ -103,7 +99,7 @@ class RehabNode(ManagedNode):
             def counted(msg, _callback=callback, _topic=topic):
                 received[_topic] += 1
                 _callback(msg)
-        else:   # (a hot callback counts itself here too: fast path off)
+        else:
             step = 0 if counted_by_callback else 1
 
             def counted(buf, _callback=callback, _topic=topic, _type=msg_type):
@@ -116,15 +112,6 @@ class RehabNode(ManagedNode):
                 _callback(msg)
         return super().create_subscription(msg_type, topic, counted, qos_profile, raw=True,
                                            **kwargs)
-
-    def publish_or_hand_over(self, publisher, msg) -> None:
-        """Publish; chained (runtime.chain_state), hand ``msg`` to the node of this
-        process that takes it, and publish only while another reader is matched."""
-        take = self.chained_to.get(publisher.topic_name)
-        if take is None or publisher.get_subscription_count():
-            publisher.publish(msg)
-        if take is not None:
-            take(msg)
 
     # ---------------------------------------------------------------- safety
     def offer_estop(self) -> None:

@@ -49,7 +49,6 @@ class RecorderNode(RehabNode):
     def configure(self) -> None:
         super().configure()
         rt = self.rt
-        self.in_executor = rt.take_in_executor
         self.sim = self.clock_mode == 'sim'
         self.finished = False
         self.per_tick = per_tick_topics(self.cfg.run.mode, self.clock_mode)
@@ -71,18 +70,13 @@ class RecorderNode(RehabNode):
                                           start_parameter_services=False)
         self.subs = subscribe_all(self.sub_node)
         self.taker = Taker(self.sink, self.subs, self.context, self.get_logger(),
-                           batch_period_s=rt.batch_period_s or (0.02 if self.in_executor
-                                                                else 0.01),
-                           flush_period_s=rt.flush_period_s, lag_warn_s=rt.lag_warn_s,
-                           threaded=not self.in_executor)
+                           batch_period_s=rt.batch_period_s,
+                           flush_period_s=rt.flush_period_s, lag_warn_s=rt.lag_warn_s)
         self._bag_diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self.publish_bag_diagnostics, clock=self.steady)
         self.create_timer(0.05, self._check_drained, clock=self.steady)
         if self.sim:
             self.create_timer(0.1, self._follow_sim_time, clock=self.steady)
-        if self.in_executor:   # composed: no second Python thread fighting for the GIL
-            self.create_timer(max(self.taker.batch_period_s, 0.001), self.taker.take_once,
-                              clock=self.steady)
         self.taker.start()
         self.drain = Drain(rt.drain_idle_s, rt.drain_max_s, lambda: self.sink.last_message_perf)
         if rt.drain_on_signal:

@@ -86,7 +86,6 @@ class BagSink:
         self.lag_ms = self.lag_peak_ms = 0.0   # reception -> take, oldest of the last batch
         self.last_message_perf = time.perf_counter()
         self._held: list = []
-        self.yield_every_64 = False    # a taker thread lets the executor thread in
 
     def snapshot_publishers(self, infos_of: Callable[[str], list]) -> None:
         """Publishers' offered QoS and type hash, for the bag's topic metadata."""
@@ -169,7 +168,7 @@ class BagSink:
             elif index == run_info_index:
                 self.sim_now_ns, self.last_stamp_ns = sim_now, last_stamp
                 self._read_run_info(data)
-            if n & 63 == 63 and self.yield_every_64:
+            if n & 63 == 63:    # the taker thread lets the executor thread in
                 time.sleep(0)
         self.sim_now_ns, self.last_stamp_ns = sim_now, last_stamp
         self.bytes_written += nbytes

@@ -45,10 +45,12 @@ def take_all(entries) -> list:
 
 
 class Taker:
-    """``subs``: topic -> raw subscription of a node no executor spins (threaded)."""
+    """``subs``: topic -> raw subscription of a node no executor spins: a thread of
+    its own takes them (also in a composed process, where an executor timer measured
+    no faster: docs/benchmarks/switches.md)."""
 
     def __init__(self, sink: BagSink, subs: dict, context, logger, *, batch_period_s: float,
-                 flush_period_s: float, lag_warn_s: float, threaded: bool):
+                 flush_period_s: float, lag_warn_s: float):
         self.sink, self.context, self.logger = sink, context, logger
         self.batch_period_s, self.flush_period_s = batch_period_s, flush_period_s
         self.lag_warn_s = lag_warn_s
@@ -59,25 +61,15 @@ class Taker:
         self._stop = threading.Event()
         self._last_flush = time.monotonic()
         self._warned_at = 0.0
-        self.thread = None
-        if threaded:
-            sink.yield_every_64 = True
-            self.thread = threading.Thread(target=self._loop, name='bag-taker', daemon=True)
+        self.thread = threading.Thread(target=self._loop, name='bag-taker', daemon=True)
 
     def start(self) -> None:
-        if self.thread is not None:
-            self.thread.start()
+        self.thread.start()
 
     def finish(self) -> None:
         """Take and write what is left; then nothing more is taken."""
         self._stop.set()
-        if self.thread is not None:
-            self.thread.join()
-        else:
-            try:
-                self.take_once(final=True)
-            except Exception as err:
-                self.write_error = f'{type(err).__name__}: {err}'
+        self.thread.join()
         self.closed = True
 
     def _loop(self) -> None:
@@ -114,25 +106,6 @@ class Taker:
             self._housekeeping()
             if stopping:
                 break
-
-    def take_once(self, final: bool = False) -> None:
-        """In-executor mode: one batch (timer callback, and once more at the end)."""
-        if self.closed and not final:
-            return
-        start = time.thread_time()
-        try:
-            cutoff = time.time_ns()
-            batch = take_all(self.entries)
-        except Exception:
-            if self.context.ok():
-                raise
-            batch, final = [], True
-        taken = time.thread_time()
-        self.sink.write_batch(batch, None if final else cutoff)
-        self._housekeeping()
-        end = time.thread_time()
-        self.take_cpu_s += taken - start
-        self.taker_cpu_s += end - start
 
     def stats(self) -> dict:
         usage = resource.getrusage(resource.RUSAGE_SELF)     # the whole process
