@@ -70,11 +70,15 @@ class RehabNode(ManagedNode):
         self.watch = PublisherWatch(self, self.on_second_publisher, self.steady)
         self.checks = SampleChecks(
             self.cfg, self.dt_ns, self.clock_mode, self.counts, self.run_log, self.get_logger(),
-            self.watch.second_publishers,
-            lambda: self.create_publisher(Bool, topics.ESTOP, topics.QOS_LATCHED))
+            self.watch.second_publishers, self._estop_sender)
         self.readiness = Readiness(self, self.rt)
         self.diagnostics = Diagnostics(self, self.counts, self.safety_state,
                                        self.diagnostic_values, self.steady)
+
+    def _estop_sender(self):
+        """The call that sends ``true`` on /rehab/estop (a latched measurement doubt)."""
+        publisher = self.create_publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
+        return lambda: publisher.publish(Bool(data=True))
 
     def cleanup(self) -> None:
         self.estop = None     # its service and subscription go with the node's entities

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from std_msgs.msg import Bool
-
 from rehab_node_base.counters import Counters
 from rehab_node_base.run_log import RunLog
 from rehab_safety.plausibility import PlausibilityGate
@@ -16,17 +14,17 @@ __all__ = ['SampleChecks']
 
 class SampleChecks:
     """``second_publishers``: topic -> the writers a PublisherWatch found (read, not
-    written); ``estop_publisher``: makes the /rehab/estop publisher a latched doubt
-    sends on (called once, by the first plausibility gate)."""
+    written); ``estop_sender``: makes (once, at the first plausibility gate) the call
+    that sends ``true`` on /rehab/estop, which a latched doubt makes."""
 
     def __init__(self, cfg, dt_ns: int, clock_mode: str, counters: Counters, run_log: RunLog,
                  logger, second_publishers: dict[str, list[str]],
-                 estop_publisher: Callable[[], object]):
+                 estop_sender: Callable[[], Callable[[], None]]):
         self.safety, self.dt_ns, self.clock_mode = cfg.safety, dt_ns, clock_mode
         self.counters, self.run_log, self.logger = counters, run_log, logger
         self.second_publishers = second_publishers
-        self._estop_publisher = estop_publisher
-        self._doubt_estop = None
+        self._estop_sender = estop_sender
+        self._send_estop: Callable[[], None] | None = None
 
     def stamp_gate(self, topic: str) -> StampGate:
         return StampGate(int(round(self.safety.stamp_window_s * 1e9)), topic,
@@ -39,8 +37,8 @@ class SampleChecks:
         # the plant stops by itself.  Doubt shorter than the controller's watchdog:
         # one bad sample stops nothing.
         safety = self.safety
-        if self._doubt_estop is None:
-            self._doubt_estop = self._estop_publisher()
+        if self._send_estop is None:
+            self._send_estop = self._estop_sender()
         return PlausibilityGate(safety.plant_velocity_limit_radps, safety.sample_noise_rad,
                                 self.dt_ns, topic,
                                 doubt_ticks=max(1, safety.measurement_timeout_ticks // 2),
@@ -79,7 +77,7 @@ class SampleChecks:
             counters.count('measurement_doubt_latched')
             # at once, on the e-stop path: through the plant's command watchdog the last
             # commands, computed on samples a rogue may have written, acted 20 ms more
-            self._doubt_estop.publish(Bool(data=True))
+            self._send_estop()
             self.run_log.record_event('measurement_doubt', f'{gate.latched}; /rehab/estop sent: '
                                       f'the plant\'s own stop on its own sensors takes over '
                                       f'at once')
