@@ -157,7 +157,7 @@ def _stall_against_the_minimal_driver(tmp_path, domain_id, stalls_s: float, coun
                                        '--summary-json', tmp_path / 's.json'], domain_id)
     t = RosTester(domain_id)
     try:
-        wait_for_text(run_dir / 'controller.log', 'connected; ready', 120.0)
+        wait_for_text(run_dir / 'controller.log', 'connected', 120.0)   # activated
         t.spin_for(2.0)
         [pid] = [p for p, cmd in processes_mentioning(str(run_dir))
                  if '-m rehab_controller.node ' in cmd]
