@@ -28,9 +28,10 @@ from rehab_bringup.cli import (
     run_overrides,
     write_summary_json,
 )
+from rehab_bringup.lifecycle import LifecycleManager
 from rehab_bringup.live import BringupLive  # --live
 from rehab_bringup.monitor import GraphMonitor
-from rehab_bringup.nodes import node_specs
+from rehab_bringup.nodes import managed_names, node_specs
 from rehab_bringup.recording import BringupRecording  # --record
 from rehab_bringup.run_summary import summarize, summarize_external, table_view
 from rehab_bringup.supervisor import NodeDied, Supervisor, graph_environment
@@ -133,7 +134,6 @@ def build_params(args: argparse.Namespace, run_dir: Path):
 def run_against_driver(args, cfg, supervisor: Supervisor, progress: GraphMonitor,
                        start: float) -> tuple[float, float]:
     """Wait for the driver's first measurement, then run --duration seconds."""
-    print(f'bringup: waiting for a driver on /joint_states (clock {args.clock})', flush=True)
     first = None
     while True:
         supervisor.check()
@@ -179,6 +179,9 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
         fail(f'invalid configuration: {err}')
     env = graph_environment(args.domain_id, localhost_only=not args.open_discovery)
     specs = node_specs(args, cfg, params_file, run_dir)
+    if args.plant == 'external':   # the driver may publish already: connect in the background
+        for spec in specs:
+            spec.parameters['runtime.activation_wait'] = 'false'
     # --- --record: the recorder is one more process, the plant waits for it, it stops last
     try:
         recording = BringupRecording.from_args(args, params_file, run_dir)
@@ -208,13 +211,24 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
         for spec in specs:
             supervisor.start(spec)
         # --live: once time runs.  A viewer subscribed during discovery counts as a
-        # reader of /observer/joint_states etc., so a node could announce itself ready
-        # before the controller's reader matched, and lockstep would lose sample 0.
+        # reader of /observer/joint_states etc., so a node's activation could see its
+        # readers before the controller's reader matched, and lockstep would lose
+        # sample 0.
         live_pending = live is not None
+        progress = GraphMonitor(env)
+        manager = LifecycleManager(progress.node, progress.spin_for, lambda: (
+            supervisor.check(), recording is not None and recording.check()),
+            call_timeout_s=STARTUP_TIMEOUT_S + 15.0)
+        managed = managed_names(specs) + (
+            ['recorder'] if recording is not None and not recording.in_process else [])
+        if args.plant == 'external':   # then run_against_driver waits for its samples
+            print(f'bringup: waiting for a driver on /joint_states (clock {args.clock})',
+                  flush=True)
+        manager.bring_up(managed)
         if live_pending and args.plant == 'external':
             live.start(env)
+            manager.bring_up(['live'])
             live_pending = False
-        progress = GraphMonitor(env)
         start = time.monotonic()
         last_print = 0.0
         tty = sys.stderr.isatty()
@@ -227,10 +241,9 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
             supervisor.check()
             if recording is not None:  # --record
                 recording.check()
-            if live_pending and any('time starts' in p.read_text(errors='replace')
-                                    for p in run_dir.glob('*.log') if p.stem in
-                                    ('plant', 'composed')):
+            if live_pending:   # time runs: the plant is active
                 live.start(env)
+                manager.bring_up(['live'])
                 live_pending = False
             if live is not None:  # --live: a dead viewer is reported, the run goes on
                 live.check()

@@ -496,7 +496,11 @@ class RuntimeParams(_Model):
 
     clock: Choice('sim', 'wall') = 'sim'
     log_dir: Text = ''                      # the node's per-tick log goes here ('' = none)
-    expect_ready: Text = ''                 # plant: comma-separated nodes it waits for
+    autostart: Flag = True                  # configure + activate itself (False: bringup does)
+    # managed: the activation blocks until connected (bringup's own graph, where nothing
+    # flows before the plant starts); false: it connects in the background (a driver
+    # already publishing would otherwise queue samples behind a blocked executor)
+    activation_wait: Flag = True
     expect_readers: Text = ''               # every node: topic=count,... its writers wait for
     clock_period_ticks: Integer(minimum=1) = 1  # plant: /clock every N ticks
     modules: Text = ''                      # composed process: comma-separated node modules
@@ -518,8 +522,8 @@ class RuntimeParams(_Model):
     flush_period_s: PositiveNumber = 0.5
     drain_idle_s: PositiveNumber = 0.3
     drain_max_s: PositiveNumber = 5.0
-    ready_grace_s: NonNegative = 0.25
-    ready_timeout_s: PositiveNumber = 30.0
+    ready_grace_s: NonNegative = 0.25       # recorder: after its readers matched, at activation
+    ready_timeout_s: PositiveNumber = 30.0  # a managed activation's connection wait, at most
 
 
 # ----------------------------------------------------------- the assembled view

@@ -37,12 +37,16 @@ RESEND_TICKS = topics.REFERENCE_RESEND_TICKS     # re-sent every 50 ms
 class ReferenceNode(RehabNode):
     def __init__(self):
         super().__init__(NODE_NAME)
+        self.active = False
+
+    def configure(self) -> None:
+        super().configure()
         self.reference = Reference(self.cfg.scenario)
         self.origin_ns: int | None = 0 if self.clock_mode == 'sim' else None
         self.origin_monotonic_ns = 0
         self.sent_until = 0          # first tick not yet sent
         self.published = 0
-        self.gate = self.stamp_gate(topics.JOINT_STATES)
+        self.gate = self.checks.stamp_gate(topics.JOINT_STATES)
         qos = topics.data_qos(self.clock_mode)
         self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, qos)
         if self.clock_mode == 'sim':
@@ -53,13 +57,22 @@ class ReferenceNode(RehabNode):
                 JointState, topics.JOINT_STATES, self.on_first_sample, qos)
             self.create_timer(RESEND_TICKS * self.cfg.dt_s, self.on_timer, clock=self.steady)
             needs = {topics.JOINT_STATES: 1}
-        self.announce_ready_when_connected({topics.REFERENCE: 1}, needs)
+        self.needs = needs
+
+    def activate(self) -> None:
+        self.readiness.when_connected({topics.REFERENCE: 1}, self.needs, self._run)
+
+    def _run(self) -> None:
+        self.active = True
+
+    def deactivate(self) -> None:
+        self.active = False
 
     def on_clock(self, msg: Clock) -> None:
         try:
             k = topics.tick_from_ns(topics.stamp_to_ns(msg.clock), 0, self.dt_ns)
         except (AttributeError, ValueError) as err:
-            self.reject(topics.CLOCK, err)
+            self.counts.reject(topics.CLOCK, err)
             return
         if k + RESEND_TICKS >= self.sent_until:
             self.send_from(k)
@@ -74,7 +87,7 @@ class ReferenceNode(RehabNode):
             self.gate.check(stamp_ns, self.now_ns())     # a bogus first stamp must not fix tick 0
             self.origin_ns = stamp_ns
         except (RehabError, AttributeError, ValueError) as err:
-            self.reject(topics.JOINT_STATES, err)
+            self.counts.reject(topics.JOINT_STATES, err)
             return
         self.origin_monotonic_ns = time.monotonic_ns()
         self.destroy_subscription(self._first_sample)   # one sample is all it needs
@@ -85,6 +98,8 @@ class ReferenceNode(RehabNode):
             self.send_from((time.monotonic_ns() - self.origin_monotonic_ns) // self.dt_ns)
 
     def send_from(self, first_tick: int) -> None:
+        if not self.active:
+            return
         dt_s = self.cfg.dt_s
         ticks = range(first_tick, first_tick + HORIZON_TICKS)
         values = [self.reference.sample_values(topics.tick_time_s(k, dt_s)) for k in ticks]
@@ -99,7 +114,7 @@ class ReferenceNode(RehabNode):
     def diagnostic_values(self) -> dict:
         return {'published': self.published}
 
-    def on_shutdown(self) -> None:
+    def write_results(self) -> None:
         self.write_log({}, {'published': self.published})
 
 

@@ -16,6 +16,7 @@ from typing import NoReturn
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 
 from rehab_config.errors import ConfigError
 from rehab_config.schema import FASTDDS_PROFILE_FILE
@@ -27,7 +28,7 @@ from rehab_node_base.exit_protocol import (
     STACK_DUMP_SIGNAL,
     done_marker_line,
 )
-from rehab_node_base.node import RehabNode, rss_kb
+from rehab_node_base.node import RehabNode
 from rehab_node_base.realtime import apply_realtime
 
 __all__ = ['end_process', 'run_node', 'run_nodes', 'use_fastdds_profile']
@@ -51,16 +52,19 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
               args: list[str] | None = None) -> NoReturn:
     """Create the nodes, spin them on one executor, shut down cleanly on SIGINT/SIGTERM.
 
-    The process ends when a node sets ``finished`` (the plant, at the end of a run)
-    or on a signal.  Exit codes: 0 normal, 2 invalid parameters (the message names
-    the node and the key), 3 crash.  Every node's on_shutdown() runs in any case,
-    so its log is written; then the process ends (:func:`end_process`), it does not
-    return.
+    The nodes are managed (rehab_node_base.managed): with ``runtime.autostart``
+    (the default, run alone) this process configures, then activates them, in the
+    given order; under bringup its lifecycle manager does, over the services.
+    The process ends when a node is ``finished`` (the plant at the end of a run, a
+    node shut down through its lifecycle, a failed configuration) or on a signal.
+    Exit codes: 0 normal, 2 invalid parameters (the message names the node and the
+    key), 3 crash.  Every configured node's results are written in any case
+    (end_run); then the process ends (:func:`end_process`), it does not return.
     """
     args = sys.argv if args is None else args
     use_fastdds_profile()
     # Our own signal handling, not rclpy's: rclpy's shuts the context down on the
-    # signal itself, so on_shutdown could no longer publish the latched end-of-run
+    # signal itself, so end_run could no longer publish the latched end-of-run
     # message ("publisher's context is invalid" after a Ctrl-C under `ros2 run`).
     # Here a signal only ends the spin loop; the context lives until the logs are out.
     rclpy.init(args=args, signal_handler_options=rclpy.SignalHandlerOptions.NO)
@@ -86,13 +90,12 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
         gc.collect()
         gc.freeze()
         gc.set_threshold(100_000, 50, 1000)
-        for node in nodes:
-            node.rss_kb_start = rss_kb()
         _apply_realtime(nodes)
+        code = _autostart(nodes)
         # spin_once(timeout), never spin(): EventsExecutor.spin() busy-loops when idle
-        finishers = [n for n in nodes if hasattr(n, 'finished')]
-        while rclpy.ok() and not any(n.finished for n in finishers):
+        while code == EXIT_OK and rclpy.ok() and not any(n.finished for n in nodes):
             executor.spin_once(timeout_sec=0.1)
+        code = code or max((n.exit_code for n in nodes), default=EXIT_OK)
     except (ConfigError, RehabError) as err:
         print(f'error: [{current}] invalid parameter: {err}', file=sys.stderr)
         code = EXIT_CONFIG
@@ -112,6 +115,20 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
     end_process(_shutdown(nodes, code, executor))
 
 
+def _autostart(nodes: list[RehabNode]) -> int:
+    """Configure every node of ``runtime.autostart``, then activate them; the exit
+    code of the first that fails (its error is printed), else 0."""
+    starting = [n for n in nodes if n.autostart]
+    for node in starting:
+        node.trigger_configure()
+        if not node.configured:
+            return node.exit_code or EXIT_CONFIG
+    for node in starting:
+        if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            return node.exit_code or EXIT_CRASH
+    return EXIT_OK
+
+
 def _stop_spinning(signum, _frame) -> None:
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
@@ -128,7 +145,7 @@ def _apply_realtime(nodes: list[RehabNode]) -> None:
 
 
 def _shutdown(nodes: list[RehabNode], code: int, executor=None) -> int:
-    """Run every node's on_shutdown (its log is written), say so in the log (the done
+    """Run every node's end_run (its results are written), say so in the log (the done
     marker bringup reads), then tear rclpy down in a fixed order under a watchdog:
     executor, nodes, context."""
     # No second signal may interrupt writing the logs.
@@ -136,7 +153,7 @@ def _shutdown(nodes: list[RehabNode], code: int, executor=None) -> int:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     for node in nodes:
         try:
-            node.on_shutdown()
+            node.end_run()
         except Exception as err:
             print(f'error: [{node.get_name()}] during shutdown: {err}', file=sys.stderr)
             code = code or EXIT_CRASH
