@@ -217,4 +217,7 @@ def test_an_arms_own_sample_after_a_gap_is_not_stretched():
     g.accept((0.07, 0.07), 0, 0)
     g.accept((0.07, 0.07), MS, MS)
     g.accept((0.09, 0.07), 21 * MS, 21 * MS)
-    assert g.unconfirmed and not g.stretched
+    # near the last: nothing to confirm (every sample of a slower source is like this)
+    assert not g.unconfirmed and not g.stretched
+    g.accept((0.6, 0.07), 41 * MS, 41 * MS)      # only the gap's reach admits it
+    assert g.unconfirmed and g.stretched

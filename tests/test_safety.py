@@ -173,7 +173,9 @@ def test_controller_commands_zero_torque_when_measurements_stop(tester, domain_i
         t.spin_for(0.3)
         origin = time.time_ns()
         q = np.array([0.0, 0.14])
-        for k in range(50):                                   # 50 fresh samples
+        for _ in range(50):      # 50 fresh samples, stamped when sent: a sample older
+            # than its tick would be a late step, which holds (rehab_controller.reentry)
+            k = (time.time_ns() - origin) // 1_000_000
             stamp = origin + k * 1_000_000
             ref.publish(topics.reference_horizon_msg(origin, k, 1e-3, [q], [np.zeros(2)],
                                                       [np.zeros(2)]))
@@ -380,7 +382,10 @@ def test_controller_estop_is_released_only_by_the_service_at_rest(tester, domain
         assert list(tick(4, velocity=(0.0, 0.01)).data) == [0.0, 0.0]
         reply = _reset_estop(t, 'controller')
         assert reply.success, reply.message
-        assert any(v != 0.0 for v in tick(5).data)
+        # the law takes the arm back from the stop's hold, its torque ramped up over
+        # safety.resume.torque_ramp_s (rehab_controller.reentry)
+        resumed = [tick(k) for k in range(5, 65)]
+        assert any(v != 0.0 for v in resumed[-1].data), [list(m.data) for m in resumed]
         levels = [s.message for m in diag for s in m.status if s.name == 'rehab/controller'
                   and s.level == DiagnosticStatus.ERROR]
         assert any('refused' in m and 'emergency stop' in m for m in levels), levels

@@ -22,7 +22,6 @@ from typing import NoReturn
 
 from rehab_mujoco.driver_run import MujocoDriverRun
 from rehab_node_base.arm_side import ArmSide
-from rehab_node_base.managed import ActivationRefused
 from rehab_node_base.node import RehabNode
 from rehab_node_base.process import run_node
 
@@ -46,13 +45,7 @@ class MujocoDriverNode(RehabNode):
             f'{cfg.run.scenario}, {cfg.ticks} ticks, clock {self.clock_mode}')
 
     def activate(self) -> None:
-        """As the simulated plant's (rehab_plant.node)."""
-        if self.started:
-            raise ActivationRefused('time ran already in this process; start a new run')
-        self.started = True
-        arm = self.arm
-        self.readiness.when_connected(arm.start_readers, {}, arm.start, every=(
-            arm.take_commands if arm.command_reader is not None else None))
+        self.arm.activate()     # time starts (rehab_node_base.arm_side)
 
     def deactivate(self) -> None:
         self.run.guard.latch('driver deactivated (lifecycle)', self.run.plant.t_s)

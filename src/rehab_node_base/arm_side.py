@@ -20,6 +20,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
+from rehab_node_base.managed import ActivationRefused
 from rehab_node_base.polled import PolledSubscription
 from rehab_node_base.run_log import publish_latched
 
@@ -97,6 +98,17 @@ class ArmSide:
                 self.finish()
             else:
                 self.sample()
+
+    def activate(self) -> None:
+        """Time starts once our writers see their readers (bringup activates the arm
+        last: the other nodes are active by now).  Before that, commands are only
+        counted (the wall loop is not running).  Time runs once per process."""
+        node = self.node
+        if node.started:
+            raise ActivationRefused('time ran already in this process; start a new run')
+        node.started = True
+        node.readiness.when_connected(self.start_readers, {}, self.start, every=(
+            self.take_commands if self.command_reader is not None else None))
 
     def start(self) -> None:
         self.node.get_logger().info('graph connected; time starts')

@@ -22,7 +22,6 @@ from __future__ import annotations
 from typing import NoReturn
 
 from rehab_node_base.arm_side import ArmSide
-from rehab_node_base.managed import ActivationRefused
 from rehab_node_base.node import RehabNode
 from rehab_node_base.process import run_node
 from rehab_plant.plant_run import PlantRun
@@ -47,15 +46,7 @@ class PlantNode(RehabNode):
             f'velocity sensor {"on" if self.arm.velocity_sensor else "off"}')
 
     def activate(self) -> None:
-        """Time starts, once our writers see their readers (the other nodes are active
-        by now: bringup activates the plant last).  Before that, commands are only
-        counted (the wall loop is not running).  Time runs once per process."""
-        if self.started:
-            raise ActivationRefused('time ran already in this process; start a new run')
-        self.started = True
-        arm = self.arm
-        self.readiness.when_connected(arm.start_readers, {}, arm.start, every=(
-            arm.take_commands if arm.command_reader is not None else None))
+        self.arm.activate()     # time starts (rehab_node_base.arm_side)
 
     def deactivate(self) -> None:
         """The category-1 stop: the arm is braked to rest and held, to the end of the

@@ -55,13 +55,14 @@ Confirmation: the reach grows with the ticks since the last accepted sample, so 
 a gap (a starved reader that got one sample in 17) a rogue's 0.5 rad is within reach
 of an arm at 0.07 rad and is accepted; one such sample made the observer estimate 16
 rad/s and the controller command -50 N m.  So a sample accepted more than
-``BURST_TICKS`` after the last one is ``unconfirmed``: the node withholds it until the
-next sample, accepted within ``BURST_TICKS`` of it, confirms it (the arm's next
-sample rejects a rogue's, and the doubt follows).  A rogue's own stream confirms
+``BURST_TICKS`` after the last one, and farther from it than one tick allows
+(``stretched``: only the gap's reach admitted it), is ``unconfirmed``: the node
+withholds it until the next sample, accepted within ``BURST_TICKS`` of it, confirms
+it (the arm's next sample rejects a rogue's, and the doubt follows).  A rogue's own stream confirms
 itself, though: with a second writer on the topic known, the node latches the doubt
-(:meth:`latch`) at a sample after a gap that is farther from the last accepted one
-than one tick allows (``stretched``: only the gap's reach admitted it), since nothing
-tells its source.  An arm's own sample after a gap is near where it was.
+(:meth:`latch`) at a stretched sample, since nothing tells its source.  An arm's own
+sample after a gap is near where it was, and so is every sample of a source slower
+than 1 kHz (a 100 Hz sensor): those pass at once.
 
 Recovery: a rejected sample does not move q_last, so the bound grows with the time
 since the last accepted sample.  If the true arm really moved while nothing was
@@ -203,17 +204,21 @@ class PlausibilityGate:
             self.first_rejected_stamp_ns = stamp_ns
 
     def accept(self, position_rad, stamp_ns: int, received_ns: int | None = None) -> None:
-        """``position_rad`` becomes the last accepted sample (``unconfirmed`` if it
-        comes more than BURST_TICKS after the last one, or is the first)."""
+        """``position_rad`` becomes the last accepted sample (``unconfirmed`` if it is
+        the first, or comes more than BURST_TICKS after the last one and farther from
+        it than one tick allows: ``stretched``)."""
         last = self.last_position
         q1, q2 = float(position_rad[0]), float(position_rad[1])
-        self.unconfirmed = (last is None
-                            or self.elapsed_ticks(stamp_ns, received_ns) > BURST_TICKS)
-        # ... and it needed the gap's reach: more than one tick's allows (module docstring)
+        # after a gap, and it needed the gap's reach: more than one tick's allows
+        # (module docstring).  A slow source's samples, each after a gap but near the
+        # last, need no confirmation: they cannot move the estimate far.
         tick_s = self.dt_ns * 1e-9
-        self.stretched = last is not None and self.unconfirmed and (
-            abs(q1 - last[0]) > self.v_limit[0] * tick_s + self.noise_rad
-            or abs(q2 - last[1]) > self.v_limit[1] * tick_s + self.noise_rad)
+        self.stretched = (last is not None
+                          and self.elapsed_ticks(stamp_ns, received_ns) > BURST_TICKS
+                          and (abs(q1 - last[0]) > self.v_limit[0] * tick_s + self.noise_rad
+                               or abs(q2 - last[1]) > self.v_limit[1] * tick_s
+                               + self.noise_rad))
+        self.unconfirmed = last is None or self.stretched
         self._previous = None if last is None else (*last, self.last_stamp_ns)
         self.last_position = (q1, q2)
         self.last_stamp_ns = int(stamp_ns)
