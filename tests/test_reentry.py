@@ -110,13 +110,18 @@ def test_when_the_arm_was_out_of_our_hands():
     assert {other.observe(stamp(k), stamp(k) - 3 * 10**9) for k in range(50)} == {'law'}
 
 
-def test_a_late_step_holds_with_the_stop_and_never_runs_the_law():
+def _law_at_rest_off_its_reference():
+    """(monitor, controller, gravity, q, ref): the default config's safety monitor and
+    law, the arm at rest at q, 0.3 and 0.5 rad off the reference it should follow."""
     cfg = load_config()
-    monitor = build_safety(cfg.safety, cfg.robot, cfg.dt_s)
-    controller = build_controller(cfg)
-    gravity = TwoLinkArm(cfg.robot).gravity
     q, ref = np.array([0.1, -0.2]), ReferenceSample(np.array([0.4, 0.3]), np.zeros(2),
                                                     np.zeros(2))
+    return (build_safety(cfg.safety, cfg.robot, cfg.dt_s), build_controller(cfg),
+            TwoLinkArm(cfg.robot).gravity, q, ref)
+
+
+def test_a_late_step_holds_with_the_stop_and_never_runs_the_law():
+    monitor, controller, gravity, q, ref = _law_at_rest_off_its_reference()
     monitor.measurement_received(0, 0)
     monitor.measurement_received(5 * DT_NS, DT_NS)   # 4 ticks later than the best: law
     law = control(controller, monitor, 0.001, ref, q, np.zeros(2), None, 0.001)
@@ -190,12 +195,7 @@ def test_the_reentry_takes_the_held_arm_back_gently_and_tracks_again():
 
 
 def test_after_an_estop_reset_the_law_re_enters_from_where_the_stop_held_the_arm():
-    cfg = load_config()
-    monitor = build_safety(cfg.safety, cfg.robot, cfg.dt_s)
-    controller = build_controller(cfg)
-    gravity = TwoLinkArm(cfg.robot).gravity
-    q, ref = np.array([0.1, -0.2]), ReferenceSample(np.array([0.4, 0.3]), np.zeros(2),
-                                                    np.zeros(2))
+    monitor, controller, gravity, q, ref = _law_at_rest_off_its_reference()
     monitor.engage_estop()
     stopped = control(controller, monitor, 1.0, ref, q, np.zeros(2), None, 0.001)
     assert stopped.fault == 'emergency stop'
