@@ -103,6 +103,22 @@ def test_a_late_first_command_is_held_as_a_brake_not_a_fault():
     assert run.guard.stopped_ticks == 0                    # the hold is not a stop
 
 
+def test_a_first_command_just_inside_the_timeout_does_not_end_the_hold():
+    # rt_stall_final run 7: the first answer (sample 6) came at tick 26, 20 ticks old;
+    # ending the hold on it tripped the watchdog at tick 27 (21 ticks), before the
+    # controller's next, caught-up answer (tick 28, 1 tick old)
+    run = wall_run()
+    tick(run, 26)
+    run.hold_command(np.array([9.0, 9.0]), None, 6)
+    tick(run, 2)
+    assert run.log['plant_stop'][26] and run.log['plant_stop'][27]   # still the hold
+    run.hold_command(np.array([2.0, 1.0]), None, 27)
+    tick(run, 3)
+    assert run.guard.watchdog_trips == 0 and run.guard.events == []
+    assert list(applied(run, 28)) == [2.0, 1.0] and not run.log['plant_stop'][28]
+    assert run.stats()['startup_hold_ticks'] == 28
+
+
 def test_no_fresh_command_within_the_timeout_of_the_first_is_a_failed_start():
     run = wall_run()
     tick(run, 30)

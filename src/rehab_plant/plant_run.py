@@ -16,12 +16,15 @@ counters; the plant node only moves messages in and out.
   samples, so they can never resume its torque, however late they are delivered
   (``late_commands`` counts them).
 
-**Start-up hold** (wall clock): until the first *fresh* command (one answering a
-sample at most ``command_timeout_ticks`` old) the plant holds the arm with its own
-stop, as a brake does until its controller is active; the first messages of a new
-graph may be late (warm-up), and that is no fault.  A start that really fails is
-still a command-watchdog trip: no fresh command within ``command_timeout_ticks`` of
-the first command's arrival, or no command at all within ``startup_timeout_ticks``.
+**Start-up hold** (wall clock): until the first command that has caught up (one
+answering a sample at most half of ``command_timeout_ticks`` old) the plant holds the
+arm with its own stop, as a brake does until its controller is active; the first
+messages of a new graph may be late (warm-up), and that is no fault.  Half, not the
+whole timeout: a first answer just inside the timeout comes from a controller still
+working off its warm-up, and releasing on it left the watchdog one tick of margin.
+A start that really fails is still a command-watchdog trip: no caught-up command
+within ``command_timeout_ticks`` of the first command's arrival, or no command at all
+within ``startup_timeout_ticks``.
 
 In both, the guard sees the arm's sensors and replaces the command by the plant's
 own stop (``safety.stop``) while the e-stop is latched, when the command is older
@@ -79,11 +82,11 @@ class PlantRun:
         self._held = np.zeros(2)
         self._held_tick = -1            # tick of the sample the held command answers
         self._watchdog_since: int | None = None   # tick the watchdog stop began
-        # start-up hold: until a fresh command is applied (wall clock)
+        # start-up hold: until a caught-up command is applied (wall clock)
         self.startup_timeout_ticks = cfg.safety.startup_timeout_ticks
-        self.in_control = False                  # a fresh command has been applied
+        self.in_control = False                  # a caught-up command has been applied
         self.first_command_tick: int | None = None    # tick the first command arrived
-        self.startup_hold_ticks = 0              # ticks held before the first fresh one
+        self.startup_hold_ticks = 0              # ticks held before the first caught-up one
         self.late_commands = 0
         self._watchdog_reported = 0
         # stamp of tick k = wall_origin_ns + k dt: 0 in lockstep (sim time starts at
@@ -193,7 +196,7 @@ class PlantRun:
             self.log['command_age_ticks'][k] = age
             self.age_counts[min(age, 3)] += 1
         timeout = self.guard.timeout_ticks
-        if not self.in_control and age is not None and age <= timeout:
+        if not self.in_control and age is not None and age <= timeout // 2:
             self.in_control = True
         # what the watchdog sees: the command's age, or during the start-up hold None
         # (the plant holds the arm: no fault) until the start has failed
@@ -213,7 +216,7 @@ class PlantRun:
         return age
 
     def _startup_wait(self, k: int) -> int | None:
-        """Before the first fresh command: None while the hold may last, else the
+        """Before the first caught-up command: None while the hold may last, else the
         ticks waited (> command_timeout_ticks: a failed start, a watchdog trip)."""
         if self.first_command_tick is None:
             return None if k <= self.startup_timeout_ticks else k
