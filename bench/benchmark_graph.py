@@ -34,6 +34,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'src'))
+from rehab_analysis.bench_record import BenchmarkRecord  # noqa: E402
 from rehab_bringup.nodes import module_of  # noqa: E402
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -222,13 +223,16 @@ def fmt(v, spec='.3f') -> str:
     return 'n/a' if v is None else format(v, spec)
 
 
-def print_tables(results: dict, args) -> None:
+def tables_md(results: dict, args) -> str:
+    """The tables of the run as Markdown (printed, and the record's body)."""
+    lines: list[str] = []
+    emit = lines.append
     load = Path('/proc/loadavg').read_text().split()[:3]
-    print(f'\nmachine: {os.cpu_count()} CPUs, load average {results["load_start"]} at the '
+    emit(f'\nmachine: {os.cpu_count()} CPUs, load average {results["load_start"]} at the '
           f'start, {" ".join(load)} at the end; rclpy EventsExecutor, Fast DDS')
-    print('\n### Deliveries per tick (lockstep, separate processes; * = critical path)\n')
-    print('| mode | topic -> receiver | per tick |')
-    print('|---|---|---|')
+    emit('\n### Deliveries per tick (lockstep, separate processes; * = critical path)\n')
+    emit('| mode | topic -> receiver | per tick |')
+    emit('|---|---|---|')
     for r in results['lockstep']:
         if r['layout'] != 'separate':
             continue
@@ -237,38 +241,39 @@ def print_tables(results: dict, args) -> None:
             mark = '*' if name in r['critical'] else ''
             total += n
             crit += n if mark else 0
-            print(f'| {r["mode"]} | {mark}{name} | {n:.3f} |')
-        print(f'| {r["mode"]} | **all / critical path** | **{total:.2f} / {crit:.2f}** |')
-    print('\n### CPU per tick of each node process (lockstep, us; utime+stime from /proc)\n')
-    print('| run | layout | ' + ' | '.join(NODES) + ' | sum | RTF |')
-    print('|---|---|' + '---|' * (len(NODES) + 2))
+            emit(f'| {r["mode"]} | {mark}{name} | {n:.3f} |')
+        emit(f'| {r["mode"]} | **all / critical path** | **{total:.2f} / {crit:.2f}** |')
+    emit('\n### CPU per tick of each node process (lockstep, us; utime+stime from /proc)\n')
+    emit('| run | layout | ' + ' | '.join(NODES) + ' | sum | RTF |')
+    emit('|---|---|' + '---|' * (len(NODES) + 2))
     for r in results['lockstep']:
         cpu = r['cpu_us_per_tick']
-        print(f'| {r["mode"]} | {LAYOUT_LABEL[r["layout"]]} | ' +
+        emit(f'| {r["mode"]} | {LAYOUT_LABEL[r["layout"]]} | ' +
               ' | '.join(fmt(cpu.get(n), '.0f') for n in NODES) +
               f' | {sum(cpu.values()):.0f} | {r["rtf"]:.2f}x |')
-    print('\n### Targets (output feedback)\n')
-    print('| figure | layout | measured | target |')
-    print('|---|---|---|---|')
+    emit('\n### Targets (output feedback)\n')
+    emit('| figure | layout | measured | target |')
+    emit('|---|---|---|---|')
     for r in results['lockstep']:
         if r['mode'] == 'output_feedback':
-            print(f'| lockstep RTF | {LAYOUT_LABEL[r["layout"]]} | {r["rtf"]:.2f}x '
+            emit(f'| lockstep RTF | {LAYOUT_LABEL[r["layout"]]} | {r["rtf"]:.2f}x '
                   f'| >= 1.3 (aim 2.5) |')
-            print(f'| CPU over node processes per lockstep tick | {LAYOUT_LABEL[r["layout"]]} '
+            emit(f'| CPU over node processes per lockstep tick | {LAYOUT_LABEL[r["layout"]]} '
                   f'| {sum(r["cpu_us_per_tick"].values()) / 1000:.2f} ms | <= 1.0 ms |')
     for w in results.get('wall', []):
         lat, label = w['latency_ms'], LAYOUT_LABEL[w['layout']]
-        print(f'| wall clock sample -> command latency p50 / p99 / max ({args.wall_s:.0f} s, '
+        emit(f'| wall clock sample -> command latency p50 / p99 / max ({args.wall_s:.0f} s, '
               f'realtime {w["realtime"]}) | {label} | {fmt(lat["p50"], ".2f")} / '
               f'{fmt(lat["p99"], ".2f")} / {fmt(lat["max"], ".1f")} ms | p99 <= 1.0 ms |')
-        print(f'| wall clock periods within 1 +- 0.5 ms | {label} | {100 * w["within"]:.2f} % '
+        emit(f'| wall clock periods within 1 +- 0.5 ms | {label} | {100 * w["within"]:.2f} % '
               f'({w["misses"]} misses, {w["skipped"]} samples skipped, stable {w["stable"]}) '
               f'| >= 99.9 % |')
     for e in results.get('external', []):
         label = LAYOUT_LABEL[e['layout']]
-        print(f'| external Python driver at 1 kHz: samples answered | {label} '
+        emit(f'| external Python driver at 1 kHz: samples answered | {label} '
               f'| {100 * e["answered"]:.2f} % ({e["answered_n"]} of {e["window"]}; rms '
               f'{e["rms"][0]:.4f}, {e["rms"][1]:.4f} rad, stable {e["stable"]}) | >= 99 % |')
+    return '\n'.join(lines)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -286,6 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
                              '(one process; against a driver, our nodes in one process); '
                              'both = separate,composed (default)')
     parser.add_argument('--json', type=Path)
+    parser.add_argument('--record', action='store_true',
+                        help='also write the tables to docs/benchmarks/graph.md')
     return parser
 
 
@@ -294,6 +301,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.quick:
         args.lockstep_s = args.wall_s = args.external_s = 5.0
+    record = BenchmarkRecord('graph', 'The node graph: messages, CPU, lockstep RTF, '
+                             'wall-clock latency, an external driver')
     results: dict = {'lockstep': [], 'wall': [], 'external': [],
                      'load_start': ' '.join(Path('/proc/loadavg').read_text().split()[:3])}
     layouts = tuple(('separate,composed' if args.layouts == 'both' else args.layouts).split(','))
@@ -319,7 +328,10 @@ def main(argv=None) -> int:
             results['external'].append(external(args.external_s, d + 1, tmp, args.realtime,
                                                 layout))
             d += 2
-    print_tables(results, args)
+    body = tables_md(results, args)
+    print(body)
+    if args.record:
+        print(f'written: {record.write(body)}')
     if args.json:
         for r in results['lockstep']:
             r['critical'] = sorted(r['critical'])
