@@ -227,6 +227,7 @@ def test_simulate_seeds_writes_runs_mean_and_interval(tmp_path):
     assert 'stable' not in stats['mean']
 
 
+@pytest.mark.slow            # a Dask cluster of processes
 def test_a_batch_split_over_two_processes_gives_the_same_runs():
     """simulate.py --workers 2: two batches on a Dask LocalCluster (rehab_sweep)."""
     from rehab_sweep.execute import run_split_batch

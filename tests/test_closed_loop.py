@@ -84,6 +84,9 @@ SCENARIOS = ('circle', 'mass_change', 'step')
 # than one period (4 pi = 12.6 s); mass change needs the paper's full 40 s (change at
 # 20 s, then more than a period); the step has settled well before 10 s.
 DURATION_S = {'circle': 20.0, 'mass_change': 40.0, 'step': 10.0}
+# the 40 s mass-change runs are the paper's whole claim run: make test, not make check
+SLOW = pytest.mark.slow
+SCENARIO_CASES = ('circle', pytest.param('mass_change', marks=SLOW), 'step')
 SETTLE_S = 5.0
 AMPLITUDE_RAD = 0.14                      # circle amplitude and step height
 RMS_BOUND_RAD = 0.05 * AMPLITUDE_RAD      # 7.0 mrad
@@ -146,7 +149,7 @@ def window(traj, values, start_s, end_s):
 
 
 # ---------------------------------------------------------------- C1, C4, C5: tracking
-@pytest.mark.parametrize('scenario', SCENARIOS)
+@pytest.mark.parametrize('scenario', SCENARIO_CASES)
 @pytest.mark.parametrize('mode', MODES)
 def test_every_law_tracks_every_scenario_to_a_small_error(mode, scenario):
     cfg, traj, summary = paper_run(mode, scenario)
@@ -170,7 +173,7 @@ def _gravity_load_increase_nm(cfg) -> float:
     return float(changed[0] - nominal)
 
 
-@pytest.mark.parametrize('scenario', SCENARIOS)
+@pytest.mark.parametrize('scenario', SCENARIO_CASES)
 @pytest.mark.parametrize('mode', MODES)
 def test_torque_after_the_transient_is_in_the_papers_range(mode, scenario):
     cfg, traj, summary = paper_run(mode, scenario)
@@ -200,7 +203,7 @@ def _basis_norm_bound(cfg) -> float:
     return float(np.sqrt(factor.max()) ** 8)
 
 
-@pytest.mark.parametrize('scenario', SCENARIOS)
+@pytest.mark.parametrize('scenario', SCENARIO_CASES)
 @pytest.mark.parametrize('mode', NN_MODES)
 def test_adaptive_weights_stay_bounded(mode, scenario):
     cfg, traj, summary = paper_run(mode, scenario)
@@ -227,6 +230,7 @@ def _period_shift_ticks(cfg) -> int:
     return int(round(PERIOD_S / cfg.dt_s))
 
 
+@SLOW
 @pytest.mark.parametrize('mode', NN_MODES)
 def test_mass_change_makes_the_error_jump_at_20_s(mode):
     _, traj, _ = paper_run(mode, 'mass_change')
@@ -236,6 +240,7 @@ def test_mass_change_makes_the_error_jump_at_20_s(mode):
     assert after >= 1.3 * same_phase_before, (after, same_phase_before)
 
 
+@SLOW
 @pytest.mark.parametrize('mode', NN_MODES)
 def test_mass_change_error_converges_again(mode):
     cfg, traj, _ = paper_run(mode, 'mass_change')
@@ -263,6 +268,7 @@ def mass_change_levels(cfg, traj) -> tuple[float, float, float]:
     return before, e[-n:].mean(), window(traj, e, CHANGE_S + 10.0, CHANGE_S + 20.0).mean()
 
 
+@SLOW
 @pytest.mark.xfail(strict=True, reason=(
     'paper C4 not met: after the change the error settles at 1.82x (state feedback) / 1.66x '
     '(output feedback) its pre-change level and stays there; the NN term (~2e-3 Nm) cannot '
@@ -279,6 +285,7 @@ def learning_run(mode, scenario, **kw):
     return run(mode, scenario, DURATION_S[scenario], network='learning', **kw)
 
 
+@SLOW
 @pytest.mark.parametrize('mode', NN_MODES)
 def test_learning_network_brings_the_error_back_after_the_mass_change(mode):
     # What C4 claims and the paper's own network cannot show (xfail above): with our
@@ -296,7 +303,7 @@ def test_learning_network_brings_the_error_back_after_the_mass_change(mode):
     assert ten_to_twenty <= 1.2 * before, (ten_to_twenty, before)
 
 
-@pytest.mark.parametrize('scenario', SCENARIOS)
+@pytest.mark.parametrize('scenario', SCENARIO_CASES)
 @pytest.mark.parametrize('mode', NN_MODES)
 def test_learning_network_carries_the_load_and_stays_bounded(mode, scenario):
     cfg, traj, summary = learning_run(mode, scenario)
@@ -319,6 +326,7 @@ def test_learning_network_with_deployment_gains_holds_1_ms_latency(mode):
     assert summary['saturated_ticks'] == 0
 
 
+@SLOW
 def test_model_based_law_that_knows_the_new_masses_shows_no_jump():
     # config: model_based_knows_mass_change = true (law (21) "requires the fully-known
     # system dynamics"), so it switches model at 20 s with the plant.

@@ -86,6 +86,7 @@ process.end_process(process._shutdown([StandIn()], 0))
                           timeout=60)
 
 
+@pytest.mark.slow            # waits out the teardown grace
 def test_a_hung_rclpy_teardown_still_ends_the_process_after_the_logs(tmp_path):
     """_shutdown writes every node's log, then gives rclpy's teardown SHUTDOWN_GRACE_S;
     a teardown that hangs (seen once in CI: the reference node until bringup's SIGKILL)
@@ -96,6 +97,7 @@ def test_a_hung_rclpy_teardown_still_ends_the_process_after_the_logs(tmp_path):
     assert (tmp_path / 'log.txt').read_text() == 'written'
 
 
+@pytest.mark.slow            # waits out the teardown grace
 def test_a_teardown_hung_while_holding_the_gil_still_ends_with_every_stack(tmp_path):
     """The Python timer cannot run while a C call holds the GIL; faulthandler's C
     watchdog then dumps every thread's stack and exits 1.  The stand-in's destroy_node

@@ -135,6 +135,7 @@ def runs():
     return out
 
 
+@pytest.mark.slow            # every figure in three formats
 def test_figures_in_every_format_at_the_chosen_resolution(tmp_path, runs):
     paths = write_figures(runs, tmp_path, 'three laws', scenario='circle',
                           formats=('pdf', 'svg'), dpi=120)

@@ -154,8 +154,10 @@ def test_module_does_not_import_rclpy(module):
     assert result.returncode == 0, result.stdout + result.stderr
 
 
-# Small parts instead of one base class: a node file is a thin adapter.
-NODE_FILE_LINES = 200
+# Small parts instead of one base class: a node file is a thin adapter (issue 17: about
+# 150 lines; the base node, what every node shares, under 200).
+NODE_FILE_LINES = 155
+BASE_NODE_LINES = 200
 
 
 def node_files() -> list[Path]:
@@ -165,7 +167,8 @@ def node_files() -> list[Path]:
 def test_node_files_stay_small():
     sizes = {str(p.relative_to(SRC)): len(p.read_text().splitlines()) for p in node_files()}
     assert len(sizes) >= 8, sizes
-    assert {p: n for p, n in sizes.items() if n > NODE_FILE_LINES} == {}
+    limit = {'rehab_node_base/node.py': BASE_NODE_LINES}
+    assert {p: n for p, n in sizes.items() if n > limit.get(p, NODE_FILE_LINES)} == {}
 
 
 def test_no_node_reads_its_own_dict():

@@ -171,6 +171,7 @@ def test_colcon_build_installs_every_package_for_ros2_run(colcon_install):
     check_entry_points_import_from_install(prefixes, colcon_install)
 
 
+@pytest.mark.slow            # a colcon build
 def test_colcon_install_setup_sh_puts_every_package_on_the_paths(colcon_install):
     """`. install/setup.sh`, as the docs say: colcon-core writes the POSIX sh script; the
     bash one needs colcon-bash, which make setup does not install."""

@@ -44,6 +44,25 @@ pytestmark = pytest.mark.graph
 STALL_S = 0.3
 
 
+def _freeze_the_controller(t: RosTester, run_dir, stalls_s, gap_s: float,
+                           probe=lambda: None) -> list:
+    """SIGSTOP the run's controller process for each of ``stalls_s`` [s], ``gap_s``
+    apart (the ROS tester spins meanwhile); returns ``probe()`` taken after each stall."""
+    [pid] = [p for p, cmd in processes_mentioning(str(run_dir))
+             if '-m rehab_controller.node ' in cmd]
+    seen = []
+    for i, stall_s in enumerate(stalls_s):
+        if i:
+            t.spin_for(gap_s)
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            t.spin_for(stall_s)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        seen.append(probe())
+    return seen
+
+
 def _run_with_a_stall(tmp_path, domain_id, stalls=(STALL_S,), gap_s: float = 0.0) -> tuple:
     """One wall-clock run, the controller frozen for each of ``stalls`` [s] (``gap_s``
     apart) once 3 s have run; returns (bringup, its output, the plant tick after the
@@ -60,18 +79,7 @@ def _run_with_a_stall(tmp_path, domain_id, stalls=(STALL_S,), gap_s: float = 0.0
         wait_for_text(run_dir / 'plant.log', 'time starts', 120.0)
         tick = lambda: int(diagnostics_of(diagnostics, 'plant').get('tick', 0))  # noqa: E731
         assert t.spin_until(lambda: tick() >= 3000, 60.0), 'the run did not reach 3 s'
-        [pid] = [p for p, cmd in processes_mentioning(str(run_dir))
-                 if '-m rehab_controller.node ' in cmd]
-        stalled_at = None
-        for i, stall_s in enumerate(stalls):
-            if i:
-                t.spin_for(gap_s)
-            os.kill(pid, signal.SIGSTOP)
-            try:
-                t.spin_for(stall_s)
-            finally:
-                os.kill(pid, signal.SIGCONT)
-            stalled_at = tick() if stalled_at is None else stalled_at
+        stalled_at = _freeze_the_controller(t, run_dir, stalls, gap_s, probe=tick)[0]
         assert t.spin_until(lambda: proc.poll() is not None, 120.0), 'bringup did not end'
         out, err = proc.communicate(timeout=60)
     finally:
@@ -159,16 +167,7 @@ def _stall_against_the_minimal_driver(tmp_path, domain_id, stalls_s: float, coun
     try:
         wait_for_text(run_dir / 'controller.log', 'connected', 120.0)   # activated
         t.spin_for(2.0)
-        [pid] = [p for p, cmd in processes_mentioning(str(run_dir))
-                 if '-m rehab_controller.node ' in cmd]
-        for i in range(count):
-            if i:
-                t.spin_for(gap_s)
-            os.kill(pid, signal.SIGSTOP)
-            try:
-                t.spin_for(stalls_s)
-            finally:
-                os.kill(pid, signal.SIGCONT)
+        _freeze_the_controller(t, run_dir, [stalls_s] * count, gap_s)
         assert t.spin_until(lambda: proc.poll() is not None, 120.0), 'bringup did not end'
         proc.communicate(timeout=60)
         driver.communicate(timeout=60)

@@ -9,9 +9,12 @@ import signal
 import sys
 import time
 
+import pytest
+
 from rehab_bringup.supervisor import NodeSpec, Supervisor
 
 
+@pytest.mark.slow            # waits out the stop escalation
 def test_a_node_that_ignores_sigint_has_its_stacks_printed_then_is_stopped(tmp_path, capsys):
     (tmp_path / 'deaf_node.py').write_text('''
 import faulthandler, signal, sys, time
@@ -84,6 +87,7 @@ def _start_and_wait_up(tmp_path, module: str):
     return supervisor
 
 
+@pytest.mark.slow            # waits out the stop escalation
 def test_a_node_hung_in_teardown_after_its_work_is_written_ends_with_its_own_code(
         tmp_path, capsys):
     """destroy_node blocked in C holding the GIL (as rclpy's destroy_when_not_in_use was
@@ -99,6 +103,7 @@ def test_a_node_hung_in_teardown_after_its_work_is_written_ends_with_its_own_cod
     assert 'node "stand_in" hung in rclpy teardown after its work was written' in err, err
 
 
+@pytest.mark.slow            # waits out the stop escalation
 def test_the_same_hang_before_the_work_is_written_is_a_failure_named_by_its_stack(
         tmp_path, capsys):
     """end_run itself blocked holding the GIL: no done marker, so the escalation's

@@ -248,6 +248,7 @@ class Cluster:
                 proc.wait(timeout=20)
 
 
+@pytest.mark.slow            # a Dask cluster of processes
 def test_a_dask_cluster_writes_the_rows_of_the_in_process_run(tmp_path):
     sweep = sweep_of()
     run_sweep(sweep, tmp_path / 'local', InProcess())
@@ -269,6 +270,7 @@ def test_a_dask_cluster_writes_the_rows_of_the_in_process_run(tmp_path):
     assert all(p.poll() is not None for p in cluster.procs.values())   # none left
 
 
+@pytest.mark.slow            # a Dask cluster of processes
 def test_a_worker_killed_mid_sweep_loses_no_row_and_duplicates_none(tmp_path):
     """Two batches, one per worker: one worker is killed while it runs its batch; the
     scheduler runs that batch again on the other, and every row is written once."""

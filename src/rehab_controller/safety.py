@@ -169,7 +169,7 @@ class SafetyMonitor:
         With ``stop`` the measurement is in doubt from now on (``measurement_doubt``):
         any sample may be the rogue's, so a stop braking on the estimate could be
         steered by it.  The node then hands the arm to the driver's own stop on its
-        own sensors (it stops commanding, ControllerNode.step) instead of braking.
+        own sensors (it stops commanding, ControlTick.step) instead of braking.
         """
         if stop:
             self.measurement_doubt = reason

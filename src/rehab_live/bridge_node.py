@@ -16,12 +16,9 @@ Never on the control path:
 * the latched topics (/rehab/estop, /rehab/run_info) and /diagnostics
   are forwarded whole (they are slow).
 * It binds 127.0.0.1 unless ``runtime.host`` says otherwise.
-* The arm in 3D: the node publishes the URDF (rehab_mujoco.robot_description, from the
-  config) on /robot_description (std_msgs/String, transient local, as
-  robot_state_publisher does) and serves it to each viewer that subscribes; for every
-  /joint_states it forwards, it sends the link transforms at the same stamp on /tf
-  (foxglove.FrameTransforms: tf2_msgs has no wheel here).  Foxglove's 3D panel shows the
-  URDF moving with the arm.
+* The arm in 3D (rehab_live.arm_view): the URDF on /robot_description, and for every
+  /joint_states it forwards the link transforms at the same stamp on /tf.  Foxglove's
+  3D panel shows the URDF moving with the arm.
 Message times are the messages' own stamps (sim time in lockstep), else the newest
 stamp seen, so Foxglove's timeline follows the robot's time.
 """
@@ -31,32 +28,27 @@ import time
 from typing import NoReturn
 
 import foxglove
-import foxglove.channels
 import rclpy
-from rclpy.serialization import serialize_message
-from std_msgs.msg import String
 
 from rehab_config.errors import ConfigError
+from rehab_live.arm_view import ArmView
 from rehab_live.foxglove_io import (
     FAST_QOS,
     LATCHED_QOS,
     SLOW_QOS,
     DescriptionRequests,
-    frame_transforms,
+    cdr_channel,
     message_class,
     noop,
 )
-from rehab_live.schemas import LIVE_TOPICS, cdr_stamp_ns, ros2msg_schema
+from rehab_live.schemas import LIVE_TOPICS, cdr_stamp_ns
 from rehab_msgs_py import contract
-from rehab_mujoco.robot_description import urdf_from_config
 from rehab_node_base.node import RehabNode
 from rehab_node_base.process import run_node
 
-__all__ = ['NODE_NAME', 'LiveBridgeNode', 'main', 'ROBOT_DESCRIPTION', 'TRANSFORMS']
+__all__ = ['NODE_NAME', 'LiveBridgeNode', 'main']
 
 NODE_NAME = 'live'
-ROBOT_DESCRIPTION = contract.ROBOT_DESCRIPTION
-TRANSFORMS = contract.TRANSFORMS_CHANNEL
 
 class LiveBridgeNode(RehabNode):
     """Forwards while active; cleanup stops the server."""
@@ -84,21 +76,8 @@ class LiveBridgeNode(RehabNode):
             cls = message_class(topic.msgtype)
             qos = LATCHED_QOS if topic.latched else FAST_QOS if topic.decimate else SLOW_QOS
             sub = self.sub_node.create_subscription(cls, topic.name, noop, qos, raw=True)
-            channel = foxglove.Channel(
-                topic.name, message_encoding='cdr',
-                schema=foxglove.Schema(name=topic.msgtype, encoding='ros2msg',
-                                       data=ros2msg_schema(topic.msgtype)))
-            self.entries.append((topic, cls, sub, channel))
-        # the arm in 3D: its URDF (latched on ROS, sent to each new viewer) and frames
-        self.urdf = urdf_from_config(self.cfg.robot, self.cfg.safety)
-        self.pub_description = self.create_publisher(String, ROBOT_DESCRIPTION, LATCHED_QOS)
-        self.pub_description.publish(String(data=self.urdf))
-        self.description_cdr = serialize_message(String(data=self.urdf))
-        self.description_channel = foxglove.Channel(
-            ROBOT_DESCRIPTION, message_encoding='cdr',
-            schema=foxglove.Schema(name='std_msgs/msg/String', encoding='ros2msg',
-                                   data=ros2msg_schema('std_msgs/msg/String')))
-        self.tf_channel = foxglove.channels.FrameTransformsChannel(TRANSFORMS)
+            self.entries.append((topic, cls, sub, cdr_channel(topic.name, topic.msgtype)))
+        self.arm = ArmView(self, self.cfg, self.requests)   # the arm in 3D
         self.sent = 0
         self.taken = 0
         self.last_stamp_ns = 0
@@ -122,11 +101,8 @@ class LiveBridgeNode(RehabNode):
         if not self.active:
             return
         cpu0 = time.process_time()
-        if self.requests.pending:
-            self.requests.pending = False
-            self.description_channel.log(self.description_cdr, log_time=self.last_stamp_ns)
-            self.sent += 1
-        frames = self.tf_channel.has_sinks()
+        self.arm.send_description_if_asked(self.last_stamp_ns)
+        frames = self.arm.wants_frames()
         for topic, cls, sub, channel in self.entries:
             tf_source = frames and topic.name == contract.JOINT_STATES
             if not (channel.has_sinks() or tf_source):
@@ -145,22 +121,19 @@ class LiveBridgeNode(RehabNode):
                                 else self.last_stamp_ns)
                     self.sent += 1
                     if tf_source:
-                        self.send_frames(data, stamp)
+                        self.arm.send_frames(data, stamp)
         self.forward_cpu_s += time.process_time() - cpu0
 
-    def send_frames(self, joint_states_cdr: bytes, stamp_ns: int) -> None:
-        """The link transforms at the joint positions of this /joint_states."""
-        frames = frame_transforms(self.cfg.robot, joint_states_cdr, stamp_ns)
-        if frames is not None:       # None: not our joints (the controller rejects it too)
-            self.tf_channel.log(frames, log_time=stamp_ns)
-            self.sent += 1
+    @property
+    def messages_sent(self) -> int:
+        return self.sent + self.arm.sent
 
     def diagnostic_values(self) -> dict:
-        return {'url': f'ws://{self.host}:{self.port}', 'messages_sent': self.sent,
+        return {'url': f'ws://{self.host}:{self.port}', 'messages_sent': self.messages_sent,
                 'messages_taken': self.taken, 'forward_cpu_s': round(self.forward_cpu_s, 3)}
 
     def write_results(self) -> None:
-        print(f'live view: sent {self.sent} messages, forwarding took '
+        print(f'live view: sent {self.messages_sent} messages, forwarding took '
               f'{self.forward_cpu_s:.3f} s CPU, the process {time.process_time():.2f} s',
               flush=True)
         self.server.stop()

@@ -1,6 +1,6 @@
 """The live view's pieces around the Foxglove server: the QoS of its ROS
 subscriptions, message classes by type name, the /robot_description subscription
-note, and the link transforms (/tf) of a /joint_states sample."""
+note, CDR channels, and the link transforms (/tf) of a /joint_states sample."""
 from __future__ import annotations
 
 import importlib
@@ -11,10 +11,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
+from rehab_live.schemas import ros2msg_schema
 from rehab_msgs_py import contract
 from rehab_mujoco.robot_description import link_transforms
 
-__all__ = ['DescriptionRequests', 'frame_transforms', 'message_class']
+__all__ = ['DescriptionRequests', 'cdr_channel', 'frame_transforms', 'message_class']
 
 ROBOT_DESCRIPTION = contract.ROBOT_DESCRIPTION
 
@@ -33,6 +34,13 @@ def message_class(msgtype: str) -> type:
     """'sensor_msgs/msg/JointState' -> sensor_msgs.msg.JointState."""
     package, _, name = msgtype.split('/')
     return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+def cdr_channel(topic: str, msgtype: str) -> foxglove.Channel:
+    """A Foxglove channel of ROS 2 CDR messages, with their ``ros2msg`` schema."""
+    return foxglove.Channel(topic, message_encoding='cdr',
+                            schema=foxglove.Schema(name=msgtype, encoding='ros2msg',
+                                                   data=ros2msg_schema(msgtype)))
 
 
 def noop(_msg) -> None:
