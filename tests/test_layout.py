@@ -21,11 +21,10 @@ The one allowed sideways import: the model-based law is given the plant model
 from __future__ import annotations
 
 import ast
+import functools
 import subprocess
 import sys
 from pathlib import Path
-
-import pytest
 
 SRC = Path(__file__).resolve().parents[1] / 'src'
 RANK = {
@@ -50,6 +49,7 @@ def imports_of(path: Path) -> set[str]:
     return {m for m in found if m.split('.')[0] in RANK}
 
 
+@functools.cache          # read by several tests; never mutated
 def module_graph() -> dict[str, set[str]]:
     graph = {}
     for path in SRC.glob('rehab_*/*.py'):
@@ -143,15 +143,38 @@ ROS_FREE = ['rehab_msgs_py.contract', 'rehab_msgs_py.validation', 'rehab_config.
             'rehab_controller.state_input']
 
 
-@pytest.mark.parametrize('module', ROS_FREE)
-def test_module_does_not_import_rclpy(module):
-    code = (f'import sys, {module}\n'
-            "bad = sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('rclpy', 'sensor_msgs', 'std_msgs', 'rosidl_runtime_py'))\n"
-            'print(bad); sys.exit(1 if bad else 0)')
-    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                            timeout=120)
-    assert result.returncode == 0, result.stdout + result.stderr
+ROS_PACKAGES = ('rclpy', 'sensor_msgs', 'std_msgs', 'rosidl_runtime_py')
+# One interpreter imports the modules in turn and names the first after which a ROS
+# package is loaded: none before it brought one in, so that module did.  (One process,
+# not one per module: each start re-execs through ros_wheels_bootstrapper.)
+FIRST_ROS_IMPORTER = f"""
+import importlib, sys
+for module in sys.argv[1:]:
+    importlib.import_module(module)
+    bad = sorted(m for m in sys.modules if m.split('.')[0] in {ROS_PACKAGES!r})
+    if bad:
+        print(module, bad)
+        sys.exit(3)
+"""
+
+
+def first_ros_importer(modules: list[str]) -> str:
+    """'' when none of ``modules`` imports ROS, else the first that does and what."""
+    result = subprocess.run([sys.executable, '-c', FIRST_ROS_IMPORTER, *modules],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode in (0, 3), result.stderr     # 1: an import failed
+    return result.stdout.strip()
+
+
+def test_the_ros_free_modules_do_not_import_rclpy():
+    assert first_ros_importer(ROS_FREE) == ''
+
+
+def test_the_rclpy_check_names_the_first_module_that_imports_it():
+    found = first_ros_importer(['rehab_msgs_py.contract', 'rehab_node_base.node',
+                                'rehab_config.schema'])
+    assert found.startswith('rehab_node_base.node ['), found
+    assert "'rclpy'" in found
 
 
 # Small parts instead of one base class: a node file is a thin adapter (issue 17: about
