@@ -36,7 +36,10 @@ docs: setup
 	$(PY) docs/_ext/check_links.py $(DOCS_OUT)/html
 	@echo "docs: $(DOCS_OUT)/html/index.html"
 
-# The quick tier while you work: lint, unit and closed-loop tests (no ROS graph).
+# The quick tier while you work (about a minute): lint, the unit and closed-loop tests.
+# It leaves out the tests marked `graph` (real ROS processes) and `slow` (colcon builds,
+# Dask clusters, stop escalations, whole reports and figures, the 40 s paper-claim runs);
+# `make test` runs every test, those included.
 check: setup
 	$(PY) -m ruff check src scripts bench tests examples docs/_ext
 	$(PY) -m pytest -q -m 'not graph and not slow'

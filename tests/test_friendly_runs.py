@@ -95,6 +95,7 @@ def test_without_a_venv_the_script_says_in_one_line_what_to_run(tmp_path):
     assert 'Traceback' not in out.stderr
 
 
+@pytest.mark.slow            # three simulate.py processes, one of 21 s
 def test_short_duration_settles_at_a_quarter_and_an_explicit_large_settle_is_an_error():
     sim = [sys.executable, str(ROOT / 'scripts' / 'simulate.py'), '--quiet', '--duration', '3']
     ok = subprocess.run([*sim, '--summary-json', '/dev/stdout'], capture_output=True,

@@ -174,6 +174,7 @@ def test_batches_cover_every_run_once_and_split_for_the_workers():
         i for i in range(12) if i not in (0, 4, 9)]
 
 
+@pytest.mark.slow            # every map figure and the page
 def test_maps_statistics_and_page(tmp_path):
     rows = [{'_rms_mrad': x, 'stable': s} for x, s in ((1.0, True), (2.0, True), (3.0, False))]
     stats = cell_statistics(rows)
