@@ -6,6 +6,7 @@ so killing it loses the worker as a lost machine would).
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -150,15 +151,17 @@ def test_each_row_is_the_single_run_of_its_parameters(tmp_path):
 
 
 def test_resume_runs_only_what_is_missing_and_refuses_another_sweep(tmp_path):
-    first = run_sweep(sweep_of(limit=1), tmp_path, InProcess())
+    # what runs and what is skipped does not depend on the runs' length: short ones
+    short = functools.partial(sweep_of, duration_s=0.4)
+    first = run_sweep(short(limit=1), tmp_path, InProcess())
     assert (first['ran'], done_runs(tmp_path)) == (3, {0, 1, 2})
     with pytest.raises(ConfigError, match='--resume to continue'):
-        run_sweep(sweep_of(), tmp_path, InProcess())
-    second = run_sweep(sweep_of(), tmp_path, InProcess(), resume=True)
+        run_sweep(short(), tmp_path, InProcess())
+    second = run_sweep(short(), tmp_path, InProcess(), resume=True)
     assert (second['skipped'], second['ran']) == (3, 9)
     assert sorted(rows_by_run(tmp_path)) == list(range(12))
     with pytest.raises(ConfigError, match='holds another sweep'):
-        run_sweep(sweep_of(duration_s=1.5), tmp_path, InProcess(), resume=True)
+        run_sweep(sweep_of(duration_s=0.5), tmp_path, InProcess(), resume=True)
 
 
 def test_batches_cover_every_run_once_and_split_for_the_workers():
