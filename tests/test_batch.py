@@ -27,13 +27,13 @@ from rehab_closed_loop.batch import BatchConfigError, BatchLoop, run_batch, seed
 from rehab_closed_loop.loop import ClosedLoop
 from rehab_config.schema import MODES, merge_trees
 
-DURATION_S = 0.5
+DURATION_S = 0.3
 NONDETERMINISTIC = {'wall_time_s', 'real_time_factor'}
 TOLERANCE = 1e-9          # absolute, every logged value (rad, rad/s, N m)
 
 
 # every batch test's runs: short, a mass change within them, seed 0, no position noise
-BATCH_RUN = {'/**': {'scenarios': {'mass_change': {'mass_change_time_s': 0.25}},
+BATCH_RUN = {'/**': {'scenarios': {'mass_change': {'mass_change_time_s': 0.15}},
                      'safety': {'position_limit_rad': [1.0, 1.0]}},
              'plant': {'seed': 0, 'position_noise_std_rad': 0.0}}
 config = functools.partial(stack_config, BATCH_RUN, duration_s=DURATION_S, settle_s=0.1,
