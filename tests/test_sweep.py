@@ -6,6 +6,7 @@ so killing it loses the worker as a lost machine would).
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -150,15 +151,17 @@ def test_each_row_is_the_single_run_of_its_parameters(tmp_path):
 
 
 def test_resume_runs_only_what_is_missing_and_refuses_another_sweep(tmp_path):
-    first = run_sweep(sweep_of(limit=1), tmp_path, InProcess())
+    # what runs and what is skipped does not depend on the runs' length: short ones
+    short = functools.partial(sweep_of, duration_s=0.4)
+    first = run_sweep(short(limit=1), tmp_path, InProcess())
     assert (first['ran'], done_runs(tmp_path)) == (3, {0, 1, 2})
     with pytest.raises(ConfigError, match='--resume to continue'):
-        run_sweep(sweep_of(), tmp_path, InProcess())
-    second = run_sweep(sweep_of(), tmp_path, InProcess(), resume=True)
+        run_sweep(short(), tmp_path, InProcess())
+    second = run_sweep(short(), tmp_path, InProcess(), resume=True)
     assert (second['skipped'], second['ran']) == (3, 9)
     assert sorted(rows_by_run(tmp_path)) == list(range(12))
     with pytest.raises(ConfigError, match='holds another sweep'):
-        run_sweep(sweep_of(duration_s=1.5), tmp_path, InProcess(), resume=True)
+        run_sweep(sweep_of(duration_s=0.5), tmp_path, InProcess(), resume=True)
 
 
 def test_batches_cover_every_run_once_and_split_for_the_workers():
@@ -174,6 +177,7 @@ def test_batches_cover_every_run_once_and_split_for_the_workers():
         i for i in range(12) if i not in (0, 4, 9)]
 
 
+@pytest.mark.slow            # every map figure and the page
 def test_maps_statistics_and_page(tmp_path):
     rows = [{'_rms_mrad': x, 'stable': s} for x, s in ((1.0, True), (2.0, True), (3.0, False))]
     stats = cell_statistics(rows)
@@ -248,6 +252,7 @@ class Cluster:
                 proc.wait(timeout=20)
 
 
+@pytest.mark.slow            # a Dask cluster of processes
 def test_a_dask_cluster_writes_the_rows_of_the_in_process_run(tmp_path):
     sweep = sweep_of()
     run_sweep(sweep, tmp_path / 'local', InProcess())
@@ -269,6 +274,7 @@ def test_a_dask_cluster_writes_the_rows_of_the_in_process_run(tmp_path):
     assert all(p.poll() is not None for p in cluster.procs.values())   # none left
 
 
+@pytest.mark.slow            # a Dask cluster of processes
 def test_a_worker_killed_mid_sweep_loses_no_row_and_duplicates_none(tmp_path):
     """Two batches, one per worker: one worker is killed while it runs its batch; the
     scheduler runs that batch again on the other, and every row is written once."""
