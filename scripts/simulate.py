@@ -26,6 +26,9 @@ from pathlib import Path
 # (rehab_controller/rbf.py keeps the batch's GEMMs there), so its thread pool only costs
 # start-up CPU (~0.06 s of each process, measured); it must be set before numpy loads.
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+# pydantic looks for plugins in the entry points of every installed distribution (some
+# hundred here, the ROS wheels) when it builds its first validator; the project has none.
+os.environ.setdefault('PYDANTIC_DISABLE_PLUGINS', '__all__')
 
 from rehab_bringup.cli import (  # noqa: E402
     add_run_arguments,
