@@ -44,22 +44,13 @@ class Ops(NamedTuple):
     maximum: Callable
     where: Callable           # where(condition, a, b): a where condition holds, else b
     any: Callable             # any(condition) -> bool
-    outside: Callable         # outside(q1, q2, lo1, hi1, lo2, hi2) -> bool: some q not in range
     sqrt: Callable
 
 
-def _outside_floats(q1, q2, lo1, hi1, lo2, hi2) -> bool:
-    return not (lo1 <= q1 <= hi1 and lo2 <= q2 <= hi2)
-
-
-def _outside_arrays(q1, q2, lo1, hi1, lo2, hi2) -> bool:
-    return bool(np.any((q1 > hi1) | (q1 < lo1) | (q2 > hi2) | (q2 < lo2)))
-
-
 FLOATS = Ops(math.sin, math.cos, _sign, min, max, lambda c, a, b: a if c else b, bool,
-             _outside_floats, math.sqrt)
+             math.sqrt)
 ARRAYS = Ops(np.sin, np.cos, np.sign, np.minimum, np.maximum, np.where,
-             lambda c: bool(np.any(c)), _outside_arrays, np.sqrt)
+             lambda c: bool(np.any(c)), np.sqrt)
 
 
 class ArmConstants(NamedTuple):
@@ -187,7 +178,7 @@ class TwoLinkArm:
         # (lower 1, upper 1, lower 2, upper 2) [rad] beyond which _contact_torques acts
         # (an arm with end stops); None: no end stops
         self._range = None
-        self._outside = ops.outside
+        self._any = ops.any
 
     @classmethod
     def stacked(cls, arms: Sequence[TwoLinkArm], **kwargs) -> TwoLinkArm:
@@ -250,8 +241,11 @@ class TwoLinkArm:
         (q1'', q2'')
             Joint accelerations [rad/s^2].
         """
-        if self._range is not None and self._outside(q1, q2, *self._range):
-            tau1, tau2 = self._contact_torques(q1, q2, dq1, dq2, tau1, tau2)
+        if self._range is not None:
+            # inline, not a kernel call: this runs four times per RK4 step
+            lo1, hi1, lo2, hi2 = self._range
+            if self._any((q1 < lo1) | (q1 > hi1) | (q2 < lo2) | (q2 > hi2)):
+                tau1, tau2 = self._contact_torques(q1, q2, dq1, dq2, tau1, tau2)
         m11, m12, m22, n1, n2 = rigid_body_terms(self.constants, self._sin, self._cos, q1, q2,
                                                  dq1, dq2, dq1, dq2, f1, f2)
         r1, r2 = tau1 - n1, tau2 - n2
