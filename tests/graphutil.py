@@ -11,6 +11,7 @@ import fcntl
 import itertools
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -132,6 +133,27 @@ def start_node(module: str, domain_id: int, params: dict[str, str] | None = None
                             start_new_session=True)
 
 
+def wait_until_connected(proc: subprocess.Popen, timeout: float = 20.0) -> None:
+    """Block until a node started by :func:`start_node` logs 'connected': it matched
+    every endpoint it waits for (ours too) and handles input from now on.  Seeing its
+    endpoints from our side is not enough: discovery is two one-way exchanges, and a
+    sample sent before the node matched us is dropped.  The output read here is kept
+    and returned by :func:`stop` with the rest."""
+    fd = proc.stdout.fileno()     # raw reads: nothing is left in Python's buffer
+    seen = b''
+    deadline = time.monotonic() + timeout
+    while b': connected' not in seen:
+        left = deadline - time.monotonic()
+        if left <= 0 or proc.poll() is not None:
+            proc.early_output = seen.decode(errors='replace')
+            raise AssertionError(f'the node did not log "connected" within {timeout:g} s '
+                                 f'(exit code {proc.poll()}); its output:\n'
+                                 f'{proc.early_output[-3000:]}')
+        if select.select([fd], [], [], min(left, 0.1))[0]:
+            seen += os.read(fd, 65536)
+    proc.early_output = seen.decode(errors='replace')
+
+
 def run_node_to_exit(module: str, domain_id: int, params: dict[str, str],
                      timeout: float = 60.0) -> tuple[int, str]:
     """Start a node that is expected to exit by itself (a refused config): its exit
@@ -209,7 +231,7 @@ def stop(proc: subprocess.Popen, marker: str | None = None, timeout: float = 30.
             proc.wait()
     finally:
         kill_the_rest()
-    return out or ''
+    return getattr(proc, 'early_output', '') + (out or '')
 
 
 def load_json(path: Path) -> dict:

@@ -18,6 +18,7 @@ from graphutil import (
     processes_mentioning,
     stop,
     wait_no_processes,
+    wait_until_connected,
 )
 from rehab_analysis.summary import SUMMARY_REL, summary_differences
 
@@ -106,3 +107,28 @@ def test_summary_differences_hand_examples():
 def test_summary_differences_near_zero(value):
     assert summary_differences({'x': value}, {'x': value}) == []
     assert summary_differences({'x': 0.0}, {'x': 1e-12}) == ['x: 0.0 != 1e-12']
+
+
+def _printer(code: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def test_wait_until_connected_returns_on_the_log_line_and_stop_keeps_all_output():
+    proc = _printer("import sys, time\nprint('[INFO] [1.0] [observer]: starting')\n"
+                    "print('[INFO] [1.1] [observer]: connected', flush=True)\n"
+                    "time.sleep(0.3); print('after')")
+    wait_until_connected(proc, timeout=20.0)
+    proc.wait(timeout=20.0)                   # it prints the rest and exits by itself
+    out = stop(proc, timeout=10.0)
+    assert out.index('starting') < out.index('connected') < out.index('after')
+
+
+def test_wait_until_connected_fails_with_the_output_of_a_node_that_never_connects():
+    proc = _printer("import time\nprint('[INFO] [1.0] [observer]: waiting', flush=True)\n"
+                    "time.sleep(30)")
+    try:
+        with pytest.raises(AssertionError, match='(?s)did not log "connected".*waiting'):
+            wait_until_connected(proc, timeout=1.0)
+    finally:
+        stop(proc, timeout=5.0)

@@ -17,7 +17,7 @@ from rcl_interfaces.srv import SetParameters
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 
-from graphutil import RosTester, diagnostics_of, interrupt, start_node
+from graphutil import RosTester, diagnostics_of, interrupt, start_node, wait_until_connected
 from rehab_msgs_py import topics
 
 pytestmark = pytest.mark.graph
@@ -63,7 +63,7 @@ def test_observer_drops_and_counts_nonfinite_and_wrong_length_states(tester, dom
         pub = t.publisher(JointState, topics.JOINT_STATES)
         assert t.wait_for_subscribers(pub)
         assert t.spin_until(lambda: t.node.count_publishers(topics.OBSERVER_STATES) >= 1)
-        t.spin_for(0.3)
+        wait_until_connected(proc)
         pub.publish(topics.joint_state_msg(0, [NAN, 0.0]))
         pub.publish(_wrong_length_state(1_000_000))
         pub.publish(topics.joint_state_msg(2_000_000, [0.01, 0.02]))
@@ -88,7 +88,7 @@ def test_wall_clock_observer_takes_a_best_effort_drivers_samples(tester, domain_
         pub = t.publisher(JointState, topics.JOINT_STATES, qos_profile_sensor_data)
         assert t.wait_for_subscribers(pub), 'the observer does not match a best-effort writer'
         assert t.spin_until(lambda: t.node.count_publishers(topics.OBSERVER_STATES) >= 1)
-        t.spin_for(0.3)
+        wait_until_connected(proc)
 
         def sent_and_estimated() -> bool:
             pub.publish(topics.joint_state_msg(time.time_ns(), [0.01, 0.02]))
@@ -112,7 +112,7 @@ def test_controller_drops_nonfinite_states_and_sends_no_command_for_them(tester,
         ref = t.publisher(topics.JointTrajectory, topics.REFERENCE)
         assert t.wait_for_subscribers(state) and t.wait_for_subscribers(ref)
         assert t.spin_until(lambda: t.node.count_publishers(topics.COMMANDS) >= 1)
-        t.spin_for(0.3)
+        wait_until_connected(proc)
         zero = np.zeros(2)
         for k in range(3):
             ref.publish(topics.reference_horizon_msg(0, k, 1e-3, [zero], [zero], [zero]))
@@ -170,7 +170,7 @@ def test_controller_commands_zero_torque_when_measurements_stop(tester, domain_i
         ref = t.publisher(topics.JointTrajectory, topics.REFERENCE, topics.QOS_DATA_REALTIME)
         assert t.wait_for_subscribers(state) and t.wait_for_subscribers(ref)
         assert t.spin_until(lambda: t.node.count_publishers(topics.COMMANDS) >= 1)
-        t.spin_for(0.3)
+        wait_until_connected(proc)
         origin = time.time_ns()
         q = np.array([0.0, 0.14])
         for _ in range(50):      # 50 fresh samples, stamped when sent: a sample older
@@ -352,7 +352,7 @@ def test_controller_estop_is_released_only_by_the_service_at_rest(tester, domain
         assert t.wait_for_subscribers(state) and t.wait_for_subscribers(estop)
         assert t.wait_for_subscribers(toggle)
         assert t.spin_until(lambda: t.node.count_publishers(topics.COMMANDS) >= 1)
-        t.spin_for(0.3)
+        wait_until_connected(proc)
         q = np.array([0.0, 0.14])
 
         def tick(k: int, velocity=(0.0, 0.0)) -> Float64MultiArray:
