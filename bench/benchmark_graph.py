@@ -30,12 +30,18 @@ import subprocess
 import sys
 import tempfile
 import time
+import timeit
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'src'))
 from rehab_analysis.bench_record import BenchmarkRecord  # noqa: E402
 from rehab_bringup.nodes import module_of  # noqa: E402
+from rehab_controller.input_sync import ReferenceHorizon  # noqa: E402
+from rehab_controller.reference_node import HORIZON_TICKS, RESEND_TICKS  # noqa: E402
+from rehab_msgs_py import topics  # noqa: E402
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 NODES = ('plant', 'reference', 'observer', 'controller', 'composed')
@@ -219,6 +225,31 @@ def external(seconds: float, domain_id: int, tmp: Path, realtime: str,
             'rms': run['summary']['rms_error_rad'], 'stable': run['summary']['stable']}
 
 
+def horizon_costs(repeat: int = 2000) -> dict[str, float]:
+    """The /reference horizon's periodic work, in process (us, best of 5): the reference
+    node's encode, and the controller's decode and hold, which run in the thread that
+    answers the samples, so a sample arriving then waits for them (every RESEND_TICKS)."""
+    dt_ns = 1_000_000
+    values = np.random.default_rng(0).normal(size=(3, HORIZON_TICKS, 2))
+    first = topics.reference_horizon_cdr(0, 0, dt_ns, *values)
+    resent = topics.reference_horizon_cdr(0, RESEND_TICKS, dt_ns, *values)
+    decoder = topics.RawDecoder(topics.JOINT_NAMES)
+    decoded = [decoder.reference_horizon(buf, dt_ns) for buf in (first, resent)]
+
+    def best(call) -> float:
+        return min(timeit.repeat(call, number=repeat, repeat=5)) / repeat * 1e6
+
+    def hold_both():
+        horizon = ReferenceHorizon(dt_ns)
+        for horizon_msg in decoded:
+            horizon.add(*horizon_msg)
+    return {'encode (reference node)': best(lambda: topics.reference_horizon_cdr(
+                0, 0, dt_ns, *values)),
+            'decode (controller)': best(lambda: decoder.reference_horizon(resent, dt_ns)),
+            'hold a first horizon, then a re-sent one (half new) (controller)':
+                best(hold_both)}
+
+
 def fmt(v, spec='.3f') -> str:
     return 'n/a' if v is None else format(v, spec)
 
@@ -251,6 +282,13 @@ def tables_md(results: dict, args) -> str:
         emit(f'| {r["mode"]} | {LAYOUT_LABEL[r["layout"]]} | ' +
               ' | '.join(fmt(cpu.get(n), '.0f') for n in NODES) +
               f' | {sum(cpu.values()):.0f} | {r["rtf"]:.2f}x |')
+    if 'horizon_us' in results:
+        emit('\n### The /reference horizon (100 points, re-sent every 50 ticks; in process, '
+             'us)\n')
+        emit('| step | us |')
+        emit('|---|---|')
+        for name, us in results['horizon_us'].items():
+            emit(f'| {name} | {us:.0f} |')
     emit('\n### Targets (output feedback)\n')
     emit('| figure | layout | measured | target |')
     emit('|---|---|---|---|')
@@ -308,6 +346,7 @@ def main(argv=None) -> int:
     layouts = tuple(('separate,composed' if args.layouts == 'both' else args.layouts).split(','))
     if unknown := set(layouts) - {'separate', 'composed'}:
         parser.error(f'--layouts: expected separate, composed or both, got {unknown}')
+    results['horizon_us'] = horizon_costs()
     d = args.domain_id
     with tempfile.TemporaryDirectory(prefix='rehab_bench_') as tmp:
         tmp = Path(tmp)

@@ -2,7 +2,8 @@
 against rclpy.serialization, both ways (no graph).
 
 Parse: whatever a buffer parses to is what the full deserializer reads from it, for
-any JointTrajectory (names, frame_id, sequence lengths, a point unlike the others);
+any JointTrajectory (names, frame_id, sequence lengths, a point unlike the others),
+and a horizon's points after the first are read as one array;
 a truncated or garbage buffer parses to None or to the oracle's own reading, never a
 crash.  Encode: our bytes deserialize to exactly the intended message.  Decode with
 validation (RawDecoder.reference_horizon): the same horizon as the typed decoder, and
@@ -101,6 +102,17 @@ def test_encoded_horizon_deserializes_to_the_intended_message():
     assert deserialize_message(buf, JointTrajectory) == expected
     # rclpy's bytes: padding left uninitialised, the rmw's longer size estimate
     assert TrajectoryCdr.parse(buf) == TrajectoryCdr.parse(serialize_message(expected))
+
+
+def test_a_horizon_is_read_as_one_array_after_its_first_point():
+    # the controller decodes it in the thread that answers the samples: point by point it
+    # was the tail of the sample-to-command latency (docs/benchmarks/graph.md)
+    q = np.arange(200.0).reshape(100, 2)
+    buf = topics.reference_horizon_cdr(0, 50, DT_NS, q, -q, 2 * q, NAMES)
+    _stamp, _frame, _names, runs = TrajectoryCdr.parse_runs(buf)
+    assert [len(run.sec) for run in runs] == [1, 99]
+    np.testing.assert_array_equal(runs[1].sequences[0], q[1:])
+    assert runs[1].sequences[3].shape == (99, 0)
 
 
 def test_raw_horizon_decodes_to_the_typed_decoders_arrays():

@@ -15,6 +15,8 @@ k = (t_k - origin) / dt, where origin is the horizon's header stamp.
 """
 from __future__ import annotations
 
+import numpy as np
+
 from rehab_controller.reference import ReferenceSample
 from rehab_msgs_py.contract import tick_from_ns
 
@@ -41,10 +43,14 @@ class ReferenceHorizon:
             self.origin_ns, self.points, self.newest_tick, self._used_tick = \
                 origin_ns, {}, -1, -1
             self._oldest = None
-        for j, k in enumerate(ticks.tolist()):
-            if k > self._used_tick and k not in self.points:
-                self.points[k] = ReferenceSample(position_rad[j], velocity_radps[j],
-                                                 acceleration_radps2[j])
+        # pairs of floats, as the offline loop's Reference gives them (and cheaper to
+        # build than array rows: this runs in the thread that answers the samples)
+        points, used = self.points, self._used_tick
+        for k, q, v, a in zip(ticks.tolist(), np.asarray(position_rad).tolist(),
+                              np.asarray(velocity_radps).tolist(),
+                              np.asarray(acceleration_radps2).tolist(), strict=True):
+            if k > used and k not in points:     # half of a re-sent horizon is held
+                points[k] = ReferenceSample(tuple(q), tuple(v), tuple(a))
                 self.newest_tick = max(self.newest_tick, k)
                 self._oldest = k if self._oldest is None else min(self._oldest, k)
 

@@ -21,8 +21,11 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
+from typing import NamedTuple
 
-__all__ = ['JointStateCodec', 'CommandCodec', 'TrajectoryCdr']
+import numpy as np
+
+__all__ = ['JointStateCodec', 'CommandCodec', 'TrajectoryCdr', 'PointRun']
 
 _CDR_LE = b'\x00\x01'            # encapsulation: CDR, little endian
 _U32 = struct.Struct('<I')
@@ -196,27 +199,55 @@ class CommandCodec:
 
 
 # ------------------------------------------------------------ trajectory_msgs/JointTrajectory
+class PointRun(NamedTuple):
+    """Consecutive trajectory points with the same sequence lengths, as arrays:
+    ``sec`` (n,) int64 and ``nanosec`` (n,) int64 of ``time_from_start``, and
+    ``sequences`` = (positions, velocities, accelerations, efforts), each (n, count)
+    float64."""
+
+    sec: np.ndarray
+    nanosec: np.ndarray
+    sequences: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+    def points(self) -> list[tuple]:
+        """Each point as (sec, nanosec, positions, velocities, accelerations, efforts),
+        tuples of floats."""
+        seqs = [[tuple(row) for row in seq.tolist()] for seq in self.sequences]
+        return [(s, ns, *values) for s, ns, *values in
+                zip(self.sec.tolist(), self.nanosec.tolist(), *seqs, strict=True)]
+
+
 class TrajectoryCdr:
     """``trajectory_msgs/JointTrajectory`` (/reference) as raw little-endian CDR.
 
-    The reference horizon is 100 points re-sent every 50 ticks; building 100
-    JointTrajectoryPoint objects and reading them back costs milliseconds in Python,
-    on the controller's critical path.  ``parse`` walks the buffer instead and returns
-    ``(stamp_ns, frame_id, joint_names, points)`` with every point as
-    ``(sec, nanosec, positions, velocities, accelerations, efforts)`` (tuples of
-    floats), or None when the buffer is not well-formed little-endian CDR of this type
+    The reference horizon is 100 points re-sent every 50 ticks, and the controller
+    decodes it in the same thread that answers the samples: whatever it costs delays
+    the sample behind it (1 in 50 ticks), so it is the tail of the sample-to-command
+    latency.  Building 100 JointTrajectoryPoint objects costs milliseconds, and even
+    one struct per point about 0.4 ms.  :meth:`parse_runs` walks the buffer once and
+    reads each run of points alike (the same sequence lengths; a horizon after its
+    first point) as one numpy array: ``(stamp_ns, frame_id, joint_names, runs)`` with
+    :class:`PointRun` runs; :meth:`parse` gives the same points one tuple each.  Both
+    are None when the buffer is not well-formed little-endian CDR of this type
     (truncated, a count larger than the buffer, a string without its NUL or not
     UTF-8): the caller then deserializes fully.  It checks structure only; the values
-    are validated by the caller, as for a typed message.
-    A run of points with the same sequence lengths and alignment (a horizon) is read
-    with one struct per point.  ``encode`` writes bytes that deserialize to exactly the
-    intended message (tested), padding zeroed, no trailing bytes.
+    are validated by the caller, as for a typed message.  ``encode`` writes bytes that
+    deserialize to exactly the intended message (tested), padding zeroed, no trailing
+    bytes.
     """
 
     _I32_U32 = struct.Struct('<iI')
 
     @classmethod
     def parse(cls, buf: bytes):
+        parsed = cls.parse_runs(buf)
+        if parsed is None:
+            return None
+        stamp_ns, frame_id, names, runs = parsed
+        return stamp_ns, frame_id, names, [p for run in runs for p in run.points()]
+
+    @classmethod
+    def parse_runs(cls, buf: bytes):
         try:
             return cls._parse(buf)
         except (struct.error, UnicodeDecodeError, _Malformed):
@@ -245,15 +276,15 @@ class TrajectoryCdr:
             off += n
             return text
 
-        def doubles() -> tuple[float, ...]:
+        def doubles() -> np.ndarray:
             nonlocal off
             n = u32()
             if not n:
-                return ()
+                return np.empty((1, 0))
             off = _align(off, 8)
             if off + 8 * n > end:
                 raise _Malformed
-            values = struct.unpack_from(f'<{n}d', buf, off)
+            values = np.frombuffer(buf, '<f8', n, off).astype(float).reshape(1, n)
             off += 8 * n
             return values
 
@@ -267,37 +298,38 @@ class TrajectoryCdr:
         n_points = u32()
         if 24 * n_points > end - off:        # each point takes at least 24 bytes
             raise _Malformed
-        points = []
-        key = None        # (alignment, counts) of the previous point: the next is alike
-        for _ in range(n_points):
+        runs = []
+        left = n_points
+        counts = None     # the sequence lengths of the previous point: the next may be alike
+        while left:
             off = _align(off, 4)
-            if key is not None and (off - 4) % 8 == key[0]:
-                layout, size, count_index = _point_layout(key)
-                if off + size <= end:
-                    point = layout.unpack_from(buf, off)
-                    if all(point[i] == n for i, n in zip(count_index, key[1], strict=True)):
-                        points.append(_point_values(point, key))
-                        off += size
-                        continue
-            start = off
-            positions, velocities, accelerations, efforts = \
-                doubles(), doubles(), doubles(), doubles()
+            if counts is not None:
+                run = _point_fields(((off - 4) % 8, counts)).read_run(buf, off, left)
+                if run is not None:
+                    runs.append(run[0])
+                    off, left = run[1], left - len(run[0].sec)
+                    continue
+            sequences = doubles(), doubles(), doubles(), doubles()
             off = _align(off, 4)
             p_sec, p_nsec = cls._I32_U32.unpack_from(buf, off)
             off += 8
-            points.append((p_sec, p_nsec, positions, velocities, accelerations, efforts))
-            key = ((start - 4) % 8, (len(positions), len(velocities), len(accelerations),
-                                     len(efforts)))
+            runs.append(PointRun(np.array([p_sec], dtype=np.int64),
+                                 np.array([p_nsec], dtype=np.int64), sequences))
+            left -= 1
+            counts = tuple(seq.shape[1] for seq in sequences)
         if off > end:
             return None
         # Bytes after the data are ignored, as the full deserializer ignores them
         # (rclpy's serialize_message returns the rmw's longer size estimate).
-        return sec * 1_000_000_000 + nsec, frame_id, names, points
+        return sec * 1_000_000_000 + nsec, frame_id, names, runs
 
     @classmethod
-    def encode(cls, stamp: tuple[int, int], joint_names: Sequence[str], points) -> bytes:
-        """``points``: (sec, nanosec, positions, velocities, accelerations) per point
-        (no efforts); the stamp as (sec, nanosec); empty frame_id."""
+    def encode(cls, stamp: tuple[int, int], joint_names: Sequence[str], sec, nanosec,
+               positions, velocities, accelerations) -> bytes:
+        """N points without efforts, empty frame_id: ``sec`` and ``nanosec`` (N,) of
+        each point's time_from_start, the values (N, count) arrays; the stamp as
+        (sec, nanosec).  Each run of points at one alignment is written as one numpy
+        table (padding zeroed), the layout :meth:`parse_runs` reads."""
         out = bytearray(_CDR_LE + b'\x00\x00')
 
         def pad(size: int) -> None:
@@ -312,67 +344,96 @@ class TrajectoryCdr:
             u32(len(raw) + 1)
             out.extend(raw + b'\x00')
 
-        def doubles(values) -> None:
-            u32(len(values))
-            if len(values):
-                pad(8)
-                out.extend(struct.pack(f'<{len(values)}d', *values))
-
         out.extend(cls._I32_U32.pack(*stamp))
         string('')
         u32(len(joint_names))
         for name in joint_names:
             string(name)
-        u32(len(points))
-        for p_sec, p_nsec, positions, velocities, accelerations in points:
-            pad(4)        # one struct per point, with the alignment padding in it
-            key = ((len(out) - 4) % 8, (len(positions), len(velocities),
-                                        len(accelerations), 0))
-            out.extend(_point_layout(key)[0].pack(len(positions), *positions,
-                                               len(velocities), *velocities,
-                                               len(accelerations), *accelerations,
-                                               0, p_sec, p_nsec))
+        n = len(sec)
+        u32(n)
+        if not n:
+            return bytes(out)
+        if not (0 <= np.min(nanosec) and np.max(nanosec) < 2 ** 32
+                and -2 ** 31 <= np.min(sec) and np.max(sec) < 2 ** 31):
+            raise ValueError('time_from_start: sec or nanosec out of the int32/uint32 range')
+        values = [np.asarray(v, dtype=float).reshape(n, -1) for v in
+                  (positions, velocities, accelerations)]
+        counts = (*(v.shape[1] for v in values), 0)
+        j = 0
+        while j < n:
+            pad(4)
+            fields = _point_fields(((len(out) - 4) % 8, counts))
+            m = n - j if fields.repeats else 1
+            table = np.zeros(m, fields.dtype)
+            for i, count in enumerate(counts):
+                table[f'count{i}'] = count
+                if count:
+                    table[f'values{i}'] = values[i][j:j + m]
+            table['sec'] = sec[j:j + m]
+            table['nanosec'] = nanosec[j:j + m]
+            out.extend(table.tobytes())
+            j += m
         return bytes(out)
 
 
-_POINT_LAYOUTS: dict[tuple, tuple[struct.Struct, int, tuple[int, ...]]] = {}
+class _PointFields:
+    """One JointTrajectoryPoint starting at alignment ``start`` (mod 8) with these
+    sequence lengths: its ``size`` in bytes and its numpy ``dtype`` (a run of such
+    points is one array, read or written at once)."""
 
-
-def _point_layout(key: tuple[int, tuple[int, int, int, int]]):
-    """One JointTrajectoryPoint starting at alignment ``key[0]`` (mod 8) with these
-    sequence lengths, as one struct: (Struct, size in bytes, index of each count)."""
-    layout = _POINT_LAYOUTS.get(key)
-    if layout is None:
-        start, counts = key
-        fmt, off, index, n_fields = ['<'], start, [], 0
-        for n in counts:
-            fmt.append('x' * (-off % 4))
+    def __init__(self, start: int, counts: tuple[int, int, int, int]):
+        self.counts = counts
+        off, fields = start, []
+        for i, n in enumerate(counts):
             off += -off % 4
-            fmt.append('I')
-            index.append(n_fields)
+            fields.append((f'count{i}', '<u4', off - start))
             off += 4
-            n_fields += 1
-            if n:
-                fmt.append('x' * (-off % 8) + f'{n}d')
-                off += -off % 8 + 8 * n
-                n_fields += n
-        fmt.append('x' * (-off % 4) + 'iI')
-        off += -off % 4 + 8
-        if len(_POINT_LAYOUTS) > 64:          # bounded: odd senders cannot grow it
-            _POINT_LAYOUTS.clear()
-        layout = _POINT_LAYOUTS[key] = (struct.Struct(''.join(fmt)), off - start,
-                                        tuple(index))
-    return layout
+            if n:                    # the serializer aligns only written doubles
+                off += -off % 8
+                fields.append((f'values{i}', ('<f8', (n,)), off - start))
+                off += 8 * n
+        off += -off % 4
+        fields += [('sec', '<i4', off - start), ('nanosec', '<u4', off - start + 4)]
+        off += 8
+        self.size = off - start
+        names, formats, offsets = zip(*fields, strict=True)
+        self.dtype = np.dtype({'names': names, 'formats': formats, 'offsets': offsets,
+                               'itemsize': self.size})
+        # the next point starts at the same alignment only if the size keeps it
+        self.repeats = self.size % 8 == 0
+
+    def read_run(self, buf: bytes, off: int, left: int) -> tuple[PointRun, int] | None:
+        """The points alike from ``off`` on (at most ``left``) as one PointRun, and the
+        offset after them; None if the first is not alike (or the layout does not
+        repeat, or the buffer ends first)."""
+        n = min(left, (len(buf) - off) // self.size) if self.repeats else 0
+        if n < 1:
+            return None
+        table = np.frombuffer(buf, self.dtype, n, off)
+        alike = np.ones(n, dtype=bool)
+        for i, count in enumerate(self.counts):
+            alike &= table[f'count{i}'] == count
+        n = n if alike.all() else int(np.argmin(alike))
+        if n < 1:
+            return None
+        table = table[:n]
+        sequences = tuple(table[f'values{i}'].astype(float) if count else np.empty((n, 0))
+                          for i, count in enumerate(self.counts))
+        return (PointRun(table['sec'].astype(np.int64), table['nanosec'].astype(np.int64),
+                         sequences), off + n * self.size)
 
 
-def _point_values(point: tuple, key):
-    """(sec, nanosec, positions, velocities, accelerations, efforts) of an unpacked
-    point."""
-    seqs, i = [], 0
-    for n in key[1]:
-        seqs.append(point[i + 1:i + 1 + n])
-        i += 1 + n
-    return (point[-2], point[-1], *seqs)
+_POINT_FIELDS: dict[tuple, _PointFields] = {}
+
+
+def _point_fields(key: tuple[int, tuple[int, int, int, int]]) -> _PointFields:
+    """The _PointFields of ``key`` = (alignment mod 8, sequence lengths), cached."""
+    fields = _POINT_FIELDS.get(key)
+    if fields is None:
+        if len(_POINT_FIELDS) > 64:          # bounded: odd senders cannot grow it
+            _POINT_FIELDS.clear()
+        fields = _POINT_FIELDS[key] = _PointFields(*key)
+    return fields
 
 
 class _Malformed(Exception):

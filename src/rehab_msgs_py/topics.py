@@ -252,17 +252,10 @@ def reference_horizon_cdr(origin_ns: int, first_tick: int, dt_ns: int, position_
                           velocity_radps, acceleration_radps2, names=JOINT_NAMES) -> bytes:
     """:func:`reference_horizon_msg` as raw CDR bytes (the fast path), with dt in ns;
     the values as (N, 2) arrays or sequences of pairs of floats."""
-    points = []
-    for j, (q, dq, ddq) in enumerate(zip(_pairs(position_rad), _pairs(velocity_radps),
-                                         _pairs(acceleration_radps2), strict=True)):
-        ns = (first_tick + j) * dt_ns
-        points.append((ns // 1_000_000_000, ns % 1_000_000_000, q, dq, ddq))
+    ns = (first_tick + np.arange(len(position_rad), dtype=np.int64)) * dt_ns
     stamp = (int(origin_ns // 1_000_000_000), int(origin_ns % 1_000_000_000))
-    return TrajectoryCdr.encode(stamp, list(names), points)
-
-
-def _pairs(values):
-    return values.tolist() if isinstance(values, np.ndarray) else values
+    return TrajectoryCdr.encode(stamp, list(names), ns // 1_000_000_000, ns % 1_000_000_000,
+                                position_rad, velocity_radps, acceleration_radps2)
 
 
 def decode_reference_horizon(msg: JointTrajectory, dt_ns: int, topic: str = REFERENCE,
@@ -434,7 +427,7 @@ class RawDecoder:
         """A /reference horizon from raw bytes: parsed and checked as whole arrays;
         anything unusual (another layout, a bad point) takes the typed path, which
         raises the named error of :func:`decode_reference_horizon`."""
-        parsed = TrajectoryCdr.parse(buf)
+        parsed = TrajectoryCdr.parse_runs(buf)
         horizon = None if parsed is None else _horizon_arrays(parsed, dt_ns, self.joint_names)
         if horizon is None:
             self.slow += 1
@@ -445,26 +438,26 @@ class RawDecoder:
 
 
 def _horizon_arrays(parsed, dt_ns: int, names) -> ReferenceHorizonMsg | None:
-    """decode_reference_horizon on a parsed buffer, vectorized; None if any check
-    fails (the caller then decodes the typed message to name the error)."""
-    stamp_ns, _frame, msg_names, points = parsed
-    if not points or not msg_names:
+    """decode_reference_horizon on a buffer parsed into runs of points
+    (TrajectoryCdr.parse_runs), as whole arrays; None if any check fails (the caller
+    then decodes the typed message to name the error)."""
+    stamp_ns, _frame, msg_names, runs = parsed
+    if not runs or not msg_names:
         return None
     try:
         order = [msg_names.index(n) for n in names]
     except ValueError:
         return None
     count = len(msg_names)
-    if any(len(p[2]) != count or len(p[3]) != count or len(p[4]) != count for p in points):
+    if any(seq.shape[1] != count for run in runs for seq in run.sequences[:3]):
         return None
-    ns = np.array([p[0] * 1_000_000_000 + p[1] for p in points], dtype=np.int64)
+    ns = np.concatenate([run.sec * 1_000_000_000 + run.nanosec for run in runs])
     if np.any(ns % dt_ns):
         return None
-    values = np.array([p[2:5] for p in points], dtype=float)[:, :, order]   # (N, 3, 2)
-    if not np.all(np.isfinite(values)):
+    values = [np.concatenate([run.sequences[i] for run in runs])[:, order] for i in range(3)]
+    if not all(np.isfinite(v).all() for v in values):
         return None
-    return ReferenceHorizonMsg(stamp_ns, ns // dt_ns, values[:, 0].copy(),
-                               values[:, 1].copy(), values[:, 2].copy())
+    return ReferenceHorizonMsg(stamp_ns, ns // dt_ns, *values)
 
 
 DESERIALIZE_RETRIES = {'count': 0}   # retries that succeeded (see deserialize_checked)
