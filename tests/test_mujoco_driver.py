@@ -2,7 +2,7 @@
 
 Tier 1 (rehab_mujoco.driver_run, no ROS): its own clamp, the lockstep's stamp matching,
 the command watchdog and its release, the e-stop, the own limits (latched), and the
-hold before the first command, each on the MuJoCo arm.
+hold before the first caught-up command, each on the MuJoCo arm.
 
 Tier 3: ``bringup.py --plant mujoco --mode output_feedback`` runs the real graph
 against the driver node: in lockstep it gives offline ``simulate.py --plant mujoco``'s
@@ -78,6 +78,45 @@ def test_before_the_first_command_the_driver_holds_the_arm():
     assert run.guard.stopping and run.guard.watchdog_trips == 0
     # the hold spring gives a little to the user force; a free arm would fall ~0.9 rad
     assert np.max(np.abs(run.plant.position_rad)) < 0.1
+
+
+def ticks(run, n):
+    for _ in range(n):
+        run.apply_held()
+        run.sample()
+
+
+def test_a_first_command_just_inside_the_timeout_does_not_end_the_hold():
+    # the plant's rt_stall_final run 7, on the driver: the first answer (to sample 6)
+    # arrives at tick 26, 20 ticks old; released on it, the watchdog would trip at tick 27
+    run = driver('wall')
+    hold = gravity_hold(run)
+    run.next_sample()
+    ticks(run, 26)
+    run.take_command(np.array([9.0, 9.0]), 6 * DT_NS, 0)
+    ticks(run, 2)
+    assert run.log['plant_stop'][26] and run.log['plant_stop'][27]     # still the hold
+    run.take_command(hold, 27 * DT_NS, 0)                               # caught up
+    ticks(run, 3)
+    assert run.guard.watchdog_trips == 0 and run.guard.events == []
+    assert not run.log['plant_stop'][28]
+    assert run.log['applied_torque_nm'][28].tolist() == hold.tolist()
+    assert run.stats()['startup_hold_ticks'] == 28
+    assert run.stats()['first_command_tick'] == 26
+
+
+def test_no_caught_up_command_within_the_timeout_of_the_first_is_a_failed_start():
+    run = driver('wall')
+    timeout = run.guard.timeout_ticks
+    run.next_sample()
+    ticks(run, 30)
+    run.take_command(np.array([9.0, 9.0]), 2 * DT_NS, 0)     # the first: stale
+    ticks(run, timeout + 5)                                   # and nothing newer follows
+    assert run.guard.watchdog_trips == 1
+    (event,) = run.guard.events
+    assert event['kind'] == 'command_watchdog'
+    assert event['reason'] == f'no fresh command for {timeout + 1} ticks'
+    assert run.guard.stopping
 
 
 def test_estop_replaces_the_command_by_the_own_stop():
