@@ -15,7 +15,10 @@ Runs, each through scripts/bringup.py in its own ROS domain:
   p50/p99/max, share of periods within 1 +- 0.5 ms, deadline misses;
 * --plant external against examples/minimal_driver.py, per layout (``--composed`` is
   then the control process beside the driver, since our side has no plant): the share
-  of driver samples answered by a command (its stamp in the label) and the tracking rms.
+  of driver samples answered by a command (its stamp in the label) and the tracking rms;
+* in process, no graph: what the /reference horizon costs each time it is sent (the
+  reference node's encode, the controller's decode and hold), since the controller
+  does it in the thread that answers the samples.
 
 Figures are measured, never asserted: they depend on the machine and its load, which
 is printed with them.  The tables are Markdown, ready for the README.

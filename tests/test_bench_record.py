@@ -14,3 +14,13 @@ def test_a_record_holds_commit_machine_and_load_at_start_and_end(tmp_path):
         assert key in text, key
     assert ' cores, ' in text
     assert text.rstrip().endswith('| x | 1 |')
+
+
+def test_the_commit_is_the_one_at_the_start(tmp_path, monkeypatch):
+    # a record written after another benchmark's (a tracked file changed meanwhile)
+    # still names the code that ran, not '+dirty'
+    from rehab_analysis import bench_record
+    monkeypatch.setattr(bench_record, 'code_commit', lambda: 'abc1234')
+    record = BenchmarkRecord('demo', 'Demo benchmark', directory=tmp_path)
+    monkeypatch.setattr(bench_record, 'code_commit', lambda: 'abc1234+dirty')
+    assert '| commit | `abc1234` |' in record.write('x\n').read_text()

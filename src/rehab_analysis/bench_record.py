@@ -62,12 +62,15 @@ class BenchmarkRecord:
         self.directory = BENCHMARK_DIR if directory is None else Path(directory)
         self.started = _dt.datetime.now(_dt.UTC)
         self.load_start = _load()
+        # the code that runs is the code at the start: an earlier benchmark's record,
+        # written meanwhile, must not make this one's commit read '+dirty'
+        self.commit = code_commit()
 
     def header(self) -> str:
         return '\n'.join([
             f'# {self.title}', '',
             '| | |', '|---|---|',
-            f'| commit | `{code_commit()}` |',
+            f'| commit | `{self.commit}` |',
             f'| date | {self.started:%Y-%m-%d %H:%M} UTC |',
             f'| machine | {machine_description()} |',
             f'| load average (1/5/15 min) at start | {self.load_start} |',
