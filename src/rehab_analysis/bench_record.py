@@ -23,11 +23,13 @@ BENCHMARK_DIR = REPO_ROOT / 'docs' / 'benchmarks'
 
 
 def code_commit() -> str:
-    """The short commit of this checkout, '+dirty' with uncommitted changes."""
+    """The short commit of this checkout, '+dirty' with uncommitted changes outside the
+    records (another benchmark's record, written before this one, changes no code)."""
     try:
         out = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=REPO_ROOT,
                              capture_output=True, text=True, timeout=10, check=True)
-        dirty = subprocess.run(['git', 'status', '--porcelain', '--untracked-files=no'],
+        dirty = subprocess.run(['git', 'status', '--porcelain', '--untracked-files=no', '--',
+                                '.', f':!{BENCHMARK_DIR.relative_to(REPO_ROOT)}'],
                                cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
         return out.stdout.strip() + ('+dirty' if dirty.stdout.strip() else '')
     except (OSError, subprocess.SubprocessError):
