@@ -11,8 +11,10 @@ Runs, each through scripts/bringup.py in its own ROS domain:
   and model-based, separate: real-time factor, deliveries per tick (every message
   delivered to a subscriber, counted by the receiving node), CPU per tick of every
   node process (utime + stime from /proc/<pid>/stat, sampled while time runs);
-* wall clock, per layout, real-time settings on: sample-to-command latency
-  p50/p99/max, share of periods within 1 +- 0.5 ms, deadline misses;
+* wall clock, per layout, real-time settings on, ``--wall-runs`` runs (the figure is
+  the run with the median p99, since one run's tail can be the host's: the steal time
+  of each run is printed): sample-to-command latency p50/p99/max, share of periods
+  within 1 +- 0.5 ms, deadline misses;
 * --plant external against examples/minimal_driver.py, per layout (``--composed`` is
   then the control process beside the driver, since our side has no plant): the share
   of driver samples answered by a command (its stamp in the label) and the tracking rms;
@@ -200,19 +202,31 @@ def lockstep(mode: str, seconds: float, layout: str, domain_id: int, tmp: Path) 
             'critical': {f'{t} -> {n}' for t, n in CRITICAL[mode]}}
 
 
+def steal_s() -> float:
+    """CPU time the hypervisor gave to others, summed over our vCPUs (/proc/stat) [s]."""
+    return int(Path('/proc/stat').read_text().split()[8]) / CLK_TCK
+
+
 def wall(seconds: float, domain_id: int, tmp: Path, realtime: str,
-         layout: str = 'separate') -> dict:
+         layout: str = 'separate', number: int = 1) -> dict:
+    steal_start = steal_s()
     run = run_bringup(['--clock', 'wall', '--duration', str(seconds), '--settle',
                        str(min(5.0, seconds / 2)), '--realtime', realtime,
-                       *LAYOUT_FLAGS[layout]], domain_id, tmp / f'wall_{realtime}_{layout}')
+                       *LAYOUT_FLAGS[layout]], domain_id,
+                      tmp / f'wall_{realtime}_{layout}_{number}')
     s, plant = run['summary'], run['logs']['plant']
     return {'latency_ms': s['timing']['latency_ms'], 'period_ms': s['timing']['period_ms'],
             'within': plant['period_within_1_5ms'], 'misses': s['timing']['deadline_misses'],
             'ticks': plant['ticks_completed'], 'skipped': plant['samples_skipped'],
             'stable': s['stable'], 'rms': s['rms_error_rad'], 'realtime': realtime,
-            'layout': layout,
+            'layout': layout, 'steal_s': steal_s() - steal_start,
             'cpu_us_per_tick': {n: 1e6 * c / max(plant['ticks_completed'], 1)
                                 for n, c in run['cpu_s'].items()}}
+
+
+def median_p99(runs: list[dict]) -> dict:
+    """The run with the median latency p99 (of an odd number of runs: one of them)."""
+    return sorted(runs, key=lambda w: w['latency_ms']['p99'])[len(runs) // 2]
 
 
 def external(seconds: float, domain_id: int, tmp: Path, realtime: str,
@@ -301,11 +315,14 @@ def tables_md(results: dict, args) -> str:
                   f'| >= 1.3 (aim 2.5) |')
             emit(f'| CPU over node processes per lockstep tick | {LAYOUT_LABEL[r["layout"]]} '
                   f'| {sum(r["cpu_us_per_tick"].values()) / 1000:.2f} ms | <= 1.0 ms |')
-    for w in results.get('wall', []):
-        lat, label = w['latency_ms'], LAYOUT_LABEL[w['layout']]
+    for layout in dict.fromkeys(w['layout'] for w in results.get('wall', [])):
+        runs = [w for w in results['wall'] if w['layout'] == layout]
+        w = median_p99(runs)
+        lat, label = w['latency_ms'], LAYOUT_LABEL[layout]
         emit(f'| wall clock sample -> command latency p50 / p99 / max ({args.wall_s:.0f} s, '
-              f'realtime {w["realtime"]}) | {label} | {fmt(lat["p50"], ".2f")} / '
-              f'{fmt(lat["p99"], ".2f")} / {fmt(lat["max"], ".1f")} ms | p99 <= 1.0 ms |')
+              f'realtime {w["realtime"]}; the median p99 of {len(runs)} runs) | {label} | '
+              f'{fmt(lat["p50"], ".2f")} / {fmt(lat["p99"], ".2f")} / '
+              f'{fmt(lat["max"], ".1f")} ms | p99 <= 1.0 ms |')
         emit(f'| wall clock periods within 1 +- 0.5 ms | {label} | {100 * w["within"]:.2f} % '
               f'({w["misses"]} misses, {w["skipped"]} samples skipped, stable {w["stable"]}) '
               f'| >= 99.9 % |')
@@ -314,6 +331,16 @@ def tables_md(results: dict, args) -> str:
         emit(f'| external Python driver at 1 kHz: samples answered | {label} '
               f'| {100 * e["answered"]:.2f} % ({e["answered_n"]} of {e["window"]}; rms '
               f'{e["rms"][0]:.4f}, {e["rms"][1]:.4f} rad, stable {e["stable"]}) | >= 99 % |')
+    if results.get('wall'):
+        emit('\n### Wall-clock runs, each (steal: CPU time the hypervisor gave others '
+             'meanwhile, over both vCPUs)\n')
+        emit('| layout | run | latency p50 / p99 / max [ms] | deadline misses | steal [s] |')
+        emit('|---|---|---|---|---|')
+        for i, w in enumerate(results['wall'], 1):
+            lat = w['latency_ms']
+            emit(f'| {LAYOUT_LABEL[w["layout"]]} | {i} | {fmt(lat["p50"], ".2f")} / '
+                 f'{fmt(lat["p99"], ".2f")} / {fmt(lat["max"], ".1f")} | {w["misses"]} | '
+                 f'{w["steal_s"]:.2f} |')
     return '\n'.join(lines)
 
 
@@ -322,6 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--lockstep-s', type=float, default=20.0)
     parser.add_argument('--wall-s', type=float, default=60.0)
+    parser.add_argument('--wall-runs', type=int, default=3,
+                        help='wall-clock runs per layout (the median p99 is the figure)')
     parser.add_argument('--external-s', type=float, default=20.0)
     parser.add_argument('--quick', action='store_true', help='5 s runs (about 2 min)')
     parser.add_argument('--realtime', choices=('on', 'off'), default='on',
@@ -364,7 +393,9 @@ def main(argv=None) -> int:
             d += 1
         for layout in layouts:
             print(f'wall clock {args.wall_s:.0f} s, {LAYOUT_LABEL[layout]} ...', flush=True)
-            results['wall'].append(wall(args.wall_s, d, tmp, args.realtime, layout))
+            for number in range(1, args.wall_runs + 1):
+                results['wall'].append(wall(args.wall_s, d, tmp, args.realtime, layout,
+                                            number))
             print(f'external driver {args.external_s:.0f} s, {LAYOUT_LABEL[layout]} ...',
                   flush=True)
             results['external'].append(external(args.external_s, d + 1, tmp, args.realtime,
