@@ -131,10 +131,14 @@ def run_bringup(extra: list[str], domain_id: int, run_dir: Path,
     base: dict[str, float] = {}
     last: dict[str, float] = {}
     t0 = t1 = None
+    pids: dict[str, int] = {}
     while proc.poll() is None:
         time.sleep(0.1)
-        pids = node_pids(run_dir)
         if t0 is None and log_has(start_log, started):
+            # once: the node processes stay for the run, and reading every process's
+            # /proc/<pid>/cmdline ten times a second raised the wall-clock latency this
+            # measures (one 60 s run: p99 1.15 ms against 0.86 ms without)
+            pids = node_pids(run_dir)
             t0 = time.monotonic()
             base = {n: c for n, p in pids.items() if (c := cpu_s(p)) is not None}
         if t0 is not None and not log_has(run_dir / 'plant.log', 'run complete') \
