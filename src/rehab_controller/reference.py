@@ -12,9 +12,13 @@ __all__ = ['ReferenceSample', 'Reference', 'circle_point']
 
 
 class ReferenceSample(NamedTuple):
-    position_rad: np.ndarray        # q_d (2,)
-    velocity_radps: np.ndarray      # q_d' (2,)
-    acceleration_radps2: np.ndarray  # q_d'' (2,)
+    """q_d(t) and its derivatives, each a 2-vector: a pair of floats in the offline loop
+    and the controller node (their horizon is held as pairs), a (2,) array from
+    :meth:`Reference.sample` and during a re-entry (rehab_controller.reentry)."""
+
+    position_rad: tuple[float, float] | np.ndarray        # q_d [rad]
+    velocity_radps: tuple[float, float] | np.ndarray      # q_d' [rad/s]
+    acceleration_radps2: tuple[float, float] | np.ndarray  # q_d'' [rad/s^2]
 
 
 def circle_point(amplitude, frequency, phase, offset, t_s, sin, cos):
