@@ -137,7 +137,7 @@ def run_bringup(extra: list[str], domain_id: int, run_dir: Path,
         if t0 is None and log_has(start_log, started):
             # once: the node processes stay for the run, and reading every process's
             # /proc/<pid>/cmdline ten times a second raised the wall-clock latency this
-            # measures (one 60 s run: p99 1.15 ms against 0.86 ms without)
+            # measures
             pids = node_pids(run_dir)
             t0 = time.monotonic()
             base = {n: c for n, p in pids.items() if (c := cpu_s(p)) is not None}
@@ -275,6 +275,11 @@ def fmt(v, spec='.3f') -> str:
     return 'n/a' if v is None else format(v, spec)
 
 
+def fmt_latency(lat: dict) -> str:
+    """'p50 / p99 / max' of a latency summary [ms]."""
+    return f'{fmt(lat["p50"], ".2f")} / {fmt(lat["p99"], ".2f")} / {fmt(lat["max"], ".1f")}'
+
+
 def tables_md(results: dict, args) -> str:
     """The tables of the run as Markdown (printed, and the record's body)."""
     lines: list[str] = []
@@ -325,8 +330,7 @@ def tables_md(results: dict, args) -> str:
         lat, label = w['latency_ms'], LAYOUT_LABEL[layout]
         emit(f'| wall clock sample -> command latency p50 / p99 / max ({args.wall_s:.0f} s, '
               f'realtime {w["realtime"]}; the median p99 of {len(runs)} runs) | {label} | '
-              f'{fmt(lat["p50"], ".2f")} / {fmt(lat["p99"], ".2f")} / '
-              f'{fmt(lat["max"], ".1f")} ms | p99 <= 1.0 ms |')
+              f'{fmt_latency(lat)} ms | p99 <= 1.0 ms |')
         emit(f'| wall clock periods within 1 +- 0.5 ms | {label} | {100 * w["within"]:.2f} % '
               f'({w["misses"]} misses, {w["skipped"]} samples skipped, stable {w["stable"]}) '
               f'| >= 99.9 % |')
@@ -342,8 +346,7 @@ def tables_md(results: dict, args) -> str:
         emit('|---|---|---|---|---|')
         for i, w in enumerate(results['wall'], 1):
             lat = w['latency_ms']
-            emit(f'| {LAYOUT_LABEL[w["layout"]]} | {i} | {fmt(lat["p50"], ".2f")} / '
-                 f'{fmt(lat["p99"], ".2f")} / {fmt(lat["max"], ".1f")} | {w["misses"]} | '
+            emit(f'| {LAYOUT_LABEL[w["layout"]]} | {i} | {fmt_latency(lat)} | {w["misses"]} | '
                  f'{w["steal_s"]:.2f} |')
     return '\n'.join(lines)
 

@@ -24,3 +24,28 @@ def test_the_commit_is_the_one_at_the_start(tmp_path, monkeypatch):
     record = BenchmarkRecord('demo', 'Demo benchmark', directory=tmp_path)
     monkeypatch.setattr(bench_record, 'code_commit', lambda: 'abc1234+dirty')
     assert '| commit | `abc1234` |' in record.write('x\n').read_text()
+
+
+def test_only_a_change_outside_the_records_makes_the_commit_dirty(tmp_path, monkeypatch):
+    import subprocess
+
+    from rehab_analysis import bench_record
+
+    def git(*args):
+        subprocess.run(['git', '-c', 'user.name=t', '-c', 'user.email=t@t', *args],
+                       cwd=tmp_path, check=True, capture_output=True)
+    records = tmp_path / 'docs' / 'benchmarks'
+    records.mkdir(parents=True)
+    (records / 'offline.md').write_text('old\n')
+    (tmp_path / 'code.py').write_text('x = 1\n')
+    git('init', '-q')
+    git('add', '.')
+    git('commit', '-q', '-m', 'start')
+    monkeypatch.setattr(bench_record, 'REPO_ROOT', tmp_path)
+    monkeypatch.setattr(bench_record, 'BENCHMARK_DIR', records)
+    clean = bench_record.code_commit()
+    assert clean and not clean.endswith('+dirty') and clean != 'unknown'
+    (records / 'offline.md').write_text('new record\n')      # another benchmark's record
+    assert bench_record.code_commit() == clean
+    (tmp_path / 'code.py').write_text('x = 2\n')               # code that would run
+    assert bench_record.code_commit() == clean + '+dirty'

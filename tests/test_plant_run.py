@@ -136,7 +136,7 @@ def test_no_fresh_command_within_the_timeout_of_the_first_is_a_failed_start():
 
 def test_no_command_at_all_is_a_failed_start_after_the_startup_timeout():
     run = wall_run()
-    limit = run.startup_timeout_ticks
+    limit = run.startup.startup_timeout_ticks
     assert limit < run.ticks - 10
     tick(run, limit + 1)
     assert run.guard.watchdog_trips == 0                    # the hold may last this long

@@ -223,8 +223,9 @@ class TrajectoryCdr:
     The reference horizon is 100 points re-sent every 50 ticks, and the controller
     decodes it in the same thread that answers the samples: whatever it costs delays
     the sample behind it (1 in 50 ticks), so it is the tail of the sample-to-command
-    latency.  Building 100 JointTrajectoryPoint objects costs milliseconds, and even
-    one struct per point about 0.4 ms.  :meth:`parse_runs` walks the buffer once and
+    latency; building 100 JointTrajectoryPoint objects, or even unpacking one struct
+    per point, is the larger part of it (docs/benchmarks/graph.md, the horizon table).
+    :meth:`parse_runs` walks the buffer once and
     reads each run of points alike (the same sequence lengths; a horizon after its
     first point) as one numpy array: ``(stamp_ns, frame_id, joint_names, runs)`` with
     :class:`PointRun` runs; :meth:`parse` gives the same points one tuple each.  Both

@@ -8,11 +8,11 @@ what a driver must do with the commands it gets, whoever sends them.
   gravity model, then hold) while the e-stop is latched, when no fresh command came for
   ``command_timeout_ticks`` ticks (the watchdog), and once a joint passed the driver's
   own limits (``plant_position_limit_rad`` / ``plant_velocity_limit_radps``, latched).
-  Before the first command that has caught up (one answering a sample at most half of
-  ``command_timeout_ticks`` old) it holds the arm the same way, as a brake does at
-  start-up: a new graph's first answers come late while its message paths warm up.
-  A start that fails is a watchdog trip: no caught-up command within
-  ``command_timeout_ticks`` of the first command's arrival.
+  Until its controller is in control it holds the arm the same way, as a brake does at
+  start-up: a new graph's first answers come late while its message paths warm up
+  (rehab_safety.startup_hold, the simulated plant's rule).  A start that fails is a
+  watchdog trip: no caught-up command within ``command_timeout_ticks`` of the first
+  command's arrival.
 * **End stops**: the mechanical range (``plant.end_stops``) is MuJoCo's joint range.
 * **Lockstep** (sim clock): only the command whose stamp label is the awaited sample's
   moves time on; any other is counted stale.  Deterministic, like the simulated plant.
@@ -37,6 +37,7 @@ from rehab_config.schema import StackConfig
 from rehab_msgs_py.contract import tick_from_ns
 from rehab_mujoco.plant import MujocoPlant
 from rehab_node_base.running_stats import RunningStats
+from rehab_safety.startup_hold import StartupHold
 from rehab_safety.stop import ControlledStop
 
 __all__ = ['DriverGuard', 'MujocoDriverRun']
@@ -130,9 +131,8 @@ class MujocoDriverRun:
         self._held = np.zeros(2)
         self._held_tick = -1
         self._watchdog_since: int | None = None
-        self.in_control = False                 # a caught-up command has been applied
-        self.first_command_tick: int | None = None
-        self.startup_hold_ticks = 0             # ticks held before the first caught-up one
+        # without a startup timeout: before any command the arm is held, however long
+        self.startup = StartupHold(self.guard.timeout_ticks)
         self._sensors = (np.zeros(2), np.zeros(2))     # the newest sample (q, q')
 
     def _own_gravity(self, cfg: StackConfig) -> Callable[[np.ndarray], np.ndarray]:
@@ -213,8 +213,7 @@ class MujocoDriverRun:
                 self.late_commands += 1
             else:
                 self._held, self._held_tick = torque, answers
-            if self.first_command_tick is None:
-                self.first_command_tick = now
+            self.startup.command_arrived(now)
         if stamp_ns is not None:
             latency_ms = (arrival_ns - stamp_ns) * 1e-6
             self.latency.add(latency_ms)
@@ -229,12 +228,8 @@ class MujocoDriverRun:
         with self._lock:
             held, held_tick = self._held, self._held_tick
             age = k - held_tick if held_tick >= 0 else None
-            timeout = self.guard.timeout_ticks
-            if not self.in_control and age is not None and age <= timeout // 2:
-                self.in_control = True
-            watched = age if self.in_control else self._startup_wait(k)
-            stale = watched is not None and watched > timeout
-            self.startup_hold_ticks += watched is None
+            watched = self.startup.watched_age(k, age)
+            stale = watched is not None and watched > self.guard.timeout_ticks
             if not stale:
                 self._watchdog_since = None
             elif self._watchdog_since is None:
@@ -242,14 +237,6 @@ class MujocoDriverRun:
         if age is not None:
             self.log['command_age_ticks'][k] = age
         self._apply(held, watched)
-
-    def _startup_wait(self, k: int) -> int | None:
-        """Before the first caught-up command: None while the hold may last (held, no
-        fault), else the ticks waited since the first command (a failed start)."""
-        if self.first_command_tick is None:
-            return None
-        waited = k - self.first_command_tick
-        return None if waited <= self.guard.timeout_ticks else waited
 
     def run_wall(self, publish_sample: Callable[[], None], stopped: Callable[[], bool],
                  take_commands: Callable[[], None] = lambda: None) -> None:
@@ -340,8 +327,7 @@ class MujocoDriverRun:
             'ticks_completed': int(self.plant.tick), 'ticks_planned': int(self.ticks),
             'commands_received': self.commands_received, 'stale_commands': self.stale_commands,
             'late_commands': self.late_commands,
-            'startup_hold_ticks': self.startup_hold_ticks,
-            'first_command_tick': self.first_command_tick,
+            **self.startup.report(),
             'samples_published': self.samples_published, 'samples_skipped': self.samples_skipped,
             'command_watchdog_ticks': g.watchdog_ticks, 'command_watchdog_trips': g.watchdog_trips,
             'estop_ticks': g.estop_ticks, 'clamped_commands': g.clamped_commands,

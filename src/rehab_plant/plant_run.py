@@ -16,15 +16,9 @@ counters; the plant node only moves messages in and out.
   samples, so they can never resume its torque, however late they are delivered
   (``late_commands`` counts them).
 
-**Start-up hold** (wall clock): until the first command that has caught up (one
-answering a sample at most half of ``command_timeout_ticks`` old) the plant holds the
-arm with its own stop, as a brake does until its controller is active; the first
-messages of a new graph may be late (warm-up), and that is no fault.  Half, not the
-whole timeout: a first answer just inside the timeout comes from a controller still
-working off its warm-up, and releasing on it left the watchdog one tick of margin.
-A start that really fails is still a command-watchdog trip: no caught-up command
-within ``command_timeout_ticks`` of the first command's arrival, or no command at all
-within ``startup_timeout_ticks``.
+**Start-up hold** (wall clock): until its controller is in control, the plant holds the
+arm with its own stop, and the first late commands of a new graph are no fault
+(rehab_safety.startup_hold, the rule it shares with the MuJoCo driver).
 
 In both, the guard sees the arm's sensors and replaces the command by the plant's
 own stop (``safety.stop``) while the e-stop is latched, when the command is older
@@ -45,6 +39,7 @@ from rehab_plant.command_guard import CommandGuard
 from rehab_plant.dynamics import TwoLinkArm
 from rehab_plant.plant import Measurement, SimulatedPlant, apply
 from rehab_plant.wall_schedule import WallSchedule
+from rehab_safety.startup_hold import StartupHold
 
 __all__ = ['PlantRun']
 
@@ -82,11 +77,7 @@ class PlantRun:
         self._held = np.zeros(2)
         self._held_tick = -1            # tick of the sample the held command answers
         self._watchdog_since: int | None = None   # tick the watchdog stop began
-        # start-up hold: until a caught-up command is applied (wall clock)
-        self.startup_timeout_ticks = cfg.safety.startup_timeout_ticks
-        self.in_control = False                  # a caught-up command has been applied
-        self.first_command_tick: int | None = None    # tick the first command arrived
-        self.startup_hold_ticks = 0              # ticks held before the first caught-up one
+        self.startup = StartupHold(self.guard.timeout_ticks, cfg.safety.startup_timeout_ticks)
         self.late_commands = 0
         self._watchdog_reported = 0
         # stamp of tick k = wall_origin_ns + k dt: 0 in lockstep (sim time starts at
@@ -171,8 +162,7 @@ class PlantRun:
         torque = self.guard.clamp(torque_nm)
         with self._lock:
             now = self.plant.tick
-            if self.first_command_tick is None:
-                self.first_command_tick = now
+            self.startup.command_arrived(now)
             # a stamp from the future (a bogus label) cannot make a command younger
             answers = now if stamp_tick is None else min(stamp_tick, now)
             if answers < self._held_tick or (self._watchdog_since is not None
@@ -195,15 +185,10 @@ class PlantRun:
         if age is not None:
             self.log['command_age_ticks'][k] = age
             self.age_counts[min(age, 3)] += 1
-        timeout = self.guard.timeout_ticks
-        if not self.in_control and age is not None and age <= timeout // 2:
-            self.in_control = True
         # what the watchdog sees: the command's age, or during the start-up hold None
         # (the plant holds the arm: no fault) until the start has failed
-        watched = age if self.in_control else self._startup_wait(k)
-        if watched is None:
-            self.startup_hold_ticks += 1
-        stale = watched is not None and watched > timeout
+        watched = self.startup.watched_age(k, age)
+        stale = watched is not None and watched > self.guard.timeout_ticks
         with self._lock:
             if not stale:
                 self._watchdog_since = None
@@ -214,14 +199,6 @@ class PlantRun:
         self.log['plant_stop'][k] = self.guard.stopping
         apply(self.plant, self.delay, torque)
         return age
-
-    def _startup_wait(self, k: int) -> int | None:
-        """Before the first caught-up command: None while the hold may last, else the
-        ticks waited (> command_timeout_ticks: a failed start, a watchdog trip)."""
-        if self.first_command_tick is None:
-            return None if k <= self.startup_timeout_ticks else k
-        waited = k - self.first_command_tick
-        return None if waited <= self.guard.timeout_ticks else waited
 
     def _guarded(self, torque_nm: np.ndarray, age_ticks: int | None) -> np.ndarray:
         p = self.plant
@@ -314,8 +291,7 @@ class PlantRun:
             'ticks_completed': int(self.plant.tick), 'ticks_planned': int(self.ticks),
             'commands_received': self.commands_received, 'stale_commands': self.stale_commands,
             'late_commands': self.late_commands,
-            'startup_hold_ticks': self.startup_hold_ticks,
-            'first_command_tick': self.first_command_tick,
+            **self.startup.report(),
             'samples_published': self.samples_published, 'samples_skipped': self.samples_skipped,
             'command_watchdog_ticks': g.watchdog_ticks, 'command_watchdog_trips': g.watchdog_trips,
             'estop_ticks': g.estop_ticks, 'clamped_commands': g.clamped_commands,
