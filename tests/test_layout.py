@@ -29,8 +29,10 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[1] / 'src'
 RANK = {
     'rehab_msgs_py': 0, 'rehab_config': 1, 'rehab_analysis': 2, 'rehab_safety': 2,
+    'rehab_hardware': 2,
     'rehab_node_base': 3,
     'rehab_plant': 4, 'rehab_observer': 4, 'rehab_controller': 4, 'rehab_mujoco': 4,
+    'rehab_robot': 5,
     'rehab_closed_loop': 5, 'rehab_recording': 5, 'rehab_live': 5, 'rehab_bringup': 6,
     'rehab_sweep': 7,
 }

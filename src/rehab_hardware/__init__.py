@@ -1,0 +1,1 @@
+"""The hardware interface of the robot side: read() and write() (no rclpy)."""

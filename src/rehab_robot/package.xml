@@ -1,0 +1,18 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>rehab_robot</name>
+  <version>0.1.0</version>
+  <description>The robot side: one loop and every duty of the driver contract, over a hardware backend</description>
+  <maintainer email="rehab-nn-control@example.com">rehab-nn-control team</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rehab_config</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
