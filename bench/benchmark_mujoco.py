@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Speed of the MuJoCo plant: CPU per tick, lockstep real-time factor, wall-clock period.
 
-1. CPU per tick of the driver's work (rehab_mujoco.driver_run, no ROS): sample the
-   sensors, take a command (clamp, stamp match, own limits, watchdog, e-stop check) and
-   step MuJoCo 1 ms; and of MuJoCo's mj_step alone.  Target: <= 100 us per tick.
+1. CPU per tick of the robot side over the MuJoCo backend (rehab_robot.robot_run, no
+   ROS): sample the sensors, take a command (clamp, stamp match, own limits, watchdog,
+   e-stop check) and step MuJoCo 1 ms; and of MuJoCo's mj_step alone.  Target: <= 100 us per tick.
 2. The graph in separate processes, lockstep, output feedback: real-time factor with
    --plant mujoco against --plant sim (alternating rounds).  Target: >= 1.0.
 3. The same on the wall clock: period p50 / p99 / max and deadline misses of the driver
@@ -30,7 +30,8 @@ import mujoco
 
 from rehab_analysis.bench_record import BenchmarkRecord
 from rehab_config.schema import load_config
-from rehab_mujoco.driver_run import MujocoDriverRun
+from rehab_hardware.interface import load_backend
+from rehab_robot.robot_run import RobotRun
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -40,8 +41,9 @@ def cpu_per_tick_us(effects: str, ticks: int) -> tuple[float, float]:
     cfg = load_config(overrides={'/**': {'run': {'duration_s': 5 * ticks / 1000 + 1.0,
                                                  'settle_s': 0.0}},
                                  'plant': {'mujoco': {'effects': effects}}})
-    run = MujocoDriverRun(cfg, 'sim')
-    hold = run.guard.stop._gravity(run.plant.position_rad)   # keeps the arm near rest
+    run = RobotRun(cfg, 'sim', load_backend('mujoco'))
+    plant = run.backend.plant
+    hold = run.guard.stop._gravity(plant.position_rad)   # keeps the arm near rest
     blocks = []
     for _ in range(5):
         start = time.process_time()
@@ -49,7 +51,7 @@ def cpu_per_tick_us(effects: str, ticks: int) -> tuple[float, float]:
             stamp, *_ = run.next_sample()
             run.take_command(hold, stamp, 0)
         blocks.append((time.process_time() - start) / ticks * 1e6)
-    model, data = run.plant.model, run.plant.data
+    model, data = plant.model, plant.data
     steps = []
     for _ in range(5):
         start = time.process_time()
@@ -97,8 +99,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     record = BenchmarkRecord('mujoco', 'MuJoCo plant: CPU per tick, lockstep RTF, wall period')
     lines = ['## 1. CPU per tick (no ROS)', '',
-             f'`MujocoDriverRun` in lockstep, one command per sample; median of 5 blocks of '
-             f'{args.ticks} ticks, `time.process_time`. Target: <= 100 us.', '',
+             f'the robot side (`RobotRun`) over the MuJoCo backend in lockstep, one command '
+             f'per sample; median of 5 blocks of {args.ticks} ticks, '
+             f'`time.process_time`. Target: <= 100 us.', '',
              '| effects | driver tick: sample + command checks + mj_step [us] '
              '| mj_step alone (RK4, 1 ms) [us] |', '|---|---|---|']
     for effects in ('ideal', 'realistic'):

@@ -114,11 +114,12 @@ def run(seconds: float, flood: str | None, domain_id: int, work: Path,
     params = {'runtime.clock': 'wall', 'runtime.log_dir': str(work),
               'run.mode': 'state_feedback', 'run.duration_s': seconds + 60.0,
               'safety.second_publisher_response': 'warn',
-              'safety.plant_position_limit_rad': [9.0, 9.0]}
+              'safety.plant_position_lower_rad': [-9.0, -9.0],
+              'safety.plant_position_upper_rad': [9.0, 9.0]}
     if realtime:
         params.update({'runtime.rt_priority': PLANT_RT_PRIORITY,
                        'runtime.rt_lock_memory': 'true'})
-    cmd = [sys.executable, '-m', 'rehab_plant.node', '--ros-args',
+    cmd = [sys.executable, '-m', 'rehab_robot.node', '--ros-args',
            '--params-file', str(ROOT / 'config' / 'rehab.yaml'),
            '--params-file', str(ROOT / 'config' / 'scenarios.yaml')]
     for k, v in params.items():

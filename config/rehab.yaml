@@ -55,7 +55,9 @@
       startup_timeout_ticks: 1000
       # The plant/driver's own limits, checked on its sensors whatever the controller
       # does; wider than the controller's so the controller trips first.
-      plant_position_limit_rad: [1.2, 1.2]
+      # A range per joint, [lower, upper], need not be symmetric (a real arm's is not).
+      plant_position_lower_rad: [-1.2, -1.2]
+      plant_position_upper_rad: [1.2, 1.2]
       plant_velocity_limit_radps: [25.0, 25.0]
       # A sample is accepted only if its stamp is within +-stamp_window_s of the
       # receiving node's clock and newer than the last one (rehab_safety/stamps.py): so
@@ -128,7 +130,7 @@ plant:
       # Mechanical joint range (a real arm has hard stops): beyond it a stiff, damped
       # contact torque -K (q - q_stop) - B q' pushes back (never pulls).  Inside the
       # range it is exactly 0, so the paper's runs (|q| < 0.3 rad) are unchanged bit
-      # for bit.  Beyond the plant's own limits (safety.plant_position_limit_rad).
+      # for bit.  Beyond the plant's own limits (safety.plant_position_lower_rad / _upper_rad).
       enabled: true
       lower_rad: [-1.5, -1.5]
       upper_rad: [1.5, 1.5]

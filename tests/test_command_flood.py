@@ -67,10 +67,11 @@ def test_a_burst_behind_a_good_command_loses_nothing(domain_id, tmp_path):
     its depth, so the good command is taken and every bad one counted by its reason."""
     depth = topics.QOS_COMMAND_READER.depth
     rounds, burst = 3, depth - 1
-    proc = start_node('rehab_plant.node', domain_id, {
+    proc = start_node('rehab_robot.node', domain_id, {
         'runtime.clock': 'wall', 'runtime.log_dir': str(tmp_path), 'run.duration_s': '120.0',
         'run.mode': 'state_feedback', 'safety.second_publisher_response': 'warn',
-        'safety.plant_position_limit_rad': '[9.0, 9.0]'})
+        'safety.plant_position_lower_rad': '[-9.0, -9.0]',
+        'safety.plant_position_upper_rad': '[9.0, 9.0]'})
     t = RosTester(domain_id)
     try:
         samples = t.collect(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)

@@ -308,7 +308,7 @@ def test_grid_levels_must_be_eight_positive_integers():
 
 def test_bringup_checks_runtime_options_before_starting_a_node(tmp_path):
     from rehab_bringup.supervisor import NodeProcess, NodeSpec
-    spec = NodeSpec('plant', 'rehab_plant.node', [], {'runtime.clock': 'walll'})
+    spec = NodeSpec('plant', 'rehab_robot.node', [], {'runtime.clock': 'walll'})
     with pytest.raises(ConfigError, match=r"^runtime.clock: expected one of \['sim', 'wall'\]"):
         NodeProcess(spec, {}, tmp_path)
     assert not (tmp_path / 'plant.log').exists()            # nothing was started

@@ -23,10 +23,11 @@ import pytest
 
 from configutil import stack_config
 from rehab_closed_loop.loop import ClosedLoop
+from rehab_hardware.interface import load_backend
 from rehab_plant.actuation import ActuationDelay
-from rehab_plant.command_guard import CommandGuard
 from rehab_plant.dynamics import TwoLinkArm
 from rehab_plant.plant import SimulatedPlant, apply
+from rehab_robot.robot_run import RobotRun
 from rehab_safety.stop import ControlledStop
 
 QUIET_USER = {'user_force': {'bias_n': [0.0, 0.0], 'sin_amplitude_n': [0.0, 0.0],
@@ -135,41 +136,40 @@ def test_a_stop_on_a_lost_sensor_cuts_the_torque():
     assert np.all(stop.torque(0.0, np.array([np.nan, 0.0]), np.zeros(2)) == 0.0)
 
 
-def plant_alone(cfg, command_nm, command_age, ticks):
-    """The simulated plant driven only by its CommandGuard (no controller)."""
-    plant = SimulatedPlant.from_config(cfg)
-    guard = CommandGuard(cfg.safety, plant.arm(0.0).gravity)
-    delay = ActuationDelay(0.0, cfg.dt_s)
+def plant_alone(cfg, command_nm, fresh: bool, ticks):
+    """The robot side over the simulated arm, commanded only by ``command_nm``: sent
+    once at tick 0, or (``fresh``) answering every sample."""
+    run = RobotRun(cfg, 'wall', load_backend('sim'))
     q, v = [], []
     for k in range(ticks):
-        m = plant.sample()
-        torque = guard.torque_to_apply(guard.clamp(np.asarray(command_nm, float)),
-                                       command_age(k), m.t_s, plant.position_rad,
-                                       plant.velocity_radps)
-        apply(plant, delay, torque)
+        run.sample()
+        if fresh or k == 0:
+            run.hold_command(np.asarray(command_nm, float), None, k)
+        run.apply_held()
+        plant = run.backend.plant
         q.append(plant.position_rad)
         v.append(plant.velocity_radps)
-    return guard, np.array(q), np.array(v)
+    return run.guard, np.array(q), np.array(v)
 
 
 def test_plant_watchdog_applies_its_own_controlled_stop():
     cfg = config(plant={'initial_velocity_radps': [2.0, -4.0]})
     timeout = cfg.safety.command_timeout_ticks
     # the last command (0 N m) arrived at tick 0; nothing after it
-    guard, q, v = plant_alone(cfg, [0.0, 0.0], lambda k: k, 1500)
+    guard, q, v = plant_alone(cfg, [0.0, 0.0], False, 1500)
     assert guard.watchdog_trips == 1
     assert guard.events[0]['kind'] == 'command_watchdog'
     assert guard.stop.overruns == 0
     assert np.max(np.abs(v[timeout + 1 + 500:])) <= 2 * cfg.safety.stop.rest_velocity_radps
-    assert np.all(np.abs(q) < cfg.safety.plant_position_limit_rad)
+    assert np.all(np.abs(q) < cfg.safety.plant_position_upper_rad)
 
 
 def test_plant_stops_forged_commands_at_its_own_limits():
     cfg = config()
-    guard, q, v = plant_alone(cfg, [40.0, 40.0], lambda k: 0, 3000)
+    guard, q, v = plant_alone(cfg, [40.0, 40.0], True, 3000)
     assert guard.limit_stop_reason.startswith('plant: joint')
     assert guard.events[0]['kind'] == 'plant_limit_stop'
-    assert np.all(np.abs(v) <= cfg.safety.plant_velocity_limit_radps + 1.0)
+    assert np.all(np.abs(v) <= np.asarray(cfg.safety.plant_velocity_limit_radps) + 1.0)
     # it brakes to rest inside the mechanical range, not at the end stop
     assert np.all(np.abs(q) < cfg.plant.end_stops.upper_rad)
     assert np.max(np.abs(v[-500:])) <= 2 * cfg.safety.stop.rest_velocity_radps

@@ -101,7 +101,7 @@ def test_kill_9_of_a_node_leads_to_the_plants_own_controlled_stop(tmp_path, vict
     # latency, ignored by the stop: late_commands); seen at load 4-6.
     onset = int(np.flatnonzero(~stopped)[-1]) + 1
     # by design, not by timing: once the watchdog stop began, only a command answering
-    # a sample taken after it may release it (rehab_plant.plant_run), and a dead node's
+    # a sample taken after it may release it (rehab_robot.robot_run), and a dead node's
     # controller can send none, so the plant's own stop holds every tick to the end
     assert n - onset >= 500, (n, onset)       # 1000 ticks waited after the kill
     assert onset <= last_answered + 1 + cfg.safety.command_timeout_ticks + 1, \

@@ -154,7 +154,7 @@ def test_a_kill_9_of_bringup_leaves_no_node_behind(tmp_path, domain_id):
     proc = start_bringup_until_running(run_dir, domain_id)
     try:
         assert {cmd.split(' -m ')[1].split()[0] for _, cmd in processes_mentioning(
-            str(run_dir)) if ' -m ' in cmd} >= {'rehab_plant.node', 'rehab_controller.node'}
+            str(run_dir)) if ' -m ' in cmd} >= {'rehab_robot.node', 'rehab_controller.node'}
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
         left = wait_no_processes(str(run_dir), timeout=30)

@@ -27,7 +27,7 @@ pytestmark = pytest.mark.graph
 GARBAGE = [b'\x00\x01\x00\x00', b'\x00\x01', b'\x00\x01\x00']
 
 NODES = {
-    'plant': ('rehab_plant.node', {}),
+    'plant': ('rehab_robot.node', {}),
     'observer': ('rehab_observer.node', {}),
     'controller': ('rehab_controller.node', {'run.mode': 'model_based'}),
     'reference': ('rehab_controller.reference_node', {}),

@@ -25,13 +25,12 @@ from test_layout import SRC, imports_of
 PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / '__init__.py').exists())
 # what `ros2 run <package> <executable>` starts; the node table's modules
 EXECUTABLES = {
-    'rehab_plant': {'plant': 'rehab_plant.node'},
+    'rehab_robot': {'plant': 'rehab_robot.node'},
     'rehab_observer': {'observer': 'rehab_observer.node'},
     'rehab_controller': {'controller': 'rehab_controller.node',
                          'reference': 'rehab_controller.reference_node'},
     'rehab_recording': {'recorder': 'rehab_recording.recorder_node'},
     'rehab_live': {'live': 'rehab_live.bridge_node'},
-    'rehab_mujoco': {'driver': 'rehab_mujoco.driver_node'},
     'rehab_bringup': {'bringup': 'rehab_bringup.bringup', 'composed': 'rehab_bringup.composed'},
 }
 ROS_PACKAGES = {'rclpy', 'sensor_msgs', 'std_msgs', 'trajectory_msgs', 'geometry_msgs',

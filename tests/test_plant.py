@@ -226,10 +226,10 @@ def test_invalid_latency_raises(latency):
 
 
 def test_command_clamp_equals_numpy_clip_and_counts_the_same():
-    """CommandGuard.clamp works on floats (speed); it must give np.clip's values,
+    """RobotGuard.clamp works on floats (speed); it must give np.clip's values,
     NaN, infinities and signed zeros included, and count what np.clip would change."""
-    from rehab_plant.command_guard import CommandGuard
-    guard = CommandGuard(load_config().safety)
+    from rehab_robot.guard import RobotGuard
+    guard = RobotGuard(load_config().safety, np.zeros_like)
     limit = guard.limit
     rng = np.random.default_rng(0)
     cases = [*rng.normal(0.0, 2.0 * float(limit.max()), (2000, 2)),

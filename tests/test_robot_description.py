@@ -64,7 +64,8 @@ def test_the_check_sees_a_wrong_inertia():
 
 
 def test_urdf_carries_names_and_the_safety_limits():
-    cfg = load_config(overrides={'/**': {'safety': {'plant_position_limit_rad': [1.1, 0.9],
+    cfg = load_config(overrides={'/**': {'safety': {'plant_position_lower_rad': [-0.4, -0.9],
+                                                    'plant_position_upper_rad': [1.1, 0.9],
                                                     'plant_velocity_limit_radps': [22.0, 24.0],
                                                     'torque_limit_nm': [40.0, 30.0]}}})
     root = ET.fromstring(urdf_from_config(cfg.robot, cfg.safety))
@@ -72,7 +73,7 @@ def test_urdf_carries_names_and_the_safety_limits():
     assert [j.get('name') for j in revolute] == list(cfg.robot.joint_names)
     limits = [j.find('limit').attrib for j in revolute]
     assert [(float(x['lower']), float(x['upper']), float(x['velocity']), float(x['effort']))
-            for x in limits] == [(-1.1, 1.1, 22.0, 40.0), (-0.9, 0.9, 24.0, 30.0)]
+            for x in limits] == [(-0.4, 1.1, 22.0, 40.0), (-0.9, 0.9, 24.0, 30.0)]
     assert [j.find('axis').get('xyz') for j in revolute] == ['0 -1 0', '0 -1 0']
 
 

@@ -132,7 +132,7 @@ def test_controller_drops_nonfinite_states_and_sends_no_command_for_them(tester,
 
 def test_plant_drops_nonfinite_wrong_length_and_stale_commands_in_lockstep(tester, tmp_path,
                                                                          domain_id):
-    proc = start_node('rehab_plant.node', domain_id, {'runtime.log_dir': str(tmp_path)})
+    proc = start_node('rehab_robot.node', domain_id, {'runtime.log_dir': str(tmp_path)})
     t = tester(domain_id)
     try:
         samples = t.collect(JointState, topics.JOINT_STATES)
@@ -198,10 +198,11 @@ def _start_wall_plant(t: RosTester, tmp_path, domain_id: int, **overrides):
     """A wall-clock plant, once it runs and hears us: (process, samples, command publisher)."""
     # category 0 (0 N m) and wide plant limits: these tests see the watchdog and the
     # e-stop alone (the plant's own stop and limits: test_controlled_stop*.py)
-    proc = start_node('rehab_plant.node', domain_id, {
+    proc = start_node('rehab_robot.node', domain_id, {
         'runtime.clock': 'wall', 'runtime.log_dir': str(tmp_path), 'run.duration_s': 60.0,
         'run.settle_s': 1.0, 'run.mode': 'state_feedback', 'safety.stop.category': 0,
-        'safety.plant_position_limit_rad': [9.0, 9.0],
+        'safety.plant_position_lower_rad': [-9.0, -9.0],
+        'safety.plant_position_upper_rad': [9.0, 9.0],
         'safety.plant_velocity_limit_radps': [99.0, 99.0], **overrides})
     try:
         samples = t.collect(JointState, topics.JOINT_STATES, topics.QOS_DATA_REALTIME)
@@ -394,7 +395,7 @@ def test_controller_estop_is_released_only_by_the_service_at_rest(tester, domain
 
 
 # ------------------------------------------------------------ runtime changes
-@pytest.mark.parametrize('node', ['rehab_controller.node', 'rehab_plant.node'])
+@pytest.mark.parametrize('node', ['rehab_controller.node', 'rehab_robot.node'])
 def test_a_node_refuses_stop_category_2_at_start_up_naming_the_key(node, domain_id):
     """Category 2 would run as 1 (there is no other law): refused, exit 2 (config)."""
     from graphutil import run_node_to_exit

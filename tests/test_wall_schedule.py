@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from rehab_plant.wall_schedule import WallSchedule
+from rehab_robot.wall_schedule import WallSchedule
 
 DT = 1_000_000   # 1 ms in ns
 

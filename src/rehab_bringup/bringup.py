@@ -43,6 +43,7 @@ from rehab_config.schema import (
     load_tree,
     merge_trees,
 )
+from rehab_hardware.interface import backend_class
 from rehab_safety.events import SAFETY_EVENT_EXIT, describe, exit_code_for
 
 STARTUP_TIMEOUT_S = 60.0
@@ -66,12 +67,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help='let DDS discovery leave this host (multi-machine setups)')
     parser.add_argument('--run-dir', type=Path, metavar='DIR',
                         help='keep node logs and the merged parameter file here')
-    parser.add_argument('--plant', choices=('sim', 'mujoco', 'external'), default='sim',
-                        help='sim: our simulated robot (default); mujoco: the MuJoCo arm '
-                             'behind its own driver (rehab_mujoco, with --effects); '
-                             'external: start everything '
-                             'but the plant and drive a hardware driver (README, "Driver '
-                             'contract")')
+    parser.add_argument('--plant', default='sim', metavar='BACKEND',
+                        help='the robot side\'s hardware backend: sim (our simulated robot, '
+                             'default), mujoco (the MuJoCo arm, with --effects), canopen '
+                             '(CiA 402 drives), or package.module:Class (your own, '
+                             'docs/guides/connect-robot.md); external: start everything '
+                             'but the robot side and drive your own driver process '
+                             '(docs/reference/topics.md, the driver contract)')
     parser.add_argument('--composed', action='store_true',
                         help='run all nodes in one process on one executor (faster)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
@@ -96,8 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
 def parse_args(argv=None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.plant == 'mujoco' and args.composed:
-        parser.error('--plant mujoco: its driver runs as a process of its own (no --composed)')
+    if args.plant != 'external':
+        try:
+            backend_class(args.plant)
+        except ValueError as err:
+            parser.error(f'--plant: {err}')
     if args.plant == 'mujoco' and args.latency_ms:
         parser.error('--plant mujoco: a driver applies each command at once; --latency-ms '
                      'is emulated by the simulated plant only')

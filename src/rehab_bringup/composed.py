@@ -1,7 +1,7 @@
 """Run several rehab nodes in one process on one executor (like ros2 composition).
 
     python -m rehab_bringup.composed --ros-args --params-file config/rehab.yaml \
-        -p runtime.modules:=rehab_plant.node,rehab_controller.node,...
+        -p runtime.modules:=rehab_robot.node,rehab_controller.node,...
 
 The nodes talk over DDS exactly as they do in separate processes; only the process
 boundary (and its context switches) is gone.  A recorder, if listed, always comes

@@ -108,7 +108,7 @@ def run_split(hosts: TwoHosts, work: Path, domain_id: int, duration_s: float = 5
               timeout_s: float = 180.0) -> dict:
     """The simulated plant as the robot PC, bringup --plant external as the control PC.
 
-    The robot side runs ``rehab_plant.node`` (wall clock, deployment gains' mode) with
+    The robot side runs ``rehab_robot.node`` (wall clock, deployment gains' mode) with
     ``run.latency_ms`` = ``latency_ms`` (the graph's own latency emulation: tc netem is
     not available in this kernel); the control side runs ``bringup.py --plant external
     --open-discovery --composed``.  Both discover each other over the veth subnet.
@@ -127,7 +127,7 @@ def run_split(hosts: TwoHosts, work: Path, domain_id: int, duration_s: float = 5
                     'run.mode': mode, 'run.gains': 'deployment',
                     'run.duration_s': duration_s + 60.0, 'run.latency_ms': latency_ms,
                     'runtime.expect_readers': '/joint_states=2'}
-    cmd = [sys.executable, '-m', 'rehab_plant.node', '--ros-args',
+    cmd = [sys.executable, '-m', 'rehab_robot.node', '--ros-args',
            '--params-file', str(root / 'config' / 'rehab.yaml'),
            '--params-file', str(root / 'config' / 'scenarios.yaml')]
     for key, value in plant_params.items():

@@ -25,7 +25,7 @@ class NodeEntry(NamedTuple):
 
 
 NODES: dict[str, NodeEntry] = {
-    'plant': NodeEntry('rehab_plant.node', 'PlantNode'),
+    'plant': NodeEntry('rehab_robot.node', 'RobotNode'),
     'reference': NodeEntry('rehab_controller.reference_node', 'ReferenceNode'),
     'observer': NodeEntry('rehab_observer.node', 'ObserverNode'),
     'controller': NodeEntry('rehab_controller.node', 'ControllerNode'),
@@ -104,9 +104,6 @@ def managed_names(specs) -> list[str]:
     return out
 
 
-MUJOCO_DRIVER_MODULE = 'rehab_mujoco.driver_node'
-
-
 def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     uses_observer = cfg.run.mode == 'output_feedback'
     names = ['reference', 'controller'] + (['observer'] if uses_observer else [])
@@ -120,7 +117,7 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     start = plant_start_parameters(cfg.run.mode, args.clock, names)
     # every node's writers wait for the graph's readers at its activation
     common.update(start)
-    plant = dict(common)
+    plant = {**common, 'runtime.backend': args.plant}
     if args.clock == 'sim':   # the reference node needs sim time only every 50 ticks
         plant['runtime.clock_period_ticks'] = str(REFERENCE_RESEND_TICKS)
     ours = names if args.plant == 'external' else ['plant', *names]
@@ -132,9 +129,8 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
     specs = [NodeSpec(name, module_of(name), [params_file],
                       {**common, **realtime(args, name)}) for name in names]
     if args.plant != 'external':
-        # --plant mujoco: the MuJoCo arm's driver stands where the simulated plant stands
-        module = MUJOCO_DRIVER_MODULE if args.plant == 'mujoco' else module_of('plant')
-        specs.append(NodeSpec('plant', module, [params_file],
+        # the robot side, with the backend of --plant (rehab_hardware.BACKENDS)
+        specs.append(NodeSpec('plant', module_of('plant'), [params_file],
                               {**plant, **realtime(args, 'plant')}, may_exit=True))
     return specs
 

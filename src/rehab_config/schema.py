@@ -262,12 +262,24 @@ class SafetyParams(_Model):
     startup_timeout_ticks: Integer(minimum=1)      # plant/driver: no command since start -> failed
     stop: StopParams                        # the reaction of both sides
     resume: ResumeParams                    # the law's re-entry after a watchdog stop
-    plant_position_limit_rad: PositivePair  # the plant/driver's own limits: beyond them
-    plant_velocity_limit_radps: PositivePair  # it stops by itself (latched)
+    # the robot's own limits (the robot side, on its sensors): beyond them it stops by
+    # itself (latched); a joint's range need not be symmetric about 0
+    plant_position_lower_rad: Pair
+    plant_position_upper_rad: Pair
+    plant_velocity_limit_radps: PositivePair
     stamp_window_s: PositiveNumber          # samples stamped further from our clock: dropped
     sample_noise_rad: NonNegative           # jump allowed beyond v_limit * elapsed [rad]
     sample_acceleration_limit_radps2: PositivePair  # a sample's reach off the line [rad/s^2]
     second_publisher_response: Choice('auto', 'stop', 'warn')  # auto: stop with wall clock
+
+    @model_validator(mode='after')
+    def _ranges_are_ranges(self) -> SafetyParams:
+        lo, hi = self.plant_position_lower_rad, self.plant_position_upper_rad
+        for j in range(2):
+            if not lo[j] < hi[j]:
+                raise _fail_at('plant_position_upper_rad', f'joint{j + 1}: upper {hi[j]} '
+                                                           f'must be above lower {lo[j]}')
+        return self
 
 
 class Scenario(_Model):
@@ -503,6 +515,7 @@ class RuntimeParams(_Model):
     activation_wait: Flag = True
     expect_readers: Text = ''               # every node: topic=count,... its writers wait for
     clock_period_ticks: Integer(minimum=1) = 1  # plant: /clock every N ticks
+    backend: Text = 'sim'                   # plant: its hardware (rehab_hardware.BACKENDS)
     modules: Text = ''                      # composed process: comma-separated node modules
     # real time (rehab_node_base/realtime.py checks the values in detail)
     rt_priority: Integer(minimum=0) = 0     # SCHED_FIFO priority 1..99; 0 = off

@@ -39,7 +39,8 @@ from typing import ClassVar
 
 import numpy as np
 
-__all__ = ['BACKENDS', 'HardwareFault', 'HardwareInterface', 'Reading', 'load_backend']
+__all__ = ['BACKENDS', 'HardwareFault', 'HardwareInterface', 'Reading', 'backend_class',
+           'load_backend']
 
 
 class HardwareFault(RuntimeError):
@@ -107,8 +108,9 @@ BACKENDS = {
 }
 
 
-def load_backend(spec: str) -> HardwareInterface:
-    """A new backend from a shipped name or ``package.module:Class``."""
+def backend_class(spec: str) -> type:
+    """The backend class of a shipped name or ``package.module:Class`` (ValueError,
+    naming the spec, if there is none)."""
     target = BACKENDS.get(spec, spec)
     module_name, sep, class_name = target.partition(':')
     if not sep or not module_name or not class_name:
@@ -118,8 +120,12 @@ def load_backend(spec: str) -> HardwareInterface:
         cls = getattr(importlib.import_module(module_name), class_name)
     except (ImportError, AttributeError) as err:
         raise ValueError(f'backend {spec!r}: cannot load {target} ({err})') from err
-    backend = cls()
     for method in ('read', 'write'):
-        if not callable(getattr(backend, method, None)):
+        if not callable(getattr(cls, method, None)):
             raise ValueError(f'backend {target}: no {method}() method')
-    return backend
+    return cls
+
+
+def load_backend(spec: str) -> HardwareInterface:
+    """A new backend from a shipped name or ``package.module:Class``."""
+    return backend_class(spec)()

@@ -19,7 +19,7 @@ setup(
     install_requires=['setuptools'],
     zip_safe=True,
     description=(
-        'The hardware interface of the robot side: read() and write(), as ros2_control (no rclpy)'),
+        'The robot side\'s hardware interface: read() and write() (no rclpy)'),
     license='Apache-2.0',
     entry_points={'console_scripts': [
     ]},

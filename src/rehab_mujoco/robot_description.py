@@ -14,7 +14,7 @@ is the URDF's x-z plane under the default gravity (0, 0, -g)):
   which the planar motion never feels but MuJoCo needs positive (its triangle
   inequality on principal inertias refuses an exact 0);
 * ``<limit>``: the limits the driver side of the safety layer enforces on its own
-  sensors and commands: lower/upper = -+``safety.plant_position_limit_rad``,
+  sensors and commands: lower/upper = ``safety.plant_position_lower_rad`` / ``_upper_rad``,
   velocity = ``safety.plant_velocity_limit_radps``, effort = ``safety.torque_limit_nm``
   (the controller's narrower ``position_limit_rad`` / ``velocity_limit_radps`` trip
   first; they are the controller's, not the robot's, so they are not in the URDF);
@@ -85,8 +85,8 @@ def urdf_from_config(robot: RobotParams, safety: SafetyParams) -> str:
             f'    <child link="{link}"/>',
             f'    <origin xyz="{_f(parent_length)} 0 0" rpy="0 0 0"/>',
             f'    <axis xyz="{AXIS}"/>',
-            f'    <limit lower="{_f(-safety.plant_position_limit_rad[i])}" '
-            f'upper="{_f(safety.plant_position_limit_rad[i])}" '
+            f'    <limit lower="{_f(safety.plant_position_lower_rad[i])}" '
+            f'upper="{_f(safety.plant_position_upper_rad[i])}" '
             f'effort="{_f(safety.torque_limit_nm[i])}" '
             f'velocity="{_f(safety.plant_velocity_limit_radps[i])}"/>',
             '  </joint>',

@@ -40,6 +40,5 @@ setup(
                  'its driver node'),
     license='Apache-2.0',
     entry_points={'console_scripts': [
-        'driver = rehab_mujoco.driver_node:main',
     ]},
 )

@@ -22,6 +22,5 @@ setup(
         'Simulated 2-DOF arm: dynamics, user force, command guard and the plant node'),
     license='Apache-2.0',
     entry_points={'console_scripts': [
-        'plant = rehab_plant.node:main',
     ]},
 )

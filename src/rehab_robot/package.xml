@@ -7,8 +7,21 @@
   <maintainer email="rehab-nn-control@example.com">rehab-nn-control team</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>rehab_node_base</exec_depend>
+  <exec_depend>rehab_hardware</exec_depend>
+  <exec_depend>rehab_plant</exec_depend>
+  <exec_depend>rehab_mujoco</exec_depend>
   <exec_depend>rehab_config</exec_depend>
+  <exec_depend>rehab_safety</exec_depend>
+  <exec_depend>rehab_msgs_py</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+
+  <exec_depend>diagnostic_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

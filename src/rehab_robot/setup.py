@@ -22,5 +22,6 @@ setup(
         'The robot side: one loop, every duty of the driver contract, over a hardware backend'),
     license='Apache-2.0',
     entry_points={'console_scripts': [
+        'plant = rehab_robot.node:main',
     ]},
 )

@@ -1,6 +1,6 @@
 """What a node's safety core offers the node base (no rclpy).
 
-The plant's :class:`rehab_plant.plant_run.PlantRun` and the controller's
+The robot side's :class:`rehab_robot.robot_run.RobotRun` and the controller's
 :class:`rehab_controller.safety.SafetyMonitor` both implement it, so the e-stop
 topic and reset service, the second-publisher reaction and the /diagnostics level
 are wired once, in :class:`rehab_node_base.node.RehabNode`.

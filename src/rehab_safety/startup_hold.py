@@ -11,8 +11,8 @@ A start that really fails is still a command-watchdog trip: no caught-up command
 ``command_timeout_ticks`` of the first command's arrival, or, with
 ``startup_timeout_ticks``, no command at all within that many ticks of the start.
 
-Shared by the simulated plant (rehab_plant.plant_run) and the MuJoCo driver
-(rehab_mujoco.driver_run); pure logic on tick counts.
+The robot side's (rehab_robot.robot_run), for every backend; pure logic on tick
+counts.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The plant's wall-clock schedule: absolute deadlines, missed ticks, period stats.
+"""The robot side's wall-clock schedule: absolute deadlines, missed ticks, period stats.
 
 No rclpy: the clock and the sleep are passed in, so tier-1 tests drive it with a
 fake clock.  Like ros2_control's controller manager loop, tick k is due at

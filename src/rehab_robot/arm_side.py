@@ -1,10 +1,8 @@
-"""What a node standing where the robot stands shares (the simulated plant, the
-MuJoCo driver): its sensor topics, its command intake and the wall-clock loop.
+"""The robot side's ROS wiring: its sensor topics, its command intake and the
+wall-clock loop thread.
 
-``run`` is the node's run (rehab_plant.plant_run.PlantRun,
-rehab_mujoco.driver_run.MujocoDriverRun): ``take_command``, ``run_wall``,
-``mark_start``/``mark_end``, ``done``, ``tick``, ``stats``.  ``sample`` publishes the
-next sample (the node's own: what it samples differs).
+``run`` is the node's rehab_robot.robot_run.RobotRun; ``sample`` publishes the next
+sample (rehab_robot.node).
 """
 from __future__ import annotations
 
@@ -64,14 +62,15 @@ class ArmSide:
     def publish(self, stamp: int, position, velocity, force, true_q, true_dq) -> None:
         """One sample, stamped with its nominal sampling instant; the topics besides the
         sensor's only where someone listens (a recorder, the reference)."""
-        if self.wrench_first:                    # on the critical path (model-based law)
+        if self.wrench_first and force is not None:   # critical path (model-based law)
             self.pub_wrench.publish(topics.wrench_msg(stamp, force))
         self.pub_state.publish(self.node.wire.state_out(
             stamp, position, velocity if self.velocity_sensor else None))
         if self.pub_clock is not None and self.run.tick % self.clock_every == 0 \
                 and self.pub_clock.get_subscription_count():
             self.pub_clock.publish(Clock(clock=topics.ns_to_stamp(stamp)))
-        if not self.wrench_first and self.pub_wrench.get_subscription_count():
+        if not self.wrench_first and force is not None \
+                and self.pub_wrench.get_subscription_count():
             self.pub_wrench.publish(topics.wrench_msg(stamp, force))
         if self.pub_truth.get_subscription_count():         # effort: for bags
             self.pub_truth.publish(topics.joint_state_msg(

@@ -1,28 +1,32 @@
-"""One run of the simulated plant as a driver sees it (no rclpy).
+"""One run of the robot side over a hardware backend (no rclpy).
 
-Holds the robot, its command guard and actuation delay, the per-tick log and the
-counters; the plant node only moves messages in and out.
+The robot side owns the tick and every duty of the driver contract; the backend
+(rehab_hardware.interface) only reads and writes.  Each tick k:
 
-* **Lockstep**: only the command answering the sample we wait for moves time on
-  (:meth:`take_lockstep_command`).
+    reading = backend.read(t_k)    -> published (the node), logged
+    torque  = guard(command)       -> backend.write(torque), over [t_k, t_k+1)
+
+* **Lockstep** (sim clock, a ``lockstep_capable`` backend): only the command answering
+  the sample we wait for moves time on (:meth:`take_lockstep_command`).
 * **Wall clock**: the newest command is held (:meth:`hold_command`) and applied,
-  zero-order hold, at every tick (:meth:`apply_held`).  A command's age counts from
-  the sample it answers (the tick in its stamp label; from its arrival if it has
-  none), so a command delayed in transit or in our own executor queue is as old as
-  the measurement it was computed from.  Once the command watchdog has stopped the
-  arm, only a command answering a sample taken *after* the stop began releases it:
-  that proves a controller alive and seeing the stopping arm.  The last commands of
-  a dead controller (killed, or stalled with commands still queued) answer older
-  samples, so they can never resume its torque, however late they are delivered
-  (``late_commands`` counts them).
+  zero-order hold, at every tick (:meth:`apply_held`) of an absolute 1 kHz schedule.
+  A command's age counts from the sample it answers (the tick in its stamp label; from
+  its arrival if it has none), so a command delayed in transit or in our own executor
+  queue is as old as the measurement it was computed from.  Once the command watchdog
+  has stopped the arm, only a command answering a sample taken *after* the stop began
+  releases it: that proves a controller alive and seeing the stopping arm.  The last
+  commands of a dead controller answer older samples, so they can never resume its
+  torque, however late they are delivered (``late_commands`` counts them).
 
-**Start-up hold** (wall clock): until its controller is in control, the plant holds the
+**Start-up hold** (wall clock): until its controller is in control, the robot holds the
 arm with its own stop, and the first late commands of a new graph are no fault
-(rehab_safety.startup_hold, the rule it shares with the MuJoCo driver).
+(rehab_safety.startup_hold).
 
-In both, the guard sees the arm's sensors and replaces the command by the plant's
-own stop (``safety.stop``) while the e-stop is latched, when the command is older
-than ``command_timeout_ticks``, or once a joint passed the plant's own limits.
+The guard (rehab_robot.guard) sees the arm's sensors and replaces the command by the
+robot's own stop while the e-stop is latched, when the command is older than
+``command_timeout_ticks``, once a joint passed the robot's own limits, or after the
+hardware reported a fault.  The stop's gravity compensation is the backend's
+``gravity(q)`` or, without one, the robot description's (never zeros).
 """
 from __future__ import annotations
 
@@ -32,35 +36,54 @@ from collections.abc import Callable
 
 import numpy as np
 
+from rehab_config.errors import ConfigError
+from rehab_hardware.interface import HardwareFault, HardwareInterface, Reading
 from rehab_msgs_py.contract import tick_from_ns
 from rehab_node_base.running_stats import RunningStats
-from rehab_plant.actuation import ActuationDelay
-from rehab_plant.command_guard import CommandGuard
-from rehab_plant.dynamics import TwoLinkArm
-from rehab_plant.plant import Measurement, SimulatedPlant, apply
-from rehab_plant.wall_schedule import WallSchedule
+from rehab_robot.guard import RobotGuard
+from rehab_robot.wall_schedule import WallSchedule
 from rehab_safety.startup_hold import StartupHold
 
-__all__ = ['PlantRun']
+__all__ = ['RobotRun', 'backend_gravity']
 
 
-class PlantRun:
-    def __init__(self, cfg, clock: str = 'sim'):
-        self.plant = SimulatedPlant.from_config(cfg)
+def backend_gravity(backend: HardwareInterface, cfg) -> Callable[[np.ndarray], np.ndarray]:
+    """The stop's G(q): the backend's own, else the robot description's (MuJoCo reads
+    the URDF as a library); a robot side with neither refuses to start."""
+    own = getattr(backend, 'gravity', None)
+    if callable(own):
+        return own
+    try:
+        from rehab_mujoco.description_gravity import description_gravity
+        return description_gravity(cfg.robot, cfg.safety)
+    except Exception as err:      # no MuJoCo, or a description it refuses
+        raise ConfigError(f'backend {type(backend).__name__} gives no gravity(q) and the '
+                          f'robot description cannot supply one ({err}): the stop would '
+                          f'let the arm fall; refusing to start') from err
+
+
+class RobotRun:
+    def __init__(self, cfg, clock: str, backend: HardwareInterface):
+        if clock == 'sim' and not backend.lockstep_capable:
+            raise ConfigError(f'backend {type(backend).__name__} cannot run in lockstep '
+                              f'(runtime.clock sim): real hardware does not wait; use the '
+                              f'wall clock')
+        self.backend = backend
         self.clock = clock                 # 'sim' (lockstep) or 'wall'
-        # the driver's own stop compensates gravity with the nominal model (Table 1)
-        self.guard = CommandGuard(cfg.safety, TwoLinkArm(cfg.robot).gravity)
-        self.delay = ActuationDelay.from_config(cfg)
+        backend.on_configure(cfg)
+        self.guard = RobotGuard(cfg.safety, backend_gravity(backend, cfg))
         self.ticks = cfg.ticks
+        self.dt_s = cfg.dt_s
         self.dt_ns = int(round(cfg.dt_s * 1e9))
         self.schedule = WallSchedule(self.dt_ns, cfg.ticks - 1)
+        self.tick = 0
         n = self.ticks
         self.log = {
             't_s': np.full(n, np.nan), 'position_rad': np.full((n, 2), np.nan),
             'velocity_radps': np.full((n, 2), np.nan), 'force_n': np.full((n, 2), np.nan),
             'applied_torque_nm': np.full((n, 2), np.nan),
             'command_latency_ms': np.full(n, np.nan), 'period_ms': np.full(n, np.nan),
-            # the plant's own stop replaced the command over this tick
+            # the robot's own stop replaced the command over this tick
             'plant_stop': np.zeros(n, dtype=bool),
             # wall clock: ticks between the sample the applied command answers and the
             # tick it acts over (0: the answer to the last sample arrived in time)
@@ -72,6 +95,7 @@ class PlantRun:
         self.stale_commands = 0
         self.samples_published = 0
         self.samples_skipped = 0
+        self.hardware_faults = 0
         self.awaiting_stamp: int | None = None     # lockstep: the sample we wait for
         self._lock = threading.Lock()              # wall: the loop thread vs the executor
         self._held = np.zeros(2)
@@ -80,6 +104,10 @@ class PlantRun:
         self.startup = StartupHold(self.guard.timeout_ticks, cfg.safety.startup_timeout_ticks)
         self.late_commands = 0
         self._watchdog_reported = 0
+        self._stop_told = False                    # backend.stop_engaged called
+        # the newest sensors, for the guard: (q, q') at this tick
+        self.reading: Reading | None = None
+        self._sensed = (np.zeros(2), np.zeros(2))
         # stamp of tick k = wall_origin_ns + k dt: 0 in lockstep (sim time starts at
         # 0), system time at tick 0 on the wall clock
         self.wall_origin_ns = 0
@@ -87,36 +115,55 @@ class PlantRun:
         self.end_perf: float | None = None       # ... and when the run ended [s]
 
     @property
-    def tick(self) -> int:
-        return self.plant.tick
+    def t_s(self) -> float:
+        return self.tick * self.dt_s
 
     @property
     def done(self) -> bool:
-        return self.plant.tick >= self.ticks
+        return self.tick >= self.ticks
 
-    def sample(self) -> tuple[Measurement, np.ndarray, np.ndarray]:
-        """Sample tick k and log the true state; (measurement, true q, true dq)."""
-        k = self.plant.tick
-        true_q, true_dq = self.plant.position_rad, self.plant.velocity_radps
-        m = self.plant.sample()
-        self.log['t_s'][k] = m.t_s
-        self.log['position_rad'][k] = true_q
-        self.log['velocity_radps'][k] = true_dq
-        self.log['force_n'][k] = m.force_n
-        return m, true_q, true_dq
+    # ------------------------------------------------------------- sensors
+    def sample(self) -> Reading:
+        """Read the hardware at tick k, log it and keep it for the guard."""
+        k, t_s = self.tick, self.t_s
+        previous = self.reading
+        try:
+            r = self.backend.read(t_s)
+        except HardwareFault as err:
+            self.fault(str(err))
+            r = previous if previous is not None else Reading(np.full(2, np.nan))
+        q = np.asarray(r.position_rad, dtype=float)
+        if r.velocity_radps is not None:
+            v = np.asarray(r.velocity_radps, dtype=float)
+        elif previous is not None:         # no velocity sensor: the encoder's difference
+            v = (q - np.asarray(previous.position_rad, dtype=float)) / self.dt_s
+        else:
+            v = np.zeros(2)
+        self.reading, self._sensed = r, (q, v)
+        self.log['t_s'][k] = t_s
+        self.log['position_rad'][k] = q if r.true_position_rad is None else r.true_position_rad
+        self.log['velocity_radps'][k] = v if r.true_velocity_radps is None \
+            else r.true_velocity_radps
+        if r.force_n is not None:
+            self.log['force_n'][k] = r.force_n
+        return r
 
-    def next_sample(self) -> tuple[int, Measurement, np.ndarray, np.ndarray]:
+    def next_sample(self) -> tuple[int, Reading]:
         """Sample tick k for publishing: (stamp [ns], its nominal sampling instant;
-        measurement; true q; true dq).  In lockstep it is the sample we then wait for."""
-        stamp_ns = self.wall_origin_ns + self.plant.tick * self.dt_ns
-        m, true_q, true_dq = self.sample()
+        the reading).  In lockstep it is the sample we then wait for."""
+        stamp_ns = self.wall_origin_ns + self.tick * self.dt_ns
+        r = self.sample()
         self.samples_published += 1
         self.awaiting_stamp = stamp_ns
-        return stamp_ns, m, true_q, true_dq
+        return stamp_ns, r
+
+    @property
+    def sensed_velocity_radps(self) -> np.ndarray:
+        return self._sensed[1]
 
     def last_applied_nm(self) -> np.ndarray | None:
         """The torque that acted over the tick that just ended (None before tick 1)."""
-        k = self.plant.tick - 1
+        k = self.tick - 1
         return self.log['applied_torque_nm'][k] if k >= 0 else None
 
     def new_watchdog_trip(self) -> bool:
@@ -124,6 +171,32 @@ class PlantRun:
         new = self.guard.watchdog_trips > self._watchdog_reported
         self._watchdog_reported = self.guard.watchdog_trips
         return new
+
+    def fault(self, reason: str) -> None:
+        """The hardware reported a fault: the robot's own stop, latched and named."""
+        self.hardware_faults += 1
+        self.guard.latch_stop(f'{self.backend.name}: {reason}', self.t_s,
+                              kind='hardware_fault')
+
+    def _apply(self, command_nm: np.ndarray, age_ticks: int | None) -> None:
+        """The guarded torque over tick k: written to the hardware; time moves on."""
+        k = self.tick
+        q, v = self._sensed
+        torque = self.guard.torque_to_apply(command_nm, age_ticks, self.t_s, q, v)
+        stopping = self.guard.stopping
+        if stopping and not self._stop_told and self.guard.stop.engaged \
+                and age_ticks is not None:
+            self._stop_told = True
+            self.backend.stop_engaged(self.guard.limit_stop_reason or 'robot stop')
+        elif not stopping:
+            self._stop_told = False
+        self.log['applied_torque_nm'][k] = torque
+        self.log['plant_stop'][k] = stopping
+        try:
+            self.backend.write(torque)
+        except HardwareFault as err:
+            self.fault(str(err))
+        self.tick += 1
 
     # ---------------------------------------------------------------- lockstep
     def take_lockstep_command(self, torque_nm: np.ndarray, stamp_ns: int | None) -> bool:
@@ -135,10 +208,7 @@ class PlantRun:
             self.stale_commands += 1
             return False
         self.awaiting_stamp = None
-        torque = self._guarded(torque, 0)     # e-stop and the plant's limits still win
-        self.log['applied_torque_nm'][self.plant.tick] = torque
-        self.log['plant_stop'][self.plant.tick] = self.guard.stopping
-        apply(self.plant, self.delay, torque)
+        self._apply(torque, 0)     # e-stop and the robot's limits still win
         return True
 
     # -------------------------------------------------------------- wall clock
@@ -161,7 +231,7 @@ class PlantRun:
         self.commands_received += 1
         torque = self.guard.clamp(torque_nm)
         with self._lock:
-            now = self.plant.tick
+            now = self.tick
             self.startup.command_arrived(now)
             # a stamp from the future (a bogus label) cannot make a command younger
             answers = now if stamp_tick is None else min(stamp_tick, now)
@@ -180,13 +250,13 @@ class PlantRun:
         (None before the first command)."""
         with self._lock:
             held, held_tick = self._held, self._held_tick
-        k = self.plant.tick
+        k = self.tick
         age = k - held_tick if held_tick >= 0 else None
         if age is not None:
             self.log['command_age_ticks'][k] = age
             self.age_counts[min(age, 3)] += 1
         # what the watchdog sees: the command's age, or during the start-up hold None
-        # (the plant holds the arm: no fault) until the start has failed
+        # (the robot holds the arm: no fault) until the start has failed
         watched = self.startup.watched_age(k, age)
         stale = watched is not None and watched > self.guard.timeout_ticks
         with self._lock:
@@ -194,23 +264,16 @@ class PlantRun:
                 self._watchdog_since = None
             elif self._watchdog_since is None:
                 self._watchdog_since = k
-        torque = self._guarded(held, watched)
-        self.log['applied_torque_nm'][k] = torque
-        self.log['plant_stop'][k] = self.guard.stopping
-        apply(self.plant, self.delay, torque)
+        self._apply(held, watched)
         return age
 
-    def _guarded(self, torque_nm: np.ndarray, age_ticks: int | None) -> np.ndarray:
-        p = self.plant
-        return self.guard.torque_to_apply(torque_nm, age_ticks, p.t_s, p.position_rad,
-                                          p.velocity_radps)
-
     def catch_up(self, slot: int) -> None:
-        """Wall clock: integrate up to tick ``slot`` with the held command; samples of
-        the ticks passed over are logged, not published (a frame lost on a bus)."""
-        while self.plant.tick < slot:
+        """Wall clock: write the held command over the ticks up to ``slot``; samples of
+        the ticks passed over are read and logged, not published (a frame lost on a
+        bus)."""
+        while self.tick < slot:
             self.apply_held()
-            if self.plant.tick < slot:
+            if self.tick < slot:
                 self.samples_skipped += 1
                 self.sample()
 
@@ -239,12 +302,14 @@ class PlantRun:
 
     def mark_start(self) -> None:
         self.start_perf = time.perf_counter()
+        self.backend.on_activate()
 
     def mark_end(self) -> bool:
         """Note the end of the run; True the first time."""
         first = self.end_perf is None
         if first:
             self.end_perf = time.perf_counter()
+            self.backend.on_deactivate()
         return first
 
     # ---------------------------------------------------------- safety side
@@ -252,25 +317,25 @@ class PlantRun:
     @property
     def speed_radps(self) -> float:
         """max |q'_i| of the arm now [rad/s] (the e-stop reset's test)."""
-        v = self.plant.velocity_radps
+        v = self._sensed[1]
         return max(abs(float(v[0])), abs(float(v[1])))
 
     def engage_estop(self) -> bool:
         newly = not self.guard.estop
-        self.guard.set_estop(True, self.plant.t_s)
+        self.guard.set_estop(True, self.t_s)
         return newly
 
     def reset_estop(self) -> bool:
         was = self.guard.estop
-        self.guard.set_estop(False, self.plant.t_s)
+        self.guard.set_estop(False, self.t_s)
         return was
 
     def second_publisher(self, reason: str, stop: bool) -> None:
         reason = f'plant: {reason}'
         if stop:
-            self.guard.latch_stop(reason, self.plant.t_s)
+            self.guard.latch_stop(reason, self.t_s)
         else:
-            self.guard.events.append({'t_s': self.plant.t_s, 'kind': 'second_publisher',
+            self.guard.events.append({'t_s': self.t_s, 'kind': 'second_publisher',
                                       'reason': reason})
 
     def stop_status(self) -> str | None:
@@ -288,7 +353,8 @@ class PlantRun:
     def stats(self) -> dict:
         g, s = self.guard, self.schedule
         return {
-            'ticks_completed': int(self.plant.tick), 'ticks_planned': int(self.ticks),
+            'plant': self.backend.name, **self.backend.report(),
+            'ticks_completed': int(self.tick), 'ticks_planned': int(self.ticks),
             'commands_received': self.commands_received, 'stale_commands': self.stale_commands,
             'late_commands': self.late_commands,
             **self.startup.report(),
@@ -296,6 +362,7 @@ class PlantRun:
             'command_watchdog_ticks': g.watchdog_ticks, 'command_watchdog_trips': g.watchdog_trips,
             'estop_ticks': g.estop_ticks, 'clamped_commands': g.clamped_commands,
             'stopped_ticks': g.stopped_ticks, 'limit_stop': g.limit_stop_reason,
+            'hardware_faults': self.hardware_faults,
             'stop': g.stop.report(), 'safety_events': list(g.events),
             'latency_ms': self.latency.summary(), 'completed': bool(self.done),
             'command_age_ticks': dict(zip(('0', '1', '2', '3+'), self.age_counts, strict=True)),
@@ -312,8 +379,8 @@ class PlantRun:
         values = {k: stats[k] for k in ('commands_received', 'samples_skipped',
                                         'command_watchdog_ticks', 'clamped_commands',
                                         'stale_commands', 'late_commands',
-                                        'deadline_misses')}
-        values.update(tick=self.plant.tick, estop=self.guard.estop)
+                                        'deadline_misses', 'hardware_faults')}
+        values.update(tick=self.tick, estop=self.guard.estop)
         for name in ('period_ms', 'latency_ms'):
             if stats[name]['count']:
                 values.update({f'{name}.{q}': f'{stats[name][q]:.3f}'
