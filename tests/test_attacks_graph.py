@@ -52,20 +52,21 @@ class AttackRun:
 
 
 def run_attack(tmp_path, domain_id, mode: str, extra_config: str | None = None,
-               attempt: int = 0) -> AttackRun:
-    """bringup (wall clock, output feedback, separate processes) with a rogue of
-    ``mode`` joining /joint_states ROGUE_AFTER_S into the run."""
+               attempt: int = 0, after_s: float = ROGUE_AFTER_S,
+               duration_s: float = DURATION_S, composed: bool = False) -> AttackRun:
+    """bringup (wall clock, output feedback, separate processes or ``composed``) with
+    a rogue of ``mode`` joining /joint_states ``after_s`` into the run."""
     run_dir, summary_path = tmp_path / f'run{attempt}', tmp_path / f'summary{attempt}.json'
-    args = ['--clock', 'wall', '--duration', DURATION_S, '--settle', '1', '--quiet',
+    args = ['--clock', 'wall', '--duration', duration_s, '--settle', '1', '--quiet',
             '--domain-id', domain_id, '--run-dir', run_dir,
-            '--summary-json', summary_path]
+            '--summary-json', summary_path] + (['--composed'] if composed else [])
     if extra_config is not None:
         overlay = tmp_path / 'overlay.yaml'
         overlay.write_text(extra_config)
         args += ['--config', overlay]
     rogue_stats = tmp_path / f'rogue{attempt}.json'
     rogue = subprocess.Popen([PYTHON, str(ROOT / 'tests' / 'rogue_publisher.py'), '--mode', mode,
-                              '--after', str(ROGUE_AFTER_S), '--duration', str(DURATION_S),
+                              '--after', str(after_s), '--duration', str(duration_s),
                               '--stats', str(rogue_stats)],
                              env=graph_env(domain_id), stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True, start_new_session=True)
@@ -200,3 +201,31 @@ def test_implausible_samples_never_move_the_true_arm(tmp_path, domain_id, mode):
     else:
         # a stream of them latches the doubt: the plant's own stop holds the arm
         assert doubt and run.plant['stop']['started_s'] is not None, safety['events']
+
+
+@pytest.mark.parametrize('composed', [False, True], ids=['separate', 'composed'])
+def test_a_stop_decided_after_the_first_commands_acts_at_the_next_tick(tmp_path, domain_id,
+                                                                        composed):
+    """The order that let the last command act for the watchdog's 20 ticks: the
+    controller is commanding when a second publisher appears (the rogue joins 50 ms
+    after the ground truth flows).  The controller's decision sends the e-stop, so the
+    robot side stops at its next tick: the true arm moves at most 0.05 rad after it."""
+    run = run_attack(tmp_path, domain_id, 'constant', after_s=0.05, duration_s=3.0,
+                     composed=composed)
+    safety = run.summary['safety']
+    decided = next((e for e in safety['events'] if e['side'] == 'controller'
+                    and e['kind'] == 'safe_stop'), None)
+    assert decided is not None, safety['events']
+    assert 'second publisher on /joint_states' in decided['reason'], decided
+    assert run.controller['handed_over'] is True
+    first_command = run.plant['first_command_tick']
+    assert first_command is not None and first_command * 0.001 < decided['t_s'], \
+        (first_command, decided)                 # the commands had begun
+    t, q = run.log['t_s'], run.log['position_rad']
+    after = np.isfinite(t) & (t >= decided['t_s'])
+    moved = float(np.max(np.abs(q[after] - q[after][0])))
+    stop_started = run.plant['stop']['started_s']
+    print(f'decided {decided["t_s"]:.3f} s, robot stop {stop_started}, moved {moved:.4f} rad, '
+          f'plant events {[e["kind"] for e in run.plant["safety_events"]]}')
+    assert 'estop' in [e['kind'] for e in run.plant['safety_events']]
+    assert moved <= 0.05

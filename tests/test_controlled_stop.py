@@ -138,12 +138,12 @@ def test_a_stop_on_a_lost_sensor_cuts_the_torque():
 
 def plant_alone(cfg, command_nm, fresh: bool, ticks):
     """The robot side over the simulated arm, commanded only by ``command_nm``: sent
-    once at tick 0, or (``fresh``) answering every sample."""
+    once at tick 0, or (``fresh``) answering every sample, or (None) never."""
     run = RobotRun(cfg, 'wall', load_backend('sim'))
     q, v = [], []
     for k in range(ticks):
         run.sample()
-        if fresh or k == 0:
+        if command_nm is not None and (fresh or k == 0):
             run.hold_command(np.asarray(command_nm, float), None, k)
         run.apply_held()
         plant = run.backend.plant
@@ -199,6 +199,6 @@ def test_end_stops_leave_the_paper_run_bit_for_bit_unchanged():
 
 def test_before_the_first_command_the_plant_holds_the_arm_without_a_watchdog_trip():
     cfg = config(plant=QUIET_USER)
-    guard, q, v = plant_alone(cfg, [0.0, 0.0], lambda k: None, 1000)
+    guard, q, v = plant_alone(cfg, None, False, 1000)
     assert guard.watchdog_trips == 0 and guard.events == []
     assert np.max(np.abs(q)) < 0.05           # held near where it started, not fallen

@@ -27,6 +27,7 @@ import sys
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / 'src'
+ROOT = SRC.parent
 RANK = {
     'rehab_msgs_py': 0, 'rehab_config': 1, 'rehab_analysis': 2, 'rehab_safety': 2,
     'rehab_hardware': 2,
@@ -191,7 +192,8 @@ def node_files() -> list[Path]:
 
 def test_node_files_stay_small():
     sizes = {str(p.relative_to(SRC)): len(p.read_text().splitlines()) for p in node_files()}
-    assert len(sizes) >= 8, sizes
+    assert len(sizes) >= 7, sizes     # plant (any backend), reference, observer, controller,
+    #                                      recorder, live, and the base
     limit = {'rehab_node_base/node.py': BASE_NODE_LINES}
     assert {p: n for p, n in sizes.items() if n > limit.get(p, NODE_FILE_LINES)} == {}
 
@@ -201,3 +203,45 @@ def test_no_node_reads_its_own_dict():
     found = [str(p.relative_to(SRC)) for p in [*node_files(), *SRC.glob('rehab_node_base/*.py')]
              if '__dict__' in p.read_text()]
     assert found == []
+
+
+# A backend only reads and writes its hardware: every duty of the driver contract is the
+# robot side's (rehab_robot), written once.  So a backend imports no safety code and
+# names none of those duties.
+SAFETY_PACKAGES = ('rehab_safety', 'rehab_robot', 'rehab_node_base')
+SAFETY_WORDS = ('clamp', 'clip', 'watchdog', 'estop', 'limit', 'timeout', 'stop_torque')
+
+
+def backend_files() -> list[Path]:
+    from rehab_hardware.interface import BACKENDS
+    files = [SRC / Path(*target.partition(':')[0].split('.')).with_suffix('.py')
+             for target in BACKENDS.values()]
+    return [p for p in files if p.exists()] + [ROOT / 'examples' / 'serial_backend.py']
+
+
+def safety_code_in(path: Path) -> list[str]:
+    tree = ast.parse(path.read_text(), str(path))
+    found = [f'imports {m}' for m in imports_of(path) if m.split('.')[0] in SAFETY_PACKAGES]
+    for node in ast.walk(tree):
+        name = (node.id if isinstance(node, ast.Name) else node.attr
+                if isinstance(node, ast.Attribute) else node.name
+                if isinstance(node, ast.FunctionDef | ast.ClassDef) else None)
+        if name and any(w in name.lower() for w in SAFETY_WORDS):
+            found.append(f'names {name}')
+    return sorted(set(found))
+
+
+def test_a_backend_holds_no_safety_code():
+    files = backend_files()
+    assert len(files) >= 3, files                  # sim, mujoco and the serial example
+    assert {str(p.relative_to(ROOT)): safety_code_in(p) for p in files
+            if safety_code_in(p)} == {}
+
+
+def test_the_backend_check_finds_safety_code(tmp_path):
+    bad = tmp_path / 'backend.py'
+    bad.write_text('from rehab_safety.stop import ControlledStop\n'
+                   'def write(torque):\n    torque = clip(torque, -LIMIT, LIMIT)\n')
+    assert safety_code_in(bad) == ['imports rehab_safety.stop',
+                                   'imports rehab_safety.stop.ControlledStop',
+                                   'names LIMIT', 'names clip']

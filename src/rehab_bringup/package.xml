@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>rehab_robot</exec_depend>
   <exec_depend>rehab_plant</exec_depend>
   <exec_depend>rehab_observer</exec_depend>
   <exec_depend>rehab_controller</exec_depend>
@@ -17,6 +18,8 @@
   <exec_depend>rehab_config</exec_depend>
   <exec_depend>rehab_safety</exec_depend>
   <exec_depend>rehab_msgs_py</exec_depend>
+  <exec_depend>rehab_hardware</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>rehab_analysis</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

@@ -53,6 +53,7 @@ def summarize(args, cfg, run_dir: Path, node_names: list[str],
             summary['stable'] = False
             summary['incomplete'] = f'{ticks} of {cfg.ticks} ticks'
     summary['safety'] = _safety(run_dir, node_names)
+    _start_move(summary, ctrl_log)
     if missing:
         summary['stable'] = False
         summary['incomplete'] = (f'no log from {", ".join(missing)} (killed before it wrote '
@@ -73,7 +74,16 @@ def summarize_external(args, cfg, run_dir: Path, node_names: list[str],
                                messages_rejected=_rejected(run_dir, node_names))
     summary['plant'] = 'external'
     summary['safety'] = _safety(run_dir, node_names)
+    _start_move(summary, ctrl_log)
     return summary
+
+
+def _start_move(summary: dict, ctrl_log) -> None:
+    """The wall clock's gentle start (rehab_controller.reentry): the move from the
+    measured arm to the reference, its peak torque and speed (the controller's view)."""
+    move = ctrl_log[1].get('start_move') if ctrl_log is not None else None
+    if move is not None:
+        summary['start_move'] = move
 
 
 def _from_controller(args, cfg, ctrl_log, wall_time_s: float, messages_rejected: int) -> dict:

@@ -1,9 +1,12 @@
 """What the controller sends when it must not control: nothing (category 1: the
 driver's command watchdog then stops the arm on its own sensors, the driver
-contract) or 0 N m (category 0)."""
+contract) or 0 N m (category 0).  A stop the controller *decides* (the measurement in
+doubt) also sends ``true`` on /rehab/estop, so the robot side stops at its next tick
+instead of applying the last command until its watchdog fires."""
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 from rehab_msgs_py import topics
 
@@ -11,8 +14,11 @@ __all__ = ['CommandStops']
 
 
 class CommandStops:
-    def __init__(self, cfg, safety, pub_cmd, logger, dt_ns: int):
+    def __init__(self, cfg, safety, pub_cmd, logger, dt_ns: int,
+                 estop_sender: Callable[[], Callable[[], None]]):
         self.category = cfg.safety.stop.category
+        # the e-stop's writer is made now, at configure: discovered long before a stop
+        self._send_estop = estop_sender()
         self.timeout_ticks, self.ticks = cfg.safety.measurement_timeout_ticks, cfg.ticks
         self.safety, self.pub_cmd, self.logger, self.dt_ns = safety, pub_cmd, logger, dt_ns
         self.handed_over = False
@@ -26,10 +32,13 @@ class CommandStops:
     def hand_over(self) -> None:
         """The measurement is in doubt: whatever we compute may be steered by a rogue
         sample, so we send nothing more (category 0: 0 N m); the driver's command
-        watchdog then stops the arm on its own sensors, the authority from now on."""
+        watchdog then stops the arm on its own sensors, the authority from now on.  The
+        e-stop tells the robot side at once: its watchdog would first apply our last
+        command for its timeout (20 ticks), and that command may be a rogue's."""
         self.zero()
         if not self.handed_over:
             self.handed_over = True
+            self._send_estop()
             self.logger.error(f'measurement in doubt ({self.safety.measurement_doubt}): no '
                               f'more commands; the driver stops the arm on its own sensors')
 

@@ -23,13 +23,13 @@ class ControlTick:
     """Commands go out only while ``active`` (the node's lifecycle sets it)."""
 
     def __init__(self, cfg, clock_mode: str, pub_cmd, pub_status, wire, logger, throttled,
-                 dt_ns: int):
+                 dt_ns: int, estop_sender):
         self.dt_s, self.wall = cfg.dt_s, clock_mode == 'wall'
         self.pub_cmd, self.pub_status, self.wire = pub_cmd, pub_status, wire
         self.logger, self.throttled = logger, throttled
         self.controller = build_controller(cfg)
         self.safety = build_safety(cfg.safety, cfg.robot, cfg.dt_s)
-        self.stops = CommandStops(cfg, self.safety, pub_cmd, logger, dt_ns)
+        self.stops = CommandStops(cfg, self.safety, pub_cmd, logger, dt_ns, estop_sender)
         self.log = ControllerLog(cfg.ticks)
         self.latency_ms = RunningStats()   # sample stamp -> command publish (wall clock)
         self.compute_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
@@ -37,6 +37,8 @@ class ControlTick:
         # over to the driver's own stop (SafetyMonitor.second_publisher); in lockstep
         # nothing moves without our command, so the stop is ours
         self.hands_over = self.wall
+        if self.wall:     # the arm moves to the reference first (rehab_controller.reentry)
+            self.safety.reentry.start_gently()
         self.active = False
 
     def step(self, stamp_ns: int, k: int, inputs: dict) -> None:
@@ -52,6 +54,7 @@ class ControlTick:
         if result.fault is not None and result.law is None and self.safety.active_stop:
             self.throttled('safe stop', lambda: f'safe stop ({self.safety.stop.phase}): '
                            f'{result.fault}', level='error')
+        self.safety.reentry.note_start_move(result.torque_nm, state.velocity_radps)
         if not self.hand_over_in_doubt() and self.active:
             self.pub_cmd.publish(self.wire.command_out(result.torque_nm, stamp_ns))
         if self.wall:

@@ -42,7 +42,7 @@ class ControllerNode(RehabNode):
         self.tick = ControlTick(
             cfg, self.clock_mode, self.create_publisher(Float64MultiArray, topics.COMMANDS, qos),
             self.create_publisher(JointState, topics.CONTROLLER_STATUS, qos), self.wire,
-            self.get_logger(), self.log_throttled, self.dt_ns)
+            self.get_logger(), self.log_throttled, self.dt_ns, self._estop_sender)
         self.safety = self.safety_side = self.tick.safety
         self.stops = self.tick.stops
         needs = {'state'} | ({'wrench'} if self.mode == 'model_based' else set())

@@ -52,8 +52,12 @@ a re-entry that was not needed costs only a gentle blend.
 * **The next fresh step re-enters** as above.  So does a fresh step after a gap or a
   measurement watchdog trip.
 
-The first step of a run is no re-entry: the plant's start-up hold hands over to
-the law's first command as the paper's initial transient.
+**The gentle start** (wall clock, so every hardware backend): the first step of a run
+is a re-entry too (:meth:`ReEntry.start_gently`), from wherever the robot's start-up
+hold keeps the arm: it moves within the torque limit to the reference before tracking
+begins, instead of the paper's transient (over 200 N m from q = 0 with the paper's
+gains).  The lockstep keeps the paper's start, so the paper's figures do not change.
+The move's peak torque and speed are reported (``start_move``).
 """
 from __future__ import annotations
 
@@ -124,6 +128,7 @@ class ReEntry:
         self._coefficients: tuple[tuple[float, ...], ...] | None = None
         self.count = 0
         self.max_offset_rad = 0.0    # largest |e0| of any re-entry [rad]
+        self._start_move: dict | None = None    # the gentle start's move (wall clock)
 
     @property
     def active(self) -> bool:
@@ -132,6 +137,23 @@ class ReEntry:
     def out_of_hands(self) -> None:
         """The arm is not driven by us (a measurement watchdog trip)."""
         self._out_of_hands = True
+
+    def start_gently(self) -> None:
+        """The run's first law step re-enters from the measured arm (module docstring)
+        and the move that follows is measured (:meth:`note_start_move`)."""
+        self.pending = True
+        self._start_move = {'peak_torque_nm': [0.0, 0.0], 'peak_velocity_radps': [0.0, 0.0],
+                            'offset_rad': None}
+
+    def note_start_move(self, torque_nm, velocity_radps) -> None:
+        """Peaks of |tau| and |q'| while the gentle start's blend runs."""
+        move = self._start_move
+        if move is None or self.count > 1 or (self.count == 1 and not self.active):
+            return
+        for j in range(2):
+            move['peak_torque_nm'][j] = max(move['peak_torque_nm'][j], abs(float(torque_nm[j])))
+            move['peak_velocity_radps'][j] = max(move['peak_velocity_radps'][j],
+                                                 abs(float(velocity_radps[j])))
 
     def after_stop(self) -> None:
         """A stop of ours ended (an e-stop reset at rest): the next law step re-enters."""
@@ -189,6 +211,8 @@ class ReEntry:
         q = np.asarray(position_rad, dtype=float)
         qd, vd, ad = (np.asarray(x, dtype=float) for x in ref)
         e0 = q - qd
+        if self.count == 1 and self._start_move is not None:
+            self._start_move['offset_rad'] = [float(v) for v in e0]
         self.max_offset_rad = max(self.max_offset_rad, float(np.max(np.abs(e0))))
         self._coefficients = tuple(_quintic(float(e0[j]), -float(vd[j]), -float(ad[j]),
                                             self.blend_s) for j in range(2))
@@ -211,4 +235,5 @@ class ReEntry:
     def report(self) -> dict:
         return {'reentries': self.count, 'late_steps_held': self.hold_steps,
                 'reentry_max_offset_rad': self.max_offset_rad,
-                'last_reentry_s': None if math.isnan(self.started_s) else self.started_s}
+                'last_reentry_s': None if math.isnan(self.started_s) else self.started_s,
+                'start_move': self._start_move}

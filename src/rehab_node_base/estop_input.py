@@ -11,6 +11,7 @@ from std_srvs.srv import Trigger
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import MalformedMessageError
 from rehab_node_base.counters import Counters
+from rehab_node_base.polled import PolledSubscription
 from rehab_safety.estop import EstopLatch
 
 __all__ = ['EstopInput']
@@ -21,13 +22,28 @@ class EstopInput:
     ``changed``: publish the safety state now (diagnostics' force_update)."""
 
     def __init__(self, node, side, counters: Counters, rest_velocity_radps: float,
-                 on_engaged: Callable[[], None], changed: Callable[[], None]):
+                 on_engaged: Callable[[], None], changed: Callable[[], None],
+                 polled: bool = False):
+        """``polled``: the robot side's wall loop takes the e-stop itself at every tick
+        (:meth:`poll`), as a drive reads its e-stop input each cycle: an executor busy
+        with other work (a composed process under load) would deliver it late."""
         self.node, self.side, self.counters = node, side, counters
         self.on_engaged, self.changed = on_engaged, changed
         self.latch = EstopLatch(rest_velocity_radps)
         self.service = node.create_service(Trigger, '~/reset_estop', self._on_reset)
-        self.subscription = node.create_subscription(Bool, topics.ESTOP, self.on_bytes,
-                                                     topics.QOS_LATCHED, raw=True)
+        self.polled = PolledSubscription(node, Bool, topics.ESTOP, topics.QOS_LATCHED) \
+            if polled else None
+        if polled:
+            counters.received.setdefault(topics.ESTOP, 0)
+        else:
+            self.subscription = node.create_subscription(Bool, topics.ESTOP, self.on_bytes,
+                                                         topics.QOS_LATCHED, raw=True)
+
+    def poll(self) -> None:
+        """Every e-stop message waiting (polled mode), oldest first."""
+        while (taken := self.polled.take()) is not None:
+            self.counters.received[topics.ESTOP] += 1
+            self.on_bytes(taken[0])
 
     def on_bytes(self, buf: bytes) -> None:
         """Raw: a message that is no valid Bool (garbage, or a bool byte other than 0

@@ -118,11 +118,12 @@ class RehabNode(ManagedNode):
                                            **kwargs)
 
     # ---------------------------------------------------------------- safety
-    def offer_estop(self) -> None:
-        """/rehab/estop and ``~/reset_estop`` for :attr:`safety_side`."""
+    def offer_estop(self, polled: bool = False) -> None:
+        """/rehab/estop and ``~/reset_estop`` for :attr:`safety_side` (``polled``: taken
+        by the node's own loop, rehab_node_base.estop_input)."""
         self.estop = EstopInput(self, self.safety_side, self.counts,
                                 self.cfg.safety.stop.rest_velocity_radps,
-                                self.on_estop_engaged, self.diagnostics.force_update)
+                                self.on_estop_engaged, self.diagnostics.force_update, polled)
 
     def on_estop_engaged(self) -> None:
         """Override: an immediate reaction to the e-stop (the controller's 0 N m)."""

@@ -78,7 +78,11 @@ class ArmSide:
                 effort_nm=self.run.last_applied_nm()))
 
     def take_commands(self) -> None:
-        """Wall clock: every command waiting in the reader, oldest first."""
+        """Wall clock: the e-stop first, then every command waiting in the reader,
+        oldest first."""
+        estop = getattr(self.node, 'estop', None)
+        if estop is not None and estop.polled is not None:
+            estop.poll()
         while (taken := self.command_reader.take()) is not None:
             self.on_command(*taken)
 
@@ -143,6 +147,8 @@ class ArmSide:
             self.thread.join(timeout=2.0)
         if self.command_reader is not None and not (self.thread and self.thread.is_alive()):
             self.command_reader.destroy()     # no thread takes from it any more
+            if getattr(node, 'estop', None) is not None and node.estop.polled is not None:
+                node.estop.polled.destroy()
         stats = self.run.stats()
         node.write_log(self.run.log, stats)
         publish_latched(self.pub_run_info, node.get_logger(), json.dumps(

@@ -48,7 +48,8 @@ class RobotNode(RehabNode):
         self.run = RobotRun(cfg, self.clock_mode, backend)
         self.safety_side = self.run
         self.arm = ArmSide(self, self.run, self.publish_sample)
-        self.offer_estop()
+        # the wall loop takes the e-stop at every tick itself (rehab_node_base.estop_input)
+        self.offer_estop(polled=self.clock_mode == 'wall')
         self.get_logger().info(
             f'backend {backend.name}: {cfg.run.mode} / {cfg.run.scenario}, {cfg.ticks} '
             f'ticks, clock {self.clock_mode}, velocity sensor '
