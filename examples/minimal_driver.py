@@ -18,6 +18,16 @@ I_j q_j'' = tau_j - b_j q_j' - c_j cos(q_j), integrated with 10 Euler sub-steps.
 two joints, in any order, among others, as joint_state_broadcaster does); velocities
 are NaN for every joint, efforts are filled.  ``--joints`` are the two joints its
 effort controller drives (``data[i]`` -> ``joints[i]``).
+
+**What it leaves out.**  It imports nothing of this project: it proves that a driver
+written from the contract page alone can run the graph.  So it has only the contract's
+minimum: the watchdog (zero torque, not a braking stop), the command's age from the
+sample it answers, and the absolute schedule.  It has no e-stop latch or
+``~/reset_estop``, no position or velocity limits, no category-1 stop with gravity
+compensation, no start-up timeout, no lifecycle and no /diagnostics.  For a real arm,
+write a backend instead (``read()`` and ``write()``, about 40 lines:
+examples/serial_backend.py) and the robot side gives it all of them
+(docs/guides/connect-robot.md).
 """
 from __future__ import annotations
 
@@ -68,14 +78,20 @@ def main() -> int:
 
     def on_command(msg: Float64MultiArray) -> None:
         if len(msg.data) == 2 and all(math.isfinite(v) for v in msg.data):
-            command[:] = list(msg.data)
-            received[0] += 1
-            last_command_tick[0] = tick[0]
+            # The contract: a command is as old as the sample it answers (its label),
+            # from its arrival only without one; an older answer never replaces a newer.
+            answers = tick[0]
             label = msg.layout.dim[0].label if msg.layout.dim else ''
             if label.startswith('stamp_ns=') and label[9:].isdigit():
                 stamp = int(label[9:])
                 if stamp in sent_stamps:
                     answered.add(stamp)
+                    answers = sent_stamps[stamp]
+            if last_command_tick[0] is not None and answers < last_command_tick[0]:
+                return
+            command[:] = list(msg.data)
+            received[0] += 1
+            last_command_tick[0] = answers
     node.create_subscription(Float64MultiArray, '/effort_controller/commands', on_command, qos)
     executor = SingleThreadedExecutor()
     executor.add_node(node)

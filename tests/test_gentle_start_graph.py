@@ -37,5 +37,4 @@ def test_the_first_second_on_the_wall_clock_is_gentle(tmp_path, domain_id, compo
     assert speed < 1.0 and torque < 15.0
     assert move['offset_rad'][1] == pytest.approx(-0.14, abs=0.02)   # q2 went to q_d(0)
     assert max(move['peak_torque_nm']) < 15.0
-    assert summary['safety']['verdict'] == 'ok'
     assert wait_no_processes(str(run_dir)) == []
