@@ -89,6 +89,14 @@
         # torque_ramp_s (rehab_controller/reentry.py) [s].
         blend_s: 0.5
         torque_ramp_s: 0.05
+        # A step on a sample older than late_sample_ms (beyond the path's own fastest
+        # latency) does not run the law: the deployment gains are stable up to 5 ms of
+        # latency and unstable at 6 ms (docs/guides/sweeps.md), so a late sample's torque
+        # may be the unstable one.  It holds the arm instead (counted: late_steps_held);
+        # late_handover_steps late steps in a row hand the arm over to the robot side's
+        # own stop on its own, fresher sensors (no more commands: late_handovers).
+        late_sample_ms: 5.0
+        late_handover_steps: 20
       stop:
         # The reaction to an e-stop, a limit, a watchdog or a non-finite law output, on
         # both sides (rehab_safety/stop.py).  category 0: 0 N m at once (power cut, the

@@ -26,8 +26,10 @@ def _gravity(q):
 
 def _reentry(**kw) -> ReEntry:
     cfg = load_config()
-    return ReEntry(kw.get('blend_s', T), kw.get('ramp_s', 0.05), 20, DT_NS, _gravity,
-                   cfg.safety.stop, cfg.safety.torque_limit_nm)
+    resume = cfg.safety.resume.model_copy(update={
+        'blend_s': kw.get('blend_s', T), 'torque_ramp_s': kw.get('ramp_s', 0.05),
+        'late_sample_ms': kw.get('late_ms', 10.0), 'late_handover_steps': 20})
+    return ReEntry(resume, 20, DT_NS, _gravity, cfg.safety.stop, cfg.safety.torque_limit_nm)
 
 
 def test_the_quintic_against_hand_derived_values():
@@ -108,6 +110,20 @@ def test_when_the_arm_was_out_of_our_hands():
     # a constant clock offset between hosts is no lateness
     other = _reentry()
     assert {other.observe(stamp(k), stamp(k) - 3 * 10**9) for k in range(50)} == {'law'}
+
+
+def test_a_sample_later_than_the_gains_latency_margin_holds_and_a_long_run_hands_over():
+    r = _reentry(late_ms=5.0)          # the deployment gains: stable to 5 ms, not 6
+    stamp = lambda k: 10**12 + k * DT_NS             # noqa: E731
+    assert r.observe(stamp(0), 5_000 + stamp(0)) == 'law'
+    assert r.observe(stamp(1), 5_000 + stamp(1) + 5 * DT_NS) == 'law'       # 5 ms: on time
+    assert r.observe(stamp(2), 5_000 + stamp(2) + 6 * DT_NS) == 'hold'      # 6 ms: held
+    assert not r.handing_over
+    for k in range(3, 22):             # 20 late steps in a row: the robot side's stop
+        assert r.observe(stamp(k), 5_000 + stamp(k) + 8 * DT_NS) == 'hold'
+    assert r.handing_over and r.report()['late_handovers'] == 1
+    assert r.observe(stamp(22), 5_000 + stamp(22)) == 'reenter'              # on time again
+    assert not r.handing_over and r.report()['late_steps_held'] == 20
 
 
 def _law_at_rest_off_its_reference():

@@ -122,6 +122,8 @@ def table_view(summary: dict) -> dict:
             'rejected': {n: sum(t.values()) for n, t in s['rejected'].items()}}
         if any(s.get('estop_resets_refused', {}).values()):
             view['safety']['estop_resets_refused'] = s['estop_resets_refused']
+        if any(s.get('late_samples', {}).values()):
+            view['safety']['late_samples'] = s['late_samples']
         for key in ('second_publishers', 'counted'):
             if s.get(key):
                 view['safety'][key] = s[key]

@@ -246,6 +246,8 @@ class ResumeParams(_Model):
 
     blend_s: PositiveNumber                 # re-aligned reference back to q_d [s]
     torque_ramp_s: PositiveNumber           # G(q) -> the law's torque [s]
+    late_sample_ms: PositiveNumber          # a sample older than this: hold, no law [ms]
+    late_handover_steps: Integer(minimum=1)  # this many late in a row: hand over [steps]
 
 
 class SafetyParams(_Model):

@@ -55,7 +55,12 @@ class ControlTick:
             self.throttled('safe stop', lambda: f'safe stop ({self.safety.stop.phase}): '
                            f'{result.fault}', level='error')
         self.safety.reentry.note_start_move(result.torque_nm, state.velocity_radps)
-        if not self.hand_over_in_doubt() and self.active:
+        late_handover = self.safety.reentry.handing_over
+        if late_handover:
+            self.throttled('late handover', lambda: 'samples late for '
+                           f'{self.safety.params.resume.late_handover_steps} steps in a row: '
+                           'no commands; the robot side stops the arm', level='error')
+        if not self.hand_over_in_doubt() and self.active and not late_handover:
             self.pub_cmd.publish(self.wire.command_out(result.torque_nm, stamp_ns))
         if self.wall:
             self.latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)

@@ -40,8 +40,10 @@ watchdog trip, after a gap in the stamps of the steps we ran, or while our steps
 late.  Late is measured on our own clock only: the sample's age at the step,
 monotonic receive time minus stamp, less the smallest such age seen (the path's own
 latency and any clock offset between the hosts).  The threshold of both is half the
-plant's ``command_timeout_ticks``: the command still has its way back to travel, and
-a re-entry that was not needed costs only a gentle blend.
+plant's ``command_timeout_ticks`` (the command still has its way back to travel), or
+``safety.resume.late_sample_ms`` if less: the gains' measured latency margin (5 ms for the
+deployment gains, docs/guides/sweeps.md); a re-entry that was not needed costs only a
+gentle blend.
 
 * **A late step holds.**  Its command may or may not be applied: a plant that is
   starved too counts its ticks late and takes it as fresh.  So it must be safe in
@@ -49,6 +51,11 @@ a re-entry that was not needed costs only a gentle blend.
   plant held the arm, is not (it was +-50 N m).  A late step sends the configured
   stop's hold instead (the same hold as the ramp's), as the plant's own stop would
   on its sensors.
+* **Late for long, handed over.**  ``late_handover_steps`` late steps in a row: our
+  measurement keeps coming late (a starved driver, a starved loop), and the robot
+  side has fresher sensors than we do.  We send nothing more (counted:
+  ``late_handovers``) until a step is on time again; the robot side's watchdog then
+  stops the arm on its own sensors, and the next fresh step re-enters.
 * **The next fresh step re-enters** as above.  So does a fresh step after a gap or a
   measurement watchdog trip.
 
@@ -66,7 +73,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from rehab_config.schema import StopParams
+from rehab_config.schema import ResumeParams, StopParams
 from rehab_controller.reference import ReferenceSample
 from rehab_safety.stop import ControlledStop
 
@@ -96,10 +103,12 @@ class ReEntry:
 
     Parameters
     ----------
-    blend_s : float
-        Time over which the re-aligned reference returns to q_d [s].
-    torque_ramp_s : float
-        Time over which the torque goes from the hold to the law's [s].
+    resume : ResumeParams
+        ``blend_s``: time over which the re-aligned reference returns to q_d [s];
+        ``torque_ramp_s``: over which the torque goes from the hold to the law's [s];
+        ``late_sample_ms``: a step later than this holds [ms] (with half the plant's
+        timeout, whichever is less); ``late_handover_steps``: so many late steps in a
+        row hand the arm over to the robot side's stop.
     timeout_ticks : int
         The plant's ``command_timeout_ticks``.
     dt_ns : int
@@ -110,16 +119,22 @@ class ReEntry:
         The hold of late steps and the ramp's start; with ``torque_limit_nm`` (2,) [N m].
     """
 
-    def __init__(self, blend_s: float, torque_ramp_s: float, timeout_ticks: int,
+    def __init__(self, resume: ResumeParams, timeout_ticks: int,
                  dt_ns: int, gravity: Callable[[np.ndarray], np.ndarray],
                  stop: StopParams, torque_limit_nm):
         self.hold = ControlledStop(stop, torque_limit_nm, gravity)
         self.holding = False         # this step is late: it holds (module docstring)
         self.hold_steps = 0
-        self.blend_s = float(blend_s)
-        self.torque_ramp_s = float(torque_ramp_s)
-        # half the plant's timeout: the command's way back (module docstring)
-        self.threshold_ns = max(1, int(timeout_ticks) // 2) * int(dt_ns)
+        self.blend_s = float(resume.blend_s)
+        self.torque_ramp_s = float(resume.torque_ramp_s)
+        # a gap: half the plant's timeout (the command's way back); late: that, or the
+        # gains' latency margin if less (module docstring)
+        self.gap_ns = max(1, int(timeout_ticks) // 2) * int(dt_ns)
+        self.late_ns = min(self.gap_ns, int(resume.late_sample_ms * 1e6))
+        self._late_in_a_row = 0
+        self._handover_steps = int(resume.late_handover_steps)
+        self.handing_over = False    # late for so long: the robot side's stop takes over
+        self.handovers = 0
         self._best_age_ns: int | None = None     # smallest receive - stamp seen [ns]
         self._last_stamp_ns: int | None = None
         self._out_of_hands = False
@@ -168,9 +183,13 @@ class ReEntry:
         if self._best_age_ns is None or age < self._best_age_ns:
             self._best_age_ns = age
         last, self._last_stamp_ns = self._last_stamp_ns, stamp_ns
-        if last is not None and stamp_ns - last > self.threshold_ns:
+        if last is not None and stamp_ns - last > self.gap_ns:
             self._out_of_hands = True
-        self.holding = age - self._best_age_ns > self.threshold_ns and last is not None
+        self.holding = age - self._best_age_ns > self.late_ns and last is not None
+        self._late_in_a_row = self._late_in_a_row + 1 if self.holding else 0
+        handing_over = self._late_in_a_row >= self._handover_steps
+        self.handovers += handing_over and not self.handing_over
+        self.handing_over = handing_over
         if self.holding:
             self.hold_steps += 1
             self._out_of_hands = True
@@ -234,6 +253,7 @@ class ReEntry:
 
     def report(self) -> dict:
         return {'reentries': self.count, 'late_steps_held': self.hold_steps,
+                'late_handovers': self.handovers,
                 'reentry_max_offset_rad': self.max_offset_rad,
                 'last_reentry_s': None if math.isnan(self.started_s) else self.started_s,
                 'start_move': self._start_move}

@@ -48,8 +48,7 @@ class SafetyMonitor:
         self.params = params
         self.stop = ControlledStop(params.stop, params.torque_limit_nm, gravity)
         # how the law takes the arm back after a watchdog stop (rehab_controller.reentry)
-        self.reentry = ReEntry(params.resume.blend_s, params.resume.torque_ramp_s,
-                               params.command_timeout_ticks, dt_ns, gravity,
+        self.reentry = ReEntry(params.resume, params.command_timeout_ticks, dt_ns, gravity,
                                params.stop, params.torque_limit_nm)
         self.events: list[dict] = []    # {'t_s', 'kind', 'reason'}, in order
         self._last_t_s = math.nan         # time of the newest checked state [s]

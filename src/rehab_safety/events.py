@@ -9,6 +9,8 @@ stop, trip, clamp and rejected message in one place:
       'safe_stops':      [{'t_s', 'side', 'kind', 'reason'}] limit and fault stops,
       'watchdog_trips':  {'controller_measurement': n, 'plant_command': n},
       'clamped_commands': commands the plant clamped to its own torque limit,
+      'late_samples':    {'held': n, 'handovers': n} controller steps on samples older than
+                         safety.resume.late_sample_ms (held), and runs of them handed over,
       'rejected':        {node: {topic: n}} messages dropped by the validators,
       'estop_resets_refused': {'controller': n, 'plant': n} ``false`` on /rehab/estop
                          while latched (refused: only the reset service releases),
@@ -31,7 +33,7 @@ from collections.abc import Mapping
 __all__ = ['SAFETY_EVENT_EXIT', 'safety_report', 'exit_code_for', 'describe']
 
 SAFETY_EVENT_EXIT = 3
-_STOP_KINDS = ('safe_stop', 'plant_limit_stop')
+_STOP_KINDS = ('safe_stop', 'plant_limit_stop', 'hardware_fault')
 # events that make a run a 'safety event' although nothing stopped (a rogue, a liar)
 _ALARM_KINDS = ('second_publisher', 'implausible_sample', 'measurement_doubt')
 # counters of every node the summary shows: attempts refused or survived
@@ -66,6 +68,10 @@ def safety_report(controller: Mapping | None, plant: Mapping | None,
                 for node, per_topic in sorted((rejected or {}).items()) if per_topic}
     report = {'estops': estops, 'safe_stops': stops, 'watchdog_trips': trips,
               'clamped_commands': int(plant.get('clamped_commands', 0) or 0),
+              # steps on samples later than the gains' latency margin: held, and the
+              # times a run of them handed the arm to the robot side (reentry.py)
+              'late_samples': {'held': int(controller.get('late_steps_held', 0) or 0),
+                               'handovers': int(controller.get('late_handovers', 0) or 0)},
               'rejected': rejected,
               'estop_resets_refused': {
                   side: int((stats.get('counters') or {}).get('estop_topic_resets_refused', 0))
