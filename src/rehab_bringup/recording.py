@@ -13,6 +13,17 @@ __all__ = ['BringupRecording']
 NODE_NAME = 'recorder'
 
 
+def _positive(text: str) -> float:
+    import argparse
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a number, got {text!r}') from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f'expected a number > 0, got {text!r}')
+    return value
+
+
 class BringupRecording:
     """What ``bringup.py --record`` adds: one more supervised process, stopped last.
 
@@ -26,9 +37,11 @@ class BringupRecording:
     """
 
     def __init__(self, bag_dir: Path, params_file: Path, run_dir: Path, clock: str,
-                 in_process: bool = False, compression: str = 'zstd'):
+                 in_process: bool = False, compression: str = 'zstd',
+                 max_duration_s: float = 0.0, max_size_mb: float = 0.0):
         self.bag_dir = Path(bag_dir)
         self.compression = compression
+        self.max_duration_s, self.max_size_mb = max_duration_s, max_size_mb
         self.params_file = params_file
         self.run_dir = run_dir
         self.clock = clock
@@ -45,6 +58,12 @@ class BringupRecording:
                                  '(default recordings/rosbag2_<date-time>)')
         parser.add_argument('--record-compression', choices=('zstd', 'none'), default='zstd',
                             help='MCAP chunk compression of the bag (default zstd)')
+        parser.add_argument('--max-bag-duration', type=_positive, default=0.0, metavar='S',
+                            help='with --record: split the bag into files of S seconds of '
+                                 'receive time, as ros2 bag record does (default: one file)')
+        parser.add_argument('--max-bag-size', type=_positive, default=0.0, metavar='MB',
+                            help='with --record: split the bag into files of MB megabytes '
+                                 '(10^6 bytes) (default: one file)')
         parser.add_argument('--record-separate', action='store_true',
                             help='with --composed: record from a separate process instead '
                                  'of inside the composed one (slower)')
@@ -56,7 +75,8 @@ class BringupRecording:
         bag = Path(args.record) if args.record else default_bag_dir()
         in_process = bool(getattr(args, 'composed', False)) and not args.record_separate
         return cls(bag, params_file, run_dir, args.clock, in_process,
-                   getattr(args, 'record_compression', 'zstd'))
+                   getattr(args, 'record_compression', 'zstd'),
+                   getattr(args, 'max_bag_duration', 0.0), getattr(args, 'max_bag_size', 0.0))
 
     def expect_in(self, specs, mode: str, clock: str) -> None:
         """Every writer's activation waits for the recorder's reader too; with
@@ -76,7 +96,9 @@ class BringupRecording:
         return {'runtime.clock': self.clock, 'runtime.log_dir': str(self.run_dir),
                 'runtime.bag_dir': str(self.bag_dir.resolve()),
                 'runtime.params_file': str(self.params_file),
-                'runtime.bag_compression': self.compression}
+                'runtime.bag_compression': self.compression,
+                'runtime.max_bag_duration_s': f'{self.max_duration_s:g}',
+                'runtime.max_bag_size_mb': f'{self.max_size_mb:g}'}
 
     def start(self, env: dict[str, str]) -> None:
         self.bag_dir.parent.mkdir(parents=True, exist_ok=True)

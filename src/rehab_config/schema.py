@@ -516,6 +516,8 @@ class RuntimeParams(_Model):
     bag_dir: Text = ''                      # '' = recordings/<time stamp>
     params_file: Text = ''                  # copied into the bag as params.yaml
     bag_compression: Choice('zstd', 'none') = 'zstd'   # MCAP chunk compression
+    max_bag_duration_s: NonNegative = 0.0  # split the bag into files this long (0: no)
+    max_bag_size_mb: NonNegative = 0.0     # ... or this large [10^6 bytes] (0: no)
     drain_on_signal: Flag = True            # SIGINT/SIGTERM: drain before closing the bag
     batch_period_s: PositiveNumber = 0.01   # messages collect this long before one take
     lag_warn_s: PositiveNumber = 0.5

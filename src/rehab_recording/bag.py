@@ -458,6 +458,10 @@ def recording_report(bag: BagRun | Path | str) -> dict:
         'lag_peak_ms': None if recorder is None else recorder.get('lag_peak_ms'),
         'closed_cleanly': recorder is not None,
         'repaired': repaired is not None,
+        'files': len(meta.get('relative_file_paths') or []),
+        # a write failed (a full disk): the bag ends there (rehab_recording.bag_files)
+        'write_failed': None if recorder is None else recorder.get('write_failed'),
+        'not_written': None if recorder is None else recorder.get('not_written'),
     }
 
 

@@ -69,11 +69,21 @@ def expected_samples(run_info: dict) -> int:
 
 
 
-def set_ros_distro(bag_dir: Path | str, distro: str = ROS_DISTRO) -> None:
-    """Write ``ros_distro`` into metadata.yaml (rosbags' writer puts ``rosbags`` there)."""
+def set_ros_distro(bag_dir: Path | str, distro: str = ROS_DISTRO, *,
+                   files: list[dict] | None = None, custom: dict[str, str] | None = None
+                   ) -> None:
+    """Write ``ros_distro`` into metadata.yaml (rosbags' writer puts ``rosbags`` there);
+    with ``files`` (a split bag: rehab_recording.bag_files), ``relative_file_paths``
+    and ``files`` list them all; ``custom`` entries replace those of custom_data."""
     path = Path(bag_dir) / 'metadata.yaml'
     meta = yaml.safe_load(path.read_text())
-    meta['rosbag2_bagfile_information']['ros_distro'] = distro
+    info = meta['rosbag2_bagfile_information']
+    info['ros_distro'] = distro
+    if files is not None:
+        info['relative_file_paths'] = [f['path'] for f in files]
+        info['files'] = files
+    if custom:
+        info['custom_data'] = {**(info.get('custom_data') or {}), **custom}
     tmp = path.with_suffix('.yaml.tmp')
     tmp.write_text(yaml.safe_dump(meta, sort_keys=False))
     tmp.replace(path)

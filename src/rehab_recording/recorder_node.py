@@ -10,6 +10,7 @@ losses are counted: the package docstring (rehab_recording).
 """
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import time
@@ -32,6 +33,7 @@ from rehab_recording.bag_format import (
 )
 from rehab_recording.sink import BagSink
 from rehab_recording.taker import Drain, Taker, subscribe_all
+from rehab_safety.events import RECORDING_STOPPED
 
 __all__ = ['NODE_NAME', 'RecorderNode', 'main']
 
@@ -63,7 +65,10 @@ class RecorderNode(RehabNode):
         self.sink = BagSink(Path(rt.bag_dir or default_bag_dir()),
                             run_settings(self.cfg, self.clock_mode), self.per_tick,
                             self.clock_mode, self.dt_ns, rt.bag_compression, rt.params_file,
-                            self.get_logger(), self.publish_bag_diagnostics)
+                            self.get_logger(), self.publish_bag_diagnostics,
+                            max_bag_bytes=int(rt.max_bag_size_mb * 1e6),
+                            max_bag_duration_ns=int(rt.max_bag_duration_s * 1e9),
+                            on_write_failed=self._write_failed)
         # subscriptions on a helper node the executor never sees: the taker waits on
         # them with its own wait set and takes in batches
         self.sub_node = rclpy.create_node(f'{NODE_NAME}_subscriptions', context=self.context,
@@ -110,7 +115,8 @@ class RecorderNode(RehabNode):
     def publish_bag_diagnostics(self) -> None:
         if self.sim:
             self._follow_sim_time()
-        status = bag_status(self.sink, self.rt.lag_warn_s, self.taker.write_error,
+        status = bag_status(self.sink, self.rt.lag_warn_s,
+                            self.taker.write_error or self.sink.write_failed,
                             f'rehab/{NODE_NAME}/bag')
         try:
             self._bag_diag_pub.publish(bag_array(status, self.get_clock().now().to_msg()))
@@ -122,6 +128,15 @@ class RecorderNode(RehabNode):
         if now != self._clock_set_ns:
             self._clock_set_ns = now
             self.get_clock().set_ros_time_override(Time(nanoseconds=now))
+
+    def _write_failed(self, reason: str) -> None:
+        """The taker thread: the bag is closed; a safety event, not a stop (the arm is
+        not in danger), so the run goes on and its summary and exit code name it."""
+        self.run_log.record_event(RECORDING_STOPPED, reason)
+
+    def event_time_s(self) -> float:
+        """Sim time of the newest message; unknown with the wall clock."""
+        return self.sink.sim_now_ns * 1e-9 if self.sim else math.nan
 
     def _check_drained(self) -> None:
         self.finished = self.finished or self.drain.done()

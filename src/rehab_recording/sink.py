@@ -1,7 +1,13 @@
 """The bag being written and everything counted on the way in: connections with the
 publishers' QoS, messages per topic, DDS sequence gaps, tick gaps (sim time), the
 plant's count at the end (/rehab/run_info) and the receive-time clock.  Written by
-one thread (the taker); read for diagnostics."""
+one thread (the taker); read for diagnostics.
+
+The files (split by size or duration) and what happens when a write fails:
+:mod:`rehab_recording.bag_files`.  After a failed write the bag is closed at once
+(readable up to its last complete chunk, metadata.yaml written), nothing more is
+written, and what arrives is counted (``not_written``) but never waits: the taker
+goes on taking, so no publisher's queue fills behind a recorder that cannot write."""
 from __future__ import annotations
 
 import json
@@ -18,6 +24,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from rehab_config.errors import ConfigError
 from rehab_msgs_py import topics
+from rehab_recording.bag_files import BagFiles, is_disk_error
 from rehab_recording.bag_format import (
     CUSTOM_PARAMS,
     CUSTOM_RECORDER,
@@ -36,11 +43,15 @@ __all__ = ['BagSink']
 
 
 class BagSink:
-    """``on_run_info``: called once the plant's end-of-run count has been read."""
+    """``on_run_info``: called once the plant's end-of-run count has been read;
+    ``on_write_failed(reason)``: once, when a write failed and the bag was closed;
+    ``max_bag_bytes`` / ``max_bag_duration_ns``: split limits (0: one file)."""
 
     def __init__(self, bag_dir: Path, settings: dict, per_tick: list[str], clock_mode: str,
                  dt_ns: int, compression: str, params_file: str, logger,
-                 on_run_info: Callable[[], None]):
+                 on_run_info: Callable[[], None], *, max_bag_bytes: int = 0,
+                 max_bag_duration_ns: int = 0,
+                 on_write_failed: Callable[[str], None] = lambda _reason: None):
         self.bag_dir, self.settings, self.per_tick = bag_dir, settings, per_tick
         self.clock_mode, self.sim, self.dt_ns = clock_mode, clock_mode == 'sim', dt_ns
         self.logger, self.on_run_info = logger, on_run_info
@@ -55,6 +66,15 @@ class BagSink:
             # then says compression_mode ''); Foxglove, ros2 bag, rosbags and mcap read it
             self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self.writer.open()
+        self.files = BagFiles(self.writer, max_bag_bytes, max_bag_duration_ns)
+        self.files.open()
+        if self.files.reserve_error:
+            logger.warning(f'{bag_dir}: {self.files.reserve_error}; a full disk may then '
+                           f'leave the last file without its summary')
+        self.on_write_failed = on_write_failed
+        self.write_failed: str | None = None   # why writing stopped (the bag is closed)
+        self.not_written = 0                   # messages taken but not in the bag since
+        self.bag_closed = False
         (bag_dir / RUN_FILE).write_text(json.dumps(settings, indent=2) + '\n')
         self.params_text = ''
         if params_file:
@@ -86,6 +106,7 @@ class BagSink:
         self.lag_ms = self.lag_peak_ms = 0.0   # reception -> take, oldest of the last batch
         self.last_message_perf = time.perf_counter()
         self._held: list = []
+        self.handed = 0      # messages handed to the writer
 
     def snapshot_publishers(self, infos_of: Callable[[str], list]) -> None:
         """Publishers' offered QoS and type hash, for the bag's topic metadata."""
@@ -114,6 +135,28 @@ class BagSink:
         if self._held:
             batch = self._held + batch
             self._held = []
+        if self.write_failed is not None:      # taken (no queue fills), not written
+            self.not_written += len(batch)
+            self.backlog = 0
+            return
+        try:
+            self._write_batch(batch, cutoff)
+        except OSError as err:
+            if not is_disk_error(err):
+                raise
+            self._failed(err, len(batch) - len(self._held))   # this batch, tried
+            return
+        if self.files.split_due():
+            try:
+                self.files.next_file()
+            except OSError as err:
+                if not is_disk_error(err):
+                    raise
+                self._failed(err, 0)
+                return
+            self._write = fast_mcap_writer(self.writer) or self.writer.write
+
+    def _write_batch(self, batch: list, cutoff: int | None) -> None:
         if not batch:
             self.backlog = 0
             return
@@ -172,6 +215,29 @@ class BagSink:
                 time.sleep(0)
         self.sim_now_ns, self.last_stamp_ns = sim_now, last_stamp
         self.bytes_written += nbytes
+        self.handed += len(batch)
+
+    def _failed(self, err: OSError, tried: int) -> None:
+        """A write failed: the bag cut back to its last complete chunk and closed now;
+        from here on messages are only counted.  ``tried``: messages of the batch
+        being written when it failed."""
+        handed = self.handed + tried
+        self.files.roll_back()
+        by_topic = {c.topic: self.writer.counts[c.id] for c in self.writer.connections}
+        for index, spec in enumerate(TOPIC_TABLE):
+            self._count_by_index[index] = by_topic.get(spec.name, 0)
+        self.not_written = handed - sum(self._count_by_index)
+        self._held = []
+        reason = f'bag writer failed: {type(err).__name__}: {err}'
+        self.write_failed = reason
+        try:
+            self._close_bag(self.stats())
+            reason += f'; bag closed with {sum(self._count_by_index)} messages'
+        except Exception as again:   # even the freed reserve was not enough
+            reason += f'; closing it failed too ({type(again).__name__}: {again})'
+        self.write_failed = reason
+        self.logger.error(f'{reason}; recording stopped, the run goes on')
+        self.on_write_failed(reason)
 
     @property
     def written(self) -> dict[str, int]:
@@ -255,14 +321,18 @@ class BagSink:
         return max(online, plant + commands)
 
     def flush(self) -> None:
-        """Close the MCAP chunk and flush: a SIGKILL loses at most one flush period."""
-        storage = getattr(self.writer, 'storage', None)
-        chunk = getattr(storage, 'chunk', None)
-        if chunk is not None and hasattr(storage, 'close_chunk') and chunk.msgs:
-            storage.close_chunk()
-        bio = getattr(storage, 'bio', None)
-        if bio is not None:
-            bio.flush()
+        """Close the MCAP chunk (its writes go straight to the OS): a SIGKILL loses at
+        most one flush period."""
+        if self.write_failed is not None:
+            return
+        storage = self.writer.storage
+        if storage is not None and storage.chunk.msgs:
+            try:
+                storage.close_chunk()
+            except OSError as err:
+                if not is_disk_error(err):
+                    raise
+                self._failed(err, 0)
 
     def stats(self) -> dict:
         return {
@@ -274,22 +344,37 @@ class BagSink:
             'duplicates': self.duplicates if self.sim else None,
             'dropped': self.dropped(), 'backlog_peak': self.backlog_peak,
             'lag_peak_ms': round(self.lag_peak_ms, 3), 'batches': self.batches,
-            'bytes_payload': self.bytes_written,
+            'bytes_payload': self.bytes_written, 'files': len(self.files.closed) + 1,
+            'write_failed': self.write_failed, 'not_written': self.not_written,
         }
 
     def close(self, extra: dict) -> dict:
         """Metadata for topics seen without messages (as rosbag2 does), the custom data
-        and metadata.yaml; returns the final statistics (with ``extra``)."""
-        for name in self.offered:
-            if name not in self.connections:
-                self.connection(name)
+        and metadata.yaml; returns the final statistics (with ``extra``).  A bag closed
+        after a failed write gets only its recorder statistics updated, if it can."""
         self.missing = self.count_missing()
         stats = {**self.stats(), **extra}
+        if not self.bag_closed:
+            for name in self.offered:
+                if name not in self.connections:
+                    self.connection(name)
+            self._close_bag(stats)
+            return stats
+        try:
+            set_ros_distro(self.bag_dir, custom={CUSTOM_RECORDER: self._recorder_json(stats)})
+        except OSError as err:
+            self.logger.warning(f'{self.bag_dir}: final statistics not written: {err}')
+        return stats
+
+    @staticmethod
+    def _recorder_json(stats: dict) -> str:
+        return json.dumps({k: v for k, v in stats.items() if k != 'bag'}, sort_keys=True)
+
+    def _close_bag(self, stats: dict) -> None:
+        self.bag_closed = True
         self.writer.set_custom_data(CUSTOM_RUN, json.dumps(self.settings, sort_keys=True))
-        self.writer.set_custom_data(CUSTOM_RECORDER, json.dumps(
-            {k: v for k, v in stats.items() if k != 'bag'}, sort_keys=True))
+        self.writer.set_custom_data(CUSTOM_RECORDER, self._recorder_json(stats))
         if self.params_text:
             self.writer.set_custom_data(CUSTOM_PARAMS, self.params_text)
-        self.writer.close()
-        set_ros_distro(self.bag_dir)
-        return stats
+        files = self.files.close()
+        set_ros_distro(self.bag_dir, files=files)

@@ -21,19 +21,26 @@ stop, trip, clamp and rejected message in one place:
 
 Exit code (scripts/bringup.py, README "Exit codes"): SAFETY_EVENT_EXIT (3) when a
 stop was not commanded by an e-stop (a limit, a non-finite law output, the plant's
-own limit) or a watchdog tripped; an e-stop alone is a commanded stop and exits 0.
+own limit) or a watchdog tripped, or an alarm that stopped nothing was raised (a
+second publisher, an implausible sample, the recorder's ``recording_stopped`` when
+the bag could not be written); an e-stop alone is a commanded stop and exits 0.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
 
-__all__ = ['SAFETY_EVENT_EXIT', 'safety_report', 'exit_code_for', 'describe']
+__all__ = ['SAFETY_EVENT_EXIT', 'RECORDING_STOPPED', 'safety_report', 'exit_code_for',
+           'describe']
 
 SAFETY_EVENT_EXIT = 3
 _STOP_KINDS = ('safe_stop', 'plant_limit_stop')
 # events that make a run a 'safety event' although nothing stopped (a rogue, a liar)
-_ALARM_KINDS = ('second_publisher', 'implausible_sample', 'measurement_doubt')
+# the recorder could not write (a full disk): the bag ends there, the arm is not in
+# danger, the run goes on (rehab_recording.bag_files)
+RECORDING_STOPPED = 'recording_stopped'
+_ALARM_KINDS = ('second_publisher', 'implausible_sample', 'measurement_doubt',
+                RECORDING_STOPPED)
 # counters of every node the summary shows: attempts refused or survived
 COUNTED = ('implausible_samples', 'samples_withheld', 'samples_unconfirmed', 'estop_malformed',
            'parameter_changes_refused', 'parameter_requests_malformed')
