@@ -15,6 +15,7 @@ from rehab_controller.safety import build_safety
 from rehab_controller.step_log import ControllerLog, diagnostic_values, status_values
 from rehab_msgs_py import topics
 from rehab_node_base.running_stats import RunningStats
+from rehab_node_base.wall_clock import wall_ns
 
 __all__ = ['ControlTick']
 
@@ -31,7 +32,8 @@ class ControlTick:
         self.safety = build_safety(cfg.safety, cfg.robot, cfg.dt_s)
         self.stops = CommandStops(cfg, self.safety, pub_cmd, logger, dt_ns)
         self.log = ControllerLog(cfg.ticks)
-        self.latency_ms = RunningStats()   # sample stamp -> command publish (wall clock)
+        # sample stamp -> command publish, on the wall clock that does not step
+        self.latency_ms = RunningStats()
         self.compute_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
         # with the wall clock, a second publisher on a measurement topic hands the arm
         # over to the driver's own stop (SafetyMonitor.second_publisher); in lockstep
@@ -55,7 +57,7 @@ class ControlTick:
         if not self.hand_over_in_doubt() and self.active:
             self.pub_cmd.publish(self.wire.command_out(result.torque_nm, stamp_ns))
         if self.wall:
-            self.latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)
+            self.latency_ms.add((wall_ns() - stamp_ns) * 1e-6)
         if self.pub_status.get_subscription_count():     # only where someone listens
             self.pub_status.publish(topics.status_msg(
                 status_values(t_s, state.velocity_radps, result), stamp_ns))

@@ -30,10 +30,14 @@ from rehab_node_base.realtime import parse_realtime
 from rehab_node_base.run_log import RunLog
 from rehab_node_base.running_stats import RunningStats
 from rehab_node_base.sample_checks import SampleChecks
+from rehab_node_base.wall_clock import WALL, wall_ns
 from rehab_node_base.wire import Wire
 from rehab_safety.side import SafetySide
 
-__all__ = ['RehabNode', 'RunningStats']
+__all__ = ['RehabNode', 'RunningStats', 'CLOCK_STEP_NS']
+
+# a change of the system clock's offset from ours within 1 s larger than this is a step
+CLOCK_STEP_NS = 100_000_000
 
 
 class RehabNode(ManagedNode):
@@ -74,6 +78,9 @@ class RehabNode(ManagedNode):
         self.readiness = Readiness(self, self.rt)
         self.diagnostics = Diagnostics(self, self.counts, self.safety_state,
                                        self.diagnostic_values, self.steady)
+        if self.clock_mode == 'wall':
+            self._clock_offset_ns = WALL.step_ns()
+            self.create_timer(1.0, self._watch_system_clock, clock=self.steady)
 
     def _estop_sender(self):
         """The call that sends ``true`` on /rehab/estop (a latched measurement doubt)."""
@@ -158,8 +165,24 @@ class RehabNode(ManagedNode):
         return self.now_ns() if gate.against_clock else 0
 
     def now_ns(self) -> int:
-        """This node's clock [ns]: sim time with use_sim_time, else system time."""
+        """This node's clock [ns]: with the wall clock, system time that does not step
+        (rehab_node_base.wall_clock: the robot side's stamps do not follow a step
+        either); else rclpy's (sim time with use_sim_time)."""
+        if self.clock_mode == 'wall':
+            return wall_ns()
         return self.get_clock().now().nanoseconds
+
+    def _watch_system_clock(self) -> None:
+        """Name a step of the system clock (> CLOCK_STEP_NS since the last look): it
+        changes nothing here, but the operator should know."""
+        offset = WALL.step_ns()
+        step = offset - self._clock_offset_ns
+        self._clock_offset_ns = offset
+        if abs(step) > CLOCK_STEP_NS:
+            self.counts.count('system_clock_steps')
+            self.get_logger().warning(
+                f'the system clock stepped by {step * 1e-9:+.3f} s; this node measures on '
+                f'its own wall clock (monotonic), which did not')
 
     # ------------------------------------------------------- reports and logs
     def diagnostic_values(self) -> dict:

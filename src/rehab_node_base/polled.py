@@ -22,6 +22,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.type_support import check_is_valid_msg_type
 
+from rehab_node_base.wall_clock import wall_ns
+
 __all__ = ['PolledSubscription']
 
 
@@ -44,6 +46,7 @@ class PolledSubscription:
         self.msg_type = msg_type
         self.topic = topic
         self.qos = qos
+        self._empty_ns: int | None = None        # wall_ns when a take last found none
         check_is_valid_msg_type(msg_type)        # also loads its type support
         with node.handle:
             self._handle = _rclpy.Subscription(node.handle, msg_type, topic,
@@ -52,15 +55,23 @@ class PolledSubscription:
     def take(self) -> tuple[bytes, int] | None:
         """The oldest waiting message as ``(cdr bytes, received_ns)``, or None.
 
-        ``received_ns``: when the middleware received it (system clock [ns], the clock
-        of our stamps), so a message's latency does not include how long it waited
-        here for the loop; the current time where rmw gives none."""
+        ``received_ns``: when the middleware received it, on the wall clock that does
+        not step (rehab_node_base.wall_clock, the clock of our stamps), so a message's
+        latency does not include how long it waited here for the loop; now where rmw
+        gives no receive time.  rmw stamps the receipt on the system clock, so the
+        wait is measured there, and bounded by the time since the reader was last found
+        empty (the message was not there yet): a step of the system clock cannot bend it."""
         taken = self._handle.take_message(self.msg_type, True)
         if taken is None:
+            self._empty_ns = wall_ns()
             return None
         buf, info = taken
         received = info.get('received_timestamp') if isinstance(info, dict) else None
-        return buf, int(received) if received else time.time_ns()
+        now = wall_ns()
+        wait = max(0, time.time_ns() - int(received)) if received else 0
+        if self._empty_ns is not None:
+            wait = min(wait, max(0, now - self._empty_ns))
+        return buf, now - wait
 
     def destroy(self) -> None:
         self._handle.destroy_when_not_in_use()

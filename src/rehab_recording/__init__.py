@@ -28,8 +28,11 @@ hash go into metadata.yaml, as rosbag2 does) or when its first message arrives.
   depth-1 one).  ``ros2 bag play`` then replays a run at its simulated pace,
   consistent with the recorded /clock topic.  A tick's sample, published just
   before its /clock, carries the previous tick's time; messages before the first
-  tick carry 0.  With ``runtime.clock: wall`` it is the DDS reception time (system
-  clock, ns since the epoch).  Times never decrease in file order.
+  tick carry 0.  With ``runtime.clock: wall`` it is the DDS reception time on the
+  recorder's wall clock (ns since the epoch: the system time at its start, advanced
+  by the monotonic clock, rehab_node_base.wall_clock), so a step of the system
+  clock (NTP) neither bends the bag's times nor piles messages on one instant.
+  Times never decrease in file order.
 * **Losses are counted, never silent.**  Each per-tick topic has one publisher, so
   a gap in the DDS publication sequence numbers is a message lost before the
   recorder (counted as it happens, with a warning); at the end each per-tick topic
@@ -46,6 +49,12 @@ hash go into metadata.yaml, as rosbag2 does) or when its first message arrives.
   ``runtime.flush_period_s`` (0.5 s), so a killed recorder loses at most the last
   half second.  ``scripts/repair_bag.py BAG`` rebuilds the MCAP summary and
   metadata.yaml from what is on disk.
+
+* **Split and full-disk**: ``runtime.max_bag_duration_s`` / ``runtime.max_bag_size_mb``
+  (``bringup.py --max-bag-duration / --max-bag-size``) split the bag into
+  ``<bag>_<i>.mcap`` files listed in metadata.yaml; a write that fails (a full disk)
+  closes the bag at its last complete chunk and records a ``recording_stopped``
+  safety event, and the run goes on (``bag_files``).
 
 Besides ``metadata.yaml`` and ``<bag>.mcap`` the bag directory holds
 ``rehab_run.json`` (the run settings, written at start so a killed recording still

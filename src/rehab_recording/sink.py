@@ -24,6 +24,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from rehab_config.errors import ConfigError
 from rehab_msgs_py import topics
+from rehab_node_base.wall_clock import wall_ns
 from rehab_recording.bag_files import BagFiles, is_disk_error
 from rehab_recording.bag_format import (
     CUSTOM_PARAMS,
@@ -171,7 +172,7 @@ class BagSink:
         self.backlog = len(batch)
         self.backlog_peak = max(self.backlog_peak, self.backlog)
         if batch:
-            self.lag_ms = (time.time_ns() - batch[0][0]) * 1e-6
+            self.lag_ms = (wall_ns() - batch[0][0]) * 1e-6    # the taker's clock
             self.lag_peak_ms = max(self.lag_peak_ms, self.lag_ms)
             self.last_message_perf = time.perf_counter()
         write = self._write

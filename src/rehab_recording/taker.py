@@ -8,6 +8,7 @@ import threading
 import time
 from collections.abc import Callable
 
+from rehab_node_base.wall_clock import wall_ns
 from rehab_recording.sink import BagSink
 from rehab_recording.topic_table import TOPIC_TABLE
 
@@ -28,9 +29,16 @@ def subscribe_all(node) -> dict:
                     else DurabilityPolicy.VOLATILE)), raw=True) for spec in TOPIC_TABLE}
 
 
-def take_all(entries) -> list:
-    """Every message waiting in every subscription: (received ns, index, seq, bytes)."""
-    batch = []
+def take_all(entries, since_ns: int | None = None) -> list:
+    """Every message waiting in every subscription: (received ns, index, seq, bytes).
+
+    ``received``: on this process's wall clock that does not step
+    (rehab_node_base.wall_clock), the time of the take less how long the message
+    waited.  DDS stamps its receipt on the system clock, so the wait is measured
+    there, right after the take, and bounded by the time since ``since_ns`` (the
+    previous take began; it was not there yet): a step of the system clock between
+    receipt and take cannot move a message by the step."""
+    taken_all = []
     for index, spec, sub in entries:
         handle = sub.handle
         with handle:
@@ -39,8 +47,16 @@ def take_all(entries) -> list:
                 if taken is None:
                     break
                 data, info = taken
-                batch.append((info.get('received_timestamp') or time.time_ns(), index,
-                              info.get('publication_sequence_number'), data))
+                taken_all.append((info.get('received_timestamp'), index,
+                                  info.get('publication_sequence_number'), data))
+    system_now, wall_now = time.time_ns(), wall_ns()
+    longest = None if since_ns is None else max(0, wall_now - since_ns)
+    batch = []
+    for received, index, seq, data in taken_all:
+        wait = max(0, system_now - received) if received else 0
+        if longest is not None and wait > longest:
+            wait = longest
+        batch.append((wall_now - wait, index, seq, data))
     return batch
 
 
@@ -61,6 +77,7 @@ class Taker:
         self._stop = threading.Event()
         self._last_flush = time.monotonic()
         self._warned_at = 0.0
+        self._last_take_ns: int | None = None     # wall clock (wall_ns) [ns]
         self.thread = threading.Thread(target=self._loop, name='bag-taker', daemon=True)
 
     def start(self) -> None:
@@ -96,8 +113,9 @@ class Taker:
                     wait_set.wait(50_000_000)                      # GIL released
                     if wait_set.get_ready_entities('subscription') and self.batch_period_s > 0:
                         time.sleep(self.batch_period_s)            # let a batch accumulate
-                cutoff = time.time_ns()
-                batch = take_all(entries)
+                cutoff = wall_ns()
+                batch = take_all(entries, self._last_take_ns)
+                self._last_take_ns = cutoff
             except Exception:
                 if self.context.ok():
                     raise
