@@ -62,5 +62,6 @@ def test_a_step_of_the_system_clock_does_not_stop_the_session(tmp_path, domain_i
         # ... and did not make its samples look stale: a step of the clock they were
         # compared with would refuse every sample after it (thousands)
         assert stats['rejected'].get(topic, 0) < 20, (node, stats['rejected'])
+    assert summary['safety']['counted']['controller']['system_clock_steps'] == 1
     controller = json.loads((run_dir / 'controller.json').read_text())
     assert controller['latency_ms']['p99'] < 100, controller['latency_ms']

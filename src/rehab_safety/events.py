@@ -43,7 +43,8 @@ _ALARM_KINDS = ('second_publisher', 'implausible_sample', 'measurement_doubt',
                 RECORDING_STOPPED)
 # counters of every node the summary shows: attempts refused or survived
 COUNTED = ('implausible_samples', 'samples_withheld', 'samples_unconfirmed', 'estop_malformed',
-           'parameter_changes_refused', 'parameter_requests_malformed')
+           'parameter_changes_refused', 'parameter_requests_malformed',
+           'system_clock_steps')     # survived: the nodes measure on a clock that does not step
 
 
 def _t(value) -> float | None:

@@ -3,7 +3,11 @@
 Without the window, one message stamped an hour ahead made every real sample after
 it "not newer" and blinded the observer for good.  With it, a stamp is accepted only
 if |stamp - now| <= window (now = the receiving node's clock: sim time with the sim
-clock, system time with the wall clock) and it is newer than the last accepted one.
+clock; with the wall clock, system time that does not step, rehab_node_base.wall_clock)
+and it is newer than the last accepted one.  A step of the receiving host's system
+clock therefore changes nothing; stamps that step themselves by more than the window
+are refused, every one, until they agree with the clock again (docs/reference/clocks.md,
+"A system clock that steps").
 Every accepted stamp is therefore at most ``window`` ahead of the clock, so no single
 message can lock the real stream out for longer than the window (README, "Stamps").
 The window must cover the clock offset between robot PC and control PC plus the
