@@ -11,7 +11,10 @@ holds everything up to the last complete chunk.  This script reads every complet
 record (mcap StreamReader, stopping at the first truncated one), writes a complete
 MCAP file with the same topics, types, QoS and receive times, and metadata.yaml
 with the run settings taken from the side files (rehab_run.json, params.yaml).  The
-damaged file is kept as ``<name>.mcap.damaged``.  Then:
+damaged file is kept as ``<name>.mcap.damaged``.  Of a split bag
+(``--max-bag-duration`` / ``--max-bag-size``) the closed files ``<bag>_<i>.mcap`` are
+kept as they are and the one being written, ``<bag>.mcap``, becomes the next
+``<bag>_<n>.mcap``; metadata.yaml lists them all.  Then:
 
     .venv/bin/python scripts/analyze.py recordings/rosbag2_2026_01_01-12_00_00
 

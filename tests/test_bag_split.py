@@ -244,3 +244,28 @@ def test_full_disk_stops_the_recording_not_the_run(tmp_path, domain_id, tiny_dis
     assert sum(counts.values()) == info['message_count']
     assert summary['recording']['write_failed'] and summary['recording']['closed_cleanly']
     assert not (bag / '.rehab_reserve').exists()
+
+
+def test_repair_rebuilds_the_file_being_written_of_a_split_bag(tmp_path):
+    """A recorder killed while splitting: its closed files stay, the one it was
+    writing (no summary, no footer) is rebuilt, and metadata.yaml lists them all."""
+    import shutil
+
+    from rehab_recording.bag import repair_bag
+    live = tmp_path / 'live'
+    sink = _sink(live, max_bag_bytes=150_000)
+    _write(sink, 150)                           # 7 500 messages, flushed every 10 batches
+    killed = tmp_path / 'killed'
+    shutil.copytree(live, killed / 'live')      # what a SIGKILL leaves on disk now
+    sink.close({})
+    bag = killed / 'live'
+    assert not (bag / 'metadata.yaml').exists() and (bag / 'live.mcap').exists()
+    closed = sorted(p.name for p in bag.glob('live_*.mcap'))
+    assert len(closed) >= 3
+    result = repair_bag(bag)
+    files = assert_files_listed(bag)
+    assert [f['path'] for f in files] == [*closed, f'live_{len(closed)}.mcap']
+    assert 0 < result.messages == files[-1]['message_count']
+    total = rosbags_counts(bag, decode=False)['/joint_states']
+    assert 7_000 < total <= 7_500            # the last flush period may be lost
+    assert (bag / 'live.mcap.damaged').exists() and not (bag / '.rehab_reserve').exists()

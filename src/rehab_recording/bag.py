@@ -47,6 +47,7 @@ from rehab_analysis.graph_log import assemble_trajectory, forward_fill
 from rehab_analysis.summary import Trajectory, compute_summary, timing_summary
 from rehab_config.schema import RunParams
 from rehab_msgs_py import contract as topics
+from rehab_recording.bag_files import RESERVE_NAME
 from rehab_recording.bag_format import (
     CUSTOM_PARAMS,
     CUSTOM_RECORDER,
@@ -482,6 +483,61 @@ def _read_run_info(bag: Path) -> dict | None:
 
 
 # -------------------------------------------------------------------- repair
+def _closed_split_files(bag: Path, files: list[Path]) -> list[Path]:
+    """The closed files of a split bag (``<bag>_<i>.mcap``, i = 0, 1, ...) when the rest
+    is the one being written (``<bag>.mcap``, rehab_recording.bag_files); else []."""
+    numbered = [bag / f'{bag.name}_{i}.mcap' for i in range(len(files) - 1)]
+    if len(files) < 2 or sorted([*numbered, bag / f'{bag.name}.mcap']) != files:
+        return []
+    return numbered
+
+
+def _add_closed_files(target: Path, closed: list[Path], last_name: str) -> None:
+    """metadata.yaml of the rebuilt last file (in ``target``) extended by the closed
+    files before it, each read from its own MCAP summary."""
+    from mcap.reader import make_reader
+    path = target / 'metadata.yaml'
+    meta = yaml.safe_load(path.read_text())
+    info = meta['rosbag2_bagfile_information']
+    entries, by_topic = [], {}
+    start, end = None, None
+    for f in closed:
+        with f.open('rb') as stream:
+            summary = make_reader(stream).get_summary()
+        if summary is None or summary.statistics is None:
+            raise BagError(f'{f}: a closed file of the split bag has no summary')
+        stats = summary.statistics
+        for cid, n in stats.channel_message_counts.items():
+            topic = summary.channels[cid].topic
+            by_topic[topic] = by_topic.get(topic, 0) + n
+        count = int(stats.message_count)
+        first = int(stats.message_start_time) if count else 0
+        entries.append({'path': f.name, 'starting_time': {'nanoseconds_since_epoch': first},
+                        'duration': {'nanoseconds': int(stats.message_end_time) - first
+                                     if count else 0}, 'message_count': count})
+        if count:
+            start = first if start is None else min(start, first)
+            end = int(stats.message_end_time) if end is None else max(end, stats.message_end_time)
+    last = dict(info['files'][0], path=last_name)
+    if last['message_count']:
+        first = last['starting_time']['nanoseconds_since_epoch']
+        start = first if start is None else min(start, first)
+        end = first + last['duration']['nanoseconds'] if end is None else max(
+            end, first + last['duration']['nanoseconds'])
+    for entry in info['topics_with_message_count']:
+        entry['message_count'] += by_topic.pop(entry['topic_metadata']['name'], 0)
+    if by_topic:
+        raise BagError(f'{closed[0].parent}: topics {sorted(by_topic)} of the closed files '
+                       f'are not in the file being written')
+    info['files'] = [*entries, last]
+    info['relative_file_paths'] = [e['path'] for e in info['files']]
+    info['message_count'] = sum(e['message_count'] for e in info['files'])
+    info['starting_time'] = {'nanoseconds_since_epoch': int(start or 0)}
+    info['duration'] = {'nanoseconds': int((end or 0) - (start or 0))}
+    path.write_text(yaml.safe_dump(meta, sort_keys=False))
+
+
+
 @dataclass
 class ScanResult:
     schemas: dict          # id -> mcap Schema
@@ -543,7 +599,10 @@ def repair_bag(bag: Path | str, *, force: bool = False) -> RepairResult:
     The damaged file is kept beside the new one as ``<name>.mcap.damaged``.  Run
     settings and parameters are restored from the side files the recorder writes at
     start (``rehab_run.json``, ``params.yaml``) into ``custom_data``, and a
-    ``rehab.repaired`` entry records what was recovered.
+    ``rehab.repaired`` entry records what was recovered.  Of a split bag
+    (rehab_recording.bag_files) the closed files ``<bag>_<i>.mcap`` stay as they are,
+    the one being written (``<bag>.mcap``) is rebuilt as the next ``<bag>_<n>.mcap``,
+    and metadata.yaml lists them all.  The disk reserve the recorder left is removed.
     """
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from rosbags.rosbag2.metadata import parse_qos
@@ -557,9 +616,14 @@ def repair_bag(bag: Path | str, *, force: bool = False) -> RepairResult:
         raise BagError(f'{bag}: metadata.yaml exists; the bag needs no repair '
                        f'(use --force to rebuild it anyway)')
     files = sorted(p for p in bag.glob('*.mcap'))
-    if len(files) != 1:
-        raise BagError(f'{bag}: expected one .mcap file, found {[p.name for p in files]}')
-    source = files[0]
+    closed = _closed_split_files(bag, files)
+    if closed:          # a split bag: the files closed before stay, the last is rebuilt
+        source, final_name = bag / f'{bag.name}.mcap', f'{bag.name}_{len(closed)}.mcap'
+    elif len(files) == 1:
+        source, final_name = files[0], files[0].name
+    else:
+        raise BagError(f'{bag}: expected one .mcap file, or the numbered files of a split '
+                       f'bag and the one being written, found {[p.name for p in files]}')
     scan = scan_mcap(source)
     if not scan.channels:
         raise BagError(f'{source}: no complete channel record; nothing to recover '
@@ -615,12 +679,15 @@ def repair_bag(bag: Path | str, *, force: bool = False) -> RepairResult:
             'bytes_read': scan.bytes_read, 'bytes_total': scan.bytes_total}, sort_keys=True))
         writer.close()
         set_ros_distro(target)
+        if closed:
+            _add_closed_files(target, closed, final_name)
         damaged = source.with_name(source.name + '.damaged')
         if damaged.exists():
             damaged.unlink()
         source.rename(damaged)
-        (target / source.name).rename(bag / source.name)
+        (target / source.name).rename(bag / final_name)
         (target / 'metadata.yaml').replace(bag / 'metadata.yaml')
+        (bag / RESERVE_NAME).unlink(missing_ok=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return RepairResult(bag, sum(counts.values()), counts, scan.complete, scan.error,
