@@ -232,6 +232,7 @@ def test_full_disk_stops_the_recording_not_the_run(tmp_path, domain_id, tiny_dis
     assert 'No space left on device' in events[0]['reason']
     assert summary['safety']['safe_stops'] == [] and summary['safety']['estops'] == 0
     assert 'recorder: recording_stopped' in out
+    assert 'bringup: bag (recording stopped early, readable up to there: ' in out
     # control ran to the end
     plant = json.loads((run_dir / 'plant.json').read_text())
     assert plant['ticks_completed'] == ticks and plant['completed']

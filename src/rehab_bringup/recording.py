@@ -1,12 +1,13 @@
 """``bringup.py --record``: the recorder as one more supervised node, stopped last."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from rehab_bringup.nodes import managed_names, module_of, plant_start_parameters
 from rehab_bringup.supervisor import NodeSpec, Supervisor
-from rehab_recording.bag import recording_report
-from rehab_recording.bag_format import default_bag_dir
+from rehab_recording.bag import BagError, bag_metadata, recording_report
+from rehab_recording.bag_format import CUSTOM_RECORDER, default_bag_dir
 
 __all__ = ['BringupRecording']
 
@@ -128,4 +129,16 @@ class BringupRecording:
     def report(self) -> None:
         state = 'bag' if (self.bag_dir / 'metadata.yaml').exists() else \
             'bag (not closed; repair with scripts/repair_bag.py)'
+        failed = self._write_failed()
+        if failed:
+            state = f'bag (recording stopped early, readable up to there: {failed})'
         print(f'bringup: {state}: {self.bag_dir}', flush=True)
+
+    def _write_failed(self) -> str | None:
+        """Why the recorder stopped writing, from the bag's metadata (cheap: no
+        message is read)."""
+        try:
+            custom = bag_metadata(self.bag_dir).get('custom_data') or {}
+            return json.loads(custom.get(CUSTOM_RECORDER, '{}')).get('write_failed')
+        except (BagError, ValueError, AttributeError):    # no metadata (killed): said above
+            return None
