@@ -65,3 +65,40 @@ def test_a_step_of_the_system_clock_does_not_stop_the_session(tmp_path, domain_i
     assert summary['safety']['counted']['controller']['system_clock_steps'] == 1
     controller = json.loads((run_dir / 'controller.json').read_text())
     assert controller['latency_ms']['p99'] < 100, controller['latency_ms']
+
+
+class _FakeHandle:
+    """A raw subscription's handle that holds ``messages`` (data, info) to take."""
+
+    def __init__(self, messages):
+        self.messages = list(messages)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *_exc):
+        return False
+
+    def take_message(self, _cls, _raw):
+        return self.messages.pop(0) if self.messages else None
+
+
+@pytest.mark.parametrize('step_ns', [1_000_000_000, -1_000_000_000])
+def test_recorder_receive_times_do_not_follow_a_step_between_receipt_and_take(monkeypatch,
+                                                                               step_ns):
+    """DDS stamped the receipt before the system clock stepped, the take comes after:
+    the bag's receive time stays within the time since the previous take."""
+    from types import SimpleNamespace
+
+    from rehab_node_base.wall_clock import wall_ns
+    from rehab_recording import taker
+    from rehab_recording.topic_table import TOPIC_TABLE
+    received = time.time_ns() - 2_000_000                 # 2 ms ago, before the step
+    sub = SimpleNamespace(handle=_FakeHandle([(b'x', {'received_timestamp': received,
+                                                      'publication_sequence_number': 7})]))
+    previous_take = wall_ns() - 5_000_000
+    real = time.time_ns
+    monkeypatch.setattr(taker.time, 'time_ns', lambda: real() + step_ns)   # the step
+    (stamp, index, seq, data), = taker.take_all([(0, TOPIC_TABLE[0], sub)], previous_take)
+    assert (index, seq, data) == (0, 7, b'x')
+    assert previous_take <= stamp <= wall_ns()            # not 1 s off
