@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 from collections.abc import Callable
 
 from geometry_msgs.msg import WrenchStamped
@@ -21,6 +20,7 @@ from rehab_msgs_py.errors import RehabError
 from rehab_node_base.managed import ActivationRefused
 from rehab_node_base.polled import PolledSubscription
 from rehab_node_base.run_log import publish_latched
+from rehab_node_base.wall_clock import wall_ns
 
 __all__ = ['ArmSide']
 
@@ -88,7 +88,7 @@ class ArmSide:
 
     def on_command(self, msg, arrival: int | None = None) -> None:
         """``arrival``: when the middleware received it [ns] (now if not given)."""
-        arrival = time.time_ns() if arrival is None else arrival
+        arrival = wall_ns() if arrival is None else arrival
         node = self.node
         node.counts.received[topics.COMMANDS] += 1
         try:

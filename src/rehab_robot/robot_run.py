@@ -40,6 +40,7 @@ from rehab_config.errors import ConfigError
 from rehab_hardware.interface import HardwareFault, HardwareInterface, Reading
 from rehab_msgs_py.contract import tick_from_ns
 from rehab_node_base.running_stats import RunningStats
+from rehab_node_base.wall_clock import wall_ns
 from rehab_robot.guard import RobotGuard
 from rehab_robot.wall_schedule import WallSchedule
 from rehab_safety.startup_hold import StartupHold
@@ -288,7 +289,7 @@ class RobotRun:
         and after it (the answer to the last sample, if it is here)."""
         last = self.ticks - 1
         self.schedule.start()
-        self.wall_origin_ns = time.time_ns()
+        self.wall_origin_ns = wall_ns()      # the clock every node compares stamps on
         publish_sample()
         while self.tick < last and not stopped():
             take_commands()
