@@ -180,6 +180,8 @@ class SafetyMonitor:
     def stop_status(self) -> str | None:
         """'stopped (phase): reason' while a stop is active, else None."""
         reason = self.active_stop
+        if self.estop and self.safe_stop_reason:     # our own decision sent the e-stop:
+            reason = f'{self.safe_stop_reason} (emergency stop)'    # name the cause
         return None if reason is None else f'stopped ({self.stop.phase or "next tick"}): {reason}'
 
     def watchdog_status(self) -> str | None:
