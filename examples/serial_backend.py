@@ -18,9 +18,7 @@ import numpy as np
 from rehab_hardware.interface import HardwareFault, HardwareInterface, Reading
 
 
-class SerialArm(HardwareInterface):
-    name = 'serial arm'
-
+class SerialArm(HardwareInterface, name='serial arm'):
     def on_configure(self, cfg) -> None:
         port = os.environ.get('ARM_PORT', '/dev/ttyUSB0')
         self.device = open(port, 'r+b', buffering=0)     # closed in on_deactivate

@@ -77,6 +77,15 @@ class HardwareInterface:
     lockstep_capable: ClassVar[bool] = False
     name: ClassVar[str] = 'hardware'
 
+    def __init_subclass__(cls, name: str | None = None, lockstep_capable: bool | None = None,
+                          **kwargs) -> None:
+        """``class Arm(HardwareInterface, name='my arm', lockstep_capable=True)``."""
+        super().__init_subclass__(**kwargs)
+        if name is not None:
+            cls.name = name
+        if lockstep_capable is not None:
+            cls.lockstep_capable = lockstep_capable
+
     def on_configure(self, cfg) -> None:
         """Open the hardware for ``cfg`` (rehab_config.schema.StackConfig)."""
 

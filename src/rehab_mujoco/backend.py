@@ -15,10 +15,7 @@ from rehab_mujoco.plant import MujocoPlant
 __all__ = ['MujocoArm']
 
 
-class MujocoArm(HardwareInterface):
-    lockstep_capable = True
-    name = 'mujoco'
-
+class MujocoArm(HardwareInterface, name='mujoco', lockstep_capable=True):
     def on_configure(self, cfg) -> None:
         self.plant = MujocoPlant.from_config(cfg)
         self.dt_s = cfg.dt_s

@@ -16,10 +16,7 @@ from rehab_plant.plant import SimulatedPlant, apply
 __all__ = ['SimulatedArm']
 
 
-class SimulatedArm(HardwareInterface):
-    lockstep_capable = True
-    name = 'sim'
-
+class SimulatedArm(HardwareInterface, name='sim', lockstep_capable=True):
     def on_configure(self, cfg) -> None:
         self.plant = SimulatedPlant.from_config(cfg)
         self.delay = ActuationDelay.from_config(cfg)
