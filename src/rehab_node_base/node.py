@@ -30,14 +30,11 @@ from rehab_node_base.realtime import parse_realtime
 from rehab_node_base.run_log import RunLog
 from rehab_node_base.running_stats import RunningStats
 from rehab_node_base.sample_checks import SampleChecks
-from rehab_node_base.wall_clock import WALL, wall_ns
+from rehab_node_base.wall_clock import StepWatch, wall_ns
 from rehab_node_base.wire import Wire
 from rehab_safety.side import SafetySide
 
-__all__ = ['RehabNode', 'RunningStats', 'CLOCK_STEP_NS']
-
-# a change of the system clock's offset from ours within 1 s larger than this is a step
-CLOCK_STEP_NS = 100_000_000
+__all__ = ['RehabNode', 'RunningStats']
 
 
 class RehabNode(ManagedNode):
@@ -79,8 +76,7 @@ class RehabNode(ManagedNode):
         self.diagnostics = Diagnostics(self, self.counts, self.safety_state,
                                        self.diagnostic_values, self.steady)
         if self.clock_mode == 'wall':
-            self._clock_offset_ns = WALL.step_ns()
-            self.create_timer(1.0, self._watch_system_clock, clock=self.steady)
+            self.clock_steps = StepWatch(self)
 
     def _estop_sender(self):
         """The call that sends ``true`` on /rehab/estop (a latched measurement doubt)."""
@@ -126,8 +122,7 @@ class RehabNode(ManagedNode):
 
     # ---------------------------------------------------------------- safety
     def offer_estop(self, polled: bool = False) -> None:
-        """/rehab/estop and ``~/reset_estop`` for :attr:`safety_side` (``polled``: taken
-        by the node's own loop, rehab_node_base.estop_input)."""
+        """/rehab/estop and ``~/reset_estop`` for :attr:`safety_side` (estop_input)."""
         self.estop = EstopInput(self, self.safety_side, self.counts,
                                 self.cfg.safety.stop.rest_velocity_radps,
                                 self.on_estop_engaged, self.diagnostics.force_update, polled)
@@ -172,18 +167,6 @@ class RehabNode(ManagedNode):
         if self.clock_mode == 'wall':
             return wall_ns()
         return self.get_clock().now().nanoseconds
-
-    def _watch_system_clock(self) -> None:
-        """Name a step of the system clock (> CLOCK_STEP_NS since the last look): it
-        changes nothing here, but the operator should know."""
-        offset = WALL.step_ns()
-        step = offset - self._clock_offset_ns
-        self._clock_offset_ns = offset
-        if abs(step) > CLOCK_STEP_NS:
-            self.counts.count('system_clock_steps')
-            self.get_logger().warning(
-                f'the system clock stepped by {step * 1e-9:+.3f} s; this node measures on '
-                f'its own wall clock (monotonic), which did not')
 
     # ------------------------------------------------------- reports and logs
     def diagnostic_values(self) -> dict:

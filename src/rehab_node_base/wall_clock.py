@@ -23,7 +23,11 @@ from __future__ import annotations
 import os
 import time
 
-__all__ = ['STEP_ENV', 'SteadyWall', 'WALL', 'system_ns', 'wall_ns', 'parse_step']
+__all__ = ['CLOCK_STEP_NS', 'STEP_ENV', 'StepWatch', 'SteadyWall', 'WALL', 'system_ns',
+           'wall_ns', 'parse_step']
+
+# a change of the system clock's offset from ours within 1 s larger than this is a step
+CLOCK_STEP_NS = 100_000_000
 
 STEP_ENV = 'REHAB_TEST_CLOCK_STEP'
 
@@ -75,3 +79,23 @@ WALL = SteadyWall()       # one per process: every node of a composed process ag
 def wall_ns() -> int:
     """This process's wall clock [ns since the epoch]; never steps."""
     return WALL.now_ns()
+
+
+class StepWatch:
+    """Names a step of the system clock (> CLOCK_STEP_NS since the last look, once a
+    second on ``node``'s steady timer): it changes nothing, but the operator should
+    know (counted as ``system_clock_steps``)."""
+
+    def __init__(self, node):
+        self.node = node
+        self._offset_ns = WALL.step_ns()
+        node.create_timer(1.0, self.look, clock=node.steady)
+
+    def look(self) -> None:
+        offset = WALL.step_ns()
+        step, self._offset_ns = offset - self._offset_ns, offset
+        if abs(step) > CLOCK_STEP_NS:
+            self.node.counts.count('system_clock_steps')
+            self.node.get_logger().warning(
+                f'the system clock stepped by {step * 1e-9:+.3f} s; this node measures on '
+                f'its own wall clock (monotonic), which did not')

@@ -19,7 +19,6 @@ from typing import NoReturn
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.time import Time
 
 from rehab_msgs_py import topics
 from rehab_node_base.node import RehabNode
@@ -31,6 +30,7 @@ from rehab_recording.bag_format import (
     per_tick_topics,
     run_settings,
 )
+from rehab_recording.sim_clock import SimClockFollower
 from rehab_recording.sink import BagSink
 from rehab_recording.taker import Drain, Taker, subscribe_all
 from rehab_safety.events import RECORDING_STOPPED
@@ -55,13 +55,6 @@ class RecorderNode(RehabNode):
         self.finished = False
         self.per_tick = per_tick_topics(self.cfg.run.mode, self.clock_mode)
         self._must_match = [*self.per_tick, *STREAMED_TOPICS]
-        if self.sim:
-            # Diagnostics carry sim time without a 1 kHz /clock subscription in Python:
-            # this node's clock follows the /clock messages it records, set by an
-            # executor timer only (never from the taker thread).
-            self.get_clock()._set_ros_time_is_active(True)
-            self.get_clock().set_ros_time_override(Time(nanoseconds=0))
-            self._clock_set_ns = 0
         self.sink = BagSink(Path(rt.bag_dir or default_bag_dir()),
                             run_settings(self.cfg, self.clock_mode), self.per_tick,
                             self.clock_mode, self.dt_ns, rt.bag_compression, rt.params_file,
@@ -69,6 +62,7 @@ class RecorderNode(RehabNode):
                             max_bag_bytes=int(rt.max_bag_size_mb * 1e6),
                             max_bag_duration_ns=int(rt.max_bag_duration_s * 1e9),
                             on_write_failed=self._write_failed)
+        self.sim_clock = SimClockFollower(self, self.sink) if self.sim else None
         # subscriptions on a helper node the executor never sees: the taker waits on
         # them with its own wait set and takes in batches
         self.sub_node = rclpy.create_node(f'{NODE_NAME}_subscriptions', context=self.context,
@@ -80,8 +74,6 @@ class RecorderNode(RehabNode):
         self._bag_diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self.publish_bag_diagnostics, clock=self.steady)
         self.create_timer(0.05, self._check_drained, clock=self.steady)
-        if self.sim:
-            self.create_timer(0.1, self._follow_sim_time, clock=self.steady)
         self.taker.start()
         self.drain = Drain(rt.drain_idle_s, rt.drain_max_s, lambda: self.sink.last_message_perf)
         if rt.drain_on_signal:
@@ -113,8 +105,8 @@ class RecorderNode(RehabNode):
                 'lag_ms': f'{self.sink.lag_ms:.1f}', 'dropped': self.sink.dropped()}
 
     def publish_bag_diagnostics(self) -> None:
-        if self.sim:
-            self._follow_sim_time()
+        if self.sim_clock is not None:
+            self.sim_clock.follow()
         status = bag_status(self.sink, self.rt.lag_warn_s,
                             self.taker.write_error or self.sink.write_failed,
                             f'rehab/{NODE_NAME}/bag')
@@ -123,15 +115,8 @@ class RecorderNode(RehabNode):
         except Exception:   # context already shut down
             pass
 
-    def _follow_sim_time(self) -> None:
-        now = self.sink.sim_now_ns
-        if now != self._clock_set_ns:
-            self._clock_set_ns = now
-            self.get_clock().set_ros_time_override(Time(nanoseconds=now))
-
     def _write_failed(self, reason: str) -> None:
-        """The taker thread: the bag is closed; a safety event, not a stop (the arm is
-        not in danger), so the run goes on and its summary and exit code name it."""
+        """The bag is closed: a safety event, not a stop (the arm is not in danger)."""
         self.run_log.record_event(RECORDING_STOPPED, reason)
 
     def event_time_s(self) -> float:
