@@ -43,7 +43,7 @@ def graph_env(domain_id: int) -> dict[str, str]:
     return env
 
 
-def one_run(work: Path, domain_id: int, seconds: float) -> dict:
+def one_run(work: Path, domain_id: int, seconds: float, realtime: str) -> dict:
     env = graph_env(domain_id)
     driver = subprocess.Popen([PY, str(ROOT / 'examples' / 'minimal_driver.py'),
                                '--duration', str(seconds + 30), '--stats',
@@ -53,6 +53,7 @@ def one_run(work: Path, domain_id: int, seconds: float) -> dict:
     try:
         result = subprocess.run([PY, str(ROOT / 'scripts' / 'bringup.py'), '--plant',
                                  'external', '--clock', 'wall', '--duration', str(seconds),
+                                 '--realtime', realtime,
                                  '--quiet', '--domain-id', str(domain_id), '--run-dir',
                                  str(work / 'run'), '--summary-json', str(work / 's.json')],
                                 env=env, capture_output=True, text=True,
@@ -86,6 +87,8 @@ def main() -> int:
     parser.add_argument('--seconds', type=float, default=12.0)
     parser.add_argument('--hogs', type=int, default=1)
     parser.add_argument('--domain-id', type=int, default=61)
+    parser.add_argument('--graph-realtime', choices=('auto', 'on', 'off'), default='auto',
+                        help="bringup's --realtime for the graph (auto: its default)")
     parser.add_argument('--record', action='store_true',
                         help='write docs/benchmarks/starved_driver.md')
     args = parser.parse_args()
@@ -95,7 +98,7 @@ def main() -> int:
     try:
         for i in range(args.runs):
             with tempfile.TemporaryDirectory() as tmp:
-                r = one_run(Path(tmp), args.domain_id, args.seconds)
+                r = one_run(Path(tmp), args.domain_id, args.seconds, args.graph_realtime)
             rows.append(r)
             print(f'run {i + 1}: exit {r["exit"]}, verdict {r["verdict"]}, answered '
                   f'{100 * r["answered"]:.2f} %, late {r.get("late_samples")}, p99 '
@@ -109,8 +112,8 @@ def main() -> int:
     if args.record:
         lines = [f'{args.runs} runs of {args.seconds:g} s, `examples/minimal_driver.py` at the '
                  f'normal scheduler against `bringup.py --plant external --clock wall`, next '
-                 f'to {args.hogs} CPU hog(s). Target: no graph-side safety event, >= 99 % of '
-                 f'the samples answered.', '',
+                 f'to {args.hogs} CPU hog(s); bringup `--realtime {args.graph_realtime}`. '
+                 f'Target: no graph-side safety event, >= 99 % of the samples answered.', '',
                  '| run | exit | verdict | answered | late held / handed over | latency p99 '
                  '[ms] | events |', '|---|---|---|---|---|---|---|']
         for i, r in enumerate(rows, 1):
