@@ -81,7 +81,8 @@ def one_run(work: Path, domain_id: int, seconds: float, realtime: str) -> dict:
             'rms_error_rad': summary.get('rms_error_rad')}
 
 
-def main() -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--runs', type=int, default=10)
     parser.add_argument('--seconds', type=float, default=12.0)
@@ -91,7 +92,11 @@ def main() -> int:
                         help="bringup's --realtime for the graph (auto: its default)")
     parser.add_argument('--record', action='store_true',
                         help='write docs/benchmarks/starved_driver.md')
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> int:
+    args = build_parser().parse_args()
     record = BenchmarkRecord('starved_driver', 'A driver at normal priority next to a CPU hog')
     hogs = [subprocess.Popen([PY, '-c', HOG]) for _ in range(args.hogs)]
     rows = []
