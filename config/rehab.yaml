@@ -172,6 +172,30 @@ plant:
           torque_ripple_cycles_per_rev: 6
           payload_kg: 0.5
           link_mass_error_percent: [5.0, -5.0]
+    canopen:
+      # Two CiA 402 drives on CANopen, one per joint (bringup.py --plant canopen,
+      # rehab_canopen; docs/guides/canopen.md), in cyclic synchronous torque mode.
+      # python-can's interface and channel: on a robot PC `socketcan` and `can0`; here
+      # (no vcan) `udp_multicast` carries the frames between processes on one host.
+      interface: udp_multicast
+      channel: 239.74.163.2                # udp_multicast: the group; socketcan: can0
+      port: 43113                          # udp_multicast only
+      node_ids: [1, 2]                     # joint 1's drive, joint 2's drive
+      eds_file: ''                         # '' = the CiA 402 defaults (rehab_canopen/od.py)
+      # ASSUMPTIONS of a small geared arm (a 200 mN m motor, 100:1 gear, 1024-line
+      # encoder read in quadrature); set your drives' values.  The target torque
+      # (0x6071) is in per mille of rated_torque_nm at the motor: 1 per mille is
+      # 0.2 mN m x 100 = 0.02 N m at the joint.
+      rated_torque_nm: [0.2, 0.2]          # motor rated torque, as the drive's 0x6076
+      gear_ratio: [100.0, 100.0]           # motor turns per joint turn
+      encoder_counts_per_rev: [4096, 4096] # at the motor (what 0x6064 counts)
+      # The shortest wall-clock period this bus and these drives keep; a faster
+      # loop.rate_hz is refused at start-up.  Measured over udp_multicast on the 2-core
+      # test machine (docs/benchmarks/canopen.md); a real socketcan bus at 1 Mbit/s
+      # carries the 5 frames of a tick in about 0.4 ms.
+      min_period_s: 0.001
+      reply_timeout_s: 0.5                 # lockstep: a SYNC's TPDOs within this [s]
+      sdo_timeout_s: 1.0                   # start-up: an SDO answer, a 402 transition [s]
 
 observer:
   ros__parameters:

@@ -11,12 +11,14 @@ Tier 1, no ROS graph.  Order, top to bottom (README "Layout"):
                          publisher watch, sample checks, run log, the arm side)
     rehab_plant, rehab_observer, rehab_controller   the components, each with its node
     rehab_mujoco         the arm on MuJoCo: URDF, plant, driver node (beside rehab_plant)
+    rehab_canopen        CiA 402 drives over CANopen: backend and emulated drives (beside it)
     rehab_closed_loop, rehab_recording, rehab_live  the tick/offline engine; bags; live view
     rehab_bringup        node table, CLI, supervisor, composed mode
     rehab_sweep          parameter sweeps over the offline engine (in process or Dask), maps
 
-The one allowed sideways import: the model-based law is given the plant model
-(``rehab_controller`` -> ``rehab_plant.dynamics``).
+The allowed sideways imports: the model-based law is given the plant model
+(``rehab_controller`` -> ``rehab_plant.dynamics``); the emulated CANopen drives move the
+simulated arm (``rehab_canopen.emulator`` -> ``rehab_plant.plant``, ``.actuation``).
 """
 from __future__ import annotations
 
@@ -33,11 +35,15 @@ RANK = {
     'rehab_hardware': 2,
     'rehab_node_base': 3,
     'rehab_plant': 4, 'rehab_observer': 4, 'rehab_controller': 4, 'rehab_mujoco': 4,
+    'rehab_canopen': 4,
     'rehab_robot': 5,
     'rehab_closed_loop': 5, 'rehab_recording': 5, 'rehab_live': 5, 'rehab_bringup': 6,
     'rehab_sweep': 7,
 }
-ALLOWED_SIDEWAYS = {('rehab_controller', 'rehab_plant.dynamics')}
+ALLOWED_SIDEWAYS = {('rehab_controller', 'rehab_plant.dynamics'),
+                    # the emulated drives' motors are the simulated arm (not the backend)
+                    ('rehab_canopen', 'rehab_plant.plant'),
+                    ('rehab_canopen', 'rehab_plant.actuation')}
 
 
 def imports_of(path: Path) -> set[str]:

@@ -38,7 +38,8 @@ __all__ = [
     'CONFIG_DIR', 'DEFAULT_CONFIG_FILES', 'FASTDDS_PROFILE_FILE', 'MODES', 'NODE_NAMES',
     'RobotParams', 'UserForceParams', 'PlantParams', 'ObserverParams', 'GainSet',
     'NNParams', 'NETWORK_CENTERS', 'RobustParams', 'StopParams', 'SafetyParams',
-    'EndStopParams', 'MujocoEffects', 'MujocoParams', 'ControllerParams',
+    'EndStopParams', 'MujocoEffects', 'MujocoParams', 'CanopenParams',
+    'ControllerParams',
     'Scenario',
     'RunParams', 'StackConfig', 'RuntimeParams',
     'load_tree', 'merge_trees', 'unflatten', 'flatten', 'node_view', 'build_config',
@@ -379,6 +380,41 @@ class MujocoParams(_Model):
         return self.effect_sets[self.effects]
 
 
+def _check_node_ids(value: Any) -> tuple[int, int]:
+    if (not isinstance(value, (list, tuple)) or len(value) != 2 or len(set(value)) != 2
+            or any(isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 127
+                   for v in value)):
+        raise _fail('2 distinct CANopen node ids in 1..127', repr(value))
+    return tuple(value)
+
+
+def _check_counts(value: Any) -> tuple[int, int]:
+    if (not isinstance(value, (list, tuple)) or len(value) != 2
+            or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in value)):
+        raise _fail('2 integers >= 1', repr(value))
+    return tuple(value)
+
+
+class CanopenParams(_Model):
+    """Two CiA 402 drives on a CANopen bus (``--plant canopen``, rehab_canopen): one
+    per joint, in cyclic synchronous torque mode (docs/guides/canopen.md)."""
+
+    interface: Text                          # python-can interface: socketcan | udp_multicast
+    channel: Text                            # can0 | a multicast group (udp_multicast)
+    port: Integer(minimum=1)                 # udp_multicast only: the UDP port
+    node_ids: Annotated[tuple[int, int], PlainValidator(_check_node_ids)]  # joint order
+    eds_file: Text                           # '' = the CiA 402 defaults (rehab_canopen.od)
+    rated_torque_nm: PositivePair            # the motor's rated torque (0x6076) [N m]
+    gear_ratio: PositivePair                 # motor revolutions per joint revolution
+    encoder_counts_per_rev: Annotated[tuple[int, int],
+                                      PlainValidator(_check_counts)]   # on the motor side
+    # the shortest wall-clock control period the bus and drives keep (measured:
+    # docs/benchmarks/canopen.md); a shorter 1 / loop.rate_hz is refused at configure
+    min_period_s: PositiveNumber
+    reply_timeout_s: PositiveNumber          # lockstep: wait this long for a SYNC's TPDOs
+    sdo_timeout_s: PositiveNumber            # start-up: an SDO answer, a 402 transition
+
+
 class PlantParams(_Model):
     initial_position_rad: Pair
     initial_velocity_radps: Pair
@@ -388,6 +424,7 @@ class PlantParams(_Model):
     integrator_substeps: Integer(minimum=1)
     end_stops: EndStopParams
     mujoco: MujocoParams
+    canopen: CanopenParams
 
 
 class ObserverParams(_Model):

@@ -70,12 +70,20 @@ class HardwareInterface:
 
     Optional: ``gravity(q) -> G(q)`` (2,) [N m], the arm's own gravity model for the
     stop's compensation (without it the robot side computes G from the robot
-    description, or refuses to start); :meth:`stop_engaged`, to use the hardware's
-    own stop as well (a drive's quick stop); :meth:`report`, facts for the summary.
+    description, or refuses to start); :meth:`stop_engaged` and :meth:`stop_released`,
+    to use the hardware's own stop as well (a drive's quick stop); :meth:`report`, facts
+    for the summary.
     """
 
     lockstep_capable: ClassVar[bool] = False
     name: ClassVar[str] = 'hardware'
+    # Set by the robot side before on_configure: True when it runs in lockstep (time
+    # moves only when the backend is written).  A fieldbus backend needs it: in lockstep
+    # it waits for its drives' answers, on the wall clock it must keep the period.
+    lockstep: bool = False
+    # The shortest control period this backend keeps on the wall clock [s] (0: any),
+    # valid after on_configure; a backend refuses a shorter one there (ConfigError).
+    min_period_s: float = 0.0
 
     def __init_subclass__(cls, name: str | None = None, lockstep_capable: bool | None = None,
                           **kwargs) -> None:
@@ -103,6 +111,10 @@ class HardwareInterface:
 
     def stop_engaged(self, reason: str) -> None:
         """The robot side has begun a stop (its own torque does it; this is extra)."""
+
+    def stop_released(self) -> None:
+        """The robot side's stop has ended (the law's torque acts again): leave the
+        hardware's own stop, if :meth:`stop_engaged` engaged one."""
 
     def report(self) -> dict:
         """What the run summary's robot section shows of this backend."""
