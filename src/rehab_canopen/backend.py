@@ -308,7 +308,9 @@ class CanopenArm(HardwareInterface):
         self._send(SYNC_ID, b'', 'SYNC')
         self.syncs += 1
         start = time.perf_counter()
-        wait_s = (self.params.reply_timeout_s if self.lockstep
+        # the first answers may take their time on the wall clock too (nothing has run
+        # yet); after them a SYNC's answers are due within part of the period
+        wait_s = (self.params.reply_timeout_s if self.lockstep or not all(self.have_reading)
                   else WALL_REPLY_FRACTION * self.dt_s)
         deadline = start + wait_s
         while not self._unraised and any(r < self.syncs and not lost for r, lost
