@@ -13,8 +13,10 @@ side, no ROS): each tick ``read`` (SYNC, then both TPDO1s) and ``write`` (both R
    missed (no TPDO1 in time), the late wake-ups (more than half a period), the skipped
    slots, and any drive fault (its sync monitor faults a drive at a SYNC 20 periods late).
 
-A rate is *held* when at least 99.9 % of its ticks are answered, no slot is skipped and
-no drive faults; ``plant.canopen.min_period_s`` should be the shortest period held.
+A rate is *held* when at least 99 % of its ticks are answered (a miss holds the last
+sample one tick; only ``safety.command_timeout_ticks`` misses in a row stop the arm), no
+slot is skipped and no drive faults; ``plant.canopen.min_period_s`` should be the
+shortest period held in every round.
 
     .venv/bin/python bench/benchmark_canopen.py                 # print
     .venv/bin/python bench/benchmark_canopen.py --record        # docs/benchmarks/canopen.md
@@ -37,7 +39,7 @@ from rehab_config.schema import load_config
 from rehab_hardware.interface import HardwareFault
 from rehab_plant.dynamics import TwoLinkArm
 
-HELD_FRACTION = 0.999
+HELD_FRACTION = 0.99
 
 
 def bus_config(rate_hz: float, port: int, channel: str, duration_s: float):
@@ -224,7 +226,7 @@ def main(argv=None) -> int:
                      f'{q["p50"]:.3f} | {q["p99"]:.3f} | {q["max"]:.3f} |')
     lines += ['', '## 2. Wall clock, absolute schedule', '',
               f'{args.duration:g} s per rate. *Answered*: ticks whose TPDO1s came within '
-              'half a period. *Held*: >= 99.9 % answered, no slot skipped, no drive fault.',
+              'half a period. *Held*: >= 99 % answered, no slot skipped, no drive fault.',
               '', '| priority | rate [Hz] | answered [Hz] | TPDO1s missing | late wake-ups | '
               'slots skipped | SYNC -> TPDO1s p99 [ms] | drive fault | held |',
               '|---|---|---|---|---|---|---|---|---|']

@@ -192,7 +192,7 @@ plant:
       # The shortest wall-clock period this bus and these drives keep; a faster
       # loop.rate_hz is refused at start-up.  Measured over udp_multicast on the 2-core
       # test machine (docs/benchmarks/canopen.md); a real socketcan bus at 1 Mbit/s
-      # carries the 5 frames of a tick in about 0.4 ms.
+      # carries the 5 frames of a tick in about 0.5 ms.
       min_period_s: 0.001
       reply_timeout_s: 0.5                 # lockstep: a SYNC's TPDOs within this [s]
       sdo_timeout_s: 1.0                   # start-up: an SDO answer, a 402 transition [s]

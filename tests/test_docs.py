@@ -235,10 +235,11 @@ def script_options() -> set[str]:
 
 
 # options that are not our scripts': ROS's own, Dask's cluster commands (the sweep guide
-# starts a cluster by hand), and the example driver's
+# starts a cluster by hand), the example driver's and the emulated CANopen drives'
 DASK_OPTIONS = {'--host', '--port', '--nthreads', '--nworkers'}
-OTHER_OPTIONS = {'--ros-args', '--params-file', '--help'} | DASK_OPTIONS | set(re.findall(
-    r"add_argument\('(--[a-z-]+)'", (ROOT / 'examples' / 'minimal_driver.py').read_text()))
+OTHER_OPTIONS = {'--ros-args', '--params-file', '--help'} | DASK_OPTIONS | {
+    flag for path in ('examples/minimal_driver.py', 'src/rehab_canopen/emulator.py')
+    for flag in re.findall(r"add_argument\('(--[a-z-]+)'", (ROOT / path).read_text())}
 
 
 def test_every_option_the_prose_names_is_an_option_of_a_script():
