@@ -14,7 +14,7 @@ side, no ROS): each tick ``read`` (SYNC, then both TPDO1s) and ``write`` (both R
    slots, and any drive fault (its sync monitor faults a drive at a SYNC 20 periods late).
 
 A rate is *held* when at least 99 % of its ticks are answered (a miss holds the last
-sample one tick; only ``safety.command_timeout_ticks`` misses in a row stop the arm), no
+sample one tick; only ``plant.canopen.lost_tpdo_ticks`` misses in a row stop the arm), no
 slot is skipped and no drive faults; ``plant.canopen.min_period_s`` should be the
 shortest period held in every round.
 

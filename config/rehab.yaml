@@ -194,8 +194,11 @@ plant:
       # test machine (docs/benchmarks/canopen.md); a real socketcan bus at 1 Mbit/s
       # carries the 5 frames of a tick in about 0.5 ms.
       min_period_s: 0.001
-      reply_timeout_s: 0.5                 # lockstep: a SYNC's TPDOs within this [s]
-      sdo_timeout_s: 1.0                   # start-up: an SDO answer, a 402 transition [s]
+      reply_wait_s: 0.5                    # lockstep: a SYNC's TPDOs within this [s]
+      # A drive whose TPDO1 is missing this many ticks in a row is lost: a hardware
+      # fault (the robot side stops the arm).  As safety.command_timeout_ticks.
+      lost_tpdo_ticks: 20
+      sdo_wait_s: 1.0                      # start-up: an SDO answer, a 402 transition [s]
 
 observer:
   ros__parameters:

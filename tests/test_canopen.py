@@ -6,6 +6,8 @@ parallel runs do not hear each other, and ends it.  No timing is asserted (a loa
 """
 from __future__ import annotations
 
+import functools
+import inspect
 import itertools
 import os
 import re
@@ -23,11 +25,19 @@ from rehab_canopen.backend import CanopenArm
 from rehab_canopen.emulator import DriveEmulator
 from rehab_canopen.od import CW, RPDO1, RPDO1_STRUCT, SYNC_ID, JointUnits, state_of
 from rehab_config.errors import ConfigError
-from rehab_config.schema import load_config
+from rehab_config.schema import (
+    DEFAULT_CONFIG_FILES,
+    build_config,
+    dump_tree,
+    load_config,
+    load_tree,
+    merge_trees,
+)
 from rehab_hardware.interface import HardwareFault
 from rehab_plant.actuation import ActuationDelay
 from rehab_plant.dynamics import TwoLinkArm
 from rehab_plant.plant import SimulatedPlant, apply
+from rehab_robot.robot_run import RobotRun
 
 _BUSES = itertools.count()
 READY_TIMEOUT_S = 90.0          # an emulator's start on a loaded machine
@@ -53,9 +63,10 @@ class Emulators:
     def __init__(self):
         self.procs: list[subprocess.Popen] = []
 
-    def start(self, channel: str, port: int, *inject: str) -> subprocess.Popen:
+    def start(self, channel: str, port: int, *inject: str, config=None) -> subprocess.Popen:
         cmd = [sys.executable, '-m', 'rehab_canopen.emulator', '--channel', channel,
-               '--port', str(port), *(f'--inject={i}' for i in inject)]
+               '--port', str(port), *(f'--inject={i}' for i in inject),
+               *(['--config', str(config)] if config else [])]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.procs.append(proc)
         ready, _, _ = select.select([proc.stdout], [], [], READY_TIMEOUT_S)
@@ -187,7 +198,7 @@ def test_a_too_short_period_is_refused_at_configure_on_the_wall_clock():
 
 def test_no_drive_on_the_bus_is_a_named_fault(arms):
     # lockstep ignores min_period_s (time is the SYNC count), so this reaches the bus
-    cfg = config(*bus_address(), min_period_s=0.002, sdo_timeout_s=0.3)
+    cfg = config(*bus_address(), min_period_s=0.002, sdo_wait_s=0.3)
     arm = arms(lockstep=True)
     with pytest.raises(HardwareFault, match=r'drive 1 \(node 1, joint1\): no answer to SDO '
                                             r'upload 0x1000'):
@@ -206,7 +217,7 @@ def test_start_up_reaches_operation_enabled_in_torque_mode(emulators, arms):
 
 
 def test_a_lockstep_run_follows_the_simulated_plant_within_the_quantisation(emulators, arms):
-    arm, cfg = started_arm(emulators, arms, reply_timeout_s=10.0)
+    arm, cfg = started_arm(emulators, arms, reply_wait_s=10.0)
     torque_of = hold_torque(cfg)
     plant, delay = SimulatedPlant.from_config(cfg), ActuationDelay.from_config(cfg)
     units = arm.units
@@ -245,8 +256,7 @@ def run_until_fault(arm, cfg, ticks: int = 400) -> HardwareFault:
     ('bus_off:1:40', r'bus-off \(CAN error frame\)'),
 ])
 def test_each_injected_fault_is_a_named_hardware_fault(emulators, arms, inject, named):
-    arm, cfg = started_arm(emulators, arms, inject, reply_timeout_s=0.5,
-                           safety={'command_timeout_ticks': 5})
+    arm, cfg = started_arm(emulators, arms, inject, reply_wait_s=0.5, lost_tpdo_ticks=5)
     err = run_until_fault(arm, cfg)
     # the first reason raised is the injected one (others, such as the fault bit of the
     # same drive, may come with it or after)
@@ -318,3 +328,52 @@ def test_the_emulator_ends_cleanly_on_sigint_and_sigterm(emulators):
         proc = emulators.start(*bus_address())
         proc.send_signal(sig)
         assert proc.wait(timeout=30) == 0, proc.stderr.read()
+
+
+# ------------------------------------------- the robot side's contract suite
+# tests/test_robot_contract.py, every test that takes its ``robot`` fixture, run here on
+# the canopen backend against emulated drives (the ``robot`` fixture below wins: pytest
+# resolves a fixture from the module a test is collected in).
+import test_robot_contract as contract  # noqa: E402
+
+
+@pytest.fixture
+def robot(emulators, tmp_path):
+    """robot(clock='wall', plant=..., safety=...) -> a RobotRun on the canopen backend."""
+    made: list[CanopenArm] = []
+
+    def make(clock='wall', duration_s=2.0, plant=None, safety=None):
+        channel, port = bus_address()
+        tree = merge_trees(load_tree(DEFAULT_CONFIG_FILES), {
+            '/**': {'run': {'duration_s': duration_s, 'settle_s': duration_s / 4},
+                    'safety': safety or {}},
+            'plant': {**(plant or {}), 'canopen': {'channel': channel, 'port': port,
+                                                   'reply_wait_s': 10.0}}})
+        cfg = build_config(tree)
+        emulators.start(channel, port, config=dump_tree(tree, tmp_path / f'{port}.yaml'))
+        backend = CanopenArm()
+        # the suite ticks the robot side by hand: the emulated drives' time is the SYNC
+        # count on either clock, so the backend waits for their answers
+        backend.lockstep = True
+        made.append(backend)
+        run = RobotRun(cfg, clock, backend)
+        backend.on_activate()
+        return run
+    make.backend = 'canopen'
+    yield make
+    for backend in made:
+        backend.on_deactivate()
+
+
+def _on_canopen(test):
+    """The contract test, marked slow here (an emulator process each: ~5 s on a loaded
+    machine), the original untouched."""
+    @functools.wraps(test)
+    def run(*args, **kwargs):
+        return test(*args, **kwargs)
+    return pytest.mark.slow(run)
+
+
+for _name, _test in vars(contract).copy().items():
+    if _name.startswith('test_') and 'robot' in inspect.signature(_test).parameters:
+        globals()[f'{_name}__on_canopen'] = _on_canopen(_test)

@@ -18,7 +18,7 @@ between processes on one host).  The PDO layout is in :mod:`rehab_canopen.od`.
 
 Faults, raised as :class:`HardwareFault` naming drive, node and cause: an EMCY, a fault
 bit in the statusword, a drive that leaves *operation enabled*, no TPDO1 from a drive for
-``safety.command_timeout_ticks`` ticks, a bus-off or any other CAN error frame, a frame
+``plant.canopen.lost_tpdo_ticks`` ticks, a bus-off or any other CAN error frame, a frame
 that cannot be sent.  The robot side stops the arm; the backend only reports.
 
 In lockstep (``lockstep`` set by the robot side) time is the SYNC count: only the
@@ -36,7 +36,7 @@ import canopen
 import numpy as np
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
-from rehab_canopen.bus import open_bus
+from rehab_canopen.bus import add_drive, open_bus
 from rehab_canopen.od import (
     CST_MODE,
     CW,
@@ -58,9 +58,16 @@ from rehab_canopen.od import (
 )
 from rehab_config.errors import ConfigError
 from rehab_hardware.interface import HardwareFault, HardwareInterface, Reading
-from rehab_node_base.running_stats import RunningStats
 
 __all__ = ['CanopenArm']
+
+
+def _summary(values_ms: list[float]) -> dict:
+    """p50 / p99 / max / count of the reply times, as the run summary shows them."""
+    if not values_ms:
+        return {'p50': None, 'p99': None, 'max': None, 'count': 0}
+    p50, p99 = np.percentile(values_ms, [50, 99]).tolist()
+    return {'p50': p50, 'p99': p99, 'max': max(values_ms), 'count': len(values_ms)}
 
 ENABLED = 'OPERATION ENABLED'
 QUICK_STOP = 'QUICK STOP ACTIVE'
@@ -82,7 +89,7 @@ class CanopenArm(HardwareInterface):
         self.joint_names = cfg.robot.joint_names
         self.dt_s = cfg.dt_s
         self.min_period_s = p.min_period_s
-        self.lost_ticks_limit = cfg.safety.command_timeout_ticks
+        self.lost_after_ticks = p.lost_tpdo_ticks
         if not self.lockstep and cfg.dt_s < p.min_period_s * (1 - 1e-9):
             raise ConfigError(
                 f'plant.canopen.min_period_s: this bus and its drives keep a control period '
@@ -96,13 +103,12 @@ class CanopenArm(HardwareInterface):
                 from err
         self.network = canopen.Network(self.bus)
         self.network.notifier = can.Notifier(self.bus, self.network.listeners, 0.05)
-        self.nodes = [self.network.add_node(nid, load_object_dictionary(p.eds_file, nid))
-                      for nid in p.node_ids]
+        self.nodes = [add_drive(self.network, nid, load_object_dictionary(p.eds_file, nid),
+                                p.sdo_wait_s) for nid in p.node_ids]
         self._reset_cycle_state()
         try:
             self.network.nmt.state = 'PRE-OPERATIONAL'
             for j, node in enumerate(self.nodes):
-                node.sdo.RESPONSE_TIMEOUT = p.sdo_timeout_s
                 node.emcy.add_callback(partial(self._on_emcy, j))
                 self.network.subscribe(TPDO2.cob_id(node.id), partial(self._on_status, j))
                 self._set_up_drive(j, node, cfg)
@@ -120,7 +126,7 @@ class CanopenArm(HardwareInterface):
             return action()
         except SdoCommunicationError as err:
             raise HardwareFault(f'{self._drive(j)}: no answer to {what} within '
-                                f'{self.params.sdo_timeout_s:g} s ({err}): is it powered, on '
+                                f'{self.params.sdo_wait_s:g} s ({err}): is it powered, on '
                                 f'the bus, at this node id?') from err
         except SdoAbortedError as err:
             raise HardwareFault(f'{self._drive(j)}: {what} refused ({err})') from err
@@ -195,7 +201,7 @@ class CanopenArm(HardwareInterface):
         self._unraised: list[str] = []
         self.quick_stops: list[str] = []
         self.enabled = False                 # cyclic phase: after on_activate
-        self.reply_ms = RunningStats(limit=1000.0, resolution=0.01)
+        self.reply_ms: list[float] = []       # SYNC -> this tick's TPDO1s [ms]
 
     def on_activate(self) -> None:
         """402 state machine to operation enabled, over SDO, then the cyclic phase."""
@@ -211,7 +217,7 @@ class CanopenArm(HardwareInterface):
     def _command(self, j: int, node, word: int, target: str) -> None:
         self._sdo(j, f'SDO download 0x6040 = 0x{word:02X} (controlword)',
                   lambda: setattr(node.sdo[0x6040], 'raw', word))
-        deadline = time.monotonic() + self.params.sdo_timeout_s
+        deadline = time.monotonic() + self.params.sdo_wait_s
         while True:
             sw = self._statusword(j, node)
             if state_of(sw) == target:
@@ -310,7 +316,7 @@ class CanopenArm(HardwareInterface):
         start = time.perf_counter()
         # the first answers may take their time on the wall clock too (nothing has run
         # yet); after them a SYNC's answers are due within part of the period
-        wait_s = (self.params.reply_timeout_s if self.lockstep or not all(self.have_reading)
+        wait_s = (self.params.reply_wait_s if self.lockstep or not all(self.have_reading)
                   else WALL_REPLY_FRACTION * self.dt_s)
         deadline = start + wait_s
         while not self._unraised and any(r < self.syncs and not lost for r, lost
@@ -321,13 +327,13 @@ class CanopenArm(HardwareInterface):
             msg = self.bus.recv(remaining)
             if msg is not None:
                 self._handle(msg)
-        self.reply_ms.add((time.perf_counter() - start) * 1e3)
+        self.reply_ms.append((time.perf_counter() - start) * 1e3)
         for j in range(len(self.nodes)):
             if self.received[j] < self.syncs:   # this SYNC's TPDO1 is lost (or late)
                 self.received[j] = self.syncs
                 self.missing_run[j] += 1
                 self.missing_total[j] += 1
-                if self.missing_run[j] == self.lost_ticks_limit:
+                if self.missing_run[j] == self.lost_after_ticks:
                     self.lost[j] = True
                     self._fault(f'{self._drive(j)}: lost TPDO1, none for '
                                 f'{self.missing_run[j]} ticks')
@@ -391,7 +397,7 @@ class CanopenArm(HardwareInterface):
         return {'canopen': {
             'bus': f'{p.interface} {p.channel}', 'node_ids': list(p.node_ids),
             'syncs': self.syncs, 'tpdo_missing_ticks': list(self.missing_total),
-            'tpdo_late': self.late_tpdos, 'reply_ms': self.reply_ms.summary(),
+            'tpdo_late': self.late_tpdos, 'reply_ms': _summary(self.reply_ms),
             'faults': list(self.faults), 'quick_stops': list(self.quick_stops),
             'statusword': [f'0x{s:04X}' for s in self.status],
             'torque_step_nm': [float(x) for x in self.units.nm_per_mille],

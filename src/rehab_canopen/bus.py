@@ -3,8 +3,9 @@ from __future__ import annotations
 
 import can
 import can.interfaces.udp_multicast  # noqa: F401  (python-can registers it on import)
+import canopen
 
-__all__ = ['open_bus']
+__all__ = ['add_drive', 'open_bus']
 
 
 def open_bus(params) -> can.BusABC:
@@ -15,3 +16,11 @@ def open_bus(params) -> can.BusABC:
         return can.Bus(interface='udp_multicast', channel=params.channel, port=params.port,
                        fd=False)
     return can.Bus(interface=params.interface, channel=params.channel)
+
+
+def add_drive(network: canopen.Network, node_id: int, od, sdo_wait_s: float):
+    """A remote node on ``network`` whose SDO client waits ``sdo_wait_s`` for an answer
+    (canopen's default, 0.3 s, is short for a drive, or an emulator on a loaded host)."""
+    node = network.add_node(node_id, od)
+    node.sdo.RESPONSE_TIMEOUT = sdo_wait_s
+    return node

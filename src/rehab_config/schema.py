@@ -411,8 +411,10 @@ class CanopenParams(_Model):
     # the shortest wall-clock control period the bus and drives keep (measured:
     # docs/benchmarks/canopen.md); a shorter 1 / loop.rate_hz is refused at configure
     min_period_s: PositiveNumber
-    reply_timeout_s: PositiveNumber          # lockstep: wait this long for a SYNC's TPDOs
-    sdo_timeout_s: PositiveNumber            # start-up: an SDO answer, a 402 transition
+    reply_wait_s: PositiveNumber             # lockstep: wait this long for a SYNC's TPDOs
+    # a drive whose TPDO1 is missing this many ticks in a row is lost (a HardwareFault)
+    lost_tpdo_ticks: Integer(minimum=1)
+    sdo_wait_s: PositiveNumber               # start-up: an SDO answer, a 402 transition
 
 
 class PlantParams(_Model):
