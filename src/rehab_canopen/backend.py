@@ -156,7 +156,10 @@ class CanopenArm(HardwareInterface):
                               f'{drive_mnm / rated_mnm:.3g}x')
         # 0x1006: the drive's sync monitor; 0 in lockstep, where time is the SYNC count
         period_us = 0 if self.lockstep else int(round(cfg.dt_s * 1e6))
+        # quick stop option 6: brake on the quick stop ramp, then stay in quick stop
+        # active, from where operation can be enabled again (transition 16)
         for what, index, value in (('modes of operation', 0x6060, CST_MODE),
+                                   ('quick stop option code', 0x605A, 6),
                                    ('target torque', 0x6071, 0),
                                    ('communication cycle period', 0x1006, period_us)):
             self._sdo(j, f'SDO download 0x{index:04X} ({what})',
