@@ -406,8 +406,8 @@ class CanopenParams(_Model):
     eds_file: Text                           # '' = the CiA 402 defaults (rehab_canopen.od)
     rated_torque_nm: PositivePair            # the motor's rated torque (0x6076) [N m]
     gear_ratio: PositivePair                 # motor revolutions per joint revolution
-    encoder_counts_per_rev: Annotated[tuple[int, int],
-                                      PlainValidator(_check_counts)]   # on the motor side
+    # encoder counts per motor revolution (what the drive's 0x6064 counts)
+    encoder_counts_per_rev: Annotated[tuple[int, int], PlainValidator(_check_counts)]
     # the shortest wall-clock control period the bus and drives keep (measured:
     # docs/benchmarks/canopen.md); a shorter 1 / loop.rate_hz is refused at configure
     min_period_s: PositiveNumber
