@@ -35,6 +35,7 @@ from rehab_config.schema import (
 )
 from rehab_hardware.interface import HardwareFault
 from rehab_plant.actuation import ActuationDelay
+from rehab_plant.backend import SimulatedArm
 from rehab_plant.dynamics import TwoLinkArm
 from rehab_plant.plant import SimulatedPlant, apply
 from rehab_robot.robot_run import RobotRun
@@ -330,6 +331,53 @@ def test_the_emulator_ends_cleanly_on_sigint_and_sigterm(emulators):
         assert proc.wait(timeout=30) == 0, proc.stderr.read()
 
 
+class WaitingArm(CanopenArm):
+    """The contract suite ticks the robot side by hand, on either clock: the emulated
+    drives' time is the SYNC count, so this backend always waits for their answers (as
+    in lockstep), whatever clock the robot side tells it."""
+
+    @property
+    def lockstep(self) -> bool:
+        return True
+
+    @lockstep.setter
+    def lockstep(self, _clock_is_sim: bool) -> None:
+        pass
+
+
+class RecordingArm(SimulatedArm):
+    def __init__(self):
+        self.calls = []
+
+    def stop_engaged(self, reason):
+        self.calls.append(('engaged', reason))
+
+    def stop_released(self):
+        self.calls.append(('released',))
+
+
+@pytest.mark.parametrize('clock', ['sim', 'wall'])
+def test_the_robot_side_tells_a_backend_its_clock_before_configure(clock):
+    backend = RecordingArm()
+    RobotRun(load_config(), clock, backend)
+    assert backend.lockstep is (clock == 'sim')
+
+
+def test_the_robot_side_releases_the_hardware_stop_when_its_own_ends():
+    backend = RecordingArm()
+    run = RobotRun(load_config(), 'wall', backend)
+    run.hold_command(np.zeros(2), None, 0)
+    run.engage_estop()
+    for _ in range(3):
+        run.sample()
+        run.apply_held()
+    run.reset_estop()
+    run.hold_command(np.zeros(2), None, run.tick)
+    run.sample()
+    run.apply_held()
+    assert backend.calls == [('engaged', 'robot stop'), ('released',)]
+
+
 # ------------------------------------------- the robot side's contract suite
 # tests/test_robot_contract.py, every test that takes its ``robot`` fixture, run here on
 # the canopen backend against emulated drives (the ``robot`` fixture below wins: pytest
@@ -351,10 +399,7 @@ def robot(emulators, tmp_path):
                                                    'reply_wait_s': 10.0}}})
         cfg = build_config(tree)
         emulators.start(channel, port, config=dump_tree(tree, tmp_path / f'{port}.yaml'))
-        backend = CanopenArm()
-        # the suite ticks the robot side by hand: the emulated drives' time is the SYNC
-        # count on either clock, so the backend waits for their answers
-        backend.lockstep = True
+        backend = WaitingArm()
         made.append(backend)
         run = RobotRun(cfg, clock, backend)
         backend.on_activate()

@@ -71,6 +71,8 @@ class RobotRun:
                               f'wall clock')
         self.backend = backend
         self.clock = clock                 # 'sim' (lockstep) or 'wall'
+        # a fieldbus backend waits for its drives in lockstep, keeps the period on the wall
+        backend.lockstep = clock == 'sim'
         backend.on_configure(cfg)
         self.guard = RobotGuard(cfg.safety, backend_gravity(backend, cfg))
         self.ticks = cfg.ticks
@@ -190,6 +192,8 @@ class RobotRun:
             self._stop_told = True
             self.backend.stop_engaged(self.guard.limit_stop_reason or 'robot stop')
         elif not stopping:
+            if self._stop_told and callable(getattr(self.backend, 'stop_released', None)):
+                self.backend.stop_released()      # the hardware's own stop ends with ours
             self._stop_told = False
         self.log['applied_torque_nm'][k] = torque
         self.log['plant_stop'][k] = stopping
