@@ -20,10 +20,19 @@ import can
 import canopen
 import numpy as np
 import pytest
+from canopen.objectdictionary import export_od
 
 from rehab_canopen.backend import CanopenArm
 from rehab_canopen.emulator import DriveEmulator
-from rehab_canopen.od import CW, RPDO1, RPDO1_STRUCT, SYNC_ID, JointUnits, state_of
+from rehab_canopen.od import (
+    CW,
+    RPDO1,
+    RPDO1_STRUCT,
+    SYNC_ID,
+    JointUnits,
+    drive_object_dictionary,
+    state_of,
+)
 from rehab_config.errors import ConfigError
 from rehab_config.schema import (
     DEFAULT_CONFIG_FILES,
@@ -215,6 +224,24 @@ def test_start_up_reaches_operation_enabled_in_torque_mode(emulators, arms):
     arm.write(np.zeros(2))
     report = arm.report()['canopen']
     assert report['faults'] == [] and report['syncs'] == 1
+
+
+def test_start_up_with_the_drives_object_dictionary_from_an_eds_file(emulators, arms,
+                                                                      tmp_path):
+    eds = tmp_path / 'drive.eds'
+    export_od(drive_object_dictionary(1), str(eds), doc_type='eds')
+    channel, port = bus_address()
+    tree = merge_trees(load_tree(DEFAULT_CONFIG_FILES), {'plant': {'canopen': {
+        'channel': channel, 'port': port, 'eds_file': str(eds)}}})
+    emulators.start(channel, port, config=dump_tree(tree, tmp_path / 'params.yaml'))
+    arm = arms()
+    arm.on_configure(build_config(tree))
+    arm.on_activate()
+    assert [state_of(s) for s in arm.status] == ['OPERATION ENABLED'] * 2
+    assert arm.nodes[1].object_dictionary[0x6071].name == 'Target torque'   # from the file
+    arm.read(0.0)
+    arm.write(np.zeros(2))
+    assert arm.report()['canopen']['faults'] == []
 
 
 def test_a_lockstep_run_follows_the_simulated_plant_within_the_quantisation(emulators, arms):
