@@ -197,6 +197,48 @@ def test_an_emulated_drive_ignores_rpdos_before_nmt_start():
         master.shutdown()
 
 
+def operational_drives():
+    """The emulated drives on a virtual bus, NMT operational, enabled in mode 10."""
+    emulator, master = virtual_drives()
+    for drive in emulator.drives:
+        drive.node.nmt.state = 'OPERATIONAL'
+        drive.mode = 10
+        for word in (CW['shutdown'], CW['switch_on'], CW['enable_operation']):
+            drive.controlword(word)
+    return emulator, master
+
+
+def test_the_drives_sync_monitor_faults_on_a_late_sync_on_the_wall_clock():
+    emulator, master = operational_drives()
+    try:
+        drive = emulator.drives[1]
+        drive.node.sdo[0x1006].raw = 1000           # the backend's 1 ms cycle period [us]
+        emulator.on_sync()
+        emulator.last_sync_s -= 0.5                 # the next SYNC comes 0.5 s later
+        emulator.on_sync()
+        assert drive.state == 'FAULT' and drive.error_code == 0x8700
+        assert emulator.drives[0].state == 'OPERATION ENABLED'   # no period: no monitor
+    finally:
+        emulator.close()
+        master.shutdown()
+
+
+def test_a_fault_injected_over_sdo_acts_at_the_next_sync():
+    emulator, master = operational_drives()
+    try:
+        drive = emulator.drives[0]
+        drive.node.sdo[0x2000].raw = 1              # drive_fault (od.INJECTIONS)
+        assert drive.state == 'OPERATION ENABLED'
+        emulator.on_sync()
+        assert drive.state == 'FAULT' and drive.error_code == 0x2310
+        emcy = [m for m in iter(lambda: master.recv(0.0), None)
+                if m.arbitration_id == 0x80 + drive.id]
+        assert [bytes(m.data[:2]) for m in emcy] == [b'\x10\x23']   # EMCY 0x2310
+    finally:
+        emulator.close()
+        master.shutdown()
+
+
 def test_a_too_short_period_is_refused_at_configure_on_the_wall_clock():
     cfg = config(*bus_address(), min_period_s=0.002)      # loop.rate_hz is 1000
     arm = CanopenArm()
