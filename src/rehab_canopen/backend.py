@@ -77,10 +77,9 @@ PDO_NOT_VALID = 0x80000000
 WALL_REPLY_FRACTION = 0.5
 
 
-class CanopenArm(HardwareInterface):
-    # lockstep: the emulated drives advance one tick per SYNC (real ones are refused)
-    lockstep_capable = True
-    name = 'canopen'
+# lockstep capable: the emulated drives advance one tick per SYNC (real ones are refused
+# in lockstep at configure)
+class CanopenArm(HardwareInterface, name='canopen', lockstep_capable=True):
 
     # ------------------------------------------------------------ start-up
     def on_configure(self, cfg) -> None:
