@@ -491,3 +491,69 @@ def _on_canopen(test):
 for _name, _test in vars(contract).copy().items():
     if _name.startswith('test_') and 'robot' in inspect.signature(_test).parameters:
         globals()[f'{_name}__on_canopen'] = _on_canopen(_test)
+
+
+# ------------------------------------- faults through the robot side, end to end
+# Each injected fault and the e-stop, with the robot side over the canopen backend in
+# lockstep (the emulated drives follow the SYNC): the robot side names the fault as a
+# safety event, tells the drives (quick stop), and the arm comes to rest (the drive's
+# quick stop, or for a faulted drive its holding brake).
+FAULTS = [('drive_fault:2:200', r'EMCY 0x2310'), ('late_sync:1:200', r'EMCY 0x8700'),
+          ('lost_tpdo:2:200', r'lost TPDO1'), ('bus_off:1:200', r'bus-off')]
+
+
+def robot_on_emulated_drives(emulators, tmp_path, *inject):
+    channel, port = bus_address()
+    tree = merge_trees(load_tree(DEFAULT_CONFIG_FILES), {
+        '/**': {'run': {'duration_s': 2.0, 'settle_s': 0.5}},
+        'plant': {'canopen': {'channel': channel, 'port': port, 'reply_wait_s': 2.0,
+                              'lost_tpdo_ticks': 5}}})
+    cfg = build_config(tree)
+    emulators.start(channel, port, *inject, config=dump_tree(tree, tmp_path / 'c.yaml'))
+    backend = CanopenArm()
+    run = RobotRun(cfg, 'sim', backend)
+    run.mark_start()                           # on_activate: operation enabled
+    return run, cfg
+
+
+def drive_in_lockstep(run, cfg, ticks: int) -> None:
+    hold = hold_torque(cfg)
+    for _ in range(ticks):
+        stamp, reading = run.next_sample()
+        run.take_command(hold(reading), stamp, 0)
+
+
+@pytest.mark.parametrize('inject, named', FAULTS, ids=[f[0].split(':')[0] for f in FAULTS])
+def test_each_injected_fault_ends_in_a_stopped_arm_and_a_named_safety_event(
+        emulators, tmp_path, inject, named):
+    run, cfg = robot_on_emulated_drives(emulators, tmp_path, inject)
+    try:
+        drive_in_lockstep(run, cfg, 700)
+    finally:
+        run.mark_end()
+    faults = [e for e in run.guard.events if e['kind'] == 'hardware_fault']
+    assert faults and re.search(named, faults[0]['reason']), run.guard.events
+    assert run.guard.stopping and run.stats()['hardware_faults'] >= 1
+    log = run.log
+    k = int(faults[0]['t_s'] / cfg.dt_s)
+    assert not log['plant_stop'][k - 50:k - 1].any()     # tracking until the fault
+    moved = float(np.abs(log['position_rad'][k:run.tick] - log['position_rad'][k]).max())
+    print(f'{inject}: {faults[0]["reason"]}; moved {moved:.4f} rad after it')
+    assert moved < 0.05          # held where the fault found it (stop, quick stop, brake)
+
+
+def test_the_estop_ends_in_a_stopped_arm_and_the_drives_quick_stop(emulators, tmp_path):
+    run, cfg = robot_on_emulated_drives(emulators, tmp_path)
+    try:
+        drive_in_lockstep(run, cfg, 200)
+        assert run.engage_estop()
+        drive_in_lockstep(run, cfg, 500)
+        report = run.backend.report()['canopen']
+    finally:
+        run.mark_end()
+    assert [e['kind'] for e in run.guard.events] == ['estop']
+    assert run.guard.stopping and run.guard.estop_ticks == 500
+    q = run.log['position_rad']
+    moved = float(np.abs(q[200:run.tick] - q[200]).max())
+    print(f'e-stop: moved {moved:.4f} rad after it; backend report {report}')
+    assert moved < 0.05

@@ -28,6 +28,7 @@ from rehab_bringup.cli import (
     run_overrides,
     write_summary_json,
 )
+from rehab_bringup.emulated_drives import EMULATOR, bus_overrides, start_emulator
 from rehab_bringup.lifecycle import LifecycleManager
 from rehab_bringup.live import BringupLive  # --live
 from rehab_bringup.monitor import GraphMonitor
@@ -74,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
                              'docs/guides/connect-robot.md); external: start everything '
                              'but the robot side and drive your own driver process '
                              '(docs/reference/topics.md, the driver contract)')
+    parser.add_argument('--emulate', action='store_true',
+                        help='with --plant canopen: start emulated CiA 402 drives as well '
+                             '(the simulated arm behind a CANopen bus; no hardware)')
     parser.add_argument('--composed', action='store_true',
                         help='run all nodes in one process on one executor (faster)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
@@ -98,6 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
 def parse_args(argv=None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.emulate and args.plant != 'canopen':
+        parser.error('--emulate emulates CANopen drives: it needs --plant canopen')
     if args.plant != 'external':
         try:
             backend_class(args.plant)
@@ -132,6 +138,8 @@ def build_params(args: argparse.Namespace, run_dir: Path):
     """Validate everything before any node starts; write one merged parameter file."""
     tree = load_tree([*DEFAULT_CONFIG_FILES, *args.config])
     tree = merge_trees(tree, run_overrides(args))
+    if args.emulate:       # the emulated drives' own bus (rehab_bringup.emulated_drives)
+        tree = merge_trees(tree, bus_overrides(args.domain_id))
     cfg = build_config(tree)
     return cfg, dump_tree(tree, run_dir / 'params.yaml')
 
@@ -213,6 +221,8 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
     try:
         if recording is not None:  # --record
             recording.start(env)
+        if args.emulate:           # the drives are up before the robot side opens the bus
+            start_emulator(supervisor, params_file, run_dir)
         for spec in specs:
             supervisor.start(spec)
         # --live: once time runs.  A viewer subscribed during discovery counts as a
@@ -278,7 +288,7 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        codes = supervisor.stop(order=['plant', 'composed', 'controller',
+        codes = supervisor.stop(order=['plant', 'composed', EMULATOR, 'controller',
                                        'observer', 'reference'])
         if recording is not None:  # --record: only now, so it has /rehab/run_info
             codes.update(recording.stop())

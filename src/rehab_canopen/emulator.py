@@ -21,7 +21,8 @@ drive_fault, lost_tpdo, late_sync, bus_off; NODE a node id, default the first; T
 SYNC count it happens at, default 1), or an SDO write of 1..4 to 0x2000 of a drive (at
 its next SYNC):
 
-* ``drive_fault``: the drive faults (EMCY 0x2310, statusword fault bit, motor off);
+* ``drive_fault``: the drive faults (EMCY 0x2310, statusword fault bit, motor off, its
+  holding brake on);
 * ``lost_tpdo``: the drive stops sending TPDO1 (it keeps its state otherwise);
 * ``late_sync``: the drive's sync monitor sees the SYNC late (EMCY 0x8700, fault);
 * ``bus_off``: the drive's CAN controller goes bus-off: an error frame, then silence
@@ -70,8 +71,13 @@ SYNC_LATE_PERIODS = 20            # the drive's sync monitor: a SYNC this many p
 # The drive's own quick stop (option code 6: quick stop ramp, stay in quick stop
 # active): its velocity loop brakes the motor to rest and holds there.  Modelled at the
 # joint as a damper plus a spring to the position where the stop began [N m s/rad, N m/rad].
-QUICK_STOP_DAMPING_NMS_PER_RAD = np.array([8.0, 1.5])
-QUICK_STOP_STIFFNESS_NM_PER_RAD = np.array([200.0, 40.0])
+# A drive's position hold is stiff: about 70 rad/s and a damping ratio of 0.7 on the
+# arm's inertia (M11 ~ 0.2, M22 ~ 0.04 kg m^2), so gravity sags it by under 8 mrad.
+QUICK_STOP_DAMPING_NMS_PER_RAD = np.array([20.0, 4.0])
+QUICK_STOP_STIFFNESS_NM_PER_RAD = np.array([1000.0, 200.0])
+# The holding brake's torque [N m]: it holds the arm against gravity (7.6 / 1.3 N m at
+# q = 0) and a patient's push, with margin
+HOLDING_BRAKE_NM = np.array([30.0, 10.0])
 CAN_ERR_BUSOFF = 0x040            # socketcan's error class bit in an error frame's id
 
 
@@ -188,8 +194,8 @@ class EmulatedDrive:
                 s = 'OPERATION ENABLED'
         if s != before:
             self.state = s
-            if s == 'QUICK STOP ACTIVE':
-                self.hold_rad = None                             # captured at the next tick
+            if s in ('QUICK STOP ACTIVE', 'OPERATION ENABLED'):
+                self.hold_rad = None      # a new hold is captured at its first tick
             self.send_status()
 
     def fault(self, code: int) -> None:
@@ -197,6 +203,7 @@ class EmulatedDrive:
         self.error_code = code
         self.state = 'FAULT'
         self.target_mille = 0
+        self.hold_rad = None              # the brake holds from here
         self._send_emcy(code)
         self.send_status()
 
@@ -224,16 +231,26 @@ class EmulatedDrive:
             limit = self.max_torque_mille
             mille = max(-limit, min(limit, self.target_mille))
         elif self.state == 'QUICK STOP ACTIVE':
-            if self.hold_rad is None:
-                self.hold_rad = q_rad.copy()
-            tau = (-QUICK_STOP_DAMPING_NMS_PER_RAD[j] * dq_radps[j]
-                   - QUICK_STOP_STIFFNESS_NM_PER_RAD[j] * (q_rad[j] - self.hold_rad[j]))
             limit = self.max_torque_mille
-            mille = max(-limit, min(limit, round(tau / units.nm_per_mille[j])))
+            mille = max(-limit, min(limit, round(self._hold_nm(q_rad, dq_radps)
+                                                 / units.nm_per_mille[j])))
         else:
-            mille = 0                    # not enabled: refuses torque, the motor is off
+            # not enabled (start-up, a fault, bus-off): it refuses torque, the motor is
+            # off, and the holding brake holds the joint, as the brake of an arm with a
+            # patient attached does whenever its drive is not enabled
+            self.torque_mille = 0
+            brake = float(HOLDING_BRAKE_NM[j])
+            return max(-brake, min(brake, self._hold_nm(q_rad, dq_radps)))
         self.torque_mille = int(mille)
         return float(mille * units.nm_per_mille[j])
+
+    def _hold_nm(self, q_rad: np.ndarray, dq_radps: np.ndarray) -> float:
+        """Damper plus spring to where this hold began [N m] (quick stop or brake)."""
+        j = self.joint
+        if self.hold_rad is None:
+            self.hold_rad = q_rad.copy()
+        return float(-QUICK_STOP_DAMPING_NMS_PER_RAD[j] * dq_radps[j]
+                     - QUICK_STOP_STIFFNESS_NM_PER_RAD[j] * (q_rad[j] - self.hold_rad[j]))
 
     def go_bus_off(self) -> None:
         """The bus goes bus-off at this drive (a short, a broken terminator): the error
@@ -242,6 +259,7 @@ class EmulatedDrive:
                                           is_extended_id=False, data=bytes(8)))
         self.bus_off = True
         self.state = 'FAULT'
+        self.hold_rad = None              # the brake holds from here
 
 
 class DriveEmulator:
