@@ -30,26 +30,35 @@ from pathlib import Path
 
 import numpy as np
 
+from rehab_bringup.cli import add_config_argument, config_tree
 from rehab_closed_loop.batch import BatchLoop
-from rehab_config.schema import MODES, load_config
+from rehab_config.errors import ConfigError
+from rehab_config.schema import MODES, SHARED, build_config, merge_trees
 
 PROFILES = ('paper', 'deployment')
 WORKERS = 2
 SECTIONS = 7          # latencies per refinement round (one batch)
+# this script's defaults, under the --config files and the flags: short runs, judged
+# over their second half
+DEFAULTS = {SHARED: {'run': {'duration_s': 10.0}}}
+SETTLE_FRACTION = 0.5
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--duration', type=float, default=10.0, metavar='S',
-                        help='simulated seconds per run (default 10)')
-    parser.add_argument('--scenario', default='circle')
+    add_config_argument(parser)
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help='simulated seconds per run (default 10, or a --config '
+                             "file's run.duration_s)")
+    parser.add_argument('--scenario', default=None,
+                        help="default: the config's run.scenario")
     parser.add_argument('--laws', nargs='+', choices=MODES, default=list(MODES))
     parser.add_argument('--profiles', nargs='+', default=list(PROFILES),
                         help='gain profiles (default: paper deployment)')
-    parser.add_argument('--network', default='paper',
+    parser.add_argument('--network', default=None,
                         help='RBF network profile of the NN laws: paper or learning '
-                             '(default paper)')
+                             "(default: the config's run.network)")
     parser.add_argument('--max-ms', type=float, default=12.0, metavar='X',
                         help='upper end of the latency bracket [ms] (default 12)')
     parser.add_argument('--resolution-ms', type=float, default=0.05, metavar='X',
@@ -76,13 +85,15 @@ def coarse_grid(max_ms: float) -> list[float]:
     return [x for x in grid if x <= max_ms]
 
 
-def stable_at(profile: str, law: str, latencies_ms: list[float], scenario: str,
-              duration_s: float, network: str = 'paper') -> list[bool]:
+def base_tree(args: argparse.Namespace) -> dict:
+    """config/, this script's defaults, the --config files, then the flags typed."""
+    return config_tree(args, script_defaults=DEFAULTS, settle_fraction=SETTLE_FRACTION)
+
+
+def stable_at(tree: dict, profile: str, law: str, latencies_ms: list[float]) -> list[bool]:
     """The `stable` flag of one offline run per latency, all run as one batch."""
-    base = load_config(overrides={'/**': {'run': {
-        'mode': law, 'scenario': scenario, 'gains': profile, 'duration_s': duration_s,
-        'network': network,
-        'settle_s': min(5.0, duration_s / 2.0), 'latency_ms': 0.0}}})
+    base = build_config(merge_trees(tree, {SHARED: {'run': {
+        'mode': law, 'gains': profile, 'latency_ms': 0.0}}}))
     cfgs = [replace(base, run=base.run.replace(latency_ms=float(x))) for x in latencies_ms]
     with np.errstate(over='ignore', invalid='ignore'):    # unstable runs may overflow
         _, summaries = BatchLoop(cfgs).run(keep_trajectories=False)
@@ -96,12 +107,12 @@ def search(job: tuple) -> dict:
     unstable, first unstable], as a scan upwards would find it; each refinement round
     runs SECTIONS points inside the bracket at once and keeps the same rule.
     """
-    profile, law, scenario, duration_s, max_ms, resolution_ms, network = job
+    tree, profile, law, max_ms, resolution_ms = job
     start = time.perf_counter()
     runs: list[tuple[float, bool]] = []
 
     def probe(latencies: list[float]) -> list[bool]:
-        flags = stable_at(profile, law, latencies, scenario, duration_s, network)
+        flags = stable_at(tree, profile, law, latencies)
         runs.extend((round(x, 6), f) for x, f in zip(latencies, flags, strict=True))
         return flags
 
@@ -126,7 +137,7 @@ def search(job: tuple) -> dict:
                 lo = latency
             hi = new_hi
         last_stable, first_unstable = lo, hi
-    return {'profile': profile, 'law': law, 'network': network,
+    return {'profile': profile, 'law': law, 'network': tree[SHARED]['run']['network'],
             'margin_ms': last_stable,              # None: unstable even at 0 ms
             'first_unstable_ms': first_unstable,   # None: stable over the whole bracket
             'stable_at_bracket_end': first_unstable is None,
@@ -195,14 +206,21 @@ def plot(results: list[dict], laws: list[str], profiles: list[str], max_ms: floa
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    unknown = [p for p in args.profiles if p not in load_config().controller.gains]
+    try:
+        tree = base_tree(args)
+        cfg = build_config(tree)
+    except ConfigError as err:
+        print(f'error: invalid configuration: {err}', file=sys.stderr)
+        return 2
+    unknown = [p for p in args.profiles if p not in cfg.controller.gains]
     if unknown:
         print(f'error: unknown gain profile {unknown[0]!r}', file=sys.stderr)
         return 2
-    jobs = [(profile, law, args.scenario, args.duration, args.max_ms, args.resolution_ms,
-             args.network) for profile in args.profiles for law in args.laws]
-    print(f'latency sweep: {args.scenario}, {args.duration:g} s per run, network '
-          f'{args.network}, bracket 0..{args.max_ms:g} ms, resolution {args.resolution_ms:g} ms, '
+    run = cfg.run
+    jobs = [(tree, profile, law, args.max_ms, args.resolution_ms)
+            for profile in args.profiles for law in args.laws]
+    print(f'latency sweep: {run.scenario}, {run.duration_s:g} s per run, network '
+          f'{run.network}, bracket 0..{args.max_ms:g} ms, resolution {args.resolution_ms:g} ms, '
           f'{args.workers} workers, {len(jobs)} searches')
     start = time.perf_counter()
     results: list[dict] = []
@@ -222,7 +240,7 @@ def main(argv=None) -> int:
                       f'{r["wall_s"]:.1f} s)', flush=True)
         finally:
             cluster.close()
-    order = {(p, law): i for i, (p, law, *_) in enumerate(jobs)}
+    order = {(p, law): i for i, (_, p, law, *_) in enumerate(jobs)}
     results.sort(key=lambda r: order[(r['profile'], r['law'])])
     print()
     print_table(results, args.max_ms)
@@ -236,12 +254,12 @@ def main(argv=None) -> int:
     if args.out is not None:
         png = args.out / 'latency_margins.png'
         plot(results, args.laws, args.profiles, args.max_ms, args.measured_p99_ms, png,
-             f'Latency margin ({args.scenario}, {args.duration:g} s offline runs)')
+             f'Latency margin ({run.scenario}, {run.duration_s:g} s offline runs)')
         print(f'wrote {png}')
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({
-            'scenario': args.scenario, 'duration_s': args.duration, 'network': args.network,
+            'scenario': run.scenario, 'duration_s': run.duration_s, 'network': run.network,
             'bracket_ms': [0.0, args.max_ms], 'resolution_ms': args.resolution_ms,
             'coarse_grid_ms': coarse_grid(args.max_ms),
             'measured_p99_ms': args.measured_p99_ms, 'cpu_count': os.cpu_count(),

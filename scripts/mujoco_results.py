@@ -6,10 +6,11 @@ each law x plant x scenario over the seeds --seed .. --seed+N-1, summarised by
 rehab_analysis.summary (one summary per run) and rehab_analysis.stats.seed_statistics
 (mean +- 95 % interval).  Then, for each law that loses on the realistic arm (its rms
 error on the circle more than LOSS_FACTOR times the ideal arm's, or a run not stable),
-the realistic effects one at a time (circle), to say which effect costs what.  Writes a
-Markdown page (default docs/guides/mujoco_results.md, linked from docs/guides/mujoco.md):
+the realistic effects one at a time (circle), to say which effect costs what.  Prints a
+Markdown page; ``--write-docs`` writes it to docs/guides/mujoco_results.md (linked from
+docs/guides/mujoco.md), ``--out PATH`` elsewhere:
 
-    .venv/bin/python scripts/mujoco_results.py --seeds 5 --workers 2
+    .venv/bin/python scripts/mujoco_results.py --seeds 3 --workers 2 --write-docs
 """
 from __future__ import annotations
 
@@ -25,12 +26,14 @@ from pathlib import Path
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 from rehab_analysis.stats import seed_statistics  # noqa: E402
-from rehab_bringup.cli import default_settle_s  # noqa: E402
+from rehab_bringup.cli import add_config_argument, config_tree  # noqa: E402
 from rehab_closed_loop.loop import ClosedLoop  # noqa: E402
 from rehab_closed_loop.plants import build_plant  # noqa: E402
-from rehab_config.schema import load_config  # noqa: E402
+from rehab_config.errors import ConfigError  # noqa: E402
+from rehab_config.schema import SHARED, build_config, merge_trees  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+DOCS_PAGE = ROOT / 'docs' / 'guides' / 'mujoco_results.md'
 # (label, run.mode, run.network)
 LAWS = (('model-based (21)', 'model_based', 'paper'),
         ('NN state feedback (23)', 'state_feedback', 'paper'),
@@ -54,20 +57,17 @@ EFFECTS = (('viscous damping', ('joint_damping_nms_per_rad',)),
 
 
 def run_one(job: tuple) -> dict:
-    """One offline run: (mode, network, scenario, plant kind, effects, seed, duration)."""
-    mode, network, scenario, kind, effects, seed, duration_s = job
-    cfg = load_config(overrides={'/**': {'run': {'mode': mode, 'network': network,
-                                                 'scenario': scenario,
-                                                 'duration_s': duration_s,
-                                                 'settle_s': default_settle_s(duration_s)}},
-                                 'plant': {'seed': seed}})
+    """One offline run: (base tree, mode, network, scenario, plant kind, effects, seed)."""
+    tree, mode, network, scenario, kind, effects, seed = job
+    cfg = build_config(merge_trees(tree, {SHARED: {'run': {
+        'mode': mode, 'network': network, 'scenario': scenario}}, 'plant': {'seed': seed}}))
     _, summary = ClosedLoop(cfg, plant=build_plant(cfg, kind, effects)).run()
     return summary
 
 
-def one_effect(name_keys: tuple[str, ...]):
+def one_effect(cfg, name_keys: tuple[str, ...]):
     """The ideal set with only these keys taken from the realistic set."""
-    sets = load_config().plant.mujoco.effect_sets
+    sets = cfg.plant.mujoco.effect_sets
     realistic = sets['realistic']
     return sets['ideal'].replace(**{k: getattr(realistic, k) for k in name_keys})
 
@@ -115,21 +115,39 @@ def torque_range(stats: dict) -> str:
     return ', '.join(f'{a:.1f}..{b:.1f}' for a, b in zip(lo, hi, strict=True))
 
 
+def base_tree(args: argparse.Namespace) -> dict:
+    """config/, the --config files, then the flags typed (--seed, --duration)."""
+    return config_tree(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='mujoco_results.py', description=__doc__.split('\n')[0])
-    parser.add_argument('--seeds', type=int, default=5, metavar='N')
-    parser.add_argument('--seed', type=int, default=0, metavar='N', help='the first seed')
-    parser.add_argument('--duration', type=float, default=40.0, metavar='S')
+    add_config_argument(parser)
+    parser.add_argument('--seeds', type=int, default=3, metavar='N',
+                        help='seeds per row (default 3, as the docs page)')
+    parser.add_argument('--seed', type=int, default=None, metavar='N',
+                        help="the first seed (default: the config's plant.seed)")
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help="simulated seconds per run (default: the config's run.duration_s)")
     parser.add_argument('--workers', type=int, default=1, metavar='N',
                         help='forked processes (the machine has 2 cores; default 1)')
-    parser.add_argument('--out', type=Path, default=ROOT / 'docs/guides/mujoco_results.md')
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument('--write-docs', action='store_true',
+                       help='write the page to docs/guides/mujoco_results.md (tracked)')
+    where.add_argument('--out', type=Path, metavar='PATH', help='write the page here')
     return parser
 
 
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    seeds = list(range(args.seed, args.seed + args.seeds))
+    try:
+        tree = base_tree(args)
+        cfg = build_config(tree)
+    except ConfigError as err:
+        parser.error(f'invalid configuration: {err}')
+    seeds = list(range(cfg.plant.seed, cfg.plant.seed + args.seeds))
+    duration_s = cfg.run.duration_s
     start, load_start = time.perf_counter(), os.getloadavg()[0]
     # the code that runs: read now, not after the runs (the tree may move meanwhile)
     commit = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT,
@@ -140,16 +158,16 @@ def main(argv=None) -> int:
 
     n = len(seeds)
     main_cells = [(law, plant, sc) for law in LAWS for plant in PLANTS for sc in SCENARIOS]
-    jobs = [(law[1], law[2], sc, plant[1], None if plant[2] is None else
-             load_config().plant.mujoco.effect_sets[plant[2]], seed, args.duration)
+    jobs = [(tree, law[1], law[2], sc, plant[1], None if plant[2] is None else
+             cfg.plant.mujoco.effect_sets[plant[2]], seed)
             for law, plant, sc in main_cells for seed in seeds]
     main_stats = run_all(jobs, n, args.workers)
     by_cell = dict(zip(main_cells, main_stats, strict=True))
     losing = [law for law in LAWS if loses(by_cell[(law, PLANTS[1], 'circle')],
                                            by_cell[(law, PLANTS[2], 'circle')])]
     effect_cells = [(law, effect) for law in losing for effect in EFFECTS]
-    effect_jobs = [(law[1], law[2], 'circle', 'mujoco', one_effect(effect[1]), seed,
-                    args.duration) for law, effect in effect_cells for seed in seeds]
+    effect_jobs = [(tree, law[1], law[2], 'circle', 'mujoco', one_effect(cfg, effect[1]),
+                    seed) for law, effect in effect_cells for seed in seeds]
     effect_stats = run_all(effect_jobs, n, args.workers)
     jobs += effect_jobs
     wall_s, load_end = time.perf_counter() - start, os.getloadavg()[0]
@@ -159,8 +177,8 @@ def main(argv=None) -> int:
         '<!-- Generated by scripts/mujoco_results.py; do not edit. -->',
         f'Seeds {seeds[0]}..{seeds[-1]} ({n} runs per row; the seed draws the user-force '
         'noise d(t) and, on MuJoCo realistic, the torque noise), '
-        f'{args.duration:g} s each, paper gains, offline; commit `{commit}`. Errors are '
-        f'over t >= settle_s = {default_settle_s(args.duration):g} s, mean ± half-width '
+        f'{duration_s:g} s each, {cfg.run.gains} gains, offline; commit `{commit}`. Errors '
+        f'are over t >= settle_s = {cfg.run.settle_s:g} s, mean ± half-width '
         'of the 95 % t-interval of the mean, '
         'per joint. Torque range: the means of min and max of τ over t >= 1 s. '
         f'{len(jobs)} runs took {wall_s:.0f} s on {args.workers} process(es), load '
@@ -191,10 +209,15 @@ def main(argv=None) -> int:
                 lines.append(f'| {effect[0]} | {cell(st, "rms_error_rad", 1e3)} |')
         lines += [f'| all (realistic) | '
                   f'{cell(by_cell[(law, PLANTS[2], "circle")], "rms_error_rad", 1e3)} |', '']
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text('\n'.join(lines) + '\n')
     print('\n'.join(lines))
-    print(f'wrote {args.out}')
+    out = DOCS_PAGE if args.write_docs else args.out
+    if out is None:
+        print('mujoco_results: page printed only (--write-docs writes '
+              'docs/guides/mujoco_results.md)')
+        return 0
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text('\n'.join(lines) + '\n')
+    print(f'wrote {out}')
     return 0
 
 

@@ -6,7 +6,9 @@
     .venv/bin/python scripts/reproduce_paper.py --engine offline --duration 2 --out /tmp/p
 
 Runs the model-based law (21), NN state feedback (23) and NN output feedback (42)
-with the paper's gains on the circle, mass-change and step scenarios.  With
+with the gains of run.gains (the paper's, unless a ``--config`` file says otherwise) on
+the circle, mass-change and step scenarios.  Each run's config is config/, then the
+``--config`` files in order, then the flags typed, then the run's law and scenario.  With
 ``--engine graph`` each run goes through ``scripts/bringup.py`` in
 lockstep as separate processes, in its own ROS domain, recorded with ``--record``
 (bags under ``OUT/bags``), and the figures are drawn from the bags; with
@@ -44,7 +46,9 @@ from pathlib import Path
 import numpy as np
 
 from rehab_analysis.summary import Trajectory, summary_differences
-from rehab_bringup.cli import default_settle_s
+from rehab_bringup.cli import add_config_argument, config_tree
+from rehab_config.errors import ConfigError
+from rehab_config.schema import SHARED, build_config, dump_tree, merge_trees
 
 ROOT = Path(__file__).resolve().parents[1]
 MODES = ('model_based', 'state_feedback', 'output_feedback')
@@ -61,20 +65,24 @@ def build_parser() -> argparse.ArgumentParser:
                              'a minute of CPU for the nine runs; graph: each run as the ROS 2 '
                              'node graph in lockstep, recorded, at about real time or slower: '
                              'several minutes for the nine 40 s runs')
-    parser.add_argument('--duration', type=float, default=40.0, metavar='S',
-                        help='simulated seconds per run (default 40, as the paper)')
+    add_config_argument(parser)
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help="simulated seconds per run (default: the config's run.duration_s, "
+                             '40 as the paper)')
     parser.add_argument('--settle', type=float, default=None, metavar='S',
-                        help='error metrics over t >= S (default min(5, duration/4))')
-    parser.add_argument('--seed', type=int, default=0, metavar='N')
+                        help="error metrics over t >= S (default: the config's run.settle_s, "
+                             'or a quarter of a shorter run)')
+    parser.add_argument('--seed', type=int, default=None, metavar='N',
+                        help="the first seed (default: the config's plant.seed)")
     parser.add_argument('--seeds', type=int, default=None, metavar='N',
                         help='offline engine: run the seeds --seed .. --seed+N-1 as one batch '
                              'per run and add the seed study to the report')
     parser.add_argument('--network', default=None, metavar='NAME',
                         help='RBF network profile of the runs (paper or learning); same as '
                              '--networks NAME')
-    parser.add_argument('--networks', default='paper', metavar='LIST',
+    parser.add_argument('--networks', default=None, metavar='LIST',
                         help='comma-separated network profiles; the main report uses the '
-                             'first, the seed study all (default paper)')
+                             "first, the seed study all (default: the config's run.network)")
     parser.add_argument('--domain-id', type=int, default=80, metavar='N',
                         help='graph engine: run i (from 0) uses ROS_DOMAIN_ID N + i '
                              '(default 80)')
@@ -84,19 +92,21 @@ def build_parser() -> argparse.ArgumentParser:
                         help='comma-separated subset (default all three)')
     parser.add_argument('--modes', default=','.join(MODES),
                         help='comma-separated subset (default all three)')
+    parser.add_argument('--table', action='store_true',
+                        help='also print the results as a Markdown table (law, scenario, '
+                             'errors, torque range, saturation, weights, stable)')
     return parser
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.settle is None:
-        args.settle = default_settle_s(args.duration)
     args.scenarios = [s for s in args.scenarios.split(',') if s]
     args.modes = [m for m in args.modes.split(',') if m]
     args.networks = ([args.network] if args.network is not None
+                     else None if args.networks is None
                      else [n for n in args.networks.split(',') if n])
-    if not args.networks:
+    if args.networks == []:
         parser.error('--networks: expected at least one profile')
     if args.seeds is not None and (args.seeds < 1 or args.engine != 'offline'):
         parser.error('--seeds: expected N >= 1, with --engine offline')
@@ -105,28 +115,40 @@ def parse_args(argv=None) -> argparse.Namespace:
         parser.error(f'--modes: unknown {bad}; expected some of {list(MODES)}')
     if not 0 <= args.domain_id <= 101 - 9:
         parser.error('--domain-id: expected 0..92 (nine consecutive ids are used)')
-    if args.duration <= 1.0:
-        parser.error('--duration: expected more than 1 s (the torque range starts at 1 s)')
     return args
 
 
-def run_args(args, mode: str, scenario: str, network: str | None = None) -> list[str]:
-    return ['--mode', mode, '--scenario', scenario, '--duration', str(args.duration),
-            '--settle', str(args.settle), '--gains', 'paper', '--seed', str(args.seed),
-            '--network', network or args.networks[0]]
+def resolve(args) -> dict:
+    """config/, the --config files, then the flags typed: the tree every run starts from.
+    Sets args.duration, settle, seed and networks to what the runs use (the report's
+    header reads them)."""
+    tree = config_tree(args)
+    cfg = build_config(tree)
+    if cfg.run.duration_s <= 1.0:
+        raise ConfigError(f'run.duration_s (--duration): expected more than 1 s (the torque '
+                          f'range starts at 1 s), got {cfg.run.duration_s}')
+    args.duration, args.settle, args.seed = (cfg.run.duration_s, cfg.run.settle_s,
+                                             cfg.plant.seed)
+    args.gains = cfg.run.gains
+    if args.networks is None:
+        args.networks = [cfg.run.network]
+    return tree
 
 
-def run_config(args, mode: str, scenario: str, network: str):
-    from rehab_bringup.cli import add_run_arguments, config_from_args
-    parser = argparse.ArgumentParser()
-    add_run_arguments(parser)
-    return config_from_args(parser.parse_args(run_args(args, mode, scenario, network)))
+def run_tree(tree: dict, mode: str, scenario: str, network: str) -> dict:
+    return merge_trees(tree, {SHARED: {'run': {'mode': mode, 'scenario': scenario,
+                                               'network': network}}})
+
+
+def run_config(tree: dict, mode: str, scenario: str, network: str):
+    return build_config(run_tree(tree, mode, scenario, network))
 
 
 # ------------------------------------------------------------------- engines
-def run_offline(args, mode: str, scenario: str, run_dir: Path) -> tuple[Trajectory, dict, dict]:
+def run_offline(args, tree: dict, mode: str, scenario: str, run_dir: Path
+                ) -> tuple[Trajectory, dict, dict]:
     from rehab_closed_loop.loop import ClosedLoop
-    cfg = run_config(args, mode, scenario, args.networks[0])
+    cfg = run_config(tree, mode, scenario, args.networks[0])
     traj, summary = ClosedLoop(cfg).run()
     save_run(run_dir, traj, summary)
     return traj, summary, {}
@@ -138,7 +160,7 @@ def save_run(run_dir: Path, traj: Trajectory, summary: dict) -> None:
     (run_dir / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
 
 
-def run_seed_study(args, cfg, plan, out: Path) -> tuple[dict, list]:
+def run_seed_study(args, tree: dict, cfg, plan, out: Path) -> tuple[dict, list]:
     """Every (profile, scenario, law) as one batch over the seeds; returns the main
     results (first profile, first seed) and the report section."""
     from rehab_analysis.report import evaluate_claims, figure_html
@@ -162,7 +184,7 @@ def run_seed_study(args, cfg, plan, out: Path) -> tuple[dict, list]:
             print(f'[{i}/{total}] {mode} / {scenario} / {network} network x {len(seeds)} '
                   f'seeds ...', end='', flush=True)
             t0 = time.perf_counter()
-            cfgs = seed_configs(run_config(args, mode, scenario, network), seeds)
+            cfgs = seed_configs(run_config(tree, mode, scenario, network), seeds)
             with np.errstate(over='ignore', invalid='ignore'):
                 trajs, summaries = BatchLoop(cfgs).run()
             batches[(scenario, mode)] = (trajs, summaries)
@@ -205,8 +227,8 @@ def run_seed_study(args, cfg, plan, out: Path) -> tuple[dict, list]:
     return results, [(title, section)]
 
 
-def run_graph(args, mode: str, scenario: str, run_dir: Path, bag: Path, domain_id: int
-              ) -> tuple[Trajectory, dict, dict]:
+def run_graph(args, tree: dict, mode: str, scenario: str, run_dir: Path, bag: Path,
+              domain_id: int) -> tuple[Trajectory, dict, dict]:
     from rehab_recording.bag import read_bag, summary_from_bag, trajectory_from_bag
     if run_dir.exists():
         shutil.rmtree(run_dir)
@@ -214,7 +236,10 @@ def run_graph(args, mode: str, scenario: str, run_dir: Path, bag: Path, domain_i
         shutil.rmtree(bag)
     run_dir.mkdir(parents=True)
     bag.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, str(ROOT / 'scripts' / 'bringup.py'), *run_args(args, mode, scenario),
+    # the run's whole tree as the one --config file: bringup applies nothing on top
+    params = dump_tree(run_tree(tree, mode, scenario, args.networks[0]),
+                       run_dir / 'run_config.yaml')
+    cmd = [sys.executable, str(ROOT / 'scripts' / 'bringup.py'), '--config', str(params),
            '--quiet', '--domain-id', str(domain_id), '--run-dir', str(run_dir),
            '--record', str(bag), '--summary-json', str(run_dir / 'summary.json')]
     if args.composed:
@@ -236,13 +261,29 @@ def run_graph(args, mode: str, scenario: str, run_dir: Path, bag: Path, domain_i
                         'bag_bytes': (live.get('recording') or {}).get('bytes')}
 
 
+def markdown_table(results: dict) -> str:
+    """Every run of the main part as one Markdown table (--table)."""
+    lines = ['| law | scenario | rms error [mrad] | max error [mrad] | torque range t>=1 s '
+             '[N m] | saturated ticks | ‖Ŵ‖ final | stable |', '|---|---|---|---|---|---|---|---|']
+    for (scenario, mode), r in results.items():
+        s = r['summary']
+        rms = ', '.join(f'{1e3 * v:.2f}' for v in s['rms_error_rad'])
+        mx = ', '.join(f'{1e3 * v:.2f}' for v in s['max_abs_error_rad'])
+        tau = ', '.join(f'{lo:.1f}..{hi:.1f}' for lo, hi in zip(
+            s['torque_min_nm'], s['torque_max_nm'], strict=True))
+        w = ', '.join(f'{v:.3f}' for v in s['weight_norm_final'])
+        lines.append(f'| {mode} | {scenario} | {rms} | {mx} | {tau} | {s["saturated_ticks"]} '
+                     f'| {w} | {s["stable"]} |')
+    return '\n'.join(lines)
+
+
 # ---------------------------------------------------------------------- main
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from rehab_config.schema import load_config
     try:
-        cfg = load_config()
-    except Exception as err:
+        tree = resolve(args)
+        cfg = build_config(tree)
+    except ConfigError as err:
         print(f'error: invalid configuration: {err}', file=sys.stderr)
         return 2
     unknown = [s for s in args.scenarios if s not in cfg.scenarios]
@@ -261,7 +302,7 @@ def main(argv=None) -> int:
     failures = 0
     sections: list = []
     if args.seeds is not None:
-        results, sections = run_seed_study(args, cfg, plan, out)
+        results, sections = run_seed_study(args, tree, cfg, plan, out)
         plan = []
     for i, (scenario, mode) in enumerate(plan, 1):
         label = f'[{i}/{len(plan)}] {mode} / {scenario}'
@@ -270,10 +311,12 @@ def main(argv=None) -> int:
         name = f'{scenario}_{mode}'
         try:
             if args.engine == 'offline':
-                traj, summary, extra = run_offline(args, mode, scenario, out / 'runs' / name)
+                traj, summary, extra = run_offline(args, tree, mode, scenario,
+                                                   out / 'runs' / name)
             else:
-                traj, summary, extra = run_graph(args, mode, scenario, out / 'runs' / name,
-                                                 out / 'bags' / name, args.domain_id + i - 1)
+                traj, summary, extra = run_graph(args, tree, mode, scenario,
+                                                 out / 'runs' / name, out / 'bags' / name,
+                                                 args.domain_id + i - 1)
         except (RuntimeError, OSError, ValueError) as err:
             failures += 1
             print(f' FAILED after {time.perf_counter() - t0:.1f} s: {err}', flush=True)
@@ -293,6 +336,8 @@ def main(argv=None) -> int:
          **{k: (str(v) if isinstance(v, Path) else v) for k, v in r.items()
             if k not in ('traj', 'summary', 'seeds')}}
         for (scenario, mode), r in results.items()], indent=2, default=str) + '\n')
+    if args.table:
+        print(markdown_table(results))
     print(f'reproduce_paper: {runs if args.seeds else len(results)} runs in '
           f'{time.perf_counter() - started:.0f} s; '
           f'report {report}')

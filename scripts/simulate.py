@@ -46,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='sim: the closed-form arm (default); mujoco: the MuJoCo arm of '
                              'the URDF, with --effects')
     parser.add_argument('--seeds', type=int, metavar='N',
-                        help='run the seeds --seed .. --seed+N-1 as one batch')
+                        help='run the seeds plant.seed .. plant.seed+N-1 (--seed) as one '
+                             'batch')
     parser.add_argument('--out', type=Path, metavar='DIR',
                         help='write trajectory.npz, summary.json and the figures here '
                              '(with --seeds: one seed_<n>/ directory per seed, no figures)')
@@ -84,7 +85,7 @@ def run_single(args, cfg) -> int:
                                                      rec.reference.position_rad)))
             bar.update(k * cfg.dt_s, error)
     traj, summary = loop.run(progress=progress)
-    add_settle_note(summary, args)
+    add_settle_note(summary, args, cfg)
     if not args.quiet:
         bar.done()
     plant = ('simulated' if args.plant == 'sim'
@@ -114,7 +115,7 @@ def run_seeds(args, cfg) -> int:
     import numpy as np
 
     from rehab_closed_loop.batch import BatchLoop, seed_configs
-    seeds = list(range(args.seed, args.seed + args.seeds))
+    seeds = list(range(cfg.plant.seed, cfg.plant.seed + args.seeds))
     if args.plant == 'mujoco':
         return run_seeds_one_by_one(args, cfg, seeds)
     if args.workers > 1:

@@ -33,6 +33,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='only the first N points of the design (each with its seeds)')
     parser.add_argument('--duration', type=float, metavar='S',
                         help='simulated seconds per run, instead of the spec\'s')
+    parser.add_argument('--config', type=Path, action='append', default=[], metavar='FILE',
+                        help='ROS 2 parameter file layered over the spec\'s config files '
+                             '(repeatable, later files win); the spec\'s set and axes win '
+                             'over it')
     where = parser.add_mutually_exclusive_group()
     where.add_argument('--workers', type=int, metavar='N',
                        help='run on a Dask LocalCluster of N worker processes')
@@ -62,7 +66,8 @@ def main(argv=None) -> int:
     from rehab_sweep.spec import load_sweep
     from rehab_sweep.table import write_csv
     try:
-        sweep = load_sweep(args.spec, duration_s=args.duration, limit=args.limit)
+        sweep = load_sweep(args.spec, duration_s=args.duration, limit=args.limit,
+                           config_files=args.config)
     except (ConfigError, OSError) as err:
         print(f'error: {err}', file=sys.stderr)
         return 2

@@ -459,7 +459,8 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
     settle = float(args.settle)
     bound = float(cfg.run.stability_error_bound_rad)
     network = (getattr(args, 'networks', None) or ['paper'])[0]
-    body = [f'<p>Three control laws with the paper\'s gains on three scenarios, '
+    body = [f'<p>Three control laws with the {html.escape(cfg.run.gains)} gains on three '
+            f'scenarios, '
             f'{args.duration:g} s each, engine <b>{html.escape(args.engine)}</b>'
             + (' (the ROS 2 node graph in lockstep, every run recorded to a rosbag2 bag and '
                'the figures drawn from the bags)' if args.engine == 'graph' else
@@ -467,7 +468,10 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
                'bit)') + f', seed {args.seed}, error metrics over t &ge; {settle:g} s, '
             f'network profile <b>{html.escape(network)}</b>'
             + (' (the paper\'s network)' if network == 'paper' else ' (ours, not the paper\'s)')
-            + f'; configuration <code>config/</code>, commit <code>{html.escape(code_commit())}'
+            + '; configuration <code>config/</code>'
+            + ''.join(f' + <code>{html.escape(Path(f).name)}</code>'
+                      for f in getattr(args, 'config', ()))
+            + f', commit <code>{html.escape(code_commit())}'
             + '</code>.</p>']
     # --- claims first: the point of the report
     periods = {name: 2 * math.pi / sc.frequency_radps
@@ -526,7 +530,7 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
             scenarios.append(scenario)
     for scenario in scenarios:
         runs = {mode: r['traj'] for (s, mode), r in results.items() if s == scenario}
-        what = f'{scenario}, {args.duration:g} s, paper gains'
+        what = f'{scenario}, {args.duration:g} s, {cfg.run.gains} gains'
         paths = write_figures(runs, fig_dir, what, prefix=f'{scenario}_', scenario=scenario,
                               formats=getattr(args, 'formats', ('png',)))
         body.append(f'<h3>Scenario {html.escape(scenario)}</h3>')

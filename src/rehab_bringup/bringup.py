@@ -24,8 +24,8 @@ from rehab_analysis.summary import format_summary_table
 from rehab_bringup.cli import (
     add_run_arguments,
     add_settle_note,
+    config_tree,
     fail,
-    run_overrides,
     write_summary_json,
 )
 from rehab_bringup.lifecycle import LifecycleManager
@@ -36,13 +36,7 @@ from rehab_bringup.recording import BringupRecording  # --record
 from rehab_bringup.run_summary import summarize, summarize_external, table_view
 from rehab_bringup.supervisor import NodeDied, Supervisor, graph_environment
 from rehab_config.errors import ConfigError
-from rehab_config.schema import (
-    DEFAULT_CONFIG_FILES,
-    build_config,
-    dump_tree,
-    load_tree,
-    merge_trees,
-)
+from rehab_config.schema import build_config, dump_tree
 from rehab_safety.events import SAFETY_EVENT_EXIT, describe, exit_code_for
 
 STARTUP_TIMEOUT_S = 60.0
@@ -56,7 +50,7 @@ class Interrupted(Exception):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='bringup.py', description=__doc__.split('\n')[0])
-    add_run_arguments(parser, default_gains=None, default_network=None)
+    add_run_arguments(parser)
     parser.add_argument('--clock', choices=('sim', 'wall'), default='sim',
                         help='sim: deterministic lockstep on /clock (default); '
                              'wall: real-time 1 kHz')
@@ -98,23 +92,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.plant == 'mujoco' and args.composed:
         parser.error('--plant mujoco: its driver runs as a process of its own (no --composed)')
-    if args.plant == 'mujoco' and args.latency_ms:
-        parser.error('--plant mujoco: a driver applies each command at once; --latency-ms '
-                     'is emulated by the simulated plant only')
     if args.realtime not in ('auto', 'on', 'off'):
         parser.error(f'REHAB_REALTIME: expected auto, on or off, got {args.realtime!r}')
-    if args.gains is None or args.network is None:
-        # The paper's output-feedback gains are unstable under any real latency, so a
-        # wall-clock run gets the profile the config names for it (run.wall_clock_*).
-        try:
-            run = build_config(load_tree([*DEFAULT_CONFIG_FILES, *args.config])).run
-        except ConfigError as err:
-            parser.error(f'invalid configuration: {err}')
-        wall = args.clock == 'wall'
-        if args.gains is None:
-            args.gains = run.wall_clock_gains if wall else run.gains
-        if args.network is None:
-            args.network = run.wall_clock_network if wall else run.network
     if args.domain_id is None:
         args.domain_id = int(os.environ.get('ROS_DOMAIN_ID', '42'))
     # Fast DDS takes 0..232 on Linux; 0..101 keeps clear of the ephemeral ports.
@@ -125,9 +104,12 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def build_params(args: argparse.Namespace, run_dir: Path):
     """Validate everything before any node starts; write one merged parameter file."""
-    tree = load_tree([*DEFAULT_CONFIG_FILES, *args.config])
-    tree = merge_trees(tree, run_overrides(args))
+    tree = config_tree(args, wall_clock=args.clock == 'wall')
     cfg = build_config(tree)
+    if args.plant == 'mujoco' and cfg.run.latency_ms:
+        raise ConfigError(f'run.latency_ms (--latency-ms): with --plant mujoco expected 0, '
+                          f'got {cfg.run.latency_ms} (a driver applies each command at '
+                          f'once; the latency is emulated by the simulated plant only)')
     return cfg, dump_tree(tree, run_dir / 'params.yaml')
 
 
@@ -303,7 +285,7 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
         return code or 1
     if recording is not None:  # --record
         recording.add_to_summary(summary)
-    add_settle_note(summary, args)
+    add_settle_note(summary, args, cfg)
     print(f'graph run ({args.clock} clock): {cfg.run.mode} / {cfg.run.scenario} / '
           f'gains {cfg.run.gains}')
     print(format_summary_table(table_view(summary)))
@@ -314,7 +296,7 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
         print(f'bringup: safety event(s) during the run (see the summary\'s "safety"); '
               f'exit {SAFETY_EVENT_EXIT}', file=sys.stderr)
         code = SAFETY_EVENT_EXIT
-    if args.clock == 'wall' and args.gains == 'paper' and not summary['stable']:
+    if args.clock == 'wall' and cfg.run.gains == 'paper' and not summary['stable']:
         print('bringup: note: the paper gains are unstable under real latency; the torque '
               'limit kept the robot bounded', file=sys.stderr)
     if recording is not None:  # --record

@@ -30,7 +30,7 @@ import hashlib
 import itertools
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -256,11 +256,13 @@ def _describe(params: Mapping[str, Any]) -> str:
 
 
 def load_sweep(path: str | Path | None = None, *, text: str | None = None,
-               duration_s: float | None = None, limit: int | None = None) -> Sweep:
+               duration_s: float | None = None, limit: int | None = None,
+               config_files: Sequence[str | Path] = ()) -> Sweep:
     """Read and validate a spec (file or ``text``); every point is checked by the config
-    schema.  ``duration_s`` overrides run.duration_s (and, unless the spec sets it,
-    run.settle_s becomes simulate.py's default for that duration); ``limit`` keeps the
-    first points of the design."""
+    schema.  ``config_files`` (sweep.py --config) go over the spec's config files and
+    under its ``set`` and axes.  ``duration_s`` overrides run.duration_s (and, unless
+    the spec sets it, run.settle_s becomes simulate.py's default for that duration);
+    ``limit`` keeps the first points of the design."""
     from rehab_bringup.cli import default_settle_s
     if text is None:
         text = Path(path).read_text()
@@ -288,7 +290,8 @@ def load_sweep(path: str | Path | None = None, *, text: str | None = None,
     if spec.maps.heatmap and len(spec.maps.heatmap) != 2:
         raise ConfigError('sweep spec: maps.heatmap: expected two axes')
     seeds = _seeds(spec)
-    files = [Path(f) if Path(f).is_absolute() else CONFIG_DIR / f for f in spec.config]
+    files = [*(Path(f) if Path(f).is_absolute() else CONFIG_DIR / f for f in spec.config),
+             *map(Path, config_files)]
     fixed = dict(spec.set)
     if duration_s is not None:
         fixed[DURATION_KEY] = float(duration_s)
