@@ -48,10 +48,10 @@ lint: setup
 	$(PY) -m ruff check src scripts bench tests examples docs/_ext
 
 bench: setup
-	$(PY) bench/benchmark_offline.py
-	$(PY) bench/benchmark_graph.py
+	$(PY) bench/benchmark_offline.py --write-docs
+	$(PY) bench/benchmark_graph.py --write-docs
 	$(PY) scripts/latency_sweep.py --out results/latency
-	$(PY) bench/benchmark_sweep.py
+	$(PY) bench/benchmark_sweep.py --write-docs
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info docs/_build docs/_generated

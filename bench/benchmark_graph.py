@@ -368,8 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
                              '(one process; against a driver, our nodes in one process); '
                              'both = separate,composed (default)')
     parser.add_argument('--json', type=Path)
-    parser.add_argument('--record', action='store_true',
-                        help='also write the tables to docs/benchmarks/graph.md')
+    BenchmarkRecord.add_argument(parser, 'graph')
     return parser
 
 
@@ -410,8 +409,7 @@ def main(argv=None) -> int:
             d += 2
     body = tables_md(results, args)
     print(body)
-    if args.record:
-        print(f'written: {record.write(body)}')
+    record.publish(body, args.write_docs)
     if args.json:
         for r in results['lockstep']:
             r['critical'] = sorted(r['critical'])

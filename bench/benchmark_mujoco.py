@@ -9,7 +9,7 @@
 3. The same on the wall clock: period p50 / p99 / max and deadline misses of the driver
    against the simulated plant's.
 
-Writes docs/benchmarks/mujoco.md (rehab_analysis.bench_record):
+With --write-docs writes docs/benchmarks/mujoco.md (rehab_analysis.bench_record):
 
     .venv/bin/python bench/benchmark_mujoco.py --rounds 2 --duration 10
 """
@@ -89,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--ticks', type=int, default=2000, help='per CPU block')
     parser.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID',
                                                                            '57')))
+    BenchmarkRecord.add_argument(parser, 'mujoco')
     return parser
 
 
@@ -141,7 +142,7 @@ def main(argv=None) -> int:
               'asserted by a test.']
     body = '\n'.join(lines)
     print(body)
-    print(f'wrote {record.write(body)}')
+    record.publish(body, args.write_docs)
     return 0
 
 

@@ -12,8 +12,8 @@ checkout (with its own .venv) are timed alongside, for a before/after.
 
 Then the batched engine's cost per tick at B = 1, 10 and 100, each law's 40 s loop
 (ClosedLoop.run), and one tick's parts by timeit on a representative state.  Nothing is
-asserted; targets are reported as met or not met.  The record goes to
-docs/benchmarks/offline.md (rehab_analysis.bench_record).
+asserted; targets are reported as met or not met.  With --write-docs the record goes
+to docs/benchmarks/offline.md (rehab_analysis.bench_record).
 
     python bench/benchmark_offline.py [--baseline /work/main] [--json PATH]
 
@@ -104,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='another checkout (with its .venv) whose simulate.py is timed '
                              'alongside')
     parser.add_argument('--json', type=Path, metavar='PATH', help='write the results here')
+    BenchmarkRecord.add_argument(parser, 'offline')
     return parser
 
 
@@ -462,8 +463,8 @@ def main(argv=None) -> int:
         for name, us in costs.items():
             print(f'  {name:<{W}} {us:>7.1f}')
         result.update(runs=runs, component_us_per_tick=costs)
-    path = record.write(record_markdown(env, table, ratios, agreement, scaling, parts, runs))
-    print(f'wrote {path}')
+    record.publish(record_markdown(env, table, ratios, agreement, scaling, parts, runs),
+                   args.write_docs)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + '\n')

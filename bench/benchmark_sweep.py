@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
 """Sweep throughput: in process against Dask, and a projection to a cluster.
 
-Writes docs/benchmarks/sweep.md (rehab_analysis.bench_record).  The machine is shared,
-so every comparison is interleaved (A, B, A, B, ...) in this one run, and every batch's
-CPU time is read too (the table's ``batch_cpu_s``): the wall-time ratio says what a user
-got, the CPU-time ratio what the path itself costs, whatever the load.
+With --write-docs writes docs/benchmarks/sweep.md (rehab_analysis.bench_record).  The
+machine is shared, so every comparison is interleaved (A, B, A, B, ...) in this one run,
+and every batch's CPU time is read too (the table's ``batch_cpu_s``): the wall-time ratio
+says what a user got, the CPU-time ratio what the path itself costs, whatever the load.
 
 1. the engine's cost per tick against the batch size (CPU time, one process): the
    affine fit a + c * b bounds what splitting one batch over two workers can gain;
@@ -142,6 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='simulated seconds per run (default 5)')
     parser.add_argument('--repeats', type=int, default=3, metavar='N',
                         help='interleaved repeats of each comparison (default 3)')
+    BenchmarkRecord.add_argument(parser, 'sweep')
     return parser
 
 
@@ -291,8 +292,7 @@ def main(argv=None) -> int:
         f'- set-up per task (configs, BatchLoop inputs, summaries; outside the tick loop, '
         f'median): {setup_per_task_s:.3f} s', '',
         '## Projection: 10^5 runs of 40 s on 64 cores', '', projection])
-    path = record.write(body)
-    print(f'wrote {path}')
+    record.publish(body, args.write_docs)
     return 0
 
 

@@ -20,7 +20,8 @@ Parts (``--parts``, comma list):
 
 ``--code DIR`` runs another checkout's bringup and packages (its ``src/`` first on
 PYTHONPATH) with this venv, for a before/after pair in one benchmark.  Every figure
-goes to docs/benchmarks/rt_stall.md (BenchmarkRecord).  It is not in CI.
+goes to docs/benchmarks/rt_stall.md with --write-docs (BenchmarkRecord).  It is not
+in CI.
 """
 from __future__ import annotations
 
@@ -226,6 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--join-seconds', type=float, default=40.0)
     parser.add_argument('--domain-id', type=int, default=90)
     parser.add_argument('--name', default='rt_stall')
+    BenchmarkRecord.add_argument(parser, 'rt_stall')
     return parser
 
 
@@ -246,10 +248,12 @@ def main(argv=None) -> int:
         if hog is not None:
             hog.kill()
             hog.wait()
-    body = (f'`bench/rt_stall.py --parts {args.parts}` on the code of `{args.code}`; '
-            f'scratch logs in `{bench.tmp}`.\n\n' + '\n\n'.join(sections))
+    # the command as typed, no path of this machine (the scratch logs are printed above)
+    code = '' if args.code.resolve() == ROOT else ' --code CHECKOUT'
+    body = (f'`bench/rt_stall.py --parts {args.parts}{code}`.\n\n' + '\n\n'.join(sections))
     print(body)
-    print(f'written: {record.write(body)}')
+    print(f'scratch logs in {bench.tmp}')
+    record.publish(body, args.write_docs)
     return 0
 
 

@@ -10,7 +10,7 @@
   on a loaded machine) holds back every later sample until the writer's next heartbeat
   lets the reader ask for it again.  Measured here (bench/dds_repair.py, a 1 kHz
   writer and a reader stopped for 1 s): caught up 1.7 s after it resumed with the
-  default, 3 ms with 50 ms.  README "Clocks and DDS".
+  default, 3 ms with 50 ms.  docs/reference/clocks.md, "DDS: a lost sample is repaired quickly".
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <data_writer profile_name="rehab_default_writer" is_default_profile="true">

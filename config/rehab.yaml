@@ -194,7 +194,7 @@ controller:
         gamma: [10.0, 10.0]              # Gamma_i = gamma_i * I_256
         weight_bound: .inf               # no projection (the paper has none)
       learning:
-        # OURS, not the paper's (README, "A network that learns"): centres on a 7 x 7
+        # OURS, not the paper's (docs/guides/learning-network.md): centres on a 7 x 7
         # grid over the positions' operating region, a few active at every point.
         centers: grid
         # x1 scaled by the reference amplitude 0.14 rad, so the grid's +-1.5 covers
@@ -233,8 +233,8 @@ controller:
       deployment:
         # For a real 1 kHz loop: tuned so the largest stable sensor-to-torque latency
         # (scripts/latency_sweep.py) exceeds the p99 latency measured in wall-clock
-        # mode on our 2-core test machine (README, "Latency margins").  Output
-        # feedback (the wall-clock default, with the learning network): chosen by
+        # mode on our 2-core test machine (docs/reference/clocks.md, "Gain profiles and
+        # latency margins").  Output feedback (the wall-clock default, with the learning network): chosen by
         # config/sweeps/wall_default.yaml, the least rms on the circle among the gains
         # stable to 5 ms (3x the wall-clock p99 plus a robot-PC / control-PC hop);
         # joint 1's K2 above 12 and joint 2's above 2.5 lose that margin.

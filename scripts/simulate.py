@@ -11,7 +11,8 @@ is the reference the lockstep graph must reproduce.  Example:
 with the effects of ``--effects`` (ideal or realistic; docs/guides/mujoco.md).
 
 With ``--seeds N`` the seeds --seed .. --seed+N-1 run as one batch
-(rehab_closed_loop.batch; run b equals the single run of its seed bit for bit), and
+(rehab_closed_loop.batch; each run equals the single run of its seed within 1e-9
+absolute in every logged value), and
 --summary-json holds {"runs": [one summary per seed], "mean": {...}, "ci95": {...}}.
 """
 from __future__ import annotations

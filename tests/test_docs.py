@@ -251,3 +251,139 @@ def test_every_option_the_prose_names_is_an_option_of_a_script():
                 if flag not in options:
                     unknown.setdefault(str(path.relative_to(ROOT)), set()).add(flag)
     assert unknown == {}
+
+
+# ------------------------------------------------------------------ pointers
+# `README, "Driver contract"`, `docs/guides/sweeps.md ("The wall-clock default")`,
+# `the README's safety section`: a file, then the heading it points to
+QUOTED_POINTER = re.compile(
+    r'(?P<file>\bREADME(?:\.md)?|\b[\w./-]+\.md)(?:\'s|’s)?[,:]?\s*\(?\s*(?:section\s+)?'
+    r'["“](?P<title>[^"”]{2,80})["”]')
+WORDED_POINTER = re.compile(
+    r'(?P<file>\bREADME(?:\.md)?|\b[\w./-]+\.md)(?:\'s|’s)\s+(?P<title>[A-Za-z][\w -]{1,40}?)'
+    r'\s+(?:section|table)\b')
+DOC_PATH = re.compile(r'(?<![\w/.-])(?:docs/[\w/-]+|README)\.md\b')
+POINTER_SOURCES = ('src', 'scripts', 'bench', 'tests', 'examples', 'config', 'docs')
+
+
+def pointer_sources() -> list[Path]:
+    """Every tracked text that may point into the docs: code, config and pages."""
+    files = [README, ROOT / 'Makefile']
+    for top in POINTER_SOURCES:
+        files += [p for p in sorted((ROOT / top).rglob('*'))
+                  if p.suffix in ('.py', '.md', '.yaml', '.xml')
+                  and not {'_build', '_generated', '__pycache__'} & set(p.parts)]
+    return files
+
+
+def headings(path: Path) -> list[str]:
+    text = re.sub(r'^(```|~~~).*?^\1', '', path.read_text(), flags=re.S | re.M)
+    return [re.sub(r'[`*]', '', h).strip().lower()
+            for h in re.findall(r'^#{1,6}\s+(.+)$', text, flags=re.M)]
+
+
+def pointed_file(name: str, source: Path) -> Path | None:
+    if name.startswith('README'):
+        return README
+    for base in (ROOT, source.parent, DOCS):
+        if (base / name).is_file():
+            return base / name
+    matches = sorted(DOCS.rglob(Path(name).name))
+    return matches[0] if len(matches) == 1 else None
+
+
+def joined(text: str) -> str:
+    """``text`` with its lines joined: a pointer may wrap in a comment, a docstring or
+    two adjacent Python string literals."""
+    text = re.sub(r"""['"][ \t]*\n\s*f?['"]""", '', text)
+    return re.sub(r'\s*\n\s*(?:#+\s+|\*\s+)?', ' ', text)
+
+
+def dead_pointers(text: str, source: Path) -> list[str]:
+    """Pointers in ``text`` to a page that does not exist, or a heading it does not have."""
+    problems = []
+    text = joined(text)
+    for pattern in (QUOTED_POINTER, WORDED_POINTER):
+        for m in pattern.finditer(text):
+            target = pointed_file(m.group('file'), source)
+            title = ' '.join(m.group('title').split()).strip().lower()
+            if target is None:
+                problems.append(f'{m.group(0)!r}: no page {m.group("file")}')
+            elif not any(title in h for h in headings(target)):
+                problems.append(f'{m.group(0)!r}: {target.relative_to(ROOT)} has no '
+                                f'heading {m.group("title")!r}')
+    problems += [f'{m.group(0)!r}: no such page' for m in DOC_PATH.finditer(text)
+                 if not (ROOT / m.group(0)).is_file()]
+    return problems
+
+
+def test_every_pointer_to_a_page_or_section_finds_it():
+    found = {}
+    for path in pointer_sources():
+        if path == Path(__file__).resolve():
+            continue                 # the examples of the check below
+        problems = dead_pointers(path.read_text(), path)
+        if problems:
+            found[str(path.relative_to(ROOT))] = problems
+    assert found == {}
+
+
+def test_the_pointer_check_catches_a_missing_section_and_page():
+    here = ROOT / 'src' / 'x.py'
+    wrapped = ("'(docs/reference/clocks.md, \"Observer '\n    'discretization\")'\n"
+               '# (README, "The graph,\n# one command")')
+    assert dead_pointers(wrapped + " and the README's set up section", here) == []
+    assert dead_pointers('see the README\'s safety section; README "Clocks"; '
+                         "(clocks.md, 'x') docs/guides/gone.md", here) == [
+        '\'README "Clocks"\': README.md has no heading \'Clocks\'',
+        '"README\'s safety section": README.md has no heading \'safety\'',
+        "'docs/guides/gone.md': no such page"]
+
+
+# ------------------------------------------------------------------ one statement each
+BIT_EXACT = re.compile(r'bit[ -]for[ -]bit|to the last bit|bitwise', re.I)
+NOT_CLAIMED = re.compile(r'\bnot (?:claimed )?bit[ -]for[ -]bit', re.I)
+
+
+def batch_exactness_claims(text: str) -> list[str]:
+    """Sentences that call a batch run bit-exact: the one statement (tests/test_batch.py)
+    is 'within 1e-9 absolute in every logged value'."""
+    sentences = re.split(r'(?<=[.;!?])\s+', joined(text))
+    return [s for s in sentences if re.search(r'\bbatch', s, re.I) and BIT_EXACT.search(s)
+            and not NOT_CLAIMED.search(s)]
+
+
+def test_the_batch_is_called_exact_to_1e_9_everywhere():
+    found = {str(p.relative_to(ROOT)): claims for p in pointer_sources()
+             if p != Path(__file__).resolve()
+             and (claims := batch_exactness_claims(p.read_text()))}
+    assert found == {}
+
+
+def test_the_exactness_check_catches_a_bit_for_bit_batch():
+    assert batch_exactness_claims('Run b of a batch equals its single run bit for bit. '
+                                  'The graph is the single run bit for bit.') == [
+        'Run b of a batch equals its single run bit for bit.']
+    assert batch_exactness_claims('The batch is within 1e-9; it is not claimed bit for '
+                                  'bit.') == []
+
+
+def test_the_generated_reference_pages_show_no_path_of_this_machine():
+    code = ('import sys; sys.path[:0] = ["docs/_ext", "src"]; import rehab_docs\n'
+            'print(rehab_docs.cli_md(print), rehab_docs.parameters_md(), '
+            'rehab_docs.topics_md(print))\n')
+    out = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert '`--out DIR` | `results/reproduce_paper`' in out.stdout   # shown, as typed
+    assert [p for p in (str(ROOT), str(Path.home())) if p in out.stdout] == []
+
+
+def test_every_benchmark_page_is_written_by_a_script_in_bench():
+    """A record nobody can regenerate goes stale unseen: each docs/benchmarks/NAME.md is
+    the BenchmarkRecord('NAME', ...) of a script in bench/ (rt_stall.py: its --name)."""
+    text = '\n'.join(p.read_text() for p in sorted((ROOT / 'bench').glob('*.py')))
+    names = set(re.findall(r"BenchmarkRecord\(\s*'([a-z_]+)'", text))
+    names |= set(re.findall(r"'--name', default='([a-z_]+)'", text))
+    pages = {p.stem for p in (DOCS / 'benchmarks').glob('*.md')}
+    assert pages and sorted(pages - names) == []

@@ -1,8 +1,9 @@
 """The Fast DDS profile every node loads (config/fastdds.xml: a 100 ms writer heartbeat).
 
-Why it exists (README "Clocks"; bench/dds_repair.py measures it): a reliable reader
-delivers in order, so one sample lost from a starved reader's shared-memory port holds
-back every later one until the writer's next heartbeat, 3 s by Fast DDS's default.
+Why it exists (docs/reference/clocks.md, "DDS: a lost sample is repaired quickly"): a
+reliable reader delivers in order, so one sample lost from a starved reader's
+shared-memory port holds back every later one until the writer's next heartbeat, 3 s by
+Fast DDS's default.
 Tier 1: the node base points Fast DDS at the file unless the user chose one.  Tier 3:
 Fast DDS parses it without an error (a broken copy shows that an error would be seen).
 """

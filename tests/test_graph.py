@@ -52,26 +52,26 @@ def test_lockstep_latency_emulation_matches_offline(graph_matches_offline, laten
 
 
 def test_wall_clock_graph_with_deployment_gains_stays_stable(tmp_path, domain_id):
-    """Real time on a shared 2-core VM: a stall of the machine makes the watchdogs
-    command 0 N m, the arm sinks and the run is (correctly) not stable.  So stability
-    is asserted for runs whose loop kept time (at most 1 % of the ticks missed their
-    deadline or went without a command), and a second attempt is allowed; every
-    attempt is reported.  A starved run may also end in a safety stop (seen once in
-    CI at load 4-5: the plant's joint-2 velocity limit at 1.01 s); one that kept time
-    may not.  A run that did not keep time still has to complete, name its
-    clock and gains and report its timing.  Measured while other jobs used the 2 cores:
-    separate processes need about 2.5 ms of CPU per 1 ms tick (issue 8), so the median
-    period grew to 1.2 ms; neither SCHED_FIFO (real-time throttling stalled the loop
-    for 35-53 ms) nor --composed under SCHED_FIFO (p50 1.3 ms) kept time.  The timing
-    itself is bench/benchmark_graph.py's to measure, not this test's."""
+    """Real time with the wall clock's default gains: the run keeps time (at most 1 % of
+    the ticks missed their deadline or went without a command, median period 1 ms) and
+    is stable, with no safety stop.  A run that kept time and is not stable fails at
+    once.  A stall of the shared machine makes the watchdogs command 0 N m and the arm
+    sink; such a run did not keep time, and only then a second run is made: if that
+    one does not keep time either, the test fails (the machine could not run the loop).
+    Like a robot's control loop, the run has the wall clock's real-time settings where
+    the OS permits them (bringup --realtime on; the other tests turn them off): at the
+    normal priority, next to the other jobs of a loaded 2-core machine, the plant's
+    loop woke late on most ticks.  The timing figures are bench/benchmark_graph.py's to
+    measure, not this test's."""
+    realtime = 'on' if realtime_permitted() else 'off'
     attempts = []
     for attempt in range(2):
         run_dir = tmp_path / f'run{attempt}'
         result = run_script('bringup.py', [
             '--clock', 'wall', '--duration', '4', '--settle', '2', '--quiet',
-            '--domain-id', domain_id, '--run-dir', run_dir,
+            '--realtime', realtime, '--domain-id', domain_id, '--run-dir', run_dir,
             '--summary-json', tmp_path / f's{attempt}.json'], domain_id)
-        # a starved loop may end in a (correct) safety stop; one that kept time may not
+        # a starved loop may end in a (correct) safety stop; then it did not keep time
         assert_run_ok(result, tmp_path / f's{attempt}.json', allow_stops=True)
         assert wait_no_processes(str(run_dir)) == []
         summary = load_json(tmp_path / f's{attempt}.json')
@@ -79,20 +79,20 @@ def test_wall_clock_graph_with_deployment_gains_stays_stable(tmp_path, domain_id
         assert summary['clock'] == 'wall'
         assert summary['gains'] == 'deployment'     # the wall clock's default
         timing = summary['timing']
-        assert timing['period_ms']['p50'] is not None and timing['latency_ms']['p50'] is not None
         late = timing['deadline_misses'] + timing['ticks_without_command']
-        kept_time = late <= 0.01 * summary['ticks']
+        kept_time = (late <= 0.01 * summary['ticks'] and timing['period_ms']['p50']
+                     is not None and abs(timing['period_ms']['p50'] - 1.0) <= 0.2)
         attempts.append({'stable': summary['stable'], 'kept_time': kept_time,
-                         'late_ticks': late, 'period_ms': timing['period_ms'],
+                         'deadline_misses': timing['deadline_misses'],
+                         'ticks_without_command': timing['ticks_without_command'],
+                         'period_ms': timing['period_ms'],
                          'max_abs_error_rad': summary['max_abs_error_rad'], 'stops': stops})
         if kept_time:
-            assert timing['period_ms']['p50'] == pytest.approx(1.0, abs=0.2), attempts
-            assert stops == [], attempts
-        if summary['stable']:
             break
     print(f'wall-clock attempts: {attempts}')
     last = attempts[-1]
-    assert last['stable'] or not last['kept_time'], attempts
+    assert last['kept_time'], attempts
+    assert last['stable'] and last['stops'] == [], attempts
 
 
 @pytest.mark.parametrize('victim', ['controller', 'observer'])
@@ -243,7 +243,7 @@ def _run_against_minimal_driver(tmp_path, domain_id: int) -> dict:
         out, _ = driver.communicate(timeout=60)
     finally:
         stop(driver, first=signal.SIGINT)
-    # exit 3 = a safety event (README "Safety"), e.g. the watchdog after a stall of the
+    # exit 3 = a safety event (docs/guides/safety.md), e.g. the watchdog after a stall of the
     # shared VM: a failed attempt (the docstring's second attempt), not a crash
     assert result.returncode in (0, 3), result.stdout + result.stderr
     assert driver.returncode == 0, out

@@ -1,6 +1,6 @@
 """The layout is the architecture: each package imports only packages above it.
 
-Tier 1, no ROS graph.  Order, top to bottom (README "Layout"):
+Tier 1, no ROS graph.  Order, top to bottom (docs/reference/layout.md):
 
     rehab_msgs_py        the contract: topic names, QoS, codecs, validation, errors
     rehab_config         the parameter schema and loader

@@ -87,8 +87,8 @@ def ticks(run, n):
 
 
 def test_a_first_command_just_inside_the_timeout_does_not_end_the_hold():
-    # the plant's rt_stall_final run 7, on the driver: the first answer (to sample 6)
-    # arrives at tick 26, 20 ticks old; released on it, the watchdog would trip at tick 27
+    # a first answer (to sample 6) that arrives at tick 26, 20 ticks old: released on
+    # it, the watchdog would trip at tick 27 (docs/guides/wall-clock-stalls.md)
     run = driver('wall')
     hold = gravity_hold(run)
     run.next_sample()

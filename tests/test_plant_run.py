@@ -104,9 +104,9 @@ def test_a_late_first_command_is_held_as_a_brake_not_a_fault():
 
 
 def test_a_first_command_just_inside_the_timeout_does_not_end_the_hold():
-    # rt_stall_final run 7: the first answer (sample 6) came at tick 26, 20 ticks old;
-    # ending the hold on it tripped the watchdog at tick 27 (21 ticks), before the
-    # controller's next, caught-up answer (tick 28, 1 tick old)
+    # a first answer (sample 6) at tick 26, 20 ticks old: ending the hold on it would
+    # trip the watchdog at tick 27 (21 ticks), before the controller's next, caught-up
+    # answer (tick 28, 1 tick old; docs/guides/wall-clock-stalls.md)
     run = wall_run()
     tick(run, 26)
     run.hold_command(np.array([9.0, 9.0]), None, 6)

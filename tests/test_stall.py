@@ -10,8 +10,9 @@ log (the true arm) and the run's summary:
   does not fall, stays inside the controller's limits, and comes to rest;
 * the controller's commands queued for samples from before the stop are ignored
   (they answer old samples), so no stale torque is applied;
-* control resumes by itself (README "Resume policy"): no stop is latched, the plant's
-  stop ends, and the run tracks again until its planned end;
+* control resumes by itself (docs/guides/safety.md, "Re-entry after a watchdog
+  stop"): no stop is latched, the plant's stop ends, and the run tracks again until
+  its planned end;
 * the run reports it: the summary's ``safety`` names the plant's command watchdog,
   and bringup exits 3 (a safety event not commanded by an e-stop).
 

@@ -6,6 +6,8 @@
 * ``_generated/cli.md``: the options of every script, from its ``build_parser()``.
 * ``_generated/topics.md``: topic names and types from ``rehab_msgs_py.contract``, the
   QoS profiles from ``rehab_msgs_py.topics``.
+* ``_generated/figures/estop_categories.png``: the safety guide's e-stop figure, two
+  offline runs (``estop_figure.py``).
 
 The hand-written reference pages pull these in with MyST's ``{include}``.  A script
 without ``build_parser()`` or a topic without a description is a Sphinx warning, which
@@ -199,6 +201,16 @@ def script_paths() -> list[Path]:
             for p in sorted(directory.glob('*.py')) if not p.name.startswith('_')]
 
 
+def repo_relative(value: Any) -> Any:
+    """A default path inside the repository as the user types it (results/x, not this
+    machine's /home/.../results/x); anything else unchanged."""
+    if isinstance(value, Path) and value.is_absolute() and value.is_relative_to(ROOT):
+        return value.relative_to(ROOT)
+    if isinstance(value, str) and str(ROOT) in value:
+        return value.replace(str(ROOT) + '/', '').replace(str(ROOT), '.')
+    return value
+
+
 def _option_row(action) -> list[str] | None:
     import argparse
     if action.help == argparse.SUPPRESS or isinstance(action, argparse._HelpAction):
@@ -217,7 +229,7 @@ def _option_row(action) -> list[str] | None:
     if default in (None, False, argparse.SUPPRESS, []) or action.nargs == 0:
         shown = ''
     else:
-        shown = _code(default)
+        shown = _code(repo_relative(default))
     text = (action.help or '')
     if '%(' in text:
         text = text % {**vars(action), 'prog': '', 'default': default}
@@ -378,6 +390,8 @@ def write_generated(warn=print) -> list[Path]:
         if not path.exists() or path.read_text() != text:   # unchanged: no rebuild
             path.write_text(text)
         written.append(path)
+    import estop_figure
+    written.append(estop_figure.write_figure(GENERATED / 'figures' / 'estop_categories.png'))
     return written
 
 

@@ -78,6 +78,23 @@ class BenchmarkRecord:
             f'| load average (1/5/15 min) at start | {self.load_start} |',
             f'| load average (1/5/15 min) at end | {_load()} |', ''])
 
+    @staticmethod
+    def add_argument(parser, name: str) -> None:
+        """--write-docs: a benchmark writes its tracked page only when asked."""
+        parser.add_argument('--write-docs', action='store_true',
+                            help=f'write the record to docs/benchmarks/{name}.md (tracked); '
+                                 'otherwise it is only printed')
+
+    def publish(self, body_md: str, write_docs: bool) -> Path | None:
+        """With ``write_docs`` (--write-docs) :meth:`write` the page, else say where it
+        would go; the caller prints the body."""
+        if not write_docs:
+            print(f'not written: docs/benchmarks/{self.name}.md (--write-docs writes it)')
+            return None
+        path = self.write(body_md)
+        print(f'wrote {path}')
+        return path
+
     def write(self, body_md: str) -> Path:
         """Write ``docs/benchmarks/<name>.md`` (header + body) and return its path."""
         self.directory.mkdir(parents=True, exist_ok=True)

@@ -176,11 +176,12 @@ def seed_study_html(studies: Mapping[tuple[str, str, str], SeedStudy],
     seeds = f'{first.seeds[0]}..{first.seeds[-1]}'
     out = [f'<p>Every law, scenario and network profile run over {n} force-noise seeds '
            f'({seeds}), each (profile, scenario, law) as one batch of the offline engine '
-           '(rehab_closed_loop.batch; each run equals its single run bit for bit). '
+           '(rehab_closed_loop.batch; each run equals its single run within 1e-9 absolute '
+           'in every logged value). '
            'Figures are mean &plusmn; half-width of the 95 % t-interval of the mean over the '
            'seeds. Profiles: '
            + '; '.join(f'<b>{html.escape(profile_title(p))}</b>' for p in networks)
-           + '. The learning profile is our own design (README, "A network that learns"); '
+           + '. The learning profile is our own design (docs/guides/learning-network.md); '
            'the paper\'s results are those of the <b>paper</b> profile.</p>']
     # claims over seeds
     out.append('<h3>The paper\'s claims over the seeds</h3>')

@@ -64,8 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='sim: our simulated robot (default); mujoco: the MuJoCo arm '
                              'behind its own driver (rehab_mujoco, with --effects); '
                              'external: start everything '
-                             'but the plant and drive a hardware driver (README, "Driver '
-                             'contract")')
+                             'but the plant and drive a hardware driver '
+                             '(docs/guides/connect-robot.md, "The driver contract")')
     parser.add_argument('--composed', action='store_true',
                         help='run all nodes in one process on one executor (faster)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')

@@ -144,7 +144,7 @@ RT_PRIORITY = {'plant': 80, 'composed': 80, 'observer': 70, 'controller': 70, 'r
 
 
 def realtime(args, name: str) -> dict[str, str]:
-    """runtime.rt_* of one node process (README "Real-time execution")."""
+    """runtime.rt_* of one node process (docs/reference/clocks.md, "--clock wall")."""
     on = args.realtime == 'on' or (args.realtime == 'auto' and args.clock == 'wall')
     if not on or name not in RT_PRIORITY:
         return {}

@@ -39,7 +39,7 @@ class CommandStops:
         Category 0: command 0 N m.  Category 1: without measurements we cannot brake,
         so we stop commanding; the driver's command watchdog then runs its own
         controlled stop on its own sensors.  Control resumes by itself once fresh
-        measurements arrive (README, "Resume policy").
+        measurements arrive (docs/guides/safety.md, "Re-entry after a watchdog stop").
         """
         # Within a timeout of the run's last tick the plant is ending (its last samples
         # may be lost as its process exits): silence then is the end, not a fault.

@@ -15,7 +15,7 @@ when time starts, :meth:`on_deactivate` at the end; then, every tick k of period
 
 The robot side always calls ``read`` before ``write`` of the same tick, once each.
 
-**Conventions** (the contract; docs/reference/topics.md, "Conventions"):
+**Conventions** (the contract; docs/reference/topics.md):
 
 * joints in the order of ``robot.joint_names`` (joint 1 at the base);
 * position [rad]: 0 with the link along its parent's +x axis (link 1 horizontal);

@@ -1,4 +1,4 @@
-"""The MuJoCo arm's driver, as the driver contract asks (README, "the driver contract").
+"""The MuJoCo arm's driver, as the driver contract asks (docs/guides/connect-robot.md).
 
 Written from the contract alone (no rehab_plant, rehab_controller or rehab_observer):
 what a driver must do with the commands it gets, whoever sends them.

@@ -7,7 +7,7 @@ Three ``runtime.*`` keys, all off by default (tests); bringup turns them on for
   process (threads started later inherit it); 0 = off (the normal scheduler).  Every
   thread, not only the loop's (as realtime_tools would): the DDS receive threads carry
   each sample to the loop, and at the normal scheduler they queue behind other load
-  (measured: docs/benchmarks/rt_stall_loop_only.md against rt_stall_all_threads.md).
+  (measured: docs/guides/wall-clock-stalls.md, "Where the real-time priority goes").
 * ``runtime.rt_cpus``: CPU affinity, a comma list of CPU numbers (``'1'``, ``'0,1'``);
   '' = off (any CPU).
 * ``runtime.rt_lock_memory``: mlockall(MCL_CURRENT | MCL_FUTURE), so no page fault

@@ -1,5 +1,5 @@
 """The hot topics on the wire: decoded from and encoded as raw CDR buffers
-(rehab_msgs_py.fastpath; docs/benchmarks/switches.md says why there is no typed path)."""
+(rehab_msgs_py.fastpath; docs/reference/topics.md says why there is no typed path)."""
 from __future__ import annotations
 
 from rehab_msgs_py import topics

@@ -15,7 +15,8 @@ how the samples are assumed to move between sampling instants:
   that ends at it, pi_k = Phi pi_{k-1} + Gamma1 x1_k.  The estimate at t_k then uses
   x1_k itself, which is what a controller does when it updates its observer on
   arrival of each sample.  This is the only variant under which the paper's
-  output-feedback gains are stable in a 1 kHz loop (README, "Observer").
+  output-feedback gains are stable in a 1 kHz loop (docs/reference/clocks.md,
+  "Observer discretization").
 * ``zoh_previous``: the classic causal hold, x1 = x1_{k-1} on [t_{k-1}, t_k):
   pi_k = Phi pi_{k-1} + Gamma1 x1_{k-1} (one sample older).
 * ``foh``: x1 linear between samples:

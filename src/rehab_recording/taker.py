@@ -47,7 +47,7 @@ def take_all(entries) -> list:
 class Taker:
     """``subs``: topic -> raw subscription of a node no executor spins: a thread of
     its own takes them (also in a composed process, where an executor timer measured
-    no faster: docs/benchmarks/switches.md)."""
+    no faster)."""
 
     def __init__(self, sink: BagSink, subs: dict, context, logger, *, batch_period_s: float,
                  flush_period_s: float, lag_warn_s: float):

@@ -19,7 +19,7 @@ stop, trip, clamp and rejected message in one place:
       'verdict':         'ok' | 'estop only' | 'safety event',
     }
 
-Exit code (scripts/bringup.py, README "Exit codes"): SAFETY_EVENT_EXIT (3) when a
+Exit code (scripts/bringup.py, docs/guides/first-run.md): SAFETY_EVENT_EXIT (3) when a
 stop was not commanded by an e-stop (a limit, a non-finite law output, the plant's
 own limit) or a watchdog tripped; an e-stop alone is a commanded stop and exits 0.
 """

@@ -5,7 +5,8 @@ it "not newer" and blinded the observer for good.  With it, a stamp is accepted 
 if |stamp - now| <= window (now = the receiving node's clock: sim time with the sim
 clock, system time with the wall clock) and it is newer than the last accepted one.
 Every accepted stamp is therefore at most ``window`` ahead of the clock, so no single
-message can lock the real stream out for longer than the window (README, "Stamps").
+message can lock the real stream out for longer than the window (docs/guides/safety.md,
+"What triggers it").
 The window must cover the clock offset between robot PC and control PC plus the
 worst sample-to-receipt latency; default ``safety.stamp_window_s`` = 0.25 s.
 """

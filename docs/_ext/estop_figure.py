@@ -1,17 +1,14 @@
-#!/usr/bin/env python3
-"""Figure for the README's safety section: an e-stop at 7 s, category 0 vs category 1.
+"""The safety guide's figure (docs/guides/safety.md): an e-stop at 7 s, category 0 vs 1.
 
-    .venv/bin/python scripts/stop_figure.py            # -> docs/figures/estop_categories.png
-
+Drawn by the docs build (rehab_docs.write_generated) into
+``docs/_generated/figures/estop_categories.png``, so it always shows the current code.
 Offline closed loop (the same tick as the graph: rehab_closed_loop.loop), output
 feedback, paper gains, circle, the paper's user force.  The e-stop is engaged at
 t = 7 s; category 0 cuts the torque (the arm falls onto its end stop), category 1
 (the default) brakes with tau = -D q' + G(q), captures the position and holds it.
-Prints, per category, the time to rest and the largest |q|, |q'| after the stop.
 """
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +16,7 @@ import numpy as np
 from rehab_closed_loop.loop import ClosedLoop
 from rehab_config.schema import load_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ESTOP_S = 7.0
 
 
 def run(category: int, estop_s: float, duration_s: float):
@@ -36,33 +33,18 @@ def run(category: int, estop_s: float, duration_s: float):
     return cfg, loop, np.array(rows)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The command line of this script (also read by the docs' CLI reference)."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--out', type=Path, default=ROOT / 'docs' / 'figures'
-                        / 'estop_categories.png')
-    parser.add_argument('--estop-s', type=float, default=7.0)
-    return parser
-
-
-def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def write_figure(path: Path, estop_s: float = ESTOP_S) -> Path:
+    """Draw the figure into ``path``."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    duration = args.estop_s + 2.0
+    duration = estop_s + 2.0
     fig, axes = plt.subplots(3, 2, figsize=(11, 7.5), sharex=True)
     for col, category in enumerate((0, 1)):
-        cfg, loop, r = run(category, args.estop_s, duration)
+        cfg, loop, r = run(category, estop_s, duration)
         t = r[:, 0]
-        shown = t >= args.estop_s - 0.5
-        after = t >= args.estop_s
+        shown = t >= estop_s - 0.5
         stop = loop.safety.stop
-        rest = stop.rest_reached_s - args.estop_s if category == 1 else float('nan')
-        print(f'category {category}: at rest {rest * 1e3:.0f} ms after the e-stop; after it '
-              f'max |q| = {np.abs(r[after, 1:3]).max(0).round(3).tolist()} rad, '
-              f'max |dq| = {np.abs(r[after, 3:5]).max(0).round(3).tolist()} rad/s')
         title = ('category 0: 0 N m at once (power cut)' if category == 0 else
                  'category 1: brake -D dq + G(q), then hold')
         for row, (sl, label, unit) in enumerate(((slice(1, 3), 'q', 'rad'),
@@ -71,7 +53,7 @@ def main(argv=None) -> int:
             ax = axes[row, col]
             for j in range(2):
                 ax.plot(t[shown], r[shown, sl][:, j], label=f'{label}{j + 1}')
-            ax.axvline(args.estop_s, color='red', linestyle='--', linewidth=1)
+            ax.axvline(estop_s, color='red', linestyle='--', linewidth=1)
             if category == 1 and row == 0:
                 ax.axvline(stop.rest_reached_s, color='green', linestyle=':', linewidth=1)
             if row == 0:
@@ -84,14 +66,10 @@ def main(argv=None) -> int:
             ax.grid(alpha=0.3)
             ax.legend(loc='upper right', fontsize=8)
         axes[2, col].set_xlabel('t [s]  (red: e-stop, green: at rest)')
-    fig.suptitle(f'E-stop at {args.estop_s:g} s, output feedback, circle (offline loop); '
+    fig.suptitle(f'E-stop at {estop_s:g} s, output feedback, circle (offline loop); '
                  'grey: position limit, black: end stop', fontsize=11)
     fig.tight_layout()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=110)
-    print(f'wrote {args.out}')
-    return 0
-
-
-if __name__ == '__main__':
-    raise SystemExit(main())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
