@@ -101,6 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
 def parse_args(argv=None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.out = args.out.resolve()     # the graph engine's bringup runs in the repository
     args.scenarios = [s for s in args.scenarios.split(',') if s]
     args.modes = [m for m in args.modes.split(',') if m]
     args.networks = ([args.network] if args.network is not None

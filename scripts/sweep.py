@@ -88,6 +88,9 @@ def main(argv=None) -> int:
         backend.close()
     print(f'{result["ran"]} runs in {result["tasks"]} batches, {result["wall_s"]:.1f} s '
           f'({result["skipped"]} already done); table {args.out}/part-*.parquet')
+    from rehab_sweep.table import read_table
+    stable = read_table(args.out).column('stable').to_pylist()
+    print(f'stable: {sum(map(bool, stable))} of {len(stable)} runs')
     if args.csv:
         print(f'wrote {write_csv(args.out)}')
     from rehab_sweep.maps import write_maps

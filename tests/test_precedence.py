@@ -183,7 +183,7 @@ def test_wall_clock_profiles_apply_only_where_the_user_chose_none(tmp_path):
 
 
 def test_a_controller_key_in_a_file_reaches_the_paper_scripts(tmp_path):
-    """The docs' example (docs/reference/parameters.md): a gain changed in a file."""
+    """The docs' example (docs/guides/reproduce-paper.md): a gain changed in a file."""
     user = tmp_path / 'gain.yaml'
     user.write_text(yaml.safe_dump({'controller': {'ros__parameters': {
         'gains': {'paper': {'output_feedback': {'k1': [150.0, 60.0]}}}}}}))

@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -141,22 +142,58 @@ def test_a_300_ms_stall_of_the_controller_is_held_by_the_plant_and_control_resum
     assert np.all(np.abs(q[end:]) <= cfg.safety.position_limit_rad)
 
 
-def _stall_against_the_minimal_driver(tmp_path, domain_id, stalls_s: float, count: int,
+def _driver_reports(states: list, since_ns: int, zero: bool) -> bool:
+    """The driver's newest /joint_states, sampled after ``since_ns``, reports 0 N m on
+    both joints (``zero``: its watchdog stop; a law holding the arm up never commands
+    exactly 0 on both) or a torque (not ``zero``: the law drives)."""
+    if not states:
+        return False
+    msg = states[-1]
+    stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    return stamp_ns >= since_ns and (list(msg.effort) == [0.0, 0.0]) == zero
+
+
+def _freeze_until_the_driver_stops(t: RosTester, pid: int, states: list, fall_s: float,
+                                   timeout_s: float = 10.0) -> None:
+    """SIGSTOP the controller until the driver reports its watchdog's 0 N m on
+    /joint_states, and ``fall_s`` longer (the arm falls, the reference moves on); then
+    SIGCONT and wait until the driver reports a torque again (the law took the arm
+    back).  Each stall is so a watchdog stop, whatever the scheduler did."""
+    frozen_ns = time.time_ns()       # the driver stamps its samples with system time
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        tripped = t.spin_until(lambda: _driver_reports(states, frozen_ns, True), timeout_s)
+        if tripped:
+            t.spin_for(fall_s)
+    finally:
+        resumed_ns = time.time_ns()
+        os.kill(pid, signal.SIGCONT)
+    assert tripped, f'the driver reported no watchdog stop within {timeout_s:g} s of the freeze'
+    assert t.spin_until(lambda: _driver_reports(states, resumed_ns, False), timeout_s), \
+        'the driver reported no torque again after the controller resumed'
+
+
+def _stall_against_the_minimal_driver(tmp_path, domain_id, fall_s: float, count: int,
                                       gap_s: float) -> tuple:
     """bringup --plant external (separate processes) against examples/minimal_driver.py,
-    whose watchdog stop is 0 N m (the arm falls while it lasts); the controller frozen
-    ``count`` times for ``stalls_s`` once it has run 2 s.  Both sides at real-time
-    priority, as test_graph's external-driver runs (the subject is the stall, not a
-    loop the machine starves throughout).  Returns (bringup's exit,
-    the controller's log, the driver's trajectory)."""
+    whose watchdog stop is 0 N m (the arm falls while it lasts); once the controller
+    has run 2 s, ``count`` stalls ``gap_s`` apart, each one frozen until the driver
+    reports its watchdog stop, plus ``fall_s`` (_freeze_until_the_driver_stops).  The
+    driver publishes the torque it applies (``--names``: efforts filled).  Both sides
+    at real-time priority, as test_graph's external-driver runs (the subject is the
+    stall, not a loop the machine starves throughout).  Returns (bringup's exit, the
+    controller's log, the driver's trajectory)."""
     import subprocess
+
+    from sensor_msgs.msg import JointState
 
     from graphutil import PYTHON, ROOT, graph_env
     tmp_path.mkdir(parents=True, exist_ok=True)
     run_dir, arm = tmp_path / 'run', tmp_path / 'arm.npz'
     driver = subprocess.Popen([PYTHON, str(ROOT / 'examples' / 'minimal_driver.py'),
                                '--duration', '30', '--stats', str(tmp_path / 'driver.json'),
-                               '--trajectory', str(arm), '--rt-priority', '80'],
+                               '--trajectory', str(arm), '--rt-priority', '80',
+                               '--names', 'joint1,joint2'],
                               env=graph_env(domain_id), stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True, start_new_session=True)
     proc = start_script('bringup.py', ['--plant', 'external', '--clock', 'wall',
@@ -166,9 +203,17 @@ def _stall_against_the_minimal_driver(tmp_path, domain_id, stalls_s: float, coun
                                        '--summary-json', tmp_path / 's.json'], domain_id)
     t = RosTester(domain_id)
     try:
+        # keep-last 1, best effort: always the driver's newest sample, however slow
+        # this process reads
+        states = t.collect(JointState, topics.JOINT_STATES, topics.QOS_STATE_READER_REALTIME)
         wait_for_text(run_dir / 'controller.log', 'connected', 120.0)   # activated
         t.spin_for(2.0)
-        _freeze_the_controller(t, run_dir, [stalls_s] * count, gap_s)
+        [pid] = [p for p, cmd in processes_mentioning(str(run_dir))
+                 if '-m rehab_controller.node ' in cmd]
+        for i in range(count):
+            if i:
+                t.spin_for(gap_s)
+            _freeze_until_the_driver_stops(t, pid, states, fall_s)
         assert t.spin_until(lambda: proc.poll() is not None, 120.0), 'bringup did not end'
         proc.communicate(timeout=60)
         driver.communicate(timeout=60)
@@ -183,19 +228,20 @@ def _stall_against_the_minimal_driver(tmp_path, domain_id, stalls_s: float, coun
 
 def test_after_a_stall_the_law_takes_a_falling_arm_back_without_a_jolt(tmp_path, domain_id):
     """The driver contract's watchdog stop may be 0 N m (examples/minimal_driver.py):
-    during each 80 ms stall of the controller the arm falls under gravity, and the
-    reference moves on.  Resumed as it was, the law met the fallen, moving arm with a
-    saturated command (+-50 N m; 25 rad/s on a starved machine).  Through its re-entry
-    (rehab_controller.reentry) it takes the arm back from a hold: judged on the
-    driver's own log, the torque over the 100 ticks after each hand-back stays below
-    the limit (no saturation), and the arm below the controller's velocity limit."""
+    during each stall of the controller, held until the driver reports that stop and
+    60 ms longer, the arm falls under gravity, and the reference moves on.  Resumed as
+    it was, the law met the fallen, moving arm with a saturated command (+-50 N m;
+    25 rad/s on a starved machine).  Through its re-entry (rehab_controller.reentry)
+    it takes the arm back from a hold: judged on the driver's own log, the torque over
+    the 100 ticks after each hand-back stays below the limit (no saturation), and the
+    arm below the controller's velocity limit."""
     cfg = load_config()
     # A start the machine starved (the driver's 0 N m stop lets the arm fall before the
     # first stall: a latched limit stop at 0.64 s was seen) tests nothing here: run
     # again, up to 3 times, each reported.
     for attempt in range(3):
         code, ctrl, arm = _stall_against_the_minimal_driver(
-            tmp_path / f'attempt{attempt}', domain_id, 0.08, 3, 0.7)
+            tmp_path / f'attempt{attempt}', domain_id, 0.06, 3, 0.7)
         early = [e for e in ctrl['safety_events'] if e['t_s'] is not None and e['t_s'] < 1.5]
         if not early:
             break

@@ -10,15 +10,17 @@ description: latency x payload, NN state and output feedback, both gain and netw
 set:
   run.scenario: circle
   scenarios.circle.mass_change_time_s: 0.0     # the payload is there from the start
+# The last axis varies fastest: the first ten points (--limit 10) are one law's
+# latencies, so even a cut-short sweep crosses the latency where it breaks.
 axes:
   run.mode: [state_feedback, output_feedback]
   run.gains: [paper, deployment]
   run.network: [paper, learning]
-  run.latency_ms: [0.0, 0.25, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0]
   payload_kg:
     values: [0.0, 0.25, 0.5, 0.75, 1.0]
     set:
       scenarios.circle.mass_change_link_mass_kg: {offset: [2.0, 0.85], scale: [0.0, 1.0]}
+  run.latency_ms: [0.0, 0.25, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0]
 seeds: 3
 design: {kind: grid}
 maps:

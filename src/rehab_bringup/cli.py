@@ -79,7 +79,7 @@ def default_settle_s(duration_s: float) -> float:
 
 def settle_note(args: argparse.Namespace, cfg: StackConfig) -> str | None:
     """For the summary: why settle_s is not config/'s (None when it is, or was chosen)."""
-    if args.settle is not None or cfg.run.settle_s >= _default_settle_s():
+    if 'settle_s' in chosen_run(args) or cfg.run.settle_s >= _default_settle_s():
         return None
     return (f'settle_s = duration/4 = {cfg.run.settle_s:g} s for a run shorter than '
             f'{4 * _default_settle_s():g} s (--settle S to choose)')
@@ -117,6 +117,12 @@ def run_overrides(args: argparse.Namespace) -> dict:
     return tree
 
 
+def chosen_run(args: argparse.Namespace) -> dict:
+    """The run.* keys the user chose: in a --config file or with a flag."""
+    return merge_trees(load_tree(args.config), run_overrides(args)).get(SHARED, {}).get(
+        'run', {})
+
+
 def config_tree(args: argparse.Namespace, *, wall_clock: bool = False,
                 script_defaults: dict | None = None, settle_fraction: float = 0.25) -> dict:
     """config/'s files, a script's own defaults (``script_defaults``, a parameter tree),
@@ -131,8 +137,7 @@ def config_tree(args: argparse.Namespace, *, wall_clock: bool = False,
     tree = load_tree(DEFAULT_CONFIG_FILES)
     if script_defaults:
         tree = merge_trees(tree, script_defaults)
-    chosen = merge_trees(load_tree(args.config), run_overrides(args)).get(SHARED, {}).get(
-        'run', {})
+    chosen = chosen_run(args)
     tree = merge_trees(merge_trees(tree, load_tree(args.config)), run_overrides(args))
     run = tree.setdefault(SHARED, {}).setdefault('run', {})
     if wall_clock:
