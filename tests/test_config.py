@@ -286,18 +286,20 @@ def test_unknown_wall_clock_profile_is_named(key, known):
 
 
 def test_wall_clock_bringup_gets_the_configured_profile(tmp_path):
-    from rehab_bringup.bringup import parse_args
-    wall = parse_args(['--clock', 'wall'])
+    from rehab_bringup.bringup import build_params, parse_args
+
+    def run_of(*argv):
+        return build_params(parse_args(list(argv)), tmp_path)[0].run
+    wall = run_of('--clock', 'wall')
     cfg = load_config()
     assert (wall.gains, wall.network) == (cfg.run.wall_clock_gains, cfg.run.wall_clock_network)
     assert (wall.gains, wall.network) == ('deployment', 'learning')
-    lockstep = parse_args([])
+    lockstep = run_of()
     assert (lockstep.gains, lockstep.network) == (cfg.run.gains, cfg.run.network)
     other = tmp_path / 'other.yaml'
     other.write_text("/**:\n  ros__parameters:\n    run:\n      wall_clock_network: paper\n")
-    assert parse_args(['--clock', 'wall', '--config', str(other)]).network == 'paper'
-    assert parse_args(['--clock', 'wall', '--network', 'paper', '--gains', 'paper']
-                      ).gains == 'paper'
+    assert run_of('--clock', 'wall', '--config', str(other)).network == 'paper'
+    assert run_of('--clock', 'wall', '--network', 'paper', '--gains', 'paper').gains == 'paper'
 
 
 def test_grid_levels_must_be_eight_positive_integers():
