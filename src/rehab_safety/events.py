@@ -21,7 +21,7 @@ stop, trip, clamp and rejected message in one place:
       'verdict':         'ok' | 'estop only' | 'safety event',
     }
 
-Exit code (scripts/bringup.py, README "Exit codes"): SAFETY_EVENT_EXIT (3) when a
+Exit code (scripts/bringup.py, docs/guides/first-run.md): SAFETY_EVENT_EXIT (3) when a
 stop was not commanded by an e-stop (a limit, a non-finite law output, the plant's
 own limit) or a watchdog tripped, or an alarm that stopped nothing was raised (a
 second publisher, an implausible sample, the recorder's ``recording_stopped`` when

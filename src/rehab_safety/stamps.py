@@ -9,7 +9,8 @@ clock therefore changes nothing; stamps that step themselves by more than the wi
 are refused, every one, until they agree with the clock again (docs/reference/clocks.md,
 "A system clock that steps").
 Every accepted stamp is therefore at most ``window`` ahead of the clock, so no single
-message can lock the real stream out for longer than the window (README, "Stamps").
+message can lock the real stream out for longer than the window (docs/guides/safety.md,
+"What triggers it").
 The window must cover the clock offset between robot PC and control PC plus the
 worst sample-to-receipt latency; default ``safety.stamp_window_s`` = 0.25 s.
 """
