@@ -55,7 +55,7 @@ SKIP = {
     'pip install': 'installs packages',
     'cd ~/rehab_ws': 'needs /opt/ros/jazzy',
     'source install/setup.bash': 'the /opt/ros/jazzy workspace above',
-    'ros2 run rehab_plant plant': 'the /opt/ros/jazzy workspace above',
+    'ros2 run rehab_robot plant': 'the /opt/ros/jazzy workspace above',
     'REPO=$PWD': 'a colcon build of every package in /tmp/rehab_ws (minutes); '
                  'tests/test_packaging.py builds and runs the same packages',
     'mkdir -p /tmp/rehab_ws/src': 'the colcon build above',
