@@ -23,7 +23,7 @@
     loop:
       rate_hz: 1000.0          # control and sampling rate [Hz]; dt = 1 / rate_hz
     run:
-      mode: output_feedback    # model_based | state_feedback | output_feedback
+      mode: output_feedback    # a key of `laws`: model_based | state_feedback | output_feedback
       scenario: circle         # a key of `scenarios` (config/scenarios.yaml)
       gains: paper             # a key of controller `gains`: paper | deployment
       network: paper           # a key of controller `nn`: paper | learning
@@ -39,6 +39,15 @@
       # A run is called stable when every signal stays finite and
       # max |q - q_d| over t >= settle_s stays below this bound [rad].
       stability_error_bound_rad: 0.05
+    laws:
+      # The control laws run.mode can name: <mode>: <package.module>:<Class>.  The class
+      # declares its label, plot style, what it reads, its gains model and its tick
+      # (rehab_controller.laws.ControlLaw); its gains go under controller.gains.<profile>.
+      # A law of your own: its module (importable: on PYTHONPATH), one line here and its
+      # gains (docs/guides/adding-a-law.md).
+      model_based: rehab_controller.laws:ModelBasedLaw           # (21)
+      state_feedback: rehab_controller.laws:StateFeedbackLaw     # (23) + (25)
+      output_feedback: rehab_controller.laws:OutputFeedbackLaw   # (42) + (43)
     safety:
       # Enforced by the controller AND by the plant/driver side; fixed at start-up
       # (a runtime parameter change is refused), so nothing arriving over the graph

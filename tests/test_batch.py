@@ -157,7 +157,7 @@ def test_a_safety_stop_in_one_run_leaves_the_others_alone():
     batch = BatchLoop(cfgs)
     trajs, summaries = batch.run()
     assert batch.stop_reason[0] is None
-    assert batch.stop_reason[1].startswith('joint')
+    assert batch.stop_reason[1].startswith('controller: joint')
     assert batch.stopped_ticks[1] > 0 and batch.stopped_ticks[0] == 0
     # the default category-1 stop holds the arm against gravity (not 0 N m)
     assert trajs[1].torque_nm[-1, 0] > 5.0

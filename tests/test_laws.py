@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
+from rehab_config.errors import ConfigError
 from rehab_config.schema import GainSet, RobustParams, load_config
 from rehab_controller.controller import Controller
 from rehab_controller.laws import (
@@ -97,9 +98,9 @@ def robust_of(params, jac, z2, ops=FLOATS):
     """robust_term at J (2, 2) and z2 (2,), on floats (or, with ARRAYS, on (1,) arrays)."""
     if ops is ARRAYS:
         jac, z2 = [np.array([x]) for x in np.ravel(jac)], [np.array([x]) for x in z2]
-        return np.concatenate(robust_term(params, *jac, *z2, ARRAYS))
-    return robust_term(params, *np.ravel(jac).tolist(), *np.asarray(z2, dtype=float).tolist(),
-                       ops)
+        return np.concatenate(robust_term(ARRAYS, params, *jac, *z2))
+    return robust_term(ops, params, *np.ravel(jac).tolist(),
+                       *np.asarray(z2, dtype=float).tolist())
 
 
 def test_paper_robust_term_is_sign_z2_times_jt_fbar():
@@ -167,7 +168,9 @@ def test_make_law_model_based_knows_the_mass_change_when_configured():
     cfg = load_config(overrides={'/**': {'run': {'scenario': 'mass_change',
                                                  'mode': 'model_based'}}})
     changed = TwoLinkArm(cfg.robot.with_masses(np.array([3.0, 1.5])))
-    law = make_law('model_based', GAINS, cfg.controller, cfg.robot, cfg.scenario)
+    law = ModelBasedLaw.from_config(cfg)
+    law.k21, law.k22 = GAINS.k2      # the hand values' K2 (K1 of model_based is 10, 10)
+    law.k11, law.k12 = GAINS.k1
     f = np.zeros(2)
     before = law.update(19.999, Q, V, REF, f, DT).torque_nm
     after = law.update(20.0, Q, V, REF, f, DT).torque_nm
@@ -181,7 +184,7 @@ def test_make_law_model_based_keeps_table1_when_not_told():
     cfg = load_config(overrides={
         '/**': {'run': {'scenario': 'mass_change', 'mode': 'model_based'}},
         'controller': {'model_based_knows_mass_change': False}})
-    law = make_law('model_based', GAINS, cfg.controller, cfg.robot, cfg.scenario)
+    law = make_law(cfg)
     f = np.zeros(2)
     assert_array_equal(law.update(0.0, Q, V, REF, f, DT).torque_nm,
                        law.update(25.0, Q, V, REF, f, DT).torque_nm)
@@ -275,13 +278,13 @@ def test_output_feedback_adapts_like_state_feedback():
     assert_array_equal(of.weights, sf.weights)
 
 
-def test_make_law_picks_the_class_and_rejects_unknown_modes():
-    p, r = CFG.controller, CFG.robot
-    assert isinstance(make_law('model_based', GAINS, p, r), ModelBasedLaw)
-    assert type(make_law('state_feedback', GAINS, p, r)) is StateFeedbackLaw
-    assert type(make_law('output_feedback', GAINS, p, r)) is OutputFeedbackLaw
-    with pytest.raises(ValueError, match="mode: expected .* got 'pid'"):
-        make_law('pid', GAINS, p, r)
+def test_make_law_picks_the_class_of_the_laws_table_and_rejects_unknown_modes():
+    for mode, cls in (('model_based', ModelBasedLaw), ('state_feedback', StateFeedbackLaw),
+                      ('output_feedback', OutputFeedbackLaw)):
+        cfg = load_config(overrides={'/**': {'run': {'mode': mode}}})
+        assert type(make_law(cfg)) is cls
+    with pytest.raises(ConfigError, match="run.mode: expected .* got 'pid'"):
+        load_config(overrides={'/**': {'run': {'mode': 'pid'}}})
 
 
 # -------------------------------------------------------------------- Controller

@@ -5,7 +5,7 @@ Every function takes ``{law: Trajectory}`` so one run or the three laws overlaid
 
 * sized for a two-column paper (:data:`FIGURE_WIDTH_IN`, the full text width), with
   8-9 pt text at that size (:data:`PAPER_STYLE`), written as PNG, PDF or SVG;
-* one colour and one line style per law in every panel (:data:`LAW_STYLES`), so the
+* one colour and one line style per law in every panel (its ``style``), so the
   laws stay apart in grey print too;
 * the reference (q_d, the desired velocity) as a wide light-grey line under the laws;
   the observer estimate in black dots, so it cannot be taken for the reference;
@@ -29,16 +29,12 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rehab_analysis.summary import LAW_NAMES, Trajectory  # noqa: E402
+from rehab_analysis.summary import Trajectory  # noqa: E402
+from rehab_controller.registry import find, law_label, law_style  # noqa: E402
 
-__all__ = ['FIGURES', 'FIGURE_NUMBERS', 'FIGURE_FORMATS', 'LAW_STYLES', 'LAW_COLORS',
+__all__ = ['FIGURES', 'FIGURE_NUMBERS', 'FIGURE_FORMATS',
            'PAPER_STYLE', 'write_figures', 'figure_number', 'caption', 'chatters']
 
-# one colour and one line style per law in every panel of every figure (Okabe-Ito
-# colours, told apart by colour-blind readers; the dashes tell them apart in grey print)
-LAW_STYLES = {'model_based': ('#0072B2', '-'), 'state_feedback': ('#D55E00', (0, (5, 2))),
-              'output_feedback': ('#009E73', (0, (6, 1.5, 1.5, 1.5)))}
-LAW_COLORS = {law: color for law, (color, _) in LAW_STYLES.items()}
 REFERENCE_STYLE = {'color': '0.75', 'lw': 4.0, 'solid_capstyle': 'butt', 'zorder': 0}
 ESTIMATE_STYLE = {'color': 'k', 'ls': (0, (1, 1.5)), 'lw': 1.1, 'zorder': 6}
 FIGURE_FORMATS = ('png', 'pdf', 'svg')
@@ -81,16 +77,19 @@ def caption(kind: str, scenario: str | None = None, run: str = '') -> str:
     return f'{FIGURE_CAPTIONS.get(kind, kind)}.{f" {run}." if run else ""}{paper}'
 
 
+# one colour and one line style per law in every panel of every figure: the law's own
+# (ControlLaw.style; the paper's laws have Okabe-Ito colours, told apart by colour-blind
+# readers, and dashes that tell them apart in grey print)
 def _label(key: str) -> str:
-    return LAW_NAMES.get(key, key)
+    return law_label(key)
 
 
 def _color(key: str, index: int = 0) -> str:
-    return LAW_COLORS.get(key, f'C{3 + index}')
+    return law_style(key)[0] or f'C{3 + index}'
 
 
 def _style(key: str) -> object:
-    return LAW_STYLES.get(key, (None, '-'))[1]
+    return law_style(key)[1]
 
 
 def figure_number(scenario: str | None, kind: str) -> str:
@@ -205,7 +204,8 @@ def _torque(runs: Mapping[str, Trajectory], title: str, scenario: str | None = N
 def _norms(runs: Mapping[str, Trajectory], title: str, scenario: str | None = None):
     fig, axes = plt.subplots(1, 2, figsize=(FIGURE_WIDTH_IN, 2.9), sharex=True)
     for i, (key, traj) in enumerate(runs.items()):
-        if key != 'model_based':
+        spec = find(key)
+        if spec is None or spec.adapts:
             for j, ls in ((0, '-'), (1, '--')):     # colour = law, line style = joint
                 axes[0].plot(traj.t_s, traj.weight_norm[:, j], color=_color(key, i), ls=ls,
                              label=rf'{_label(key)}: $\|\hat W_{j + 1}\|$')

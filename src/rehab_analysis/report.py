@@ -12,7 +12,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from rehab_analysis.summary import LAW_NAMES
+from rehab_controller.registry import law_label
 
 __all__ = ['data_uri', 'figure_html', 'table_html', 'summary_rows', 'page',
            'write_run_report', 'fmt']
@@ -126,7 +126,7 @@ def run_rows(cfg, configuration: str, commit: str) -> list[tuple[str, str]]:
     """What a reader needs to repeat a run: its configuration, law, gains, seed, commit."""
     gains = cfg.gain_set
     return [('configuration', configuration),
-            ('law', LAW_NAMES.get(cfg.run.mode, cfg.run.mode)),
+            ('law', cfg.law.label),
             ('scenario', cfg.run.scenario),
             ('gains', f'{cfg.run.gains}: K1 = diag({_diag(gains.k1)}), '
                       f'K2 = diag({_diag(gains.k2)})'),
@@ -209,7 +209,7 @@ def _runs(results: Mapping, scenarios=None, modes=None):
 
 
 def _label(scenario: str, mode: str) -> str:
-    return f'{LAW_NAMES.get(mode, mode)}, {scenario}'
+    return f'{law_label(mode)}, {scenario}'
 
 
 # Each check yields rows (run, measured, met); met None: not evaluated.
@@ -506,7 +506,7 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
     rows = []
     for (scenario, mode), r in results.items():
         s, traj = r['summary'], r['traj']
-        row = [scenario, LAW_NAMES.get(mode, mode), s['stable'], _mrad(s['rms_error_rad']),
+        row = [scenario, law_label(mode), s['stable'], _mrad(s['rms_error_rad']),
                _mrad(s['max_abs_error_rad']),
                _mrad(_max_err(traj, _final_window(traj, settle))),
                _range(s['torque_min_nm'][0], s['torque_max_nm'][0]),

@@ -21,13 +21,18 @@ from pathlib import Path
 import numpy as np
 
 from rehab_analysis.stats import mean_ci95
+from rehab_controller.registry import find, law_label
+
+
+def _adapts(mode: str) -> bool:
+    """Whether law ``mode`` learns (has weights to show); unknown modes are shown."""
+    spec = find(mode)
+    return spec is None or spec.adapts
 
 __all__ = ['SeedStudy', 'network_share', 'mass_change_levels', 'seed_study_html',
            'PAPER_NETWORK']
 
 PAPER_NETWORK = 'paper'
-LAW_NAMES = {'model_based': 'model-based (21)', 'state_feedback': 'NN state feedback (23)',
-             'output_feedback': 'NN output feedback (42)'}
 RECOVERY_FACTOR = 1.2
 
 
@@ -119,7 +124,7 @@ def envelope_figure(studies: Mapping[tuple[str, str, str], SeedStudy], scenario:
                 continue
             lo, hi = st.error_norm.min(axis=0), st.error_norm.max(axis=0)
             med = np.median(st.error_norm, axis=0)
-            line, = ax.semilogy(st.t_s, med, lw=1, label=LAW_NAMES.get(mode, mode))
+            line, = ax.semilogy(st.t_s, med, lw=1, label=law_label(mode))
             ax.fill_between(st.t_s, np.maximum(lo, 1e-9), np.maximum(hi, 1e-9),
                             color=line.get_color(), alpha=0.25, lw=0)
         if change_s is not None:
@@ -150,11 +155,11 @@ def weights_figure(studies: Mapping[tuple[str, str, str], SeedStudy], scenario: 
     styles = {network: ls for network, ls in zip(networks, ('-', '--', ':', '-.'),
                                                  strict=False)}
     for (net, sc, mode), st in studies.items():
-        if sc != scenario or mode == 'model_based' or net not in styles:
+        if sc != scenario or not _adapts(mode) or net not in styles:
             continue
         for j in range(2):
             ax.semilogy(st.t_s, np.maximum(st.weight_norm[:, j], 1e-6), ls=styles[net],
-                        lw=1, label=f'{net}: {LAW_NAMES.get(mode, mode)}, ||W_{j + 1}||')
+                        lw=1, label=f'{net}: {law_label(mode)}, ||W_{j + 1}||')
     ax.set_xlabel('t [s]')
     ax.set_ylabel('||W_i|| (seed of the first run)')
     ax.set_title(f'{scenario}: adaptive weights, profiles overlaid')
@@ -204,21 +209,21 @@ def seed_study_html(studies: Mapping[tuple[str, str, str], SeedStudy],
         tmin, tmin_h = st.stat('torque_min_nm')
         tmax, tmax_h = st.stat('torque_max_nm')
         share, share_h = mean_ci95(st.share)
-        rows.append([html.escape(net), html.escape(sc), LAW_NAMES.get(mode, mode),
+        rows.append([html.escape(net), html.escape(sc), law_label(mode),
                      f'{st.stable_count} / {n}', _pm(rms, rms_h, 1e3), _pm(mx, mx_h, 1e3),
                      _pm(tmin, tmin_h), _pm(tmax, tmax_h),
-                     'n/a' if mode == 'model_based' else _pm(share, share_h, 100.0, 2)])
+                     'n/a' if not _adapts(mode) else _pm(share, share_h, 100.0, 2)])
     out.append(_table(['profile', 'scenario', 'law', 'stable', 'rms |q - q_d| [mrad]',
                        'max |q - q_d| [mrad]', 'tau min (t >= 1 s) [N m]', 'tau max [N m]',
                        'NN share of |tau| [%]'], rows))
     # recovery after the mass change
     rec_rows = []
     for (net, sc, mode), st in studies.items():
-        if st.recovery is None or mode == 'model_based':
+        if st.recovery is None or not _adapts(mode):
             continue
         m, h = mean_ci95(st.recovery)
         ok = int(np.sum(st.recovery <= RECOVERY_FACTOR))
-        rec_rows.append([html.escape(net), html.escape(sc), LAW_NAMES.get(mode, mode),
+        rec_rows.append([html.escape(net), html.escape(sc), law_label(mode),
                          _pm(m, h), f'{ok} of {n}'])
     if rec_rows:
         out.append('<h3>Does the error come back after the mass change?</h3>')

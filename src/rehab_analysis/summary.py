@@ -18,15 +18,13 @@ import numpy as np
 from rehab_config.schema import RunParams
 
 __all__ = ['Trajectory', 'compute_summary', 'timing_summary', 'TORQUE_WINDOW_START_S',
-           'format_summary_table', 'summary_differences', 'SUMMARY_REL', 'LAW_NAMES']
+           'format_summary_table', 'summary_differences', 'SUMMARY_REL']
 
 
 TORQUE_WINDOW_START_S = 1.0   # torque range and estimate error skip the first transient
 # Two summaries of the same run (offline, graph, bag) agree to this relative tolerance;
 # they are computed from the same float64 data, so only summation order can differ.
 SUMMARY_REL = 1e-9
-LAW_NAMES = {'model_based': 'model-based (21)', 'state_feedback': 'NN state feedback (23)',
-             'output_feedback': 'NN output feedback (42)'}
 
 
 @dataclass

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from rehab_bringup.supervisor import NodeSpec
+from rehab_controller.registry import lookup
 from rehab_msgs_py import contract
 from rehab_msgs_py.contract import REFERENCE_RESEND_TICKS
 
@@ -63,18 +64,20 @@ def graph_readers(mode: str, clock: str, names: Iterable[str]) -> dict[str, int]
     has not matched yet, and a recorder or viewer can stand in for the one that
     matters.  Both made the lockstep lose sample 0 and wait forever."""
     names = set(names)
-    wrench = {contract.WRENCH} if mode == 'model_based' else set()
+    law = lookup(mode)
+    estimate = law.uses_velocity_estimate       # the observer runs, the controller reads it
+    wrench = {contract.WRENCH} if law.uses_force else set()
     sim_clock = {contract.CLOCK} if clock == 'sim' else set()
     reads = {
         'plant': {contract.COMMANDS},
         # sim: the reference follows /clock; wall: it takes one sample for tick 0
         'reference': sim_clock or {contract.JOINT_STATES},
-        'observer': {contract.JOINT_STATES} if mode == 'output_feedback' else set(),
+        'observer': {contract.JOINT_STATES} if estimate else set(),
         'controller': {contract.REFERENCE} | wrench | (
-            {contract.OBSERVER_STATES} if mode == 'output_feedback' else {contract.JOINT_STATES}),
+            {contract.OBSERVER_STATES} if estimate else {contract.JOINT_STATES}),
         'recorder': {contract.JOINT_STATES, contract.GROUND_TRUTH, contract.WRENCH,
                      contract.REFERENCE, contract.COMMANDS} | sim_clock | (
-            {contract.OBSERVER_STATES} if mode == 'output_feedback' else set()),
+            {contract.OBSERVER_STATES} if estimate else set()),
     }
     counts: dict[str, int] = {}
     for name in sorted(names | {'plant'}):
@@ -108,7 +111,7 @@ MUJOCO_DRIVER_MODULE = 'rehab_mujoco.driver_node'
 
 
 def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
-    uses_observer = cfg.run.mode == 'output_feedback'
+    uses_observer = cfg.law.uses_velocity_estimate
     names = ['reference', 'controller'] + (['observer'] if uses_observer else [])
     # No node takes rclpy's /clock subscription (use_sim_time): they pair by stamp,
     # and /clock at 1 kHz to every node would cost a delivery per node and tick.

@@ -28,7 +28,7 @@ def summarize(args, cfg, run_dir: Path, node_names: list[str],
     only the safety report and the names of the missing logs remain.
     """
     expected = ['plant', 'reference', 'controller'] + (
-        ['observer'] if cfg.run.mode == 'output_feedback' else [])
+        ['observer'] if cfg.law.uses_velocity_estimate else [])
     missing = [n for n in expected if load_node_log(run_dir, n) is None]
     plant_log, ctrl_log = load_node_log(run_dir, 'plant'), load_node_log(run_dir, 'controller')
     rejected = _rejected(run_dir, node_names)
@@ -41,7 +41,7 @@ def summarize(args, cfg, run_dir: Path, node_names: list[str],
     else:
         (plant, plant_stats), (ctrl, _) = plant_log, ctrl_log
         ticks = int(plant_stats['ticks_completed'])
-        uses_observer = cfg.run.mode == 'output_feedback'
+        uses_observer = cfg.law.uses_velocity_estimate
         traj, without_command = assemble_trajectory(plant, ctrl, ticks, uses_observer,
                                                     hold_missing=args.clock == 'wall')
         summary = compute_summary(traj, cfg.run, clock=args.clock,

@@ -12,7 +12,9 @@ What may differ between the runs of one batch: the noise seeds and noise levels,
 gain set, the latency, the scenario (reference and mass change), the NN's Gamma and
 sigma, and the joint limits.  What must be the same (BatchConfigError otherwise): the law
 (mode), the network's centres and scaling, the observer, the robot, the torque limit,
-the rate, the duration and the integrator.
+the rate, the duration and the integrator.  The law's tick is its own ``step`` (the one
+a single run calls), on (B,) arrays (rehab_controller.laws.ControlLaw.batched); a law
+without a batch step is refused.
 
 The state-independent inputs (user force, position noise, reference) are computed for
 all ticks before the loop: the noise generators are drawn in one call per run, which
@@ -32,24 +34,14 @@ from rehab_closed_loop.loop import no_gc
 from rehab_config.schema import StackConfig
 from rehab_config.user_force import force_component
 from rehab_controller.controller import build_controller, limit_torque
-from rehab_controller.laws import (
-    adapt_weights,
-    adaptation_matrix,
-    adapted_norm,
-    backstepping,
-    model_based_torque,
-    network_gram,
-    nn_torque,
-    robust_term,
-    weight_norms,
-)
 from rehab_controller.reference import circle_point
-from rehab_controller.safety import beyond_limits, build_safety
+from rehab_controller.safety import build_safety, runs_to_check
 from rehab_observer.high_gain import HighGainObserver, observer_step
 from rehab_plant.actuation import ActuationDelay
-from rehab_plant.dynamics import ARRAYS, ArmConstants, jacobian_at
+from rehab_plant.dynamics import ARRAYS
 from rehab_plant.end_stops import ArmWithEndStops
 from rehab_plant.plant import SimulatedPlant, noise_generators
+from rehab_safety.limits import JointLimits
 
 __all__ = ['BatchLoop', 'run_batch', 'BatchConfigError', 'seed_configs']
 
@@ -86,8 +78,8 @@ def _reference_arrays(sc, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
         return ref_q, ref_v, ref_a
     for j in range(2):
         ref_q[:, j], ref_v[:, j], ref_a[:, j] = circle_point(
-            float(sc.amplitude_rad[j]), sc.frequency_radps, float(sc.phase_rad[j]),
-            float(sc.offset_rad[j]), t, np.sin, np.cos)
+            ARRAYS, float(sc.amplitude_rad[j]), sc.frequency_radps, float(sc.phase_rad[j]),
+            float(sc.offset_rad[j]), t)
     return ref_q, ref_v, ref_a
 
 
@@ -108,6 +100,7 @@ class BatchLoop:
         if not cfgs:
             raise BatchConfigError('batch: expected at least one config')
         for what, get, *key in (('run.mode', lambda c: c.run.mode),
+                          ('its law', lambda c: c.laws.get(c.run.mode)),
                           ('loop.rate_hz', lambda c: c.rate_hz),
                           ('the number of ticks', lambda c: c.ticks),
                           ('the network', lambda c: c.controller.nn.structure),
@@ -126,10 +119,15 @@ class BatchLoop:
         cfg = cfgs[0]
         self.size = len(cfgs)
         self.mode = cfg.run.mode
+        spec = cfg.law
+        if spec.batch_step is None:
+            raise BatchConfigError(f'batch: law {self.mode!r} ({spec.path}) has no batch step '
+                                   f'(rehab_controller.laws.ControlLaw.batched); run it '
+                                   f'alone (ClosedLoop)')
         self.dt_s = cfg.dt_s
         self.ticks = cfg.ticks
-        self.uses_observer = self.mode == 'output_feedback'
-        self.uses_force = self.mode == 'model_based'
+        self.uses_observer = spec.uses_velocity_estimate
+        self.uses_force = spec.uses_force
         self.substeps = cfg.plant.integrator_substeps
         self._prepare_inputs()
         self._prepare_plant()
@@ -220,33 +218,14 @@ class BatchLoop:
     def _prepare_law(self) -> None:
         cfg = self.cfgs[0]
         self._controllers = [build_controller(c) for c in self.cfgs]
-        self.k1 = np.array([c.gain_set.k1 for c in self.cfgs])       # (B, 2)
-        self.k2 = np.array([c.gain_set.k2 for c in self.cfgs])
         self.limit = np.asarray(cfg.safety.torque_limit_nm, dtype=float)
-        law = self._controllers[0].law
-        if self.mode == 'model_based':
-            self._model_cache: dict[tuple, ArmConstants] = {}
-            return
-        self.network = law.network
-        self.use_robust_term = law.use_robust_term
-        self.robust = cfg.controller.robust
-        gamma = np.array([c.controller.nn.gamma for c in self.cfgs])  # (B, 2)
-        sigma = np.array([c.controller.nn.sigma for c in self.cfgs])
-        dt = self.dt_s
-        self._rate = dt * gamma                                          # (B, 2)
-        self._decay = 1.0 - dt * gamma * sigma
-        self._adaptation = None                          # adaptation_matrix, (B, 2, 3)
-        self._work = self._basis = None
-        self.l1, self.l2 = law.l1, law.l2
-        bound = np.array([float(c.controller.nn.weight_bound) for c in self.cfgs])
-        self.weight_bound = None if np.all(np.isinf(bound)) else bound[:, None]   # (B, 1)
+        # the single runs' laws as one: their step, on (B,) arrays
+        self.law = type(self._controllers[0].law).batched([c.law for c in self._controllers])
 
     def _prepare_safety(self) -> None:
         # the single run's monitors: the limits, the latch, its reasons and the stop
         self._monitors = [build_safety(c.safety, c.robot) for c in self.cfgs]
-        q_limit = np.array([c.safety.position_limit_rad for c in self.cfgs])   # (B, 2)
-        v_limit = np.array([c.safety.velocity_limit_radps for c in self.cfgs])
-        self._limits = ((q_limit[:, 0], q_limit[:, 1]), (v_limit[:, 0], v_limit[:, 1]))
+        self._limits = JointLimits.stacked([m.limits for m in self._monitors])
 
     @property
     def stop_reason(self) -> list[str | None]:
@@ -304,8 +283,6 @@ class BatchLoop:
         if self.uses_observer:
             pi1, pi2 = np.zeros((bsz, 2)), np.zeros((bsz, 2))   # per (run, joint)
             previous = None
-        # W_1, W_2 per run; S(Z) in self._basis (rehab_controller.laws.network_gram)
-        weights = None if self.mode == 'model_based' else np.zeros((bsz, 2, self.network.size))
         stopped = np.zeros(bsz, dtype=bool)
         force_t = self.force_t
         ref_q, ref_v, ref_a = self.reference
@@ -337,8 +314,7 @@ class BatchLoop:
                 velocity = true_v
             # 3. control, as rehab_controller.controller.control per run: the limits and
             # the latched stop first (each run's own monitor), then the law
-            check = stopped | beyond_limits(position[:, 0], position[:, 1], velocity[:, 0],
-                                            velocity[:, 1], *self._limits)
+            check = runs_to_check(monitors, self._limits, stopped, position, velocity)
             if check.any():
                 for b in np.flatnonzero(check):
                     stopped[b] = monitors[b].check_state(position[b], velocity[b],
@@ -348,9 +324,12 @@ class BatchLoop:
                 finite_in &= np.isfinite(force).all(axis=1)
             active = ~stopped & finite_in
             self.faulted_ticks += ~stopped & ~finite_in
-            raw, z2, nn, norms = self._law(t_s, position, velocity, ref_q[k], ref_v[k],
-                                           ref_a[k], force, weights, active)
-            torque = limit_torque(raw, self.limit, ARRAYS)
+            ref = tuple((r[k, :, 0], r[k, :, 1]) for r in (ref_q, ref_v, ref_a))
+            out = self.law.step(ARRAYS, t_s, dt, (position[:, 0], position[:, 1]),
+                                (velocity[:, 0], velocity[:, 1]), ref,
+                                (force[:, 0], force[:, 1]) if self.uses_force else None, active)
+            raw = np.stack(out.torque_nm, axis=1)                    # (B, 2)
+            torque = limit_torque(ARRAYS, raw, self.limit)
             ok = active & np.isfinite(raw).all(axis=1)
             sat = ok & (torque != raw).any(axis=1)
             if not ok.all():
@@ -384,11 +363,10 @@ class BatchLoop:
             log['velocity_radps'][k] = true_v
             log['torque_nm'][k] = torque
             saturated_log[k] = sat
-            if norms is None:
-                norms = nn = np.zeros((bsz, 2))
             row = k % law_rows
-            for name, values in (('weight_norm', norms), ('nn_torque_nm', nn),
-                                 ('z2_radps', z2)):
+            for name, values in (('weight_norm', out.weight_norm),
+                                 ('nn_torque_nm', out.nn_torque_nm), ('z2_radps', out.errors.z2)):
+                values = np.stack(values, axis=1)
                 log[name][row] = values if ok.all() else np.where(ok[:, None], values, np.nan)
             if progress is not None and (k + 1) % progress_every == 0:
                 progress(k + 1, n, log, k)
@@ -397,58 +375,6 @@ class BatchLoop:
     def force_n(self) -> np.ndarray:
         """The user force of every tick and run, (N, B, 2) [N] (a view of force_t)."""
         return self.force_t.transpose(0, 2, 1)
-
-    # ------------------------------------------------------------------ laws
-    def _law(self, t_s, q, v, qd, vd, ad, force, weights, adapt):
-        """One law step for every run: (raw torque, z2, W^T S, ||W_i||), each (B, 2);
-        the weights adapt where ``adapt`` and the torque is finite."""
-        z1, alpha1, z2, alpha1_dot = backstepping(self.k1, q, v, qd, vd, ad)
-        if self.mode == 'model_based':
-            torque = model_based_torque(
-                self._model_at(t_s), ARRAYS, self.k2[:, 0], self.k2[:, 1], q[:, 0], q[:, 1],
-                v[:, 0], v[:, 1], (z1[:, 0], alpha1[:, 0], z2[:, 0], alpha1_dot[:, 0]),
-                (z1[:, 1], alpha1[:, 1], z2[:, 1], alpha1_dot[:, 1]), force[:, 0], force[:, 1])
-            return np.stack(torque, axis=1), z2, None, None
-        z = np.concatenate((q, v, alpha1, alpha1_dot), axis=1)       # (B, 8)
-        if self._work is None:          # buffers kept: fresh ones each tick cost page faults
-            self._work = np.empty_like(weights)
-            self._basis = np.empty((len(weights), weights.shape[2]))
-        rows = (weights, self.network.basis(z, out=self._basis))
-        ww1, ww2, ws1, ws2, ss = network_gram(rows)
-        nn = np.stack((ws1, ws2), axis=1)                               # W_i^T S, (B, 2)
-        robust = 0.0
-        if self.use_robust_term:
-            j = jacobian_at(self.l1, self.l2, q[:, 0], q[:, 1], ARRAYS)
-            robust = -np.stack(robust_term(self.robust, *j, z2[:, 0], z2[:, 1], ARRAYS), axis=1)
-        torque = nn_torque(self.k2, z1, z2, robust, nn)
-        update = adapt & np.isfinite(torque).all(axis=1)
-        rate_z2 = self._rate * z2                                        # (B, 2)
-        decay = self._decay
-        if self._adaptation is None:
-            self._adaptation = adaptation_matrix(decay[:, 0], decay[:, 1], len(weights))
-        step = self._adaptation
-        step[:, 0, 2], step[:, 1, 2] = -rate_z2[:, 0], -rate_z2[:, 1]
-        squared = (ww1, ww2)
-        norms = np.stack([adapted_norm(squared[i], nn[:, i], ss, decay[:, i],
-                                       rate_z2[:, i], ARRAYS) for i in range(2)], axis=1)
-        if update.all():
-            adapt_weights(step, rows, weights, self._work)
-        else:
-            new = adapt_weights(step, rows, np.empty_like(self._work), self._work)
-            weights[update] = new[update]
-            norms = np.where(update[:, None], norms, np.sqrt(np.stack(squared, axis=1)))
-        if self.weight_bound is not None and (norms > self.weight_bound).any():
-            norms = weight_norms(weights, self.weight_bound)
-        return torque, z2, nn, norms
-
-    def _model_at(self, t_s: float) -> ArmConstants:
-        """The model-based laws' models at t_s, stacked (cached per combination)."""
-        models = [c.law.model_at(t_s) for c in self._controllers]
-        key = tuple(id(m) for m in models)
-        stacked = self._model_cache.get(key)
-        if stacked is None:
-            stacked = self._model_cache[key] = ArmConstants.stacked(models)
-        return stacked
 
     # ------------------------------------------------------------------ results
     def _results(self, log: dict, saturated_log: np.ndarray):

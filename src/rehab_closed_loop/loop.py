@@ -139,11 +139,11 @@ class ClosedLoop:
         self.cfg = cfg
         self.dt_s = cfg.dt_s
         self.plant = SimulatedPlant.from_config(cfg) if plant is None else plant
-        self.uses_observer = cfg.run.mode == 'output_feedback'
+        self.uses_observer = cfg.law.uses_velocity_estimate
         self.observer = HighGainObserver.from_config(cfg) if self.uses_observer else None
         self.controller = build_controller(cfg)
         self.safety = build_safety(cfg.safety, cfg.robot)
-        self.uses_force = cfg.run.mode == 'model_based'
+        self.uses_force = cfg.law.uses_force
         self.reference = Reference(cfg.scenario)
         self.delay = ActuationDelay.from_config(cfg)
 

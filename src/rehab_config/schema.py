@@ -35,8 +35,9 @@ from pydantic_core import PydanticCustomError
 from rehab_config.errors import ConfigError
 
 __all__ = [
-    'CONFIG_DIR', 'DEFAULT_CONFIG_FILES', 'FASTDDS_PROFILE_FILE', 'MODES', 'NODE_NAMES',
-    'RobotParams', 'UserForceParams', 'PlantParams', 'ObserverParams', 'GainSet',
+    'CONFIG_DIR', 'DEFAULT_CONFIG_FILES', 'FASTDDS_PROFILE_FILE', 'NODE_NAMES',
+    'ConfigSection', 'Pair', 'PositivePair', 'NonNegativePair', 'RobotParams',
+    'UserForceParams', 'PlantParams', 'ObserverParams', 'GainSet',
     'NNParams', 'NETWORK_CENTERS', 'RobustParams', 'StopParams', 'SafetyParams',
     'EndStopParams', 'MujocoEffects', 'MujocoParams', 'ControllerParams',
     'Scenario',
@@ -67,10 +68,20 @@ CONFIG_DIR = _find_config_dir()
 DEFAULT_CONFIG_FILES = (CONFIG_DIR / 'rehab.yaml', CONFIG_DIR / 'scenarios.yaml')
 # Fast DDS writer defaults (heartbeat period); rehab_node_base.process.run_nodes uses it
 FASTDDS_PROFILE_FILE = CONFIG_DIR / 'fastdds.xml'
-MODES = ('model_based', 'state_feedback', 'output_feedback')
 NODE_NAMES = ('plant', 'reference', 'observer', 'controller', 'recorder', 'live')
 SHARED = '/**'
 RUNTIME_PREFIX = 'runtime.'
+
+
+def __getattr__(name: str) -> Any:
+    # MODES: the laws of the default files' `laws` table (rehab_controller.registry),
+    # read when first asked for, not at import
+    if name == 'MODES':
+        from rehab_controller.registry import default_modes
+        return default_modes()
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+
+
 # Parameters rclpy declares on every node by itself.
 _ROS_BUILTIN_PARAMETERS = {'use_sim_time', 'start_type_description_service'}
 
@@ -176,6 +187,10 @@ class _Model(BaseModel):
         return type(self).model_validate({**given, **changes})
 
 
+# The base of every section: a law's own gains model (ControlLaw.Gains) derives from it
+ConfigSection = _Model
+
+
 # ------------------------------------------------------------------ the schema
 class RobotParams(_Model):
     """Two-link arm of Table 1.  All arrays are (2,), joint order."""
@@ -210,7 +225,7 @@ class LoopParams(_Model):
 
 
 class RunParams(_Model):
-    mode: Choice(*MODES)
+    mode: Text                              # a key of `laws` (checked in build_config)
     scenario: Text                          # a key of `scenarios` (checked in build_config)
     gains: Text                             # a key of controller `gains` (likewise)
     network: Text                           # a key of controller `nn` (likewise)
@@ -295,6 +310,8 @@ class SharedParams(_Model):
     run: RunParams
     safety: SafetyParams
     scenarios: dict[str, Scenario] = Field(min_length=1)
+    # mode -> package.module:Class of a control law (rehab_controller.registry)
+    laws: dict[str, Text] = Field(min_length=1)
 
 
 class UserForceParams(_Model):
@@ -389,14 +406,6 @@ class GainSet(_Model):
     k2: PositivePair
 
 
-class GainProfile(_Model):
-    """One gain set per mode."""
-
-    model_based: GainSet
-    state_feedback: GainSet
-    output_feedback: GainSet
-
-
 NETWORK_CENTERS = ('corners', 'grid')
 _ZEROS_8 = np.zeros(8)
 _ZEROS_8.setflags(write=False)
@@ -460,7 +469,9 @@ class ControllerSection(_Model):
 
     nn: dict[str, NNParams] = Field(min_length=1)
     robust: RobustParams
-    gains: dict[str, GainProfile]
+    # profile -> mode -> that law's gains, checked against its model (ControlLaw.Gains)
+    # in build_config, where the laws table is known
+    gains: dict[str, dict[str, dict[str, Any]]]
     model_based_knows_mass_change: Flag
 
 
@@ -468,11 +479,12 @@ class ControllerParams(_Model):
     nn: NNParams                            # the profile run.network selects
     networks: dict[str, NNParams]           # every profile of controller.nn
     robust: RobustParams
-    gains: dict[str, GainProfile]
+    gains: dict[str, dict[str, Any]]        # profile -> mode -> the law's Gains model
     model_based_knows_mass_change: Flag
 
-    def gain_set(self, profile: str, mode: str) -> GainSet:
-        return getattr(self.gains[profile], mode)
+    def gain_set(self, profile: str, mode: str) -> Any:
+        """The gains of law ``mode`` in ``profile`` (a GainSet, or the law's own model)."""
+        return self.gains[profile][mode]
 
 
 class NoParams(_Model):
@@ -539,6 +551,7 @@ class StackConfig:
     observer: ObserverParams
     controller: ControllerParams
     safety: SafetyParams
+    laws: dict[str, str] = field(default_factory=dict)   # mode -> package.module:Class
     tree: dict = field(repr=False, compare=False, default_factory=dict)
 
     @property
@@ -550,8 +563,16 @@ class StackConfig:
         return self.scenarios[self.run.scenario]
 
     @property
-    def gain_set(self) -> GainSet:
+    def gain_set(self) -> Any:
+        """The gains of this run's law in its profile (``run.gains``)."""
         return self.controller.gain_set(self.run.gains, self.run.mode)
+
+    @property
+    def law(self) -> Any:
+        """The registered law of ``run.mode`` (a rehab_controller.registry.LawSpec):
+        its class, label, style and capabilities."""
+        from rehab_controller.registry import law_spec
+        return law_spec(self.run.mode, self.laws)
 
     @property
     def ticks(self) -> int:
@@ -734,15 +755,40 @@ def build_config(tree: Mapping) -> StackConfig:
         if getattr(run, key) not in section.gains:
             raise ConfigError(f'run.{key}: expected one of {sorted(section.gains)}, '
                               f'got {getattr(run, key)!r}')
+    gains = _law_gains(shared.laws, run, section.gains)
     controller = ControllerParams(nn=section.nn[run.network], networks=section.nn,
-                                  robust=section.robust, gains=section.gains,
+                                  robust=section.robust, gains=gains,
                                   model_based_knows_mass_change=section.model_based_knows_mass_change)
     scenarios = {name: s.model_copy(update={'name': name})
                  for name, s in shared.scenarios.items()}
     return StackConfig(robot=shared.robot, rate_hz=shared.loop.rate_hz, run=run,
                        scenarios=scenarios, plant=checked.plant, observer=checked.observer,
-                       controller=controller, safety=shared.safety,
+                       controller=controller, safety=shared.safety, laws=dict(shared.laws),
                        tree=copy.deepcopy(dict(tree)))
+
+
+def _law_gains(laws: Mapping[str, str], run: RunParams, profiles: Mapping) -> dict:
+    """Each profile's gains, validated by their law's model; ``run.mode`` a law of the
+    table with gains in ``run.gains``.  Imports every law of the table: a bad entry fails
+    here, named."""
+    from rehab_controller.registry import law_specs
+    specs = law_specs(laws)
+    if run.mode not in specs:
+        raise ConfigError(f'run.mode: expected one of {list(specs)} (the laws table), '
+                          f'got {run.mode!r}{_did_you_mean(run.mode, specs)}')
+    checked: dict[str, dict] = {}
+    for profile, entries in profiles.items():
+        checked[profile] = {}
+        for mode, values in entries.items():
+            key = f'controller.gains.{profile}.{mode}'
+            if mode not in specs:
+                raise ConfigError(f'{key}: not a law of the laws table'
+                                  f'{_did_you_mean(mode, specs)} (laws: {list(specs)})')
+            checked[profile][mode] = _validate(specs[mode].gains_model, values, prefix=key)
+    if run.mode not in checked[run.gains]:
+        raise ConfigError(f'controller.gains.{run.gains}.{run.mode}: missing (the gains of '
+                          f'run.mode {run.mode!r} in run.gains {run.gains!r})')
+    return checked
 
 
 def load_config(paths: Iterable[str | Path] = DEFAULT_CONFIG_FILES,

@@ -16,7 +16,7 @@ from rehab_plant.dynamics import FLOATS, Ops
 __all__ = ['ControlResult', 'Controller', 'build_controller', 'control', 'limit_torque']
 
 
-def limit_torque(raw, limit, ops: Ops = FLOATS):
+def limit_torque(ops: Ops, raw, limit):
     """The torque clipped to +-limit [N m], elementwise (floats or arrays)."""
     return ops.minimum(ops.maximum(raw, -limit), limit)
 
@@ -55,8 +55,8 @@ class Controller:
         raw1, raw2 = out.torque_nm
         if not (math.isfinite(raw1) and math.isfinite(raw2)):
             return self._fault('non-finite torque')   # the law skipped its adaptation
-        torque1 = limit_torque(raw1, self._limit1)
-        torque2 = limit_torque(raw2, self._limit2)
+        torque1 = limit_torque(FLOATS, raw1, self._limit1)
+        torque2 = limit_torque(FLOATS, raw2, self._limit2)
         saturated = torque1 != raw1 or torque2 != raw2
         self.saturated_ticks += saturated
         return ControlResult((torque1, torque2), saturated, out, None)
@@ -68,8 +68,7 @@ class Controller:
 
 def build_controller(cfg: StackConfig) -> Controller:
     """The configured law (``run.mode``) inside a Controller with the torque limit."""
-    law = make_law(cfg.run.mode, cfg.gain_set, cfg.controller, cfg.robot, cfg.scenario)
-    return Controller(law, cfg.safety.torque_limit_nm)
+    return Controller(make_law(cfg), cfg.safety.torque_limit_nm)
 
 
 def control(controller: Controller, safety: SafetyMonitor, t_s: float, ref: ReferenceSample,

@@ -45,10 +45,11 @@ class ControllerNode(RehabNode):
             self.get_logger(), self.log_throttled, self.dt_ns)
         self.safety = self.safety_side = self.tick.safety
         self.stops = self.tick.stops
-        needs = {'state'} | ({'wrench'} if self.mode == 'model_based' else set())
+        law = cfg.law
+        needs = {'state'} | ({'wrench'} if law.uses_force else set())
         self.sync = InputSync(needs, lockstep=self.clock_mode == 'sim', dt_ns=self.dt_ns,
                               counters=self.counts.counters)
-        self.state_topic = (topics.OBSERVER_STATES if self.mode == 'output_feedback'
+        self.state_topic = (topics.OBSERVER_STATES if law.uses_velocity_estimate
                             else topics.JOINT_STATES)
         self.state_input = StateInput(self, self.state_topic, topics.JOINT_STATES)
         # the sensor's own topic is checked in the graph too: in output feedback the
@@ -62,7 +63,7 @@ class ControllerNode(RehabNode):
                                  topics.state_reader_qos(self.clock_mode),
                                  raw=True, counted_by_callback=True)
         subs[self.state_topic] = 1
-        if self.mode == 'model_based':
+        if law.uses_force:
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
         self.needs = subs
@@ -72,8 +73,7 @@ class ControllerNode(RehabNode):
             period_s = max(cfg.safety.measurement_timeout_ticks * cfg.dt_s / 4.0, 0.001)
             self.create_timer(period_s, lambda: self.stops.check_watchdog(self.tick.log.last_tick),
                               clock=self.steady)
-        self.get_logger().info(f'{self.mode} law, gains {cfg.run.gains}: '
-                               f'k1 {cfg.gain_set.k1.tolist()} k2 {cfg.gain_set.k2.tolist()}')
+        self.get_logger().info(f'{self.mode} law, gains {cfg.run.gains}: {cfg.gain_set!r}')
 
     def activate(self) -> None:
         self.readiness.when_connected({topics.COMMANDS: 1}, self.needs, self._run)

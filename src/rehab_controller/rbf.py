@@ -106,13 +106,13 @@ class RBFNetwork:
         return self.centers.shape[0]
 
     def basis(self, z, out: np.ndarray | None = None) -> np.ndarray:
-        """S(Z) of one input, or of B inputs at once.
+        """S(Z) of one input (d,), or of B inputs (B, d) at once.
 
         Parameters
         ----------
-        z : tuple of d floats, (d,) or (B, d) array_like
+        z : (d,) or (B, d) array_like
             Z = [x1, x2, alpha1, alpha1'] (rad, rad/s, rad/s, rad/s^2 per joint), one
-            input per row.  A tuple (the single run's floats) is augmented in Python.
+            input per row.
         out : (l,) or (B, l) ndarray, optional
             Where to write S (C-contiguous); default a fresh array.
 
@@ -121,15 +121,20 @@ class RBFNetwork:
         (l,) or (B, l) ndarray
             Basis values, each in (0, 1].
         """
-        if type(z) is tuple:
-            if self._scale_values is not None:
-                z = tuple(x / s for x, s in zip(z, self._scale_values, strict=True))
-            augmented = np.array((*z, sum(map(mul, z, z)), 1.0))
-        else:
-            z = np.asarray(z, dtype=float)
-            if self.input_scale is not None:
-                z = z / self.input_scale                # Z / input_scale, elementwise
-            zz = np.vecdot(z, z)[..., None]             # ||Z||^2, (1,) or (B, 1)
-            augmented = np.concatenate((z, zz, np.ones_like(zz)), axis=-1)
+        z = np.asarray(z, dtype=float)
+        if self.input_scale is not None:
+            z = z / self.input_scale                # Z / input_scale, elementwise
+        zz = np.vecdot(z, z)[..., None]             # ||Z||^2, (1,) or (B, 1)
+        return self._exp(np.concatenate((z, zz, np.ones_like(zz)), axis=-1), out)
+
+    def basis_values(self, z: tuple, out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`basis` of one input given as d floats (the single run's tick): the input
+        is augmented in Python, which is faster than numpy at d = 8."""
+        if self._scale_values is not None:
+            z = tuple(x / s for x, s in zip(z, self._scale_values, strict=True))
+        return self._exp(np.array((*z, sum(map(mul, z, z)), 1.0)), out)
+
+    def _exp(self, augmented: np.ndarray, out: np.ndarray | None) -> np.ndarray:
+        """exp of [Z, ||Z||^2, 1] times the exponent rows: S, (l,) or (B, l)."""
         exponent = augmented.dot(self._exponent_rows, out=out)
         return np.exp(exponent, out=exponent)

@@ -7,6 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from rehab_config.schema import Scenario
+from rehab_plant.dynamics import FLOATS, Ops
 
 __all__ = ['ReferenceSample', 'Reference', 'circle_point']
 
@@ -21,16 +22,16 @@ class ReferenceSample(NamedTuple):
     acceleration_radps2: tuple[float, float] | np.ndarray  # q_d'' [rad/s^2]
 
 
-def circle_point(amplitude, frequency, phase, offset, t_s, sin, cos):
+def circle_point(ops: Ops, amplitude, frequency, phase, offset, t_s):
     """q_d = offset + A sin(w t + phase) of one joint and its analytic derivatives,
-    elementwise (``t_s`` a float or an array; ``sin``/``cos`` of math or numpy).
+    elementwise (``t_s`` a float with FLOATS, or an array with ARRAYS).
 
     Returns
     -------
     (q_d [rad], q_d' [rad/s], q_d'' [rad/s^2])
     """
     arg = frequency * t_s + phase
-    s, c = sin(arg), cos(arg)
+    s, c = ops.sin(arg), ops.cos(arg)
     return (offset + amplitude * s, amplitude * frequency * c,
             -amplitude * frequency * frequency * s)
 
@@ -69,8 +70,8 @@ class Reference:
             return self._offset, (0.0, 0.0), (0.0, 0.0)
         w = s.frequency_radps
         (a1, a2), (p1, p2), (o1, o2) = self._amplitude, self._phase, self._offset
-        q1, v1, acc1 = circle_point(a1, w, p1, o1, t_s, math.sin, math.cos)
-        q2, v2, acc2 = circle_point(a2, w, p2, o2, t_s, math.sin, math.cos)
+        q1, v1, acc1 = circle_point(FLOATS, a1, w, p1, o1, t_s)
+        q2, v2, acc2 = circle_point(FLOATS, a2, w, p2, o2, t_s)
         return (q1, q2), (v1, v2), (acc1, acc2)
 
     def period_s(self) -> float:

@@ -15,21 +15,14 @@ import numpy as np
 from rehab_config.schema import RobotParams, SafetyParams
 from rehab_controller.reentry import ReEntry
 from rehab_plant.dynamics import TwoLinkArm
+from rehab_safety.limits import JointLimits, beyond_limits, first_violation
 from rehab_safety.stop import ControlledStop, GravityModel
 
-__all__ = ['SafetyMonitor', 'build_safety', 'beyond_limits']
+__all__ = ['SafetyMonitor', 'build_safety', 'runs_to_check']
 
 
 def _no_gravity(q: np.ndarray) -> np.ndarray:
     return np.zeros(2)
-
-
-def beyond_limits(q1, q2, v1, v2, q_limit, v_limit):
-    """Whether some joint is beyond its position or velocity limit, elementwise (floats,
-    or arrays of B runs); ``q_limit``, ``v_limit``: the two joints' limits [rad, rad/s]."""
-    (q_limit1, q_limit2), (v_limit1, v_limit2) = q_limit, v_limit
-    return ((abs(q1) > q_limit1) | (abs(v1) > v_limit1) | (abs(q2) > q_limit2)
-            | (abs(v2) > v_limit2))
 
 
 class SafetyMonitor:
@@ -54,8 +47,9 @@ class SafetyMonitor:
         self.events: list[dict] = []    # {'t_s', 'kind', 'reason'}, in order
         self._last_t_s = math.nan         # time of the newest checked state [s]
         self.speed_radps: float | None = None   # its max |q'_i| [rad/s]
-        self._q_limit = tuple(float(v) for v in params.position_limit_rad)
-        self._v_limit = tuple(float(v) for v in params.velocity_limit_radps)
+        # the state limits, checked by rehab_safety.limits (as the robot side does)
+        self.limits = JointLimits.symmetric(params.position_limit_rad,
+                                            params.velocity_limit_radps)
         self.safe_stop_reason: str | None = None
         self.estop = False
         self.stopped_ticks = 0
@@ -96,10 +90,15 @@ class SafetyMonitor:
         # Plain floats: this runs every tick, and numpy on (2,) arrays is slower.
         q1, q2 = float(position_rad[0]), float(position_rad[1])
         v1, v2 = float(velocity_radps[0]), float(velocity_radps[1])
-        if self.safe_stop_reason is None and not self.estop:
-            # one test for the usual case; _latch_limit names the first limit passed
-            if beyond_limits(q1, q2, v1, v2, self._q_limit, self._v_limit):
-                self._latch_limit((q1, q2), (v1, v2), t_s)
+        # one test for the usual case (runs_to_check makes it for a batch); first_violation
+        # names the first limit passed
+        if self.safe_stop_reason is None and not self.estop and \
+                beyond_limits(q1, q2, v1, v2, self.limits):
+            self.safe_stop_reason = first_violation((q1, q2), (v1, v2), self.limits,
+                                                    'controller')
+            self.limit_trips += 1
+            self.events.append({'t_s': t_s, 'kind': 'safe_stop',
+                                'reason': self.safe_stop_reason})
         self._last_t_s = t_s
         if self._undated is not None:      # an e-stop engaged since the last tick
             self._undated['t_s'], self._undated = float(t_s), None
@@ -111,23 +110,6 @@ class SafetyMonitor:
             self.stop.release()           # the e-stop was reset: the law takes over again,
             self.reentry.after_stop()     # from where the stop held the arm (reentry)
         return reason
-
-    def _latch_limit(self, position_rad, velocity_radps, t_s: float) -> None:
-        """Latch the safe stop of the first joint limit passed (joint 1 first, position
-        before velocity), with its reason and event."""
-        for j in range(2):
-            q, v = position_rad[j], velocity_radps[j]
-            if abs(q) > self._q_limit[j]:
-                self.safe_stop_reason = (f'joint{j + 1} position {q:.3f} rad beyond '
-                                         f'+-{self._q_limit[j]} rad')
-            elif abs(v) > self._v_limit[j]:
-                self.safe_stop_reason = (f'joint{j + 1} velocity {v:.3f} rad/s beyond '
-                                         f'+-{self._v_limit[j]} rad/s')
-            if self.safe_stop_reason is not None:
-                self.limit_trips += 1
-                self.events.append({'t_s': t_s, 'kind': 'safe_stop',
-                                    'reason': self.safe_stop_reason})
-                return
 
     @property
     def last_t_s(self) -> float:
@@ -261,6 +243,19 @@ class SafetyMonitor:
                                           f'(stale from {onset_s:.3f} s)'})
         self.watchdog_commands += 1
         return int(age_ticks), newly
+
+
+def runs_to_check(monitors: list[SafetyMonitor], limits: JointLimits, stopped: np.ndarray,
+                  position_rad: np.ndarray, velocity_radps: np.ndarray) -> np.ndarray:
+    """The runs of a batch whose :meth:`SafetyMonitor.check_state` may not return None
+    this tick, (B,) bool: the stopped ones and those the monitor's own state test
+    (``beyond_limits``, with ``limits`` the monitors' limits stacked,
+    ``JointLimits.stacked``) flags.  Every other run's check_state would only count
+    and return None, so the batch asks each flagged run's monitor and no other.  A new
+    state test of check_state goes here too; ``tests/test_batch.py`` holds the batch's
+    stops to the single runs'."""
+    return stopped | beyond_limits(position_rad[:, 0], position_rad[:, 1],
+                                   velocity_radps[:, 0], velocity_radps[:, 1], limits)
 
 
 def build_safety(params: SafetyParams, robot: RobotParams,

@@ -14,6 +14,10 @@ Every formula is written once, elementwise, per joint component: the same body r
 on plain floats (a single run: ``math`` functions, no numpy call per tick, whose cost
 would be larger than the arithmetic) and on (B,) arrays (a batch of B runs: ``numpy``
 functions).  Which of the two a :class:`TwoLinkArm` uses is its :class:`Ops`.
+
+One convention for the whole numeric core: a kernel takes the math module, an
+:class:`Ops`, as its first argument (``FLOATS`` or ``ARRAYS``), never chosen from the
+type of its other arguments.
 """
 from __future__ import annotations
 
@@ -45,12 +49,13 @@ class Ops(NamedTuple):
     where: Callable           # where(condition, a, b): a where condition holds, else b
     any: Callable             # any(condition) -> bool
     sqrt: Callable
+    isfinite: Callable
 
 
 FLOATS = Ops(math.sin, math.cos, _sign, min, max, lambda c, a, b: a if c else b, bool,
-             math.sqrt)
+             math.sqrt, math.isfinite)
 ARRAYS = Ops(np.sin, np.cos, np.sign, np.minimum, np.maximum, np.where,
-             lambda c: bool(np.any(c)), np.sqrt)
+             lambda c: bool(np.any(c)), np.sqrt, np.isfinite)
 
 
 class ArmConstants(NamedTuple):
@@ -87,15 +92,14 @@ def jacobian_entries(l1, l2, s1, c1, s12, c12):
     return (-(l1 * s1 + l2 * s12), -l2 * s12, l1 * c1 + l2 * c12, l2 * c12)
 
 
-def jacobian_at(l1, l2, q1, q2, ops: Ops = FLOATS):
+def jacobian_at(ops: Ops, l1, l2, q1, q2):
     """:func:`jacobian_entries` at the joint positions q1, q2 [rad] (floats or arrays)."""
     q12 = q1 + q2
     return jacobian_entries(l1, l2, ops.sin(q1), ops.cos(q1), ops.sin(q12), ops.cos(q12))
 
 
-def rigid_body_terms(k: ArmConstants, sin, cos, q1, q2, v1, v2, x1, x2, f1, f2):
-    """M(q) and  n = C(q, v) x + G(q) + J(q)^T f,  elementwise (``sin``/``cos`` of math
-    for floats, of numpy for arrays).
+def rigid_body_terms(ops: Ops, k: ArmConstants, q1, q2, v1, v2, x1, x2, f1, f2):
+    """M(q) and  n = C(q, v) x + G(q) + J(q)^T f,  elementwise.
 
     With x = v this is what (10) moves to the right-hand side; the model-based law (21)
     takes x = alpha1.  C is the factorisation of (68) for which M' - 2C is
@@ -107,6 +111,7 @@ def rigid_body_terms(k: ArmConstants, sin, cos, q1, q2, v1, v2, x1, x2, f1, f2):
         M entries [kg m^2] and n [N m].
     """
     a1, a2, a3, g1, g2, l1, l2 = k
+    sin, cos = ops.sin, ops.cos
     q12 = q1 + q2
     c1, c2, c12 = cos(q1), cos(q2), cos(q12)
     j11, j12, j21, j22 = jacobian_entries(l1, l2, sin(q1), c1, sin(q12), c12)
@@ -172,7 +177,6 @@ class TwoLinkArm:
         self.robot = robot
         self.constants = ArmConstants.of(robot) if constants is None else constants
         self.ops = ops
-        self._sin, self._cos = ops.sin, ops.cos
         self.l1, self.l2 = self.constants.l1, self.constants.l2
         self._acceleration = self.acceleration     # bound once: RK4 calls it 4 times a step
         # (lower 1, upper 1, lower 2, upper 2) [rad] beyond which _contact_torques acts
@@ -188,8 +192,7 @@ class TwoLinkArm:
 
     # ---------------------------------------------------------------- matrices
     def _terms(self, q, dq=(0.0, 0.0), x=(0.0, 0.0), f=(0.0, 0.0)):
-        return rigid_body_terms(self.constants, self.ops.sin, self.ops.cos, float(q[0]),
-                                float(q[1]),
+        return rigid_body_terms(self.ops, self.constants, float(q[0]), float(q[1]),
                                 float(dq[0]), float(dq[1]), float(x[0]), float(x[1]),
                                 float(f[0]), float(f[1]))
 
@@ -213,7 +216,8 @@ class TwoLinkArm:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """J(q) of the end point (69)-(70): (2, 2) [m/rad]; J^T f maps an end-point
         force f [N] to joint torques [N m]."""
-        j11, j12, j21, j22 = jacobian_at(self.l1, self.l2, float(q[0]), float(q[1]))
+        j11, j12, j21, j22 = jacobian_at(self.ops, self.l1, self.l2, float(q[0]),
+                                         float(q[1]))
         return np.array([[j11, j12], [j21, j22]])
 
     def mass_matrix_derivative(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
@@ -246,8 +250,8 @@ class TwoLinkArm:
             lo1, hi1, lo2, hi2 = self._range
             if self._any((q1 < lo1) | (q1 > hi1) | (q2 < lo2) | (q2 > hi2)):
                 tau1, tau2 = self._contact_torques(q1, q2, dq1, dq2, tau1, tau2)
-        m11, m12, m22, n1, n2 = rigid_body_terms(self.constants, self._sin, self._cos, q1, q2,
-                                                 dq1, dq2, dq1, dq2, f1, f2)
+        m11, m12, m22, n1, n2 = rigid_body_terms(self.ops, self.constants, q1, q2, dq1, dq2,
+                                                 dq1, dq2, f1, f2)
         r1, r2 = tau1 - n1, tau2 - n2
         det = m11 * m22 - m12 * m12
         return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det

@@ -22,7 +22,7 @@ __all__ = ['ArmWithEndStops', 'contact_torque', 'make_arm']
 _OUT_OF_REACH = (-1e300, 1e300, 0.0, 0.0)      # the stops of a run without end stops
 
 
-def contact_torque(q, v, lower, upper, k, b, ops: Ops = FLOATS):
+def contact_torque(ops: Ops, q, v, lower, upper, k, b):
     """Contact torque of one joint [N m], elementwise; 0.0 inside [lower, upper]."""
     return ops.where(q > upper, ops.minimum(0.0, -k * (q - upper) - b * v),
                      ops.where(q < lower, ops.maximum(0.0, -k * (q - lower) - b * v), 0.0))
@@ -59,8 +59,8 @@ class ArmWithEndStops(TwoLinkArm):
     def _contact_torques(self, q1, q2, dq1, dq2, tau1, tau2):
         # TwoLinkArm.acceleration asks only beyond the range (the usual case: plain dynamics)
         ops = self.ops
-        c1 = contact_torque(q1, dq1, *self._j1, ops)
-        c2 = contact_torque(q2, dq2, *self._j2, ops)
+        c1 = contact_torque(ops, q1, dq1, *self._j1)
+        c2 = contact_torque(ops, q2, dq2, *self._j2)
         if ops.any((c1 != 0.0) | (c2 != 0.0)):
             self.contact_evaluations += 1
             return tau1 + c1, tau2 + c2

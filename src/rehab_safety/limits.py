@@ -31,6 +31,13 @@ class JointLimits(NamedTuple):
         return cls(tuple(float(v) for v in lower_rad), tuple(float(v) for v in upper_rad),
                    tuple(float(v) for v in velocity_radps))
 
+    @classmethod
+    def stacked(cls, limits) -> JointLimits:
+        """B runs' limits as one, each entry a (B,) array (element b of ``limits[b]``)."""
+        import numpy as np  # only the batch stacks: the robot side's floats need no numpy
+        return cls(*(tuple(np.array([lim[f][j] for lim in limits], dtype=float)
+                           for j in range(2)) for f in range(3)))
+
 
 def beyond_limits(q1, q2, v1, v2, limits: JointLimits):
     """Whether some joint is beyond its limits (NaN included): a bool for floats, a
