@@ -28,7 +28,9 @@ def _default_text(default: str | None, key: str) -> str:
 
 def add_run_arguments(parser: argparse.ArgumentParser, *, default_gains: str | None = 'paper',
                       default_network: str | None = 'paper') -> None:
-    parser.add_argument('--mode', choices=MODES, default='output_feedback')
+    # a key of the config's laws table (checked with the config: a file may add laws)
+    parser.add_argument('--mode', default='output_feedback',
+                        help=f'a law of the laws table ({", ".join(MODES)}, ...)')
     parser.add_argument('--scenario', default='circle',
                         help='circle, mass_change or step (keys of config/scenarios.yaml)')
     parser.add_argument('--duration', type=float, default=40.0, metavar='S',

@@ -483,8 +483,15 @@ class ControllerParams(_Model):
     model_based_knows_mass_change: Flag
 
     def gain_set(self, profile: str, mode: str) -> Any:
-        """The gains of law ``mode`` in ``profile`` (a GainSet, or the law's own model)."""
-        return self.gains[profile][mode]
+        """The gains of law ``mode`` in ``profile`` (a GainSet, or the law's own model).
+
+        Asked for when the law is built, not in build_config: a node other than the
+        controller sees the default files' controller section, without a file's gains."""
+        try:
+            return self.gains[profile][mode]
+        except KeyError:
+            raise ConfigError(f'controller.gains.{profile}.{mode}: missing (the gains of '
+                              f'law {mode!r} in profile {profile!r})') from None
 
 
 class NoParams(_Model):
@@ -785,9 +792,6 @@ def _law_gains(laws: Mapping[str, str], run: RunParams, profiles: Mapping) -> di
                 raise ConfigError(f'{key}: not a law of the laws table'
                                   f'{_did_you_mean(mode, specs)} (laws: {list(specs)})')
             checked[profile][mode] = _validate(specs[mode].gains_model, values, prefix=key)
-    if run.mode not in checked[run.gains]:
-        raise ConfigError(f'controller.gains.{run.gains}.{run.mode}: missing (the gains of '
-                          f'run.mode {run.mode!r} in run.gains {run.gains!r})')
     return checked
 
 
