@@ -28,14 +28,15 @@ from rehab_analysis.stats import seed_statistics  # noqa: E402
 from rehab_bringup.cli import default_settle_s  # noqa: E402
 from rehab_closed_loop.loop import ClosedLoop  # noqa: E402
 from rehab_closed_loop.plants import build_plant  # noqa: E402
+from rehab_config.registry import law_label  # noqa: E402
 from rehab_config.schema import load_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 # (label, run.mode, run.network)
-LAWS = (('model-based (21)', 'model_based', 'paper'),
-        ('NN state feedback (23)', 'state_feedback', 'paper'),
-        ('NN output feedback (42)', 'output_feedback', 'paper'),
-        ('NN output feedback, learning profile (ours)', 'output_feedback', 'learning'))
+LAWS = tuple((law_label(mode), mode, 'paper')
+             for mode in ('model_based', 'state_feedback', 'output_feedback')) + (
+    (f"{law_label('output_feedback').split(' (')[0]}, learning profile (ours)",
+     'output_feedback', 'learning'),)
 # (label, plant kind, effect set)
 PLANTS = (('ours (closed form)', 'sim', None), ('MuJoCo ideal', 'mujoco', 'ideal'),
           ('MuJoCo realistic', 'mujoco', 'realistic'))

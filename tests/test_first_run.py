@@ -14,7 +14,6 @@ import pytest
 from rehab_analysis.figures import (
     ESTIMATE_STYLE,
     FIGURES,
-    LAW_STYLES,
     PAPER_STYLE,
     REFERENCE_STYLE,
     caption,
@@ -25,6 +24,7 @@ from rehab_analysis.summary import format_summary_table
 from rehab_bringup.progress import TickProgress, progress_text
 from rehab_closed_loop.loop import ClosedLoop
 from rehab_config.errors import ConfigError
+from rehab_config.registry import known_laws
 from rehab_config.schema import DEFAULT_CONFIG_FILES, MODES, build_config, load_config, load_tree
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -157,8 +157,8 @@ def _draw(kind, runs):
 
 
 def test_each_law_has_its_own_colour_and_line_style_and_no_figure_has_a_title(runs):
-    styles = {(c, str(ls)) for c, ls in LAW_STYLES.values()}
-    assert len(styles) == len(MODES) and len({c for c, _ in LAW_STYLES.values()}) == 3
+    laws = [known_laws()[mode].style for mode in MODES]
+    assert len({(c, str(ls)) for c, ls in laws}) == len({c for c, _ in laws}) == len(MODES)
     for kind in FIGURES:
         fig = _draw(kind, runs)
         try:

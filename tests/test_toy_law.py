@@ -89,3 +89,23 @@ def test_the_toy_law_runs_in_the_lockstep_graph_as_offline(toy_law_path, graph_m
     summary, _ = graph_matches_offline(['--mode', 'toy_pd', '--config', str(ENTRY),
                                         '--duration', '1.5', '--settle', '0.5', '--seed', '3'])
     assert summary['mode'] == 'toy_pd' and summary['ticks'] == 1500
+
+
+def test_the_batch_refuses_a_law_whose_runs_differ_in_an_attribute_it_does_not_stack(
+        toy_law_path, monkeypatch):
+    from toy_pd_law import ToyPDLaw
+
+    class Forgetful(ToyPDLaw):
+        per_run = ('kp1', 'kp2', 'kd1')            # kd2 left out
+
+    module = type(sys)('forgetful_law')
+    module.Forgetful = Forgetful
+    monkeypatch.setitem(sys.modules, 'forgetful_law', module)
+    entry = {'/**': {'laws': {'forgetful': 'forgetful_law:Forgetful'},
+                     'run': {'mode': 'forgetful', 'duration_s': 0.1, 'settle_s': 0.05}}}
+    cfgs = [load_config([*DEFAULT_CONFIG_FILES, ENTRY], overrides={**entry, 'controller': {
+        'gains': {'paper': {'forgetful': {'kp': [400.0, 200.0], 'kd': [40.0, kd2]}}}}})
+        for kd2 in (10.0, 12.0)]
+    with pytest.raises(BatchConfigError, match='Forgetful.kd2 differs between the runs'):
+        BatchLoop(cfgs)
+    BatchLoop(cfgs[:1])                            # one run: nothing to differ

@@ -135,6 +135,9 @@ def parameter_rows(model: type, values: Any, prefix: str) -> list[list[str]]:
         if origin is dict:
             _, item = typing.get_args(info.annotation)
             entries = values.get(key) or {}
+            if not (isinstance(item, type) and issubclass(item, BaseModel)):
+                rows += _plain_rows(entries, path, comments.get(name, ''))
+                continue
             if not entries:
                 rows.append([_code(path + '.<name>'), '', f'a mapping of {item.__name__}',
                              comments.get(name, '')])
@@ -151,6 +154,16 @@ def parameter_rows(model: type, values: Any, prefix: str) -> list[list[str]]:
                                       else default)) + ' (schema default)'
         rows.append([_code(path), shown, accepted(annotation), comments.get(name, '')])
     return rows
+
+
+def _plain_rows(entries: dict, path: str, meaning: str) -> list[list[str]]:
+    """The leaf keys of a mapping whose values no one model checks (the laws table; a
+    law's gains, checked by that law's own model, rehab_config.registry)."""
+    from rehab_config.schema import flatten
+    flat = flatten(entries, path) if isinstance(entries, dict) else {}
+    if not flat:
+        return [[_code(path + '.<name>'), '', 'a mapping', meaning]]
+    return [[_code(key), _code(_value_text(value)), '', meaning] for key, value in flat.items()]
 
 
 def parameters_md() -> str:

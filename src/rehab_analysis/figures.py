@@ -30,7 +30,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rehab_analysis.summary import Trajectory  # noqa: E402
-from rehab_controller.registry import find, law_label, law_style  # noqa: E402
+from rehab_config.registry import find, law_label, law_style  # noqa: E402
 
 __all__ = ['FIGURES', 'FIGURE_NUMBERS', 'FIGURE_FORMATS',
            'PAPER_STYLE', 'write_figures', 'figure_number', 'caption', 'chatters']

@@ -12,7 +12,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from rehab_controller.registry import law_label
+from rehab_config.registry import law_label
 
 __all__ = ['data_uri', 'figure_html', 'table_html', 'summary_rows', 'page',
            'write_run_report', 'fmt']

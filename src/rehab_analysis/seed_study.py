@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from rehab_analysis.stats import mean_ci95
-from rehab_controller.registry import find, law_label
+from rehab_config.registry import find, law_label
 
 
 def _adapts(mode: str) -> bool:

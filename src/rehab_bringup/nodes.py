@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from rehab_bringup.supervisor import NodeSpec
-from rehab_controller.registry import lookup
+from rehab_config.registry import lookup
 from rehab_msgs_py import contract
 from rehab_msgs_py.contract import REFERENCE_RESEND_TICKS
 

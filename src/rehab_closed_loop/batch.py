@@ -33,7 +33,7 @@ from rehab_analysis.summary import Trajectory, compute_summary
 from rehab_closed_loop.loop import no_gc
 from rehab_config.schema import StackConfig
 from rehab_config.user_force import force_component
-from rehab_controller.controller import build_controller, limit_torque
+from rehab_controller.controller import build_controller, inputs_finite, limited_torque
 from rehab_controller.reference import circle_point
 from rehab_controller.safety import build_safety, runs_to_check
 from rehab_observer.high_gain import HighGainObserver, observer_step
@@ -218,9 +218,12 @@ class BatchLoop:
     def _prepare_law(self) -> None:
         cfg = self.cfgs[0]
         self._controllers = [build_controller(c) for c in self.cfgs]
-        self.limit = np.asarray(cfg.safety.torque_limit_nm, dtype=float)
+        self.limit = tuple(float(x) for x in cfg.safety.torque_limit_nm)   # per joint
         # the single runs' laws as one: their step, on (B,) arrays
-        self.law = type(self._controllers[0].law).batched([c.law for c in self._controllers])
+        try:
+            self.law = type(self._controllers[0].law).batched([c.law for c in self._controllers])
+        except ValueError as err:
+            raise BatchConfigError(f'batch: {err}') from None
 
     def _prepare_safety(self) -> None:
         # the single run's monitors: the limits, the latch, its reasons and the stop
@@ -319,19 +322,18 @@ class BatchLoop:
                 for b in np.flatnonzero(check):
                     stopped[b] = monitors[b].check_state(position[b], velocity[b],
                                                          t_s) is not None
-            finite_in = np.isfinite(position).all(axis=1) & np.isfinite(velocity).all(axis=1)
-            if self.uses_force:
-                finite_in &= np.isfinite(force).all(axis=1)
+            # as Controller.step per run, on (B,) arrays
+            q, v = (position[:, 0], position[:, 1]), (velocity[:, 0], velocity[:, 1])
+            f = (force[:, 0], force[:, 1]) if self.uses_force else None
+            finite_in = inputs_finite(ARRAYS, q, v, f)
             active = ~stopped & finite_in
             self.faulted_ticks += ~stopped & ~finite_in
             ref = tuple((r[k, :, 0], r[k, :, 1]) for r in (ref_q, ref_v, ref_a))
-            out = self.law.step(ARRAYS, t_s, dt, (position[:, 0], position[:, 1]),
-                                (velocity[:, 0], velocity[:, 1]), ref,
-                                (force[:, 0], force[:, 1]) if self.uses_force else None, active)
-            raw = np.stack(out.torque_nm, axis=1)                    # (B, 2)
-            torque = limit_torque(ARRAYS, raw, self.limit)
-            ok = active & np.isfinite(raw).all(axis=1)
-            sat = ok & (torque != raw).any(axis=1)
+            out = self.law.step(ARRAYS, t_s, dt, q, v, ref, f, active)
+            torque1, torque2, finite, sat = limited_torque(ARRAYS, *out.torque_nm, *self.limit)
+            ok = active & finite
+            sat &= active
+            torque = np.stack((torque1, torque2), axis=1)            # (B, 2)
             if not ok.all():
                 torque = np.where(ok[:, None], torque, 0.0)
                 for b in np.flatnonzero(active & ~ok):      # a non-finite law output

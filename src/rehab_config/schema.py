@@ -33,6 +33,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from rehab_config.errors import ConfigError
+from rehab_config.laws import law_spec, law_specs
 
 __all__ = [
     'CONFIG_DIR', 'DEFAULT_CONFIG_FILES', 'FASTDDS_PROFILE_FILE', 'NODE_NAMES',
@@ -74,11 +75,10 @@ RUNTIME_PREFIX = 'runtime.'
 
 
 def __getattr__(name: str) -> Any:
-    # MODES: the laws of the default files' `laws` table (rehab_controller.registry),
+    # MODES: the laws of the default files' `laws` table (rehab_config.registry),
     # read when first asked for, not at import
     if name == 'MODES':
-        from rehab_controller.registry import default_modes
-        return default_modes()
+        return tuple(load_tree(DEFAULT_CONFIG_FILES).get(SHARED, {}).get('laws', {}))
     raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 
 
@@ -171,6 +171,9 @@ CpuList = Annotated[str, PlainValidator(
     lambda v: str(v) if isinstance(v, (str, int)) and not isinstance(v, bool)
     else _raise(_fail('CPU numbers like "1" or "0,1"', repr(v))))]
 Text = str
+# run.mode: its laws table is another section, so only the type is checked here
+ModeName = Annotated[str, PlainValidator(
+    lambda v: v if isinstance(v, str) else _raise(_fail('one of the keys of `laws`', repr(v))))]
 AnyNumber, PositiveNumber, NonNegative = Number(), Number(positive=True), Number(minimum=0.0)
 Pair, PositivePair, NonNegativePair = Vector(), Vector(positive=True), Vector(minimum=0.0)
 
@@ -225,7 +228,7 @@ class LoopParams(_Model):
 
 
 class RunParams(_Model):
-    mode: Text                              # a key of `laws` (checked in build_config)
+    mode: ModeName                          # a key of `laws` (checked in build_config)
     scenario: Text                          # a key of `scenarios` (checked in build_config)
     gains: Text                             # a key of controller `gains` (likewise)
     network: Text                           # a key of controller `nn` (likewise)
@@ -310,7 +313,7 @@ class SharedParams(_Model):
     run: RunParams
     safety: SafetyParams
     scenarios: dict[str, Scenario] = Field(min_length=1)
-    # mode -> package.module:Class of a control law (rehab_controller.registry)
+    # mode -> package.module:Class of a control law (rehab_config.registry)
     laws: dict[str, Text] = Field(min_length=1)
 
 
@@ -576,9 +579,8 @@ class StackConfig:
 
     @property
     def law(self) -> Any:
-        """The registered law of ``run.mode`` (a rehab_controller.registry.LawSpec):
+        """The registered law of ``run.mode`` (a rehab_config.registry.LawSpec):
         its class, label, style and capabilities."""
-        from rehab_controller.registry import law_spec
         return law_spec(self.run.mode, self.laws)
 
     @property
@@ -778,7 +780,6 @@ def _law_gains(laws: Mapping[str, str], run: RunParams, profiles: Mapping) -> di
     """Each profile's gains, validated by their law's model; ``run.mode`` a law of the
     table with gains in ``run.gains``.  Imports every law of the table: a bad entry fails
     here, named."""
-    from rehab_controller.registry import law_specs
     specs = law_specs(laws)
     if run.mode not in specs:
         raise ConfigError(f'run.mode: expected one of {list(specs)} (the laws table), '

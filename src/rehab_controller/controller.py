@@ -1,8 +1,6 @@
 """A control law plus what a real controller adds: torque limits and fault handling."""
 from __future__ import annotations
 
-import math
-from math import isfinite
 from typing import NamedTuple
 
 import numpy as np
@@ -13,12 +11,31 @@ from rehab_controller.reference import ReferenceSample
 from rehab_controller.safety import SafetyMonitor
 from rehab_plant.dynamics import FLOATS, Ops
 
-__all__ = ['ControlResult', 'Controller', 'build_controller', 'control', 'limit_torque']
+__all__ = ['ControlResult', 'Controller', 'build_controller', 'control', 'limit_torque',
+           'inputs_finite', 'limited_torque']
 
 
 def limit_torque(ops: Ops, raw, limit):
     """The torque clipped to +-limit [N m], elementwise (floats or arrays)."""
     return ops.minimum(ops.maximum(raw, -limit), limit)
+
+
+def inputs_finite(ops: Ops, q, v, force):
+    """Whether the law may run on this tick's inputs: q, v (pairs) and ``force`` (a pair,
+    or None when the law does not read it) all finite; a bool, or (B,) bools."""
+    (q1, q2), (v1, v2) = q, v
+    ok = ops.isfinite(q1) & ops.isfinite(q2) & ops.isfinite(v1) & ops.isfinite(v2)
+    if force is not None:
+        ok = ok & ops.isfinite(force[0]) & ops.isfinite(force[1])
+    return ok
+
+
+def limited_torque(ops: Ops, raw1, raw2, limit1, limit2):
+    """The law's torque [N m] clipped to +-limit_i: (tau_1, tau_2, finite, saturated),
+    ``saturated`` where a finite torque was clipped.  Floats, or (B,) arrays."""
+    finite = ops.isfinite(raw1) & ops.isfinite(raw2)
+    torque1, torque2 = limit_torque(ops, raw1, limit1), limit_torque(ops, raw2, limit2)
+    return torque1, torque2, finite, finite & ((torque1 != raw1) | (torque2 != raw2))
 
 
 class ControlResult(NamedTuple):
@@ -47,17 +64,13 @@ class Controller:
              force_n, dt_s: float) -> ControlResult:
         """One law step, limited: the arguments of the law's ``update`` (pairs or (2,)
         arrays; ``force_n`` None unless the law uses the handle force)."""
-        if not (isfinite(position_rad[0]) and isfinite(position_rad[1])
-                and isfinite(velocity_radps[0]) and isfinite(velocity_radps[1])
-                and (force_n is None or (isfinite(force_n[0]) and isfinite(force_n[1])))):
+        if not inputs_finite(FLOATS, position_rad, velocity_radps, force_n):
             return self._fault('non-finite input')
         out = self.law.update(t_s, position_rad, velocity_radps, ref, force_n, dt_s)
-        raw1, raw2 = out.torque_nm
-        if not (math.isfinite(raw1) and math.isfinite(raw2)):
+        torque1, torque2, finite, saturated = limited_torque(FLOATS, *out.torque_nm,
+                                                             self._limit1, self._limit2)
+        if not finite:
             return self._fault('non-finite torque')   # the law skipped its adaptation
-        torque1 = limit_torque(FLOATS, raw1, self._limit1)
-        torque2 = limit_torque(FLOATS, raw2, self._limit2)
-        saturated = torque1 != raw1 or torque2 != raw2
         self.saturated_ticks += saturated
         return ControlResult((torque1, torque2), saturated, out, None)
 

@@ -16,7 +16,7 @@ Each law returns the unsaturated torque; torque limits and fault handling live i
 period: its fastest rate is Gamma*sigma = 0.2 1/s, far below 1/dt.
 
 Every law is a :class:`ControlLaw`, registered by name in the config's ``laws`` table
-(rehab_controller.registry), and its tick is written once, in its ``step``: the single
+(rehab_config.registry), and its tick is written once, in its ``step``: the single
 run calls it with ``FLOATS`` on pairs of floats (:meth:`ControlLaw.update`), the batch
 with ``ARRAYS`` on pairs of (B,) arrays (:meth:`ControlLaw.batched`).  The elementwise
 kernels (:func:`backstepping`, :func:`robust_term`, :func:`model_based_torque`,
@@ -27,6 +27,7 @@ The network's weights are the one thing stored differently: one run's stack
 """
 from __future__ import annotations
 
+import abc
 import copy
 import math
 from collections.abc import Sequence
@@ -259,7 +260,7 @@ class BatchWeights:
 
 # ------------------------------------------------------------------------ the laws
 class ControlLaw:
-    """What the registry (rehab_controller.registry) knows of a law, and its tick.
+    """What the registry (rehab_config.registry) knows of a law, and its tick.
 
     A law declares, once: its ``label`` (legends, tables), its plot ``style`` (colour,
     matplotlib line style), what it reads (``uses_force``: the handle force;
@@ -285,6 +286,7 @@ class ControlLaw:
         """The law of one run of ``cfg`` (its gains: ``cfg.gain_set``)."""
         raise NotImplementedError
 
+    @abc.abstractmethod     # marks it only (no ABCMeta): a class without one has no batch
     def step(self, ops: Ops, t_s: float, dt_s: float, q: tuple, v: tuple, ref: tuple,
              force: tuple | None, adapt) -> LawOutput:
         """The tick, written once for one run and for B runs.
@@ -324,7 +326,14 @@ class ControlLaw:
     @classmethod
     def batched(cls, laws: Sequence[ControlLaw]) -> ControlLaw:
         """B runs' laws (each from :meth:`from_config`) as one law on (B,) arrays, whose
-        :meth:`step` takes ARRAYS: ``per_run`` attributes stacked, the rest shared."""
+        :meth:`step` takes ARRAYS: ``per_run`` attributes stacked, the rest shared.  A
+        float attribute that differs between the runs but is not in ``per_run`` is a
+        ValueError: the batch would run every run with run 0's value."""
+        for name, value in vars(laws[0]).items():
+            if name not in cls.per_run and isinstance(value, float) and any(
+                    getattr(law, name) != value for law in laws[1:]):
+                raise ValueError(f'{cls.__name__}.{name} differs between the runs of a batch '
+                                 f'but is not one of its per_run attributes')
         batch = copy.copy(laws[0])
         for name in cls.per_run:
             setattr(batch, name, np.array([getattr(law, name) for law in laws], dtype=float))

@@ -1,16 +1,8 @@
-"""The control laws a run can name: one entry per law in the config's ``laws`` table.
+"""A law's entry in the config's ``laws`` table: ``<mode>: package.module:Class``.
 
-``run.mode`` is a key of the ``/**`` section's ``laws`` table, whose value names the
-law's class as ``package.module:Class`` (config/rehab.yaml has the paper's three).  The
-class, a :class:`rehab_controller.laws.ControlLaw`, declares everything else once: its
-label and plot style, what it reads (``uses_force``, ``uses_velocity_estimate``), the
-model of its gains (``controller.gains.<profile>.<mode>``) and its tick (``step``, for
-one run and for a batch).  So a law is added by its module, its config entry and its
-gains; nothing else reads the mode string (docs/guides/adding-a-law.md).
-
-A config file can add a law of a module outside ``src/``: the module must be importable
-by every process that loads the config (the node processes too: put its folder on
-``PYTHONPATH``).  Pure Python, no rclpy: the analysis reads the labels and styles here.
+The class is imported by name (importlib): so a config can name a law of any package,
+one outside ``src/`` too, without this package importing it.  The name-based look-ups
+(labels, styles) are :mod:`rehab_config.registry`.
 """
 from __future__ import annotations
 
@@ -21,11 +13,10 @@ from typing import NamedTuple
 
 from rehab_config.errors import ConfigError
 
-__all__ = ['LawSpec', 'law_class', 'law_spec', 'law_specs', 'law_label', 'law_style',
-           'known_laws', 'default_modes', 'lookup', 'find']
+__all__ = ['LawSpec', 'law_class', 'law_spec', 'law_specs', 'SEEN']
 
 # every law resolved in this process (mode -> spec): the labels of results read later
-_SEEN: dict[str, LawSpec] = {}
+SEEN: dict[str, LawSpec] = {}
 
 
 class LawSpec(NamedTuple):
@@ -65,7 +56,12 @@ class LawSpec(NamedTuple):
 
     @property
     def batch_step(self):
-        """``cls.batched`` (B runs as one law), or None: the batch refuses this law."""
+        """``cls.batched`` (B runs as one law), or None when the class has no batch step
+        (no ``batched``, or no ``step`` of its own, ControlLaw.step being abstract): the
+        batch refuses this law."""
+        step = getattr(self.cls, 'step', None)
+        if step is None or getattr(step, '__isabstractmethod__', False):
+            return None
         return getattr(self.cls, 'batched', None)
 
 
@@ -97,7 +93,7 @@ def law_spec(mode: str, laws: Mapping[str, str]) -> LawSpec:
         spec = LawSpec(mode, laws[mode], law_class(laws[mode]))
     except ConfigError as err:
         raise ConfigError(f'laws.{mode}: {err}') from None
-    _SEEN[mode] = spec
+    SEEN[mode] = spec
     return spec
 
 
@@ -106,46 +102,3 @@ def law_specs(laws: Mapping[str, str]) -> dict[str, LawSpec]:
     return {mode: law_spec(mode, laws) for mode in laws}
 
 
-@functools.cache
-def _default_table() -> dict[str, str]:
-    from rehab_config.schema import DEFAULT_CONFIG_FILES, SHARED, load_tree
-    return dict(load_tree(DEFAULT_CONFIG_FILES).get(SHARED, {}).get('laws', {}))
-
-
-def default_modes() -> tuple[str, ...]:
-    """The modes of the default config files' ``laws`` table, in its order."""
-    return tuple(_default_table())
-
-
-def known_laws() -> dict[str, LawSpec]:
-    """The laws of the default config files, then any other resolved in this process."""
-    return {**law_specs(_default_table()), **_SEEN}
-
-
-def find(mode: str) -> LawSpec | None:
-    """Law ``mode`` if a config of this process or the default files has it, else None."""
-    spec = _SEEN.get(mode)
-    if spec is None and mode in _default_table():
-        spec = law_spec(mode, _default_table())
-    return spec
-
-
-def lookup(mode: str) -> LawSpec:
-    """Law ``mode`` by its name alone: one of a config loaded in this process, else of
-    the default files (ConfigError if neither has it)."""
-    spec = find(mode)
-    if spec is None:
-        raise ConfigError(f'mode: expected one of {list(known_laws())}, got {mode!r}')
-    return spec
-
-
-def law_label(mode: str) -> str:
-    """The label of law ``mode`` for legends and tables (the mode itself if unknown)."""
-    spec = find(mode)
-    return mode if spec is None else spec.label
-
-
-def law_style(mode: str) -> tuple:
-    """(colour, line style) of law ``mode`` (None, '-' if unknown)."""
-    spec = find(mode)
-    return (None, '-') if spec is None else spec.style
