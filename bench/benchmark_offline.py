@@ -343,7 +343,7 @@ def values_parts(number: int) -> dict[str, float]:
         'observer (update_values)': lambda: observer.update_values(q[0], q[1]),
         'safety (check_state)': lambda: loop.safety.check_state(q, v, 1.0),
         'law (update)': lambda: law.update(1.0, q, v, ref, None, cfg.dt_s),
-        '  of it the RBF basis (RBFNetwork.basis)': lambda: law.network.basis(z),
+        '  of it the RBF basis (RBFNetwork.basis_values)': lambda: law.network.basis_values(z),
         'step 3 (control: safety, law, limit)': lambda: control(
             loop.controller, loop.safety, 1.0, ref, q, v, None, cfg.dt_s),
         'delay (segments_values)': lambda: loop.delay.segments_values(0.1, 0.2),

@@ -199,6 +199,10 @@ class RunWeights:
         (ww1, _, ws1), (_, ww2, ws2), (_, _, ss) = self._stack.dot(self._stack.T).tolist()
         return ww1, ww2, ws1, ws2, ss
 
+    def norms(self, update: bool, adapted1, adapted2, ww1: float, ww2: float) -> Pair:
+        """||W_i|| after :meth:`adapt`: ``adapted_i`` if ``update``, else sqrt(W_i.W_i)."""
+        return (adapted1, adapted2) if update else (math.sqrt(ww1), math.sqrt(ww2))
+
     def adapt(self, rate_z2_1: float, rate_z2_2: float, update: bool) -> None:
         """(25)/(43), explicit Euler, if ``update``: W_i <- d_i W_i - (dt Gamma_i z2_i) S."""
         if update:
@@ -238,6 +242,12 @@ class BatchWeights:
         ww1, ww2 = np.vecdot(weights, weights).T
         ws1, ws2 = np.vecdot(weights, basis[:, None]).T
         return ww1, ww2, ws1, ws2, np.vecdot(basis, basis)
+
+    def norms(self, update: np.ndarray, adapted1, adapted2, ww1, ww2) -> tuple:
+        """:meth:`RunWeights.norms` per run (the roots only where some run did not adapt)."""
+        if update.all():
+            return adapted1, adapted2
+        return np.where(update, adapted1, np.sqrt(ww1)), np.where(update, adapted2, np.sqrt(ww2))
 
     def adapt(self, rate_z2_1: np.ndarray, rate_z2_2: np.ndarray, update: np.ndarray) -> None:
         """:meth:`RunWeights.adapt` of the runs where ``update``, elementwise on the
@@ -478,8 +488,8 @@ class _AdaptiveNNLaw(ControlLaw):
         (rate1, rate2), (decay1, decay2) = self._rate, self._decay
         rz1, rz2 = rate1 * z2a, rate2 * z2b
         # the new ||W_i|| from this tick's Gram entries, or the old one where not adapted
-        norm1 = ops.where(update, adapted_norm(ops, ww1, nn1, ss, decay1, rz1), ops.sqrt(ww1))
-        norm2 = ops.where(update, adapted_norm(ops, ww2, nn2, ss, decay2, rz2), ops.sqrt(ww2))
+        norm1, norm2 = store.norms(update, adapted_norm(ops, ww1, nn1, ss, decay1, rz1),
+                                   adapted_norm(ops, ww2, nn2, ss, decay2, rz2), ww1, ww2)
         store.adapt(rz1, rz2, update)
         if self._bound is not None:
             norm1, norm2 = store.project(self._bound, norm1, norm2)
