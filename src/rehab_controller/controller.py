@@ -34,7 +34,8 @@ def limited_torque(ops: Ops, raw1, raw2, limit1, limit2):
     """The law's torque [N m] clipped to +-limit_i: (tau_1, tau_2, finite, saturated),
     ``saturated`` where a finite torque was clipped.  Floats, or (B,) arrays."""
     finite = ops.isfinite(raw1) & ops.isfinite(raw2)
-    torque1, torque2 = limit_torque(ops, raw1, limit1), limit_torque(ops, raw2, limit2)
+    low, high = ops.maximum, ops.minimum          # limit_torque of each joint, inline
+    torque1, torque2 = high(low(raw1, -limit1), limit1), high(low(raw2, -limit2), limit2)
     return torque1, torque2, finite, finite & ((torque1 != raw1) | (torque2 != raw2))
 
 

@@ -328,9 +328,12 @@ class ControlLaw:
                force_n, dt_s: float) -> LawOutput:
         """One run's tick: :meth:`step` on floats.  The 2-vectors may be pairs or (2,)
         arrays; ``force_n`` None unless the law uses the handle force."""
-        return self.step(FLOATS, t_s, dt_s, _pair(position_rad), _pair(velocity_radps),
-                         (_pair(ref.position_rad), _pair(ref.velocity_radps),
-                          _pair(ref.acceleration_radps2)),
+        # inline, not _pair: this runs every tick of a single run
+        (q1, q2), (v1, v2) = position_rad, velocity_radps
+        (qd1, qd2), (vd1, vd2), (ad1, ad2) = ref
+        return self.step(FLOATS, t_s, dt_s, (float(q1), float(q2)), (float(v1), float(v2)),
+                         ((float(qd1), float(qd2)), (float(vd1), float(vd2)),
+                          (float(ad1), float(ad2))),
                          None if force_n is None else _pair(force_n), True)
 
     @classmethod

@@ -43,9 +43,10 @@ def beyond_limits(q1, q2, v1, v2, limits: JointLimits):
     """Whether some joint is beyond its limits (NaN included): a bool for floats, a
     bool array for arrays of B runs."""
     (lo1, lo2), (hi1, hi2), (vm1, vm2) = limits
-    return ((q1 < lo1) | (q1 > hi1) | (q2 < lo2) | (q2 > hi2)
-            | (abs(v1) > vm1) | (abs(v2) > vm2)
-            | (q1 != q1) | (q2 != q2) | (v1 != v1) | (v2 != v2))   # x != x: NaN
+    # not within every limit: a NaN fails each comparison, so it is beyond too; ``^ True``
+    # negates a bool and a bool array alike (it runs every tick of every run)
+    return ((lo1 <= q1) & (q1 <= hi1) & (lo2 <= q2) & (q2 <= hi2)
+            & (abs(v1) <= vm1) & (abs(v2) <= vm2)) ^ True
 
 
 def first_violation(position_rad, velocity_radps, limits: JointLimits,
