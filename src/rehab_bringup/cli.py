@@ -26,8 +26,10 @@ __all__ = ['add_run_arguments', 'config_from_args', 'config_tree', 'write_summar
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """The run flags.  None of them has a default of its own: a flag the user did not
     type leaves the value of config/ and the --config files (config_tree)."""
-    parser.add_argument('--mode', choices=MODES, default=None,
-                        help="control law (default: the config's run.mode)")
+    # a key of the config's laws table (checked with the config: a file may add laws)
+    parser.add_argument('--mode', default=None,
+                        help=f"a law of the laws table ({', '.join(MODES)}, ...; default: "
+                             "the config's run.mode)")
     parser.add_argument('--scenario', default=None,
                         help='circle, mass_change or step (keys of config/scenarios.yaml; '
                              "default: the config's run.scenario)")
