@@ -26,7 +26,9 @@ SCRIPTS = ROOT / 'scripts'
 OTHER_CHOICE = {'run.mode': 'state_feedback', 'run.scenario': 'step',
                 'run.gains': 'deployment', 'run.network': 'learning',
                 'run.wall_clock_gains': 'paper', 'run.wall_clock_network': 'paper',
-                'plant.mujoco.effects': 'realistic'}
+                'plant.mujoco.effects': 'realistic',
+                'plant.canopen.interface': 'socketcan', 'plant.canopen.channel': 'can1',
+                'plant.canopen.eds_file': 'drives.eds'}
 
 
 def changed(key: str, value):
@@ -189,7 +191,7 @@ def test_a_controller_key_in_a_file_reaches_the_paper_scripts(tmp_path):
         'gains': {'paper': {'output_feedback': {'k1': [150.0, 60.0]}}}}}}))
     for script in ('reproduce_paper', 'latency_sweep', 'simulate', 'bringup'):
         cfg = RESOLVERS[script](['--config', str(user)], tmp_path)
-        assert value_at(cfg.controller.gains['paper'].output_feedback, 'k1') == [
+        assert value_at(cfg.controller.gain_set('paper', 'output_feedback'), 'k1') == [
             150.0, 60.0], script
 
 

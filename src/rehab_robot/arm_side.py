@@ -29,8 +29,10 @@ class ArmSide:
     def __init__(self, node, run, sample: Callable[[], None]):
         self.node, self.run, self.sample = node, run, sample
         cfg, clock = node.cfg, node.clock_mode
-        self.velocity_sensor = cfg.run.mode != 'output_feedback'
-        self.wrench_first = cfg.run.mode == 'model_based'   # the law needs it
+        # what the law reads (its registered capabilities): the measured velocity unless
+        # it takes the observer's estimate; the handle force on the critical path if used
+        self.velocity_sensor = not cfg.law.uses_velocity_estimate
+        self.wrench_first = cfg.law.uses_force
         # /clock every n ticks: 1 (default) for a recorder; bringup sets 50 without one,
         # as Gazebo publishes /clock at a publish_rate below its step rate.
         self.clock_every = node.rt.clock_period_ticks
