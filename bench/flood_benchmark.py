@@ -43,6 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rehab_analysis.graph_log import load_tick_log
+
 ROOT = Path(__file__).resolve().parents[1]
 DT_NS = 1_000_000
 
@@ -57,7 +59,7 @@ def process_cpu_s(pid: int) -> float:
 def window_figures(work: Path, window_ns: tuple[int, int] | None) -> dict:
     """The plant's per-tick log over the flood's window (whole run if None)."""
     stats = json.loads((work / 'plant.json').read_text())
-    log = np.load(work / 'plant.npz')
+    log = load_tick_log(work, 'plant')
     n = stats['ticks_completed']
     first, last = 0, n
     if window_ns is not None:

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from rehab_analysis.bench_record import BenchmarkRecord
+from rehab_analysis.graph_log import load_tick_log
 
 ROOT = Path(__file__).resolve().parents[1]
 HOG = [sys.executable, '-c', 'while 1: pass']
@@ -82,7 +83,7 @@ def result(proc: subprocess.Popen, run_dir: Path, timeout_s: float) -> dict:
     try:
         summary = json.loads((run_dir / 'summary.json').read_text())
         plant = json.loads((run_dir / 'plant.json').read_text())
-        log = np.load(run_dir / 'plant.npz')
+        log = load_tick_log(run_dir, 'plant')
     except (OSError, ValueError) as err:
         out['error'] = f'{type(err).__name__}: {err}'
         return out

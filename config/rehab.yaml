@@ -97,6 +97,15 @@
         # own stop on its own, fresher sensors (no more commands: late_handovers).
         late_sample_ms: 5.0
         late_handover_steps: 20
+      outage:
+        # A managed node that dies (the controller, the observer) is restarted by bringup,
+        # at most max_restarts_per_minute times a minute (one more ends the session), and
+        # brought back configured and active; meanwhile the robot side holds the arm.  A
+        # stop caused by a fault does not end by itself (IEC 60204-1): the arm stays held
+        # until the operator resumes (scripts/estop.py resume).  auto_resume: true lets
+        # bringup resume by itself once the node is back (simulation and tests only).
+        auto_resume: false
+        max_restarts_per_minute: 3
       stop:
         # The reaction to an e-stop, a limit, a watchdog or a non-finite law output, on
         # both sides (rehab_safety/stop.py).  category 0: 0 N m at once (power cut, the

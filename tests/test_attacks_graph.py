@@ -3,7 +3,7 @@
 Each test runs bringup (wall clock, output feedback; each node in its own process,
 the plant's apart from the controller's) and a rogue rclpy process
 (tests/rogue_publisher.py) that joins /joint_states about 4 s into the run.  What
-counts is the plant's own log of the TRUE arm (plant.npz, what it also publishes on
+counts is the plant's own log of the TRUE arm (its tick log, what it also publishes on
 /plant/ground_truth), never what the controller believed, judged from the rogue's
 appearance on.  A run the machine starved before the attack (watchdog trips) is run
 again, up to ATTEMPTS times: a starved loop's resumes are the machine's, not the
@@ -32,6 +32,7 @@ import numpy as np
 import pytest
 
 from graphutil import PYTHON, ROOT, graph_env, load_json, run_script, stop, wait_no_processes
+from rehab_analysis.graph_log import load_tick_log
 from rehab_config.schema import load_config
 
 pytestmark = pytest.mark.graph
@@ -46,7 +47,7 @@ class AttackRun:
     summary: dict
     plant: dict          # plant.json
     controller: dict     # controller.json
-    log: dict            # plant.npz: the true arm
+    log: dict            # the plant's tick log: the true arm
     rogue: dict          # the rogue's stats
     appeared_s: float    # when the rogue's publisher was created, on the run's time line
 
@@ -79,7 +80,7 @@ def run_attack(tmp_path, domain_id, mode: str, extra_config: str | None = None,
     plant, rogue_info = load_json(run_dir / 'plant.json'), load_json(rogue_stats)
     assert 'appeared_ns' in rogue_info, (rogue_info, rogue_out)
     return AttackRun(load_json(summary_path), plant, load_json(run_dir / 'controller.json'),
-                     dict(np.load(run_dir / 'plant.npz')), rogue_info,
+                     dict(load_tick_log(run_dir, 'plant')), rogue_info,
                      (rogue_info['appeared_ns'] - plant['wall_origin_ns']) * 1e-9)
 
 

@@ -21,6 +21,7 @@ from graphutil import (
     stop,
     wait_no_processes,
 )
+from rehab_analysis.graph_log import load_tick_log
 from rehab_config.schema import load_config
 from serial_device import FakeSerialArm
 
@@ -49,7 +50,7 @@ def test_the_serial_example_backend_runs_the_graph_on_the_wall_clock(tmp_path, d
     assert plant['plant'] == 'serial arm' and plant['completed'], plant
     assert plant['hardware_faults'] == 0
     summary = load_json(summary_path)
-    log = dict(np.load(run_dir / 'plant.npz'))
+    log = dict(load_tick_log(run_dir, 'plant'))
     print(f'exit {proc.returncode}; rms {summary["rms_error_rad"]}; device got '
           f'{len(device.torques)} torques; log rows {int(np.isfinite(log["t_s"]).sum())}')
     assert len(device.torques) >= 2900             # the backend wrote every tick

@@ -22,6 +22,7 @@ from std_msgs.msg import Bool
 
 from graphutil import RosTester, run_script, start_script, wait_no_processes
 from graphutil import stop as stop_bringup
+from rehab_analysis.graph_log import load_tick_log
 from rehab_config.schema import load_config
 from rehab_msgs_py import topics
 
@@ -90,7 +91,7 @@ def test_estop_at_7_s_on_the_graph_brings_the_arm_to_rest_and_is_reported(tmp_pa
     assert 7.0 <= started <= engaged_at + 2.0
     assert plant['stop']['overruns'] == 0
     assert plant['stop']['rest_reached_s'] - started <= stop.stop_time_s
-    log = np.load(run_dir / 'plant.npz')
+    log = load_tick_log(run_dir, 'plant')
     t_s, q, v = log['t_s'], log['position_rad'], log['velocity_radps']
     after = t_s >= started
     assert np.all(np.abs(q[after]) <= cfg.safety.position_limit_rad)

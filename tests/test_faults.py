@@ -29,6 +29,7 @@ from graphutil import (
     stop,
     wait_for_bytes,
 )
+from rehab_analysis.graph_log import load_tick_log
 from rehab_bringup.lifecycle import LifecycleManager
 from rehab_bringup.nodes import module_of, plant_start_parameters
 from rehab_config.schema import load_config
@@ -87,7 +88,7 @@ def test_kill_9_of_a_node_leads_to_the_plants_own_controlled_stop(tmp_path, vict
         tester.close()
     assert not processes_mentioning(str(tmp_path))
     cfg = load_config()
-    log = np.load(tmp_path / 'plant.npz')
+    log = load_tick_log(tmp_path, 'plant')
     stats = json.loads((tmp_path / 'plant.json').read_text())
     n = stats['ticks_completed']
     stopped, t_s = log['plant_stop'][:n], log['t_s'][:n]

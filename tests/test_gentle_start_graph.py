@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from graphutil import assert_run_ok, load_json, run_script, wait_no_processes
+from rehab_analysis.graph_log import load_tick_log
 
 pytestmark = pytest.mark.graph
 
@@ -27,7 +28,7 @@ def test_the_first_second_on_the_wall_clock_is_gentle(tmp_path, domain_id, compo
                         + (['--composed'] if composed else []), domain_id, timeout=180)
     assert_run_ok(result, summary_path)
     summary = load_json(summary_path)
-    log = dict(np.load(run_dir / 'plant.npz'))
+    log = dict(load_tick_log(run_dir, 'plant'))
     first = np.isfinite(log['t_s']) & (log['t_s'] < 1.0)
     speed = float(np.max(np.abs(log['velocity_radps'][first])))
     torque = float(np.nanmax(np.abs(log['applied_torque_nm'][first])))

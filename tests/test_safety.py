@@ -18,6 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 
 from graphutil import RosTester, diagnostics_of, interrupt, start_node, wait_until_connected
+from rehab_analysis.graph_log import load_tick_log
 from rehab_msgs_py import topics
 
 pytestmark = pytest.mark.graph
@@ -235,7 +236,7 @@ def test_plant_applies_zero_torque_when_commands_stop(tester, tmp_path, domain_i
         assert t.spin_until(lambda: len(samples) >= n + 200)   # 200 ticks on, not a sleep
     finally:
         interrupt(proc)
-    log = np.load(tmp_path / 'plant.npz')
+    log = load_tick_log(tmp_path, 'plant')
     stats = json.loads((tmp_path / 'plant.json').read_text())
     applied = log['applied_torque_nm']
     held = np.flatnonzero(np.all(applied == 5.0, axis=1))
@@ -307,7 +308,7 @@ def test_plant_estop_is_not_released_by_a_second_publisher_toggling_false_at_500
         drive(200)
     finally:
         interrupt(proc)
-    applied = np.load(tmp_path / 'plant.npz')['applied_torque_nm']
+    applied = load_tick_log(tmp_path, 'plant')['applied_torque_nm']
     applied = applied[np.all(np.isfinite(applied), axis=1)]
     stats = json.loads((tmp_path / 'plant.json').read_text())
     driven = np.all(applied == 3.0, axis=1)

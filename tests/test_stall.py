@@ -37,6 +37,7 @@ from graphutil import (
     wait_for_text,
     wait_no_processes,
 )
+from rehab_analysis.graph_log import load_tick_log
 from rehab_config.schema import load_config
 from rehab_msgs_py import topics
 
@@ -108,7 +109,7 @@ def test_a_300_ms_stall_of_the_controller_is_held_by_the_plant_and_control_resum
     safety = summary['safety']
     plant = json.loads((run_dir / 'plant.json').read_text())
     ctrl = json.loads((run_dir / 'controller.json').read_text())
-    log = np.load(run_dir / 'plant.npz')
+    log = load_tick_log(run_dir, 'plant')
     n = plant['ticks_completed']
     t_s, q, v = log['t_s'][:n], log['position_rad'][:n], log['velocity_radps'][:n]
     stopped = log['plant_stop'][:n]
@@ -236,7 +237,7 @@ def test_after_repeated_stalls_the_law_takes_the_arm_back_without_a_jolt(tmp_pat
     run_dir = tmp_path / 'run'
     plant = json.loads((run_dir / 'plant.json').read_text())
     ctrl = json.loads((run_dir / 'controller.json').read_text())
-    log = np.load(run_dir / 'plant.npz')
+    log = load_tick_log(run_dir, 'plant')
     n = plant['ticks_completed']
     v, tau = log['velocity_radps'][:n], log['applied_torque_nm'][:n]
     stopped = log['plant_stop'][:n]

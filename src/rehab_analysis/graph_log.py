@@ -11,19 +11,33 @@ from pathlib import Path
 import numpy as np
 
 from rehab_analysis.summary import Trajectory
+from rehab_analysis.tick_chunks import read_chunks
 
-__all__ = ['load_node_log', 'forward_fill', 'assemble_trajectory',
+__all__ = ['load_node_log', 'load_tick_log', 'forward_fill', 'assemble_trajectory',
            'trajectory_from_controller']
 
 
 def load_node_log(run_dir: Path, node: str) -> tuple[dict[str, np.ndarray], dict] | None:
-    """(arrays, stats) a node wrote at shutdown, or None if it wrote nothing."""
-    npz, meta = run_dir / f'{node}.npz', run_dir / f'{node}.json'
-    if not npz.exists() or not meta.exists():
+    """(arrays, stats) of a node: its per-tick log from the chunks it wrote as the run
+    went (``<node>.chunks/``, rehab_node_base.tick_log) and its end-of-run arrays
+    (``<node>.npz``, if any), with the statistics it wrote at shutdown; None if it
+    wrote no statistics (killed before the end)."""
+    meta = Path(run_dir) / f'{node}.json'
+    if not meta.exists():
         return None
-    with np.load(npz) as data:
-        arrays = {k: data[k] for k in data.files}
-    return arrays, json.loads(meta.read_text())
+    return load_tick_log(run_dir, node), json.loads(meta.read_text())
+
+
+def load_tick_log(run_dir: Path, node: str) -> dict[str, np.ndarray]:
+    """A node's arrays: the chunks of its per-tick log and its end-of-run ``<node>.npz``
+    (also of a node killed before it wrote its statistics: the chunks it handed over)."""
+    run_dir = Path(run_dir)
+    arrays = read_chunks(run_dir / f'{node}.chunks') or {}
+    npz = run_dir / f'{node}.npz'
+    if npz.exists():
+        with np.load(npz) as data:
+            arrays.update({k: data[k] for k in data.files})
+    return arrays
 
 
 def forward_fill(rows: np.ndarray, valid: np.ndarray) -> np.ndarray:

@@ -250,6 +250,17 @@ class ResumeParams(_Model):
     late_handover_steps: Integer(minimum=1)  # this many late in a row: hand over [steps]
 
 
+class OutageParams(_Model):
+    """A managed node that dies (bringup restarts it, rehab_bringup.respawn): the robot
+    side holds the arm until a resume.  ``auto_resume``: bringup resumes by itself once
+    the restarted node is active (simulation and tests only; IEC 60204-1 asks that a
+    stop caused by a fault is not ended by itself); ``max_restarts_per_minute``: one more
+    death within a minute ends the session."""
+
+    auto_resume: Flag
+    max_restarts_per_minute: Integer(minimum=1)
+
+
 class SafetyParams(_Model):
     """Limits enforced around the laws, by the controller and by the plant/driver side.
 
@@ -264,6 +275,7 @@ class SafetyParams(_Model):
     startup_timeout_ticks: Integer(minimum=1)      # plant/driver: no command since start -> failed
     stop: StopParams                        # the reaction of both sides
     resume: ResumeParams                    # the law's re-entry after a watchdog stop
+    outage: OutageParams                    # a node that died: restart, hold, resume
     # the robot's own limits (the robot side, on its sensors): beyond them it stops by
     # itself (latched); a joint's range need not be symmetric about 0
     plant_position_lower_rad: Pair
@@ -510,6 +522,7 @@ class RuntimeParams(_Model):
 
     clock: Choice('sim', 'wall') = 'sim'
     log_dir: Text = ''                      # the node's per-tick log goes here ('' = none)
+    respawned: Flag = False                 # bringup restarted this node: its log appends
     autostart: Flag = True                  # configure + activate itself (False: bringup does)
     # managed: the activation blocks until connected (bringup's own graph, where nothing
     # flows before the plant starts); false: it connects in the background (a driver

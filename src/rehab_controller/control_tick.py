@@ -23,14 +23,14 @@ class ControlTick:
     """Commands go out only while ``active`` (the node's lifecycle sets it)."""
 
     def __init__(self, cfg, clock_mode: str, pub_cmd, pub_status, wire, logger, throttled,
-                 dt_ns: int, estop_sender):
+                 dt_ns: int, estop_sender, tick_log=None):
         self.dt_s, self.wall = cfg.dt_s, clock_mode == 'wall'
         self.pub_cmd, self.pub_status, self.wire = pub_cmd, pub_status, wire
         self.logger, self.throttled = logger, throttled
         self.controller = build_controller(cfg)
         self.safety = build_safety(cfg.safety, cfg.robot, cfg.dt_s)
         self.stops = CommandStops(cfg, self.safety, pub_cmd, logger, dt_ns, estop_sender)
-        self.log = ControllerLog(cfg.ticks)
+        self.log = ControllerLog(cfg.ticks, tick_log)
         self.latency_ms = RunningStats()   # sample stamp -> command publish (wall clock)
         self.compute_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
         # with the wall clock, a second publisher on a measurement topic hands the arm
@@ -40,6 +40,16 @@ class ControlTick:
         if self.wall:     # the arm moves to the reference first (rehab_controller.reentry)
             self.safety.reentry.start_gently()
         self.active = False
+        self.held = False      # the robot side holds the arm after an outage (hold)
+
+    def hold(self, held: bool) -> None:
+        """/rehab/hold: while the robot side holds the arm after an outage, the law
+        stays frozen and nothing is sent; after the resume the next step re-enters
+        from the held arm (rehab_controller.reentry), the torque ramped."""
+        if self.held and not held:
+            self.logger.info('the robot side resumed: re-entering from the held arm')
+            self.safety.reentry.after_stop()
+        self.held = bool(held)
 
     def step(self, stamp_ns: int, k: int, inputs: dict) -> None:
         start = time.perf_counter()
@@ -49,6 +59,8 @@ class ControlTick:
         if self.safety.measurement_received(time.monotonic_ns(),
                                             stamp_ns if self.wall else None):
             self.logger.info('fresh measurements again; control resumes')
+        if self.held:
+            return
         result = control(self.controller, self.safety, t_s, ref, state.position_rad,
                          state.velocity_radps, inputs.get('wrench'), self.dt_s)
         if result.fault is not None and result.law is None and self.safety.active_stop:

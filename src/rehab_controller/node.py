@@ -16,12 +16,13 @@ from typing import NoReturn
 
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Bool, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from rehab_controller.control_tick import ControlTick
 from rehab_controller.input_sync import InputSync
 from rehab_controller.state_input import StateInput
+from rehab_controller.step_log import LOG_COLUMNS
 from rehab_msgs_py import topics
 from rehab_msgs_py.errors import RehabError
 from rehab_node_base.node import RehabNode
@@ -42,7 +43,8 @@ class ControllerNode(RehabNode):
         self.tick = ControlTick(
             cfg, self.clock_mode, self.create_publisher(Float64MultiArray, topics.COMMANDS, qos),
             self.create_publisher(JointState, topics.CONTROLLER_STATUS, qos), self.wire,
-            self.get_logger(), self.log_throttled, self.dt_ns, self._estop_sender)
+            self.get_logger(), self.log_throttled, self.dt_ns, self._estop_sender,
+            self.run_log.tick_log(cfg.ticks, LOG_COLUMNS))
         self.safety = self.safety_side = self.tick.safety
         self.stops = self.tick.stops
         needs = {'state'} | ({'wrench'} if self.mode == 'model_based' else set())
@@ -66,6 +68,9 @@ class ControllerNode(RehabNode):
             self.create_subscription(WrenchStamped, topics.WRENCH, self.on_wrench, qos)
             subs[topics.WRENCH] = 1
         self.needs = subs
+        # held after an outage (the robot side, latched): a restarted controller too
+        self.create_subscription(Bool, topics.HOLD, lambda m: self.tick.hold(m.data),
+                                 topics.QOS_LATCHED)
         self.offer_estop()
         if self.clock_mode == 'wall':
             # In sim time the simulator owns time: a stalled plant cannot move a robot.
@@ -133,7 +138,7 @@ class ControllerNode(RehabNode):
         return self.tick.diagnostic_values()
 
     def write_results(self) -> None:
-        self.write_log(self.tick.log.arrays, self.tick.results())
+        self.write_log({}, self.tick.results())     # the per-tick log went out in chunks
 
 
 def main(args=None) -> NoReturn:

@@ -5,26 +5,28 @@ import numpy as np
 
 from rehab_controller.controller import ControlResult
 from rehab_controller.reference import ReferenceSample
+from rehab_node_base.tick_log import TickLog
 
-__all__ = ['ControllerLog', 'diagnostic_values', 'status_values']
+__all__ = ['LOG_COLUMNS', 'ControllerLog', 'diagnostic_values', 'status_values']
 
 _NAN2 = (np.nan, np.nan)
+_PAIR = ((2,), float)
+# column -> (row shape, dtype); rows of ticks never computed stay NaN/False
+LOG_COLUMNS = {
+    'reference_rad': _PAIR, 'reference_velocity_radps': _PAIR, 'velocity_used_radps': _PAIR,
+    'position_used_rad': _PAIR, 'torque_nm': _PAIR, 'saturated': ((), bool),
+    'weight_norm': _PAIR, 'nn_torque_nm': _PAIR, 'z2_radps': _PAIR, 'computed': ((), bool),
+}
 
 
 class ControllerLog:
-    """Per-tick arrays (``n`` ticks; rows of ticks never computed stay NaN/False),
-    the step count, the newest tick and the newest |z1| [rad] (for /diagnostics)."""
+    """The per-tick log (``n`` ticks, into ``tick_log``: written in chunks as the run
+    goes, rehab_node_base.tick_log; None: kept in memory), the step count, the newest
+    tick and the newest |z1| [rad] (for /diagnostics)."""
 
-    def __init__(self, n: int):
-        self.arrays = {
-            'reference_rad': np.full((n, 2), np.nan),
-            'reference_velocity_radps': np.full((n, 2), np.nan),
-            'velocity_used_radps': np.full((n, 2), np.nan),
-            'position_used_rad': np.full((n, 2), np.nan),
-            'torque_nm': np.full((n, 2), np.nan), 'saturated': np.zeros(n, dtype=bool),
-            'weight_norm': np.full((n, 2), np.nan), 'nn_torque_nm': np.full((n, 2), np.nan),
-            'z2_radps': np.full((n, 2), np.nan), 'computed': np.zeros(n, dtype=bool),
-        }
+    def __init__(self, n: int, tick_log: TickLog | None = None):
+        self.tick_log = tick_log if tick_log is not None else TickLog(
+            None, n, LOG_COLUMNS, keep=True)
         self.n = n
         self.steps = 0
         self.last_z1_norm = float('nan')
@@ -38,17 +40,23 @@ class ControllerLog:
             self.last_z1_norm = float(np.hypot(*result.law.errors.z1))
         if not 0 <= k < self.n:
             return
-        law, a = result.law, self.arrays
-        a['reference_rad'][k] = ref.position_rad
-        a['reference_velocity_radps'][k] = ref.velocity_radps
-        a['velocity_used_radps'][k] = velocity_radps
-        a['position_used_rad'][k] = position_rad
-        a['torque_nm'][k] = result.torque_nm
-        a['saturated'][k] = result.saturated
-        a['weight_norm'][k] = law.weight_norm if law else _NAN2
-        a['nn_torque_nm'][k] = law.nn_torque_nm if law else _NAN2
-        a['z2_radps'][k] = law.errors.z2 if law else _NAN2
-        a['computed'][k] = True
+        law = result.law
+        a, i = self.tick_log.at(k)
+        a['reference_rad'][i] = ref.position_rad
+        a['reference_velocity_radps'][i] = ref.velocity_radps
+        a['velocity_used_radps'][i] = velocity_radps
+        a['position_used_rad'][i] = position_rad
+        a['torque_nm'][i] = result.torque_nm
+        a['saturated'][i] = result.saturated
+        a['weight_norm'][i] = law.weight_norm if law else _NAN2
+        a['nn_torque_nm'][i] = law.nn_torque_nm if law else _NAN2
+        a['z2_radps'][i] = law.errors.z2 if law else _NAN2
+        a['computed'][i] = True
+
+    @property
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The whole log so far, assembled (tests and short runs)."""
+        return self.tick_log.arrays()
 
 
 def status_values(t_s: float, velocity_radps, result: ControlResult) -> dict:

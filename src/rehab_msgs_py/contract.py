@@ -7,7 +7,7 @@ from __future__ import annotations
 
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
-    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'ESTOP', 'RUN_INFO',
+    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'ESTOP', 'HOLD', 'RUN_INFO',
     'SAFETY_STATE', 'ROBOT_DESCRIPTION', 'TRANSFORMS_CHANNEL', 'STATUS_FIELDS', 'STAMP_LABEL',
     'REFERENCE_HORIZON_TICKS',
     'REFERENCE_RESEND_TICKS', 'MESSAGE_TYPES', 'parse_stamp_label', 'tick_from_ns',
@@ -26,6 +26,9 @@ CONTROLLER_STATUS = '/controller/status'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 ESTOP = '/rehab/estop'
+# the robot side holds the arm after an outage (a node of the graph died) until the
+# operator resumes (``/plant/resume``): true while held, latched, sent on every change
+HOLD = '/rehab/hold'
 RUN_INFO = '/rehab/run_info'
 # each node's safety state (a DiagnosticArray of one status, as on /diagnostics),
 # latched and sent on every change: a console that subscribes late still sees a stop
@@ -47,6 +50,7 @@ MESSAGE_TYPES = {
     CONTROLLER_STATUS: 'sensor_msgs/msg/JointState',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     ESTOP: 'std_msgs/msg/Bool',
+    HOLD: 'std_msgs/msg/Bool',
     RUN_INFO: 'std_msgs/msg/String',
     SAFETY_STATE: 'diagnostic_msgs/msg/DiagnosticArray',
 }

@@ -38,6 +38,7 @@ from rehab_msgs_py.contract import (  # noqa: F401  (re-exported: the whole cont
     DIAGNOSTICS,
     ESTOP,
     GROUND_TRUTH,
+    HOLD,
     JOINT_NAMES,
     JOINT_STATES,
     MESSAGE_TYPES,
@@ -65,7 +66,7 @@ from rehab_msgs_py.validation import as_finite_vector
 
 __all__ = [
     'JOINT_NAMES', 'JOINT_STATES', 'REFERENCE', 'OBSERVER_STATES', 'COMMANDS', 'WRENCH',
-    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'ESTOP', 'RUN_INFO',
+    'GROUND_TRUTH', 'CONTROLLER_STATUS', 'CLOCK', 'DIAGNOSTICS', 'ESTOP', 'HOLD', 'RUN_INFO',
     'SAFETY_STATE', 'STATUS_FIELDS', 'QOS_DATA', 'QOS_DATA_REALTIME', 'QOS_STATE_READER_REALTIME',
     'QOS_COMMAND_READER', 'QOS_LATCHED',
     'QOS_CLOCK', 'data_qos', 'state_reader_qos', 'deserialize_checked', 'decode_bool',

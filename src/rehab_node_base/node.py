@@ -66,7 +66,8 @@ class RehabNode(ManagedNode):
         self.dt_ns = int(round(self.cfg.dt_s * 1e9))
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.wire = Wire(self.cfg.robot.joint_names, self.dt_ns)
-        self.run_log = RunLog(name, self.rt.log_dir, self.event_time_s, self._log_extra)
+        self.run_log = RunLog(name, self.rt.log_dir, self.event_time_s, self._log_extra,
+                              append=self.rt.respawned)
         self.watch = PublisherWatch(self, self.on_second_publisher, self.steady)
         self.checks = SampleChecks(
             self.cfg, self.dt_ns, self.clock_mode, self.counts, self.run_log, self.get_logger(),

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rehab_config</exec_depend>
+  <exec_depend>rehab_analysis</exec_depend>
   <exec_depend>rehab_safety</exec_depend>
   <exec_depend>rehab_msgs_py</exec_depend>
   <exec_depend>rclpy</exec_depend>

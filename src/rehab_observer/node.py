@@ -12,7 +12,6 @@ from __future__ import annotations
 import time
 from typing import NoReturn
 
-import numpy as np
 from sensor_msgs.msg import JointState
 
 from rehab_msgs_py import topics
@@ -108,8 +107,8 @@ class ObserverNode(RehabNode):
                 'processing_us.p99': None if s['p99'] is None else f"{s['p99']:.1f}"}
 
     def write_results(self) -> None:
-        self.write_log({'velocity_estimate_radps': np.asarray(self.observer.velocity_radps)},
-                       {'updates': self.updates, 'processing_us': self.processing_us.summary()})
+        self.write_log({}, {'updates': self.updates,
+                            'processing_us': self.processing_us.summary()})
 
 
 def main(args=None) -> NoReturn:

@@ -150,7 +150,7 @@ class ArmSide:
             if getattr(node, 'estop', None) is not None and node.estop.polled is not None:
                 node.estop.polled.destroy()
         stats = self.run.stats()
-        node.write_log(self.run.log, stats)
+        node.write_log({}, stats)         # the per-tick log went out in chunks
         publish_latched(self.pub_run_info, node.get_logger(), json.dumps(
             {**stats, 'rejected': node.counts.rejected, 'counters': node.counts.counters},
             default=float))

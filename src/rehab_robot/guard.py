@@ -11,7 +11,11 @@ until restart).
 
 Resume policy: a watchdog stop ends when a fresh command arrives again (on the wall
 clock it must answer a sample taken after the stop began, rehab_robot.robot_run); an
-e-stop ends when it is reset; a limit or fault stop never ends.
+e-stop ends when it is reset; a limit or fault stop never ends.  An **outage hold**
+(a node of the graph died: bringup's supervisor says so, ``~/hold``) is a stop caused
+by a fault, so it does not end by itself when the restarted node commands again (IEC
+60204-1): only a resume request (``~/resume``, the operator's console, or bringup's
+automatic resume where ``safety.outage.auto_resume`` allows it) ends it, at rest.
 
 Every backend gets this one guard; a backend only reads and writes its hardware.
 """
@@ -38,6 +42,7 @@ class RobotGuard:
                                          params.plant_velocity_limit_radps)
         self.stop = ControlledStop(params.stop, params.torque_limit_nm, gravity)
         self.estop = False
+        self.outage: str | None = None   # why the arm is held after an outage, or None
         self.limit_stop_reason: str | None = None
         self.clamped_commands = 0
         self.watchdog_ticks = 0
@@ -91,13 +96,27 @@ class RobotGuard:
         self._was_stale = stale
         if self.estop:
             self.estop_ticks += 1
-        self.stopping = bool(self.estop or stale or awaiting or self.limit_stop_reason)
+        self.stopping = bool(self.estop or self.outage or stale or awaiting
+                             or self.limit_stop_reason)
         if not self.stopping:
             self.stop.release()
             return latest_nm
         self.stopped_ticks += not awaiting
         self.stop.engage(t_s)
         return self.stop.torque(t_s, position_rad, velocity_radps)
+
+    def hold_outage(self, reason: str, t_s: float = math.nan) -> bool:
+        """Hold the arm after an outage until :meth:`resume`; True if newly held."""
+        if self.outage is not None:
+            return False
+        self.outage = reason
+        self.events.append({'t_s': t_s, 'kind': 'outage_hold', 'reason': reason})
+        return True
+
+    def resume(self) -> str | None:
+        """End the outage hold; the reason it had (None: it was not held)."""
+        reason, self.outage = self.outage, None
+        return reason
 
     def set_estop(self, engaged: bool, t_s: float = math.nan) -> None:
         if engaged and not self.estop:

@@ -10,7 +10,8 @@ JointGroupEffortController named ``effort_controller`` would.  The run (guard, s
 watchdog, limits, lockstep matching, the absolute wall schedule, the log) is
 rehab_robot.robot_run; the topics, the command intake and the wall loop are
 rehab_robot.arm_side; the e-stop topic, ``~/reset_estop`` and its latch, the
-second-publisher check and /diagnostics are the node base's.
+second-publisher check and /diagnostics are the node base's; the outage hold
+(``~/hold``, ``~/resume``, /rehab/hold) is rehab_robot.outage.
 
 A managed node (rehab_node_base.managed): time starts at its activation, once our
 writers see the readers in ``runtime.expect_readers`` (``topic=count,...``, from
@@ -28,7 +29,8 @@ from rehab_hardware.interface import load_backend
 from rehab_node_base.node import RehabNode
 from rehab_node_base.process import run_node
 from rehab_robot.arm_side import ArmSide
-from rehab_robot.robot_run import RobotRun
+from rehab_robot.outage import OutageServices
+from rehab_robot.robot_run import LOG_COLUMNS, RobotRun
 
 NODE_NAME = 'plant'
 
@@ -45,11 +47,13 @@ class RobotNode(RehabNode):
             backend = load_backend(self.rt.backend)
         except ValueError as err:
             raise ConfigError(f'runtime.backend: {err}') from err
-        self.run = RobotRun(cfg, self.clock_mode, backend)
+        self.run = RobotRun(cfg, self.clock_mode, backend,
+                            self.run_log.tick_log(cfg.ticks, LOG_COLUMNS))
         self.safety_side = self.run
         self.arm = ArmSide(self, self.run, self.publish_sample)
         # the wall loop takes the e-stop at every tick itself (rehab_node_base.estop_input)
         self.offer_estop(polled=self.clock_mode == 'wall')
+        self.outage = OutageServices(self, self.run)   # ~/hold, ~/resume, /rehab/hold
         self.get_logger().info(
             f'backend {backend.name}: {cfg.run.mode} / {cfg.run.scenario}, {cfg.ticks} '
             f'ticks, clock {self.clock_mode}, velocity sensor '

@@ -18,6 +18,12 @@ The robot side owns the tick and every duty of the driver contract; the backend
   commands of a dead controller answer older samples, so they can never resume its
   torque, however late they are delivered (``late_commands`` counts them).
 
+**Outage hold**: a node of the graph died (bringup's supervisor calls ``~/hold``): the
+guard holds the arm with the robot's own stop, whatever commands come, until a resume
+request (:meth:`resume`, at rest).  Each outage is reported (``outages``): from the
+start of the watchdog stop that the death caused (or from the hold, if none), the
+ticks held and how far the arm moved from where that stop began.
+
 **Start-up hold** (wall clock): until its controller is in control, the robot holds the
 arm with its own stop, and the first late commands of a new graph are no fault
 (rehab_safety.startup_hold).
@@ -40,11 +46,24 @@ from rehab_config.errors import ConfigError
 from rehab_hardware.interface import HardwareFault, HardwareInterface, Reading
 from rehab_msgs_py.contract import tick_from_ns
 from rehab_node_base.running_stats import RunningStats
+from rehab_node_base.tick_log import TickLog
 from rehab_robot.guard import RobotGuard
 from rehab_robot.wall_schedule import WallSchedule
 from rehab_safety.startup_hold import StartupHold
 
-__all__ = ['RobotRun', 'backend_gravity']
+__all__ = ['LOG_COLUMNS', 'RobotRun', 'backend_gravity']
+
+# the robot side's per-tick log: column -> (row shape, dtype)
+LOG_COLUMNS = {
+    't_s': ((), float), 'position_rad': ((2,), float), 'velocity_radps': ((2,), float),
+    'force_n': ((2,), float), 'applied_torque_nm': ((2,), float),
+    'command_latency_ms': ((), float), 'period_ms': ((), float),
+    # the robot's own stop replaced the command over this tick
+    'plant_stop': ((), bool),
+    # wall clock: ticks between the sample the applied command answers and the tick it
+    # acts over (0: the answer to the last sample arrived in time)
+    'command_age_ticks': ((), float),
+}
 
 
 def backend_gravity(backend: HardwareInterface, cfg) -> Callable[[np.ndarray], np.ndarray]:
@@ -63,7 +82,11 @@ def backend_gravity(backend: HardwareInterface, cfg) -> Callable[[np.ndarray], n
 
 
 class RobotRun:
-    def __init__(self, cfg, clock: str, backend: HardwareInterface):
+    """``tick_log``: where the per-tick log goes (the node's, written in chunks as the
+    run goes: rehab_node_base.tick_log); None: kept in memory (tests, short runs)."""
+
+    def __init__(self, cfg, clock: str, backend: HardwareInterface,
+                 tick_log: TickLog | None = None):
         if clock == 'sim' and not backend.lockstep_capable:
             raise ConfigError(f'backend {type(backend).__name__} cannot run in lockstep '
                               f'(runtime.clock sim): real hardware does not wait; use the '
@@ -77,18 +100,8 @@ class RobotRun:
         self.dt_ns = int(round(cfg.dt_s * 1e9))
         self.schedule = WallSchedule(self.dt_ns, cfg.ticks - 1)
         self.tick = 0
-        n = self.ticks
-        self.log = {
-            't_s': np.full(n, np.nan), 'position_rad': np.full((n, 2), np.nan),
-            'velocity_radps': np.full((n, 2), np.nan), 'force_n': np.full((n, 2), np.nan),
-            'applied_torque_nm': np.full((n, 2), np.nan),
-            'command_latency_ms': np.full(n, np.nan), 'period_ms': np.full(n, np.nan),
-            # the robot's own stop replaced the command over this tick
-            'plant_stop': np.zeros(n, dtype=bool),
-            # wall clock: ticks between the sample the applied command answers and the
-            # tick it acts over (0: the answer to the last sample arrived in time)
-            'command_age_ticks': np.full(n, np.nan),
-        }
+        self.tick_log = tick_log if tick_log is not None else TickLog(
+            None, self.ticks, LOG_COLUMNS, keep=True)
         self.age_counts = [0, 0, 0, 0]             # command ages 0, 1, 2, 3+ [ticks]
         self.latency = RunningStats()          # sample stamp -> command arrival [ms]
         self.commands_received = 0
@@ -101,6 +114,11 @@ class RobotRun:
         self._held = np.zeros(2)
         self._held_tick = -1            # tick of the sample the held command answers
         self._watchdog_since: int | None = None   # tick the watchdog stop began
+        self._stop_q: np.ndarray | None = None     # ... the arm's position then
+        self._stop_move = 0.0                      # ... max |q - _stop_q| since [rad]
+        self.outages: list[dict] = []              # every outage hold (module docstring)
+        self._outage: dict | None = None           # the one holding now
+        self.rest_velocity_radps = cfg.safety.stop.rest_velocity_radps
         self.startup = StartupHold(self.guard.timeout_ticks, cfg.safety.startup_timeout_ticks)
         self.late_commands = 0
         self._watchdog_reported = 0
@@ -117,6 +135,11 @@ class RobotRun:
     @property
     def t_s(self) -> float:
         return self.tick * self.dt_s
+
+    @property
+    def log(self) -> dict[str, np.ndarray]:
+        """The whole per-tick log so far, assembled (tests and short runs)."""
+        return self.tick_log.arrays()
 
     @property
     def done(self) -> bool:
@@ -140,12 +163,13 @@ class RobotRun:
         else:
             v = np.zeros(2)
         self.reading, self._sensed = r, (q, v)
-        self.log['t_s'][k] = t_s
-        self.log['position_rad'][k] = q if r.true_position_rad is None else r.true_position_rad
-        self.log['velocity_radps'][k] = v if r.true_velocity_radps is None \
+        log, i = self.tick_log.at(k)
+        log['t_s'][i] = t_s
+        log['position_rad'][i] = q if r.true_position_rad is None else r.true_position_rad
+        log['velocity_radps'][i] = v if r.true_velocity_radps is None \
             else r.true_velocity_radps
         if r.force_n is not None:
-            self.log['force_n'][k] = r.force_n
+            log['force_n'][i] = r.force_n
         return r
 
     def next_sample(self) -> tuple[int, Reading]:
@@ -164,7 +188,7 @@ class RobotRun:
     def last_applied_nm(self) -> np.ndarray | None:
         """The torque that acted over the tick that just ended (None before tick 1)."""
         k = self.tick - 1
-        return self.log['applied_torque_nm'][k] if k >= 0 else None
+        return self.tick_log.get(k, 'applied_torque_nm') if k >= 0 else None
 
     def new_watchdog_trip(self) -> bool:
         """True once for each trip of the command watchdog (for the node's log)."""
@@ -184,14 +208,21 @@ class RobotRun:
         q, v = self._sensed
         torque = self.guard.torque_to_apply(command_nm, age_ticks, self.t_s, q, v)
         stopping = self.guard.stopping
+        if self._stop_q is not None and (self._watchdog_since is not None
+                                         or self._outage is not None):
+            moved = max(abs(float(q[0] - self._stop_q[0])), abs(float(q[1] - self._stop_q[1])))
+            self._stop_move = max(self._stop_move, moved)
+            if self._outage is not None:
+                self._outage['max_move_rad'] = max(self._outage['max_move_rad'], moved)
         if stopping and not self._stop_told and self.guard.stop.engaged \
                 and age_ticks is not None:
             self._stop_told = True
             self.backend.stop_engaged(self.guard.limit_stop_reason or 'robot stop')
         elif not stopping:
             self._stop_told = False
-        self.log['applied_torque_nm'][k] = torque
-        self.log['plant_stop'][k] = stopping
+        log, i = self.tick_log.at(k)
+        log['applied_torque_nm'][i] = torque
+        log['plant_stop'][i] = stopping
         try:
             self.backend.write(torque)
         except HardwareFault as err:
@@ -242,8 +273,10 @@ class RobotRun:
                 self._held, self._held_tick = torque, answers
         if latency_ms is not None:
             self.latency.add(latency_ms)
-            if stamp_tick is not None and 0 <= stamp_tick < self.ticks:
-                self.log['command_latency_ms'][stamp_tick] = latency_ms
+            # (a stamp from the future must not move the log's open chunks on)
+            if stamp_tick is not None and 0 <= stamp_tick <= self.tick:
+                log, i = self.tick_log.at(stamp_tick)
+                log['command_latency_ms'][i] = latency_ms
 
     def apply_held(self) -> int | None:
         """Zero-order hold of the newest command over tick k; return its age [ticks]
@@ -253,7 +286,8 @@ class RobotRun:
         k = self.tick
         age = k - held_tick if held_tick >= 0 else None
         if age is not None:
-            self.log['command_age_ticks'][k] = age
+            log, i = self.tick_log.at(k)
+            log['command_age_ticks'][i] = age
             self.age_counts[min(age, 3)] += 1
         # what the watchdog sees: the command's age, or during the start-up hold None
         # (the robot holds the arm: no fault) until the start has failed
@@ -264,6 +298,7 @@ class RobotRun:
                 self._watchdog_since = None
             elif self._watchdog_since is None:
                 self._watchdog_since = k
+                self._stop_q, self._stop_move = self._sensed[0].copy(), 0.0
         self._apply(held, watched)
         return age
 
@@ -294,7 +329,8 @@ class RobotRun:
             take_commands()
             wake = self.schedule.wait_for(self.tick + 1)
             take_commands()
-            self.log['period_ms'][min(self.tick + 1, last)] = wake.period_ms
+            log, i = self.tick_log.at(min(self.tick + 1, last))
+            log['period_ms'][i] = wake.period_ms
             self.catch_up(wake.slot)
             publish_sample()
         take_commands()
@@ -330,6 +366,40 @@ class RobotRun:
         self.guard.set_estop(False, self.t_s)
         return was
 
+    def hold_outage(self, reason: str) -> bool:
+        """Hold the arm after an outage (a node died: ``reason`` names it) until
+        :meth:`resume`; True if newly held."""
+        with self._lock:
+            if not self.guard.hold_outage(reason, self.t_s):
+                return False
+            since = self._watchdog_since
+            if since is None or self._stop_q is None:   # no watchdog stop (yet): from now
+                since, self._stop_q, self._stop_move = self.tick, self._sensed[0].copy(), 0.0
+            self._outage = {'reason': reason, 'tick_start': int(since),
+                            'tick_hold': int(self.tick), 'tick_end': None,
+                            'ticks_held': None, 'max_move_rad': float(self._stop_move),
+                            'anchor_rad': [float(x) for x in self._stop_q]}
+            self.outages.append(self._outage)
+        return True
+
+    def resume(self) -> tuple[bool, str]:
+        """The operator's (or the configured automatic) resume: released only at rest,
+        as an e-stop reset (rehab_safety.estop); (released?, message)."""
+        if self.guard.outage is None:
+            return True, 'not held'
+        if not self.speed_radps <= self.rest_velocity_radps:
+            return False, (f'refused: the arm is not at rest (max |dq| {self.speed_radps:.3f} '
+                           f'rad/s > {self.rest_velocity_radps} rad/s)')
+        with self._lock:
+            reason = self.guard.resume()
+            o, self._outage = self._outage, None
+            if o is not None:
+                o['tick_end'] = int(self.tick)
+                o['ticks_held'] = int(self.tick - o['tick_start'])
+            self.guard.events.append({'t_s': self.t_s, 'kind': 'outage_resume',
+                                      'reason': f'resumed after: {reason}'})
+        return True, f'resumed after: {reason}'
+
     def second_publisher(self, reason: str, stop: bool) -> None:
         reason = f'plant: {reason}'
         if stop:
@@ -342,6 +412,8 @@ class RobotRun:
         g = self.guard
         if g.estop:
             return f'emergency stop: stopping ({g.stop.phase or "next tick"})'
+        if g.outage:
+            return f'held after an outage ({g.outage}); resume from the console'
         if g.limit_stop_reason:
             return f'safe stop ({g.stop.phase or "next tick"}): {g.limit_stop_reason}'
         return None
@@ -362,7 +434,8 @@ class RobotRun:
             'command_watchdog_ticks': g.watchdog_ticks, 'command_watchdog_trips': g.watchdog_trips,
             'estop_ticks': g.estop_ticks, 'clamped_commands': g.clamped_commands,
             'stopped_ticks': g.stopped_ticks, 'limit_stop': g.limit_stop_reason,
-            'hardware_faults': self.hardware_faults,
+            'hardware_faults': self.hardware_faults, 'held': g.outage,
+            'outages': [dict(o) for o in self.outages],
             'stop': g.stop.report(), 'safety_events': list(g.events),
             'latency_ms': self.latency.summary(), 'completed': bool(self.done),
             'command_age_ticks': dict(zip(('0', '1', '2', '3+'), self.age_counts, strict=True)),
