@@ -11,8 +11,24 @@
   lets the reader ask for it again.  Measured here (bench/dds_repair.py, a 1 kHz
   writer and a reader stopped for 1 s): caught up 1.7 s after it resumed with the
   default, 3 ms with 50 ms.  README "Clocks and DDS".
+
+  leaseDuration 4 s, announced every 0.5 s (Fast DDS default: 20 s, every 3 s).  A
+  node whose process died (kill -9) leaves the graph only when its lease expires; until
+  then its endpoints are still listed, and a restarted node (rehab_bringup.respawn)
+  would be a second publisher on its topics.  bringup restarts it once the dead one is
+  gone.  A process must be unscheduled for 4 s before its peers drop it.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="rehab_default_participant" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <leaseDuration><sec>4</sec><nanosec>0</nanosec></leaseDuration>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
   <data_writer profile_name="rehab_default_writer" is_default_profile="true">
     <times>
       <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>

@@ -3,6 +3,7 @@
 
     python scripts/estop.py engage            # stop the arm now (latched)
     python scripts/estop.py reset             # release it (each node allows it at rest)
+    python scripts/estop.py resume            # release the arm held after an outage
     python scripts/estop.py status            # lifecycle state and safety of every node
 
 It joins the graph's domain (``--domain-id``, default $ROS_DOMAIN_ID or 42, as
@@ -22,7 +23,7 @@ from rehab_bringup.supervisor import graph_environment
 def build_parser() -> argparse.ArgumentParser:
     """The command line of this script (also read by the docs' CLI reference)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('action', choices=('engage', 'reset', 'status'))
+    parser.add_argument('action', choices=('engage', 'reset', 'resume', 'status'))
     parser.add_argument('--domain-id', type=int, default=None, metavar='N',
                         help='ROS_DOMAIN_ID of the graph (default: $ROS_DOMAIN_ID or 42)')
     parser.add_argument('--open-discovery', action='store_true',
@@ -47,12 +48,13 @@ def main(argv=None) -> int:
             readers = console.engage(node, args.wait)
             print(f'e-stop sent; read by {", ".join(readers) or "no node"}')
             return 0 if readers else 1
-        if args.action == 'reset':
-            answers = console.reset(node, args.wait)
+        if args.action in ('reset', 'resume'):
+            answers = getattr(console, args.action)(node, args.wait)
             for service, answer in answers.items():
                 print(f'{service}: {answer}')
             if not answers:
-                print('no node offers reset_estop in this domain')
+                print(f'no node offers {"reset_estop" if args.action == "reset" else "resume"} '
+                      f'in this domain')
             return 0 if answers else 1
         nodes = console.status(node, args.wait)
         for name, info in nodes.items():

@@ -33,15 +33,17 @@ def wait_written(log: TickLog, n: int) -> None:
 
 def test_rows_go_to_disk_in_chunks_and_read_back_whole(tmp_path):
     log = TickLog(tmp_path / 'node.chunks', 1000, COLUMNS, chunk_ticks=N)
-    write_rows(log, range(700))
-    # a value for a row of the chunk before the current one still lands
+    write_rows(log, range(640 + 3))
+    # a value for a row of the chunk before the current one still lands, within the
+    # first eighth of the current chunk
     a, i = log.at(640 - 3)
     a['t_s'][i] = -1.0
-    # the chunks the ticks moved past (all but the two open) are written while the run
-    # goes on, by the writer thread: wait for it to say so
-    wait_written(log, 700 // N - 1)
+    write_rows(log, range(640 + 3, 700))
+    # the chunks the ticks moved past are written while the run goes on, by the writer
+    # thread: wait for it to say so
+    wait_written(log, 700 // N)
     written_during_run = sorted(p.name for p in (tmp_path / 'node.chunks').glob('*.npz'))
-    assert written_during_run == [f'{c:05d}.npz' for c in range(700 // N - 1)]
+    assert written_during_run == [f'{c:05d}.npz' for c in range(700 // N)]
     log.close()
     data = read_chunks(tmp_path / 'node.chunks')
     assert data['t_s'].shape == (1000,) and data['q'].shape == (1000, 2)
@@ -60,7 +62,7 @@ def test_memory_is_a_few_chunks_whatever_the_length(tmp_path):
     log = TickLog(tmp_path / 'n.chunks', 200 * N, COLUMNS, chunk_ticks=N)
     for c in range(200):
         write_rows(log, range(c * N, (c + 1) * N))
-        wait_written(log, c - 1)        # the chunk before the two open ones
+        wait_written(log, c)            # every chunk before the current one
     log.close()
     report = log.report()
     assert report['chunks_written'] == 200
@@ -73,10 +75,10 @@ def test_memory_is_a_few_chunks_whatever_the_length(tmp_path):
                                   np.arange(50 * N))
 
 
-def test_a_row_older_than_both_open_chunks_is_counted_not_written(tmp_path):
+def test_a_row_older_than_the_open_chunks_is_counted_not_written(tmp_path):
     log = TickLog(tmp_path / 'n.chunks', 10 * N, COLUMNS, chunk_ticks=N)
-    write_rows(log, range(3 * N))
-    a, i = log.at(5)            # chunk 0: already handed to the writer
+    write_rows(log, range(N + N // 8 + 1))
+    a, i = log.at(5)            # chunk 0: handed to the writer an eighth into chunk 1
     a['t_s'][i] = 99.0
     log.close()
     assert log.report()['late_rows'] == 1

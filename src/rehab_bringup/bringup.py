@@ -20,6 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from rehab_analysis.graph_log import load_node_log
 from rehab_analysis.summary import format_summary_table
 from rehab_bringup.cli import (
     add_run_arguments,
@@ -33,6 +34,7 @@ from rehab_bringup.live import BringupLive  # --live
 from rehab_bringup.monitor import GraphMonitor
 from rehab_bringup.nodes import managed_names, node_specs
 from rehab_bringup.recording import BringupRecording  # --record
+from rehab_bringup.respawn import Respawner, TriggerCaller, describe_outages, outage_report
 from rehab_bringup.run_summary import summarize, summarize_external, table_view
 from rehab_bringup.supervisor import NodeDied, Supervisor, graph_environment
 from rehab_config.errors import ConfigError
@@ -77,6 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--composed', action='store_true',
                         help='run all nodes in one process on one executor (faster)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
+    parser.add_argument('--no-respawn', action='store_true',
+                        help='a node that dies ends the run (default with --clock wall: the '
+                             'controller or observer is restarted and the arm held until '
+                             'resumed, rehab_bringup.respawn)')
     parser.add_argument('--realtime', choices=('auto', 'on', 'off'),
                         default=os.environ.get('REHAB_REALTIME', 'auto'),
                         help='SCHED_FIFO priority and mlockall for the nodes on the 1 kHz '
@@ -155,6 +161,18 @@ def run_against_driver(args, cfg, supervisor: Supervisor, progress: GraphMonitor
             return first, now - first
 
 
+def respawner_for(args, cfg, supervisor: Supervisor, manager, progress) -> Respawner | None:
+    """The respawn of a dead controller or observer (rehab_bringup.respawn): with the
+    wall clock and our robot side in its own process, unless --no-respawn."""
+    if args.no_respawn or args.clock != 'wall' or args.plant == 'external' or args.composed:
+        return None
+    call = TriggerCaller(progress.node, progress.spin_for, ('/plant/hold', '/plant/resume'))
+    supervisor.respawner = Respawner(
+        supervisor, manager, call, progress.node.get_node_names, cfg.safety.outage,
+        log=lambda m: print(m, file=sys.stderr, flush=True))
+    return supervisor.respawner
+
+
 def main(argv=None) -> int:
     """Run; a temporary run directory goes away unless the run failed (then it is named)."""
     args = parse_args(argv)
@@ -204,6 +222,7 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
 
     supervisor = Supervisor(env, run_dir)
     progress = None
+    respawner = None
     external_wall_s = 0.0     # against a driver: the run's wall time (0 if it never ran)
     code = 0
     print(f'bringup: {cfg.run.mode} / {cfg.run.scenario} / gains {cfg.run.gains} / '
@@ -230,6 +249,7 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
             print(f'bringup: waiting for a driver on /joint_states (clock {args.clock})',
                   flush=True)
         manager.bring_up(managed)
+        respawner = respawner_for(args, cfg, supervisor, manager, progress)
         if live_pending and args.plant == 'external':
             live.start(env)
             manager.bring_up(['live'])
@@ -308,12 +328,18 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
         return code or 1
     if recording is not None:  # --record
         recording.add_to_summary(summary)
+    if respawner is not None and respawner.outages:
+        plant_log = load_node_log(run_dir, 'plant')
+        summary['outages'] = outage_report(respawner.outages, plant_log[1].get('outages')
+                                           if plant_log else None, cfg.dt_s)
     add_settle_note(summary, args)
     print(f'graph run ({args.clock} clock): {cfg.run.mode} / {cfg.run.scenario} / '
           f'gains {cfg.run.gains}')
     print(format_summary_table(table_view(summary)))
     for line in describe(summary['safety']):
         print(f'  safety event: {line}')
+    for line in describe_outages(summary.get('outages', [])):
+        print(f'  {line}')
     write_summary_json(summary, args.summary_json)
     if code == 0 and exit_code_for(summary['safety']):
         print(f'bringup: safety event(s) during the run (see the summary\'s "safety"); '

@@ -8,6 +8,9 @@ its domain, with discovery on this host as bringup keeps it:
   it); every node that offers ``~/reset_estop`` latches its stop.
 * ``reset``: each node's ``~/reset_estop`` (allowed only at rest,
   rehab_safety.estop); each answer is printed.
+* ``resume``: each ``~/resume`` (the robot side's, ``/plant/resume``): releases the arm
+  held after an outage (a node died and bringup restarted it; rehab_bringup.respawn),
+  allowed only at rest; the controller then re-enters from the held arm;
 * ``status``: every managed node's lifecycle state and its safety level and message
   from /rehab/safety_state.
 """
@@ -23,7 +26,7 @@ from std_srvs.srv import Trigger
 
 from rehab_msgs_py import topics
 
-__all__ = ['engage', 'reset', 'status']
+__all__ = ['engage', 'reset', 'resume', 'status']
 
 LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
@@ -63,8 +66,17 @@ def engage(node, wait_s: float = 2.0) -> list[str]:
 
 def reset(node, wait_s: float = 2.0) -> dict[str, str]:
     """Ask every ``~/reset_estop``; {service: its answer}."""
+    return _trigger_all(node, '/reset_estop', wait_s)
+
+
+def resume(node, wait_s: float = 2.0) -> dict[str, str]:
+    """Ask every ``~/resume`` (the robot side's outage hold); {service: its answer}."""
+    return _trigger_all(node, '/resume', wait_s)
+
+
+def _trigger_all(node, suffix: str, wait_s: float) -> dict[str, str]:
     answers = {}
-    for name in _services(node, '/reset_estop', wait_s):
+    for name in _services(node, suffix, wait_s):
         result = _call(node, Trigger, name, 5.0)
         answers[name] = ('no answer' if result is None else
                          f'{"done" if result.success else "refused"}: {result.message}')

@@ -113,7 +113,9 @@ def _safety(run_dir: Path, node_names: list[str]) -> dict:
 
 def table_view(summary: dict) -> dict:
     """The summary as the table shows it: the safety object by its counts."""
-    view = {k: v for k, v in summary.items() if k != 'safety'}
+    view = {k: v for k, v in summary.items() if k not in ('safety', 'outages')}
+    if summary.get('outages'):       # one line each below the table (describe_outages)
+        view['outages'] = len(summary['outages'])
     s = summary.get('safety')
     if s is not None:
         view['safety'] = {

@@ -151,6 +151,8 @@ class Supervisor:
         # nodes that hung or were killed in rclpy's teardown after their work was
         # written: name -> the raw exit status (a warning, counted in the summary)
         self.teardown_hangs: dict[str, int] = {}
+        # rehab_bringup.respawn.Respawner: restarts a managed node that died (None: off)
+        self.respawner = None
 
     def start(self, spec: NodeSpec) -> NodeProcess:
         proc = NodeProcess(spec, self.env, self.log_dir)
@@ -161,13 +163,16 @@ class Supervisor:
         return next(p for p in self.nodes if p.name == name)
 
     def check(self) -> None:
-        """Raise NodeDied for the first node that exited when it must not have."""
-        for proc in self.nodes:
+        """Raise NodeDied for the first node that exited when it must not have (and
+        that the respawner, if any, does not restart)."""
+        for proc in list(self.nodes):
             code = proc.poll()
             if code is None:
                 continue
             code = self._effective_code(proc, code)
             if code == 0 and proc.spec.may_exit:
+                continue
+            if self.respawner is not None and self.respawner.takes(proc, code):
                 continue
             raise NodeDied(proc.name, code, proc.tail(3))
 

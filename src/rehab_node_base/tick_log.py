@@ -6,16 +6,17 @@ chunk the ticks have moved past is handed to a writer thread, which saves it as
 ``<log_dir>/<node>.chunks/NNNNN.npz`` (NNNNN = the chunk's index, tick // chunk_ticks)
 and gives its arrays back for reuse.  The 1 kHz path only swaps two references.
 
-Two chunks are open at a time, the current one and the one before it, so a value
-that comes a little late (a command answering a sample of the previous chunk) still
-finds its row.  A row older than both is counted (``late_rows``), never written
-elsewhere.  Rows never written keep the column's fill: NaN, False or 0.
+The chunk before the current one stays open for the first eighth of the current one
+(128 ms), so a value that comes a little late (a command answering a sample of the
+previous chunk) still finds its row; then it is handed over, so a process that is
+killed loses at most its current chunk and that eighth.  A row older than the open
+chunks is counted (``late_rows``), never written elsewhere.  Rows never written keep the column's fill: NaN, False or 0.
 
 Each chunk file holds the columns plus ``_tick0`` (its first tick) and ``_ticks``
 (the run's planned ticks), so rehab_analysis.tick_chunks (the format and its reader)
-rebuilds the whole log, also from a process that was killed (its last two chunks,
-not yet handed over, are lost) and from several processes of one node (a respawned
-one appends to the same directory).
+rebuilds the whole log, also from a process that was killed (what it had not handed
+over is lost) and from several processes of one node (a respawned one appends to the
+same directory).
 
     log = TickLog(Path('run/plant.chunks'), ticks, {'t_s': ((), float), ...})
     a, i = log.at(k)             # the arrays of tick k's chunk and its row there
@@ -36,7 +37,7 @@ from rehab_analysis.tick_chunks import assemble, chunk_path, fill_value, read_ch
 
 __all__ = ['CHUNK_TICKS', 'TickLog']
 
-CHUNK_TICKS = 4096       # 4 s at 1 kHz: a few hundred kB per chunk for the plant
+CHUNK_TICKS = 1024       # 1 s at 1 kHz: about 150 kB per chunk for the plant
 _POOL = 4                # chunks allocated up front: two open, two being written
 
 
@@ -68,6 +69,7 @@ class TickLog:
         self._kept: list[dict[str, np.ndarray]] | None = [] if keep and directory is None \
             else None
         self.ticks, self.n = int(ticks), int(chunk_ticks)
+        self.late_window = max(1, self.n // 8)   # rows the previous chunk stays open
         self._columns = columns
         self._free: queue.SimpleQueue[_Chunk] = queue.SimpleQueue()
         for _ in range(_POOL):
@@ -96,6 +98,9 @@ class TickLog:
         cur = self._cur
         if c == cur.index:
             chunk = cur
+            if i >= self.late_window and self._prev is not None:
+                self._hand_over(self._prev)
+                self._prev = None
         elif c > cur.index:
             self._advance(c)
             chunk = self._cur

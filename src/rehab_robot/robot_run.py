@@ -58,6 +58,8 @@ LOG_COLUMNS = {
     't_s': ((), float), 'position_rad': ((2,), float), 'velocity_radps': ((2,), float),
     'force_n': ((2,), float), 'applied_torque_nm': ((2,), float),
     'command_latency_ms': ((), float), 'period_ms': ((), float),
+    # wall clock: the loop's wake-up minus its deadline (a miss: more than half a tick)
+    'wake_late_ms': ((), float),
     # the robot's own stop replaced the command over this tick
     'plant_stop': ((), bool),
     # wall clock: ticks between the sample the applied command answers and the tick it
@@ -331,6 +333,7 @@ class RobotRun:
             take_commands()
             log, i = self.tick_log.at(min(self.tick + 1, last))
             log['period_ms'][i] = wake.period_ms
+            log['wake_late_ms'][i] = wake.late_ns * 1e-6
             self.catch_up(wake.slot)
             publish_sample()
         take_commands()
