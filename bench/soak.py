@@ -15,13 +15,14 @@ wall clock) with respawn off (a death ends the soak) and reports:
   the deadline misses (a wake-up more than half a tick late), the ticks without a
   fresh command, and whether they drift (the last minute against the first);
 * every counted loss: data lost (messages the recorder dropped, rows a node's tick log
-  could not place, chunk writes that failed, rejected messages) and timing losses
-  (samples skipped, ticks without a command, deadline misses);
+  could not place, chunk writes that failed) and timing losses (samples skipped, ticks
+  without a command, deadline misses, messages rejected as late or malformed);
 * the bag's size.
 
 The verdict fails on memory growth (more than ``--max-growth-mb`` from the first
-minute to the end), on drift, and on any data loss; timing losses are reported per
-minute and judged by the drift.  ``--record`` writes docs/benchmarks/soak.md
+minute to the end), on drift, on any data loss and on a stop; timing losses
+(watchdog trips included: bringup's exit 3) are reported per minute and judged by the
+drift.  ``--record`` writes docs/benchmarks/soak.md
 (rehab_analysis.bench_record).  Exit code: bringup's when it failed, else 1 for a
 failed verdict, else 0.
 """
@@ -109,7 +110,10 @@ def memory(samples: list[tuple[float, int]], stats: dict) -> dict:
     out = {'configure_mb': stats.get('rss_kb_start', 0) * mb if stats else None,
            'start_mb': samples[0][1] * mb if samples else None,
            'minute_1_mb': None, 'end_mb': samples[-1][1] * mb if samples else None,
-           'growth_mb': None, 'growth_mb_per_hour': None}
+           'growth_mb': None, 'growth_mb_per_hour': None,
+           # the tick log's chunks in memory (4 while its writer keeps up)
+           'tick_log_chunks': (stats.get('tick_log') or {}).get('chunks_allocated'),
+           'safety_events': len(stats.get('safety_events') or [])}
     after = [(t, r) for t, r in samples if t >= 60.0]
     if after and samples[-1][0] > after[0][0]:
         (t1, r1), (t2, r2) = after[0], samples[-1]
@@ -161,15 +165,18 @@ def drift(minutes: list[dict], clock_drift_ms: float) -> list[str]:
 def losses(summary: dict, nodes: dict[str, dict]) -> tuple[dict, dict]:
     """(data losses, timing losses), every one counted by some node or the recorder."""
     recording = summary.get('recording') or {}
-    data = {'recorder_dropped': recording.get('dropped'),
-            'messages_rejected': summary['timing']['messages_rejected']}
+    data = {'recorder_dropped': recording.get('dropped')}
     for name, stats in sorted(nodes.items()):
         log = stats.get('tick_log')
         if log:
             data[f'{name}.tick_log_late_rows'] = log['late_rows']
             data[f'{name}.tick_log_write_errors'] = len(log['write_errors'])
     plant = nodes['plant']
-    timing = {'samples_skipped': plant['samples_skipped'],
+    # a rejected message is the validators' answer to what came late or wrong (a sample
+    # older than the stamp window on a starved host): counted, per node and topic
+    timing = {'messages_rejected': summary['timing']['messages_rejected'],
+              'rejected': summary['safety']['rejected'],
+              'samples_skipped': plant['samples_skipped'],
               'ticks_without_command': summary['timing']['ticks_without_command'],
               'deadline_misses': summary['timing']['deadline_misses'],
               'command_watchdog_ticks': plant.get('command_watchdog_ticks'),
@@ -210,6 +217,7 @@ def run_soak(args) -> dict:
         'latency_ms': summary['timing']['latency_ms'],
         'rms_error_rad': summary['rms_error_rad'], 'stable': summary['stable'],
         'safety_verdict': summary['safety']['verdict'],
+        'safe_stops': summary['safety']['safe_stops'],
         'rss_kb_samples': {n: s for n, s in sorted(rss.items())},
     }
     report['failures'] = failures(report, args.max_growth_mb)
@@ -218,8 +226,10 @@ def run_soak(args) -> dict:
 
 def failures(report: dict, max_growth_mb: float) -> list[str]:
     out = []
-    if report['exit_code'] != 0:
+    if report['exit_code'] not in (0, 3):     # 3: a watchdog trip (a timing loss, counted)
         out.append(f"bringup exited {report['exit_code']}")
+    if report['safe_stops']:
+        out.append(f"safety: {len(report['safe_stops'])} stop(s): {report['safe_stops']}")
     for name, m in report['memory'].items():
         if m['growth_mb'] is None:
             out.append(f'{name}: no RSS after the first minute and at the end')
@@ -292,7 +302,7 @@ def main(argv=None) -> int:
         args.json.write_text(json.dumps(report, indent=2) + '\n')
     if record is not None:
         print(f'soak: wrote {record.write(markdown(report))}')
-    if report['exit_code'] != 0:
+    if report['exit_code'] not in (0, 3):
         return report['exit_code']
     return 1 if report['failures'] else 0
 

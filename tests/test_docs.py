@@ -108,7 +108,8 @@ PARAMETER_SECTIONS = ('robot', 'loop', 'run', 'safety', 'plant', 'observer', 'co
                       'runtime', 'scenarios')
 SUMMARY_SECTIONS = ('safety', 'timing', 'recording')
 KEY = re.compile(r'^(' + '|'.join(PARAMETER_SECTIONS) + r')\.[a-z0-9_.<>*]+$')
-SERVICES = {f'/{node}/reset_estop' for node in ('controller', 'plant')}
+SERVICES = {f'/{node}/reset_estop' for node in ('controller', 'plant')} | {
+    '/plant/hold', '/plant/resume'}
 PATH_PREFIXES = ('/opt/', '/tmp/', '/dev/', '/proc/', '/usr/', '/etc/', '/home/')
 DEPTH = re.compile(r'\b(?:KEEP_LAST|keep-last|keep last|depth)\s+(\d+)', re.I)
 

@@ -35,7 +35,7 @@ def test_rows_go_to_disk_in_chunks_and_read_back_whole(tmp_path):
     log = TickLog(tmp_path / 'node.chunks', 1000, COLUMNS, chunk_ticks=N)
     write_rows(log, range(640 + 3))
     # a value for a row of the chunk before the current one still lands, within the
-    # first eighth of the current chunk
+    # first quarter of the current chunk
     a, i = log.at(640 - 3)
     a['t_s'][i] = -1.0
     write_rows(log, range(640 + 3, 700))
@@ -77,8 +77,8 @@ def test_memory_is_a_few_chunks_whatever_the_length(tmp_path):
 
 def test_a_row_older_than_the_open_chunks_is_counted_not_written(tmp_path):
     log = TickLog(tmp_path / 'n.chunks', 10 * N, COLUMNS, chunk_ticks=N)
-    write_rows(log, range(N + N // 8 + 1))
-    a, i = log.at(5)            # chunk 0: handed to the writer an eighth into chunk 1
+    write_rows(log, range(N + N // 4 + 1))
+    a, i = log.at(5)            # chunk 0: handed to the writer a quarter into chunk 1
     a['t_s'][i] = 99.0
     log.close()
     assert log.report()['late_rows'] == 1

@@ -6,11 +6,13 @@ chunk the ticks have moved past is handed to a writer thread, which saves it as
 ``<log_dir>/<node>.chunks/NNNNN.npz`` (NNNNN = the chunk's index, tick // chunk_ticks)
 and gives its arrays back for reuse.  The 1 kHz path only swaps two references.
 
-The chunk before the current one stays open for the first eighth of the current one
-(128 ms), so a value that comes a little late (a command answering a sample of the
-previous chunk) still finds its row; then it is handed over, so a process that is
-killed loses at most its current chunk and that eighth.  A row older than the open
-chunks is counted (``late_rows``), never written elsewhere.  Rows never written keep the column's fill: NaN, False or 0.
+The chunk before the current one stays open for the first quarter of the current one
+(256 ms, longer than ``safety.stamp_window_s``: a sample older than that is rejected
+anyway), so a value that comes late (a command answering a sample of the previous
+chunk) still finds its row; then it is handed over, so a process that is killed loses
+at most its current chunk and that quarter.  A row older than the open chunks is
+counted (``late_rows``), never written elsewhere.  Rows never written keep the
+column's fill: NaN, False or 0.
 
 Each chunk file holds the columns plus ``_tick0`` (its first tick) and ``_ticks``
 (the run's planned ticks), so rehab_analysis.tick_chunks (the format and its reader)
@@ -69,7 +71,7 @@ class TickLog:
         self._kept: list[dict[str, np.ndarray]] | None = [] if keep and directory is None \
             else None
         self.ticks, self.n = int(ticks), int(chunk_ticks)
-        self.late_window = max(1, self.n // 8)   # rows the previous chunk stays open
+        self.late_window = max(1, self.n // 4)   # rows the previous chunk stays open
         self._columns = columns
         self._free: queue.SimpleQueue[_Chunk] = queue.SimpleQueue()
         for _ in range(_POOL):
