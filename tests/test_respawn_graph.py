@@ -14,6 +14,7 @@ within twice its rms before the kill (from 2 s on, past the gentle start).
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -53,9 +54,14 @@ class Output:
                 self.event.set()
 
     def wait_for(self, text: str, timeout: float) -> None:
+        """Until bringup says ``text``; fails at once when it ended without."""
         self.wanted = text
-        if not any(text in line for line in self.lines):
-            assert self.event.wait(timeout), f'no "{text}" in {timeout:g} s:\n{self.text}'
+        deadline = time.monotonic() + timeout
+        while not any(text in line for line in self.lines):
+            ended = self.proc.poll() is not None and not self.thread.is_alive()
+            assert not ended and time.monotonic() < deadline, \
+                f'no "{text}" in {timeout:g} s:\n{self.text}'
+            self.event.wait(0.2)
 
     @property
     def text(self) -> str:
@@ -78,8 +84,10 @@ def run_with_a_kill(tmp_path, domain_id, victim: str, auto_resume: bool, duratio
     try:
         from diagnostic_msgs.msg import DiagnosticArray
         diagnostics = tester.collect(DiagnosticArray, '/diagnostics')
-        assert tester.spin_until(lambda: int(diagnostics_of(diagnostics, 'plant').get(
-            'tick', -1)) >= KILL_AT_TICK, timeout=90.0), out.text
+        tester.spin_until(lambda: proc.poll() is not None or int(diagnostics_of(
+            diagnostics, 'plant').get('tick', -1)) >= KILL_AT_TICK, timeout=90.0)
+        assert proc.poll() is None and int(diagnostics_of(diagnostics, 'plant').get(
+            'tick', -1)) >= KILL_AT_TICK, out.text
         kill_9(str(run_dir), MODULES[victim])
         if not auto_resume:
             out.wait_for('the arm stays held until the operator resumes', 60.0)

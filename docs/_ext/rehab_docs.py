@@ -288,6 +288,9 @@ TOPIC_ROLES = {
                     'watchdog and e-stop state, timing percentiles'),
     'ESTOP': ('anyone → controller, plant', '`true` engages the emergency stop; `false` '
               'is refused (release: the `~/reset_estop` service, at rest)'),
+    'HOLD': ('plant → controller', '`true` while the robot side holds the arm after an '
+             'outage (a node died); the controller keeps its law frozen, and re-enters from '
+             'the held arm on `false` (release: `/plant/resume`, at rest)'),
     'RUN_INFO': ('plant, at the end', 'JSON: ticks, wall time, timing statistics'),
 }
 
