@@ -20,7 +20,10 @@ wall clock) with respawn off (a death ends the soak) and reports:
 * the bag's size.
 
 The verdict fails on memory growth (more than ``--max-growth-mb`` from the first
-minute to the end), on drift, on any data loss and on a stop; timing losses
+minute to the end), on a node whose RSS at the end exceeds the reference node's (a
+process that keeps no per-tick log) by more than ``--max-log-mb`` (a log held in
+memory: preallocated for the session's length, it would not grow during the run),
+on drift, on any data loss and on a stop; timing losses
 (watchdog trips included: bringup's exit 3) are reported per minute and judged by the
 drift.  ``--record`` writes docs/benchmarks/soak.md
 (rehab_analysis.bench_record).  Exit code: bringup's when it failed, else 1 for a
@@ -220,12 +223,17 @@ def run_soak(args) -> dict:
         'safe_stops': summary['safety']['safe_stops'],
         'rss_kb_samples': {n: s for n, s in sorted(rss.items())},
     }
-    report['failures'] = failures(report, args.max_growth_mb)
+    report['failures'] = failures(report, args.max_growth_mb, args.max_log_mb)
     return report
 
 
-def failures(report: dict, max_growth_mb: float) -> list[str]:
+def failures(report: dict, max_growth_mb: float, max_log_mb: float) -> list[str]:
     out = []
+    base = report['memory'].get('reference', {}).get('end_mb')
+    for name, m in report['memory'].items():
+        if base is not None and m['end_mb'] is not None and m['end_mb'] - base > max_log_mb:
+            out.append(f"{name}: RSS at the end {m['end_mb'] - base:.1f} MB above the "
+                       f"reference node's (> {max_log_mb:g} MB: a per-tick log in memory?)")
     if report['exit_code'] not in (0, 3):     # 3: a watchdog trip (a timing loss, counted)
         out.append(f"bringup exited {report['exit_code']}")
     if report['safe_stops']:
@@ -285,6 +293,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--max-growth-mb', type=float, default=30.0,
                         help='fail when a node\'s RSS grows more than this from the first '
                              'minute to the end [MB]')
+    parser.add_argument('--max-log-mb', type=float, default=12.0,
+                        help='fail when a node\'s RSS at the end exceeds the reference '
+                             'node\'s by more than this [MB]')
     parser.add_argument('--json', type=Path, help='write the whole report here')
     parser.add_argument('--record', action='store_true',
                         help='write docs/benchmarks/soak.md')
