@@ -20,9 +20,10 @@ wall clock) with respawn off (a death ends the soak) and reports:
 * the bag's size.
 
 The verdict fails on memory growth (more than ``--max-growth-mb`` from the first
-minute to the end), on a node whose RSS at the end exceeds the reference node's (a
-process that keeps no per-tick log) by more than ``--max-log-mb`` (a log held in
-memory: preallocated for the session's length, it would not grow during the run),
+minute to the end), on the plant or the controller (the nodes that log every tick)
+ending more than ``--max-log-mb`` above the reference node's RSS (a process that keeps
+no per-tick log): a log held in memory, preallocated for the session's length, would
+not grow during the run,
 on drift, on any data loss and on a stop; timing losses
 (watchdog trips included: bringup's exit 3) are reported per minute and judged by the
 drift.  ``--record`` writes docs/benchmarks/soak.md
@@ -49,6 +50,7 @@ from rehab_bringup.nodes import name_of_module
 ROOT = Path(__file__).resolve().parents[1]
 TICKS_PER_MINUTE = 60_000
 MISS_MS = 0.5                 # a wake-up later than half a tick (rehab_robot.wall_schedule)
+TICK_LOG_NODES = ('plant', 'controller')    # the nodes that log every tick
 
 
 def rss_of(pid: int) -> int | None:
@@ -230,8 +232,9 @@ def run_soak(args) -> dict:
 def failures(report: dict, max_growth_mb: float, max_log_mb: float) -> list[str]:
     out = []
     base = report['memory'].get('reference', {}).get('end_mb')
-    for name, m in report['memory'].items():
-        if base is not None and m['end_mb'] is not None and m['end_mb'] - base > max_log_mb:
+    for name in TICK_LOG_NODES:
+        m = report['memory'].get(name, {})
+        if base is not None and m.get('end_mb') is not None and m['end_mb'] - base > max_log_mb:
             out.append(f"{name}: RSS at the end {m['end_mb'] - base:.1f} MB above the "
                        f"reference node's (> {max_log_mb:g} MB: a per-tick log in memory?)")
     if report['exit_code'] not in (0, 3):     # 3: a watchdog trip (a timing loss, counted)
