@@ -110,6 +110,34 @@ def test_a_late_command_answering_a_sample_from_before_the_stop_never_resumes_it
     assert list(applied(run, 35)) == [3.0, 3.0] and not run.log['plant_stop'][35]
 
 
+def test_an_outage_hold_is_ended_only_by_a_resume_at_rest(robot):
+    """A node died (bringup's ``/plant/hold``): the watchdog stop that the silence
+    caused is held whatever fresh commands come, until a resume, refused while the
+    arm moves; the outage reports where the stop began and the ticks held."""
+    run = robot()
+    run.hold_command(np.array([2.0, 1.0]), None, 0)
+    tick(run, 30)                                         # the watchdog stop since 21
+    assert run.hold_outage('controller died') and not run.hold_outage('again')
+    for k in range(30, 60):                               # the new controller: fresh
+        run.hold_command(np.array([9.0, 9.0]), None, k)
+        tick(run)
+    assert np.all(run.log['plant_stop'][21:60])
+    assert not np.any(np.all(run.log['applied_torque_nm'][21:60] == 9.0, axis=1))
+    assert 'held after an outage' in run.stop_status()
+    run._sensed = (run._sensed[0], np.array([0.5, 0.0]))   # the arm still moving
+    released, message = run.resume()
+    assert not released and 'not at rest' in message and run.guard.outage
+    run._sensed = (run._sensed[0], np.zeros(2))
+    assert run.resume() == (True, 'resumed after: controller died')
+    run.hold_command(np.array([3.0, 3.0]), None, 60)      # answers a sample after it
+    tick(run)
+    assert list(applied(run, 60)) == [3.0, 3.0] and not run.log['plant_stop'][60]
+    [outage] = run.stats()['outages']
+    assert (outage['tick_start'], outage['tick_hold'], outage['tick_end']) == (21, 30, 60)
+    assert outage['ticks_held'] == 39 and outage['max_move_rad'] >= 0.0
+    assert [e['kind'] for e in run.guard.events][-2:] == ['outage_hold', 'outage_resume']
+
+
 def test_a_command_stamped_in_the_future_is_no_younger_than_its_arrival(robot):
     run = robot()
     run.hold_command(np.array([2.0, 1.0]), None, 10_000)   # a bogus label
