@@ -24,6 +24,7 @@
       rate_hz: 1000.0          # control and sampling rate [Hz]; dt = 1 / rate_hz
     run:
       mode: output_feedback    # a key of `laws`: model_based | state_feedback | output_feedback
+                               # | pid | computed_torque | slotine_li (the baselines)
       scenario: circle         # a key of `scenarios` (config/scenarios.yaml)
       gains: paper             # a key of controller `gains`: paper | deployment
       network: paper           # a key of controller `nn`: paper | learning
@@ -48,6 +49,10 @@
       model_based: rehab_controller.laws:ModelBasedLaw           # (21)
       state_feedback: rehab_controller.laws:StateFeedbackLaw     # (23) + (25)
       output_feedback: rehab_controller.laws:OutputFeedbackLaw   # (42) + (43)
+      # baselines (issue 29; docs/guides/baselines.md): what a user would run instead
+      pid: rehab_controller.baselines:PIDLaw                     # PID + gravity comp.
+      computed_torque: rehab_controller.baselines:ComputedTorqueLaw  # (21), nominal model
+      slotine_li: rehab_controller.baselines:SlotineLiLaw        # regressor adaptive
     safety:
       # Enforced by the controller AND by the plant/driver side; fixed at start-up
       # (a runtime parameter change is refused), so nothing arriving over the graph
@@ -239,6 +244,31 @@ controller:
         model_based:     {k1: [10.0, 10.0],  k2: [8.0, 8.0]}
         state_feedback:  {k1: [50.0, 50.0],  k2: [30.0, 30.0]}
         output_feedback: {k1: [200.0, 80.0], k2: [60.0, 20.0]}
+        # The baselines (docs/guides/baselines.md).  Each profile's gains come from one
+        # rule and a latency budget tau: 2.5 ms here, 5 ms in deployment (its margin).
+        # PID: per joint Kp = M w^2, Kd = 2 zeta M w, Ki = Kp w / n on the nominal M_ii at
+        # the operating point q = 0, M = (0.360, 0.0408) kg m^2
+        # (rehab_controller.baselines.pid_gains).  zeta = 1: no overshoot; n = 4: the
+        # integrator a quarter as fast.  w: the crossover of the arm's PD loop, ~4 w at
+        # zeta = 1 (the effective inertia with the other joint free is ~M_ii / 2), loses
+        # at most 30 deg to the delay: 4 w tau <= pi / 6, w = pi / (24 tau) ~ 50 rad/s at
+        # 2.5 ms: Kp = (899, 102) N m/rad, Kd = (36.0, 4.08) N m s/rad, Ki = (11240, 1276)
+        # N m/(rad s).  |u_I| <= 10 N m: 20 % of the torque limit, the rest left to P and
+        # D in a saturation.
+        pid: {bandwidth_radps: [50.0, 50.0], damping_ratio: [1.0, 1.0],
+              integral_ratio: [4.0, 4.0], integral_limit_nm: [10.0, 10.0],
+              operating_point_rad: [0.0, 0.0]}
+        # law (21)'s gains, with the nominal model and no force sensor
+        computed_torque: {k1: [10.0, 10.0], k2: [8.0, 8.0]}
+        # Slotine-Li: the poles of the PID's PD part, Lambda = w, K_D = M_ii w (w and M_ii
+        # as above).  Gamma of g1, g2 (gravity, what joint i's s sees at ~1 N m per N m):
+        # K_D,i^2 / (10 M_ii), 0.4 x the critically damped theta-s loop.  Gamma of the
+        # inertia constants a1..a3: 0.01, ~1e-4 of g1's; their regressor entries are
+        # accelerations, which the circle hardly excites but the observer's transients do
+        # (0.1 loses the 2.5 ms margin).  Box: theta_hat in [0.25, 4] x the nominal.
+        slotine_li: {k1: [50.0, 50.0], k2: [18.0, 2.04],
+                     adaptation_gain: [0.01, 0.01, 0.01, 90.0, 10.2],
+                     parameter_box: [0.25, 4.0]}
       deployment:
         # For a real 1 kHz loop: tuned so the largest stable sensor-to-torque latency
         # (scripts/latency_sweep.py) exceeds the p99 latency measured in wall-clock
@@ -250,3 +280,14 @@ controller:
         model_based:     {k1: [10.0, 10.0],  k2: [5.0, 4.0]}
         state_feedback:  {k1: [40.0, 40.0],  k2: [10.0, 4.0]}
         output_feedback: {k1: [60.0, 40.0],  k2: [12.0, 2.5]}
+        # the baselines: the paper profile's rules at tau = 5 ms, w = pi / (24 tau) ~ 25
+        # rad/s: PID Kp = (225, 25.5), Kd = (18.0, 2.04), Ki = (1405, 160); Slotine-Li
+        # K_D = M_ii w, Gamma of g_i = K_D,i^2 / (10 M_ii).  Computed torque: as
+        # model_based here.
+        pid: {bandwidth_radps: [25.0, 25.0], damping_ratio: [1.0, 1.0],
+              integral_ratio: [4.0, 4.0], integral_limit_nm: [10.0, 10.0],
+              operating_point_rad: [0.0, 0.0]}
+        computed_torque: {k1: [10.0, 10.0], k2: [5.0, 4.0]}
+        slotine_li: {k1: [25.0, 25.0], k2: [9.0, 1.02],
+                     adaptation_gain: [0.01, 0.01, 0.01, 22.5, 2.55],
+                     parameter_box: [0.25, 4.0]}

@@ -79,6 +79,8 @@ from rehab_config.schema import MODES, load_config
 from rehab_plant.dynamics import TwoLinkArm
 
 NN_MODES = ('state_feedback', 'output_feedback')
+# the paper's claims are of the paper's laws; the baselines' are tests/test_baselines.py's
+PAPER_MODES = ('model_based', *NN_MODES)
 SCENARIOS = ('circle', 'mass_change', 'step')
 # Shortest durations that still hold each claim: circle 20 s = settle (5 s) plus more
 # than one period (4 pi = 12.6 s); mass change needs the paper's full 40 s (change at
@@ -150,7 +152,7 @@ def window(traj, values, start_s, end_s):
 
 # ---------------------------------------------------------------- C1, C4, C5: tracking
 @pytest.mark.parametrize('scenario', SCENARIO_CASES)
-@pytest.mark.parametrize('mode', MODES)
+@pytest.mark.parametrize('mode', PAPER_MODES)
 def test_every_law_tracks_every_scenario_to_a_small_error(mode, scenario):
     cfg, traj, summary = paper_run(mode, scenario)
     rms_bound, max_bound = error_bounds(cfg)
@@ -174,7 +176,7 @@ def _gravity_load_increase_nm(cfg) -> float:
 
 
 @pytest.mark.parametrize('scenario', SCENARIO_CASES)
-@pytest.mark.parametrize('mode', MODES)
+@pytest.mark.parametrize('mode', PAPER_MODES)
 def test_torque_after_the_transient_is_in_the_papers_range(mode, scenario):
     cfg, traj, summary = paper_run(mode, scenario)
     extra = _gravity_load_increase_nm(cfg)
@@ -335,7 +337,7 @@ def test_model_based_law_that_knows_the_new_masses_shows_no_jump():
 
 
 # -------------------------------------------------------------------------- C5: step
-@pytest.mark.parametrize('mode', MODES)
+@pytest.mark.parametrize('mode', PAPER_MODES)
 def test_step_reference_is_held_with_a_small_final_error(mode):
     _, traj, summary = paper_run(mode, 'step')
     assert np.all(traj.reference_rad[-1] == AMPLITUDE_RAD)

@@ -64,7 +64,7 @@ def test_config_arrays_are_read_only():
     ({'/**': {'robot': {'link_length_m': [0.35]}}}, 'robot.link_length_m'),
     ({'/**': {'robot': {'gravity_mps2': 'strong'}}}, 'robot.gravity_mps2'),
     ({'/**': {'loop': {'rate_hz': 0.0}}}, 'loop.rate_hz'),
-    ({'/**': {'run': {'mode': 'pid'}}}, 'run.mode'),
+    ({'/**': {'run': {'mode': 'lqr'}}}, 'run.mode'),
     ({'/**': {'run': {'scenario': 'figure_eight'}}}, 'run.scenario'),
     ({'/**': {'run': {'gains': 'aggressive'}}}, 'run.gains'),
     ({'/**': {'run': {'settle_s': 50.0}}}, 'run.settle_s'),

@@ -175,7 +175,7 @@ def test_each_law_has_its_own_colour_and_line_style_and_no_figure_has_a_title(ru
                 drawn = {(line.get_color(), str(line.get_linestyle())) for name, line
                          in lines.items() if name in texts and 'observer' not in name
                          and name not in ('$q_d$', r'$\dot q_d$')}
-                assert len(drawn) == 3, (kind, drawn)
+                assert len(drawn) == len(MODES), (kind, drawn)
         finally:
             plt.close(fig)
 

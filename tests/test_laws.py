@@ -283,8 +283,8 @@ def test_make_law_picks_the_class_of_the_laws_table_and_rejects_unknown_modes():
                       ('output_feedback', OutputFeedbackLaw)):
         cfg = load_config(overrides={'/**': {'run': {'mode': mode}}})
         assert type(make_law(cfg)) is cls
-    with pytest.raises(ConfigError, match="run.mode: expected .* got 'pid'"):
-        load_config(overrides={'/**': {'run': {'mode': 'pid'}}})
+    with pytest.raises(ConfigError, match="run.mode: expected .* got 'lqr'"):
+        load_config(overrides={'/**': {'run': {'mode': 'lqr'}}})
 
 
 # -------------------------------------------------------------------- Controller

@@ -30,7 +30,7 @@ import numpy as np
 from rehab_config.schema import RobotParams
 
 __all__ = ['Ops', 'FLOATS', 'ARRAYS', 'ArmConstants', 'jacobian_entries', 'jacobian_at',
-           'rigid_body_terms',
+           'rigid_body_terms', 'BASE_PARAMETERS', 'base_parameters', 'regressor',
            'rk4_step', 'TwoLinkArm']
 
 
@@ -120,6 +120,35 @@ def rigid_body_terms(ops: Ops, k: ArmConstants, q1, q2, v1, v2, x1, x2, f1, f2):
     n1 = -h * v2 * x1 - h * (v1 + v2) * x2 + (g1 * c1 + gravity2) + (j11 * f1 + j21 * f2)
     n2 = h * v1 * x1 + gravity2 + (j12 * f1 + j22 * f2)
     return a1 + 2.0 * a2 * c2, a3 + a2 * c2, a3, n1, n2
+
+
+# the dynamics are linear in these five constants of ArmConstants (its first five)
+BASE_PARAMETERS = ('a1', 'a2', 'a3', 'g1', 'g2')   # [kg m^2] x 3, [N m] x 2
+
+
+def base_parameters(k: ArmConstants) -> tuple:
+    """theta = (a1, a2, a3, g1, g2) of :func:`regressor` ([kg m^2] x 3, [N m] x 2)."""
+    return k.a1, k.a2, k.a3, k.g1, k.g2
+
+
+def regressor(ops: Ops, q1, q2, v1, v2, x1, x2, b1, b2):
+    """Y(q, v, x, b) with  Y theta = M(q) b + C(q, v) x + G(q),  theta = base_parameters,
+    elementwise: (10)'s left-hand side (no force) is linear in the five constants of
+    (66)-(67).  The columns are the coefficients of a1, a2, a3, g1, g2 in
+    :func:`rigid_body_terms` (tests/test_dynamics.py holds the two equal).
+
+    q [rad], v [rad/s], x [rad/s] (what C multiplies), b [rad/s^2] (what M multiplies).
+
+    Returns
+    -------
+    ((y11, .., y15), (y21, .., y25))
+        Row i: joint i's coefficients [rad/s^2 for a_j; 1 for g_j].
+    """
+    s2, c2 = ops.sin(q2), ops.cos(q2)
+    c1, c12 = ops.cos(q1), ops.cos(q1 + q2)
+    zero = 0.0 * c1                       # 0.0, or (B,) zeros
+    return ((b1, c2 * (2.0 * b1 + b2) - s2 * (v2 * x1 + (v1 + v2) * x2), b2, c1, c12),
+            (zero, c2 * b1 + s2 * v1 * x1, b1 + b2, zero, c12))
 
 
 def rk4_step(acceleration, state, dt_s, tau1, tau2, f1, f2):
