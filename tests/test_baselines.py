@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import functools
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from graphutil import ROOT
 from rehab_closed_loop.loop import ClosedLoop
 from rehab_config.errors import ConfigError
 from rehab_config.schema import load_config
@@ -278,3 +280,13 @@ def test_each_baseline_runs_in_the_lockstep_graph_as_offline(mode, graph_matches
     summary, _ = graph_matches_offline(['--mode', mode, '--duration', '1.5', '--settle',
                                         '0.5', '--seed', '3'])
     assert summary['mode'] == mode and summary['ticks'] == 1500
+
+
+def test_the_comparison_page_s_torque_rate_is_the_rms_of_the_tick_differences(monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / 'scripts'))
+    import baselines as page  # scripts/baselines.py
+    # tau_1 = 0, 1, 3, 6 N m at dt = 0.5 s: rates 2, 4, 6 N m/s at t = 0.5, 1, 1.5 s
+    traj = SimpleNamespace(t_s=np.array([0.0, 0.5, 1.0, 1.5]),
+                           torque_nm=np.array([[0.0, 1.0], [1.0, 1.0], [3.0, 1.0],
+                                               [6.0, 1.0]]))
+    assert page.torque_rate_rms(traj, 0.5, 1.0) == pytest.approx([math.sqrt(26.0), 0.0])
