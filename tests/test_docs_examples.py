@@ -75,6 +75,7 @@ CUTS = {
     # longer than the 5 s a spec may fix as run.settle_s (wall_default.yaml)
     'sweep.py': {'--duration': (6.0, True), '--limit': (10, True)},
     'mujoco_results.py': {'--duration': (1.5, True), '--seeds': (1, True)},
+    'baselines.py': {'--seeds': (1, True), '--scale': (0.1, True)},
 }
 # a graph study through every law: one run of it is the example
 GRAPH_STUDY = ('--engine graph', ['--modes', 'output_feedback'])
