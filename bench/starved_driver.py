@@ -46,7 +46,7 @@ def graph_env(domain_id: int) -> dict[str, str]:
 def one_run(work: Path, domain_id: int, seconds: float, realtime: str) -> dict:
     env = graph_env(domain_id)
     driver = subprocess.Popen([PY, str(ROOT / 'examples' / 'minimal_driver.py'),
-                               '--duration', str(seconds + 30), '--stats',
+                               '--duration', str(seconds + 3), '--stats',
                                str(work / 'driver.json')], env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
                               start_new_session=True)
@@ -58,10 +58,9 @@ def one_run(work: Path, domain_id: int, seconds: float, realtime: str) -> dict:
                                  str(work / 'run'), '--summary-json', str(work / 's.json')],
                                 env=env, capture_output=True, text=True,
                                 timeout=seconds + 180)
-    finally:
-        os.killpg(driver.pid, signal.SIGINT)
+    finally:       # it ends by itself (its stats written) a few seconds after the run
         try:
-            driver.wait(timeout=20)
+            driver.wait(timeout=30)
         except subprocess.TimeoutExpired:
             os.killpg(driver.pid, signal.SIGKILL)
             driver.wait()

@@ -32,6 +32,7 @@ examples/serial_backend.py) and the robot side gives it all of them
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -109,9 +110,16 @@ def main() -> int:
     q, v = [0.0, 0.0], [0.0, 0.0]
     dt, ticks = 1e-3, int(args.duration * 1000)
     start = time.monotonic()
+    # sample k's stamp is its nominal instant, start + k dt on the system clock: the
+    # state is integrated to exactly that instant, and a late wake-up must not move it
+    # (two stamps in one tick would be one duplicated sample to the graph)
+    start_ns = node.get_clock().now().nanoseconds
     positions, velocities, torques, stopped = [], [], [], []
     watchdog_ticks = 0
     controlled_max = [0.0, 0.0]    # max |q| over the ticks with a fresh command
+    # Python's cyclic garbage collector may stop the loop for tens of ms once the
+    # per-tick lists grow (a full collection walks them all): off while the loop runs
+    gc.disable()
     for k in range(ticks):
         tick[0] = k
         # The driver contract: no fresh command for 20 ticks -> zero torque; the
@@ -129,8 +137,9 @@ def main() -> int:
         if age is not None and age <= 20:            # while a controller holds the arm
             controlled_max[:] = [max(controlled_max[j], abs(q[j])) for j in (0, 1)]
         msg = JointState()
-        msg.header.stamp = node.get_clock().now().to_msg()
-        sent_stamps[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = k
+        stamp_ns = start_ns + k * 1_000_000
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        sent_stamps[stamp_ns] = k
         msg.name = list(names)
         msg.position = [q[joints.index(n)] if n in joints else 0.0 for n in names]
         msg.velocity = [float('nan')] * len(names)
@@ -146,6 +155,7 @@ def main() -> int:
             if remaining <= 0:
                 break
             executor.spin_once(timeout_sec=remaining)
+    gc.enable()
     answered_ticks = [sent_stamps[s] for s in answered]
     with open(args.stats, 'w') as f:
         json.dump({'ticks': tick[0], 'commands_received': received[0],
