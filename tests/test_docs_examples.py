@@ -46,6 +46,8 @@ SKIP = {
                  'device on a pseudo-terminal',
     'scripts/estop.py': 'talks to a running graph; tests/test_console_graph.py runs '
                         'engage, reset and status against one',
+    'bench/soak.py': 'an hour of the wall-clock graph; tests/test_soak.py runs its '
+                     '2-minute version',
     'dask scheduler': 'a cluster across machines: a server that runs until stopped',
     'dask worker': 'a cluster across machines: a server that runs until stopped',
     '.venv/bin/python scripts/sweep.py SPEC --out DIR --scheduler': 'needs the cluster of '
