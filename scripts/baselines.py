@@ -63,7 +63,9 @@ def run_one(job: tuple) -> dict:
     mode, network, scenario, plant, seed, scale = job
     cfg = load_config(overrides={'/**': {'run': {
         'mode': mode, 'network': network, 'scenario': scenario,
-        'duration_s': DURATIONS_S[scenario] * scale, 'settle_s': SETTLE_S}},
+        # a scaled-down run (a quick look) settles over a quarter of its length at most
+        'duration_s': DURATIONS_S[scenario] * scale,
+        'settle_s': min(SETTLE_S, DURATIONS_S[scenario] * scale / 4)}},
         'plant': {'seed': seed}})
     _, kind, effects = PLANTS[plant]
     effect_set = None if effects is None else cfg.plant.mujoco.effect_sets[effects]
