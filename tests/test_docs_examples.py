@@ -31,7 +31,7 @@ README = ROOT / 'README.md'
 PAGES = [README, *sorted((ROOT / 'docs' / 'guides').glob('*.md'))]
 # what a page's scratch directory links to, so its relative paths work as in a checkout
 LINKED = ('scripts', 'src', 'config', 'examples', 'bench', 'docs', '.venv', 'Makefile',
-          'pyproject.toml')
+          'pyproject.toml', 'tests')
 
 # command (its start, after `python `; with a trailing $ the whole command) -> why it
 # does not run here
