@@ -46,6 +46,11 @@ SKIP = {
                  'device on a pseudo-terminal',
     'scripts/estop.py': 'talks to a running graph; tests/test_console_graph.py runs '
                         'engage, reset and status against one',
+    'sudo ip link set can0': 'a real CAN interface (socketcan); there is no vcan here',
+    'candump can0': 'a real CAN interface (can-utils)',
+    '.venv/bin/python -m rehab_canopen.emulator': 'the emulated drives serve until '
+                 'stopped; bringup.py --plant canopen --emulate starts them '
+                 '(tests/test_canopen_graph.py)',
     'bench/soak.py': 'an hour of the wall-clock graph; tests/test_soak.py runs its '
                      '2-minute version',
     'dask scheduler': 'a cluster across machines: a server that runs until stopped',
