@@ -26,6 +26,7 @@ PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / '__init__.py').exists())
 # what `ros2 run <package> <executable>` starts; the node table's modules
 EXECUTABLES = {
     'rehab_robot': {'plant': 'rehab_robot.node'},
+    'rehab_canopen': {'emulator': 'rehab_canopen.emulator'},
     'rehab_observer': {'observer': 'rehab_observer.node'},
     'rehab_controller': {'controller': 'rehab_controller.node',
                          'reference': 'rehab_controller.reference_node'},
