@@ -85,7 +85,7 @@ def test_a_killed_plant_still_leaves_a_summary_that_names_it(tmp_path, domain_id
                 break
             time.sleep(0.2)
         time.sleep(3.0)                       # a few seconds of run for the others to log
-        plant = [p for p in processes_mentioning(str(run_dir)) if 'rehab_plant' in p[1]]
+        plant = [p for p in processes_mentioning(str(run_dir)) if 'rehab_robot.node' in p[1]]
         assert plant, 'no plant process'
         os.kill(plant[0][0], signal.SIGKILL)
         out, _ = proc.communicate(timeout=120)

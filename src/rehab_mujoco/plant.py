@@ -6,7 +6,7 @@ viscous damping, Coulomb friction (``frictionloss``), armature, encoder quantisa
 torque noise and ripple, a payload at the end effector, a per-link mass error, and the
 scenario's mass change.  No rclpy; the same sample/step interface as the simulated
 plant, so the offline loop (``ClosedLoop(cfg, plant=...)``) and the driver node
-(rehab_mujoco.driver_node) run it unchanged.
+(rehab_mujoco.backend) run it unchanged.
 
 Conventions: the URDF's x-z plane is the paper's plane (its y is the world's z), so the
 handle force f = (f_x, f_y) of the paper acts on the arm as the world force
