@@ -19,14 +19,13 @@ import platform
 import subprocess
 import sys
 import time
-from multiprocessing import get_context
 from pathlib import Path
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 import numpy as np  # noqa: E402
 
-from rehab_analysis.stats import seed_statistics  # noqa: E402
+from rehab_analysis.stats import cell_statistics  # noqa: E402
 from rehab_analysis.summary import TORQUE_WINDOW_START_S  # noqa: E402
 from rehab_closed_loop.loop import ClosedLoop  # noqa: E402
 from rehab_closed_loop.plants import build_plant  # noqa: E402
@@ -76,16 +75,6 @@ def run_one(job: tuple) -> dict:
     return summary
 
 
-def run_all(jobs: list[tuple], seeds_per_cell: int, workers: int) -> list[dict]:
-    """Run the jobs; seed_statistics of each consecutive group of seeds_per_cell."""
-    print(f'{len(jobs)} runs on {workers} process(es)...', flush=True)
-    if workers > 1:
-        with get_context('fork').Pool(workers) as pool:
-            summaries = pool.map(run_one, jobs, chunksize=1)
-    else:
-        summaries = [run_one(job) for job in jobs]
-    n = seeds_per_cell
-    return [seed_statistics(summaries[i:i + n]) for i in range(0, len(summaries), n)]
 
 
 def cell(stats: dict, key: str, scale: float = 1.0, digits: int = 3) -> str:
@@ -131,7 +120,7 @@ def main(argv=None) -> int:
     cells = [(law, plant, sc) for law in LAWS for plant in args.plants for sc in DURATIONS_S]
     jobs = [(law[1], law[2], sc, plant, seed, args.scale)
             for law, plant, sc in cells for seed in seeds]
-    stats = run_all(jobs, len(seeds), args.workers)
+    stats = cell_statistics(run_one, jobs, len(seeds), args.workers)
     wall_s, load_end = time.perf_counter() - start, os.getloadavg()[0]
     durations = ', '.join(f'{sc} {d * args.scale:g} s' for sc, d in DURATIONS_S.items())
     lines = [

@@ -20,12 +20,11 @@ import os
 import subprocess
 import sys
 import time
-from multiprocessing import get_context
 from pathlib import Path
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
-from rehab_analysis.stats import seed_statistics  # noqa: E402
+from rehab_analysis.stats import cell_statistics  # noqa: E402
 from rehab_bringup.cli import add_config_argument, config_tree  # noqa: E402
 from rehab_closed_loop.loop import ClosedLoop  # noqa: E402
 from rehab_closed_loop.plants import build_plant  # noqa: E402
@@ -73,18 +72,6 @@ def one_effect(cfg, name_keys: tuple[str, ...]):
     return sets['ideal'].replace(**{k: getattr(realistic, k) for k in name_keys})
 
 
-def run_all(jobs: list[tuple], seeds_per_cell: int, workers: int) -> list[dict]:
-    """Run the jobs; seed_statistics of each consecutive group of seeds_per_cell."""
-    print(f'{len(jobs)} runs on {workers} process(es)...', flush=True)
-    if not jobs:
-        return []
-    if workers > 1:
-        with get_context('fork').Pool(workers) as pool:
-            summaries = pool.map(run_one, jobs, chunksize=1)
-    else:
-        summaries = [run_one(job) for job in jobs]
-    n = seeds_per_cell
-    return [seed_statistics(summaries[i:i + n]) for i in range(0, len(summaries), n)]
 
 
 def loses(ideal: dict, realistic: dict) -> bool:
@@ -162,14 +149,14 @@ def main(argv=None) -> int:
     jobs = [(tree, law[1], law[2], sc, plant[1], None if plant[2] is None else
              cfg.plant.mujoco.effect_sets[plant[2]], seed)
             for law, plant, sc in main_cells for seed in seeds]
-    main_stats = run_all(jobs, n, args.workers)
+    main_stats = cell_statistics(run_one, jobs, n, args.workers)
     by_cell = dict(zip(main_cells, main_stats, strict=True))
     losing = [law for law in LAWS if loses(by_cell[(law, PLANTS[1], 'circle')],
                                            by_cell[(law, PLANTS[2], 'circle')])]
     effect_cells = [(law, effect) for law in losing for effect in EFFECTS]
     effect_jobs = [(tree, law[1], law[2], 'circle', 'mujoco', one_effect(cfg, effect[1]),
                     seed) for law, effect in effect_cells for seed in seeds]
-    effect_stats = run_all(effect_jobs, n, args.workers)
+    effect_stats = cell_statistics(run_one, effect_jobs, n, args.workers)
     jobs += effect_jobs
     wall_s, load_end = time.perf_counter() - start, os.getloadavg()[0]
 

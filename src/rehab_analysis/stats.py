@@ -68,3 +68,20 @@ def seed_statistics(summaries: Sequence[dict]) -> dict:
             m, h = mean_ci95([r[key] for r in runs])
             mean[key], ci95[key] = _plain(m), _plain(h)
     return {'runs': runs, 'mean': mean, 'ci95': ci95}
+
+
+def cell_statistics(run_one, jobs: list, seeds_per_cell: int, workers: int) -> list[dict]:
+    """Run every job (``run_one(job) -> summary``, forked over ``workers`` processes) and
+    give the seed_statistics of each consecutive group of ``seeds_per_cell`` summaries:
+    the cells of a results page (scripts/mujoco_results.py, scripts/baselines.py)."""
+    from multiprocessing import get_context
+    print(f'{len(jobs)} runs on {workers} process(es)...', flush=True)
+    if not jobs:
+        return []
+    if workers > 1:
+        with get_context('fork').Pool(workers) as pool:
+            summaries = pool.map(run_one, jobs, chunksize=1)
+    else:
+        summaries = [run_one(job) for job in jobs]
+    n = seeds_per_cell
+    return [seed_statistics(summaries[i:i + n]) for i in range(0, len(summaries), n)]
