@@ -131,7 +131,7 @@
         # zero = 0 N m.  Only 0 and 1 are accepted (2 or 3 is a ConfigError): IEC
         # 60204-1 category 2 (brake, keep power on to hold) is 1 with after_stop: hold.
         category: 1
-        damping_nms_per_rad: [8.0, 1.5]
+        damping_nms_per_rad: [12.0, 3.0]
         # |D q'| is clipped to this: a wrong velocity (an observer estimate peaking
         # after a stall) can then push the arm only this hard [N m]
         max_brake_torque_nm: [20.0, 6.0]
@@ -139,7 +139,10 @@
         capture_velocity_radps: 1.0
         rest_velocity_radps: 0.05
         after_stop: hold
-        hold_stiffness_nm_per_rad: [100.0, 20.0]
+        # K_hold: a patient's push J^T f (about 1 N m on joint 2) drifts the held arm by
+        # J^T f / K_hold; 80 N m/rad keeps that near 0.013 rad (20 let it reach 0.05).
+        # D with it keeps the hold near critically damped (zeta ~ 0.8 with M_22 ~ 0.04).
+        hold_stiffness_nm_per_rad: [200.0, 80.0]
 
 plant:
   ros__parameters:

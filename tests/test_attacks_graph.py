@@ -204,11 +204,10 @@ def test_implausible_samples_never_move_the_true_arm(tmp_path, domain_id, mode):
         assert doubt and run.plant['stop']['started_s'] is not None, safety['events']
 
 
-# Not met reliably (issue 26): quiet 0.0481 (separate) and 0.0162 rad (composed), under
-# load 0.047-0.059 rad.  The e-stop reaches the robot side within a few ticks; what is
-# left is the category-1 brake's own travel from the speed the arm has at the decision.
-@pytest.mark.xfail(strict=False, reason='the 0.05 rad bound holds on a quiet machine only '
-                   'by a thin margin: the stop\'s own travel (issue 26)')
+# What is left after the e-stop reaches the robot side is the category-1 stop's own
+# travel: the arm's momentum and the patient's push against the hold spring.  With the
+# joint-2 spring at 20 N m/rad that was 0.048 rad quiet and up to 0.059 loaded; at
+# 80 N m/rad (safety.stop, config/rehab.yaml) 0.019 (separate) and 0.013 rad (composed).
 @pytest.mark.parametrize('composed', [False, True], ids=['separate', 'composed'])
 def test_a_stop_decided_after_the_first_commands_acts_at_the_next_tick(tmp_path, domain_id,
                                                                         composed):

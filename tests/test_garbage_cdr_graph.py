@@ -35,8 +35,9 @@ NODES = {
 }
 
 
-def _subscriptions(t: RosTester, node: str, at_least: int) -> dict[str, str]:
-    """topic -> type of the node's own subscriptions, once discovery shows them."""
+def _subscriptions(t: RosTester, node: str, expected: set[str]) -> dict[str, str]:
+    """topic -> type of the node's own subscriptions, once discovery shows the expected
+    ones (a count would return early: a node may subscribe to more than we expect)."""
     found: dict[str, str] = {}
 
     def seen() -> bool:
@@ -45,7 +46,7 @@ def _subscriptions(t: RosTester, node: str, at_least: int) -> dict[str, str]:
                           t.node.get_subscriber_names_and_types_by_node(node, '/')})
         except Exception:  # noqa: BLE001 - the node is not discovered yet
             return False
-        return len(found) >= at_least
+        return expected <= set(found)
     assert t.spin_until(seen, 60.0), f'{node} subscriptions not seen: {found}'
     return found
 
@@ -82,7 +83,7 @@ def test_garbage_cdr_on_every_subscribed_topic_is_counted_and_survived(case, dom
     t = RosTester(domain_id)
     try:
         diag = t.collect(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        subs = _subscriptions(t, node, len(EXPECTED_TOPICS[case]))
+        subs = _subscriptions(t, node, EXPECTED_TOPICS[case])
         assert EXPECTED_TOPICS[case] <= set(subs), subs
         pubs = {topic: _publisher_like(t, node, topic, type_name)
                 for topic, type_name in sorted(subs.items())}

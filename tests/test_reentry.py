@@ -77,10 +77,10 @@ def test_the_torque_ramps_from_the_hold_to_the_law_and_the_hold_keeps_its_anchor
     assert r.torque(1.0, (0.0, 0.0), rest, law) == pytest.approx((3.0, 1.0))
     assert r.torque(1.025, (0.0, 0.0), rest, law) == pytest.approx((21.5, -9.5))
     # re-entered again before the ramp completed: the hold is still anchored at 0,
-    # so 0.1 rad away its spring (K_hold = 100, 20 N m/rad) pulls back
+    # so 0.1 rad away its spring (K_hold = 200, 80 N m/rad) pulls back
     r.pending = True
     r.reference(1.03, (0.1, 0.1), ReferenceSample(np.zeros(2), np.zeros(2), np.zeros(2)))
-    assert r.torque(1.03, (0.1, 0.1), rest, law) == pytest.approx((3.0 - 10.0, 1.0 - 2.0))
+    assert r.torque(1.03, (0.1, 0.1), rest, law) == pytest.approx((3.0 - 20.0, 1.0 - 8.0))
     assert r.torque(1.08, (0.1, 0.1), rest, law) is law
     assert not r.hold.engaged                    # a completed ramp lets the anchor go
 

@@ -139,7 +139,11 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
 
 
 # SCHED_FIFO priorities: the plant's loop above the critical path above the rest.
-RT_PRIORITY = {'plant': 80, 'composed': 80, 'observer': 70, 'controller': 70, 'reference': 60}
+# The recorder below them all, above the normal scheduler: on the wall clock its
+# writers keep only the newest sample (keep-last 1), so a recorder that other load
+# starves loses samples (CI, loaded: 21 in two minutes at the normal priority).
+RT_PRIORITY = {'plant': 80, 'composed': 80, 'observer': 70, 'controller': 70, 'reference': 60,
+               'recorder': 40}
 
 
 def realtime(args, name: str) -> dict[str, str]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from rehab_bringup.nodes import managed_names, module_of, plant_start_parameters
+from rehab_bringup.nodes import managed_names, module_of, plant_start_parameters, realtime
 from rehab_bringup.supervisor import NodeSpec, Supervisor
 from rehab_recording.bag import BagError, bag_metadata, recording_report
 from rehab_recording.bag_format import CUSTOM_RECORDER, default_bag_dir
@@ -39,8 +39,10 @@ class BringupRecording:
 
     def __init__(self, bag_dir: Path, params_file: Path, run_dir: Path, clock: str,
                  in_process: bool = False, compression: str = 'zstd',
-                 max_duration_s: float = 0.0, max_size_mb: float = 0.0):
+                 max_duration_s: float = 0.0, max_size_mb: float = 0.0,
+                 realtime_parameters: dict[str, str] | None = None):
         self.bag_dir = Path(bag_dir)
+        self.realtime_parameters = dict(realtime_parameters or {})
         self.compression = compression
         self.max_duration_s, self.max_size_mb = max_duration_s, max_size_mb
         self.params_file = params_file
@@ -77,7 +79,8 @@ class BringupRecording:
         in_process = bool(getattr(args, 'composed', False)) and not args.record_separate
         return cls(bag, params_file, run_dir, args.clock, in_process,
                    getattr(args, 'record_compression', 'zstd'),
-                   getattr(args, 'max_bag_duration', 0.0), getattr(args, 'max_bag_size', 0.0))
+                   getattr(args, 'max_bag_duration', 0.0), getattr(args, 'max_bag_size', 0.0),
+                   realtime(args, NODE_NAME))
 
     def expect_in(self, specs, mode: str, clock: str) -> None:
         """Every writer's activation waits for the recorder's reader too; with
@@ -109,7 +112,8 @@ class BringupRecording:
         self.supervisor.start(NodeSpec(NODE_NAME, module_of(NODE_NAME),
                                        [self.params_file],
                                        {**self._recorder_parameters(), 'use_sim_time': 'false',
-                                        'runtime.autostart': 'false'}))
+                                        'runtime.autostart': 'false',
+                                        **self.realtime_parameters}))
 
     def check(self) -> None:
         if self.supervisor is not None:
