@@ -240,7 +240,7 @@ def external(seconds: float, domain_id: int, tmp: Path, realtime: str,
                        '--settle', str(min(3.0, seconds / 2)), '--realtime', realtime,
                        *flags], domain_id, tmp / f'external_{layout}', driver_s=seconds + 30)
     d = run['logs'].get('driver', {})
-    window = d.get('answered_window_ticks') or 0
+    window = d.get('samples_in_answered_window') or 0
     return {'answered': d.get('samples_answered', 0) / window if window else 0.0,
             'answered_n': d.get('samples_answered'), 'window': window, 'layout': layout,
             'rms': run['summary']['rms_error_rad'], 'stable': run['summary']['stable']}

@@ -10,7 +10,8 @@ bringup sets them), next to one CPU hog, ``--runs`` times for ``--seconds`` each
 
 Per run it reports the graph side's safety verdict and events (a hold on a late sample
 is no event: rehab_controller.reentry), the late samples held and handed over, and the
-share of the driver's samples answered (from its first to its last answered one).
+share of the driver's samples answered (from its first to its last answered one; a tick
+the driver woke too late for is skipped, no sample, and counted).
 Target: no safety event on the graph side in any run, and at least 99 % answered.
 
     python bench/starved_driver.py --runs 10 --seconds 12 [--record]
@@ -70,12 +71,14 @@ def one_run(work: Path, domain_id: int, seconds: float, realtime: str) -> dict:
     summary = json.loads((work / 's.json').read_text())
     stats = json.loads((work / 'driver.json').read_text()) \
         if (work / 'driver.json').exists() else {}
-    window = stats.get('answered_window_ticks', 0)
+    window = stats.get('samples_in_answered_window', 0)
     safety = summary['safety']
     return {'exit': result.returncode, 'verdict': safety['verdict'],
             'events': [f"{e['side']} {e['kind']} {e['t_s']}" for e in safety['events']][:4],
             'late_samples': safety.get('late_samples'),
             'answered': stats.get('samples_answered', 0) / window if window else 0.0,
+            # ticks the driver woke too late for and skipped (it published no sample)
+            'skipped': stats.get('skipped_ticks'),
             'latency_p99_ms': summary['timing']['latency_ms'].get('p99'),
             'rms_error_rad': summary.get('rms_error_rad')}
 
@@ -105,7 +108,8 @@ def main() -> int:
                 r = one_run(Path(tmp), args.domain_id, args.seconds, args.graph_realtime)
             rows.append(r)
             print(f'run {i + 1}: exit {r["exit"]}, verdict {r["verdict"]}, answered '
-                  f'{100 * r["answered"]:.2f} %, late {r.get("late_samples")}, p99 '
+                  f'{100 * r["answered"]:.2f} %, driver skipped {r.get("skipped")} ticks, '
+                  f'late {r.get("late_samples")}, p99 '
                   f'{r.get("latency_p99_ms")} ms, events {r["events"]}', flush=True)
             time.sleep(1.0)
     finally:
@@ -118,12 +122,17 @@ def main() -> int:
                  f'normal scheduler against `bringup.py --plant external --clock wall`, next '
                  f'to {args.hogs} CPU hog(s); bringup `--realtime {args.graph_realtime}`. '
                  f'Target: no graph-side safety event, >= 99 % of the samples answered.', '',
-                 '| run | exit | verdict | answered | late held / handed over | latency p99 '
-                 '[ms] | events |', '|---|---|---|---|---|---|---|']
+                 'Answered: the share of the samples the driver published (from its first '
+                 'to its last answered one) that a command answered; a tick the driver woke '
+                 'too late for it skips (no sample), counted in the next column.', '',
+                 '| run | exit | verdict | answered | driver skipped [ticks] | late held / '
+                 'handed over | latency p99 [ms] | events |',
+                 '|---|---|---|---|---|---|---|---|']
         for i, r in enumerate(rows, 1):
             late = r.get('late_samples') or {}
             lines.append(f'| {i} | {r["exit"]} | {r["verdict"]} | {100 * r["answered"]:.2f} % '
-                         f'| {late.get("held", "-")} / {late.get("handovers", "-")} | '
+                         f'| {r.get("skipped")} | {late.get("held", "-")} / '
+                         f'{late.get("handovers", "-")} | '
                          f'{r.get("latency_p99_ms")} | {"; ".join(r["events"]) or "none"} |')
         lines += ['', f'**{clean} of {len(rows)} runs clean.**']
         record.write('\n'.join(lines))

@@ -69,6 +69,9 @@ def main() -> int:
     rclpy.init()
     node = rclpy.create_node('minimal_driver')
     qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+    # the command reader keeps 10 (as ros2_control's command subscribers): two commands
+    # that arrive between two takes are both counted, and the newest applies
+    command_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     pub = node.create_publisher(JointState, '/joint_states', qos)
     command = [0.0, 0.0]
     received = [0]
@@ -93,7 +96,8 @@ def main() -> int:
             command[:] = list(msg.data)
             received[0] += 1
             last_command_tick[0] = answers
-    node.create_subscription(Float64MultiArray, '/effort_controller/commands', on_command, qos)
+    node.create_subscription(Float64MultiArray, '/effort_controller/commands', on_command,
+                             command_qos)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     if args.rt_priority:
@@ -115,12 +119,13 @@ def main() -> int:
     # (two stamps in one tick would be one duplicated sample to the graph)
     start_ns = node.get_clock().now().nanoseconds
     positions, velocities, torques, stopped = [], [], [], []
-    watchdog_ticks = 0
+    watchdog_ticks = skipped_ticks = 0
     controlled_max = [0.0, 0.0]    # max |q| over the ticks with a fresh command
     # Python's cyclic garbage collector may stop the loop for tens of ms once the
     # per-tick lists grow (a full collection walks them all): off while the loop runs
     gc.disable()
-    for k in range(ticks):
+    k = 0
+    while k < ticks:
         tick[0] = k
         # The driver contract: no fresh command for 20 ticks -> zero torque; the
         # controller side gone for 0.5 s -> the session is over.
@@ -129,11 +134,6 @@ def main() -> int:
             break
         torque = command if age is not None and age <= 20 else [0.0, 0.0]
         watchdog_ticks += age is not None and age > 20
-        for _ in range(10 if age is not None else 0):      # braked until the first command
-            for j in range(2):
-                acc = (torque[j] - FRICTION[j] * v[j] - GRAVITY[j] * math.cos(q[j])) / INERTIA[j]
-                q[j] += v[j] * dt / 10
-                v[j] += acc * dt / 10
         if age is not None and age <= 20:            # while a controller holds the arm
             controlled_max[:] = [max(controlled_max[j], abs(q[j])) for j in (0, 1)]
         msg = JointState()
@@ -150,20 +150,37 @@ def main() -> int:
         velocities.append(list(v))
         torques.append(list(torque))
         stopped.append(age is None or age > 20)
+        executor.spin_once(timeout_sec=0.0)          # take a command even when late
         while True:                                   # absolute schedule, no drift
             remaining = start + (k + 1) * dt - time.monotonic()
             if remaining <= 0:
                 break
             executor.spin_once(timeout_sec=remaining)
+        # The next sample is the tick that is due now: a tick this process woke too
+        # late for is skipped (counted), as a real-time loop does, not made up with a
+        # burst of old samples (the controller answers the newest one only).  The arm
+        # moves on meanwhile, under the torque applied.
+        due = max(k + 1, min(ticks, int((time.monotonic() - start) / dt)))
+        skipped_ticks += due - k - 1
+        if age is not None:                           # braked until the first command
+            for _ in range(10 * (due - k)):
+                for j in range(2):
+                    acc = (torque[j] - FRICTION[j] * v[j]
+                           - GRAVITY[j] * math.cos(q[j])) / INERTIA[j]
+                    q[j] += v[j] * dt / 10
+                    v[j] += acc * dt / 10
+        k = due
     gc.enable()
     answered_ticks = [sent_stamps[s] for s in answered]
     with open(args.stats, 'w') as f:
         json.dump({'ticks': tick[0], 'commands_received': received[0],
                    'samples_published': len(sent_stamps), 'samples_answered': len(answered),
-                   # from the first to the last answered sample: the share answered there
-                   'answered_window_ticks': (max(answered_ticks) - min(answered_ticks) + 1)
-                   if answered_ticks else 0,
-                   'watchdog_ticks': watchdog_ticks,
+                   # the samples from the first to the last answered one: the share
+                   # answered there (a skipped tick published no sample)
+                   'samples_in_answered_window': sum(
+                       min(answered_ticks) <= t <= max(answered_ticks)
+                       for t in sent_stamps.values()) if answered_ticks else 0,
+                   'watchdog_ticks': watchdog_ticks, 'skipped_ticks': skipped_ticks,
                    'wall_s': time.monotonic() - start, 'final_position_rad': q,
                    'max_abs_position_controlled_rad': controlled_max,
                    'max_abs_position_rad': [max(abs(p[j]) for p in positions) for j in (0, 1)]},

@@ -23,10 +23,13 @@ CREATE_A_WRITER = ('import rclpy; from std_msgs.msg import String; rclpy.init();
 def test_the_node_base_uses_our_profile_unless_one_is_chosen():
     env = {}
     use_fastdds_profile(env)
-    assert env == {'FASTRTPS_DEFAULT_PROFILES_FILE': str(FASTDDS_PROFILE_FILE)}
-    chosen = {'FASTRTPS_DEFAULT_PROFILES_FILE': '/etc/my_profile.xml'}
+    assert env == {'FASTRTPS_DEFAULT_PROFILES_FILE': str(FASTDDS_PROFILE_FILE),
+                   'RMW_FASTRTPS_PUBLICATION_MODE': 'SYNCHRONOUS'}
+    chosen = {'FASTRTPS_DEFAULT_PROFILES_FILE': '/etc/my_profile.xml',
+              'RMW_FASTRTPS_PUBLICATION_MODE': 'ASYNCHRONOUS'}
     use_fastdds_profile(chosen)
-    assert chosen == {'FASTRTPS_DEFAULT_PROFILES_FILE': '/etc/my_profile.xml'}
+    assert chosen == {'FASTRTPS_DEFAULT_PROFILES_FILE': '/etc/my_profile.xml',
+                      'RMW_FASTRTPS_PUBLICATION_MODE': 'ASYNCHRONOUS'}
     assert FASTDDS_PROFILE_FILE == ROOT / 'config' / 'fastdds.xml'
     assert '<heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec>' in \
         FASTDDS_PROFILE_FILE.read_text()

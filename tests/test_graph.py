@@ -249,7 +249,7 @@ def _run_against_minimal_driver(tmp_path, domain_id: int) -> dict:
     summary = load_json(tmp_path / 's.json')
     stats = load_json(tmp_path / 'driver.json')
     assert summary['plant'] == 'external'
-    window = stats['answered_window_ticks']
+    window = stats['samples_in_answered_window']
     answered = stats['samples_answered'] / window if window else 0.0
     # Tracking: the error stays small after settling.  Not summary['stable'], which
     # also fails a run whose torque saturated once after a stall of the shared VM

@@ -46,6 +46,12 @@ def use_fastdds_profile(environ=os.environ) -> None:
     the first participant is created, so call it before rclpy.init."""
     if 'FASTRTPS_DEFAULT_PROFILES_FILE' not in environ and FASTDDS_PROFILE_FILE.is_file():
         environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE_FILE)
+    # rmw_fastrtps publishes from a thread of its own by default (ASYNCHRONOUS); with
+    # a keep-last-1 writer a sample that the next one replaces before that thread ran is
+    # never sent.  Synchronous: publish() hands it to the transport in the caller's
+    # thread.  Measured (bench/starved_driver.py, a driver at the normal priority, quiet):
+    # the driver got 62 % of its samples answered with asynchronous writers, 90 % here.
+    environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS')
 
 
 def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
