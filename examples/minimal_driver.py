@@ -158,9 +158,16 @@ def main() -> int:
             executor.spin_once(timeout_sec=remaining)
         # The next sample is the tick that is due now: a tick this process woke too
         # late for is skipped (counted), as a real-time loop does, not made up with a
-        # burst of old samples (the controller answers the newest one only).  The arm
-        # moves on meanwhile, under the torque applied.
-        due = max(k + 1, min(ticks, int((time.monotonic() - start) / dt)))
+        # burst of old samples, and so is one already half a period late (it would
+        # reach the controller together with the next, and the controller answers the
+        # newest only).  The arm moves on meanwhile, under the torque applied.
+        now = time.monotonic()
+        due = max(k + 1, int((now - start) / dt))
+        if now - (start + due * dt) > dt / 2:
+            due += 1
+            while (remaining := start + due * dt - time.monotonic()) > 0:
+                executor.spin_once(timeout_sec=remaining)
+        due = min(due, ticks)
         skipped_ticks += due - k - 1
         if age is not None:                           # braked until the first command
             for _ in range(10 * (due - k)):
