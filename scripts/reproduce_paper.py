@@ -85,13 +85,18 @@ def build_parser() -> argparse.ArgumentParser:
                              "first, the seed study all (default: the config's run.network)")
     parser.add_argument('--domain-id', type=int, default=80, metavar='N',
                         help='graph engine: run i (from 0) uses ROS_DOMAIN_ID N + i '
-                             '(default 80)')
+                             '(default 80; the nine runs and the baselines\' nine: 80..97)')
     parser.add_argument('--composed', action='store_true',
                         help='graph engine: run the nodes in one process (faster)')
     parser.add_argument('--scenarios', default=','.join(SCENARIOS),
                         help='comma-separated subset (default all three)')
     parser.add_argument('--modes', default=','.join(MODES),
                         help='comma-separated subset (default all three)')
+    parser.add_argument('--baselines', default=None, metavar='LIST',
+                        help='comma-separated laws to hold the NN laws against, claim by '
+                             "claim (default: every law of the config's laws table besides "
+                             "the paper's three: pid, computed_torque, slotine_li); '' for "
+                             'none (the paper\'s nine runs only)')
     parser.add_argument('--table', action='store_true',
                         help='also print the results as a Markdown table (law, scenario, '
                              'errors, torque range, saturation, weights, stable)')
@@ -114,8 +119,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     bad = [m for m in args.modes if m not in MODES]
     if bad:
         parser.error(f'--modes: unknown {bad}; expected some of {list(MODES)}')
-    if not 0 <= args.domain_id <= 101 - 9:
-        parser.error('--domain-id: expected 0..92 (nine consecutive ids are used)')
+    if not 0 <= args.domain_id <= 101:
+        parser.error('--domain-id: expected 0..101')
     return args
 
 
@@ -294,10 +299,20 @@ def main(argv=None) -> int:
         return 2
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
+    baseline_modes = ([m for m in cfg.laws if m not in MODES] if args.baselines is None
+                      else [m for m in args.baselines.split(',') if m])
+    unknown = [m for m in baseline_modes if m not in cfg.laws]
+    if unknown:
+        print(f'error: --baselines: unknown law {unknown[0]!r} (known: {sorted(cfg.laws)})',
+              file=sys.stderr)
+        return 2
     plan = [(s, m) for s in args.scenarios for m in args.modes]
+    baseline_plan = [(s, m) for s in args.scenarios for m in baseline_modes]
     results: dict[tuple[str, str], dict] = {}
+    baselines: dict[tuple[str, str], dict] = {}
     started = time.perf_counter()
-    runs = len(plan) * (len(args.networks) * args.seeds if args.seeds else 1)
+    runs = len(plan) * (len(args.networks) * args.seeds if args.seeds else 1) + len(
+        baseline_plan)
     print(f'reproduce_paper: {runs} runs of {args.duration:g} s, engine {args.engine}, '
           f'networks {",".join(args.networks)}, output in {out}', flush=True)
     failures = 0
@@ -305,8 +320,14 @@ def main(argv=None) -> int:
     if args.seeds is not None:
         results, sections = run_seed_study(args, tree, cfg, plan, out)
         plan = []
-    for i, (scenario, mode) in enumerate(plan, 1):
-        label = f'[{i}/{len(plan)}] {mode} / {scenario}'
+    # the baselines run once (the first seed), by the same engine as the paper's laws
+    single = plan + baseline_plan
+    if args.engine == 'graph' and args.domain_id + len(single) - 1 > 101:
+        print(f'error: --domain-id: {len(single)} runs use the ids {args.domain_id}.. '
+              f'{args.domain_id + len(single) - 1}, beyond 101', file=sys.stderr)
+        return 2
+    for i, (scenario, mode) in enumerate(single, 1):
+        label = f'[{i}/{len(single)}] {mode} / {scenario}'
         print(f'{label} ...', end='', flush=True)
         t0 = time.perf_counter()
         name = f'{scenario}_{mode}'
@@ -322,7 +343,8 @@ def main(argv=None) -> int:
             failures += 1
             print(f' FAILED after {time.perf_counter() - t0:.1f} s: {err}', flush=True)
             continue
-        results[(scenario, mode)] = {'traj': traj, 'summary': summary, **extra}
+        into = results if mode in MODES else baselines
+        into[(scenario, mode)] = {'traj': traj, 'summary': summary, **extra}
         note = '' if summary.get('stable') else ' (not stable)'
         if extra.get('bag_equals_live') is False:
             note += ' (bag summary differs from the live one)'
@@ -331,15 +353,16 @@ def main(argv=None) -> int:
         print('reproduce_paper: no run succeeded; no report', file=sys.stderr)
         return 1
     from rehab_analysis.report import write_paper_report
-    report = write_paper_report(out, results, cfg, args, sections)
+    report = write_paper_report(out, results, cfg, args, sections, baselines)
     (out / 'results.json').write_text(json.dumps([
         {'scenario': scenario, 'mode': mode, 'summary': r['summary'],
          **{k: (str(v) if isinstance(v, Path) else v) for k, v in r.items()
             if k not in ('traj', 'summary', 'seeds')}}
-        for (scenario, mode), r in results.items()], indent=2, default=str) + '\n')
+        for (scenario, mode), r in {**results, **baselines}.items()], indent=2,
+        default=str) + '\n')
     if args.table:
-        print(markdown_table(results))
-    print(f'reproduce_paper: {runs if args.seeds else len(results)} runs in '
+        print(markdown_table({**results, **baselines}))
+    print(f'reproduce_paper: {runs if args.seeds else len(results) + len(baselines)} runs in '
           f'{time.perf_counter() - started:.0f} s; '
           f'report {report}')
     return 1 if failures else 0

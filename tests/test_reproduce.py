@@ -22,10 +22,12 @@ def test_offline_engine_writes_the_full_report(tmp_path):
     result = run(['--engine', 'offline', '--duration', '2', '--out', out])
     assert result.returncode == 0, result.stdout + result.stderr
     lines = result.stdout.splitlines()
-    assert any(line.startswith('[1/9] model_based / circle ... done in') for line in lines)
-    assert any(line.startswith('[5/9] state_feedback / mass_change ... done in')
+    # the paper's nine, then the baselines' nine (pid, computed_torque, slotine_li)
+    assert any(line.startswith('[1/18] model_based / circle ... done in') for line in lines)
+    assert any(line.startswith('[5/18] state_feedback / mass_change ... done in')
                for line in lines)
-    assert any(line.startswith('[9/9] output_feedback / step ... done in') for line in lines)
+    assert any(line.startswith('[9/18] output_feedback / step ... done in') for line in lines)
+    assert any(line.startswith('[18/18] slotine_li / step ... done in') for line in lines)
 
     figures = sorted((out / 'figures').glob('*.png'))
     assert len(figures) == 12                       # 4 kinds x 3 scenarios, laws overlaid
@@ -44,6 +46,13 @@ def test_offline_engine_writes_the_full_report(tmp_path):
         # and the report's summary table shows that verdict next to the claim
         cells = (c['claim'], c['source'], verdict[c['met']])
         assert ''.join(f'<td>{escape(cell)}</td>' for cell in cells) in html, cells
+        # with the NN laws against the best baseline, where the claim has a quantity
+        against = c['against_baselines']
+        if 'weight' in c['claim'] or 'observer' in c['claim']:
+            assert against['best_baseline'] is None, against
+        elif against['best_baseline'] is not None:
+            assert against['best_baseline'] in ('pid', 'computed_torque', 'slotine_li')
+            assert set(against['nn']) == {'state_feedback', 'output_feedback'}, against
     mass = next(c for c in claims if 'mass change' in c['claim'])
     assert mass['met'] is None                      # a 2 s run never reaches t = 20 s
     torque = next(c for c in claims if 'N m' in c['claim'])
@@ -54,10 +63,11 @@ def test_offline_engine_writes_the_full_report(tmp_path):
                  'explicit Euler', 'Stability criterion'):
         assert text in html, text
     results = json.loads((out / 'results.json').read_text())
-    assert len(results) == 9
+    assert len(results) == 18
     assert {(r['scenario'], r['mode']) for r in results} == {
         (s, m) for s in ('circle', 'mass_change', 'step')
-        for m in ('model_based', 'state_feedback', 'output_feedback')}
+        for m in ('model_based', 'state_feedback', 'output_feedback', 'pid',
+                  'computed_torque', 'slotine_li')}
     assert all(r['summary']['ticks'] == 2000 for r in results)
 
 
@@ -65,7 +75,8 @@ def test_offline_engine_writes_the_full_report(tmp_path):
 def test_graph_engine_records_each_run_and_matches_the_bag(tmp_path, domain_id):
     out = tmp_path / 'paper'
     result = run(['--engine', 'graph', '--duration', '1.5', '--scenarios', 'circle',
-                  '--modes', 'state_feedback', '--domain-id', domain_id, '--out', out], domain_id)
+                  '--modes', 'state_feedback', '--baselines', '', '--domain-id', domain_id,
+                  '--out', out], domain_id)
     assert result.returncode == 0, result.stdout + result.stderr
     assert '[1/1] state_feedback / circle ... done in' in result.stdout
     (entry,) = json.loads((out / 'results.json').read_text())
@@ -152,3 +163,37 @@ def test_offline_seed_study_puts_both_profiles_side_by_side(tmp_path):
     # the main part of the report is the paper profile's first seed, as without --seeds
     results = json.loads((out / 'results.json').read_text())
     assert {r['summary']['network'] for r in results} == {'paper'}
+
+
+def test_the_nn_laws_are_held_against_the_best_baseline_claim_by_claim():
+    """Hand-made runs: the NN's final-window error 1 mrad, the baselines' 2 mrad (pid)
+    and 5 mrad (slotine_li): on the circle's convergence claim the NN is better than the
+    best baseline (pid, 2 mrad); at 2.1 mrad it is equal (within 10 %), at 3 worse; an
+    unstable NN is worse than any stable baseline."""
+    from rehab_analysis.report import compare_with_baselines
+
+    def runs(errors: dict, stable=True) -> dict:
+        return {('circle', mode): {'traj': _traj(5.0, e), 'summary': {
+            'stable': stable, 'max_abs_error_rad': [e, e], 'torque_min_nm': [5.0, 5.0],
+            'torque_max_nm': [5.0, 5.0]}} for mode, e in errors.items()}
+    baselines = runs({'pid': 2e-3, 'slotine_li': 5e-3})
+
+    def converges(nn_error: float, stable=True) -> dict:
+        out = compare_with_baselines(
+            runs({'state_feedback': nn_error, 'output_feedback': nn_error}, stable),
+            baselines, settle_s=0.5)
+        return next(c for c in out if 'small neighbourhood' in c['claim'])
+    entry = converges(1e-3)
+    assert entry['best_baseline'] == 'pid' and entry['baseline_value'] == pytest.approx(2.0)
+    assert entry['unit'] == 'mrad'
+    assert entry['nn']['output_feedback'] == {'value': pytest.approx(1.0), 'verdict': 'better'}
+    assert converges(2.1e-3)['nn']['state_feedback']['verdict'] == 'equal'
+    assert converges(3e-3)['nn']['state_feedback']['verdict'] == 'worse'
+    assert converges(1e-3, stable=False)['nn']['state_feedback']['verdict'] == 'worse'
+    # the torque claim: all inside -5..14 N m, nothing outside: equal at 0
+    out = compare_with_baselines(runs({'output_feedback': 1e-3}), baselines, settle_s=0.5)
+    torque = next(c for c in out if 'N m' in c['claim'])
+    assert torque['nn']['output_feedback']['verdict'] == 'equal'
+    # the claims about the network alone have no baseline column
+    assert all(c['best_baseline'] is None for c in out
+               if 'weight' in c['claim'] or 'observer' in c['claim'])

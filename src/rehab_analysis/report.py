@@ -358,6 +358,105 @@ def evaluate_claims(results: Mapping, settle_s: float, bound_rad: float,
     return claims
 
 
+# ------------------------------------------------- the claims against the baselines
+# Each claim's measured quantity for one law (its runs only), lower is better; the claims
+# about the network alone (the observer's inputs, the weights) have none.
+NN_MODES = ('state_feedback', 'output_feedback')
+SAME_WITHIN = 0.10     # "equal": within 10 % of the larger value
+
+
+def _score_bounded(runs, settle_s):
+    import numpy as np
+    if not runs:
+        return None
+    worst = [max(r['summary']['max_abs_error_rad']) for r in runs.values()]
+    stable = all(r['summary'].get('stable') for r in runs.values())
+    return float(np.max(worst)) if stable else math.inf
+
+
+def _score_final(scenarios):
+    def score(runs, settle_s):
+        chosen = [r for (sc, _m), r in runs.items() if sc in scenarios]
+        if not chosen:
+            return None
+        return max(max(_max_err(r['traj'], _final_window(r['traj'], settle_s)))
+                   if r['summary'].get('stable') else math.inf for r in chosen)
+    return score
+
+
+def _score_torque(runs, _settle_s):
+    lo, hi = PAPER_TORQUE_NM
+    chosen = [r['summary'] for (sc, _m), r in runs.items() if sc == 'circle']
+    if not chosen:
+        return None
+    return max(max(0.0, lo - min(s['torque_min_nm']), max(s['torque_max_nm']) - hi)
+               for s in chosen)
+
+
+def _score_mass_change(runs, _settle_s):
+    chosen = [r for (sc, _m), r in runs.items() if sc == 'mass_change']
+    if not chosen or float(chosen[0]['traj'].t_s[-1]) < MASS_CHANGE_S + 5.0:
+        return None
+    return max(max(_max_err(r['traj'], r['traj'].t_s >= MASS_CHANGE_S)) for r in chosen)
+
+
+# check -> (score, unit of the score, factor to that unit)
+_SCORES = {_bounded: (_score_bounded, 'mrad', 1e3),
+           _converges: (_score_final(('circle', 'mass_change')), 'mrad', 1e3),
+           _torque_range: (_score_torque, 'N m outside the range', 1.0),
+           _mass_change: (_score_mass_change, 'mrad', 1e3),
+           _step: (_score_final(('step',)), 'mrad', 1e3)}
+
+
+def _of_law(results: Mapping, mode: str) -> dict:
+    return {key: r for key, r in results.items() if key[1] == mode}
+
+
+def compare_with_baselines(results: Mapping, baselines: Mapping, settle_s: float
+                           ) -> list[dict]:
+    """Per claim: each NN law's measured quantity against the best baseline's (lower is
+    better): 'better', 'equal' (within 10 %) or 'worse'; None where the claim is about
+    the network alone or nothing was run.  ``baselines``: (scenario, law) -> run."""
+    laws = list(dict.fromkeys(mode for _sc, mode in baselines))
+    out = []
+    for claim, _source, _criterion, check in _claims(settle_s, 0.0):
+        entry = {'claim': claim, 'best_baseline': None, 'baseline_value': None,
+                 'unit': None, 'nn': {}}
+        out.append(entry)
+        if check not in _SCORES or not laws:
+            continue
+        score, unit, factor = _SCORES[check]
+        values = {law: score(_of_law(baselines, law), settle_s) for law in laws}
+        values = {law: v for law, v in values.items() if v is not None}
+        if not values:
+            continue
+        best = min(values, key=values.get)
+        entry.update(best_baseline=best, baseline_value=factor * values[best], unit=unit)
+        for mode in NN_MODES:
+            mine = score(_of_law(results, mode), settle_s)
+            if mine is None:
+                continue
+            b = values[best]
+            if max(mine, b) == 0.0 or (math.isfinite(mine) and math.isfinite(b) and
+                                       abs(mine - b) <= SAME_WITHIN * max(mine, b)):
+                verdict = 'equal'
+            else:
+                verdict = 'better' if mine < b else 'worse'
+            entry['nn'][mode] = {'value': factor * mine, 'verdict': verdict}
+    return out
+
+
+def _against_baselines_text(entry: dict) -> str:
+    if entry['best_baseline'] is None:
+        return 'n/a'
+    def num(v):
+        return 'unstable' if not math.isfinite(v) else f'{v:.3g}'
+    parts = [f"{law_label(mode)}: {c['verdict']} ({num(c['value'])})"
+             for mode, c in entry['nn'].items()]
+    return (f"best baseline {law_label(entry['best_baseline'])} "
+            f"{num(entry['baseline_value'])} {entry['unit']}; " + '; '.join(parts))
+
+
 def assumptions(cfg, config_file: Path | None = None) -> list[tuple[str, str, str]]:
     """(what, our choice, where) for every place the paper is silent or inconsistent."""
     robot, plant, ctrl = cfg.robot, cfg.plant, cfg.controller
@@ -447,9 +546,13 @@ def _config_assumptions(path: Path) -> list[str]:
 
 
 def write_paper_report(out: Path, results: Mapping, cfg, args,
-                       extra_sections: Sequence[tuple[str, str]] = ()) -> Path:
+                       extra_sections: Sequence[tuple[str, str]] = (),
+                       baselines: Mapping | None = None) -> Path:
     """Figures per scenario (three laws overlaid), numbers, claims and assumptions;
-    ``extra_sections`` ((heading, html), e.g. the seed study) follow the claims."""
+    ``extra_sections`` ((heading, html), e.g. the seed study) follow the claims;
+    ``baselines`` ((scenario, law) -> run) adds the NN laws against the best baseline
+    per claim, and the baselines' rows to the numbers."""
+    baselines = dict(baselines or {})
     from rehab_analysis.bench_record import code_commit
     from rehab_analysis.figures import caption, write_figures
     from rehab_config.schema import CONFIG_DIR
@@ -478,14 +581,29 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
                for name, sc in cfg.scenarios.items()
                if sc.reference == 'circle' and sc.frequency_radps > 0}
     claims = evaluate_claims(results, settle, bound, periods)
+    against = compare_with_baselines(results, baselines, settle)
+    for c, a in zip(claims, against, strict=True):
+        c['against_baselines'] = a
     body.append('<h2>The paper\'s claims against our numbers</h2>')
     summary_rows_ = []
     classes = []
     for c in claims:
         verdict = {True: 'met', False: 'not met', None: 'not evaluated'}[c['met']]
-        summary_rows_.append((c['claim'], c['source'], verdict))
+        row = (c['claim'], c['source'], verdict)
+        if baselines:
+            row += (_against_baselines_text(c['against_baselines']),)
+        summary_rows_.append(row)
         classes.append({True: 'met', False: 'notmet', None: 'na'}[c['met']])
-    body.append(table_html(('claim', 'paper', 'verdict'), summary_rows_, classes))
+    header = ('claim', 'paper', 'verdict') + (
+        ('the NN laws against the best baseline (lower is better)',) if baselines else ())
+    body.append(table_html(header, summary_rows_, classes))
+    if baselines:
+        body.append('<p class="small">Baselines: '
+                    + ', '.join(html.escape(law_label(m))
+                                for m in dict.fromkeys(m for _s, m in baselines))
+                    + f'; each claim\'s quantity (the largest over its runs), equal within '
+                    f'{100 * SAME_WITHIN:.0f} %; n/a: the claim is about the network alone '
+                    f'or was not run.</p>')
     for c in claims:
         body.append(f'<h3>{html.escape(c["claim"])} <span class="small">'
                     f'({html.escape(c["source"])})</span></h3>')
@@ -508,7 +626,7 @@ def write_paper_report(out: Path, results: Mapping, cfg, args,
     if args.engine == 'graph':
         header += ['real-time factor', 'bag = live summary', 'bag messages lost']
     rows = []
-    for (scenario, mode), r in results.items():
+    for (scenario, mode), r in {**results, **baselines}.items():
         s, traj = r['summary'], r['traj']
         row = [scenario, law_label(mode), s['stable'], _mrad(s['rms_error_rad']),
                _mrad(s['max_abs_error_rad']),
