@@ -20,11 +20,8 @@ wall clock) with respawn off (a death ends the soak) and reports:
 * the bag's size.
 
 The verdict fails on memory growth (more than ``--max-growth-mb`` from the first
-minute to the end), on the plant or the controller (the nodes that log every tick)
-ending more than ``--max-log-mb`` above the reference node's RSS (a process that keeps
-no per-tick log): a log held in memory, preallocated for the session's length, would
-not grow during the run,
-on drift, on any data loss and on a stop; timing losses
+minute to the end), on the plant's or the controller's per-tick log holding more than
+``--max-log-chunks`` chunks in memory at the end (a log the disk does not take), on drift, on any data loss and on a stop; timing losses
 (watchdog trips included: bringup's exit 3) are reported per minute and judged by the
 drift.  ``--record`` writes docs/benchmarks/soak.md
 (rehab_analysis.bench_record).  Exit code: bringup's when it failed, else 1 for a
@@ -225,18 +222,24 @@ def run_soak(args) -> dict:
         'safe_stops': summary['safety']['safe_stops'],
         'rss_kb_samples': {n: s for n, s in sorted(rss.items())},
     }
-    report['failures'] = failures(report, args.max_growth_mb, args.max_log_mb)
+    report['failures'] = failures(report, args.max_growth_mb, args.max_log_chunks)
     return report
 
 
-def failures(report: dict, max_growth_mb: float, max_log_mb: float) -> list[str]:
+def failures(report: dict, max_growth_mb: float, max_log_chunks: int) -> list[str]:
     out = []
-    base = report['memory'].get('reference', {}).get('end_mb')
+    # A per-tick log held in memory shows in its chunk count (rehab_node_base.tick_log:
+    # 4 while the writer keeps up, one more for each chunk the disk has not taken yet).
+    # Not RSS against another node's: under mlockall each process's RSS also holds its
+    # threads' locked stacks and its imports (a 3-minute record: the controller 42 MB
+    # above the reference node from the start, growing 0.2 MB).
     for name in TICK_LOG_NODES:
-        m = report['memory'].get(name, {})
-        if base is not None and m.get('end_mb') is not None and m['end_mb'] - base > max_log_mb:
-            out.append(f"{name}: RSS at the end {m['end_mb'] - base:.1f} MB above the "
-                       f"reference node's (> {max_log_mb:g} MB: a per-tick log in memory?)")
+        chunks = report['memory'].get(name, {}).get('tick_log_chunks')
+        if chunks is None:
+            out.append(f'{name}: no tick-log report')
+        elif chunks > max_log_chunks:
+            out.append(f'{name}: {chunks} tick-log chunks in memory at the end '
+                       f'(> {max_log_chunks}: the log is not reaching the disk)')
     if report['exit_code'] not in (0, 3):     # 3: a watchdog trip (a timing loss, counted)
         out.append(f"bringup exited {report['exit_code']}")
     if report['safe_stops']:
@@ -296,9 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--max-growth-mb', type=float, default=30.0,
                         help='fail when a node\'s RSS grows more than this from the first '
                              'minute to the end [MB]')
-    parser.add_argument('--max-log-mb', type=float, default=12.0,
-                        help='fail when a node\'s RSS at the end exceeds the reference '
-                             'node\'s by more than this [MB]')
+    parser.add_argument('--max-log-chunks', type=int, default=8,
+                        help='fail when a per-tick log holds more chunks (1024 ticks '
+                             'each) in memory at the end')
     parser.add_argument('--json', type=Path, help='write the whole report here')
     parser.add_argument('--record', action='store_true',
                         help='write docs/benchmarks/soak.md')

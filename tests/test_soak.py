@@ -3,10 +3,8 @@
 The default wall-clock graph, recorded, with respawn off.  It fails on memory growth
 (a node's RSS more than 30 MB up from the first minute to the end: the per-tick logs
 go to disk in chunks, rehab_node_base.tick_log, so nothing should grow with the
-session), on the plant or the controller more than 12 MB above the reference node,
-which keeps no per-tick log (a log held in memory, preallocated for the session,
-grows nothing during the run but costs 100-150 bytes a tick: 12-18 MB for these 2
-minutes, 0.4-0.5 GB an hour),
+session), on a per-tick log holding more than 8 chunks in memory at the end (it keeps
+4 while the disk takes them),
 on drift (latency or deadline misses of the last minute against the first, the schedule
 against the wall), on any data loss (the recorder's, a tick log's) and on a stop.  The
 hour itself is the lead's: ``bench/soak.py --minutes 60
