@@ -21,7 +21,8 @@ wall clock) with respawn off (a death ends the soak) and reports:
 
 The verdict fails on memory growth (more than ``--max-growth-mb`` from the first
 minute to the end), on the plant's or the controller's per-tick log holding more than
-``--max-log-chunks`` chunks in memory at the end (a log the disk does not take), on drift, on any data loss and on a stop; timing losses
+``--max-log-chunks`` chunks in memory at the end (a log the disk does not take), on
+drift, on any data loss and on a stop; timing losses
 (watchdog trips included: bringup's exit 3) are reported per minute and judged by the
 drift.  ``--record`` writes docs/benchmarks/soak.md
 (rehab_analysis.bench_record).  Exit code: bringup's when it failed, else 1 for a
