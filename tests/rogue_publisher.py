@@ -73,14 +73,18 @@ def main() -> int:
             if args.mode == 'constant':
                 pub.publish(sample(now, (0.5, 0.5)))
             elif args.mode == 'single':
-                # stamped with the arm's next sampling instant (1 ms grid), as a bit
-                # flip in a real sample would be.  The observer's reader keeps only the
-                # newest sample (best effort, depth 1), so one may be overwritten by the
-                # arm's next before it is taken: SINGLES of them, each alone
+                # stamped with an instant of the arm's 1 ms grid, as a bit flip in a
+                # real sample would be: the one after next, so that it still comes
+                # before the arm's sample of that stamp when this process wakes up to
+                # a millisecond late (with the next instant, a late wake-up on a loaded
+                # machine sent all five after the arm's: duplicates, never judged).
+                # The observer's reader keeps only the newest sample (best effort,
+                # depth 1), so one may still be overwritten before it is taken:
+                # SINGLES of them, each alone
                 for _ in range(SINGLES):
                     time.sleep(SINGLE_SPACING_S)
                     now = time.time_ns()
-                    pub.publish(sample(now - now % 1_000_000 + 1_000_000,
+                    pub.publish(sample(now - now % 1_000_000 + 2_000_000,
                                        (truth[-1][0], 1e200)))
                     stats['sent'] += 1
                     executor.spin_once(timeout_sec=0.0)
