@@ -217,11 +217,12 @@ plant:
       encoder_counts_per_rev: [4096, 4096] # at the motor (what 0x6064 counts)
       # The shortest wall-clock period this bus and these drives keep; a faster
       # loop.rate_hz is refused at start-up (lockstep is not limited: time is the SYNC
-      # count).  Measured over udp_multicast on the shared 2-core test machine, both ends
-      # under SCHED_FIFO 85 (docs/benchmarks/canopen.md): 100 Hz held, 250 Hz answered
-      # 98 %, 1 kHz 93 %.  Measure your robot PC's bus again (bench/benchmark_canopen.py):
-      # a socketcan bus at 1 Mbit/s carries the 5 frames of a tick in about 0.5 ms.
-      min_period_s: 0.01
+      # count).  Measured over udp_multicast on the 2-core test machine, both ends under
+      # SCHED_FIFO 85, quiet (docs/benchmarks/canopen.md): 250 Hz held in every round,
+      # 500 Hz and 1 kHz in some.  config/canopen_wall.yaml runs the loop at 250 Hz.
+      # Measure your robot PC's bus again (bench/benchmark_canopen.py): a socketcan bus at
+      # 1 Mbit/s carries the 5 frames of a tick in about 0.5 ms.
+      min_period_s: 0.004
       reply_wait_s: 0.5                    # lockstep: a SYNC's TPDOs within this [s]
       # A drive whose TPDO1 is missing this many ticks in a row is lost: a hardware
       # fault (the robot side stops the arm).  As safety.command_timeout_ticks.
