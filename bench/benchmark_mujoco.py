@@ -38,9 +38,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def cpu_per_tick_us(effects: str, ticks: int) -> tuple[float, float]:
     """(driver tick, mj_step alone) CPU [us per tick], median of 5 blocks of ``ticks``."""
+    # No user force: with it, the constant gravity hold below let the arm drift into a
+    # limit after 0.4 s, and the blocks timed the robot side's stop instead of a tick
+    # (this record until 2026-12-24: 143 us "per tick", 90 % of the ticks stopping).
+    quiet_user = {'bias_n': [0.0, 0.0], 'sin_amplitude_n': [0.0, 0.0],
+                  'cos_amplitude_n': [0.0, 0.0], 'noise_std_n': 0.0}
     cfg = load_config(overrides={'/**': {'run': {'duration_s': 5 * ticks / 1000 + 1.0,
                                                  'settle_s': 0.0}},
-                                 'plant': {'mujoco': {'effects': effects}}})
+                                 'plant': {'mujoco': {'effects': effects},
+                                           'user_force': quiet_user}})
     run = RobotRun(cfg, 'sim', load_backend('mujoco'))
     plant = run.backend.plant
     hold = run.guard.stop._gravity(plant.position_rad)   # keeps the arm near rest
@@ -51,6 +57,9 @@ def cpu_per_tick_us(effects: str, ticks: int) -> tuple[float, float]:
             stamp, *_ = run.next_sample()
             run.take_command(hold, stamp, 0)
         blocks.append((time.process_time() - start) / ticks * 1e6)
+    if run.guard.stop.engaged:
+        raise RuntimeError('the robot side stopped during the CPU blocks: they timed its '
+                           'stop, not a tick')
     model, data = plant.model, plant.data
     steps = []
     for _ in range(5):
