@@ -89,6 +89,8 @@ def _start_move(summary: dict, ctrl_log) -> None:
 def _from_controller(args, cfg, ctrl_log, wall_time_s: float, messages_rejected: int) -> dict:
     """The controller's view alone: measured positions stand in for the true ones."""
     ctrl, ctrl_stats = ctrl_log
+    if 'computed' not in ctrl:        # it ended before time started (a failed start-up)
+        raise RuntimeError('the controller logged no tick')
     traj = trajectory_from_controller(ctrl, cfg.dt_s)
     if len(traj.t_s) < 2:
         raise RuntimeError('the controller received no measurements')

@@ -42,8 +42,9 @@ def run_node(name: str, factory: Callable[[], RehabNode],
 
 def use_fastdds_profile(environ=os.environ) -> None:
     """Point Fast DDS at config/fastdds.xml (a 100 ms writer heartbeat: a lost sample
-    is repaired within 0.1 s, not 3 s) unless the user chose a profile file.  Read when
-    the first participant is created, so call it before rclpy.init."""
+    is repaired within 0.1 s, not 3 s) unless the user chose a profile file, and
+    publish synchronously unless the user chose a publication mode.  Read when the
+    first participant is created, so call it before rclpy.init."""
     if 'FASTRTPS_DEFAULT_PROFILES_FILE' not in environ and FASTDDS_PROFILE_FILE.is_file():
         environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE_FILE)
     # rmw_fastrtps publishes from a thread of its own by default (ASYNCHRONOUS); with
