@@ -16,7 +16,10 @@ lockstep as separate processes, in its own ROS domain, recorded with ``--record`
 (the lockstep graph reproduces it bit for bit).  The report (``OUT/report.html``)
 overlays the three laws in each figure as the paper does (Figs. 3-15), tabulates our
 numbers, checks each of the paper's claims against them (met / not met), and lists
-every assumption made where the paper is silent.
+every assumption made where the paper is silent.  The baselines (``--baselines``: every
+other law of the config's ``laws`` table, by default PID, computed torque and
+Slotine-Li) run on the same scenarios with the same engine, and each claim says whether
+the NN laws do better than the best of them, equal or worse.
 
 With ``--seeds N`` (offline engine) every (network profile, scenario, law) runs as one
 batch over the seeds --seed .. --seed+N-1 and the report adds the seed study: rms
@@ -301,10 +304,11 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     baseline_modes = ([m for m in cfg.laws if m not in MODES] if args.baselines is None
                       else [m for m in args.baselines.split(',') if m])
-    unknown = [m for m in baseline_modes if m not in cfg.laws]
+    unknown = [m for m in baseline_modes if m not in cfg.laws or m in MODES]
     if unknown:
-        print(f'error: --baselines: unknown law {unknown[0]!r} (known: {sorted(cfg.laws)})',
-              file=sys.stderr)
+        others = sorted(m for m in cfg.laws if m not in MODES)
+        print(f'error: --baselines: {unknown[0]!r} is not a baseline (the laws besides '
+              f'the paper\'s three: {others})', file=sys.stderr)
         return 2
     plan = [(s, m) for s in args.scenarios for m in args.modes]
     baseline_plan = [(s, m) for s in args.scenarios for m in baseline_modes]
