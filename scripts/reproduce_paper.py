@@ -64,10 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--out', type=Path, default=ROOT / 'results' / 'reproduce_paper',
                         metavar='DIR', help='output directory (default results/reproduce_paper)')
     parser.add_argument('--engine', choices=('graph', 'offline'), default='offline',
-                        help='offline (default): the closed loop in this process, about half '
-                             'a minute of CPU for the nine runs; graph: each run as the ROS 2 '
-                             'node graph in lockstep, recorded, at about real time or slower: '
-                             'several minutes for the nine 40 s runs')
+                        help='offline (default): the closed loop in this process, about a '
+                             'minute of CPU for the 18 runs (the paper\'s nine and the '
+                             'baselines\' nine); graph: each run as the ROS 2 node graph in '
+                             'lockstep, recorded, at about real time or slower: several '
+                             'minutes for each nine 40 s runs')
     add_config_argument(parser)
     parser.add_argument('--duration', type=float, default=None, metavar='S',
                         help="simulated seconds per run (default: the config's run.duration_s, "

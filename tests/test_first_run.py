@@ -114,9 +114,9 @@ def test_reproduce_paper_runs_offline_by_default_and_its_help_says_how_long():
                           '--help'], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     help_text = ' '.join(out.stdout.split())
-    assert ('offline (default): the closed loop in this process, about half a minute of CPU'
-            in help_text)
-    assert 'several minutes for the nine 40 s runs' in help_text
+    assert ('offline (default): the closed loop in this process, about a minute of CPU for '
+            'the 18 runs' in help_text)
+    assert 'several minutes for each nine 40 s runs' in help_text
     code = ('import sys; sys.path.insert(0, "scripts"); import reproduce_paper as r; '
             'print(r.build_parser().parse_args([]).engine)')
     engine = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,

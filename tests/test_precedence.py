@@ -221,7 +221,7 @@ def test_a_simulated_run_uses_the_file_and_only_the_flags_typed(tmp_path):
 def test_the_paper_study_runs_the_files_gains_and_duration(tmp_path):
     user = parameter_file(tmp_path / 'user.yaml', FILE_RUN)
     run_script([SCRIPTS / 'reproduce_paper.py', '--config', user, '--modes', 'model_based',
-                '--scenarios', 'circle', '--out', tmp_path / 'paper'])
+                '--scenarios', 'circle', '--baselines', '', '--out', tmp_path / 'paper'])
     (result,) = json.loads((tmp_path / 'paper' / 'results.json').read_text())
     summary = result['summary']
     # the study's own axes (law, scenario) are the script's; the rest is the file's

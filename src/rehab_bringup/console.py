@@ -29,6 +29,7 @@ from rehab_msgs_py import topics
 __all__ = ['engage', 'reset', 'resume', 'status']
 
 LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'      # rmw's name of a node not discovered yet
 
 
 def _services(node, suffix: str, wait_s: float) -> list[str]:
@@ -57,11 +58,19 @@ def engage(node, wait_s: float = 2.0) -> list[str]:
     while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     publisher.publish(Bool(data=True))
-    end = time.monotonic() + 0.5        # latched: let every reader take it
-    while time.monotonic() < end:
+    # latched: a reader discovered later still takes it, so the stop goes out at once,
+    # and the list of its readers has up to wait_s more to fill in: a reader whose node
+    # name is not discovered yet is listed as _NODE_NAME_UNKNOWN_ (CI, loaded: "read by
+    # _NODE_NAME_UNKNOWN_, controller", the plant's name still unknown)
+    end, give_up = time.monotonic() + 0.5, time.monotonic() + 0.5 + wait_s
+
+    def readers() -> list[str]:
+        return sorted(i.node_name for i in node.get_subscriptions_info_by_topic(topics.ESTOP)
+                      if i.node_name != node.get_name())
+    while time.monotonic() < end or (UNKNOWN_NODE in readers()
+                                     and time.monotonic() < give_up):
         rclpy.spin_once(node, timeout_sec=0.05)
-    return sorted(i.node_name for i in node.get_subscriptions_info_by_topic(topics.ESTOP)
-                  if i.node_name != node.get_name())
+    return readers()
 
 
 def reset(node, wait_s: float = 2.0) -> dict[str, str]:
