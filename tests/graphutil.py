@@ -366,3 +366,37 @@ def assert_run_ok(result: subprocess.CompletedProcess, summary_path: Path,
         print(f"bringup exit 3, watchdog trips only: {safety['watchdog_trips']}")
         return
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def wall_clock_until_stable(tmp_path: Path, domain_id: int, args: list,
+                            timeout: float = 120.0) -> tuple[dict, list[dict]]:
+    """``bringup.py --clock wall ARGS`` (the real-time settings where the OS permits
+    them), made a second time only when the first run was not stable, or stopped, and
+    also did not keep time (more than 1 % of its ticks late or without a command: a
+    stall of the loaded machine, whose watchdogs command 0 N m).  Whether the loop keeps
+    time is the benchmarks' to measure.  Returns the last run's summary and every
+    attempt's figures; the caller asserts stability."""
+    realtime = 'on' if realtime_permitted() else 'off'
+    attempts: list[dict] = []
+    for attempt in range(2):
+        run_dir, out = tmp_path / f'run{attempt}', tmp_path / f's{attempt}.json'
+        result = run_script('bringup.py', [
+            '--clock', 'wall', '--realtime', realtime, '--quiet', '--domain-id', domain_id,
+            '--run-dir', run_dir, '--summary-json', out, *args], domain_id, timeout)
+        # a starved loop may end in a (correct) safety stop; then it did not keep time
+        assert_run_ok(result, out, allow_stops=True)
+        assert wait_no_processes(str(run_dir)) == []
+        summary = load_json(out)
+        stops = [e for e in summary['safety']['events'] if 'watchdog' not in e['kind']]
+        timing = summary['timing']
+        late = timing['deadline_misses'] + timing['ticks_without_command']
+        kept_time = late <= 0.01 * summary['ticks']
+        attempts.append({'stable': summary['stable'], 'kept_time': kept_time,
+                         'deadline_misses': timing['deadline_misses'],
+                         'ticks_without_command': timing['ticks_without_command'],
+                         'period_ms': timing['period_ms'],
+                         'rms_error_rad': summary['rms_error_rad'], 'stops': stops})
+        if (summary['stable'] and not stops) or kept_time:
+            break
+    print(f'wall-clock attempts: {attempts}')
+    return summary, attempts

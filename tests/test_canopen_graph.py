@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import pytest
 
-from graphutil import ROOT, load_json, realtime_permitted, run_script, wait_no_processes
+from graphutil import ROOT, load_json, run_script, wait_no_processes, wall_clock_until_stable
 
 pytestmark = pytest.mark.graph
 
@@ -46,29 +46,10 @@ def test_the_wall_clock_circle_on_emulated_drives_at_the_bus_rate_is_stable(tmp_
     tests/test_graph.py, a run that is not stable and did not keep time (more than 1 %
     of the ticks late or without a command: a stall of the loaded machine) is made once
     more; timing is bench/benchmark_canopen.py's to measure."""
-    realtime = 'on' if realtime_permitted() else 'off'
-    attempts = []
-    for attempt in range(2):
-        run_dir, out = tmp_path / f'run{attempt}', tmp_path / f'wall{attempt}.json'
-        result = run_script('bringup.py', [
-            '--plant', 'canopen', '--emulate', '--clock', 'wall', '--config',
-            str(ROOT / 'config' / 'canopen_wall.yaml'), '--mode', 'output_feedback',
-            '--duration', '8', '--settle', '2', '--realtime', realtime, '--quiet',
-            '--domain-id', str(domain_id), '--run-dir', str(run_dir), '--summary-json',
-            str(out)], domain_id, timeout=600)
-        assert result.returncode in (0, 3), result.stdout + result.stderr
-        summary = load_json(out)
-        assert summary['clock'] == 'wall' and summary['gains'] == 'deployment'
-        stops = [e for e in summary['safety']['events'] if 'watchdog' not in e['kind']]
-        timing = summary['timing']
-        late = timing['deadline_misses'] + timing['ticks_without_command']
-        kept_time = late <= 0.01 * summary['ticks']
-        attempts.append({'stable': summary['stable'], 'kept_time': kept_time,
-                         'rms_error_rad': summary['rms_error_rad'], 'timing': timing,
-                         'stops': stops})
-        assert wait_no_processes(str(run_dir)) == []
-        if (summary['stable'] and not stops) or kept_time:
-            break
-    print(f'canopen wall-clock attempts: {attempts}')
+    summary, attempts = wall_clock_until_stable(tmp_path, domain_id, [
+        '--plant', 'canopen', '--emulate', '--config',
+        ROOT / 'config' / 'canopen_wall.yaml', '--mode', 'output_feedback',
+        '--duration', '8', '--settle', '2'], timeout=600)
+    assert summary['clock'] == 'wall' and summary['gains'] == 'deployment'
     assert attempts[-1]['stable'] and attempts[-1]['stops'] == [], attempts
     assert summary['ticks'] == 8 * 250          # the loop ran at the file's rate

@@ -17,6 +17,7 @@ from graphutil import (
     start_bringup_until_running,
     stop,
     wait_no_processes,
+    wall_clock_until_stable,
 )
 from rehab_bringup.nodes import module_of
 
@@ -62,35 +63,11 @@ def test_wall_clock_graph_with_deployment_gains_stays_stable(tmp_path, domain_id
     42 and 69) and the run is still stable.  Like a robot's control loop, the run has the
     wall clock's real-time settings where the OS permits them (bringup --realtime on; the
     other tests turn them off)."""
-    realtime = 'on' if realtime_permitted() else 'off'
-    attempts = []
-    for attempt in range(2):
-        run_dir = tmp_path / f'run{attempt}'
-        result = run_script('bringup.py', [
-            '--clock', 'wall', '--duration', '4', '--settle', '2', '--quiet',
-            '--realtime', realtime, '--domain-id', domain_id, '--run-dir', run_dir,
-            '--summary-json', tmp_path / f's{attempt}.json'], domain_id)
-        # a starved loop may end in a (correct) safety stop; then it did not keep time
-        assert_run_ok(result, tmp_path / f's{attempt}.json', allow_stops=True)
-        assert wait_no_processes(str(run_dir)) == []
-        summary = load_json(tmp_path / f's{attempt}.json')
-        stops = [e for e in summary['safety']['events'] if 'watchdog' not in e['kind']]
-        assert summary['clock'] == 'wall'
-        assert summary['gains'] == 'deployment'     # the wall clock's default
-        timing = summary['timing']
-        late = timing['deadline_misses'] + timing['ticks_without_command']
-        kept_time = late <= 0.01 * summary['ticks']
-        attempts.append({'stable': summary['stable'], 'kept_time': kept_time,
-                         'deadline_misses': timing['deadline_misses'],
-                         'ticks_without_command': timing['ticks_without_command'],
-                         'period_ms': timing['period_ms'],
-                         'max_abs_error_rad': summary['max_abs_error_rad'], 'stops': stops})
-        good = summary['stable'] and stops == []
-        if good or kept_time:
-            break
-    print(f'wall-clock attempts: {attempts}')
-    last = attempts[-1]
-    assert last['stable'] and last['stops'] == [], attempts
+    summary, attempts = wall_clock_until_stable(
+        tmp_path, domain_id, ['--duration', '4', '--settle', '2'])
+    assert summary['clock'] == 'wall'
+    assert summary['gains'] == 'deployment'     # the wall clock's default
+    assert attempts[-1]['stable'] and attempts[-1]['stops'] == [], attempts
 
 
 @pytest.mark.parametrize('victim', ['controller', 'observer'])
