@@ -91,6 +91,7 @@ def sample_rss_until_exit(proc: subprocess.Popen, run_dir: Path, every_s: float
     once time runs (and once as it starts)."""
     samples: dict[str, list[tuple[float, int]]] = {}
     t0 = None
+    interrupted = False
     while proc.poll() is None:
         if t0 is None and time_started(run_dir):
             t0 = time.monotonic()
@@ -104,6 +105,14 @@ def sample_rss_until_exit(proc: subprocess.Popen, run_dir: Path, every_s: float
             proc.wait(timeout=every_s if t0 is not None else 0.2)
         except subprocess.TimeoutExpired:
             pass
+        except KeyboardInterrupt:
+            # Ctrl-C reached bringup too (one process group): it stops the graph and
+            # writes its summary, which we wait for and report, the part that ran
+            if interrupted:
+                raise
+            interrupted = True
+            print('soak: interrupted; waiting for bringup to stop the graph and write its '
+                  'summary (Ctrl-C again to abandon the report)', flush=True)
     return samples
 
 
@@ -188,30 +197,41 @@ def losses(summary: dict, nodes: dict[str, dict]) -> tuple[dict, dict]:
 
 
 def run_soak(args) -> dict:
-    seconds = args.minutes * 60.0
+    if args.keep is not None:
+        if args.keep.exists():
+            raise SystemExit(f'soak: {args.keep} exists already')
+        return _run_soak(args, args.keep)
     with tempfile.TemporaryDirectory(prefix='rehab_soak_') as tmp:
-        run_dir, bag = Path(tmp) / 'run', Path(tmp) / 'bag'
-        cmd = [sys.executable, str(ROOT / 'scripts' / 'bringup.py'), '--clock', 'wall',
-               '--mode', args.mode, '--duration', str(seconds), '--domain-id',
-               str(args.domain_id), '--run-dir', str(run_dir), '--summary-json',
-               str(run_dir / 'summary.json'), '--record', str(bag), '--no-respawn',
-               '--quiet']
-        print(f'soak: {args.minutes:g} min wall clock, {args.mode}, recorded', flush=True)
-        proc = subprocess.Popen(cmd)
-        rss = sample_rss_until_exit(proc, run_dir, args.rss_every_s)
-        code = proc.returncode
-        summary = json.loads((run_dir / 'summary.json').read_text())
-        nodes = {p.stem: json.loads(p.read_text()) for p in run_dir.glob('*.json')
-                 if p.stem != 'summary'}
-        plant_log, ctrl_log = load_node_log(run_dir, 'plant'), load_node_log(run_dir,
-                                                                            'controller')
-        ticks = int(nodes['plant']['ticks_completed'])
-        minutes = per_minute(plant_log[0], ctrl_log[0], ticks)
+        return _run_soak(args, Path(tmp))
+
+
+def _run_soak(args, where: Path) -> dict:
+    seconds = args.minutes * 60.0
+    run_dir, bag = where / 'run', where / 'bag'
+    cmd = [sys.executable, str(ROOT / 'scripts' / 'bringup.py'), '--clock', 'wall',
+           '--mode', args.mode, '--duration', str(seconds), '--domain-id',
+           str(args.domain_id), '--run-dir', str(run_dir), '--summary-json',
+           str(run_dir / 'summary.json'), '--record', str(bag), '--no-respawn',
+           '--quiet']
+    print(f'soak: {args.minutes:g} min wall clock, {args.mode}, recorded', flush=True)
+    proc = subprocess.Popen(cmd)
+    rss = sample_rss_until_exit(proc, run_dir, args.rss_every_s)
+    code = proc.returncode
+    summary = json.loads((run_dir / 'summary.json').read_text())
+    nodes = {p.stem: json.loads(p.read_text()) for p in run_dir.glob('*.json')
+             if p.stem != 'summary'}
+    plant_log, ctrl_log = load_node_log(run_dir, 'plant'), load_node_log(run_dir,
+                                                                        'controller')
+    ticks = int(nodes['plant']['ticks_completed'])
+    minutes = per_minute(plant_log[0], ctrl_log[0], ticks)
     plant = nodes['plant']
+    if ticks < int(round(seconds * 1000)):
+        print(f'soak: the run ended after {ticks / 60000:.2f} of {args.minutes:g} min '
+              f'(exit {code}); the report covers that part', flush=True)
     clock_drift_ms = plant['run_wall_s'] * 1e3 - ticks * 1.0
     data_losses, timing_losses = losses(summary, nodes)
     report = {
-        'exit_code': code, 'minutes': args.minutes, 'ticks': ticks,
+        'exit_code': code, 'minutes': round(ticks / 60000, 3), 'ticks': ticks,
         'memory': {n: memory(rss.get(n, []), nodes.get(n, {})) for n in sorted(nodes)},
         'per_minute': minutes, 'clock_drift_ms': clock_drift_ms,
         'drift': drift(minutes, clock_drift_ms),
@@ -304,6 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help='fail when a per-tick log holds more chunks (1024 ticks '
                              'each) in memory at the end')
     parser.add_argument('--json', type=Path, help='write the whole report here')
+    parser.add_argument('--keep', type=Path, metavar='DIR',
+                        help='keep the node logs (DIR/run) and the bag (DIR/bag) to study '
+                             'a failed soak (default: a temporary directory, removed)')
     parser.add_argument('--record', action='store_true',
                         help='write docs/benchmarks/soak.md')
     return parser

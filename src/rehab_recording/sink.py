@@ -24,6 +24,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from rehab_config.errors import ConfigError
 from rehab_msgs_py import topics
+from rehab_node_base.counters import ThrottledLog
 from rehab_node_base.wall_clock import wall_ns
 from rehab_recording.bag_files import BagFiles, is_disk_error
 from rehab_recording.bag_format import (
@@ -56,6 +57,10 @@ class BagSink:
         self.bag_dir, self.settings, self.per_tick = bag_dir, settings, per_tick
         self.clock_mode, self.sim, self.dt_ns = clock_mode, clock_mode == 'sim', dt_ns
         self.logger, self.on_run_info = logger, on_run_info
+        # not rclpy's throttle_duration_sec: it costs 0.6 ms a call even when it
+        # suppresses the line, and a gap per message then made the taker fall further
+        # behind, which made more gaps (a 60 s wall-clock run lost 83 % of its messages)
+        self.throttled = ThrottledLog(logger)
         # --- the bag (opened now, so a bad path fails before the run starts)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.writer = Writer(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -252,8 +257,8 @@ class BagSink:
         name = TOPIC_TABLE[index].name
         if seq > last + 1:
             self.seq_gaps[name] += seq - last - 1
-            self.logger.warning(f'{name}: {seq - last - 1} messages lost before the '
-                                f'recorder', throttle_duration_sec=1.0)
+            self.throttled(f'gap {name}', lambda: f'{name}: {seq - last - 1} messages lost '
+                           f'before the recorder ({self.seq_gaps[name]} so far)')
 
     def _track_tick(self, index: int, data: bytes) -> None:
         """Sim time without DDS sequence numbers: count gaps in the tick sequence."""
@@ -269,8 +274,8 @@ class BagSink:
         last = self._last_tick.get(name, -1)
         if tick > last + 1:
             self.tick_gaps[name] += tick - last - 1
-            self.logger.warning(f'{name}: ticks {last + 1}..{tick - 1} missing from '
-                                f'the recording', throttle_duration_sec=1.0)
+            self.throttled(f'ticks {name}', lambda: f'{name}: ticks {last + 1}..{tick - 1} '
+                           f'missing from the recording ({self.tick_gaps[name]} so far)')
         elif tick <= last:
             self.duplicates[name] += 1
             return
