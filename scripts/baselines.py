@@ -62,9 +62,10 @@ def run_one(job: tuple) -> dict:
     mode, network, scenario, plant, seed, scale = job
     cfg = load_config(overrides={'/**': {'run': {
         'mode': mode, 'network': network, 'scenario': scenario,
-        # a scaled-down run (a quick look) settles over a quarter of its length at most
+        # a scaled-down run (a quick look) settles over a quarter of its length at most;
+        # a full one over SETTLE_S, as the page's header says (the 10 s step included)
         'duration_s': DURATIONS_S[scenario] * scale,
-        'settle_s': min(SETTLE_S, DURATIONS_S[scenario] * scale / 4)}},
+        'settle_s': SETTLE_S if scale >= 1 else min(SETTLE_S, DURATIONS_S[scenario] * scale / 4)}},
         'plant': {'seed': seed}})
     _, kind, effects = PLANTS[plant]
     effect_set = None if effects is None else cfg.plant.mujoco.effect_sets[effects]

@@ -290,7 +290,6 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        time.sleep(float(os.environ.get("XX_WAIT", "0")))
         codes = supervisor.stop(order=['plant', 'composed', EMULATOR, 'controller',
                                        'observer', 'reference'])
         if recording is not None:  # --record: only now, so it has /rehab/run_info

@@ -67,7 +67,7 @@ class RecorderNode(RehabNode):
         # them with its own wait set and takes in batches
         self.sub_node = rclpy.create_node(f'{NODE_NAME}_subscriptions', context=self.context,
                                           start_parameter_services=False)
-        self.subs = subscribe_all(self.sub_node)
+        self.subs = subscribe_all(self.sub_node, self.clock_mode)
         self.taker = Taker(self.sink, self.subs, self.context, self.get_logger(),
                            batch_period_s=rt.batch_period_s,
                            flush_period_s=rt.flush_period_s, lag_warn_s=rt.lag_warn_s)

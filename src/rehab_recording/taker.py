@@ -19,14 +19,28 @@ def _noop(_msg) -> None:
     """Never called: the taker takes the messages itself."""
 
 
-def subscribe_all(node) -> dict:
+def subscribe_all(node, clock_mode: str) -> dict:
     """A raw subscription to every topic of the table on ``node`` (one no executor
-    spins): RELIABLE + KEEP_ALL, latched topics TRANSIENT_LOCAL, so nothing is lost."""
+    spins), KEEP_ALL (30 s of 1 kHz samples, config/fastdds.xml); latched topics
+    RELIABLE + TRANSIENT_LOCAL.  The per-tick topics are RELIABLE in lockstep, where
+    their writers keep 3 s for a recorder that lags; on the wall clock, where they
+    keep only the newest sample, BEST_EFFORT: a reliable reader gets nothing repaired
+    from such a writer, but a sample it missed holds back the later ones until the
+    writer's next heartbeat, and the ones queued behind it were lost.  Measured next
+    to a two-process sweep, four 30 s wall-clock runs each: reliable lost 19040,
+    6218, best effort 28, 183 (docs/reference/clocks.md, "The recorder")."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return {spec.name: node.create_subscription(spec.cls, spec.name, _noop, QoSProfile(
-        depth=1000, history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.latched
-                    else DurabilityPolicy.VOLATILE)), raw=True) for spec in TOPIC_TABLE}
+
+    def qos(spec) -> QoSProfile:
+        reliable = spec.latched or not spec.per_tick or clock_mode == 'sim'
+        return QoSProfile(
+            depth=1000, history=HistoryPolicy.KEEP_ALL,
+            reliability=(ReliabilityPolicy.RELIABLE if reliable
+                         else ReliabilityPolicy.BEST_EFFORT),
+            durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.latched
+                        else DurabilityPolicy.VOLATILE))
+    return {spec.name: node.create_subscription(spec.cls, spec.name, _noop, qos(spec), raw=True)
+            for spec in TOPIC_TABLE}
 
 
 def take_all(entries, since_ns: int | None = None) -> list:

@@ -1,0 +1,119 @@
+#!/usr/bin/env python3
+"""Does the recorder keep every sample of the wall-clock graph, quiet and next to load?
+
+On the wall clock the recorder runs below the graph's four real-time nodes (bringup's
+RT_PRIORITY), which take most of the two cores; its loop may fall seconds behind.  This
+runs ``bringup.py --clock wall --record`` ``--runs`` times for ``--seconds`` each, next
+to ``--hogs`` CPU hogs at the normal priority, and reports per run what the recorder
+counted (rehab_recording: DDS sequence gaps, and the plant's own count at the end), how
+far its loop fell behind, its CPU, and the graph's safety verdict.  Target: nothing
+dropped.
+
+    python bench/recorder_loss.py --runs 3 --seconds 30 --hogs 0 [--record]
+    python bench/recorder_loss.py --runs 3 --seconds 30 --hogs 2 [--record]
+
+``--record`` writes docs/benchmarks/recorder_<hogs>_hogs.md.
+"""
+from __future__ import annotations
+
+import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from rehab_analysis.bench_record import BenchmarkRecord
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+HOG = 'while True: pass'
+
+
+def graph_env(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    env.pop('REHAB_REALTIME', None)            # bringup's default: on with the wall clock
+    return env
+
+
+def one_run(work: Path, domain_id: int, seconds: float) -> dict:
+    result = subprocess.run(
+        [PY, str(ROOT / 'scripts' / 'bringup.py'), '--clock', 'wall', '--duration',
+         str(seconds), '--record', str(work / 'bag'), '--no-respawn', '--quiet',
+         '--domain-id', str(domain_id), '--run-dir', str(work / 'run'), '--summary-json',
+         str(work / 's.json')], env=graph_env(domain_id), capture_output=True, text=True,
+        timeout=seconds + 180)
+    try:
+        recorder = json.loads((work / 'run' / 'recorder.json').read_text())
+        summary = json.loads((work / 's.json').read_text())
+    except (OSError, ValueError) as err:
+        return {'exit': result.returncode, 'error': f'{type(err).__name__}: {err}',
+                'dropped': None}
+    return {'exit': result.returncode, 'dropped': recorder['dropped'],
+            'sequence_gaps': sum(recorder['sequence_gaps'].values()),
+            'messages': sum(recorder['messages'].values()),
+            'lag_peak_ms': recorder['lag_peak_ms'], 'backlog_peak': recorder['backlog_peak'],
+            'cpu_s': recorder['cpu_s'], 'verdict': summary['safety']['verdict'],
+            'deadline_misses': summary['timing'].get('deadline_misses')}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (also read by the docs' CLI reference)."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--runs', type=int, default=3)
+    parser.add_argument('--seconds', type=float, default=30.0)
+    parser.add_argument('--hogs', type=int, default=0,
+                        help='CPU hogs at the normal priority beside the graph')
+    parser.add_argument('--domain-id', type=int, default=63)
+    parser.add_argument('--record', action='store_true',
+                        help='write docs/benchmarks/recorder_<hogs>_hogs.md')
+    return parser
+
+
+def main() -> int:
+    args = build_parser().parse_args()
+    record = BenchmarkRecord(f'recorder_{args.hogs}_hogs',
+                             f'The recorder on the wall clock, next to {args.hogs} CPU hog(s)')
+    hogs = [subprocess.Popen([PY, '-c', HOG]) for _ in range(args.hogs)]
+    rows = []
+    try:
+        for i in range(args.runs):
+            with tempfile.TemporaryDirectory() as tmp:
+                r = one_run(Path(tmp), args.domain_id, args.seconds)
+            rows.append(r)
+            print(f'run {i + 1}: ' + ', '.join(f'{k} {v}' for k, v in r.items()), flush=True)
+            time.sleep(1.0)
+    finally:
+        for hog in hogs:
+            hog.kill()
+    lossless = sum(r['dropped'] == 0 for r in rows)
+    print(f'{lossless} of {len(rows)} runs lost nothing')
+    if args.record:
+        lines = [f'{args.runs} runs of {args.seconds:g} s of `bringup.py --clock wall --record` '
+                 f'(the default wall-clock graph), next to {args.hogs} CPU hog(s) at the normal '
+                 f'priority. Target: nothing dropped. {lossless} of {len(rows)} runs lost '
+                 f'nothing.', '',
+                 'Dropped: samples lost between the publishers and the bag (the larger of the '
+                 "DDS sequence gaps and the plant's own count against the bag's). Lag: how "
+                 "long the oldest message of a batch waited to be taken (the recorder's loop "
+                 'behind the graph).', '',
+                 '| run | exit | verdict | dropped | sequence gaps | messages | lag peak [ms] '
+                 '| backlog peak | recorder CPU [s] | deadline misses |',
+                 '|---|---|---|---|---|---|---|---|---|---|']
+        for i, r in enumerate(rows, 1):
+            lines.append(f"| {i} | {r['exit']} | {r.get('verdict', r.get('error'))} | "
+                         f"{r['dropped']} | {r.get('sequence_gaps', '-')} | "
+                         f"{r.get('messages', '-')} | {r.get('lag_peak_ms', '-')} | "
+                         f"{r.get('backlog_peak', '-')} | {r.get('cpu_s', '-')} | "
+                         f"{r.get('deadline_misses', '-')} |")
+        print(f'wrote {record.write(chr(10).join(lines))}')
+    return 0 if lossless == len(rows) else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
