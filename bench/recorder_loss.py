@@ -12,7 +12,7 @@ dropped.
     python bench/recorder_loss.py --runs 3 --seconds 30 --hogs 0 [--record]
     python bench/recorder_loss.py --runs 3 --seconds 30 --hogs 2 [--record]
 
-``--record`` writes docs/benchmarks/recorder_<hogs>_hogs.md.
+``--record`` writes docs/benchmarks/recorder.md.
 """
 from __future__ import annotations
 
@@ -71,13 +71,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help='CPU hogs at the normal priority beside the graph')
     parser.add_argument('--domain-id', type=int, default=63)
     parser.add_argument('--record', action='store_true',
-                        help='write docs/benchmarks/recorder_<hogs>_hogs.md')
+                        help='write docs/benchmarks/recorder.md')
     return parser
 
 
 def main() -> int:
     args = build_parser().parse_args()
-    record = BenchmarkRecord(f'recorder_{args.hogs}_hogs',
+    record = BenchmarkRecord('recorder',
                              f'The recorder on the wall clock, next to {args.hogs} CPU hog(s)')
     hogs = [subprocess.Popen([PY, '-c', HOG]) for _ in range(args.hogs)]
     rows = []
