@@ -42,6 +42,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'src'))
+from _graph import graph_env  # noqa: E402
 from rehab_analysis.bench_record import BenchmarkRecord  # noqa: E402
 from rehab_bringup.nodes import module_of  # noqa: E402
 from rehab_controller.input_sync import ReferenceHorizon  # noqa: E402
@@ -68,12 +69,6 @@ CRITICAL = {
 }
 NOT_PER_TICK = ('/rehab/', '/diagnostics')
 
-
-def graph_env(domain_id: int) -> dict[str, str]:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED='1',
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    env.pop('ROS_LOCALHOST_ONLY', None)
-    return env
 
 
 def node_pids(run_dir: Path) -> dict[str, int]:

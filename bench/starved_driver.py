@@ -29,19 +29,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from _graph import graph_env, start_hogs
 from rehab_analysis.bench_record import BenchmarkRecord
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
-HOG = 'while True: pass'
 
-
-def graph_env(domain_id: int) -> dict[str, str]:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
-    env.pop('ROS_LOCALHOST_ONLY', None)
-    env.pop('REHAB_REALTIME', None)            # bringup's default: on with the wall clock
-    return env
 
 
 def one_run(work: Path, domain_id: int, seconds: float, realtime: str) -> dict:
@@ -100,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main() -> int:
     args = build_parser().parse_args()
     record = BenchmarkRecord('starved_driver', 'A driver at normal priority next to a CPU hog')
-    hogs = [subprocess.Popen([PY, '-c', HOG]) for _ in range(args.hogs)]
+    hogs = start_hogs(args.hogs)
     rows = []
     try:
         for i in range(args.runs):

@@ -38,11 +38,13 @@ def test_two_minutes_of_the_wall_clock_graph_keep_memory_flat_and_lose_nothing(
     print(json.dumps(report['per_minute']), report['data_losses'], report['timing_losses'])
     assert {'plant', 'controller', 'observer', 'reference', 'recorder'} <= set(report['memory'])
     assert report['bag_bytes'] > 0
-    # Not met on a loaded machine (issue 30): the recorder, below the graph's four
-    # real-time nodes that take about 1.9 of the 2 cores, falls seconds behind and its
-    # keep-last-1 writers drop what it did not take (CI, loaded: 21 and 7 messages in
-    # two minutes; the hour, quiet: thousands).  Everything else is asserted; that loss
-    # is reported as an expected failure until the recorder's path is redesigned.
+    # Not always met (issue 30): the recorder's loop, below the graph's four real-time
+    # nodes that take most of the 2 cores, may fall seconds behind; its readers hold
+    # 30 s (config/fastdds.xml) and its receive threads run above the control path, so
+    # that lag loses nothing, but single samples are still lost at the transport now
+    # and then (quiet, bench/recorder_loss.py: 0, 0 and 2 of 180000 in three 30 s runs;
+    # next to load, tens to thousands).  Everything else is asserted; that loss is
+    # reported as an expected failure, with its count.
     recorder_loss = [f for f in report['failures'] if f.startswith('loss: recorder_dropped')]
     others = [f for f in report['failures'] if f not in recorder_loss]
     assert others == [], report['failures']
