@@ -18,13 +18,10 @@
   would be a second publisher on its topics.  bringup restarts it once the dead one is
   gone.  A process must be unscheduled for 4 s before its peers drop it.
 
-  Readers: at most 30000 samples held per topic (Fast DDS default: 5000).  The
-  recorder's readers are KEEP_ALL; Fast DDS then caps a reader's history at max_samples,
-  and a recorder that fell 5 s behind at 1 kHz (a loaded machine starves it below the
-  real-time nodes) had every later sample refused and lost (a 1 kHz writer, a reader
-  that takes nothing for 8 s: 5000 of 8000 kept with the default, 8000 with this).
-  30 s of one topic at 1 kHz; keep-last readers are still bounded by their depth, and
-  the history grows only as samples wait (allocated on demand).
+  Readers keep Fast DDS's limits (a KEEP_ALL reader, the recorder's, holds at most 5000
+  samples).  Raised to 30000, a recorder that fell behind paid for each new sample in
+  proportion to those waiting: its receive thread took a third of a core (docs/
+  reference/clocks.md, "The recorder").
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="rehab_default_participant" is_default_profile="true">
@@ -42,12 +39,4 @@
       <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
     </times>
   </data_writer>
-  <data_reader profile_name="rehab_default_reader" is_default_profile="true">
-    <topic>
-      <resourceLimitsQos>
-        <max_samples>30000</max_samples>
-        <max_samples_per_instance>30000</max_samples_per_instance>
-      </resourceLimitsQos>
-    </topic>
-  </data_reader>
 </profiles>

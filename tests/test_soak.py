@@ -38,13 +38,12 @@ def test_two_minutes_of_the_wall_clock_graph_keep_memory_flat_and_lose_nothing(
     print(json.dumps(report['per_minute']), report['data_losses'], report['timing_losses'])
     assert {'plant', 'controller', 'observer', 'reference', 'recorder'} <= set(report['memory'])
     assert report['bag_bytes'] > 0
-    # Not always met (issue 30): the recorder's loop, below the graph's four real-time
-    # nodes that take most of the 2 cores, may fall seconds behind; its readers hold
-    # 30 s (config/fastdds.xml) and its receive threads run above the control path, so
-    # that lag loses nothing, but single samples are still lost at the transport now
-    # and then (quiet, bench/recorder_loss.py: 0, 0 and 2 of 180000 in three 30 s runs;
-    # next to load, tens to thousands).  Everything else is asserted; that loss is
-    # reported as an expected failure, with its count.
+    # Not met (issue 30): the recorder, below the graph's four real-time nodes that
+    # take most of the 2 cores, falls seconds behind and loses what its readers could
+    # not hold (5000 samples a topic) and single samples at the transport (quiet,
+    # bench/recorder_loss.py: a few in 180000 per 30 s run; next to load, hundreds to
+    # thousands).  Everything else is asserted; that loss is reported as an expected
+    # failure, with its count, until the recorder's path is redesigned.
     recorder_loss = [f for f in report['failures'] if f.startswith('loss: recorder_dropped')]
     others = [f for f in report['failures'] if f not in recorder_loss]
     assert others == [], report['failures']

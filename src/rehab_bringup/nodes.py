@@ -15,7 +15,7 @@ from rehab_config.registry import lookup
 from rehab_msgs_py import contract
 from rehab_msgs_py.contract import REFERENCE_RESEND_TICKS
 
-__all__ = ['NodeEntry', 'NODES', 'GRAPH_NODES', 'RT_PRIORITY', 'RT_RECEIVE_PRIORITY', 'module_of',
+__all__ = ['NodeEntry', 'NODES', 'GRAPH_NODES', 'RT_PRIORITY', 'module_of',
            'name_of_module', 'node_class', 'graph_readers', 'node_specs',
            'managed_names', 'plant_start_parameters', 'readers_parameter', 'realtime']
 
@@ -139,13 +139,13 @@ def node_specs(args, cfg, params_file: Path, run_dir: Path) -> list[NodeSpec]:
 
 
 # SCHED_FIFO priorities: the plant's loop above the critical path above the rest.
-# The recorder's loop below them all, above the normal scheduler: it may fall seconds
-# behind (its readers hold 30 s, config/fastdds.xml).  Its DDS receive threads above
-# the critical path, below the plant's loop: what they do not move into the readers'
-# history in time overflows a shared-memory port and is lost (runtime.rt_receive_priority).
+# The recorder below them all (its DDS threads too), above the normal scheduler.  Not
+# above the control path: its receive threads' work grows with the samples waiting in
+# its readers, and at 75 they took a third of a core from the controller and the
+# observer in the hour's soak, which ended in a limit stop (docs/reference/clocks.md,
+# "The recorder").
 RT_PRIORITY = {'plant': 80, 'composed': 80, 'observer': 70, 'controller': 70, 'reference': 60,
                'recorder': 40}
-RT_RECEIVE_PRIORITY = {'recorder': 75}
 
 
 def realtime(args, name: str) -> dict[str, str]:
@@ -154,8 +154,6 @@ def realtime(args, name: str) -> dict[str, str]:
     if not on or name not in RT_PRIORITY:
         return {}
     params = {'runtime.rt_priority': str(RT_PRIORITY[name]), 'runtime.rt_lock_memory': 'true'}
-    if name in RT_RECEIVE_PRIORITY:
-        params['runtime.rt_receive_priority'] = str(RT_RECEIVE_PRIORITY[name])
     if args.rt_cpus and name in ('plant', 'composed'):
         params['runtime.rt_cpus'] = args.rt_cpus
     return params

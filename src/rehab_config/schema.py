@@ -595,7 +595,6 @@ class RuntimeParams(_Model):
     modules: Text = ''                      # composed process: comma-separated node modules
     # real time (rehab_node_base/realtime.py checks the values in detail)
     rt_priority: Integer(minimum=0) = 0     # SCHED_FIFO priority 1..99; 0 = off
-    rt_receive_priority: Integer(minimum=0) = 0  # of the dds.* threads; 0 = rt_priority
     rt_cpus: CpuList = ''                   # CPU affinity, e.g. '1' or '0,1'; '' = off
     rt_lock_memory: Flag = False            # mlockall
     # live view (rehab_live/bridge_node.py)

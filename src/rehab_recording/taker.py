@@ -21,13 +21,13 @@ def _noop(_msg) -> None:
 
 def subscribe_all(node, clock_mode: str) -> dict:
     """A raw subscription to every topic of the table on ``node`` (one no executor
-    spins), KEEP_ALL (30 s of 1 kHz samples, config/fastdds.xml); latched topics
+    spins), KEEP_ALL (Fast DDS holds 5000 waiting samples a topic); latched topics
     RELIABLE + TRANSIENT_LOCAL.  The per-tick topics are RELIABLE in lockstep, where
     their writers keep 3 s for a recorder that lags; on the wall clock, where they
     keep only the newest sample, BEST_EFFORT: a reliable reader gets nothing repaired
     from such a writer, but a sample it missed holds back the later ones until the
     writer's next heartbeat, and the ones queued behind it were lost.  Measured next
-    to a two-process sweep, four 30 s wall-clock runs each: reliable lost 19040,
+    to a two-process sweep, two 30 s wall-clock runs each: reliable lost 19040,
     6218, best effort 28, 183 (docs/reference/clocks.md, "The recorder")."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
