@@ -12,6 +12,7 @@ from rehab_config.schema import (
     config_from_node_parameters,
     runtime_params,
 )
+from rehab_node_base.counters import ThrottledLog
 
 __all__ = ['NodeParams', 'guard_parameter_services', 'load_params', 'refusal']
 
@@ -72,6 +73,8 @@ def guard_parameter_services(node, count) -> None:
     the node.  So each parameter service's callback is wrapped: an exception becomes a
     refusal with the reason (set) or an empty answer (get, list, ...), and is counted.
     """
+    log = ThrottledLog(node.get_logger())   # not throttle_duration_sec: 0.6 ms a call
+
     def guarded(callback, service_name):
         def answer(request, response):
             try:
@@ -79,8 +82,7 @@ def guard_parameter_services(node, count) -> None:
             except Exception as err:  # noqa: BLE001 - any malformed request
                 reason = f'refused: malformed request: {type(err).__name__}: {err}'
                 count('parameter_requests_malformed')
-                node.get_logger().warning(f'{service_name}: {reason}',
-                                          throttle_duration_sec=1.0)
+                log(f'malformed {service_name}', f'{service_name}: {reason}')
                 if hasattr(response, 'results'):          # SetParameters
                     response.results = [SetParametersResult(successful=False, reason=reason)
                                         for _ in request.parameters]
