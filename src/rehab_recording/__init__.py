@@ -12,7 +12,8 @@ connection in the bag when its publishers are seen (their offered QoS and type
 hash go into metadata.yaml, as rosbag2 does) or when its first message arrives.
 
 * **No loss in lockstep.**  Subscriptions are RELIABLE + KEEP_ALL (latched topics
-  TRANSIENT_LOCAL).  They belong to a helper node that no executor spins: a taker
+  TRANSIENT_LOCAL; on the wall clock the per-tick ones are BEST_EFFORT, as their
+  keep-last-1 writers could repair nothing: ``taker.subscribe_all``).  They belong to a helper node that no executor spins: a taker
   thread waits on them with its own wait set, lets ``runtime.batch_period_s`` of
   messages collect, takes them all, orders them by reception time and writes them
   (in a composed process the executor does the same from a timer instead, so no
