@@ -13,15 +13,15 @@ hash go into metadata.yaml, as rosbag2 does) or when its first message arrives.
 
 * **No loss in lockstep.**  Subscriptions are RELIABLE + KEEP_ALL (latched topics
   TRANSIENT_LOCAL; on the wall clock the per-tick ones are BEST_EFFORT, as their
-  keep-last-1 writers could repair nothing: ``taker.subscribe_all``).  They belong to a helper node that no executor spins: a taker
-  thread waits on them with its own wait set, lets ``runtime.batch_period_s`` of
-  messages collect, takes them all, orders them by reception time and writes them
-  (in a composed process the executor does the same from a timer instead, so no
-  second Python thread competes for the GIL).  Taking in batches costs about half
-  the CPU of one executor callback per message.  A managed node, its activation
-  completes only once each per-tick subscription is matched to its publisher (plus
-  ``runtime.ready_grace_s`` so the publishers match it too), and bringup activates
-  the plant, which starts time, after it.
+  keep-last-1 writers could repair nothing: ``taker.subscribe_all``).  They belong to a
+  helper node that no executor spins: a taker thread waits on them with its own wait
+  set, lets ``runtime.batch_period_s`` of messages collect, takes them all, orders them
+  by reception time and writes them (in a composed process the executor does the same
+  from a timer instead, so no second Python thread competes for the GIL).  Taking in
+  batches costs about half the CPU of one executor callback per message.  A managed
+  node, its activation completes only once each per-tick subscription is matched to its
+  publisher (plus ``runtime.ready_grace_s`` so the publishers match it too), and
+  bringup activates the plant, which starts time, after it.
 * **Receive time.**  Each message is stored with the time it was received, as
   rosbag2 does.  With ``runtime.clock: sim`` that is *sim* time: the newest /clock
   value received before it (what ``ros2 bag record --use-sim-time`` does, but from
