@@ -252,7 +252,10 @@ class RosTester:
     def __init__(self, domain_id: int, name: str = 'tester'):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
+
+        from rehab_node_base.stale_shm import remove_stale_fastdds_files
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        remove_stale_fastdds_files()   # as every node process does before its participant
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)

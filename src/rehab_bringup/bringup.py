@@ -41,6 +41,7 @@ from rehab_bringup.supervisor import NodeDied, Supervisor, graph_environment
 from rehab_config.errors import ConfigError
 from rehab_config.schema import build_config, dump_tree, merge_trees
 from rehab_hardware.interface import backend_class
+from rehab_node_base.stale_shm import remove_stale_fastdds_files
 from rehab_safety.events import SAFETY_EVENT_EXIT, describe, exit_code_for
 
 STARTUP_TIMEOUT_S = 60.0
@@ -219,6 +220,11 @@ def run(args: argparse.Namespace, run_dir: Path) -> int:
           f'clock {args.clock} / domain {args.domain_id} / logs in {run_dir}'
           f'{"" if args.run_dir else " (removed after a good run; --run-dir DIR keeps them)"}',
           flush=True)
+    # before any participant of the run exists (rehab_node_base.stale_shm: a dead
+    # process's half-made port hangs every later node that gets its participant id)
+    stale = remove_stale_fastdds_files()
+    if stale.removed:
+        print(f'bringup: {stale.line()}', flush=True)
     try:
         if recording is not None:  # --record
             recording.start(env)

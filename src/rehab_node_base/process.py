@@ -30,6 +30,7 @@ from rehab_node_base.exit_protocol import (
 )
 from rehab_node_base.node import RehabNode
 from rehab_node_base.realtime import apply_realtime
+from rehab_node_base.stale_shm import remove_stale_fastdds_files
 
 __all__ = ['end_process', 'run_node', 'run_nodes', 'use_fastdds_profile']
 
@@ -70,6 +71,11 @@ def run_nodes(factories: list[tuple[str, Callable[[], RehabNode]]],
     """
     args = sys.argv if args is None else args
     use_fastdds_profile()
+    # a node started on its own (a user's driver, a respawn) cleans too; under bringup
+    # there is nothing left to remove by now (rehab_node_base.stale_shm)
+    stale = remove_stale_fastdds_files()
+    if stale.removed:
+        print(f'rehab-node: {stale.line()}', file=sys.stderr, flush=True)
     # Our own signal handling, not rclpy's: rclpy's shuts the context down on the
     # signal itself, so end_run could no longer publish the latched end-of-run
     # message ("publisher's context is invalid" after a Ctrl-C under `ros2 run`).
