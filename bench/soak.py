@@ -33,6 +33,7 @@ from __future__ import annotations
 import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
 import json
+import signal
 import subprocess
 import sys
 import tempfile
@@ -91,28 +92,34 @@ def sample_rss_until_exit(proc: subprocess.Popen, run_dir: Path, every_s: float
     once time runs (and once as it starts)."""
     samples: dict[str, list[tuple[float, int]]] = {}
     t0 = None
-    interrupted = False
-    while proc.poll() is None:
-        if t0 is None and time_started(run_dir):
-            t0 = time.monotonic()
-        if t0 is not None:
-            now = time.monotonic() - t0
-            for name, pid in node_pids(str(run_dir)).items():
-                rss = rss_of(pid)
-                if rss is not None:
-                    samples.setdefault(name, []).append((now, rss))
-        try:
-            proc.wait(timeout=every_s if t0 is not None else 0.2)
-        except subprocess.TimeoutExpired:
-            pass
-        except KeyboardInterrupt:
-            # Ctrl-C reached bringup too (one process group): it stops the graph and
-            # writes its summary, which we wait for and report, the part that ran
-            if interrupted:
-                raise
-            interrupted = True
-            print('soak: interrupted; waiting for bringup to stop the graph and write its '
-                  'summary (Ctrl-C again to abandon the report)', flush=True)
+    interrupted = []
+
+    def on_interrupt(_signum, _frame) -> None:
+        # Ctrl-C reached bringup too (one process group): it stops the graph and writes
+        # its summary, which we wait for and report, the part that ran.  A handler, not
+        # `except KeyboardInterrupt` around the wait: the signal may come while we sample.
+        if interrupted:
+            raise KeyboardInterrupt
+        interrupted.append(True)
+        print('soak: interrupted; waiting for bringup to stop the graph and write its '
+              'summary (Ctrl-C again to abandon the report)', flush=True)
+    previous = signal.signal(signal.SIGINT, on_interrupt)
+    try:
+        while proc.poll() is None:
+            if t0 is None and time_started(run_dir):
+                t0 = time.monotonic()
+            if t0 is not None:
+                now = time.monotonic() - t0
+                for name, pid in node_pids(str(run_dir)).items():
+                    rss = rss_of(pid)
+                    if rss is not None:
+                        samples.setdefault(name, []).append((now, rss))
+            try:
+                proc.wait(timeout=every_s if t0 is not None else 0.2)
+            except subprocess.TimeoutExpired:
+                pass
+    finally:
+        signal.signal(signal.SIGINT, previous)
     return samples
 
 

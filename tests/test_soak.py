@@ -13,11 +13,14 @@ hour itself is the lead's: ``bench/soak.py --minutes 60
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
+import time
 
 import pytest
 
-from graphutil import PYTHON, ROOT, graph_env
+from graphutil import PYTHON, ROOT, graph_env, stop, wait_for_text
 
 pytestmark = [pytest.mark.slow, pytest.mark.graph]
 
@@ -50,3 +53,28 @@ def test_two_minutes_of_the_wall_clock_graph_keep_memory_flat_and_lose_nothing(
     if recorder_loss:
         pytest.xfail(f'{recorder_loss[0]}: the recorder could not keep up (issue 30)')
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+
+
+def test_a_ctrl_c_reports_the_part_of_the_soak_that_ran(tmp_path, domain_id):
+    """Ctrl-C in the terminal reaches soak.py and bringup (one process group): bringup
+    stops the graph and writes its summary, and the soak reports the minutes that ran."""
+    out, keep = tmp_path / 'soak.json', tmp_path / 'kept'
+    proc = subprocess.Popen(
+        [PYTHON, str(ROOT / 'bench' / 'soak.py'), '--minutes', '2', '--domain-id',
+         str(domain_id), '--json', str(out), '--keep', str(keep)],
+        env=graph_env(domain_id), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True, start_new_session=True)
+    try:
+        wait_for_text(keep / 'run' / 'plant.log', 'time starts', timeout=120.0)
+        time.sleep(15.0)
+        os.killpg(proc.pid, signal.SIGINT)    # what the terminal's Ctrl-C sends
+        output, _ = proc.communicate(timeout=120)
+    finally:
+        stop(proc, str(keep))
+    assert 'soak: interrupted; waiting for bringup' in output, output[-3000:]
+    assert 'the report covers that part' in output, output[-3000:]
+    report = json.loads(out.read_text())
+    assert 0.1 < report['minutes'] < 1.5, report['minutes']
+    assert report['ticks'] > 0 and report['per_minute'][0]['ticks'] == report['ticks']
+    assert {'plant', 'controller', 'recorder'} <= set(report['memory'])
+    assert (keep / 'bag').is_dir()
