@@ -7,7 +7,8 @@
 2. The graph in separate processes, lockstep, output feedback: real-time factor with
    --plant mujoco against --plant sim (alternating rounds).  Target: >= 1.0.
 3. The same on the wall clock: period p50 / p99 / max and deadline misses of the driver
-   against the simulated plant's.
+   against the simulated plant's, and against the schedule alone (bench/schedule_floor.py:
+   the robot side's sleep at its priority with no graph, what this machine allows).
 
 With --write-docs writes docs/benchmarks/mujoco.md (rehab_analysis.bench_record):
 
@@ -86,6 +87,16 @@ def graph_run(plant: str, clock: str, duration_s: float, domain_id: int) -> dict
         return summary
 
 
+def floor_run(duration_s: float) -> dict:
+    """bench/schedule_floor.py in its own process (it takes SCHED_FIFO)."""
+    result = subprocess.run([sys.executable, str(ROOT / 'bench/schedule_floor.py'),
+                             '--duration', str(duration_s), '--json'],
+                            capture_output=True, text=True, timeout=60 + 2 * duration_s)
+    if result.returncode != 0:
+        raise RuntimeError(f'schedule_floor.py failed: {result.stderr[-1500:]}')
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
 def verdict(summary: dict) -> str:
     """The safety verdict, with the kinds of its events (e.g. a watchdog trip)."""
     kinds = sorted({e['kind'] for e in summary['safety'].get('events', [])})
@@ -119,6 +130,7 @@ def main(argv=None) -> int:
         lines.append(f'| {effects} | {tick_us:.1f} | {step_us:.1f} |')
         print(lines[-1], flush=True)
     figures: dict[tuple[str, str], list[dict]] = {}
+    floors: list[dict] = []
     for _ in range(args.rounds):
         for clock in ('sim', 'wall'):
             for plant in ('sim', 'mujoco'):
@@ -126,6 +138,8 @@ def main(argv=None) -> int:
                 figures.setdefault((plant, clock), []).append(s)
                 print(f'{plant}/{clock}: rtf {s["real_time_factor"]:.3f} period '
                       f'{s["timing"]["period_ms"]} exit {s["exit_code"]}', flush=True)
+        floors.append(floor_run(args.duration))
+        print(f'schedule alone: {floors[-1]}', flush=True)
     lines += ['', '## 2. Lockstep, separate processes (output feedback)', '',
               f'`bringup.py --plant P --clock sim --duration {args.duration:g}`, '
               f'{args.rounds} alternating rounds (real-time factor of each). Target: >= 1.0.',
@@ -149,6 +163,16 @@ def main(argv=None) -> int:
             lines.append(f'| {plant} | {p["p50"]:.3f} | {p["p99"]:.3f} | {p["max"]:.3f} | '
                          f'{s["timing"]["deadline_misses"]} | {s["stable"]} | '
                          f'{verdict(s)} |')
+    lines += ['', f'The schedule alone (`bench/schedule_floor.py --duration '
+              f'{args.duration:g}`, no graph, SCHED_FIFO {floors[0]["priority"]}, memory '
+              f'locked; kernel preemption: {floors[0]["kernel_preemption"]}), one run per '
+              'round: what this machine allows any driver.', '',
+              '| run | deadline misses | late p50 [us] | p99 [us] | p99.9 [us] | max [us] |',
+              '|---|---|---|---|---|---|']
+    for i, f in enumerate(floors, 1):
+        lines.append(f'| {i} | {f["deadline_misses"]} | {f["late_p50_us"]:.0f} | '
+                     f'{f["late_p99_us"]:.0f} | {f["late_p999_us"]:.0f} | '
+                     f'{f["late_max_us"]:.0f} |')
     lines += ['', 'The machine is shared by several engineers (2 cores); the load average '
               'above says how busy it was. Each figure is printed by this script; none is '
               'asserted by a test.']

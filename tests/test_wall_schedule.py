@@ -111,3 +111,22 @@ def test_wait_before_start_and_bad_period_are_named_errors():
         WallSchedule(0, 10)
     with pytest.raises(RuntimeError, match='start'):
         WallSchedule(DT, 10).wait_for(1)
+
+
+def test_the_schedule_floor_script_reports_consistent_figures():
+    """bench/schedule_floor.py (the schedule alone, the MuJoCo record's floor) runs and
+    its figures hang together; how late they are is the benchmark's, not asserted."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+    script = Path(__file__).resolve().parents[1] / 'bench' / 'schedule_floor.py'
+    out = subprocess.run([sys.executable, str(script), '--duration', '0.2', '--json'],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    figures = json.loads(out.stdout.strip().splitlines()[-1])
+    assert figures['ticks'] == 200
+    assert 0 <= figures['deadline_misses'] <= figures['ticks']
+    assert (0 <= figures['late_p50_us'] <= figures['late_p99_us'] <= figures['late_p999_us']
+            <= figures['late_max_us'])
+    assert figures['kernel_preemption']
