@@ -138,6 +138,31 @@ def test_an_outage_hold_is_ended_only_by_a_resume_at_rest(robot):
     assert [e['kind'] for e in run.guard.events][-2:] == ['outage_hold', 'outage_resume']
 
 
+def test_an_outages_move_counts_from_where_its_stop_began_through_a_second_trip(robot):
+    """In the hold the new controller commands, then falls silent again: the watchdog
+    trips a second time and re-anchors its own stop, but the outage's move still counts
+    from where the outage's stop began (the graph's console-resume test saw 14.0 mrad
+    reported against 12.1 mrad moved)."""
+    run = robot()
+    run.hold_command(np.array([0.0, 0.0]), None, 0)
+    tick(run, 30)                                         # the watchdog stop since 21
+    assert run.hold_outage('controller died')
+    anchor = np.array(run.stats()['outages'][0]['anchor_rad'])
+
+    def tick_at(offset_rad: float) -> None:               # the arm displaced by hand
+        run.sample()
+        run._sensed = (anchor + [offset_rad, 0.0], run._sensed[1])
+        run.apply_held()
+    for k in range(30, 40):                               # the new controller, then silence
+        run.hold_command(np.array([0.0, 0.0]), None, k)
+        tick_at(0.0)
+    for k in range(40, 100):
+        tick_at(0.010 if k < 80 else 0.012)
+    assert run.guard.watchdog_trips == 2                  # the second trip, at tick 60
+    [outage] = run.stats()['outages']
+    assert outage['max_move_rad'] == pytest.approx(0.012, abs=1e-12)
+
+
 def test_a_command_stamped_in_the_future_is_no_younger_than_its_arrival(robot):
     run = robot()
     run.hold_command(np.array([2.0, 1.0]), None, 10_000)   # a bogus label

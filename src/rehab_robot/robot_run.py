@@ -217,8 +217,13 @@ class RobotRun:
                                          or self._outage is not None):
             moved = max(abs(float(q[0] - self._stop_q[0])), abs(float(q[1] - self._stop_q[1])))
             self._stop_move = max(self._stop_move, moved)
-            if self._outage is not None:
-                self._outage['max_move_rad'] = max(self._outage['max_move_rad'], moved)
+        if self._outage is not None:
+            # from where the outage's stop began: a watchdog trip within the hold (the new
+            # controller's commands, then silence again) re-anchors _stop_q, not this
+            anchor = self._outage['anchor_rad']
+            self._outage['max_move_rad'] = max(self._outage['max_move_rad'],
+                                               abs(float(q[0]) - anchor[0]),
+                                               abs(float(q[1]) - anchor[1]))
         if stopping and not self._stop_told and self.guard.stop.engaged \
                 and age_ticks is not None:
             self._stop_told = True
