@@ -45,8 +45,9 @@ def main(argv=None) -> int:
     node = rclpy.create_node('rehab_console')
     try:
         if args.action == 'engage':
-            readers = console.engage(node, args.wait)
-            print(f'e-stop sent; read by {", ".join(readers) or "no node"}')
+            readers = console.engage(node, args.wait,
+                                     lambda: print('e-stop sent', flush=True))
+            print(f'read by {", ".join(readers) or "no node"}')
             return 0 if readers else 1
         if args.action in ('reset', 'resume'):
             answers = getattr(console, args.action)(node, args.wait)

@@ -17,6 +17,7 @@ its domain, with discovery on this host as bringup keeps it:
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -51,18 +52,23 @@ def _call(node, srv_type, name: str, timeout_s: float):
     return future.result() if future.done() else None
 
 
-def engage(node, wait_s: float = 2.0) -> list[str]:
-    """Send the e-stop; the names of the nodes that read it (its subscribers)."""
+def engage(node, wait_s: float = 2.0, on_sent: Callable[[], None] = lambda: None
+           ) -> list[str]:
+    """Send the e-stop (``on_sent`` is called at once); then the names of the nodes that
+    read it (its subscribers), as discovery finds them for ``wait_s``."""
     publisher = node.create_publisher(Bool, topics.ESTOP, topics.QOS_LATCHED)
     deadline = time.monotonic() + wait_s
     while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     publisher.publish(Bool(data=True))
+    on_sent()
     # latched: a reader discovered later still takes it, so the stop goes out at once,
-    # and the list of its readers has up to wait_s more to fill in: a reader whose node
-    # name is not discovered yet is listed as _NODE_NAME_UNKNOWN_ (CI, loaded: "read by
-    # _NODE_NAME_UNKNOWN_, controller", the plant's name still unknown)
-    end, give_up = time.monotonic() + 0.5, time.monotonic() + 0.5 + wait_s
+    # and the list of its readers has wait_s to fill in.  Not less: the first reader
+    # matched does not mean the others are known (CI, quiet: the list closed 0.5 s after
+    # the first match and lacked the controller).  A reader whose node name is not
+    # discovered yet is listed as _NODE_NAME_UNKNOWN_ (CI, loaded: "read by
+    # _NODE_NAME_UNKNOWN_, controller"): up to wait_s more for its name.
+    end, give_up = time.monotonic() + wait_s, time.monotonic() + 2 * wait_s
 
     def readers() -> list[str]:
         return sorted(i.node_name for i in node.get_subscriptions_info_by_topic(topics.ESTOP)
