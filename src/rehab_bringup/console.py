@@ -64,8 +64,8 @@ def engage(node, wait_s: float = 2.0, on_sent: Callable[[], None] = lambda: None
     on_sent()
     # latched: a reader discovered later still takes it, so the stop goes out at once,
     # and the list of its readers has wait_s to fill in.  Not less: the first reader
-    # matched does not mean the others are known (CI, quiet: the list closed 0.5 s after
-    # the first match and lacked the controller).  A reader whose node name is not
+    # matched does not mean the others are known (a fresh-clone make test, quiet: the list
+    # closed 0.5 s after the first match, without the controller).  A reader whose name is not
     # discovered yet is listed as _NODE_NAME_UNKNOWN_ (CI, loaded: "read by
     # _NODE_NAME_UNKNOWN_, controller"): up to wait_s more for its name.
     end, give_up = time.monotonic() + wait_s, time.monotonic() + 2 * wait_s
