@@ -13,16 +13,14 @@ from __future__ import annotations
 
 import _venv  # noqa: F401  (re-executes in .venv/ before the imports below)
 import argparse
-import ctypes
 import json
 import os
 import sys
 from pathlib import Path
 
 from rehab_bringup.nodes import RT_PRIORITY
+from rehab_node_base.realtime import RealtimeOptions, apply_realtime
 from rehab_robot.wall_schedule import WallSchedule
-
-_MCL_CURRENT, _MCL_FUTURE = 1, 2
 
 
 def kernel_preemption() -> str:
@@ -45,12 +43,10 @@ def kernel_preemption() -> str:
 
 def run_floor(duration_s: float, priority: int) -> dict:
     """Sleep to every 1 ms deadline for ``duration_s``; the lateness figures [us]."""
-    realtime = True
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        ctypes.CDLL(None).mlockall(_MCL_CURRENT | _MCL_FUTURE)
-    except OSError:
-        realtime = False            # said in the figures: then the floor is the normal one
+    # the nodes' own settings code, as bringup's plant gets them on the wall clock
+    done = apply_realtime(RealtimeOptions(priority=priority, lock_memory=True),
+                          lambda message: print(f'schedule_floor: {message}', file=sys.stderr))
+    realtime = done.get('rt_priority', False)   # False: the floor is the normal scheduler's
     ticks = int(round(duration_s * 1000))
     schedule = WallSchedule(1_000_000, ticks)
     schedule.start()
