@@ -255,3 +255,38 @@ def test_a_nan_command_is_a_named_non_finite_error_on_the_fast_path():
     with pytest.raises(NonFiniteError, match=r'data: expected finite values, got \[nan, 0.0\]'):
         decoder.command(CommandCodec().encode((math.nan, 0.0), 5))
     assert decoder.fast == 1
+
+
+def _strict(data: bytes, msgtype: str):
+    """rosbags' CDR reader: it refuses a buffer longer or shorter than its data."""
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(data, msgtype)
+
+
+def test_the_status_ground_truth_wrench_and_zero_command_bytes_are_the_messages_exactly():
+    # every per-tick topic is published as bytes, and the recorder's tap copies them:
+    # rclpy reads back the message topics.* builds, and rosbags (strict about length)
+    # reads them too, which rclpy's own serialize_message fails for the status
+    from geometry_msgs.msg import WrenchStamped
+
+    from rehab_node_base.wire import Wire
+    wire = Wire(('joint1', 'joint2'), 1_000_000)
+    values = {name: 0.25 * k for k, name in enumerate(topics.STATUS_FIELDS)}
+    cases = [
+        (wire.status_out(values, 12_000_001), topics.status_msg(values, 12_000_001),
+         JointState, 'sensor_msgs/msg/JointState'),
+        (wire.truth_out(7, (0.1, -0.2), (0.3, 0.4), (5.0, -6.0)),
+         topics.joint_state_msg(7, np.array([0.1, -0.2]), np.array([0.3, 0.4]),
+                                ('joint1', 'joint2'), effort_nm=np.array([5.0, -6.0])),
+         JointState, 'sensor_msgs/msg/JointState'),
+        (wire.wrench_out(3_000_000_000, (1.5, -2.5)),
+         topics.wrench_msg(3_000_000_000, (1.5, -2.5)),
+         WrenchStamped, 'geometry_msgs/msg/WrenchStamped'),
+        (wire.command_out((0.0, 0.0), None), topics.command_msg((0.0, 0.0)),
+         Float64MultiArray, 'std_msgs/msg/Float64MultiArray'),
+    ]
+    for data, expected, cls, msgtype in cases:
+        assert deserialize_message(data, cls) == expected, msgtype
+        _strict(data, msgtype)
+    with pytest.raises(Exception, match='size mismatch'):
+        _strict(serialize_message(topics.status_msg(values, 1)), 'sensor_msgs/msg/JointState')

@@ -34,6 +34,14 @@ def test_the_recorder_counts_as_one_more_reader_of_every_per_tick_topic():
         '/interaction_wrench': 1}
 
 
+def test_on_the_wall_clock_the_recorder_reads_only_the_reference_over_dds():
+    # the per-tick topics come from the writers' taps (rehab_node_base.tap)
+    alone = graph_readers('output_feedback', 'wall', OF_NODES)
+    recorded = graph_readers('output_feedback', 'wall', [*OF_NODES, 'recorder'])
+    assert {t: n - alone.get(t, 0) for t, n in recorded.items()
+            if n != alone.get(t, 0)} == {'/reference': 1}
+
+
 def test_model_based_controller_also_reads_the_wrench():
     readers = graph_readers('model_based', 'sim', ['reference', 'controller'])
     assert readers['/interaction_wrench'] == 1 and readers['/joint_states'] == 1

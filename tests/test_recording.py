@@ -379,6 +379,40 @@ def test_wall_clock_recording_counts_what_it_lost(tmp_path, domain_id):
     assert all(abs(v) <= 50.0 for v in summary['torque_max_nm'])
 
 
+@graph
+def test_a_recorder_stopped_for_3_s_on_the_wall_clock_loses_nothing(tmp_path, domain_id):
+    """The recorder's worst case, made to happen: SIGSTOP for 3 s in a wall-clock run.
+    The per-tick topics wait in the writers' taps (rehab_node_base.tap) until it
+    resumes; over DDS from keep-last-1 writers they were lost."""
+    bag, run_dir, summary = tmp_path / 'bag', tmp_path / 'run', tmp_path / 's.json'
+    proc = graphutil.start_script(
+        'bringup.py', ['--clock', 'wall', '--duration', '10', '--settle', '1', '--quiet',
+                       '--domain-id', domain_id, '--run-dir', run_dir, '--record', bag,
+                       '--summary-json', summary], domain_id)
+    try:
+        graphutil.wait_for_text(run_dir / 'plant.log', 'time starts')
+        time.sleep(2.0)
+        recorder = [pid for pid, cmd in graphutil.processes_mentioning(str(run_dir))
+                    if '-m rehab_recording.recorder_node ' in cmd]
+        assert len(recorder) == 1, recorder
+        os.kill(recorder[0], signal.SIGSTOP)
+        time.sleep(3.0)
+        os.kill(recorder[0], signal.SIGCONT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        stop(proc, str(run_dir))
+    graphutil.assert_run_ok(subprocess.CompletedProcess(proc.args, proc.returncode, out, err),
+                            summary, allow_stops=True)
+    rec = json.loads(summary.read_text())['recording']
+    assert rec['lag_peak_ms'] > 2500, rec      # it did stop, and caught up after
+    published = json.loads((run_dir / 'plant.json').read_text())['samples_published']
+    messages = read_messages(bag)
+    for topic in ('/joint_states', '/plant/ground_truth', '/interaction_wrench'):
+        assert len(messages[topic]) == published, topic
+    assert rec['dropped'] == 0, rec
+    assert_none_left(str(run_dir))
+
+
 # ------------------------------------------------------------- unit tests
 def test_cdr_peeking_matches_rclpy_serialization():
     from rclpy.serialization import serialize_message

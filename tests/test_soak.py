@@ -41,17 +41,9 @@ def test_two_minutes_of_the_wall_clock_graph_keep_memory_flat_and_lose_nothing(
     print(json.dumps(report['per_minute']), report['data_losses'], report['timing_losses'])
     assert {'plant', 'controller', 'observer', 'reference', 'recorder'} <= set(report['memory'])
     assert report['bag_bytes'] > 0
-    # Not met (issue 30): the recorder, below the graph's four real-time nodes that
-    # take most of the 2 cores, falls seconds behind and loses what its readers could
-    # not hold (5000 samples a topic) and single samples at the transport (quiet,
-    # bench/recorder_loss.py: a few in 180000 per 30 s run; next to load, hundreds to
-    # thousands).  Everything else is asserted; that loss is reported as an expected
-    # failure, with its count, until the recorder's path is redesigned.
-    recorder_loss = [f for f in report['failures'] if f.startswith('loss: recorder_dropped')]
-    others = [f for f in report['failures'] if f not in recorder_loss]
-    assert others == [], report['failures']
-    if recorder_loss:
-        pytest.xfail(f'{recorder_loss[0]}: the recorder could not keep up (issue 30)')
+    # the recorder reads the per-tick topics from the writers' taps, so its loss
+    # counts like any other (it lost hundreds to thousands over DDS next to load)
+    assert report['failures'] == [], report['failures']
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
 
 

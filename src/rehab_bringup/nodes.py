@@ -14,6 +14,7 @@ from rehab_bringup.supervisor import NodeSpec
 from rehab_config.registry import lookup
 from rehab_msgs_py import contract
 from rehab_msgs_py.contract import REFERENCE_RESEND_TICKS
+from rehab_recording.bag_format import tapped_topics
 
 __all__ = ['NodeEntry', 'NODES', 'GRAPH_NODES', 'RT_PRIORITY', 'module_of',
            'name_of_module', 'node_class', 'graph_readers', 'node_specs',
@@ -75,9 +76,11 @@ def graph_readers(mode: str, clock: str, names: Iterable[str]) -> dict[str, int]
         'observer': {contract.JOINT_STATES} if estimate else set(),
         'controller': {contract.REFERENCE} | wrench | (
             {contract.OBSERVER_STATES} if estimate else {contract.JOINT_STATES}),
-        'recorder': {contract.JOINT_STATES, contract.GROUND_TRUTH, contract.WRENCH,
-                     contract.REFERENCE, contract.COMMANDS} | sim_clock | (
-            {contract.OBSERVER_STATES} if estimate else set()),
+        # less the per-tick topics it reads from our writers' taps (the wall clock)
+        'recorder': ({contract.JOINT_STATES, contract.GROUND_TRUTH, contract.WRENCH,
+                      contract.REFERENCE, contract.COMMANDS} | sim_clock | (
+            {contract.OBSERVER_STATES} if estimate else set()))
+        - set(tapped_topics(mode, clock, plant_is_ours=True)),
     }
     counts: dict[str, int] = {}
     for name in sorted(names | {'plant'}):

@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import json
+import shutil
+import tempfile
 from pathlib import Path
 
 from rehab_bringup.nodes import managed_names, module_of, plant_start_parameters, realtime
 from rehab_bringup.supervisor import NodeSpec, Supervisor
 from rehab_recording.bag import BagError, bag_metadata, recording_report
-from rehab_recording.bag_format import CUSTOM_RECORDER, default_bag_dir
+from rehab_recording.bag_format import CUSTOM_RECORDER, default_bag_dir, tapped_topics
 
 __all__ = ['BringupRecording']
 
@@ -50,6 +52,8 @@ class BringupRecording:
         self.clock = clock
         self.in_process = in_process
         self.supervisor = None
+        self.tap_dir: Path | None = None     # the wall clock's taps (expect_in)
+        self.tap_topics: list[str] = []
         if self.bag_dir.exists():
             raise FileExistsError(f'{self.bag_dir} exists already; rosbag2 will not overwrite')
 
@@ -84,9 +88,18 @@ class BringupRecording:
 
     def expect_in(self, specs, mode: str, clock: str) -> None:
         """Every writer's activation waits for the recorder's reader too; with
-        --composed the recorder joins the composed process unless --record-separate."""
-        names = [n for n in managed_names(specs) if n != 'plant']
+        --composed the recorder joins the composed process unless --record-separate.
+        On the wall clock every node writes its per-tick topics to a tap in a fresh
+        directory, which :meth:`stop` removes."""
+        ours = managed_names(specs)
+        names = [n for n in ours if n != 'plant']
         start = plant_start_parameters(mode, clock, [*names, NODE_NAME])
+        self.tap_topics = tapped_topics(mode, clock, plant_is_ours='plant' in ours)
+        if self.tap_topics:
+            # /dev/shm: the rings are memory, never written back to a disk
+            shm = '/dev/shm' if Path('/dev/shm').is_dir() else None
+            self.tap_dir = Path(tempfile.mkdtemp(prefix='rehab_tap_', dir=shm))
+            start['runtime.tap_dir'] = str(self.tap_dir)
         for spec in specs:
             spec.parameters.update(start)
             spec.parameters.pop('runtime.clock_period_ticks', None)   # /clock every tick
@@ -102,7 +115,9 @@ class BringupRecording:
                 'runtime.params_file': str(self.params_file),
                 'runtime.bag_compression': self.compression,
                 'runtime.max_bag_duration_s': f'{self.max_duration_s:g}',
-                'runtime.max_bag_size_mb': f'{self.max_size_mb:g}'}
+                'runtime.max_bag_size_mb': f'{self.max_size_mb:g}',
+                **({'runtime.tap_dir': str(self.tap_dir),
+                    'runtime.tap_topics': ','.join(self.tap_topics)} if self.tap_dir else {})}
 
     def start(self, env: dict[str, str]) -> None:
         self.bag_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -120,9 +135,13 @@ class BringupRecording:
             self.supervisor.check()
 
     def stop(self) -> dict[str, int]:
-        if self.supervisor is None:
-            return {}
-        return self.supervisor.stop(timeout_s=15.0)
+        try:
+            if self.supervisor is None:
+                return {}
+            return self.supervisor.stop(timeout_s=15.0)
+        finally:
+            if self.tap_dir is not None:
+                shutil.rmtree(self.tap_dir, ignore_errors=True)
 
     def add_to_summary(self, summary: dict) -> None:
         try:

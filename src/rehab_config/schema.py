@@ -603,6 +603,10 @@ class RuntimeParams(_Model):
     rate_hz: PositiveNumber = 50.0
     # recorder (rehab_recording/recorder_node.py)
     bag_dir: Text = ''                      # '' = recordings/<time stamp>
+    # wall clock, recorded: every node rings its per-tick topics' bytes here
+    # (rehab_node_base/tap.py), and the recorder reads tap_topics from the rings
+    tap_dir: Text = ''
+    tap_topics: Text = ''                   # recorder: comma-separated topics
     params_file: Text = ''                  # copied into the bag as params.yaml
     bag_compression: Choice('zstd', 'none') = 'zstd'   # MCAP chunk compression
     max_bag_duration_s: NonNegative = 0.0  # split the bag into files this long (0: no)

@@ -8,26 +8,25 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from rehab_msgs_py import topics
-
 __all__ = ['CommandStops']
 
 
 class CommandStops:
-    def __init__(self, cfg, safety, pub_cmd, logger, dt_ns: int,
+    def __init__(self, cfg, safety, pub_cmd, wire, logger, dt_ns: int,
                  estop_sender: Callable[[], Callable[[], None]]):
         self.category = cfg.safety.stop.category
         # the e-stop's writer is made now, at configure: discovered long before a stop
         self._send_estop = estop_sender()
         self.timeout_ticks, self.ticks = cfg.safety.measurement_timeout_ticks, cfg.ticks
         self.safety, self.pub_cmd, self.logger, self.dt_ns = safety, pub_cmd, logger, dt_ns
+        self.wire = wire
         self.handed_over = False
 
     def zero(self) -> None:
         """Category 0: 0 N m now (an e-stop, a deactivation); category 1: nothing, the
         next step (within a tick) sends the controlled stop, or the driver's stop."""
         if self.category == 0:
-            self.pub_cmd.publish(topics.command_msg((0.0, 0.0)))
+            self.pub_cmd.publish(self.wire.command_out((0.0, 0.0), None))
 
     def hand_over(self) -> None:
         """The measurement is in doubt: whatever we compute may be steered by a rogue

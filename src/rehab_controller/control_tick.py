@@ -30,7 +30,7 @@ class ControlTick:
         self.logger, self.throttled = logger, throttled
         self.controller = build_controller(cfg)
         self.safety = build_safety(cfg.safety, cfg.robot, cfg.dt_s)
-        self.stops = CommandStops(cfg, self.safety, pub_cmd, logger, dt_ns, estop_sender)
+        self.stops = CommandStops(cfg, self.safety, pub_cmd, wire, logger, dt_ns, estop_sender)
         self.log = ControllerLog(cfg.ticks, tick_log)
         # sample stamp -> command publish, on the wall clock that does not step
         self.latency_ms = RunningStats()
@@ -79,7 +79,7 @@ class ControlTick:
         if self.wall:
             self.latency_ms.add((wall_ns() - stamp_ns) * 1e-6)
         if self.pub_status.get_subscription_count():     # only where someone listens
-            self.pub_status.publish(topics.status_msg(
+            self.pub_status.publish(self.wire.status_out(
                 status_values(t_s, state.velocity_radps, result), stamp_ns))
         self.log.record(k, ref, state.position_rad, state.velocity_radps, result)
         self.compute_us.add((time.perf_counter() - start) * 1e6)

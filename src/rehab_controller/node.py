@@ -41,8 +41,9 @@ class ControllerNode(RehabNode):
         self.mode = cfg.run.mode
         qos = topics.data_qos(self.clock_mode)
         self.tick = ControlTick(
-            cfg, self.clock_mode, self.create_publisher(Float64MultiArray, topics.COMMANDS, qos),
-            self.create_publisher(JointState, topics.CONTROLLER_STATUS, qos), self.wire,
+            cfg, self.clock_mode,
+            self.create_recorded_publisher(Float64MultiArray, topics.COMMANDS, qos),
+            self.create_recorded_publisher(JointState, topics.CONTROLLER_STATUS, qos), self.wire,
             self.get_logger(), self.log_throttled, self.dt_ns, self._estop_sender,
             self.run_log.tick_log(cfg.ticks, LOG_COLUMNS))
         self.safety = self.safety_side = self.tick.safety

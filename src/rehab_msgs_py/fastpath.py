@@ -25,7 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ['JointStateCodec', 'CommandCodec', 'TrajectoryCdr', 'PointRun']
+__all__ = ['JointStateCodec', 'NamedValuesCodec', 'WrenchCodec', 'CommandCodec',
+           'TrajectoryCdr', 'PointRun']
 
 _CDR_LE = b'\x00\x01'            # encapsulation: CDR, little endian
 _U32 = struct.Struct('<I')
@@ -39,7 +40,8 @@ def _align(offset: int, size: int) -> int:
 
 
 class _JointLayout:
-    """Byte offsets of one JointState shape (names fixed; velocity/effort 0 or 2)."""
+    """Byte offsets of one JointState shape (names fixed, a position per name;
+    velocity/effort 0 or one per name)."""
 
     def __init__(self, names: Sequence[str], n_vel: int, n_eff: int):
         off = 12
@@ -56,14 +58,14 @@ class _JointLayout:
         self.counts = []                     # (offset, value) of the three sequences
         self.values = []                     # offsets of position, velocity, effort
         size = off
-        for n in (2, n_vel, n_eff):
+        for n in (len(names), n_vel, n_eff):
             off = _align(off, 4)
             self.counts.append((off, n))
             off += 4
             if n:                            # the serializer aligns only written doubles
                 off = _align(off, 8)
                 self.values.append(off)
-                off += 16
+                off += 8 * n
             else:
                 self.values.append(None)
             # rmw's size estimate aligns every double sequence, even an empty one
@@ -115,13 +117,15 @@ class JointStateCodec:
             for size in layout.sizes:
                 self._by_size.setdefault(size, []).append(layout)
 
-    def encode(self, stamp_ns: int, position, velocity=None) -> bytes:
-        layout = self.layouts[(0 if velocity is None else 2, 0)]
+    def encode(self, stamp_ns: int, position, velocity=None, effort=None) -> bytes:
+        layout = self.layouts[(0 if velocity is None else 2, 0 if effort is None else 2)]
         buf = bytearray(layout.template)
         _STAMP.pack_into(buf, 4, stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
         _TWO.pack_into(buf, layout.values[0], float(position[0]), float(position[1]))
         if velocity is not None:
             _TWO.pack_into(buf, layout.values[1], float(velocity[0]), float(velocity[1]))
+        if effort is not None:
+            _TWO.pack_into(buf, layout.values[2], float(effort[0]), float(effort[1]))
         return bytes(buf)
 
     def decode(self, buf: bytes):
@@ -135,6 +139,42 @@ class JointStateCodec:
                 velocity = None if vel_off is None else _TWO.unpack_from(buf, vel_off)
                 return sec * 1_000_000_000 + nsec, position, velocity
         return None
+
+
+class NamedValuesCodec:
+    """A JointState of one ``position`` per name and no velocity or effort (the
+    controller's /controller/status): encode only, exactly as long as its data."""
+
+    def __init__(self, names: Sequence[str]):
+        self.layout = _JointLayout(names, 0, 0)
+        self._values = struct.Struct(f'<{len(names)}d')
+
+    def encode(self, stamp_ns: int, values: Sequence[float]) -> bytes:
+        buf = bytearray(self.layout.template)
+        _STAMP.pack_into(buf, 4, stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+        self._values.pack_into(buf, self.layout.values[0], *values)
+        return bytes(buf)
+
+
+class WrenchCodec:
+    """``geometry_msgs/WrenchStamped`` with this frame_id and a force in x and y (the
+    handle's /interaction_wrench): encode only."""
+
+    def __init__(self, frame_id: str):
+        raw = frame_id.encode() + b'\x00'
+        off = 12 + 4 + len(raw)
+        self._force = _align(off, 8)
+        template = bytearray(self._force + 6 * 8)
+        template[0:4] = _CDR_LE + b'\x00\x00'
+        template[12:16] = _U32.pack(len(raw))
+        template[16:16 + len(raw)] = raw
+        self.template = bytes(template)
+
+    def encode(self, stamp_ns: int, force) -> bytes:
+        buf = bytearray(self.template)
+        _STAMP.pack_into(buf, 4, stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+        _TWO.pack_into(buf, self._force, float(force[0]), float(force[1]))
+        return bytes(buf)
 
 
 class CommandCodec:
@@ -173,6 +213,14 @@ class CommandCodec:
     # of such commands holding NaN is refused without rclpy's deserialization.
     UNLABELLED_SIZE = 36
     _UNLABELLED_COUNTS = struct.Struct('<I4xI')      # dim count, (data_offset), n
+
+    def encode_unlabelled(self, torque_nm) -> bytes:
+        """A command with no layout (the controller's category-0 zero)."""
+        buf = bytearray(self.UNLABELLED_SIZE)
+        buf[0:4] = _CDR_LE + b'\x00\x00'
+        self._UNLABELLED_COUNTS.pack_into(buf, 4, 0, 2)
+        _TWO.pack_into(buf, 20, float(torque_nm[0]), float(torque_nm[1]))
+        return bytes(buf)
 
     def decode(self, buf: bytes):
         if len(buf) == self.UNLABELLED_SIZE and buf[0:2] == _CDR_LE:

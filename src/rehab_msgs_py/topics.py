@@ -315,10 +315,13 @@ def decode_command(msg: Float64MultiArray, topic: str = COMMANDS
 
 
 # ---------------------------------------------------------------------------- wrench
+WRENCH_FRAME = 'handle'      # the frame of /interaction_wrench
+
+
 def wrench_msg(stamp_ns: int, force_n) -> WrenchStamped:
     msg = WrenchStamped()
     msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.header.frame_id = 'handle'
+    msg.header.frame_id = WRENCH_FRAME
     msg.wrench.force.x = float(force_n[0])
     msg.wrench.force.y = float(force_n[1])
     return msg

@@ -30,6 +30,7 @@ from rehab_node_base.realtime import parse_realtime
 from rehab_node_base.run_log import RunLog
 from rehab_node_base.running_stats import RunningStats
 from rehab_node_base.sample_checks import SampleChecks
+from rehab_node_base.tap import TappedPublisher
 from rehab_node_base.wall_clock import StepWatch, wall_ns
 from rehab_node_base.wire import Wire
 from rehab_safety.side import SafetySide
@@ -78,6 +79,13 @@ class RehabNode(ManagedNode):
                                        self.diagnostic_values, self.steady)
         if self.clock_mode == 'wall':
             self.clock_steps = StepWatch(self)
+
+    def create_recorded_publisher(self, msg_type, topic: str, qos_profile):
+        """The publisher of a per-tick topic.  When bringup records on the wall clock
+        (``runtime.tap_dir``) it also hands the bytes it publishes to the recorder's
+        tap (rehab_node_base.tap), which then needs no DDS reader of the topic."""
+        publisher = self.create_publisher(msg_type, topic, qos_profile)
+        return TappedPublisher.of(publisher, self.rt.tap_dir) if self.rt.tap_dir else publisher
 
     def _estop_sender(self):
         """The call that sends ``true`` on /rehab/estop (a latched measurement doubt)."""
@@ -184,3 +192,4 @@ class RehabNode(ManagedNode):
     def write_log(self, arrays: dict, stats: dict) -> None:
         """Save this node's per-tick log and final statistics for bringup."""
         self.run_log.write(arrays, stats)
+

@@ -11,6 +11,10 @@ graph tests, all on ROS domain 5, on a zeroed ``fastrtps_port8665`` (domain 5,
 participant 2) left 1 h earlier by a test run next to two CPU hogs.
 ``fastdds shm clean`` does not help: it only looks at ports that have a lock file.
 
+The recorder's taps (``rehab_tap_*`` directories of ``.ring`` files,
+rehab_node_base.tap) follow the same rule: a ring is in use while its writer or its
+reader holds a flock on it; a directory goes once it is empty.
+
 The rule is Fast DDS's own notion of "in use", applied to every file: a port is in use
 while its reader holds the flock of ``<port>_el`` (one reader) or ``<port>_sl``
 (shared readers); a participant's segment ``fastrtps_<16 hex>`` while its owner holds
@@ -39,6 +43,7 @@ _SEGMENT = re.compile(r'^fastrtps_[0-9a-f]{16}$')
 # (a few ms once the directory is clean), and only then creates its participant; what
 # it creates is younger than MIN_AGE_S when the next one cleans.
 _CLEANER_LOCK = 'rehab_stale_shm.lock'
+_TAP_PREFIX = 'rehab_tap_'          # rehab_bringup.recording's tap directories
 _CLEANER_WAIT_S = 5.0
 
 
@@ -101,6 +106,33 @@ def _wait_for_lock(fd: int, timeout_s: float) -> bool:
             time.sleep(0.01)
 
 
+def _remove_stale_taps(tap_dir: Path, now: float, min_age_s: float,
+                       report: StaleShmReport) -> None:
+    dir_old = _old(tap_dir, now, min_age_s)     # before a removal touches it
+    try:
+        names = os.listdir(tap_dir)
+    except OSError:
+        return
+    for name in names:
+        ring = tap_dir / name
+        try:
+            if _locked_by_someone(ring):
+                report.in_use += 1
+                continue
+        except OSError:
+            continue
+        if _old(ring, now, min_age_s):
+            try:
+                _remove(ring, report)
+            except OSError:
+                pass
+    if dir_old:
+        try:
+            tap_dir.rmdir()          # only if empty
+        except OSError:
+            pass
+
+
 def remove_stale_fastdds_files(shm_dir: Path = SHM_DIR,
                                min_age_s: float = MIN_AGE_S) -> StaleShmReport:
     """Remove dead processes' Fast DDS files from ``shm_dir``; call it before a process
@@ -121,6 +153,9 @@ def remove_stale_fastdds_files(shm_dir: Path = SHM_DIR,
                 extra = [shm_dir / f'sem.{name}_mutex']
             elif _SEGMENT.match(name):
                 locks, extra = [shm_dir / f'{name}_el'], []
+            elif name.startswith(_TAP_PREFIX):
+                _remove_stale_taps(shm_dir / name, now, min_age_s, report)
+                continue
             else:
                 continue
             path = shm_dir / name

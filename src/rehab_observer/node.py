@@ -41,7 +41,7 @@ class ObserverNode(RehabNode):
         self.updates = 0
         self.processing_us = RunningStats(limit=100_000.0, resolution=1.0)   # us
         qos = topics.data_qos(self.clock_mode)
-        self.pub = self.create_publisher(JointState, topics.OBSERVER_STATES, qos)
+        self.pub = self.create_recorded_publisher(JointState, topics.OBSERVER_STATES, qos)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state,
                                  topics.state_reader_qos(self.clock_mode),
                                  raw=True, counted_by_callback=True)

@@ -11,6 +11,13 @@ topic gets a
 connection in the bag when its publishers are seen (their offered QoS and type
 hash go into metadata.yaml, as rosbag2 does) or when its first message arrives.
 
+* **Taps on the wall clock.**  There the per-tick topics that our own nodes write are
+  not read over DDS: each node copies the bytes it publishes into a ring in /dev/shm
+  (``rehab_node_base.tap``, 8 s deep; ``runtime.tap_dir`` / ``runtime.tap_topics``, set by
+  bringup), and the taker reads the rings with its batch.  Their receive time is the
+  time the writer published them (its wall clock).  A keep-last-1 writer's DDS reader
+  loses what arrives while it is not scheduled, and the recorder runs below the control
+  path (docs/reference/clocks.md, "The recorder").
 * **No loss in lockstep.**  Subscriptions are RELIABLE + KEEP_ALL (latched topics
   TRANSIENT_LOCAL; on the wall clock the per-tick ones are BEST_EFFORT, as their
   keep-last-1 writers could repair nothing: ``taker.subscribe_all``).  They belong to a

@@ -14,7 +14,7 @@ from rehab_msgs_py import contract
 
 __all__ = ['RUN_FILE', 'PARAMS_FILE', 'CUSTOM_RUN', 'CUSTOM_RECORDER', 'CUSTOM_PARAMS',
            'CUSTOM_REPAIRED', 'PLANT_TOPICS', 'PER_TICK_TOPICS', 'STREAMED_TOPICS',
-           'per_tick_topics',
+           'per_tick_topics', 'tapped_topics',
            'default_bag_dir', 'run_settings', 'expected_samples', 'ROS_DISTRO',
            'set_ros_distro']
 
@@ -46,6 +46,15 @@ def per_tick_topics(mode: str, clock: str) -> list[str]:
             continue
         out.append(name)
     return out
+
+
+def tapped_topics(mode: str, clock: str, plant_is_ours: bool) -> list[str]:
+    """The per-tick topics the recorder reads from our nodes' taps, not over DDS
+    (rehab_node_base.tap): on the wall clock, every one our own nodes write.  In
+    lockstep nothing is lost over DDS (the writers keep 3 s), so nothing is tapped."""
+    if clock == 'sim':
+        return []
+    return [t for t in per_tick_topics(mode, clock) if plant_is_ours or t not in PLANT_TOPICS]
 
 
 def default_bag_dir(root: Path | str = 'recordings') -> Path:

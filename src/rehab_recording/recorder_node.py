@@ -23,6 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rehab_msgs_py import topics
 from rehab_node_base.node import RehabNode
 from rehab_node_base.process import run_node
+from rehab_node_base.tap import TapSet
 from rehab_recording.bag_diagnostics import bag_array, bag_status
 from rehab_recording.bag_format import (
     STREAMED_TOPICS,
@@ -67,10 +68,11 @@ class RecorderNode(RehabNode):
         # them with its own wait set and takes in batches
         self.sub_node = rclpy.create_node(f'{NODE_NAME}_subscriptions', context=self.context,
                                           start_parameter_services=False)
-        self.subs = subscribe_all(self.sub_node, self.clock_mode)
+        taps = TapSet.of(rt.tap_dir, rt.tap_topics)   # the wall clock: rehab_node_base.tap
+        self.subs = subscribe_all(self.sub_node, self.clock_mode, skip=taps.topics)
         self.taker = Taker(self.sink, self.subs, self.context, self.get_logger(),
-                           batch_period_s=rt.batch_period_s,
-                           flush_period_s=rt.flush_period_s, lag_warn_s=rt.lag_warn_s)
+                           batch_period_s=rt.batch_period_s, flush_period_s=rt.flush_period_s,
+                           lag_warn_s=rt.lag_warn_s, taps=taps)
         self._bag_diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self.publish_bag_diagnostics, clock=self.steady)
         self.create_timer(0.05, self._check_drained, clock=self.steady)
@@ -88,8 +90,9 @@ class RecorderNode(RehabNode):
         activates the plant, which starts time, after us).  A topic without a
         publisher by ``runtime.ready_timeout_s`` (a hardware driver has no
         /plant/ground_truth) is named, and the rest recorded."""
-        def unmatched() -> list[str]:
-            return [t for t in self._must_match if self.subs[t].get_publisher_count() < 1]
+        def unmatched() -> list[str]:   # a tapped topic's writers: in the graph
+            return [t for t in self._must_match if (self.subs[t].get_publisher_count()
+                    if t in self.subs else self.count_publishers(t)) < 1]
 
         def warn(left: list[str]) -> None:
             self.get_logger().warning(f'no publisher of {left} after '

@@ -8,6 +8,7 @@ import threading
 import time
 from collections.abc import Callable
 
+from rehab_node_base.tap import TapSet
 from rehab_node_base.wall_clock import wall_ns
 from rehab_recording.sink import BagSink
 from rehab_recording.topic_table import TOPIC_TABLE
@@ -19,7 +20,7 @@ def _noop(_msg) -> None:
     """Never called: the taker takes the messages itself."""
 
 
-def subscribe_all(node, clock_mode: str) -> dict:
+def subscribe_all(node, clock_mode: str, skip: list[str] = ()) -> dict:
     """A raw subscription to every topic of the table on ``node`` (one no executor
     spins), KEEP_ALL (Fast DDS holds 5000 waiting samples a topic); latched topics
     RELIABLE + TRANSIENT_LOCAL.  The per-tick topics are RELIABLE in lockstep, where
@@ -28,7 +29,8 @@ def subscribe_all(node, clock_mode: str) -> dict:
     from such a writer, but a sample it missed holds back the later ones until the
     writer's next heartbeat, and the ones queued behind it were lost.  Measured next
     to a two-process sweep, two 30 s wall-clock runs each: reliable lost 19040,
-    6218, best effort 28, 183 (docs/reference/clocks.md, "The recorder")."""
+    6218, best effort 28, 183 (docs/reference/clocks.md, "The recorder").  Topics in
+    ``skip`` (read from taps instead) get no subscription."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     def qos(spec) -> QoSProfile:
@@ -40,7 +42,7 @@ def subscribe_all(node, clock_mode: str) -> dict:
             durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.latched
                         else DurabilityPolicy.VOLATILE))
     return {spec.name: node.create_subscription(spec.cls, spec.name, _noop, qos(spec), raw=True)
-            for spec in TOPIC_TABLE}
+            for spec in TOPIC_TABLE if spec.name not in skip}
 
 
 def take_all(entries, since_ns: int | None = None) -> list:
@@ -80,11 +82,15 @@ class Taker:
     no faster)."""
 
     def __init__(self, sink: BagSink, subs: dict, context, logger, *, batch_period_s: float,
-                 flush_period_s: float, lag_warn_s: float):
+                 flush_period_s: float, lag_warn_s: float, taps: TapSet):
         self.sink, self.context, self.logger = sink, context, logger
         self.batch_period_s, self.flush_period_s = batch_period_s, flush_period_s
         self.lag_warn_s = lag_warn_s
-        self.entries = [(i, spec, subs[spec.name]) for i, spec in enumerate(TOPIC_TABLE)]
+        self.entries = [(i, spec, subs[spec.name]) for i, spec in enumerate(TOPIC_TABLE)
+                        if spec.name in subs]
+        self.taps = taps if taps.topics else None
+        self._tap_index = {spec.name: i for i, spec in enumerate(TOPIC_TABLE)}
+        self._last_scan = 0.0
         self.write_error: str | None = None
         self.taker_cpu_s = self.take_cpu_s = 0.0
         self.closed = False
@@ -102,6 +108,8 @@ class Taker:
         self._stop.set()
         self.thread.join()
         self.closed = True
+        if self.taps is not None:
+            self.taps.close()
 
     def _loop(self) -> None:
         try:
@@ -124,11 +132,18 @@ class Taker:
                     wait_set.clear_entities()
                     for _i, _spec, sub in entries:
                         wait_set.add_subscription(sub.handle)
-                    wait_set.wait(50_000_000)                      # GIL released
-                    if wait_set.get_ready_entities('subscription') and self.batch_period_s > 0:
-                        time.sleep(self.batch_period_s)            # let a batch accumulate
+                    if self.taps is not None:
+                        # the rings hold 8 s; nothing to wait on but the period
+                        time.sleep(self.batch_period_s)
+                    else:
+                        wait_set.wait(50_000_000)                  # GIL released
+                        if (wait_set.get_ready_entities('subscription')
+                                and self.batch_period_s > 0):
+                            time.sleep(self.batch_period_s)        # let a batch accumulate
                 cutoff = wall_ns()
                 batch = take_all(entries, self._last_take_ns)
+                if self.taps is not None:
+                    batch += self._take_taps(scan=stopping)
                 self._last_take_ns = cutoff
             except Exception:
                 if self.context.ok():
@@ -138,6 +153,17 @@ class Taker:
             self._housekeeping()
             if stopping:
                 break
+
+    def _take_taps(self, scan: bool) -> list:
+        """What the rings hold, as take_all's (stamp ns, index, seq, bytes); the rings
+        that appeared (a restarted node's) are opened twice a second, and at the end."""
+        taps = self.taps
+        now = time.monotonic()
+        if scan or now - self._last_scan >= 0.5:
+            self._last_scan = now
+            taps.scan()
+        index = self._tap_index
+        return [(stamp, index[topic], seq, data) for topic, stamp, seq, data in taps.read()]
 
     def stats(self) -> dict:
         usage = resource.getrusage(resource.RUSAGE_SELF)     # the whole process

@@ -38,9 +38,9 @@ class ArmSide:
         self.clock_every = node.rt.clock_period_ticks
         self.thread: threading.Thread | None = None
         qos = topics.data_qos(clock)
-        self.pub_state = node.create_publisher(JointState, topics.JOINT_STATES, qos)
-        self.pub_truth = node.create_publisher(JointState, topics.GROUND_TRUTH, qos)
-        self.pub_wrench = node.create_publisher(WrenchStamped, topics.WRENCH, qos)
+        self.pub_state = node.create_recorded_publisher(JointState, topics.JOINT_STATES, qos)
+        self.pub_truth = node.create_recorded_publisher(JointState, topics.GROUND_TRUTH, qos)
+        self.pub_wrench = node.create_recorded_publisher(WrenchStamped, topics.WRENCH, qos)
         self.pub_clock = (node.create_publisher(Clock, topics.CLOCK, topics.QOS_CLOCK)
                           if clock == 'sim' else None)
         self.pub_run_info = node.create_publisher(String, topics.RUN_INFO, topics.QOS_LATCHED)
@@ -64,20 +64,20 @@ class ArmSide:
     def publish(self, stamp: int, position, velocity, force, true_q, true_dq) -> None:
         """One sample, stamped with its nominal sampling instant; the topics besides the
         sensor's only where someone listens (a recorder, the reference)."""
+        wire = self.node.wire
         if self.wrench_first and force is not None:   # critical path (model-based law)
-            self.pub_wrench.publish(topics.wrench_msg(stamp, force))
-        self.pub_state.publish(self.node.wire.state_out(
+            self.pub_wrench.publish(wire.wrench_out(stamp, force))
+        self.pub_state.publish(wire.state_out(
             stamp, position, velocity if self.velocity_sensor else None))
         if self.pub_clock is not None and self.run.tick % self.clock_every == 0 \
                 and self.pub_clock.get_subscription_count():
             self.pub_clock.publish(Clock(clock=topics.ns_to_stamp(stamp)))
         if not self.wrench_first and force is not None \
                 and self.pub_wrench.get_subscription_count():
-            self.pub_wrench.publish(topics.wrench_msg(stamp, force))
+            self.pub_wrench.publish(wire.wrench_out(stamp, force))
         if self.pub_truth.get_subscription_count():         # effort: for bags
-            self.pub_truth.publish(topics.joint_state_msg(
-                stamp, true_q, true_dq, self.node.cfg.robot.joint_names,
-                effort_nm=self.run.last_applied_nm()))
+            self.pub_truth.publish(wire.truth_out(stamp, true_q, true_dq,
+                                                  self.run.last_applied_nm()))
 
     def take_commands(self) -> None:
         """Wall clock: the e-stop first, then every command waiting in the reader,
