@@ -121,6 +121,11 @@ def realtime_permitted() -> bool:
     return probe.returncode == 0
 
 
+def realtime_flag() -> str:
+    """bringup's ``--realtime`` for a wall-clock test: on where the OS permits it."""
+    return 'on' if realtime_permitted() else 'off'
+
+
 def start_node(module: str, domain_id: int, params: dict[str, str] | None = None,
                params_files: list[Path] | None = None) -> subprocess.Popen:
     cmd = [PYTHON, '-m', module, '--ros-args']
@@ -379,7 +384,7 @@ def wall_clock_until_stable(tmp_path: Path, domain_id: int, args: list,
     stall of the loaded machine, whose watchdogs command 0 N m).  Whether the loop keeps
     time is the benchmarks' to measure.  Returns the last run's summary and every
     attempt's figures; the caller asserts stability."""
-    realtime = 'on' if realtime_permitted() else 'off'
+    realtime = realtime_flag()
     attempts: list[dict] = []
     for attempt in range(2):
         run_dir, out = tmp_path / f'run{attempt}', tmp_path / f's{attempt}.json'

@@ -24,7 +24,7 @@ from graphutil import (
     diagnostics_of,
     kill_9,
     load_json,
-    realtime_permitted,
+    realtime_flag,
     run_script,
     start_script,
     stop,
@@ -80,9 +80,8 @@ def run_with_a_kill(tmp_path, domain_id, victim: str, auto_resume: bool, duratio
     # runs (and test_graph's wall-clock test): at the normal priority next to two CPU
     # hogs the loop missed 1520 deadlines and 9671 commands in 20 s, and tracking before
     # and after the outage was the machine's noise (median 2.8 and 5.7 mrad)
-    realtime = 'on' if realtime_permitted() else 'off'
     proc = start_script('bringup.py', [
-        '--clock', 'wall', '--realtime', realtime, '--duration', duration_s,
+        '--clock', 'wall', '--realtime', realtime_flag(), '--duration', duration_s,
         '--domain-id', domain_id, '--quiet', '--run-dir', run_dir,
         '--summary-json', summary_path, '--config', config],
         domain_id, merge_stderr=True)
