@@ -4,13 +4,12 @@
 On the wall clock the recorder runs below the graph's four real-time nodes (bringup's
 RT_PRIORITY), which take most of the two cores; its loop may fall seconds behind.  This
 runs ``bringup.py --clock wall --record`` ``--runs`` times for ``--seconds`` each, next
-to ``--hogs`` CPU hogs at the normal priority, and reports per run what the recorder
-counted (rehab_recording: DDS sequence gaps, and the plant's own count at the end), how
-far its loop fell behind, its CPU, and the graph's safety verdict.  Target: nothing
-dropped.
+to each number of ``--hogs`` CPU hogs at the normal priority in turn, and reports per
+run what the recorder counted (rehab_recording: sequence gaps of the taps and of DDS,
+and the plant's own count at the end), how far its loop fell behind, its CPU, and the
+graph's safety verdict.  Target: nothing dropped.
 
-    python bench/recorder_loss.py --runs 3 --seconds 30 --hogs 0 [--record]
-    python bench/recorder_loss.py --runs 3 --seconds 30 --hogs 2 [--record]
+    python bench/recorder_loss.py --runs 3 --seconds 30 --hogs 0,2 [--record]
 
 ``--record`` writes docs/benchmarks/recorder.md.
 """
@@ -59,52 +58,74 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--runs', type=int, default=3)
     parser.add_argument('--seconds', type=float, default=30.0)
-    parser.add_argument('--hogs', type=int, default=0,
-                        help='CPU hogs at the normal priority beside the graph')
+    parser.add_argument('--hogs', default='0,2',
+                        help='CPU hogs at the normal priority beside the graph: one set of '
+                             'runs for each number of this comma-separated list')
     parser.add_argument('--domain-id', type=int, default=63)
     parser.add_argument('--record', action='store_true',
                         help='write docs/benchmarks/recorder.md')
     return parser
 
 
-def main() -> int:
-    args = build_parser().parse_args()
-    record = BenchmarkRecord('recorder',
-                             f'The recorder on the wall clock, next to {args.hogs} CPU hog(s)')
-    hogs = start_hogs(args.hogs)
+def runs_next_to(hogs: int, args) -> list[dict]:
+    started = start_hogs(hogs)
     rows = []
     try:
         for i in range(args.runs):
             with tempfile.TemporaryDirectory() as tmp:
                 r = one_run(Path(tmp), args.domain_id, args.seconds)
             rows.append(r)
-            print(f'run {i + 1}: ' + ', '.join(f'{k} {v}' for k, v in r.items()), flush=True)
+            print(f'{hogs} hog(s), run {i + 1}: ' + ', '.join(f'{k} {v}' for k, v in r.items()),
+                  flush=True)
             time.sleep(1.0)
     finally:
-        for hog in hogs:
+        for hog in started:
             hog.kill()
+    return rows
+
+
+def table(hogs: int, rows: list[dict], seconds: float) -> list[str]:
     lossless = sum(r['dropped'] == 0 for r in rows)
-    print(f'{lossless} of {len(rows)} runs lost nothing')
+    lines = [f'## Next to {hogs} CPU hog(s)', '',
+             f'{len(rows)} runs of {seconds:g} s. {lossless} of {len(rows)} runs lost nothing.',
+             '', '| run | exit | verdict | dropped | sequence gaps | messages | lag peak [ms] '
+             '| backlog peak | recorder CPU [s] | deadline misses |',
+             '|---|---|---|---|---|---|---|---|---|---|']
+    for i, r in enumerate(rows, 1):
+        lines.append(f"| {i} | {r['exit']} | {r.get('verdict', r.get('error'))} | "
+                     f"{r['dropped']} | {r.get('sequence_gaps', '-')} | "
+                     f"{r.get('messages', '-')} | {r.get('lag_peak_ms', '-')} | "
+                     f"{r.get('backlog_peak', '-')} | {r.get('cpu_s', '-')} | "
+                     f"{r.get('deadline_misses', '-')} |")
+    return lines + ['']
+
+
+def main() -> int:
+    args = build_parser().parse_args()
+    try:
+        hog_counts = [int(h) for h in args.hogs.split(',')]
+    except ValueError:
+        raise SystemExit(f'--hogs: expected numbers separated by commas, '
+                         f'got {args.hogs!r}') from None
+    record = BenchmarkRecord('recorder', 'The recorder on the wall clock, quiet and next to load')
+    results = {hogs: runs_next_to(hogs, args) for hogs in hog_counts}
+    every = [r for rows in results.values() for r in rows]
+    lossless = sum(r['dropped'] == 0 for r in every)
+    print(f'{lossless} of {len(every)} runs lost nothing')
     if args.record:
-        lines = [f'{args.runs} runs of {args.seconds:g} s of `bringup.py --clock wall --record` '
-                 f'(the default wall-clock graph), next to {args.hogs} CPU hog(s) at the normal '
-                 f'priority. Target: nothing dropped. {lossless} of {len(rows)} runs lost '
-                 f'nothing.', '',
+        lines = [f'Runs of `bringup.py --clock wall --record` (the default wall-clock graph) '
+                 f'next to CPU hogs at the normal priority. Target: nothing dropped. '
+                 f'{lossless} of {len(every)} runs lost nothing.', '',
                  'Dropped: samples lost between the publishers and the bag (the larger of the '
-                 "DDS sequence gaps and the plant's own count against the bag's). Lag: how "
-                 "long the oldest message of a batch waited to be taken (the recorder's loop "
-                 'behind the graph).', '',
-                 '| run | exit | verdict | dropped | sequence gaps | messages | lag peak [ms] '
-                 '| backlog peak | recorder CPU [s] | deadline misses |',
-                 '|---|---|---|---|---|---|---|---|---|---|']
-        for i, r in enumerate(rows, 1):
-            lines.append(f"| {i} | {r['exit']} | {r.get('verdict', r.get('error'))} | "
-                         f"{r['dropped']} | {r.get('sequence_gaps', '-')} | "
-                         f"{r.get('messages', '-')} | {r.get('lag_peak_ms', '-')} | "
-                         f"{r.get('backlog_peak', '-')} | {r.get('cpu_s', '-')} | "
-                         f"{r.get('deadline_misses', '-')} |")
+                 "sequence gaps and the plant's own count against the bag's). Our nodes' "
+                 "per-tick topics reach the recorder through their taps "
+                 "(docs/reference/clocks.md, \"The recorder\"). Lag: how long the oldest "
+                 "message of a batch waited to be taken (the recorder's loop behind the "
+                 'graph).', '']
+        for hogs, rows in results.items():
+            lines += table(hogs, rows, args.seconds)
         print(f'wrote {record.write(chr(10).join(lines))}')
-    return 0 if lossless == len(rows) else 1
+    return 0 if lossless == len(every) else 1
 
 
 if __name__ == '__main__':
