@@ -192,4 +192,3 @@ class RehabNode(ManagedNode):
     def write_log(self, arrays: dict, stats: dict) -> None:
         """Save this node's per-tick log and final statistics for bringup."""
         self.run_log.write(arrays, stats)
-
