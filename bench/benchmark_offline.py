@@ -118,12 +118,16 @@ def time_process(script: Path, args: list[str], repeat: int, env: dict | None = 
     """Wall and CPU (user + system) seconds of whole processes, start-up and exit
     included.  On a shared machine the CPU time is the steadier figure."""
     import resource
+    # the script's own checkout's interpreter: a --baseline run with this one's would
+    # import this checkout's packages (they are installed editable into its .venv)
+    own = script.parents[1] / '.venv' / 'bin' / 'python'
+    python = str(own) if own.exists() else sys.executable
     walls, cpus = [], []
     for _ in range(repeat):
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
         quiet = ['--quiet'] if script.name == 'simulate.py' else []
-        subprocess.run([sys.executable, str(script), *quiet, *args], check=True,
+        subprocess.run([python, str(script), *quiet, *args], check=True,
                        stdout=subprocess.DEVNULL, env=CACHE_ENV if env is None else env)
         walls.append(time.perf_counter() - start)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
