@@ -19,7 +19,6 @@ import pytest
 import yaml
 
 from graphutil import assert_same_summary, run_script, wait_no_processes
-from sinkutil import unit_sink
 
 TICKS = 1500
 SHORT = ['--duration', '1.5', '--settle', '0.5', '--seed', '3']
@@ -65,6 +64,24 @@ def assert_files_listed(bag: Path) -> list[dict]:
 
 
 # ------------------------------------------------------------- unit tests
+class _Log:
+    def __init__(self):
+        self.lines: list[str] = []
+
+    def warning(self, text, **_kw):
+        self.lines.append(text)
+
+    error = info = warning
+
+
+def _sink(bag: Path, **kw):
+    from rehab_msgs_py import topics
+    from rehab_recording.sink import BagSink
+    return BagSink(bag, {'clock': 'wall', 'mode': 'state_feedback'}, [topics.JOINT_STATES],
+                   'wall', 1_000_000, kw.pop('compression', 'none'), '', _Log(), lambda: None,
+                   **kw)
+
+
 def _write(sink, batches: int, per_batch: int = 50, flush_every: int = 10) -> None:
     """Batches of /joint_states, received 1 ms apart, flushed as the taker does."""
     from rclpy.serialization import serialize_message
@@ -87,7 +104,7 @@ def test_split_by_size_and_duration_lists_every_file(tmp_path):
     for name, kw in (('by_size', {'max_bag_bytes': 150_000}),
                      ('by_duration', {'max_bag_duration_ns': 2_000_000_000})):
         bag = tmp_path / name
-        sink = unit_sink(bag, **kw)
+        sink = _sink(bag, **kw)
         _write(sink, 200)                         # 10 000 messages, 10 s of receive time
         stats = sink.close({})
         files = assert_files_listed(bag)
@@ -126,7 +143,7 @@ def test_a_failed_write_closes_the_bag_readable_and_counts_the_rest(tmp_path, mo
     state = _disk_fills_after(monkeypatch, 500_000)
     bag = tmp_path / 'bag'
     reasons: list[str] = []
-    sink = unit_sink(bag, max_bag_bytes=split, on_write_failed=reasons.append)
+    sink = _sink(bag, max_bag_bytes=split, on_write_failed=reasons.append)
     _write(sink, 200)
     stats = sink.close({})
     assert state['failures'] == 1
@@ -237,7 +254,7 @@ def test_repair_rebuilds_the_file_being_written_of_a_split_bag(tmp_path):
 
     from rehab_recording.bag import repair_bag
     live = tmp_path / 'live'
-    sink = unit_sink(live, max_bag_bytes=150_000)
+    sink = _sink(live, max_bag_bytes=150_000)
     _write(sink, 150)                           # 7 500 messages, flushed every 10 batches
     killed = tmp_path / 'killed'
     shutil.copytree(live, killed / 'live')      # what a SIGKILL leaves on disk now

@@ -43,9 +43,7 @@ hash go into metadata.yaml, as rosbag2 does) or when its first message arrives.
   Times never decrease in file order.
 * **Losses are counted, never silent.**  Each per-tick topic has one publisher, so
   a gap in the DDS publication sequence numbers is a message lost before the
-  recorder (counted as it happens, with a warning; a sample DDS repaired reaches
-  the recorder after later ones and fills its gap again, ``late_fills``); at the
-  end each per-tick topic
+  recorder (counted as it happens, with a warning); at the end each per-tick topic
   must hold as many messages as the plant published (/rehab/run_info).  Both are on
   /diagnostics (status ``rehab/recorder/bag``), in the bag's custom data and in the
   ``recording`` object of the summary.  Falling behind is reported too: the time

@@ -104,7 +104,6 @@ class BagSink:
         self.tick_gaps = dict.fromkeys(stamped, 0)     # sim time: ticks missing in order
         self.duplicates = dict.fromkeys(stamped, 0)
         self.seq_gaps = dict.fromkeys(per_tick, 0)     # DDS sequence numbers skipped
-        self.late_fills = dict.fromkeys(per_tick, 0)   # ... and received later after all
         self._last_tick: dict[str, int] = {}
         self.run_info: dict | None = None
         self.missing: dict[str, int] | None = None
@@ -210,10 +209,9 @@ class BagSink:
                     self._no_sequence_numbers(index)
                 else:
                     last = last_seq[index]
-                    if last is None or seq == last + 1:
-                        last_seq[index] = seq
-                    else:
-                        last_seq[index] = self._sequence_gap(index, last, seq)
+                    if last is not None and seq != last + 1:
+                        self._sequence_gap(index, last, seq)
+                    last_seq[index] = seq
             if self._tick_check[index]:
                 self._track_tick(index, data)
             elif index == run_info_index:
@@ -255,26 +253,12 @@ class BagSink:
         self._track_seq[index] = False
         self._tick_check[index] = self.sim and TOPIC_TABLE[index].name in self.tick_gaps
 
-    def _sequence_gap(self, index: int, last: int, seq: int) -> int:
-        """Count the sequence numbers skipped before ``seq``; returns the highest seen.
-
-        A message older than the last one written is not a loss but a late fill: a
-        reliable reader delivers in order, so a sample that DDS repaired is taken
-        with the later ones it held back, yet its receipt time is later than theirs,
-        and the batch is written in receipt order.  It fills a gap counted when the
-        later one came (DDS gives a reader no sample twice).  Counted as two gaps
-        instead, one repaired sample on /effort_controller/commands and one on
-        /controller/status made a complete lockstep bag report ``dropped == 4``."""
+    def _sequence_gap(self, index: int, last: int, seq: int) -> None:
         name = TOPIC_TABLE[index].name
-        if seq <= last:
-            if seq < last:
-                self.seq_gaps[name] = max(0, self.seq_gaps[name] - 1)
-                self.late_fills[name] += 1
-            return last
-        self.seq_gaps[name] += seq - last - 1
-        self.throttled(f'gap {name}', lambda: f'{name}: {seq - last - 1} messages not received '
-                       f'yet ({self.seq_gaps[name]} so far)')
-        return seq
+        if seq > last + 1:
+            self.seq_gaps[name] += seq - last - 1
+            self.throttled(f'gap {name}', lambda: f'{name}: {seq - last - 1} messages lost '
+                           f'before the recorder ({self.seq_gaps[name]} so far)')
 
     def _track_tick(self, index: int, data: bytes) -> None:
         """Sim time without DDS sequence numbers: count gaps in the tick sequence."""
@@ -361,7 +345,7 @@ class BagSink:
             'bag': str(self.bag_dir), 'clock': self.clock_mode,
             'messages': {t: n for t, n in self.written.items() if n or t in self.connections},
             'per_tick_topics': self.per_tick, 'missing': self.count_missing(),
-            'sequence_gaps': self.seq_gaps, 'late_fills': self.late_fills,
+            'sequence_gaps': self.seq_gaps,
             'tick_gaps': self.tick_gaps if self.sim else None,
             'duplicates': self.duplicates if self.sim else None,
             'dropped': self.dropped(), 'backlog_peak': self.backlog_peak,
